@@ -1,0 +1,578 @@
+//! Occupancy grid with normalised discounted returns (DESIGN.md §1.1, paper §III-B).
+//!
+//! Input per frame: points registered in the SLAM map frame (metres) and the LiDAR
+//! origin in that frame. Output: the cells that are dynamic this frame, with the sum of
+//! the points that fell in them (for sub-cell centroids), and counters of skipped points.
+//!
+//! Work per frame is proportional to the cells the frame observes (occupied, on a ray,
+//! or next to an occupied cell), never to the whole grid: a cell's value is stored with
+//! the frame it was last written in, and the frames in which it went unobserved are
+//! applied in closed form when it is next read (`G_k = u + gamma^k (G_0 - u)` for the
+//! constant unobserved reward `u`).
+
+use crate::config::{GridConfig, RewardKeying};
+
+/// The state a cell is given in one frame, decided in the paper's order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum CellState {
+    Unobserved = 0,
+    Occupied = 1,
+    Free = 2,
+    Neighbor = 3,
+}
+
+impl CellState {
+    fn from_u8(v: u8) -> Self {
+        match v {
+            1 => CellState::Occupied,
+            2 => CellState::Free,
+            3 => CellState::Neighbor,
+            _ => CellState::Unobserved,
+        }
+    }
+}
+
+/// A dynamic cell of one frame and the points that fell in it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DynamicCell {
+    pub ix: u32,
+    pub iy: u32,
+    /// Sum of the map-frame x and y of the cell's points, metres.
+    pub sum_x: f64,
+    pub sum_y: f64,
+    pub points: u32,
+}
+
+/// Points skipped by one grid update, by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PointCounts {
+    pub used: u64,
+    pub non_finite: u64,
+    pub out_of_band: u64,
+    pub out_of_grid: u64,
+}
+
+/// The grid and its per-cell memory.
+#[derive(Debug, Clone)]
+pub struct OccupancyGrid {
+    config: GridConfig,
+    nx: usize,
+    ny: usize,
+    /// Value G at the end of frame `written[i]`.
+    value: Vec<f32>,
+    written: Vec<u32>,
+    /// State this frame (valid when `state_frame[i] == frame`).
+    state: Vec<u8>,
+    state_frame: Vec<u32>,
+    /// State in the frame before (`Unobserved` unless it was touched then).
+    previous_state: Vec<u8>,
+    /// Index into `occupied` for occupied cells of this frame.
+    slot: Vec<u32>,
+    frame: u32,
+    touched: Vec<u32>,
+    occupied: Vec<u32>,
+    sums: Vec<(f64, f64, u32)>,
+}
+
+impl OccupancyGrid {
+    /// A grid with every cell unobserved and value 0. The config must be validated.
+    pub fn new(config: &GridConfig) -> Self {
+        let nx = config.cells_x as usize;
+        let ny = config.cells_y as usize;
+        let n = nx * ny;
+        Self {
+            config: config.clone(),
+            nx,
+            ny,
+            value: vec![0.0; n],
+            written: vec![0; n],
+            state: vec![0; n],
+            state_frame: vec![0; n],
+            previous_state: vec![0; n],
+            slot: vec![0; n],
+            frame: 0,
+            touched: Vec::new(),
+            occupied: Vec::new(),
+            sums: Vec::new(),
+        }
+    }
+
+    pub fn config(&self) -> &GridConfig {
+        &self.config
+    }
+
+    pub fn size(&self) -> (usize, usize) {
+        (self.nx, self.ny)
+    }
+
+    /// Map-frame centre of cell `(ix, iy)`, metres.
+    pub fn cell_center(&self, ix: u32, iy: u32) -> (f64, f64) {
+        let r = self.config.resolution_m;
+        (self.config.origin_x_m + (f64::from(ix) + 0.5) * r, self.config.origin_y_m + (f64::from(iy) + 0.5) * r)
+    }
+
+    /// The cell containing a map-frame point, if it is inside the grid.
+    pub fn cell_of(&self, x: f64, y: f64) -> Option<(u32, u32)> {
+        let r = self.config.resolution_m;
+        let gx = (x - self.config.origin_x_m) / r;
+        let gy = (y - self.config.origin_y_m) / r;
+        if !(gx >= 0.0 && gy >= 0.0 && gx < self.nx as f64 && gy < self.ny as f64) {
+            return None;
+        }
+        Some((gx as u32, gy as u32))
+    }
+
+    /// The value G of a cell as of the last update (unobserved frames applied).
+    pub fn value(&self, ix: u32, iy: u32) -> f32 {
+        let i = iy as usize * self.nx + ix as usize;
+        if i >= self.value.len() {
+            return 0.0;
+        }
+        self.value_now(i)
+    }
+
+    /// The state a cell got in the last update.
+    pub fn state(&self, ix: u32, iy: u32) -> CellState {
+        let i = iy as usize * self.nx + ix as usize;
+        match self.state_frame.get(i) {
+            Some(&f) if f == self.frame && self.frame > 0 => CellState::from_u8(self.state[i]),
+            _ => CellState::Unobserved,
+        }
+    }
+
+    /// Frames processed so far.
+    pub fn frames(&self) -> u32 {
+        self.frame
+    }
+
+    fn value_now(&self, i: usize) -> f32 {
+        let g = self.value[i];
+        let missed = self.frame.saturating_sub(self.written[i]);
+        if missed == 0 || self.config.keying == RewardKeying::Previous {
+            return g;
+        }
+        let u = self.config.rewards.unobserved;
+        let decay = self.config.gamma.powi(missed.min(i32::MAX as u32) as i32);
+        u + decay * (g - u)
+    }
+
+    fn touch(&mut self, i: usize, state: CellState) {
+        if self.state_frame[i] != self.frame {
+            self.previous_state[i] = if self.state_frame[i] + 1 == self.frame { self.state[i] } else { 0 };
+            self.state_frame[i] = self.frame;
+            self.touched.push(i as u32);
+        }
+        self.state[i] = state as u8;
+    }
+
+    /// One frame: decides every observed cell's state, updates values, and returns the
+    /// dynamic cells into `dynamic` (cleared first).
+    pub fn update(&mut self, points_in_map: &[[f32; 3]], lidar_in_map: [f64; 3], dynamic: &mut Vec<DynamicCell>) -> PointCounts {
+        dynamic.clear();
+        self.frame = self.frame.wrapping_add(1);
+        if self.frame == 0 {
+            // 2^32 frames (13 years at 10 Hz): restart the frame stamps.
+            self.written.iter_mut().for_each(|w| *w = 0);
+            self.state_frame.iter_mut().for_each(|w| *w = 0);
+            self.frame = 1;
+        }
+        self.touched.clear();
+        self.occupied.clear();
+        self.sums.clear();
+        let mut counts = PointCounts::default();
+        let cfg = &self.config;
+        let (ox, oy, res) = (cfg.origin_x_m, cfg.origin_y_m, cfg.resolution_m);
+        let inv_res = 1.0 / res;
+        let z_lo = cfg.floor_z_m + cfg.min_height_m;
+        let z_hi = cfg.floor_z_m + cfg.max_height_m;
+        let (nx, ny) = (self.nx as f64, self.ny as f64);
+
+        // 2. Occupied: every cell holding at least one point.
+        for p in points_in_map {
+            let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+                counts.non_finite += 1;
+                continue;
+            }
+            if z < z_lo || z > z_hi {
+                counts.out_of_band += 1;
+                continue;
+            }
+            let gx = (x - ox) * inv_res;
+            let gy = (y - oy) * inv_res;
+            if !(gx >= 0.0 && gy >= 0.0 && gx < nx && gy < ny) {
+                counts.out_of_grid += 1;
+                continue;
+            }
+            counts.used += 1;
+            let i = gy as usize * self.nx + gx as usize;
+            if self.state_frame[i] == self.frame {
+                let s = self.slot[i] as usize;
+                let e = &mut self.sums[s];
+                e.0 += x;
+                e.1 += y;
+                e.2 += 1;
+            } else {
+                self.touch(i, CellState::Occupied);
+                self.slot[i] = self.occupied.len() as u32;
+                self.occupied.push(i as u32);
+                self.sums.push((x, y, 1));
+            }
+        }
+
+        // 3. Free: cells on the 2D ray from the LiDAR to each occupied cell's centre.
+        let start = ((lidar_in_map[0] - ox) * inv_res, (lidar_in_map[1] - oy) * inv_res);
+        if start.0.is_finite() && start.1.is_finite() {
+            for k in 0..self.occupied.len() {
+                let i = self.occupied[k] as usize;
+                let end = ((i % self.nx) as f64 + 0.5, (i / self.nx) as f64 + 0.5);
+                let Some((s, e)) = clip_segment(start, end, nx, ny) else { continue };
+                let (tx, ty) = ((i % self.nx) as i64, (i / self.nx) as i64);
+                let nxi = self.nx;
+                trace_cells(s, e, |cx, cy| {
+                    if cx == tx && cy == ty {
+                        return;
+                    }
+                    if cx < 0 || cy < 0 || cx as usize >= nxi || cy as usize >= self.ny {
+                        return;
+                    }
+                    let j = cy as usize * nxi + cx as usize;
+                    let occupied_now = self.state_frame[j] == self.frame && self.state[j] == CellState::Occupied as u8;
+                    if !occupied_now {
+                        self.touch(j, CellState::Free);
+                    }
+                });
+            }
+        }
+
+        // 4. Neighbor: the 8 cells around each occupied cell (overrides Free).
+        for k in 0..self.occupied.len() {
+            let i = self.occupied[k] as usize;
+            let (cx, cy) = ((i % self.nx) as i64, (i / self.nx) as i64);
+            for dy in -1..=1i64 {
+                for dx in -1..=1i64 {
+                    if dx == 0 && dy == 0 {
+                        continue;
+                    }
+                    let (qx, qy) = (cx + dx, cy + dy);
+                    if qx < 0 || qy < 0 || qx as usize >= self.nx || qy as usize >= self.ny {
+                        continue;
+                    }
+                    let j = qy as usize * self.nx + qx as usize;
+                    let occupied_now = self.state_frame[j] == self.frame && self.state[j] == CellState::Occupied as u8;
+                    if !occupied_now {
+                        self.touch(j, CellState::Neighbor);
+                    }
+                }
+            }
+        }
+
+        // Values: G(t+1) = (1 - gamma) r/R + gamma G(t); dynamic cells use G(t).
+        let gamma = self.config.gamma;
+        let rewards = self.config.rewards;
+        let tau = self.config.tau_dynamic;
+        let keying = self.config.keying;
+        for k in 0..self.touched.len() {
+            let i = self.touched[k] as usize;
+            let state = CellState::from_u8(self.state[i]);
+            let before = {
+                // Value at the end of the previous frame.
+                let g = self.value[i];
+                let missed = (self.frame - 1).saturating_sub(self.written[i]);
+                if missed == 0 || keying == RewardKeying::Previous {
+                    g
+                } else {
+                    let u = rewards.unobserved;
+                    u + gamma.powi(missed.min(i32::MAX as u32) as i32) * (g - u)
+                }
+            };
+            let keyed = match keying {
+                RewardKeying::Current => Some(state),
+                RewardKeying::Previous if state == CellState::Occupied => Some(CellState::from_u8(self.previous_state[i])),
+                RewardKeying::Previous => None,
+            };
+            let Some(keyed) = keyed else { continue };
+            let reward = match keyed {
+                CellState::Free => rewards.free,
+                CellState::Occupied => rewards.occupied,
+                CellState::Unobserved => rewards.unobserved,
+                CellState::Neighbor => rewards.neighbor,
+            };
+            // The table is in units of R, so the normalised reward r/R is the entry itself.
+            let after = (1.0 - gamma) * reward + gamma * before;
+            self.value[i] = after;
+            self.written[i] = self.frame;
+            if state == CellState::Occupied && before < tau {
+                let (sx, sy, n) = self.sums[self.slot[i] as usize];
+                dynamic.push(DynamicCell { ix: (i % self.nx) as u32, iy: (i / self.nx) as u32, sum_x: sx, sum_y: sy, points: n });
+            }
+        }
+        counts
+    }
+}
+
+/// Clips the segment `start -> end` (cell units) to the box `[0, nx] x [0, ny]`
+/// (Liang–Barsky). `None` when it misses the box.
+fn clip_segment(start: (f64, f64), end: (f64, f64), nx: f64, ny: f64) -> Option<((f64, f64), (f64, f64))> {
+    let (dx, dy) = (end.0 - start.0, end.1 - start.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [(-dx, start.0), (dx, nx - start.0), (-dy, start.1), (dy, ny - start.1)] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+        }
+    }
+    if t0 > t1 {
+        return None;
+    }
+    // Keep the clipped start strictly inside so it lands in a boundary cell.
+    let eps = 1e-9;
+    let clamp = |v: f64, hi: f64| v.clamp(0.0, hi - eps);
+    let s = (clamp(start.0 + t0 * dx, nx), clamp(start.1 + t0 * dy, ny));
+    let e = (clamp(start.0 + t1 * dx, nx), clamp(start.1 + t1 * dy, ny));
+    Some((s, e))
+}
+
+/// Visits, in order, every cell that the segment `start -> end` passes through
+/// (Amanatides–Woo), both end cells included. Coordinates are in cell units: cell
+/// `(i, j)` covers `[i, i+1) x [j, j+1)`. Each step moves to a 4-neighbour, and the walk
+/// takes exactly `|di| + |dj|` steps, so it always ends in the end cell.
+pub fn trace_cells(start: (f64, f64), end: (f64, f64), mut visit: impl FnMut(i64, i64)) {
+    let (x0, y0) = start;
+    let (x1, y1) = end;
+    if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
+        return;
+    }
+    let mut ix = x0.floor() as i64;
+    let mut iy = y0.floor() as i64;
+    let ex = x1.floor() as i64;
+    let ey = y1.floor() as i64;
+    let (dx, dy) = (x1 - x0, y1 - y0);
+    let step_x: i64 = if dx > 0.0 { 1 } else { -1 };
+    let step_y: i64 = if dy > 0.0 { 1 } else { -1 };
+    let delta_x = if dx != 0.0 { 1.0 / dx.abs() } else { f64::INFINITY };
+    let delta_y = if dy != 0.0 { 1.0 / dy.abs() } else { f64::INFINITY };
+    let mut t_max_x = if dx > 0.0 {
+        (ix as f64 + 1.0 - x0) * delta_x
+    } else if dx < 0.0 {
+        (x0 - ix as f64) * delta_x
+    } else {
+        f64::INFINITY
+    };
+    let mut t_max_y = if dy > 0.0 {
+        (iy as f64 + 1.0 - y0) * delta_y
+    } else if dy < 0.0 {
+        (y0 - iy as f64) * delta_y
+    } else {
+        f64::INFINITY
+    };
+    visit(ix, iy);
+    let steps = (ex - ix).abs() + (ey - iy).abs();
+    for _ in 0..steps {
+        let step_in_x = if ix == ex {
+            false
+        } else if iy == ey {
+            true
+        } else {
+            t_max_x < t_max_y
+        };
+        if step_in_x {
+            ix += step_x;
+            t_max_x += delta_x;
+        } else {
+            iy += step_y;
+            t_max_y += delta_y;
+        }
+        visit(ix, iy);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Does the segment meet the square `[i-m, i+1+m] x [j-m, j+1+m]` (slab test)?
+    fn segment_meets_cell(a: (f64, f64), b: (f64, f64), i: i64, j: i64, margin: f64) -> bool {
+        let lo = (i as f64 - margin, j as f64 - margin);
+        let hi = (i as f64 + 1.0 + margin, j as f64 + 1.0 + margin);
+        let (mut t0, mut t1) = (0.0f64, 1.0f64);
+        for axis in 0..2 {
+            let (p, d, l, h) = if axis == 0 { (a.0, b.0 - a.0, lo.0, hi.0) } else { (a.1, b.1 - a.1, lo.1, hi.1) };
+            if d.abs() < 1e-15 {
+                if p < l || p > h {
+                    return false;
+                }
+            } else {
+                let (mut ta, mut tb) = ((l - p) / d, (h - p) / d);
+                if ta > tb {
+                    std::mem::swap(&mut ta, &mut tb);
+                }
+                t0 = t0.max(ta);
+                t1 = t1.min(tb);
+            }
+        }
+        t0 <= t1
+    }
+
+    proptest! {
+        #[test]
+        fn ray_tracing_visits_exactly_the_cells_between_two_points(
+            x0 in 0.0f64..30.0, y0 in 0.0f64..30.0, x1 in 0.0f64..30.0, y1 in 0.0f64..30.0,
+        ) {
+            let mut visited = Vec::new();
+            trace_cells((x0, y0), (x1, y1), |i, j| visited.push((i, j)));
+            prop_assert_eq!(visited.first().copied(), Some((x0.floor() as i64, y0.floor() as i64)));
+            prop_assert_eq!(visited.last().copied(), Some((x1.floor() as i64, y1.floor() as i64)));
+            for w in visited.windows(2) {
+                let d = (w[0].0 - w[1].0).abs() + (w[0].1 - w[1].1).abs();
+                prop_assert_eq!(d, 1, "not a 4-neighbour step: {:?}", w);
+            }
+            let set: std::collections::HashSet<_> = visited.iter().copied().collect();
+            prop_assert_eq!(set.len(), visited.len(), "a cell was visited twice");
+            // Every visited cell touches the segment (up to float slack)...
+            for &(i, j) in &visited {
+                prop_assert!(segment_meets_cell((x0, y0), (x1, y1), i, j, 1e-6), "visited {:?} off the segment", (i, j));
+            }
+            // ...and every cell the segment crosses through its interior is visited.
+            let (ilo, ihi) = (x0.min(x1).floor() as i64, x0.max(x1).floor() as i64);
+            let (jlo, jhi) = (y0.min(y1).floor() as i64, y0.max(y1).floor() as i64);
+            for i in ilo..=ihi {
+                for j in jlo..=jhi {
+                    if segment_meets_cell((x0, y0), (x1, y1), i, j, -1e-6) {
+                        prop_assert!(set.contains(&(i, j)), "cell {:?} crossed but not visited", (i, j));
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn trace_axis_aligned_and_single_cell() {
+        let mut v = Vec::new();
+        trace_cells((0.5, 0.5), (3.5, 0.5), |i, j| v.push((i, j)));
+        assert_eq!(v, vec![(0, 0), (1, 0), (2, 0), (3, 0)]);
+        v.clear();
+        trace_cells((2.2, 2.7), (2.9, 2.1), |i, j| v.push((i, j)));
+        assert_eq!(v, vec![(2, 2)]);
+        v.clear();
+        trace_cells((3.5, 3.5), (3.5, 0.5), |i, j| v.push((i, j)));
+        assert_eq!(v, vec![(3, 3), (3, 2), (3, 1), (3, 0)]);
+    }
+
+    fn grid(cells: u32) -> OccupancyGrid {
+        OccupancyGrid::new(&GridConfig { cells_x: cells, cells_y: cells, resolution_m: 1.0, ..GridConfig::default() })
+    }
+
+    #[test]
+    fn states_follow_the_papers_order() {
+        let mut g = grid(10);
+        let mut dynamic = Vec::new();
+        // LiDAR at (0.5, 0.5), one point in cell (5, 0).
+        g.update(&[[5.5, 0.5, 1.0]], [0.5, 0.5, 0.5], &mut dynamic);
+        assert_eq!(g.state(5, 0), CellState::Occupied);
+        assert_eq!(g.state(2, 0), CellState::Free);
+        assert_eq!(g.state(0, 0), CellState::Free);
+        // Neighbours override free: (4, 0) is on the ray and next to the occupied cell.
+        assert_eq!(g.state(4, 0), CellState::Neighbor);
+        assert_eq!(g.state(6, 1), CellState::Neighbor);
+        assert_eq!(g.state(5, 5), CellState::Unobserved);
+        assert!((g.value(5, 0) - 0.1).abs() < 1e-6);
+        assert!((g.value(2, 0) + 0.1).abs() < 1e-6);
+        assert!(dynamic.is_empty(), "a first sight has value 0, not below tau 0");
+    }
+
+    #[test]
+    fn something_standing_where_space_was_free_is_dynamic_then_becomes_static() {
+        let mut g = grid(10);
+        let mut dynamic = Vec::new();
+        // Wall at x = 8 seen through free space at x = 4 for a while.
+        let wall = [8.5f32, 0.5, 1.0];
+        for _ in 0..20 {
+            g.update(&[wall], [0.5, 0.5, 0.5], &mut dynamic);
+            assert!(dynamic.is_empty());
+        }
+        assert!(g.value(4, 0) < -0.8);
+        // A worker steps into cell 4 and stays.
+        let mut dynamic_frames = 0;
+        for frame in 0..30 {
+            g.update(&[wall, [4.4, 0.6, 1.0], [4.6, 0.4, 1.2]], [0.5, 0.5, 0.5], &mut dynamic);
+            if frame == 0 {
+                assert_eq!(dynamic.len(), 1);
+                let d = dynamic[0];
+                assert_eq!((d.ix, d.iy, d.points), (4, 0, 2));
+                assert!((d.sum_x / 2.0 - 4.5).abs() < 1e-6);
+            }
+            dynamic_frames += usize::from(!dynamic.is_empty());
+        }
+        // ln(1.8)/ln(1/0.9) ≈ 5.6 frames to climb from -0.8 to 0, so ~6 dynamic frames.
+        assert!((5..=8).contains(&dynamic_frames), "{dynamic_frames}");
+    }
+
+    #[test]
+    fn unobserved_cells_decay_lazily_to_zero() {
+        let mut g = grid(10);
+        let mut dynamic = Vec::new();
+        g.update(&[[5.5, 5.5, 1.0]], [0.5, 5.5, 0.5], &mut dynamic);
+        let v1 = g.value(5, 5);
+        // Ten frames observing only another corner.
+        for _ in 0..10 {
+            g.update(&[[0.5, 0.5, 1.0]], [0.5, 1.5, 0.5], &mut dynamic);
+        }
+        let expected = v1 * 0.9f32.powi(10);
+        assert!((g.value(5, 5) - expected).abs() < 1e-6);
+    }
+
+    #[test]
+    fn bad_points_are_counted_and_skipped() {
+        let mut g = grid(10);
+        let mut dynamic = Vec::new();
+        let pts = [[f32::NAN, 1.0, 1.0], [1.0, f32::INFINITY, 1.0], [1.0, 1.0, 0.01], [1.0, 1.0, 5.0], [-3.0, 1.0, 1.0], [100.0, 1.0, 1.0], [1.5, 1.5, 1.0]];
+        let c = g.update(&pts, [0.5, 0.5, 0.5], &mut dynamic);
+        assert_eq!(c, PointCounts { used: 1, non_finite: 2, out_of_band: 2, out_of_grid: 2 });
+    }
+
+    #[test]
+    fn lidar_outside_the_grid_still_traces_the_inside_part() {
+        let mut g = grid(10);
+        let mut dynamic = Vec::new();
+        g.update(&[[5.5, 0.5, 1.0]], [-20.5, 0.5, 0.5], &mut dynamic);
+        assert_eq!(g.state(0, 0), CellState::Free);
+        assert_eq!(g.state(3, 0), CellState::Free);
+        g.update(&[[5.5, 0.5, 1.0]], [f64::NAN, 0.5, 0.5], &mut dynamic);
+        assert_eq!(g.state(5, 0), CellState::Occupied);
+    }
+
+    #[test]
+    fn literal_previous_state_keying_flags_a_walker_less() {
+        use crate::config::RewardKeying;
+        let run = |keying| {
+            let mut g = OccupancyGrid::new(&GridConfig { cells_x: 20, cells_y: 3, resolution_m: 1.0, keying, ..GridConfig::default() });
+            let mut dynamic = Vec::new();
+            let mut flagged = 0;
+            for t in 0..60 {
+                let mut pts = vec![[19.5f32, 1.5, 1.0]];
+                if t >= 20 {
+                    // A walker moving one cell every two frames across seen-free space.
+                    pts.push([2.5 + (t - 20) as f32 * 0.4, 1.5, 1.0]);
+                }
+                g.update(&pts, [0.5, 1.5, 0.5], &mut dynamic);
+                flagged += usize::from(!dynamic.is_empty());
+            }
+            flagged
+        };
+        let current = run(RewardKeying::Current);
+        let previous = run(RewardKeying::Previous);
+        assert!(current >= 30, "current keying flags the walker in most frames: {current}");
+        assert!(previous < current / 2, "previous {previous} vs current {current}");
+    }
+}

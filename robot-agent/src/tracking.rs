@@ -1,0 +1,428 @@
+//! Multi-object tracking with the modified Kalman filter (DESIGN.md §1.4, paper §III-C).
+//!
+//! Each frame: LiDAR objects are associated with the tracks' predicted positions by a
+//! gated optimal assignment. Associated tracks are predicted and updated, and their life
+//! is reset to full. Camera boxes that matched no object are then matched by azimuth to
+//! the confirmed tracks no object matched: such a track is a temporarily static worker,
+//! so it skips the motion prediction, is updated with its last known position and zero
+//! velocity, and has its life raised. Every other track coasts (prediction only) and
+//! loses one life; tentative tracks that miss are dropped, tracks at life 0 are deleted.
+//! Unmatched objects start tentative tracks, confirmed after `min_hits` associations.
+
+use nalgebra::{Isometry3, Matrix2};
+use serde::Serialize;
+
+use crate::assign::{self, CostMatrix};
+use crate::config::TrackerConfig;
+use crate::fusion::{self, AzimuthBox, Label};
+use crate::kalman::ConstantVelocityKf;
+
+/// One LiDAR object handed to the tracker, with the box it matched if any.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    /// Map-frame position, metres.
+    pub x: f64,
+    pub y: f64,
+    pub half_width: f64,
+    /// Label and score of the camera box this object matched.
+    pub label: Option<(Label, f32)>,
+}
+
+/// Camera boxes that matched no LiDAR object, for confirming static tracks.
+#[derive(Debug, Clone, Copy)]
+pub struct CameraCues<'a> {
+    pub camera_from_map: &'a Isometry3<f64>,
+    /// Camera height above the floor is irrelevant; tracks are projected at this map z.
+    pub track_z_m: f64,
+    pub boxes: &'a [AzimuthBox],
+    pub gate_margin_rad: f64,
+    pub max_range_m: f64,
+}
+
+/// Whether a track is moving.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MotionState {
+    Moving,
+    Stationary,
+}
+
+impl MotionState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MotionState::Moving => "moving",
+            MotionState::Stationary => "stationary",
+        }
+    }
+}
+
+/// A confirmed track as reported for one frame (map frame).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TrackReport {
+    pub id: u64,
+    pub label: Label,
+    /// Share of the track's observations that voted for its label (0 for `unknown`).
+    pub confidence: f32,
+    pub x: f64,
+    pub y: f64,
+    pub vx: f64,
+    pub vy: f64,
+    pub half_width: f64,
+    pub state: MotionState,
+    pub life: u32,
+    /// Position covariance, row-major 2x2, m^2.
+    pub covariance: [f64; 4],
+    /// A LiDAR object supported the track this frame.
+    pub lidar: bool,
+    /// A camera box supported the track this frame.
+    pub camera: bool,
+}
+
+#[derive(Debug, Clone)]
+struct Track {
+    id: u64,
+    kf: ConstantVelocityKf,
+    half_width: f64,
+    life: u32,
+    hits: u32,
+    confirmed: bool,
+    votes: [u32; Label::ALL.len()],
+    observations: u32,
+    last_measurement: [f64; 2],
+    lidar: bool,
+    camera: bool,
+}
+
+impl Track {
+    fn label(&self, min_votes: u32) -> (Label, f32) {
+        let best = Label::ALL.iter().copied().filter(|&l| l != Label::Unknown).max_by_key(|l| self.votes[l.index()]);
+        match best {
+            Some(l) if self.votes[l.index()] >= min_votes.max(1) => {
+                (l, self.votes[l.index()] as f32 / self.observations.max(1) as f32)
+            }
+            _ => (Label::Unknown, 0.0),
+        }
+    }
+
+    fn vote(&mut self, label: Option<(Label, f32)>) {
+        self.observations += 1;
+        if let Some((l, _)) = label {
+            self.votes[l.index()] += 1;
+        }
+    }
+}
+
+/// What one tracker step did, for counters and tests.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StepCounts {
+    pub associated: u32,
+    pub camera_confirmed: u32,
+    pub coasted: u32,
+    pub born: u32,
+    pub deleted: u32,
+}
+
+/// The set of tracks.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    config: TrackerConfig,
+    tracks: Vec<Track>,
+    next_id: u64,
+    last_stamp_ns: Option<i64>,
+}
+
+impl Tracker {
+    pub fn new(config: &TrackerConfig) -> Self {
+        Self { config: config.clone(), tracks: Vec::new(), next_id: 1, last_stamp_ns: None }
+    }
+
+    /// Tracks alive, tentative ones included.
+    pub fn len(&self) -> usize {
+        self.tracks.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.tracks.is_empty()
+    }
+
+    /// One frame at `stamp_ns` (the caller guarantees stamps increase).
+    pub fn step(&mut self, stamp_ns: i64, observations: &[Observation], camera: Option<&CameraCues<'_>>) -> StepCounts {
+        let cfg = self.config.clone();
+        let dt = self.last_stamp_ns.map_or(0.0, |prev| (stamp_ns.saturating_sub(prev)) as f64 * 1e-9).max(0.0);
+        self.last_stamp_ns = Some(stamp_ns);
+        let mut counts = StepCounts::default();
+
+        // 1. LiDAR objects <-> predicted tracks, gated optimal assignment on distance.
+        let mut costs = CostMatrix::new(self.tracks.len(), observations.len());
+        for (i, t) in self.tracks.iter().enumerate() {
+            let [px, py] = t.kf.predicted_position(dt);
+            for (j, o) in observations.iter().enumerate() {
+                let d = (px - o.x).hypot(py - o.y);
+                if d <= cfg.gate_m {
+                    costs.set(i, j, d);
+                }
+            }
+        }
+        let mut track_obs: Vec<Option<usize>> = vec![None; self.tracks.len()];
+        let mut obs_used = vec![false; observations.len()];
+        for (i, j) in assign::solve(&costs) {
+            track_obs[i] = Some(j);
+            obs_used[j] = true;
+        }
+
+        // 2. Leftover boxes <-> confirmed tracks that no object matched, by azimuth.
+        let mut track_box: Vec<Option<usize>> = vec![None; self.tracks.len()];
+        if let Some(cam) = camera {
+            let candidates: Vec<(usize, f64)> = self
+                .tracks
+                .iter()
+                .enumerate()
+                .filter(|(i, t)| track_obs[*i].is_none() && t.confirmed)
+                .filter_map(|(i, t)| {
+                    let [x, y] = t.kf.position();
+                    let (theta, range) = fusion::camera_azimuth(cam.camera_from_map, x, y, cam.track_z_m);
+                    (range <= cam.max_range_m).then_some((i, theta))
+                })
+                .collect();
+            let azimuths: Vec<f64> = candidates.iter().map(|c| c.1).collect();
+            for (k, b) in fusion::match_azimuths(&azimuths, cam.boxes, cam.gate_margin_rad) {
+                track_box[candidates[k].0] = Some(b);
+            }
+        }
+
+        // 3. Apply the life rules and the filter steps.
+        let r = Matrix2::identity() * (cfg.sigma_measurement_m * cfg.sigma_measurement_m);
+        for (i, t) in self.tracks.iter_mut().enumerate() {
+            if let Some(j) = track_obs[i] {
+                let o = observations[j];
+                t.kf.predict(dt, cfg.sigma_accel_mps2);
+                if t.kf.update_position([o.x, o.y], r).is_err() {
+                    t.kf = ConstantVelocityKf::new([o.x, o.y], [0.0, 0.0], cfg.sigma_measurement_m, cfg.sigma_initial_velocity_mps);
+                }
+                t.life = cfg.life_max;
+                t.hits += 1;
+                t.confirmed |= t.hits >= cfg.min_hits;
+                t.vote(o.label);
+                t.half_width += cfg.half_width_alpha * (o.half_width - t.half_width);
+                t.last_measurement = [o.x, o.y];
+                t.lidar = true;
+                t.camera = o.label.is_some();
+                counts.associated += 1;
+            } else if let (Some(b), Some(cam)) = (track_box[i], camera) {
+                // Temporarily static: no motion prediction; time still adds uncertainty.
+                t.kf.p += crate::kalman::process_noise(dt, cfg.sigma_accel_mps2);
+                let held = t.last_measurement;
+                if t.kf.update_static(held, cfg.sigma_static_position_m, cfg.sigma_static_velocity_mps).is_err() {
+                    t.kf = ConstantVelocityKf::new(held, [0.0, 0.0], cfg.sigma_static_position_m, cfg.sigma_static_velocity_mps);
+                }
+                t.life = (t.life + cfg.camera_life_bonus).min(cfg.life_max);
+                let cue = cam.boxes[b];
+                t.vote(Some((cue.label, cue.score)));
+                t.lidar = false;
+                t.camera = true;
+                counts.camera_confirmed += 1;
+            } else {
+                t.kf.predict(dt, cfg.sigma_accel_mps2);
+                t.life = if t.confirmed { t.life.saturating_sub(1) } else { 0 };
+                t.lidar = false;
+                t.camera = false;
+                counts.coasted += 1;
+            }
+        }
+        let before = self.tracks.len();
+        self.tracks.retain(|t| t.life > 0);
+        counts.deleted = (before - self.tracks.len()) as u32;
+
+        // 4. Births from unmatched objects.
+        for (j, o) in observations.iter().enumerate() {
+            if obs_used[j] || !(o.x.is_finite() && o.y.is_finite()) {
+                continue;
+            }
+            let mut t = Track {
+                id: self.next_id,
+                kf: ConstantVelocityKf::new([o.x, o.y], [0.0, 0.0], cfg.sigma_measurement_m, cfg.sigma_initial_velocity_mps),
+                half_width: o.half_width,
+                life: cfg.life_max,
+                hits: 1,
+                confirmed: cfg.min_hits <= 1,
+                votes: [0; Label::ALL.len()],
+                observations: 0,
+                last_measurement: [o.x, o.y],
+                lidar: true,
+                camera: o.label.is_some(),
+            };
+            t.vote(o.label);
+            self.next_id += 1;
+            self.tracks.push(t);
+            counts.born += 1;
+        }
+        counts
+    }
+
+    /// Confirmed tracks, in id order.
+    pub fn reports(&self) -> Vec<TrackReport> {
+        let mut out: Vec<TrackReport> = self
+            .tracks
+            .iter()
+            .filter(|t| t.confirmed)
+            .map(|t| {
+                let [x, y] = t.kf.position();
+                let [vx, vy] = t.kf.velocity();
+                let (label, confidence) = t.label(self.config.min_label_votes);
+                let state = if vx.hypot(vy) >= self.config.stationary_speed_mps { MotionState::Moving } else { MotionState::Stationary };
+                TrackReport {
+                    id: t.id,
+                    label,
+                    confidence,
+                    x,
+                    y,
+                    vx,
+                    vy,
+                    half_width: t.half_width,
+                    state,
+                    life: t.life,
+                    covariance: t.kf.position_covariance(),
+                    lidar: t.lidar,
+                    camera: t.camera,
+                }
+            })
+            .collect();
+        out.sort_by_key(|r| r.id);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fusion::Label;
+    use nalgebra::Vector3;
+
+    const DT_NS: i64 = 100_000_000;
+
+    fn obs(x: f64, y: f64) -> Observation {
+        Observation { x, y, half_width: 0.3, label: None }
+    }
+
+    fn person(x: f64, y: f64) -> Observation {
+        Observation { label: Some((Label::Person, 0.9)), ..obs(x, y) }
+    }
+
+    #[test]
+    fn tracks_confirm_after_min_hits_and_die_after_life() {
+        let cfg = TrackerConfig::default();
+        let mut tr = Tracker::new(&cfg);
+        for k in 0..3 {
+            tr.step(k * DT_NS, &[obs(1.0 + 0.1 * k as f64, 2.0)], None);
+            assert_eq!(tr.reports().len(), usize::from(k == 2));
+        }
+        // Life: full on association, minus one per missed frame, deleted at zero.
+        for k in 3..3 + i64::from(cfg.life_max) {
+            tr.step(k * DT_NS, &[], None);
+            let left = tr.reports();
+            if k < 2 + i64::from(cfg.life_max) {
+                assert_eq!(left.len(), 1);
+                assert_eq!(left[0].life, cfg.life_max - (k - 2) as u32);
+            } else {
+                assert!(left.is_empty(), "deleted at life 0");
+            }
+        }
+    }
+
+    #[test]
+    fn association_resets_life_and_tentative_misses_are_dropped() {
+        let cfg = TrackerConfig::default();
+        let mut tr = Tracker::new(&cfg);
+        for k in 0..4 {
+            tr.step(k * DT_NS, &[obs(1.0, 1.0)], None);
+        }
+        tr.step(4 * DT_NS, &[], None);
+        tr.step(5 * DT_NS, &[], None);
+        assert_eq!(tr.reports()[0].life, cfg.life_max - 2);
+        tr.step(6 * DT_NS, &[obs(1.0, 1.0)], None);
+        assert_eq!(tr.reports()[0].life, cfg.life_max);
+        // A tentative track seen once and then missed is gone at once.
+        tr.step(7 * DT_NS, &[obs(1.0, 1.0), obs(5.0, 5.0)], None);
+        assert_eq!(tr.len(), 2);
+        tr.step(8 * DT_NS, &[obs(1.0, 1.0)], None);
+        assert_eq!(tr.len(), 1);
+    }
+
+    #[test]
+    fn camera_confirmed_stopped_track_keeps_life_and_velocity_converges_to_zero() {
+        let cfg = TrackerConfig::default();
+        let mut tr = Tracker::new(&cfg);
+        // Walk along +x at 1 m/s with person labels, then stop: LiDAR loses the worker.
+        let mut stamp = 0;
+        for k in 0..20 {
+            tr.step(stamp, &[person(0.1 * k as f64, 0.0)], None);
+            stamp += DT_NS;
+        }
+        let moving = tr.reports()[0];
+        assert!(moving.vx > 0.8, "{moving:?}");
+        assert_eq!(moving.state, MotionState::Moving);
+        assert_eq!(moving.label, Label::Person);
+        // The camera sits at the origin looking up; the worker is at azimuth ~0.
+        let map_from_camera = Isometry3::new(Vector3::new(-3.0, 0.0, 1.0), Vector3::zeros());
+        let camera_from_map = map_from_camera.inverse();
+        let boxes = [AzimuthBox { center_rad: 0.0, half_width_rad: 0.05, label: Label::Person, score: 0.8 }];
+        let cues = CameraCues { camera_from_map: &camera_from_map, track_z_m: 1.0, boxes: &boxes, gate_margin_rad: 0.05, max_range_m: 15.0 };
+        let mut speeds = Vec::new();
+        for _ in 0..60 {
+            let c = tr.step(stamp, &[], Some(&cues));
+            stamp += DT_NS;
+            assert_eq!(c.camera_confirmed, 1);
+            let r = tr.reports()[0];
+            assert_eq!(r.life, cfg.life_max, "life raised by the camera");
+            assert!(r.camera && !r.lidar);
+            speeds.push(r.vx.hypot(r.vy));
+        }
+        let r = tr.reports()[0];
+        assert!(speeds[59] < 0.02, "velocity converges to zero: {:?}", &speeds[50..]);
+        assert!(speeds.windows(2).skip(3).all(|w| w[1] <= w[0] + 1e-9), "monotone decay");
+        assert!((r.x - 1.9).abs() < 0.15, "position held near the last measurement: {}", r.x);
+        assert_eq!(r.state, MotionState::Stationary);
+        // Without the camera the same track coasts and dies within life_max frames.
+        for _ in 0..cfg.life_max {
+            tr.step(stamp, &[], None);
+            stamp += DT_NS;
+        }
+        assert!(tr.reports().is_empty());
+    }
+
+    #[test]
+    fn labels_need_votes() {
+        let cfg = TrackerConfig::default();
+        let mut tr = Tracker::new(&cfg);
+        tr.step(0, &[person(0.0, 0.0)], None);
+        tr.step(DT_NS, &[obs(0.0, 0.0)], None);
+        tr.step(2 * DT_NS, &[obs(0.0, 0.0)], None);
+        assert_eq!(tr.reports()[0].label, Label::Unknown, "one vote is not enough");
+        tr.step(3 * DT_NS, &[person(0.0, 0.0)], None);
+        let r = tr.reports()[0];
+        assert_eq!(r.label, Label::Person);
+        assert!((r.confidence - 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn crossing_workers_keep_their_ids() {
+        let cfg = TrackerConfig::default();
+        let mut tr = Tracker::new(&cfg);
+        // Two workers walk towards each other along y = 0 and y = 0.5 at 1 m/s.
+        let mut ids = None;
+        for k in 0..40 {
+            let t = k as f64 * 0.1;
+            let a = obs(-2.0 + t, 0.0);
+            let b = obs(2.0 - t, 0.5);
+            tr.step(k * DT_NS, &[b, a], None);
+            let reps = tr.reports();
+            if reps.len() == 2 {
+                let left = reps.iter().min_by(|p, q| p.y.total_cmp(&q.y)).map(|r| r.id);
+                match ids {
+                    None => ids = left,
+                    Some(id) => assert_eq!(left, Some(id), "id switch at frame {k}"),
+                }
+            }
+        }
+    }
+}
