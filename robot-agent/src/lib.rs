@@ -16,3 +16,9 @@ pub mod kalman;
 pub mod tracking;
 
 pub use config::{Mode, PipelineConfig};
+pub mod pipeline;
+pub mod sim;
+
+pub use pipeline::{Counters, Frame, FrameError, FrameOutput, Pipeline};
+pub mod eval;
+pub mod plot;

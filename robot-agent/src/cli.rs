@@ -1,0 +1,267 @@
+//! Subcommands: `sim` and `eval` (DESIGN.md §3.5).
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use robot_agent::config::{Mode, PipelineConfig, RewardKeying};
+use robot_agent::eval::{self, Experiment, Metrics, ScoreConfig};
+use robot_agent::pipeline::{Frame, Pipeline};
+use robot_agent::sim::{SimConfig, Simulator};
+use serde_json::json;
+
+/// Input that cannot be used (bad file, bad value): exit code 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BadInput(String);
+
+#[derive(Debug, Parser)]
+#[command(name = "robot-agent", version, about = "sitetrack onboard perception: LiDAR occupancy-grid dynamic objects, fisheye-camera labels, Kalman tracking")]
+pub struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the simulated bricklaying experiment in one mode and report its tracks.
+    Sim(SimArgs),
+    /// Run the simulated experiment in both modes and compare them with ground truth.
+    Eval(EvalArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct Common {
+    /// Length of the simulated run, seconds.
+    #[arg(long, default_value_t = 150.0, value_parser = parse_duration)]
+    duration_secs: f64,
+    /// Seed of the simulation (trajectories, LiDAR noise, detector).
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Pipeline configuration file (TOML; see robot-agent/config/default.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+struct SimArgs {
+    #[command(flatten)]
+    common: Common,
+    /// fusion or lidar-only (overrides the configuration file).
+    #[arg(long)]
+    mode: Option<Mode>,
+    /// Write every reported track of every frame as CSV (DESIGN.md §3.3).
+    #[arg(long)]
+    tracks_csv: Option<PathBuf>,
+    /// Robot id written into the CSV.
+    #[arg(long, default_value = "robot-1")]
+    robot_id: String,
+}
+
+#[derive(Debug, clap::Args)]
+struct EvalArgs {
+    #[command(flatten)]
+    common: Common,
+    /// Directory for the figures, the track CSVs, MOTChallenge files and metrics.json.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Also run fusion with the paper's literal reward keying (previous state).
+    #[arg(long)]
+    keying_study: bool,
+}
+
+fn parse_duration(text: &str) -> Result<f64, String> {
+    let v: f64 = text.parse().map_err(|_| format!("not a number: {text:?}"))?;
+    if v.is_finite() && v > 0.0 && v <= 86_400.0 { Ok(v) } else { Err("must be in (0, 86400] seconds".into()) }
+}
+
+fn load_config(path: Option<&Path>) -> anyhow::Result<PipelineConfig> {
+    let Some(path) = path else { return Ok(PipelineConfig::default()) };
+    let text = std::fs::read_to_string(path).map_err(|e| BadInput(format!("cannot read {}: {e}", path.display())))?;
+    PipelineConfig::from_toml(&text).map_err(|e| BadInput(format!("{}: {e}", path.display())).into())
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        Command::Sim(a) => sim(a),
+        Command::Eval(a) => eval_cmd(a),
+    }
+}
+
+fn sim_config(c: &Common) -> SimConfig {
+    SimConfig { duration_secs: c.duration_secs, seed: c.seed, ..SimConfig::default() }
+}
+
+fn sim(a: SimArgs) -> anyhow::Result<()> {
+    let mut config = load_config(a.common.config.as_deref())?;
+    if let Some(mode) = a.mode {
+        config.mode = mode;
+    }
+    if !a.robot_id.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-') || a.robot_id.is_empty() {
+        return Err(BadInput(format!("robot id {:?} must match [a-z0-9_-]+", a.robot_id)).into());
+    }
+    let mut pipeline = Pipeline::new(config.clone()).map_err(|e| BadInput(e.to_string()))?;
+    let sim = Simulator::new(sim_config(&a.common), &config.camera);
+    let mut csv = match &a.tracks_csv {
+        Some(p) => {
+            let mut w = BufWriter::new(File::create(p).with_context(|| format!("cannot create {}", p.display()))?);
+            writeln!(w, "{}", eval::TRACK_CSV_HEADER)?;
+            Some(w)
+        }
+        None => None,
+    };
+    let frames = sim.frame_count();
+    tracing::info!(frames, mode = config.mode.key(), "simulating");
+    let (mut rows, mut ids, mut person_ids) = (0u64, std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
+    for f in sim {
+        let frame = Frame { stamp_ns: f.stamp_ns, map_from_lidar: &f.map_from_lidar, points_in_map: &f.points_in_map, boxes: Some(&f.boxes) };
+        let out = match pipeline.process(&frame) {
+            Ok(o) => o,
+            Err(e) => {
+                tracing::warn!("frame {}: {e}", f.index);
+                continue;
+            }
+        };
+        rows += out.tracks.len() as u64;
+        for t in &out.tracks {
+            ids.insert(t.id);
+            if t.label == robot_agent::fusion::Label::Person {
+                person_ids.insert(t.id);
+            }
+        }
+        if let Some(w) = csv.as_mut() {
+            eval::write_csv_rows(w, out.stamp_ns, &a.robot_id, &out.tracks)?;
+        }
+    }
+    if let Some(mut w) = csv {
+        w.flush()?;
+    }
+    let c = pipeline.counters();
+    println!("mode {}: {} frames, {} track rows, {} tracks ({} labelled person)", config.mode.key(), c.frames_processed, rows, ids.len(), person_ids.len());
+    println!(
+        "skipped: {} non-finite points, {} outside the height band, {} outside the grid, {} invalid boxes, {} rejected frames",
+        c.points_non_finite,
+        c.points_out_of_band,
+        c.points_out_of_grid,
+        c.boxes_invalid,
+        c.frames_rejected_empty + c.frames_rejected_pose + c.frames_rejected_stamp
+    );
+    if let Some(p) = &a.tracks_csv {
+        println!("tracks written to {}", p.display());
+    }
+    Ok(())
+}
+
+fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
+    let config = load_config(a.common.config.as_deref())?;
+    let sim = sim_config(&a.common);
+    let mut variants: Vec<(String, PipelineConfig)> =
+        [Mode::LidarOnly, Mode::Fusion].iter().map(|&mode| (mode.key().to_string(), PipelineConfig { mode, ..config.clone() })).collect();
+    if a.keying_study {
+        let mut literal = PipelineConfig { mode: Mode::Fusion, ..config.clone() };
+        literal.grid.keying = RewardKeying::Previous;
+        variants.push(("fusion_literal_keying".to_string(), literal));
+    }
+    let exp = eval::run_variants(&sim, &config.camera, &variants).map_err(|e| BadInput(e.to_string()))?;
+    let score_config = ScoreConfig::default();
+    let metrics: Vec<Metrics> = exp.runs.iter().map(|r| eval::score(&exp, r, &score_config)).collect();
+    let mut report = serde_json::Map::new();
+    for (r, m) in exp.runs.iter().zip(&metrics) {
+        report.insert(r.name.clone(), serde_json::to_value(m)?);
+    }
+    report.insert(
+        "run".into(),
+        json!({ "duration_secs": sim.duration_secs, "seed": sim.seed, "frames": exp.truth.len(), "score": score_config }),
+    );
+    let report = serde_json::Value::Object(report);
+    if let Some(dir) = &a.out {
+        write_outputs(dir, &exp, &metrics, &report)?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print_table(&exp, &metrics);
+        if let Some(dir) = &a.out {
+            println!("\nfigures, CSV and MOTChallenge files written to {}", dir.display());
+        }
+    }
+    Ok(())
+}
+
+fn write_outputs(dir: &Path, exp: &Experiment, metrics: &[Metrics], report: &serde_json::Value) -> anyhow::Result<()> {
+    let mot = dir.join("mot");
+    std::fs::create_dir_all(&mot).with_context(|| format!("cannot create {}", mot.display()))?;
+    let create = |p: PathBuf| -> anyhow::Result<BufWriter<File>> {
+        Ok(BufWriter::new(File::create(&p).with_context(|| format!("cannot create {}", p.display()))?))
+    };
+    let mut gt = create(mot.join("gt.txt"))?;
+    eval::write_mot_ground_truth(&mut gt, exp)?;
+    gt.flush()?;
+    for run in &exp.runs {
+        let mut w = create(mot.join(format!("{}.txt", run.name)))?;
+        eval::write_mot_tracks(&mut w, exp, run)?;
+        w.flush()?;
+        let mut csv = create(dir.join(format!("tracks_{}.csv", run.name)))?;
+        writeln!(csv, "{}", eval::TRACK_CSV_HEADER)?;
+        for (t, tracks) in exp.truth.iter().zip(&run.tracks) {
+            eval::write_csv_rows(&mut csv, t.stamp_ns, "robot-1", tracks)?;
+        }
+        csv.flush()?;
+    }
+    // Figures compare the paper's two modes.
+    let pick: Vec<usize> = exp.runs.iter().enumerate().filter(|(_, r)| r.name == "lidar_only" || r.name == "fusion").map(|(k, _)| k).collect();
+    let fig_exp = Experiment { runs: pick.iter().map(|&k| exp.runs[k].clone()).collect(), ..exp.clone() };
+    let fig_metrics: Vec<Metrics> = pick.iter().map(|&k| metrics[k].clone()).collect();
+    robot_agent::plot::positions_figure(&dir.join("fig7_positions.png"), &fig_exp, &fig_metrics)?;
+    robot_agent::plot::distance_error_figure(&dir.join("fig8_distance_error.png"), &fig_exp, &fig_metrics)?;
+    std::fs::write(dir.join("metrics.json"), serde_json::to_string_pretty(report)?)?;
+    Ok(())
+}
+
+fn print_table(exp: &Experiment, metrics: &[Metrics]) {
+    println!(
+        "sitetrack eval: simulated bricklaying, {:.0} s, seed {}, {} frames, {} visible worker-frames",
+        exp.sim.duration_secs,
+        exp.sim.seed,
+        exp.truth.len(),
+        metrics.first().map_or(0, |m| m.gt_worker_frames)
+    );
+    print!("{:<34}", "metric");
+    for r in &exp.runs {
+        print!("{:>22}", r.name);
+    }
+    println!();
+    let rows: [(&str, fn(&Metrics) -> String); 14] = [
+        ("person estimates", |m| m.estimates.to_string()),
+        ("mean distance error (m)", |m| format!("{:.3}", m.mean_distance_error_m)),
+        ("median distance error (m)", |m| format!("{:.3}", m.median_distance_error_m)),
+        ("mean position error (m)", |m| format!("{:.3}", m.mean_position_error_m)),
+        ("coverage (within 0.5 m)", |m| format!("{:.3}", m.coverage)),
+        ("MOTA", |m| format!("{:.3}", m.mota)),
+        ("IDF1", |m| format!("{:.3}", m.idf1)),
+        ("ID switches", |m| m.id_switches.to_string()),
+        ("false positives (track-frames)", |m| m.false_positives.to_string()),
+        ("misses (worker-frames)", |m| m.misses.to_string()),
+        ("person tracks", |m| m.person_tracks.to_string()),
+        ("false person tracks", |m| m.false_person_tracks.to_string()),
+        ("person estimates at the poster", |m| m.poster_person_estimates.to_string()),
+        ("frames", |m| m.frames.to_string()),
+    ];
+    for (name, f) in rows {
+        print!("{name:<34}");
+        for m in metrics {
+            print!("{:>22}", f(m));
+        }
+        println!();
+    }
+    if let (Some(l), Some(f)) = (metrics.first(), metrics.get(1)) {
+        if l.estimates > 0 {
+            println!("\nfusion / lidar-only person estimates: {:.2}x", f.estimates as f64 / l.estimates as f64);
+        }
+    }
+}

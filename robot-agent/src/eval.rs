@@ -1,0 +1,389 @@
+//! The paper's experiment, scored against ground truth (paper §IV-B).
+//!
+//! [`run`] drives one simulated run through a LiDAR-only and a fusion pipeline fed the
+//! very same frames, and [`score`] computes per mode: the number of human position
+//! estimates and the mean robot–human distance error (the paper's Figs. 7 and 8), plus
+//! coverage, CLEAR-MOT MOTA/MOTP, IDF1, ID switches and false person tracks.
+//!
+//! What counts as a person estimate: in fusion mode a reported track labelled `person`;
+//! in LiDAR-only mode there are no labels, and as in the paper every reported track is
+//! taken for a person. Ground truth is every worker in LiDAR range and line of sight of
+//! the robot; an estimate matched to a worker that is out of sight is neither a hit nor a
+//! false positive (a "don't care" region, as in MOTChallenge).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::Write;
+
+use serde::Serialize;
+
+use crate::assign::{self, CostMatrix};
+use crate::config::{Mode, PipelineConfig};
+use crate::fusion::Label;
+use crate::pipeline::{Frame, Pipeline};
+use crate::sim::{SimConfig, Simulator, WorkerTruth};
+use crate::tracking::TrackReport;
+
+/// Matching thresholds of the scores.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ScoreConfig {
+    /// Estimate <-> worker match distance for MOTA, IDF1 and distance error, metres.
+    pub match_threshold_m: f64,
+    /// A worker-frame is covered when a person estimate is this close, metres.
+    pub coverage_threshold_m: f64,
+    /// A person estimate this close to the poster and not to a worker counts against it.
+    pub poster_radius_m: f64,
+}
+
+impl Default for ScoreConfig {
+    fn default() -> Self {
+        Self { match_threshold_m: 1.0, coverage_threshold_m: 0.5, poster_radius_m: 1.0 }
+    }
+}
+
+/// Truth of one frame, kept for scoring.
+#[derive(Debug, Clone)]
+pub struct TruthFrame {
+    pub index: u32,
+    pub stamp_ns: i64,
+    /// Estimated and true LiDAR position (x, y).
+    pub robot_estimated: [f64; 2],
+    pub robot_true: [f64; 2],
+    pub workers: Vec<WorkerTruth>,
+}
+
+/// One mode's output over the run.
+#[derive(Debug, Clone)]
+pub struct ModeRun {
+    /// Key of this run in reports (`lidar_only`, `fusion`, ...).
+    pub name: String,
+    pub mode: Mode,
+    /// Reported tracks per frame (same indexing as the truth).
+    pub tracks: Vec<Vec<TrackReport>>,
+    pub counters: crate::pipeline::Counters,
+    pub rejected_frames: u64,
+}
+
+/// A whole experiment.
+#[derive(Debug, Clone)]
+pub struct Experiment {
+    pub sim: SimConfig,
+    pub truth: Vec<TruthFrame>,
+    pub poster: [f64; 2],
+    pub corridor: Vec<[f64; 2]>,
+    pub runs: Vec<ModeRun>,
+}
+
+/// Runs the simulated experiment once through both modes (`lidar_only`, `fusion`).
+pub fn run(sim_config: &SimConfig, pipeline_config: &PipelineConfig) -> Result<Experiment, crate::config::ConfigError> {
+    let variants = [Mode::LidarOnly, Mode::Fusion]
+        .map(|mode| (mode.key().to_string(), PipelineConfig { mode, ..pipeline_config.clone() }));
+    run_variants(sim_config, &pipeline_config.camera, &variants)
+}
+
+/// Runs the simulated experiment once through each named pipeline configuration, all
+/// fed the very same frames. The simulator's camera model is `camera`.
+pub fn run_variants(
+    sim_config: &SimConfig,
+    camera: &crate::config::CameraConfig,
+    variants: &[(String, PipelineConfig)],
+) -> Result<Experiment, crate::config::ConfigError> {
+    let mut pipelines = Vec::new();
+    for (_, config) in variants {
+        pipelines.push(Pipeline::new(config.clone())?);
+    }
+    let sim = Simulator::new(sim_config.clone(), camera);
+    let poster = [sim.scene().poster[0], sim.scene().poster[1]];
+    let corridor = sim.scene().corridor.clone();
+    let mut runs: Vec<ModeRun> = variants
+        .iter()
+        .map(|(name, c)| ModeRun { name: name.clone(), mode: c.mode, tracks: Vec::new(), counters: Default::default(), rejected_frames: 0 })
+        .collect();
+    let mut truth = Vec::new();
+    for f in sim {
+        let est = f.map_from_lidar.translation.vector;
+        let tru = f.true_map_from_lidar.translation.vector;
+        truth.push(TruthFrame {
+            index: f.index,
+            stamp_ns: f.stamp_ns,
+            robot_estimated: [est.x, est.y],
+            robot_true: [tru.x, tru.y],
+            workers: f.workers.clone(),
+        });
+        let frame = Frame { stamp_ns: f.stamp_ns, map_from_lidar: &f.map_from_lidar, points_in_map: &f.points_in_map, boxes: Some(&f.boxes) };
+        for (p, r) in pipelines.iter_mut().zip(runs.iter_mut()) {
+            match p.process(&frame) {
+                Ok(out) => r.tracks.push(out.tracks),
+                Err(_) => {
+                    r.rejected_frames += 1;
+                    r.tracks.push(Vec::new());
+                }
+            }
+        }
+    }
+    for (p, r) in pipelines.iter().zip(runs.iter_mut()) {
+        r.counters = *p.counters();
+    }
+    Ok(Experiment { sim: sim_config.clone(), truth, poster, corridor, runs })
+}
+
+/// Whether a report counts as a person estimate in its mode.
+pub fn is_person_estimate(mode: Mode, t: &TrackReport) -> bool {
+    match mode {
+        Mode::LidarOnly => true,
+        Mode::Fusion => t.label == Label::Person,
+    }
+}
+
+/// Scores of one mode.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Metrics {
+    /// Person position estimates (track-frames), the paper's headline count.
+    pub estimates: u64,
+    /// Mean |estimated - true| robot–worker distance over matched estimates, metres.
+    pub mean_distance_error_m: f64,
+    pub median_distance_error_m: f64,
+    /// Mean position error of matched estimates (MOTP), metres.
+    pub mean_position_error_m: f64,
+    /// Share of visible worker-frames with a person estimate within the coverage radius.
+    pub coverage: f64,
+    pub mota: f64,
+    pub idf1: f64,
+    pub id_switches: u64,
+    /// Person tracks matched to a worker in fewer than half of their frames.
+    pub false_person_tracks: u64,
+    /// Distinct person tracks.
+    pub person_tracks: u64,
+    /// Person estimates near the poster and near no worker.
+    pub poster_person_estimates: u64,
+    pub false_positives: u64,
+    pub misses: u64,
+    pub gt_worker_frames: u64,
+    pub frames: u64,
+    /// Matched estimates' distance errors, for the histogram.
+    #[serde(skip)]
+    pub distance_errors_m: Vec<f64>,
+}
+
+/// Scores one mode's run.
+pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Metrics {
+    let mut m = Metrics { frames: exp.truth.len() as u64, ..Metrics::default() };
+    let mut last_match: BTreeMap<u32, u64> = BTreeMap::new();
+    let mut pair_frames: BTreeMap<(u32, u64), u64> = BTreeMap::new();
+    let mut gt_ids = BTreeSet::new();
+    let mut track_frames: BTreeMap<u64, (u64, u64)> = BTreeMap::new(); // (frames, matched)
+    let mut position_error_sum = 0.0;
+    let mut matches = 0u64;
+    let mut pred_dets = 0u64;
+    for (truth, tracks) in exp.truth.iter().zip(&run.tracks) {
+        let est: Vec<&TrackReport> = tracks.iter().filter(|t| is_person_estimate(run.mode, t)).collect();
+        m.estimates += est.len() as u64;
+        let gts = &truth.workers;
+        let mut costs = CostMatrix::new(gts.len(), est.len());
+        for (i, g) in gts.iter().enumerate() {
+            for (j, e) in est.iter().enumerate() {
+                let d = (g.x - e.x).hypot(g.y - e.y);
+                if d <= cfg.match_threshold_m {
+                    costs.set(i, j, d);
+                }
+            }
+        }
+        let pairs = assign::solve(&costs);
+        let mut est_matched = vec![false; est.len()];
+        let mut gt_matched = vec![false; gts.len()];
+        for &(i, j) in &pairs {
+            est_matched[j] = true;
+            gt_matched[i] = true;
+            let (g, e) = (&gts[i], est[j]);
+            if !g.visible {
+                continue; // don't care
+            }
+            matches += 1;
+            position_error_sum += costs.get(i, j).unwrap_or(0.0);
+            let d_est = (e.x - truth.robot_estimated[0]).hypot(e.y - truth.robot_estimated[1]);
+            let d_true = (g.x - truth.robot_true[0]).hypot(g.y - truth.robot_true[1]);
+            m.distance_errors_m.push((d_est - d_true).abs());
+            if let Some(prev) = last_match.insert(g.id, e.id) {
+                if prev != e.id {
+                    m.id_switches += 1;
+                }
+            }
+            *pair_frames.entry((g.id, e.id)).or_default() += 1;
+            track_frames.entry(e.id).or_default().1 += 1;
+        }
+        for (j, e) in est.iter().enumerate() {
+            let ignored = pairs.iter().any(|&(i, jj)| jj == j && !gts[i].visible);
+            if ignored {
+                continue;
+            }
+            pred_dets += 1;
+            track_frames.entry(e.id).or_default().0 += 1;
+            if !est_matched[j] {
+                m.false_positives += 1;
+                let near_poster = (e.x - exp.poster[0]).hypot(e.y - exp.poster[1]) <= cfg.poster_radius_m;
+                if near_poster {
+                    m.poster_person_estimates += 1;
+                }
+            }
+        }
+        for (i, g) in gts.iter().enumerate() {
+            if !g.visible {
+                continue;
+            }
+            gt_ids.insert(g.id);
+            m.gt_worker_frames += 1;
+            if !gt_matched[i] {
+                m.misses += 1;
+            }
+            if est.iter().any(|e| (g.x - e.x).hypot(g.y - e.y) <= cfg.coverage_threshold_m) {
+                m.coverage += 1.0;
+            }
+        }
+    }
+    let gt_n = m.gt_worker_frames.max(1) as f64;
+    m.coverage /= gt_n;
+    m.mota = 1.0 - (m.misses + m.false_positives + m.id_switches) as f64 / gt_n;
+    m.mean_position_error_m = if matches > 0 { position_error_sum / matches as f64 } else { 0.0 };
+    if !m.distance_errors_m.is_empty() {
+        m.mean_distance_error_m = m.distance_errors_m.iter().sum::<f64>() / m.distance_errors_m.len() as f64;
+        let mut sorted = m.distance_errors_m.clone();
+        sorted.sort_by(f64::total_cmp);
+        m.median_distance_error_m = sorted[sorted.len() / 2];
+    }
+    // IDF1: one-to-one worker <-> track map maximising identity true positives.
+    let gts: Vec<u32> = gt_ids.iter().copied().collect();
+    let tids: Vec<u64> = track_frames.keys().copied().collect();
+    let max_pair = pair_frames.values().copied().max().unwrap_or(0) as f64;
+    let mut costs = CostMatrix::new(gts.len(), tids.len());
+    for (i, g) in gts.iter().enumerate() {
+        for (j, t) in tids.iter().enumerate() {
+            if let Some(&n) = pair_frames.get(&(*g, *t)) {
+                costs.set(i, j, max_pair - n as f64);
+            }
+        }
+    }
+    let idtp: u64 = assign::solve(&costs).iter().map(|&(i, j)| pair_frames.get(&(gts[i], tids[j])).copied().unwrap_or(0)).sum();
+    let denom = m.gt_worker_frames + pred_dets;
+    m.idf1 = if denom > 0 { 2.0 * idtp as f64 / denom as f64 } else { 0.0 };
+    m.person_tracks = track_frames.len() as u64;
+    m.false_person_tracks = track_frames.values().filter(|(frames, matched)| *frames > 0 && 2 * matched < *frames).count() as u64;
+    m
+}
+
+/// The CSV of DESIGN.md §3.3, header first.
+pub const TRACK_CSV_HEADER: &str = "stamp_ns,robot_id,track_id,label,x,y,vx,vy,half_width,state,confidence";
+
+/// Writes one frame's tracks as CSV rows.
+pub fn write_csv_rows(out: &mut impl Write, stamp_ns: i64, robot_id: &str, tracks: &[TrackReport]) -> std::io::Result<()> {
+    for t in tracks {
+        writeln!(
+            out,
+            "{stamp_ns},{robot_id},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{},{:.3}",
+            t.id,
+            t.label.as_str(),
+            t.x,
+            t.y,
+            t.vx,
+            t.vy,
+            t.half_width,
+            t.state.as_str(),
+            t.confidence
+        )?;
+    }
+    Ok(())
+}
+
+/// MOTChallenge-3D ground truth: `frame,id,-1,-1,-1,-1,conf,x,y,z` (frames from 1;
+/// `conf` 0 marks a worker out of sight, which evaluators treat as "don't care").
+pub fn write_mot_ground_truth(out: &mut impl Write, exp: &Experiment) -> std::io::Result<()> {
+    for t in &exp.truth {
+        for w in &t.workers {
+            writeln!(out, "{},{},-1,-1,-1,-1,{},{:.4},{:.4},0", t.index + 1, w.id, u8::from(w.visible), w.x, w.y)?;
+        }
+    }
+    Ok(())
+}
+
+/// MOTChallenge-3D tracker output of one mode (person estimates only).
+pub fn write_mot_tracks(out: &mut impl Write, exp: &Experiment, run: &ModeRun) -> std::io::Result<()> {
+    for (t, tracks) in exp.truth.iter().zip(&run.tracks) {
+        for e in tracks.iter().filter(|e| is_person_estimate(run.mode, e)) {
+            writeln!(out, "{},{},-1,-1,-1,-1,{:.3},{:.4},{:.4},0", t.index + 1, e.id, e.confidence.max(0.01), e.x, e.y)?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tracking::MotionState;
+
+    fn report(id: u64, x: f64, y: f64) -> TrackReport {
+        TrackReport {
+            id,
+            label: Label::Person,
+            confidence: 1.0,
+            x,
+            y,
+            vx: 0.0,
+            vy: 0.0,
+            half_width: 0.3,
+            state: MotionState::Stationary,
+            life: 10,
+            covariance: [0.01, 0.0, 0.0, 0.01],
+            lidar: true,
+            camera: true,
+        }
+    }
+
+    fn truth(index: u32, workers: &[(u32, f64, f64, bool)]) -> TruthFrame {
+        TruthFrame {
+            index,
+            stamp_ns: i64::from(index),
+            robot_estimated: [0.0, 0.0],
+            robot_true: [0.0, 0.0],
+            workers: workers.iter().map(|&(id, x, y, visible)| WorkerTruth { id, x, y, moving: false, visible }).collect(),
+        }
+    }
+
+    #[test]
+    fn metrics_on_a_hand_made_sequence() {
+        // Worker 1 at (3, 0) for 4 frames; the track switches id at frame 2 and a false
+        // track appears at frame 3; worker 2 is out of sight (don't care) with a track on it.
+        let truth = vec![
+            truth(0, &[(1, 3.0, 0.0, true), (2, 0.0, 5.0, false)]),
+            truth(1, &[(1, 3.0, 0.0, true), (2, 0.0, 5.0, false)]),
+            truth(2, &[(1, 3.0, 0.0, true), (2, 0.0, 5.0, false)]),
+            truth(3, &[(1, 3.0, 0.0, true), (2, 0.0, 5.0, false)]),
+        ];
+        let tracks = vec![
+            vec![report(10, 3.2, 0.0), report(30, 0.0, 5.0)],
+            vec![report(10, 3.2, 0.0)],
+            vec![report(11, 2.9, 0.0)],
+            vec![report(11, 2.9, 0.0), report(12, 8.0, 8.0)],
+        ];
+        let exp = Experiment {
+            sim: SimConfig::default(),
+            truth,
+            poster: [8.0, 8.5],
+            corridor: Vec::new(),
+            runs: Vec::new(),
+        };
+        let run = ModeRun { name: "fusion".into(), mode: Mode::Fusion, tracks, counters: Default::default(), rejected_frames: 0 };
+        let m = score(&exp, &run, &ScoreConfig::default());
+        assert_eq!(m.estimates, 6);
+        assert_eq!(m.gt_worker_frames, 4);
+        assert_eq!(m.id_switches, 1);
+        assert_eq!(m.false_positives, 1);
+        assert_eq!(m.misses, 0);
+        assert_eq!(m.poster_person_estimates, 1);
+        assert!((m.mota - (1.0 - 2.0 / 4.0)).abs() < 1e-12);
+        assert!((m.coverage - 1.0).abs() < 1e-12);
+        // Distance errors: 0.2, 0.2, 0.1, 0.1.
+        assert!((m.mean_distance_error_m - 0.15).abs() < 1e-9);
+        // IDF1: best map 1<->10 (2 frames) or 1<->11 (2): IDTP 2, GT 4, predictions 5.
+        assert!((m.idf1 - 4.0 / 9.0).abs() < 1e-12, "{}", m.idf1);
+        assert_eq!(m.person_tracks, 3);
+        assert_eq!(m.false_person_tracks, 1);
+    }
+}

@@ -1,0 +1,662 @@
+//! Simulator of the paper's bricklaying experiment (paper §IV-A), with ground truth.
+//!
+//! The scene: a cross-shaped corridor (a long arm and a short arm), two brick piles, a
+//! person-like poster on a wall, two workers who fetch bricks from a pile and stop for
+//! several seconds at a time to lay them at the end of the long and of the short arm, and
+//! a quadruped robot walked up and down the long corridor. Each frame (10 Hz) gives:
+//! - a multi-beam LiDAR scan ray-cast against walls, piles, workers and floor, with range
+//!   noise, registered into the map with a noisy SLAM pose (as LOL-SAM/FAST-LIO would);
+//! - the panorama person detector's boxes: azimuth noise, misses, wall occlusion, random
+//!   false positives, and the poster as a persistent false positive;
+//! - the true position, motion and visibility of every worker.
+//!
+//! Everything is deterministic from the seed: the trajectories, the LiDAR noise and the
+//! detector use separate random streams, so changing one leaves the others alone.
+
+use std::f64::consts::TAU;
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Poisson, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::config::CameraConfig;
+use crate::fusion::{self, BoundingBox, Label, Panorama};
+
+/// LiDAR model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LidarConfig {
+    /// Beams (rings), spread evenly over the vertical field of view.
+    pub beams: u32,
+    /// Samples per beam and turn (the paper: 1600 samples per scan in all).
+    pub samples_per_beam: u32,
+    pub min_elevation_deg: f64,
+    pub max_elevation_deg: f64,
+    pub max_range_m: f64,
+    /// Standard deviation of the range noise, metres.
+    pub range_noise_m: f64,
+    /// LiDAR height above the floor on the robot, metres.
+    pub mount_height_m: f64,
+}
+
+impl Default for LidarConfig {
+    fn default() -> Self {
+        Self {
+            beams: 16,
+            samples_per_beam: 100,
+            min_elevation_deg: -15.0,
+            max_elevation_deg: 15.0,
+            max_range_m: 30.0,
+            range_noise_m: 0.02,
+            mount_height_m: 0.45,
+        }
+    }
+}
+
+/// SLAM pose error: the registered cloud and the reported pose share it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SlamNoise {
+    pub position_sigma_m: f64,
+    pub yaw_sigma_rad: f64,
+}
+
+impl Default for SlamNoise {
+    fn default() -> Self {
+        Self { position_sigma_m: 0.015, yaw_sigma_rad: 0.003 }
+    }
+}
+
+/// Panorama person detector (YOLOv8 on the fisheye panorama, zero-shot).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DetectorConfig {
+    /// Chance that a visible worker gets no box in a frame.
+    pub miss_probability: f64,
+    /// Standard deviation of the box centre's azimuth, radians.
+    pub azimuth_sigma_rad: f64,
+    /// Relative standard deviation of the box width.
+    pub width_sigma: f64,
+    /// Workers farther than this get no box, metres.
+    pub max_range_m: f64,
+    /// Mean number of random false-positive boxes per frame.
+    pub false_positives_per_frame: f64,
+    /// Chance per frame that the poster, when in view, is detected as a person.
+    pub poster_probability: f64,
+    /// Half the width a person shows the camera, metres.
+    pub person_half_width_m: f64,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self {
+            miss_probability: 0.15,
+            azimuth_sigma_rad: 0.015,
+            width_sigma: 0.1,
+            max_range_m: 12.0,
+            false_positives_per_frame: 0.05,
+            poster_probability: 0.7,
+            person_half_width_m: 0.3,
+        }
+    }
+}
+
+/// The simulated experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    pub duration_secs: f64,
+    pub seed: u64,
+    pub rate_hz: f64,
+    /// Stamp of the first frame, ns since the UNIX epoch.
+    pub start_stamp_ns: i64,
+    pub lidar: LidarConfig,
+    pub slam: SlamNoise,
+    pub detector: DetectorConfig,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            duration_secs: 150.0,
+            seed: 7,
+            rate_hz: 10.0,
+            // 2026-06-01T08:00:00Z.
+            start_stamp_ns: 1_780_300_800_000_000_000,
+            lidar: LidarConfig::default(),
+            slam: SlamNoise::default(),
+            detector: DetectorConfig::default(),
+        }
+    }
+}
+
+/// An axis-aligned box, metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Aabb {
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+}
+
+/// The static scene, in the map frame (metres; z up from the floor at 0).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Scene {
+    /// Boundary of the walkable corridor, counter-clockwise; walls stand on its edges.
+    pub corridor: Vec<[f64; 2]>,
+    pub wall_height_m: f64,
+    pub piles: Vec<Aabb>,
+    /// The person-like poster on a wall: centre.
+    pub poster: [f64; 3],
+    pub worker_radius_m: f64,
+    pub worker_height_m: f64,
+}
+
+impl Scene {
+    /// The cross-shaped corridor of the experiment, inside the 10.5 m square the paper's
+    /// 35 x 35 grid of 0.3 m covers: a 2 m wide long corridor along x (west arm 5.75 m) and
+    /// a 2 m wide short corridor along y crossing it (north and south arms 3 m).
+    pub fn bricklaying() -> Self {
+        Self {
+            corridor: vec![
+                [0.5, 4.25],
+                [6.25, 4.25],
+                [6.25, 1.25],
+                [8.25, 1.25],
+                [8.25, 4.25],
+                [10.0, 4.25],
+                [10.0, 6.25],
+                [8.25, 6.25],
+                [8.25, 9.25],
+                [6.25, 9.25],
+                [6.25, 6.25],
+                [0.5, 6.25],
+            ],
+            wall_height_m: 3.0,
+            piles: vec![
+                // Ten bricks each, stacked against a wall.
+                Aabb { min: [4.4, 5.85, 0.0], max: [5.0, 6.25, 0.5] },
+                Aabb { min: [7.85, 6.7, 0.0], max: [8.25, 7.3, 0.5] },
+            ],
+            poster: [3.2, 4.26, 1.3],
+            worker_radius_m: 0.22,
+            worker_height_m: 1.75,
+        }
+    }
+
+    fn wall_edges(&self) -> impl Iterator<Item = ([f64; 2], [f64; 2])> + '_ {
+        let n = self.corridor.len();
+        (0..n).map(move |i| (self.corridor[i], self.corridor[(i + 1) % n]))
+    }
+
+    /// Whether the straight line between two floor positions crosses no wall.
+    pub fn line_of_sight(&self, a: [f64; 2], b: [f64; 2]) -> bool {
+        self.wall_edges().all(|(p, q)| !segments_cross(a, b, p, q))
+    }
+}
+
+fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+fn segments_cross(a: [f64; 2], b: [f64; 2], p: [f64; 2], q: [f64; 2]) -> bool {
+    let d = sub(b, a);
+    let e = sub(q, p);
+    let denom = cross(d, e);
+    if denom.abs() < 1e-12 {
+        return false;
+    }
+    let ap = sub(p, a);
+    let t = cross(ap, e) / denom;
+    let u = cross(ap, d) / denom;
+    (0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u)
+}
+
+/// A piecewise-linear path: walks and dwells.
+#[derive(Debug, Clone)]
+struct Timeline {
+    segments: Vec<Segment>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Segment {
+    t0: f64,
+    t1: f64,
+    from: [f64; 2],
+    to: [f64; 2],
+    heading: f64,
+}
+
+/// Where a body is at one instant.
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    position: [f64; 2],
+    heading: f64,
+    moving: bool,
+}
+
+impl Timeline {
+    /// Shuttles between `a` and `b` from `t = 0` to `until`, dwelling at each end for a
+    /// duration drawn from its range; starts `phase` seconds into its first leg.
+    fn shuttle(rng: &mut ChaCha8Rng, a: [f64; 2], b: [f64; 2], speed: (f64, f64), dwell_a: (f64, f64), dwell_b: (f64, f64), until: f64) -> Self {
+        let mut segments = Vec::new();
+        let mut t = -rng.random_range(0.0..8.0);
+        let mut at_a = true;
+        let mut heading = (b[1] - a[1]).atan2(b[0] - a[0]);
+        while t < until + 1.0 {
+            let (here, there, dwell) = if at_a { (a, b, dwell_a) } else { (b, a, dwell_b) };
+            let d = rng.random_range(dwell.0..dwell.1);
+            segments.push(Segment { t0: t, t1: t + d, from: here, to: here, heading });
+            t += d;
+            let len = sub(there, here)[0].hypot(sub(there, here)[1]);
+            let v = rng.random_range(speed.0..speed.1);
+            heading = (there[1] - here[1]).atan2(there[0] - here[0]);
+            segments.push(Segment { t0: t, t1: t + len / v, from: here, to: there, heading });
+            t += len / v;
+            at_a = !at_a;
+        }
+        Self { segments }
+    }
+
+    fn at(&self, t: f64) -> Sample {
+        let seg = self.segments.iter().find(|s| t < s.t1).or(self.segments.last());
+        let Some(s) = seg else { return Sample { position: [0.0, 0.0], heading: 0.0, moving: false } };
+        let span = (s.t1 - s.t0).max(1e-9);
+        let k = ((t - s.t0) / span).clamp(0.0, 1.0);
+        let moving = s.from != s.to;
+        Sample { position: [s.from[0] + k * (s.to[0] - s.from[0]), s.from[1] + k * (s.to[1] - s.from[1])], heading: s.heading, moving }
+    }
+}
+
+/// Ground truth of one worker in one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct WorkerTruth {
+    pub id: u32,
+    pub x: f64,
+    pub y: f64,
+    pub moving: bool,
+    /// In LiDAR range and line of sight of the robot.
+    pub visible: bool,
+}
+
+/// What produced a box, known only to the simulator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum BoxSource {
+    Worker(u32),
+    Poster,
+    Clutter,
+}
+
+/// One simulated frame.
+#[derive(Debug, Clone)]
+pub struct SimFrame {
+    pub index: u32,
+    pub stamp_ns: i64,
+    /// SLAM's estimate of the LiDAR pose; the cloud is registered with it.
+    pub map_from_lidar: Isometry3<f64>,
+    /// The true LiDAR pose.
+    pub true_map_from_lidar: Isometry3<f64>,
+    pub points_in_map: Vec<[f32; 3]>,
+    pub boxes: Vec<BoundingBox>,
+    pub box_sources: Vec<BoxSource>,
+    pub workers: Vec<WorkerTruth>,
+}
+
+/// The experiment, frame by frame.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    config: SimConfig,
+    scene: Scene,
+    panorama: Panorama,
+    lidar_from_camera: Isometry3<f64>,
+    workers: Vec<Timeline>,
+    robot: Timeline,
+    frames: u32,
+    next: u32,
+    lidar_rng: ChaCha8Rng,
+    detector_rng: ChaCha8Rng,
+    beam_directions: Vec<(f64, f64)>,
+}
+
+impl Simulator {
+    /// The bricklaying experiment seen through the given camera model.
+    pub fn new(config: SimConfig, camera: &CameraConfig) -> Self {
+        Self::with_scene(config, camera, Scene::bricklaying())
+    }
+
+    pub fn with_scene(config: SimConfig, camera: &CameraConfig, scene: Scene) -> Self {
+        let mut plan_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        plan_rng.set_stream(1);
+        let mut lidar_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        lidar_rng.set_stream(2);
+        let mut detector_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        detector_rng.set_stream(3);
+        let until = config.duration_secs.max(0.0);
+        // Worker 1: pile by the crossing -> wall at the end of the long (west) arm.
+        let w1 = Timeline::shuttle(&mut plan_rng, [4.7, 5.55], [1.4, 5.3], (0.7, 1.0), (2.0, 4.0), (8.0, 12.0), until);
+        // Worker 2: pile in the north arm -> wall at the end of the short (north) arm.
+        let w2 = Timeline::shuttle(&mut plan_rng, [7.5, 7.0], [7.2, 8.6], (0.6, 0.9), (2.0, 4.0), (8.0, 12.0), until);
+        // The robot is walked up and down the long corridor beside worker 1.
+        let robot = Timeline::shuttle(&mut plan_rng, [2.4, 4.8], [6.8, 4.9], (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until);
+        let l = &config.lidar;
+        let beams = l.beams.max(1);
+        let samples = l.samples_per_beam.max(1);
+        let mut beam_directions = Vec::with_capacity((beams * samples) as usize);
+        for b in 0..beams {
+            let elevation = if beams == 1 {
+                0.0
+            } else {
+                (l.min_elevation_deg + (l.max_elevation_deg - l.min_elevation_deg) * f64::from(b) / f64::from(beams - 1)).to_radians()
+            };
+            for s in 0..samples {
+                beam_directions.push((elevation, TAU * f64::from(s) / f64::from(samples)));
+            }
+        }
+        let frames = (config.duration_secs * config.rate_hz).floor().max(0.0) as u32;
+        Self {
+            panorama: Panorama::from_config(camera),
+            lidar_from_camera: camera.lidar_from_camera.isometry(),
+            scene,
+            workers: vec![w1, w2],
+            robot,
+            frames,
+            next: 0,
+            lidar_rng,
+            detector_rng,
+            beam_directions,
+            config,
+        }
+    }
+
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// Frames the run will produce.
+    pub fn frame_count(&self) -> u32 {
+        self.frames
+    }
+
+    fn lidar_pose(&self, t: f64) -> Isometry3<f64> {
+        let r = self.robot.at(t);
+        Isometry3::from_parts(
+            Translation3::new(r.position[0], r.position[1], self.config.lidar.mount_height_m),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, r.heading),
+        )
+    }
+
+    /// First hit along a ray, as the distance along the unit direction `d`.
+    fn cast(&self, o: [f64; 3], d: [f64; 3], workers: &[[f64; 2]]) -> Option<f64> {
+        let mut best = self.config.lidar.max_range_m;
+        let mut hit = false;
+        let mut take = |t: f64| {
+            if t > 1e-6 && t < best {
+                best = t;
+                hit = true;
+            }
+        };
+        if d[2] < 0.0 {
+            take(-o[2] / d[2]);
+        }
+        let (dxy, oxy) = ([d[0], d[1]], [o[0], o[1]]);
+        for (p, q) in self.scene.wall_edges() {
+            let e = sub(q, p);
+            let denom = cross(dxy, e);
+            if denom.abs() < 1e-12 {
+                continue;
+            }
+            let op = sub(p, oxy);
+            let t = cross(op, e) / denom;
+            let u = cross(op, dxy) / denom;
+            if t > 0.0 && (0.0..=1.0).contains(&u) {
+                let z = o[2] + t * d[2];
+                if (0.0..=self.scene.wall_height_m).contains(&z) {
+                    take(t);
+                }
+            }
+        }
+        for b in &self.scene.piles {
+            if let Some(t) = ray_aabb(o, d, b) {
+                take(t);
+            }
+        }
+        let r = self.scene.worker_radius_m;
+        let a = dxy[0] * dxy[0] + dxy[1] * dxy[1];
+        if a > 1e-12 {
+            for w in workers {
+                let oc = sub(oxy, *w);
+                let bq = 2.0 * (oc[0] * dxy[0] + oc[1] * dxy[1]);
+                let c = oc[0] * oc[0] + oc[1] * oc[1] - r * r;
+                let disc = bq * bq - 4.0 * a * c;
+                if disc < 0.0 {
+                    continue;
+                }
+                let t = (-bq - disc.sqrt()) / (2.0 * a);
+                let z = o[2] + t * d[2];
+                if (0.0..=self.scene.worker_height_m).contains(&z) {
+                    take(t);
+                }
+            }
+        }
+        hit.then_some(best)
+    }
+
+    fn normal(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
+        let z: f64 = StandardNormal.sample(rng);
+        z * sigma
+    }
+
+    fn frame(&mut self, index: u32) -> SimFrame {
+        let t = f64::from(index) / self.config.rate_hz;
+        let stamp_ns = self.config.start_stamp_ns + (t * 1e9).round() as i64;
+        let true_pose = self.lidar_pose(t);
+        let truths: Vec<(Sample, [f64; 2])> = self
+            .workers
+            .iter()
+            .enumerate()
+            .map(|(k, w)| {
+                let s = w.at(t);
+                // Laying bricks is not standing still: the body sways a few centimetres.
+                let sway = if s.moving { [0.0, 0.0] } else { [0.03 * (t * 2.7 + k as f64).sin(), 0.03 * (t * 1.9 + k as f64).cos()] };
+                (s, [s.position[0] + sway[0], s.position[1] + sway[1]])
+            })
+            .collect();
+        let worker_xy: Vec<[f64; 2]> = truths.iter().map(|(_, p)| *p).collect();
+
+        // SLAM estimate of the pose: the true one perturbed.
+        let slam = &self.config.slam;
+        let ex = Self::normal(&mut self.lidar_rng, slam.position_sigma_m);
+        let ey = Self::normal(&mut self.lidar_rng, slam.position_sigma_m);
+        let eyaw = Self::normal(&mut self.lidar_rng, slam.yaw_sigma_rad);
+        let error = Isometry3::from_parts(Translation3::new(ex, ey, 0.0), UnitQuaternion::from_euler_angles(0.0, 0.0, eyaw));
+        let estimated_pose = true_pose * error;
+        let register = estimated_pose * true_pose.inverse();
+
+        let o = true_pose.translation.vector;
+        let origin = [o.x, o.y, o.z];
+        let (_, _, yaw) = true_pose.rotation.euler_angles();
+        let mut points = Vec::with_capacity(self.beam_directions.len());
+        for k in 0..self.beam_directions.len() {
+            let (elevation, azimuth) = self.beam_directions[k];
+            let (ce, se) = (elevation.cos(), elevation.sin());
+            let a = azimuth + yaw;
+            let d = [ce * a.cos(), ce * a.sin(), se];
+            let Some(range) = self.cast(origin, d, &worker_xy) else { continue };
+            let range = range + Self::normal(&mut self.lidar_rng, self.config.lidar.range_noise_m);
+            let p = register * Point3::new(origin[0] + range * d[0], origin[1] + range * d[1], origin[2] + range * d[2]);
+            points.push([p.x as f32, p.y as f32, p.z as f32]);
+        }
+
+        // Detector on the true camera pose.
+        let map_from_camera = true_pose * self.lidar_from_camera;
+        let camera_from_map = map_from_camera.inverse();
+        let cam_xy = [map_from_camera.translation.vector.x, map_from_camera.translation.vector.y];
+        let det = self.config.detector.clone();
+        let panorama = self.panorama;
+        let rng = &mut self.detector_rng;
+        let mut boxes = Vec::new();
+        let mut box_sources = Vec::new();
+        let mut workers = Vec::with_capacity(truths.len());
+        for (k, (s, p)) in truths.iter().enumerate() {
+            let lidar_range = (p[0] - origin[0]).hypot(p[1] - origin[1]);
+            let visible = lidar_range <= self.config.lidar.max_range_m && self.scene.line_of_sight([origin[0], origin[1]], *p);
+            let id = k as u32 + 1;
+            workers.push(WorkerTruth { id, x: p[0], y: p[1], moving: s.moving, visible });
+            let (theta, range) = fusion::camera_azimuth(&camera_from_map, p[0], p[1], 1.0);
+            if range > det.max_range_m || !self.scene.line_of_sight(cam_xy, *p) || rng.random_bool(det.miss_probability.clamp(0.0, 1.0)) {
+                continue;
+            }
+            let half = (det.person_half_width_m / range.max(0.3)).atan() * (1.0 + Self::normal(rng, det.width_sigma)).max(0.3);
+            let center = theta + Self::normal(rng, det.azimuth_sigma_rad);
+            boxes.push(box_at(&panorama, center, half, rng.random_range(0.5..0.95)));
+            box_sources.push(BoxSource::Worker(id));
+        }
+        // The poster: seen from anywhere it is in line of sight of.
+        let poster_xy = [self.scene.poster[0], self.scene.poster[1] + 0.02];
+        let (theta, range) = fusion::camera_azimuth(&camera_from_map, self.scene.poster[0], self.scene.poster[1], self.scene.poster[2]);
+        if range <= det.max_range_m && self.scene.line_of_sight(cam_xy, poster_xy) && rng.random_bool(det.poster_probability.clamp(0.0, 1.0)) {
+            let half = (det.person_half_width_m / range.max(0.3)).atan();
+            let center = theta + Self::normal(rng, det.azimuth_sigma_rad);
+            boxes.push(box_at(&panorama, center, half, rng.random_range(0.4..0.8)));
+            box_sources.push(BoxSource::Poster);
+        }
+        if det.false_positives_per_frame > 0.0 {
+            if let Ok(poisson) = Poisson::new(det.false_positives_per_frame) {
+                let n: f64 = poisson.sample(rng);
+                for _ in 0..(n as u32).min(20) {
+                    let center = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+                    let half = rng.random_range(0.02..0.08);
+                    boxes.push(box_at(&panorama, center, half, rng.random_range(0.3..0.6)));
+                    box_sources.push(BoxSource::Clutter);
+                }
+            }
+        }
+
+        SimFrame {
+            index,
+            stamp_ns,
+            map_from_lidar: estimated_pose,
+            true_map_from_lidar: true_pose,
+            points_in_map: points,
+            boxes,
+            box_sources,
+            workers,
+        }
+    }
+
+}
+
+/// A box centred at camera azimuth `center` with angular half-width `half`; a box over
+/// the seam extends past the right edge (`u_max > W`) or the left one (`u_min < 0`).
+fn box_at(panorama: &Panorama, center: f64, half: f64, score: f64) -> BoundingBox {
+    let u = panorama.column(center);
+    let half_px = half * panorama.width_px / TAU;
+    BoundingBox { u_min: u - half_px, u_max: u + half_px, label: Label::Person, score: score as f32 }
+}
+
+impl Iterator for Simulator {
+    type Item = SimFrame;
+
+    fn next(&mut self) -> Option<SimFrame> {
+        if self.next >= self.frames {
+            return None;
+        }
+        let f = self.frame(self.next);
+        self.next += 1;
+        Some(f)
+    }
+}
+
+fn ray_aabb(o: [f64; 3], d: [f64; 3], b: &Aabb) -> Option<f64> {
+    let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
+    for k in 0..3 {
+        if d[k].abs() < 1e-12 {
+            if o[k] < b.min[k] || o[k] > b.max[k] {
+                return None;
+            }
+        } else {
+            let (mut ta, mut tb) = ((b.min[k] - o[k]) / d[k], (b.max[k] - o[k]) / d[k]);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            t0 = t0.max(ta);
+            t1 = t1.min(tb);
+        }
+    }
+    (t0 <= t1 && t0 > 0.0).then_some(t0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sim(seconds: f64, seed: u64) -> Simulator {
+        Simulator::new(SimConfig { duration_secs: seconds, seed, ..SimConfig::default() }, &CameraConfig::default())
+    }
+
+    #[test]
+    fn same_seed_same_frames_other_seed_other_frames() {
+        let a: Vec<SimFrame> = sim(2.0, 3).collect();
+        let b: Vec<SimFrame> = sim(2.0, 3).collect();
+        let c: Vec<SimFrame> = sim(2.0, 4).collect();
+        assert_eq!(a.len(), 20);
+        assert_eq!(a[10].points_in_map, b[10].points_in_map);
+        assert_eq!(a[10].boxes, b[10].boxes);
+        assert_ne!(a[10].points_in_map, c[10].points_in_map);
+    }
+
+    #[test]
+    fn scan_hits_walls_floor_and_workers() {
+        let f = sim(1.0, 1).next().expect("a frame");
+        let s = Scene::bricklaying();
+        // Most of the 1600 rays return (the corridor is closed at its ends).
+        assert!(f.points_in_map.len() > 1200, "{}", f.points_in_map.len());
+        let floor = f.points_in_map.iter().filter(|p| p[2].abs() < 0.1).count();
+        assert!(floor > 100);
+        // Points near a visible worker.
+        for w in f.workers.iter().filter(|w| w.visible) {
+            let near = f
+                .points_in_map
+                .iter()
+                .filter(|p| (f64::from(p[0]) - w.x).hypot(f64::from(p[1]) - w.y) < s.worker_radius_m + 0.1 && p[2] > 0.2)
+                .count();
+            assert!(near > 0, "worker {} visible but not hit", w.id);
+        }
+    }
+
+    #[test]
+    fn workers_stop_for_several_seconds_and_the_robot_walks_the_long_corridor() {
+        let frames: Vec<SimFrame> = sim(60.0, 7).collect();
+        for id in 1..=2 {
+            let mut longest = 0;
+            let mut run = 0;
+            for f in &frames {
+                let moving = f.workers.iter().find(|w| w.id == id).map(|w| w.moving).unwrap_or(true);
+                run = if moving { 0 } else { run + 1 };
+                longest = longest.max(run);
+            }
+            assert!(longest >= 70, "worker {id} never stops for 7 s: {longest} frames");
+        }
+        let xs: Vec<f64> = frames.iter().map(|f| f.true_map_from_lidar.translation.vector.x).collect();
+        let span = xs.iter().cloned().fold(f64::MIN, f64::max) - xs.iter().cloned().fold(f64::MAX, f64::min);
+        assert!(span > 3.0, "robot moved {span} m");
+    }
+
+    #[test]
+    fn poster_is_detected_and_occluded_workers_are_not() {
+        let frames: Vec<SimFrame> = sim(30.0, 7).collect();
+        let posters = frames.iter().flat_map(|f| f.box_sources.iter()).filter(|s| **s == BoxSource::Poster).count();
+        assert!(posters > 100, "{posters}");
+        let s = Scene::bricklaying();
+        assert!(!s.line_of_sight([2.0, 4.7], [7.25, 8.5]), "north arm hidden from the west arm");
+        assert!(s.line_of_sight([2.0, 4.7], [9.0, 5.5]));
+    }
+}
