@@ -137,9 +137,8 @@ mod tests {
 
     /// Greedy nearest-pair matching, the paper's baseline.
     fn greedy(m: &CostMatrix) -> Vec<(usize, usize)> {
-        let mut cand: Vec<(f64, usize, usize)> = (0..m.rows())
-            .flat_map(|i| (0..m.cols()).filter_map(move |j| m.get(i, j).map(|c| (c, i, j))))
-            .collect();
+        let mut cand: Vec<(f64, usize, usize)> =
+            (0..m.rows()).flat_map(|i| (0..m.cols()).filter_map(move |j| m.get(i, j).map(|c| (c, i, j)))).collect();
         cand.sort_by(|a, b| a.0.total_cmp(&b.0));
         let (mut ru, mut cu) = (vec![false; m.rows()], vec![false; m.cols()]);
         let mut out = Vec::new();
@@ -194,12 +193,12 @@ mod tests {
             }
             rec(m, i + 1, used, count, cost, best);
             for j in 0..m.cols() {
-                if !used[j] {
-                    if let Some(c) = m.get(i, j) {
-                        used[j] = true;
-                        rec(m, i + 1, used, count + 1, cost + c, best);
-                        used[j] = false;
-                    }
+                if !used[j]
+                    && let Some(c) = m.get(i, j)
+                {
+                    used[j] = true;
+                    rec(m, i + 1, used, count + 1, cost + c, best);
+                    used[j] = false;
                 }
             }
         }

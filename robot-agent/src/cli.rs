@@ -18,7 +18,11 @@ use serde_json::json;
 pub struct BadInput(String);
 
 #[derive(Debug, Parser)]
-#[command(name = "robot-agent", version, about = "sitetrack onboard perception: LiDAR occupancy-grid dynamic objects, fisheye-camera labels, Kalman tracking")]
+#[command(
+    name = "robot-agent",
+    version,
+    about = "sitetrack onboard perception: LiDAR occupancy-grid dynamic objects, fisheye-camera labels, Kalman tracking"
+)]
 pub struct Args {
     #[command(subcommand)]
     command: Command,
@@ -119,7 +123,8 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     tracing::info!(frames, mode = config.mode.key(), "simulating");
     let (mut rows, mut ids, mut person_ids) = (0u64, std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
     for f in sim {
-        let frame = Frame { stamp_ns: f.stamp_ns, map_from_lidar: &f.map_from_lidar, points_in_map: &f.points_in_map, boxes: Some(&f.boxes) };
+        let frame =
+            Frame { stamp_ns: f.stamp_ns, map_from_lidar: &f.map_from_lidar, points_in_map: &f.points_in_map, boxes: Some(&f.boxes) };
         let out = match pipeline.process(&frame) {
             Ok(o) => o,
             Err(e) => {
@@ -142,7 +147,14 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
         w.flush()?;
     }
     let c = pipeline.counters();
-    println!("mode {}: {} frames, {} track rows, {} tracks ({} labelled person)", config.mode.key(), c.frames_processed, rows, ids.len(), person_ids.len());
+    println!(
+        "mode {}: {} frames, {} track rows, {} tracks ({} labelled person)",
+        config.mode.key(),
+        c.frames_processed,
+        rows,
+        ids.len(),
+        person_ids.len()
+    );
     println!(
         "skipped: {} non-finite points, {} outside the height band, {} outside the grid, {} invalid boxes, {} rejected frames",
         c.points_non_finite,
@@ -214,7 +226,8 @@ fn write_outputs(dir: &Path, exp: &Experiment, metrics: &[Metrics], report: &ser
         csv.flush()?;
     }
     // Figures compare the paper's two modes.
-    let pick: Vec<usize> = exp.runs.iter().enumerate().filter(|(_, r)| r.name == "lidar_only" || r.name == "fusion").map(|(k, _)| k).collect();
+    let pick: Vec<usize> =
+        exp.runs.iter().enumerate().filter(|(_, r)| r.name == "lidar_only" || r.name == "fusion").map(|(k, _)| k).collect();
     let fig_exp = Experiment { runs: pick.iter().map(|&k| exp.runs[k].clone()).collect(), ..exp.clone() };
     let fig_metrics: Vec<Metrics> = pick.iter().map(|&k| metrics[k].clone()).collect();
     robot_agent::plot::positions_figure(&dir.join("fig7_positions.png"), &fig_exp, &fig_metrics)?;
@@ -222,6 +235,9 @@ fn write_outputs(dir: &Path, exp: &Experiment, metrics: &[Metrics], report: &ser
     std::fs::write(dir.join("metrics.json"), serde_json::to_string_pretty(report)?)?;
     Ok(())
 }
+
+/// A table row: its name and how to format one mode's value.
+type Row = (&'static str, fn(&Metrics) -> String);
 
 fn print_table(exp: &Experiment, metrics: &[Metrics]) {
     println!(
@@ -236,7 +252,7 @@ fn print_table(exp: &Experiment, metrics: &[Metrics]) {
         print!("{:>22}", r.name);
     }
     println!();
-    let rows: [(&str, fn(&Metrics) -> String); 14] = [
+    let rows: [Row; 14] = [
         ("person estimates", |m| m.estimates.to_string()),
         ("mean distance error (m)", |m| format!("{:.3}", m.mean_distance_error_m)),
         ("median distance error (m)", |m| format!("{:.3}", m.median_distance_error_m)),
@@ -259,9 +275,9 @@ fn print_table(exp: &Experiment, metrics: &[Metrics]) {
         }
         println!();
     }
-    if let (Some(l), Some(f)) = (metrics.first(), metrics.get(1)) {
-        if l.estimates > 0 {
-            println!("\nfusion / lidar-only person estimates: {:.2}x", f.estimates as f64 / l.estimates as f64);
-        }
+    if let (Some(l), Some(f)) = (metrics.first(), metrics.get(1))
+        && l.estimates > 0
+    {
+        println!("\nfusion / lidar-only person estimates: {:.2}x", f.estimates as f64 / l.estimates as f64);
     }
 }

@@ -59,11 +59,11 @@ pub fn cluster(cells: &[DynamicCell], resolution_m: f64, config: &ClusterConfig,
                     if qx < 0 || qy < 0 {
                         continue;
                     }
-                    if let Some(&j) = index.get(&(qx as u32, qy as u32)) {
-                        if !seen[j] {
-                            seen[j] = true;
-                            stack.push(j);
-                        }
+                    if let Some(&j) = index.get(&(qx as u32, qy as u32))
+                        && !seen[j]
+                    {
+                        seen[j] = true;
+                        stack.push(j);
                     }
                 }
             }

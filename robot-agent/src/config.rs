@@ -169,10 +169,7 @@ impl Extrinsic {
     pub fn isometry(&self) -> Isometry3<f64> {
         let [x, y, z] = self.translation_m;
         let [roll, pitch, yaw] = self.rpy_rad;
-        Isometry3::from_parts(
-            Translation3::new(x, y, z),
-            UnitQuaternion::from_euler_angles(roll, pitch, yaw),
-        )
+        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw))
     }
 }
 
@@ -193,10 +190,7 @@ pub struct CameraConfig {
 impl Default for CameraConfig {
     fn default() -> Self {
         Self {
-            lidar_from_camera: Extrinsic {
-                translation_m: [0.05, 0.0, 0.12],
-                rpy_rad: [0.0, 0.0, std::f64::consts::FRAC_PI_2],
-            },
+            lidar_from_camera: Extrinsic { translation_m: [0.05, 0.0, 0.12], rpy_rad: [0.0, 0.0, std::f64::consts::FRAC_PI_2] },
             panorama_width_px: 1920.0,
             theta0_rad: 0.0,
             direction: PanoramaDirection::Clockwise,
@@ -295,11 +289,7 @@ impl PipelineConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let g = &self.grid;
         check(g.cells_x > 0 && g.cells_y > 0, "grid.cells_x/cells_y", "must be positive")?;
-        check(
-            u64::from(g.cells_x) * u64::from(g.cells_y) <= 64_000_000,
-            "grid.cells_x*cells_y",
-            "must be at most 64 million cells",
-        )?;
+        check(u64::from(g.cells_x) * u64::from(g.cells_y) <= 64_000_000, "grid.cells_x*cells_y", "must be at most 64 million cells")?;
         check(g.resolution_m.is_finite() && g.resolution_m > 0.0, "grid.resolution_m", "must be > 0")?;
         check(g.origin_x_m.is_finite() && g.origin_y_m.is_finite(), "grid.origin", "must be finite")?;
         check(g.floor_z_m.is_finite(), "grid.floor_z_m", "must be finite")?;
@@ -315,11 +305,7 @@ impl PipelineConfig {
         check(c.panorama_width_px.is_finite() && c.panorama_width_px >= 1.0, "camera.panorama_width_px", "must be >= 1")?;
         check(c.theta0_rad.is_finite(), "camera.theta0_rad", "must be finite")?;
         let e = c.lidar_from_camera;
-        check(
-            e.translation_m.iter().chain(e.rpy_rad.iter()).all(|v| v.is_finite()),
-            "camera.lidar_from_camera",
-            "must be finite",
-        )?;
+        check(e.translation_m.iter().chain(e.rpy_rad.iter()).all(|v| v.is_finite()), "camera.lidar_from_camera", "must be finite")?;
         let f = &self.fusion;
         check(f.gate_margin_rad >= 0.0 && f.gate_margin_rad < std::f64::consts::PI, "fusion.gate_margin_rad", "must be in [0, pi)")?;
         check(f.max_range_m > 0.0, "fusion.max_range_m", "must be > 0")?;

@@ -75,8 +75,7 @@ pub struct Experiment {
 
 /// Runs the simulated experiment once through both modes (`lidar_only`, `fusion`).
 pub fn run(sim_config: &SimConfig, pipeline_config: &PipelineConfig) -> Result<Experiment, crate::config::ConfigError> {
-    let variants = [Mode::LidarOnly, Mode::Fusion]
-        .map(|mode| (mode.key().to_string(), PipelineConfig { mode, ..pipeline_config.clone() }));
+    let variants = [Mode::LidarOnly, Mode::Fusion].map(|mode| (mode.key().to_string(), PipelineConfig { mode, ..pipeline_config.clone() }));
     run_variants(sim_config, &pipeline_config.camera, &variants)
 }
 
@@ -109,7 +108,8 @@ pub fn run_variants(
             robot_true: [tru.x, tru.y],
             workers: f.workers.clone(),
         });
-        let frame = Frame { stamp_ns: f.stamp_ns, map_from_lidar: &f.map_from_lidar, points_in_map: &f.points_in_map, boxes: Some(&f.boxes) };
+        let frame =
+            Frame { stamp_ns: f.stamp_ns, map_from_lidar: &f.map_from_lidar, points_in_map: &f.points_in_map, boxes: Some(&f.boxes) };
         for (p, r) in pipelines.iter_mut().zip(runs.iter_mut()) {
             match p.process(&frame) {
                 Ok(out) => r.tracks.push(out.tracks),
@@ -202,10 +202,10 @@ pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Metrics {
             let d_est = (e.x - truth.robot_estimated[0]).hypot(e.y - truth.robot_estimated[1]);
             let d_true = (g.x - truth.robot_true[0]).hypot(g.y - truth.robot_true[1]);
             m.distance_errors_m.push((d_est - d_true).abs());
-            if let Some(prev) = last_match.insert(g.id, e.id) {
-                if prev != e.id {
-                    m.id_switches += 1;
-                }
+            if let Some(prev) = last_match.insert(g.id, e.id)
+                && prev != e.id
+            {
+                m.id_switches += 1;
             }
             *pair_frames.entry((g.id, e.id)).or_default() += 1;
             track_frames.entry(e.id).or_default().1 += 1;
@@ -362,13 +362,7 @@ mod tests {
             vec![report(11, 2.9, 0.0)],
             vec![report(11, 2.9, 0.0), report(12, 8.0, 8.0)],
         ];
-        let exp = Experiment {
-            sim: SimConfig::default(),
-            truth,
-            poster: [8.0, 8.5],
-            corridor: Vec::new(),
-            runs: Vec::new(),
-        };
+        let exp = Experiment { sim: SimConfig::default(), truth, poster: [8.0, 8.5], corridor: Vec::new(), runs: Vec::new() };
         let run = ModeRun { name: "fusion".into(), mode: Mode::Fusion, tracks, counters: Default::default(), rejected_frames: 0 };
         let m = score(&exp, &run, &ScoreConfig::default());
         assert_eq!(m.estimates, 6);

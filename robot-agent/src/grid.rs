@@ -536,7 +536,15 @@ mod tests {
     fn bad_points_are_counted_and_skipped() {
         let mut g = grid(10);
         let mut dynamic = Vec::new();
-        let pts = [[f32::NAN, 1.0, 1.0], [1.0, f32::INFINITY, 1.0], [1.0, 1.0, 0.01], [1.0, 1.0, 5.0], [-3.0, 1.0, 1.0], [100.0, 1.0, 1.0], [1.5, 1.5, 1.0]];
+        let pts = [
+            [f32::NAN, 1.0, 1.0],
+            [1.0, f32::INFINITY, 1.0],
+            [1.0, 1.0, 0.01],
+            [1.0, 1.0, 5.0],
+            [-3.0, 1.0, 1.0],
+            [100.0, 1.0, 1.0],
+            [1.5, 1.5, 1.0],
+        ];
         let c = g.update(&pts, [0.5, 0.5, 0.5], &mut dynamic);
         assert_eq!(c, PointCounts { used: 1, non_finite: 2, out_of_band: 2, out_of_grid: 2 });
     }

@@ -35,7 +35,9 @@ pub struct Frame<'a> {
 pub enum FrameError {
     #[error("scan stamp {stamp_ns} ns does not come after the previous scan's {previous_ns} ns; frame skipped")]
     StampNotIncreasing { previous_ns: i64, stamp_ns: i64 },
-    #[error("scan has no usable point ({total} points, {non_finite} non-finite, {out_of_band} outside the height band, {out_of_grid} outside the grid); frame skipped")]
+    #[error(
+        "scan has no usable point ({total} points, {non_finite} non-finite, {out_of_band} outside the height band, {out_of_grid} outside the grid); frame skipped"
+    )]
     EmptyScan { total: u64, non_finite: u64, out_of_band: u64, out_of_grid: u64 },
     #[error("LiDAR pose is not finite; frame skipped")]
     NonFinitePose,
@@ -121,11 +123,11 @@ impl Pipeline {
 
     /// Runs one frame.
     pub fn process(&mut self, frame: &Frame<'_>) -> Result<FrameOutput, FrameError> {
-        if let Some(previous_ns) = self.last_stamp_ns {
-            if frame.stamp_ns <= previous_ns {
-                self.counters.frames_rejected_stamp += 1;
-                return Err(FrameError::StampNotIncreasing { previous_ns, stamp_ns: frame.stamp_ns });
-            }
+        if let Some(previous_ns) = self.last_stamp_ns
+            && frame.stamp_ns <= previous_ns
+        {
+            self.counters.frames_rejected_stamp += 1;
+            return Err(FrameError::StampNotIncreasing { previous_ns, stamp_ns: frame.stamp_ns });
         }
         let pose = frame.map_from_lidar;
         let pose_finite = pose.translation.vector.iter().chain(pose.rotation.coords.iter()).all(|v| v.is_finite());

@@ -242,7 +242,15 @@ struct Sample {
 impl Timeline {
     /// Shuttles between `a` and `b` from `t = 0` to `until`, dwelling at each end for a
     /// duration drawn from its range; starts `phase` seconds into its first leg.
-    fn shuttle(rng: &mut ChaCha8Rng, a: [f64; 2], b: [f64; 2], speed: (f64, f64), dwell_a: (f64, f64), dwell_b: (f64, f64), until: f64) -> Self {
+    fn shuttle(
+        rng: &mut ChaCha8Rng,
+        a: [f64; 2],
+        b: [f64; 2],
+        speed: (f64, f64),
+        dwell_a: (f64, f64),
+        dwell_b: (f64, f64),
+        until: f64,
+    ) -> Self {
         let mut segments = Vec::new();
         let mut t = -rng.random_range(0.0..8.0);
         let mut at_a = true;
@@ -522,21 +530,24 @@ impl Simulator {
         // The poster: seen from anywhere it is in line of sight of.
         let poster_xy = [self.scene.poster[0], self.scene.poster[1] + 0.02];
         let (theta, range) = fusion::camera_azimuth(&camera_from_map, self.scene.poster[0], self.scene.poster[1], self.scene.poster[2]);
-        if range <= det.max_range_m && self.scene.line_of_sight(cam_xy, poster_xy) && rng.random_bool(det.poster_probability.clamp(0.0, 1.0)) {
+        if range <= det.max_range_m
+            && self.scene.line_of_sight(cam_xy, poster_xy)
+            && rng.random_bool(det.poster_probability.clamp(0.0, 1.0))
+        {
             let half = (det.person_half_width_m / range.max(0.3)).atan();
             let center = theta + Self::normal(rng, det.azimuth_sigma_rad);
             boxes.push(box_at(&panorama, center, half, rng.random_range(0.4..0.8)));
             box_sources.push(BoxSource::Poster);
         }
-        if det.false_positives_per_frame > 0.0 {
-            if let Ok(poisson) = Poisson::new(det.false_positives_per_frame) {
-                let n: f64 = poisson.sample(rng);
-                for _ in 0..(n as u32).min(20) {
-                    let center = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-                    let half = rng.random_range(0.02..0.08);
-                    boxes.push(box_at(&panorama, center, half, rng.random_range(0.3..0.6)));
-                    box_sources.push(BoxSource::Clutter);
-                }
+        if det.false_positives_per_frame > 0.0
+            && let Ok(poisson) = Poisson::new(det.false_positives_per_frame)
+        {
+            let n: f64 = poisson.sample(rng);
+            for _ in 0..(n as u32).min(20) {
+                let center = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+                let half = rng.random_range(0.02..0.08);
+                boxes.push(box_at(&panorama, center, half, rng.random_range(0.3..0.6)));
+                box_sources.push(BoxSource::Clutter);
             }
         }
 
@@ -551,7 +562,6 @@ impl Simulator {
             workers,
         }
     }
-
 }
 
 /// A box centred at camera azimuth `center` with angular half-width `half`; a box over

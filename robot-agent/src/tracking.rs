@@ -97,9 +97,7 @@ impl Track {
     fn label(&self, min_votes: u32) -> (Label, f32) {
         let best = Label::ALL.iter().copied().filter(|&l| l != Label::Unknown).max_by_key(|l| self.votes[l.index()]);
         match best {
-            Some(l) if self.votes[l.index()] >= min_votes.max(1) => {
-                (l, self.votes[l.index()] as f32 / self.observations.max(1) as f32)
-            }
+            Some(l) if self.votes[l.index()] >= min_votes.max(1) => (l, self.votes[l.index()] as f32 / self.observations.max(1) as f32),
             _ => (Label::Unknown, 0.0),
         }
     }
@@ -366,7 +364,8 @@ mod tests {
         let map_from_camera = Isometry3::new(Vector3::new(-3.0, 0.0, 1.0), Vector3::zeros());
         let camera_from_map = map_from_camera.inverse();
         let boxes = [AzimuthBox { center_rad: 0.0, half_width_rad: 0.05, label: Label::Person, score: 0.8 }];
-        let cues = CameraCues { camera_from_map: &camera_from_map, track_z_m: 1.0, boxes: &boxes, gate_margin_rad: 0.05, max_range_m: 15.0 };
+        let cues =
+            CameraCues { camera_from_map: &camera_from_map, track_z_m: 1.0, boxes: &boxes, gate_margin_rad: 0.05, max_range_m: 15.0 };
         let mut speeds = Vec::new();
         for _ in 0..60 {
             let c = tr.step(stamp, &[], Some(&cues));

@@ -1,0 +1,87 @@
+//! The command line as other programs script it (DESIGN.md §3.5).
+
+use std::process::Command;
+
+fn agent() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_robot-agent"))
+}
+
+#[test]
+fn help_and_bad_usage_exit_codes() {
+    let help = agent().arg("--help").output().expect("runs");
+    assert!(help.status.success());
+    assert!(String::from_utf8_lossy(&help.stdout).contains("eval"));
+    let bad = agent().args(["eval", "--seed", "nope"]).output().expect("runs");
+    assert_eq!(bad.status.code(), Some(2));
+    let bad = agent().args(["eval", "--duration-secs", "-3"]).output().expect("runs");
+    assert_eq!(bad.status.code(), Some(2));
+    let bad = agent().args(["sim", "--mode", "radar"]).output().expect("runs");
+    assert_eq!(bad.status.code(), Some(2));
+}
+
+#[test]
+fn a_bad_config_file_exits_2_with_its_name() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("bad.toml");
+    std::fs::write(&path, "[grid]\ngamma = 3.0\n").expect("write");
+    let out = agent().args(["sim", "--duration-secs", "1", "--config"]).arg(&path).output().expect("runs");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.toml") && err.contains("grid.gamma"), "{err}");
+}
+
+#[test]
+fn eval_json_and_out_dir() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = agent().args(["eval", "--duration-secs", "20", "--seed", "2", "--json", "--out"]).arg(dir.path()).output().expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    for mode in ["lidar_only", "fusion"] {
+        for key in ["estimates", "mean_distance_error_m", "coverage", "mota", "idf1", "id_switches", "false_person_tracks"] {
+            assert!(v[mode][key].is_number(), "{mode}.{key} missing in {v}");
+        }
+    }
+    for f in [
+        "fig7_positions.png",
+        "fig8_distance_error.png",
+        "tracks_fusion.csv",
+        "tracks_lidar_only.csv",
+        "mot/gt.txt",
+        "mot/fusion.txt",
+        "mot/lidar_only.txt",
+        "metrics.json",
+    ] {
+        let p = dir.path().join(f);
+        let meta = std::fs::metadata(&p).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert!(meta.len() > 0, "{f} is empty");
+    }
+    let png = std::fs::read(dir.path().join("fig7_positions.png")).expect("read");
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let csv = std::fs::read_to_string(dir.path().join("tracks_fusion.csv")).expect("read");
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("stamp_ns,robot_id,track_id,label,x,y,vx,vy,half_width,state,confidence"));
+    let rows: Vec<&str> = lines.collect();
+    assert!(rows.iter().any(|r| r.contains(",person,")), "fusion labels persons");
+    assert!(rows.iter().all(|r| r.split(',').count() == 11));
+    // MOT ground truth: frame,id,-1,-1,-1,-1,conf,x,y,z with frames from 1.
+    let gt = std::fs::read_to_string(dir.path().join("mot/gt.txt")).expect("read");
+    let first: Vec<&str> = gt.lines().next().expect("a row").split(',').collect();
+    assert_eq!(first.len(), 10);
+    assert_eq!(first[0], "1");
+    // The figures in metrics.json equal the printed ones.
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("metrics.json")).expect("read")).expect("json");
+    assert_eq!(saved["fusion"]["estimates"], v["fusion"]["estimates"]);
+}
+
+#[test]
+fn sim_writes_the_track_csv() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let csv = dir.path().join("t.csv");
+    let out = agent().args(["sim", "--duration-secs", "15", "--mode", "lidar-only", "--tracks-csv"]).arg(&csv).output().expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(&csv).expect("read");
+    assert!(text.lines().count() > 10);
+    assert!(text.lines().skip(1).all(|l| l.contains(",unknown,")), "lidar-only has no labels");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("lidar_only"));
+}
