@@ -47,6 +47,10 @@ struct Common {
     /// Pipeline configuration file (TOML; see robot-agent/config/default.toml).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Simulator configuration file (TOML: LiDAR beams and samples, noise, detector);
+    /// --duration-secs and --seed override it.
+    #[arg(long)]
+    sim_config: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -97,8 +101,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
-fn sim_config(c: &Common) -> SimConfig {
-    SimConfig { duration_secs: c.duration_secs, seed: c.seed, ..SimConfig::default() }
+fn sim_config(c: &Common) -> anyhow::Result<SimConfig> {
+    let base = match &c.sim_config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| BadInput(format!("cannot read {}: {e}", path.display())))?;
+            let config: SimConfig = toml::from_str(&text).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
+            config.validate().map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
+            config
+        }
+        None => SimConfig::default(),
+    };
+    Ok(SimConfig { duration_secs: c.duration_secs, seed: c.seed, ..base })
 }
 
 fn sim(a: SimArgs) -> anyhow::Result<()> {
@@ -110,7 +123,7 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
         return Err(BadInput(format!("robot id {:?} must match [a-z0-9_-]+", a.robot_id)).into());
     }
     let mut pipeline = Pipeline::new(config.clone()).map_err(|e| BadInput(e.to_string()))?;
-    let sim = Simulator::new(sim_config(&a.common), &config.camera);
+    let sim = Simulator::new(sim_config(&a.common)?, &config.camera);
     let mut csv = match &a.tracks_csv {
         Some(p) => {
             let mut w = BufWriter::new(File::create(p).with_context(|| format!("cannot create {}", p.display()))?);
@@ -171,7 +184,7 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
 
 fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
     let config = load_config(a.common.config.as_deref())?;
-    let sim = sim_config(&a.common);
+    let sim = sim_config(&a.common)?;
     let mut variants: Vec<(String, PipelineConfig)> =
         [Mode::LidarOnly, Mode::Fusion].iter().map(|&mode| (mode.key().to_string(), PipelineConfig { mode, ..config.clone() })).collect();
     if a.keying_study {

@@ -132,6 +132,45 @@ impl Default for SimConfig {
     }
 }
 
+impl SimConfig {
+    /// Rejects values the simulator cannot run with.
+    pub fn validate(&self) -> Result<(), String> {
+        let l = &self.lidar;
+        let d = &self.detector;
+        let checks = [
+            (self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1000.0, "rate_hz must be in (0, 1000]"),
+            (self.duration_secs.is_finite() && self.duration_secs >= 0.0, "duration_secs must be >= 0"),
+            (l.beams >= 1 && l.samples_per_beam >= 1, "lidar.beams and lidar.samples_per_beam must be >= 1"),
+            (u64::from(l.beams) * u64::from(l.samples_per_beam) <= 4_000_000, "lidar: at most 4 million samples per scan"),
+            (
+                l.min_elevation_deg <= l.max_elevation_deg && l.max_elevation_deg.abs() < 90.0 && l.min_elevation_deg.abs() < 90.0,
+                "lidar elevations must be ordered and within (-90, 90) degrees",
+            ),
+            (
+                l.max_range_m > 0.0 && l.range_noise_m >= 0.0 && l.mount_height_m > 0.0,
+                "lidar ranges, noise and mount height must be positive",
+            ),
+            (self.slam.position_sigma_m >= 0.0 && self.slam.yaw_sigma_rad >= 0.0, "slam noise must be >= 0"),
+            (
+                (0.0..=1.0).contains(&d.miss_probability) && (0.0..=1.0).contains(&d.poster_probability),
+                "detector probabilities must be in [0, 1]",
+            ),
+            (
+                d.azimuth_sigma_rad >= 0.0
+                    && d.width_sigma >= 0.0
+                    && d.false_positives_per_frame >= 0.0
+                    && d.max_range_m > 0.0
+                    && d.person_half_width_m > 0.0,
+                "detector noise and sizes must be >= 0",
+            ),
+        ];
+        match checks.iter().find(|(ok, _)| !ok) {
+            Some((_, reason)) => Err(format!("invalid simulator configuration: {reason}")),
+            None => Ok(()),
+        }
+    }
+}
+
 /// An axis-aligned box, metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Aabb {

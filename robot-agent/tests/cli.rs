@@ -85,3 +85,16 @@ fn sim_writes_the_track_csv() {
     assert!(text.lines().skip(1).all(|l| l.contains(",unknown,")), "lidar-only has no labels");
     assert!(String::from_utf8_lossy(&out.stdout).contains("lidar_only"));
 }
+
+#[test]
+fn sim_config_file_sets_the_lidar() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("sim.toml");
+    std::fs::write(&path, "[lidar]\nbeams = 32\nsamples_per_beam = 360\n").expect("write");
+    let out = agent().args(["eval", "--duration-secs", "5", "--json", "--sim-config"]).arg(&path).output().expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    std::fs::write(&path, "[lidar]\nbeams = 0\n").expect("write");
+    let out = agent().args(["eval", "--duration-secs", "5", "--sim-config"]).arg(&path).output().expect("runs");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("lidar.beams"));
+}
