@@ -1,0 +1,573 @@
+//! sitetrack's wire messages (DESIGN.md §3.2) and their checked domain types.
+//!
+//! [`pb`] is the prost code generated from `sitetrack/v1/*.proto` and is used as is for
+//! encoding. Decoding goes through [`TrackFrame::decode`] and [`RobotStatus::decode`],
+//! which turn the wire form into domain types that cannot be invalid: ids match
+//! `[a-z0-9_-]+`, every number is finite, quaternions are normalised, and a missing
+//! message field is a typed [`WireError::MissingField`], never a silent zero.
+
+/// Generated protobuf types, package `sitetrack.v1`.
+#[allow(missing_docs, missing_debug_implementations, clippy::all)]
+pub mod pb {
+    include!(concat!(env!("OUT_DIR"), "/sitetrack.v1.rs"));
+}
+
+use prost::Message;
+
+/// Why a payload could not be turned into a domain message.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WireError {
+    #[error("malformed protobuf: {0}")]
+    Decode(#[from] prost::DecodeError),
+    #[error("missing field {0}")]
+    MissingField(&'static str),
+    #[error("field {field} holds {value:?}, not an id of [a-z0-9_-]{{1,64}}")]
+    InvalidId { field: &'static str, value: String },
+    #[error("field {0} is not a finite number")]
+    NonFinite(&'static str),
+    #[error("field {field} holds unknown enum value {value}")]
+    UnknownEnum { field: &'static str, value: i32 },
+    #[error("field {0} holds a zero quaternion")]
+    ZeroQuaternion(&'static str),
+}
+
+/// A site or robot id: `[a-z0-9_-]{1,64}`, as used in key expressions.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Id(String);
+
+impl Id {
+    /// Checks `text` against `[a-z0-9_-]{1,64}`.
+    pub fn parse(text: &str) -> Option<Self> {
+        let ok = !text.is_empty()
+            && text.len() <= 64
+            && text.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-');
+        ok.then(|| Self(text.to_string()))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Display for Id {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+fn id(field: &'static str, value: &str) -> Result<Id, WireError> {
+    Id::parse(value).ok_or_else(|| WireError::InvalidId { field, value: value.chars().take(80).collect() })
+}
+
+fn finite(field: &'static str, v: f64) -> Result<f64, WireError> {
+    if v.is_finite() { Ok(v) } else { Err(WireError::NonFinite(field)) }
+}
+
+/// Semantic class of a track.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Label {
+    Unknown,
+    Person,
+    Vehicle,
+    Other,
+}
+
+impl Label {
+    /// Lower-case word used in CSV and JSON.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Label::Unknown => "unknown",
+            Label::Person => "person",
+            Label::Vehicle => "vehicle",
+            Label::Other => "other",
+        }
+    }
+}
+
+impl From<Label> for pb::Label {
+    fn from(l: Label) -> Self {
+        match l {
+            Label::Unknown => pb::Label::Unknown,
+            Label::Person => pb::Label::Person,
+            Label::Vehicle => pb::Label::Vehicle,
+            Label::Other => pb::Label::Other,
+        }
+    }
+}
+
+/// Whether a track moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MotionState {
+    Moving,
+    Stationary,
+}
+
+impl MotionState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MotionState::Moving => "moving",
+            MotionState::Stationary => "stationary",
+        }
+    }
+}
+
+/// A rigid pose: position (m) and a unit quaternion `[x, y, z, w]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    pub position: [f64; 3],
+    pub rotation_xyzw: [f64; 4],
+}
+
+impl Pose {
+    /// Heading about z, radians.
+    pub fn yaw(&self) -> f64 {
+        let [x, y, z, w] = self.rotation_xyzw;
+        (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+    }
+}
+
+impl TryFrom<&pb::Pose> for Pose {
+    type Error = WireError;
+    fn try_from(p: &pb::Pose) -> Result<Self, WireError> {
+        let position = [finite("pose.x", p.x)?, finite("pose.y", p.y)?, finite("pose.z", p.z)?];
+        let q = [finite("pose.qx", p.qx)?, finite("pose.qy", p.qy)?, finite("pose.qz", p.qz)?, finite("pose.qw", p.qw)?];
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if norm < 1e-9 {
+            return Err(WireError::ZeroQuaternion("pose"));
+        }
+        Ok(Self { position, rotation_xyzw: q.map(|v| v / norm) })
+    }
+}
+
+impl From<&Pose> for pb::Pose {
+    fn from(p: &Pose) -> Self {
+        let [x, y, z] = p.position;
+        let [qx, qy, qz, qw] = p.rotation_xyzw;
+        Self { x, y, z, qx, qy, qz, qw }
+    }
+}
+
+/// One robot's track in its map frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Track {
+    pub track_id: u64,
+    pub label: Label,
+    pub label_confidence: f32,
+    /// m, map frame.
+    pub position: [f64; 2],
+    /// m/s, map frame.
+    pub velocity: [f64; 2],
+    pub half_width: f64,
+    pub motion_state: MotionState,
+    pub life: u32,
+    /// `[xx, xy, yy]`, m^2.
+    pub position_covariance: [f64; 3],
+    pub lidar_support: bool,
+    pub camera_support: bool,
+}
+
+impl TryFrom<&pb::Track> for Track {
+    type Error = WireError;
+    fn try_from(t: &pb::Track) -> Result<Self, WireError> {
+        let p = t.position.as_ref().ok_or(WireError::MissingField("track.position"))?;
+        let v = t.velocity.as_ref().ok_or(WireError::MissingField("track.velocity"))?;
+        let c = t.position_covariance.as_ref().ok_or(WireError::MissingField("track.position_covariance"))?;
+        let label = match pb::Label::try_from(t.label) {
+            Ok(pb::Label::Unspecified | pb::Label::Unknown) => Label::Unknown,
+            Ok(pb::Label::Person) => Label::Person,
+            Ok(pb::Label::Vehicle) => Label::Vehicle,
+            Ok(pb::Label::Other) => Label::Other,
+            Err(_) => return Err(WireError::UnknownEnum { field: "track.label", value: t.label }),
+        };
+        let motion_state = match pb::MotionState::try_from(t.motion_state) {
+            Ok(pb::MotionState::Moving) => MotionState::Moving,
+            Ok(pb::MotionState::Stationary) => MotionState::Stationary,
+            Ok(pb::MotionState::Unspecified) => return Err(WireError::MissingField("track.motion_state")),
+            Err(_) => return Err(WireError::UnknownEnum { field: "track.motion_state", value: t.motion_state }),
+        };
+        let confidence = f64::from(t.label_confidence);
+        if !confidence.is_finite() {
+            return Err(WireError::NonFinite("track.label_confidence"));
+        }
+        Ok(Self {
+            track_id: t.track_id,
+            label,
+            label_confidence: t.label_confidence.clamp(0.0, 1.0),
+            position: [finite("track.position.x", p.x)?, finite("track.position.y", p.y)?],
+            velocity: [finite("track.velocity.x", v.x)?, finite("track.velocity.y", v.y)?],
+            half_width: finite("track.half_width", t.half_width)?,
+            motion_state,
+            life: t.life,
+            position_covariance: [
+                finite("track.position_covariance.xx", c.xx)?,
+                finite("track.position_covariance.xy", c.xy)?,
+                finite("track.position_covariance.yy", c.yy)?,
+            ],
+            lidar_support: t.lidar_support,
+            camera_support: t.camera_support,
+        })
+    }
+}
+
+impl From<&Track> for pb::Track {
+    fn from(t: &Track) -> Self {
+        let [xx, xy, yy] = t.position_covariance;
+        Self {
+            track_id: t.track_id,
+            label: pb::Label::from(t.label) as i32,
+            label_confidence: t.label_confidence,
+            position: Some(pb::Vec2 { x: t.position[0], y: t.position[1] }),
+            velocity: Some(pb::Vec2 { x: t.velocity[0], y: t.velocity[1] }),
+            half_width: t.half_width,
+            motion_state: match t.motion_state {
+                MotionState::Moving => pb::MotionState::Moving,
+                MotionState::Stationary => pb::MotionState::Stationary,
+            } as i32,
+            life: t.life,
+            position_covariance: Some(pb::Covariance2 { xx, xy, yy }),
+            lidar_support: t.lidar_support,
+            camera_support: t.camera_support,
+        }
+    }
+}
+
+/// One processed scan's tracks from one robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackFrame {
+    pub site_id: Id,
+    pub robot_id: Id,
+    pub seq: u64,
+    pub stamp_ns: i64,
+    pub robot_pose: Pose,
+    pub map_frame_id: String,
+    pub tracks: Vec<Track>,
+}
+
+impl TryFrom<&pb::TrackFrame> for TrackFrame {
+    type Error = WireError;
+    fn try_from(f: &pb::TrackFrame) -> Result<Self, WireError> {
+        let pose = f.robot_pose.as_ref().ok_or(WireError::MissingField("track_frame.robot_pose"))?;
+        Ok(Self {
+            site_id: id("track_frame.site_id", &f.site_id)?,
+            robot_id: id("track_frame.robot_id", &f.robot_id)?,
+            seq: f.seq,
+            stamp_ns: f.stamp_ns,
+            robot_pose: Pose::try_from(pose)?,
+            map_frame_id: f.map_frame_id.clone(),
+            tracks: f.tracks.iter().map(Track::try_from).collect::<Result<_, _>>()?,
+        })
+    }
+}
+
+impl From<&TrackFrame> for pb::TrackFrame {
+    fn from(f: &TrackFrame) -> Self {
+        Self {
+            site_id: f.site_id.0.clone(),
+            robot_id: f.robot_id.0.clone(),
+            seq: f.seq,
+            stamp_ns: f.stamp_ns,
+            robot_pose: Some(pb::Pose::from(&f.robot_pose)),
+            map_frame_id: f.map_frame_id.clone(),
+            tracks: f.tracks.iter().map(pb::Track::from).collect(),
+        }
+    }
+}
+
+impl TrackFrame {
+    /// Decodes and validates a `TrackFrame` payload.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        Self::try_from(&pb::TrackFrame::decode(bytes)?)
+    }
+
+    /// Encodes to protobuf.
+    pub fn encode(&self) -> Vec<u8> {
+        pb::TrackFrame::from(self).encode_to_vec()
+    }
+}
+
+/// Latency of one pipeline stage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageLatency {
+    pub stage: String,
+    pub mean_ms: f64,
+    pub max_ms: f64,
+}
+
+/// Input dropped or found invalid since the agent started.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct InputCounters {
+    pub frames_processed: u64,
+    pub frames_rejected: u64,
+    pub points_non_finite: u64,
+    pub points_out_of_band: u64,
+    pub points_out_of_grid: u64,
+    pub boxes_invalid: u64,
+    pub frames_dropped: u64,
+}
+
+/// A robot's health report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotStatus {
+    pub site_id: Id,
+    pub robot_id: Id,
+    pub stamp_ns: i64,
+    pub robot_pose: Pose,
+    pub map_frame_id: String,
+    pub frame_rate_hz: f64,
+    pub latencies: Vec<StageLatency>,
+    pub counters: InputCounters,
+    pub agent_version: String,
+    pub last_seq: u64,
+}
+
+impl TryFrom<&pb::RobotStatus> for RobotStatus {
+    type Error = WireError;
+    fn try_from(s: &pb::RobotStatus) -> Result<Self, WireError> {
+        let pose = s.robot_pose.as_ref().ok_or(WireError::MissingField("robot_status.robot_pose"))?;
+        let c = s.counters.as_ref().ok_or(WireError::MissingField("robot_status.counters"))?;
+        let latencies = s
+            .latencies
+            .iter()
+            .map(|l| {
+                Ok(StageLatency {
+                    stage: l.stage.clone(),
+                    mean_ms: finite("robot_status.latencies.mean_ms", l.mean_ms)?,
+                    max_ms: finite("robot_status.latencies.max_ms", l.max_ms)?,
+                })
+            })
+            .collect::<Result<_, WireError>>()?;
+        Ok(Self {
+            site_id: id("robot_status.site_id", &s.site_id)?,
+            robot_id: id("robot_status.robot_id", &s.robot_id)?,
+            stamp_ns: s.stamp_ns,
+            robot_pose: Pose::try_from(pose)?,
+            map_frame_id: s.map_frame_id.clone(),
+            frame_rate_hz: finite("robot_status.frame_rate_hz", s.frame_rate_hz)?,
+            latencies,
+            counters: InputCounters {
+                frames_processed: c.frames_processed,
+                frames_rejected: c.frames_rejected,
+                points_non_finite: c.points_non_finite,
+                points_out_of_band: c.points_out_of_band,
+                points_out_of_grid: c.points_out_of_grid,
+                boxes_invalid: c.boxes_invalid,
+                frames_dropped: c.frames_dropped,
+            },
+            agent_version: s.agent_version.clone(),
+            last_seq: s.last_seq,
+        })
+    }
+}
+
+impl From<&RobotStatus> for pb::RobotStatus {
+    fn from(s: &RobotStatus) -> Self {
+        let c = s.counters;
+        Self {
+            site_id: s.site_id.0.clone(),
+            robot_id: s.robot_id.0.clone(),
+            stamp_ns: s.stamp_ns,
+            robot_pose: Some(pb::Pose::from(&s.robot_pose)),
+            map_frame_id: s.map_frame_id.clone(),
+            frame_rate_hz: s.frame_rate_hz,
+            latencies: s
+                .latencies
+                .iter()
+                .map(|l| pb::StageLatency { stage: l.stage.clone(), mean_ms: l.mean_ms, max_ms: l.max_ms })
+                .collect(),
+            counters: Some(pb::InputCounters {
+                frames_processed: c.frames_processed,
+                frames_rejected: c.frames_rejected,
+                points_non_finite: c.points_non_finite,
+                points_out_of_band: c.points_out_of_band,
+                points_out_of_grid: c.points_out_of_grid,
+                boxes_invalid: c.boxes_invalid,
+                frames_dropped: c.frames_dropped,
+            }),
+            agent_version: s.agent_version.clone(),
+            last_seq: s.last_seq,
+        }
+    }
+}
+
+impl RobotStatus {
+    /// Decodes and validates a `RobotStatus` payload.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        Self::try_from(&pb::RobotStatus::decode(bytes)?)
+    }
+
+    pub fn encode(&self) -> Vec<u8> {
+        pb::RobotStatus::from(self).encode_to_vec()
+    }
+}
+
+/// Zenoh key expressions of DESIGN.md §3.1.
+pub mod keys {
+    use super::Id;
+
+    /// `sitetrack/{site}/robot/{robot}/tracks`
+    pub fn tracks(site: &Id, robot: &Id) -> String {
+        format!("sitetrack/{site}/robot/{robot}/tracks")
+    }
+
+    /// `sitetrack/{site}/robot/{robot}/status`
+    pub fn status(site: &Id, robot: &Id) -> String {
+        format!("sitetrack/{site}/robot/{robot}/status")
+    }
+
+    /// Liveliness token `sitetrack/{site}/robot/{robot}`.
+    pub fn liveliness(site: &Id, robot: &Id) -> String {
+        format!("sitetrack/{site}/robot/{robot}")
+    }
+
+    /// What a site server subscribes to for all robots' tracks of its site.
+    pub fn all_tracks(site: &Id) -> String {
+        format!("sitetrack/{site}/robot/*/tracks")
+    }
+
+    /// All robots' status of a site.
+    pub fn all_status(site: &Id) -> String {
+        format!("sitetrack/{site}/robot/*/status")
+    }
+
+    /// All robots' liveliness tokens of a site.
+    pub fn all_liveliness(site: &Id) -> String {
+        format!("sitetrack/{site}/robot/*")
+    }
+
+    /// `(site, robot)` of a `sitetrack/{site}/robot/{robot}[/...]` key.
+    pub fn parse(key: &str) -> Option<(Id, Id)> {
+        let mut parts = key.split('/');
+        if parts.next()? != "sitetrack" {
+            return None;
+        }
+        let site = Id::parse(parts.next()?)?;
+        if parts.next()? != "robot" {
+            return None;
+        }
+        let robot = Id::parse(parts.next()?)?;
+        Some((site, robot))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame() -> TrackFrame {
+        TrackFrame {
+            site_id: Id::parse("site-a").unwrap(),
+            robot_id: Id::parse("spot_1").unwrap(),
+            seq: 42,
+            stamp_ns: 1_780_300_800_123_000_000,
+            robot_pose: Pose { position: [1.0, 2.0, 0.45], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
+            map_frame_id: "map".into(),
+            tracks: vec![Track {
+                track_id: 7,
+                label: Label::Person,
+                label_confidence: 0.75,
+                position: [3.5, -1.25],
+                velocity: [0.5, 0.0],
+                half_width: 0.3,
+                motion_state: MotionState::Moving,
+                life: 10,
+                position_covariance: [0.02, 0.001, 0.03],
+                lidar_support: true,
+                camera_support: false,
+            }],
+        }
+    }
+
+    fn status() -> RobotStatus {
+        RobotStatus {
+            site_id: Id::parse("site-a").unwrap(),
+            robot_id: Id::parse("spot_1").unwrap(),
+            stamp_ns: 5,
+            robot_pose: Pose { position: [0.0, 0.0, 0.0], rotation_xyzw: [0.0, 0.0, 0.7071067811865476, 0.7071067811865476] },
+            map_frame_id: "map".into(),
+            frame_rate_hz: 9.9,
+            latencies: vec![StageLatency { stage: "total".into(), mean_ms: 0.03, max_ms: 0.1 }],
+            counters: InputCounters { frames_processed: 100, points_non_finite: 3, ..InputCounters::default() },
+            agent_version: "0.1.0".into(),
+            last_seq: 99,
+        }
+    }
+
+    #[test]
+    fn track_frame_round_trips() {
+        let f = frame();
+        assert_eq!(TrackFrame::decode(&f.encode()), Ok(f));
+    }
+
+    #[test]
+    fn robot_status_round_trips() {
+        let s = status();
+        let back = RobotStatus::decode(&s.encode()).unwrap();
+        assert_eq!(back, s);
+        assert!((back.robot_pose.yaw() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn truncated_and_garbage_payloads_are_errors() {
+        let bytes = frame().encode();
+        for cut in 1..bytes.len() {
+            // Every strict prefix either fails to decode or fails validation, never panics.
+            if let Ok(f) = TrackFrame::decode(&bytes[..cut]) {
+                assert_ne!(f, frame(), "prefix of {cut} bytes decoded to the whole frame");
+            }
+        }
+        assert!(matches!(TrackFrame::decode(&[0xff, 0xff, 0xff, 0xff, 0x0f]), Err(WireError::Decode(_))));
+        assert!(matches!(RobotStatus::decode(b"\x0a\x05hello-world"), Err(WireError::Decode(_))));
+        // A stream of pseudo-random bytes never panics.
+        let mut x = 0x2545f4914f6cdd1du64;
+        for _ in 0..2000 {
+            let len = (x % 64) as usize;
+            let buf: Vec<u8> = (0..len)
+                .map(|_| {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    x as u8
+                })
+                .collect();
+            let _ = TrackFrame::decode(&buf);
+            let _ = RobotStatus::decode(&buf);
+        }
+    }
+
+    #[test]
+    fn missing_fields_and_bad_values_are_typed_errors() {
+        let mut p = pb::TrackFrame::from(&frame());
+        p.robot_pose = None;
+        assert_eq!(TrackFrame::try_from(&p), Err(WireError::MissingField("track_frame.robot_pose")));
+        let mut p = pb::TrackFrame::from(&frame());
+        p.tracks[0].position = None;
+        assert_eq!(TrackFrame::try_from(&p), Err(WireError::MissingField("track.position")));
+        let mut p = pb::TrackFrame::from(&frame());
+        p.robot_id = "Spot 1".into();
+        assert!(matches!(TrackFrame::try_from(&p), Err(WireError::InvalidId { field: "track_frame.robot_id", .. })));
+        let mut p = pb::TrackFrame::from(&frame());
+        p.tracks[0].half_width = f64::NAN;
+        assert_eq!(TrackFrame::try_from(&p), Err(WireError::NonFinite("track.half_width")));
+        let mut p = pb::TrackFrame::from(&frame());
+        p.tracks[0].label = 99;
+        assert_eq!(TrackFrame::try_from(&p), Err(WireError::UnknownEnum { field: "track.label", value: 99 }));
+        let mut p = pb::TrackFrame::from(&frame());
+        p.robot_pose = Some(pb::Pose::default());
+        assert_eq!(TrackFrame::try_from(&p), Err(WireError::ZeroQuaternion("pose")));
+        let mut s = pb::RobotStatus::from(&status());
+        s.counters = None;
+        assert_eq!(RobotStatus::try_from(&s), Err(WireError::MissingField("robot_status.counters")));
+    }
+
+    #[test]
+    fn keys_follow_the_contract() {
+        let (s, r) = (Id::parse("site-a").unwrap(), Id::parse("spot_1").unwrap());
+        assert_eq!(keys::tracks(&s, &r), "sitetrack/site-a/robot/spot_1/tracks");
+        assert_eq!(keys::parse("sitetrack/site-a/robot/spot_1/tracks"), Some((s.clone(), r.clone())));
+        assert_eq!(keys::parse("sitetrack/site-a/robot/spot_1"), Some((s, r)));
+        assert_eq!(keys::parse("sitetrack/Site/robot/x/tracks"), None);
+        assert_eq!(keys::parse("other/site-a/robot/x"), None);
+        assert!(Id::parse(&"a".repeat(65)).is_none());
+        assert!(Id::parse("").is_none());
+    }
+}
