@@ -482,7 +482,10 @@ mod tests {
             site_id: Id::parse("site-a").unwrap(),
             robot_id: Id::parse("spot_1").unwrap(),
             stamp_ns: 5,
-            robot_pose: Pose { position: [0.0, 0.0, 0.0], rotation_xyzw: [0.0, 0.0, 0.7071067811865476, 0.7071067811865476] },
+            robot_pose: Pose {
+                position: [0.0, 0.0, 0.0],
+                rotation_xyzw: [0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2],
+            },
             map_frame_id: "map".into(),
             frame_rate_hz: 9.9,
             latencies: vec![StageLatency { stage: "total".into(), mean_ms: 0.03, max_ms: 0.1 }],
