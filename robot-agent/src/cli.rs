@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use robot_agent::agent::AgentConfig;
 use robot_agent::config::{Mode, PipelineConfig, RewardKeying};
 use robot_agent::eval::{self, Experiment, Metrics, ScoreConfig};
 use robot_agent::pipeline::{Frame, Pipeline};
@@ -34,6 +35,15 @@ enum Command {
     Sim(SimArgs),
     /// Run the simulated experiment in both modes and compare them with ground truth.
     Eval(EvalArgs),
+    /// Run live: a source through the pipeline, published over Zenoh until Ctrl-C.
+    Run(RunArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// Agent configuration (TOML; see robot-agent/config/agent.toml).
+    #[arg(long)]
+    config: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -98,7 +108,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Command::Sim(a) => sim(a),
         Command::Eval(a) => eval_cmd(a),
+        Command::Run(a) => run_live(a),
     }
+}
+
+fn run_live(a: RunArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&a.config).map_err(|e| BadInput(format!("cannot read {}: {e}", a.config.display())))?;
+    let config = AgentConfig::from_toml(&text).map_err(|e| BadInput(format!("{}: {e}", a.config.display())))?;
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let summary = runtime.block_on(robot_agent::agent::run(&config, async {
+        let _ = tokio::signal::ctrl_c().await;
+    }))?;
+    println!(
+        "published {} frames and {} status messages ({} frames rejected, {} publish errors)",
+        summary.frames_published, summary.status_published, summary.frames_rejected, summary.publish_errors
+    );
+    Ok(())
 }
 
 fn sim_config(c: &Common) -> anyhow::Result<SimConfig> {

@@ -20,5 +20,7 @@ pub mod pipeline;
 pub mod sim;
 
 pub use pipeline::{Counters, Frame, FrameError, FrameOutput, Pipeline};
+pub mod agent;
 pub mod eval;
 pub mod plot;
+pub mod publish;

@@ -1,0 +1,83 @@
+//! robot-agent publishes over Zenoh on loopback (explicit endpoints, scouting off):
+//! contiguous `TrackFrame` seqs, decodable payloads, status messages and a liveliness
+//! token that goes away when the agent stops.
+
+use std::process::Command;
+use std::time::Duration;
+
+use sitetrack_proto as wire;
+use zenoh::sample::SampleKind;
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("a free port")
+}
+
+async fn listener(port: u16) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").expect("mode");
+    c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).expect("listen");
+    c.insert_json5("connect/endpoints", "[]").expect("connect");
+    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
+    zenoh::open(c).await.expect("open listener session")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn agent_binary_publishes_frames_status_and_liveliness() {
+    let port = free_port();
+    let session = listener(port).await;
+    let site = wire::Id::parse("test-site").expect("id");
+    let frames = session.declare_subscriber(wire::keys::all_tracks(&site)).await.expect("subscriber");
+    let status = session.declare_subscriber(wire::keys::all_status(&site)).await.expect("subscriber");
+    let alive = session.liveliness().declare_subscriber(wire::keys::all_liveliness(&site)).await.expect("liveliness");
+
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = dir.path().join("agent.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[agent]\nsite_id = \"test-site\"\nrobot_id = \"r7\"\nstatus_period_ms = 500\n\
+             [source]\nkind = \"sim\"\nrealtime = true\n[source.sim]\nduration_secs = 4.0\nseed = 3\n\
+             [zenoh]\nconnect = [\"tcp/127.0.0.1:{port}\"]\n"
+        ),
+    )
+    .expect("write config");
+    let agent =
+        tokio::task::spawn_blocking(move || Command::new(env!("CARGO_BIN_EXE_robot-agent")).arg("run").arg("--config").arg(&cfg).output());
+
+    let mut seqs = Vec::new();
+    let mut persons = 0;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while seqs.len() < 40 {
+        let Ok(Ok(sample)) = tokio::time::timeout_at(deadline, frames.recv_async()).await else { break };
+        assert_eq!(sample.key_expr().as_str(), "sitetrack/test-site/robot/r7/tracks");
+        let f = wire::TrackFrame::decode(&sample.payload().to_bytes()).expect("a valid TrackFrame");
+        assert_eq!((f.site_id.as_str(), f.robot_id.as_str()), ("test-site", "r7"));
+        persons += f.tracks.iter().filter(|t| t.label == wire::Label::Person).count();
+        seqs.push(f.seq);
+    }
+    let out = agent.await.expect("join").expect("agent ran");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(seqs.len() >= 30, "received {} of 40 frames", seqs.len());
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "seq not contiguous: {seqs:?}");
+    assert!(persons > 0, "no person track in 4 s of the experiment");
+
+    let mut statuses = 0;
+    while let Ok(Some(s)) = status.try_recv() {
+        let st = wire::RobotStatus::decode(&s.payload().to_bytes()).expect("a valid RobotStatus");
+        assert!(st.frame_rate_hz > 5.0, "{st:?}");
+        statuses += 1;
+    }
+    assert!(statuses >= 4, "{statuses} status messages");
+
+    let mut kinds = Vec::new();
+    while let Ok(Ok(s)) = tokio::time::timeout(Duration::from_secs(3), alive.recv_async()).await {
+        assert_eq!(s.key_expr().as_str(), "sitetrack/test-site/robot/r7");
+        kinds.push(s.kind());
+        if s.kind() == SampleKind::Delete {
+            break;
+        }
+    }
+    assert_eq!(kinds.first(), Some(&SampleKind::Put), "token seen alive: {kinds:?}");
+    assert_eq!(kinds.last(), Some(&SampleKind::Delete), "token gone after the agent stopped: {kinds:?}");
+    session.close().await.expect("close");
+}
