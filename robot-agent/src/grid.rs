@@ -129,7 +129,7 @@ impl OccupancyGrid {
         if i >= self.value.len() {
             return 0.0;
         }
-        self.value_now(i)
+        self.value_at(i, self.frame)
     }
 
     /// The state a cell got in the last update.
@@ -146,9 +146,11 @@ impl OccupancyGrid {
         self.frame
     }
 
-    fn value_now(&self, i: usize) -> f32 {
+    /// Value of cell `i` at the end of `frame`: the stored value with the frames it went
+    /// unobserved since applied in closed form (none under previous-state keying).
+    fn value_at(&self, i: usize, frame: u32) -> f32 {
         let g = self.value[i];
-        let missed = self.frame.saturating_sub(self.written[i]);
+        let missed = frame.saturating_sub(self.written[i]);
         if missed == 0 || self.config.keying == RewardKeying::Previous {
             return g;
         }
@@ -276,17 +278,7 @@ impl OccupancyGrid {
         for k in 0..self.touched.len() {
             let i = self.touched[k] as usize;
             let state = CellState::from_u8(self.state[i]);
-            let before = {
-                // Value at the end of the previous frame.
-                let g = self.value[i];
-                let missed = (self.frame - 1).saturating_sub(self.written[i]);
-                if missed == 0 || keying == RewardKeying::Previous {
-                    g
-                } else {
-                    let u = rewards.unobserved;
-                    u + gamma.powi(missed.min(i32::MAX as u32) as i32) * (g - u)
-                }
-            };
+            let before = self.value_at(i, self.frame - 1);
             let keyed = match keying {
                 RewardKeying::Current => Some(state),
                 RewardKeying::Previous if state == CellState::Occupied => Some(CellState::from_u8(self.previous_state[i])),
