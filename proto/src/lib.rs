@@ -241,6 +241,8 @@ pub struct TrackFrame {
     pub robot_pose: Pose,
     pub map_frame_id: String,
     pub tracks: Vec<Track>,
+    /// The agent run `seq` belongs to.
+    pub run_id: u64,
 }
 
 impl TryFrom<&pb::TrackFrame> for TrackFrame {
@@ -255,6 +257,7 @@ impl TryFrom<&pb::TrackFrame> for TrackFrame {
             robot_pose: Pose::try_from(pose)?,
             map_frame_id: f.map_frame_id.clone(),
             tracks: f.tracks.iter().map(Track::try_from).collect::<Result<_, _>>()?,
+            run_id: f.run_id,
         })
     }
 }
@@ -269,6 +272,7 @@ impl From<&TrackFrame> for pb::TrackFrame {
             robot_pose: Some(pb::Pose::from(&f.robot_pose)),
             map_frame_id: f.map_frame_id.clone(),
             tracks: f.tracks.iter().map(pb::Track::from).collect(),
+            run_id: f.run_id,
         }
     }
 }
@@ -318,6 +322,7 @@ pub struct RobotStatus {
     pub counters: InputCounters,
     pub agent_version: String,
     pub last_seq: u64,
+    pub run_id: u64,
 }
 
 impl TryFrom<&pb::RobotStatus> for RobotStatus {
@@ -355,6 +360,7 @@ impl TryFrom<&pb::RobotStatus> for RobotStatus {
             },
             agent_version: s.agent_version.clone(),
             last_seq: s.last_seq,
+            run_id: s.run_id,
         })
     }
 }
@@ -385,6 +391,7 @@ impl From<&RobotStatus> for pb::RobotStatus {
             }),
             agent_version: s.agent_version.clone(),
             last_seq: s.last_seq,
+            run_id: s.run_id,
         }
     }
 }
@@ -474,6 +481,7 @@ mod tests {
                 lidar_support: true,
                 camera_support: false,
             }],
+            run_id: 1_780_300_700_000_000_000,
         }
     }
 
@@ -492,6 +500,7 @@ mod tests {
             counters: InputCounters { frames_processed: 100, points_non_finite: 3, ..InputCounters::default() },
             agent_version: "0.1.0".into(),
             last_seq: 99,
+            run_id: 3,
         }
     }
 

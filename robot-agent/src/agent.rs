@@ -124,16 +124,22 @@ fn now_ns() -> i64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0)
 }
 
-/// Runs the source until it ends or `stop` resolves, publishing every frame.
+/// Runs the source until it ends or `stop` resolves, publishing every frame; the first
+/// frame is stamped with the wall clock at start.
 pub async fn run(config: &AgentConfig, stop: impl std::future::Future<Output = ()>) -> Result<RunSummary, AgentError> {
+    run_from(config, now_ns(), stop).await
+}
+
+/// [`run`] with the first frame stamped `start_ns` (ns since the UNIX epoch), which is
+/// also the run's id. Frame `k` of the simulator is stamped `start_ns + k / rate`.
+pub async fn run_from(config: &AgentConfig, start_ns: i64, stop: impl std::future::Future<Output = ()>) -> Result<RunSummary, AgentError> {
     let identity = config.identity()?;
     let mut pipeline = Pipeline::new(config.pipeline.clone())?;
     let SourceConfig::Sim { sim, realtime } = &config.source;
     let rate_hz = sim.rate_hz;
-    let start_ns = now_ns();
     let offset_ns = start_ns - sim.start_stamp_ns;
     let source = Simulator::new(sim.clone(), &config.pipeline.camera);
-    let mut publisher = Publisher::open(&config.zenoh, identity.clone()).await?;
+    let mut publisher = Publisher::open(&config.zenoh, identity.clone(), start_ns.max(0) as u64).await?;
     tracing::info!(site = %identity.site, robot = %identity.robot, frames = source.frame_count(), "agent publishing");
     let mut summary = RunSummary::default();
     let mut ticker = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz));
@@ -205,6 +211,7 @@ pub async fn run(config: &AgentConfig, stop: impl std::future::Future<Output = (
                 },
                 agent_version: env!("CARGO_PKG_VERSION").into(),
                 last_seq: publisher.next_seq().saturating_sub(1),
+                run_id: publisher.run_id(),
             };
             match publisher.publish_status(&status).await {
                 Ok(()) => summary.status_published += 1,

@@ -107,8 +107,9 @@ pub fn pose_to_wire(p: &Isometry3<f64>) -> wire::Pose {
 }
 
 /// One frame's tracks as a wire `TrackFrame`.
-pub fn to_wire(id: &Identity, seq: u64, stamp_ns: i64, map_from_lidar: &Isometry3<f64>, tracks: &[TrackReport]) -> wire::TrackFrame {
+pub fn to_wire(id: &Identity, run_id: u64, seq: u64, stamp_ns: i64, map_from_lidar: &Isometry3<f64>, tracks: &[TrackReport]) -> wire::TrackFrame {
     wire::TrackFrame {
+        run_id,
         site_id: id.site.clone(),
         robot_id: id.robot.clone(),
         seq,
@@ -144,6 +145,7 @@ pub struct Publisher {
     tracks: AdvancedPublisher<'static>,
     status: zenoh::pubsub::Publisher<'static>,
     token: zenoh::liveliness::LivelinessToken,
+    run_id: u64,
     next_seq: u64,
 }
 
@@ -154,8 +156,9 @@ impl std::fmt::Debug for Publisher {
 }
 
 impl Publisher {
-    /// Opens the session and declares the publishers and the liveliness token.
-    pub async fn open(config: &ZenohConfig, identity: Identity) -> Result<Self, PublishError> {
+    /// Opens the session and declares the publishers and the liveliness token. `run_id`
+    /// names this run (its seq numbers start at 0); use the run's start, ns since the epoch.
+    pub async fn open(config: &ZenohConfig, identity: Identity, run_id: u64) -> Result<Self, PublishError> {
         let session = zenoh::open(config.to_zenoh()?).await.map_err(zerr("open session"))?;
         let tracks = session
             .declare_publisher(wire::keys::tracks(&identity.site, &identity.robot))
@@ -173,11 +176,16 @@ impl Publisher {
             .declare_token(wire::keys::liveliness(&identity.site, &identity.robot))
             .await
             .map_err(zerr("declare liveliness token"))?;
-        Ok(Self { session, identity, tracks, status, token, next_seq: 0 })
+        Ok(Self { session, identity, tracks, status, token, run_id, next_seq: 0 })
     }
 
     pub fn identity(&self) -> &Identity {
         &self.identity
+    }
+
+    /// The run the seq numbers belong to.
+    pub fn run_id(&self) -> u64 {
+        self.run_id
     }
 
     /// seq the next frame will carry.
@@ -193,7 +201,7 @@ impl Publisher {
         tracks: &[TrackReport],
     ) -> Result<u64, PublishError> {
         let seq = self.next_seq;
-        let bytes = to_wire(&self.identity, seq, stamp_ns, map_from_lidar, tracks).encode();
+        let bytes = to_wire(&self.identity, self.run_id, seq, stamp_ns, map_from_lidar, tracks).encode();
         // The seq is used even if the put fails: it is never reused.
         self.next_seq += 1;
         self.tracks.put(bytes).await.map_err(zerr("put tracks"))?;
@@ -238,9 +246,9 @@ mod tests {
             lidar: true,
             camera: true,
         };
-        let f = to_wire(&id, 12, 99, &pose, &[t]);
+        let f = to_wire(&id, 5, 12, 99, &pose, &[t]);
         let back = wire::TrackFrame::decode(&f.encode()).unwrap();
-        assert_eq!(back.seq, 12);
+        assert_eq!((back.run_id, back.seq), (5, 12));
         assert!((back.robot_pose.yaw() - 0.3).abs() < 1e-9);
         let w = back.tracks[0];
         assert_eq!((w.track_id, w.label, w.motion_state), (4, wire::Label::Person, wire::MotionState::Moving));

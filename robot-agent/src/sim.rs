@@ -115,6 +115,42 @@ pub struct SimConfig {
     pub lidar: LidarConfig,
     pub slam: SlamNoise,
     pub detector: DetectorConfig,
+    /// Where the robot is walked.
+    pub robot_path: RobotPath,
+    /// Pose of the robot's SLAM map frame in the scene frame (a SLAM map starts where
+    /// its robot started). Points, poses and ground truth come out in the map frame.
+    pub scene_from_map: PlanarPose,
+}
+
+/// The robot's walk through the scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RobotPath {
+    /// Up and down the long corridor beside worker 1 (the paper's experiment).
+    #[default]
+    LongCorridor,
+    /// Up and down the south arm of the short corridor to the crossing, facing worker 2
+    /// and, from the crossing, worker 1 down the long corridor.
+    ShortCorridor,
+}
+
+/// A rigid transform in the plane: translation (m) and yaw (degrees, counter-clockwise).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlanarPose {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub yaw_deg: f64,
+}
+
+impl PlanarPose {
+    /// The same transform in 3D (about the z axis).
+    pub fn isometry(&self) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::new(self.x_m, self.y_m, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, self.yaw_deg.to_radians()),
+        )
+    }
 }
 
 impl Default for SimConfig {
@@ -128,6 +164,8 @@ impl Default for SimConfig {
             lidar: LidarConfig::default(),
             slam: SlamNoise::default(),
             detector: DetectorConfig::default(),
+            robot_path: RobotPath::LongCorridor,
+            scene_from_map: PlanarPose::default(),
         }
     }
 }
@@ -149,6 +187,10 @@ impl SimConfig {
             (
                 l.max_range_m > 0.0 && l.range_noise_m >= 0.0 && l.mount_height_m > 0.0,
                 "lidar ranges, noise and mount height must be positive",
+            ),
+            (
+                [self.scene_from_map.x_m, self.scene_from_map.y_m, self.scene_from_map.yaw_deg].iter().all(|v| v.is_finite()),
+                "scene_from_map must be finite",
             ),
             (self.slam.position_sigma_m >= 0.0 && self.slam.yaw_sigma_rad >= 0.0, "slam noise must be >= 0"),
             (
@@ -362,6 +404,7 @@ pub struct Simulator {
     lidar_from_camera: Isometry3<f64>,
     workers: Vec<Timeline>,
     robot: Timeline,
+    map_from_scene: Isometry3<f64>,
     frames: u32,
     next: u32,
     lidar_rng: ChaCha8Rng,
@@ -387,8 +430,10 @@ impl Simulator {
         let w1 = Timeline::shuttle(&mut plan_rng, [4.7, 5.55], [1.4, 5.3], (0.7, 1.0), (2.0, 4.0), (8.0, 12.0), until);
         // Worker 2: pile in the north arm -> wall at the end of the short (north) arm.
         let w2 = Timeline::shuttle(&mut plan_rng, [7.5, 7.0], [7.2, 8.6], (0.6, 0.9), (2.0, 4.0), (8.0, 12.0), until);
-        // The robot is walked up and down the long corridor beside worker 1.
-        let robot = Timeline::shuttle(&mut plan_rng, [2.4, 4.8], [6.8, 4.9], (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until);
+        let robot = match config.robot_path {
+            RobotPath::LongCorridor => Timeline::shuttle(&mut plan_rng, [2.4, 4.8], [6.8, 4.9], (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until),
+            RobotPath::ShortCorridor => Timeline::shuttle(&mut plan_rng, [7.0, 2.0], [6.9, 5.6], (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until),
+        };
         let l = &config.lidar;
         let beams = l.beams.max(1);
         let samples = l.samples_per_beam.max(1);
@@ -410,6 +455,7 @@ impl Simulator {
             scene,
             workers: vec![w1, w2],
             robot,
+            map_from_scene: config.scene_from_map.isometry().inverse(),
             frames,
             next: 0,
             lidar_rng,
@@ -590,11 +636,23 @@ impl Simulator {
             }
         }
 
+        // Everything above is in the scene frame; the robot reports in its map frame.
+        let m = self.map_from_scene;
+        if m != Isometry3::identity() {
+            for p in &mut points {
+                let q = m * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                *p = [q.x as f32, q.y as f32, q.z as f32];
+            }
+            for w in &mut workers {
+                let q = m * Point3::new(w.x, w.y, 0.0);
+                (w.x, w.y) = (q.x, q.y);
+            }
+        }
         SimFrame {
             index,
             stamp_ns,
-            map_from_lidar: estimated_pose,
-            true_map_from_lidar: true_pose,
+            map_from_lidar: m * estimated_pose,
+            true_map_from_lidar: m * true_pose,
             points_in_map: points,
             boxes,
             box_sources,
@@ -707,5 +765,35 @@ mod tests {
         let s = Scene::bricklaying();
         assert!(!s.line_of_sight([2.0, 4.7], [7.25, 8.5]), "north arm hidden from the west arm");
         assert!(s.line_of_sight([2.0, 4.7], [9.0, 5.5]));
+    }
+
+    #[test]
+    fn a_map_frame_placed_in_the_scene_moves_every_output_by_its_inverse() {
+        let base = SimConfig { duration_secs: 1.0, seed: 5, ..SimConfig::default() };
+        let scene_from_map = PlanarPose { x_m: 7.25, y_m: 1.8, yaw_deg: 90.0 };
+        let moved = SimConfig { scene_from_map, ..base.clone() };
+        let a = Simulator::new(base, &CameraConfig::default()).nth(5).expect("frame");
+        let b = Simulator::new(moved, &CameraConfig::default()).nth(5).expect("frame");
+        let t = scene_from_map.isometry();
+        assert_eq!(a.points_in_map.len(), b.points_in_map.len());
+        for (p, q) in a.points_in_map.iter().zip(&b.points_in_map) {
+            let back = t * Point3::new(f64::from(q[0]), f64::from(q[1]), f64::from(q[2]));
+            assert!((back.x - f64::from(p[0])).abs() < 1e-4 && (back.y - f64::from(p[1])).abs() < 1e-4, "{p:?} vs {back:?}");
+        }
+        let pose = t * b.map_from_lidar;
+        assert!((pose.translation.vector - a.map_from_lidar.translation.vector).norm() < 1e-9);
+        for (w, v) in a.workers.iter().zip(&b.workers) {
+            let back = t * Point3::new(v.x, v.y, 0.0);
+            assert!((back.x - w.x).abs() < 1e-9 && (back.y - w.y).abs() < 1e-9);
+        }
+        assert_eq!(a.boxes, b.boxes, "the camera sees the same scene");
+    }
+
+    #[test]
+    fn the_short_corridor_robot_walks_north_south() {
+        let cfg = SimConfig { duration_secs: 40.0, robot_path: RobotPath::ShortCorridor, ..SimConfig::default() };
+        let ys: Vec<f64> = Simulator::new(cfg, &CameraConfig::default()).map(|f| f.true_map_from_lidar.translation.vector.y).collect();
+        let span = ys.iter().cloned().fold(f64::MIN, f64::max) - ys.iter().cloned().fold(f64::MAX, f64::min);
+        assert!(span > 2.5, "robot moved {span} m along y");
     }
 }
