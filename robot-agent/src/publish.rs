@@ -107,7 +107,14 @@ pub fn pose_to_wire(p: &Isometry3<f64>) -> wire::Pose {
 }
 
 /// One frame's tracks as a wire `TrackFrame`.
-pub fn to_wire(id: &Identity, run_id: u64, seq: u64, stamp_ns: i64, map_from_lidar: &Isometry3<f64>, tracks: &[TrackReport]) -> wire::TrackFrame {
+pub fn to_wire(
+    id: &Identity,
+    run_id: u64,
+    seq: u64,
+    stamp_ns: i64,
+    map_from_lidar: &Isometry3<f64>,
+    tracks: &[TrackReport],
+) -> wire::TrackFrame {
     wire::TrackFrame {
         run_id,
         site_id: id.site.clone(),

@@ -117,6 +117,9 @@ pub struct SimConfig {
     pub detector: DetectorConfig,
     /// Where the robot is walked.
     pub robot_path: RobotPath,
+    /// Seed of the robot's own walk (0: drawn with the workers' from `seed`). Robots of
+    /// one scene share `seed`, so they see the same workers, and differ in this.
+    pub robot_seed: u64,
     /// Pose of the robot's SLAM map frame in the scene frame (a SLAM map starts where
     /// its robot started). Points, poses and ground truth come out in the map frame.
     pub scene_from_map: PlanarPose,
@@ -165,6 +168,7 @@ impl Default for SimConfig {
             slam: SlamNoise::default(),
             detector: DetectorConfig::default(),
             robot_path: RobotPath::LongCorridor,
+            robot_seed: 0,
             scene_from_map: PlanarPose::default(),
         }
     }
@@ -430,9 +434,12 @@ impl Simulator {
         let w1 = Timeline::shuttle(&mut plan_rng, [4.7, 5.55], [1.4, 5.3], (0.7, 1.0), (2.0, 4.0), (8.0, 12.0), until);
         // Worker 2: pile in the north arm -> wall at the end of the short (north) arm.
         let w2 = Timeline::shuttle(&mut plan_rng, [7.5, 7.0], [7.2, 8.6], (0.6, 0.9), (2.0, 4.0), (8.0, 12.0), until);
+        let mut own_rng = ChaCha8Rng::seed_from_u64(config.robot_seed);
+        own_rng.set_stream(4);
+        let robot_rng = if config.robot_seed == 0 { &mut plan_rng } else { &mut own_rng };
         let robot = match config.robot_path {
-            RobotPath::LongCorridor => Timeline::shuttle(&mut plan_rng, [2.4, 4.8], [6.8, 4.9], (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until),
-            RobotPath::ShortCorridor => Timeline::shuttle(&mut plan_rng, [7.0, 2.0], [6.9, 5.6], (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until),
+            RobotPath::LongCorridor => Timeline::shuttle(robot_rng, [2.4, 4.8], [6.8, 4.9], (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until),
+            RobotPath::ShortCorridor => Timeline::shuttle(robot_rng, [7.0, 2.0], [6.9, 5.6], (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until),
         };
         let l = &config.lidar;
         let beams = l.beams.max(1);

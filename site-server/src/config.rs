@@ -1,0 +1,239 @@
+//! Typed server configuration (TOML), with the defaults of `config/server.toml`.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use nalgebra::{Isometry2, Vector2};
+use serde::{Deserialize, Serialize};
+use sitetrack_proto::Id;
+
+/// The whole configuration of `site-server serve`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServerConfig {
+    /// The site this server aggregates: `[a-z0-9_-]{1,64}`.
+    pub site_id: String,
+    /// HTTP listen address of the REST API, live stream and dashboard.
+    pub http_listen: String,
+    /// Where the SQLite database lives (created if missing).
+    pub data_dir: PathBuf,
+    /// Stored frames and tracks older than this are deleted, hours (0: keep for ever).
+    pub retention_hours: f64,
+    /// Frames of robots missing from `[robots]` are rejected (false) or taken with an
+    /// identity map->site transform (true).
+    pub accept_unknown_robots: bool,
+    pub zenoh: ServerZenohConfig,
+    pub fusion: FusionConfig,
+    pub ingest: IngestConfig,
+    pub store: StoreConfig,
+    /// Per robot: where its SLAM map frame sits in the site frame.
+    pub robots: BTreeMap<String, RobotConfig>,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            site_id: "demo".into(),
+            http_listen: "127.0.0.1:8080".into(),
+            data_dir: PathBuf::from("sitetrack-data"),
+            retention_hours: 72.0,
+            accept_unknown_robots: false,
+            zenoh: ServerZenohConfig::default(),
+            fusion: FusionConfig::default(),
+            ingest: IngestConfig::default(),
+            store: StoreConfig::default(),
+            robots: BTreeMap::new(),
+        }
+    }
+}
+
+/// The server's Zenoh session.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServerZenohConfig {
+    /// `peer` or `router` (robots connect to the server) or `client`.
+    pub mode: String,
+    /// Endpoints to listen on; robots connect here.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to (a site router, say).
+    pub connect: Vec<String>,
+    /// Multicast scouting; off so only the endpoints above are used.
+    pub multicast_scouting: bool,
+}
+
+impl Default for ServerZenohConfig {
+    fn default() -> Self {
+        Self { mode: "peer".into(), listen: vec!["tcp/127.0.0.1:7447".into()], connect: Vec::new(), multicast_scouting: false }
+    }
+}
+
+/// Cross-robot fusion in the site frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FusionConfig {
+    /// Two robots' tracks closer than this (after prediction to a common stamp) may be
+    /// the same object, metres.
+    pub gate_m: f64,
+    /// A robot's track bound to a site track is unbound when it drifts this far from the
+    /// other robots' estimate, metres.
+    pub split_m: f64,
+    /// A robot's contribution is dropped when it is this much older than the newest
+    /// stamp of the site, milliseconds. Also: frames older than this are stored only.
+    pub max_age_ms: u64,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        Self { gate_m: 1.0, split_m: 2.0, max_age_ms: 1000 }
+    }
+}
+
+/// Ingest bookkeeping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IngestConfig {
+    /// A frame that arrives this much after its stamp came from a publisher's cache
+    /// (history or retransmission) and is counted as recovered, milliseconds.
+    pub recovered_after_ms: u64,
+    /// A hole in a robot's seq numbers not filled within this is counted as a gap, ms.
+    pub gap_grace_ms: u64,
+    /// A robot whose liveliness token is up but that sent nothing for this long is
+    /// reported `stale`, milliseconds.
+    pub stale_after_ms: u64,
+    /// Frames waiting for the ingest task before new ones are dropped (and counted).
+    pub queue_frames: usize,
+}
+
+impl Default for IngestConfig {
+    fn default() -> Self {
+        Self { recovered_after_ms: 1000, gap_grace_ms: 3000, stale_after_ms: 2000, queue_frames: 4096 }
+    }
+}
+
+/// The SQLite writer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StoreConfig {
+    /// Rows per transaction at most.
+    pub batch_rows: usize,
+    /// Batches waiting for the writer before ingest waits (back-pressure).
+    pub queue_batches: usize,
+}
+
+impl Default for StoreConfig {
+    fn default() -> Self {
+        Self { batch_rows: 20_000, queue_batches: 1024 }
+    }
+}
+
+/// One robot.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Pose of the robot's map frame in the site frame.
+    pub site_from_map: PlanarTransform,
+}
+
+/// A rigid transform in the plane: translation (m), yaw (degrees, counter-clockwise).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlanarTransform {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub yaw_deg: f64,
+}
+
+impl PlanarTransform {
+    pub fn isometry(&self) -> Isometry2<f64> {
+        Isometry2::new(Vector2::new(self.x_m, self.y_m), self.yaw_deg.to_radians())
+    }
+}
+
+/// Why a configuration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot parse server configuration: {0}")]
+    Parse(String),
+    #[error("{field} {value:?} must match [a-z0-9_-]{{1,64}}")]
+    BadId { field: String, value: String },
+    #[error("invalid server configuration: {0}")]
+    Invalid(String),
+}
+
+impl ServerConfig {
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let c: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    pub fn site(&self) -> Result<Id, ConfigError> {
+        Id::parse(&self.site_id).ok_or_else(|| ConfigError::BadId { field: "site_id".into(), value: self.site_id.clone() })
+    }
+
+    /// Configured robots with their map->site transforms.
+    pub fn robot_transforms(&self) -> Result<BTreeMap<Id, Isometry2<f64>>, ConfigError> {
+        self.robots
+            .iter()
+            .map(|(name, r)| {
+                let id = Id::parse(name).ok_or_else(|| ConfigError::BadId { field: format!("robots.{name}"), value: name.clone() })?;
+                Ok((id, r.site_from_map.isometry()))
+            })
+            .collect()
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.site()?;
+        self.robot_transforms()?;
+        let finite_transforms =
+            self.robots.values().all(|r| [r.site_from_map.x_m, r.site_from_map.y_m, r.site_from_map.yaw_deg].iter().all(|v| v.is_finite()));
+        let f = &self.fusion;
+        let checks = [
+            (finite_transforms, "robot transforms must be finite"),
+            (self.retention_hours.is_finite() && self.retention_hours >= 0.0, "retention_hours must be >= 0"),
+            (f.gate_m.is_finite() && f.gate_m > 0.0, "fusion.gate_m must be > 0"),
+            (f.split_m.is_finite() && f.split_m >= f.gate_m, "fusion.split_m must be >= fusion.gate_m"),
+            (f.max_age_ms > 0, "fusion.max_age_ms must be > 0"),
+            (
+                self.ingest.queue_frames > 0 && self.store.queue_batches > 0 && self.store.batch_rows > 0,
+                "queue and batch sizes must be > 0",
+            ),
+            (self.http_listen.parse::<std::net::SocketAddr>().is_ok(), "http_listen must be an address such as 127.0.0.1:8080"),
+        ];
+        match checks.iter().find(|(ok, _)| !ok) {
+            Some((_, reason)) => Err(ConfigError::Invalid((*reason).into())),
+            None => Ok(()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_server_config_parses_to_the_defaults_plus_its_robots() {
+        let c = ServerConfig::from_toml(include_str!("../config/server.toml")).expect("server.toml parses");
+        let defaults = ServerConfig { robots: c.robots.clone(), ..ServerConfig::default() };
+        assert_eq!(c, defaults);
+        assert_eq!(c.robots.len(), 2);
+        let t = c.robot_transforms().unwrap();
+        let r2 = t[&Id::parse("robot-2").unwrap()];
+        let p = r2 * nalgebra::Point2::new(1.0, 0.0);
+        assert!((p.x - 7.0).abs() < 1e-9 && (p.y - 3.0).abs() < 1e-9, "{p}");
+    }
+
+    #[test]
+    fn bad_values_are_rejected_with_their_name() {
+        for (text, needle) in [
+            ("site_id = \"Site A\"", "site_id"),
+            ("[robots.\"Robot 1\"]", "robots.Robot 1"),
+            ("[fusion]\ngate_m = -1.0", "gate_m"),
+            ("http_listen = \"localhost\"", "http_listen"),
+            ("colour = 3", "unknown field"),
+        ] {
+            let err = ServerConfig::from_toml(text).unwrap_err().to_string();
+            assert!(err.contains(needle), "{text}: {err}");
+        }
+    }
+}

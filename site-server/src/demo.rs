@@ -1,0 +1,201 @@
+//! `site-server demo`: the server and `N` simulated robots in one process, on embedded
+//! defaults (Zenoh on loopback, SQLite in a local directory).
+//!
+//! All robots simulate the same bricklaying scene with the same workers (one `seed`,
+//! one start stamp) from different walks: odd robots walk the long corridor, even ones
+//! the short one, so their views overlap around the crossing. Each robot's SLAM map
+//! frame sits elsewhere in the site frame (as a SLAM map starts where its robot
+//! started), and the server is told where: the tracks it serves are in the site frame.
+
+use std::path::PathBuf;
+
+use robot_agent::PipelineConfig;
+use robot_agent::agent::{AgentConfig, AgentIdentity, SourceConfig};
+use robot_agent::publish::ZenohConfig;
+use robot_agent::sim::{PlanarPose, RobotPath, SimConfig};
+use tokio::sync::oneshot;
+
+use crate::config::{PlanarTransform, RobotConfig, ServerConfig, ServerZenohConfig};
+use crate::server::Server;
+
+/// Side of the square the scene (and every robot's grid) covers, m.
+const SCENE_SIDE_M: f64 = 10.5;
+
+/// How to run the demo.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemoOptions {
+    pub robots: usize,
+    pub http_listen: String,
+    /// Zenoh endpoint the server listens on and the robots connect to.
+    pub zenoh_endpoint: String,
+    pub data_dir: PathBuf,
+    pub site_id: String,
+    /// Scene seed shared by all robots.
+    pub seed: u64,
+    /// Simulated seconds each robot runs for.
+    pub duration_secs: f64,
+}
+
+impl Default for DemoOptions {
+    fn default() -> Self {
+        Self {
+            robots: 2,
+            http_listen: "127.0.0.1:8080".into(),
+            zenoh_endpoint: "tcp/127.0.0.1:7447".into(),
+            data_dir: PathBuf::from("sitetrack-data/demo"),
+            site_id: "demo".into(),
+            seed: 7,
+            duration_secs: 3600.0,
+        }
+    }
+}
+
+/// Where robot `k` (1-based) has its map frame in the site, and how it walks.
+pub fn placement(k: usize) -> (PlanarPose, RobotPath, u64) {
+    let poses = [
+        PlanarPose { x_m: 1.0, y_m: 4.0, yaw_deg: 0.0 },
+        PlanarPose { x_m: 7.0, y_m: 2.0, yaw_deg: 90.0 },
+        PlanarPose { x_m: 9.5, y_m: 6.0, yaw_deg: 180.0 },
+        PlanarPose { x_m: 7.5, y_m: 9.0, yaw_deg: -90.0 },
+    ];
+    let pose = poses[(k - 1) % poses.len()];
+    let path = if k % 2 == 1 { RobotPath::LongCorridor } else { RobotPath::ShortCorridor };
+    // Robots 1 and 2 walk as in the paper's scene; more robots get walks of their own.
+    let robot_seed = if k <= 2 { 0 } else { 1000 + k as u64 };
+    (pose, path, robot_seed)
+}
+
+pub fn robot_id(k: usize) -> String {
+    format!("robot-{k}")
+}
+
+/// The server's configuration for the demo.
+pub fn server_config(o: &DemoOptions) -> ServerConfig {
+    let mut c = ServerConfig {
+        site_id: o.site_id.clone(),
+        http_listen: o.http_listen.clone(),
+        data_dir: o.data_dir.clone(),
+        zenoh: ServerZenohConfig { listen: vec![o.zenoh_endpoint.clone()], ..ServerZenohConfig::default() },
+        ..ServerConfig::default()
+    };
+    for k in 1..=o.robots {
+        let (p, _, _) = placement(k);
+        c.robots.insert(robot_id(k), RobotConfig { site_from_map: PlanarTransform { x_m: p.x_m, y_m: p.y_m, yaw_deg: p.yaw_deg } });
+    }
+    c
+}
+
+/// Robot `k`'s agent configuration: its walk, its map frame, and its grid placed over
+/// the scene in that map frame.
+pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
+    let (scene_from_map, robot_path, robot_seed) = placement(k);
+    let mut pipeline = PipelineConfig::default();
+    let map_from_scene = scene_from_map.isometry().inverse();
+    let corners = [[0.0, 0.0], [SCENE_SIDE_M, 0.0], [0.0, SCENE_SIDE_M], [SCENE_SIDE_M, SCENE_SIDE_M]]
+        .map(|[x, y]| map_from_scene * nalgebra::Point3::new(x, y, 0.0));
+    let min_x = corners.iter().map(|p| p.x).fold(f64::INFINITY, f64::min);
+    let max_x = corners.iter().map(|p| p.x).fold(f64::NEG_INFINITY, f64::max);
+    let min_y = corners.iter().map(|p| p.y).fold(f64::INFINITY, f64::min);
+    let max_y = corners.iter().map(|p| p.y).fold(f64::NEG_INFINITY, f64::max);
+    let g = &mut pipeline.grid;
+    g.origin_x_m = min_x;
+    g.origin_y_m = min_y;
+    g.cells_x = ((max_x - min_x) / g.resolution_m - 1e-6).ceil().max(1.0) as u32;
+    g.cells_y = ((max_y - min_y) / g.resolution_m - 1e-6).ceil().max(1.0) as u32;
+    AgentConfig {
+        agent: AgentIdentity {
+            site_id: o.site_id.clone(),
+            robot_id: robot_id(k),
+            map_frame_id: format!("map-{k}"),
+            status_period_ms: 1000,
+        },
+        source: SourceConfig::Sim {
+            sim: SimConfig { duration_secs: o.duration_secs, seed: o.seed, robot_path, robot_seed, scene_from_map, ..SimConfig::default() },
+            realtime: true,
+        },
+        zenoh: ZenohConfig { connect: vec![o.zenoh_endpoint.clone()], ..ZenohConfig::default() },
+        pipeline,
+    }
+}
+
+/// One simulated robot running in the background.
+#[derive(Debug)]
+pub struct RobotHandle {
+    pub robot_id: String,
+    stop: Option<oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<Result<robot_agent::agent::RunSummary, robot_agent::agent::AgentError>>,
+}
+
+impl RobotHandle {
+    /// Starts an agent whose first frame is stamped `start_ns`.
+    pub fn spawn(config: AgentConfig, start_ns: i64) -> Self {
+        let (tx, rx) = oneshot::channel::<()>();
+        let robot_id = config.agent.robot_id.clone();
+        let task = tokio::spawn(async move {
+            robot_agent::agent::run_from(&config, start_ns, async {
+                let _ = rx.await;
+            })
+            .await
+        });
+        Self { robot_id, stop: Some(tx), task }
+    }
+
+    /// Stops the agent (its liveliness token goes away) and waits for it.
+    pub async fn stop(mut self) -> anyhow::Result<robot_agent::agent::RunSummary> {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+        }
+        Ok(self.task.await??)
+    }
+}
+
+/// The running demo.
+#[derive(Debug)]
+pub struct Demo {
+    pub server: Server,
+    pub robots: Vec<RobotHandle>,
+    /// Stamp of every robot's first frame.
+    pub start_ns: i64,
+}
+
+impl Demo {
+    pub async fn start(o: &DemoOptions) -> anyhow::Result<Self> {
+        anyhow::ensure!((1..=16).contains(&o.robots), "--robots must be in 1..=16");
+        let server = Server::start(server_config(o)).await?;
+        let start_ns = crate::api::now_ns();
+        let robots = (1..=o.robots).map(|k| RobotHandle::spawn(agent_config(o, k), start_ns)).collect();
+        Ok(Self { server, robots, start_ns })
+    }
+
+    /// Stops the robots, then the server.
+    pub async fn shutdown(self) -> anyhow::Result<()> {
+        for r in self.robots {
+            r.stop().await?;
+        }
+        self.server.shutdown().await
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_robot_grid_covers_the_scene_in_its_map_frame() {
+        let o = DemoOptions { robots: 4, ..DemoOptions::default() };
+        for k in 1..=4 {
+            let a = agent_config(&o, k);
+            a.pipeline.validate().unwrap();
+            let g = &a.pipeline.grid;
+            assert_eq!((g.cells_x, g.cells_y), (35, 35), "robot {k}");
+            let SourceConfig::Sim { sim, .. } = &a.source;
+            sim.validate().unwrap();
+            // The scene's centre lies inside the grid.
+            let c = sim.scene_from_map.isometry().inverse() * nalgebra::Point3::new(5.25, 5.25, 0.0);
+            assert!(c.x > g.origin_x_m && c.x < g.origin_x_m + 10.5 && c.y > g.origin_y_m && c.y < g.origin_y_m + 10.5);
+        }
+        let s = server_config(&o);
+        s.validate().unwrap();
+        assert_eq!(s.robots.len(), 4);
+    }
+}

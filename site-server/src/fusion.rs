@@ -1,0 +1,407 @@
+//! Cross-robot fusion in the site frame.
+//!
+//! Every robot reports its own tracks with its own ids. A site track binds at most one
+//! track of each robot. For a frame of robot `r`:
+//! 1. `r`'s tracks already bound keep their site track, unless they drifted more than
+//!    `split_m` from what the other robots see (then they are unbound); `r`'s bindings
+//!    whose track is gone from the frame are dropped;
+//! 2. the unbound tracks are matched to site tracks that have no track of `r`, by an
+//!    optimal assignment (Hungarian) on the distance after predicting every estimate to
+//!    the frame's stamp, gated by `gate_m` and by label compatibility;
+//! 3. what stays unmatched starts a new site track with the next id (ids are never
+//!    reused; the server resumes from the highest stored one);
+//! 4. contributions older than `max_age_ms` than the newest stamp of the site are
+//!    dropped and site tracks left with none end;
+//! 5. the site track's position is the covariance-weighted (information-form) mean of
+//!    its contributions predicted to the newest of their stamps:
+//!    `P = (sum P_i^-1)^-1`, `x = P sum P_i^-1 x_i`; velocity the same way.
+//!
+//! Plain data in, plain data out; stamps come with the observations.
+
+use nalgebra::{Matrix2, Vector2};
+use robot_agent::assign::{CostMatrix, solve};
+use sitetrack_proto::{Id, Label, MotionState};
+
+use crate::config::FusionConfig;
+
+/// One robot's track in one frame, in the site frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    pub robot: Id,
+    pub track_id: u64,
+    pub stamp_ns: i64,
+    pub position: Vector2<f64>,
+    pub velocity: Vector2<f64>,
+    /// Position covariance, m^2 (symmetric).
+    pub covariance: Matrix2<f64>,
+    pub label: Label,
+    pub confidence: f32,
+    pub state: MotionState,
+    pub half_width: f64,
+    pub lidar: bool,
+    pub camera: bool,
+}
+
+impl Observation {
+    fn predicted(&self, stamp_ns: i64) -> Vector2<f64> {
+        let dt = (stamp_ns - self.stamp_ns) as f64 * 1e-9;
+        self.position + self.velocity * dt
+    }
+}
+
+/// A fused site-level track.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SiteTrack {
+    pub id: u64,
+    /// Stamp the fused estimate refers to (the newest contribution's).
+    pub stamp_ns: i64,
+    pub first_seen_ns: i64,
+    pub position: Vector2<f64>,
+    pub velocity: Vector2<f64>,
+    pub covariance: Matrix2<f64>,
+    pub label: Label,
+    pub confidence: f32,
+    pub state: MotionState,
+    pub half_width: f64,
+    /// Robots whose tracks are fused into this one, sorted.
+    pub robots: Vec<Id>,
+}
+
+#[derive(Debug, Clone)]
+struct Entry {
+    track: SiteTrack,
+    contributions: Vec<Observation>,
+}
+
+/// What one frame did to the site tracks.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FusionOutput {
+    /// Site tracks the frame updated or started, after fusion.
+    pub updated: Vec<SiteTrack>,
+    /// For each observation of the frame, in order, the site track it went to.
+    pub assignment: Vec<u64>,
+    /// Site tracks that ended.
+    pub ended: Vec<u64>,
+}
+
+/// The fusion state of one site.
+#[derive(Debug, Clone)]
+pub struct SiteFusion {
+    config: FusionConfig,
+    entries: Vec<Entry>,
+    next_id: u64,
+    clock_ns: i64,
+}
+
+fn labels_compatible(a: Label, b: Label) -> bool {
+    a == b || a == Label::Unknown || b == Label::Unknown
+}
+
+impl SiteFusion {
+    /// Site track ids start at `next_id`.
+    pub fn new(config: FusionConfig, next_id: u64) -> Self {
+        Self { config, entries: Vec::new(), next_id: next_id.max(1), clock_ns: i64::MIN }
+    }
+
+    /// The newest stamp seen.
+    pub fn clock_ns(&self) -> i64 {
+        self.clock_ns
+    }
+
+    /// Is a frame stamped `stamp_ns` too old to fuse live?
+    pub fn is_stale(&self, stamp_ns: i64) -> bool {
+        self.clock_ns != i64::MIN && stamp_ns < self.clock_ns - self.max_age_ns()
+    }
+
+    fn max_age_ns(&self) -> i64 {
+        self.config.max_age_ms.min(i64::MAX as u64 / 1_000_000) as i64 * 1_000_000
+    }
+
+    /// The live site tracks, by id.
+    pub fn tracks(&self) -> Vec<SiteTrack> {
+        let mut v: Vec<SiteTrack> = self.entries.iter().map(|e| e.track.clone()).collect();
+        v.sort_by_key(|t| t.id);
+        v
+    }
+
+    /// Ends every contribution of `robot` (it went offline).
+    pub fn drop_robot(&mut self, robot: &Id) -> Vec<u64> {
+        for e in &mut self.entries {
+            e.contributions.retain(|c| &c.robot != robot);
+        }
+        self.finish_empty()
+    }
+
+    fn finish_empty(&mut self) -> Vec<u64> {
+        let ended: Vec<u64> = self.entries.iter().filter(|e| e.contributions.is_empty()).map(|e| e.track.id).collect();
+        self.entries.retain(|e| !e.contributions.is_empty());
+        ended
+    }
+
+    /// Fuses one frame of `robot`: all its tracks at `stamp_ns`, in the site frame.
+    pub fn update(&mut self, robot: &Id, stamp_ns: i64, observations: &[Observation]) -> FusionOutput {
+        self.clock_ns = self.clock_ns.max(stamp_ns);
+        let split = self.config.split_m;
+        let mut assignment: Vec<Option<usize>> = vec![None; observations.len()];
+
+        // 1. Existing bindings of this robot.
+        for e in self.entries.iter_mut() {
+            let Some(k) = e.contributions.iter().position(|c| &c.robot == robot) else { continue };
+            let track_id = e.contributions[k].track_id;
+            e.contributions.remove(k);
+            let Some(i) = observations.iter().position(|o| o.track_id == track_id) else { continue };
+            // Still consistent with the other robots?
+            let others: Vec<&Observation> = e.contributions.iter().collect();
+            let consistent = others.is_empty() || {
+                let (p, _) = fuse_positions(&others, stamp_ns);
+                (p - observations[i].position).norm() <= split
+            };
+            if consistent {
+                e.contributions.push(observations[i].clone());
+                assignment[i] = Some(usize::MAX); // placeholder, resolved below
+            }
+        }
+        let bound: Vec<usize> = (0..observations.len()).filter(|&i| assignment[i].is_some()).collect();
+        let mut result: Vec<u64> = vec![0; observations.len()];
+        for &i in &bound {
+            let o = &observations[i];
+            if let Some(e) = self.entries.iter().find(|e| e.contributions.iter().any(|c| &c.robot == robot && c.track_id == o.track_id)) {
+                result[i] = e.track.id;
+            }
+        }
+
+        // 2. Optimal matching of the rest to site tracks without this robot.
+        let free: Vec<usize> = (0..observations.len()).filter(|&i| assignment[i].is_none()).collect();
+        let candidates: Vec<usize> =
+            (0..self.entries.len()).filter(|&j| !self.entries[j].contributions.iter().any(|c| &c.robot == robot)).collect();
+        let mut matched = vec![None; free.len()];
+        if !free.is_empty() && !candidates.is_empty() {
+            let mut m = CostMatrix::new(free.len(), candidates.len());
+            for (a, &i) in free.iter().enumerate() {
+                let o = &observations[i];
+                for (b, &j) in candidates.iter().enumerate() {
+                    let e = &self.entries[j];
+                    if e.contributions.is_empty() || !labels_compatible(o.label, e.track.label) {
+                        continue;
+                    }
+                    let refs: Vec<&Observation> = e.contributions.iter().collect();
+                    let (p, _) = fuse_positions(&refs, stamp_ns);
+                    let d = (p - o.position).norm();
+                    if d <= self.config.gate_m {
+                        m.set(a, b, d * d);
+                    }
+                }
+            }
+            for (a, b) in solve(&m) {
+                matched[a] = Some(candidates[b]);
+            }
+        }
+        for (a, &i) in free.iter().enumerate() {
+            let o = observations[i].clone();
+            match matched[a] {
+                Some(j) => {
+                    self.entries[j].contributions.push(o);
+                    result[i] = self.entries[j].track.id;
+                }
+                None => {
+                    // 3. A new site track.
+                    let id = self.next_id;
+                    self.next_id += 1;
+                    let track = SiteTrack {
+                        id,
+                        stamp_ns: o.stamp_ns,
+                        first_seen_ns: o.stamp_ns,
+                        position: o.position,
+                        velocity: o.velocity,
+                        covariance: o.covariance,
+                        label: o.label,
+                        confidence: o.confidence,
+                        state: o.state,
+                        half_width: o.half_width,
+                        robots: vec![o.robot.clone()],
+                    };
+                    self.entries.push(Entry { track, contributions: vec![o] });
+                    result[i] = id;
+                }
+            }
+        }
+
+        // 4. Age out.
+        let horizon = self.clock_ns.saturating_sub(self.max_age_ns());
+        for e in &mut self.entries {
+            e.contributions.retain(|c| c.stamp_ns >= horizon);
+        }
+        let ended = self.finish_empty();
+
+        // 5. Fuse the touched tracks.
+        let mut updated = Vec::new();
+        for e in &mut self.entries {
+            if !result.contains(&e.track.id) {
+                continue;
+            }
+            refuse(e);
+            updated.push(e.track.clone());
+        }
+        updated.sort_by_key(|t| t.id);
+        FusionOutput { updated, assignment: result, ended }
+    }
+}
+
+/// Information-form mean of the contributions' positions predicted to `stamp_ns`.
+fn fuse_positions(contributions: &[&Observation], stamp_ns: i64) -> (Vector2<f64>, Matrix2<f64>) {
+    let mut info = Matrix2::zeros();
+    let mut info_x = Vector2::zeros();
+    for c in contributions {
+        let w = information(&c.covariance);
+        info += w;
+        info_x += w * c.predicted(stamp_ns);
+    }
+    match info.try_inverse() {
+        Some(p) => (p * info_x, p),
+        None => {
+            let n = contributions.len().max(1) as f64;
+            (contributions.iter().map(|c| c.predicted(stamp_ns)).sum::<Vector2<f64>>() / n, Matrix2::identity())
+        }
+    }
+}
+
+/// `P^-1`, with a floor on the covariance so a degenerate report cannot dominate.
+fn information(p: &Matrix2<f64>) -> Matrix2<f64> {
+    let sym = (p + p.transpose()) * 0.5 + Matrix2::identity() * 1e-4;
+    sym.try_inverse().unwrap_or_else(|| Matrix2::identity() * 1e4)
+}
+
+fn refuse(e: &mut Entry) {
+    let stamp = e.contributions.iter().map(|c| c.stamp_ns).max().unwrap_or(e.track.stamp_ns);
+    let refs: Vec<&Observation> = e.contributions.iter().collect();
+    let (position, covariance) = fuse_positions(&refs, stamp);
+    let mut info = Matrix2::zeros();
+    let mut info_v = Vector2::zeros();
+    for c in &e.contributions {
+        let w = information(&c.covariance);
+        info += w;
+        info_v += w * c.velocity;
+    }
+    let velocity = info.try_inverse().map(|p| p * info_v).unwrap_or(e.track.velocity);
+    // Label: a person if any robot says so (the camera saw one), with the best confidence.
+    let best = e.contributions.iter().max_by(|a, b| {
+        (a.label == Label::Person, a.confidence).partial_cmp(&(b.label == Label::Person, b.confidence)).unwrap_or(std::cmp::Ordering::Equal)
+    });
+    // State: that of the most certain contribution.
+    let sharpest =
+        e.contributions.iter().min_by(|a, b| a.covariance.trace().partial_cmp(&b.covariance.trace()).unwrap_or(std::cmp::Ordering::Equal));
+    let mut robots: Vec<Id> = e.contributions.iter().map(|c| c.robot.clone()).collect();
+    robots.sort();
+    robots.dedup();
+    let t = &mut e.track;
+    t.stamp_ns = stamp;
+    t.position = position;
+    t.velocity = velocity;
+    t.covariance = covariance;
+    if let Some(b) = best {
+        t.label = b.label;
+        t.confidence = b.confidence;
+    }
+    if let Some(s) = sharpest {
+        t.state = s.state;
+        t.half_width = s.half_width;
+    }
+    t.robots = robots;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn id(s: &str) -> Id {
+        Id::parse(s).unwrap()
+    }
+
+    fn obs(robot: &str, track_id: u64, stamp_ns: i64, x: f64, y: f64, var: f64) -> Observation {
+        Observation {
+            robot: id(robot),
+            track_id,
+            stamp_ns,
+            position: Vector2::new(x, y),
+            velocity: Vector2::zeros(),
+            covariance: Matrix2::identity() * var,
+            label: Label::Person,
+            confidence: 0.9,
+            state: MotionState::Moving,
+            half_width: 0.3,
+            lidar: true,
+            camera: true,
+        }
+    }
+
+    fn fusion() -> SiteFusion {
+        SiteFusion::new(FusionConfig::default(), 1)
+    }
+
+    #[test]
+    fn one_worker_seen_by_two_robots_is_one_site_track_at_the_weighted_mean() {
+        let mut f = fusion();
+        let a = f.update(&id("r1"), 0, &[obs("r1", 7, 0, 1.0, 0.0, 0.01)]);
+        let b = f.update(&id("r2"), 10, &[obs("r2", 3, 10, 1.3, 0.0, 0.04)]);
+        assert_eq!(a.assignment, b.assignment, "same site track");
+        let t = &f.tracks()[0];
+        assert_eq!(f.tracks().len(), 1);
+        assert_eq!(t.robots, vec![id("r1"), id("r2")]);
+        // Weights 100 and 25: x = (100 * 1.0 + 25 * 1.3) / 125 = 1.06 (up to the floor).
+        assert!((t.position.x - 1.06).abs() < 2e-3, "{}", t.position.x);
+        assert!(t.covariance[(0, 0)] < 0.01, "fused covariance is tighter than either");
+    }
+
+    #[test]
+    fn two_workers_far_apart_stay_two_and_ids_are_stable() {
+        let mut f = fusion();
+        let first = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02), obs("r1", 2, 0, 5.0, 0.0, 0.02)]);
+        let second = f.update(&id("r2"), 5, &[obs("r2", 9, 5, 5.1, 0.1, 0.02), obs("r2", 8, 5, 0.1, -0.1, 0.02)]);
+        assert_eq!(second.assignment, vec![first.assignment[1], first.assignment[0]]);
+        let again = f.update(&id("r1"), 100, &[obs("r1", 1, 100, 0.05, 0.0, 0.02), obs("r1", 2, 100, 5.0, 0.05, 0.02)]);
+        assert_eq!(again.assignment, first.assignment);
+        assert_eq!(f.tracks().len(), 2);
+    }
+
+    #[test]
+    fn a_robot_never_merges_two_of_its_own_tracks() {
+        let mut f = fusion();
+        let out = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02), obs("r1", 2, 0, 0.3, 0.0, 0.02)]);
+        assert_ne!(out.assignment[0], out.assignment[1]);
+    }
+
+    #[test]
+    fn a_drifting_binding_splits_and_silent_robots_age_out() {
+        let mut f = fusion();
+        let a = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        f.update(&id("r2"), 0, &[obs("r2", 1, 0, 0.2, 0.0, 0.02)]);
+        // r2's track walks off 3 m: no longer the same object.
+        let b = f.update(&id("r2"), 50_000_000, &[obs("r2", 1, 50_000_000, 3.2, 0.0, 0.02)]);
+        assert_ne!(b.assignment[0], a.assignment[0]);
+        // r1 falls silent for longer than max_age: its track ends.
+        let c = f.update(&id("r2"), 2_000_000_000, &[obs("r2", 1, 2_000_000_000, 3.2, 0.0, 0.02)]);
+        assert!(c.ended.contains(&a.assignment[0]), "{c:?}");
+        assert_eq!(f.tracks().len(), 1);
+        assert!(f.is_stale(0));
+    }
+
+    #[test]
+    fn tracks_that_a_robot_dropped_release_their_site_track() {
+        let mut f = fusion();
+        let a = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        let b = f.update(&id("r1"), 100, &[]);
+        assert_eq!(b.ended, a.assignment);
+        let c = f.update(&id("r1"), 200, &[obs("r1", 1, 200, 0.0, 0.0, 0.02)]);
+        assert!(c.assignment[0] > a.assignment[0], "ids are never reused");
+    }
+
+    #[test]
+    fn incompatible_labels_do_not_fuse() {
+        let mut f = fusion();
+        let a = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        let mut v = obs("r2", 1, 0, 0.1, 0.0, 0.02);
+        v.label = Label::Vehicle;
+        let b = f.update(&id("r2"), 0, &[v]);
+        assert_ne!(a.assignment, b.assignment);
+    }
+}

@@ -1,0 +1,589 @@
+//! Ingest: the checks and bookkeeping between a Zenoh sample and the store, without
+//! any networking (the Zenoh adapter feeds it; tests call it directly).
+//!
+//! A TrackFrame is taken when it decodes, names this site, its key names the same
+//! site and robot as its payload, and its robot has a map->site transform (or unknown
+//! robots are accepted). Rejections are counted by reason. Each robot run's `seq`
+//! numbers are followed: a frame past the next expected one opens a hole; a later
+//! frame that fills it is recovered; a hole still open after `gap_grace_ms` is counted
+//! as gap frames; a frame seen before is a duplicate. Frames older than the fusion's
+//! horizon, or older than the robot's newest fused frame, are stored but not fused.
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::Arc;
+
+use nalgebra::{Isometry2, Matrix2, Point2, Vector2};
+use sitetrack_proto::{self as wire, Id};
+
+use crate::config::{IngestConfig, ServerConfig};
+use crate::fusion::{FusionOutput, Observation, SiteFusion, SiteTrack};
+use crate::metrics::{Metrics, Rejection};
+use crate::store::{FrameRecord, ObservationRecord, ResumeState};
+
+/// What the server knows of one robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotView {
+    pub robot_id: Id,
+    pub configured: bool,
+    pub token_alive: bool,
+    /// Wall-clock receive time of the robot's last frame or status, ns.
+    pub last_seen_ns: Option<i64>,
+    pub last_stamp_ns: Option<i64>,
+    /// x, y (m), yaw (rad) in the site frame.
+    pub pose_site: Option<[f64; 3]>,
+    pub frame_rate_hz: Option<f64>,
+    /// Stamp-to-arrival latency, exponentially averaged, ms.
+    pub latency_ms: Option<f64>,
+    /// The agent's own processing time per frame (from its status), ms.
+    pub pipeline_ms: Option<f64>,
+    pub run_id: Option<u64>,
+    pub last_seq: Option<u64>,
+    pub agent_version: Option<String>,
+}
+
+/// Where a robot stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Presence {
+    /// Its liveliness token is up and it sent something recently.
+    Online,
+    /// Its token is up but it has been silent for `stale_after_ms`.
+    Stale,
+    /// No token.
+    Offline,
+}
+
+impl Presence {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Online => "online",
+            Self::Stale => "stale",
+            Self::Offline => "offline",
+        }
+    }
+}
+
+impl RobotView {
+    fn new(robot_id: Id, configured: bool) -> Self {
+        Self {
+            robot_id,
+            configured,
+            token_alive: false,
+            last_seen_ns: None,
+            last_stamp_ns: None,
+            pose_site: None,
+            frame_rate_hz: None,
+            latency_ms: None,
+            pipeline_ms: None,
+            run_id: None,
+            last_seq: None,
+            agent_version: None,
+        }
+    }
+
+    pub fn presence(&self, now_ns: i64, stale_after_ms: u64) -> Presence {
+        let recent = self.last_seen_ns.is_some_and(|t| now_ns - t <= stale_after_ms as i64 * 1_000_000);
+        match (self.token_alive, recent) {
+            (false, _) => Presence::Offline,
+            (true, true) => Presence::Online,
+            (true, false) => Presence::Stale,
+        }
+    }
+}
+
+/// How a frame's seq relates to what came before.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SeqOutcome {
+    Next,
+    FillsHole,
+    Duplicate,
+}
+
+#[derive(Debug, Clone, Default)]
+struct RunState {
+    run_id: u64,
+    highest: Option<u64>,
+    /// Open holes: first missing seq -> (one past the last missing, when it opened ns).
+    holes: BTreeMap<u64, (u64, i64)>,
+    /// Newest stamp fused live.
+    fused_stamp_ns: Option<i64>,
+}
+
+impl RunState {
+    fn accept(&mut self, seq: u64, now_ns: i64) -> SeqOutcome {
+        let next = self.highest.map_or(0, |h| h + 1);
+        if seq >= next {
+            if seq > next {
+                self.holes.insert(next, (seq, now_ns));
+            }
+            self.highest = Some(seq);
+            return SeqOutcome::Next;
+        }
+        let hole = self.holes.range(..=seq).next_back().map(|(s, (e, t))| (*s, *e, *t));
+        match hole {
+            Some((start, end, opened)) if seq < end => {
+                self.holes.remove(&start);
+                if start < seq {
+                    self.holes.insert(start, (seq, opened));
+                }
+                if seq + 1 < end {
+                    self.holes.insert(seq + 1, (end, opened));
+                }
+                SeqOutcome::FillsHole
+            }
+            _ => SeqOutcome::Duplicate,
+        }
+    }
+
+    /// Closes holes older than `grace_ns`; returns the frames they held.
+    fn expire(&mut self, now_ns: i64, grace_ns: i64) -> u64 {
+        let old: Vec<u64> = self.holes.iter().filter(|(_, (_, t))| now_ns - t >= grace_ns).map(|(s, _)| *s).collect();
+        old.iter().filter_map(|s| self.holes.remove(s).map(|(e, _)| e - s)).sum()
+    }
+
+    fn open_hole_frames(&self) -> u64 {
+        self.holes.iter().map(|(s, (e, _))| e - s).sum()
+    }
+}
+
+/// A frame taken.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Accepted {
+    /// Fused into the live site tracks and stored.
+    Live { record: FrameRecord, fusion: FusionOutput },
+    /// Stored only: it came too late to fuse.
+    Late { record: FrameRecord },
+    /// Received before: nothing to do.
+    Duplicate,
+}
+
+/// The ingest state of one site.
+#[derive(Debug)]
+pub struct Ingest {
+    site: Id,
+    transforms: BTreeMap<Id, Isometry2<f64>>,
+    accept_unknown: bool,
+    config: IngestConfig,
+    fusion: SiteFusion,
+    runs: HashMap<Id, RunState>,
+    robots: BTreeMap<Id, RobotView>,
+    metrics: Arc<Metrics>,
+}
+
+fn transform_track(t: &wire::Track, site_from_map: &Isometry2<f64>) -> (Vector2<f64>, Vector2<f64>, Matrix2<f64>) {
+    let p = site_from_map * Point2::new(t.position[0], t.position[1]);
+    let r = site_from_map.rotation.to_rotation_matrix();
+    let v = r * Vector2::new(t.velocity[0], t.velocity[1]);
+    let [xx, xy, yy] = t.position_covariance;
+    let c = r.matrix() * Matrix2::new(xx, xy, xy, yy) * r.matrix().transpose();
+    (p.coords, v, c)
+}
+
+impl Ingest {
+    /// A fresh ingest resuming after `resume` (ids and seq numbers from the store).
+    pub fn new(config: &ServerConfig, resume: &ResumeState, metrics: Arc<Metrics>) -> Result<Self, crate::config::ConfigError> {
+        let site = config.site()?;
+        let transforms = config.robot_transforms()?;
+        let robots = transforms.keys().map(|id| (id.clone(), RobotView::new(id.clone(), true))).collect();
+        let runs = resume
+            .robots
+            .iter()
+            .map(|(robot, run_id, seq)| (robot.clone(), RunState { run_id: *run_id, highest: Some(*seq), ..RunState::default() }))
+            .collect();
+        Ok(Self {
+            site,
+            transforms,
+            accept_unknown: config.accept_unknown_robots,
+            config: config.ingest.clone(),
+            fusion: SiteFusion::new(config.fusion.clone(), resume.max_site_track_id + 1),
+            runs,
+            robots,
+            metrics,
+        })
+    }
+
+    pub fn site(&self) -> &Id {
+        &self.site
+    }
+
+    pub fn metrics(&self) -> &Arc<Metrics> {
+        &self.metrics
+    }
+
+    pub fn ingest_config(&self) -> &IngestConfig {
+        &self.config
+    }
+
+    /// The live site tracks.
+    pub fn tracks(&self) -> Vec<SiteTrack> {
+        self.fusion.tracks()
+    }
+
+    /// Every robot known: configured ones and those that sent something.
+    pub fn robots(&self) -> Vec<RobotView> {
+        self.robots.values().cloned().collect()
+    }
+
+    /// Holes in a robot's seq numbers not yet filled nor counted.
+    pub fn open_hole_frames(&self, robot: &Id) -> u64 {
+        self.runs.get(robot).map_or(0, RunState::open_hole_frames)
+    }
+
+    fn site_from_map(&self, robot: &Id) -> Option<Isometry2<f64>> {
+        match self.transforms.get(robot) {
+            Some(t) => Some(*t),
+            None if self.accept_unknown => Some(Isometry2::identity()),
+            None => None,
+        }
+    }
+
+    fn check_key(&self, key: &str, site: &Id, robot: &Id) -> Result<(), Rejection> {
+        if site != &self.site {
+            return Err(Rejection::WrongSite);
+        }
+        match wire::keys::parse(key) {
+            Some((k_site, k_robot)) if &k_site == site && &k_robot == robot => Ok(()),
+            _ => Err(Rejection::KeyMismatch),
+        }
+    }
+
+    /// Takes one TrackFrame payload received on `key` at wall-clock `received_ns`.
+    pub fn frame(&mut self, key: &str, payload: &[u8], received_ns: i64) -> Result<Accepted, Rejection> {
+        let result = self.frame_inner(key, payload, received_ns);
+        if let Err(r) = result {
+            self.metrics.reject(r);
+        }
+        result
+    }
+
+    fn frame_inner(&mut self, key: &str, payload: &[u8], received_ns: i64) -> Result<Accepted, Rejection> {
+        let frame = wire::TrackFrame::decode(payload).map_err(|e| {
+            tracing::debug!(key, "malformed TrackFrame: {e}");
+            Rejection::Malformed
+        })?;
+        self.check_key(key, &frame.site_id, &frame.robot_id)?;
+        let robot = frame.robot_id.clone();
+        let Some(site_from_map) = self.site_from_map(&robot) else { return Err(Rejection::UnknownRobot) };
+
+        // seq bookkeeping per run.
+        let run = self.runs.entry(robot.clone()).or_default();
+        if frame.run_id < run.run_id {
+            // A frame of an earlier run, recovered late: store it (if new to the store).
+        } else if frame.run_id > run.run_id || run.highest.is_none() {
+            if frame.run_id > run.run_id {
+                let lost = run.open_hole_frames();
+                if lost > 0 {
+                    self.metrics.robot(robot.as_str(), |c| c.seq_gap_frames += lost);
+                }
+                *run = RunState { run_id: frame.run_id, ..RunState::default() };
+            }
+        }
+        let outcome = if frame.run_id == run.run_id { run.accept(frame.seq, received_ns) } else { SeqOutcome::FillsHole };
+        if outcome == SeqOutcome::Duplicate {
+            self.metrics.robot(robot.as_str(), |c| c.frames_duplicate += 1);
+            return Ok(Accepted::Duplicate);
+        }
+        let age_ms = (received_ns - frame.stamp_ns) / 1_000_000;
+        let recovered = outcome == SeqOutcome::FillsHole || age_ms > self.config.recovered_after_ms as i64;
+        let fresh =
+            frame.run_id == run.run_id && run.fused_stamp_ns.is_none_or(|s| frame.stamp_ns > s) && !self.fusion.is_stale(frame.stamp_ns);
+        if fresh {
+            run.fused_stamp_ns = Some(frame.stamp_ns);
+        }
+
+        let pose = site_from_map * Point2::new(frame.robot_pose.position[0], frame.robot_pose.position[1]);
+        let yaw = wrap_angle(frame.robot_pose.yaw() + site_from_map.rotation.angle());
+        let observations: Vec<Observation> = frame
+            .tracks
+            .iter()
+            .map(|t| {
+                let (position, velocity, covariance) = transform_track(t, &site_from_map);
+                Observation {
+                    robot: robot.clone(),
+                    track_id: t.track_id,
+                    stamp_ns: frame.stamp_ns,
+                    position,
+                    velocity,
+                    covariance,
+                    label: t.label,
+                    confidence: t.label_confidence,
+                    state: t.motion_state,
+                    half_width: t.half_width,
+                    lidar: t.lidar_support,
+                    camera: t.camera_support,
+                }
+            })
+            .collect();
+        let fusion = fresh.then(|| self.fusion.update(&robot, frame.stamp_ns, &observations));
+        let record = FrameRecord {
+            robot_id: robot.clone(),
+            run_id: frame.run_id,
+            seq: frame.seq,
+            stamp_ns: frame.stamp_ns,
+            received_ns,
+            pose_site: [pose.x, pose.y, yaw],
+            late: !fresh,
+            observations: observations
+                .iter()
+                .enumerate()
+                .map(|(i, o)| ObservationRecord {
+                    track_id: o.track_id,
+                    site_track_id: fusion.as_ref().and_then(|f| f.assignment.get(i).copied()),
+                    label: o.label,
+                    confidence: o.confidence,
+                    position: [o.position.x, o.position.y],
+                    velocity: [o.velocity.x, o.velocity.y],
+                    half_width: o.half_width,
+                    state: o.state,
+                    covariance: [o.covariance[(0, 0)], o.covariance[(0, 1)], o.covariance[(1, 1)]],
+                    lidar: o.lidar,
+                    camera: o.camera,
+                })
+                .collect(),
+        };
+        self.metrics.robot(robot.as_str(), |c| {
+            c.frames_in += 1;
+            c.frames_recovered += u64::from(recovered);
+            c.frames_late += u64::from(!fresh);
+        });
+        let configured = self.transforms.contains_key(&robot);
+        let view = self.robots.entry(robot.clone()).or_insert_with(|| RobotView::new(robot.clone(), configured));
+        view.last_seen_ns = Some(view.last_seen_ns.map_or(received_ns, |t| t.max(received_ns)));
+        if fresh {
+            view.last_stamp_ns = Some(frame.stamp_ns);
+            view.pose_site = Some([pose.x, pose.y, yaw]);
+            view.run_id = Some(frame.run_id);
+            view.last_seq = Some(frame.seq);
+            if !recovered {
+                let ms = (received_ns - frame.stamp_ns) as f64 / 1e6;
+                view.latency_ms = Some(view.latency_ms.map_or(ms, |l| 0.9 * l + 0.1 * ms));
+            }
+        }
+        self.metrics.set_live_tracks(self.fusion.tracks().len());
+        Ok(match fusion {
+            Some(fusion) => Accepted::Live { record, fusion },
+            None => Accepted::Late { record },
+        })
+    }
+
+    /// Takes one RobotStatus payload. Returns whether it was valid.
+    pub fn status(&mut self, key: &str, payload: &[u8], received_ns: i64) -> bool {
+        let Ok(status) = wire::RobotStatus::decode(payload) else {
+            self.metrics.reject_status();
+            return false;
+        };
+        if self.check_key(key, &status.site_id, &status.robot_id).is_err() || self.site_from_map(&status.robot_id).is_none() {
+            self.metrics.reject_status();
+            return false;
+        }
+        let robot = status.robot_id.clone();
+        let configured = self.transforms.contains_key(&robot);
+        let view = self.robots.entry(robot.clone()).or_insert_with(|| RobotView::new(robot, configured));
+        view.last_seen_ns = Some(view.last_seen_ns.map_or(received_ns, |t| t.max(received_ns)));
+        view.frame_rate_hz = Some(status.frame_rate_hz);
+        view.pipeline_ms = status.latencies.iter().map(|l| l.mean_ms).reduce(f64::max);
+        view.agent_version = Some(status.agent_version);
+        true
+    }
+
+    /// A robot's liveliness token appeared (`alive`) or went away. Returns the site
+    /// tracks that ended because the robot left.
+    pub fn liveliness(&mut self, key: &str, alive: bool) -> Vec<u64> {
+        let Some((site, robot)) = wire::keys::parse(key) else { return Vec::new() };
+        if site != self.site || (self.site_from_map(&robot).is_none()) {
+            return Vec::new();
+        }
+        let configured = self.transforms.contains_key(&robot);
+        let view = self.robots.entry(robot.clone()).or_insert_with(|| RobotView::new(robot.clone(), configured));
+        view.token_alive = alive;
+        if alive {
+            return Vec::new();
+        }
+        tracing::info!(robot = %robot, "robot offline");
+        let ended = self.fusion.drop_robot(&robot);
+        self.metrics.set_live_tracks(self.fusion.tracks().len());
+        ended
+    }
+
+    /// Periodic work at wall-clock `now_ns`: holes past their grace become gaps.
+    pub fn tick(&mut self, now_ns: i64) {
+        let grace_ns = self.config.gap_grace_ms as i64 * 1_000_000;
+        for (robot, run) in &mut self.runs {
+            let lost = run.expire(now_ns, grace_ns);
+            if lost > 0 {
+                tracing::warn!(robot = %robot, frames = lost, "frames lost: seq gap not recovered");
+                self.metrics.robot(robot.as_str(), |c| c.seq_gap_frames += lost);
+            }
+        }
+    }
+}
+
+fn wrap_angle(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let w = a.rem_euclid(t);
+    if w > std::f64::consts::PI { w - t } else { w }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{PlanarTransform, RobotConfig};
+
+    fn id(s: &str) -> Id {
+        Id::parse(s).unwrap()
+    }
+
+    fn config() -> ServerConfig {
+        let mut c = ServerConfig { site_id: "site-a".into(), ..ServerConfig::default() };
+        c.robots.insert("r1".into(), RobotConfig::default());
+        c.robots.insert("r2".into(), RobotConfig { site_from_map: PlanarTransform { x_m: 10.0, y_m: 0.0, yaw_deg: 90.0 } });
+        c
+    }
+
+    fn ingest() -> Ingest {
+        Ingest::new(&config(), &ResumeState::default(), Arc::new(Metrics::default())).unwrap()
+    }
+
+    fn payload(site: &str, robot: &str, run_id: u64, seq: u64, stamp_ns: i64, xy: [f64; 2]) -> Vec<u8> {
+        wire::TrackFrame {
+            site_id: id(site),
+            robot_id: id(robot),
+            seq,
+            stamp_ns,
+            robot_pose: wire::Pose { position: [0.0, 0.0, 0.4], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
+            map_frame_id: "map".into(),
+            tracks: vec![wire::Track {
+                track_id: 1,
+                label: wire::Label::Person,
+                label_confidence: 0.9,
+                position: xy,
+                velocity: [1.0, 0.0],
+                half_width: 0.3,
+                motion_state: wire::MotionState::Moving,
+                life: 10,
+                position_covariance: [0.04, 0.0, 0.01],
+                lidar_support: true,
+                camera_support: true,
+            }],
+            run_id,
+        }
+        .encode()
+    }
+
+    const MS: i64 = 1_000_000;
+
+    #[test]
+    fn tracks_are_put_in_the_site_frame_and_two_robots_fuse() {
+        let mut g = ingest();
+        // r2's map: rotated 90 degrees and shifted 10 m; its (1, -8) is the site's (18, 1).
+        let a = g.frame("sitetrack/site-a/robot/r1/tracks", &payload("site-a", "r1", 1, 0, 100 * MS, [18.0, 1.0]), 100 * MS).unwrap();
+        let b = g.frame("sitetrack/site-a/robot/r2/tracks", &payload("site-a", "r2", 1, 0, 100 * MS, [1.0, -8.0]), 100 * MS).unwrap();
+        let (Accepted::Live { record: ra, fusion: fa }, Accepted::Live { record: rb, fusion: fb }) = (a, b) else { panic!("live") };
+        assert!((rb.observations[0].position[0] - 18.0).abs() < 1e-9 && (rb.observations[0].position[1] - 1.0).abs() < 1e-9);
+        // The velocity (1, 0) in r2's map points along the site's +y; covariance rotates too.
+        assert!((rb.observations[0].velocity[1] - 1.0).abs() < 1e-9);
+        assert!((rb.observations[0].covariance[0] - 0.01).abs() < 1e-12 && (rb.observations[0].covariance[2] - 0.04).abs() < 1e-12);
+        assert_eq!(fa.assignment, fb.assignment);
+        assert_eq!(ra.observations[0].site_track_id, rb.observations[0].site_track_id);
+        assert_eq!(g.tracks().len(), 1);
+        assert_eq!(g.tracks()[0].robots.len(), 2);
+    }
+
+    #[test]
+    fn bad_frames_are_rejected_by_reason_and_change_nothing() {
+        let mut g = ingest();
+        let m = g.metrics().clone();
+        let key = "sitetrack/site-a/robot/r1/tracks";
+        g.frame(key, &payload("site-a", "r1", 1, 0, 100 * MS, [1.0, 1.0]), 100 * MS).unwrap();
+        let before = g.tracks();
+        assert_eq!(g.frame(key, b"\xff\xff\xff garbage", 0), Err(Rejection::Malformed));
+        assert_eq!(g.frame(key, &[], 0), Err(Rejection::Malformed), "an empty payload lacks robot_pose");
+        assert_eq!(g.frame(key, &payload("site-b", "r1", 1, 1, 200 * MS, [5.0, 5.0]), 0), Err(Rejection::WrongSite));
+        assert_eq!(g.frame(key, &payload("site-a", "r2", 1, 1, 200 * MS, [5.0, 5.0]), 0), Err(Rejection::KeyMismatch));
+        assert_eq!(
+            g.frame("sitetrack/site-a/robot/r9/tracks", &payload("site-a", "r9", 1, 0, 200 * MS, [5.0, 5.0]), 0),
+            Err(Rejection::UnknownRobot)
+        );
+        assert_eq!(g.tracks(), before);
+        for r in [Rejection::Malformed, Rejection::WrongSite, Rejection::KeyMismatch, Rejection::UnknownRobot] {
+            assert!(m.rejected(r) >= 1, "{r:?}");
+        }
+        assert_eq!(m.rejected(Rejection::Malformed), 2);
+        // Still ingesting.
+        assert!(matches!(g.frame(key, &payload("site-a", "r1", 1, 1, 200 * MS, [1.1, 1.0]), 200 * MS), Ok(Accepted::Live { .. })));
+    }
+
+    #[test]
+    fn seq_holes_are_recovered_or_counted_and_duplicates_skipped() {
+        let mut g = ingest();
+        let m = g.metrics().clone();
+        let key = "sitetrack/site-a/robot/r1/tracks";
+        let at = |seq: u64| payload("site-a", "r1", 7, seq, seq as i64 * 100 * MS, [1.0, 1.0]);
+        for seq in [0, 1, 2, 6, 7] {
+            g.frame(key, &at(seq), seq as i64 * 100 * MS).unwrap();
+        }
+        assert_eq!(g.open_hole_frames(&id("r1")), 3);
+        // 3 and 4 come back from the publisher's cache: stored, not fused (older than 7).
+        assert!(matches!(g.frame(key, &at(4), 800 * MS), Ok(Accepted::Late { .. })));
+        assert!(matches!(g.frame(key, &at(3), 800 * MS), Ok(Accepted::Late { .. })));
+        assert_eq!(g.frame(key, &at(3), 800 * MS), Ok(Accepted::Duplicate));
+        assert_eq!(g.frame(key, &at(7), 800 * MS), Ok(Accepted::Duplicate));
+        g.tick(10_000 * MS);
+        let c = m.robot_counters("r1");
+        assert_eq!((c.frames_in, c.frames_recovered, c.frames_duplicate, c.seq_gap_frames), (7, 2, 2, 1), "{c:?}");
+        // A new run restarts the seq numbers.
+        assert!(matches!(g.frame(key, &payload("site-a", "r1", 8, 0, 2_000 * MS, [1.0, 1.0]), 2_000 * MS), Ok(Accepted::Live { .. })));
+    }
+
+    #[test]
+    fn after_a_restart_stored_frames_are_duplicates_and_new_ones_continue() {
+        let resume = ResumeState { max_site_track_id: 41, robots: vec![(id("r1"), 7, 10)] };
+        let mut g = Ingest::new(&config(), &resume, Arc::new(Metrics::default())).unwrap();
+        let key = "sitetrack/site-a/robot/r1/tracks";
+        assert_eq!(g.frame(key, &payload("site-a", "r1", 7, 9, 900 * MS, [1.0, 1.0]), 5_000 * MS), Ok(Accepted::Duplicate));
+        let Ok(Accepted::Live { fusion, .. }) = g.frame(key, &payload("site-a", "r1", 7, 11, 1_100 * MS, [1.0, 1.0]), 5_000 * MS) else {
+            panic!("live")
+        };
+        assert_eq!(fusion.assignment, vec![42], "site track ids continue after the stored ones");
+        assert_eq!(g.metrics().robot_counters("r1").frames_recovered, 1, "it arrived 3.9 s after its stamp");
+    }
+
+    #[test]
+    fn presence_follows_the_token_and_silence() {
+        let mut g = ingest();
+        let key = "sitetrack/site-a/robot/r1/tracks";
+        g.liveliness("sitetrack/site-a/robot/r1", true);
+        g.frame(key, &payload("site-a", "r1", 1, 0, 0, [1.0, 1.0]), 0).unwrap();
+        let view = |g: &Ingest| g.robots().into_iter().find(|r| r.robot_id == id("r1")).unwrap();
+        assert_eq!(view(&g).presence(1_000 * MS, 2000), Presence::Online);
+        assert_eq!(view(&g).presence(3_000 * MS, 2000), Presence::Stale);
+        let ended = g.liveliness("sitetrack/site-a/robot/r1", false);
+        assert_eq!(ended.len(), 1, "its site track ends with it");
+        assert_eq!(view(&g).presence(1_000 * MS, 2000), Presence::Offline);
+        // Tokens of other sites and garbage keys are ignored.
+        assert!(g.liveliness("sitetrack/site-b/robot/r1", true).is_empty());
+        assert!(g.liveliness("not/a/key", true).is_empty());
+        assert!(!view(&g).token_alive);
+    }
+
+    #[test]
+    fn status_updates_rates_and_bad_status_is_counted() {
+        let mut g = ingest();
+        let s = wire::RobotStatus {
+            site_id: id("site-a"),
+            robot_id: id("r2"),
+            stamp_ns: 0,
+            robot_pose: wire::Pose { position: [0.0; 3], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
+            map_frame_id: "map".into(),
+            frame_rate_hz: 9.8,
+            latencies: vec![wire::StageLatency { stage: "pipeline".into(), mean_ms: 0.4, max_ms: 1.0 }],
+            counters: wire::InputCounters::default(),
+            agent_version: "0.1.0".into(),
+            last_seq: 3,
+            run_id: 1,
+        };
+        assert!(g.status("sitetrack/site-a/robot/r2/status", &s.encode(), 5));
+        assert!(!g.status("sitetrack/site-a/robot/r2/status", b"junk", 5));
+        let v = g.robots().into_iter().find(|r| r.robot_id == id("r2")).unwrap();
+        assert_eq!((v.frame_rate_hz, v.pipeline_ms), (Some(9.8), Some(0.4)));
+    }
+}

@@ -1,0 +1,224 @@
+//! Prometheus counters and gauges, rendered in the text exposition format (0.0.4).
+//!
+//! A handful of atomics and one latency histogram; small enough that a metrics crate
+//! would add more than it saves.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Why a frame was not taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Rejection {
+    /// Not a valid protobuf `TrackFrame` (or invalid content).
+    Malformed,
+    /// The payload names another site than this server's.
+    WrongSite,
+    /// The key's site/robot differ from the payload's.
+    KeyMismatch,
+    /// A robot with no map->site transform.
+    UnknownRobot,
+    /// The ingest queue was full.
+    QueueFull,
+}
+
+impl Rejection {
+    pub const ALL: [Rejection; 5] = [Self::Malformed, Self::WrongSite, Self::KeyMismatch, Self::UnknownRobot, Self::QueueFull];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Malformed => "malformed",
+            Self::WrongSite => "wrong_site",
+            Self::KeyMismatch => "key_mismatch",
+            Self::UnknownRobot => "unknown_robot",
+            Self::QueueFull => "queue_full",
+        }
+    }
+}
+
+/// Upper bounds of the store-latency histogram, seconds.
+const LATENCY_BUCKETS_S: [f64; 12] = [0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5];
+
+#[derive(Debug, Default)]
+struct Histogram {
+    buckets: [u64; LATENCY_BUCKETS_S.len()],
+    count: u64,
+    sum_s: f64,
+}
+
+/// Per-robot counters.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct RobotCounters {
+    pub frames_in: u64,
+    pub frames_recovered: u64,
+    pub frames_late: u64,
+    pub frames_duplicate: u64,
+    pub seq_gap_frames: u64,
+}
+
+/// All of the server's metrics.
+#[derive(Debug, Default)]
+pub struct Metrics {
+    rejected: [AtomicU64; 5],
+    status_rejected: AtomicU64,
+    zenoh_missed: AtomicU64,
+    robots: Mutex<BTreeMap<String, RobotCounters>>,
+    live_tracks: AtomicU64,
+    stored_rows: AtomicU64,
+    store_errors: AtomicU64,
+    store_queue: AtomicU64,
+    purged_rows: AtomicU64,
+    stream_lagged: AtomicU64,
+    store_latency: Mutex<Histogram>,
+}
+
+impl Metrics {
+    pub fn reject(&self, why: Rejection) {
+        let i = Rejection::ALL.iter().position(|r| *r == why).unwrap_or(0);
+        self.rejected[i].fetch_add(1, Ordering::Relaxed);
+    }
+
+    pub fn rejected(&self, why: Rejection) -> u64 {
+        let i = Rejection::ALL.iter().position(|r| *r == why).unwrap_or(0);
+        self.rejected[i].load(Ordering::Relaxed)
+    }
+
+    /// Samples zenoh-ext's miss detection reports lost (not attributed to a robot).
+    pub fn zenoh_missed(&self, n: u64) {
+        self.zenoh_missed.fetch_add(n, Ordering::Relaxed);
+    }
+
+    pub fn reject_status(&self) {
+        self.status_rejected.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Changes one robot's counters.
+    pub fn robot(&self, robot: &str, f: impl FnOnce(&mut RobotCounters)) {
+        let mut map = self.robots.lock().unwrap_or_else(|p| p.into_inner());
+        f(map.entry(robot.to_string()).or_default());
+    }
+
+    pub fn robot_counters(&self, robot: &str) -> RobotCounters {
+        let map = self.robots.lock().unwrap_or_else(|p| p.into_inner());
+        map.get(robot).copied().unwrap_or_default()
+    }
+
+    pub fn set_live_tracks(&self, n: usize) {
+        self.live_tracks.store(n as u64, Ordering::Relaxed);
+    }
+
+    pub fn set_store_queue(&self, n: usize) {
+        self.store_queue.store(n as u64, Ordering::Relaxed);
+    }
+
+    pub fn stored(&self, rows: u64, latency_s: &[f64]) {
+        self.stored_rows.fetch_add(rows, Ordering::Relaxed);
+        let mut h = self.store_latency.lock().unwrap_or_else(|p| p.into_inner());
+        for &s in latency_s {
+            h.count += 1;
+            h.sum_s += s;
+            if let Some(i) = LATENCY_BUCKETS_S.iter().position(|b| s <= *b) {
+                h.buckets[i] += 1;
+            }
+        }
+    }
+
+    pub fn stored_rows(&self) -> u64 {
+        self.stored_rows.load(Ordering::Relaxed)
+    }
+
+    pub fn store_error(&self) {
+        self.store_errors.fetch_add(1, Ordering::Relaxed);
+    }
+
+    pub fn purged(&self, rows: u64) {
+        self.purged_rows.fetch_add(rows, Ordering::Relaxed);
+    }
+
+    pub fn stream_lagged(&self) {
+        self.stream_lagged.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// The text exposition format.
+    pub fn render(&self) -> String {
+        let mut out = String::with_capacity(4096);
+        let robots = self.robots.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        let per_robot = |out: &mut String, name: &str, help: &str, get: fn(&RobotCounters) -> u64| {
+            let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} counter");
+            for (robot, c) in &robots {
+                let _ = writeln!(out, "{name}{{robot=\"{robot}\"}} {}", get(c));
+            }
+        };
+        per_robot(&mut out, "sitetrack_frames_in_total", "TrackFrames accepted.", |c| c.frames_in);
+        per_robot(&mut out, "sitetrack_frames_recovered_total", "Accepted frames that came from a publisher's cache.", |c| {
+            c.frames_recovered
+        });
+        per_robot(&mut out, "sitetrack_frames_late_total", "Accepted frames too old to fuse live (stored only).", |c| c.frames_late);
+        per_robot(&mut out, "sitetrack_frames_duplicate_total", "Frames received again and skipped.", |c| c.frames_duplicate);
+        per_robot(&mut out, "sitetrack_seq_gap_frames_total", "Frames never received: holes in seq numbers.", |c| c.seq_gap_frames);
+        let _ = writeln!(
+            out,
+            "# HELP sitetrack_frames_rejected_total Frames rejected, by reason.\n# TYPE sitetrack_frames_rejected_total counter"
+        );
+        for r in Rejection::ALL {
+            let _ = writeln!(out, "sitetrack_frames_rejected_total{{reason=\"{}\"}} {}", r.as_str(), self.rejected(r));
+        }
+        let simple = [
+            ("sitetrack_status_rejected_total", "counter", "RobotStatus payloads rejected.", self.status_rejected.load(Ordering::Relaxed)),
+            (
+                "sitetrack_zenoh_samples_missed_total",
+                "counter",
+                "Samples zenoh's miss detection reported lost.",
+                self.zenoh_missed.load(Ordering::Relaxed),
+            ),
+            ("sitetrack_live_tracks", "gauge", "Site tracks alive now.", self.live_tracks.load(Ordering::Relaxed)),
+            ("sitetrack_stored_rows_total", "counter", "Rows committed to SQLite.", self.stored_rows.load(Ordering::Relaxed)),
+            ("sitetrack_store_errors_total", "counter", "Failed SQLite transactions.", self.store_errors.load(Ordering::Relaxed)),
+            ("sitetrack_store_queue_batches", "gauge", "Batches waiting for the writer.", self.store_queue.load(Ordering::Relaxed)),
+            ("sitetrack_purged_rows_total", "counter", "Rows deleted by retention.", self.purged_rows.load(Ordering::Relaxed)),
+            (
+                "sitetrack_stream_lagged_total",
+                "counter",
+                "Live-stream clients that fell behind and resynced.",
+                self.stream_lagged.load(Ordering::Relaxed),
+            ),
+        ];
+        for (name, kind, help, v) in simple {
+            let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {v}");
+        }
+        let h = self.store_latency.lock().unwrap_or_else(|p| p.into_inner());
+        let name = "sitetrack_store_latency_seconds";
+        let _ = writeln!(out, "# HELP {name} From a frame's arrival to its commit.\n# TYPE {name} histogram");
+        let mut cumulative = 0;
+        for (b, n) in LATENCY_BUCKETS_S.iter().zip(h.buckets) {
+            cumulative += n;
+            let _ = writeln!(out, "{name}_bucket{{le=\"{b}\"}} {cumulative}");
+        }
+        let _ = writeln!(out, "{name}_bucket{{le=\"+Inf\"}} {}\n{name}_sum {}\n{name}_count {}", h.count, h.sum_s, h.count);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rendered_text_has_every_family_and_cumulative_buckets() {
+        let m = Metrics::default();
+        m.reject(Rejection::WrongSite);
+        m.robot("robot-1", |c| c.frames_in += 3);
+        m.stored(10, &[0.0007, 0.003, 5.0]);
+        let text = m.render();
+        assert!(text.contains("sitetrack_frames_rejected_total{reason=\"wrong_site\"} 1"));
+        assert!(text.contains("sitetrack_frames_in_total{robot=\"robot-1\"} 3"));
+        assert!(text.contains("sitetrack_store_latency_seconds_bucket{le=\"0.001\"} 1"));
+        assert!(text.contains("sitetrack_store_latency_seconds_bucket{le=\"0.005\"} 2"));
+        assert!(text.contains("sitetrack_store_latency_seconds_bucket{le=\"+Inf\"} 3"));
+        for line in text.lines().filter(|l| !l.starts_with('#')) {
+            let value = line.rsplit(' ').next().unwrap();
+            assert!(value.parse::<f64>().is_ok(), "{line}");
+        }
+    }
+}

@@ -1,0 +1,508 @@
+//! Storage: every accepted frame (with its tracks in the site frame) and every site-track
+//! update, behind the small [`Store`] trait; [`SqliteStore`] is the real one.
+//!
+//! SQLite in WAL mode (readers never block the writer), `synchronous = NORMAL` (a power
+//! cut may lose the last commits, never corrupt the file). One writer connection, used
+//! only by the batching writer task; one reader connection for the API. Tables:
+//! - `frames(robot_id, run_id, seq)` primary key, indexed by stamp;
+//! - `observations`: one row per robot track per frame, primary key
+//!   `(robot_id, run_id, seq, track_id)`, so a frame received twice is stored once;
+//! - `site_tracks`: one row per site-track update, indexed by `(stamp_ns)` and
+//!   `(track_id, stamp_ns)` for time-range and trajectory queries.
+
+use std::path::Path;
+use std::sync::Mutex;
+
+use rusqlite::{Connection, OptionalExtension, params};
+use sitetrack_proto::{Id, Label, MotionState};
+
+use crate::fusion::SiteTrack;
+
+/// A storage operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("sqlite: {0}")]
+    Sqlite(#[from] rusqlite::Error),
+    #[error("cannot create data directory {path}: {source}")]
+    DataDir { path: String, source: std::io::Error },
+    #[error("stored row {0} is corrupt")]
+    Corrupt(&'static str),
+}
+
+/// One robot track of one frame, in the site frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObservationRecord {
+    pub track_id: u64,
+    pub site_track_id: Option<u64>,
+    pub label: Label,
+    pub confidence: f32,
+    pub position: [f64; 2],
+    pub velocity: [f64; 2],
+    pub half_width: f64,
+    pub state: MotionState,
+    /// xx, xy, yy, m^2.
+    pub covariance: [f64; 3],
+    pub lidar: bool,
+    pub camera: bool,
+}
+
+/// One accepted frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRecord {
+    pub robot_id: Id,
+    pub run_id: u64,
+    pub seq: u64,
+    pub stamp_ns: i64,
+    pub received_ns: i64,
+    /// Robot pose in the site frame: x, y (m), yaw (rad).
+    pub pose_site: [f64; 3],
+    /// Stored only, not fused live (it came too late).
+    pub late: bool,
+    pub observations: Vec<ObservationRecord>,
+}
+
+/// What the writer writes.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Record {
+    Frame(FrameRecord),
+    SiteTracks(Vec<SiteTrack>),
+}
+
+impl Record {
+    /// Rows this record becomes.
+    pub fn rows(&self) -> usize {
+        match self {
+            Record::Frame(f) => 1 + f.observations.len(),
+            Record::SiteTracks(t) => t.len(),
+        }
+    }
+}
+
+/// A history query over site-track updates; times in ns since the UNIX epoch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HistoryQuery {
+    pub from_ns: i64,
+    pub to_ns: i64,
+    pub robot: Option<Id>,
+    pub label: Option<Label>,
+    pub limit: usize,
+    /// Keyset cursor: rows strictly after `(stamp_ns, row)`.
+    pub after: Option<(i64, i64)>,
+}
+
+/// A stored site-track update with its row id (for cursors).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredTrack {
+    pub row: i64,
+    pub track: SiteTrack,
+}
+
+/// What the server needs after a restart.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ResumeState {
+    pub max_site_track_id: u64,
+    /// Per robot: its latest run and the highest seq stored for it.
+    pub robots: Vec<(Id, u64, u64)>,
+}
+
+/// Where frames and tracks are kept.
+pub trait Store: Send + Sync {
+    /// Writes records in one transaction; returns the rows written.
+    fn append(&self, records: &[Record]) -> Result<u64, StoreError>;
+    /// Deletes everything stamped before `stamp_ns`; returns the rows deleted.
+    fn purge_before(&self, stamp_ns: i64) -> Result<u64, StoreError>;
+    /// Site-track updates in a time range, oldest first, at most `limit + 1` rows.
+    fn history(&self, q: &HistoryQuery) -> Result<Vec<StoredTrack>, StoreError>;
+    /// One site track's updates in a time range, oldest first.
+    fn trajectory(&self, id: u64, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<SiteTrack>, StoreError>;
+    /// Frames stored for a robot, as `(run_id, seq)`, in order (for tests and audits).
+    fn frame_seqs(&self, robot: &Id) -> Result<Vec<(u64, u64)>, StoreError>;
+    fn resume_state(&self) -> Result<ResumeState, StoreError>;
+}
+
+/// SQLite behind [`Store`].
+#[derive(Debug)]
+pub struct SqliteStore {
+    writer: Mutex<Connection>,
+    reader: Mutex<Connection>,
+}
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS frames (
+    robot_id TEXT NOT NULL, run_id INTEGER NOT NULL, seq INTEGER NOT NULL,
+    stamp_ns INTEGER NOT NULL, received_ns INTEGER NOT NULL,
+    x REAL NOT NULL, y REAL NOT NULL, yaw REAL NOT NULL,
+    tracks INTEGER NOT NULL, late INTEGER NOT NULL,
+    PRIMARY KEY (robot_id, run_id, seq)
+) WITHOUT ROWID;
+CREATE INDEX IF NOT EXISTS frames_by_stamp ON frames (stamp_ns);
+CREATE TABLE IF NOT EXISTS observations (
+    robot_id TEXT NOT NULL, run_id INTEGER NOT NULL, seq INTEGER NOT NULL, track_id INTEGER NOT NULL,
+    stamp_ns INTEGER NOT NULL, site_track_id INTEGER,
+    label TEXT NOT NULL, confidence REAL NOT NULL,
+    x REAL NOT NULL, y REAL NOT NULL, vx REAL NOT NULL, vy REAL NOT NULL,
+    half_width REAL NOT NULL, state TEXT NOT NULL,
+    cov_xx REAL NOT NULL, cov_xy REAL NOT NULL, cov_yy REAL NOT NULL,
+    lidar INTEGER NOT NULL, camera INTEGER NOT NULL,
+    PRIMARY KEY (robot_id, run_id, seq, track_id)
+) WITHOUT ROWID;
+CREATE INDEX IF NOT EXISTS observations_by_stamp ON observations (stamp_ns);
+CREATE TABLE IF NOT EXISTS site_tracks (
+    row INTEGER PRIMARY KEY,
+    track_id INTEGER NOT NULL, stamp_ns INTEGER NOT NULL, first_seen_ns INTEGER NOT NULL,
+    label TEXT NOT NULL, confidence REAL NOT NULL,
+    x REAL NOT NULL, y REAL NOT NULL, vx REAL NOT NULL, vy REAL NOT NULL,
+    cov_xx REAL NOT NULL, cov_xy REAL NOT NULL, cov_yy REAL NOT NULL,
+    state TEXT NOT NULL, half_width REAL NOT NULL, robots TEXT NOT NULL
+);
+CREATE INDEX IF NOT EXISTS site_tracks_by_stamp ON site_tracks (stamp_ns, row);
+CREATE INDEX IF NOT EXISTS site_tracks_by_track ON site_tracks (track_id, stamp_ns);
+";
+
+fn label_from(s: &str) -> Result<Label, StoreError> {
+    parse_label(s).ok_or(StoreError::Corrupt("label"))
+}
+
+/// A label's lower-case name (as in the CSV and the API) back to the label.
+pub fn parse_label(s: &str) -> Option<Label> {
+    [Label::Unknown, Label::Person, Label::Vehicle, Label::Other].into_iter().find(|l| l.as_str() == s)
+}
+
+/// A motion state's name back to the state.
+pub fn parse_state(s: &str) -> Option<MotionState> {
+    [MotionState::Moving, MotionState::Stationary].into_iter().find(|m| m.as_str() == s)
+}
+
+fn open_connection(path: &Path) -> Result<Connection, StoreError> {
+    let c = Connection::open(path)?;
+    c.pragma_update(None, "journal_mode", "WAL")?;
+    c.pragma_update(None, "synchronous", "NORMAL")?;
+    c.busy_timeout(std::time::Duration::from_secs(5))?;
+    Ok(c)
+}
+
+impl SqliteStore {
+    /// Opens (or creates) `dir/sitetrack.sqlite3`.
+    pub fn open(dir: &Path) -> Result<Self, StoreError> {
+        std::fs::create_dir_all(dir).map_err(|source| StoreError::DataDir { path: dir.display().to_string(), source })?;
+        let path = dir.join("sitetrack.sqlite3");
+        let writer = open_connection(&path)?;
+        writer.execute_batch(SCHEMA)?;
+        let reader = open_connection(&path)?;
+        Ok(Self { writer: Mutex::new(writer), reader: Mutex::new(reader) })
+    }
+
+    fn reader(&self) -> std::sync::MutexGuard<'_, Connection> {
+        self.reader.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+fn row_to_track(r: &rusqlite::Row<'_>) -> rusqlite::Result<(i64, SiteTrack, String, String, String)> {
+    let robots: String = r.get(15)?;
+    Ok((
+        r.get(0)?,
+        SiteTrack {
+            id: r.get::<_, i64>(1)? as u64,
+            stamp_ns: r.get(2)?,
+            first_seen_ns: r.get(3)?,
+            label: Label::Unknown,
+            confidence: r.get::<_, f64>(5)? as f32,
+            position: nalgebra::Vector2::new(r.get(6)?, r.get(7)?),
+            velocity: nalgebra::Vector2::new(r.get(8)?, r.get(9)?),
+            covariance: nalgebra::Matrix2::new(r.get(10)?, r.get(11)?, r.get(11)?, r.get(12)?),
+            state: MotionState::Moving,
+            half_width: r.get(14)?,
+            robots: Vec::new(),
+        },
+        r.get(4)?,
+        r.get(13)?,
+        robots,
+    ))
+}
+
+fn finish_track(raw: (i64, SiteTrack, String, String, String)) -> Result<StoredTrack, StoreError> {
+    let (row, mut t, label, state, robots) = raw;
+    t.label = label_from(&label)?;
+    t.state = parse_state(&state).ok_or(StoreError::Corrupt("state"))?;
+    t.robots =
+        robots.split(',').filter(|s| !s.is_empty()).map(|s| Id::parse(s).ok_or(StoreError::Corrupt("robots"))).collect::<Result<_, _>>()?;
+    Ok(StoredTrack { row, track: t })
+}
+
+const TRACK_COLUMNS: &str =
+    "row, track_id, stamp_ns, first_seen_ns, label, confidence, x, y, vx, vy, cov_xx, cov_xy, cov_yy, state, half_width, robots";
+
+impl Store for SqliteStore {
+    fn append(&self, records: &[Record]) -> Result<u64, StoreError> {
+        let mut conn = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+        let tx = conn.transaction()?;
+        let mut rows = 0u64;
+        {
+            let mut frame = tx.prepare_cached(
+                "INSERT OR IGNORE INTO frames (robot_id, run_id, seq, stamp_ns, received_ns, x, y, yaw, tracks, late)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+            )?;
+            let mut obs = tx.prepare_cached(
+                "INSERT OR IGNORE INTO observations (robot_id, run_id, seq, track_id, stamp_ns, site_track_id, label, confidence,
+                 x, y, vx, vy, half_width, state, cov_xx, cov_xy, cov_yy, lidar, camera)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19)",
+            )?;
+            let mut site = tx.prepare_cached(
+                "INSERT INTO site_tracks (track_id, stamp_ns, first_seen_ns, label, confidence, x, y, vx, vy,
+                 cov_xx, cov_xy, cov_yy, state, half_width, robots)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15)",
+            )?;
+            for r in records {
+                match r {
+                    Record::Frame(f) => {
+                        let run = f.run_id as i64;
+                        let seq = f.seq as i64;
+                        let n = frame.execute(params![
+                            f.robot_id.as_str(),
+                            run,
+                            seq,
+                            f.stamp_ns,
+                            f.received_ns,
+                            f.pose_site[0],
+                            f.pose_site[1],
+                            f.pose_site[2],
+                            f.observations.len() as i64,
+                            f.late
+                        ])?;
+                        if n == 0 {
+                            continue; // stored before
+                        }
+                        rows += 1;
+                        for o in &f.observations {
+                            rows += obs.execute(params![
+                                f.robot_id.as_str(),
+                                run,
+                                seq,
+                                o.track_id as i64,
+                                f.stamp_ns,
+                                o.site_track_id.map(|v| v as i64),
+                                o.label.as_str(),
+                                f64::from(o.confidence),
+                                o.position[0],
+                                o.position[1],
+                                o.velocity[0],
+                                o.velocity[1],
+                                o.half_width,
+                                o.state.as_str(),
+                                o.covariance[0],
+                                o.covariance[1],
+                                o.covariance[2],
+                                o.lidar,
+                                o.camera
+                            ])? as u64;
+                        }
+                    }
+                    Record::SiteTracks(tracks) => {
+                        for t in tracks {
+                            let robots = t.robots.iter().map(Id::as_str).collect::<Vec<_>>().join(",");
+                            rows += site.execute(params![
+                                t.id as i64,
+                                t.stamp_ns,
+                                t.first_seen_ns,
+                                t.label.as_str(),
+                                f64::from(t.confidence),
+                                t.position.x,
+                                t.position.y,
+                                t.velocity.x,
+                                t.velocity.y,
+                                t.covariance[(0, 0)],
+                                t.covariance[(0, 1)],
+                                t.covariance[(1, 1)],
+                                t.state.as_str(),
+                                t.half_width,
+                                robots
+                            ])? as u64;
+                        }
+                    }
+                }
+            }
+        }
+        tx.commit()?;
+        Ok(rows)
+    }
+
+    fn purge_before(&self, stamp_ns: i64) -> Result<u64, StoreError> {
+        let conn = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+        let mut n = 0;
+        for table in ["frames", "observations", "site_tracks"] {
+            n += conn.execute(&format!("DELETE FROM {table} WHERE stamp_ns < ?1"), [stamp_ns])? as u64;
+        }
+        Ok(n)
+    }
+
+    fn history(&self, q: &HistoryQuery) -> Result<Vec<StoredTrack>, StoreError> {
+        let conn = self.reader();
+        let (after_stamp, after_row) = q.after.unwrap_or((i64::MIN, i64::MIN));
+        let mut stmt = conn.prepare_cached(&format!(
+            "SELECT {TRACK_COLUMNS} FROM site_tracks
+             WHERE stamp_ns >= ?1 AND stamp_ns <= ?2 AND (stamp_ns, row) > (?3, ?4)
+               AND (?5 IS NULL OR instr(',' || robots || ',', ',' || ?5 || ',') > 0)
+               AND (?6 IS NULL OR label = ?6)
+             ORDER BY stamp_ns, row LIMIT ?7"
+        ))?;
+        let limit = i64::try_from(q.limit.saturating_add(1)).unwrap_or(i64::MAX);
+        let raw = stmt
+            .query_map(
+                params![q.from_ns, q.to_ns, after_stamp, after_row, q.robot.as_ref().map(Id::as_str), q.label.map(Label::as_str), limit],
+                row_to_track,
+            )?
+            .collect::<Result<Vec<_>, _>>()?;
+        raw.into_iter().map(finish_track).collect()
+    }
+
+    fn trajectory(&self, id: u64, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<SiteTrack>, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached(&format!(
+            "SELECT {TRACK_COLUMNS} FROM site_tracks WHERE track_id = ?1 AND stamp_ns >= ?2 AND stamp_ns <= ?3
+             ORDER BY stamp_ns, row LIMIT ?4"
+        ))?;
+        let raw = stmt
+            .query_map(params![id as i64, from_ns, to_ns, i64::try_from(limit).unwrap_or(i64::MAX)], row_to_track)?
+            .collect::<Result<Vec<_>, _>>()?;
+        raw.into_iter().map(|r| finish_track(r).map(|s| s.track)).collect()
+    }
+
+    fn frame_seqs(&self, robot: &Id) -> Result<Vec<(u64, u64)>, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached("SELECT run_id, seq FROM frames WHERE robot_id = ?1 ORDER BY run_id, seq")?;
+        let v = stmt
+            .query_map([robot.as_str()], |r| Ok((r.get::<_, i64>(0)? as u64, r.get::<_, i64>(1)? as u64)))?
+            .collect::<Result<_, _>>()?;
+        Ok(v)
+    }
+
+    fn resume_state(&self) -> Result<ResumeState, StoreError> {
+        let conn = self.reader();
+        let max_site_track_id: Option<i64> =
+            conn.query_row("SELECT max(track_id) FROM site_tracks", [], |r| r.get(0)).optional()?.flatten();
+        let mut stmt = conn.prepare(
+            "SELECT robot_id, run_id, max(seq) FROM frames f
+             WHERE run_id = (SELECT max(run_id) FROM frames g WHERE g.robot_id = f.robot_id) GROUP BY robot_id",
+        )?;
+        let robots = stmt
+            .query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, i64>(1)? as u64, r.get::<_, i64>(2)? as u64)))?
+            .collect::<Result<Vec<_>, _>>()?
+            .into_iter()
+            .filter_map(|(robot, run, seq)| Some((Id::parse(&robot)?, run, seq)))
+            .collect();
+        Ok(ResumeState { max_site_track_id: max_site_track_id.unwrap_or(0).max(0) as u64, robots })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix2, Vector2};
+
+    fn id(s: &str) -> Id {
+        Id::parse(s).unwrap()
+    }
+
+    fn track(id_: u64, stamp_ns: i64, robots: &[&str], label: Label) -> SiteTrack {
+        SiteTrack {
+            id: id_,
+            stamp_ns,
+            first_seen_ns: 0,
+            position: Vector2::new(1.0, 2.0),
+            velocity: Vector2::new(0.1, 0.0),
+            covariance: Matrix2::new(0.1, 0.01, 0.01, 0.2),
+            label,
+            confidence: 0.5,
+            state: MotionState::Stationary,
+            half_width: 0.3,
+            robots: robots.iter().map(|r| id(r)).collect(),
+        }
+    }
+
+    fn frame(robot: &str, run_id: u64, seq: u64) -> FrameRecord {
+        FrameRecord {
+            robot_id: id(robot),
+            run_id,
+            seq,
+            stamp_ns: seq as i64 * 100,
+            received_ns: seq as i64 * 100 + 5,
+            pose_site: [0.0, 0.0, 0.0],
+            late: false,
+            observations: vec![ObservationRecord {
+                track_id: 1,
+                site_track_id: Some(4),
+                label: Label::Person,
+                confidence: 0.9,
+                position: [1.0, 1.0],
+                velocity: [0.0, 0.0],
+                half_width: 0.3,
+                state: MotionState::Moving,
+                covariance: [0.1, 0.0, 0.1],
+                lidar: true,
+                camera: false,
+            }],
+        }
+    }
+
+    #[test]
+    fn rows_round_trip_and_a_frame_received_twice_is_stored_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::open(dir.path()).unwrap();
+        let n = s.append(&[Record::Frame(frame("r1", 9, 0)), Record::Frame(frame("r1", 9, 1))]).unwrap();
+        assert_eq!(n, 4);
+        assert_eq!(s.append(&[Record::Frame(frame("r1", 9, 1))]).unwrap(), 0);
+        s.append(&[Record::SiteTracks(vec![track(4, 50, &["r1", "r2"], Label::Person)])]).unwrap();
+        assert_eq!(s.frame_seqs(&id("r1")).unwrap(), vec![(9, 0), (9, 1)]);
+        let t = s.trajectory(4, 0, 100, 10).unwrap();
+        assert_eq!(t, vec![track(4, 50, &["r1", "r2"], Label::Person)]);
+        let r = s.resume_state().unwrap();
+        assert_eq!(r, ResumeState { max_site_track_id: 4, robots: vec![(id("r1"), 9, 1)] });
+    }
+
+    #[test]
+    fn history_filters_and_pages_with_a_keyset_cursor() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::open(dir.path()).unwrap();
+        let mut tracks = Vec::new();
+        for k in 0..10 {
+            let robots: &[&str] = if k % 2 == 0 { &["robot_1"] } else { &["robot-2", "robot1"] };
+            tracks.push(track(k, (k as i64 / 2) * 10, robots, if k < 8 { Label::Person } else { Label::Unknown }));
+        }
+        s.append(&[Record::SiteTracks(tracks)]).unwrap();
+        let q = HistoryQuery { from_ns: 0, to_ns: 1000, robot: None, label: None, limit: 3, after: None };
+        let mut seen = Vec::new();
+        let mut cursor = None;
+        loop {
+            let page = s.history(&HistoryQuery { after: cursor, ..q.clone() }).unwrap();
+            let more = page.len() > 3;
+            seen.extend(page.iter().take(3).map(|r| r.track.id));
+            if !more {
+                break;
+            }
+            let last = &page[2];
+            cursor = Some((last.track.stamp_ns, last.row));
+        }
+        assert_eq!(seen, (0..10).collect::<Vec<_>>(), "every row once, in order");
+        // `_` is not a wildcard: robot_1 matches only robot_1.
+        let r1 = s.history(&HistoryQuery { robot: Some(id("robot_1")), limit: 100, ..q.clone() }).unwrap();
+        assert_eq!(r1.iter().map(|r| r.track.id).collect::<Vec<_>>(), vec![0, 2, 4, 6, 8]);
+        let unknown = s.history(&HistoryQuery { label: Some(Label::Unknown), limit: 100, ..q.clone() }).unwrap();
+        assert_eq!(unknown.len(), 2);
+        let range = s.history(&HistoryQuery { from_ns: 10, to_ns: 20, limit: 100, ..q }).unwrap();
+        assert_eq!(range.len(), 4);
+    }
+
+    #[test]
+    fn retention_purges_old_rows_and_the_store_reopens() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let s = SqliteStore::open(dir.path()).unwrap();
+            s.append(&[Record::Frame(frame("r1", 1, 0)), Record::Frame(frame("r1", 1, 5))]).unwrap();
+            s.append(&[Record::SiteTracks(vec![track(1, 0, &["r1"], Label::Person), track(1, 500, &["r1"], Label::Person)])]).unwrap();
+            assert_eq!(s.purge_before(100).unwrap(), 3);
+        }
+        let s = SqliteStore::open(dir.path()).unwrap();
+        assert_eq!(s.frame_seqs(&id("r1")).unwrap(), vec![(1, 5)]);
+        assert_eq!(s.trajectory(1, 0, 1000, 10).unwrap().len(), 1);
+    }
+}
