@@ -208,11 +208,14 @@ pub struct FusionConfig {
     pub gate_margin_rad: f64,
     /// Objects and tracks farther than this from the camera are not matched, metres.
     pub max_range_m: f64,
+    /// A box shows the front-most body along it: an object or track is not matched to a
+    /// box when another one lies in the box's span more than this much nearer, metres.
+    pub occlusion_margin_m: f64,
 }
 
 impl Default for FusionConfig {
     fn default() -> Self {
-        Self { min_box_score: 0.25, gate_margin_rad: 0.05, max_range_m: 15.0 }
+        Self { min_box_score: 0.25, gate_margin_rad: 0.05, max_range_m: 15.0, occlusion_margin_m: 1.5 }
     }
 }
 
@@ -309,6 +312,7 @@ impl PipelineConfig {
         let f = &self.fusion;
         check(f.gate_margin_rad >= 0.0 && f.gate_margin_rad < std::f64::consts::PI, "fusion.gate_margin_rad", "must be in [0, pi)")?;
         check(f.max_range_m > 0.0, "fusion.max_range_m", "must be > 0")?;
+        check(f.occlusion_margin_m >= 0.0, "fusion.occlusion_margin_m", "must be >= 0")?;
         let t = &self.tracker;
         check(t.gate_m > 0.0, "tracker.gate_m", "must be > 0")?;
         check(t.life_max > 0, "tracker.life_max", "must be > 0")?;

@@ -146,6 +146,43 @@ pub fn camera_azimuth(camera_from_map: &Isometry3<f64>, x: f64, y: f64, z: f64) 
     (p.y.atan2(p.x), p.x.hypot(p.y))
 }
 
+/// A body as the camera sees it: azimuth (rad) and horizontal range (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sighting {
+    pub azimuth_rad: f64,
+    pub range_m: f64,
+}
+
+/// [`match_azimuths`] with occlusion: a box shows the front-most body along it, so a
+/// candidate may take a box only if no other candidate nor occluder lies within the
+/// box's span more than `depth_margin_m` nearer to the camera. Returns
+/// `(candidate index, box index)`.
+pub fn match_front_most(
+    candidates: &[Sighting],
+    occluders: &[Sighting],
+    boxes: &[AzimuthBox],
+    margin_rad: f64,
+    depth_margin_m: f64,
+) -> Vec<(usize, usize)> {
+    let mut m = CostMatrix::new(candidates.len(), boxes.len());
+    for (j, b) in boxes.iter().enumerate() {
+        let gate = b.half_width_rad + margin_rad;
+        let nearest = candidates
+            .iter()
+            .chain(occluders)
+            .filter(|s| azimuth_distance(s.azimuth_rad, b.center_rad) <= gate)
+            .map(|s| s.range_m)
+            .fold(f64::INFINITY, f64::min);
+        for (i, c) in candidates.iter().enumerate() {
+            let d = azimuth_distance(c.azimuth_rad, b.center_rad);
+            if d <= gate && c.range_m <= nearest + depth_margin_m {
+                m.set(i, j, d);
+            }
+        }
+    }
+    assign::solve(&m)
+}
+
 /// Optimal gated matching of azimuths to boxes; returns `(azimuth index, box index)`.
 pub fn match_azimuths(azimuths: &[f64], boxes: &[AzimuthBox], margin_rad: f64) -> Vec<(usize, usize)> {
     let mut m = CostMatrix::new(azimuths.len(), boxes.len());
@@ -185,6 +222,21 @@ mod tests {
             prop_assert!((d - azimuth_distance(a + TAU, b)).abs() < 1e-9);
             prop_assert!((d - azimuth_distance(b, a)).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn a_box_goes_to_the_front_most_body_along_it() {
+        let b = AzimuthBox { center_rad: 1.0, half_width_rad: 0.05, label: Label::Person, score: 0.9 };
+        let near = Sighting { azimuth_rad: 1.02, range_m: 3.0 };
+        let far = Sighting { azimuth_rad: 1.0, range_m: 6.0 };
+        // Both candidates: the near one wins although the far one is better centred.
+        assert_eq!(match_front_most(&[far, near], &[], &[b], 0.0, 0.5), vec![(1, 0)]);
+        // The near body is only an occluder (a held track): the far object gets nothing.
+        assert!(match_front_most(&[far], &[near], &[b], 0.0, 0.5).is_empty());
+        // Within the depth margin it is the same body.
+        assert_eq!(match_front_most(&[far], &[Sighting { range_m: 5.7, ..near }], &[b], 0.0, 0.5), vec![(0, 0)]);
+        // Bodies outside the box's span hide nothing.
+        assert_eq!(match_front_most(&[far], &[Sighting { azimuth_rad: 2.0, ..near }], &[b], 0.0, 0.5), vec![(0, 0)]);
     }
 
     #[test]

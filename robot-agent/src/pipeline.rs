@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use crate::cluster::{self, DynamicObject};
 use crate::config::{Mode, PipelineConfig};
-use crate::fusion::{self, AzimuthBox, BoundingBox, Panorama};
+use crate::fusion::{self, AzimuthBox, BoundingBox, Label, Panorama};
 use crate::grid::{DynamicCell, OccupancyGrid};
 use crate::tracking::{CameraCues, Observation, TrackReport, Tracker};
 
@@ -196,15 +196,28 @@ impl Pipeline {
         let mut leftover: Vec<AzimuthBox> = Vec::new();
         if !azimuth_boxes.is_empty() {
             let mut candidates = Vec::new();
-            let mut azimuths = Vec::new();
+            let mut sightings = Vec::new();
             for (k, o) in self.objects.iter().enumerate() {
-                let (theta, range) = fusion::camera_azimuth(&camera_from_map, o.x, o.y, track_z_m);
-                if range <= self.config.fusion.max_range_m {
+                let (azimuth_rad, range_m) = fusion::camera_azimuth(&camera_from_map, o.x, o.y, track_z_m);
+                if range_m <= self.config.fusion.max_range_m {
                     candidates.push(k);
-                    azimuths.push(theta);
+                    sightings.push(fusion::Sighting { azimuth_rad, range_m });
                 }
             }
-            let pairs = fusion::match_azimuths(&azimuths, &azimuth_boxes, self.config.fusion.gate_margin_rad);
+            // Person tracks (a stopped worker held by the camera has no object) hide what
+            // lies behind them. Other tracks may be ghosts of the grid and hide nothing.
+            let occluders: Vec<fusion::Sighting> = self
+                .tracker
+                .reports()
+                .iter()
+                .filter(|t| t.label == Label::Person)
+                .map(|t| {
+                    let (azimuth_rad, range_m) = fusion::camera_azimuth(&camera_from_map, t.x, t.y, track_z_m);
+                    fusion::Sighting { azimuth_rad, range_m }
+                })
+                .collect();
+            let f = &self.config.fusion;
+            let pairs = fusion::match_front_most(&sightings, &occluders, &azimuth_boxes, f.gate_margin_rad, f.occlusion_margin_m);
             let mut box_used = vec![false; azimuth_boxes.len()];
             for (k, b) in pairs {
                 let cue = azimuth_boxes[b];
@@ -220,6 +233,7 @@ impl Pipeline {
             boxes: &leftover,
             gate_margin_rad: self.config.fusion.gate_margin_rad,
             max_range_m: self.config.fusion.max_range_m,
+            occlusion_margin_m: self.config.fusion.occlusion_margin_m,
         };
         let camera = (!leftover.is_empty()).then_some(&cues);
         self.tracker.step(frame.stamp_ns, &observations, camera);

@@ -132,8 +132,8 @@ pub enum RobotPath {
     /// Up and down the long corridor beside worker 1 (the paper's experiment).
     #[default]
     LongCorridor,
-    /// Up and down the south arm of the short corridor to the crossing, facing worker 2
-    /// and, from the crossing, worker 1 down the long corridor.
+    /// Up and down the south arm of the short corridor to the crossing. Its LiDAR sees
+    /// the long corridor's walls at grazing angles past the corner: many ghosts.
     ShortCorridor,
 }
 

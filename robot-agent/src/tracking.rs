@@ -37,6 +37,8 @@ pub struct CameraCues<'a> {
     pub boxes: &'a [AzimuthBox],
     pub gate_margin_rad: f64,
     pub max_range_m: f64,
+    /// See `FusionConfig::occlusion_margin_m`.
+    pub occlusion_margin_m: f64,
 }
 
 /// Whether a track is moving.
@@ -171,19 +173,29 @@ impl Tracker {
         // 2. Leftover boxes <-> confirmed tracks that no object matched, by azimuth.
         let mut track_box: Vec<Option<usize>> = vec![None; self.tracks.len()];
         if let Some(cam) = camera {
-            let candidates: Vec<(usize, f64)> = self
+            let sight = |t: &Track| {
+                let [x, y] = t.kf.position();
+                let (azimuth_rad, range_m) = fusion::camera_azimuth(cam.camera_from_map, x, y, cam.track_z_m);
+                fusion::Sighting { azimuth_rad, range_m }
+            };
+            let candidates: Vec<(usize, fusion::Sighting)> = self
                 .tracks
                 .iter()
                 .enumerate()
                 .filter(|(i, t)| track_obs[*i].is_none() && t.confirmed)
-                .filter_map(|(i, t)| {
-                    let [x, y] = t.kf.position();
-                    let (theta, range) = fusion::camera_azimuth(cam.camera_from_map, x, y, cam.track_z_m);
-                    (range <= cam.max_range_m).then_some((i, theta))
-                })
+                .map(|(i, t)| (i, sight(t)))
+                .filter(|(_, s)| s.range_m <= cam.max_range_m)
                 .collect();
-            let azimuths: Vec<f64> = candidates.iter().map(|c| c.1).collect();
-            for (k, b) in fusion::match_azimuths(&azimuths, cam.boxes, cam.gate_margin_rad) {
+            // Tracks that this frame's objects support hide what lies behind them too.
+            let occluders: Vec<fusion::Sighting> = self
+                .tracks
+                .iter()
+                .enumerate()
+                .filter(|(i, t)| track_obs[*i].is_some() && t.confirmed && t.label(cfg.min_label_votes).0 == Label::Person)
+                .map(|(_, t)| sight(t))
+                .collect();
+            let sightings: Vec<fusion::Sighting> = candidates.iter().map(|c| c.1).collect();
+            for (k, b) in fusion::match_front_most(&sightings, &occluders, cam.boxes, cam.gate_margin_rad, cam.occlusion_margin_m) {
                 track_box[candidates[k].0] = Some(b);
             }
         }
@@ -364,8 +376,14 @@ mod tests {
         let map_from_camera = Isometry3::new(Vector3::new(-3.0, 0.0, 1.0), Vector3::zeros());
         let camera_from_map = map_from_camera.inverse();
         let boxes = [AzimuthBox { center_rad: 0.0, half_width_rad: 0.05, label: Label::Person, score: 0.8 }];
-        let cues =
-            CameraCues { camera_from_map: &camera_from_map, track_z_m: 1.0, boxes: &boxes, gate_margin_rad: 0.05, max_range_m: 15.0 };
+        let cues = CameraCues {
+            camera_from_map: &camera_from_map,
+            track_z_m: 1.0,
+            boxes: &boxes,
+            gate_margin_rad: 0.05,
+            max_range_m: 15.0,
+            occlusion_margin_m: 1.5,
+        };
         let mut speeds = Vec::new();
         for _ in 0..60 {
             let c = tr.step(stamp, &[], Some(&cues));

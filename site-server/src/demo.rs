@@ -2,8 +2,10 @@
 //! defaults (Zenoh on loopback, SQLite in a local directory).
 //!
 //! All robots simulate the same bricklaying scene with the same workers (one `seed`,
-//! one start stamp) from different walks: odd robots walk the long corridor, even ones
-//! the short one, so their views overlap around the crossing. Each robot's SLAM map
+//! one start stamp), each on its own walk up and down the long corridor (robot 1 on the
+//! paper's), so their views overlap. (A walk in the short corridor sees the long
+//! corridor's walls at grazing angles past the corner and the grid makes ghosts of them;
+//! `robot-agent eval` with `robot_path = "short-corridor"` shows it.) Each robot's SLAM map
 //! frame sits elsewhere in the site frame (as a SLAM map starts where its robot
 //! started), and the server is told where: the tracks it serves are in the site frame.
 
@@ -59,10 +61,9 @@ pub fn placement(k: usize) -> (PlanarPose, RobotPath, u64) {
         PlanarPose { x_m: 7.5, y_m: 9.0, yaw_deg: -90.0 },
     ];
     let pose = poses[(k - 1) % poses.len()];
-    let path = if k % 2 == 1 { RobotPath::LongCorridor } else { RobotPath::ShortCorridor };
-    // Robots 1 and 2 walk as in the paper's scene; more robots get walks of their own.
-    let robot_seed = if k <= 2 { 0 } else { 1000 + k as u64 };
-    (pose, path, robot_seed)
+    // Robot 1 walks as in the paper; the others get walks of their own.
+    let robot_seed = if k == 1 { 0 } else { 1000 + k as u64 };
+    (pose, RobotPath::LongCorridor, robot_seed)
 }
 
 pub fn robot_id(k: usize) -> String {

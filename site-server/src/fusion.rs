@@ -14,7 +14,10 @@
 //!    dropped and site tracks left with none end;
 //! 5. the site track's position is the covariance-weighted (information-form) mean of
 //!    its contributions predicted to the newest of their stamps:
-//!    `P = (sum P_i^-1)^-1`, `x = P sum P_i^-1 x_i`; velocity the same way.
+//!    `P = (sum P_i^-1)^-1`, `x = P sum P_i^-1 x_i`; velocity the same way. Only
+//!    contributions the LiDAR supported this frame take part when there are any: a
+//!    position a robot holds on camera evidence alone (a worker it believes stopped) is
+//!    a guess with a small covariance, and another robot's measurement beats it.
 //!
 //! Plain data in, plain data out; stamps come with the observations.
 
@@ -151,7 +154,7 @@ impl SiteFusion {
             e.contributions.remove(k);
             let Some(i) = observations.iter().position(|o| o.track_id == track_id) else { continue };
             // Still consistent with the other robots?
-            let others: Vec<&Observation> = e.contributions.iter().collect();
+            let others = measured(&e.contributions);
             let consistent = others.is_empty() || {
                 let (p, _) = fuse_positions(&others, stamp_ns);
                 (p - observations[i].position).norm() <= split
@@ -184,8 +187,7 @@ impl SiteFusion {
                     if e.contributions.is_empty() || !labels_compatible(o.label, e.track.label) {
                         continue;
                     }
-                    let refs: Vec<&Observation> = e.contributions.iter().collect();
-                    let (p, _) = fuse_positions(&refs, stamp_ns);
+                    let (p, _) = fuse_positions(&measured(&e.contributions), stamp_ns);
                     let d = (p - o.position).norm();
                     if d <= self.config.gate_m {
                         m.set(a, b, d * d);
@@ -247,6 +249,12 @@ impl SiteFusion {
     }
 }
 
+/// The contributions the LiDAR supported, or all of them when none was.
+fn measured(contributions: &[Observation]) -> Vec<&Observation> {
+    let lidar: Vec<&Observation> = contributions.iter().filter(|c| c.lidar).collect();
+    if lidar.is_empty() { contributions.iter().collect() } else { lidar }
+}
+
 /// Information-form mean of the contributions' positions predicted to `stamp_ns`.
 fn fuse_positions(contributions: &[&Observation], stamp_ns: i64) -> (Vector2<f64>, Matrix2<f64>) {
     let mut info = Matrix2::zeros();
@@ -273,11 +281,11 @@ fn information(p: &Matrix2<f64>) -> Matrix2<f64> {
 
 fn refuse(e: &mut Entry) {
     let stamp = e.contributions.iter().map(|c| c.stamp_ns).max().unwrap_or(e.track.stamp_ns);
-    let refs: Vec<&Observation> = e.contributions.iter().collect();
-    let (position, covariance) = fuse_positions(&refs, stamp);
+    let used = measured(&e.contributions);
+    let (position, covariance) = fuse_positions(&used, stamp);
     let mut info = Matrix2::zeros();
     let mut info_v = Vector2::zeros();
-    for c in &e.contributions {
+    for c in &used {
         let w = information(&c.covariance);
         info += w;
         info_v += w * c.velocity;
@@ -393,6 +401,22 @@ mod tests {
         assert_eq!(b.ended, a.assignment);
         let c = f.update(&id("r1"), 200, &[obs("r1", 1, 200, 0.0, 0.0, 0.02)]);
         assert!(c.assignment[0] > a.assignment[0], "ids are never reused");
+    }
+
+    #[test]
+    fn a_measured_position_beats_one_held_on_camera_evidence() {
+        let mut f = fusion();
+        let mut held = obs("r1", 1, 0, 1.0, 0.0, 0.001);
+        held.lidar = false;
+        held.state = MotionState::Stationary;
+        f.update(&id("r1"), 0, &[held]);
+        let mut walking = obs("r2", 1, 0, 1.6, 0.0, 0.05);
+        walking.velocity = Vector2::new(0.8, 0.0);
+        f.update(&id("r2"), 0, &[walking]);
+        let t = &f.tracks()[0];
+        assert_eq!(t.robots.len(), 2);
+        assert!((t.position.x - 1.6).abs() < 1e-9, "{}", t.position.x);
+        assert_eq!(t.state, MotionState::Moving);
     }
 
     #[test]

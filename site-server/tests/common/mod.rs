@@ -1,0 +1,112 @@
+//! Helpers of the end-to-end tests: free loopback ports, a minimal HTTP/1.1 client,
+//! polling, and the simulator's ground truth in the site frame.
+#![allow(dead_code)]
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::time::{Duration, Instant};
+
+use robot_agent::agent::{AgentConfig, SourceConfig};
+use robot_agent::sim::Simulator;
+use site_server::demo::DemoOptions;
+
+/// A loopback TCP port free right now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// Demo options on fresh loopback ports and a temporary data directory.
+pub fn demo_options(robots: usize, data_dir: &std::path::Path) -> DemoOptions {
+    DemoOptions {
+        robots,
+        http_listen: "127.0.0.1:0".into(),
+        zenoh_endpoint: format!("tcp/127.0.0.1:{}", free_port()),
+        data_dir: data_dir.to_path_buf(),
+        ..DemoOptions::default()
+    }
+}
+
+/// GET `path`; returns (status, content type, body).
+pub fn get(addr: SocketAddr, path: &str) -> (u16, String, String) {
+    let mut s = TcpStream::connect(addr).expect("connect");
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut raw = Vec::new();
+    s.read_to_end(&mut raw).expect("read");
+    let text = String::from_utf8_lossy(&raw).to_string();
+    let (head, body) = text.split_once("\r\n\r\n").expect("HTTP response");
+    let status = head.split(' ').nth(1).and_then(|c| c.parse().ok()).expect("status");
+    let content_type =
+        head.lines().find_map(|l| l.to_ascii_lowercase().strip_prefix("content-type:").map(|v| v.trim().to_string())).unwrap_or_default();
+    let body = if head.to_ascii_lowercase().contains("transfer-encoding: chunked") { dechunk(body) } else { body.to_string() };
+    (status, content_type, body)
+}
+
+fn dechunk(mut body: &str) -> String {
+    let mut out = String::new();
+    while let Some((size, rest)) = body.split_once("\r\n") {
+        let n = usize::from_str_radix(size.trim(), 16).unwrap_or(0);
+        if n == 0 || rest.len() < n {
+            break;
+        }
+        out.push_str(&rest[..n]);
+        body = rest[n..].trim_start_matches("\r\n");
+    }
+    out
+}
+
+/// GET a JSON document (status 200).
+pub fn get_json(addr: SocketAddr, path: &str) -> serde_json::Value {
+    let (status, _, body) = get(addr, path);
+    assert_eq!(status, 200, "{path}: {body}");
+    serde_json::from_str(&body).unwrap_or_else(|e| panic!("{path}: {e}: {body}"))
+}
+
+/// Polls `f` every 100 ms until it returns Some or `timeout` passes.
+pub async fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
+    let start = Instant::now();
+    loop {
+        if let Some(v) = f() {
+            return Some(v);
+        }
+        if start.elapsed() > timeout {
+            return None;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// The value of a Prometheus sample such as `sitetrack_frames_in_total{robot="robot-1"}`.
+pub fn metric(text: &str, name_and_labels: &str) -> Option<f64> {
+    text.lines().find_map(|l| l.strip_prefix(name_and_labels).and_then(|v| v.trim().parse().ok()))
+}
+
+/// Workers' true site-frame positions per frame index, from robot `config`'s simulator
+/// (the same scene every demo robot simulates).
+pub fn truth(config: &AgentConfig, frames: usize) -> Vec<Vec<[f64; 2]>> {
+    let SourceConfig::Sim { sim, .. } = &config.source;
+    // Same duration as the agent: the walks are drawn for the whole run.
+    let scene_from_map = sim.scene_from_map.isometry();
+    Simulator::new(sim.clone(), &config.pipeline.camera)
+        .take(frames)
+        .map(|f| {
+            f.workers
+                .iter()
+                .map(|w| {
+                    let p = scene_from_map * nalgebra::Point3::new(w.x, w.y, 0.0);
+                    [p.x, p.y]
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Index of the frame stamped `stamp_ns` (frames every 100 ms from `start_ns`).
+pub fn frame_index(start_ns: i64, stamp_ns: i64) -> usize {
+    usize::try_from((stamp_ns - start_ns + 50_000_000) / 100_000_000).unwrap_or(0)
+}
+
+/// Distance from `(x, y)` to the nearest worker at `stamp_ns` (frames every 100 ms from `start_ns`).
+pub fn truth_distance(truth: &[Vec<[f64; 2]>], start_ns: i64, stamp_ns: i64, x: f64, y: f64) -> Option<f64> {
+    truth.get(frame_index(start_ns, stamp_ns))?.iter().map(|w| (w[0] - x).hypot(w[1] - y)).reduce(f64::min)
+}
