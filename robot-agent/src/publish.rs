@@ -36,6 +36,9 @@ pub struct ZenohConfig {
     pub cache_frames: usize,
     /// Period of the miss-detection heartbeat, milliseconds.
     pub heartbeat_ms: u64,
+    /// Longest wait between attempts to reconnect to a peer that went away (the site
+    /// server restarting, say), milliseconds; attempts start 4 times more often.
+    pub reconnect_max_ms: u64,
 }
 
 impl Default for ZenohConfig {
@@ -47,6 +50,7 @@ impl Default for ZenohConfig {
             multicast_scouting: false,
             cache_frames: 600,
             heartbeat_ms: 500,
+            reconnect_max_ms: 1000,
         }
     }
 }
@@ -73,6 +77,9 @@ impl ZenohConfig {
         c.insert_json5("listen/endpoints", &json(&self.listen)).map_err(zerr("listen/endpoints"))?;
         c.insert_json5("scouting/multicast/enabled", &json(&self.multicast_scouting)).map_err(zerr("scouting"))?;
         c.insert_json5("timestamping/enabled", "true").map_err(zerr("timestamping"))?;
+        let max_ms = self.reconnect_max_ms.clamp(10, 3_600_000);
+        let retry = format!("{{ period_init_ms: {}, period_max_ms: {max_ms}, period_increase_factor: 2 }}", (max_ms / 4).max(10));
+        c.insert_json5("connect/retry", &retry).map_err(zerr("connect/retry"))?;
         Ok(c)
     }
 }

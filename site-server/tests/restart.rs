@@ -1,0 +1,115 @@
+//! Restarting site-server mid-run: the history from before stays, frames published
+//! while it was down come back from the publishers' caches, and what the caches no
+//! longer hold is counted as a gap. The tests count `seq` numbers.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+use site_server::demo::{RobotHandle, agent_config, server_config};
+use site_server::{Server, ServerConfig};
+use sitetrack_proto::Id;
+
+fn config(options: &site_server::demo::DemoOptions) -> ServerConfig {
+    let mut c = server_config(options);
+    c.ingest.gap_grace_ms = 1000;
+    c
+}
+
+async fn stored_frames(server: &Server, robot: &Id) -> usize {
+    server.store().frame_seqs(robot).map(|v| v.len()).unwrap_or(0)
+}
+
+async fn wait_stored(server: &Server, robot: &Id, n: usize, timeout: Duration) -> bool {
+    let start = std::time::Instant::now();
+    while start.elapsed() < timeout {
+        if stored_frames(server, robot).await >= n {
+            return true;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    false
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down() {
+    let dir = tempfile::tempdir().unwrap();
+    let options = demo_options(1, dir.path());
+    let robot = Id::parse("robot-1").unwrap();
+    let first = Server::start(config(&options)).await.unwrap();
+    let start_ns = site_server::api::now_ns();
+    let agent = RobotHandle::spawn(agent_config(&options, 1), start_ns);
+    assert!(wait_stored(&first, &robot, 30, Duration::from_secs(20)).await, "first server stored no frames");
+    let everything =
+        site_server::store::HistoryQuery { from_ns: start_ns, to_ns: i64::MAX, robot: None, label: None, limit: 10, after: None };
+    let tracked = wait_for(Duration::from_secs(20), || first.store().history(&everything).ok().filter(|h| !h.is_empty())).await;
+    assert!(tracked.is_some(), "first server stored no site track");
+    first.shutdown().await.unwrap();
+    let down_ns = site_server::api::now_ns();
+
+    // Down for 2 s: about 20 frames go to the publisher's cache only.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let second = Server::start(config(&options)).await.unwrap();
+    let addr = second.http_addr();
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let summary = agent.stop().await.unwrap();
+    let published = summary.frames_published as usize;
+    assert!(wait_stored(&second, &robot, published, Duration::from_secs(15)).await, "not every frame stored");
+
+    let seqs = second.store().frame_seqs(&robot).unwrap();
+    let expected: Vec<(u64, u64)> = (0..published as u64).map(|s| (start_ns as u64, s)).collect();
+    assert_eq!(seqs, expected, "every seq of the run exactly once");
+    let (_, _, metrics) = get(addr, "/metrics");
+    let recovered = metric(&metrics, "sitetrack_frames_recovered_total{robot=\"robot-1\"}").unwrap();
+    let gaps = metric(&metrics, "sitetrack_seq_gap_frames_total{robot=\"robot-1\"}").unwrap();
+    eprintln!("published {published}, recovered after the restart {recovered}, gap frames {gaps}");
+    assert!(recovered >= 10.0, "frames of the outage came back from the cache: {recovered}");
+    assert_eq!(gaps, 0.0);
+
+    // History from before the restart is still served.
+    let from = site_server::api::rfc3339(start_ns);
+    let to = site_server::api::rfc3339(down_ns);
+    let page = get_json(addr, &format!("/api/v1/tracks?from={from}&to={to}&limit=10"));
+    assert!(!page["items"].as_array().unwrap().is_empty(), "no history from before the restart: {page}");
+    second.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn frames_the_cache_no_longer_holds_are_counted_as_a_gap() {
+    let dir = tempfile::tempdir().unwrap();
+    let options = demo_options(1, dir.path());
+    let robot = Id::parse("robot-1").unwrap();
+    let first = Server::start(config(&options)).await.unwrap();
+    let mut agent_cfg = agent_config(&options, 1);
+    agent_cfg.zenoh.cache_frames = 5;
+    let agent = RobotHandle::spawn(agent_cfg, site_server::api::now_ns());
+    assert!(wait_stored(&first, &robot, 20, Duration::from_secs(20)).await);
+    first.shutdown().await.unwrap();
+    // Down for 3 s: about 30 frames, of which the cache keeps 5.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let second = Server::start(config(&options)).await.unwrap();
+    let addr = second.http_addr();
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let published = agent.stop().await.unwrap().frames_published;
+
+    let counted = wait_for(Duration::from_secs(10), || {
+        let stored = second.store().frame_seqs(&robot).ok()?;
+        let missing = published - stored.len() as u64;
+        let (_, _, metrics) = get(addr, "/metrics");
+        let gaps = metric(&metrics, "sitetrack_seq_gap_frames_total{robot=\"robot-1\"}")? as u64;
+        (missing > 0 && gaps == missing).then_some((missing, stored))
+    })
+    .await;
+    let Some((missing, stored)) = counted else {
+        let (_, _, metrics) = get(addr, "/metrics");
+        panic!("gap frames never matched the missing seqs ({published} published): {metrics}");
+    };
+    eprintln!("published {published}, stored {}, missing {missing}: all counted as gap frames", stored.len());
+    // The missing seqs are one run of the outage, and the store has no duplicates.
+    let mut seen: Vec<u64> = stored.iter().map(|(_, s)| *s).collect();
+    seen.dedup();
+    assert_eq!(seen.len(), stored.len());
+    assert!(missing >= 10, "an outage of 3 s with a cache of 5 frames loses more: {missing}");
+    second.shutdown().await.unwrap();
+}
