@@ -1,0 +1,138 @@
+//! The HTTP application without a socket (`tower::ServiceExt::oneshot`), over a real
+//! SQLite store in a temporary directory.
+
+use std::sync::{Arc, RwLock};
+
+use axum::body::Body;
+use axum::http::{Request, StatusCode};
+use http_body_util::BodyExt;
+use nalgebra::{Matrix2, Vector2};
+use site_server::api::{AppState, LiveSnapshot, app};
+use site_server::fusion::SiteTrack;
+use site_server::metrics::Metrics;
+use site_server::store::{Record, SqliteStore, Store};
+use sitetrack_proto::{Id, Label, MotionState};
+use tower::ServiceExt;
+
+const T0: i64 = 1_780_300_800_000_000_000; // 2026-06-01T08:00:00Z
+
+fn track(id: u64, stamp_ns: i64, robots: &[&str]) -> SiteTrack {
+    SiteTrack {
+        id,
+        stamp_ns,
+        first_seen_ns: T0,
+        position: Vector2::new(id as f64, 1.0),
+        velocity: Vector2::new(0.3, 0.4),
+        covariance: Matrix2::identity() * 0.01,
+        label: if id % 3 == 0 { Label::Unknown } else { Label::Person },
+        confidence: 0.8,
+        state: MotionState::Moving,
+        half_width: 0.25,
+        robots: robots.iter().map(|r| Id::parse(r).unwrap()).collect(),
+    }
+}
+
+fn state(dir: &std::path::Path) -> AppState {
+    let store = Arc::new(SqliteStore::open(dir).unwrap());
+    let mut rows = Vec::new();
+    for k in 0..50u64 {
+        rows.push(track(k % 5 + 1, T0 + k as i64 * 100_000_000, if k % 2 == 0 { &["robot-1"] } else { &["robot-1", "robot-2"] }));
+    }
+    store.append(&[Record::SiteTracks(rows)]).unwrap();
+    let live = LiveSnapshot { tracks: vec![track(1, T0, &["robot-1"]), track(3, T0, &["robot-2"])], robots: Vec::new() };
+    AppState {
+        site_id: Id::parse("demo").unwrap(),
+        live: Arc::new(RwLock::new(live)),
+        store,
+        metrics: Arc::new(Metrics::default()),
+        events: tokio::sync::broadcast::channel(16).0,
+        stale_after_ms: 2000,
+        clock: || T0 + 3_600_000_000_000,
+    }
+}
+
+async fn call(state: &AppState, uri: &str) -> (StatusCode, String, serde_json::Value) {
+    let r = app(state.clone()).oneshot(Request::get(uri).body(Body::empty()).unwrap()).await.unwrap();
+    let status = r.status();
+    let ct = r.headers().get("content-type").map(|v| v.to_str().unwrap().to_string()).unwrap_or_default();
+    let bytes = r.into_body().collect().await.unwrap().to_bytes();
+    let json = serde_json::from_slice(&bytes).unwrap_or(serde_json::Value::Null);
+    (status, ct, json)
+}
+
+#[tokio::test]
+async fn history_pages_cover_every_row_once_with_filters() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = state(dir.path());
+    let mut seen = 0;
+    let mut cursor = String::new();
+    let mut pages = 0;
+    loop {
+        let (status, _, page) = call(&s, &format!("/api/v1/tracks?from=2026-06-01T08:00:00Z&limit=7{cursor}")).await;
+        assert_eq!(status, StatusCode::OK, "{page}");
+        seen += page["items"].as_array().unwrap().len();
+        pages += 1;
+        match page["next_cursor"].as_str() {
+            Some(c) => cursor = format!("&cursor={c}"),
+            None => break,
+        }
+    }
+    assert_eq!((seen, pages), (50, 8));
+    // An offset in the range works; so do label and robot filters.
+    let (_, _, page) = call(&s, "/api/v1/tracks?from=2026-06-01T10:00:02%2B02:00&to=2026-06-01T08:00:02.95Z").await;
+    assert_eq!(page["items"].as_array().unwrap().len(), 10);
+    let (_, _, page) = call(&s, "/api/v1/tracks?from=2026-06-01T08:00:00Z&robot=robot-2&label=person").await;
+    let items = page["items"].as_array().unwrap();
+    assert!(items.iter().all(|t| t["robots"].as_array().unwrap().len() == 2 && t["label"] == "person"));
+    assert!(!items.is_empty());
+    assert_eq!(items[0]["stamp"], "2026-06-01T08:00:00.1Z");
+}
+
+#[tokio::test]
+async fn live_trajectory_health_and_openapi() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = state(dir.path());
+    let (status, _, live) = call(&s, "/api/v1/tracks/live?label=person").await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(live["tracks"].as_array().unwrap().len(), 1);
+    assert!((live["tracks"][0]["speed_mps"].as_f64().unwrap() - 0.5).abs() < 1e-9);
+    let (status, _, t) = call(&s, "/api/v1/tracks/2").await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(t["points"].as_array().unwrap().len(), 10);
+    let (status, ct, _) = call(&s, "/api/v1/tracks/77").await;
+    assert_eq!((status, ct.as_str()), (StatusCode::NOT_FOUND, "application/problem+json"));
+    let (_, _, h) = call(&s, "/api/v1/health").await;
+    assert_eq!(h["status"], "ok");
+    let (status, _, doc) = call(&s, "/api/v1/openapi.json").await;
+    assert_eq!(status, StatusCode::OK);
+    for path in ["/api/v1/health", "/api/v1/robots", "/api/v1/tracks/live", "/api/v1/tracks", "/api/v1/tracks/{id}", "/api/v1/stream"] {
+        assert!(doc["paths"][path]["get"].is_object(), "{path} missing from the OpenAPI document");
+    }
+    let params: Vec<&str> =
+        doc["paths"]["/api/v1/tracks"]["get"]["parameters"].as_array().unwrap().iter().map(|p| p["name"].as_str().unwrap()).collect();
+    assert_eq!(params, ["from", "to", "robot", "label", "limit", "cursor"]);
+    assert!(doc["components"]["schemas"]["ProblemBody"].is_object());
+}
+
+#[tokio::test]
+async fn the_stream_starts_with_a_snapshot_and_metrics_are_prometheus_text() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = state(dir.path());
+    let r = app(s.clone()).oneshot(Request::get("/api/v1/stream").body(Body::empty()).unwrap()).await.unwrap();
+    assert_eq!(r.headers()["content-type"], "text/event-stream");
+    let mut body = r.into_body();
+    let first = body.frame().await.unwrap().unwrap().into_data().unwrap();
+    let text = String::from_utf8(first.to_vec()).unwrap();
+    assert!(text.starts_with("event: snapshot\ndata: {"), "{text}");
+    let data: serde_json::Value = serde_json::from_str(text.lines().nth(1).unwrap().strip_prefix("data: ").unwrap()).unwrap();
+    assert_eq!(data["tracks"].as_array().unwrap().len(), 2);
+    // Messages published after the snapshot follow it.
+    s.events.send(site_server::api::LiveMessage { event: "tracks", data: "{\"n\":1}".into() }).unwrap();
+    let next = body.frame().await.unwrap().unwrap().into_data().unwrap();
+    assert_eq!(String::from_utf8(next.to_vec()).unwrap(), "event: tracks\ndata: {\"n\":1}\n\n");
+
+    let r = app(s).oneshot(Request::get("/metrics").body(Body::empty()).unwrap()).await.unwrap();
+    assert_eq!(r.headers()["content-type"], "text/plain; version=0.0.4");
+    let text = String::from_utf8(r.into_body().collect().await.unwrap().to_bytes().to_vec()).unwrap();
+    assert!(text.contains("# TYPE sitetrack_store_latency_seconds histogram"));
+}

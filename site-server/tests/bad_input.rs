@@ -1,0 +1,146 @@
+//! Bad input over the real transports: malformed payloads, frames of another site,
+//! unknown robots and mismatched keys on Zenoh, and bad query parameters over HTTP, are
+//! rejected (counted, or a 4xx problem+json) and leave everything else alone.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+use prost::Message as _;
+use site_server::config::RobotConfig;
+use site_server::{Server, ServerConfig};
+use sitetrack_proto::{self as wire, Id};
+
+fn frame(site: &str, robot: &str, seq: u64, x: f64, y: f64) -> Vec<u8> {
+    wire::TrackFrame {
+        site_id: Id::parse(site).unwrap(),
+        robot_id: Id::parse(robot).unwrap(),
+        seq,
+        stamp_ns: site_server::api::now_ns(),
+        robot_pose: wire::Pose { position: [0.0, 0.0, 0.4], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
+        map_frame_id: "map".into(),
+        tracks: vec![wire::Track {
+            track_id: 3,
+            label: wire::Label::Person,
+            label_confidence: 0.9,
+            position: [x, y],
+            velocity: [0.0, 0.0],
+            half_width: 0.25,
+            motion_state: wire::MotionState::Stationary,
+            life: 10,
+            position_covariance: [0.01, 0.0, 0.01],
+            lidar_support: true,
+            camera_support: true,
+        }],
+        run_id: 1,
+    }
+    .encode()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let mut config = ServerConfig {
+        http_listen: "127.0.0.1:0".into(),
+        data_dir: dir.path().to_path_buf(),
+        zenoh: site_server::config::ServerZenohConfig { listen: vec![format!("tcp/127.0.0.1:{port}")], ..Default::default() },
+        ..ServerConfig::default()
+    };
+    config.robots.insert("robot-1".into(), RobotConfig::default());
+    let server = Server::start(config).await.unwrap();
+    let addr = server.http_addr();
+
+    let mut zc = zenoh::Config::default();
+    zc.insert_json5("mode", "\"peer\"").unwrap();
+    zc.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
+    zc.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    let session = zenoh::open(zc).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+
+    let tracks = "sitetrack/demo/robot/robot-1/tracks";
+    // One good frame first: what is accepted must survive what follows.
+    session.put(tracks, frame("demo", "robot-1", 0, 2.0, 3.0)).await.unwrap();
+    let live = wait_for(Duration::from_secs(10), || {
+        let v = get_json(addr, "/api/v1/tracks/live");
+        (v["tracks"].as_array()?.len() == 1).then_some(v)
+    })
+    .await
+    .expect("the good frame arrives");
+    let before = live["tracks"][0].clone();
+
+    session.put(tracks, b"\x0a\xff\xff\xff\xff garbage".to_vec()).await.unwrap();
+    session.put(tracks, Vec::<u8>::new()).await.unwrap();
+    session.put(tracks, frame("other-site", "robot-1", 1, 9.0, 9.0)).await.unwrap();
+    session.put(tracks, frame("demo", "robot-2", 1, 9.0, 9.0)).await.unwrap();
+    session.put("sitetrack/demo/robot/robot-9/tracks", frame("demo", "robot-9", 0, 9.0, 9.0)).await.unwrap();
+    session.put("sitetrack/other-site/robot/robot-1/tracks", frame("other-site", "robot-1", 0, 9.0, 9.0)).await.unwrap();
+    session.put("sitetrack/demo/robot/robot-1/status", b"not a status".to_vec()).await.unwrap();
+    // A NaN position is malformed too.
+    let mut nan = wire::pb::TrackFrame::decode(frame("demo", "robot-1", 1, 0.0, 0.0).as_slice()).unwrap();
+    if let Some(p) = nan.tracks[0].position.as_mut() {
+        p.x = f64::NAN;
+    }
+    session.put(tracks, nan.encode_to_vec()).await.unwrap();
+
+    let expected = [("malformed", 3.0), ("wrong_site", 1.0), ("key_mismatch", 1.0), ("unknown_robot", 1.0)];
+    let counted = wait_for(Duration::from_secs(10), || {
+        let (_, _, m) = get(addr, "/metrics");
+        expected
+            .iter()
+            .all(|(reason, n)| metric(&m, &format!("sitetrack_frames_rejected_total{{reason=\"{reason}\"}}")) == Some(*n))
+            .then_some(m)
+    })
+    .await;
+    let Some(m) = counted else {
+        let (_, _, m) = get(addr, "/metrics");
+        panic!("rejections not counted as expected {expected:?}: {m}");
+    };
+    assert_eq!(metric(&m, "sitetrack_status_rejected_total"), Some(1.0));
+    assert_eq!(metric(&m, "sitetrack_frames_in_total{robot=\"robot-1\"}"), Some(1.0), "only the good frame was taken");
+
+    // The accepted track is untouched, and the next good frame still goes through.
+    let live = get_json(addr, "/api/v1/tracks/live");
+    assert_eq!(live["tracks"].as_array().unwrap().len(), 1);
+    assert_eq!(live["tracks"][0]["x"], before["x"]);
+    session.put(tracks, frame("demo", "robot-1", 1, 2.1, 3.0)).await.unwrap();
+    let moved = wait_for(Duration::from_secs(10), || {
+        let v = get_json(addr, "/api/v1/tracks/live");
+        (v["tracks"][0]["x"].as_f64()? > 2.0).then_some(())
+    })
+    .await;
+    assert!(moved.is_some(), "a good frame after the bad ones is taken");
+    let robots = get_json(addr, "/api/v1/robots");
+    assert!(robots.as_array().unwrap().iter().all(|r| r["robot_id"] != "robot-9"), "unknown robots are not listed: {robots}");
+
+    // Bad query parameters: 400 with a problem document.
+    for path in [
+        "/api/v1/tracks?from=yesterday",
+        "/api/v1/tracks?from=2026-06-01T09:00:00Z&to=2026-06-01T08:00:00Z",
+        "/api/v1/tracks?limit=0",
+        "/api/v1/tracks?limit=lots",
+        "/api/v1/tracks?cursor=zz",
+        "/api/v1/tracks?label=cat",
+        "/api/v1/tracks?robot=Robot%201",
+        "/api/v1/tracks?colour=red",
+        "/api/v1/tracks/live?label=cat",
+        "/api/v1/tracks/abc",
+    ] {
+        let (status, content_type, body) = get(addr, path);
+        assert_eq!(status, 400, "{path}: {body}");
+        assert_eq!(content_type, "application/problem+json", "{path}");
+        let p: serde_json::Value = serde_json::from_str(&body).unwrap();
+        assert_eq!(p["status"], 400);
+        assert!(!p["detail"].as_str().unwrap().is_empty());
+    }
+    let (status, content_type, _) = get(addr, "/api/v1/tracks/999999");
+    assert_eq!((status, content_type.as_str()), (404, "application/problem+json"));
+    let (status, _, _) = get(addr, "/api/v1/nothing-here");
+    assert_eq!(status, 404);
+    let (status, _, _) = get(addr, "/api/v1/health");
+    assert_eq!(status, 200, "the server still answers");
+
+    session.close().await.unwrap();
+    server.shutdown().await.unwrap();
+}
