@@ -295,9 +295,8 @@ fn refuse(e: &mut Entry) {
     let best = e.contributions.iter().max_by(|a, b| {
         (a.label == Label::Person, a.confidence).partial_cmp(&(b.label == Label::Person, b.confidence)).unwrap_or(std::cmp::Ordering::Equal)
     });
-    // State: that of the most certain contribution.
-    let sharpest =
-        e.contributions.iter().min_by(|a, b| a.covariance.trace().partial_cmp(&b.covariance.trace()).unwrap_or(std::cmp::Ordering::Equal));
+    // State: that of the most certain contribution used.
+    let sharpest = used.iter().min_by(|a, b| a.covariance.trace().partial_cmp(&b.covariance.trace()).unwrap_or(std::cmp::Ordering::Equal));
     let mut robots: Vec<Id> = e.contributions.iter().map(|c| c.robot.clone()).collect();
     robots.sort();
     robots.dedup();

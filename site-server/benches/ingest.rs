@@ -1,0 +1,239 @@
+//! `cargo bench -p site-server --bench ingest`: prints
+//! 1. stored track updates per second through ingest (decode, site frame, fusion) and
+//!    SQLite (batched transactions), with N simulated robots' real TrackFrames;
+//! 2. publish -> live-stream latency (p50, p99) with 20 robots publishing at 10 Hz
+//!    through Zenoh on loopback to a running server, measured by an SSE client.
+//! Figures are medians of repeated runs where it matters; the machine is shared.
+
+use std::io::Write as _;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use robot_agent::pipeline::{Frame, Pipeline};
+use robot_agent::publish::{Identity, Publisher, to_wire};
+use robot_agent::sim::Simulator;
+use robot_agent::tracking::{MotionState, TrackReport};
+use site_server::demo::{DemoOptions, agent_config, server_config};
+use site_server::ingest::{Accepted, Ingest};
+use site_server::metrics::Metrics;
+use site_server::store::{Record, ResumeState, SqliteStore, Store};
+use site_server::{Server, ServerConfig};
+use sitetrack_proto::Id;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+
+/// Each robot's frames from the simulator and its pipeline, encoded as on the wire.
+fn simulated_frames(robots: usize, frames: usize, start_ns: i64) -> Vec<Vec<(String, Vec<u8>, i64)>> {
+    let options = DemoOptions { robots, ..DemoOptions::default() };
+    (1..=robots)
+        .map(|k| {
+            let config = agent_config(&options, k);
+            let identity = config.identity().unwrap();
+            let robot_agent::agent::SourceConfig::Sim { sim, .. } = &config.source;
+            let mut pipeline = Pipeline::new(config.pipeline.clone()).unwrap();
+            let key = sitetrack_proto::keys::tracks(&identity.site, &identity.robot);
+            let offset = start_ns - sim.start_stamp_ns;
+            Simulator::new(sim.clone(), &config.pipeline.camera)
+                .take(frames)
+                .enumerate()
+                .filter_map(|(seq, f)| {
+                    let stamp_ns = f.stamp_ns + offset;
+                    let out = pipeline
+                        .process(&Frame {
+                            stamp_ns,
+                            map_from_lidar: &f.map_from_lidar,
+                            points_in_map: &f.points_in_map,
+                            boxes: Some(&f.boxes),
+                        })
+                        .ok()?;
+                    let bytes = to_wire(&identity, start_ns as u64, seq as u64, stamp_ns, &f.map_from_lidar, &out.tracks).encode();
+                    Some((key.clone(), bytes, stamp_ns))
+                })
+                .collect()
+        })
+        .collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    v[v.len() / 2]
+}
+
+/// One pass of all frames, interleaved by stamp as they would arrive; returns
+/// (track updates stored, seconds).
+fn store_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64, u64, f64) {
+    let dir = tempfile::tempdir().unwrap();
+    let options = DemoOptions { robots, data_dir: dir.path().to_path_buf(), ..DemoOptions::default() };
+    let config = server_config(&options);
+    let store = SqliteStore::open(&config.data_dir).unwrap();
+    let mut ingest = Ingest::new(&config, &ResumeState::default(), Arc::new(Metrics::default())).unwrap();
+    let frames = per_robot.iter().map(Vec::len).max().unwrap_or(0);
+    let (mut observations, mut site_updates) = (0u64, 0u64);
+    let mut batch: Vec<Record> = Vec::new();
+    let mut rows = 0;
+    let started = Instant::now();
+    for i in 0..frames {
+        for robot in per_robot {
+            let Some((key, bytes, stamp)) = robot.get(i) else { continue };
+            if let Ok(Accepted::Live { record, fusion }) = ingest.frame(key, bytes, stamp + 10_000_000) {
+                observations += record.observations.len() as u64;
+                site_updates += fusion.updated.len() as u64;
+                rows += record.observations.len() + 1 + fusion.updated.len();
+                batch.push(Record::Frame(record));
+                batch.push(Record::SiteTracks(fusion.updated));
+            }
+            if rows >= 20_000 {
+                store.append(&batch).unwrap();
+                batch.clear();
+                rows = 0;
+            }
+        }
+    }
+    store.append(&batch).unwrap();
+    (observations, site_updates, started.elapsed().as_secs_f64())
+}
+
+fn throughput() {
+    println!("stored track updates per second (ingest + SQLite on one thread; robot tracks + fused site tracks):");
+    let start_ns = 1_800_000_000_000_000_000;
+    for robots in [1usize, 5, 20] {
+        let frames = 600; // 60 s at 10 Hz per robot
+        let per_robot = simulated_frames(robots, frames, start_ns);
+        let mut rates = Vec::new();
+        let mut last = (0, 0);
+        for _ in 0..5 {
+            let (obs, site, secs) = store_pass(robots, &per_robot);
+            rates.push((obs + site) as f64 / secs);
+            last = (obs, site);
+        }
+        let frames_total: usize = per_robot.iter().map(Vec::len).sum();
+        println!(
+            "  {robots:>2} robots: {:>9.0} track updates/s (median of 5; {} frames, {} robot-track rows + {} site-track rows per pass)",
+            median(rates),
+            frames_total,
+            last.0,
+            last.1
+        );
+        let _ = std::io::stdout().flush();
+    }
+}
+
+fn synthetic_tracks(k: usize, t: f64) -> Vec<TrackReport> {
+    (0..3)
+        .map(|j| TrackReport {
+            id: j as u64 + 1,
+            label: robot_agent::fusion::Label::Person,
+            confidence: 0.9,
+            x: 2.0 + j as f64 * 2.5 + 0.5 * (t + k as f64).sin(),
+            y: 5.0 + 0.3 * (t * 0.7).cos(),
+            vx: 0.5,
+            vy: 0.0,
+            half_width: 0.25,
+            state: MotionState::Moving,
+            life: 10,
+            covariance: [0.02, 0.0, 0.0, 0.02],
+            lidar: true,
+            camera: true,
+        })
+        .collect()
+}
+
+async fn latency() {
+    const ROBOTS: usize = 20;
+    const SECONDS: u64 = 20;
+    let dir = tempfile::tempdir().unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let options = DemoOptions {
+        robots: ROBOTS,
+        http_listen: "127.0.0.1:0".into(),
+        zenoh_endpoint: endpoint.clone(),
+        data_dir: dir.path().to_path_buf(),
+        ..DemoOptions::default()
+    };
+    let config: ServerConfig = server_config(&options);
+    let server = Server::start(config).await.unwrap();
+    let addr = server.http_addr();
+
+    // SSE client.
+    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+    stream.write_all(format!("GET /api/v1/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes()).await.unwrap();
+    let reader = tokio::spawn(async move {
+        let mut lines = BufReader::new(stream).lines();
+        let mut latencies_ms = Vec::new();
+        let mut event = String::new();
+        let deadline = Instant::now() + Duration::from_secs(SECONDS + 15);
+        while Instant::now() < deadline {
+            let Ok(Ok(Some(line))) = tokio::time::timeout(Duration::from_secs(3), lines.next_line()).await else { break };
+            // Chunked transfer encoding: size lines are not SSE fields.
+            if let Some(e) = line.strip_prefix("event: ") {
+                event = e.to_string();
+            } else if let Some(data) = line.strip_prefix("data: ")
+                && event == "tracks"
+            {
+                let now = site_server::api::now_ns();
+                if let Ok(v) = serde_json::from_str::<serde_json::Value>(data)
+                    && let Some(stamp) = v["stamp_ns"].as_i64()
+                {
+                    latencies_ms.push((now - stamp) as f64 / 1e6);
+                }
+            }
+        }
+        latencies_ms
+    });
+
+    // Robots: the real advanced publishers, one Zenoh session each, 10 Hz.
+    let mut publishers = Vec::new();
+    for k in 1..=ROBOTS {
+        let a = agent_config(&options, k);
+        let identity =
+            Identity { site: Id::parse("demo").unwrap(), robot: Id::parse(&a.agent.robot_id).unwrap(), map_frame_id: "map".into() };
+        publishers.push(Publisher::open(&a.zenoh, identity, 1).await.unwrap());
+    }
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let mut tasks = Vec::new();
+    for (k, mut p) in publishers.into_iter().enumerate() {
+        tasks.push(tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_millis(100));
+            tokio::time::sleep(Duration::from_millis(5 * k as u64)).await;
+            let pose = nalgebra::Isometry3::identity();
+            for i in 0..SECONDS * 10 {
+                tick.tick().await;
+                let tracks = synthetic_tracks(k, i as f64 * 0.1);
+                let _ = p.publish_frame(site_server::api::now_ns(), &pose, &tracks).await;
+            }
+            p.close().await.ok();
+        }));
+    }
+    for t in tasks {
+        t.await.unwrap();
+    }
+    let mut latencies = reader.await.unwrap();
+    let frames_in: f64 = (1..=ROBOTS).map(|k| server.metrics().robot_counters(&format!("robot-{k}")).frames_in as f64).sum();
+    server.shutdown().await.unwrap();
+    latencies.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    if latencies.is_empty() {
+        println!("publish -> live stream: no events received");
+        return;
+    }
+    let pct = |p: f64| latencies[((latencies.len() - 1) as f64 * p).round() as usize];
+    println!(
+        "publish -> live stream ({ROBOTS} robots x 10 Hz, {} s, {} events of {} frames ingested): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        SECONDS,
+        latencies.len(),
+        frames_in,
+        pct(0.5),
+        pct(0.99),
+        pct(1.0)
+    );
+}
+
+fn main() {
+    // `cargo bench` passes --bench; `cargo test --benches` passes nothing: run tiny then.
+    if !std::env::args().any(|a| a == "--bench") {
+        println!("run with `cargo bench -p site-server --bench ingest`");
+        return;
+    }
+    throughput();
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
+    runtime.block_on(latency());
+}
