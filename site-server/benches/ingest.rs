@@ -3,7 +3,11 @@
 //!    SQLite (batched transactions), with N simulated robots' real TrackFrames;
 //! 2. publish -> live-stream latency (p50, p99) with 20 robots publishing at 10 Hz
 //!    through Zenoh on loopback to a running server, measured by an SSE client.
+//!
 //! Figures are medians of repeated runs where it matters; the machine is shared.
+
+// A benchmark's setup failing is a bug to see at once.
+#![allow(clippy::unwrap_used)]
 
 use std::io::Write as _;
 use std::sync::Arc;

@@ -448,16 +448,14 @@ async fn live_stream(State(s): State<AppState>) -> Sse<impl Stream<Item = Result
         if let Some(ev) = pending {
             return Some((Ok(ev), (None, rx, s)));
         }
-        loop {
-            match rx.recv().await {
-                Ok(m) => return Some((Ok(Event::default().event(m.event).data(&*m.data)), (None, rx, s))),
-                Err(broadcast::error::RecvError::Lagged(_)) => {
-                    s.metrics.stream_lagged();
-                    let ev = snapshot_event(&s);
-                    return Some((Ok(ev), (None, rx, s)));
-                }
-                Err(broadcast::error::RecvError::Closed) => return None,
+        match rx.recv().await {
+            Ok(m) => Some((Ok(Event::default().event(m.event).data(&*m.data)), (None, rx, s))),
+            Err(broadcast::error::RecvError::Lagged(_)) => {
+                s.metrics.stream_lagged();
+                let ev = snapshot_event(&s);
+                Some((Ok(ev), (None, rx, s)))
             }
+            Err(broadcast::error::RecvError::Closed) => None,
         }
     });
     Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(10)))

@@ -266,16 +266,14 @@ impl Ingest {
 
         // seq bookkeeping per run.
         let run = self.runs.entry(robot.clone()).or_default();
-        if frame.run_id < run.run_id {
-            // A frame of an earlier run, recovered late: store it (if new to the store).
-        } else if frame.run_id > run.run_id || run.highest.is_none() {
-            if frame.run_id > run.run_id {
-                let lost = run.open_hole_frames();
-                if lost > 0 {
-                    self.metrics.robot(robot.as_str(), |c| c.seq_gap_frames += lost);
-                }
-                *run = RunState { run_id: frame.run_id, ..RunState::default() };
+        // A new run restarts the seq numbers; holes of the old one are lost for good. (A
+        // frame of an earlier run, recovered late, is stored if the store lacks it.)
+        if frame.run_id > run.run_id {
+            let lost = run.open_hole_frames();
+            if lost > 0 {
+                self.metrics.robot(robot.as_str(), |c| c.seq_gap_frames += lost);
             }
+            *run = RunState { run_id: frame.run_id, ..RunState::default() };
         }
         let outcome = if frame.run_id == run.run_id { run.accept(frame.seq, received_ns) } else { SeqOutcome::FillsHole };
         if outcome == SeqOutcome::Duplicate {

@@ -1,6 +1,9 @@
 //! The HTTP application without a socket (`tower::ServiceExt::oneshot`), over a real
 //! SQLite store in a temporary directory.
 
+// Setup failures in tests and their helpers panic with the error.
+#![allow(clippy::unwrap_used)]
+
 use std::sync::{Arc, RwLock};
 
 use axum::body::Body;
@@ -24,7 +27,7 @@ fn track(id: u64, stamp_ns: i64, robots: &[&str]) -> SiteTrack {
         position: Vector2::new(id as f64, 1.0),
         velocity: Vector2::new(0.3, 0.4),
         covariance: Matrix2::identity() * 0.01,
-        label: if id % 3 == 0 { Label::Unknown } else { Label::Person },
+        label: if id.is_multiple_of(3) { Label::Unknown } else { Label::Person },
         confidence: 0.8,
         state: MotionState::Moving,
         half_width: 0.25,

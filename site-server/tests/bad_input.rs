@@ -2,6 +2,9 @@
 //! unknown robots and mismatched keys on Zenoh, and bad query parameters over HTTP, are
 //! rejected (counted, or a 4xx problem+json) and leave everything else alone.
 
+// Setup failures in tests and their helpers panic with the error.
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 use std::time::Duration;

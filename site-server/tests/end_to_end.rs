@@ -2,6 +2,9 @@
 //! simulator's ground truth, one site track per worker seen by two robots, and a
 //! stopped agent going offline.
 
+// Setup failures in tests and their helpers panic with the error.
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 use std::time::{Duration, Instant};

@@ -2,6 +2,9 @@
 //! while it was down come back from the publishers' caches, and what the caches no
 //! longer hold is counted as a gap. The tests count `seq` numbers.
 
+// Setup failures in tests and their helpers panic with the error.
+#![allow(clippy::unwrap_used)]
+
 mod common;
 
 use std::time::Duration;
