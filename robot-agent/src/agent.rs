@@ -118,6 +118,8 @@ pub struct RunSummary {
     pub frames_rejected: u64,
     pub publish_errors: u64,
     pub status_published: u64,
+    /// Frames dropped because the agent fell behind the sensor's schedule.
+    pub frames_skipped: u64,
 }
 
 fn now_ns() -> i64 {
@@ -139,17 +141,25 @@ pub async fn run_from(config: &AgentConfig, start_ns: i64, stop: impl std::futur
     let rate_hz = sim.rate_hz;
     let offset_ns = start_ns - sim.start_stamp_ns;
     let source = Simulator::new(sim.clone(), &config.pipeline.camera);
+    let frames = source.frame_count();
     let mut publisher = Publisher::open(&config.zenoh, identity.clone(), start_ns.max(0) as u64).await?;
-    tracing::info!(site = %identity.site, robot = %identity.robot, frames = source.frame_count(), "agent publishing");
+    let period = Duration::from_secs_f64(1.0 / rate_hz);
+    // Frame k is due at wall time start + k / rate, as a sensor's would be: the frames
+    // whose time passed while the session opened are never produced.
+    let late_ns = (now_ns() - start_ns).max(0);
+    let skipped = if *realtime { (late_ns as f64 * 1e-9 * rate_hz).ceil() as usize } else { 0 };
+    let first_due_ns = start_ns + (skipped as f64 / rate_hz * 1e9) as i64;
+    let wait = Duration::from_nanos((first_due_ns - now_ns()).max(0) as u64);
+    tracing::info!(site = %identity.site, robot = %identity.robot, frames, skipped, "agent publishing");
     let mut summary = RunSummary::default();
-    let mut ticker = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz));
-    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut ticker = tokio::time::interval_at(tokio::time::Instant::now() + wait, period);
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let status_period = Duration::from_millis(config.agent.status_period_ms.max(100));
     let mut last_status = Instant::now();
     let (mut period_frames, mut period_total_ms, mut period_max_ms) = (0u64, 0.0f64, 0.0f64);
     let mut last_pose = nalgebra::Isometry3::identity();
     tokio::pin!(stop);
-    for f in source {
+    for f in source.skip(skipped) {
         let pace = async {
             if *realtime {
                 ticker.tick().await;
@@ -161,6 +171,12 @@ pub async fn run_from(config: &AgentConfig, start_ns: i64, stop: impl std::futur
             biased;
             _ = &mut stop => break,
             _ = pace => {}
+        }
+        // Behind schedule (a stall): frames whose time has passed are dropped, as a
+        // sensor's would be, so the stamps of what is published stay true.
+        if *realtime && i64::from(f.index) + 1 < ((now_ns() - start_ns) as f64 * 1e-9 * rate_hz) as i64 {
+            summary.frames_skipped += 1;
+            continue;
         }
         let stamp_ns = f.stamp_ns + offset_ns;
         let started = Instant::now();
@@ -207,7 +223,7 @@ pub async fn run_from(config: &AgentConfig, start_ns: i64, stop: impl std::futur
                     points_out_of_band: c.points_out_of_band,
                     points_out_of_grid: c.points_out_of_grid,
                     boxes_invalid: c.boxes_invalid,
-                    frames_dropped: summary.publish_errors,
+                    frames_dropped: summary.publish_errors + summary.frames_skipped,
                 },
                 agent_version: env!("CARGO_PKG_VERSION").into(),
                 last_seq: publisher.next_seq().saturating_sub(1),

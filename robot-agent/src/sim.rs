@@ -118,7 +118,8 @@ pub struct SimConfig {
     /// Where the robot is walked.
     pub robot_path: RobotPath,
     /// Seed of the robot's own walk (0: drawn with the workers' from `seed`). Robots of
-    /// one scene share `seed`, so they see the same workers, and differ in this.
+    /// one scene share `seed`, so they see the same workers, and differ in this; an odd
+    /// seed starts the walk from the other end.
     pub robot_seed: u64,
     /// Pose of the robot's SLAM map frame in the scene frame (a SLAM map starts where
     /// its robot started). Points, poses and ground truth come out in the map frame.
@@ -437,10 +438,14 @@ impl Simulator {
         let mut own_rng = ChaCha8Rng::seed_from_u64(config.robot_seed);
         own_rng.set_stream(4);
         let robot_rng = if config.robot_seed == 0 { &mut plan_rng } else { &mut own_rng };
-        let robot = match config.robot_path {
-            RobotPath::LongCorridor => Timeline::shuttle(robot_rng, [2.4, 4.8], [6.8, 4.9], (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until),
-            RobotPath::ShortCorridor => Timeline::shuttle(robot_rng, [7.0, 2.0], [6.9, 5.6], (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until),
+        let (mut a, mut b) = match config.robot_path {
+            RobotPath::LongCorridor => ([2.4, 4.8], [6.8, 4.9]),
+            RobotPath::ShortCorridor => ([7.0, 2.0], [6.9, 5.6]),
         };
+        if config.robot_seed % 2 == 1 {
+            std::mem::swap(&mut a, &mut b);
+        }
+        let robot = Timeline::shuttle(robot_rng, a, b, (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until);
         let l = &config.lidar;
         let beams = l.beams.max(1);
         let samples = l.samples_per_beam.max(1);

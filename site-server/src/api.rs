@@ -25,6 +25,7 @@ use time::format_description::well_known::Rfc3339;
 use tokio::sync::broadcast;
 use utoipa::{IntoParams, OpenApi, ToSchema};
 
+use crate::alerts::Alert;
 use crate::fusion::SiteTrack;
 use crate::ingest::RobotView;
 use crate::metrics::Metrics;
@@ -35,6 +36,8 @@ use crate::store::{HistoryQuery, Store, parse_label};
 pub struct LiveSnapshot {
     pub tracks: Vec<SiteTrack>,
     pub robots: Vec<RobotView>,
+    /// Proximity alerts active now.
+    pub alerts: Vec<Alert>,
 }
 
 /// A message of the live stream: an SSE event name and its JSON data.
@@ -252,6 +255,53 @@ pub fn robot_json(r: &RobotView, metrics: &Metrics, now_ns: i64, stale_after_ms:
     }
 }
 
+/// A proximity alert: a worker closer to a robot than the configured distance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct AlertJson {
+    pub track_id: u64,
+    pub robot_id: String,
+    pub active: bool,
+    pub started: String,
+    pub started_ns: i64,
+    pub ended: Option<String>,
+    pub ended_ns: Option<i64>,
+    /// Closest distance while the alert lasted (so far), m.
+    pub min_distance_m: f64,
+    /// Worker's site-frame position at the closest distance, m.
+    pub x: f64,
+    pub y: f64,
+}
+
+impl From<&Alert> for AlertJson {
+    fn from(a: &Alert) -> Self {
+        Self {
+            track_id: a.track_id,
+            robot_id: a.robot_id.to_string(),
+            active: a.ended_ns.is_none(),
+            started: rfc3339(a.started_ns),
+            started_ns: a.started_ns,
+            ended: a.ended_ns.map(rfc3339),
+            ended_ns: a.ended_ns,
+            min_distance_m: a.min_distance_m,
+            x: a.position[0],
+            y: a.position[1],
+        }
+    }
+}
+
+/// Site-track updates per cell over a time range (a presence heatmap).
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct HeatmapJson {
+    pub cell_m: f64,
+    /// Site-frame corner of cell (0, 0): `[x, y]`, m.
+    pub origin: [f64; 2],
+    pub cols: usize,
+    pub rows: usize,
+    /// Row-major counts, `rows * cols`, row 0 at `origin.y`.
+    pub counts: Vec<u64>,
+    pub max: u64,
+}
+
 #[derive(Debug, Serialize, ToSchema)]
 pub struct HealthJson {
     pub status: String,
@@ -307,6 +357,44 @@ pub struct HistoryParams {
     pub limit: Option<String>,
     /// `next_cursor` of the previous page.
     pub cursor: Option<String>,
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct AlertParams {
+    /// Start, RFC 3339 (default: one hour before `to`).
+    pub from: Option<String>,
+    /// End, RFC 3339 (default: now).
+    pub to: Option<String>,
+    /// `true`: only the alerts active now.
+    pub active: Option<bool>,
+    /// At most this many, 1..=10000 (default 1000), newest first.
+    pub limit: Option<String>,
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct HeatmapParams {
+    /// Start, RFC 3339 (default: one hour before `to`).
+    pub from: Option<String>,
+    /// End, RFC 3339 (default: now).
+    pub to: Option<String>,
+    /// Only this label (default `person`).
+    pub label: Option<String>,
+    /// Cell edge in metres, 0.1..=10 (default 0.5).
+    pub cell_m: Option<String>,
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct CsvParams {
+    pub from: Option<String>,
+    pub to: Option<String>,
+    pub robot: Option<String>,
+    pub label: Option<String>,
 }
 
 #[derive(Debug, Deserialize, IntoParams)]
@@ -437,8 +525,131 @@ async fn track_by_id(
     Ok(Json(TrajectoryJson { id, points: points.iter().map(SiteTrackJson::from).collect() }))
 }
 
+#[utoipa::path(get, path = "/api/v1/alerts", params(AlertParams),
+    responses((status = 200, body = Vec<AlertJson>), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+async fn alerts(State(s): State<AppState>, q: Result<Query<AlertParams>, QueryRejection>) -> Result<Json<Vec<AlertJson>>, Problem> {
+    let Query(q) = q?;
+    let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), (s.clock)())?;
+    let limit = parse_limit(q.limit.as_deref(), 1000, 10_000)?;
+    if q.active == Some(true) {
+        let live = s.live.read().unwrap_or_else(|p| p.into_inner());
+        return Ok(Json(live.alerts.iter().take(limit).map(AlertJson::from).collect()));
+    }
+    let store = s.store.clone();
+    let rows = tokio::task::spawn_blocking(move || store.alerts(from_ns, to_ns, limit))
+        .await
+        .map_err(Problem::internal)?
+        .map_err(Problem::internal)?;
+    Ok(Json(rows.iter().map(AlertJson::from).collect()))
+}
+
+#[utoipa::path(get, path = "/api/v1/heatmap", params(HeatmapParams),
+    responses((status = 200, body = HeatmapJson), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+async fn heatmap(State(s): State<AppState>, q: Result<Query<HeatmapParams>, QueryRejection>) -> Result<Json<HeatmapJson>, Problem> {
+    let Query(q) = q?;
+    let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), (s.clock)())?;
+    let label = parse_label_param(Some(q.label.as_deref().unwrap_or("person")))?;
+    let cell_m = match q.cell_m.as_deref() {
+        None => 0.5,
+        Some(t) => match t.parse::<f64>() {
+            Ok(v) if (0.1..=10.0).contains(&v) => v,
+            _ => return Err(Problem::bad_request(format!("cell_m={t:?} must be a number in 0.1..=10"))),
+        },
+    };
+    let store = s.store.clone();
+    let cells = tokio::task::spawn_blocking(move || store.heatmap(from_ns, to_ns, label, cell_m))
+        .await
+        .map_err(Problem::internal)?
+        .map_err(Problem::internal)?;
+    let (Some(min_x), Some(max_x), Some(min_y), Some(max_y)) = (
+        cells.iter().map(|c| c.0).min(),
+        cells.iter().map(|c| c.0).max(),
+        cells.iter().map(|c| c.1).min(),
+        cells.iter().map(|c| c.1).max(),
+    ) else {
+        return Ok(Json(HeatmapJson { cell_m, origin: [0.0, 0.0], cols: 0, rows: 0, counts: Vec::new(), max: 0 }));
+    };
+    let cols = usize::try_from(max_x - min_x + 1).unwrap_or(0);
+    let rows = usize::try_from(max_y - min_y + 1).unwrap_or(0);
+    if cols.saturating_mul(rows) > 4_000_000 {
+        return Err(Problem::bad_request("the heatmap would have more than 4 million cells; use a larger cell_m"));
+    }
+    let mut counts = vec![0u64; cols * rows];
+    for (ix, iy, n) in &cells {
+        let (c, r) = ((ix - min_x) as usize, (iy - min_y) as usize);
+        if let Some(v) = counts.get_mut(r * cols + c) {
+            *v = *n;
+        }
+    }
+    let max = counts.iter().copied().max().unwrap_or(0);
+    Ok(Json(HeatmapJson { cell_m, origin: [min_x as f64 * cell_m, min_y as f64 * cell_m], cols, rows, counts, max }))
+}
+
+/// Header of the site-track CSV export.
+pub const SITE_TRACK_CSV_HEADER: &str = "stamp,stamp_ns,track_id,label,confidence,x,y,vx,vy,state,robots";
+
+#[utoipa::path(get, path = "/api/v1/tracks.csv", params(CsvParams),
+    responses((status = 200, description = "text/csv of site-track updates, oldest first", content_type = "text/csv"),
+        (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+async fn tracks_csv(State(s): State<AppState>, q: Result<Query<CsvParams>, QueryRejection>) -> Result<Response, Problem> {
+    let Query(q) = q?;
+    let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), (s.clock)())?;
+    let robot = q
+        .robot
+        .as_deref()
+        .map(|r| Id::parse(r).ok_or_else(|| Problem::bad_request(format!("robot={r:?} is not an id of [a-z0-9_-]{{1,64}}"))))
+        .transpose()?;
+    let label = parse_label_param(q.label.as_deref())?;
+    let store = s.store.clone();
+    const MAX_ROWS: usize = 1_000_000;
+    let text = tokio::task::spawn_blocking(move || -> Result<String, crate::store::StoreError> {
+        use std::fmt::Write as _;
+        let mut out = String::from(SITE_TRACK_CSV_HEADER);
+        out.push('\n');
+        let mut after = None;
+        let mut written = 0;
+        loop {
+            let page = store.history(&HistoryQuery { from_ns, to_ns, robot: robot.clone(), label, limit: 10_000, after })?;
+            for r in page.iter().take(10_000) {
+                let t = &r.track;
+                let robots = t.robots.iter().map(Id::as_str).collect::<Vec<_>>().join(" ");
+                let _ = writeln!(
+                    out,
+                    "{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{},{}",
+                    rfc3339(t.stamp_ns),
+                    t.stamp_ns,
+                    t.id,
+                    t.label.as_str(),
+                    t.confidence,
+                    t.position.x,
+                    t.position.y,
+                    t.velocity.x,
+                    t.velocity.y,
+                    t.state.as_str(),
+                    robots
+                );
+                written += 1;
+            }
+            match page.get(9_999) {
+                Some(last) if page.len() > 10_000 && written < MAX_ROWS => after = Some((last.track.stamp_ns, last.row)),
+                _ => break,
+            }
+        }
+        Ok(out)
+    })
+    .await
+    .map_err(Problem::internal)?
+    .map_err(Problem::internal)?;
+    Ok((
+        [(header::CONTENT_TYPE, "text/csv; charset=utf-8"), (header::CONTENT_DISPOSITION, "attachment; filename=\"site-tracks.csv\"")],
+        text,
+    )
+        .into_response())
+}
+
 /// Live stream (Server-Sent Events): `snapshot` first (all live tracks and robots),
-/// then `tracks` after every fused frame and `robots` every second and on changes.
+/// then `tracks` after every fused frame, `alert` when a proximity alert starts or ends,
+/// and `robots` every second and on changes.
 /// A client that falls behind gets a fresh `snapshot` instead of the messages it missed.
 #[utoipa::path(get, path = "/api/v1/stream", responses((status = 200, description = "text/event-stream of snapshot, tracks and robots events")))]
 async fn live_stream(State(s): State<AppState>) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
@@ -466,6 +677,7 @@ async fn live_stream(State(s): State<AppState>) -> Sse<impl Stream<Item = Result
 pub struct SnapshotJson {
     pub tracks: Vec<SiteTrackJson>,
     pub robots: Vec<RobotJson>,
+    pub alerts: Vec<AlertJson>,
 }
 
 fn snapshot_event(s: &AppState) -> Event {
@@ -474,6 +686,7 @@ fn snapshot_event(s: &AppState) -> Event {
     let snap = SnapshotJson {
         tracks: live.tracks.iter().map(SiteTrackJson::from).collect(),
         robots: live.robots.iter().map(|r| robot_json(r, &s.metrics, now, s.stale_after_ms)).collect(),
+        alerts: live.alerts.iter().map(AlertJson::from).collect(),
     };
     Event::default().event("snapshot").data(serde_json::to_string(&snap).unwrap_or_default())
 }
@@ -513,9 +726,27 @@ async fn not_found() -> Problem {
     Problem::not_found("no such resource")
 }
 
+/// The dashboard (`web/`), compiled into the binary.
+mod web {
+    pub const INDEX_HTML: &str = include_str!("../../web/index.html");
+    pub const APP_JS: &str = include_str!("../../web/app.js");
+    pub const STYLE_CSS: &str = include_str!("../../web/style.css");
+}
+
+fn asset(content_type: &'static str, body: &'static str) -> Response {
+    ([(header::CONTENT_TYPE, content_type), (header::CACHE_CONTROL, "no-cache")], body).into_response()
+}
+
 /// The whole HTTP application.
 pub fn app(state: AppState) -> Router {
     Router::new()
+        .route("/", get(|| async { asset("text/html; charset=utf-8", web::INDEX_HTML) }))
+        .route("/app.js", get(|| async { asset("text/javascript; charset=utf-8", web::APP_JS) }))
+        .route("/style.css", get(|| async { asset("text/css; charset=utf-8", web::STYLE_CSS) }))
+        .route("/favicon.ico", get(|| async { StatusCode::NO_CONTENT }))
+        .route("/api/v1/alerts", get(alerts))
+        .route("/api/v1/heatmap", get(heatmap))
+        .route("/api/v1/tracks.csv", get(tracks_csv))
         .route("/api/v1/health", get(health))
         .route("/api/v1/robots", get(robots))
         .route("/api/v1/tracks/live", get(tracks_live))

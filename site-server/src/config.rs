@@ -26,6 +26,7 @@ pub struct ServerConfig {
     pub fusion: FusionConfig,
     pub ingest: IngestConfig,
     pub store: StoreConfig,
+    pub alerts: crate::alerts::AlertConfig,
     /// Per robot: where its SLAM map frame sits in the site frame.
     pub robots: BTreeMap<String, RobotConfig>,
 }
@@ -42,6 +43,7 @@ impl Default for ServerConfig {
             fusion: FusionConfig::default(),
             ingest: IngestConfig::default(),
             store: StoreConfig::default(),
+            alerts: crate::alerts::AlertConfig::default(),
             robots: BTreeMap::new(),
         }
     }
@@ -194,6 +196,10 @@ impl ServerConfig {
             (f.gate_m.is_finite() && f.gate_m > 0.0, "fusion.gate_m must be > 0"),
             (f.split_m.is_finite() && f.split_m >= f.gate_m, "fusion.split_m must be >= fusion.gate_m"),
             (f.max_age_ms > 0, "fusion.max_age_ms must be > 0"),
+            (
+                self.alerts.distance_m.is_finite() && self.alerts.distance_m > 0.0 && self.alerts.clear_margin_m >= 0.0,
+                "alerts.distance_m must be > 0 and alerts.clear_margin_m >= 0",
+            ),
             (
                 self.ingest.queue_frames > 0 && self.store.queue_batches > 0 && self.store.batch_rows > 0,
                 "queue and batch sizes must be > 0",

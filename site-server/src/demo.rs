@@ -15,7 +15,14 @@ use robot_agent::PipelineConfig;
 use robot_agent::agent::{AgentConfig, AgentIdentity, SourceConfig};
 use robot_agent::publish::ZenohConfig;
 use robot_agent::sim::{PlanarPose, RobotPath, SimConfig};
-use tokio::sync::oneshot;
+use std::sync::Arc;
+
+use axum::extract::{Path, State};
+use axum::routing::post;
+use axum::{Json, Router};
+use tokio::sync::{Mutex, oneshot};
+
+use crate::api::Problem;
 
 use crate::config::{PlanarTransform, RobotConfig, ServerConfig, ServerZenohConfig};
 use crate::server::Server;
@@ -61,8 +68,9 @@ pub fn placement(k: usize) -> (PlanarPose, RobotPath, u64) {
         PlanarPose { x_m: 7.5, y_m: 9.0, yaw_deg: -90.0 },
     ];
     let pose = poses[(k - 1) % poses.len()];
-    // Robot 1 walks as in the paper; the others get walks of their own.
-    let robot_seed = if k == 1 { 0 } else { 1000 + k as u64 };
+    // Robot 1 walks as in the paper; the others get walks of their own (robot 2 starts
+    // from the corridor's other end: an odd seed).
+    let robot_seed = if k == 1 { 0 } else { 1001 + k as u64 };
     (pose, RobotPath::LongCorridor, robot_seed)
 }
 
@@ -150,27 +158,57 @@ impl RobotHandle {
     }
 }
 
+type Robots = Arc<Mutex<Vec<RobotHandle>>>;
+
 /// The running demo.
 #[derive(Debug)]
 pub struct Demo {
     pub server: Server,
-    pub robots: Vec<RobotHandle>,
+    robots: Robots,
     /// Stamp of every robot's first frame.
     pub start_ns: i64,
 }
 
+/// `POST /api/v1/demo/robots/{id}/stop`: stops a simulated robot, as if it were switched
+/// off (its liveliness token goes away). Only the demo serves it.
+async fn stop_robot_route(State(robots): State<Robots>, Path(id): Path<String>) -> Result<Json<serde_json::Value>, Problem> {
+    let handle = {
+        let mut list = robots.lock().await;
+        let Some(i) = list.iter().position(|r| r.robot_id == id) else {
+            return Err(Problem::not_found(format!("no running simulated robot {id:?}")));
+        };
+        list.remove(i)
+    };
+    let summary = handle.stop().await.map_err(Problem::internal)?;
+    Ok(Json(serde_json::json!({ "stopped": id, "frames_published": summary.frames_published })))
+}
+
 impl Demo {
     pub async fn start(o: &DemoOptions) -> anyhow::Result<Self> {
-        anyhow::ensure!((1..=16).contains(&o.robots), "--robots must be in 1..=16");
-        let server = Server::start(server_config(o)).await?;
+        anyhow::ensure!((1..=32).contains(&o.robots), "--robots must be in 1..=32");
+        let robots: Robots = Arc::new(Mutex::new(Vec::new()));
+        let controls = Router::new().route("/api/v1/demo/robots/{id}/stop", post(stop_robot_route)).with_state(robots.clone());
+        let server = Server::start_with_routes(server_config(o), controls).await?;
         let start_ns = crate::api::now_ns();
-        let robots = (1..=o.robots).map(|k| RobotHandle::spawn(agent_config(o, k), start_ns)).collect();
+        robots.lock().await.extend((1..=o.robots).map(|k| RobotHandle::spawn(agent_config(o, k), start_ns)));
         Ok(Self { server, robots, start_ns })
+    }
+
+    /// Stops one simulated robot; false if no such robot runs.
+    pub async fn stop_robot(&self, robot_id: &str) -> anyhow::Result<bool> {
+        let handle = {
+            let mut list = self.robots.lock().await;
+            let Some(i) = list.iter().position(|r| r.robot_id == robot_id) else { return Ok(false) };
+            list.remove(i)
+        };
+        handle.stop().await?;
+        Ok(true)
     }
 
     /// Stops the robots, then the server.
     pub async fn shutdown(self) -> anyhow::Result<()> {
-        for r in self.robots {
+        let robots: Vec<RobotHandle> = std::mem::take(&mut *self.robots.lock().await);
+        for r in robots {
             r.stop().await?;
         }
         self.server.shutdown().await

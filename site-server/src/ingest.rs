@@ -96,6 +96,9 @@ enum SeqOutcome {
     Next,
     FillsHole,
     Duplicate,
+    /// At or below the highest seq stored before a restart: the store knows (it keeps
+    /// a frame once), this process does not.
+    BeforeRestart,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -106,6 +109,8 @@ struct RunState {
     holes: BTreeMap<u64, (u64, i64)>,
     /// Newest stamp fused live.
     fused_stamp_ns: Option<i64>,
+    /// Seqs below this were handled by an earlier process (resumed from the store).
+    resumed_below: u64,
 }
 
 impl RunState {
@@ -130,6 +135,7 @@ impl RunState {
                 }
                 SeqOutcome::FillsHole
             }
+            _ if seq < self.resumed_below => SeqOutcome::BeforeRestart,
             _ => SeqOutcome::Duplicate,
         }
     }
@@ -187,7 +193,9 @@ impl Ingest {
         let runs = resume
             .robots
             .iter()
-            .map(|(robot, run_id, seq)| (robot.clone(), RunState { run_id: *run_id, highest: Some(*seq), ..RunState::default() }))
+            .map(|(robot, run_id, seq)| {
+                (robot.clone(), RunState { run_id: *run_id, highest: Some(*seq), resumed_below: seq + 1, ..RunState::default() })
+            })
             .collect();
         Ok(Self {
             site,
@@ -275,13 +283,15 @@ impl Ingest {
             }
             *run = RunState { run_id: frame.run_id, ..RunState::default() };
         }
-        let outcome = if frame.run_id == run.run_id { run.accept(frame.seq, received_ns) } else { SeqOutcome::FillsHole };
+        let outcome = if frame.run_id == run.run_id { run.accept(frame.seq, received_ns) } else { SeqOutcome::BeforeRestart };
         if outcome == SeqOutcome::Duplicate {
             self.metrics.robot(robot.as_str(), |c| c.frames_duplicate += 1);
             return Ok(Accepted::Duplicate);
         }
         let age_ms = (received_ns - frame.stamp_ns) / 1_000_000;
-        let recovered = outcome == SeqOutcome::FillsHole || age_ms > self.config.recovered_after_ms as i64;
+        // Recovered: a hole filled, or a new frame that came late (from the cache). Frames
+        // from before a restart (history returns the whole cache) are not counted.
+        let recovered = outcome == SeqOutcome::FillsHole || (outcome == SeqOutcome::Next && age_ms > self.config.recovered_after_ms as i64);
         let fresh =
             frame.run_id == run.run_id && run.fused_stamp_ns.is_none_or(|s| frame.stamp_ns > s) && !self.fusion.is_stale(frame.stamp_ns);
         if fresh {
@@ -533,11 +543,10 @@ mod tests {
     }
 
     #[test]
-    fn after_a_restart_stored_frames_are_duplicates_and_new_ones_continue() {
+    fn after_a_restart_older_frames_are_stored_only_and_new_ones_continue() {
         let resume = ResumeState { max_site_track_id: 41, robots: vec![(id("r1"), 7, 10)] };
         let mut g = Ingest::new(&config(), &resume, Arc::new(Metrics::default())).unwrap();
         let key = "sitetrack/site-a/robot/r1/tracks";
-        assert_eq!(g.frame(key, &payload("site-a", "r1", 7, 9, 900 * MS, [1.0, 1.0]), 5_000 * MS), Ok(Accepted::Duplicate));
         let Ok(Accepted::Live { fusion, .. }) = g.frame(key, &payload("site-a", "r1", 7, 11, 1_100 * MS, [1.0, 1.0]), 5_000 * MS) else {
             panic!("live")
         };

@@ -6,6 +6,7 @@
 //! [`ingest`] (validation, site frame, seq/gap bookkeeping), [`store`] (the [`Store`]
 //! trait and SQLite). Adapters: [`api`] (axum), [`server`] (Zenoh, tasks), [`demo`].
 
+pub mod alerts;
 pub mod api;
 pub mod config;
 pub mod demo;

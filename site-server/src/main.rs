@@ -32,8 +32,8 @@ enum Command {
     },
     /// The server plus simulated robots whose views overlap, on loopback, until Ctrl-C.
     Demo {
-        /// Simulated robots (1..=16).
-        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=16))]
+        /// Simulated robots (1..=32).
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=32))]
         robots: u16,
         /// HTTP listen address.
         #[arg(long, default_value = "127.0.0.1:8080")]
@@ -55,7 +55,8 @@ fn main() -> ExitCode {
             return ExitCode::from(u8::try_from(e.exit_code()).unwrap_or(2));
         }
     };
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn,zenoh_ext=warn"));
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn,zenoh_ext=warn"));
     let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,
@@ -94,6 +95,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 let demo = Demo::start(&options).await?;
                 let addr = demo.server.http_addr();
                 println!("sitetrack demo: {} simulated robots", options.robots);
+                println!("  dashboard  http://{addr}/");
                 println!("  live API   http://{addr}/api/v1/tracks/live");
                 println!("  robots     http://{addr}/api/v1/robots");
                 println!("  metrics    http://{addr}/metrics");

@@ -17,7 +17,8 @@ use tokio::sync::{broadcast, mpsc, watch};
 use zenoh::sample::SampleKind;
 use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
 
-use crate::api::{self, AppState, LiveMessage, LiveSnapshot, SiteTrackJson, now_ns, robot_json};
+use crate::alerts::{AlertChange, ProximityMonitor};
+use crate::api::{self, AlertJson, AppState, LiveMessage, LiveSnapshot, SiteTrackJson, now_ns, robot_json};
 use crate::config::{ServerConfig, ServerZenohConfig};
 use crate::ingest::{Accepted, Ingest};
 use crate::metrics::{Metrics, Rejection};
@@ -94,13 +95,18 @@ impl std::fmt::Debug for Server {
 impl Server {
     /// Opens the store, the Zenoh session and the HTTP listener, and starts the tasks.
     pub async fn start(config: ServerConfig) -> anyhow::Result<Self> {
+        Self::start_with_routes(config, axum::Router::new()).await
+    }
+
+    /// [`Server::start`], serving `extra` routes beside the API (the demo's controls).
+    pub async fn start_with_routes(config: ServerConfig, extra: axum::Router) -> anyhow::Result<Self> {
         config.validate()?;
         let site = config.site()?;
         let store = Arc::new(SqliteStore::open(&config.data_dir).with_context(|| format!("store in {}", config.data_dir.display()))?);
         let resume = store.resume_state()?;
         let metrics = Arc::new(Metrics::default());
-        let mut ingest = Ingest::new(&config, &resume, metrics.clone())?;
-        let live = Arc::new(RwLock::new(LiveSnapshot { tracks: Vec::new(), robots: ingest.robots() }));
+        let ingest = Ingest::new(&config, &resume, metrics.clone())?;
+        let live = Arc::new(RwLock::new(LiveSnapshot { robots: ingest.robots(), ..LiveSnapshot::default() }));
         let (events, _) = broadcast::channel::<LiveMessage>(1024);
         let (stop, stop_rx) = watch::channel(false);
 
@@ -193,9 +199,15 @@ impl Server {
         // Ingest task.
         let stale_after_ms = config.ingest.stale_after_ms;
         let ingest_task = {
-            let live = live.clone();
-            let events = events.clone();
             let metrics = metrics.clone();
+            let mut task = IngestTask {
+                ingest,
+                monitor: ProximityMonitor::new(config.alerts.clone()),
+                to_writer,
+                live: live.clone(),
+                events: events.clone(),
+                stale_after_ms,
+            };
             let mut stop_rx = stop_rx.clone();
             tokio::spawn(async move {
                 let mut tick = tokio::time::interval(Duration::from_millis(250));
@@ -204,25 +216,24 @@ impl Server {
                     tokio::select! {
                         input = inputs.recv() => {
                             let Some(input) = input else { break };
-                            handle(&mut ingest, input, &to_writer, &live, &events).await;
+                            task.handle(input).await;
                         }
                         _ = tick.tick() => {
                             let now = now_ns();
-                            ingest.tick(now);
-                            metrics.set_store_queue(to_writer.max_capacity() - to_writer.capacity());
+                            task.ingest.tick(now);
+                            metrics.set_store_queue(task.to_writer.max_capacity() - task.to_writer.capacity());
                             if last_robots.elapsed() >= Duration::from_secs(1) {
                                 last_robots = Instant::now();
-                                publish_robots(&ingest, &live, &events, now, stale_after_ms);
+                                task.publish_robots(now);
                             }
                         }
                         _ = stop_rx.changed() => break,
                     }
                 }
-                // Drain what is queued, then let the writer finish.
+                // Drain what is queued; dropping the task then lets the writer finish.
                 while let Ok(input) = inputs.try_recv() {
-                    handle(&mut ingest, input, &to_writer, &live, &events).await;
+                    task.handle(input).await;
                 }
-                ingest.tick(i64::MIN);
             })
         };
 
@@ -244,7 +255,7 @@ impl Server {
             let shutdown = async move {
                 let _ = http_stop.changed().await;
             };
-            if let Err(e) = axum::serve(listener, api::app(state)).with_graceful_shutdown(shutdown).await {
+            if let Err(e) = axum::serve(listener, api::app(state).merge(extra)).with_graceful_shutdown(shutdown).await {
                 tracing::error!("HTTP server: {e}");
             }
         });
@@ -284,70 +295,103 @@ impl Server {
     }
 }
 
-async fn handle(
-    ingest: &mut Ingest,
-    input: Input,
-    to_writer: &mpsc::Sender<(Instant, Record)>,
-    live: &RwLock<LiveSnapshot>,
-    events: &broadcast::Sender<LiveMessage>,
-) {
-    let arrived = Instant::now();
-    match input {
-        Input::Frame { key, payload, received_ns } => match ingest.frame(&key, &payload, received_ns) {
-            Ok(Accepted::Live { record, fusion }) => {
-                let event = TracksEvent {
-                    robot_id: record.robot_id.to_string(),
-                    seq: record.seq,
-                    stamp_ns: record.stamp_ns,
-                    received_ns,
-                    tracks: Vec::new(),
-                    ended: fusion.ended.clone(),
-                };
-                let _ = to_writer.send((arrived, Record::Frame(record))).await;
-                if !fusion.updated.is_empty() {
-                    let _ = to_writer.send((arrived, Record::SiteTracks(fusion.updated))).await;
-                }
-                let tracks = ingest.tracks();
-                let event = TracksEvent { tracks: tracks.iter().map(SiteTrackJson::from).collect(), ..event };
-                {
-                    let mut l = live.write().unwrap_or_else(|p| p.into_inner());
-                    l.tracks = tracks;
-                }
-                if events.receiver_count() > 0
-                    && let Ok(data) = serde_json::to_string(&event)
-                {
-                    let _ = events.send(LiveMessage { event: "tracks", data: data.into() });
-                }
-            }
-            Ok(Accepted::Late { record }) => {
-                let _ = to_writer.send((arrived, Record::Frame(record))).await;
-            }
-            Ok(Accepted::Duplicate) | Err(_) => {}
-        },
-        Input::Status { key, payload, received_ns } => {
-            ingest.status(&key, &payload, received_ns);
-        }
-        Input::Liveliness { key, alive } => {
-            let ended = ingest.liveliness(&key, alive);
-            let tracks = ingest.tracks();
-            live.write().unwrap_or_else(|p| p.into_inner()).tracks = tracks;
-            if !ended.is_empty() {
-                tracing::debug!(?ended, "site tracks ended with their robot");
-            }
-            publish_robots(ingest, live, events, now_ns(), ingest.ingest_config().stale_after_ms);
-        }
-        Input::Missed(n) => ingest.metrics().zenoh_missed(u64::from(n)),
-    }
+/// The ingest task's state.
+struct IngestTask {
+    ingest: Ingest,
+    monitor: ProximityMonitor,
+    to_writer: mpsc::Sender<(Instant, Record)>,
+    live: Arc<RwLock<LiveSnapshot>>,
+    events: broadcast::Sender<LiveMessage>,
+    stale_after_ms: u64,
 }
 
-fn publish_robots(ingest: &Ingest, live: &RwLock<LiveSnapshot>, events: &broadcast::Sender<LiveMessage>, now: i64, stale_after_ms: u64) {
-    let robots = ingest.robots();
-    let json: Vec<_> = robots.iter().map(|r| robot_json(r, ingest.metrics(), now, stale_after_ms)).collect();
-    live.write().unwrap_or_else(|p| p.into_inner()).robots = robots;
-    if events.receiver_count() > 0
-        && let Ok(data) = serde_json::to_string(&json)
-    {
-        let _ = events.send(LiveMessage { event: "robots", data: data.into() });
+impl IngestTask {
+    fn broadcast<T: serde::Serialize>(&self, event: &'static str, data: &T) {
+        if self.events.receiver_count() > 0
+            && let Ok(data) = serde_json::to_string(data)
+        {
+            let _ = self.events.send(LiveMessage { event, data: data.into() });
+        }
+    }
+
+    async fn store(&self, arrived: Instant, record: Record) {
+        if self.to_writer.send((arrived, record)).await.is_err() {
+            tracing::error!("store writer gone; record lost");
+        }
+    }
+
+    async fn handle(&mut self, input: Input) {
+        let arrived = Instant::now();
+        match input {
+            Input::Frame { key, payload, received_ns } => match self.ingest.frame(&key, &payload, received_ns) {
+                Ok(Accepted::Live { record, fusion }) => {
+                    let (robot_id, seq, stamp_ns) = (record.robot_id.to_string(), record.seq, record.stamp_ns);
+                    self.store(arrived, Record::Frame(record)).await;
+                    if !fusion.updated.is_empty() {
+                        self.store(arrived, Record::SiteTracks(fusion.updated)).await;
+                    }
+                    let tracks = self.ingest.tracks();
+                    let event = TracksEvent {
+                        robot_id,
+                        seq,
+                        stamp_ns,
+                        received_ns,
+                        tracks: tracks.iter().map(SiteTrackJson::from).collect(),
+                        ended: fusion.ended,
+                    };
+                    self.live.write().unwrap_or_else(|p| p.into_inner()).tracks = tracks;
+                    self.broadcast("tracks", &event);
+                    self.check_alerts(stamp_ns, arrived).await;
+                }
+                Ok(Accepted::Late { record }) => self.store(arrived, Record::Frame(record)).await,
+                Ok(Accepted::Duplicate) | Err(_) => {}
+            },
+            Input::Status { key, payload, received_ns } => {
+                self.ingest.status(&key, &payload, received_ns);
+            }
+            Input::Liveliness { key, alive } => {
+                let ended = self.ingest.liveliness(&key, alive);
+                if !ended.is_empty() {
+                    tracing::debug!(?ended, "site tracks ended with their robot");
+                }
+                let tracks = self.ingest.tracks();
+                self.live.write().unwrap_or_else(|p| p.into_inner()).tracks = tracks;
+                let now = now_ns();
+                self.check_alerts(now, arrived).await;
+                self.publish_robots(now);
+            }
+            Input::Missed(n) => self.ingest.metrics().zenoh_missed(u64::from(n)),
+        }
+    }
+
+    /// Proximity of the live person tracks to the robots present at `stamp_ns`.
+    async fn check_alerts(&mut self, stamp_ns: i64, arrived: Instant) {
+        let horizon_ns = 1_000_000_000;
+        let robots: Vec<(sitetrack_proto::Id, [f64; 2])> = self
+            .ingest
+            .robots()
+            .into_iter()
+            .filter(|r| r.token_alive && r.last_stamp_ns.is_some_and(|t| (stamp_ns - t).abs() <= horizon_ns))
+            .filter_map(|r| r.pose_site.map(|p| (r.robot_id, [p[0], p[1]])))
+            .collect();
+        let changes = self.monitor.update(stamp_ns, &self.ingest.tracks(), &robots);
+        if changes.is_empty() {
+            return;
+        }
+        self.live.write().unwrap_or_else(|p| p.into_inner()).alerts = self.monitor.active();
+        for c in changes {
+            let (AlertChange::Started(a) | AlertChange::Ended(a)) = c;
+            let json = AlertJson::from(&a);
+            self.store(arrived, Record::Alert(a)).await;
+            self.broadcast("alert", &json);
+        }
+    }
+
+    fn publish_robots(&self, now: i64) {
+        let robots = self.ingest.robots();
+        let json: Vec<_> = robots.iter().map(|r| robot_json(r, self.ingest.metrics(), now, self.stale_after_ms)).collect();
+        self.live.write().unwrap_or_else(|p| p.into_inner()).robots = robots;
+        self.broadcast("robots", &json);
     }
 }
 

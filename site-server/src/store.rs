@@ -16,6 +16,7 @@ use std::sync::Mutex;
 use rusqlite::{Connection, OptionalExtension, params};
 use sitetrack_proto::{Id, Label, MotionState};
 
+use crate::alerts::Alert;
 use crate::fusion::SiteTrack;
 
 /// A storage operation failed.
@@ -66,6 +67,9 @@ pub struct FrameRecord {
 pub enum Record {
     Frame(FrameRecord),
     SiteTracks(Vec<SiteTrack>),
+    /// An alert that started or changed (ended, or came closer): stored by
+    /// `(track_id, robot_id, started_ns)`, the last write wins.
+    Alert(Alert),
 }
 
 impl Record {
@@ -74,6 +78,7 @@ impl Record {
         match self {
             Record::Frame(f) => 1 + f.observations.len(),
             Record::SiteTracks(t) => t.len(),
+            Record::Alert(_) => 1,
         }
     }
 }
@@ -118,6 +123,11 @@ pub trait Store: Send + Sync {
     /// Frames stored for a robot, as `(run_id, seq)`, in order (for tests and audits).
     fn frame_seqs(&self, robot: &Id) -> Result<Vec<(u64, u64)>, StoreError>;
     fn resume_state(&self) -> Result<ResumeState, StoreError>;
+    /// Alerts active at some time in `[from_ns, to_ns]`, newest first.
+    fn alerts(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<Alert>, StoreError>;
+    /// Site-track updates per cell of `cell_m` in a time range: `(ix, iy, count)` with
+    /// cell `(ix, iy)` covering `[ix * cell_m, (ix + 1) * cell_m)` and likewise in y.
+    fn heatmap(&self, from_ns: i64, to_ns: i64, label: Option<Label>, cell_m: f64) -> Result<Vec<(i64, i64, u64)>, StoreError>;
 }
 
 /// SQLite behind [`Store`].
@@ -157,6 +167,13 @@ CREATE TABLE IF NOT EXISTS site_tracks (
 );
 CREATE INDEX IF NOT EXISTS site_tracks_by_stamp ON site_tracks (stamp_ns, row);
 CREATE INDEX IF NOT EXISTS site_tracks_by_track ON site_tracks (track_id, stamp_ns);
+CREATE TABLE IF NOT EXISTS alerts (
+    track_id INTEGER NOT NULL, robot_id TEXT NOT NULL, started_ns INTEGER NOT NULL,
+    ended_ns INTEGER, min_distance_m REAL NOT NULL, x REAL NOT NULL, y REAL NOT NULL,
+    stamp_ns INTEGER NOT NULL,
+    PRIMARY KEY (track_id, robot_id, started_ns)
+) WITHOUT ROWID;
+CREATE INDEX IF NOT EXISTS alerts_by_stamp ON alerts (stamp_ns);
 ";
 
 fn label_from(s: &str) -> Result<Label, StoreError> {
@@ -247,6 +264,10 @@ impl Store for SqliteStore {
                  x, y, vx, vy, half_width, state, cov_xx, cov_xy, cov_yy, lidar, camera)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19)",
             )?;
+            let mut alert = tx.prepare_cached(
+                "INSERT OR REPLACE INTO alerts (track_id, robot_id, started_ns, ended_ns, min_distance_m, x, y, stamp_ns)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?3)",
+            )?;
             let mut site = tx.prepare_cached(
                 "INSERT INTO site_tracks (track_id, stamp_ns, first_seen_ns, label, confidence, x, y, vx, vy,
                  cov_xx, cov_xy, cov_yy, state, half_width, robots)
@@ -297,6 +318,17 @@ impl Store for SqliteStore {
                             ])? as u64;
                         }
                     }
+                    Record::Alert(a) => {
+                        rows += alert.execute(params![
+                            a.track_id as i64,
+                            a.robot_id.as_str(),
+                            a.started_ns,
+                            a.ended_ns,
+                            a.min_distance_m,
+                            a.position[0],
+                            a.position[1]
+                        ])? as u64;
+                    }
                     Record::SiteTracks(tracks) => {
                         for t in tracks {
                             let robots = t.robots.iter().map(Id::as_str).collect::<Vec<_>>().join(",");
@@ -329,7 +361,7 @@ impl Store for SqliteStore {
     fn purge_before(&self, stamp_ns: i64) -> Result<u64, StoreError> {
         let conn = self.writer.lock().unwrap_or_else(|p| p.into_inner());
         let mut n = 0;
-        for table in ["frames", "observations", "site_tracks"] {
+        for table in ["frames", "observations", "site_tracks", "alerts"] {
             n += conn.execute(&format!("DELETE FROM {table} WHERE stamp_ns < ?1"), [stamp_ns])? as u64;
         }
         Ok(n)
@@ -391,6 +423,56 @@ impl Store for SqliteStore {
             .filter_map(|(robot, run, seq)| Some((Id::parse(&robot)?, run, seq)))
             .collect();
         Ok(ResumeState { max_site_track_id: max_site_track_id.unwrap_or(0).max(0) as u64, robots })
+    }
+
+    fn alerts(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<Alert>, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached(
+            "SELECT track_id, robot_id, started_ns, ended_ns, min_distance_m, x, y FROM alerts
+             WHERE started_ns <= ?2 AND (ended_ns IS NULL OR ended_ns >= ?1)
+             ORDER BY started_ns DESC LIMIT ?3",
+        )?;
+        let raw = stmt
+            .query_map(params![from_ns, to_ns, i64::try_from(limit).unwrap_or(i64::MAX)], |r| {
+                Ok((
+                    r.get::<_, i64>(0)?,
+                    r.get::<_, String>(1)?,
+                    r.get::<_, i64>(2)?,
+                    r.get::<_, Option<i64>>(3)?,
+                    r.get::<_, f64>(4)?,
+                    r.get::<_, f64>(5)?,
+                    r.get::<_, f64>(6)?,
+                ))
+            })?
+            .collect::<Result<Vec<_>, _>>()?;
+        raw.into_iter()
+            .map(|(track, robot, started_ns, ended_ns, min_distance_m, x, y)| {
+                Ok(Alert {
+                    track_id: track as u64,
+                    robot_id: Id::parse(&robot).ok_or(StoreError::Corrupt("alerts.robot_id"))?,
+                    started_ns,
+                    ended_ns,
+                    min_distance_m,
+                    position: [x, y],
+                })
+            })
+            .collect()
+    }
+
+    fn heatmap(&self, from_ns: i64, to_ns: i64, label: Option<Label>, cell_m: f64) -> Result<Vec<(i64, i64, u64)>, StoreError> {
+        let conn = self.reader();
+        // floor() by offsetting: casts truncate toward zero.
+        let mut stmt = conn.prepare_cached(
+            "SELECT CAST(x / ?3 + 1000000 AS INTEGER) - 1000000 AS ix, CAST(y / ?3 + 1000000 AS INTEGER) - 1000000 AS iy, count(*)
+             FROM site_tracks WHERE stamp_ns >= ?1 AND stamp_ns <= ?2 AND (?4 IS NULL OR label = ?4)
+             GROUP BY ix, iy",
+        )?;
+        let cells = stmt
+            .query_map(params![from_ns, to_ns, cell_m, label.map(Label::as_str)], |r| {
+                Ok((r.get(0)?, r.get(1)?, r.get::<_, i64>(2)? as u64))
+            })?
+            .collect::<Result<_, _>>()?;
+        Ok(cells)
     }
 }
 
@@ -490,6 +572,27 @@ mod tests {
         assert_eq!(unknown.len(), 2);
         let range = s.history(&HistoryQuery { from_ns: 10, to_ns: 20, limit: 100, ..q }).unwrap();
         assert_eq!(range.len(), 4);
+    }
+
+    #[test]
+    fn alerts_are_upserted_and_found_by_overlap_and_the_heatmap_counts_cells() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::open(dir.path()).unwrap();
+        let a = Alert { track_id: 3, robot_id: id("r1"), started_ns: 100, ended_ns: None, min_distance_m: 1.5, position: [1.0, 2.0] };
+        s.append(&[Record::Alert(a.clone())]).unwrap();
+        assert_eq!(s.alerts(500, 600, 10).unwrap(), vec![a.clone()], "active: overlaps any later range");
+        let closed = Alert { ended_ns: Some(200), min_distance_m: 0.9, ..a };
+        s.append(&[Record::Alert(closed.clone())]).unwrap();
+        assert_eq!(s.alerts(0, 1000, 10).unwrap(), vec![closed]);
+        assert!(s.alerts(300, 400, 10).unwrap().is_empty());
+
+        let mut t = vec![track(1, 10, &["r1"], Label::Person), track(1, 20, &["r1"], Label::Person), track(2, 30, &["r1"], Label::Unknown)];
+        t[1].position = Vector2::new(-0.2, 2.0);
+        s.append(&[Record::SiteTracks(t)]).unwrap();
+        let mut cells = s.heatmap(0, 100, Some(Label::Person), 0.5).unwrap();
+        cells.sort();
+        assert_eq!(cells, vec![(-1, 4, 1), (2, 4, 1)]);
+        assert_eq!(s.heatmap(0, 100, None, 0.5).unwrap().iter().map(|c| c.2).sum::<u64>(), 3);
     }
 
     #[test]

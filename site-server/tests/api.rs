@@ -10,6 +10,7 @@ use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use http_body_util::BodyExt;
 use nalgebra::{Matrix2, Vector2};
+use site_server::alerts::Alert;
 use site_server::api::{AppState, LiveSnapshot, app};
 use site_server::fusion::SiteTrack;
 use site_server::metrics::Metrics;
@@ -42,7 +43,18 @@ fn state(dir: &std::path::Path) -> AppState {
         rows.push(track(k % 5 + 1, T0 + k as i64 * 100_000_000, if k % 2 == 0 { &["robot-1"] } else { &["robot-1", "robot-2"] }));
     }
     store.append(&[Record::SiteTracks(rows)]).unwrap();
-    let live = LiveSnapshot { tracks: vec![track(1, T0, &["robot-1"]), track(3, T0, &["robot-2"])], robots: Vec::new() };
+    let alert = Alert {
+        track_id: 1,
+        robot_id: Id::parse("robot-1").unwrap(),
+        started_ns: T0,
+        ended_ns: None,
+        min_distance_m: 1.2,
+        position: [1.0, 1.0],
+    };
+    let ended = Alert { track_id: 2, ended_ns: Some(T0 + 5_000_000_000), started_ns: T0 + 1_000_000_000, ..alert.clone() };
+    store.append(&[Record::Alert(alert.clone()), Record::Alert(ended)]).unwrap();
+    let live =
+        LiveSnapshot { tracks: vec![track(1, T0, &["robot-1"]), track(3, T0, &["robot-2"])], robots: Vec::new(), alerts: vec![alert] };
     AppState {
         site_id: Id::parse("demo").unwrap(),
         live: Arc::new(RwLock::new(live)),
@@ -54,13 +66,59 @@ fn state(dir: &std::path::Path) -> AppState {
     }
 }
 
-async fn call(state: &AppState, uri: &str) -> (StatusCode, String, serde_json::Value) {
+async fn call_text(state: &AppState, uri: &str) -> (StatusCode, String, String) {
     let r = app(state.clone()).oneshot(Request::get(uri).body(Body::empty()).unwrap()).await.unwrap();
     let status = r.status();
     let ct = r.headers().get("content-type").map(|v| v.to_str().unwrap().to_string()).unwrap_or_default();
     let bytes = r.into_body().collect().await.unwrap().to_bytes();
-    let json = serde_json::from_slice(&bytes).unwrap_or(serde_json::Value::Null);
-    (status, ct, json)
+    (status, ct, String::from_utf8_lossy(&bytes).to_string())
+}
+
+async fn call(state: &AppState, uri: &str) -> (StatusCode, String, serde_json::Value) {
+    let (status, ct, text) = call_text(state, uri).await;
+    (status, ct, serde_json::from_str(&text).unwrap_or(serde_json::Value::Null))
+}
+
+#[tokio::test]
+async fn alerts_heatmap_csv_and_the_dashboard_assets() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = state(dir.path());
+    let (status, _, active) = call(&s, "/api/v1/alerts?active=true").await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!(active.as_array().unwrap().len(), 1);
+    assert_eq!(active[0]["active"], true);
+    let (_, _, stored) = call(&s, "/api/v1/alerts?from=2026-06-01T07:59:00Z&to=2026-06-01T08:00:03Z").await;
+    let stored = stored.as_array().unwrap();
+    assert_eq!(stored.len(), 2, "both overlap the range");
+    assert_eq!(stored[0]["track_id"], 2, "newest first");
+    assert_eq!(stored[0]["ended"], "2026-06-01T08:00:05Z");
+
+    let (status, _, hm) = call(&s, "/api/v1/heatmap?from=2026-06-01T08:00:00Z&to=2026-06-01T09:00:00Z&cell_m=1").await;
+    assert_eq!(status, StatusCode::OK, "{hm}");
+    // Person tracks are ids 1, 2, 4, 5 at x = id, y = 1: cells 1..=5 in one row, 3 empty.
+    assert_eq!((hm["cols"].as_u64(), hm["rows"].as_u64()), (Some(5), Some(1)));
+    assert_eq!(hm["origin"], serde_json::json!([1.0, 1.0]));
+    assert_eq!(hm["counts"], serde_json::json!([10, 10, 0, 10, 10]));
+    for bad in ["cell_m=0", "cell_m=x", "label=cat", "from=now"] {
+        let (status, ct, _) = call(&s, &format!("/api/v1/heatmap?{bad}")).await;
+        assert_eq!((status, ct.as_str()), (StatusCode::BAD_REQUEST, "application/problem+json"), "{bad}");
+    }
+
+    let (status, ct, csv) = call_text(&s, "/api/v1/tracks.csv?from=2026-06-01T08:00:00Z&to=2026-06-01T08:00:00.95Z&label=person").await;
+    assert_eq!((status, ct.as_str()), (StatusCode::OK, "text/csv; charset=utf-8"));
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], site_server::api::SITE_TRACK_CSV_HEADER);
+    assert_eq!(lines.len(), 1 + 8, "10 updates in the range, 2 of them unknown: {csv}");
+    assert!(lines[1].starts_with("2026-06-01T08:00:00Z,1780300800000000000,1,person,"), "{}", lines[1]);
+
+    for (path, ct) in [("/", "text/html"), ("/app.js", "text/javascript"), ("/style.css", "text/css")] {
+        let (status, got, body) = call_text(&s, path).await;
+        assert_eq!(status, StatusCode::OK);
+        assert!(got.starts_with(ct), "{path}: {got}");
+        assert!(!body.is_empty());
+    }
+    let (_, _, html) = call_text(&s, "/").await;
+    assert!(!html.contains("http://") && !html.contains("https://"), "nothing is fetched from elsewhere");
 }
 
 #[tokio::test]

@@ -75,7 +75,7 @@ async fn workers_reach_the_api_in_the_site_frame_fused_once_and_a_stopped_robot_
     let mut cursor: Option<String> = None;
     let mut pages = 0;
     loop {
-        let mut path = format!("/api/v1/tracks?from={from}&label=person&limit=200");
+        let mut path = format!("/api/v1/tracks?from={from}&label=person&limit=50");
         if let Some(c) = &cursor {
             path.push_str(&format!("&cursor={c}"));
         }
@@ -105,11 +105,8 @@ async fn workers_reach_the_api_in_the_site_frame_fused_once_and_a_stopped_robot_
     assert!(trajectory["points"].as_array().unwrap().iter().all(|p| p["id"] == id));
 
     // Stop robot-2: offline in /robots within 3 s.
-    let mut robots_left = demo.robots;
-    let robot_2 = robots_left.pop().unwrap();
-    assert_eq!(robot_2.robot_id, "robot-2");
     let stopped = Instant::now();
-    robot_2.stop().await.expect("agent stops cleanly");
+    assert!(demo.stop_robot("robot-2").await.expect("agent stops cleanly"));
     let offline = wait_for(Duration::from_secs(3), || {
         let robots = get_json(addr, "/api/v1/robots");
         robots.as_array()?.iter().any(|r| r["robot_id"] == "robot-2" && r["state"] == "offline").then_some(())
@@ -120,8 +117,5 @@ async fn workers_reach_the_api_in_the_site_frame_fused_once_and_a_stopped_robot_
     let robots = get_json(addr, "/api/v1/robots");
     assert!(robots.as_array().unwrap().iter().any(|r| r["robot_id"] == "robot-1" && r["state"] == "online"), "{robots}");
 
-    for r in robots_left {
-        r.stop().await.unwrap();
-    }
-    demo.server.shutdown().await.unwrap();
+    demo.shutdown().await.unwrap();
 }

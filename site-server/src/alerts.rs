@@ -1,0 +1,172 @@
+//! Proximity alerts: a worker closer to a robot than `distance_m`.
+//!
+//! [`ProximityMonitor::update`] takes the live site tracks and the robots' site-frame
+//! positions at a stamp and returns the alerts that started and ended. An alert is one
+//! (site track, robot) pair from the stamp the distance first fell below `distance_m`
+//! until it rose above `distance_m + clear_margin_m` (the margin keeps a worker standing
+//! at the threshold from flickering), the track ended or the robot left. Plain data in
+//! and out; the server stores and streams the changes.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+use sitetrack_proto::{Id, Label};
+
+use crate::fusion::SiteTrack;
+
+/// Proximity-alert settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AlertConfig {
+    /// A worker closer than this to a robot raises an alert, metres.
+    pub distance_m: f64,
+    /// The alert ends when the worker is this much farther than `distance_m`, metres.
+    pub clear_margin_m: f64,
+}
+
+impl Default for AlertConfig {
+    fn default() -> Self {
+        Self { distance_m: 2.0, clear_margin_m: 0.3 }
+    }
+}
+
+/// One proximity alert.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Alert {
+    pub track_id: u64,
+    pub robot_id: Id,
+    pub started_ns: i64,
+    /// None while the alert is active.
+    pub ended_ns: Option<i64>,
+    /// Closest distance so far, metres.
+    pub min_distance_m: f64,
+    /// Worker position (site frame) at the closest distance.
+    pub position: [f64; 2],
+}
+
+/// What an update changed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AlertChange {
+    Started(Alert),
+    Ended(Alert),
+}
+
+/// The active alerts of a site.
+#[derive(Debug, Clone, Default)]
+pub struct ProximityMonitor {
+    config: AlertConfig,
+    active: BTreeMap<(u64, Id), Alert>,
+}
+
+impl ProximityMonitor {
+    pub fn new(config: AlertConfig) -> Self {
+        Self { config, active: BTreeMap::new() }
+    }
+
+    pub fn config(&self) -> &AlertConfig {
+        &self.config
+    }
+
+    /// Active alerts, by track then robot.
+    pub fn active(&self) -> Vec<Alert> {
+        self.active.values().cloned().collect()
+    }
+
+    /// `tracks`: the live site tracks; `robots`: robots present now with their site-frame
+    /// position. Only person tracks raise alerts.
+    pub fn update(&mut self, stamp_ns: i64, tracks: &[SiteTrack], robots: &[(Id, [f64; 2])]) -> Vec<AlertChange> {
+        let mut changes = Vec::new();
+        let clear = self.config.distance_m + self.config.clear_margin_m;
+        let mut seen = Vec::new();
+        for t in tracks.iter().filter(|t| t.label == Label::Person) {
+            for (robot, p) in robots {
+                let d = (t.position.x - p[0]).hypot(t.position.y - p[1]);
+                let key = (t.id, robot.clone());
+                match self.active.get_mut(&key) {
+                    Some(a) if d <= clear => {
+                        if d < a.min_distance_m {
+                            a.min_distance_m = d;
+                            a.position = [t.position.x, t.position.y];
+                        }
+                        seen.push(key);
+                    }
+                    Some(_) => {}
+                    None if d < self.config.distance_m => {
+                        let alert = Alert {
+                            track_id: t.id,
+                            robot_id: robot.clone(),
+                            started_ns: stamp_ns,
+                            ended_ns: None,
+                            min_distance_m: d,
+                            position: [t.position.x, t.position.y],
+                        };
+                        changes.push(AlertChange::Started(alert.clone()));
+                        self.active.insert(key.clone(), alert);
+                        seen.push(key);
+                    }
+                    None => {}
+                }
+            }
+        }
+        let ended: Vec<(u64, Id)> = self.active.keys().filter(|k| !seen.contains(k)).cloned().collect();
+        for k in ended {
+            if let Some(mut a) = self.active.remove(&k) {
+                a.ended_ns = Some(stamp_ns);
+                changes.push(AlertChange::Ended(a));
+            }
+        }
+        changes
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix2, Vector2};
+    use sitetrack_proto::MotionState;
+
+    fn worker(id: u64, x: f64, label: Label) -> SiteTrack {
+        SiteTrack {
+            id,
+            stamp_ns: 0,
+            first_seen_ns: 0,
+            position: Vector2::new(x, 0.0),
+            velocity: Vector2::zeros(),
+            covariance: Matrix2::identity() * 0.01,
+            label,
+            confidence: 1.0,
+            state: MotionState::Moving,
+            half_width: 0.25,
+            robots: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn an_alert_starts_below_the_distance_and_ends_past_the_margin() {
+        let mut m = ProximityMonitor::new(AlertConfig::default());
+        let r = Id::parse("r1").unwrap();
+        let robots = [(r.clone(), [0.0, 0.0])];
+        assert!(m.update(0, &[worker(1, 3.0, Label::Person)], &robots).is_empty());
+        let c = m.update(1, &[worker(1, 1.5, Label::Person)], &robots);
+        assert!(matches!(&c[..], [AlertChange::Started(a)] if a.track_id == 1 && a.started_ns == 1));
+        // Between the distance and the margin: still the same alert, closest kept.
+        assert!(m.update(2, &[worker(1, 1.2, Label::Person)], &robots).is_empty());
+        assert!(m.update(3, &[worker(1, 2.2, Label::Person)], &robots).is_empty());
+        assert_eq!(m.active().len(), 1);
+        let c = m.update(4, &[worker(1, 2.5, Label::Person)], &robots);
+        let [AlertChange::Ended(a)] = &c[..] else { panic!("{c:?}") };
+        assert_eq!((a.ended_ns, a.min_distance_m), (Some(4), 1.2));
+    }
+
+    #[test]
+    fn only_people_raise_alerts_and_a_track_or_robot_leaving_ends_them() {
+        let mut m = ProximityMonitor::new(AlertConfig::default());
+        let r = Id::parse("r1").unwrap();
+        assert!(m.update(0, &[worker(1, 0.5, Label::Unknown)], &[(r.clone(), [0.0, 0.0])]).is_empty());
+        assert_eq!(m.update(1, &[worker(2, 0.5, Label::Person)], &[(r.clone(), [0.0, 0.0])]).len(), 1);
+        let c = m.update(2, &[worker(2, 0.5, Label::Person)], &[]);
+        assert!(matches!(&c[..], [AlertChange::Ended(_)]), "the robot left");
+        assert_eq!(m.update(3, &[worker(2, 0.5, Label::Person)], &[(r.clone(), [0.0, 0.0])]).len(), 1);
+        assert!(matches!(&m.update(4, &[], &[(r, [0.0, 0.0])])[..], [AlertChange::Ended(_)]), "the track ended");
+    }
+}

@@ -1,0 +1,184 @@
+// The dashboard in real headless Chromium (Debian's /usr/bin/chromium) against a running
+// `site-server demo`: robots and a person on the map, the table, the time bar loading
+// history, a worker's details, the heatmap, a proximity alert, CSV export, a stopped
+// robot turning offline; then frame times with 20 robots at 10 Hz. Saves screenshots
+// and the measured figures under $ARTIFACT_DIR (default tests/browser/artifacts).
+//
+// node tests/browser/dashboard.test.mjs   (SITE_SERVER_BIN: the binary, default target/debug/site-server)
+
+import { spawn } from "node:child_process";
+import { mkdirSync, mkdtempSync, writeFileSync } from "node:fs";
+import { createServer } from "node:net";
+import { tmpdir } from "node:os";
+import { dirname, join, resolve } from "node:path";
+import { fileURLToPath } from "node:url";
+import assert from "node:assert/strict";
+import { chromium } from "playwright-core";
+
+const here = dirname(fileURLToPath(import.meta.url));
+const root = resolve(here, "../..");
+const bin = process.env.SITE_SERVER_BIN || join(root, "target/debug/site-server");
+const artifacts = process.env.ARTIFACT_DIR || join(here, "artifacts");
+mkdirSync(artifacts, { recursive: true });
+
+const freePort = () => new Promise((ok, fail) => {
+  const s = createServer();
+  s.once("error", fail);
+  s.listen(0, "127.0.0.1", () => { const { port } = s.address(); s.close(() => ok(port)); });
+});
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+async function startDemo(robots) {
+  const http = await freePort(), zenoh = await freePort();
+  const dataDir = mkdtempSync(join(tmpdir(), "sitetrack-browser-"));
+  const child = spawn(bin, ["demo", "--robots", String(robots), "--listen", `127.0.0.1:${http}`, "--zenoh", `tcp/127.0.0.1:${zenoh}`, "--data-dir", dataDir], {
+    stdio: ["ignore", "pipe", "pipe"],
+    env: { ...process.env, RUST_LOG: "warn" },
+  });
+  let log = "";
+  child.stdout.on("data", (d) => { log += d; });
+  child.stderr.on("data", (d) => { log += d; });
+  const base = `http://127.0.0.1:${http}`;
+  for (let i = 0; i < 150; i++) {
+    try { if ((await fetch(`${base}/api/v1/health`)).ok) return { child, base, log: () => log }; } catch (_) { /* not up yet */ }
+    if (child.exitCode !== null) break;
+    await sleep(200);
+  }
+  child.kill("SIGINT");
+  throw new Error(`demo did not start: ${log}`);
+}
+
+async function stopDemo(demo) {
+  demo.child.kill("SIGINT");
+  await new Promise((r) => { if (demo.child.exitCode !== null) r(); else demo.child.once("exit", r); });
+}
+
+const browser = await chromium.launch({
+  executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
+  headless: true,
+  args: ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync"],
+});
+
+async function frameStats(page, seconds) {
+  await page.evaluate(() => { window.sitetrack.frameTimes.length = 0; window.sitetrack.events = 0; });
+  await sleep(seconds * 1000);
+  return page.evaluate((secs) => {
+    const v = [...window.sitetrack.frameTimes].sort((a, b) => a - b);
+    const q = (p) => v[Math.min(v.length - 1, Math.floor(p * (v.length - 1)))];
+    return { frames: v.length, fps: v.length / secs, median_ms: q(0.5), p95_ms: q(0.95), p99_ms: q(0.99), max_ms: v[v.length - 1],
+      long_frames_over_50ms: v.filter((x) => x > 50).length, stream_events: window.sitetrack.events, events_per_s: window.sitetrack.events / secs };
+  }, seconds);
+}
+
+browser.on("disconnected", () => console.error("chromium disconnected"));
+const results = {};
+let failed = null;
+const demo = await startDemo(2);
+try {
+  const page = await browser.newPage({ viewport: { width: 1400, height: 950 } });
+  const consoleErrors = [];
+  page.on("pageerror", (e) => consoleErrors.push(String(e)));
+  page.on("console", (m) => { if (m.type() === "error") consoleErrors.push(m.text()); });
+  await page.goto(demo.base + "/");
+
+  // The map shows both robots and at least one person.
+  await page.waitForSelector('#map[data-robots="2"]', { timeout: 40000 });
+  await page.waitForFunction(() => Number(document.getElementById("map").dataset.persons) >= 1, null, { timeout: 40000 });
+  // The robot panel and the table fill.
+  await page.waitForSelector('#robots tr[data-robot="robot-1"][data-state="online"]', { timeout: 10000 });
+  await page.waitForSelector("#tracks tbody tr", { timeout: 10000 });
+  const rows = await page.locator("#tracks tbody tr").count();
+  assert.ok(rows >= 1, "track table rows");
+  // Sorting by a column and filtering by label work on the table.
+  await page.click('#tracks th[data-key="x"]');
+  assert.equal(await page.getAttribute('#tracks th[data-key="x"]', "class"), "sorted asc");
+  await page.selectOption("#filter-label", "person");
+  const labels = await page.locator("#tracks tbody tr td:nth-child(2)").allTextContents();
+  assert.ok(labels.length >= 1 && labels.every((l) => l === "person"), `filtered labels: ${labels}`);
+
+  // Click a person on the map: its details show.
+  const target = await page.evaluate(() => {
+    const t = [...window.sitetrack.tracks.values()].find((x) => x.label === "person");
+    const [x, y] = window.sitetrack.toScreen(t.x, t.y);
+    return { id: t.id, x, y };
+  });
+  const box = await page.locator("#map").boundingBox();
+  await page.mouse.click(box.x + target.x, box.y + target.y);
+  await page.waitForFunction(() => document.querySelector('#details dd[data-field="id"]') !== null, null, { timeout: 5000 });
+  const seenBy = await page.textContent('#details dd[data-field="seen by"]');
+  assert.match(seenBy, /robot-/);
+
+  // A proximity alert: on the map's list (robot 1 walks beside worker 1) and in the API.
+  await page.waitForSelector("#alerts li.active", { timeout: 90000 });
+  const apiAlerts = await (await fetch(`${demo.base}/api/v1/alerts`)).json();
+  assert.ok(apiAlerts.length >= 1, "alerts served by the API");
+  results.first_alert = apiAlerts[apiAlerts.length - 1];
+
+  // Heatmap of the last 5 minutes.
+  await page.selectOption("#heatmap-range", "300");
+  await page.check("#heatmap-on");
+  await page.waitForFunction(() => /[1-9]\d* cells/.test(document.getElementById("heatmap-status").textContent), null, { timeout: 10000 });
+  await page.screenshot({ path: join(artifacts, "dashboard.png") });
+
+  // The time bar: scrub 5 s back, history loads; follow live again.
+  await page.locator("#scrub").fill("-5");
+  await page.waitForFunction(() => {
+    const s = document.getElementById("timebar-status");
+    return s.dataset.mode === "history" && Number(s.dataset.loadedTracks) >= 1;
+  }, null, { timeout: 10000 });
+  results.history_status = await page.textContent("#timebar-status");
+  await page.screenshot({ path: join(artifacts, "dashboard-history.png") });
+  await page.click("#follow");
+  await page.waitForSelector('#timebar-status[data-mode="live"]');
+
+  // CSV export of the range in the inputs.
+  const href = await page.getAttribute("#export", "href");
+  const csv = await (await fetch(demo.base + href)).text();
+  const lines = csv.trim().split("\n");
+  assert.equal(lines[0], "stamp,stamp_ns,track_id,label,confidence,x,y,vx,vy,state,robots");
+  assert.ok(lines.length > 1, "CSV has rows");
+
+  // Stop robot-2: offline in the robot panel.
+  const stop = await fetch(`${demo.base}/api/v1/demo/robots/robot-2/stop`, { method: "POST" });
+  assert.equal(stop.status, 200);
+  const stoppedAt = Date.now();
+  await page.waitForSelector('#robots tr[data-robot="robot-2"][data-state="offline"]', { timeout: 5000 });
+  results.offline_in_panel_ms = Date.now() - stoppedAt;
+
+  results.frame_times_2_robots = await frameStats(page, 5);
+  assert.deepEqual(consoleErrors, [], "no errors in the page");
+  results.csv_rows = lines.length - 1;
+  await page.close();
+} catch (e) {
+  failed = e;
+  console.error(demo.log().slice(-4000));
+} finally {
+  await stopDemo(demo);
+}
+
+if (!failed) {
+  // Responsiveness with 20 robots at 10 Hz.
+  const big = await startDemo(20);
+  try {
+    const page = await browser.newPage({ viewport: { width: 1400, height: 950 } });
+    await page.goto(big.base + "/");
+    await page.waitForSelector('#map[data-robots="20"]', { timeout: 60000 });
+    await sleep(3000);
+    results.frame_times_20_robots = await frameStats(page, 10);
+    await page.screenshot({ path: join(artifacts, "dashboard-20-robots.png") });
+  } catch (e) {
+    failed = e;
+    console.error(big.log().slice(-4000));
+  } finally {
+    await stopDemo(big);
+  }
+}
+await browser.close();
+writeFileSync(join(artifacts, "results.json"), JSON.stringify(results, null, 2));
+console.log(JSON.stringify(results, null, 2));
+if (failed) {
+  console.error("FAILED:", failed);
+  process.exit(1);
+}
+console.log("dashboard test passed; screenshots in", artifacts);
