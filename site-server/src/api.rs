@@ -415,6 +415,10 @@ fn parse_label_param(label: Option<&str>) -> Result<Option<Label>, Problem> {
         .transpose()
 }
 
+fn parse_robot_param(robot: Option<&str>) -> Result<Option<Id>, Problem> {
+    robot.map(|r| Id::parse(r).ok_or_else(|| Problem::bad_request(format!("robot={r:?} is not an id of [a-z0-9_-]{{1,64}}")))).transpose()
+}
+
 fn parse_limit(text: Option<&str>, default: usize, max: usize) -> Result<usize, Problem> {
     let Some(t) = text else { return Ok(default) };
     match t.parse::<usize>() {
@@ -482,11 +486,7 @@ async fn tracks_history(
 ) -> Result<Json<TrackPageJson>, Problem> {
     let Query(q) = q?;
     let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), (s.clock)())?;
-    let robot = q
-        .robot
-        .as_deref()
-        .map(|r| Id::parse(r).ok_or_else(|| Problem::bad_request(format!("robot={r:?} is not an id of [a-z0-9_-]{{1,64}}"))))
-        .transpose()?;
+    let robot = parse_robot_param(q.robot.as_deref())?;
     let label = parse_label_param(q.label.as_deref())?;
     let limit = parse_limit(q.limit.as_deref(), 1000, 10_000)?;
     let after = q.cursor.as_deref().map(decode_cursor).transpose()?;
@@ -594,11 +594,7 @@ pub const SITE_TRACK_CSV_HEADER: &str = "stamp,stamp_ns,track_id,label,confidenc
 async fn tracks_csv(State(s): State<AppState>, q: Result<Query<CsvParams>, QueryRejection>) -> Result<Response, Problem> {
     let Query(q) = q?;
     let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), (s.clock)())?;
-    let robot = q
-        .robot
-        .as_deref()
-        .map(|r| Id::parse(r).ok_or_else(|| Problem::bad_request(format!("robot={r:?} is not an id of [a-z0-9_-]{{1,64}}"))))
-        .transpose()?;
+    let robot = parse_robot_param(q.robot.as_deref())?;
     let label = parse_label_param(q.label.as_deref())?;
     let store = s.store.clone();
     const MAX_ROWS: usize = 1_000_000;

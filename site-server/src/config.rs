@@ -104,11 +104,14 @@ pub struct IngestConfig {
     pub stale_after_ms: u64,
     /// Frames waiting for the ingest task before new ones are dropped (and counted).
     pub queue_frames: usize,
+    /// Frames stamped more than this ahead of the server's clock are rejected: a robot
+    /// clock that far off would push the site's time forward for everyone, ms.
+    pub max_future_ms: u64,
 }
 
 impl Default for IngestConfig {
     fn default() -> Self {
-        Self { recovered_after_ms: 1000, gap_grace_ms: 3000, stale_after_ms: 2000, queue_frames: 4096 }
+        Self { recovered_after_ms: 1000, gap_grace_ms: 3000, stale_after_ms: 2000, queue_frames: 4096, max_future_ms: 5000 }
     }
 }
 

@@ -47,7 +47,7 @@ pub struct Observation {
 
 impl Observation {
     fn predicted(&self, stamp_ns: i64) -> Vector2<f64> {
-        let dt = (stamp_ns - self.stamp_ns) as f64 * 1e-9;
+        let dt = stamp_ns.saturating_sub(self.stamp_ns) as f64 * 1e-9;
         self.position + self.velocity * dt
     }
 }

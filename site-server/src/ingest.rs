@@ -81,7 +81,7 @@ impl RobotView {
     }
 
     pub fn presence(&self, now_ns: i64, stale_after_ms: u64) -> Presence {
-        let recent = self.last_seen_ns.is_some_and(|t| now_ns - t <= stale_after_ms as i64 * 1_000_000);
+        let recent = self.last_seen_ns.is_some_and(|t| now_ns.saturating_sub(t) <= stale_after_ms as i64 * 1_000_000);
         match (self.token_alive, recent) {
             (false, _) => Presence::Offline,
             (true, true) => Presence::Online,
@@ -142,7 +142,7 @@ impl RunState {
 
     /// Closes holes older than `grace_ns`; returns the frames they held.
     fn expire(&mut self, now_ns: i64, grace_ns: i64) -> u64 {
-        let old: Vec<u64> = self.holes.iter().filter(|(_, (_, t))| now_ns - t >= grace_ns).map(|(s, _)| *s).collect();
+        let old: Vec<u64> = self.holes.iter().filter(|(_, (_, t))| now_ns.saturating_sub(*t) >= grace_ns).map(|(s, _)| *s).collect();
         old.iter().filter_map(|s| self.holes.remove(s).map(|(e, _)| e - s)).sum()
     }
 
@@ -269,6 +269,10 @@ impl Ingest {
             Rejection::Malformed
         })?;
         self.check_key(key, &frame.site_id, &frame.robot_id)?;
+        let max_future_ns = self.config.max_future_ms.min(i64::MAX as u64 / 1_000_000) as i64 * 1_000_000;
+        if frame.stamp_ns <= 0 || frame.stamp_ns.saturating_sub(received_ns) > max_future_ns {
+            return Err(Rejection::BadStamp);
+        }
         let robot = frame.robot_id.clone();
         let Some(site_from_map) = self.site_from_map(&robot) else { return Err(Rejection::UnknownRobot) };
 
@@ -288,7 +292,7 @@ impl Ingest {
             self.metrics.robot(robot.as_str(), |c| c.frames_duplicate += 1);
             return Ok(Accepted::Duplicate);
         }
-        let age_ms = (received_ns - frame.stamp_ns) / 1_000_000;
+        let age_ms = received_ns.saturating_sub(frame.stamp_ns) / 1_000_000;
         // Recovered: a hole filled, or a new frame that came late (from the cache). Frames
         // from before a restart (history returns the whole cache) are not counted.
         let recovered = outcome == SeqOutcome::FillsHole || (outcome == SeqOutcome::Next && age_ms > self.config.recovered_after_ms as i64);
@@ -362,7 +366,7 @@ impl Ingest {
             view.run_id = Some(frame.run_id);
             view.last_seq = Some(frame.seq);
             if !recovered {
-                let ms = (received_ns - frame.stamp_ns) as f64 / 1e6;
+                let ms = received_ns.saturating_sub(frame.stamp_ns) as f64 / 1e6;
                 view.latency_ms = Some(view.latency_ms.map_or(ms, |l| 0.9 * l + 0.1 * ms));
             }
         }
@@ -511,8 +515,11 @@ mod tests {
             g.frame("sitetrack/site-a/robot/r9/tracks", &payload("site-a", "r9", 1, 0, 200 * MS, [5.0, 5.0]), 0),
             Err(Rejection::UnknownRobot)
         );
+        // A clock an hour ahead, and one before the epoch.
+        assert_eq!(g.frame(key, &payload("site-a", "r1", 1, 1, 3_600_000 * MS, [5.0, 5.0]), 200 * MS), Err(Rejection::BadStamp));
+        assert_eq!(g.frame(key, &payload("site-a", "r1", 1, 1, i64::MIN, [5.0, 5.0]), 200 * MS), Err(Rejection::BadStamp));
         assert_eq!(g.tracks(), before);
-        for r in [Rejection::Malformed, Rejection::WrongSite, Rejection::KeyMismatch, Rejection::UnknownRobot] {
+        for r in [Rejection::Malformed, Rejection::WrongSite, Rejection::KeyMismatch, Rejection::UnknownRobot, Rejection::BadStamp] {
             assert!(m.rejected(r) >= 1, "{r:?}");
         }
         assert_eq!(m.rejected(Rejection::Malformed), 2);
@@ -525,9 +532,9 @@ mod tests {
         let mut g = ingest();
         let m = g.metrics().clone();
         let key = "sitetrack/site-a/robot/r1/tracks";
-        let at = |seq: u64| payload("site-a", "r1", 7, seq, seq as i64 * 100 * MS, [1.0, 1.0]);
+        let at = |seq: u64| payload("site-a", "r1", 7, seq, (seq as i64 + 1) * 100 * MS, [1.0, 1.0]);
         for seq in [0, 1, 2, 6, 7] {
-            g.frame(key, &at(seq), seq as i64 * 100 * MS).unwrap();
+            g.frame(key, &at(seq), (seq as i64 + 1) * 100 * MS).unwrap();
         }
         assert_eq!(g.open_hole_frames(&id("r1")), 3);
         // 3 and 4 come back from the publisher's cache: stored, not fused (older than 7).
@@ -559,7 +566,7 @@ mod tests {
         let mut g = ingest();
         let key = "sitetrack/site-a/robot/r1/tracks";
         g.liveliness("sitetrack/site-a/robot/r1", true);
-        g.frame(key, &payload("site-a", "r1", 1, 0, 0, [1.0, 1.0]), 0).unwrap();
+        g.frame(key, &payload("site-a", "r1", 1, 0, 1, [1.0, 1.0]), 0).unwrap();
         let view = |g: &Ingest| g.robots().into_iter().find(|r| r.robot_id == id("r1")).unwrap();
         assert_eq!(view(&g).presence(1_000 * MS, 2000), Presence::Online);
         assert_eq!(view(&g).presence(3_000 * MS, 2000), Presence::Stale);

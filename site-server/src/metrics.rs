@@ -21,10 +21,13 @@ pub enum Rejection {
     UnknownRobot,
     /// The ingest queue was full.
     QueueFull,
+    /// Stamped before the epoch or too far ahead of the server's clock.
+    BadStamp,
 }
 
 impl Rejection {
-    pub const ALL: [Rejection; 5] = [Self::Malformed, Self::WrongSite, Self::KeyMismatch, Self::UnknownRobot, Self::QueueFull];
+    pub const ALL: [Rejection; 6] =
+        [Self::Malformed, Self::WrongSite, Self::KeyMismatch, Self::UnknownRobot, Self::QueueFull, Self::BadStamp];
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -33,6 +36,7 @@ impl Rejection {
             Self::KeyMismatch => "key_mismatch",
             Self::UnknownRobot => "unknown_robot",
             Self::QueueFull => "queue_full",
+            Self::BadStamp => "bad_stamp",
         }
     }
 }
@@ -60,7 +64,7 @@ pub struct RobotCounters {
 /// All of the server's metrics.
 #[derive(Debug, Default)]
 pub struct Metrics {
-    rejected: [AtomicU64; 5],
+    rejected: [AtomicU64; 6],
     status_rejected: AtomicU64,
     zenoh_missed: AtomicU64,
     robots: Mutex<BTreeMap<String, RobotCounters>>,

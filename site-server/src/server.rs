@@ -371,7 +371,7 @@ impl IngestTask {
             .ingest
             .robots()
             .into_iter()
-            .filter(|r| r.token_alive && r.last_stamp_ns.is_some_and(|t| (stamp_ns - t).abs() <= horizon_ns))
+            .filter(|r| r.token_alive && r.last_stamp_ns.is_some_and(|t| stamp_ns.saturating_sub(t).saturating_abs() <= horizon_ns))
             .filter_map(|r| r.pose_site.map(|p| (r.robot_id, [p[0], p[1]])))
             .collect();
         let changes = self.monitor.update(stamp_ns, &self.ingest.tracks(), &robots);
