@@ -416,9 +416,12 @@ function td(text, cls) {
   return e;
 }
 
+const byName = new Intl.Collator(undefined, { numeric: true });
+
 function renderRobots() {
   const body = $("robots").tBodies[0];
-  body.replaceChildren(...state.robots.map((r) => {
+  const robots = [...state.robots].sort((a, b) => byName.compare(a.robot_id, b.robot_id));
+  body.replaceChildren(...robots.map((r) => {
     const tr = document.createElement("tr");
     tr.dataset.robot = r.robot_id;
     tr.dataset.state = r.state;
@@ -434,7 +437,7 @@ function renderRobots() {
   }));
   const sel = $("filter-robot");
   const have = new Set([...sel.options].map((o) => o.value));
-  for (const r of state.robots) if (!have.has(r.robot_id)) sel.append(new Option(r.robot_id, r.robot_id));
+  for (const r of robots) if (!have.has(r.robot_id)) sel.append(new Option(r.robot_id, r.robot_id));
 }
 
 function renderAlerts() {
