@@ -140,6 +140,7 @@ async function showHistory(atNs) {
   state.historyTrails = trails;
   status.textContent = `history ${fmtTime(atNs)} — ${latest.size} tracks`;
   status.dataset.loadedTracks = String(latest.size);
+  status.dataset.loadedUpdates = String(items.length);
   renderTable();
 }
 

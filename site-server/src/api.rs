@@ -58,6 +58,8 @@ pub struct AppState {
     pub stale_after_ms: u64,
     /// Wall clock, ns since the epoch (tests may pass their own).
     pub clock: fn() -> i64,
+    /// Becomes true when the server shuts down: live streams end then.
+    pub shutdown: tokio::sync::watch::Receiver<bool>,
 }
 
 impl std::fmt::Debug for AppState {
@@ -651,11 +653,24 @@ async fn tracks_csv(State(s): State<AppState>, q: Result<Query<CsvParams>, Query
 async fn live_stream(State(s): State<AppState>) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
     let rx = s.events.subscribe();
     let first = snapshot_event(&s);
-    let stream = stream::unfold((Some(first), rx, s), |(pending, mut rx, s)| async move {
+    let stream = stream::unfold((Some(first), rx, s), |(pending, mut rx, mut s)| async move {
         if let Some(ev) = pending {
             return Some((Ok(ev), (None, rx, s)));
         }
-        match rx.recv().await {
+        if *s.shutdown.borrow() {
+            return None;
+        }
+        let shutdown = async {
+            // A dropped sender (no server owns the state) means no shutdown will come.
+            if s.shutdown.changed().await.is_err() {
+                std::future::pending::<()>().await;
+            }
+        };
+        let received = tokio::select! {
+            r = rx.recv() => r,
+            _ = shutdown => return None,
+        };
+        match received {
             Ok(m) => Some((Ok(Event::default().event(m.event).data(&*m.data)), (None, rx, s))),
             Err(broadcast::error::RecvError::Lagged(_)) => {
                 s.metrics.stream_lagged();

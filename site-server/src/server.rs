@@ -249,6 +249,7 @@ impl Server {
             events: events.clone(),
             stale_after_ms,
             clock: now_ns,
+            shutdown: stop_rx.clone(),
         };
         let mut http_stop = stop_rx.clone();
         let http = tokio::spawn(async move {
@@ -285,7 +286,13 @@ impl Server {
         self.session.close().await.map_err(|e| anyhow::anyhow!("zenoh close: {e}"))?;
         let _ = self.stop.send(true);
         self.ingest.await.context("ingest task")?;
-        let _ = self.http.await;
+        // Graceful: answers in flight finish; a client that keeps a connection open
+        // does not hold the shutdown up for more than a few seconds.
+        let mut http = self.http;
+        if tokio::time::timeout(Duration::from_secs(5), &mut http).await.is_err() {
+            tracing::warn!("HTTP connections still open after 5 s; closing them");
+            http.abort();
+        }
         tokio::task::spawn_blocking(move || self.writer.join())
             .await
             .context("writer")?

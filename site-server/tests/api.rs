@@ -63,6 +63,7 @@ fn state(dir: &std::path::Path) -> AppState {
         events: tokio::sync::broadcast::channel(16).0,
         stale_after_ms: 2000,
         clock: || T0 + 3_600_000_000_000,
+        shutdown: tokio::sync::watch::channel(false).1,
     }
 }
 

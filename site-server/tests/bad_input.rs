@@ -144,6 +144,14 @@ async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
     let (status, _, _) = get(addr, "/api/v1/health");
     assert_eq!(status, 200, "the server still answers");
 
+    // A dashboard keeping its live stream open does not hold the shutdown up.
+    let mut sse = std::net::TcpStream::connect(addr).unwrap();
+    std::io::Write::write_all(&mut sse, format!("GET /api/v1/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes()).unwrap();
+    let mut first = [0u8; 64];
+    let n = std::io::Read::read(&mut sse, &mut first).unwrap();
+    assert!(String::from_utf8_lossy(&first[..n]).starts_with("HTTP/1.1 200"));
     session.close().await.unwrap();
-    server.shutdown().await.unwrap();
+    tokio::time::timeout(Duration::from_secs(30), server.shutdown()).await.expect("shutdown with a stream open").unwrap();
+    let mut rest = Vec::new();
+    let _ = std::io::Read::read_to_end(&mut sse, &mut rest);
 }

@@ -49,8 +49,12 @@ async function startDemo(robots) {
 }
 
 async function stopDemo(demo) {
+  if (demo.child.exitCode !== null) return;
+  const exited = new Promise((r) => demo.child.once("exit", r));
   demo.child.kill("SIGINT");
-  await new Promise((r) => { if (demo.child.exitCode !== null) r(); else demo.child.once("exit", r); });
+  const timer = setTimeout(() => { console.error("demo ignored SIGINT for 15 s; killing it"); demo.child.kill("SIGKILL"); }, 15000);
+  await exited;
+  clearTimeout(timer);
 }
 
 const browser = await chromium.launch({
@@ -75,8 +79,9 @@ browser.on("disconnected", () => console.error("chromium disconnected"));
 const results = {};
 let failed = null;
 const demo = await startDemo(2);
+let page = null;
 try {
-  const page = await browser.newPage({ viewport: { width: 1400, height: 950 } });
+  page = await browser.newPage({ viewport: { width: 1400, height: 950 } });
   const consoleErrors = [];
   page.on("pageerror", (e) => consoleErrors.push(String(e)));
   page.on("console", (m) => { if (m.type() === "error") consoleErrors.push(m.text()); });
@@ -121,11 +126,16 @@ try {
   await page.waitForFunction(() => /[1-9]\d* cells/.test(document.getElementById("heatmap-status").textContent), null, { timeout: 10000 });
   await page.screenshot({ path: join(artifacts, "dashboard.png") });
 
-  // The time bar: scrub 5 s back, history loads; follow live again.
+  // The time bar: scrub 5 s back, history loads; follow live again. First make sure the
+  // store holds more than 8 s of tracks, so the 10 s before that instant have some.
+  const since = new Date(Date.now() - 600000).toISOString();
+  const first = (await (await fetch(`${demo.base}/api/v1/tracks?from=${since}&limit=1`)).json()).items[0];
+  const firstMs = first.stamp_ns / 1e6;
+  if (Date.now() - firstMs < 8000) await sleep(8000 - (Date.now() - firstMs));
   await page.locator("#scrub").fill("-5");
   await page.waitForFunction(() => {
     const s = document.getElementById("timebar-status");
-    return s.dataset.mode === "history" && Number(s.dataset.loadedTracks) >= 1;
+    return s.dataset.mode === "history" && Number(s.dataset.loadedUpdates) >= 1;
   }, null, { timeout: 10000 });
   results.history_status = await page.textContent("#timebar-status");
   await page.screenshot({ path: join(artifacts, "dashboard-history.png") });
@@ -153,7 +163,17 @@ try {
 } catch (e) {
   failed = e;
   console.error(demo.log().slice(-4000));
+  if (page) {
+    console.error("page state:", await page.evaluate(() => ({
+      status: document.getElementById("timebar-status").textContent,
+      dataset: { ...document.getElementById("timebar-status").dataset },
+      scrub: document.getElementById("scrub").value,
+      mode: window.sitetrack.mode,
+    })).catch((err) => String(err)));
+    await page.screenshot({ path: join(artifacts, "failure.png") }).catch(() => {});
+  }
 } finally {
+  if (page) await page.close().catch(() => {});
   await stopDemo(demo);
 }
 
