@@ -129,25 +129,33 @@ fn now_ns() -> i64 {
 /// Runs the source until it ends or `stop` resolves, publishing every frame; the first
 /// frame is stamped with the wall clock at start.
 pub async fn run(config: &AgentConfig, stop: impl std::future::Future<Output = ()>) -> Result<RunSummary, AgentError> {
-    run_from(config, now_ns(), stop).await
+    run_from(config, None, stop).await
 }
 
-/// [`run`] with the first frame stamped `start_ns` (ns since the UNIX epoch), which is
-/// also the run's id. Frame `k` of the simulator is stamped `start_ns + k / rate`.
-pub async fn run_from(config: &AgentConfig, start_ns: i64, stop: impl std::future::Future<Output = ()>) -> Result<RunSummary, AgentError> {
+/// [`run`] with frame `k` of the simulator due and stamped at `start_ns + k / rate`
+/// (ns since the UNIX epoch; `None`: when the Zenoh session is open), which is also the
+/// run's id. Robots of one simulated scene share a start so they see the same workers
+/// at the same stamps; frames already due when the session opens are skipped.
+pub async fn run_from(
+    config: &AgentConfig,
+    start_ns: Option<i64>,
+    stop: impl std::future::Future<Output = ()>,
+) -> Result<RunSummary, AgentError> {
     let identity = config.identity()?;
     let mut pipeline = Pipeline::new(config.pipeline.clone())?;
     let SourceConfig::Sim { sim, realtime } = &config.source;
     let rate_hz = sim.rate_hz;
-    let offset_ns = start_ns - sim.start_stamp_ns;
     let source = Simulator::new(sim.clone(), &config.pipeline.camera);
     let frames = source.frame_count();
-    let mut publisher = Publisher::open(&config.zenoh, identity.clone(), start_ns.max(0) as u64).await?;
+    let run_id = start_ns.unwrap_or_else(now_ns).max(0) as u64;
+    let mut publisher = Publisher::open(&config.zenoh, identity.clone(), run_id).await?;
+    let start_ns = start_ns.unwrap_or_else(now_ns);
+    let offset_ns = start_ns - sim.start_stamp_ns;
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     // Frame k is due at wall time start + k / rate, as a sensor's would be: the frames
     // whose time passed while the session opened are never produced.
     let late_ns = (now_ns() - start_ns).max(0);
-    let skipped = if *realtime { (late_ns as f64 * 1e-9 * rate_hz).ceil() as usize } else { 0 };
+    let skipped = if *realtime { (late_ns as f64 * 1e-9 * rate_hz).floor() as usize } else { 0 };
     let first_due_ns = start_ns + (skipped as f64 / rate_hz * 1e9) as i64;
     let wait = Duration::from_nanos((first_due_ns - now_ns()).max(0) as u64);
     tracing::info!(site = %identity.site, robot = %identity.robot, frames, skipped, "agent publishing");

@@ -141,7 +141,7 @@ impl RobotHandle {
         let (tx, rx) = oneshot::channel::<()>();
         let robot_id = config.agent.robot_id.clone();
         let task = tokio::spawn(async move {
-            robot_agent::agent::run_from(&config, start_ns, async {
+            robot_agent::agent::run_from(&config, Some(start_ns), async {
                 let _ = rx.await;
             })
             .await
