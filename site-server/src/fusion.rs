@@ -145,7 +145,8 @@ impl SiteFusion {
     pub fn update(&mut self, robot: &Id, stamp_ns: i64, observations: &[Observation]) -> FusionOutput {
         self.clock_ns = self.clock_ns.max(stamp_ns);
         let split = self.config.split_m;
-        let mut assignment: Vec<Option<usize>> = vec![None; observations.len()];
+        // The site track each observation goes to (0: not yet decided).
+        let mut result: Vec<u64> = vec![0; observations.len()];
 
         // 1. Existing bindings of this robot.
         for e in self.entries.iter_mut() {
@@ -161,20 +162,12 @@ impl SiteFusion {
             };
             if consistent {
                 e.contributions.push(observations[i].clone());
-                assignment[i] = Some(usize::MAX); // placeholder, resolved below
-            }
-        }
-        let bound: Vec<usize> = (0..observations.len()).filter(|&i| assignment[i].is_some()).collect();
-        let mut result: Vec<u64> = vec![0; observations.len()];
-        for &i in &bound {
-            let o = &observations[i];
-            if let Some(e) = self.entries.iter().find(|e| e.contributions.iter().any(|c| &c.robot == robot && c.track_id == o.track_id)) {
                 result[i] = e.track.id;
             }
         }
 
         // 2. Optimal matching of the rest to site tracks without this robot.
-        let free: Vec<usize> = (0..observations.len()).filter(|&i| assignment[i].is_none()).collect();
+        let free: Vec<usize> = (0..observations.len()).filter(|&i| result[i] == 0).collect();
         let candidates: Vec<usize> =
             (0..self.entries.len()).filter(|&j| !self.entries[j].contributions.iter().any(|c| &c.robot == robot)).collect();
         let mut matched = vec![None; free.len()];

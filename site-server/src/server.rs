@@ -47,8 +47,12 @@ pub struct TracksEvent {
     pub ended: Vec<u64>,
 }
 
+/// JSON text of a config value (strings, string lists and booleans always serialise).
+fn json<T: serde::Serialize>(value: &T) -> String {
+    serde_json::to_string(value).unwrap_or_else(|_| "null".into())
+}
+
 fn zenoh_config(z: &ServerZenohConfig) -> anyhow::Result<zenoh::Config> {
-    let json = |v: &dyn erased::Json| v.text();
     let mut c = zenoh::Config::default();
     let set =
         |c: &mut zenoh::Config, key: &str, value: String| c.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("zenoh {key}: {e}"));
@@ -58,18 +62,6 @@ fn zenoh_config(z: &ServerZenohConfig) -> anyhow::Result<zenoh::Config> {
     set(&mut c, "scouting/multicast/enabled", json(&z.multicast_scouting))?;
     set(&mut c, "timestamping/enabled", "true".into())?;
     Ok(c)
-}
-
-mod erased {
-    /// JSON text of a config value.
-    pub trait Json {
-        fn text(&self) -> String;
-    }
-    impl<T: serde::Serialize> Json for T {
-        fn text(&self) -> String {
-            serde_json::to_string(self).unwrap_or_else(|_| "null".into())
-        }
-    }
 }
 
 /// A running site server.
