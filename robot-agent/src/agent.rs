@@ -142,117 +142,203 @@ pub async fn run_from(
     stop: impl std::future::Future<Output = ()>,
 ) -> Result<RunSummary, AgentError> {
     let identity = config.identity()?;
-    let mut pipeline = Pipeline::new(config.pipeline.clone())?;
+    let pipeline = Pipeline::new(config.pipeline.clone())?;
     let SourceConfig::Sim { sim, realtime } = &config.source;
     let rate_hz = sim.rate_hz;
     let source = Simulator::new(sim.clone(), &config.pipeline.camera);
     let frames = source.frame_count();
     let run_id = start_ns.unwrap_or_else(now_ns).max(0) as u64;
-    let mut publisher = Publisher::open(&config.zenoh, identity.clone(), run_id).await?;
+    let publisher = Publisher::open(&config.zenoh, identity.clone(), run_id).await?;
     let start_ns = start_ns.unwrap_or_else(now_ns);
     let offset_ns = start_ns - sim.start_stamp_ns;
-    let period = Duration::from_secs_f64(1.0 / rate_hz);
+    let period_ns = (1e9 / rate_hz) as i64;
     // Frame k is due at wall time start + k / rate, as a sensor's would be: the frames
     // whose time passed while the session opened are never produced.
     let late_ns = (now_ns() - start_ns).max(0);
     let skipped = if *realtime { (late_ns as f64 * 1e-9 * rate_hz).floor() as usize } else { 0 };
-    let first_due_ns = start_ns + (skipped as f64 / rate_hz * 1e9) as i64;
-    let wait = Duration::from_nanos((first_due_ns - now_ns()).max(0) as u64);
     tracing::info!(site = %identity.site, robot = %identity.robot, frames, skipped, "agent publishing");
-    let mut summary = RunSummary::default();
-    let mut ticker = tokio::time::interval_at(tokio::time::Instant::now() + wait, period);
-    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let status_period = Duration::from_millis(config.agent.status_period_ms.max(100));
-    let mut last_status = Instant::now();
-    let (mut period_frames, mut period_total_ms, mut period_max_ms) = (0u64, 0.0f64, 0.0f64);
-    let mut last_pose = nalgebra::Isometry3::identity();
+    let mut runner = Runner::new(pipeline, publisher, config.agent.status_period_ms);
     tokio::pin!(stop);
     for f in source.skip(skipped) {
-        let pace = async {
-            if *realtime {
-                ticker.tick().await;
-            } else {
-                tokio::task::yield_now().await;
-            }
-        };
-        tokio::select! {
-            biased;
-            _ = &mut stop => break,
-            _ = pace => {}
-        }
-        // Behind schedule (a stall): frames whose time has passed are dropped, as a
-        // sensor's would be, so the stamps of what is published stay true.
-        if *realtime && i64::from(f.index) + 1 < ((now_ns() - start_ns) as f64 * 1e-9 * rate_hz) as i64 {
-            summary.frames_skipped += 1;
-            continue;
-        }
         let stamp_ns = f.stamp_ns + offset_ns;
-        let started = Instant::now();
+        if *realtime {
+            match pace(stamp_ns, now_ns(), period_ns) {
+                Pace::Late => {
+                    runner.summary.frames_skipped += 1;
+                    continue;
+                }
+                Pace::WaitNs(ns) => {
+                    tokio::select! {
+                        biased;
+                        _ = &mut stop => break,
+                        _ = tokio::time::sleep(Duration::from_nanos(ns)) => {}
+                    }
+                }
+            }
+        } else {
+            tokio::select! {
+                biased;
+                _ = &mut stop => break,
+                _ = tokio::task::yield_now() => {}
+            }
+        }
         let frame = Frame { stamp_ns, map_from_lidar: &f.map_from_lidar, points_in_map: &f.points_in_map, boxes: Some(&f.boxes) };
-        match pipeline.process(&frame) {
+        runner.handle(&frame).await;
+    }
+    runner.finish().await
+}
+
+/// What to do with a frame of a paced source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pace {
+    /// More than one period behind its due time: dropped, so what is published stays on
+    /// the sensor's schedule with true stamps.
+    Late,
+    /// Wait this long (0: now), then process.
+    WaitNs(u64),
+}
+
+/// The frame due at `due_ns`, at wall time `now_ns`, with the sensor's `period_ns`.
+/// After a stall every frame whose time has passed is dropped at once, without waiting,
+/// and the next one is processed on time.
+pub fn pace(due_ns: i64, now_ns: i64, period_ns: i64) -> Pace {
+    if now_ns.saturating_sub(due_ns) > period_ns { Pace::Late } else { Pace::WaitNs(due_ns.saturating_sub(now_ns).max(0) as u64) }
+}
+
+/// Frames through the pipeline to the publisher, with the periodic RobotStatus: the
+/// part every source shares.
+#[derive(Debug)]
+pub struct Runner {
+    pipeline: Pipeline,
+    publisher: Publisher,
+    status_period: Duration,
+    last_status: Instant,
+    period_frames: u64,
+    period_total_ms: f64,
+    period_max_ms: f64,
+    last_pose: nalgebra::Isometry3<f64>,
+    last_stamp_ns: i64,
+    pub summary: RunSummary,
+}
+
+impl Runner {
+    pub fn new(pipeline: Pipeline, publisher: Publisher, status_period_ms: u64) -> Self {
+        Self {
+            pipeline,
+            publisher,
+            status_period: Duration::from_millis(status_period_ms.max(100)),
+            last_status: Instant::now(),
+            period_frames: 0,
+            period_total_ms: 0.0,
+            period_max_ms: 0.0,
+            last_pose: nalgebra::Isometry3::identity(),
+            last_stamp_ns: 0,
+            summary: RunSummary::default(),
+        }
+    }
+
+    /// Runs one frame through the pipeline, publishes its tracks, and sends a status
+    /// when one is due. Rejected frames and publish errors are counted and logged.
+    pub async fn handle(&mut self, frame: &Frame<'_>) {
+        let started = Instant::now();
+        match self.pipeline.process(frame) {
             Ok(out) => {
                 let ms = started.elapsed().as_secs_f64() * 1e3;
-                period_frames += 1;
-                period_total_ms += ms;
-                period_max_ms = period_max_ms.max(ms);
-                last_pose = f.map_from_lidar;
-                match publisher.publish_frame(stamp_ns, &f.map_from_lidar, &out.tracks).await {
-                    Ok(_) => summary.frames_published += 1,
+                self.period_frames += 1;
+                self.period_total_ms += ms;
+                self.period_max_ms = self.period_max_ms.max(ms);
+                self.last_pose = *frame.map_from_lidar;
+                self.last_stamp_ns = frame.stamp_ns;
+                match self.publisher.publish_frame(frame.stamp_ns, frame.map_from_lidar, &out.tracks).await {
+                    Ok(_) => self.summary.frames_published += 1,
                     Err(e) => {
-                        summary.publish_errors += 1;
+                        self.summary.publish_errors += 1;
                         tracing::warn!("{e}");
                     }
                 }
             }
             Err(e) => {
-                summary.frames_rejected += 1;
-                tracing::warn!("frame {}: {e}", f.index);
+                self.summary.frames_rejected += 1;
+                tracing::warn!("frame at {} ns: {e}", frame.stamp_ns);
             }
         }
-        if last_status.elapsed() >= status_period {
-            let elapsed = last_status.elapsed().as_secs_f64();
-            let c = pipeline.counters();
-            let status = wire::RobotStatus {
-                site_id: identity.site.clone(),
-                robot_id: identity.robot.clone(),
-                stamp_ns,
-                robot_pose: pose_to_wire(&last_pose),
-                map_frame_id: identity.map_frame_id.clone(),
-                frame_rate_hz: period_frames as f64 / elapsed,
-                latencies: vec![wire::StageLatency {
-                    stage: "pipeline".into(),
-                    mean_ms: if period_frames > 0 { period_total_ms / period_frames as f64 } else { 0.0 },
-                    max_ms: period_max_ms,
-                }],
-                counters: wire::InputCounters {
-                    frames_processed: c.frames_processed,
-                    frames_rejected: c.frames_rejected_empty + c.frames_rejected_pose + c.frames_rejected_stamp,
-                    points_non_finite: c.points_non_finite,
-                    points_out_of_band: c.points_out_of_band,
-                    points_out_of_grid: c.points_out_of_grid,
-                    boxes_invalid: c.boxes_invalid,
-                    frames_dropped: summary.publish_errors + summary.frames_skipped,
-                },
-                agent_version: env!("CARGO_PKG_VERSION").into(),
-                last_seq: publisher.next_seq().saturating_sub(1),
-                run_id: publisher.run_id(),
-            };
-            match publisher.publish_status(&status).await {
-                Ok(()) => summary.status_published += 1,
-                Err(e) => tracing::warn!("{e}"),
-            }
-            last_status = Instant::now();
-            (period_frames, period_total_ms, period_max_ms) = (0, 0.0, 0.0);
-        }
+        self.status_if_due(0).await;
     }
-    publisher.close().await?;
-    tracing::info!(?summary, "agent stopped");
-    Ok(summary)
+
+    /// Sends a RobotStatus if its period has passed; `dropped` is input the source
+    /// dropped before the pipeline saw it.
+    pub async fn status_if_due(&mut self, dropped: u64) {
+        if self.last_status.elapsed() < self.status_period {
+            return;
+        }
+        let elapsed = self.last_status.elapsed().as_secs_f64();
+        let c = self.pipeline.counters();
+        let status = wire::RobotStatus {
+            site_id: self.publisher.identity().site.clone(),
+            robot_id: self.publisher.identity().robot.clone(),
+            stamp_ns: self.last_stamp_ns,
+            robot_pose: pose_to_wire(&self.last_pose),
+            map_frame_id: self.publisher.identity().map_frame_id.clone(),
+            frame_rate_hz: self.period_frames as f64 / elapsed,
+            latencies: vec![wire::StageLatency {
+                stage: "pipeline".into(),
+                mean_ms: if self.period_frames > 0 { self.period_total_ms / self.period_frames as f64 } else { 0.0 },
+                max_ms: self.period_max_ms,
+            }],
+            counters: wire::InputCounters {
+                frames_processed: c.frames_processed,
+                frames_rejected: c.frames_rejected_empty + c.frames_rejected_pose + c.frames_rejected_stamp,
+                points_non_finite: c.points_non_finite,
+                points_out_of_band: c.points_out_of_band,
+                points_out_of_grid: c.points_out_of_grid,
+                boxes_invalid: c.boxes_invalid,
+                frames_dropped: self.summary.publish_errors + self.summary.frames_skipped + dropped,
+            },
+            agent_version: env!("CARGO_PKG_VERSION").into(),
+            last_seq: self.publisher.next_seq().saturating_sub(1),
+            run_id: self.publisher.run_id(),
+        };
+        match self.publisher.publish_status(&status).await {
+            Ok(()) => self.summary.status_published += 1,
+            Err(e) => tracing::warn!("{e}"),
+        }
+        self.last_status = Instant::now();
+        (self.period_frames, self.period_total_ms, self.period_max_ms) = (0, 0.0, 0.0);
+    }
+
+    /// Closes the publisher (the liveliness token goes away).
+    pub async fn finish(self) -> Result<RunSummary, AgentError> {
+        self.publisher.close().await?;
+        tracing::info!(summary = ?self.summary, "agent stopped");
+        Ok(self.summary)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pace_drops_what_a_stall_missed_and_then_keeps_the_schedule() {
+        let period = 100_000_000;
+        assert_eq!(pace(1_000, 0, period), Pace::WaitNs(1_000));
+        assert_eq!(pace(0, 50_000_000, period), Pace::WaitNs(0), "half a period late: still processed");
+        assert_eq!(pace(0, 250_000_000, period), Pace::Late);
+        // A 1 s stall at frame 5 of a 10 Hz source, then frames that take 10 ms: the frames
+        // due during the stall are dropped, and every later frame is processed.
+        let (mut now, mut processed, mut dropped) = (0i64, Vec::new(), 0);
+        for k in 0..40i64 {
+            match pace(k * period, now, period) {
+                Pace::Late => dropped += 1,
+                Pace::WaitNs(w) => {
+                    now += w as i64 + 10_000_000 + if k == 5 { 1_000_000_000 } else { 0 };
+                    processed.push(k);
+                }
+            }
+        }
+        assert_eq!(dropped, 9, "frames 6..=14, due while frame 5 took 1.01 s");
+        assert!(processed.ends_with(&(15..40).collect::<Vec<_>>()), "{processed:?}");
+    }
 
     #[test]
     fn shipped_agent_config_parses() {

@@ -287,7 +287,8 @@ impl Ingest {
             }
             *run = RunState { run_id: frame.run_id, ..RunState::default() };
         }
-        let outcome = if frame.run_id == run.run_id { run.accept(frame.seq, received_ns) } else { SeqOutcome::BeforeRestart };
+        let current_run = frame.run_id == run.run_id;
+        let outcome = if current_run { run.accept(frame.seq, received_ns) } else { SeqOutcome::BeforeRestart };
         if outcome == SeqOutcome::Duplicate {
             self.metrics.robot(robot.as_str(), |c| c.frames_duplicate += 1);
             return Ok(Accepted::Duplicate);
@@ -360,7 +361,10 @@ impl Ingest {
         let configured = self.transforms.contains_key(&robot);
         let view = self.robots.entry(robot.clone()).or_insert_with(|| RobotView::new(robot.clone(), configured));
         view.last_seen_ns = Some(view.last_seen_ns.map_or(received_ns, |t| t.max(received_ns)));
-        if fresh {
+        // The robot's own state follows its newest frame, fused or not: a robot that lags
+        // the others by more than the fusion horizon still has a pose and a latency.
+        let newest = current_run && (view.run_id != Some(frame.run_id) || view.last_stamp_ns.is_none_or(|s| frame.stamp_ns > s));
+        if newest {
             view.last_stamp_ns = Some(frame.stamp_ns);
             view.pose_site = Some([pose.x, pose.y, yaw]);
             view.run_id = Some(frame.run_id);
@@ -498,6 +502,24 @@ mod tests {
         assert_eq!(ra.observations[0].site_track_id, rb.observations[0].site_track_id);
         assert_eq!(g.tracks().len(), 1);
         assert_eq!(g.tracks()[0].robots.len(), 2);
+    }
+
+    #[test]
+    fn a_robot_lagging_past_the_fusion_horizon_still_has_a_pose() {
+        let mut g = ingest();
+        g.frame("sitetrack/site-a/robot/r1/tracks", &payload("site-a", "r1", 1, 0, 5_000 * MS, [1.0, 1.0]), 5_000 * MS).unwrap();
+        // r2's frames are 3 s behind r1's (max_age 1 s): too old to fuse live, but its
+        // own pose and latency follow its newest frame.
+        for seq in 0..3u64 {
+            let stamp = (2_000 + 100 * seq as i64) * MS;
+            let a = g.frame("sitetrack/site-a/robot/r2/tracks", &payload("site-a", "r2", 1, seq, stamp, [1.0, -8.0]), 5_000 * MS).unwrap();
+            assert!(matches!(a, Accepted::Late { .. }));
+        }
+        let r2 = g.robots().into_iter().find(|r| r.robot_id.as_str() == "r2").unwrap();
+        let pose = r2.pose_site.expect("a pose");
+        assert!((pose[0] - 10.0).abs() < 1e-9 && pose[1].abs() < 1e-9);
+        assert_eq!(r2.last_stamp_ns, Some(2_200 * MS));
+        assert_eq!(r2.last_seq, Some(2));
     }
 
     #[test]

@@ -190,6 +190,8 @@ if (!failed) {
   } catch (e) {
     failed = e;
     console.error(big.log().slice(-4000));
+    const robots = await fetch(`${big.base}/api/v1/robots`).then((r) => r.json()).catch((err) => String(err));
+    console.error("robots:", JSON.stringify(robots).slice(0, 6000));
   } finally {
     await stopDemo(big);
   }
