@@ -1,0 +1,12 @@
+//! ROS 2 messages without a ROS installation: the CDR encoding ROS 2 uses on the wire,
+//! in bags and through zenoh-bridge-ros2dds, and the message types sitetrack takes
+//! (`sensor_msgs/PointCloud2`, `nav_msgs/Odometry`, `geometry_msgs/PoseStamped`,
+//! `vision_msgs/Detection2DArray`). Decoders borrow from the payload where they can and
+//! fail with a typed error naming the field; they never panic on any input (see the
+//! fuzz target in `fuzz/`).
+
+pub mod cdr;
+pub mod msgs;
+
+pub use cdr::{CdrError, CdrReader, CdrWriter, Endianness};
+pub use msgs::{CloudError, Detection2D, Detection2DArray, Header, Hypothesis, Odometry, PointCloud2, PointField, Pose, PoseStamped};

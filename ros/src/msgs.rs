@@ -1,0 +1,390 @@
+//! The ROS 2 messages sitetrack takes, decoded from (and encoded to) CDR: Humble
+//! layouts of `std_msgs/Header`, `geometry_msgs/PoseStamped`, `nav_msgs/Odometry`,
+//! `sensor_msgs/PointCloud2` and `vision_msgs/Detection2DArray`.
+
+use crate::cdr::{CdrError, CdrReader, CdrWriter, Endianness};
+
+/// `std_msgs/msg/Header`.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Header {
+    /// `stamp` as nanoseconds since the UNIX epoch.
+    pub stamp_ns: i64,
+    pub frame_id: String,
+}
+
+impl Header {
+    fn read(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        let sec = r.i32("header.stamp.sec")?;
+        let nanosec = r.u32("header.stamp.nanosec")?;
+        if nanosec >= 1_000_000_000 {
+            return Err(CdrError::Invalid(format!("header.stamp.nanosec is {nanosec}, not below 1e9")));
+        }
+        let frame_id = r.string("header.frame_id")?;
+        Ok(Self { stamp_ns: i64::from(sec) * 1_000_000_000 + i64::from(nanosec), frame_id })
+    }
+
+    fn write(&self, w: &mut CdrWriter) {
+        w.i32(self.stamp_ns.div_euclid(1_000_000_000) as i32).u32(self.stamp_ns.rem_euclid(1_000_000_000) as u32);
+        w.string(&self.frame_id);
+    }
+}
+
+/// `geometry_msgs/msg/Pose`: position and orientation quaternion `(x, y, z, w)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    pub position: [f64; 3],
+    pub orientation_xyzw: [f64; 4],
+}
+
+impl Default for Pose {
+    fn default() -> Self {
+        Self { position: [0.0; 3], orientation_xyzw: [0.0, 0.0, 0.0, 1.0] }
+    }
+}
+
+impl Pose {
+    fn read(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+        Ok(Self { position: r.f64_array("pose.position")?, orientation_xyzw: r.f64_array("pose.orientation")? })
+    }
+
+    fn write(&self, w: &mut CdrWriter) {
+        for v in self.position.iter().chain(&self.orientation_xyzw) {
+            w.f64(*v);
+        }
+    }
+
+    /// Finite, with a quaternion that can be normalised.
+    pub fn is_valid(&self) -> bool {
+        let n2: f64 = self.orientation_xyzw.iter().map(|v| v * v).sum();
+        self.position.iter().chain(&self.orientation_xyzw).all(|v| v.is_finite()) && n2 > 1e-12
+    }
+}
+
+/// `geometry_msgs/msg/PoseStamped`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PoseStamped {
+    pub header: Header,
+    pub pose: Pose,
+}
+
+impl PoseStamped {
+    pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(Self { header: Header::read(&mut r)?, pose: Pose::read(&mut r)? })
+    }
+
+    pub fn encode(&self, endian: Endianness) -> Vec<u8> {
+        let mut w = CdrWriter::new(endian);
+        self.header.write(&mut w);
+        self.pose.write(&mut w);
+        w.finish()
+    }
+}
+
+/// `nav_msgs/msg/Odometry`: the pose of `child_frame_id` in `header.frame_id`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Odometry {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub pose: Pose,
+    pub pose_covariance: [f64; 36],
+    pub twist_linear: [f64; 3],
+    pub twist_angular: [f64; 3],
+    pub twist_covariance: [f64; 36],
+}
+
+impl Default for Odometry {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            child_frame_id: String::new(),
+            pose: Pose::default(),
+            pose_covariance: [0.0; 36],
+            twist_linear: [0.0; 3],
+            twist_angular: [0.0; 3],
+            twist_covariance: [0.0; 36],
+        }
+    }
+}
+
+impl Odometry {
+    pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(Self {
+            header: Header::read(&mut r)?,
+            child_frame_id: r.string("child_frame_id")?,
+            pose: Pose::read(&mut r)?,
+            pose_covariance: r.f64_array("pose.covariance")?,
+            twist_linear: r.f64_array("twist.linear")?,
+            twist_angular: r.f64_array("twist.angular")?,
+            twist_covariance: r.f64_array("twist.covariance")?,
+        })
+    }
+
+    pub fn encode(&self, endian: Endianness) -> Vec<u8> {
+        let mut w = CdrWriter::new(endian);
+        self.header.write(&mut w);
+        w.string(&self.child_frame_id);
+        self.pose.write(&mut w);
+        for v in self.pose_covariance.iter().chain(&self.twist_linear).chain(&self.twist_angular).chain(&self.twist_covariance) {
+            w.f64(*v);
+        }
+        w.finish()
+    }
+}
+
+/// `sensor_msgs/msg/PointField` datatypes.
+pub mod datatype {
+    pub const INT8: u8 = 1;
+    pub const UINT8: u8 = 2;
+    pub const INT16: u8 = 3;
+    pub const UINT16: u8 = 4;
+    pub const INT32: u8 = 5;
+    pub const UINT32: u8 = 6;
+    pub const FLOAT32: u8 = 7;
+    pub const FLOAT64: u8 = 8;
+
+    /// Bytes of one element of a datatype, `None` for an unknown one.
+    pub fn size(datatype: u8) -> Option<u32> {
+        match datatype {
+            INT8 | UINT8 => Some(1),
+            INT16 | UINT16 => Some(2),
+            INT32 | UINT32 | FLOAT32 => Some(4),
+            FLOAT64 => Some(8),
+            _ => None,
+        }
+    }
+}
+
+/// `sensor_msgs/msg/PointField`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PointField {
+    pub name: String,
+    pub offset: u32,
+    pub datatype: u8,
+    pub count: u32,
+}
+
+/// `sensor_msgs/msg/PointCloud2`, its `data` borrowed from the payload.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointCloud2<'a> {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub fields: Vec<PointField>,
+    pub is_bigendian: bool,
+    pub point_step: u32,
+    pub row_step: u32,
+    pub data: &'a [u8],
+    pub is_dense: bool,
+}
+
+/// Why a PointCloud2's points cannot be read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum CloudError {
+    #[error(transparent)]
+    Cdr(#[from] CdrError),
+    #[error("the cloud has no `{0}` field")]
+    NoField(&'static str),
+    #[error("field `{name}` has datatype {datatype}; x, y and z must be FLOAT32 (7) or FLOAT64 (8)")]
+    FieldType { name: &'static str, datatype: u8 },
+    #[error("field `{name}` at offset {offset} ({size} bytes) does not fit in point_step {point_step}")]
+    FieldOutsidePoint { name: &'static str, offset: u32, size: u32, point_step: u32 },
+    #[error("row_step {row_step} is smaller than width {width} x point_step {point_step}")]
+    RowStep { row_step: u32, width: u32, point_step: u32 },
+    #[error("data has {len} bytes; height {height} x row_step {row_step} needs {need}")]
+    DataLength { len: usize, need: u64, height: u32, row_step: u32 },
+}
+
+/// Where x, y and z sit in a point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Coord {
+    offset: usize,
+    float64: bool,
+}
+
+impl<'a> PointCloud2<'a> {
+    pub fn decode(payload: &'a [u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        let header = Header::read(&mut r)?;
+        let height = r.u32("height")?;
+        let width = r.u32("width")?;
+        // A field takes at least 13 bytes (empty name, offset, datatype, count).
+        let n = r.seq_len("fields", 13)?;
+        let mut fields = Vec::with_capacity(n);
+        for _ in 0..n {
+            fields.push(PointField {
+                name: r.string("fields.name")?,
+                offset: r.u32("fields.offset")?,
+                datatype: r.u8("fields.datatype")?,
+                count: r.u32("fields.count")?,
+            });
+        }
+        let is_bigendian = r.bool("is_bigendian")?;
+        let point_step = r.u32("point_step")?;
+        let row_step = r.u32("row_step")?;
+        let len = r.seq_len("data", 1)?;
+        let data = r.bytes("data", len)?;
+        let is_dense = r.bool("is_dense")?;
+        Ok(Self { header, height, width, fields, is_bigendian, point_step, row_step, data, is_dense })
+    }
+
+    pub fn encode(&self, endian: Endianness) -> Vec<u8> {
+        let mut w = CdrWriter::new(endian);
+        self.header.write(&mut w);
+        w.u32(self.height).u32(self.width).u32(self.fields.len() as u32);
+        for f in &self.fields {
+            w.string(&f.name).u32(f.offset).u8(f.datatype).u32(f.count);
+        }
+        w.bool(self.is_bigendian).u32(self.point_step).u32(self.row_step).u32(self.data.len() as u32).bytes(self.data);
+        w.bool(self.is_dense);
+        w.finish()
+    }
+
+    /// Number of points (`width x height`).
+    pub fn len(&self) -> u64 {
+        u64::from(self.width) * u64::from(self.height)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn coord(&self, name: &'static str) -> Result<Coord, CloudError> {
+        let f = self.fields.iter().find(|f| f.name == name).ok_or(CloudError::NoField(name))?;
+        let size = match f.datatype {
+            datatype::FLOAT32 => 4,
+            datatype::FLOAT64 => 8,
+            d => return Err(CloudError::FieldType { name, datatype: d }),
+        };
+        if f.count == 0 || u64::from(f.offset) + size > u64::from(self.point_step) {
+            return Err(CloudError::FieldOutsidePoint { name, offset: f.offset, size: size as u32, point_step: self.point_step });
+        }
+        Ok(Coord { offset: f.offset as usize, float64: size == 8 })
+    }
+
+    /// Appends every point's `(x, y, z)` to `out` as `f32` (NaN and infinite points
+    /// included: a cloud that is not dense marks missing returns so) and returns how
+    /// many of them are not finite. The layout (field offsets and types, `point_step`,
+    /// `row_step`, the data's byte order) comes from the message.
+    pub fn read_xyz(&self, out: &mut Vec<[f32; 3]>) -> Result<usize, CloudError> {
+        let [x, y, z] = [self.coord("x")?, self.coord("y")?, self.coord("z")?];
+        if u64::from(self.row_step) < u64::from(self.width) * u64::from(self.point_step) {
+            return Err(CloudError::RowStep { row_step: self.row_step, width: self.width, point_step: self.point_step });
+        }
+        let need = u64::from(self.height) * u64::from(self.row_step);
+        if (self.data.len() as u64) < need {
+            return Err(CloudError::DataLength { len: self.data.len(), need, height: self.height, row_step: self.row_step });
+        }
+        let big = self.is_bigendian;
+        let read = |p: &[u8], c: Coord| -> f32 {
+            let o = c.offset;
+            if c.float64 {
+                let b = [p[o], p[o + 1], p[o + 2], p[o + 3], p[o + 4], p[o + 5], p[o + 6], p[o + 7]];
+                (if big { f64::from_be_bytes(b) } else { f64::from_le_bytes(b) }) as f32
+            } else {
+                let b = [p[o], p[o + 1], p[o + 2], p[o + 3]];
+                if big { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) }
+            }
+        };
+        let (step, row_step) = (self.point_step as usize, self.row_step as usize);
+        out.reserve(self.len() as usize);
+        let mut non_finite = 0;
+        for row in 0..self.height as usize {
+            let row_data = &self.data[row * row_step..row * row_step + self.width as usize * step];
+            for p in row_data.chunks_exact(step.max(1)).take(self.width as usize) {
+                let v = [read(p, x), read(p, y), read(p, z)];
+                non_finite += usize::from(!v.iter().all(|c| c.is_finite()));
+                out.push(v);
+            }
+        }
+        Ok(non_finite)
+    }
+}
+
+/// One hypothesis of a detection: `vision_msgs/msg/ObjectHypothesisWithPose`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hypothesis {
+    pub class_id: String,
+    pub score: f64,
+    pub pose: Pose,
+    pub covariance: [f64; 36],
+}
+
+/// `vision_msgs/msg/Detection2D` (Humble, vision_msgs 4): a box given by its centre and
+/// size in image pixels, with the class hypotheses.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection2D {
+    pub header: Header,
+    pub results: Vec<Hypothesis>,
+    /// `bbox.center.position` (x, y), pixels.
+    pub center: [f64; 2],
+    /// `bbox.center.theta`, radians.
+    pub theta: f64,
+    /// `bbox.size_x`, `bbox.size_y`, pixels.
+    pub size: [f64; 2],
+    pub id: String,
+}
+
+impl Detection2D {
+    /// The hypothesis with the highest score.
+    pub fn best(&self) -> Option<&Hypothesis> {
+        self.results.iter().max_by(|a, b| a.score.total_cmp(&b.score))
+    }
+}
+
+/// `vision_msgs/msg/Detection2DArray`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Detection2DArray {
+    pub header: Header,
+    pub detections: Vec<Detection2D>,
+}
+
+impl Detection2DArray {
+    pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        let header = Header::read(&mut r)?;
+        // A detection takes at least 60 bytes; a hypothesis at least 356.
+        let n = r.seq_len("detections", 60)?;
+        let mut detections = Vec::with_capacity(n);
+        for _ in 0..n {
+            let header = Header::read(&mut r)?;
+            let m = r.seq_len("detections.results", 356)?;
+            let mut results = Vec::with_capacity(m);
+            for _ in 0..m {
+                results.push(Hypothesis {
+                    class_id: r.string("results.hypothesis.class_id")?,
+                    score: r.f64("results.hypothesis.score")?,
+                    pose: Pose::read(&mut r)?,
+                    covariance: r.f64_array("results.pose.covariance")?,
+                });
+            }
+            let [cx, cy, theta, sx, sy] = r.f64_array("bbox")?;
+            let id = r.string("detections.id")?;
+            detections.push(Detection2D { header, results, center: [cx, cy], theta, size: [sx, sy], id });
+        }
+        Ok(Self { header, detections })
+    }
+
+    pub fn encode(&self, endian: Endianness) -> Vec<u8> {
+        let mut w = CdrWriter::new(endian);
+        self.header.write(&mut w);
+        w.u32(self.detections.len() as u32);
+        for d in &self.detections {
+            d.header.write(&mut w);
+            w.u32(d.results.len() as u32);
+            for h in &d.results {
+                w.string(&h.class_id).f64(h.score);
+                h.pose.write(&mut w);
+                for v in &h.covariance {
+                    w.f64(*v);
+                }
+            }
+            for v in [d.center[0], d.center[1], d.theta, d.size[0], d.size[1]] {
+                w.f64(v);
+            }
+            w.string(&d.id);
+        }
+        w.finish()
+    }
+}
