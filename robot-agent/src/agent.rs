@@ -44,6 +44,25 @@ pub enum SourceConfig {
         #[serde(default = "yes")]
         realtime: bool,
     },
+    /// ROS 2 topics (`[ros]`) through zenoh-bridge-ros2dds: each topic is the Zenoh key
+    /// of its name without the leading slash, under the bridge's namespace if it has one;
+    /// payloads are CDR with their 4-byte encapsulation header.
+    Ros2 {
+        /// The bridge's ROS namespace (`""` or e.g. `"/bot1"`): the keys' prefix.
+        #[serde(default)]
+        namespace: String,
+        /// The Zenoh session to the bridge (on the robot; it listens on 7447 by default).
+        #[serde(default)]
+        zenoh: ZenohConfig,
+        /// Messages buffered between Zenoh and the pipeline; past this they are dropped
+        /// and counted.
+        #[serde(default = "default_queue")]
+        queue_messages: usize,
+    },
+}
+
+fn default_queue() -> usize {
+    256
 }
 
 fn yes() -> bool {
@@ -63,6 +82,8 @@ pub struct AgentConfig {
     pub agent: AgentIdentity,
     pub source: SourceConfig,
     pub zenoh: ZenohConfig,
+    /// ROS 2 topics, frames and pairing, for `replay` and the `ros2` source.
+    pub ros: crate::ros::RosConfig,
     pub pipeline: PipelineConfig,
 }
 
@@ -84,8 +105,21 @@ impl AgentConfig {
         let c: Self = toml::from_str(text).map_err(|e| AgentConfigError::Parse(e.to_string()))?;
         c.identity()?;
         c.pipeline.validate()?;
-        let SourceConfig::Sim { sim, .. } = &c.source;
-        sim.validate().map_err(AgentConfigError::Source)?;
+        match &c.source {
+            SourceConfig::Sim { sim, .. } => sim.validate().map_err(AgentConfigError::Source)?,
+            SourceConfig::Ros2 { namespace, queue_messages, .. } => {
+                let ns = namespace.trim_matches('/');
+                if !ns.split('/').all(|p| !p.is_empty() && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')) && !ns.is_empty() {
+                    return Err(AgentConfigError::Source(format!(
+                        "source.namespace {namespace:?} is not a ROS namespace such as \"/bot1\""
+                    )));
+                }
+                if *queue_messages == 0 {
+                    return Err(AgentConfigError::Source("source.queue_messages must be positive".into()));
+                }
+            }
+        }
+        c.ros.validate().map_err(AgentConfigError::Source)?;
         Ok(c)
     }
 
@@ -143,7 +177,15 @@ pub async fn run_from(
 ) -> Result<RunSummary, AgentError> {
     let identity = config.identity()?;
     let pipeline = Pipeline::new(config.pipeline.clone())?;
-    let SourceConfig::Sim { sim, realtime } = &config.source;
+    let (sim, realtime) = match &config.source {
+        SourceConfig::Sim { sim, realtime } => (sim, realtime),
+        SourceConfig::Ros2 { namespace, zenoh, queue_messages } => {
+            let run_id = start_ns.unwrap_or_else(now_ns).max(0) as u64;
+            let publisher = Publisher::open(&config.zenoh, identity, run_id).await?;
+            let runner = Runner::new(pipeline, publisher, config.agent.status_period_ms);
+            return crate::ros::live::run(runner, &config.ros, namespace, zenoh, *queue_messages, stop).await;
+        }
+    };
     let rate_hz = sim.rate_hz;
     let source = Simulator::new(sim.clone(), &config.pipeline.camera);
     let frames = source.frame_count();
@@ -237,11 +279,16 @@ impl Runner {
         }
     }
 
+    pub fn pipeline(&self) -> &Pipeline {
+        &self.pipeline
+    }
+
     /// Runs one frame through the pipeline, publishes its tracks, and sends a status
     /// when one is due. Rejected frames and publish errors are counted and logged.
-    pub async fn handle(&mut self, frame: &Frame<'_>) {
+    /// Returns the pipeline's output, `None` for a rejected frame.
+    pub async fn handle(&mut self, frame: &Frame<'_>) -> Option<crate::pipeline::FrameOutput> {
         let started = Instant::now();
-        match self.pipeline.process(frame) {
+        let output = match self.pipeline.process(frame) {
             Ok(out) => {
                 let ms = started.elapsed().as_secs_f64() * 1e3;
                 self.period_frames += 1;
@@ -256,13 +303,16 @@ impl Runner {
                         tracing::warn!("{e}");
                     }
                 }
+                Some(out)
             }
             Err(e) => {
                 self.summary.frames_rejected += 1;
                 tracing::warn!("frame at {} ns: {e}", frame.stamp_ns);
+                None
             }
-        }
+        };
         self.status_if_due(0).await;
+        output
     }
 
     /// Sends a RobotStatus if its period has passed; `dropped` is input the source

@@ -16,7 +16,7 @@ use serde_json::json;
 /// Input that cannot be used (bad file, bad value): exit code 2.
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
-pub struct BadInput(String);
+pub struct BadInput(pub String);
 
 #[derive(Debug, Parser)]
 #[command(
@@ -37,6 +37,32 @@ enum Command {
     Eval(EvalArgs),
     /// Run live: a source through the pipeline, published over Zenoh until Ctrl-C.
     Run(RunArgs),
+    /// Replay a ROS 2 bag (MCAP): pair scans with poses and detections, run the
+    /// pipeline, write the tracks as CSV and/or publish them.
+    Replay(ReplayArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct ReplayArgs {
+    /// A rosbag2 folder (with metadata.yaml) or an .mcap file.
+    #[arg(long)]
+    bag: PathBuf,
+    /// Agent configuration (TOML; see robot-agent/config/agent.toml): [ros] topics,
+    /// frames and tolerances, [pipeline], and [agent]/[zenoh] for --publish.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// fusion or lidar-only (overrides the configuration file).
+    #[arg(long)]
+    mode: Option<Mode>,
+    /// Write every reported track of every frame as CSV (DESIGN.md §3.3).
+    #[arg(long)]
+    tracks_csv: Option<PathBuf>,
+    /// Publish the tracks over Zenoh as `run` does ([agent], [zenoh]).
+    #[arg(long)]
+    publish: bool,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -76,6 +102,10 @@ struct SimArgs {
     /// Robot id written into the CSV.
     #[arg(long, default_value = "robot-1")]
     robot_id: String,
+    /// Write the simulated sensor data to this folder (scene.json and points.bin, for
+    /// tests/ros/write_bag.py to turn into a ROS 2 bag).
+    #[arg(long)]
+    export_scene: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -109,12 +139,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Command::Sim(a) => sim(a),
         Command::Eval(a) => eval_cmd(a),
         Command::Run(a) => run_live(a),
+        Command::Replay(a) => crate::replay::replay(a.bag, a.config, a.mode, a.tracks_csv, a.publish, a.json, load_agent_config),
     }
 }
 
+pub fn load_agent_config(path: &Path) -> anyhow::Result<AgentConfig> {
+    let text = std::fs::read_to_string(path).map_err(|e| BadInput(format!("cannot read {}: {e}", path.display())))?;
+    Ok(AgentConfig::from_toml(&text).map_err(|e| BadInput(format!("{}: {e}", path.display())))?)
+}
+
 fn run_live(a: RunArgs) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&a.config).map_err(|e| BadInput(format!("cannot read {}: {e}", a.config.display())))?;
-    let config = AgentConfig::from_toml(&text).map_err(|e| BadInput(format!("{}: {e}", a.config.display())))?;
+    let config = load_agent_config(&a.config)?;
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     let summary = runtime.block_on(robot_agent::agent::run(&config, async {
         let _ = tokio::signal::ctrl_c().await;
@@ -159,8 +194,15 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     };
     let frames = sim.frame_count();
     tracing::info!(frames, mode = config.mode.key(), "simulating");
+    let mut export = match &a.export_scene {
+        Some(dir) => Some(crate::replay::SceneExport::create(dir, &config.camera, frames)?),
+        None => None,
+    };
     let (mut rows, mut ids, mut person_ids) = (0u64, std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
     for f in sim {
+        if let Some(e) = export.as_mut() {
+            e.frame(&f)?;
+        }
         let frame =
             Frame { stamp_ns: f.stamp_ns, map_from_lidar: &f.map_from_lidar, points_in_map: &f.points_in_map, boxes: Some(&f.boxes) };
         let out = match pipeline.process(&frame) {
@@ -183,6 +225,9 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     }
     if let Some(mut w) = csv {
         w.flush()?;
+    }
+    if let Some(e) = export {
+        e.finish()?;
     }
     let c = pipeline.counters();
     println!(

@@ -24,3 +24,4 @@ pub mod agent;
 pub mod eval;
 pub mod plot;
 pub mod publish;
+pub mod ros;

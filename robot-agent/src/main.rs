@@ -4,6 +4,7 @@
 //! causes and maps them to exit codes (0 ok, 2 bad usage or input, 1 otherwise).
 
 mod cli;
+mod replay;
 
 use std::process::ExitCode;
 

@@ -63,7 +63,7 @@ pub struct PublishError {
     pub message: String,
 }
 
-fn zerr(context: &'static str) -> impl FnOnce(zenoh::Error) -> PublishError {
+pub(crate) fn zerr(context: &'static str) -> impl FnOnce(zenoh::Error) -> PublishError {
     move |e| PublishError { context, message: e.to_string() }
 }
 

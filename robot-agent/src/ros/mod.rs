@@ -1,0 +1,339 @@
+//! ROS 2 input: the topics a ROS 2 robot with a LiDAR SLAM and an image detector
+//! publishes, from a bag (`replay`) or live through zenoh-bridge-ros2dds (`run`).
+//!
+//! Frames, as the `[ros]` configuration documents them:
+//! - the cloud (`sensor_msgs/PointCloud2`, e.g. FAST-LIO's `/cloud_registered`) is
+//!   already registered in the SLAM map frame;
+//! - the pose topic (`nav_msgs/Odometry` or `geometry_msgs/PoseStamped`) gives the pose
+//!   of its child frame in the map frame; `pose_from_lidar` places the LiDAR in that
+//!   child frame (identity when the odometry is the LiDAR's own, as with FAST-LIO on a
+//!   LiDAR with a built-in IMU);
+//! - detections (`vision_msgs/Detection2DArray`) are boxes on the cylindrical panorama,
+//!   in pixels; `[pipeline.camera]` gives the LiDAR->camera extrinsic, the panorama width
+//!   and its azimuth origin and direction.
+//!
+//! Each scan is paired with the pose interpolated at its stamp and with the detections
+//! nearest in time within a tolerance (DESIGN.md §1.5) by [`pairing::Pairer`].
+
+pub mod bag;
+pub mod live;
+pub mod pairing;
+pub mod replay;
+
+use serde::{Deserialize, Serialize};
+use sitetrack_ros::{CdrError, CloudError, Detection2DArray, Odometry, PointCloud2, PoseStamped};
+
+use pairing::{Paired, Pairer, PairingCounters};
+
+use crate::config::Extrinsic;
+use crate::fusion::{BoundingBox, Label};
+
+/// Which message the pose topic carries (bags name it in their schema; live topics
+/// through the bridge do not).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum PoseType {
+    #[default]
+    Odometry,
+    PoseStamped,
+}
+
+/// Topics, message types, frames and pairing tolerances.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RosConfig {
+    /// `sensor_msgs/msg/PointCloud2`, registered in the map frame.
+    pub cloud_topic: String,
+    /// `nav_msgs/msg/Odometry` or `geometry_msgs/msg/PoseStamped`: the pose in the map frame.
+    pub pose_topic: String,
+    pub pose_type: PoseType,
+    /// Pose of the LiDAR in the pose topic's child frame (`pose_from_lidar`).
+    pub pose_from_lidar: Extrinsic,
+    /// `vision_msgs/msg/Detection2DArray` on the panorama.
+    pub detections_topic: String,
+    /// Class ids (as the detector writes them: names or COCO numbers) taken as persons.
+    pub person_classes: Vec<String>,
+    /// Class ids taken as vehicles; any other class is "other".
+    pub vehicle_classes: Vec<String>,
+    /// Detections are paired with the scan nearest in time within this, ms.
+    pub detection_tolerance_ms: u64,
+    /// Poses further apart than this are not interpolated between, ms.
+    pub max_pose_gap_ms: u64,
+    /// A scan just outside the poses' time range takes the nearest pose within this, ms.
+    pub pose_tolerance_ms: u64,
+    /// Live: a scan waits at most this long (by the newest stamp on any topic) for the
+    /// pose and detections after it, ms.
+    pub max_wait_ms: u64,
+}
+
+impl Default for RosConfig {
+    fn default() -> Self {
+        Self {
+            cloud_topic: "/cloud_registered".into(),
+            pose_topic: "/Odometry".into(),
+            pose_type: PoseType::Odometry,
+            pose_from_lidar: Extrinsic { translation_m: [0.0; 3], rpy_rad: [0.0; 3] },
+            detections_topic: "/detections".into(),
+            person_classes: vec!["person".into(), "0".into()],
+            vehicle_classes: ["car", "truck", "bus", "2", "5", "7"].map(String::from).to_vec(),
+            detection_tolerance_ms: 50,
+            max_pose_gap_ms: 500,
+            pose_tolerance_ms: 50,
+            max_wait_ms: 500,
+        }
+    }
+}
+
+impl RosConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, t) in
+            [("cloud_topic", &self.cloud_topic), ("pose_topic", &self.pose_topic), ("detections_topic", &self.detections_topic)]
+        {
+            if !t.starts_with('/')
+                || t.len() < 2
+                || t.ends_with('/')
+                || t.contains("//")
+                || t.chars().any(|c| !(c.is_ascii_alphanumeric() || c == '_' || c == '/'))
+            {
+                return Err(format!("ros.{name} {t:?} is not a ROS 2 topic name such as \"/cloud_registered\""));
+            }
+        }
+        if self.detection_tolerance_ms == 0 || self.max_pose_gap_ms == 0 || self.max_wait_ms == 0 {
+            return Err("ros tolerances must be positive".into());
+        }
+        if self.pose_from_lidar.translation_m.iter().chain(&self.pose_from_lidar.rpy_rad).any(|v| !v.is_finite()) {
+            return Err("ros.pose_from_lidar must be finite".into());
+        }
+        Ok(())
+    }
+
+    /// The label of a detector class id.
+    pub fn label(&self, class_id: &str) -> Label {
+        if self.person_classes.iter().any(|c| c == class_id) {
+            Label::Person
+        } else if self.vehicle_classes.iter().any(|c| c == class_id) {
+            Label::Vehicle
+        } else {
+            Label::Other
+        }
+    }
+
+    /// Panorama boxes of a detection array: the column interval from the box centre and
+    /// width, the best hypothesis's class and score (no hypothesis: unknown, score 0).
+    pub fn boxes(&self, d: &Detection2DArray) -> Vec<BoundingBox> {
+        d.detections
+            .iter()
+            .map(|det| {
+                let (label, score) = det.best().map_or((Label::Unknown, 0.0), |h| (self.label(&h.class_id), h.score as f32));
+                let half = det.size[0] / 2.0;
+                BoundingBox { u_min: det.center[0] - half, u_max: det.center[0] + half, label, score }
+            })
+            .collect()
+    }
+}
+
+/// The message types of the three topics, as bags name them.
+pub const POINTCLOUD2: &str = "sensor_msgs/msg/PointCloud2";
+pub const ODOMETRY: &str = "nav_msgs/msg/Odometry";
+pub const POSE_STAMPED: &str = "geometry_msgs/msg/PoseStamped";
+pub const DETECTION2D_ARRAY: &str = "vision_msgs/msg/Detection2DArray";
+
+/// The three inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Topic {
+    Cloud,
+    Pose,
+    Detections,
+}
+
+/// Why a message was not taken.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MessageError {
+    #[error("{topic}: {source}")]
+    Cdr { topic: String, source: CdrError },
+    #[error("{topic}: {source}")]
+    Cloud { topic: String, source: CloudError },
+    #[error("{topic}: carries {got}, expected {expected}")]
+    WrongType { topic: String, expected: &'static str, got: String },
+}
+
+/// Messages not taken, by topic and reason, and the points read.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct IntakeCounters {
+    pub clouds_bad: u64,
+    pub poses_bad: u64,
+    pub detections_bad: u64,
+    /// Messages whose schema is not the topic's type.
+    pub wrong_type: u64,
+    pub points: u64,
+    /// NaN or infinite points (a cloud that is not dense); the pipeline skips them.
+    pub points_non_finite: u64,
+}
+
+impl IntakeCounters {
+    pub fn bad(&self) -> u64 {
+        self.clouds_bad + self.poses_bad + self.detections_bad + self.wrong_type
+    }
+}
+
+/// Decodes the three topics' CDR payloads into the [`Pairer`]: the path bags and live
+/// topics share.
+#[derive(Debug, Clone)]
+pub struct Intake {
+    config: RosConfig,
+    pairer: Pairer,
+    counters: IntakeCounters,
+}
+
+impl Intake {
+    pub fn new(config: &RosConfig) -> Self {
+        Self { config: config.clone(), pairer: Pairer::new(config), counters: IntakeCounters::default() }
+    }
+
+    pub fn config(&self) -> &RosConfig {
+        &self.config
+    }
+
+    /// Which input a topic name is.
+    pub fn topic(&self, name: &str) -> Option<Topic> {
+        if name == self.config.cloud_topic {
+            Some(Topic::Cloud)
+        } else if name == self.config.pose_topic {
+            Some(Topic::Pose)
+        } else if name == self.config.detections_topic {
+            Some(Topic::Detections)
+        } else {
+            None
+        }
+    }
+
+    pub fn counters(&self) -> &IntakeCounters {
+        &self.counters
+    }
+
+    pub fn pairing(&self) -> &PairingCounters {
+        self.pairer.counters()
+    }
+
+    /// Takes one CDR payload (with its encapsulation header) of `topic`; `schema` is the
+    /// message type when the source names it. A message that cannot be used is counted
+    /// and its error returned; nothing already taken is affected.
+    pub fn message(&mut self, topic: Topic, schema: Option<&str>, payload: &[u8]) -> Result<(), MessageError> {
+        let r = self.take(topic, schema, payload);
+        if let Err(e) = &r {
+            match e {
+                MessageError::WrongType { .. } => self.counters.wrong_type += 1,
+                _ => match topic {
+                    Topic::Cloud => self.counters.clouds_bad += 1,
+                    Topic::Pose => self.counters.poses_bad += 1,
+                    Topic::Detections => self.counters.detections_bad += 1,
+                },
+            }
+        }
+        r
+    }
+
+    fn take(&mut self, topic: Topic, schema: Option<&str>, payload: &[u8]) -> Result<(), MessageError> {
+        let name = |t: Topic| match t {
+            Topic::Cloud => self.config.cloud_topic.clone(),
+            Topic::Pose => self.config.pose_topic.clone(),
+            Topic::Detections => self.config.detections_topic.clone(),
+        };
+        let cdr = |source| MessageError::Cdr { topic: name(topic), source };
+        let expect = |expected: &'static str| match schema {
+            Some(got) if got != expected => Err(MessageError::WrongType { topic: name(topic), expected, got: got.to_string() }),
+            _ => Ok(()),
+        };
+        match topic {
+            Topic::Cloud => {
+                expect(POINTCLOUD2)?;
+                let cloud = PointCloud2::decode(payload).map_err(cdr)?;
+                let mut points = Vec::new();
+                let non_finite = cloud.read_xyz(&mut points).map_err(|source| MessageError::Cloud { topic: name(topic), source })?;
+                self.counters.points += points.len() as u64;
+                self.counters.points_non_finite += non_finite as u64;
+                self.pairer.push_scan(cloud.header.stamp_ns, points);
+            }
+            Topic::Pose => {
+                let kind = match schema {
+                    Some(ODOMETRY) => PoseType::Odometry,
+                    Some(POSE_STAMPED) => PoseType::PoseStamped,
+                    Some(got) => {
+                        return Err(MessageError::WrongType {
+                            topic: name(topic),
+                            expected: "nav_msgs/msg/Odometry or geometry_msgs/msg/PoseStamped",
+                            got: got.to_string(),
+                        });
+                    }
+                    None => self.config.pose_type,
+                };
+                let (stamp, pose) = match kind {
+                    PoseType::Odometry => Odometry::decode(payload).map(|o| (o.header.stamp_ns, o.pose)),
+                    PoseType::PoseStamped => PoseStamped::decode(payload).map(|p| (p.header.stamp_ns, p.pose)),
+                }
+                .map_err(cdr)?;
+                self.pairer.push_pose(stamp, &pose);
+            }
+            Topic::Detections => {
+                expect(DETECTION2D_ARRAY)?;
+                let d = Detection2DArray::decode(payload).map_err(cdr)?;
+                self.pairer.push_detections(d.header.stamp_ns, self.config.boxes(&d));
+            }
+        }
+        Ok(())
+    }
+
+    /// The next scan ready for the pipeline (all of them when `flush`).
+    pub fn next(&mut self, flush: bool) -> Option<Paired> {
+        self.pairer.next(flush)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sitetrack_ros::{Detection2D, Header, Hypothesis, Pose};
+
+    #[test]
+    fn classes_map_to_labels_and_boxes_to_column_intervals() {
+        let c = RosConfig::default();
+        assert_eq!(c.label("person"), Label::Person);
+        assert_eq!(c.label("0"), Label::Person);
+        assert_eq!(c.label("truck"), Label::Vehicle);
+        assert_eq!(c.label("dog"), Label::Other);
+        let hyp = |class: &str, score| Hypothesis { class_id: class.into(), score, pose: Pose::default(), covariance: [0.0; 36] };
+        let d = Detection2DArray {
+            header: Header::default(),
+            detections: vec![
+                Detection2D {
+                    header: Header::default(),
+                    results: vec![hyp("dog", 0.2), hyp("0", 0.8)],
+                    center: [100.0, 50.0],
+                    theta: 0.0,
+                    size: [40.0, 90.0],
+                    id: String::new(),
+                },
+                Detection2D {
+                    header: Header::default(),
+                    results: vec![],
+                    center: [1910.0, 50.0],
+                    theta: 0.0,
+                    size: [30.0, 90.0],
+                    id: String::new(),
+                },
+            ],
+        };
+        let b = c.boxes(&d);
+        assert_eq!((b[0].u_min, b[0].u_max, b[0].label, b[0].score), (80.0, 120.0, Label::Person, 0.8));
+        assert_eq!((b[1].u_min, b[1].u_max, b[1].label), (1895.0, 1925.0, Label::Unknown), "a box over the seam keeps u_max > W");
+    }
+
+    #[test]
+    fn bad_topics_and_tolerances_are_refused() {
+        assert!(RosConfig::default().validate().is_ok());
+        for t in ["cloud", "/", "/a//b", "/a/", "/a b"] {
+            assert!(RosConfig { cloud_topic: t.into(), ..RosConfig::default() }.validate().is_err(), "{t}");
+        }
+        assert!(RosConfig { detection_tolerance_ms: 0, ..RosConfig::default() }.validate().is_err());
+    }
+}

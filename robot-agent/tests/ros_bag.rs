@@ -1,0 +1,203 @@
+//! ROS 2 bags written by an outside tool (Python's `rosbags`, tests/ros/write_bag.py)
+//! from the simulator's scene, replayed by `robot-agent replay`: the same tracks as the
+//! in-process simulator run. Needs `pip install -r tests/requirements.txt`.
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use robot_agent::config::PipelineConfig;
+use robot_agent::pipeline::{Frame, Pipeline};
+use robot_agent::sim::{SimConfig, Simulator};
+
+fn agent() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_robot-agent"))
+}
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+const SECS: &str = "20";
+const SEED: u64 = 5;
+
+/// Exports the scene and writes it as a bag with rosbags.
+fn write_bag(dir: &Path, compress: &str) -> PathBuf {
+    let scene = dir.join("scene");
+    let out = agent().args(["sim", "--duration-secs", SECS, "--seed", &SEED.to_string(), "--export-scene"]).arg(&scene).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bag = dir.join(format!("bag-{compress}"));
+    let out = Command::new("python3")
+        .arg(root().join("tests/ros/write_bag.py"))
+        .arg(&scene)
+        .arg(&bag)
+        .args(["--compress", compress])
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "tests/ros/write_bag.py failed (pip install -r tests/requirements.txt installs what it needs):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    bag
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Row {
+    stamp_ns: i64,
+    id: u64,
+    label: String,
+    state: String,
+    xy: [f64; 2],
+}
+
+/// The in-process run: simulator frames straight into the pipeline.
+fn in_process() -> Vec<Row> {
+    let config = PipelineConfig::default();
+    let sim = Simulator::new(SimConfig { duration_secs: SECS.parse().unwrap(), seed: SEED, ..SimConfig::default() }, &config.camera);
+    let mut p = Pipeline::new(config).unwrap();
+    let mut rows = Vec::new();
+    for f in sim {
+        let out = p
+            .process(&Frame {
+                stamp_ns: f.stamp_ns,
+                map_from_lidar: &f.map_from_lidar,
+                points_in_map: &f.points_in_map,
+                boxes: Some(&f.boxes),
+            })
+            .unwrap();
+        for t in out.tracks {
+            rows.push(Row {
+                stamp_ns: out.stamp_ns,
+                id: t.id,
+                label: t.label.as_str().into(),
+                state: t.state.as_str().into(),
+                xy: [t.x, t.y],
+            });
+        }
+    }
+    rows
+}
+
+fn read_csv(path: &Path) -> Vec<Row> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next().unwrap(), "stamp_ns,robot_id,track_id,label,x,y,vx,vy,half_width,state,confidence");
+    lines
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            Row {
+                stamp_ns: c[0].parse().unwrap(),
+                id: c[2].parse().unwrap(),
+                label: c[3].into(),
+                state: c[9].into(),
+                xy: [c[4].parse().unwrap(), c[5].parse().unwrap()],
+            }
+        })
+        .collect()
+}
+
+fn replay(bag: &Path, csv: &Path, extra: &[&str]) -> serde_json::Value {
+    let out = agent().arg("replay").arg("--bag").arg(bag).arg("--tracks-csv").arg(csv).arg("--json").args(extra).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn assert_same_tracks(replayed: &[Row], reference: &[Row]) {
+    assert!(reference.iter().any(|r| r.label == "person"), "the scene has person tracks");
+    assert_eq!(replayed.len(), reference.len(), "track rows");
+    for (a, b) in replayed.iter().zip(reference) {
+        assert_eq!((a.stamp_ns, a.id, &a.label, &a.state), (b.stamp_ns, b.id, &b.label, &b.state));
+        // The CSV prints positions to the millimetre or finer.
+        assert!((a.xy[0] - b.xy[0]).abs() < 1e-3 && (a.xy[1] - b.xy[1]).abs() < 1e-3, "{a:?} vs {b:?}");
+    }
+}
+
+#[test]
+fn a_rosbags_bag_replays_to_the_in_process_tracks() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = write_bag(dir.path(), "none");
+    let reference = in_process();
+    let csv = dir.path().join("tracks.csv");
+    let s = replay(&bag, &csv, &[]);
+    assert_same_tracks(&read_csv(&csv), &reference);
+    // Every scan paired with its pose and detections (stamped 12 ms later); the IMU topic
+    // skipped; the corrupt detection array counted; NaN points counted.
+    assert_eq!(s["pairing"]["scans"], 200);
+    assert_eq!(s["pairing"]["paired"], 200);
+    assert_eq!(s["pairing"]["with_detections"], 200);
+    assert_eq!(s["messages"]["other_topics"], 1000);
+    assert_eq!(s["intake"]["detections_bad"], 1);
+    assert_eq!(s["intake"]["points_non_finite"], 1000);
+    assert_eq!(s["frames_processed"], 200);
+    assert!(s["bag_error"].is_null());
+
+    // The .mcap file itself, and the metadata.yaml, name the same bag.
+    let mcap = std::fs::read_dir(&bag).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "mcap")).unwrap();
+    let csv2 = dir.path().join("tracks2.csv");
+    replay(&mcap, &csv2, &[]);
+    assert_eq!(std::fs::read(&csv).unwrap(), std::fs::read(&csv2).unwrap());
+    replay(&bag.join("metadata.yaml"), &csv2, &[]);
+    assert_eq!(std::fs::read(&csv).unwrap(), std::fs::read(&csv2).unwrap());
+
+    // lidar-only ignores the boxes: fewer person rows than fusion.
+    let lidar = dir.path().join("lidar.csv");
+    replay(&bag, &lidar, &["--mode", "lidar-only"]);
+    let persons = |rows: &[Row]| rows.iter().filter(|r| r.label == "person").count();
+    assert!(persons(&read_csv(&lidar)) < persons(&reference));
+}
+
+#[test]
+fn zstd_compressed_bags_and_a_truncated_bag() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = in_process();
+    let csv = dir.path().join("tracks.csv");
+    // rosbag2's compression, of whole files (.mcap.zstd) and of each message.
+    for mode in ["file", "message"] {
+        let bag = write_bag(dir.path(), mode);
+        let s = replay(&bag, &csv, &[]);
+        assert_same_tracks(&read_csv(&csv), &reference);
+        assert_eq!(s["pairing"]["paired"], 200, "{mode}");
+    }
+    let bag = write_bag(dir.path(), "none");
+
+    // A recording cut off mid-write: the scans before the cut are replayed, the summary
+    // says why it ended, the exit code is 0.
+    let mcap = std::fs::read_dir(&bag).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "mcap")).unwrap();
+    let bytes = std::fs::read(&mcap).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let s = replay(&cut, &csv, &[]);
+    let paired = s["pairing"]["paired"].as_u64().unwrap();
+    assert!(paired > 50 && paired < 200, "{paired}");
+    assert!(s["bag_error"].as_str().unwrap().contains("cut.mcap"), "{s}");
+    let rows = read_csv(&csv);
+    assert!(!rows.is_empty());
+    assert_same_tracks(&rows, &reference[..rows.len()]);
+}
+
+#[test]
+fn what_is_not_a_readable_bag_exits_2_with_a_clear_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let sqlite = dir.path().join("old_bag");
+    std::fs::create_dir(&sqlite).unwrap();
+    std::fs::write(
+        sqlite.join("metadata.yaml"),
+        "rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: sqlite3\n  relative_file_paths:\n  - old_bag_0.db3\n",
+    )
+    .unwrap();
+    let garbage = dir.path().join("garbage.mcap");
+    std::fs::write(&garbage, b"this is not an mcap file at all").unwrap();
+    let cases: [(PathBuf, &str); 4] = [
+        (dir.path().join("missing"), "No such file"),
+        (sqlite, "sqlite3"),
+        (dir.path().to_path_buf(), "not a ROS 2 bag"),
+        (garbage, "garbage.mcap"),
+    ];
+    for (path, expect) in cases {
+        let out = agent().arg("replay").arg("--bag").arg(&path).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {err}", path.display());
+        assert!(err.contains(expect), "{}: {err}", path.display());
+    }
+}
