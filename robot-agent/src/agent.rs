@@ -396,6 +396,14 @@ mod tests {
         assert_eq!(c.agent.robot_id, "robot-1");
         assert_eq!(c.pipeline, PipelineConfig::default());
         assert_eq!(c.zenoh, ZenohConfig::default());
+        assert_eq!(c.ros, crate::ros::RosConfig::default());
+        let r = AgentConfig::from_toml(include_str!("../config/ros2.toml")).expect("ros2.toml parses");
+        let SourceConfig::Ros2 { namespace, zenoh, .. } = &r.source else { panic!("a ros2 source") };
+        assert_eq!(namespace, "/bot1");
+        assert_eq!(zenoh.connect, ["tcp/127.0.0.1:7447"]);
+        assert_eq!(r.pipeline.camera, crate::config::CameraConfig::default());
+        assert!(AgentConfig::from_toml("[source]\nkind = \"ros2\"\nnamespace = \"/a b\"\n").is_err());
+        assert!(AgentConfig::from_toml("[ros]\ncloud_topic = \"points\"\n").is_err());
     }
 
     #[test]

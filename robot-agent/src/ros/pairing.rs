@@ -269,8 +269,12 @@ mod tests {
         assert_eq!(p.next(false).unwrap().boxes, Some(boxes(3.0)), "40 ms before");
         p.push_scan(300 * MS, vec![]);
         p.push_detections(400 * MS, boxes(5.0));
-        assert_eq!(p.next(false).unwrap().boxes, None, "the nearest is 60 ms away");
-        assert_eq!(p.counters().with_detections, 2);
+        assert_eq!(p.next(false).unwrap().boxes, Some(boxes(4.0)), "40 ms before beats 100 ms after");
+        p.push_pose(600 * MS, &pose(6.0, 0.0));
+        p.push_scan(500 * MS, vec![]);
+        p.push_detections(560 * MS, boxes(6.0));
+        assert_eq!(p.next(false).unwrap().boxes, None, "the nearest are 60 and 100 ms away");
+        assert_eq!(p.counters().with_detections, 3);
     }
 
     #[test]

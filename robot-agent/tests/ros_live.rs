@@ -1,0 +1,177 @@
+//! The live ROS 2 source: CDR messages on the Zenoh keys zenoh-bridge-ros2dds gives the
+//! topics (namespace `/bot1`) -> `robot-agent run` -> TrackFrames, the same tracks as
+//! the in-process pipeline on the same frames. Loopback only, explicit endpoints,
+//! scouting off.
+#![allow(clippy::unwrap_used)]
+
+use std::time::Duration;
+
+use robot_agent::agent::{AgentConfig, SourceConfig};
+use robot_agent::config::PipelineConfig;
+use robot_agent::pipeline::{Frame, Pipeline};
+use robot_agent::publish::ZenohConfig;
+use robot_agent::sim::{SimConfig, Simulator};
+use sitetrack_proto as wire;
+use sitetrack_ros::msgs::datatype;
+use sitetrack_ros::{Detection2D, Detection2DArray, Endianness, Header, Hypothesis, Odometry, PointCloud2, PointField, Pose};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).unwrap()
+}
+
+async fn listener(port: u16) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
+    c.insert_json5("connect/endpoints", "[]").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    zenoh::open(c).await.unwrap()
+}
+
+fn header(stamp_ns: i64, frame: &str) -> Header {
+    Header { stamp_ns, frame_id: frame.into() }
+}
+
+/// A big-endian CDR cloud of x y z as FLOAT64 (a layout unlike the bag test's).
+fn cloud(stamp_ns: i64, points: &[[f32; 3]]) -> Vec<u8> {
+    let mut data = Vec::with_capacity(points.len() * 24);
+    for p in points {
+        for v in p {
+            data.extend_from_slice(&f64::from(*v).to_be_bytes());
+        }
+    }
+    let fields = ["x", "y", "z"]
+        .iter()
+        .enumerate()
+        .map(|(i, n)| PointField { name: (*n).into(), offset: 8 * i as u32, datatype: datatype::FLOAT64, count: 1 })
+        .collect();
+    let c = PointCloud2 {
+        header: header(stamp_ns, "camera_init"),
+        height: 1,
+        width: points.len() as u32,
+        fields,
+        is_bigendian: true,
+        point_step: 24,
+        row_step: 24 * points.len() as u32,
+        data: &data,
+        is_dense: true,
+    };
+    c.encode(Endianness::Big)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
+    let (bridge_port, site_port) = (free_port(), free_port());
+    let bridge = listener(bridge_port).await;
+    let site = listener(site_port).await;
+    let site_id = wire::Id::parse("demo").unwrap();
+    let frames_sub = site.declare_subscriber(wire::keys::all_tracks(&site_id)).await.unwrap();
+
+    let config = AgentConfig {
+        source: SourceConfig::Ros2 {
+            namespace: "/bot1".into(),
+            zenoh: ZenohConfig { connect: vec![format!("tcp/127.0.0.1:{bridge_port}")], ..ZenohConfig::default() },
+            queue_messages: 4096,
+        },
+        zenoh: ZenohConfig { connect: vec![format!("tcp/127.0.0.1:{site_port}")], ..ZenohConfig::default() },
+        ..AgentConfig::default()
+    };
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let agent = tokio::spawn(async move {
+        robot_agent::agent::run(&config, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+
+    let cloud_pub = bridge.declare_publisher("bot1/cloud_registered").await.unwrap();
+    let odom_pub = bridge.declare_publisher("bot1/Odometry").await.unwrap();
+    let det_pub = bridge.declare_publisher("bot1/detections").await.unwrap();
+    // Wait (bounded) until the agent subscribes to all three keys.
+    for _ in 0..200 {
+        let mut all = true;
+        for p in [&cloud_pub, &odom_pub, &det_pub] {
+            all &= p.matching_status().await.unwrap().matching();
+        }
+        if all {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+
+    let pipeline_config = PipelineConfig::default();
+    let sim: Vec<_> = Simulator::new(SimConfig { duration_secs: 10.0, seed: 5, ..SimConfig::default() }, &pipeline_config.camera).collect();
+    let mut reference = Pipeline::new(pipeline_config).unwrap();
+    let mut expected = std::collections::BTreeMap::new();
+    for (k, f) in sim.iter().enumerate() {
+        let out = reference
+            .process(&Frame {
+                stamp_ns: f.stamp_ns,
+                map_from_lidar: &f.map_from_lidar,
+                points_in_map: &f.points_in_map,
+                boxes: Some(&f.boxes),
+            })
+            .unwrap();
+        expected.insert(f.stamp_ns, out.tracks.iter().map(|t| (t.id, t.label, [t.x, t.y])).collect::<Vec<_>>());
+
+        let (t, q) = (f.map_from_lidar.translation.vector, f.map_from_lidar.rotation.coords);
+        let odom = Odometry {
+            header: header(f.stamp_ns, "camera_init"),
+            child_frame_id: "body".into(),
+            pose: Pose { position: [t.x, t.y, t.z], orientation_xyzw: [q.x, q.y, q.z, q.w] },
+            ..Odometry::default()
+        };
+        let dets = Detection2DArray {
+            header: header(f.stamp_ns + 12_000_000, "panorama"),
+            detections: f
+                .boxes
+                .iter()
+                .map(|b| Detection2D {
+                    header: header(f.stamp_ns + 12_000_000, "panorama"),
+                    results: vec![Hypothesis {
+                        class_id: b.label.as_str().into(),
+                        score: f64::from(b.score),
+                        pose: Pose::default(),
+                        covariance: [0.0; 36],
+                    }],
+                    center: [(b.u_min + b.u_max) / 2.0, 240.0],
+                    theta: 0.0,
+                    size: [b.u_max - b.u_min, 200.0],
+                    id: String::new(),
+                })
+                .collect(),
+        };
+        cloud_pub.put(cloud(f.stamp_ns, &f.points_in_map)).await.unwrap();
+        odom_pub.put(odom.encode(Endianness::Little)).await.unwrap();
+        det_pub.put(dets.encode(Endianness::Little)).await.unwrap();
+        if k == 20 {
+            // Garbage on a topic, and a payload without its CDR header: skipped, counted.
+            det_pub.put(b"\x00\x01\x00\x00garbage".to_vec()).await.unwrap();
+            odom_pub.put(vec![0u8; 3]).await.unwrap();
+        }
+        tokio::time::sleep(Duration::from_millis(3)).await;
+    }
+
+    let mut got = std::collections::BTreeMap::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while got.len() < sim.len() {
+        let Ok(Ok(sample)) = tokio::time::timeout_at(deadline, frames_sub.recv_async()).await else { break };
+        let f = wire::TrackFrame::decode(&sample.payload().to_bytes()).unwrap();
+        got.insert(f.stamp_ns, f.tracks);
+    }
+    let _ = stop_tx.send(());
+    let summary = agent.await.unwrap().unwrap();
+    assert_eq!(got.len(), sim.len(), "every scan published ({summary:?})");
+    let mut person_rows = 0;
+    for (stamp, want) in &expected {
+        let have = &got[stamp];
+        assert_eq!(have.len(), want.len(), "tracks at {stamp}");
+        for (h, (id, label, xy)) in have.iter().zip(want) {
+            assert_eq!(h.track_id, *id);
+            assert_eq!(h.label.as_str(), label.as_str());
+            assert!((h.position[0] - xy[0]).abs() < 1e-9 && (h.position[1] - xy[1]).abs() < 1e-9);
+            person_rows += usize::from(h.label == wire::Label::Person);
+        }
+    }
+    assert!(person_rows > 0, "the scene's workers are tracked as persons");
+}
