@@ -18,8 +18,23 @@ fn main() -> std::io::Result<()> {
         }
         data.extend_from_slice(&point);
     }
-    let fields = vec![field("x", 0, datatype::FLOAT32), field("y", 4, datatype::FLOAT32), field("z", 8, datatype::FLOAT32), field("intensity", 16, datatype::FLOAT32)];
-    let c = PointCloud2 { header: header.clone(), height: 1, width: 3, fields, is_bigendian: false, point_step: 48, row_step: 144, data: &data, is_dense: false };
+    let fields = vec![
+        field("x", 0, datatype::FLOAT32),
+        field("y", 4, datatype::FLOAT32),
+        field("z", 8, datatype::FLOAT32),
+        field("intensity", 16, datatype::FLOAT32),
+    ];
+    let c = PointCloud2 {
+        header: header.clone(),
+        height: 1,
+        width: 3,
+        fields,
+        is_bigendian: false,
+        point_step: 48,
+        row_step: 144,
+        data: &data,
+        is_dense: false,
+    };
     std::fs::write(dir.join("cloud_fast_lio_le"), c.encode(Endianness::Little))?;
     // FLOAT64, big endian, two rows with padding.
     let mut data = vec![0u8; 2 * 56];
@@ -28,13 +43,33 @@ fn main() -> std::io::Result<()> {
         data[56 + 8 * i..56 + 8 * i + 8].copy_from_slice(&v.to_be_bytes());
     }
     let fields = vec![field("x", 0, datatype::FLOAT64), field("y", 8, datatype::FLOAT64), field("z", 16, datatype::FLOAT64)];
-    let c = PointCloud2 { header: header.clone(), height: 2, width: 1, fields, is_bigendian: true, point_step: 24, row_step: 56, data: &data, is_dense: true };
+    let c = PointCloud2 {
+        header: header.clone(),
+        height: 2,
+        width: 1,
+        fields,
+        is_bigendian: true,
+        point_step: 24,
+        row_step: 56,
+        data: &data,
+        is_dense: true,
+    };
     std::fs::write(dir.join("cloud_f64_be"), c.encode(Endianness::Big))?;
     let o = Odometry { header: header.clone(), child_frame_id: "body".into(), ..Odometry::default() };
     std::fs::write(dir.join("odometry"), o.encode(Endianness::Little))?;
     std::fs::write(dir.join("pose_stamped"), PoseStamped { header: header.clone(), pose: Pose::default() }.encode(Endianness::Big))?;
     let hyp = Hypothesis { class_id: "person".into(), score: 0.9, pose: Pose::default(), covariance: [0.0; 36] };
-    let d = Detection2DArray { header: header.clone(), detections: vec![Detection2D { header, results: vec![hyp], center: [800.0, 240.0], theta: 0.0, size: [60.0, 180.0], id: "1".into() }] };
+    let d = Detection2DArray {
+        header: header.clone(),
+        detections: vec![Detection2D {
+            header,
+            results: vec![hyp],
+            center: [800.0, 240.0],
+            theta: 0.0,
+            size: [60.0, 180.0],
+            id: "1".into(),
+        }],
+    };
     std::fs::write(dir.join("detections"), d.encode(Endianness::Little))?;
     println!("seeds written to {}", dir.display());
     Ok(())

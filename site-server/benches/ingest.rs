@@ -32,7 +32,7 @@ fn simulated_frames(robots: usize, frames: usize, start_ns: i64) -> Vec<Vec<(Str
         .map(|k| {
             let config = agent_config(&options, k);
             let identity = config.identity().unwrap();
-            let robot_agent::agent::SourceConfig::Sim { sim, .. } = &config.source;
+            let robot_agent::agent::SourceConfig::Sim { sim, .. } = &config.source else { panic!("demo robots are simulated") };
             let mut pipeline = Pipeline::new(config.pipeline.clone()).unwrap();
             let key = sitetrack_proto::keys::tracks(&identity.site, &identity.robot);
             let offset = start_ns - sim.start_stamp_ns;

@@ -123,6 +123,7 @@ pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
             realtime: true,
         },
         zenoh: ZenohConfig { connect: vec![o.zenoh_endpoint.clone()], ..ZenohConfig::default() },
+        ros: Default::default(),
         pipeline,
     }
 }
@@ -227,7 +228,7 @@ mod tests {
             a.pipeline.validate().unwrap();
             let g = &a.pipeline.grid;
             assert_eq!((g.cells_x, g.cells_y), (35, 35), "robot {k}");
-            let SourceConfig::Sim { sim, .. } = &a.source;
+            let SourceConfig::Sim { sim, .. } = &a.source else { panic!("the demo simulates its robots") };
             sim.validate().unwrap();
             // The scene's centre lies inside the grid.
             let c = sim.scene_from_map.isometry().inverse() * nalgebra::Point3::new(5.25, 5.25, 0.0);

@@ -84,7 +84,7 @@ pub fn metric(text: &str, name_and_labels: &str) -> Option<f64> {
 /// Workers' true site-frame positions per frame index, from robot `config`'s simulator
 /// (the same scene every demo robot simulates).
 pub fn truth(config: &AgentConfig, frames: usize) -> Vec<Vec<[f64; 2]>> {
-    let SourceConfig::Sim { sim, .. } = &config.source;
+    let SourceConfig::Sim { sim, .. } = &config.source else { panic!("demo robots are simulated") };
     // Same duration as the agent: the walks are drawn for the whole run.
     let scene_from_map = sim.scene_from_map.isometry();
     Simulator::new(sim.clone(), &config.pipeline.camera)
