@@ -197,6 +197,22 @@ impl Publisher {
         &self.identity
     }
 
+    /// Waits until a subscriber matches the tracks key, at most `timeout`; returns
+    /// whether one did. For senders that start with a burst (a bag replay): frames sent
+    /// before the route to the site server exists would reach only the cache.
+    pub async fn wait_for_subscriber(&self, timeout: Duration) -> bool {
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            if self.tracks.matching_status().await.is_ok_and(|m| m.matching()) {
+                return true;
+            }
+            if tokio::time::Instant::now() >= deadline {
+                return false;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
     /// The run the seq numbers belong to.
     pub fn run_id(&self) -> u64 {
         self.run_id

@@ -72,6 +72,9 @@ pub fn replay(
         let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
         let run_id = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0);
         let publisher = rt.block_on(Publisher::open(&config.zenoh, identity, run_id))?;
+        if !rt.block_on(publisher.wait_for_subscriber(std::time::Duration::from_secs(5))) {
+            tracing::warn!("no subscriber on the tracks key after 5 s; publishing anyway (late subscribers recover from the cache)");
+        }
         Sink::Publish(Box::new(Runner::new(pipeline, publisher, config.agent.status_period_ms)), rt)
     } else {
         Sink::Local(Box::new(pipeline))

@@ -201,3 +201,46 @@ fn what_is_not_a_readable_bag_exits_2_with_a_clear_message() {
         assert!(err.contains(expect), "{}: {err}", path.display());
     }
 }
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replay_publish_sends_every_paired_scan_as_a_track_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = write_bag(dir.path(), "none");
+    let port = free_port();
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
+    c.insert_json5("connect/endpoints", "[]").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    let session = zenoh::open(c).await.unwrap();
+    let site = sitetrack_proto::Id::parse("site-r").unwrap();
+    let frames = session.declare_subscriber(sitetrack_proto::keys::all_tracks(&site)).await.unwrap();
+    let cfg = dir.path().join("agent.toml");
+    std::fs::write(&cfg, format!("[agent]\nsite_id = \"site-r\"\nrobot_id = \"bag-bot\"\n[zenoh]\nconnect = [\"tcp/127.0.0.1:{port}\"]\n"))
+        .unwrap();
+    let out = tokio::task::spawn_blocking(move || {
+        agent().arg("replay").arg("--bag").arg(&bag).arg("--config").arg(&cfg).arg("--publish").output()
+    })
+    .await
+    .unwrap()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let reference = in_process();
+    let mut seqs = Vec::new();
+    let mut rows = 0;
+    while let Ok(Ok(s)) = tokio::time::timeout(std::time::Duration::from_secs(3), frames.recv_async()).await {
+        let f = sitetrack_proto::TrackFrame::decode(&s.payload().to_bytes()).unwrap();
+        assert_eq!(f.robot_id.as_str(), "bag-bot");
+        rows += f.tracks.len();
+        seqs.push(f.seq);
+        if seqs.len() == 200 {
+            break;
+        }
+    }
+    assert_eq!(seqs, (0..200).collect::<Vec<u64>>(), "every scan, in order");
+    assert_eq!(rows, reference.len(), "the same tracks as the in-process run");
+}
