@@ -93,7 +93,7 @@ pub fn replay(
     let mut s = ReplaySummary { bag: bag_path.display().to_string(), ..ReplaySummary::default() };
     let (mut ids, mut person_ids) = (std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
     for p in replay.by_ref() {
-        let frame = Frame { stamp_ns: p.stamp_ns, map_from_lidar: &p.map_from_lidar, points_in_map: &p.points, boxes: p.boxes.as_deref() };
+        let frame = p.frame();
         let Some(out) = sink.process(&frame) else { continue };
         s.first_stamp_ns.get_or_insert(p.stamp_ns);
         s.last_stamp_ns = Some(p.stamp_ns);
@@ -109,7 +109,7 @@ pub fn replay(
         }
         progress.tick(bag.read_bytes(), sink.pipeline().counters().frames_processed);
     }
-    progress.done();
+    progress.done(sink.pipeline().counters().frames_processed);
     if let Some(mut w) = csv {
         w.flush()?;
     }
@@ -161,6 +161,10 @@ impl Progress {
         if !self.on || self.last.is_some_and(|t| t.elapsed().as_millis() < 100) {
             return;
         }
+        self.draw(read, scans);
+    }
+
+    fn draw(&mut self, read: u64, scans: u64) {
         self.last = Some(Instant::now());
         let f = (read as f64 / self.total as f64).clamp(0.0, 1.0);
         let filled = (f * 30.0).round() as usize;
@@ -168,8 +172,10 @@ impl Progress {
         eprint!("\r[{}{}] {:5.1}%  {scans} scans  {rate:.0} scans/s ", "#".repeat(filled), "-".repeat(30 - filled), f * 100.0);
     }
 
-    fn done(&self) {
-        if self.on && self.last.is_some() {
+    /// The last state, then a new line.
+    fn done(&mut self, scans: u64) {
+        if self.on {
+            self.draw(self.total, scans);
             eprintln!();
         }
     }

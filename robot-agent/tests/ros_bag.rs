@@ -202,6 +202,22 @@ fn what_is_not_a_readable_bag_exits_2_with_a_clear_message() {
     }
 }
 
+#[test]
+fn the_progress_bar_draws_on_a_terminal_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = write_bag(dir.path(), "none");
+    // util-linux's `script` gives the command a pseudo-terminal.
+    let cmd = format!("{} replay --bag {}", env!("CARGO_BIN_EXE_robot-agent"), bag.display());
+    let out = Command::new("script").args(["-qec", &cmd, "/dev/null"]).env("RUST_LOG", "error").output().expect("script (util-linux) runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("[##############################] 100.0%  200 scans"), "{text}");
+    assert!(text.contains("scans: 200 read, 200 paired"), "{text}");
+    // Not a terminal: no bar.
+    let out = agent().arg("replay").arg("--bag").arg(&bag).output().unwrap();
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("100.0%"));
+}
+
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).unwrap()
 }

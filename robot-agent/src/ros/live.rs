@@ -11,7 +11,6 @@ use tokio::sync::mpsc;
 
 use super::{Intake, RosConfig, Topic};
 use crate::agent::{AgentError, RunSummary, Runner};
-use crate::pipeline::Frame;
 use crate::publish::{PublishError, ZenohConfig, zerr};
 
 /// The Zenoh key zenoh-bridge-ros2dds gives `topic` under `namespace`.
@@ -76,15 +75,14 @@ pub async fn run(
             _ = tokio::time::sleep(idle) => true,
         };
         while let Some(p) = intake.next(flush) {
-            let frame =
-                Frame { stamp_ns: p.stamp_ns, map_from_lidar: &p.map_from_lidar, points_in_map: &p.points, boxes: p.boxes.as_deref() };
+            let frame = p.frame();
             runner.handle(&frame).await;
         }
         let dropped = intake.counters().bad() + intake.pairing().dropped() + overflow.load(std::sync::atomic::Ordering::Relaxed);
         runner.status_if_due(dropped).await;
     }
     while let Some(p) = intake.next(true) {
-        let frame = Frame { stamp_ns: p.stamp_ns, map_from_lidar: &p.map_from_lidar, points_in_map: &p.points, boxes: p.boxes.as_deref() };
+        let frame = p.frame();
         runner.handle(&frame).await;
     }
     let (i, p) = (intake.counters(), intake.pairing());

@@ -22,6 +22,18 @@ pub struct Paired {
     pub boxes: Option<Vec<BoundingBox>>,
 }
 
+impl Paired {
+    /// The pipeline's view of this scan.
+    pub fn frame(&self) -> crate::pipeline::Frame<'_> {
+        crate::pipeline::Frame {
+            stamp_ns: self.stamp_ns,
+            map_from_lidar: &self.map_from_lidar,
+            points_in_map: &self.points,
+            boxes: self.boxes.as_deref(),
+        }
+    }
+}
+
 /// What the pairing did, by reason.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct PairingCounters {
