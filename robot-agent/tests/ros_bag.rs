@@ -21,7 +21,8 @@ fn root() -> PathBuf {
 const SECS: &str = "20";
 const SEED: u64 = 5;
 
-/// Exports the scene and writes it as a bag with rosbags.
+/// Exports the scene and writes it as a bag with rosbags (`compress`: rosbag2's
+/// compression, or `chunks-zstd` / `chunks-lz4` for MCAP chunks by Foxglove's writer).
 fn write_bag(dir: &Path, compress: &str) -> PathBuf {
     let scene = dir.join("scene");
     let out = agent().args(["sim", "--duration-secs", SECS, "--seed", &SEED.to_string(), "--export-scene"]).arg(&scene).output().unwrap();
@@ -31,7 +32,10 @@ fn write_bag(dir: &Path, compress: &str) -> PathBuf {
         .arg(root().join("tests/ros/write_bag.py"))
         .arg(&scene)
         .arg(&bag)
-        .args(["--compress", compress])
+        .args(match compress.strip_prefix("chunks-") {
+            Some(c) => ["--chunks", c],
+            None => ["--compress", compress],
+        })
         .output()
         .expect("python3 runs");
     assert!(
@@ -152,8 +156,9 @@ fn zstd_compressed_bags_and_a_truncated_bag() {
     let dir = tempfile::tempdir().unwrap();
     let reference = in_process();
     let csv = dir.path().join("tracks.csv");
-    // rosbag2's compression, of whole files (.mcap.zstd) and of each message.
-    for mode in ["file", "message"] {
+    // rosbag2's compression, of whole files (.mcap.zstd) and of each message; MCAP's
+    // own zstd and lz4 chunks.
+    for mode in ["file", "message", "chunks-zstd", "chunks-lz4"] {
         let bag = write_bag(dir.path(), mode);
         let s = replay(&bag, &csv, &[]);
         assert_same_tracks(&read_csv(&csv), &reference);

@@ -12,7 +12,9 @@ ROS 2 Humble message types, as a robot running FAST-LIO and a YOLO node would re
 - /imu               sensor_msgs/msg/Imu at 50 Hz, a topic replay must skip;
 - one undecodable message on /detections, which replay must count and skip.
 
-usage: write_bag.py SCENE_DIR BAG_DIR [--compress none|file|message]  (rosbag2's zstd compression)
+usage: write_bag.py SCENE_DIR BAG_DIR [--compress none|file|message] [--chunks zstd|lz4]
+  --compress: rosbag2's zstd compression of the file or of each message;
+  --chunks:   the .mcap rewritten by Foxglove's `mcap` package with compressed chunks.
 """
 
 import argparse
@@ -43,7 +45,10 @@ def main() -> int:
     ap.add_argument("scene", type=Path)
     ap.add_argument("bag", type=Path)
     ap.add_argument("--compress", choices=["none", "file", "message"], default="none")
+    ap.add_argument("--chunks", choices=["zstd", "lz4"])
     args = ap.parse_args()
+    if args.chunks and args.compress != "none":
+        ap.error("--chunks rewrites an uncompressed .mcap; leave --compress out")
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
     types = {}
@@ -124,8 +129,31 @@ def main() -> int:
         if offset != len(points):
             print(f"scene.json counts {offset} points, points.bin has {len(points)}", file=sys.stderr)
             return 2
+    if args.chunks:
+        rechunk(next(args.bag.glob("*.mcap")), args.chunks)
     print(f"wrote {args.bag} ({len(frames)} scans)")
     return 0
+
+
+def rechunk(path: Path, compression: str) -> None:
+    """Rewrites an MCAP file with Foxglove's writer, its chunks compressed."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer as McapWriter
+
+    tmp = path.with_suffix(".tmp")
+    with open(path, "rb") as src, open(tmp, "wb") as dst:
+        reader = make_reader(src)
+        out = McapWriter(dst, chunk_size=256 * 1024, compression=CompressionType[compression.upper()])
+        out.start(profile="ros2", library="write_bag.py")
+        schema_ids, channel_ids = {}, {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema.id not in schema_ids:
+                schema_ids[schema.id] = out.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channel_ids:
+                channel_ids[channel.id] = out.register_channel(channel.topic, channel.message_encoding, schema_ids[schema.id], channel.metadata)
+            out.add_message(channel_ids[channel.id], message.log_time, message.data, message.publish_time, message.sequence)
+        out.finish()
+    tmp.replace(path)
 
 
 if __name__ == "__main__":
