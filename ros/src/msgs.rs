@@ -277,13 +277,14 @@ impl<'a> PointCloud2<'a> {
             return Err(CloudError::DataLength { len: self.data.len(), need, height: self.height, row_step: self.row_step });
         }
         let big = self.is_bigendian;
+        // Offsets were checked against point_step above, so the slices are in range.
         let read = |p: &[u8], c: Coord| -> f32 {
             let o = c.offset;
             if c.float64 {
-                let b = [p[o], p[o + 1], p[o + 2], p[o + 3], p[o + 4], p[o + 5], p[o + 6], p[o + 7]];
+                let b: [u8; 8] = p[o..o + 8].try_into().unwrap_or([0; 8]);
                 (if big { f64::from_be_bytes(b) } else { f64::from_le_bytes(b) }) as f32
             } else {
-                let b = [p[o], p[o + 1], p[o + 2], p[o + 3]];
+                let b: [u8; 4] = p[o..o + 4].try_into().unwrap_or([0; 4]);
                 if big { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) }
             }
         };
