@@ -121,8 +121,10 @@ fn bad_layouts_are_named() {
     assert!(matches!(cloud(fields.clone(), &data, 2, 1, 64, 96, false).read_xyz(&mut out), Err(CloudError::RowStep { .. })));
     assert!(matches!(cloud(fields.clone(), &data, 2, 2, 48, 96, false).read_xyz(&mut out), Err(CloudError::DataLength { need: 192, .. })));
     assert!(out.is_empty(), "nothing appended on error");
-    // An empty cloud is fine.
-    assert_eq!(cloud(fields, &[], 0, 1, 48, 0, false).read_xyz(&mut out), Ok(0));
+    // An empty cloud is fine; so are four billion rows of no points, returned at once (the
+    // fuzzer found a loop over them that took 21 s).
+    assert_eq!(cloud(fields.clone(), &[], 0, 1, 48, 0, false).read_xyz(&mut out), Ok(0));
+    assert_eq!(cloud(fields, &[], 0, u32::MAX, 48, 0, false).read_xyz(&mut out), Ok(0));
 }
 
 #[test]
