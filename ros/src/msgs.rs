@@ -276,6 +276,10 @@ impl<'a> PointCloud2<'a> {
         if (self.data.len() as u64) < need {
             return Err(CloudError::DataLength { len: self.data.len(), need, height: self.height, row_step: self.row_step });
         }
+        if self.is_empty() {
+            // Rows of no points (or no rows): nothing to read, however many are declared.
+            return Ok(0);
+        }
         let big = self.is_bigendian;
         // Offsets were checked against point_step above, so the slices are in range.
         let read = |p: &[u8], c: Coord| -> f32 {
