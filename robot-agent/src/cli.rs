@@ -60,6 +60,10 @@ struct ReplayArgs {
     /// Publish the tracks over Zenoh as `run` does ([agent], [zenoh]).
     #[arg(long)]
     publish: bool,
+    /// Play at the recorded pace, restamped so the first scan is now (as a live robot
+    /// would send them to a site server); the CSV gets the new stamps too.
+    #[arg(long)]
+    realtime: bool,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -139,7 +143,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Command::Sim(a) => sim(a),
         Command::Eval(a) => eval_cmd(a),
         Command::Run(a) => run_live(a),
-        Command::Replay(a) => crate::replay::replay(a.bag, a.config, a.mode, a.tracks_csv, a.publish, a.json, load_agent_config),
+        Command::Replay(a) => crate::replay::replay(
+            crate::replay::ReplayOptions {
+                bag: a.bag,
+                config: a.config,
+                mode: a.mode,
+                tracks_csv: a.tracks_csv,
+                publish: a.publish,
+                realtime: a.realtime,
+                json: a.json,
+            },
+            load_agent_config,
+        ),
     }
 }
 

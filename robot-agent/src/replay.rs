@@ -48,16 +48,20 @@ impl Sink {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-pub fn replay(
-    bag_path: PathBuf,
-    config_path: Option<PathBuf>,
-    mode: Option<Mode>,
-    tracks_csv: Option<PathBuf>,
-    publish: bool,
-    json: bool,
-    load: fn(&Path) -> anyhow::Result<AgentConfig>,
-) -> anyhow::Result<()> {
+/// `robot-agent replay`'s arguments.
+#[derive(Debug)]
+pub struct ReplayOptions {
+    pub bag: PathBuf,
+    pub config: Option<PathBuf>,
+    pub mode: Option<Mode>,
+    pub tracks_csv: Option<PathBuf>,
+    pub publish: bool,
+    pub realtime: bool,
+    pub json: bool,
+}
+
+pub fn replay(o: ReplayOptions, load: fn(&Path) -> anyhow::Result<AgentConfig>) -> anyhow::Result<()> {
+    let ReplayOptions { bag: bag_path, config: config_path, mode, tracks_csv, publish, realtime, json } = o;
     let mut config = match &config_path {
         Some(p) => load(p)?,
         None => AgentConfig::default(),
@@ -90,10 +94,14 @@ pub fn replay(
     let mut progress = Progress::new(bag.total_bytes());
     let started = Instant::now();
     let mut replay = Replay::new(&bag, &config.ros);
+    let mut clock = Playback::default();
     let mut s = ReplaySummary { bag: bag_path.display().to_string(), ..ReplaySummary::default() };
     let (mut ids, mut person_ids) = (std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
     for p in replay.by_ref() {
-        let frame = p.frame();
+        let mut frame = p.frame();
+        if realtime {
+            frame.stamp_ns = clock.pace(p.stamp_ns);
+        }
         let Some(out) = sink.process(&frame) else { continue };
         s.first_stamp_ns.get_or_insert(p.stamp_ns);
         s.last_stamp_ns = Some(p.stamp_ns);
@@ -142,6 +150,27 @@ pub fn replay(
         return Err(BadInput(format!("no scan could be read: {e}")).into());
     }
     Ok(())
+}
+
+/// `--realtime`: waits until a scan's time has come at the recorded pace and gives its
+/// new stamp, the wall clock at which the first scan was played plus its offset.
+#[derive(Debug, Default)]
+struct Playback {
+    /// Wall time and bag stamp of the first scan.
+    start: Option<(Instant, i64, i64)>,
+}
+
+impl Playback {
+    fn pace(&mut self, stamp_ns: i64) -> i64 {
+        let now_ns = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0);
+        let &mut (wall, first, first_now) = self.start.get_or_insert((Instant::now(), stamp_ns, now_ns));
+        let offset = stamp_ns.saturating_sub(first).max(0) as u64;
+        let due = wall + std::time::Duration::from_nanos(offset);
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        first_now.saturating_add(offset as i64)
+    }
 }
 
 /// A one-line progress bar on stderr when it is a terminal.

@@ -24,10 +24,14 @@ const SEED: u64 = 5;
 /// Exports the scene and writes it as a bag with rosbags (`compress`: rosbag2's
 /// compression, or `chunks-zstd` / `chunks-lz4` for MCAP chunks by Foxglove's writer).
 fn write_bag(dir: &Path, compress: &str) -> PathBuf {
-    let scene = dir.join("scene");
-    let out = agent().args(["sim", "--duration-secs", SECS, "--seed", &SEED.to_string(), "--export-scene"]).arg(&scene).output().unwrap();
+    write_bag_secs(dir, compress, SECS)
+}
+
+fn write_bag_secs(dir: &Path, compress: &str, secs: &str) -> PathBuf {
+    let scene = dir.join(format!("scene-{secs}"));
+    let out = agent().args(["sim", "--duration-secs", secs, "--seed", &SEED.to_string(), "--export-scene"]).arg(&scene).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let bag = dir.join(format!("bag-{compress}"));
+    let bag = dir.join(format!("bag-{compress}-{secs}"));
     let out = Command::new("python3")
         .arg(root().join("tests/ros/write_bag.py"))
         .arg(&scene)
@@ -57,8 +61,12 @@ struct Row {
 
 /// The in-process run: simulator frames straight into the pipeline.
 fn in_process() -> Vec<Row> {
+    in_process_secs(SECS)
+}
+
+fn in_process_secs(secs: &str) -> Vec<Row> {
     let config = PipelineConfig::default();
-    let sim = Simulator::new(SimConfig { duration_secs: SECS.parse().unwrap(), seed: SEED, ..SimConfig::default() }, &config.camera);
+    let sim = Simulator::new(SimConfig { duration_secs: secs.parse().unwrap(), seed: SEED, ..SimConfig::default() }, &config.camera);
     let mut p = Pipeline::new(config).unwrap();
     let mut rows = Vec::new();
     for f in sim {
@@ -221,6 +229,31 @@ fn the_progress_bar_draws_on_a_terminal_only() {
     // Not a terminal: no bar.
     let out = agent().arg("replay").arg("--bag").arg(&bag).output().unwrap();
     assert!(!String::from_utf8_lossy(&out.stderr).contains("100.0%"));
+}
+
+#[test]
+fn realtime_replay_keeps_the_recorded_pace_with_stamps_from_now() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = write_bag_secs(dir.path(), "none", "3");
+    let csv = dir.path().join("tracks.csv");
+    let wall_ns = |t: std::time::SystemTime| t.duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() as i64;
+    let before = std::time::SystemTime::now();
+    let s = replay(&bag, &csv, &["--realtime"]);
+    let after = std::time::SystemTime::now();
+    assert_eq!(s["pairing"]["paired"], 30);
+    // 30 scans 100 ms apart take at least 2.9 s to play.
+    assert!(after.duration_since(before).unwrap() >= std::time::Duration::from_millis(2_900));
+    let (rows, reference) = (read_csv(&csv), in_process_secs("3"));
+    assert!(!rows.is_empty());
+    assert_eq!(rows.len(), reference.len());
+    // The same tracks, every stamp moved by one offset into the run's wall-clock time.
+    let offset = rows[0].stamp_ns - reference[0].stamp_ns;
+    for (a, b) in rows.iter().zip(&reference) {
+        assert_eq!(a.stamp_ns - offset, b.stamp_ns);
+        assert_eq!((a.id, &a.label), (b.id, &b.label));
+        assert!((a.xy[0] - b.xy[0]).abs() < 1e-3 && (a.xy[1] - b.xy[1]).abs() < 1e-3);
+    }
+    assert!(rows[0].stamp_ns >= wall_ns(before) && rows.last().unwrap().stamp_ns <= wall_ns(after));
 }
 
 fn free_port() -> u16 {
