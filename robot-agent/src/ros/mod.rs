@@ -168,6 +168,10 @@ pub struct IntakeCounters {
     pub points: u64,
     /// NaN or infinite points (a cloud that is not dense); the pipeline skips them.
     pub points_non_finite: u64,
+    /// Clouds whose frame is not the pose topic's parent frame (the map): a cloud in the
+    /// LiDAR's own frame (e.g. FAST-LIO's /cloud_registered_body) is not registered.
+    /// Counted and warned about once; the scans are still used.
+    pub cloud_frame_mismatch: u64,
 }
 
 impl IntakeCounters {
@@ -183,11 +187,13 @@ pub struct Intake {
     config: RosConfig,
     pairer: Pairer,
     counters: IntakeCounters,
+    /// The pose topic's parent frame (the map), once a pose has come.
+    map_frame: Option<String>,
 }
 
 impl Intake {
     pub fn new(config: &RosConfig) -> Self {
-        Self { config: config.clone(), pairer: Pairer::new(config), counters: IntakeCounters::default() }
+        Self { config: config.clone(), pairer: Pairer::new(config), counters: IntakeCounters::default(), map_frame: None }
     }
 
     pub fn config(&self) -> &RosConfig {
@@ -252,6 +258,20 @@ impl Intake {
                 let non_finite = cloud.read_xyz(&mut points).map_err(|source| MessageError::Cloud { topic: name(topic), source })?;
                 self.counters.points += points.len() as u64;
                 self.counters.points_non_finite += non_finite as u64;
+                if let Some(map) = &self.map_frame
+                    && !cloud.header.frame_id.is_empty()
+                    && cloud.header.frame_id != *map
+                {
+                    if self.counters.cloud_frame_mismatch == 0 {
+                        tracing::warn!(
+                            "{}: the cloud is in frame {:?}, the poses in {:?}; sitetrack expects a cloud registered in the map frame",
+                            self.config.cloud_topic,
+                            cloud.header.frame_id,
+                            map
+                        );
+                    }
+                    self.counters.cloud_frame_mismatch += 1;
+                }
                 self.pairer.push_scan(cloud.header.stamp_ns, points);
             }
             Topic::Pose => {
@@ -267,11 +287,15 @@ impl Intake {
                     }
                     None => self.config.pose_type,
                 };
-                let (stamp, pose) = match kind {
-                    PoseType::Odometry => Odometry::decode(payload).map(|o| (o.header.stamp_ns, o.pose)),
-                    PoseType::PoseStamped => PoseStamped::decode(payload).map(|p| (p.header.stamp_ns, p.pose)),
+                let (header, pose) = match kind {
+                    PoseType::Odometry => Odometry::decode(payload).map(|o| (o.header, o.pose)),
+                    PoseType::PoseStamped => PoseStamped::decode(payload).map(|p| (p.header, p.pose)),
                 }
                 .map_err(cdr)?;
+                let stamp = header.stamp_ns;
+                if self.map_frame.is_none() && !header.frame_id.is_empty() {
+                    self.map_frame = Some(header.frame_id);
+                }
                 self.pairer.push_pose(stamp, &pose);
             }
             Topic::Detections => {
@@ -326,6 +350,52 @@ mod tests {
         let b = c.boxes(&d);
         assert_eq!((b[0].u_min, b[0].u_max, b[0].label, b[0].score), (80.0, 120.0, Label::Person, 0.8));
         assert_eq!((b[1].u_min, b[1].u_max, b[1].label), (1895.0, 1925.0, Label::Unknown), "a box over the seam keeps u_max > W");
+    }
+
+    fn cloud_payload(frame: &str, stamp_ns: i64) -> Vec<u8> {
+        let data: Vec<u8> = [1.0f32, 2.0, 0.5].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let fields = ["x", "y", "z"]
+            .iter()
+            .enumerate()
+            .map(|(i, n)| sitetrack_ros::PointField {
+                name: (*n).into(),
+                offset: 4 * i as u32,
+                datatype: sitetrack_ros::msgs::datatype::FLOAT32,
+                count: 1,
+            })
+            .collect();
+        PointCloud2 {
+            header: Header { stamp_ns, frame_id: frame.into() },
+            height: 1,
+            width: 1,
+            fields,
+            is_bigendian: false,
+            point_step: 12,
+            row_step: 12,
+            data: &data,
+            is_dense: true,
+        }
+        .encode(sitetrack_ros::Endianness::Little)
+    }
+
+    #[test]
+    fn intake_counts_bad_messages_by_topic_and_flags_clouds_outside_the_map_frame() {
+        let mut i = Intake::new(&RosConfig::default());
+        let odom = Odometry { header: Header { stamp_ns: 0, frame_id: "camera_init".into() }, ..Odometry::default() };
+        i.message(Topic::Pose, Some(ODOMETRY), &odom.encode(sitetrack_ros::Endianness::Little)).unwrap();
+        i.message(Topic::Cloud, Some(POINTCLOUD2), &cloud_payload("camera_init", 0)).unwrap();
+        i.message(Topic::Cloud, Some(POINTCLOUD2), &cloud_payload("body", 100)).unwrap();
+        assert_eq!(i.counters().cloud_frame_mismatch, 1);
+        assert!(matches!(i.message(Topic::Cloud, None, b"\x00\x01\x00\x00"), Err(MessageError::Cdr { .. })));
+        assert!(matches!(i.message(Topic::Pose, Some("sensor_msgs/msg/Imu"), &[0, 1, 0, 0]), Err(MessageError::WrongType { .. })));
+        assert!(matches!(i.message(Topic::Detections, None, &[0, 1]), Err(MessageError::Cdr { .. })));
+        let c = i.counters();
+        assert_eq!((c.clouds_bad, c.poses_bad, c.detections_bad, c.wrong_type), (1, 0, 1, 1));
+        assert_eq!(c.points, 2);
+        // What was taken is untouched: both scans pair (the second takes the only pose,
+        // 100 ns before it, by the pose tolerance).
+        assert_eq!(i.next(true).map(|p| p.stamp_ns), Some(0));
+        assert_eq!(i.next(true).map(|p| p.stamp_ns), Some(100));
     }
 
     #[test]

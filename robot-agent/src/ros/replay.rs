@@ -153,6 +153,9 @@ impl ReplaySummary {
             "pipeline: {} frames, {} rejected; {} tracks ({} labelled person), {} track rows",
             self.frames_processed, self.frames_rejected, self.tracks, self.person_tracks, self.track_rows
         );
+        if i.cloud_frame_mismatch > 0 {
+            println!("warning: {} clouds are not in the poses' map frame (is the cloud topic registered?)", i.cloud_frame_mismatch);
+        }
         if let Some(e) = &self.bag_error {
             println!("warning: the bag ends early: {e}");
         }
