@@ -141,6 +141,7 @@ fn a_rosbags_bag_replays_to_the_in_process_tracks() {
     assert_eq!(s["messages"]["other_topics"], 1000);
     assert_eq!(s["intake"]["detections_bad"], 1);
     assert_eq!(s["intake"]["points_non_finite"], 1000);
+    assert_eq!(s["intake"]["cloud_frame_mismatch"], 0, "cloud and odometry both in camera_init");
     assert_eq!(s["frames_processed"], 200);
     assert!(s["bag_error"].is_null());
 
