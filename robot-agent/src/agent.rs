@@ -109,7 +109,9 @@ impl AgentConfig {
             SourceConfig::Sim { sim, .. } => sim.validate().map_err(AgentConfigError::Source)?,
             SourceConfig::Ros2 { namespace, queue_messages, .. } => {
                 let ns = namespace.trim_matches('/');
-                if !ns.split('/').all(|p| !p.is_empty() && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')) && !ns.is_empty() {
+                let valid =
+                    ns.is_empty() || ns.split('/').all(|p| !p.is_empty() && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'));
+                if !valid {
                     return Err(AgentConfigError::Source(format!(
                         "source.namespace {namespace:?} is not a ROS namespace such as \"/bot1\""
                     )));
@@ -207,6 +209,13 @@ pub async fn run_from(
             match pace(stamp_ns, now_ns(), period_ns) {
                 Pace::Late => {
                     runner.summary.frames_skipped += 1;
+                    // Never hold the worker thread: a source slower than its own rate
+                    // would otherwise skip frames here for ever without seeing `stop`.
+                    tokio::select! {
+                        biased;
+                        _ = &mut stop => break,
+                        _ = tokio::task::yield_now() => {}
+                    }
                     continue;
                 }
                 Pace::WaitNs(ns) => {
