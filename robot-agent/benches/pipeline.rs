@@ -24,12 +24,7 @@ fn bench_scale(c: &mut Criterion, name: &str, config: PipelineConfig, frames: Ve
     let mut stamp = 0i64;
     for f in &frames {
         stamp += 100_000_000;
-        let _ = pipeline.process(&Frame {
-            stamp_ns: stamp,
-            map_from_lidar: &f.map_from_lidar,
-            points_in_map: &f.points_in_map,
-            boxes: Some(&f.boxes),
-        });
+        let _ = pipeline.process(&Frame { stamp_ns: stamp, ..f.frame() });
     }
     let mut group = c.benchmark_group("pipeline_frame");
     group.throughput(Throughput::Elements(points as u64));

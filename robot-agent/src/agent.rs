@@ -179,20 +179,18 @@ pub async fn run_from(
 ) -> Result<RunSummary, AgentError> {
     let identity = config.identity()?;
     let pipeline = Pipeline::new(config.pipeline.clone())?;
+    let run_id = start_ns.unwrap_or_else(now_ns).max(0) as u64;
+    let publisher = Publisher::open(&config.zenoh, identity.clone(), run_id).await?;
+    let mut runner = Runner::new(pipeline, publisher, config.agent.status_period_ms);
     let (sim, realtime) = match &config.source {
         SourceConfig::Sim { sim, realtime } => (sim, realtime),
         SourceConfig::Ros2 { namespace, zenoh, queue_messages } => {
-            let run_id = start_ns.unwrap_or_else(now_ns).max(0) as u64;
-            let publisher = Publisher::open(&config.zenoh, identity, run_id).await?;
-            let runner = Runner::new(pipeline, publisher, config.agent.status_period_ms);
             return crate::ros::live::run(runner, &config.ros, namespace, zenoh, *queue_messages, stop).await;
         }
     };
     let rate_hz = sim.rate_hz;
     let source = Simulator::new(sim.clone(), &config.pipeline.camera);
     let frames = source.frame_count();
-    let run_id = start_ns.unwrap_or_else(now_ns).max(0) as u64;
-    let publisher = Publisher::open(&config.zenoh, identity.clone(), run_id).await?;
     let start_ns = start_ns.unwrap_or_else(now_ns);
     let offset_ns = start_ns - sim.start_stamp_ns;
     let period_ns = (1e9 / rate_hz) as i64;
@@ -201,7 +199,6 @@ pub async fn run_from(
     let late_ns = (now_ns() - start_ns).max(0);
     let skipped = if *realtime { (late_ns as f64 * 1e-9 * rate_hz).floor() as usize } else { 0 };
     tracing::info!(site = %identity.site, robot = %identity.robot, frames, skipped, "agent publishing");
-    let mut runner = Runner::new(pipeline, publisher, config.agent.status_period_ms);
     tokio::pin!(stop);
     for f in source.skip(skipped) {
         let stamp_ns = f.stamp_ns + offset_ns;
@@ -233,7 +230,7 @@ pub async fn run_from(
                 _ = tokio::task::yield_now() => {}
             }
         }
-        let frame = Frame { stamp_ns, map_from_lidar: &f.map_from_lidar, points_in_map: &f.points_in_map, boxes: Some(&f.boxes) };
+        let frame = Frame { stamp_ns, ..f.frame() };
         runner.handle(&frame).await;
     }
     runner.finish().await
@@ -269,6 +266,9 @@ pub struct Runner {
     period_max_ms: f64,
     last_pose: nalgebra::Isometry3<f64>,
     last_stamp_ns: i64,
+    /// Input the source dropped before the pipeline saw it (bad messages, unpaired
+    /// scans, a full queue), as the source last reported it.
+    source_dropped: u64,
     pub summary: RunSummary,
 }
 
@@ -284,6 +284,7 @@ impl Runner {
             period_max_ms: 0.0,
             last_pose: nalgebra::Isometry3::identity(),
             last_stamp_ns: 0,
+            source_dropped: 0,
             summary: RunSummary::default(),
         }
     }
@@ -320,13 +321,17 @@ impl Runner {
                 None
             }
         };
-        self.status_if_due(0).await;
+        self.status_if_due().await;
         output
     }
 
-    /// Sends a RobotStatus if its period has passed; `dropped` is input the source
-    /// dropped before the pipeline saw it.
-    pub async fn status_if_due(&mut self, dropped: u64) {
+    /// What the source has dropped so far, for the status's `frames_dropped`.
+    pub fn set_source_dropped(&mut self, dropped: u64) {
+        self.source_dropped = dropped;
+    }
+
+    /// Sends a RobotStatus if its period has passed.
+    pub async fn status_if_due(&mut self) {
         if self.last_status.elapsed() < self.status_period {
             return;
         }
@@ -351,7 +356,7 @@ impl Runner {
                 points_out_of_band: c.points_out_of_band,
                 points_out_of_grid: c.points_out_of_grid,
                 boxes_invalid: c.boxes_invalid,
-                frames_dropped: self.summary.publish_errors + self.summary.frames_skipped + dropped,
+                frames_dropped: self.summary.publish_errors + self.summary.frames_skipped + self.source_dropped,
             },
             agent_version: env!("CARGO_PKG_VERSION").into(),
             last_seq: self.publisher.next_seq().saturating_sub(1),

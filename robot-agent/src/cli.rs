@@ -9,7 +9,7 @@ use clap::{Parser, Subcommand};
 use robot_agent::agent::AgentConfig;
 use robot_agent::config::{Mode, PipelineConfig, RewardKeying};
 use robot_agent::eval::{self, Experiment, Metrics, ScoreConfig};
-use robot_agent::pipeline::{Frame, Pipeline};
+use robot_agent::pipeline::Pipeline;
 use robot_agent::sim::{SimConfig, Simulator};
 use serde_json::json;
 
@@ -143,18 +143,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Command::Sim(a) => sim(a),
         Command::Eval(a) => eval_cmd(a),
         Command::Run(a) => run_live(a),
-        Command::Replay(a) => crate::replay::replay(
-            crate::replay::ReplayOptions {
-                bag: a.bag,
-                config: a.config,
-                mode: a.mode,
-                tracks_csv: a.tracks_csv,
-                publish: a.publish,
-                realtime: a.realtime,
-                json: a.json,
-            },
-            load_agent_config,
-        ),
+        Command::Replay(a) => crate::replay::replay(crate::replay::ReplayOptions {
+            bag: a.bag,
+            config: a.config,
+            mode: a.mode,
+            tracks_csv: a.tracks_csv,
+            publish: a.publish,
+            realtime: a.realtime,
+            json: a.json,
+        }),
     }
 }
 
@@ -218,8 +215,7 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
         if let Some(e) = export.as_mut() {
             e.frame(&f)?;
         }
-        let frame =
-            Frame { stamp_ns: f.stamp_ns, map_from_lidar: &f.map_from_lidar, points_in_map: &f.points_in_map, boxes: Some(&f.boxes) };
+        let frame = f.frame();
         let out = match pipeline.process(&frame) {
             Ok(o) => o,
             Err(e) => {

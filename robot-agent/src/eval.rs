@@ -19,7 +19,7 @@ use serde::Serialize;
 use crate::assign::{self, CostMatrix};
 use crate::config::{Mode, PipelineConfig};
 use crate::fusion::Label;
-use crate::pipeline::{Frame, Pipeline};
+use crate::pipeline::Pipeline;
 use crate::sim::{SimConfig, Simulator, WorkerTruth};
 use crate::tracking::TrackReport;
 
@@ -108,8 +108,7 @@ pub fn run_variants(
             robot_true: [tru.x, tru.y],
             workers: f.workers.clone(),
         });
-        let frame =
-            Frame { stamp_ns: f.stamp_ns, map_from_lidar: &f.map_from_lidar, points_in_map: &f.points_in_map, boxes: Some(&f.boxes) };
+        let frame = f.frame();
         for (p, r) in pipelines.iter_mut().zip(runs.iter_mut()) {
             match p.process(&frame) {
                 Ok(out) => r.tracks.push(out.tracks),

@@ -60,10 +60,10 @@ pub struct ReplayOptions {
     pub json: bool,
 }
 
-pub fn replay(o: ReplayOptions, load: fn(&Path) -> anyhow::Result<AgentConfig>) -> anyhow::Result<()> {
+pub fn replay(o: ReplayOptions) -> anyhow::Result<()> {
     let ReplayOptions { bag: bag_path, config: config_path, mode, tracks_csv, publish, realtime, json } = o;
     let mut config = match &config_path {
-        Some(p) => load(p)?,
+        Some(p) => crate::cli::load_agent_config(p)?,
         None => AgentConfig::default(),
     };
     if let Some(m) = mode {

@@ -400,6 +400,18 @@ pub struct SimFrame {
     pub workers: Vec<WorkerTruth>,
 }
 
+impl SimFrame {
+    /// The pipeline's view of this frame: what a robot's sensors give (no ground truth).
+    pub fn frame(&self) -> crate::pipeline::Frame<'_> {
+        crate::pipeline::Frame {
+            stamp_ns: self.stamp_ns,
+            map_from_lidar: &self.map_from_lidar,
+            points_in_map: &self.points_in_map,
+            boxes: Some(&self.boxes),
+        }
+    }
+}
+
 /// The experiment, frame by frame.
 #[derive(Debug, Clone)]
 pub struct Simulator {

@@ -13,13 +13,7 @@ fn warmed_up() -> (Pipeline, Vec<robot_agent::sim::SimFrame>) {
     let mut p = Pipeline::new(config.clone()).expect("valid");
     let frames: Vec<_> = Simulator::new(SimConfig { duration_secs: 12.0, seed: 5, ..SimConfig::default() }, &config.camera).collect();
     for f in &frames {
-        p.process(&Frame {
-            stamp_ns: f.stamp_ns,
-            map_from_lidar: &f.map_from_lidar,
-            points_in_map: &f.points_in_map,
-            boxes: Some(&f.boxes),
-        })
-        .expect("simulated frames are valid");
+        p.process(&f.frame()).expect("simulated frames are valid");
     }
     (p, frames)
 }

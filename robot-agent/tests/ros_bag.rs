@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use robot_agent::config::PipelineConfig;
-use robot_agent::pipeline::{Frame, Pipeline};
+use robot_agent::pipeline::Pipeline;
 use robot_agent::sim::{SimConfig, Simulator};
 
 fn agent() -> Command {
@@ -70,14 +70,7 @@ fn in_process_secs(secs: &str) -> Vec<Row> {
     let mut p = Pipeline::new(config).unwrap();
     let mut rows = Vec::new();
     for f in sim {
-        let out = p
-            .process(&Frame {
-                stamp_ns: f.stamp_ns,
-                map_from_lidar: &f.map_from_lidar,
-                points_in_map: &f.points_in_map,
-                boxes: Some(&f.boxes),
-            })
-            .unwrap();
+        let out = p.process(&f.frame()).unwrap();
         for t in out.tracks {
             rows.push(Row {
                 stamp_ns: out.stamp_ns,

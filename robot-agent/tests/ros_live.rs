@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use robot_agent::agent::{AgentConfig, SourceConfig};
 use robot_agent::config::PipelineConfig;
-use robot_agent::pipeline::{Frame, Pipeline};
+use robot_agent::pipeline::Pipeline;
 use robot_agent::publish::ZenohConfig;
 use robot_agent::sim::{SimConfig, Simulator};
 use sitetrack_proto as wire;
@@ -104,14 +104,7 @@ async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
     let mut reference = Pipeline::new(pipeline_config).unwrap();
     let mut expected = std::collections::BTreeMap::new();
     for (k, f) in sim.iter().enumerate() {
-        let out = reference
-            .process(&Frame {
-                stamp_ns: f.stamp_ns,
-                map_from_lidar: &f.map_from_lidar,
-                points_in_map: &f.points_in_map,
-                boxes: Some(&f.boxes),
-            })
-            .unwrap();
+        let out = reference.process(&f.frame()).unwrap();
         expected.insert(f.stamp_ns, out.tracks.iter().map(|t| (t.id, t.label, [t.x, t.y])).collect::<Vec<_>>());
 
         let (t, q) = (f.map_from_lidar.translation.vector, f.map_from_lidar.rotation.coords);

@@ -41,14 +41,7 @@ fn simulated_frames(robots: usize, frames: usize, start_ns: i64) -> Vec<Vec<(Str
                 .enumerate()
                 .filter_map(|(seq, f)| {
                     let stamp_ns = f.stamp_ns + offset;
-                    let out = pipeline
-                        .process(&Frame {
-                            stamp_ns,
-                            map_from_lidar: &f.map_from_lidar,
-                            points_in_map: &f.points_in_map,
-                            boxes: Some(&f.boxes),
-                        })
-                        .ok()?;
+                    let out = pipeline.process(&Frame { stamp_ns, ..f.frame() }).ok()?;
                     let bytes = to_wire(&identity, start_ns as u64, seq as u64, stamp_ns, &f.map_from_lidar, &out.tracks).encode();
                     Some((key.clone(), bytes, stamp_ns))
                 })

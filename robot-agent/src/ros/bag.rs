@@ -24,6 +24,8 @@ pub enum BagError {
     NotABag { path: PathBuf },
     #[error("{}: {source}", path.display())]
     Mcap { path: PathBuf, source: mcap::McapError },
+    #[error("{}: message {sequence} on {topic}: zstd: {source}", path.display())]
+    Decompress { path: PathBuf, topic: String, sequence: u32, source: std::io::Error },
 }
 
 #[derive(Debug, serde::Deserialize)]
@@ -193,10 +195,10 @@ impl Bag {
                         let data = if compression == Compression::Message {
                             match zstd::stream::decode_all(&m.data[..]) {
                                 Ok(d) => d,
-                                Err(e) => {
+                                Err(source) => {
                                     failed = true;
-                                    let message = format!("message {} on {}: zstd: {e}", m.sequence, m.channel.topic);
-                                    return Some(Err(BagError::Metadata { path: path.clone(), message }));
+                                    let (topic, sequence) = (m.channel.topic.clone(), m.sequence);
+                                    return Some(Err(BagError::Decompress { path: path.clone(), topic, sequence, source }));
                                 }
                             }
                         } else {

@@ -74,12 +74,13 @@ pub async fn run(
             // All topics silent: pair what is queued with what has come.
             _ = tokio::time::sleep(idle) => true,
         };
+        runner
+            .set_source_dropped(intake.counters().bad() + intake.pairing().dropped() + overflow.load(std::sync::atomic::Ordering::Relaxed));
         while let Some(p) = intake.next(flush) {
             let frame = p.frame();
             runner.handle(&frame).await;
         }
-        let dropped = intake.counters().bad() + intake.pairing().dropped() + overflow.load(std::sync::atomic::Ordering::Relaxed);
-        runner.status_if_due(dropped).await;
+        runner.status_if_due().await;
     }
     while let Some(p) = intake.next(true) {
         let frame = p.frame();
