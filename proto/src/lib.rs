@@ -14,6 +14,9 @@ pub mod pb {
 
 use prost::Message;
 
+mod domain;
+pub use domain::{Id, Label, MotionState};
+
 /// Why a payload could not be turned into a domain message.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WireError {
@@ -31,57 +34,12 @@ pub enum WireError {
     ZeroQuaternion(&'static str),
 }
 
-/// A site or robot id: `[a-z0-9_-]{1,64}`, as used in key expressions.
-#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct Id(String);
-
-impl Id {
-    /// Checks `text` against `[a-z0-9_-]{1,64}`.
-    pub fn parse(text: &str) -> Option<Self> {
-        let ok = !text.is_empty()
-            && text.len() <= 64
-            && text.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-');
-        ok.then(|| Self(text.to_string()))
-    }
-
-    pub fn as_str(&self) -> &str {
-        &self.0
-    }
-}
-
-impl std::fmt::Display for Id {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
 fn id(field: &'static str, value: &str) -> Result<Id, WireError> {
     Id::parse(value).ok_or_else(|| WireError::InvalidId { field, value: value.chars().take(80).collect() })
 }
 
 fn finite(field: &'static str, v: f64) -> Result<f64, WireError> {
     if v.is_finite() { Ok(v) } else { Err(WireError::NonFinite(field)) }
-}
-
-/// Semantic class of a track.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Label {
-    Unknown,
-    Person,
-    Vehicle,
-    Other,
-}
-
-impl Label {
-    /// Lower-case word used in CSV and JSON.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Label::Unknown => "unknown",
-            Label::Person => "person",
-            Label::Vehicle => "vehicle",
-            Label::Other => "other",
-        }
-    }
 }
 
 impl From<Label> for pb::Label {
@@ -91,22 +49,6 @@ impl From<Label> for pb::Label {
             Label::Person => pb::Label::Person,
             Label::Vehicle => pb::Label::Vehicle,
             Label::Other => pb::Label::Other,
-        }
-    }
-}
-
-/// Whether a track moves.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum MotionState {
-    Moving,
-    Stationary,
-}
-
-impl MotionState {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            MotionState::Moving => "moving",
-            MotionState::Stationary => "stationary",
         }
     }
 }
@@ -265,8 +207,8 @@ impl TryFrom<&pb::TrackFrame> for TrackFrame {
 impl From<&TrackFrame> for pb::TrackFrame {
     fn from(f: &TrackFrame) -> Self {
         Self {
-            site_id: f.site_id.0.clone(),
-            robot_id: f.robot_id.0.clone(),
+            site_id: f.site_id.as_str().to_string(),
+            robot_id: f.robot_id.as_str().to_string(),
             seq: f.seq,
             stamp_ns: f.stamp_ns,
             robot_pose: Some(pb::Pose::from(&f.robot_pose)),
@@ -369,8 +311,8 @@ impl From<&RobotStatus> for pb::RobotStatus {
     fn from(s: &RobotStatus) -> Self {
         let c = s.counters;
         Self {
-            site_id: s.site_id.0.clone(),
-            robot_id: s.robot_id.0.clone(),
+            site_id: s.site_id.as_str().to_string(),
+            robot_id: s.robot_id.as_str().to_string(),
             stamp_ns: s.stamp_ns,
             robot_pose: Some(pb::Pose::from(&s.robot_pose)),
             map_frame_id: s.map_frame_id.clone(),

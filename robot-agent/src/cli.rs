@@ -6,12 +6,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use robot_agent::agent::AgentConfig;
-use robot_agent::config::{Mode, PipelineConfig, RewardKeying};
-use robot_agent::eval::{self, Experiment, Metrics, ScoreConfig};
-use robot_agent::pipeline::Pipeline;
-use robot_agent::sim::{SimConfig, Simulator};
+use robot_agent::{AgentConfig, pipeline_from_toml, sim_from_toml};
 use serde_json::json;
+use sitetrack_perception::{Label, Mode, Pipeline, PipelineConfig, RewardKeying};
+use sitetrack_sim::{self as eval, Experiment, SceneExport, ScoreConfig, Scores, SimConfig, Simulator};
 
 /// Input that cannot be used (bad file, bad value): exit code 2.
 #[derive(Debug, thiserror::Error)]
@@ -78,17 +76,18 @@ struct RunArgs {
 
 #[derive(Debug, clap::Args)]
 struct Common {
-    /// Length of the simulated run, seconds.
-    #[arg(long, default_value_t = 150.0, value_parser = parse_duration)]
-    duration_secs: f64,
-    /// Seed of the simulation (trajectories, LiDAR noise, detector).
-    #[arg(long, default_value_t = 7)]
-    seed: u64,
+    /// Length of the simulated run, seconds [default: the --sim-config file's, else 150].
+    #[arg(long, value_parser = parse_duration)]
+    duration_secs: Option<f64>,
+    /// Seed of the simulation (trajectories, LiDAR noise, detector) [default: the
+    /// --sim-config file's, else 7].
+    #[arg(long)]
+    seed: Option<u64>,
     /// Pipeline configuration file (TOML; see robot-agent/config/default.toml).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Simulator configuration file (TOML: LiDAR beams and samples, noise, detector);
-    /// --duration-secs and --seed override it.
+    /// --duration-secs and --seed, when given, override its values.
     #[arg(long)]
     sim_config: Option<PathBuf>,
 }
@@ -135,7 +134,7 @@ fn parse_duration(text: &str) -> Result<f64, String> {
 fn load_config(path: Option<&Path>) -> anyhow::Result<PipelineConfig> {
     let Some(path) = path else { return Ok(PipelineConfig::default()) };
     let text = std::fs::read_to_string(path).map_err(|e| BadInput(format!("cannot read {}: {e}", path.display())))?;
-    PipelineConfig::from_toml(&text).map_err(|e| BadInput(format!("{}: {e}", path.display())).into())
+    pipeline_from_toml(&text).map_err(|e| BadInput(format!("{}: {e}", path.display())).into())
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -163,7 +162,7 @@ pub fn load_agent_config(path: &Path) -> anyhow::Result<AgentConfig> {
 fn run_live(a: RunArgs) -> anyhow::Result<()> {
     let config = load_agent_config(&a.config)?;
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    let summary = runtime.block_on(robot_agent::agent::run(&config, async {
+    let summary = runtime.block_on(robot_agent::run(&config, async {
         let _ = tokio::signal::ctrl_c().await;
     }))?;
     println!(
@@ -173,17 +172,23 @@ fn run_live(a: RunArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The simulation of the flags: the `--sim-config` file (or the defaults), with the
+/// flags that were given on top. This is the one place flags meet the file.
 fn sim_config(c: &Common) -> anyhow::Result<SimConfig> {
-    let base = match &c.sim_config {
+    let mut config = match &c.sim_config {
         Some(path) => {
             let text = std::fs::read_to_string(path).map_err(|e| BadInput(format!("cannot read {}: {e}", path.display())))?;
-            let config: SimConfig = toml::from_str(&text).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
-            config.validate().map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
-            config
+            sim_from_toml(&text).map_err(|e| BadInput(format!("{}: {e}", path.display())))?
         }
         None => SimConfig::default(),
     };
-    Ok(SimConfig { duration_secs: c.duration_secs, seed: c.seed, ..base })
+    if let Some(d) = c.duration_secs {
+        config.duration_secs = d;
+    }
+    if let Some(s) = c.seed {
+        config.seed = s;
+    }
+    Ok(config)
 }
 
 fn sim(a: SimArgs) -> anyhow::Result<()> {
@@ -207,7 +212,7 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
     let frames = sim.frame_count();
     tracing::info!(frames, mode = config.mode.key(), "simulating");
     let mut export = match &a.export_scene {
-        Some(dir) => Some(crate::replay::SceneExport::create(dir, &config.camera, frames)?),
+        Some(dir) => Some(SceneExport::create(dir, &config.camera, frames)?),
         None => None,
     };
     let (mut rows, mut ids, mut person_ids) = (0u64, std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
@@ -226,12 +231,12 @@ fn sim(a: SimArgs) -> anyhow::Result<()> {
         rows += out.tracks.len() as u64;
         for t in &out.tracks {
             ids.insert(t.id);
-            if t.label == robot_agent::fusion::Label::Person {
+            if t.label == Label::Person {
                 person_ids.insert(t.id);
             }
         }
         if let Some(w) = csv.as_mut() {
-            eval::write_csv_rows(w, out.stamp_ns, &a.robot_id, &out.tracks)?;
+            eval::write_track_csv_rows(w, out.stamp_ns, &a.robot_id, &out.tracks)?;
         }
     }
     if let Some(mut w) = csv {
@@ -275,7 +280,7 @@ fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
     }
     let exp = eval::run_variants(&sim, &config.camera, &variants).map_err(|e| BadInput(e.to_string()))?;
     let score_config = ScoreConfig::default();
-    let metrics: Vec<Metrics> = exp.runs.iter().map(|r| eval::score(&exp, r, &score_config)).collect();
+    let metrics: Vec<Scores> = exp.runs.iter().map(|r| eval::score(&exp, r, &score_config)).collect();
     let mut report = serde_json::Map::new();
     for (r, m) in exp.runs.iter().zip(&metrics) {
         report.insert(r.name.clone(), serde_json::to_value(m)?);
@@ -299,7 +304,7 @@ fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn write_outputs(dir: &Path, exp: &Experiment, metrics: &[Metrics], report: &serde_json::Value) -> anyhow::Result<()> {
+fn write_outputs(dir: &Path, exp: &Experiment, metrics: &[Scores], report: &serde_json::Value) -> anyhow::Result<()> {
     let mot = dir.join("mot");
     std::fs::create_dir_all(&mot).with_context(|| format!("cannot create {}", mot.display()))?;
     let create = |p: PathBuf| -> anyhow::Result<BufWriter<File>> {
@@ -315,7 +320,7 @@ fn write_outputs(dir: &Path, exp: &Experiment, metrics: &[Metrics], report: &ser
         let mut csv = create(dir.join(format!("tracks_{}.csv", run.name)))?;
         writeln!(csv, "{}", eval::TRACK_CSV_HEADER)?;
         for (t, tracks) in exp.truth.iter().zip(&run.tracks) {
-            eval::write_csv_rows(&mut csv, t.stamp_ns, "robot-1", tracks)?;
+            eval::write_track_csv_rows(&mut csv, t.stamp_ns, "robot-1", tracks)?;
         }
         csv.flush()?;
     }
@@ -323,17 +328,22 @@ fn write_outputs(dir: &Path, exp: &Experiment, metrics: &[Metrics], report: &ser
     let pick: Vec<usize> =
         exp.runs.iter().enumerate().filter(|(_, r)| r.name == "lidar_only" || r.name == "fusion").map(|(k, _)| k).collect();
     let fig_exp = Experiment { runs: pick.iter().map(|&k| exp.runs[k].clone()).collect(), ..exp.clone() };
-    let fig_metrics: Vec<Metrics> = pick.iter().map(|&k| metrics[k].clone()).collect();
-    robot_agent::plot::positions_figure(&dir.join("fig7_positions.png"), &fig_exp, &fig_metrics)?;
-    robot_agent::plot::distance_error_figure(&dir.join("fig8_distance_error.png"), &fig_exp, &fig_metrics)?;
+    let fig_metrics: Vec<Scores> = pick.iter().map(|&k| metrics[k].clone()).collect();
+    #[cfg(feature = "figures")]
+    {
+        eval::positions_figure(&dir.join("fig7_positions.png"), &fig_exp, &fig_metrics)?;
+        eval::distance_error_figure(&dir.join("fig8_distance_error.png"), &fig_exp, &fig_metrics)?;
+    }
+    #[cfg(not(feature = "figures"))]
+    tracing::info!(runs = fig_exp.runs.len(), scored = fig_metrics.len(), "built without the figures feature: no PNG figures");
     std::fs::write(dir.join("metrics.json"), serde_json::to_string_pretty(report)?)?;
     Ok(())
 }
 
 /// A table row: its name and how to format one mode's value.
-type Row = (&'static str, fn(&Metrics) -> String);
+type Row = (&'static str, fn(&Scores) -> String);
 
-fn print_table(exp: &Experiment, metrics: &[Metrics]) {
+fn print_table(exp: &Experiment, metrics: &[Scores]) {
     println!(
         "sitetrack eval: simulated bricklaying, {:.0} s, seed {}, {} frames, {} visible worker-frames",
         exp.sim.duration_secs,

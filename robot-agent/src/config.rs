@@ -1,367 +1,296 @@
-//! Typed configuration of the perception pipeline.
-//!
-//! Every tunable of DESIGN.md §1 lives here, with its default. A TOML file may set any
-//! subset of fields; the rest keep their defaults (`#[serde(default)]`). Unknown fields
-//! are an error so that a typo does not silently fall back to a default.
-//! `config/default.toml` is the fully commented default and is parsed by a test.
+//! The agent's configuration file (TOML): who the robot is, where frames come from, the
+//! Zenoh session, the ROS 2 topics and the pipeline. `config/agent.toml` is the
+//! commented default, `config/ros2.toml` a live ROS 2 robot's, `config/default.toml` the
+//! pipeline's alone. Every field may be left out; unknown fields are an error so that a
+//! typo does not fall back to a default silently.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use std::time::Duration;
+
 use serde::{Deserialize, Serialize};
+use sitetrack_common::{SessionSettings, ZenohConfigError, session_config};
+use sitetrack_perception::{ConfigError, PipelineConfig};
+use sitetrack_proto as wire;
+use sitetrack_sim::SimConfig;
 
-/// Whether camera boxes take part in the pipeline.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Mode {
-    /// LiDAR + camera: labels, camera confirmation of temporarily static workers.
-    #[default]
-    Fusion,
-    /// LiDAR only: boxes are ignored, every track stays `unknown`.
-    LidarOnly,
+use crate::ros::RosConfig;
+
+/// Who this robot is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AgentIdentity {
+    /// Site id in the Zenoh keys, `[a-z0-9_-]{1,64}`.
+    pub site_id: String,
+    /// Robot id in the Zenoh keys, `[a-z0-9_-]{1,64}`.
+    pub robot_id: String,
+    /// Name of the SLAM map frame the tracks are given in.
+    pub map_frame_id: String,
+    /// Period of the RobotStatus messages, milliseconds (at least 100).
+    pub status_period_ms: u64,
 }
 
-impl std::str::FromStr for Mode {
-    type Err = String;
-    fn from_str(text: &str) -> Result<Self, Self::Err> {
-        match text {
-            "fusion" => Ok(Mode::Fusion),
-            "lidar-only" | "lidar_only" => Ok(Mode::LidarOnly),
-            other => Err(format!("unknown mode {other:?}: expected fusion or lidar-only")),
+impl Default for AgentIdentity {
+    fn default() -> Self {
+        Self { site_id: "demo".into(), robot_id: "robot-1".into(), map_frame_id: "map".into(), status_period_ms: 1000 }
+    }
+}
+
+impl AgentIdentity {
+    /// The status period as a duration (at least 100 ms).
+    pub fn status_period(&self) -> Duration {
+        Duration::from_millis(self.status_period_ms.max(100))
+    }
+}
+
+/// Where frames come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum SourceConfig {
+    /// The simulated bricklaying experiment.
+    Sim {
+        /// The simulation.
+        #[serde(default)]
+        sim: SimConfig,
+        /// Pace frames at the sensor rate (false: as fast as possible).
+        #[serde(default = "yes")]
+        realtime: bool,
+    },
+    /// ROS 2 topics (`[ros]`) through zenoh-bridge-ros2dds: each topic is the Zenoh key
+    /// of its name without the leading slash, under the bridge's namespace if it has one;
+    /// payloads are CDR with their 4-byte encapsulation header.
+    Ros2 {
+        /// The bridge's ROS namespace (`""` or e.g. `"/bot1"`): the keys' prefix.
+        #[serde(default)]
+        namespace: String,
+        /// The Zenoh session to the bridge (on the robot; it listens on 7447 by default).
+        #[serde(default)]
+        zenoh: ZenohConfig,
+        /// Messages buffered between Zenoh and the pipeline; past this they are dropped
+        /// and counted.
+        #[serde(default = "default_queue")]
+        queue_messages: usize,
+    },
+}
+
+fn default_queue() -> usize {
+    256
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for SourceConfig {
+    fn default() -> Self {
+        SourceConfig::Sim { sim: SimConfig { duration_secs: 3600.0, ..SimConfig::default() }, realtime: true }
+    }
+}
+
+/// The agent's Zenoh session and publishers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ZenohConfig {
+    /// `peer` (keeps retrying when the other side is down) or `client` (fails at once).
+    pub mode: String,
+    /// Endpoints to connect to, e.g. `tcp/127.0.0.1:7447` (the site server's default).
+    pub connect: Vec<String>,
+    /// Endpoints to listen on (none by default).
+    pub listen: Vec<String>,
+    /// Multicast scouting; off by default so that only the endpoints above are used.
+    pub multicast_scouting: bool,
+    /// TrackFrames kept for recovery by subscribers that missed them.
+    pub cache_frames: usize,
+    /// Period of the miss-detection heartbeat, milliseconds.
+    pub heartbeat_ms: u64,
+    /// Longest wait between attempts to reconnect to a peer that went away (the site
+    /// server restarting, say), milliseconds; attempts start 4 times more often.
+    pub reconnect_max_ms: u64,
+}
+
+impl Default for ZenohConfig {
+    fn default() -> Self {
+        Self {
+            mode: "peer".into(),
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            listen: Vec::new(),
+            multicast_scouting: false,
+            cache_frames: 600,
+            heartbeat_ms: 500,
+            reconnect_max_ms: 1000,
         }
     }
 }
 
-impl Mode {
-    /// The name used in files and JSON (`fusion`, `lidar_only`).
-    pub fn key(self) -> &'static str {
-        match self {
-            Mode::Fusion => "fusion",
-            Mode::LidarOnly => "lidar_only",
-        }
+impl ZenohConfig {
+    /// The zenoh configuration of these settings.
+    pub fn to_zenoh(&self) -> Result<zenoh::Config, ZenohConfigError> {
+        session_config(&SessionSettings {
+            mode: &self.mode,
+            connect: &self.connect,
+            listen: &self.listen,
+            multicast_scouting: self.multicast_scouting,
+            reconnect_max: Some(Duration::from_millis(self.reconnect_max_ms)),
+        })
+    }
+
+    /// The miss-detection heartbeat period (at least 10 ms).
+    pub fn heartbeat(&self) -> Duration {
+        Duration::from_millis(self.heartbeat_ms.max(10))
     }
 }
 
-/// The whole pipeline's configuration.
+/// The whole agent configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
-pub struct PipelineConfig {
-    pub mode: Mode,
-    pub grid: GridConfig,
-    pub cluster: ClusterConfig,
-    pub camera: CameraConfig,
-    pub fusion: FusionConfig,
-    pub tracker: TrackerConfig,
+pub struct AgentConfig {
+    /// Who the robot is.
+    pub agent: AgentIdentity,
+    /// Where frames come from.
+    pub source: SourceConfig,
+    /// The session to the site server.
+    pub zenoh: ZenohConfig,
+    /// ROS 2 topics, frames and pairing, for `replay` and the `ros2` source.
+    pub ros: RosConfig,
+    /// The perception pipeline.
+    pub pipeline: PipelineConfig,
 }
 
-/// Which cell state a cell's reward is keyed on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum RewardKeying {
-    /// Every observed cell is rewarded by its state in this frame (DESIGN.md default).
-    #[default]
-    Current,
-    /// The literal reading of the paper: only cells occupied now are updated, rewarded
-    /// by the state they had in the previous frame.
-    Previous,
-}
-
-/// Rewards per cell state, in units of `R` (so `-1` means `-R`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RewardTable {
-    pub free: f32,
-    pub occupied: f32,
-    pub unobserved: f32,
-    pub neighbor: f32,
-}
-
-impl Default for RewardTable {
-    fn default() -> Self {
-        Self { free: -1.0, occupied: 1.0, unobserved: 0.0, neighbor: 1.0 }
-    }
-}
-
-/// Occupancy grid of DESIGN.md §1.1, fixed in the SLAM map frame.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct GridConfig {
-    /// Map-frame x of the grid's lower-left corner, metres.
-    pub origin_x_m: f64,
-    /// Map-frame y of the grid's lower-left corner, metres.
-    pub origin_y_m: f64,
-    /// Cells along x.
-    pub cells_x: u32,
-    /// Cells along y.
-    pub cells_y: u32,
-    /// Cell edge, metres.
-    pub resolution_m: f64,
-    /// Map-frame z of the floor, metres.
-    pub floor_z_m: f64,
-    /// Points lower than this above the floor are ignored (floor returns), metres.
-    pub min_height_m: f64,
-    /// Points higher than this above the floor are ignored (ceiling), metres.
-    pub max_height_m: f64,
-    /// Discount rate `gamma` of eq. (1), in [0, 1).
-    pub gamma: f32,
-    /// Reward per state, in units of the reward magnitude `R` (eq. 1 normalises by `R`,
-    /// so only these ratios matter).
-    pub rewards: RewardTable,
-    pub keying: RewardKeying,
-    /// A cell occupied now whose value before this frame is below this is dynamic.
-    pub tau_dynamic: f32,
-}
-
-impl Default for GridConfig {
-    fn default() -> Self {
-        Self {
-            origin_x_m: 0.0,
-            origin_y_m: 0.0,
-            cells_x: 35,
-            cells_y: 35,
-            resolution_m: 0.3,
-            floor_z_m: 0.0,
-            min_height_m: 0.15,
-            max_height_m: 2.2,
-            gamma: 0.9,
-            rewards: RewardTable::default(),
-            keying: RewardKeying::Current,
-            tau_dynamic: 0.0,
-        }
-    }
-}
-
-/// Clustering of dynamic cells into objects (DESIGN.md §1.2).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ClusterConfig {
-    /// Components whose larger extent exceeds this are not person-sized and dropped, m.
-    pub max_extent_m: f64,
-    /// Components with fewer points are noise and dropped.
-    pub min_points: u32,
-}
-
-impl Default for ClusterConfig {
-    fn default() -> Self {
-        Self { max_extent_m: 1.5, min_points: 2 }
-    }
-}
-
-/// Direction in which panorama columns grow with azimuth.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum PanoramaDirection {
-    /// `u = W * wrap(theta0 - theta) / 2pi`: columns grow clockwise seen from above.
-    #[default]
-    Clockwise,
-    /// `u = W * wrap(theta - theta0) / 2pi`.
-    CounterClockwise,
-}
-
-/// A rigid transform given as translation and roll/pitch/yaw (radians, applied as
-/// `R = Rz(yaw) * Ry(pitch) * Rx(roll)`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
-#[serde(default, deny_unknown_fields)]
-pub struct Extrinsic {
-    pub translation_m: [f64; 3],
-    pub rpy_rad: [f64; 3],
-}
-
-impl Extrinsic {
-    pub fn isometry(&self) -> Isometry3<f64> {
-        let [x, y, z] = self.translation_m;
-        let [roll, pitch, yaw] = self.rpy_rad;
-        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw))
-    }
-}
-
-/// The upward-facing fisheye camera and its cylindrical panorama (DESIGN.md §1.3).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct CameraConfig {
-    /// Pose of the camera in the LiDAR frame (`lidar_from_camera`); the camera's z axis
-    /// points up.
-    pub lidar_from_camera: Extrinsic,
-    /// Width of the panorama in pixels (one full turn).
-    pub panorama_width_px: f64,
-    /// Camera-frame azimuth that maps to column 0, radians.
-    pub theta0_rad: f64,
-    pub direction: PanoramaDirection,
-}
-
-impl Default for CameraConfig {
-    fn default() -> Self {
-        Self {
-            lidar_from_camera: Extrinsic { translation_m: [0.05, 0.0, 0.12], rpy_rad: [0.0, 0.0, std::f64::consts::FRAC_PI_2] },
-            panorama_width_px: 1920.0,
-            theta0_rad: 0.0,
-            direction: PanoramaDirection::Clockwise,
-        }
-    }
-}
-
-/// Matching of camera boxes to LiDAR objects and tracks.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FusionConfig {
-    /// Boxes below this detector score are ignored.
-    pub min_box_score: f32,
-    /// Added to a box's angular half-width to gate object azimuths, radians.
-    pub gate_margin_rad: f64,
-    /// Objects and tracks farther than this from the camera are not matched, metres.
-    pub max_range_m: f64,
-    /// A box shows the front-most body along it: an object or track is not matched to a
-    /// box when another one lies in the box's span more than this much nearer, metres.
-    pub occlusion_margin_m: f64,
-}
-
-impl Default for FusionConfig {
-    fn default() -> Self {
-        Self { min_box_score: 0.25, gate_margin_rad: 0.05, max_range_m: 15.0, occlusion_margin_m: 1.5 }
-    }
-}
-
-/// The modified Kalman tracker (DESIGN.md §1.4).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TrackerConfig {
-    /// Association gate between a track's predicted position and an object, metres.
-    pub gate_m: f64,
-    /// Full life, in frames; a track reaching 0 is deleted.
-    pub life_max: u32,
-    /// Life added when a camera box confirms a track no LiDAR object matched.
-    pub camera_life_bonus: u32,
-    /// Associations before a track is confirmed and reported.
-    pub min_hits: u32,
-    /// White-noise acceleration of the constant-velocity model, m/s^2.
-    pub sigma_accel_mps2: f64,
-    /// Standard deviation of a LiDAR centroid measurement, metres.
-    pub sigma_measurement_m: f64,
-    /// Initial velocity standard deviation of a new track, m/s.
-    pub sigma_initial_velocity_mps: f64,
-    /// Position standard deviation of the static (camera-confirmed) update, metres.
-    pub sigma_static_position_m: f64,
-    /// Velocity standard deviation of the static update's zero-velocity observation, m/s.
-    pub sigma_static_velocity_mps: f64,
-    /// Below this speed a track is reported `stationary`, m/s.
-    pub stationary_speed_mps: f64,
-    /// Smoothing factor of the half-width (0 keeps the first, 1 takes the latest).
-    pub half_width_alpha: f64,
-    /// Votes a label needs before a track carries it.
-    pub min_label_votes: u32,
-}
-
-impl Default for TrackerConfig {
-    fn default() -> Self {
-        Self {
-            gate_m: 1.0,
-            life_max: 10,
-            camera_life_bonus: 2,
-            min_hits: 3,
-            sigma_accel_mps2: 1.5,
-            sigma_measurement_m: 0.15,
-            sigma_initial_velocity_mps: 1.0,
-            sigma_static_position_m: 0.15,
-            sigma_static_velocity_mps: 0.05,
-            stationary_speed_mps: 0.2,
-            half_width_alpha: 0.3,
-            min_label_votes: 2,
-        }
-    }
-}
-
-/// A configuration value that cannot work.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("invalid configuration: {field} {reason}")]
-pub struct ConfigError {
-    pub field: &'static str,
-    pub reason: String,
-}
-
-fn check(ok: bool, field: &'static str, reason: impl Into<String>) -> Result<(), ConfigError> {
-    if ok { Ok(()) } else { Err(ConfigError { field, reason: reason.into() }) }
-}
-
-impl PipelineConfig {
-    /// Parses a TOML document; missing fields take their defaults.
-    pub fn from_toml(text: &str) -> Result<Self, ConfigLoadError> {
-        let config: Self = toml::from_str(text).map_err(|e| ConfigLoadError::Parse(e.to_string()))?;
-        config.validate()?;
-        Ok(config)
-    }
-
-    /// Rejects values the algorithms cannot run with.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        let g = &self.grid;
-        check(g.cells_x > 0 && g.cells_y > 0, "grid.cells_x/cells_y", "must be positive")?;
-        check(u64::from(g.cells_x) * u64::from(g.cells_y) <= 64_000_000, "grid.cells_x*cells_y", "must be at most 64 million cells")?;
-        check(g.resolution_m.is_finite() && g.resolution_m > 0.0, "grid.resolution_m", "must be > 0")?;
-        check(g.origin_x_m.is_finite() && g.origin_y_m.is_finite(), "grid.origin", "must be finite")?;
-        check(g.floor_z_m.is_finite(), "grid.floor_z_m", "must be finite")?;
-        check(g.min_height_m < g.max_height_m, "grid.min_height_m", "must be below max_height_m")?;
-        check((0.0..1.0).contains(&g.gamma), "grid.gamma", "must be in [0, 1)")?;
-        let r = g.rewards;
-        for (name, v) in [("free", r.free), ("occupied", r.occupied), ("unobserved", r.unobserved), ("neighbor", r.neighbor)] {
-            check((-1.0..=1.0).contains(&v), "grid.rewards", format!("{name} must be in [-1, 1] (units of R)"))?;
-        }
-        check(g.tau_dynamic.is_finite(), "grid.tau_dynamic", "must be finite")?;
-        check(self.cluster.max_extent_m > 0.0, "cluster.max_extent_m", "must be > 0")?;
-        let c = &self.camera;
-        check(c.panorama_width_px.is_finite() && c.panorama_width_px >= 1.0, "camera.panorama_width_px", "must be >= 1")?;
-        check(c.theta0_rad.is_finite(), "camera.theta0_rad", "must be finite")?;
-        let e = c.lidar_from_camera;
-        check(e.translation_m.iter().chain(e.rpy_rad.iter()).all(|v| v.is_finite()), "camera.lidar_from_camera", "must be finite")?;
-        let f = &self.fusion;
-        check(f.gate_margin_rad >= 0.0 && f.gate_margin_rad < std::f64::consts::PI, "fusion.gate_margin_rad", "must be in [0, pi)")?;
-        check(f.max_range_m > 0.0, "fusion.max_range_m", "must be > 0")?;
-        check(f.occlusion_margin_m >= 0.0, "fusion.occlusion_margin_m", "must be >= 0")?;
-        let t = &self.tracker;
-        check(t.gate_m > 0.0, "tracker.gate_m", "must be > 0")?;
-        check(t.life_max > 0, "tracker.life_max", "must be > 0")?;
-        check(t.min_hits > 0, "tracker.min_hits", "must be > 0")?;
-        for (name, v) in [
-            ("tracker.sigma_accel_mps2", t.sigma_accel_mps2),
-            ("tracker.sigma_measurement_m", t.sigma_measurement_m),
-            ("tracker.sigma_initial_velocity_mps", t.sigma_initial_velocity_mps),
-            ("tracker.sigma_static_position_m", t.sigma_static_position_m),
-            ("tracker.sigma_static_velocity_mps", t.sigma_static_velocity_mps),
-        ] {
-            check(v.is_finite() && v > 0.0, name, "must be > 0")?;
-        }
-        check((0.0..=1.0).contains(&t.half_width_alpha), "tracker.half_width_alpha", "must be in [0, 1]")?;
-        Ok(())
-    }
-}
-
-/// Why a configuration file could not be used.
+/// Why a configuration cannot be used.
 #[derive(Debug, thiserror::Error)]
-pub enum ConfigLoadError {
+pub enum AgentConfigError {
+    /// Not TOML, or not these fields.
     #[error("cannot parse configuration: {0}")]
     Parse(String),
+    /// An id that cannot be used in a key expression.
+    #[error("{field} {value:?} must match [a-z0-9_-]{{1,64}}")]
+    BadId {
+        /// The field.
+        field: &'static str,
+        /// Its value.
+        value: String,
+    },
+    /// A pipeline value that cannot work.
     #[error(transparent)]
-    Invalid(#[from] ConfigError),
+    Pipeline(#[from] ConfigError),
+    /// A source or ROS 2 value that cannot work.
+    #[error("{0}")]
+    Source(String),
+}
+
+/// Who is publishing, checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Identity {
+    /// The site.
+    pub site: wire::Id,
+    /// The robot.
+    pub robot: wire::Id,
+    /// The SLAM map frame's name.
+    pub map_frame_id: String,
+}
+
+/// Parses a pipeline configuration alone (`[grid]`, `[tracker]`, ... at the top level, as
+/// `config/default.toml`); missing fields take their defaults.
+pub fn pipeline_from_toml(text: &str) -> Result<PipelineConfig, AgentConfigError> {
+    let config: PipelineConfig = toml::from_str(text).map_err(|e| AgentConfigError::Parse(e.to_string()))?;
+    config.validate()?;
+    Ok(config)
+}
+
+/// Parses a simulator configuration (`sim --sim-config`).
+pub fn sim_from_toml(text: &str) -> Result<SimConfig, AgentConfigError> {
+    let config: SimConfig = toml::from_str(text).map_err(|e| AgentConfigError::Parse(e.to_string()))?;
+    config.validate().map_err(AgentConfigError::Source)?;
+    Ok(config)
+}
+
+impl AgentConfig {
+    /// Parses and validates a whole agent configuration.
+    pub fn from_toml(text: &str) -> Result<Self, AgentConfigError> {
+        let c: Self = toml::from_str(text).map_err(|e| AgentConfigError::Parse(e.to_string()))?;
+        c.identity()?;
+        c.pipeline.validate()?;
+        match &c.source {
+            SourceConfig::Sim { sim, .. } => sim.validate().map_err(AgentConfigError::Source)?,
+            SourceConfig::Ros2 { namespace, queue_messages, .. } => {
+                let ns = namespace.trim_matches('/');
+                let valid =
+                    ns.is_empty() || ns.split('/').all(|p| !p.is_empty() && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'));
+                if !valid {
+                    return Err(AgentConfigError::Source(format!(
+                        "source.namespace {namespace:?} is not a ROS namespace such as \"/bot1\""
+                    )));
+                }
+                if *queue_messages == 0 {
+                    return Err(AgentConfigError::Source("source.queue_messages must be positive".into()));
+                }
+            }
+        }
+        c.ros.validate().map_err(AgentConfigError::Source)?;
+        Ok(c)
+    }
+
+    /// The validated identity.
+    pub fn identity(&self) -> Result<Identity, AgentConfigError> {
+        let bad = |field, value: &str| AgentConfigError::BadId { field, value: value.to_string() };
+        Ok(Identity {
+            site: wire::Id::parse(&self.agent.site_id).ok_or_else(|| bad("agent.site_id", &self.agent.site_id))?,
+            robot: wire::Id::parse(&self.agent.robot_id).ok_or_else(|| bad("agent.robot_id", &self.agent.robot_id))?,
+            map_frame_id: self.agent.map_frame_id.clone(),
+        })
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sitetrack_perception::{CameraConfig, TrackerConfig};
 
     #[test]
-    fn shipped_default_config_parses_to_the_defaults() {
-        let text = include_str!("../config/default.toml");
-        let parsed = PipelineConfig::from_toml(text).expect("default.toml parses");
+    fn shipped_agent_configs_parse() {
+        let c = AgentConfig::from_toml(include_str!("../config/agent.toml")).expect("agent.toml parses");
+        assert_eq!(c.agent.robot_id, "robot-1");
+        assert_eq!(c.pipeline, PipelineConfig::default());
+        assert_eq!(c.zenoh, ZenohConfig::default());
+        assert_eq!(c.ros, RosConfig::default());
+        let r = AgentConfig::from_toml(include_str!("../config/ros2.toml")).expect("ros2.toml parses");
+        let SourceConfig::Ros2 { namespace, zenoh, .. } = &r.source else { panic!("a ros2 source") };
+        assert_eq!(namespace, "/bot1");
+        assert_eq!(zenoh.connect, ["tcp/127.0.0.1:7447"]);
+        assert_eq!(r.pipeline.camera, CameraConfig::default());
+        assert!(AgentConfig::from_toml("[source]\nkind = \"ros2\"\nnamespace = \"/a b\"\n").is_err());
+        assert!(AgentConfig::from_toml("[ros]\ncloud_topic = \"points\"\n").is_err());
+    }
+
+    #[test]
+    fn bad_ids_are_rejected() {
+        let err = AgentConfig::from_toml("[agent]\nrobot_id = \"Robot 1\"\n").unwrap_err();
+        assert!(err.to_string().contains("agent.robot_id"), "{err}");
+    }
+
+    #[test]
+    fn shipped_default_pipeline_config_parses_to_the_defaults() {
+        let parsed = pipeline_from_toml(include_str!("../config/default.toml")).expect("default.toml parses");
         assert_eq!(parsed, PipelineConfig::default());
     }
 
     #[test]
-    fn partial_config_keeps_other_defaults() {
-        let parsed = PipelineConfig::from_toml("[grid]\ngamma = 0.8\n").expect("parses");
+    fn partial_pipeline_config_keeps_other_defaults() {
+        let parsed = pipeline_from_toml("[grid]\ngamma = 0.8\n").expect("parses");
         assert_eq!(parsed.grid.gamma, 0.8);
         assert_eq!(parsed.tracker, TrackerConfig::default());
     }
 
     #[test]
-    fn unknown_field_and_bad_value_are_rejected() {
-        assert!(matches!(PipelineConfig::from_toml("[grid]\ngama = 0.8\n"), Err(ConfigLoadError::Parse(_))));
-        let err = PipelineConfig::from_toml("[grid]\ngamma = 1.5\n").unwrap_err();
+    fn unknown_pipeline_field_and_bad_value_are_rejected() {
+        assert!(matches!(pipeline_from_toml("[grid]\ngama = 0.8\n"), Err(AgentConfigError::Parse(_))));
+        let err = pipeline_from_toml("[grid]\ngamma = 1.5\n").unwrap_err();
         assert!(err.to_string().contains("grid.gamma"), "{err}");
+    }
+
+    #[test]
+    fn zenoh_config_is_built_from_settings() {
+        let c = ZenohConfig { connect: vec!["tcp/127.0.0.1:1".into()], ..ZenohConfig::default() };
+        assert!(c.to_zenoh().is_ok());
+        let bad = ZenohConfig { mode: "satellite".into(), ..ZenohConfig::default() };
+        assert!(bad.to_zenoh().is_err());
     }
 }

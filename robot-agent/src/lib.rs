@@ -1,27 +1,22 @@
-//! robot-agent: onboard perception of sitetrack.
+//! robot-agent: sitetrack's runtime on the robot.
 //!
-//! Registered LiDAR points (SLAM map frame) -> occupancy grid with discounted returns
-//! ([`grid`]) -> dynamic objects ([`cluster`]) -> labels from the upward fisheye
-//! camera's panorama boxes by azimuth ([`fusion`]) -> modified Kalman tracker
-//! ([`tracking`]). [`Pipeline`] runs one frame through all of them. [`sim`] simulates
-//! the paper's bricklaying experiment with ground truth and [`eval`] scores both modes.
-//! Algorithms take data and stamps; nothing here reads the wall clock.
+//! A [`Source`] ([`SimSource`], [`BagSource`], [`LiveRosSource`]) gives frames; a
+//! [`Runner`] runs them through the perception pipeline (`sitetrack-perception`) and
+//! hands the wire messages to a [`Sink`] (Zenoh's [`Publisher`], or [`NullSink`]);
+//! [`drive`] is the loop between them and [`run`] the whole live agent of an
+//! [`AgentConfig`]. The algorithms live in `sitetrack-perception`, the simulator in
+//! `sitetrack-sim`; this crate holds the I/O, the clock and the tasks.
 
-pub mod assign;
-pub mod cluster;
-pub mod config;
-pub mod fusion;
-pub mod grid;
-pub mod kalman;
-pub mod tracking;
+mod config;
+mod publish;
+mod ros;
+mod runner;
+mod source;
 
-pub use config::{Mode, PipelineConfig};
-pub mod pipeline;
-pub mod sim;
-
-pub use pipeline::{Counters, Frame, FrameError, FrameOutput, Pipeline};
-pub mod agent;
-pub mod eval;
-pub mod plot;
-pub mod publish;
-pub mod ros;
+pub use config::{
+    AgentConfig, AgentConfigError, AgentIdentity, Identity, SourceConfig, ZenohConfig, pipeline_from_toml, sim_from_toml,
+};
+pub use publish::{PublishError, Publisher};
+pub use ros::{Intake, IntakeCounters, MessageError, PoseType, RosConfig, Topic};
+pub use runner::{AgentError, NullSink, Pace, RunSummary, Runner, Sink, drive, pace, pose_to_wire, run, run_from, to_wire};
+pub use source::{Bag, BagError, BagSource, Compression, LiveRosSource, MessageCounters, SimSource, Source, bridge_key};

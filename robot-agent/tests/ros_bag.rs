@@ -6,9 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use robot_agent::config::PipelineConfig;
-use robot_agent::pipeline::Pipeline;
-use robot_agent::sim::{SimConfig, Simulator};
+use sitetrack_perception::{Pipeline, PipelineConfig};
+use sitetrack_sim::{SimConfig, Simulator};
 
 fn agent() -> Command {
     Command::new(env!("CARGO_BIN_EXE_robot-agent"))

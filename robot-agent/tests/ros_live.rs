@@ -6,11 +6,9 @@
 
 use std::time::Duration;
 
-use robot_agent::agent::{AgentConfig, SourceConfig};
-use robot_agent::config::PipelineConfig;
-use robot_agent::pipeline::Pipeline;
-use robot_agent::publish::ZenohConfig;
-use robot_agent::sim::{SimConfig, Simulator};
+use robot_agent::{AgentConfig, SourceConfig, ZenohConfig};
+use sitetrack_perception::{Pipeline, PipelineConfig};
+use sitetrack_sim::{SimConfig, Simulator};
 use sitetrack_proto as wire;
 use sitetrack_ros::msgs::datatype;
 use sitetrack_ros::{Detection2D, Detection2DArray, Endianness, Header, Hypothesis, Odometry, PointCloud2, PointField, Pose};
@@ -78,7 +76,7 @@ async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
     };
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let agent = tokio::spawn(async move {
-        robot_agent::agent::run(&config, async {
+        robot_agent::run(&config, async {
             let _ = stop_rx.await;
         })
         .await

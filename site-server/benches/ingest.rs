@@ -13,14 +13,13 @@ use std::io::Write as _;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use robot_agent::pipeline::{Frame, Pipeline};
-use robot_agent::publish::{Identity, Publisher, to_wire};
-use robot_agent::sim::Simulator;
-use robot_agent::tracking::{MotionState, TrackReport};
+use robot_agent::{Identity, Publisher, Sink, SourceConfig, to_wire};
+use sitetrack_perception::{Frame, Label, MotionState, Pipeline, TrackReport};
+use sitetrack_sim::Simulator;
 use site_server::demo::{DemoOptions, agent_config, server_config};
-use site_server::ingest::{Accepted, Ingest};
-use site_server::metrics::Metrics;
-use site_server::store::{Record, ResumeState, SqliteStore, Store};
+use site_server::{Accepted, Ingest};
+use site_server::Metrics;
+use site_server::{Record, ResumeState, SqliteStore, Store};
 use site_server::{Server, ServerConfig};
 use sitetrack_proto::Id;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -32,7 +31,7 @@ fn simulated_frames(robots: usize, frames: usize, start_ns: i64) -> Vec<Vec<(Str
         .map(|k| {
             let config = agent_config(&options, k);
             let identity = config.identity().unwrap();
-            let robot_agent::agent::SourceConfig::Sim { sim, .. } = &config.source else { panic!("demo robots are simulated") };
+            let SourceConfig::Sim { sim, .. } = &config.source else { panic!("demo robots are simulated") };
             let mut pipeline = Pipeline::new(config.pipeline.clone()).unwrap();
             let key = sitetrack_proto::keys::tracks(&identity.site, &identity.robot);
             let offset = start_ns - sim.start_stamp_ns;
@@ -118,7 +117,7 @@ fn synthetic_tracks(k: usize, t: f64) -> Vec<TrackReport> {
     (0..3)
         .map(|j| TrackReport {
             id: j as u64 + 1,
-            label: robot_agent::fusion::Label::Person,
+            label: Label::Person,
             confidence: 0.9,
             x: 2.0 + j as f64 * 2.5 + 0.5 * (t + k as f64).sin(),
             y: 5.0 + 0.3 * (t * 0.7).cos(),
@@ -167,7 +166,7 @@ async fn latency() {
             } else if let Some(data) = line.strip_prefix("data: ")
                 && event == "tracks"
             {
-                let now = site_server::api::now_ns();
+                let now = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
                 if let Ok(v) = serde_json::from_str::<serde_json::Value>(data)
                     && let Some(stamp) = v["stamp_ns"].as_i64()
                 {
@@ -184,11 +183,11 @@ async fn latency() {
         let a = agent_config(&options, k);
         let identity =
             Identity { site: Id::parse("demo").unwrap(), robot: Id::parse(&a.agent.robot_id).unwrap(), map_frame_id: "map".into() };
-        publishers.push(Publisher::open(&a.zenoh, identity, 1).await.unwrap());
+        publishers.push((Publisher::open(&a.zenoh, &identity).await.unwrap(), identity));
     }
     tokio::time::sleep(Duration::from_secs(2)).await;
     let mut tasks = Vec::new();
-    for (k, mut p) in publishers.into_iter().enumerate() {
+    for (k, (mut p, identity)) in publishers.into_iter().enumerate() {
         tasks.push(tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_millis(100));
             tokio::time::sleep(Duration::from_millis(5 * k as u64)).await;
@@ -196,7 +195,8 @@ async fn latency() {
             for i in 0..SECONDS * 10 {
                 tick.tick().await;
                 let tracks = synthetic_tracks(k, i as f64 * 0.1);
-                let _ = p.publish_frame(site_server::api::now_ns(), &pose, &tracks).await;
+                let now = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
+                let _ = p.send_frame(&to_wire(&identity, 1, i, now, &pose, &tracks)).await;
             }
             p.close().await.ok();
         }));

@@ -3,8 +3,9 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use nalgebra::{Isometry2, Vector2};
+use nalgebra::Isometry2;
 use serde::{Deserialize, Serialize};
+use sitetrack_perception::PlanarPose;
 use sitetrack_proto::Id;
 
 /// The whole configuration of `site-server serve`.
@@ -23,7 +24,7 @@ pub struct ServerConfig {
     /// identity map->site transform (true).
     pub accept_unknown_robots: bool,
     pub zenoh: ServerZenohConfig,
-    pub fusion: FusionConfig,
+    pub fusion: SiteFusionConfig,
     pub ingest: IngestConfig,
     pub store: StoreConfig,
     pub alerts: crate::alerts::AlertConfig,
@@ -40,7 +41,7 @@ impl Default for ServerConfig {
             retention_hours: 72.0,
             accept_unknown_robots: false,
             zenoh: ServerZenohConfig::default(),
-            fusion: FusionConfig::default(),
+            fusion: SiteFusionConfig::default(),
             ingest: IngestConfig::default(),
             store: StoreConfig::default(),
             alerts: crate::alerts::AlertConfig::default(),
@@ -72,7 +73,7 @@ impl Default for ServerZenohConfig {
 /// Cross-robot fusion in the site frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct FusionConfig {
+pub struct SiteFusionConfig {
     /// Two robots' tracks closer than this (after prediction to a common stamp) may be
     /// the same object, metres.
     pub gate_m: f64,
@@ -84,7 +85,7 @@ pub struct FusionConfig {
     pub max_age_ms: u64,
 }
 
-impl Default for FusionConfig {
+impl Default for SiteFusionConfig {
     fn default() -> Self {
         Self { gate_m: 1.0, split_m: 2.0, max_age_ms: 1000 }
     }
@@ -136,22 +137,7 @@ impl Default for StoreConfig {
 #[serde(default, deny_unknown_fields)]
 pub struct RobotConfig {
     /// Pose of the robot's map frame in the site frame.
-    pub site_from_map: PlanarTransform,
-}
-
-/// A rigid transform in the plane: translation (m), yaw (degrees, counter-clockwise).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
-#[serde(default, deny_unknown_fields)]
-pub struct PlanarTransform {
-    pub x_m: f64,
-    pub y_m: f64,
-    pub yaw_deg: f64,
-}
-
-impl PlanarTransform {
-    pub fn isometry(&self) -> Isometry2<f64> {
-        Isometry2::new(Vector2::new(self.x_m, self.y_m), self.yaw_deg.to_radians())
-    }
+    pub site_from_map: PlanarPose,
 }
 
 /// Why a configuration cannot be used.
@@ -182,7 +168,7 @@ impl ServerConfig {
             .iter()
             .map(|(name, r)| {
                 let id = Id::parse(name).ok_or_else(|| ConfigError::BadId { field: format!("robots.{name}"), value: name.clone() })?;
-                Ok((id, r.site_from_map.isometry()))
+                Ok((id, r.site_from_map.isometry2()))
             })
             .collect()
     }
@@ -191,7 +177,7 @@ impl ServerConfig {
         self.site()?;
         self.robot_transforms()?;
         let finite_transforms =
-            self.robots.values().all(|r| [r.site_from_map.x_m, r.site_from_map.y_m, r.site_from_map.yaw_deg].iter().all(|v| v.is_finite()));
+            self.robots.values().all(|r| r.site_from_map.is_finite());
         let f = &self.fusion;
         let checks = [
             (finite_transforms, "robot transforms must be finite"),

@@ -11,20 +11,21 @@
 
 use std::path::PathBuf;
 
-use robot_agent::PipelineConfig;
-use robot_agent::agent::{AgentConfig, AgentIdentity, SourceConfig};
-use robot_agent::publish::ZenohConfig;
-use robot_agent::sim::{PlanarPose, RobotPath, SimConfig};
 use std::sync::Arc;
 
+use axum::Json;
 use axum::extract::{Path, State};
+use axum::http::Method;
 use axum::routing::post;
-use axum::{Json, Router};
+use robot_agent::{AgentConfig, AgentError, AgentIdentity, RunSummary, SourceConfig, ZenohConfig};
+use sitetrack_common::{Clock, WallClock};
+use sitetrack_perception::{PipelineConfig, PlanarPose};
+use sitetrack_sim::{RobotPath, SimConfig};
 use tokio::sync::{Mutex, oneshot};
+use utoipa::OpenApi;
 
-use crate::api::Problem;
-
-use crate::config::{PlanarTransform, RobotConfig, ServerConfig, ServerZenohConfig};
+use crate::api::{Problem, ProblemBody, Routes};
+use crate::config::{RobotConfig, ServerConfig, ServerZenohConfig};
 use crate::server::Server;
 
 /// Side of the square the scene (and every robot's grid) covers, m.
@@ -89,7 +90,7 @@ pub fn server_config(o: &DemoOptions) -> ServerConfig {
     };
     for k in 1..=o.robots {
         let (p, _, _) = placement(k);
-        c.robots.insert(robot_id(k), RobotConfig { site_from_map: PlanarTransform { x_m: p.x_m, y_m: p.y_m, yaw_deg: p.yaw_deg } });
+        c.robots.insert(robot_id(k), RobotConfig { site_from_map: p });
     }
     c
 }
@@ -99,7 +100,7 @@ pub fn server_config(o: &DemoOptions) -> ServerConfig {
 pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
     let (scene_from_map, robot_path, robot_seed) = placement(k);
     let mut pipeline = PipelineConfig::default();
-    let map_from_scene = scene_from_map.isometry().inverse();
+    let map_from_scene = scene_from_map.isometry3().inverse();
     let corners = [[0.0, 0.0], [SCENE_SIDE_M, 0.0], [0.0, SCENE_SIDE_M], [SCENE_SIDE_M, SCENE_SIDE_M]]
         .map(|[x, y]| map_from_scene * nalgebra::Point3::new(x, y, 0.0));
     let min_x = corners.iter().map(|p| p.x).fold(f64::INFINITY, f64::min);
@@ -133,7 +134,7 @@ pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
 pub struct RobotHandle {
     pub robot_id: String,
     stop: Option<oneshot::Sender<()>>,
-    task: tokio::task::JoinHandle<Result<robot_agent::agent::RunSummary, robot_agent::agent::AgentError>>,
+    task: tokio::task::JoinHandle<Result<RunSummary, AgentError>>,
 }
 
 impl RobotHandle {
@@ -142,7 +143,7 @@ impl RobotHandle {
         let (tx, rx) = oneshot::channel::<()>();
         let robot_id = config.agent.robot_id.clone();
         let task = tokio::spawn(async move {
-            robot_agent::agent::run_from(&config, Some(start_ns), async {
+            robot_agent::run_from(&config, Some(start_ns), async {
                 let _ = rx.await;
             })
             .await
@@ -151,7 +152,7 @@ impl RobotHandle {
     }
 
     /// Stops the agent (its liveliness token goes away) and waits for it.
-    pub async fn stop(mut self) -> anyhow::Result<robot_agent::agent::RunSummary> {
+    pub async fn stop(mut self) -> anyhow::Result<RunSummary> {
         if let Some(tx) = self.stop.take() {
             let _ = tx.send(());
         }
@@ -160,6 +161,20 @@ impl RobotHandle {
 }
 
 type Robots = Arc<Mutex<Vec<RobotHandle>>>;
+
+/// The demo's controls, registered as the API's are.
+pub(crate) fn routes() -> Routes<Robots> {
+    Routes::default().route(Method::POST, "/api/v1/demo/robots/{id}/stop", post(stop_robot_route))
+}
+
+#[derive(OpenApi)]
+#[openapi(paths(stop_robot_route))]
+struct DemoDoc;
+
+/// The OpenAPI document of the demo's controls.
+pub(crate) fn openapi() -> utoipa::openapi::OpenApi {
+    DemoDoc::openapi()
+}
 
 /// The running demo.
 #[derive(Debug)]
@@ -172,6 +187,9 @@ pub struct Demo {
 
 /// `POST /api/v1/demo/robots/{id}/stop`: stops a simulated robot, as if it were switched
 /// off (its liveliness token goes away). Only the demo serves it.
+#[utoipa::path(post, path = "/api/v1/demo/robots/{id}/stop", params(("id" = String, Path, description = "robot id")),
+    responses((status = 200, description = "the robot stopped: `{stopped, frames_published}`"),
+        (status = 404, body = ProblemBody, content_type = "application/problem+json")))]
 async fn stop_robot_route(State(robots): State<Robots>, Path(id): Path<String>) -> Result<Json<serde_json::Value>, Problem> {
     let handle = {
         let mut list = robots.lock().await;
@@ -188,9 +206,8 @@ impl Demo {
     pub async fn start(o: &DemoOptions) -> anyhow::Result<Self> {
         anyhow::ensure!((1..=32).contains(&o.robots), "--robots must be in 1..=32");
         let robots: Robots = Arc::new(Mutex::new(Vec::new()));
-        let controls = Router::new().route("/api/v1/demo/robots/{id}/stop", post(stop_robot_route)).with_state(robots.clone());
-        let server = Server::start_with_routes(server_config(o), controls).await?;
-        let start_ns = crate::api::now_ns();
+        let server = Server::start_with_routes(server_config(o), routes().with_state(robots.clone())).await?;
+        let start_ns = WallClock.now_ns();
         robots.lock().await.extend((1..=o.robots).map(|k| RobotHandle::spawn(agent_config(o, k), start_ns)));
         Ok(Self { server, robots, start_ns })
     }
@@ -231,7 +248,7 @@ mod tests {
             let SourceConfig::Sim { sim, .. } = &a.source else { panic!("the demo simulates its robots") };
             sim.validate().unwrap();
             // The scene's centre lies inside the grid.
-            let c = sim.scene_from_map.isometry().inverse() * nalgebra::Point3::new(5.25, 5.25, 0.0);
+            let c = sim.scene_from_map.isometry3().inverse() * nalgebra::Point3::new(5.25, 5.25, 0.0);
             assert!(c.x > g.origin_x_m && c.x < g.origin_x_m + 10.5 && c.y > g.origin_y_m && c.y < g.origin_y_m + 10.5);
         }
         let s = server_config(&o);

@@ -22,14 +22,14 @@
 //! Plain data in, plain data out; stamps come with the observations.
 
 use nalgebra::{Matrix2, Vector2};
-use robot_agent::assign::{CostMatrix, solve};
+use sitetrack_perception::{CostMatrix, solve_assignment};
 use sitetrack_proto::{Id, Label, MotionState};
 
-use crate::config::FusionConfig;
+use crate::config::SiteFusionConfig;
 
 /// One robot's track in one frame, in the site frame.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Observation {
+pub struct Contribution {
     pub robot: Id,
     pub track_id: u64,
     pub stamp_ns: i64,
@@ -45,7 +45,7 @@ pub struct Observation {
     pub camera: bool,
 }
 
-impl Observation {
+impl Contribution {
     fn predicted(&self, stamp_ns: i64) -> Vector2<f64> {
         let dt = stamp_ns.saturating_sub(self.stamp_ns) as f64 * 1e-9;
         self.position + self.velocity * dt
@@ -73,7 +73,7 @@ pub struct SiteTrack {
 #[derive(Debug, Clone)]
 struct Entry {
     track: SiteTrack,
-    contributions: Vec<Observation>,
+    contributions: Vec<Contribution>,
 }
 
 /// What one frame did to the site tracks.
@@ -90,7 +90,7 @@ pub struct FusionOutput {
 /// The fusion state of one site.
 #[derive(Debug, Clone)]
 pub struct SiteFusion {
-    config: FusionConfig,
+    config: SiteFusionConfig,
     entries: Vec<Entry>,
     next_id: u64,
     clock_ns: i64,
@@ -102,7 +102,7 @@ fn labels_compatible(a: Label, b: Label) -> bool {
 
 impl SiteFusion {
     /// Site track ids start at `next_id`.
-    pub fn new(config: FusionConfig, next_id: u64) -> Self {
+    pub fn new(config: SiteFusionConfig, next_id: u64) -> Self {
         Self { config, entries: Vec::new(), next_id: next_id.max(1), clock_ns: i64::MIN }
     }
 
@@ -142,7 +142,7 @@ impl SiteFusion {
     }
 
     /// Fuses one frame of `robot`: all its tracks at `stamp_ns`, in the site frame.
-    pub fn update(&mut self, robot: &Id, stamp_ns: i64, observations: &[Observation]) -> FusionOutput {
+    pub fn update(&mut self, robot: &Id, stamp_ns: i64, observations: &[Contribution]) -> FusionOutput {
         self.clock_ns = self.clock_ns.max(stamp_ns);
         let split = self.config.split_m;
         // The site track each observation goes to (0: not yet decided).
@@ -187,7 +187,7 @@ impl SiteFusion {
                     }
                 }
             }
-            for (a, b) in solve(&m) {
+            for (a, b) in solve_assignment(&m) {
                 matched[a] = Some(candidates[b]);
             }
         }
@@ -234,7 +234,7 @@ impl SiteFusion {
             if !result.contains(&e.track.id) {
                 continue;
             }
-            refuse(e);
+            fuse_contributions(e);
             updated.push(e.track.clone());
         }
         updated.sort_by_key(|t| t.id);
@@ -243,13 +243,13 @@ impl SiteFusion {
 }
 
 /// The contributions the LiDAR supported, or all of them when none was.
-fn measured(contributions: &[Observation]) -> Vec<&Observation> {
-    let lidar: Vec<&Observation> = contributions.iter().filter(|c| c.lidar).collect();
+fn measured(contributions: &[Contribution]) -> Vec<&Contribution> {
+    let lidar: Vec<&Contribution> = contributions.iter().filter(|c| c.lidar).collect();
     if lidar.is_empty() { contributions.iter().collect() } else { lidar }
 }
 
 /// Information-form mean of the contributions' positions predicted to `stamp_ns`.
-fn fuse_positions(contributions: &[&Observation], stamp_ns: i64) -> (Vector2<f64>, Matrix2<f64>) {
+fn fuse_positions(contributions: &[&Contribution], stamp_ns: i64) -> (Vector2<f64>, Matrix2<f64>) {
     let mut info = Matrix2::zeros();
     let mut info_x = Vector2::zeros();
     for c in contributions {
@@ -272,7 +272,8 @@ fn information(p: &Matrix2<f64>) -> Matrix2<f64> {
     sym.try_inverse().unwrap_or_else(|| Matrix2::identity() * 1e4)
 }
 
-fn refuse(e: &mut Entry) {
+/// The site track's estimate from its contributions (step 5 of the module's rule).
+fn fuse_contributions(e: &mut Entry) {
     let stamp = e.contributions.iter().map(|c| c.stamp_ns).max().unwrap_or(e.track.stamp_ns);
     let used = measured(&e.contributions);
     let (position, covariance) = fuse_positions(&used, stamp);
@@ -317,8 +318,8 @@ mod tests {
         Id::parse(s).unwrap()
     }
 
-    fn obs(robot: &str, track_id: u64, stamp_ns: i64, x: f64, y: f64, var: f64) -> Observation {
-        Observation {
+    fn obs(robot: &str, track_id: u64, stamp_ns: i64, x: f64, y: f64, var: f64) -> Contribution {
+        Contribution {
             robot: id(robot),
             track_id,
             stamp_ns,
@@ -335,7 +336,7 @@ mod tests {
     }
 
     fn fusion() -> SiteFusion {
-        SiteFusion::new(FusionConfig::default(), 1)
+        SiteFusion::new(SiteFusionConfig::default(), 1)
     }
 
     #[test]

@@ -16,7 +16,7 @@ use nalgebra::{Isometry2, Matrix2, Point2, Vector2};
 use sitetrack_proto::{self as wire, Id};
 
 use crate::config::{IngestConfig, ServerConfig};
-use crate::fusion::{FusionOutput, Observation, SiteFusion, SiteTrack};
+use crate::fusion::{FusionOutput, Contribution, SiteFusion, SiteTrack};
 use crate::metrics::{Metrics, Rejection};
 use crate::store::{FrameRecord, ObservationRecord, ResumeState};
 
@@ -305,12 +305,12 @@ impl Ingest {
 
         let pose = site_from_map * Point2::new(frame.robot_pose.position[0], frame.robot_pose.position[1]);
         let yaw = wrap_angle(frame.robot_pose.yaw() + site_from_map.rotation.angle());
-        let observations: Vec<Observation> = frame
+        let observations: Vec<Contribution> = frame
             .tracks
             .iter()
             .map(|t| {
                 let (position, velocity, covariance) = transform_track(t, &site_from_map);
-                Observation {
+                Contribution {
                     robot: robot.clone(),
                     track_id: t.track_id,
                     stamp_ns: frame.stamp_ns,
@@ -442,7 +442,8 @@ fn wrap_angle(a: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{PlanarTransform, RobotConfig};
+    use crate::config::RobotConfig;
+    use sitetrack_perception::PlanarPose;
 
     fn id(s: &str) -> Id {
         Id::parse(s).unwrap()
@@ -451,7 +452,7 @@ mod tests {
     fn config() -> ServerConfig {
         let mut c = ServerConfig { site_id: "site-a".into(), ..ServerConfig::default() };
         c.robots.insert("r1".into(), RobotConfig::default());
-        c.robots.insert("r2".into(), RobotConfig { site_from_map: PlanarTransform { x_m: 10.0, y_m: 0.0, yaw_deg: 90.0 } });
+        c.robots.insert("r2".into(), RobotConfig { site_from_map: PlanarPose { x_m: 10.0, y_m: 0.0, yaw_deg: 90.0 } });
         c
     }
 

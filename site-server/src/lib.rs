@@ -2,20 +2,26 @@
 //! them in the site frame, fuses the same worker seen by several robots, stores the
 //! history in SQLite and serves it (REST, live stream, Prometheus metrics).
 //!
-//! Plain parts: [`fusion`] (cross-robot association and covariance-weighted fusion),
-//! [`ingest`] (validation, site frame, seq/gap bookkeeping), [`store`] (the [`Store`]
-//! trait and SQLite). Adapters: [`api`] (axum), [`server`] (Zenoh, tasks), [`demo`].
+//! Plain parts: [`SiteFusion`] (cross-robot association and covariance-weighted
+//! fusion), [`Ingest`] (validation, site frame, seq/gap bookkeeping), [`Store`] (the
+//! trait, and [`SqliteStore`]), [`ProximityMonitor`]. Adapters: [`api`] (axum),
+//! [`Server`] (Zenoh, tasks) and, with the `demo` feature, [`demo`].
 
-pub mod alerts;
+mod alerts;
 pub mod api;
-pub mod config;
+mod config;
+#[cfg(feature = "demo")]
 pub mod demo;
-pub mod fusion;
-pub mod ingest;
-pub mod metrics;
-pub mod server;
-pub mod store;
+mod fusion;
+mod ingest;
+mod metrics;
+mod server;
+mod store;
 
-pub use config::ServerConfig;
-pub use server::Server;
-pub use store::{SqliteStore, Store};
+pub use alerts::{Alert, AlertChange, AlertConfig, ProximityMonitor};
+pub use config::{ConfigError, IngestConfig, RobotConfig, ServerConfig, ServerZenohConfig, SiteFusionConfig, StoreConfig};
+pub use fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
+pub use ingest::{Accepted, Ingest, Presence, RobotView};
+pub use metrics::{Metrics, Rejection};
+pub use server::{Server, TracksEvent};
+pub use store::{FrameRecord, HistoryQuery, ObservationRecord, Record, ResumeState, SqliteStore, Store, StoreError, StoredTrack};

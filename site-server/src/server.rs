@@ -18,7 +18,13 @@ use zenoh::sample::SampleKind;
 use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
 
 use crate::alerts::{AlertChange, ProximityMonitor};
-use crate::api::{self, AlertJson, AppState, LiveMessage, LiveSnapshot, SiteTrackJson, now_ns, robot_json};
+use sitetrack_common::{Clock, WallClock};
+
+use crate::api::{self, AlertJson, AppState, LiveMessage, LiveSnapshot, SiteTrackJson, robot_json};
+
+fn now_ns() -> i64 {
+    WallClock.now_ns()
+}
 use crate::config::{ServerConfig, ServerZenohConfig};
 use crate::ingest::{Accepted, Ingest};
 use crate::metrics::{Metrics, Rejection};
@@ -47,21 +53,14 @@ pub struct TracksEvent {
     pub ended: Vec<u64>,
 }
 
-/// JSON text of a config value (strings, string lists and booleans always serialise).
-fn json<T: serde::Serialize>(value: &T) -> String {
-    serde_json::to_string(value).unwrap_or_else(|_| "null".into())
-}
-
 fn zenoh_config(z: &ServerZenohConfig) -> anyhow::Result<zenoh::Config> {
-    let mut c = zenoh::Config::default();
-    let set =
-        |c: &mut zenoh::Config, key: &str, value: String| c.insert_json5(key, &value).map_err(|e| anyhow::anyhow!("zenoh {key}: {e}"));
-    set(&mut c, "mode", json(&z.mode))?;
-    set(&mut c, "listen/endpoints", json(&z.listen))?;
-    set(&mut c, "connect/endpoints", json(&z.connect))?;
-    set(&mut c, "scouting/multicast/enabled", json(&z.multicast_scouting))?;
-    set(&mut c, "timestamping/enabled", "true".into())?;
-    Ok(c)
+    Ok(sitetrack_common::session_config(&sitetrack_common::SessionSettings {
+        mode: &z.mode,
+        connect: &z.connect,
+        listen: &z.listen,
+        multicast_scouting: z.multicast_scouting,
+        reconnect_max: None,
+    })?)
 }
 
 /// A running site server.
@@ -87,11 +86,11 @@ impl std::fmt::Debug for Server {
 impl Server {
     /// Opens the store, the Zenoh session and the HTTP listener, and starts the tasks.
     pub async fn start(config: ServerConfig) -> anyhow::Result<Self> {
-        Self::start_with_routes(config, axum::Router::new()).await
+        Self::start_with_routes(config, api::Routes::default()).await
     }
 
     /// [`Server::start`], serving `extra` routes beside the API (the demo's controls).
-    pub async fn start_with_routes(config: ServerConfig, extra: axum::Router) -> anyhow::Result<Self> {
+    pub async fn start_with_routes(config: ServerConfig, extra: api::Routes<()>) -> anyhow::Result<Self> {
         config.validate()?;
         let site = config.site()?;
         let store = Arc::new(SqliteStore::open(&config.data_dir).with_context(|| format!("store in {}", config.data_dir.display()))?);
@@ -240,7 +239,7 @@ impl Server {
             metrics: metrics.clone(),
             events: events.clone(),
             stale_after_ms,
-            clock: now_ns,
+            clock: Arc::new(WallClock),
             shutdown: stop_rx.clone(),
         };
         let mut http_stop = stop_rx.clone();
@@ -248,7 +247,7 @@ impl Server {
             let shutdown = async move {
                 let _ = http_stop.changed().await;
             };
-            if let Err(e) = axum::serve(listener, api::app(state).merge(extra)).with_graceful_shutdown(shutdown).await {
+            if let Err(e) = axum::serve(listener, api::with_fallback(api::routes(state).merge(extra))).with_graceful_shutdown(shutdown).await {
                 tracing::error!("HTTP server: {e}");
             }
         });

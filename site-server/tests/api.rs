@@ -10,11 +10,11 @@ use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use http_body_util::BodyExt;
 use nalgebra::{Matrix2, Vector2};
-use site_server::alerts::Alert;
+use site_server::Alert;
 use site_server::api::{AppState, LiveSnapshot, app};
-use site_server::fusion::SiteTrack;
-use site_server::metrics::Metrics;
-use site_server::store::{Record, SqliteStore, Store};
+use site_server::SiteTrack;
+use site_server::Metrics;
+use site_server::{Record, SqliteStore, Store};
 use sitetrack_proto::{Id, Label, MotionState};
 use tower::ServiceExt;
 
@@ -62,7 +62,7 @@ fn state(dir: &std::path::Path) -> AppState {
         metrics: Arc::new(Metrics::default()),
         events: tokio::sync::broadcast::channel(16).0,
         stale_after_ms: 2000,
-        clock: || T0 + 3_600_000_000_000,
+        clock: std::sync::Arc::new(sitetrack_common::ManualClock::new(T0 + 3_600_000_000_000)),
         shutdown: tokio::sync::watch::channel(false).1,
     }
 }

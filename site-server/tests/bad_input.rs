@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use common::*;
 use prost::Message as _;
-use site_server::config::RobotConfig;
+use site_server::RobotConfig;
 use site_server::{Server, ServerConfig};
 use sitetrack_proto::{self as wire, Id};
 
@@ -20,7 +20,7 @@ fn frame(site: &str, robot: &str, seq: u64, x: f64, y: f64) -> Vec<u8> {
         site_id: Id::parse(site).unwrap(),
         robot_id: Id::parse(robot).unwrap(),
         seq,
-        stamp_ns: site_server::api::now_ns(),
+        stamp_ns: sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock),
         robot_pose: wire::Pose { position: [0.0, 0.0, 0.4], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
         map_frame_id: "map".into(),
         tracks: vec![wire::Track {
@@ -48,7 +48,7 @@ async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
     let mut config = ServerConfig {
         http_listen: "127.0.0.1:0".into(),
         data_dir: dir.path().to_path_buf(),
-        zenoh: site_server::config::ServerZenohConfig { listen: vec![format!("tcp/127.0.0.1:{port}")], ..Default::default() },
+        zenoh: site_server::ServerZenohConfig { listen: vec![format!("tcp/127.0.0.1:{port}")], ..Default::default() },
         ..ServerConfig::default()
     };
     config.robots.insert("robot-1".into(), RobotConfig::default());

@@ -41,15 +41,15 @@ async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down(
     let options = demo_options(1, dir.path());
     let robot = Id::parse("robot-1").unwrap();
     let first = Server::start(config(&options)).await.unwrap();
-    let start_ns = site_server::api::now_ns();
+    let start_ns = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
     let agent = RobotHandle::spawn(agent_config(&options, 1), start_ns);
     assert!(wait_stored(&first, &robot, 30, Duration::from_secs(20)).await, "first server stored no frames");
     let everything =
-        site_server::store::HistoryQuery { from_ns: start_ns, to_ns: i64::MAX, robot: None, label: None, limit: 10, after: None };
+        site_server::HistoryQuery { from_ns: start_ns, to_ns: i64::MAX, robot: None, label: None, limit: 10, after: None };
     let tracked = wait_for(Duration::from_secs(20), || first.store().history(&everything).ok().filter(|h| !h.is_empty())).await;
     assert!(tracked.is_some(), "first server stored no site track");
     first.shutdown().await.unwrap();
-    let down_ns = site_server::api::now_ns();
+    let down_ns = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
 
     // Down for 2 s: about 20 frames go to the publisher's cache only.
     tokio::time::sleep(Duration::from_secs(2)).await;
@@ -86,7 +86,7 @@ async fn frames_the_cache_no_longer_holds_are_counted_as_a_gap() {
     let first = Server::start(config(&options)).await.unwrap();
     let mut agent_cfg = agent_config(&options, 1);
     agent_cfg.zenoh.cache_frames = 5;
-    let agent = RobotHandle::spawn(agent_cfg, site_server::api::now_ns());
+    let agent = RobotHandle::spawn(agent_cfg, sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock));
     assert!(wait_stored(&first, &robot, 20, Duration::from_secs(20)).await);
     first.shutdown().await.unwrap();
     // Down for 3 s: about 30 frames, of which the cache keeps 5.

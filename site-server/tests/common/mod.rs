@@ -6,8 +6,8 @@ use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::time::{Duration, Instant};
 
-use robot_agent::agent::{AgentConfig, SourceConfig};
-use robot_agent::sim::Simulator;
+use robot_agent::{AgentConfig, SourceConfig};
+use sitetrack_sim::Simulator;
 use site_server::demo::DemoOptions;
 
 /// A loopback TCP port free right now.
@@ -86,7 +86,7 @@ pub fn metric(text: &str, name_and_labels: &str) -> Option<f64> {
 pub fn truth(config: &AgentConfig, frames: usize) -> Vec<Vec<[f64; 2]>> {
     let SourceConfig::Sim { sim, .. } = &config.source else { panic!("demo robots are simulated") };
     // Same duration as the agent: the walks are drawn for the whole run.
-    let scene_from_map = sim.scene_from_map.isometry();
+    let scene_from_map = sim.scene_from_map.isometry3();
     Simulator::new(sim.clone(), &config.pipeline.camera)
         .take(frames)
         .map(|f| {

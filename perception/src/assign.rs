@@ -41,7 +41,7 @@ impl CostMatrix {
 }
 
 /// Solves the gated assignment; returns `(row, col)` pairs sorted by row.
-pub fn solve(matrix: &CostMatrix) -> Vec<(usize, usize)> {
+pub fn solve_assignment(matrix: &CostMatrix) -> Vec<(usize, usize)> {
     let (rows, cols) = (matrix.rows, matrix.cols);
     if rows == 0 || cols == 0 || matrix.costs.iter().all(Option::is_none) {
         return Vec::new();
@@ -169,17 +169,17 @@ mod tests {
         }
         // Greedy takes the closest pair (track 1, object 0) and strands the rest.
         assert_eq!(greedy(&m), vec![(1, 0)]);
-        assert_eq!(solve(&m), vec![(0, 0), (1, 1)]);
+        assert_eq!(solve_assignment(&m), vec![(0, 0), (1, 1)]);
     }
 
     #[test]
     fn rectangular_and_gated() {
         let m = matrix(&[&[Some(1.0), Some(2.0), None], &[None, Some(0.5), None]]);
-        assert_eq!(solve(&m), vec![(0, 0), (1, 1)]);
+        assert_eq!(solve_assignment(&m), vec![(0, 0), (1, 1)]);
         let tall = matrix(&[&[Some(3.0)], &[Some(1.0)], &[None]]);
-        assert_eq!(solve(&tall), vec![(1, 0)]);
-        assert!(solve(&CostMatrix::new(3, 0)).is_empty());
-        assert!(solve(&CostMatrix::new(2, 2)).is_empty());
+        assert_eq!(solve_assignment(&tall), vec![(1, 0)]);
+        assert!(solve_assignment(&CostMatrix::new(3, 0)).is_empty());
+        assert!(solve_assignment(&CostMatrix::new(2, 2)).is_empty());
     }
 
     fn brute_force(m: &CostMatrix) -> (usize, f64) {
@@ -212,7 +212,7 @@ mod tests {
         fn matches_brute_force(rows in 0usize..5, cols in 0usize..5, seed in proptest::collection::vec(proptest::option::weighted(0.7, 0.0f64..10.0), 25)) {
             let mut m = CostMatrix::new(rows, cols);
             for i in 0..rows { for j in 0..cols { if let Some(c) = seed[i * 5 + j] { m.set(i, j, c); } } }
-            let pairs = solve(&m);
+            let pairs = solve_assignment(&m);
             let cost: f64 = pairs.iter().map(|&(i, j)| m.get(i, j).unwrap_or(f64::NAN)).sum();
             let (best_count, best_cost) = brute_force(&m);
             prop_assert_eq!(pairs.len(), best_count);

@@ -6,17 +6,50 @@
 
 use std::collections::VecDeque;
 
+use std::time::Duration;
+
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde::Serialize;
+use sitetrack_proto::Pose;
 
-use super::RosConfig;
-use crate::fusion::BoundingBox;
+use crate::camera::BoundingBox;
 
-/// A scan ready for the pipeline.
+/// Tolerances of the pairing and where the LiDAR sits in the pose's frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairingConfig {
+    /// Detections are paired with the scan nearest in time within this.
+    pub detection_tolerance: Duration,
+    /// Poses further apart than this are not interpolated between.
+    pub max_pose_gap: Duration,
+    /// A scan just outside the poses' time range takes the nearest pose within this.
+    pub pose_tolerance: Duration,
+    /// Live: a scan waits at most this long (by the newest stamp on any input) for the
+    /// pose and detections after it.
+    pub max_wait: Duration,
+    /// Pose of the LiDAR in the pose's child frame.
+    pub pose_from_lidar: Isometry3<f64>,
+}
+
+impl Default for PairingConfig {
+    fn default() -> Self {
+        Self {
+            detection_tolerance: Duration::from_millis(50),
+            max_pose_gap: Duration::from_millis(500),
+            pose_tolerance: Duration::from_millis(50),
+            max_wait: Duration::from_millis(500),
+            pose_from_lidar: Isometry3::identity(),
+        }
+    }
+}
+
+/// A scan ready for the pipeline, owning its data.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Paired {
+    /// Scan stamp, ns since the UNIX epoch.
     pub stamp_ns: i64,
+    /// LiDAR pose in the map frame at the scan stamp.
     pub map_from_lidar: Isometry3<f64>,
+    /// Points registered in the map frame, metres.
     pub points: Vec<[f32; 3]>,
     /// `None` when no detection array was within the tolerance.
     pub boxes: Option<Vec<BoundingBox>>,
@@ -79,18 +112,19 @@ pub struct Pairer {
     counters: PairingCounters,
 }
 
-fn ms(v: u64) -> i64 {
-    v.min(i64::MAX as u64 / 1_000_000) as i64 * 1_000_000
+fn ns(d: Duration) -> i64 {
+    i64::try_from(d.as_nanos()).unwrap_or(i64::MAX)
 }
 
 impl Pairer {
-    pub fn new(config: &RosConfig) -> Self {
+    /// An empty pairer.
+    pub fn new(config: &PairingConfig) -> Self {
         Self {
-            tolerance_ns: ms(config.detection_tolerance_ms),
-            max_gap_ns: ms(config.max_pose_gap_ms),
-            pose_tolerance_ns: ms(config.pose_tolerance_ms),
-            max_wait_ns: ms(config.max_wait_ms),
-            pose_from_lidar: config.pose_from_lidar.isometry(),
+            tolerance_ns: ns(config.detection_tolerance),
+            max_gap_ns: ns(config.max_pose_gap),
+            pose_tolerance_ns: ns(config.pose_tolerance),
+            max_wait_ns: ns(config.max_wait),
+            pose_from_lidar: config.pose_from_lidar,
             poses: VecDeque::new(),
             detections: VecDeque::new(),
             scans: VecDeque::new(),
@@ -104,19 +138,15 @@ impl Pairer {
         &self.counters
     }
 
-    /// Scans waiting for their pose or detections.
-    pub fn queued(&self) -> usize {
-        self.scans.len()
-    }
-
     fn saw(&mut self, stamp_ns: i64) {
         self.newest_ns = self.newest_ns.max(stamp_ns);
     }
 
     /// A pose of the pose topic's child frame in the map frame.
-    pub fn push_pose(&mut self, stamp_ns: i64, pose: &sitetrack_ros::Pose) {
+    pub fn push_pose(&mut self, stamp_ns: i64, pose: &Pose) {
         self.counters.poses += 1;
-        if !pose.is_valid() {
+        let finite = pose.position.iter().chain(&pose.rotation_xyzw).all(|v| v.is_finite());
+        if !finite || pose.rotation_xyzw.iter().map(|v| v * v).sum::<f64>() < 1e-18 {
             self.counters.poses_invalid += 1;
             return;
         }
@@ -125,7 +155,7 @@ impl Pairer {
             return;
         }
         let [x, y, z] = pose.position;
-        let [qx, qy, qz, qw] = pose.orientation_xyzw;
+        let [qx, qy, qz, qw] = pose.rotation_xyzw;
         let map_from_child =
             Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_quaternion(Quaternion::new(qw, qx, qy, qz)));
         self.poses.push_back((stamp_ns, map_from_child * self.pose_from_lidar));
@@ -236,13 +266,13 @@ enum PoseMiss {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fusion::Label;
+    use sitetrack_proto::Label;
 
     const MS: i64 = 1_000_000;
 
-    fn pose(x: f64, yaw: f64) -> sitetrack_ros::Pose {
+    fn pose(x: f64, yaw: f64) -> Pose {
         let (s, c) = (yaw / 2.0).sin_cos();
-        sitetrack_ros::Pose { position: [x, 0.0, 0.5], orientation_xyzw: [0.0, 0.0, s, c] }
+        Pose { position: [x, 0.0, 0.5], rotation_xyzw: [0.0, 0.0, s, c] }
     }
 
     fn boxes(u: f64) -> Vec<BoundingBox> {
@@ -251,7 +281,7 @@ mod tests {
 
     #[test]
     fn the_pose_is_interpolated_at_the_scan_stamp() {
-        let mut p = Pairer::new(&RosConfig::default());
+        let mut p = Pairer::new(&PairingConfig::default());
         p.push_pose(0, &pose(0.0, 0.0));
         p.push_scan(25 * MS, vec![[1.0, 0.0, 0.0]]);
         assert_eq!(p.next(false), None, "waits for the pose after it");
@@ -266,7 +296,7 @@ mod tests {
 
     #[test]
     fn detections_nearest_in_time_within_the_tolerance() {
-        let mut p = Pairer::new(&RosConfig::default());
+        let mut p = Pairer::new(&PairingConfig::default());
         for k in 0..4 {
             p.push_pose(k * 100 * MS, &pose(k as f64, 0.0));
         }
@@ -291,7 +321,7 @@ mod tests {
 
     #[test]
     fn scans_without_a_usable_pose_are_dropped_by_reason() {
-        let c = RosConfig { max_pose_gap_ms: 300, ..RosConfig::default() };
+        let c = PairingConfig { max_pose_gap: Duration::from_millis(300), ..PairingConfig::default() };
         let mut p = Pairer::new(&c);
         p.push_scan(0, vec![]); // before any pose
         p.push_pose(200 * MS, &pose(0.0, 0.0));
@@ -300,7 +330,7 @@ mod tests {
         p.push_scan(500 * MS, vec![]); // out of order
         p.push_scan(1_030 * MS, vec![]); // 30 ms after the last pose: nearest
         p.push_scan(2_000 * MS, vec![]); // long after
-        p.push_pose(1_100 * MS, &sitetrack_ros::Pose { position: [f64::NAN, 0.0, 0.0], ..pose(0.0, 0.0) });
+        p.push_pose(1_100 * MS, &Pose { position: [f64::NAN, 0.0, 0.0], ..pose(0.0, 0.0) });
         p.push_pose(900 * MS, &pose(0.0, 0.0));
         let mut out = Vec::new();
         while let Some(s) = p.next(true) {
@@ -316,7 +346,7 @@ mod tests {
 
     #[test]
     fn live_scans_do_not_wait_for_a_silent_detector_longer_than_max_wait() {
-        let mut p = Pairer::new(&RosConfig::default());
+        let mut p = Pairer::new(&PairingConfig::default());
         p.push_pose(0, &pose(0.0, 0.0));
         p.push_scan(0, vec![]);
         p.push_pose(100 * MS, &pose(0.1, 0.0));
@@ -329,9 +359,9 @@ mod tests {
 
     #[test]
     fn the_lidar_is_placed_in_the_pose_frame() {
-        let c = RosConfig {
-            pose_from_lidar: crate::config::Extrinsic { translation_m: [0.1, 0.0, 0.2], rpy_rad: [0.0; 3] },
-            ..RosConfig::default()
+        let c = PairingConfig {
+            pose_from_lidar: crate::Extrinsic { translation_m: [0.1, 0.0, 0.2], rpy_rad: [0.0; 3] }.isometry(),
+            ..PairingConfig::default()
         };
         let mut p = Pairer::new(&c);
         p.push_pose(0, &pose(1.0, std::f64::consts::FRAC_PI_2));

@@ -16,12 +16,9 @@ use std::io::Write;
 
 use serde::Serialize;
 
-use crate::assign::{self, CostMatrix};
-use crate::config::{Mode, PipelineConfig};
-use crate::fusion::Label;
-use crate::pipeline::Pipeline;
+use sitetrack_perception::{CameraConfig, ConfigError, Counters, CostMatrix, Label, Mode, Pipeline, PipelineConfig, TrackReport, solve_assignment};
+
 use crate::sim::{SimConfig, Simulator, WorkerTruth};
-use crate::tracking::TrackReport;
 
 /// Matching thresholds of the scores.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -59,7 +56,7 @@ pub struct ModeRun {
     pub mode: Mode,
     /// Reported tracks per frame (same indexing as the truth).
     pub tracks: Vec<Vec<TrackReport>>,
-    pub counters: crate::pipeline::Counters,
+    pub counters: Counters,
     pub rejected_frames: u64,
 }
 
@@ -74,7 +71,7 @@ pub struct Experiment {
 }
 
 /// Runs the simulated experiment once through both modes (`lidar_only`, `fusion`).
-pub fn run(sim_config: &SimConfig, pipeline_config: &PipelineConfig) -> Result<Experiment, crate::config::ConfigError> {
+pub fn run_experiment(sim_config: &SimConfig, pipeline_config: &PipelineConfig) -> Result<Experiment, ConfigError> {
     let variants = [Mode::LidarOnly, Mode::Fusion].map(|mode| (mode.key().to_string(), PipelineConfig { mode, ..pipeline_config.clone() }));
     run_variants(sim_config, &pipeline_config.camera, &variants)
 }
@@ -83,9 +80,9 @@ pub fn run(sim_config: &SimConfig, pipeline_config: &PipelineConfig) -> Result<E
 /// fed the very same frames. The simulator's camera model is `camera`.
 pub fn run_variants(
     sim_config: &SimConfig,
-    camera: &crate::config::CameraConfig,
+    camera: &CameraConfig,
     variants: &[(String, PipelineConfig)],
-) -> Result<Experiment, crate::config::ConfigError> {
+) -> Result<Experiment, ConfigError> {
     let mut pipelines = Vec::new();
     for (_, config) in variants {
         pipelines.push(Pipeline::new(config.clone())?);
@@ -135,7 +132,7 @@ pub fn is_person_estimate(mode: Mode, t: &TrackReport) -> bool {
 
 /// Scores of one mode.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
-pub struct Metrics {
+pub struct Scores {
     /// Person position estimates (track-frames), the paper's headline count.
     pub estimates: u64,
     /// Mean |estimated - true| robot–worker distance over matched estimates, metres.
@@ -164,8 +161,8 @@ pub struct Metrics {
 }
 
 /// Scores one mode's run.
-pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Metrics {
-    let mut m = Metrics { frames: exp.truth.len() as u64, ..Metrics::default() };
+pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Scores {
+    let mut m = Scores { frames: exp.truth.len() as u64, ..Scores::default() };
     let mut last_match: BTreeMap<u32, u64> = BTreeMap::new();
     let mut pair_frames: BTreeMap<(u32, u64), u64> = BTreeMap::new();
     let mut gt_ids = BTreeSet::new();
@@ -186,7 +183,7 @@ pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Metrics {
                 }
             }
         }
-        let pairs = assign::solve(&costs);
+        let pairs = solve_assignment(&costs);
         let mut est_matched = vec![false; est.len()];
         let mut gt_matched = vec![false; gts.len()];
         for &(i, j) in &pairs {
@@ -260,7 +257,7 @@ pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Metrics {
             }
         }
     }
-    let idtp: u64 = assign::solve(&costs).iter().map(|&(i, j)| pair_frames.get(&(gts[i], tids[j])).copied().unwrap_or(0)).sum();
+    let idtp: u64 = solve_assignment(&costs).iter().map(|&(i, j)| pair_frames.get(&(gts[i], tids[j])).copied().unwrap_or(0)).sum();
     let denom = m.gt_worker_frames + pred_dets;
     m.idf1 = if denom > 0 { 2.0 * idtp as f64 / denom as f64 } else { 0.0 };
     m.person_tracks = track_frames.len() as u64;
@@ -272,7 +269,7 @@ pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Metrics {
 pub const TRACK_CSV_HEADER: &str = "stamp_ns,robot_id,track_id,label,x,y,vx,vy,half_width,state,confidence";
 
 /// Writes one frame's tracks as CSV rows.
-pub fn write_csv_rows(out: &mut impl Write, stamp_ns: i64, robot_id: &str, tracks: &[TrackReport]) -> std::io::Result<()> {
+pub fn write_track_csv_rows(out: &mut impl Write, stamp_ns: i64, robot_id: &str, tracks: &[TrackReport]) -> std::io::Result<()> {
     for t in tracks {
         writeln!(
             out,
@@ -315,7 +312,7 @@ pub fn write_mot_tracks(out: &mut impl Write, exp: &Experiment, run: &ModeRun) -
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tracking::MotionState;
+    use sitetrack_perception::MotionState;
 
     fn report(id: u64, x: f64, y: f64) -> TrackReport {
         TrackReport {

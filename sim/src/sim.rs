@@ -21,8 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Poisson, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::config::CameraConfig;
-use crate::fusion::{self, BoundingBox, Label, Panorama};
+use sitetrack_perception::{BoundingBox, CameraConfig, Label, Panorama, PlanarPose};
 
 /// LiDAR model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -138,25 +137,6 @@ pub enum RobotPath {
     ShortCorridor,
 }
 
-/// A rigid transform in the plane: translation (m) and yaw (degrees, counter-clockwise).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
-#[serde(default, deny_unknown_fields)]
-pub struct PlanarPose {
-    pub x_m: f64,
-    pub y_m: f64,
-    pub yaw_deg: f64,
-}
-
-impl PlanarPose {
-    /// The same transform in 3D (about the z axis).
-    pub fn isometry(&self) -> Isometry3<f64> {
-        Isometry3::from_parts(
-            Translation3::new(self.x_m, self.y_m, 0.0),
-            UnitQuaternion::from_euler_angles(0.0, 0.0, self.yaw_deg.to_radians()),
-        )
-    }
-}
-
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
@@ -194,7 +174,7 @@ impl SimConfig {
                 "lidar ranges, noise and mount height must be positive",
             ),
             (
-                [self.scene_from_map.x_m, self.scene_from_map.y_m, self.scene_from_map.yaw_deg].iter().all(|v| v.is_finite()),
+                self.scene_from_map.is_finite(),
                 "scene_from_map must be finite",
             ),
             (self.slam.position_sigma_m >= 0.0 && self.slam.yaw_sigma_rad >= 0.0, "slam noise must be >= 0"),
@@ -402,12 +382,22 @@ pub struct SimFrame {
 
 impl SimFrame {
     /// The pipeline's view of this frame: what a robot's sensors give (no ground truth).
-    pub fn frame(&self) -> crate::pipeline::Frame<'_> {
-        crate::pipeline::Frame {
+    pub fn frame(&self) -> sitetrack_perception::Frame<'_> {
+        sitetrack_perception::Frame {
             stamp_ns: self.stamp_ns,
             map_from_lidar: &self.map_from_lidar,
             points_in_map: &self.points_in_map,
             boxes: Some(&self.boxes),
+        }
+    }
+
+    /// The frame as the pipeline's owned input, ground truth dropped.
+    pub fn into_paired(self) -> sitetrack_perception::Paired {
+        sitetrack_perception::Paired {
+            stamp_ns: self.stamp_ns,
+            map_from_lidar: self.map_from_lidar,
+            points: self.points_in_map,
+            boxes: Some(self.boxes),
         }
     }
 }
@@ -479,7 +469,7 @@ impl Simulator {
             scene,
             workers: vec![w1, w2],
             robot,
-            map_from_scene: config.scene_from_map.isometry().inverse(),
+            map_from_scene: config.scene_from_map.isometry3().inverse(),
             frames,
             next: 0,
             lidar_rng,
@@ -627,7 +617,7 @@ impl Simulator {
             let visible = lidar_range <= self.config.lidar.max_range_m && self.scene.line_of_sight([origin[0], origin[1]], *p);
             let id = k as u32 + 1;
             workers.push(WorkerTruth { id, x: p[0], y: p[1], moving: s.moving, visible });
-            let (theta, range) = fusion::camera_azimuth(&camera_from_map, p[0], p[1], 1.0);
+            let (theta, range) = sitetrack_perception::camera_azimuth(&camera_from_map, p[0], p[1], 1.0);
             if range > det.max_range_m || !self.scene.line_of_sight(cam_xy, *p) || rng.random_bool(det.miss_probability.clamp(0.0, 1.0)) {
                 continue;
             }
@@ -638,7 +628,7 @@ impl Simulator {
         }
         // The poster: seen from anywhere it is in line of sight of.
         let poster_xy = [self.scene.poster[0], self.scene.poster[1] + 0.02];
-        let (theta, range) = fusion::camera_azimuth(&camera_from_map, self.scene.poster[0], self.scene.poster[1], self.scene.poster[2]);
+        let (theta, range) = sitetrack_perception::camera_azimuth(&camera_from_map, self.scene.poster[0], self.scene.poster[1], self.scene.poster[2]);
         if range <= det.max_range_m
             && self.scene.line_of_sight(cam_xy, poster_xy)
             && rng.random_bool(det.poster_probability.clamp(0.0, 1.0))
@@ -798,7 +788,7 @@ mod tests {
         let moved = SimConfig { scene_from_map, ..base.clone() };
         let a = Simulator::new(base, &CameraConfig::default()).nth(5).expect("frame");
         let b = Simulator::new(moved, &CameraConfig::default()).nth(5).expect("frame");
-        let t = scene_from_map.isometry();
+        let t = scene_from_map.isometry3();
         assert_eq!(a.points_in_map.len(), b.points_in_map.len());
         for (p, q) in a.points_in_map.iter().zip(&b.points_in_map) {
             let back = t * Point3::new(f64::from(q[0]), f64::from(q[1]), f64::from(q[2]));

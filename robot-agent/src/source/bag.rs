@@ -10,6 +10,15 @@ use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use serde::Serialize;
+use sitetrack_common::Clock;
+use sitetrack_perception::{Paired, PairingCounters};
+
+use super::Source;
+use crate::ros::{Intake, IntakeCounters, RosConfig};
+use crate::runner::{Pace, pace};
 
 /// Why a bag cannot be read.
 #[derive(Debug, thiserror::Error)]
@@ -145,10 +154,6 @@ impl Bag {
         self.compression
     }
 
-    pub fn files(&self) -> &[PathBuf] {
-        &self.files
-    }
-
     /// Size of the bag's files, bytes.
     pub fn total_bytes(&self) -> u64 {
         self.total_bytes
@@ -164,7 +169,7 @@ impl Bag {
     pub fn messages(&self) -> impl Iterator<Item = Result<BagMessage, BagError>> + '_ {
         self.read_bytes.store(0, Ordering::Relaxed);
         let mut files = self.files.iter();
-        let mut current: Option<(PathBuf, mcap::io::MessageReader<Box<dyn Read>>)> = None;
+        let mut current: Option<(PathBuf, mcap::io::MessageReader<Box<dyn Read + Send>>)> = None;
         let compression = self.compression;
         let mut failed = false;
         std::iter::from_fn(move || {
@@ -177,8 +182,8 @@ impl Bag {
                     let opened = File::open(path).and_then(|f| {
                         let counted = BufReader::with_capacity(1 << 20, Counting { inner: f, count: self.read_bytes.clone() });
                         Ok(match compression {
-                            Compression::File => Box::new(zstd::stream::read::Decoder::with_buffer(counted)?) as Box<dyn Read>,
-                            _ => Box::new(counted) as Box<dyn Read>,
+                            Compression::File => Box::new(zstd::stream::read::Decoder::with_buffer(counted)?) as Box<dyn Read + Send>,
+                            _ => Box::new(counted) as Box<dyn Read + Send>,
                         })
                     });
                     match opened {
@@ -236,3 +241,142 @@ impl Read for Counting {
         Ok(n)
     }
 }
+/// Messages of a bag by what became of them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct MessageCounters {
+    pub messages: u64,
+    /// Messages on topics the configuration does not name (skipped).
+    pub other_topics: u64,
+    /// Messages on our topics in another encoding than CDR.
+    pub not_cdr: u64,
+}
+
+/// A bag's scans, paired, in stamp order; with a clock (`--realtime`), at the recorded
+/// pace and restamped so that the first scan is now, as a live robot would send them.
+pub struct BagSource<'b, C> {
+    messages: Box<dyn Iterator<Item = Result<BagMessage, BagError>> + Send + 'b>,
+    clock: Option<C>,
+    /// Wall time and bag stamp of the first scan, when paced.
+    first: Option<(i64, i64)>,
+    intake: Intake,
+    counters: MessageCounters,
+    done: bool,
+    error: Option<BagError>,
+    /// A scan restamped and waiting for its time.
+    pending: Option<Paired>,
+    warned: u64,
+}
+
+impl<C> std::fmt::Debug for BagSource<'_, C> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BagSource")
+            .field("intake", &self.intake)
+            .field("counters", &self.counters)
+            .field("done", &self.done)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'b, C: Clock> BagSource<'b, C> {
+    /// The bag's scans paired as `config` says; paced on `clock` if one is given.
+    pub fn new(bag: &'b Bag, config: &RosConfig, clock: Option<C>) -> Self {
+        Self {
+            messages: Box::new(bag.messages()),
+            clock,
+            first: None,
+            intake: Intake::new(config),
+            counters: MessageCounters::default(),
+            done: false,
+            error: None,
+            pending: None,
+            warned: 0,
+        }
+    }
+
+    /// The bag's messages by what became of them.
+    pub fn messages(&self) -> &MessageCounters {
+        &self.counters
+    }
+
+    /// Messages not taken, by topic and reason.
+    pub fn intake(&self) -> &IntakeCounters {
+        self.intake.counters()
+    }
+
+    /// What the pairing did.
+    pub fn pairing(&self) -> &PairingCounters {
+        self.intake.pairing()
+    }
+
+    /// The error that ended the bag early (a truncated or corrupt file), if any; the
+    /// scans before it were all yielded.
+    pub fn error(&self) -> Option<&BagError> {
+        self.error.as_ref()
+    }
+
+    fn take(&mut self, m: BagMessage) {
+        self.counters.messages += 1;
+        let Some(topic) = self.intake.topic(&m.topic) else {
+            self.counters.other_topics += 1;
+            return;
+        };
+        if m.encoding != "cdr" {
+            self.counters.not_cdr += 1;
+            return;
+        }
+        if let Err(e) = self.intake.message(topic, m.schema.as_deref(), &m.data) {
+            self.warned += 1;
+            if self.warned <= 10 {
+                tracing::warn!("message at log time {} ns skipped: {e}", m.log_time_ns);
+            }
+        }
+    }
+
+    /// The next paired scan in stamp order, unpaced.
+    fn next_paired(&mut self) -> Option<Paired> {
+        loop {
+            if let Some(p) = self.intake.next(self.done) {
+                return Some(p);
+            }
+            if self.done {
+                return None;
+            }
+            match self.messages.next() {
+                Some(Ok(m)) => self.take(m),
+                Some(Err(e)) => {
+                    self.error = Some(e);
+                    self.done = true;
+                }
+                None => self.done = true,
+            }
+        }
+    }
+}
+
+impl<C: Clock> Source for BagSource<'_, C> {
+    async fn next(&mut self) -> Option<Paired> {
+        let mut p = match self.pending.take() {
+            Some(p) => p,
+            None => self.next_paired()?,
+        };
+        if let Some(clock) = &self.clock {
+            let now = clock.now_ns();
+            let &mut (first_now, first_stamp) = self.first.get_or_insert((now, p.stamp_ns));
+            let due = first_now.saturating_add(p.stamp_ns.saturating_sub(first_stamp).max(0));
+            // A bag is played whole: a scan is never too late.
+            if let Pace::Wait(w) = pace(due, now, Duration::MAX) {
+                p.stamp_ns = due;
+                // Kept while waiting, so that a cancelled call loses nothing.
+                self.pending = Some(p);
+                tokio::time::sleep(w).await;
+                return self.pending.take();
+            }
+        }
+        Some(p)
+    }
+
+    fn dropped(&self) -> u64 {
+        self.intake().bad() + self.pairing().dropped()
+    }
+}
+

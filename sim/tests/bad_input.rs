@@ -2,13 +2,11 @@
 //! loses state already accepted.
 
 use nalgebra::{Isometry3, Vector3};
-use robot_agent::PipelineConfig;
-use robot_agent::fusion::{BoundingBox, Label};
-use robot_agent::pipeline::{Frame, FrameError, Pipeline};
-use robot_agent::sim::{SimConfig, Simulator};
+use sitetrack_perception::{BoundingBox, Frame, FrameError, Label, Pipeline, PipelineConfig, TrackReport};
+use sitetrack_sim::{SimConfig, SimFrame, Simulator};
 
 /// A pipeline that has tracked the simulated workers for a while.
-fn warmed_up() -> (Pipeline, Vec<robot_agent::sim::SimFrame>) {
+fn warmed_up() -> (Pipeline, Vec<SimFrame>) {
     let config = PipelineConfig::default();
     let mut p = Pipeline::new(config.clone()).expect("valid");
     let frames: Vec<_> = Simulator::new(SimConfig { duration_secs: 12.0, seed: 5, ..SimConfig::default() }, &config.camera).collect();
@@ -71,7 +69,7 @@ fn an_empty_scan_is_rejected_and_keeps_the_tracks() {
         })
         .expect("ok")
         .tracks;
-    let ids = |t: &[robot_agent::tracking::TrackReport]| t.iter().map(|r| r.id).collect::<Vec<_>>();
+    let ids = |t: &[TrackReport]| t.iter().map(|r| r.id).collect::<Vec<_>>();
     assert!(ids(&after).iter().any(|id| ids(&tracks_before).contains(id)));
 }
 

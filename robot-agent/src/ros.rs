@@ -13,20 +13,14 @@
 //!   and its azimuth origin and direction.
 //!
 //! Each scan is paired with the pose interpolated at its stamp and with the detections
-//! nearest in time within a tolerance (DESIGN.md §1.5) by [`pairing::Pairer`].
+//! nearest in time within a tolerance (DESIGN.md §1.5) by the perception's [`Pairer`].
 
-pub mod bag;
-pub mod live;
-pub mod pairing;
-pub mod replay;
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 use sitetrack_ros::{CdrError, CloudError, Detection2DArray, Odometry, PointCloud2, PoseStamped};
 
-use pairing::{Paired, Pairer, PairingCounters};
-
-use crate::config::Extrinsic;
-use crate::fusion::{BoundingBox, Label};
+use sitetrack_perception::{BoundingBox, Extrinsic, Label, Paired, Pairer, PairingConfig, PairingCounters};
 
 /// Which message the pose topic carries (bags name it in their schema; live topics
 /// through the bridge do not).
@@ -85,6 +79,7 @@ impl Default for RosConfig {
 }
 
 impl RosConfig {
+    /// Rejects topic names and tolerances that cannot work.
     pub fn validate(&self) -> Result<(), String> {
         for (name, t) in
             [("cloud_topic", &self.cloud_topic), ("pose_topic", &self.pose_topic), ("detections_topic", &self.detections_topic)]
@@ -101,10 +96,21 @@ impl RosConfig {
         if self.detection_tolerance_ms == 0 || self.max_pose_gap_ms == 0 || self.max_wait_ms == 0 {
             return Err("ros tolerances must be positive".into());
         }
-        if self.pose_from_lidar.translation_m.iter().chain(&self.pose_from_lidar.rpy_rad).any(|v| !v.is_finite()) {
+        if !self.pose_from_lidar.is_finite() {
             return Err("ros.pose_from_lidar must be finite".into());
         }
         Ok(())
+    }
+
+    /// The pairing's tolerances and the LiDAR's place in the pose frame.
+    pub fn pairing(&self) -> PairingConfig {
+        PairingConfig {
+            detection_tolerance: Duration::from_millis(self.detection_tolerance_ms),
+            max_pose_gap: Duration::from_millis(self.max_pose_gap_ms),
+            pose_tolerance: Duration::from_millis(self.pose_tolerance_ms),
+            max_wait: Duration::from_millis(self.max_wait_ms),
+            pose_from_lidar: self.pose_from_lidar.isometry(),
+        }
     }
 
     /// The label of a detector class id.
@@ -193,11 +199,7 @@ pub struct Intake {
 
 impl Intake {
     pub fn new(config: &RosConfig) -> Self {
-        Self { config: config.clone(), pairer: Pairer::new(config), counters: IntakeCounters::default(), map_frame: None }
-    }
-
-    pub fn config(&self) -> &RosConfig {
-        &self.config
+        Self { config: config.clone(), pairer: Pairer::new(&config.pairing()), counters: IntakeCounters::default(), map_frame: None }
     }
 
     /// Which input a topic name is.
@@ -296,7 +298,7 @@ impl Intake {
                 if self.map_frame.is_none() && !header.frame_id.is_empty() {
                     self.map_frame = Some(header.frame_id);
                 }
-                self.pairer.push_pose(stamp, &pose);
+                self.pairer.push_pose(stamp, &sitetrack_proto::Pose { position: pose.position, rotation_xyzw: pose.orientation_xyzw });
             }
             Topic::Detections => {
                 expect(DETECTION2D_ARRAY)?;

@@ -2,15 +2,13 @@
 //! temporarily static workers tracked, roughly doubling the person estimates, at a mean
 //! robot–worker distance error of at most 0.3 m, and the poster never becomes a person.
 
-use robot_agent::PipelineConfig;
-use robot_agent::eval::{self, ScoreConfig};
-use robot_agent::fusion::Label;
-use robot_agent::sim::SimConfig;
+use sitetrack_perception::{Label, PipelineConfig};
+use sitetrack_sim::{self as eval, ScoreConfig, SimConfig};
 
 #[test]
 fn fusion_doubles_estimates_keeps_error_low_and_rejects_the_poster() {
     let sim = SimConfig { duration_secs: 60.0, seed: 11, ..SimConfig::default() };
-    let exp = eval::run(&sim, &PipelineConfig::default()).expect("valid config");
+    let exp = eval::run_experiment(&sim, &PipelineConfig::default()).expect("valid config");
     let cfg = ScoreConfig::default();
     let by_name = |n: &str| exp.runs.iter().find(|r| r.name == n).expect("run present");
     let lidar = eval::score(&exp, by_name("lidar_only"), &cfg);
@@ -38,12 +36,12 @@ fn fusion_doubles_estimates_keeps_error_low_and_rejects_the_poster() {
 
 #[test]
 fn literal_previous_state_keying_flags_almost_nothing() {
-    use robot_agent::config::RewardKeying;
+    use sitetrack_perception::RewardKeying;
     let sim = SimConfig { duration_secs: 20.0, seed: 3, ..SimConfig::default() };
     let mut literal = PipelineConfig::default();
     literal.grid.keying = RewardKeying::Previous;
-    let current = eval::run(&sim, &PipelineConfig::default()).expect("valid");
-    let previous = eval::run(&sim, &literal).expect("valid");
+    let current = eval::run_experiment(&sim, &PipelineConfig::default()).expect("valid");
+    let previous = eval::run_experiment(&sim, &literal).expect("valid");
     let objects = |e: &eval::Experiment| e.runs.iter().map(|r| r.counters.objects).sum::<u64>();
     assert!(objects(&current) > 50, "{}", objects(&current));
     assert!(objects(&previous) * 10 < objects(&current), "{} vs {}", objects(&previous), objects(&current));

@@ -8,42 +8,16 @@
 //! Matching of objects to boxes is an optimal assignment on azimuth distance, each pair
 //! gated by the box's angular half-width plus a margin.
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::TAU;
 
 use nalgebra::{Isometry3, Point3};
 use serde::{Deserialize, Serialize};
 
+use sitetrack_proto::Label;
+
 use crate::assign::{self, CostMatrix};
 use crate::config::{CameraConfig, PanoramaDirection};
-
-/// Semantic class of a box or a track.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum Label {
-    #[default]
-    Unknown,
-    Person,
-    Vehicle,
-    Other,
-}
-
-impl Label {
-    pub const ALL: [Label; 4] = [Label::Unknown, Label::Person, Label::Vehicle, Label::Other];
-
-    /// Lower-case word used in the CSV and on the wire.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Label::Unknown => "unknown",
-            Label::Person => "person",
-            Label::Vehicle => "vehicle",
-            Label::Other => "other",
-        }
-    }
-
-    pub fn index(self) -> usize {
-        self as usize
-    }
-}
+use crate::geometry::{azimuth_distance, wrap_pi};
 
 /// One detector box on the panorama, in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -74,17 +48,6 @@ pub struct AzimuthBox {
     pub half_width_rad: f64,
     pub label: Label,
     pub score: f32,
-}
-
-/// Wraps an angle to (-pi, pi].
-pub fn wrap_pi(a: f64) -> f64 {
-    let w = a.rem_euclid(TAU);
-    if w > PI { w - TAU } else { w }
-}
-
-/// Absolute angular distance, in [0, pi].
-pub fn azimuth_distance(a: f64, b: f64) -> f64 {
-    wrap_pi(a - b).abs()
 }
 
 /// The panorama's column <-> azimuth mapping.
@@ -180,7 +143,7 @@ pub fn match_front_most(
             }
         }
     }
-    assign::solve(&m)
+    assign::solve_assignment(&m)
 }
 
 /// Optimal gated matching of azimuths to boxes; returns `(azimuth index, box index)`.
@@ -194,12 +157,14 @@ pub fn match_azimuths(azimuths: &[f64], boxes: &[AzimuthBox], margin_rad: f64) -
             }
         }
     }
-    assign::solve(&m)
+    assign::solve_assignment(&m)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::PI;
+
     use proptest::prelude::*;
 
     fn pano(direction: PanoramaDirection) -> Panorama {

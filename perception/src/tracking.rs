@@ -11,10 +11,11 @@
 
 use nalgebra::{Isometry3, Matrix2};
 use serde::Serialize;
+use sitetrack_proto::{Label, MotionState};
 
 use crate::assign::{self, CostMatrix};
 use crate::config::TrackerConfig;
-use crate::fusion::{self, AzimuthBox, Label};
+use crate::camera::{self, AzimuthBox};
 use crate::kalman::ConstantVelocityKf;
 
 /// One LiDAR object handed to the tracker, with the box it matched if any.
@@ -37,25 +38,8 @@ pub struct CameraCues<'a> {
     pub boxes: &'a [AzimuthBox],
     pub gate_margin_rad: f64,
     pub max_range_m: f64,
-    /// See `FusionConfig::occlusion_margin_m`.
+    /// See `CameraMatchConfig::occlusion_margin_m`.
     pub occlusion_margin_m: f64,
-}
-
-/// Whether a track is moving.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum MotionState {
-    Moving,
-    Stationary,
-}
-
-impl MotionState {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            MotionState::Moving => "moving",
-            MotionState::Stationary => "stationary",
-        }
-    }
 }
 
 /// A confirmed track as reported for one frame (map frame).
@@ -165,7 +149,7 @@ impl Tracker {
         }
         let mut track_obs: Vec<Option<usize>> = vec![None; self.tracks.len()];
         let mut obs_used = vec![false; observations.len()];
-        for (i, j) in assign::solve(&costs) {
+        for (i, j) in assign::solve_assignment(&costs) {
             track_obs[i] = Some(j);
             obs_used[j] = true;
         }
@@ -175,10 +159,10 @@ impl Tracker {
         if let Some(cam) = camera {
             let sight = |t: &Track| {
                 let [x, y] = t.kf.position();
-                let (azimuth_rad, range_m) = fusion::camera_azimuth(cam.camera_from_map, x, y, cam.track_z_m);
-                fusion::Sighting { azimuth_rad, range_m }
+                let (azimuth_rad, range_m) = camera::camera_azimuth(cam.camera_from_map, x, y, cam.track_z_m);
+                camera::Sighting { azimuth_rad, range_m }
             };
-            let candidates: Vec<(usize, fusion::Sighting)> = self
+            let candidates: Vec<(usize, camera::Sighting)> = self
                 .tracks
                 .iter()
                 .enumerate()
@@ -187,15 +171,15 @@ impl Tracker {
                 .filter(|(_, s)| s.range_m <= cam.max_range_m)
                 .collect();
             // Tracks that this frame's objects support hide what lies behind them too.
-            let occluders: Vec<fusion::Sighting> = self
+            let occluders: Vec<camera::Sighting> = self
                 .tracks
                 .iter()
                 .enumerate()
                 .filter(|(i, t)| track_obs[*i].is_some() && t.confirmed && t.label(cfg.min_label_votes).0 == Label::Person)
                 .map(|(_, t)| sight(t))
                 .collect();
-            let sightings: Vec<fusion::Sighting> = candidates.iter().map(|c| c.1).collect();
-            for (k, b) in fusion::match_front_most(&sightings, &occluders, cam.boxes, cam.gate_margin_rad, cam.occlusion_margin_m) {
+            let sightings: Vec<camera::Sighting> = candidates.iter().map(|c| c.1).collect();
+            for (k, b) in camera::match_front_most(&sightings, &occluders, cam.boxes, cam.gate_margin_rad, cam.occlusion_margin_m) {
                 track_box[candidates[k].0] = Some(b);
             }
         }
@@ -305,7 +289,6 @@ impl Tracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fusion::Label;
     use nalgebra::Vector3;
 
     const DT_NS: i64 = 100_000_000;

@@ -8,10 +8,8 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use robot_agent::PipelineConfig;
-use robot_agent::config::GridConfig;
-use robot_agent::pipeline::{Frame, Pipeline};
-use robot_agent::sim::{LidarConfig, SimConfig, SimFrame, Simulator};
+use sitetrack_perception::{Frame, GridConfig, Pipeline, PipelineConfig};
+use sitetrack_sim::{LidarConfig, SimConfig, SimFrame, Simulator};
 
 fn frames(config: &PipelineConfig, lidar: LidarConfig, seconds: f64) -> Vec<SimFrame> {
     Simulator::new(SimConfig { duration_secs: seconds, seed: 7, lidar, ..SimConfig::default() }, &config.camera).collect()

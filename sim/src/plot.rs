@@ -10,7 +10,7 @@ use std::sync::Once;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
-use crate::eval::{Experiment, Metrics, ModeRun, is_person_estimate};
+use crate::eval::{Experiment, ModeRun, Scores, is_person_estimate};
 
 /// A figure could not be drawn or written.
 #[derive(Debug, thiserror::Error)]
@@ -37,7 +37,7 @@ fn title(run: &ModeRun) -> String {
 }
 
 /// Fig. 7: every person estimate over the corridor, with the true paths.
-pub fn positions_figure(path: &Path, exp: &Experiment, metrics: &[Metrics]) -> Result<(), PlotError> {
+pub fn positions_figure(path: &Path, exp: &Experiment, metrics: &[Scores]) -> Result<(), PlotError> {
     register_font();
     let err = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
     let root = BitMapBackend::new(path, (1600, 820)).into_drawing_area();
@@ -107,7 +107,7 @@ pub fn positions_figure(path: &Path, exp: &Experiment, metrics: &[Metrics]) -> R
 }
 
 /// Fig. 8: histogram of robot–worker distance errors per mode, mean marked.
-pub fn distance_error_figure(path: &Path, exp: &Experiment, metrics: &[Metrics]) -> Result<(), PlotError> {
+pub fn distance_error_figure(path: &Path, exp: &Experiment, metrics: &[Scores]) -> Result<(), PlotError> {
     register_font();
     let err = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
     let root = BitMapBackend::new(path, (1600, 700)).into_drawing_area();

@@ -13,7 +13,9 @@ use serde::Serialize;
 
 use crate::cluster::{self, DynamicObject};
 use crate::config::{Mode, PipelineConfig};
-use crate::fusion::{self, AzimuthBox, BoundingBox, Label, Panorama};
+use sitetrack_proto::Label;
+
+use crate::camera::{self, AzimuthBox, BoundingBox, Panorama};
 use crate::grid::{DynamicCell, OccupancyGrid};
 use crate::tracking::{CameraCues, Observation, TrackReport, Tracker};
 
@@ -198,26 +200,26 @@ impl Pipeline {
             let mut candidates = Vec::new();
             let mut sightings = Vec::new();
             for (k, o) in self.objects.iter().enumerate() {
-                let (azimuth_rad, range_m) = fusion::camera_azimuth(&camera_from_map, o.x, o.y, track_z_m);
+                let (azimuth_rad, range_m) = camera::camera_azimuth(&camera_from_map, o.x, o.y, track_z_m);
                 if range_m <= self.config.fusion.max_range_m {
                     candidates.push(k);
-                    sightings.push(fusion::Sighting { azimuth_rad, range_m });
+                    sightings.push(camera::Sighting { azimuth_rad, range_m });
                 }
             }
             // Person tracks (a stopped worker held by the camera has no object) hide what
             // lies behind them. Other tracks may be ghosts of the grid and hide nothing.
-            let occluders: Vec<fusion::Sighting> = self
+            let occluders: Vec<camera::Sighting> = self
                 .tracker
                 .reports()
                 .iter()
                 .filter(|t| t.label == Label::Person)
                 .map(|t| {
-                    let (azimuth_rad, range_m) = fusion::camera_azimuth(&camera_from_map, t.x, t.y, track_z_m);
-                    fusion::Sighting { azimuth_rad, range_m }
+                    let (azimuth_rad, range_m) = camera::camera_azimuth(&camera_from_map, t.x, t.y, track_z_m);
+                    camera::Sighting { azimuth_rad, range_m }
                 })
                 .collect();
             let f = &self.config.fusion;
-            let pairs = fusion::match_front_most(&sightings, &occluders, &azimuth_boxes, f.gate_margin_rad, f.occlusion_margin_m);
+            let pairs = camera::match_front_most(&sightings, &occluders, &azimuth_boxes, f.gate_margin_rad, f.occlusion_margin_m);
             let mut box_used = vec![false; azimuth_boxes.len()];
             for (k, b) in pairs {
                 let cue = azimuth_boxes[b];

@@ -1,0 +1,310 @@
+//! Typed configuration of the perception pipeline.
+//!
+//! Every tunable of DESIGN.md §1 lives here, with its default. A TOML file may set any
+//! subset of fields; the rest keep their defaults (`#[serde(default)]`). Unknown fields
+//! are an error so that a typo does not silently fall back to a default.
+//! robot-agent's `config/default.toml` is the fully commented default and is parsed by
+//! a test there (this crate reads no files).
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::Extrinsic;
+
+/// Whether camera boxes take part in the pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// LiDAR + camera: labels, camera confirmation of temporarily static workers.
+    #[default]
+    Fusion,
+    /// LiDAR only: boxes are ignored, every track stays `unknown`.
+    LidarOnly,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        match text {
+            "fusion" => Ok(Mode::Fusion),
+            "lidar-only" | "lidar_only" => Ok(Mode::LidarOnly),
+            other => Err(format!("unknown mode {other:?}: expected fusion or lidar-only")),
+        }
+    }
+}
+
+impl Mode {
+    /// The name used in files and JSON (`fusion`, `lidar_only`).
+    pub fn key(self) -> &'static str {
+        match self {
+            Mode::Fusion => "fusion",
+            Mode::LidarOnly => "lidar_only",
+        }
+    }
+}
+
+/// The whole pipeline's configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineConfig {
+    pub mode: Mode,
+    pub grid: GridConfig,
+    pub cluster: ClusterConfig,
+    pub camera: CameraConfig,
+    pub fusion: CameraMatchConfig,
+    pub tracker: TrackerConfig,
+}
+
+/// Which cell state a cell's reward is keyed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RewardKeying {
+    /// Every observed cell is rewarded by its state in this frame (DESIGN.md default).
+    #[default]
+    Current,
+    /// The literal reading of the paper: only cells occupied now are updated, rewarded
+    /// by the state they had in the previous frame.
+    Previous,
+}
+
+/// Rewards per cell state, in units of `R` (so `-1` means `-R`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardTable {
+    pub free: f32,
+    pub occupied: f32,
+    pub unobserved: f32,
+    pub neighbor: f32,
+}
+
+impl Default for RewardTable {
+    fn default() -> Self {
+        Self { free: -1.0, occupied: 1.0, unobserved: 0.0, neighbor: 1.0 }
+    }
+}
+
+/// Occupancy grid of DESIGN.md §1.1, fixed in the SLAM map frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GridConfig {
+    /// Map-frame x of the grid's lower-left corner, metres.
+    pub origin_x_m: f64,
+    /// Map-frame y of the grid's lower-left corner, metres.
+    pub origin_y_m: f64,
+    /// Cells along x.
+    pub cells_x: u32,
+    /// Cells along y.
+    pub cells_y: u32,
+    /// Cell edge, metres.
+    pub resolution_m: f64,
+    /// Map-frame z of the floor, metres.
+    pub floor_z_m: f64,
+    /// Points lower than this above the floor are ignored (floor returns), metres.
+    pub min_height_m: f64,
+    /// Points higher than this above the floor are ignored (ceiling), metres.
+    pub max_height_m: f64,
+    /// Discount rate `gamma` of eq. (1), in [0, 1).
+    pub gamma: f32,
+    /// Reward per state, in units of the reward magnitude `R` (eq. 1 normalises by `R`,
+    /// so only these ratios matter).
+    pub rewards: RewardTable,
+    pub keying: RewardKeying,
+    /// A cell occupied now whose value before this frame is below this is dynamic.
+    pub tau_dynamic: f32,
+}
+
+impl Default for GridConfig {
+    fn default() -> Self {
+        Self {
+            origin_x_m: 0.0,
+            origin_y_m: 0.0,
+            cells_x: 35,
+            cells_y: 35,
+            resolution_m: 0.3,
+            floor_z_m: 0.0,
+            min_height_m: 0.15,
+            max_height_m: 2.2,
+            gamma: 0.9,
+            rewards: RewardTable::default(),
+            keying: RewardKeying::Current,
+            tau_dynamic: 0.0,
+        }
+    }
+}
+
+/// Clustering of dynamic cells into objects (DESIGN.md §1.2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClusterConfig {
+    /// Components whose larger extent exceeds this are not person-sized and dropped, m.
+    pub max_extent_m: f64,
+    /// Components with fewer points are noise and dropped.
+    pub min_points: u32,
+}
+
+impl Default for ClusterConfig {
+    fn default() -> Self {
+        Self { max_extent_m: 1.5, min_points: 2 }
+    }
+}
+
+/// Direction in which panorama columns grow with azimuth.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum PanoramaDirection {
+    /// `u = W * wrap(theta0 - theta) / 2pi`: columns grow clockwise seen from above.
+    #[default]
+    Clockwise,
+    /// `u = W * wrap(theta - theta0) / 2pi`.
+    CounterClockwise,
+}
+
+/// The upward-facing fisheye camera and its cylindrical panorama (DESIGN.md §1.3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraConfig {
+    /// Pose of the camera in the LiDAR frame (`lidar_from_camera`); the camera's z axis
+    /// points up.
+    pub lidar_from_camera: Extrinsic,
+    /// Width of the panorama in pixels (one full turn).
+    pub panorama_width_px: f64,
+    /// Camera-frame azimuth that maps to column 0, radians.
+    pub theta0_rad: f64,
+    pub direction: PanoramaDirection,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self {
+            lidar_from_camera: Extrinsic { translation_m: [0.05, 0.0, 0.12], rpy_rad: [0.0, 0.0, std::f64::consts::FRAC_PI_2] },
+            panorama_width_px: 1920.0,
+            theta0_rad: 0.0,
+            direction: PanoramaDirection::Clockwise,
+        }
+    }
+}
+
+/// Matching of camera boxes to LiDAR objects and tracks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraMatchConfig {
+    /// Boxes below this detector score are ignored.
+    pub min_box_score: f32,
+    /// Added to a box's angular half-width to gate object azimuths, radians.
+    pub gate_margin_rad: f64,
+    /// Objects and tracks farther than this from the camera are not matched, metres.
+    pub max_range_m: f64,
+    /// A box shows the front-most body along it: an object or track is not matched to a
+    /// box when another one lies in the box's span more than this much nearer, metres.
+    pub occlusion_margin_m: f64,
+}
+
+impl Default for CameraMatchConfig {
+    fn default() -> Self {
+        Self { min_box_score: 0.25, gate_margin_rad: 0.05, max_range_m: 15.0, occlusion_margin_m: 1.5 }
+    }
+}
+
+/// The modified Kalman tracker (DESIGN.md §1.4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Association gate between a track's predicted position and an object, metres.
+    pub gate_m: f64,
+    /// Full life, in frames; a track reaching 0 is deleted.
+    pub life_max: u32,
+    /// Life added when a camera box confirms a track no LiDAR object matched.
+    pub camera_life_bonus: u32,
+    /// Associations before a track is confirmed and reported.
+    pub min_hits: u32,
+    /// White-noise acceleration of the constant-velocity model, m/s^2.
+    pub sigma_accel_mps2: f64,
+    /// Standard deviation of a LiDAR centroid measurement, metres.
+    pub sigma_measurement_m: f64,
+    /// Initial velocity standard deviation of a new track, m/s.
+    pub sigma_initial_velocity_mps: f64,
+    /// Position standard deviation of the static (camera-confirmed) update, metres.
+    pub sigma_static_position_m: f64,
+    /// Velocity standard deviation of the static update's zero-velocity observation, m/s.
+    pub sigma_static_velocity_mps: f64,
+    /// Below this speed a track is reported `stationary`, m/s.
+    pub stationary_speed_mps: f64,
+    /// Smoothing factor of the half-width (0 keeps the first, 1 takes the latest).
+    pub half_width_alpha: f64,
+    /// Votes a label needs before a track carries it.
+    pub min_label_votes: u32,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            gate_m: 1.0,
+            life_max: 10,
+            camera_life_bonus: 2,
+            min_hits: 3,
+            sigma_accel_mps2: 1.5,
+            sigma_measurement_m: 0.15,
+            sigma_initial_velocity_mps: 1.0,
+            sigma_static_position_m: 0.15,
+            sigma_static_velocity_mps: 0.05,
+            stationary_speed_mps: 0.2,
+            half_width_alpha: 0.3,
+            min_label_votes: 2,
+        }
+    }
+}
+
+/// A configuration value that cannot work.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid configuration: {field} {reason}")]
+pub struct ConfigError {
+    pub field: &'static str,
+    pub reason: String,
+}
+
+fn check(ok: bool, field: &'static str, reason: impl Into<String>) -> Result<(), ConfigError> {
+    if ok { Ok(()) } else { Err(ConfigError { field, reason: reason.into() }) }
+}
+
+impl PipelineConfig {
+    /// Rejects values the algorithms cannot run with.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let g = &self.grid;
+        check(g.cells_x > 0 && g.cells_y > 0, "grid.cells_x/cells_y", "must be positive")?;
+        check(u64::from(g.cells_x) * u64::from(g.cells_y) <= 64_000_000, "grid.cells_x*cells_y", "must be at most 64 million cells")?;
+        check(g.resolution_m.is_finite() && g.resolution_m > 0.0, "grid.resolution_m", "must be > 0")?;
+        check(g.origin_x_m.is_finite() && g.origin_y_m.is_finite(), "grid.origin", "must be finite")?;
+        check(g.floor_z_m.is_finite(), "grid.floor_z_m", "must be finite")?;
+        check(g.min_height_m < g.max_height_m, "grid.min_height_m", "must be below max_height_m")?;
+        check((0.0..1.0).contains(&g.gamma), "grid.gamma", "must be in [0, 1)")?;
+        let r = g.rewards;
+        for (name, v) in [("free", r.free), ("occupied", r.occupied), ("unobserved", r.unobserved), ("neighbor", r.neighbor)] {
+            check((-1.0..=1.0).contains(&v), "grid.rewards", format!("{name} must be in [-1, 1] (units of R)"))?;
+        }
+        check(g.tau_dynamic.is_finite(), "grid.tau_dynamic", "must be finite")?;
+        check(self.cluster.max_extent_m > 0.0, "cluster.max_extent_m", "must be > 0")?;
+        let c = &self.camera;
+        check(c.panorama_width_px.is_finite() && c.panorama_width_px >= 1.0, "camera.panorama_width_px", "must be >= 1")?;
+        check(c.theta0_rad.is_finite(), "camera.theta0_rad", "must be finite")?;
+        let e = c.lidar_from_camera;
+        check(e.translation_m.iter().chain(e.rpy_rad.iter()).all(|v| v.is_finite()), "camera.lidar_from_camera", "must be finite")?;
+        let f = &self.fusion;
+        check(f.gate_margin_rad >= 0.0 && f.gate_margin_rad < std::f64::consts::PI, "fusion.gate_margin_rad", "must be in [0, pi)")?;
+        check(f.max_range_m > 0.0, "fusion.max_range_m", "must be > 0")?;
+        check(f.occlusion_margin_m >= 0.0, "fusion.occlusion_margin_m", "must be >= 0")?;
+        let t = &self.tracker;
+        check(t.gate_m > 0.0, "tracker.gate_m", "must be > 0")?;
+        check(t.life_max > 0, "tracker.life_max", "must be > 0")?;
+        check(t.min_hits > 0, "tracker.min_hits", "must be > 0")?;
+        for (name, v) in [
+            ("tracker.sigma_accel_mps2", t.sigma_accel_mps2),
+            ("tracker.sigma_measurement_m", t.sigma_measurement_m),
+            ("tracker.sigma_initial_velocity_mps", t.sigma_initial_velocity_mps),
+            ("tracker.sigma_static_position_m", t.sigma_static_position_m),
+            ("tracker.sigma_static_velocity_mps", t.sigma_static_velocity_mps),
+        ] {
+            check(v.is_finite() && v > 0.0, name, "must be > 0")?;
+        }
+        check((0.0..=1.0).contains(&t.half_width_alpha), "tracker.half_width_alpha", "must be in [0, 1]")?;
+        Ok(())
+    }
+}

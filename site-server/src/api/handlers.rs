@@ -1,0 +1,212 @@
+//! The REST handlers (DESIGN.md §3.4): live state from the snapshot, history from the
+//! store through [`blocking`].
+
+use axum::Json;
+use axum::extract::State;
+use axum::http::header;
+use axum::response::{IntoResponse, Response};
+use sitetrack_proto::Id;
+
+use super::json::{AlertJson, HealthJson, HeatmapJson, LiveTracksJson, RobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json};
+use super::params::{
+    AlertParams, ApiPath, ApiQuery, CsvParams, HeatmapParams, HistoryParams, LiveParams, TrajectoryParams, decode_cursor, encode_cursor,
+    parse_label_param, parse_limit, parse_range, parse_robot_param, parse_time, rfc3339,
+};
+use super::{AppState, Problem, ProblemBody};
+use crate::store::{HistoryQuery, Store, StoreError};
+
+/// Runs a store call on the blocking pool (the store is synchronous); a failure, or a
+/// panic of the call, is a logged 500.
+pub(super) async fn blocking<T: Send + 'static>(
+    s: &AppState,
+    call: impl FnOnce(&dyn Store) -> Result<T, StoreError> + Send + 'static,
+) -> Result<T, Problem> {
+    let store = s.store.clone();
+    tokio::task::spawn_blocking(move || call(store.as_ref())).await.map_err(Problem::internal)?.map_err(Problem::internal)
+}
+
+#[utoipa::path(get, path = "/api/v1/health", responses((status = 200, body = HealthJson)))]
+pub(super) async fn health(State(s): State<AppState>) -> Json<HealthJson> {
+    Json(HealthJson {
+        status: "ok".into(),
+        site_id: s.site_id.to_string(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        stored_rows: s.metrics.stored_rows(),
+    })
+}
+
+#[utoipa::path(get, path = "/api/v1/robots", responses((status = 200, body = Vec<RobotJson>)))]
+pub(super) async fn robots(State(s): State<AppState>) -> Json<Vec<RobotJson>> {
+    let now = s.clock.now_ns();
+    let live = s.live.read().unwrap_or_else(|p| p.into_inner());
+    Json(live.robots.iter().map(|r| robot_json(r, &s.metrics, now, s.stale_after_ms)).collect())
+}
+
+#[utoipa::path(get, path = "/api/v1/tracks/live", params(LiveParams),
+    responses((status = 200, body = LiveTracksJson), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+pub(super) async fn tracks_live(State(s): State<AppState>, ApiQuery(q): ApiQuery<LiveParams>) -> Result<Json<LiveTracksJson>, Problem> {
+    let label = parse_label_param(q.label.as_deref())?;
+    let live = s.live.read().unwrap_or_else(|p| p.into_inner());
+    let tracks = live.tracks.iter().filter(|t| label.is_none_or(|l| t.label == l)).map(SiteTrackJson::from).collect();
+    Ok(Json(LiveTracksJson { site_id: s.site_id.to_string(), now: rfc3339(s.clock.now_ns()), tracks }))
+}
+
+#[utoipa::path(get, path = "/api/v1/tracks", params(HistoryParams),
+    responses((status = 200, body = TrackPageJson), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+pub(super) async fn tracks_history(
+    State(s): State<AppState>,
+    ApiQuery(q): ApiQuery<HistoryParams>,
+) -> Result<Json<TrackPageJson>, Problem> {
+    let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), s.clock.now_ns())?;
+    let robot = parse_robot_param(q.robot.as_deref())?;
+    let label = parse_label_param(q.label.as_deref())?;
+    let limit = parse_limit(q.limit.as_deref(), 1000, 10_000)?;
+    let after = q.cursor.as_deref().map(decode_cursor).transpose()?;
+    let query = HistoryQuery { from_ns, to_ns, robot, label, limit, after };
+    let rows = blocking(&s, move |store| store.history(&query)).await?;
+    let next_cursor = (rows.len() > limit).then(|| rows.get(limit - 1).map(|r| encode_cursor(r.track.stamp_ns, r.row))).flatten();
+    Ok(Json(TrackPageJson { items: rows.iter().take(limit).map(|r| SiteTrackJson::from(&r.track)).collect(), next_cursor }))
+}
+
+#[utoipa::path(get, path = "/api/v1/tracks/{id}", params(("id" = u64, Path, description = "site track id"), TrajectoryParams),
+    responses((status = 200, body = TrajectoryJson), (status = 400, body = ProblemBody, content_type = "application/problem+json"),
+        (status = 404, body = ProblemBody, content_type = "application/problem+json")))]
+pub(super) async fn track_by_id(
+    State(s): State<AppState>,
+    ApiPath(id): ApiPath<u64>,
+    ApiQuery(q): ApiQuery<TrajectoryParams>,
+) -> Result<Json<TrajectoryJson>, Problem> {
+    let now = s.clock.now_ns();
+    let to_ns = q.to.as_deref().map(|t| parse_time("to", t)).transpose()?.unwrap_or(now);
+    let from_ns = q.from.as_deref().map(|t| parse_time("from", t)).transpose()?.unwrap_or(i64::MIN);
+    if from_ns > to_ns {
+        return Err(Problem::bad_request("from is after to"));
+    }
+    let limit = parse_limit(q.limit.as_deref(), 10_000, 100_000)?;
+    let points = blocking(&s, move |store| store.trajectory(id, from_ns, to_ns, limit)).await?;
+    if points.is_empty() {
+        return Err(Problem::not_found(format!("no site track {id} in that time range")));
+    }
+    Ok(Json(TrajectoryJson { id, points: points.iter().map(SiteTrackJson::from).collect() }))
+}
+
+#[utoipa::path(get, path = "/api/v1/alerts", params(AlertParams),
+    responses((status = 200, body = Vec<AlertJson>), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+pub(super) async fn alerts(State(s): State<AppState>, ApiQuery(q): ApiQuery<AlertParams>) -> Result<Json<Vec<AlertJson>>, Problem> {
+    let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), s.clock.now_ns())?;
+    let limit = parse_limit(q.limit.as_deref(), 1000, 10_000)?;
+    if q.active == Some(true) {
+        let live = s.live.read().unwrap_or_else(|p| p.into_inner());
+        return Ok(Json(live.alerts.iter().take(limit).map(AlertJson::from).collect()));
+    }
+    let rows = blocking(&s, move |store| store.alerts(from_ns, to_ns, limit)).await?;
+    Ok(Json(rows.iter().map(AlertJson::from).collect()))
+}
+
+#[utoipa::path(get, path = "/api/v1/heatmap", params(HeatmapParams),
+    responses((status = 200, body = HeatmapJson), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+pub(super) async fn heatmap(State(s): State<AppState>, ApiQuery(q): ApiQuery<HeatmapParams>) -> Result<Json<HeatmapJson>, Problem> {
+    let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), s.clock.now_ns())?;
+    let label = parse_label_param(Some(q.label.as_deref().unwrap_or("person")))?;
+    let cell_m = match q.cell_m.as_deref() {
+        None => 0.5,
+        Some(t) => match t.parse::<f64>() {
+            Ok(v) if (0.1..=10.0).contains(&v) => v,
+            _ => return Err(Problem::bad_request(format!("cell_m={t:?} must be a number in 0.1..=10"))),
+        },
+    };
+    let cells = blocking(&s, move |store| store.heatmap(from_ns, to_ns, label, cell_m)).await?;
+    let (Some(min_x), Some(max_x), Some(min_y), Some(max_y)) = (
+        cells.iter().map(|c| c.0).min(),
+        cells.iter().map(|c| c.0).max(),
+        cells.iter().map(|c| c.1).min(),
+        cells.iter().map(|c| c.1).max(),
+    ) else {
+        return Ok(Json(HeatmapJson { cell_m, origin: [0.0, 0.0], cols: 0, rows: 0, counts: Vec::new(), max: 0 }));
+    };
+    let cols = usize::try_from(max_x - min_x + 1).unwrap_or(0);
+    let rows = usize::try_from(max_y - min_y + 1).unwrap_or(0);
+    if cols.saturating_mul(rows) > 4_000_000 {
+        return Err(Problem::bad_request("the heatmap would have more than 4 million cells; use a larger cell_m"));
+    }
+    let mut counts = vec![0u64; cols * rows];
+    for (ix, iy, n) in &cells {
+        let (c, r) = ((ix - min_x) as usize, (iy - min_y) as usize);
+        if let Some(v) = counts.get_mut(r * cols + c) {
+            *v = *n;
+        }
+    }
+    let max = counts.iter().copied().max().unwrap_or(0);
+    Ok(Json(HeatmapJson { cell_m, origin: [min_x as f64 * cell_m, min_y as f64 * cell_m], cols, rows, counts, max }))
+}
+
+/// Header of the site-track CSV export.
+pub const SITE_TRACK_CSV_HEADER: &str = "stamp,stamp_ns,track_id,label,confidence,x,y,vx,vy,state,robots";
+
+#[utoipa::path(get, path = "/api/v1/tracks.csv", params(CsvParams),
+    responses((status = 200, description = "text/csv of site-track updates, oldest first", content_type = "text/csv"),
+        (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+pub(super) async fn tracks_csv(State(s): State<AppState>, ApiQuery(q): ApiQuery<CsvParams>) -> Result<Response, Problem> {
+    let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), s.clock.now_ns())?;
+    let robot = parse_robot_param(q.robot.as_deref())?;
+    let label = parse_label_param(q.label.as_deref())?;
+    const MAX_ROWS: usize = 1_000_000;
+    let text = blocking(&s, move |store| -> Result<String, StoreError> {
+        use std::fmt::Write as _;
+        let mut out = String::from(SITE_TRACK_CSV_HEADER);
+        out.push('\n');
+        let mut after = None;
+        let mut written = 0;
+        loop {
+            let page = store.history(&HistoryQuery { from_ns, to_ns, robot: robot.clone(), label, limit: 10_000, after })?;
+            for r in page.iter().take(10_000) {
+                let t = &r.track;
+                let robots = t.robots.iter().map(Id::as_str).collect::<Vec<_>>().join(" ");
+                let _ = writeln!(
+                    out,
+                    "{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{},{}",
+                    rfc3339(t.stamp_ns),
+                    t.stamp_ns,
+                    t.id,
+                    t.label.as_str(),
+                    t.confidence,
+                    t.position.x,
+                    t.position.y,
+                    t.velocity.x,
+                    t.velocity.y,
+                    t.state.as_str(),
+                    robots
+                );
+                written += 1;
+            }
+            match page.get(9_999) {
+                Some(last) if page.len() > 10_000 && written < MAX_ROWS => after = Some((last.track.stamp_ns, last.row)),
+                _ => break,
+            }
+        }
+        Ok(out)
+    })
+    .await?;
+    Ok((
+        [(header::CONTENT_TYPE, "text/csv; charset=utf-8"), (header::CONTENT_DISPOSITION, "attachment; filename=\"site-tracks.csv\"")],
+        text,
+    )
+        .into_response())
+}
+
+/// `GET /metrics`: Prometheus text format.
+#[utoipa::path(get, path = "/metrics", responses((status = 200, description = "Prometheus text exposition format", content_type = "text/plain")))]
+pub(super) async fn metrics(State(s): State<AppState>) -> impl IntoResponse {
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], s.metrics.render())
+}
+
+/// `GET /api/v1/openapi.json`: this document.
+#[utoipa::path(get, path = "/api/v1/openapi.json", responses((status = 200, description = "the OpenAPI 3.1 document of this API")))]
+pub(super) async fn openapi_json() -> impl IntoResponse {
+    Json(super::openapi())
+}
+
+/// Any path no route serves.
+pub(super) async fn not_found() -> Problem {
+    Problem::not_found("no such resource")
+}

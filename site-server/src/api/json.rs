@@ -1,0 +1,193 @@
+//! The JSON shapes of the API (documented in the OpenAPI document) and their
+//! conversions from the server's types.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use super::params::rfc3339;
+use crate::alerts::Alert;
+use crate::fusion::SiteTrack;
+use crate::ingest::RobotView;
+use crate::metrics::Metrics;
+
+/// A fused site-level track.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SiteTrackJson {
+    /// Site track id: stable while the track lives, never reused.
+    pub id: u64,
+    /// `person`, `unknown`, `vehicle`, `other`.
+    pub label: String,
+    pub confidence: f32,
+    /// Site-frame position, m.
+    pub x: f64,
+    pub y: f64,
+    /// Site-frame velocity, m/s.
+    pub vx: f64,
+    pub vy: f64,
+    pub speed_mps: f64,
+    /// `moving` or `stationary`.
+    pub state: String,
+    pub half_width_m: f64,
+    /// Position covariance xx, xy, yy, m^2.
+    pub covariance: [f64; 3],
+    /// Robots whose tracks are fused into this one.
+    pub robots: Vec<String>,
+    pub stamp: String,
+    pub stamp_ns: i64,
+    pub first_seen: String,
+}
+
+impl From<&SiteTrack> for SiteTrackJson {
+    fn from(t: &SiteTrack) -> Self {
+        Self {
+            id: t.id,
+            label: t.label.as_str().into(),
+            confidence: t.confidence,
+            x: t.position.x,
+            y: t.position.y,
+            vx: t.velocity.x,
+            vy: t.velocity.y,
+            speed_mps: t.velocity.norm(),
+            state: t.state.as_str().into(),
+            half_width_m: t.half_width,
+            covariance: [t.covariance[(0, 0)], t.covariance[(0, 1)], t.covariance[(1, 1)]],
+            robots: t.robots.iter().map(|r| r.to_string()).collect(),
+            stamp: rfc3339(t.stamp_ns),
+            stamp_ns: t.stamp_ns,
+            first_seen: rfc3339(t.first_seen_ns),
+        }
+    }
+}
+
+/// A robot pose in the site frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PoseJson {
+    pub x: f64,
+    pub y: f64,
+    pub yaw_rad: f64,
+}
+
+/// One robot of the site.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RobotJson {
+    pub robot_id: String,
+    /// `online`, `stale` (token up, silent) or `offline`.
+    pub state: String,
+    pub online: bool,
+    /// Has a map->site transform in the configuration.
+    pub configured: bool,
+    pub last_seen: Option<String>,
+    pub last_seen_ns: Option<i64>,
+    pub pose: Option<PoseJson>,
+    pub frame_rate_hz: Option<f64>,
+    /// Scan stamp to arrival at the server, ms (exponential average).
+    pub latency_ms: Option<f64>,
+    /// The agent's processing time per frame, ms.
+    pub pipeline_ms: Option<f64>,
+    pub run_id: Option<u64>,
+    pub last_seq: Option<u64>,
+    pub agent_version: Option<String>,
+    pub frames_in: u64,
+    pub frames_recovered: u64,
+    pub seq_gap_frames: u64,
+}
+
+/// JSON of a robot as the API shows it at `now_ns`.
+pub fn robot_json(r: &RobotView, metrics: &Metrics, now_ns: i64, stale_after_ms: u64) -> RobotJson {
+    let presence = r.presence(now_ns, stale_after_ms);
+    let c = metrics.robot_counters(r.robot_id.as_str());
+    RobotJson {
+        robot_id: r.robot_id.to_string(),
+        state: presence.as_str().into(),
+        online: presence == crate::ingest::Presence::Online,
+        configured: r.configured,
+        last_seen: r.last_seen_ns.map(rfc3339),
+        last_seen_ns: r.last_seen_ns,
+        pose: r.pose_site.map(|[x, y, yaw_rad]| PoseJson { x, y, yaw_rad }),
+        frame_rate_hz: r.frame_rate_hz,
+        latency_ms: r.latency_ms,
+        pipeline_ms: r.pipeline_ms,
+        run_id: r.run_id,
+        last_seq: r.last_seq,
+        agent_version: r.agent_version.clone(),
+        frames_in: c.frames_in,
+        frames_recovered: c.frames_recovered,
+        seq_gap_frames: c.seq_gap_frames,
+    }
+}
+
+/// A proximity alert: a worker closer to a robot than the configured distance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct AlertJson {
+    pub track_id: u64,
+    pub robot_id: String,
+    pub active: bool,
+    pub started: String,
+    pub started_ns: i64,
+    pub ended: Option<String>,
+    pub ended_ns: Option<i64>,
+    /// Closest distance while the alert lasted (so far), m.
+    pub min_distance_m: f64,
+    /// Worker's site-frame position at the closest distance, m.
+    pub x: f64,
+    pub y: f64,
+}
+
+impl From<&Alert> for AlertJson {
+    fn from(a: &Alert) -> Self {
+        Self {
+            track_id: a.track_id,
+            robot_id: a.robot_id.to_string(),
+            active: a.ended_ns.is_none(),
+            started: rfc3339(a.started_ns),
+            started_ns: a.started_ns,
+            ended: a.ended_ns.map(rfc3339),
+            ended_ns: a.ended_ns,
+            min_distance_m: a.min_distance_m,
+            x: a.position[0],
+            y: a.position[1],
+        }
+    }
+}
+
+/// Site-track updates per cell over a time range (a presence heatmap).
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct HeatmapJson {
+    pub cell_m: f64,
+    /// Site-frame corner of cell (0, 0): `[x, y]`, m.
+    pub origin: [f64; 2],
+    pub cols: usize,
+    pub rows: usize,
+    /// Row-major counts, `rows * cols`, row 0 at `origin.y`.
+    pub counts: Vec<u64>,
+    pub max: u64,
+}
+
+#[derive(Debug, Serialize, ToSchema)]
+pub struct HealthJson {
+    pub status: String,
+    pub site_id: String,
+    pub version: String,
+    pub stored_rows: u64,
+}
+
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct LiveTracksJson {
+    pub site_id: String,
+    /// Server time of the answer.
+    pub now: String,
+    pub tracks: Vec<SiteTrackJson>,
+}
+
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct TrackPageJson {
+    pub items: Vec<SiteTrackJson>,
+    /// Pass as `cursor` for the next page; absent on the last page.
+    pub next_cursor: Option<String>,
+}
+
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct TrajectoryJson {
+    pub id: u64,
+    pub points: Vec<SiteTrackJson>,
+}

@@ -1,0 +1,249 @@
+//! REST API under `/api/v1` (DESIGN.md §3.4), the live stream, `/metrics`, the
+//! dashboard's files, and the OpenAPI document generated from the handlers (utoipa).
+//!
+//! [`app`] builds the whole `Router` from an [`AppState`], so tests drive it with
+//! `tower::ServiceExt::oneshot` and no socket. Every route is registered through a
+//! [`Routes`] table that records its method and path; a test checks that table against
+//! the OpenAPI document both ways. Errors are RFC 9457 `application/problem+json`
+//! ([`Problem`]).
+
+mod assets;
+mod handlers;
+mod json;
+mod params;
+mod problem;
+mod stream;
+
+use std::sync::{Arc, RwLock};
+
+use axum::Router;
+use axum::http::{Method, StatusCode};
+use axum::routing::{MethodRouter, get};
+use sitetrack_common::Clock;
+use sitetrack_proto::Id;
+use tokio::sync::broadcast;
+use utoipa::OpenApi;
+
+pub use handlers::SITE_TRACK_CSV_HEADER;
+pub use json::{AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PoseJson, RobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json};
+pub use params::rfc3339;
+pub use problem::{Problem, ProblemBody};
+pub use stream::SnapshotJson;
+
+use crate::alerts::Alert;
+use crate::fusion::SiteTrack;
+use crate::ingest::RobotView;
+use crate::metrics::Metrics;
+use crate::store::Store;
+
+/// What the live parts of the API read; the ingest task writes it.
+#[derive(Debug, Clone, Default)]
+pub struct LiveSnapshot {
+    /// The live site tracks.
+    pub tracks: Vec<SiteTrack>,
+    /// Every robot known, with its presence.
+    pub robots: Vec<RobotView>,
+    /// Proximity alerts active now.
+    pub alerts: Vec<Alert>,
+}
+
+/// A message of the live stream: an SSE event name and its JSON data.
+#[derive(Debug, Clone)]
+pub struct LiveMessage {
+    /// The SSE event name: `tracks`, `robots`, `alert`.
+    pub event: &'static str,
+    /// Its JSON data.
+    pub data: Arc<str>,
+}
+
+/// Shared state of the HTTP side.
+#[derive(Clone)]
+pub struct AppState {
+    /// The site this server serves.
+    pub site_id: Id,
+    /// What the ingest task last published.
+    pub live: Arc<RwLock<LiveSnapshot>>,
+    /// The history.
+    pub store: Arc<dyn Store>,
+    /// Counters and latencies.
+    pub metrics: Arc<Metrics>,
+    /// The live stream's broadcast.
+    pub events: broadcast::Sender<LiveMessage>,
+    /// A robot silent this long is `stale`, ms.
+    pub stale_after_ms: u64,
+    /// Wall clock (tests pass a [`sitetrack_common::ManualClock`]).
+    pub clock: Arc<dyn Clock>,
+    /// Becomes true when the server shuts down: live streams end then.
+    pub shutdown: tokio::sync::watch::Receiver<bool>,
+}
+
+impl std::fmt::Debug for AppState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AppState").field("site_id", &self.site_id).finish_non_exhaustive()
+    }
+}
+
+/// Routes as they are registered: the router, and the method and path of each, so that
+/// what is served and what is documented can be compared.
+#[derive(Debug)]
+pub struct Routes<S = AppState> {
+    router: Router<S>,
+    table: Vec<(Method, &'static str)>,
+}
+
+impl<S: Clone + Send + Sync + 'static> Default for Routes<S> {
+    fn default() -> Self {
+        Self { router: Router::new(), table: Vec::new() }
+    }
+}
+
+impl<S: Clone + Send + Sync + 'static> Routes<S> {
+    /// Serves `handler` (one method's) at `path`.
+    pub fn route(mut self, method: Method, path: &'static str, handler: MethodRouter<S>) -> Self {
+        self.router = self.router.route(path, handler);
+        self.table.push((method, path));
+        self
+    }
+
+    /// Method and path of every route, in registration order.
+    pub fn table(&self) -> &[(Method, &'static str)] {
+        &self.table
+    }
+
+    /// The routes with their state given.
+    pub fn with_state<T>(self, state: S) -> Routes<T> {
+        Routes { router: self.router.with_state(state), table: self.table }
+    }
+}
+
+impl Routes<()> {
+    /// Adds another table's routes (the demo's controls).
+    pub fn merge(mut self, other: Routes<()>) -> Self {
+        self.router = self.router.merge(other.router);
+        self.table.extend(other.table);
+        self
+    }
+
+    /// The router, for serving.
+    pub fn into_router(self) -> Router {
+        self.router
+    }
+}
+
+/// The API's own routes (the dashboard's files excluded).
+fn api_routes() -> Routes {
+    Routes::default()
+        .route(Method::GET, "/api/v1/health", get(handlers::health))
+        .route(Method::GET, "/api/v1/robots", get(handlers::robots))
+        .route(Method::GET, "/api/v1/tracks/live", get(handlers::tracks_live))
+        .route(Method::GET, "/api/v1/tracks", get(handlers::tracks_history))
+        .route(Method::GET, "/api/v1/tracks/{id}", get(handlers::track_by_id))
+        .route(Method::GET, "/api/v1/tracks.csv", get(handlers::tracks_csv))
+        .route(Method::GET, "/api/v1/alerts", get(handlers::alerts))
+        .route(Method::GET, "/api/v1/heatmap", get(handlers::heatmap))
+        .route(Method::GET, "/api/v1/stream", get(stream::live_stream))
+        .route(Method::GET, "/api/v1/openapi.json", get(handlers::openapi_json))
+        .route(Method::GET, "/metrics", get(handlers::metrics))
+}
+
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "sitetrack site-server", description = "Fused worker tracks of a construction site, from its robots."),
+    paths(
+        handlers::health,
+        handlers::robots,
+        handlers::tracks_live,
+        handlers::tracks_history,
+        handlers::track_by_id,
+        handlers::tracks_csv,
+        handlers::alerts,
+        handlers::heatmap,
+        stream::live_stream,
+        handlers::openapi_json,
+        handlers::metrics
+    ),
+    components(schemas(
+        ProblemBody,
+        SiteTrackJson,
+        RobotJson,
+        PoseJson,
+        HealthJson,
+        LiveTracksJson,
+        TrackPageJson,
+        TrajectoryJson,
+        AlertJson,
+        HeatmapJson,
+        SnapshotJson
+    ))
+)]
+struct ApiDoc;
+
+/// The OpenAPI document: the API's routes, and the demo's controls when built with them.
+pub fn openapi() -> utoipa::openapi::OpenApi {
+    #[allow(unused_mut)]
+    let mut doc = ApiDoc::openapi();
+    #[cfg(feature = "demo")]
+    doc.merge(crate::demo::openapi());
+    doc
+}
+
+/// The API's routes with `state`, and the dashboard's files.
+pub fn routes(state: AppState) -> Routes<()> {
+    let mut web = Routes::<()>::default();
+    for a in assets::ASSETS {
+        web.router = web.router.route(a.path, get(move || async move { assets::response(a) }));
+    }
+    web.router = web.router.route("/favicon.ico", get(|| async { StatusCode::NO_CONTENT }));
+    api_routes().with_state(state).merge(web)
+}
+
+/// The whole HTTP application.
+pub fn app(state: AppState) -> Router {
+    with_fallback(routes(state))
+}
+
+/// `routes` as a router whose unknown paths are 404 problems.
+pub fn with_fallback(routes: Routes<()>) -> Router {
+    routes.into_router().fallback(handlers::not_found)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use super::*;
+
+    /// Method and path of every operation in the document.
+    fn documented() -> BTreeSet<(String, String)> {
+        let doc = serde_json::to_value(openapi()).expect("the document serialises");
+        let mut out = BTreeSet::new();
+        for (path, item) in doc["paths"].as_object().expect("paths") {
+            for method in item.as_object().expect("a path item").keys() {
+                out.insert((method.to_uppercase(), path.clone()));
+            }
+        }
+        out
+    }
+
+    fn served(table: &[(Method, &'static str)]) -> BTreeSet<(String, String)> {
+        table.iter().map(|(m, p)| (m.to_string(), (*p).to_string())).collect()
+    }
+
+    #[test]
+    fn the_openapi_document_lists_every_route_and_only_those() {
+        #[allow(unused_mut)]
+        let mut table = api_routes().table().to_vec();
+        #[cfg(feature = "demo")]
+        table.extend(crate::demo::routes().table().iter().cloned());
+        let (served, documented) = (served(&table), documented());
+        assert_eq!(served.difference(&documented).collect::<Vec<_>>(), Vec::<&(String, String)>::new(), "served, not documented");
+        assert_eq!(documented.difference(&served).collect::<Vec<_>>(), Vec::<&(String, String)>::new(), "documented, not served");
+        assert!(served.len() >= 11, "{served:?}");
+    }
+
+    #[test]
+    fn the_comparison_fails_on_an_undocumented_route() {
+        let table = api_routes().route(Method::POST, "/api/v1/undocumented", axum::routing::post(|| async {})).table().to_vec();
+        assert!(served(&table).difference(&documented()).any(|(_, p)| p == "/api/v1/undocumented"));
+    }
+}
