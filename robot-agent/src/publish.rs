@@ -72,6 +72,12 @@ impl Publisher {
         Ok(Self { session, tracks, status, token })
     }
 
+    /// The endpoints this session listens on, with their bound ports (none unless
+    /// `zenoh.listen` names some).
+    pub async fn endpoints(&self) -> Vec<String> {
+        self.session.info().locators().await.iter().map(ToString::to_string).collect()
+    }
+
     /// Waits until a subscriber matches the tracks key, at most `timeout`; returns
     /// whether one did. For senders that start with a burst (a bag replay): frames sent
     /// before the route to the site server exists would reach only the cache.

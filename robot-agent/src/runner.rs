@@ -330,8 +330,10 @@ pub async fn drive<So: Source, S: Sink, C: Clock>(
 /// Runs the configured source until it ends or `stop` resolves, publishing every frame;
 /// the run's id and the simulator's first stamp are the wall clock when the session is
 /// open.
+/// A process running one agent prints a [`sitetrack_common::listening_line`] on stdout
+/// for every endpoint its session listens on.
 pub async fn run(config: &AgentConfig, stop: impl Future<Output = ()>) -> Result<RunSummary, AgentError> {
-    run_from(config, None, stop).await
+    run_with(config, None, stop, true).await
 }
 
 /// [`run`] with frame `k` of the simulator due and stamped at `start_ns + k / rate`
@@ -339,9 +341,23 @@ pub async fn run(config: &AgentConfig, stop: impl Future<Output = ()>) -> Result
 /// run's id. Robots of one simulated scene share a start so they see the same workers
 /// at the same stamps; frames already due when the session opens are skipped.
 pub async fn run_from(config: &AgentConfig, start_ns: Option<i64>, stop: impl Future<Output = ()>) -> Result<RunSummary, AgentError> {
+    run_with(config, start_ns, stop, false).await
+}
+
+async fn run_with(
+    config: &AgentConfig,
+    start_ns: Option<i64>,
+    stop: impl Future<Output = ()>,
+    announce: bool,
+) -> Result<RunSummary, AgentError> {
     let identity = config.identity()?;
     let pipeline = Pipeline::new(config.pipeline.clone())?;
     let publisher = Publisher::open(&config.zenoh, &identity).await?;
+    if announce {
+        for e in publisher.endpoints().await {
+            println!("{}", sitetrack_common::listening_line("zenoh", &e));
+        }
+    }
     let clock = WallClock;
     let start_ns = start_ns.unwrap_or_else(|| clock.now_ns());
     tracing::info!(site = %identity.site, robot = %identity.robot, "agent publishing");

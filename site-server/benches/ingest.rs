@@ -137,18 +137,17 @@ async fn latency() {
     const ROBOTS: usize = 20;
     const SECONDS: u64 = 20;
     let dir = tempfile::tempdir().unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let options = DemoOptions {
+    let mut options = DemoOptions {
         robots: ROBOTS,
         http_listen: "127.0.0.1:0".into(),
-        zenoh_endpoint: endpoint.clone(),
+        zenoh_endpoint: "tcp/127.0.0.1:0".into(),
         data_dir: dir.path().to_path_buf(),
         ..DemoOptions::default()
     };
     let config: ServerConfig = server_config(&options);
     let server = Server::start(config).await.unwrap();
     let addr = server.http_addr();
+    options.zenoh_endpoint = server.zenoh_endpoints().await.into_iter().next().expect("a zenoh listener");
 
     // SSE client.
     let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();

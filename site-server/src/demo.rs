@@ -207,8 +207,11 @@ impl Demo {
         anyhow::ensure!((1..=32).contains(&o.robots), "--robots must be in 1..=32");
         let robots: Robots = Arc::new(Mutex::new(Vec::new()));
         let server = Server::start_with_routes(server_config(o), routes().with_state(robots.clone())).await?;
+        // The robots dial the port the server really bound (the option may say port 0).
+        let bound = server.zenoh_endpoints().await;
+        let o = DemoOptions { zenoh_endpoint: bound.first().cloned().unwrap_or_else(|| o.zenoh_endpoint.clone()), ..o.clone() };
         let start_ns = WallClock.now_ns();
-        robots.lock().await.extend((1..=o.robots).map(|k| RobotHandle::spawn(agent_config(o, k), start_ns)));
+        robots.lock().await.extend((1..=o.robots).map(|k| RobotHandle::spawn(agent_config(&o, k), start_ns)));
         Ok(Self { server, robots, start_ns })
     }
 

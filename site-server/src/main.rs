@@ -80,6 +80,9 @@ fn run(args: Args) -> anyhow::Result<()> {
             };
             runtime.block_on(async {
                 let server = site_server::Server::start(config).await?;
+                for line in server.listening_lines().await {
+                    println!("{line}");
+                }
                 println!("site-server: http://{}/api/v1/health", server.http_addr());
                 let _ = tokio::signal::ctrl_c().await;
                 server.shutdown().await
@@ -93,6 +96,9 @@ fn run(args: Args) -> anyhow::Result<()> {
                 DemoOptions { robots: usize::from(robots), http_listen: listen, zenoh_endpoint: zenoh, data_dir, ..DemoOptions::default() };
             runtime.block_on(async {
                 let demo = Demo::start(&options).await?;
+                for line in demo.server.listening_lines().await {
+                    println!("{line}");
+                }
                 let addr = demo.server.http_addr();
                 println!("sitetrack demo: {} simulated robots", options.robots);
                 println!("  dashboard  http://{addr}/");

@@ -255,8 +255,22 @@ impl Server {
         Ok(Self { http_addr, store, metrics, live, stop, session, tracks_sub, ingest: ingest_task, http, writer })
     }
 
+    /// Where the HTTP API listens (the real port when configured with port 0).
     pub fn http_addr(&self) -> SocketAddr {
         self.http_addr
+    }
+
+    /// The endpoints the Zenoh session listens on, with the ports it really bound (a
+    /// configured `tcp/127.0.0.1:0` comes back with its port).
+    pub async fn zenoh_endpoints(&self) -> Vec<String> {
+        self.session.info().locators().await.iter().map(ToString::to_string).collect()
+    }
+
+    /// One [`sitetrack_common::listening_line`] per listener, HTTP first.
+    pub async fn listening_lines(&self) -> Vec<String> {
+        let mut lines = vec![sitetrack_common::listening_line("http", &self.http_addr.to_string())];
+        lines.extend(self.zenoh_endpoints().await.iter().map(|e| sitetrack_common::listening_line("zenoh", e)));
+        lines
     }
 
     pub fn store(&self) -> Arc<dyn Store> {

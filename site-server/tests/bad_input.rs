@@ -44,25 +44,19 @@ fn frame(site: &str, robot: &str, seq: u64, x: f64, y: f64) -> Vec<u8> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let port = free_port();
     let mut config = ServerConfig {
         http_listen: "127.0.0.1:0".into(),
         data_dir: dir.path().to_path_buf(),
-        zenoh: site_server::ServerZenohConfig { listen: vec![format!("tcp/127.0.0.1:{port}")], ..Default::default() },
+        zenoh: site_server::ServerZenohConfig { listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
         ..ServerConfig::default()
     };
     config.robots.insert("robot-1".into(), RobotConfig::default());
     let server = Server::start(config).await.unwrap();
     let addr = server.http_addr();
 
-    let mut zc = zenoh::Config::default();
-    zc.insert_json5("mode", "\"peer\"").unwrap();
-    zc.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
-    zc.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    let session = zenoh::open(zc).await.unwrap();
-    tokio::time::sleep(Duration::from_millis(1500)).await;
-
+    let session = peer_session(&zenoh_endpoint(&server).await).await;
     let tracks = "sitetrack/demo/robot/robot-1/tracks";
+    wait_for_subscriber(&session, tracks, Duration::from_secs(10)).await;
     // One good frame first: what is accepted must survive what follows.
     session.put(tracks, frame("demo", "robot-1", 0, 2.0, 3.0)).await.unwrap();
     let live = wait_for(Duration::from_secs(10), || {
@@ -154,4 +148,29 @@ async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
     tokio::time::timeout(Duration::from_secs(30), server.shutdown()).await.expect("shutdown with a stream open").unwrap();
     let mut rest = Vec::new();
     let _ = std::io::Read::read_to_end(&mut sse, &mut rest);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn listeners_on_port_0_report_the_ports_they_bound() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = ServerConfig {
+        http_listen: "127.0.0.1:0".into(),
+        data_dir: dir.path().to_path_buf(),
+        zenoh: site_server::ServerZenohConfig { listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
+        ..ServerConfig::default()
+    };
+    let server = Server::start(config).await.unwrap();
+    let lines = server.listening_lines().await;
+    let parsed: Vec<(&str, &str)> = lines.iter().filter_map(|l| sitetrack_common::parse_listening_line(l)).collect();
+    assert_eq!(parsed.len(), 2, "{lines:?}");
+    assert_eq!(parsed[0], ("http", server.http_addr().to_string().as_str()));
+    let (kind, endpoint) = parsed[1];
+    assert_eq!(kind, "zenoh");
+    let port: u16 = endpoint.strip_prefix("tcp/127.0.0.1:").and_then(|p| p.parse().ok()).expect("a tcp endpoint with its port");
+    assert_ne!(port, 0);
+    // The reported endpoint is the one robots can dial.
+    let session = peer_session(endpoint).await;
+    wait_for_subscriber(&session, "sitetrack/demo/robot/robot-1/tracks", Duration::from_secs(10)).await;
+    session.close().await.unwrap();
+    server.shutdown().await.unwrap();
 }

@@ -38,9 +38,11 @@ async fn wait_stored(server: &Server, robot: &Id, n: usize, timeout: Duration) -
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down() {
     let dir = tempfile::tempdir().unwrap();
-    let options = demo_options(1, dir.path());
+    let mut options = demo_options(1, dir.path());
     let robot = Id::parse("robot-1").unwrap();
     let first = Server::start(config(&options)).await.unwrap();
+    // The second server listens where the first really did, so the agent finds it again.
+    options.zenoh_endpoint = zenoh_endpoint(&first).await;
     let start_ns = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
     let agent = RobotHandle::spawn(agent_config(&options, 1), start_ns);
     assert!(wait_stored(&first, &robot, 30, Duration::from_secs(20)).await, "first server stored no frames");
@@ -48,14 +50,17 @@ async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down(
         site_server::HistoryQuery { from_ns: start_ns, to_ns: i64::MAX, robot: None, label: None, limit: 10, after: None };
     let tracked = wait_for(Duration::from_secs(20), || first.store().history(&everything).ok().filter(|h| !h.is_empty())).await;
     assert!(tracked.is_some(), "first server stored no site track");
+    let before = stored_frames(&first, &robot).await;
     first.shutdown().await.unwrap();
     let down_ns = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
 
-    // Down for 2 s: about 20 frames go to the publisher's cache only.
+    // The outage itself (not a wait for readiness): down for 2 s, about 20 frames go to
+    // the publisher's cache only.
     tokio::time::sleep(Duration::from_secs(2)).await;
     let second = Server::start(config(&options)).await.unwrap();
     let addr = second.http_addr();
-    tokio::time::sleep(Duration::from_secs(5)).await;
+    // Ready again when the outage's frames came back and live ones follow them.
+    assert!(wait_stored(&second, &robot, before + 30, Duration::from_secs(30)).await, "the agent never reached the second server");
     let summary = agent.stop().await.unwrap();
     let published = summary.frames_published as usize;
     assert!(wait_stored(&second, &robot, published, Duration::from_secs(15)).await, "not every frame stored");
@@ -81,19 +86,22 @@ async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down(
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn frames_the_cache_no_longer_holds_are_counted_as_a_gap() {
     let dir = tempfile::tempdir().unwrap();
-    let options = demo_options(1, dir.path());
+    let mut options = demo_options(1, dir.path());
     let robot = Id::parse("robot-1").unwrap();
     let first = Server::start(config(&options)).await.unwrap();
+    options.zenoh_endpoint = zenoh_endpoint(&first).await;
     let mut agent_cfg = agent_config(&options, 1);
     agent_cfg.zenoh.cache_frames = 5;
     let agent = RobotHandle::spawn(agent_cfg, sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock));
     assert!(wait_stored(&first, &robot, 20, Duration::from_secs(20)).await);
+    let before = stored_frames(&first, &robot).await;
     first.shutdown().await.unwrap();
-    // Down for 3 s: about 30 frames, of which the cache keeps 5.
+    // The outage: down for 3 s, about 30 frames, of which the cache keeps 5.
     tokio::time::sleep(Duration::from_secs(3)).await;
     let second = Server::start(config(&options)).await.unwrap();
     let addr = second.http_addr();
-    tokio::time::sleep(Duration::from_secs(5)).await;
+    // Live frames after the outage reach the second server.
+    assert!(wait_stored(&second, &robot, before + 20, Duration::from_secs(30)).await, "the agent never reached the second server");
     let published = agent.stop().await.unwrap().frames_published;
 
     let counted = wait_for(Duration::from_secs(10), || {

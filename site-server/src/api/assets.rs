@@ -25,6 +25,32 @@ web! {
     "/" => "index.html", "text/html; charset=utf-8";
     "/style.css" => "style.css", "text/css; charset=utf-8";
     "/app.js" => "app.js", "text/javascript; charset=utf-8";
+    "/js/state.js" => "js/state.js", "text/javascript; charset=utf-8";
+    "/js/api.js" => "js/api.js", "text/javascript; charset=utf-8";
+    "/js/stream.js" => "js/stream.js", "text/javascript; charset=utf-8";
+    "/js/view.js" => "js/view.js", "text/javascript; charset=utf-8";
+    "/js/draw.js" => "js/draw.js", "text/javascript; charset=utf-8";
+    "/js/panels.js" => "js/panels.js", "text/javascript; charset=utf-8";
+    "/js/history.js" => "js/history.js", "text/javascript; charset=utf-8";
+    "/js/export.js" => "js/export.js", "text/javascript; charset=utf-8";
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_module_the_dashboard_imports_is_served() {
+        let served: Vec<&str> = ASSETS.iter().map(|a| a.path).collect();
+        for a in ASSETS.iter().filter(|a| a.path.ends_with(".js")) {
+            for line in a.body.lines().filter(|l| l.starts_with("import ")) {
+                let Some(spec) = line.split('"').nth(1) else { continue };
+                let dir = a.path.rsplit_once('/').map_or("", |(d, _)| d);
+                let path = format!("{dir}/{}", spec.trim_start_matches("./"));
+                assert!(served.contains(&path.as_str()), "{} imports {spec} ({path}), which is not served", a.path);
+            }
+        }
+    }
 }
 
 /// The response serving `a`.

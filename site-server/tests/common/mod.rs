@@ -1,5 +1,5 @@
-//! Helpers of the end-to-end tests: free loopback ports, a minimal HTTP/1.1 client,
-//! polling, and the simulator's ground truth in the site frame.
+//! Helpers of the end-to-end tests: loopback listeners on port 0, a minimal HTTP/1.1
+//! client, polling on a condition, and the simulator's ground truth in the site frame.
 #![allow(dead_code)]
 
 use std::io::{Read, Write};
@@ -10,20 +10,49 @@ use robot_agent::{AgentConfig, SourceConfig};
 use sitetrack_sim::Simulator;
 use site_server::demo::DemoOptions;
 
-/// A loopback TCP port free right now.
-pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-/// Demo options on fresh loopback ports and a temporary data directory.
+/// Demo options on loopback port 0 (HTTP and Zenoh) and a temporary data directory; the
+/// ports come back from the server ([`zenoh_endpoint`]).
 pub fn demo_options(robots: usize, data_dir: &std::path::Path) -> DemoOptions {
     DemoOptions {
         robots,
         http_listen: "127.0.0.1:0".into(),
-        zenoh_endpoint: format!("tcp/127.0.0.1:{}", free_port()),
+        zenoh_endpoint: "tcp/127.0.0.1:0".into(),
         data_dir: data_dir.to_path_buf(),
         ..DemoOptions::default()
     }
+}
+
+/// The TCP endpoint a running server's Zenoh session bound.
+pub async fn zenoh_endpoint(server: &site_server::Server) -> String {
+    server.zenoh_endpoints().await.into_iter().find(|e| e.starts_with("tcp/")).expect("the server listens on TCP")
+}
+
+/// A Zenoh peer session to `endpoint`, multicast scouting off.
+pub async fn peer_session(endpoint: &str) -> zenoh::Session {
+    let mut zc = zenoh::Config::default();
+    zc.insert_json5("mode", "\"peer\"").unwrap();
+    zc.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]")).unwrap();
+    zc.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    zenoh::open(zc).await.unwrap()
+}
+
+/// Waits until a subscriber (the server's) matches `key` from `session`: the route a
+/// put needs exists. Panics after `timeout`.
+pub async fn wait_for_subscriber(session: &zenoh::Session, key: &str, timeout: Duration) {
+    let publisher = session.declare_publisher(key.to_string()).await.unwrap();
+    let listener = publisher.matching_listener().await.unwrap();
+    if publisher.matching_status().await.unwrap().matching() {
+        return;
+    }
+    let matched = tokio::time::timeout(timeout, async {
+        while let Ok(s) = listener.recv_async().await {
+            if s.matching() {
+                return;
+            }
+        }
+    })
+    .await;
+    assert!(matched.is_ok(), "no subscriber on {key} after {timeout:?}");
 }
 
 /// GET `path`; returns (status, content type, body).

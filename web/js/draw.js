@@ -1,0 +1,147 @@
+// The map, drawn on Canvas each animation frame: grid, heatmap, trails, alert lines,
+// robots and tracks.
+
+import { state, nowNs, TRAIL_SECONDS } from "./state.js";
+import { ctx, toScreen, toSite } from "./view.js";
+
+const cssCache = {};
+export function css(name) {
+  return cssCache[name] || (cssCache[name] = getComputedStyle(document.documentElement).getPropertyValue(name).trim());
+}
+
+/// The colour of a label: persons, vehicles, other classes and unlabelled tracks apart.
+export function labelColour(label) {
+  switch (label) {
+    case "person": return css("--person");
+    case "vehicle": return css("--vehicle");
+    case "other": return css("--other");
+    default: return css("--unknown");
+  }
+}
+
+function drawGrid(w, h) {
+  const v = state.view;
+  const step = v.scale > 60 ? 1 : v.scale > 15 ? 5 : 10;
+  const [x0, y1] = toSite(0, 0), [x1, y0] = toSite(w, h);
+  ctx.strokeStyle = "#1f242c";
+  ctx.lineWidth = 1;
+  ctx.beginPath();
+  for (let x = Math.floor(x0 / step) * step; x <= x1; x += step) { const [sx] = toScreen(x, 0); ctx.moveTo(sx, 0); ctx.lineTo(sx, h); }
+  for (let y = Math.floor(y0 / step) * step; y <= y1; y += step) { const [, sy] = toScreen(0, y); ctx.moveTo(0, sy); ctx.lineTo(w, sy); }
+  ctx.stroke();
+  ctx.fillStyle = "#4a525d";
+  ctx.font = "10px system-ui";
+  const [ox, oy] = toScreen(0, 0);
+  ctx.fillText("0,0", ox + 3, oy - 3);
+  ctx.fillText(`${step} m grid`, 8, 14);
+}
+
+function drawHeatmap() {
+  const hm = state.heatmap;
+  if (!hm || !hm.max) return;
+  const s = hm.cell_m * state.view.scale;
+  for (let r = 0; r < hm.rows; r++) {
+    for (let c = 0; c < hm.cols; c++) {
+      const n = hm.counts[r * hm.cols + c];
+      if (!n) continue;
+      const [sx, sy] = toScreen(hm.origin[0] + c * hm.cell_m, hm.origin[1] + (r + 1) * hm.cell_m);
+      ctx.fillStyle = `rgba(255, 80, 40, ${0.12 + 0.6 * Math.sqrt(n / hm.max)})`;
+      ctx.fillRect(sx, sy, s + 0.5, s + 0.5);
+    }
+  }
+}
+
+function drawTrails() {
+  const trails = state.mode === "live" ? state.trails : state.historyTrails;
+  const tNow = state.mode === "live" ? nowNs() : state.historyAt;
+  ctx.lineWidth = 2;
+  for (const [id, trail] of trails) {
+    const track = state.tracks.get(id);
+    if (!track || trail.length < 2) continue;
+    const colour = labelColour(track.label);
+    for (let i = 1; i < trail.length; i++) {
+      const age = (tNow - trail[i].t) / 1e9;
+      const alpha = Math.max(0, 1 - age / TRAIL_SECONDS) * 0.7;
+      if (alpha <= 0) continue;
+      const [ax, ay] = toScreen(trail[i - 1].x, trail[i - 1].y);
+      const [bx, by] = toScreen(trail[i].x, trail[i].y);
+      ctx.strokeStyle = colour;
+      ctx.globalAlpha = alpha;
+      ctx.beginPath(); ctx.moveTo(ax, ay); ctx.lineTo(bx, by); ctx.stroke();
+    }
+  }
+  ctx.globalAlpha = 1;
+}
+
+function drawAlerts() {
+  const robotAt = new Map(state.robots.filter((r) => r.pose).map((r) => [r.robot_id, r.pose]));
+  ctx.strokeStyle = css("--alert");
+  ctx.setLineDash([5, 4]);
+  ctx.lineWidth = 1.5;
+  for (const a of state.alerts.values()) {
+    if (!a.active) continue;
+    const t = state.tracks.get(a.track_id), p = robotAt.get(a.robot_id);
+    if (!t || !p) continue;
+    const [ax, ay] = toScreen(t.x, t.y), [bx, by] = toScreen(p.x, p.y);
+    ctx.beginPath(); ctx.moveTo(ax, ay); ctx.lineTo(bx, by); ctx.stroke();
+  }
+  ctx.setLineDash([]);
+}
+
+function drawRobots() {
+  for (const r of state.robots) {
+    if (!r.pose) continue;
+    const [sx, sy] = toScreen(r.pose.x, r.pose.y);
+    const c = r.state === "online" ? css("--online") : r.state === "stale" ? css("--stale") : css("--offline");
+    ctx.save();
+    ctx.translate(sx, sy);
+    ctx.rotate(-r.pose.yaw_rad);
+    ctx.fillStyle = c;
+    ctx.globalAlpha = r.state === "online" ? 1 : 0.55;
+    ctx.beginPath(); ctx.moveTo(13, 0); ctx.lineTo(-8, 8); ctx.lineTo(-4, 0); ctx.lineTo(-8, -8); ctx.closePath(); ctx.fill();
+    ctx.restore();
+    ctx.fillStyle = c;
+    ctx.font = "11px system-ui";
+    ctx.fillText(`${r.robot_id}${r.state === "online" ? "" : " (" + r.state + ")"}`, sx + 10, sy + 16);
+  }
+}
+
+function drawTracks() {
+  const alerted = new Set([...state.alerts.values()].filter((a) => a.active).map((a) => a.track_id));
+  ctx.font = "11px system-ui";
+  for (const t of state.tracks.values()) {
+    const [sx, sy] = toScreen(t.x, t.y);
+    const radius = Math.max(4, (t.half_width_m || 0.25) * state.view.scale);
+    const c = labelColour(t.label);
+    if (alerted.has(t.id)) {
+      ctx.fillStyle = "rgba(255, 77, 77, 0.25)";
+      ctx.beginPath(); ctx.arc(sx, sy, radius + 9, 0, 2 * Math.PI); ctx.fill();
+    }
+    ctx.strokeStyle = c;
+    ctx.fillStyle = c;
+    ctx.lineWidth = 2;
+    ctx.beginPath(); ctx.arc(sx, sy, radius, 0, 2 * Math.PI);
+    if (t.state === "moving") ctx.fill(); else ctx.stroke();
+    if (t.state === "moving" && t.speed_mps > 0.05) {
+      const [ex, ey] = toScreen(t.x + t.vx, t.y + t.vy);
+      ctx.beginPath(); ctx.moveTo(sx, sy); ctx.lineTo(ex, ey); ctx.stroke();
+    }
+    if (t.id === state.selected) {
+      ctx.strokeStyle = "#fff"; ctx.lineWidth = 1;
+      ctx.beginPath(); ctx.arc(sx, sy, radius + 5, 0, 2 * Math.PI); ctx.stroke();
+    }
+    ctx.fillStyle = c;
+    ctx.fillText(`${t.label} #${t.id}${t.state === "stationary" ? " (stopped)" : ""}`, sx + radius + 4, sy - radius - 2);
+  }
+}
+
+/// Draws everything on a canvas of `rect`'s size.
+export function drawMap(rect) {
+  ctx.clearRect(0, 0, rect.width, rect.height);
+  drawGrid(rect.width, rect.height);
+  drawHeatmap();
+  drawTrails();
+  drawAlerts();
+  drawRobots();
+  drawTracks();
+}

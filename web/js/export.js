@@ -1,0 +1,41 @@
+// CSV export of a time range (local times in the inputs). A bound the user has not
+// edited follows the clock: "from" 15 minutes ago, "to" now, recomputed when the link is
+// used, so a page left open exports what happened since it was loaded.
+
+import { $ } from "./state.js";
+import * as api from "./api.js";
+
+const edited = { "export-from": false, "export-to": false };
+
+function toLocalInput(ms) {
+  const d = new Date(ms - new Date(ms).getTimezoneOffset() * 60000);
+  return d.toISOString().slice(0, 19);
+}
+
+function refreshDefaults() {
+  if (!edited["export-from"]) $("export-from").value = toLocalInput(Date.now() - 15 * 60000);
+  if (!edited["export-to"]) $("export-to").value = toLocalInput(Date.now());
+}
+
+export function updateExport() {
+  refreshDefaults();
+  const from = new Date($("export-from").value), to = new Date($("export-to").value);
+  const q = new URLSearchParams();
+  if (!isNaN(from)) q.set("from", from.toISOString());
+  // An untouched "to" is now; a second's slack keeps the newest update in.
+  if (!isNaN(to)) q.set("to", new Date(to.getTime() + (edited["export-to"] ? 0 : 1000)).toISOString());
+  if ($("filter-label").value) q.set("label", $("filter-label").value);
+  if ($("filter-robot").value) q.set("robot", $("filter-robot").value);
+  $("export").href = api.csvUrl(q);
+}
+
+export function bindExport() {
+  for (const id of ["export-from", "export-to"]) {
+    $(id).addEventListener("change", () => { edited[id] = $(id).value !== ""; updateExport(); });
+  }
+  for (const id of ["filter-label", "filter-robot"]) $(id).addEventListener("change", updateExport);
+  // Before the browser follows the link, bring the untouched bounds to now.
+  $("export").addEventListener("click", updateExport);
+  $("export").addEventListener("mousedown", updateExport);
+  updateExport();
+}

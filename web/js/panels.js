@@ -1,0 +1,118 @@
+// The DOM panels: connection badge, robots, alerts, the selected track, the track table.
+
+import { state, $, ago, fmtTime } from "./state.js";
+
+function td(text, cls) {
+  const e = document.createElement("td");
+  e.textContent = text;
+  if (cls) e.className = cls;
+  return e;
+}
+
+const byName = new Intl.Collator(undefined, { numeric: true });
+
+export function select(id) {
+  state.selected = id;
+  renderDetails();
+  renderTable();
+}
+
+export function renderConnection() {
+  const c = $("connection");
+  c.textContent = state.connected ? "live stream connected" : "live stream lost — retrying";
+  c.className = "badge " + (state.connected ? "ok" : "bad");
+}
+
+export function renderRobots() {
+  const body = $("robots").tBodies[0];
+  const robots = [...state.robots].sort((a, b) => byName.compare(a.robot_id, b.robot_id));
+  body.replaceChildren(...robots.map((r) => {
+    const tr = document.createElement("tr");
+    tr.dataset.robot = r.robot_id;
+    tr.dataset.state = r.state;
+    const latency = r.latency_ms == null ? "–" : `${r.latency_ms.toFixed(0)} ms` + (r.pipeline_ms == null ? "" : ` (+${r.pipeline_ms.toFixed(1)})`);
+    tr.append(
+      td(r.robot_id),
+      td(r.state, `state-${r.state}`),
+      td(ago(r.last_seen_ns)),
+      td(r.frame_rate_hz == null ? "–" : `${r.frame_rate_hz.toFixed(1)} Hz`),
+      td(latency),
+    );
+    return tr;
+  }));
+  const sel = $("filter-robot");
+  const have = new Set([...sel.options].map((o) => o.value));
+  for (const r of robots) if (!have.has(r.robot_id)) sel.append(new Option(r.robot_id, r.robot_id));
+}
+
+export function renderAlerts() {
+  const list = [...state.alerts.values()].sort((a, b) => (b.active - a.active) || (b.started_ns - a.started_ns)).slice(0, 50);
+  $("alerts").replaceChildren(...list.map((a) => {
+    const li = document.createElement("li");
+    li.className = a.active ? "active" : "";
+    li.dataset.track = a.track_id;
+    li.textContent = `${a.active ? "NOW" : fmtTime(a.started_ns)} worker #${a.track_id} within ${a.min_distance_m.toFixed(1)} m of ${a.robot_id}` +
+      (a.active ? ` since ${fmtTime(a.started_ns)}` : ` for ${((a.ended_ns - a.started_ns) / 1e9).toFixed(0)} s`);
+    li.addEventListener("click", () => select(a.track_id));
+    return li;
+  }));
+  if (!list.length) {
+    const li = document.createElement("li");
+    li.textContent = "none";
+    $("alerts").replaceChildren(li);
+  }
+}
+
+export function renderDetails() {
+  const t = state.selected != null ? state.tracks.get(state.selected) : null;
+  const d = $("details");
+  if (!t) { d.textContent = state.selected != null ? `#${state.selected} is no longer tracked.` : "Click a worker on the map or in the table."; return; }
+  const rows = [
+    ["id", `#${t.id}`], ["label", `${t.label} (${(t.confidence * 100).toFixed(0)} %)`], ["state", t.state],
+    ["seen by", t.robots.join(", ")], ["speed", `${t.speed_mps.toFixed(2)} m/s`],
+    ["position", `${t.x.toFixed(2)}, ${t.y.toFixed(2)} m`], ["last seen", `${fmtTime(t.stamp_ns)} (${ago(t.stamp_ns)})`],
+    ["first seen", new Date(t.first_seen).toLocaleTimeString([], { hour12: false })],
+  ];
+  const dl = document.createElement("dl");
+  for (const [k, v] of rows) {
+    const dt = document.createElement("dt"); dt.textContent = k;
+    const dd = document.createElement("dd"); dd.textContent = v; dd.dataset.field = k;
+    dl.append(dt, dd);
+  }
+  d.replaceChildren(dl);
+}
+
+export function renderTable() {
+  const label = $("filter-label").value, robot = $("filter-robot").value;
+  const { key, asc } = state.sort;
+  const rows = [...state.tracks.values()]
+    .filter((t) => (!label || t.label === label) && (!robot || t.robots.includes(robot)))
+    .sort((a, b) => {
+      const va = key === "robots" ? a.robots.join(",") : a[key], vb = key === "robots" ? b.robots.join(",") : b[key];
+      return (va < vb ? -1 : va > vb ? 1 : 0) * (asc ? 1 : -1);
+    });
+  $("tracks").tBodies[0].replaceChildren(...rows.map((t) => {
+    const tr = document.createElement("tr");
+    tr.dataset.id = t.id;
+    if (t.id === state.selected) tr.className = "selected";
+    tr.append(td(t.id), td(t.label), td(t.state), td(t.x.toFixed(2)), td(t.y.toFixed(2)), td(t.speed_mps.toFixed(2)),
+      td(t.robots.join(" ")), td(fmtTime(t.stamp_ns)));
+    tr.addEventListener("click", () => select(t.id));
+    return tr;
+  }));
+  for (const th of $("tracks").tHead.rows[0].cells) {
+    th.className = th.dataset.key === key ? (asc ? "sorted asc" : "sorted") : "";
+  }
+}
+
+/// Sorting by a column header, filtering by label and robot.
+export function bindTable() {
+  for (const th of $("tracks").tHead.rows[0].cells) {
+    th.addEventListener("click", () => {
+      state.sort = { key: th.dataset.key, asc: state.sort.key === th.dataset.key ? !state.sort.asc : true };
+      renderTable();
+    });
+  }
+  $("filter-label").addEventListener("change", renderTable);
+  $("filter-robot").addEventListener("change", renderTable);
+}

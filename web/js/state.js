@@ -1,0 +1,33 @@
+// What the dashboard shows, in one object; every module reads and writes it here.
+// Exposed as window.sitetrack for tests and debugging.
+
+export const TRAIL_SECONDS = 10;
+
+export const state = {
+  mode: "live",            // "live" or "history"
+  historyAt: null,         // ns, the instant shown while in history
+  tracks: new Map(),       // id -> site track JSON (what is shown)
+  liveTracks: new Map(),   // id -> latest live track
+  trails: new Map(),       // id -> [{x, y, t}] (live)
+  historyTrails: new Map(),
+  robots: [],
+  alerts: new Map(),       // "track/robot/started" -> alert JSON
+  selected: null,
+  view: { cx: 5.25, cy: 5.25, scale: 40 },
+  heatmap: null,
+  sort: { key: "id", asc: true },
+  frameTimes: [],
+  events: 0,
+  connected: false,
+};
+
+export const $ = (id) => document.getElementById(id);
+
+export const nowNs = () => Date.now() * 1e6;
+export const fmtTime = (ns) => new Date(ns / 1e6).toLocaleTimeString([], { hour12: false });
+export const ago = (ns) => {
+  if (ns == null) return "never";
+  const s = Math.max(0, (nowNs() - ns) / 1e9);
+  return s < 60 ? `${s.toFixed(1)} s ago` : `${Math.round(s / 60)} min ago`;
+};
+export const rfc3339 = (ns) => new Date(ns / 1e6).toISOString();
