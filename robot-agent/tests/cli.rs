@@ -98,3 +98,22 @@ fn sim_config_file_sets_the_lidar() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("lidar.beams"));
 }
+
+#[test]
+fn a_sim_config_file_holds_unless_a_flag_is_given() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("sim.toml");
+    std::fs::write(&path, "duration_secs = 2.0\nseed = 5\n").expect("write");
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let out = agent().args(["eval", "--json", "--sim-config"]).arg(&path).args(extra).output().expect("runs");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+        v["run"].clone()
+    };
+    let file = run(&[]);
+    assert_eq!((file["duration_secs"].as_f64(), file["seed"].as_u64(), file["frames"].as_u64()), (Some(2.0), Some(5), Some(20)));
+    let flags = run(&["--duration-secs", "1", "--seed", "9"]);
+    assert_eq!((flags["duration_secs"].as_f64(), flags["seed"].as_u64(), flags["frames"].as_u64()), (Some(1.0), Some(9), Some(10)));
+    let one = run(&["--seed", "9"]);
+    assert_eq!((one["duration_secs"].as_f64(), one["seed"].as_u64()), (Some(2.0), Some(9)), "only the given flag overrides");
+}

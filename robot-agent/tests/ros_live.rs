@@ -13,17 +13,17 @@ use sitetrack_proto as wire;
 use sitetrack_ros::msgs::datatype;
 use sitetrack_ros::{Detection2D, Detection2DArray, Endianness, Header, Hypothesis, Odometry, PointCloud2, PointField, Pose};
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).unwrap()
-}
-
-async fn listener(port: u16) -> zenoh::Session {
+/// A Zenoh session listening on a loopback port it picks itself, and the endpoint it
+/// bound (read back from the session: no probing for a free port).
+async fn listener() -> (zenoh::Session, String) {
     let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").unwrap();
-    c.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
-    c.insert_json5("connect/endpoints", "[]").unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    zenoh::open(c).await.unwrap()
+    c.insert_json5("mode", "\"peer\"").expect("mode");
+    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]").expect("listen");
+    c.insert_json5("connect/endpoints", "[]").expect("connect");
+    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
+    let session = zenoh::open(c).await.expect("open listener session");
+    let endpoint = session.info().locators().await.first().map(ToString::to_string).expect("a bound endpoint");
+    (session, endpoint)
 }
 
 fn header(stamp_ns: i64, frame: &str) -> Header {
@@ -59,19 +59,18 @@ fn cloud(stamp_ns: i64, points: &[[f32; 3]]) -> Vec<u8> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
-    let (bridge_port, site_port) = (free_port(), free_port());
-    let bridge = listener(bridge_port).await;
-    let site = listener(site_port).await;
+    let (bridge, bridge_endpoint) = listener().await;
+    let (site, site_endpoint) = listener().await;
     let site_id = wire::Id::parse("demo").unwrap();
     let frames_sub = site.declare_subscriber(wire::keys::all_tracks(&site_id)).await.unwrap();
 
     let config = AgentConfig {
         source: SourceConfig::Ros2 {
             namespace: "/bot1".into(),
-            zenoh: ZenohConfig { connect: vec![format!("tcp/127.0.0.1:{bridge_port}")], ..ZenohConfig::default() },
+            zenoh: ZenohConfig { connect: vec![bridge_endpoint.clone()], ..ZenohConfig::default() },
             queue_messages: 4096,
         },
-        zenoh: ZenohConfig { connect: vec![format!("tcp/127.0.0.1:{site_port}")], ..ZenohConfig::default() },
+        zenoh: ZenohConfig { connect: vec![site_endpoint.clone()], ..ZenohConfig::default() },
         ..AgentConfig::default()
     };
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
