@@ -41,9 +41,8 @@ fn json<T: serde::Serialize + ?Sized>(value: &T) -> String {
 /// and subscriber's recovery need them).
 pub fn session_config(s: &SessionSettings<'_>) -> Result<zenoh::Config, ZenohConfigError> {
     let mut c = zenoh::Config::default();
-    let mut set = |key: &'static str, value: String| {
-        c.insert_json5(key, &value).map_err(|e| ZenohConfigError { key, message: e.to_string() })
-    };
+    let mut set =
+        |key: &'static str, value: String| c.insert_json5(key, &value).map_err(|e| ZenohConfigError { key, message: e.to_string() });
     set("mode", json(s.mode))?;
     set("connect/endpoints", json(s.connect))?;
     set("listen/endpoints", json(s.listen))?;
@@ -69,9 +68,7 @@ pub struct WallClock;
 
 impl Clock for WallClock {
     fn now_ns(&self) -> i64 {
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
     }
 }
 

@@ -96,12 +96,16 @@ fn every_edge_between_our_crates_is_allowed() {
     let meta: Value = serde_json::from_str(&cargo(&["metadata", "--format-version", "1", "--no-deps"])).expect("metadata is JSON");
     let edges = workspace_edges(&meta);
     let rules = rules();
-    let names: BTreeSet<String> = meta["packages"].as_array().expect("packages").iter().map(|p| p["name"].as_str().unwrap_or_default().to_string()).collect();
+    let names: BTreeSet<String> =
+        meta["packages"].as_array().expect("packages").iter().map(|p| p["name"].as_str().unwrap_or_default().to_string()).collect();
     for name in &names {
         assert!(rules.contains_key(name.as_str()), "{name} has no row in the dependency rules (ARCHITECTURE.md)");
     }
     assert_eq!(violations(&edges, &rules), Vec::<String>::new());
-    assert!(edges.iter().any(|(f, t, _, _)| f == "site-server" && t == "sitetrack-perception"), "the server's fusion uses the perception's assignment");
+    assert!(
+        edges.iter().any(|(f, t, _, _)| f == "site-server" && t == "sitetrack-perception"),
+        "the server's fusion uses the perception's assignment"
+    );
 }
 
 #[test]

@@ -27,14 +27,17 @@ impl CostMatrix {
         }
     }
 
+    /// The cost of `(row, col)`; `None` when gated out or outside the matrix.
     pub fn get(&self, row: usize, col: usize) -> Option<f64> {
         if row < self.rows && col < self.cols { self.costs[row * self.cols + col] } else { None }
     }
 
+    /// Rows of the matrix.
     pub fn rows(&self) -> usize {
         self.rows
     }
 
+    /// Columns of the matrix.
     pub fn cols(&self) -> usize {
         self.cols
     }

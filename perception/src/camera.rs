@@ -22,9 +22,13 @@ use crate::geometry::{azimuth_distance, wrap_pi};
 /// One detector box on the panorama, in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BoundingBox {
+    /// Left edge, pixels (may be negative for a box over the seam).
     pub u_min: f64,
+    /// Right edge, pixels (may exceed the panorama width for a box over the seam).
     pub u_max: f64,
+    /// The detector's class.
     pub label: Label,
+    /// The detector's score in [0, 1].
     pub score: f32,
 }
 
@@ -32,11 +36,22 @@ pub struct BoundingBox {
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum BoxError {
     #[error("box has a non-finite column or score")]
+    /// A column or the score is NaN or infinite.
     NonFinite,
     #[error("box has u_min {u_min} > u_max {u_max}")]
-    Inverted { u_min: f64, u_max: f64 },
+    /// The left edge is right of the right edge.
+    Inverted {
+        /// Left edge, pixels.
+        u_min: f64,
+        /// Right edge, pixels.
+        u_max: f64,
+    },
     #[error("box is {width_px} px wide, wider than the panorama")]
-    TooWide { width_px: f64 },
+    /// The box spans a full turn or more.
+    TooWide {
+        /// Its width, pixels.
+        width_px: f64,
+    },
 }
 
 /// A box as an interval of camera-frame azimuth.
@@ -46,19 +61,25 @@ pub struct AzimuthBox {
     pub center_rad: f64,
     /// Angular half-width, radians.
     pub half_width_rad: f64,
+    /// The detector's class.
     pub label: Label,
+    /// The detector's score in [0, 1].
     pub score: f32,
 }
 
 /// The panorama's column <-> azimuth mapping.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Panorama {
+    /// Width of one full turn, pixels.
     pub width_px: f64,
+    /// Camera-frame azimuth of column 0, radians.
     pub theta0_rad: f64,
+    /// Whether columns grow clockwise or counter-clockwise.
     pub direction: PanoramaDirection,
 }
 
 impl Panorama {
+    /// The mapping of `[pipeline.camera]`.
     pub fn from_config(c: &CameraConfig) -> Self {
         Self { width_px: c.panorama_width_px, theta0_rad: c.theta0_rad, direction: c.direction }
     }
@@ -112,7 +133,9 @@ pub fn camera_azimuth(camera_from_map: &Isometry3<f64>, x: f64, y: f64, z: f64) 
 /// A body as the camera sees it: azimuth (rad) and horizontal range (m).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sighting {
+    /// Camera-frame azimuth, radians.
     pub azimuth_rad: f64,
+    /// Horizontal range from the camera, metres.
     pub range_m: f64,
 }
 
@@ -146,26 +169,26 @@ pub fn match_front_most(
     assign::solve_assignment(&m)
 }
 
-/// Optimal gated matching of azimuths to boxes; returns `(azimuth index, box index)`.
-pub fn match_azimuths(azimuths: &[f64], boxes: &[AzimuthBox], margin_rad: f64) -> Vec<(usize, usize)> {
-    let mut m = CostMatrix::new(azimuths.len(), boxes.len());
-    for (i, &a) in azimuths.iter().enumerate() {
-        for (j, b) in boxes.iter().enumerate() {
-            let d = azimuth_distance(a, b.center_rad);
-            if d <= b.half_width_rad + margin_rad {
-                m.set(i, j, d);
-            }
-        }
-    }
-    assign::solve_assignment(&m)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::f64::consts::PI;
 
     use proptest::prelude::*;
+
+    /// Optimal gated matching of azimuths to boxes; returns `(azimuth index, box index)`.
+    fn match_azimuths(azimuths: &[f64], boxes: &[AzimuthBox], margin_rad: f64) -> Vec<(usize, usize)> {
+        let mut m = CostMatrix::new(azimuths.len(), boxes.len());
+        for (i, &a) in azimuths.iter().enumerate() {
+            for (j, b) in boxes.iter().enumerate() {
+                let d = azimuth_distance(a, b.center_rad);
+                if d <= b.half_width_rad + margin_rad {
+                    m.set(i, j, d);
+                }
+            }
+        }
+        assign::solve_assignment(&m)
+    }
 
     fn pano(direction: PanoramaDirection) -> Panorama {
         Panorama { width_px: 1920.0, theta0_rad: 0.3, direction }

@@ -14,10 +14,13 @@ use crate::grid::DynamicCell;
 pub struct DynamicObject {
     /// Map-frame centroid of the object's points, metres.
     pub x: f64,
+    /// Map-frame y of the centroid, metres.
     pub y: f64,
     /// Half the larger extent of the object's cells, metres.
     pub half_width: f64,
+    /// Points in the object's cells.
     pub points: u32,
+    /// Dynamic cells in the object.
     pub cells: u32,
 }
 

@@ -46,11 +46,17 @@ impl Mode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct PipelineConfig {
+    /// LiDAR + camera, or LiDAR only.
     pub mode: Mode,
+    /// The occupancy grid.
     pub grid: GridConfig,
+    /// Clustering of dynamic cells.
     pub cluster: ClusterConfig,
+    /// The fisheye camera and its panorama.
     pub camera: CameraConfig,
+    /// Matching of camera boxes to objects and tracks (`[pipeline.fusion]`).
     pub fusion: CameraMatchConfig,
+    /// The tracker.
     pub tracker: TrackerConfig,
 }
 
@@ -70,9 +76,13 @@ pub enum RewardKeying {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardTable {
+    /// Reward of a free cell (`-1`: `-R`).
     pub free: f32,
+    /// Reward of an occupied cell.
     pub occupied: f32,
+    /// Reward of an unobserved cell.
     pub unobserved: f32,
+    /// Reward of a neighbour of an occupied cell.
     pub neighbor: f32,
 }
 
@@ -107,6 +117,7 @@ pub struct GridConfig {
     /// Reward per state, in units of the reward magnitude `R` (eq. 1 normalises by `R`,
     /// so only these ratios matter).
     pub rewards: RewardTable,
+    /// Which state a cell's reward is keyed on.
     pub keying: RewardKeying,
     /// A cell occupied now whose value before this frame is below this is dynamic.
     pub tau_dynamic: f32,
@@ -169,6 +180,7 @@ pub struct CameraConfig {
     pub panorama_width_px: f64,
     /// Camera-frame azimuth that maps to column 0, radians.
     pub theta0_rad: f64,
+    /// Whether panorama columns grow clockwise or counter-clockwise.
     pub direction: PanoramaDirection,
 }
 
@@ -257,7 +269,9 @@ impl Default for TrackerConfig {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("invalid configuration: {field} {reason}")]
 pub struct ConfigError {
+    /// The configuration key, e.g. `grid.gamma`.
     pub field: &'static str,
+    /// Why its value cannot work.
     pub reason: String,
 }
 

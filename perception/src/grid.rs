@@ -16,9 +16,13 @@ use crate::config::{GridConfig, RewardKeying};
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
 pub enum CellState {
+    /// No ray and no point reached the cell this frame.
     Unobserved = 0,
+    /// The cell holds a point this frame.
     Occupied = 1,
+    /// A ray passed through the cell to a farther point.
     Free = 2,
+    /// The cell is one of the 8 around an occupied cell.
     Neighbor = 3,
 }
 
@@ -96,20 +100,6 @@ impl OccupancyGrid {
             occupied: Vec::new(),
             sums: Vec::new(),
         }
-    }
-
-    pub fn config(&self) -> &GridConfig {
-        &self.config
-    }
-
-    pub fn size(&self) -> (usize, usize) {
-        (self.nx, self.ny)
-    }
-
-    /// Map-frame centre of cell `(ix, iy)`, metres.
-    pub fn cell_center(&self, ix: u32, iy: u32) -> (f64, f64) {
-        let r = self.config.resolution_m;
-        (self.config.origin_x_m + (f64::from(ix) + 0.5) * r, self.config.origin_y_m + (f64::from(iy) + 0.5) * r)
     }
 
     /// The cell containing a map-frame point, if it is inside the grid.

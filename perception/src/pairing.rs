@@ -70,7 +70,9 @@ impl Paired {
 /// What the pairing did, by reason.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct PairingCounters {
+    /// Scans pushed.
     pub scans: u64,
+    /// Scans paired and returned.
     pub paired: u64,
     /// Paired scans that had a detection array within the tolerance.
     pub with_detections: u64,
@@ -80,15 +82,20 @@ pub struct PairingCounters {
     pub dropped_pose_gap: u64,
     /// Scans stamped at or before an earlier scan.
     pub dropped_out_of_order: u64,
+    /// Poses pushed.
     pub poses: u64,
     /// Poses with a non-finite value or a zero quaternion.
     pub poses_invalid: u64,
+    /// Poses stamped at or before an earlier pose.
     pub poses_out_of_order: u64,
+    /// Detection arrays pushed.
     pub detections: u64,
+    /// Detection arrays stamped at or before an earlier one.
     pub detections_out_of_order: u64,
 }
 
 impl PairingCounters {
+    /// Scans dropped for any reason.
     pub fn dropped(&self) -> u64 {
         self.dropped_no_pose + self.dropped_pose_gap + self.dropped_out_of_order
     }
@@ -98,6 +105,7 @@ impl PairingCounters {
 const MAX_QUEUED_SCANS: usize = 64;
 
 #[derive(Debug, Clone)]
+/// Pairs stamped scans with the pose at their stamp and the nearest detections.
 pub struct Pairer {
     tolerance_ns: i64,
     max_gap_ns: i64,
@@ -134,6 +142,7 @@ impl Pairer {
         }
     }
 
+    /// What the pairing did so far.
     pub fn counters(&self) -> &PairingCounters {
         &self.counters
     }
@@ -162,6 +171,7 @@ impl Pairer {
         self.saw(stamp_ns);
     }
 
+    /// A detection array's boxes, stamped.
     pub fn push_detections(&mut self, stamp_ns: i64, boxes: Vec<BoundingBox>) {
         self.counters.detections += 1;
         if self.detections.back().is_some_and(|(t, _)| *t >= stamp_ns) {
@@ -172,6 +182,7 @@ impl Pairer {
         self.saw(stamp_ns);
     }
 
+    /// A registered scan's points (map frame), stamped.
     pub fn push_scan(&mut self, stamp_ns: i64, points: Vec<[f32; 3]>) {
         self.counters.scans += 1;
         let last = self.scans.back().map(|(t, _)| *t).or(self.last_scan_ns);

@@ -36,37 +36,69 @@ pub struct Frame<'a> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
     #[error("scan stamp {stamp_ns} ns does not come after the previous scan's {previous_ns} ns; frame skipped")]
-    StampNotIncreasing { previous_ns: i64, stamp_ns: i64 },
+    /// The stamp goes back or repeats.
+    StampNotIncreasing {
+        /// The previous frame's stamp, ns.
+        previous_ns: i64,
+        /// This frame's stamp, ns.
+        stamp_ns: i64,
+    },
     #[error(
         "scan has no usable point ({total} points, {non_finite} non-finite, {out_of_band} outside the height band, {out_of_grid} outside the grid); frame skipped"
     )]
-    EmptyScan { total: u64, non_finite: u64, out_of_band: u64, out_of_grid: u64 },
+    /// No point is finite, in the height band and in the grid.
+    EmptyScan {
+        /// Points in the scan.
+        total: u64,
+        /// Points with a NaN or infinite coordinate.
+        non_finite: u64,
+        /// Finite points outside the height band.
+        out_of_band: u64,
+        /// Points in the band but outside the grid.
+        out_of_grid: u64,
+    },
     #[error("LiDAR pose is not finite; frame skipped")]
+    /// The LiDAR pose holds a NaN or infinite value.
     NonFinitePose,
 }
 
 /// Running counters of everything skipped, for status messages and summaries.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct Counters {
+    /// Frames the pipeline processed.
     pub frames_processed: u64,
+    /// Frames rejected for a stamp that did not increase.
     pub frames_rejected_stamp: u64,
+    /// Frames rejected for having no usable point.
     pub frames_rejected_empty: u64,
+    /// Frames rejected for a non-finite pose.
     pub frames_rejected_pose: u64,
+    /// Points that reached the grid.
     pub points_used: u64,
+    /// Points with a NaN or infinite coordinate.
     pub points_non_finite: u64,
+    /// Points outside the height band.
     pub points_out_of_band: u64,
+    /// Points outside the grid.
     pub points_out_of_grid: u64,
+    /// Boxes used for matching.
     pub boxes_used: u64,
+    /// Malformed boxes (non-finite, inverted, wider than the panorama).
     pub boxes_invalid: u64,
+    /// Boxes below `fusion.min_box_score`.
     pub boxes_low_score: u64,
+    /// Dynamic objects found.
     pub objects: u64,
+    /// Components larger than a person, dropped.
     pub objects_too_large: u64,
+    /// Components with too few points, dropped.
     pub objects_too_few_points: u64,
 }
 
 /// What one processed frame produced.
 #[derive(Debug, Clone, Default)]
 pub struct FrameOutput {
+    /// The frame's stamp, ns since the UNIX epoch.
     pub stamp_ns: i64,
     /// Dynamic objects of this frame (map frame), before tracking.
     pub objects: Vec<DynamicObject>,
@@ -107,20 +139,14 @@ impl Pipeline {
         })
     }
 
-    pub fn config(&self) -> &PipelineConfig {
-        &self.config
-    }
-
+    /// Everything skipped so far, by reason.
     pub fn counters(&self) -> &Counters {
         &self.counters
     }
 
+    /// The occupancy grid, for inspection.
     pub fn grid(&self) -> &OccupancyGrid {
         &self.grid
-    }
-
-    pub fn panorama(&self) -> &Panorama {
-        &self.panorama
     }
 
     /// Runs one frame.

@@ -14,8 +14,8 @@ use serde::Serialize;
 use sitetrack_proto::{Label, MotionState};
 
 use crate::assign::{self, CostMatrix};
-use crate::config::TrackerConfig;
 use crate::camera::{self, AzimuthBox};
+use crate::config::TrackerConfig;
 use crate::kalman::ConstantVelocityKf;
 
 /// One LiDAR object handed to the tracker, with the box it matched if any.
@@ -45,16 +45,25 @@ pub struct CameraCues<'a> {
 /// A confirmed track as reported for one frame (map frame).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct TrackReport {
+    /// Track id, unique within the pipeline's life.
     pub id: u64,
+    /// Label carried (after enough box votes).
     pub label: Label,
     /// Share of the track's observations that voted for its label (0 for `unknown`).
     pub confidence: f32,
+    /// Map-frame x, metres.
     pub x: f64,
+    /// Map-frame y, metres.
     pub y: f64,
+    /// Map-frame velocity along x, m/s.
     pub vx: f64,
+    /// Map-frame velocity along y, m/s.
     pub vy: f64,
+    /// Half-width of the body, metres (smoothed).
     pub half_width: f64,
+    /// Moving or stationary.
     pub state: MotionState,
+    /// Frames left before deletion.
     pub life: u32,
     /// Position covariance, row-major 2x2, m^2.
     pub covariance: [f64; 4],
@@ -118,15 +127,6 @@ pub struct Tracker {
 impl Tracker {
     pub fn new(config: &TrackerConfig) -> Self {
         Self { config: config.clone(), tracks: Vec::new(), next_id: 1, last_stamp_ns: None }
-    }
-
-    /// Tracks alive, tentative ones included.
-    pub fn len(&self) -> usize {
-        self.tracks.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.tracks.is_empty()
     }
 
     /// One frame at `stamp_ns` (the caller guarantees stamps increase).
@@ -336,9 +336,9 @@ mod tests {
         assert_eq!(tr.reports()[0].life, cfg.life_max);
         // A tentative track seen once and then missed is gone at once.
         tr.step(7 * DT_NS, &[obs(1.0, 1.0), obs(5.0, 5.0)], None);
-        assert_eq!(tr.len(), 2);
+        assert_eq!(tr.tracks.len(), 2);
         tr.step(8 * DT_NS, &[obs(1.0, 1.0)], None);
-        assert_eq!(tr.len(), 1);
+        assert_eq!(tr.tracks.len(), 1);
     }
 
     #[test]

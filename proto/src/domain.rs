@@ -28,7 +28,6 @@ impl std::fmt::Display for Id {
     }
 }
 
-
 /// Semantic class of a box or a track.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

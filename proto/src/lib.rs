@@ -21,16 +21,32 @@ pub use domain::{Id, Label, MotionState};
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WireError {
     #[error("malformed protobuf: {0}")]
+    /// The bytes are not protobuf of this message.
     Decode(#[from] prost::DecodeError),
     #[error("missing field {0}")]
+    /// A required message field is absent.
     MissingField(&'static str),
     #[error("field {field} holds {value:?}, not an id of [a-z0-9_-]{{1,64}}")]
-    InvalidId { field: &'static str, value: String },
+    /// A site or robot id that cannot be used in a key expression.
+    InvalidId {
+        /// The field.
+        field: &'static str,
+        /// Its value (at most 80 characters).
+        value: String,
+    },
     #[error("field {0} is not a finite number")]
+    /// A number is NaN or infinite.
     NonFinite(&'static str),
     #[error("field {field} holds unknown enum value {value}")]
-    UnknownEnum { field: &'static str, value: i32 },
+    /// An enum holds a value this version does not know.
+    UnknownEnum {
+        /// The field.
+        field: &'static str,
+        /// The raw value.
+        value: i32,
+    },
     #[error("field {0} holds a zero quaternion")]
+    /// A quaternion of length zero.
     ZeroQuaternion(&'static str),
 }
 
@@ -56,7 +72,9 @@ impl From<Label> for pb::Label {
 /// A rigid pose: position (m) and a unit quaternion `[x, y, z, w]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose {
+    /// Position, metres.
     pub position: [f64; 3],
+    /// Orientation as a unit quaternion `[x, y, z, w]`.
     pub rotation_xyzw: [f64; 4],
 }
 
@@ -92,19 +110,27 @@ impl From<&Pose> for pb::Pose {
 /// One robot's track in its map frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Track {
+    /// The robot's own track id.
     pub track_id: u64,
+    /// Label of the track.
     pub label: Label,
+    /// Share of the track's observations that voted for the label.
     pub label_confidence: f32,
     /// m, map frame.
     pub position: [f64; 2],
     /// m/s, map frame.
     pub velocity: [f64; 2],
+    /// Half-width of the body, metres.
     pub half_width: f64,
+    /// Moving or stationary.
     pub motion_state: MotionState,
+    /// Frames the track has left before the robot drops it.
     pub life: u32,
     /// `[xx, xy, yy]`, m^2.
     pub position_covariance: [f64; 3],
+    /// A LiDAR object supported the track this frame.
     pub lidar_support: bool,
+    /// A camera box supported the track this frame.
     pub camera_support: bool,
 }
 
@@ -176,12 +202,19 @@ impl From<&Track> for pb::Track {
 /// One processed scan's tracks from one robot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackFrame {
+    /// The site.
     pub site_id: Id,
+    /// The robot.
     pub robot_id: Id,
+    /// Frame number of the run: +1 per frame, never reused.
     pub seq: u64,
+    /// The scan's stamp, ns since the UNIX epoch.
     pub stamp_ns: i64,
+    /// The robot's pose in its map frame.
     pub robot_pose: Pose,
+    /// Name of the robot's SLAM map frame.
     pub map_frame_id: String,
+    /// The confirmed tracks.
     pub tracks: Vec<Track>,
     /// The agent run `seq` belongs to.
     pub run_id: u64,
@@ -234,36 +267,57 @@ impl TrackFrame {
 /// Latency of one pipeline stage.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StageLatency {
+    /// Stage name, e.g. `pipeline`.
     pub stage: String,
+    /// Mean time per frame over the status period, ms.
     pub mean_ms: f64,
+    /// Longest time over the status period, ms.
     pub max_ms: f64,
 }
 
 /// Input dropped or found invalid since the agent started.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct InputCounters {
+    /// Frames processed since the start.
     pub frames_processed: u64,
+    /// Frames the pipeline rejected.
     pub frames_rejected: u64,
+    /// Points with a NaN or infinite coordinate.
     pub points_non_finite: u64,
+    /// Points outside the height band.
     pub points_out_of_band: u64,
+    /// Points outside the grid.
     pub points_out_of_grid: u64,
+    /// Malformed boxes.
     pub boxes_invalid: u64,
+    /// Frames dropped before or after the pipeline (late, unpaired, not sent).
     pub frames_dropped: u64,
 }
 
 /// A robot's health report.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotStatus {
+    /// The site.
     pub site_id: Id,
+    /// The robot.
     pub robot_id: Id,
+    /// Stamp of the last processed scan, ns since the UNIX epoch.
     pub stamp_ns: i64,
+    /// The robot's last pose in its map frame.
     pub robot_pose: Pose,
+    /// Name of the robot's SLAM map frame.
     pub map_frame_id: String,
+    /// Frames processed per second over the status period.
     pub frame_rate_hz: f64,
+    /// Time per stage.
     pub latencies: Vec<StageLatency>,
+    /// Counters of input skipped or dropped.
     pub counters: InputCounters,
+    /// The agent's version.
     pub agent_version: String,
+    /// Seq of the last frame sent.
     pub last_seq: u64,
+    /// The run the seq numbers belong to.
     pub run_id: u64,
 }
 
@@ -344,6 +398,7 @@ impl RobotStatus {
         Self::try_from(&pb::RobotStatus::decode(bytes)?)
     }
 
+    /// The protobuf bytes.
     pub fn encode(&self) -> Vec<u8> {
         pb::RobotStatus::from(self).encode_to_vec()
     }

@@ -13,9 +13,7 @@ mod ros;
 mod runner;
 mod source;
 
-pub use config::{
-    AgentConfig, AgentConfigError, AgentIdentity, Identity, SourceConfig, ZenohConfig, pipeline_from_toml, sim_from_toml,
-};
+pub use config::{AgentConfig, AgentConfigError, AgentIdentity, Identity, SourceConfig, ZenohConfig, pipeline_from_toml, sim_from_toml};
 pub use publish::{PublishError, Publisher};
 pub use ros::{Intake, IntakeCounters, MessageError, PoseType, RosConfig, Topic};
 pub use runner::{AgentError, NullSink, Pace, RunSummary, Runner, Sink, drive, pace, pose_to_wire, run, run_from, to_wire};

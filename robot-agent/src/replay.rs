@@ -9,10 +9,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use robot_agent::{AgentConfig, Bag, BagSource, IntakeCounters, MessageCounters, NullSink, Publisher, Runner, Sink, drive};
-use sitetrack_common::{Clock, WallClock};
-use sitetrack_perception::{Label, Mode, Pipeline, PairingCounters};
-use sitetrack_sim::{TRACK_CSV_HEADER, write_track_csv_rows};
 use serde::Serialize;
+use sitetrack_common::{Clock, WallClock};
+use sitetrack_perception::{Label, Mode, PairingCounters, Pipeline};
+use sitetrack_sim::{TRACK_CSV_HEADER, write_track_csv_rows};
 
 use crate::cli::BadInput;
 

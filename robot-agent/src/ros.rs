@@ -28,7 +28,9 @@ use sitetrack_perception::{BoundingBox, Extrinsic, Label, Paired, Pairer, Pairin
 #[serde(rename_all = "kebab-case")]
 pub enum PoseType {
     #[default]
+    /// `nav_msgs/msg/Odometry`.
     Odometry,
+    /// `geometry_msgs/msg/PoseStamped`.
     PoseStamped,
 }
 
@@ -40,6 +42,7 @@ pub struct RosConfig {
     pub cloud_topic: String,
     /// `nav_msgs/msg/Odometry` or `geometry_msgs/msg/PoseStamped`: the pose in the map frame.
     pub pose_topic: String,
+    /// Which message the pose topic carries when the source does not say (live topics).
     pub pose_type: PoseType,
     /// Pose of the LiDAR in the pose topic's child frame (`pose_from_lidar`).
     pub pose_from_lidar: Extrinsic,
@@ -147,8 +150,11 @@ pub const DETECTION2D_ARRAY: &str = "vision_msgs/msg/Detection2DArray";
 /// The three inputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Topic {
+    /// The point cloud topic.
     Cloud,
+    /// The pose topic.
     Pose,
+    /// The detections topic.
     Detections,
 }
 
@@ -156,21 +162,45 @@ pub enum Topic {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MessageError {
     #[error("{topic}: {source}")]
-    Cdr { topic: String, source: CdrError },
+    /// The payload is not valid CDR of the topic's type.
+    Cdr {
+        /// The topic.
+        topic: String,
+        /// What the decoder said.
+        source: CdrError,
+    },
     #[error("{topic}: {source}")]
-    Cloud { topic: String, source: CloudError },
+    /// The cloud cannot be read as x, y, z points.
+    Cloud {
+        /// The topic.
+        topic: String,
+        /// What the reader said.
+        source: CloudError,
+    },
     #[error("{topic}: carries {got}, expected {expected}")]
-    WrongType { topic: String, expected: &'static str, got: String },
+    /// The message's schema is not the topic's type.
+    WrongType {
+        /// The topic.
+        topic: String,
+        /// The type the topic needs.
+        expected: &'static str,
+        /// The type it carried.
+        got: String,
+    },
 }
 
 /// Messages not taken, by topic and reason, and the points read.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct IntakeCounters {
+    /// Undecodable clouds.
     pub clouds_bad: u64,
+    /// Undecodable poses.
     pub poses_bad: u64,
+    /// Undecodable detection arrays.
     pub detections_bad: u64,
     /// Messages whose schema is not the topic's type.
     pub wrong_type: u64,
+    /// Points read from the clouds.
     pub points: u64,
     /// NaN or infinite points (a cloud that is not dense); the pipeline skips them.
     pub points_non_finite: u64,
@@ -181,6 +211,7 @@ pub struct IntakeCounters {
 }
 
 impl IntakeCounters {
+    /// Messages not taken, of every topic and reason.
     pub fn bad(&self) -> u64 {
         self.clouds_bad + self.poses_bad + self.detections_bad + self.wrong_type
     }
@@ -198,6 +229,7 @@ pub struct Intake {
 }
 
 impl Intake {
+    /// An intake pairing as `config` says.
     pub fn new(config: &RosConfig) -> Self {
         Self { config: config.clone(), pairer: Pairer::new(&config.pairing()), counters: IntakeCounters::default(), map_frame: None }
     }
@@ -215,10 +247,12 @@ impl Intake {
         }
     }
 
+    /// Messages not taken, by topic and reason.
     pub fn counters(&self) -> &IntakeCounters {
         &self.counters
     }
 
+    /// What the pairing did.
     pub fn pairing(&self) -> &PairingCounters {
         self.pairer.counters()
     }

@@ -473,8 +473,7 @@ mod tests {
         let id = Identity { site: wire::Id::parse("s").unwrap(), robot: wire::Id::parse("r").unwrap(), map_frame_id: "map".into() };
         let mut sink = VecSink { fail_seq: vec![3], ..VecSink::default() };
         let summary = block_on(async {
-            let mut runner =
-                Runner::new(Pipeline::new(config).unwrap(), &mut sink, clock.clone(), id, 77, Duration::from_secs(1));
+            let mut runner = Runner::new(Pipeline::new(config).unwrap(), &mut sink, clock.clone(), id, 77, Duration::from_secs(1));
             for (k, f) in frames.iter().enumerate() {
                 clock.advance(PERIOD);
                 runner.set_source_dropped(k as u64 / 10);
@@ -498,7 +497,7 @@ mod tests {
         assert_eq!((s.last_seq, s.run_id), (9, 77), "10 frames in the first second");
         assert!((s.frame_rate_hz - 10.0).abs() < 1e-9, "10 frames were processed in the second: {}", s.frame_rate_hz);
         assert_eq!(s.counters.frames_rejected, 1);
-        assert_eq!(s.counters.frames_dropped, 1 + 0, "the failed send, and what the source dropped (0 then)");
+        assert_eq!(s.counters.frames_dropped, 1, "the failed send; the source had dropped nothing yet");
         assert_eq!(sink.statuses[2].counters.frames_dropped, 1 + 2);
     }
 

@@ -271,8 +271,7 @@ async fn replay_publish_sends_every_paired_scan_as_a_track_frame() {
     let site = sitetrack_proto::Id::parse("site-r").unwrap();
     let frames = session.declare_subscriber(sitetrack_proto::keys::all_tracks(&site)).await.unwrap();
     let cfg = dir.path().join("agent.toml");
-    std::fs::write(&cfg, format!("[agent]\nsite_id = \"site-r\"\nrobot_id = \"bag-bot\"\n[zenoh]\nconnect = [\"{endpoint}\"]\n"))
-        .unwrap();
+    std::fs::write(&cfg, format!("[agent]\nsite_id = \"site-r\"\nrobot_id = \"bag-bot\"\n[zenoh]\nconnect = [\"{endpoint}\"]\n")).unwrap();
     let out = tokio::task::spawn_blocking(move || {
         agent().arg("replay").arg("--bag").arg(&bag).arg("--config").arg(&cfg).arg("--publish").output()
     })

@@ -8,10 +8,10 @@ use std::time::Duration;
 
 use robot_agent::{AgentConfig, SourceConfig, ZenohConfig};
 use sitetrack_perception::{Pipeline, PipelineConfig};
-use sitetrack_sim::{SimConfig, Simulator};
 use sitetrack_proto as wire;
 use sitetrack_ros::msgs::datatype;
 use sitetrack_ros::{Detection2D, Detection2DArray, Endianness, Header, Hypothesis, Odometry, PointCloud2, PointField, Pose};
+use sitetrack_sim::{SimConfig, Simulator};
 
 /// A Zenoh session listening on a loopback port it picks itself, and the endpoint it
 /// bound (read back from the session: no probing for a free port).

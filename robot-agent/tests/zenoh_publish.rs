@@ -58,8 +58,11 @@ async fn agent_binary_publishes_frames_status_and_liveliness() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     // The agent's own listener (port 0 in its config) is announced with the port it bound.
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let announced: Vec<&str> =
-        stdout.lines().filter_map(|l| l.strip_prefix("listening zenoh=tcp/127.0.0.1:")).filter(|p| p.parse::<u16>().is_ok_and(|p| p != 0)).collect();
+    let announced: Vec<&str> = stdout
+        .lines()
+        .filter_map(|l| l.strip_prefix("listening zenoh=tcp/127.0.0.1:"))
+        .filter(|p| p.parse::<u16>().is_ok_and(|p| p != 0))
+        .collect();
     assert_eq!(announced.len(), 1, "one listening line with a bound port: {stdout}");
     assert!(seqs.len() >= 30, "received {} of 40 frames", seqs.len());
     assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "seq not contiguous: {seqs:?}");

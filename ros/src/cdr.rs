@@ -7,7 +7,9 @@
 /// Byte order of a CDR stream (or of a PointCloud2's data).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Endianness {
+    /// Most significant byte first.
     Big,
+    /// Least significant byte first.
     Little,
 }
 
@@ -15,18 +17,53 @@ pub enum Endianness {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum CdrError {
     #[error("payload of {len} bytes is shorter than the 4-byte CDR encapsulation header")]
-    NoHeader { len: usize },
+    /// The payload is shorter than the encapsulation header.
+    NoHeader {
+        /// Its length.
+        len: usize,
+    },
     #[error("unsupported CDR encapsulation {kind:#06x}: plain CDR (0x0000 big endian, 0x0001 little endian) is what ROS 2 sends")]
-    Encapsulation { kind: u16 },
+    /// An encapsulation other than plain CDR.
+    Encapsulation {
+        /// The encapsulation id.
+        kind: u16,
+    },
     #[error("truncated at {what}: {need} bytes needed at offset {at}, the payload ends at {len}")]
-    Truncated { what: &'static str, at: usize, need: usize, len: usize },
+    /// The payload ends inside a field.
+    Truncated {
+        /// The field.
+        what: &'static str,
+        /// Where it starts.
+        at: usize,
+        /// Bytes it needs.
+        need: usize,
+        /// Bytes in the payload.
+        len: usize,
+    },
     #[error("{what}: a sequence of {count} elements cannot fit in the {left} bytes left")]
-    Length { what: &'static str, count: u32, left: usize },
+    /// A sequence longer than what is left of the payload.
+    Length {
+        /// The field.
+        what: &'static str,
+        /// Its declared length.
+        count: u32,
+        /// Bytes left.
+        left: usize,
+    },
     #[error("{what}: string is not NUL-terminated")]
-    Unterminated { what: &'static str },
+    /// A string without its terminating NUL.
+    Unterminated {
+        /// The field.
+        what: &'static str,
+    },
     #[error("{what}: string is not UTF-8")]
-    Utf8 { what: &'static str },
+    /// A string that is not UTF-8.
+    Utf8 {
+        /// The field.
+        what: &'static str,
+    },
     #[error("{0}")]
+    /// A value the message does not allow.
     Invalid(String),
 }
 
@@ -40,6 +77,7 @@ pub struct CdrReader<'a> {
 
 macro_rules! read_prim {
     ($name:ident, $t:ty, $n:expr) => {
+        /// Reads one value of this type (aligned).
         pub fn $name(&mut self, what: &'static str) -> Result<$t, CdrError> {
             let b: [u8; $n] = self.take_aligned(what)?;
             Ok(match self.endian {
@@ -65,6 +103,7 @@ impl<'a> CdrReader<'a> {
         Ok(Self { buf: &payload[4..], pos: 0, endian })
     }
 
+    /// The payload's byte order.
     pub fn endianness(&self) -> Endianness {
         self.endian
     }
@@ -101,10 +140,12 @@ impl<'a> CdrReader<'a> {
         Ok(b)
     }
 
+    /// Reads one byte.
     pub fn u8(&mut self, what: &'static str) -> Result<u8, CdrError> {
         Ok(self.bytes(what, 1)?[0])
     }
 
+    /// Reads a boolean (one byte, 0 or 1).
     pub fn bool(&mut self, what: &'static str) -> Result<bool, CdrError> {
         match self.u8(what)? {
             0 => Ok(false),
@@ -164,6 +205,7 @@ pub struct CdrWriter {
 
 macro_rules! write_prim {
     ($name:ident, $t:ty) => {
+        /// Writes one value of this type (aligned).
         pub fn $name(&mut self, v: $t) -> &mut Self {
             self.align(std::mem::size_of::<$t>());
             match self.endian {
@@ -176,6 +218,7 @@ macro_rules! write_prim {
 }
 
 impl CdrWriter {
+    /// A writer with the encapsulation header of `endian`.
     pub fn new(endian: Endianness) -> Self {
         let kind: u8 = match endian {
             Endianness::Big => 0,
@@ -190,11 +233,13 @@ impl CdrWriter {
         self.buf.resize(self.buf.len() + pad, 0);
     }
 
+    /// Writes one byte.
     pub fn u8(&mut self, v: u8) -> &mut Self {
         self.buf.push(v);
         self
     }
 
+    /// Writes a boolean.
     pub fn bool(&mut self, v: bool) -> &mut Self {
         self.u8(u8::from(v))
     }
@@ -206,6 +251,7 @@ impl CdrWriter {
     write_prim!(f32, f32);
     write_prim!(f64, f64);
 
+    /// Writes a string with its length and terminating NUL.
     pub fn string(&mut self, s: &str) -> &mut Self {
         self.u32(s.len() as u32 + 1);
         self.buf.extend_from_slice(s.as_bytes());
@@ -219,6 +265,7 @@ impl CdrWriter {
         self
     }
 
+    /// The payload.
     pub fn finish(self) -> Vec<u8> {
         self.buf
     }

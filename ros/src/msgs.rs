@@ -9,6 +9,7 @@ use crate::cdr::{CdrError, CdrReader, CdrWriter, Endianness};
 pub struct Header {
     /// `stamp` as nanoseconds since the UNIX epoch.
     pub stamp_ns: i64,
+    /// The coordinate frame of the data.
     pub frame_id: String,
 }
 
@@ -32,7 +33,9 @@ impl Header {
 /// `geometry_msgs/msg/Pose`: position and orientation quaternion `(x, y, z, w)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose {
+    /// Position, metres.
     pub position: [f64; 3],
+    /// Orientation as a unit quaternion `[x, y, z, w]`.
     pub orientation_xyzw: [f64; 4],
 }
 
@@ -63,16 +66,20 @@ impl Pose {
 /// `geometry_msgs/msg/PoseStamped`.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct PoseStamped {
+    /// Stamp and frame (the map).
     pub header: Header,
+    /// The pose in the header's frame.
     pub pose: Pose,
 }
 
 impl PoseStamped {
+    /// Decodes a CDR payload (with its encapsulation header).
     pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(payload)?;
         Ok(Self { header: Header::read(&mut r)?, pose: Pose::read(&mut r)? })
     }
 
+    /// Encodes with the encapsulation header of `endian`.
     pub fn encode(&self, endian: Endianness) -> Vec<u8> {
         let mut w = CdrWriter::new(endian);
         self.header.write(&mut w);
@@ -84,12 +91,19 @@ impl PoseStamped {
 /// `nav_msgs/msg/Odometry`: the pose of `child_frame_id` in `header.frame_id`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Odometry {
+    /// Stamp and frame (the map).
     pub header: Header,
+    /// The frame the pose is of.
     pub child_frame_id: String,
+    /// The child frame's pose in the header's frame.
     pub pose: Pose,
+    /// Row-major 6x6 covariance of the pose.
     pub pose_covariance: [f64; 36],
+    /// Linear velocity, m/s.
     pub twist_linear: [f64; 3],
+    /// Angular velocity, rad/s.
     pub twist_angular: [f64; 3],
+    /// Row-major 6x6 covariance of the twist.
     pub twist_covariance: [f64; 36],
 }
 
@@ -108,6 +122,7 @@ impl Default for Odometry {
 }
 
 impl Odometry {
+    /// Decodes a CDR payload (with its encapsulation header).
     pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(payload)?;
         Ok(Self {
@@ -121,6 +136,7 @@ impl Odometry {
         })
     }
 
+    /// Encodes with the encapsulation header of `endian`.
     pub fn encode(&self, endian: Endianness) -> Vec<u8> {
         let mut w = CdrWriter::new(endian);
         self.header.write(&mut w);
@@ -135,13 +151,21 @@ impl Odometry {
 
 /// `sensor_msgs/msg/PointField` datatypes.
 pub mod datatype {
+    /// `sensor_msgs/PointField` INT8.
     pub const INT8: u8 = 1;
+    /// UINT8.
     pub const UINT8: u8 = 2;
+    /// INT16.
     pub const INT16: u8 = 3;
+    /// UINT16.
     pub const UINT16: u8 = 4;
+    /// INT32.
     pub const INT32: u8 = 5;
+    /// UINT32.
     pub const UINT32: u8 = 6;
+    /// FLOAT32.
     pub const FLOAT32: u8 = 7;
+    /// FLOAT64.
     pub const FLOAT64: u8 = 8;
 
     /// Bytes of one element of a datatype, `None` for an unknown one.
@@ -159,23 +183,36 @@ pub mod datatype {
 /// `sensor_msgs/msg/PointField`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct PointField {
+    /// Field name, e.g. `x`.
     pub name: String,
+    /// Byte offset in a point.
     pub offset: u32,
+    /// One of the `datatype` constants.
     pub datatype: u8,
+    /// Elements in the field.
     pub count: u32,
 }
 
 /// `sensor_msgs/msg/PointCloud2`, its `data` borrowed from the payload.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PointCloud2<'a> {
+    /// Stamp and frame.
     pub header: Header,
+    /// Rows (1 for an unorganised cloud).
     pub height: u32,
+    /// Points per row.
     pub width: u32,
+    /// The fields of a point.
     pub fields: Vec<PointField>,
+    /// Byte order of the data.
     pub is_bigendian: bool,
+    /// Bytes per point.
     pub point_step: u32,
+    /// Bytes per row.
     pub row_step: u32,
+    /// The points' bytes, borrowed from the payload.
     pub data: &'a [u8],
+    /// No invalid (NaN) point.
     pub is_dense: bool,
 }
 
@@ -183,17 +220,53 @@ pub struct PointCloud2<'a> {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum CloudError {
     #[error(transparent)]
+    /// The payload is not CDR of a PointCloud2.
     Cdr(#[from] CdrError),
     #[error("the cloud has no `{0}` field")]
+    /// No field of this name.
     NoField(&'static str),
     #[error("field `{name}` has datatype {datatype}; x, y and z must be FLOAT32 (7) or FLOAT64 (8)")]
-    FieldType { name: &'static str, datatype: u8 },
+    /// A coordinate field of a type that is not a number.
+    FieldType {
+        /// The field.
+        name: &'static str,
+        /// Its type.
+        datatype: u8,
+    },
     #[error("field `{name}` at offset {offset} ({size} bytes) does not fit in point_step {point_step}")]
-    FieldOutsidePoint { name: &'static str, offset: u32, size: u32, point_step: u32 },
+    /// A field that does not fit in a point.
+    FieldOutsidePoint {
+        /// The field.
+        name: &'static str,
+        /// Its offset.
+        offset: u32,
+        /// Its size in bytes.
+        size: u32,
+        /// Bytes per point.
+        point_step: u32,
+    },
     #[error("row_step {row_step} is smaller than width {width} x point_step {point_step}")]
-    RowStep { row_step: u32, width: u32, point_step: u32 },
+    /// Rows shorter than their points.
+    RowStep {
+        /// Bytes per row.
+        row_step: u32,
+        /// Points per row.
+        width: u32,
+        /// Bytes per point.
+        point_step: u32,
+    },
     #[error("data has {len} bytes; height {height} x row_step {row_step} needs {need}")]
-    DataLength { len: usize, need: u64, height: u32, row_step: u32 },
+    /// Fewer data bytes than the rows need.
+    DataLength {
+        /// Bytes of data.
+        len: usize,
+        /// Bytes the rows need.
+        need: u64,
+        /// Rows.
+        height: u32,
+        /// Bytes per row.
+        row_step: u32,
+    },
 }
 
 /// Where x, y and z sit in a point.
@@ -204,6 +277,7 @@ struct Coord {
 }
 
 impl<'a> PointCloud2<'a> {
+    /// Decodes a CDR payload (with its encapsulation header), borrowing the point data.
     pub fn decode(payload: &'a [u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(payload)?;
         let header = Header::read(&mut r)?;
@@ -229,6 +303,7 @@ impl<'a> PointCloud2<'a> {
         Ok(Self { header, height, width, fields, is_bigendian, point_step, row_step, data, is_dense })
     }
 
+    /// Encodes with the encapsulation header of `endian`.
     pub fn encode(&self, endian: Endianness) -> Vec<u8> {
         let mut w = CdrWriter::new(endian);
         self.header.write(&mut w);
@@ -246,6 +321,7 @@ impl<'a> PointCloud2<'a> {
         u64::from(self.width) * u64::from(self.height)
     }
 
+    /// The cloud has no point.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
@@ -310,9 +386,13 @@ impl<'a> PointCloud2<'a> {
 /// One hypothesis of a detection: `vision_msgs/msg/ObjectHypothesisWithPose`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hypothesis {
+    /// The detector's class id (a name or a number).
     pub class_id: String,
+    /// Its score.
     pub score: f64,
+    /// Pose of the object (unused for 2D boxes).
     pub pose: Pose,
+    /// Row-major 6x6 covariance of the pose.
     pub covariance: [f64; 36],
 }
 
@@ -320,7 +400,9 @@ pub struct Hypothesis {
 /// size in image pixels, with the class hypotheses.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Detection2D {
+    /// Stamp and frame.
     pub header: Header,
+    /// Class hypotheses, any order.
     pub results: Vec<Hypothesis>,
     /// `bbox.center.position` (x, y), pixels.
     pub center: [f64; 2],
@@ -328,6 +410,7 @@ pub struct Detection2D {
     pub theta: f64,
     /// `bbox.size_x`, `bbox.size_y`, pixels.
     pub size: [f64; 2],
+    /// The detection's id.
     pub id: String,
 }
 
@@ -341,11 +424,14 @@ impl Detection2D {
 /// `vision_msgs/msg/Detection2DArray`.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Detection2DArray {
+    /// Stamp and frame of the image.
     pub header: Header,
+    /// The detections.
     pub detections: Vec<Detection2D>,
 }
 
 impl Detection2DArray {
+    /// Decodes a CDR payload (with its encapsulation header).
     pub fn decode(payload: &[u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(payload)?;
         let header = Header::read(&mut r)?;
@@ -371,6 +457,7 @@ impl Detection2DArray {
         Ok(Self { header, detections })
     }
 
+    /// Encodes with the encapsulation header of `endian`.
     pub fn encode(&self, endian: Endianness) -> Vec<u8> {
         let mut w = CdrWriter::new(endian);
         self.header.write(&mut w);

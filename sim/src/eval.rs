@@ -16,7 +16,9 @@ use std::io::Write;
 
 use serde::Serialize;
 
-use sitetrack_perception::{CameraConfig, ConfigError, Counters, CostMatrix, Label, Mode, Pipeline, PipelineConfig, TrackReport, solve_assignment};
+use sitetrack_perception::{
+    CameraConfig, ConfigError, CostMatrix, Counters, Label, Mode, Pipeline, PipelineConfig, TrackReport, solve_assignment,
+};
 
 use crate::sim::{SimConfig, Simulator, WorkerTruth};
 
@@ -40,11 +42,15 @@ impl Default for ScoreConfig {
 /// Truth of one frame, kept for scoring.
 #[derive(Debug, Clone)]
 pub struct TruthFrame {
+    /// Frame number from 0.
     pub index: u32,
+    /// The scan's stamp, ns.
     pub stamp_ns: i64,
     /// Estimated and true LiDAR position (x, y).
     pub robot_estimated: [f64; 2],
+    /// The robot's true position in the map frame.
     pub robot_true: [f64; 2],
+    /// The workers' true positions.
     pub workers: Vec<WorkerTruth>,
 }
 
@@ -53,20 +59,28 @@ pub struct TruthFrame {
 pub struct ModeRun {
     /// Key of this run in reports (`lidar_only`, `fusion`, ...).
     pub name: String,
+    /// The mode the run's pipeline was in.
     pub mode: Mode,
     /// Reported tracks per frame (same indexing as the truth).
     pub tracks: Vec<Vec<TrackReport>>,
+    /// The pipeline's counters at the end.
     pub counters: Counters,
+    /// Frames the pipeline rejected.
     pub rejected_frames: u64,
 }
 
 /// A whole experiment.
 #[derive(Debug, Clone)]
 pub struct Experiment {
+    /// The simulation that made the frames.
     pub sim: SimConfig,
+    /// Ground truth per frame.
     pub truth: Vec<TruthFrame>,
+    /// The poster's position (the image false positive), map frame.
     pub poster: [f64; 2],
+    /// Centre line of the corridor, for the figures.
     pub corridor: Vec<[f64; 2]>,
+    /// One run per variant.
     pub runs: Vec<ModeRun>,
 }
 
@@ -137,13 +151,17 @@ pub struct Scores {
     pub estimates: u64,
     /// Mean |estimated - true| robot–worker distance over matched estimates, metres.
     pub mean_distance_error_m: f64,
+    /// Median distance from a person estimate to its worker, metres.
     pub median_distance_error_m: f64,
     /// Mean position error of matched estimates (MOTP), metres.
     pub mean_position_error_m: f64,
     /// Share of visible worker-frames with a person estimate within the coverage radius.
     pub coverage: f64,
+    /// Multiple object tracking accuracy (CLEAR MOT).
     pub mota: f64,
+    /// Identity F1 score.
     pub idf1: f64,
+    /// Identity switches of matched workers.
     pub id_switches: u64,
     /// Person tracks matched to a worker in fewer than half of their frames.
     pub false_person_tracks: u64,
@@ -151,9 +169,13 @@ pub struct Scores {
     pub person_tracks: u64,
     /// Person estimates near the poster and near no worker.
     pub poster_person_estimates: u64,
+    /// Track-frames matched to no worker.
     pub false_positives: u64,
+    /// Worker-frames matched to no track.
     pub misses: u64,
+    /// Visible worker-frames (the ground truth that counts).
     pub gt_worker_frames: u64,
+    /// Frames scored.
     pub frames: u64,
     /// Matched estimates' distance errors, for the histogram.
     #[serde(skip)]

@@ -16,7 +16,9 @@ use crate::eval::{Experiment, ModeRun, Scores, is_person_estimate};
 #[derive(Debug, thiserror::Error)]
 #[error("cannot draw {path}: {message}")]
 pub struct PlotError {
+    /// The figure's file.
     pub path: String,
+    /// What plotters said.
     pub message: String,
 }
 

@@ -31,8 +31,11 @@ pub struct LidarConfig {
     pub beams: u32,
     /// Samples per beam and turn (the paper: 1600 samples per scan in all).
     pub samples_per_beam: u32,
+    /// Lowest beam, degrees.
     pub min_elevation_deg: f64,
+    /// Highest beam, degrees.
     pub max_elevation_deg: f64,
+    /// Longest return, metres.
     pub max_range_m: f64,
     /// Standard deviation of the range noise, metres.
     pub range_noise_m: f64,
@@ -58,7 +61,9 @@ impl Default for LidarConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SlamNoise {
+    /// Standard deviation of the SLAM position error, metres.
     pub position_sigma_m: f64,
+    /// Standard deviation of the SLAM yaw error, radians.
     pub yaw_sigma_rad: f64,
 }
 
@@ -106,13 +111,19 @@ impl Default for DetectorConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
+    /// Simulated seconds.
     pub duration_secs: f64,
+    /// Seed of the scene, trajectories, LiDAR noise and detector.
     pub seed: u64,
+    /// LiDAR and camera rate, Hz.
     pub rate_hz: f64,
     /// Stamp of the first frame, ns since the UNIX epoch.
     pub start_stamp_ns: i64,
+    /// The LiDAR.
     pub lidar: LidarConfig,
+    /// The SLAM's error.
     pub slam: SlamNoise,
+    /// The image detector.
     pub detector: DetectorConfig,
     /// Where the robot is walked.
     pub robot_path: RobotPath,
@@ -173,10 +184,7 @@ impl SimConfig {
                 l.max_range_m > 0.0 && l.range_noise_m >= 0.0 && l.mount_height_m > 0.0,
                 "lidar ranges, noise and mount height must be positive",
             ),
-            (
-                self.scene_from_map.is_finite(),
-                "scene_from_map must be finite",
-            ),
+            (self.scene_from_map.is_finite(), "scene_from_map must be finite"),
             (self.slam.position_sigma_m >= 0.0 && self.slam.yaw_sigma_rad >= 0.0, "slam noise must be >= 0"),
             (
                 (0.0..=1.0).contains(&d.miss_probability) && (0.0..=1.0).contains(&d.poster_probability),
@@ -201,7 +209,9 @@ impl SimConfig {
 /// An axis-aligned box, metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Aabb {
+    /// Lower corner, metres.
     pub min: [f64; 3],
+    /// Upper corner, metres.
     pub max: [f64; 3],
 }
 
@@ -210,11 +220,15 @@ pub struct Aabb {
 pub struct Scene {
     /// Boundary of the walkable corridor, counter-clockwise; walls stand on its edges.
     pub corridor: Vec<[f64; 2]>,
+    /// Height of the corridor's walls, metres.
     pub wall_height_m: f64,
+    /// Brick piles on the floor.
     pub piles: Vec<Aabb>,
     /// The person-like poster on a wall: centre.
     pub poster: [f64; 3],
+    /// Radius of a worker's body, metres.
     pub worker_radius_m: f64,
+    /// Height of a worker, metres.
     pub worker_height_m: f64,
 }
 
@@ -349,9 +363,13 @@ impl Timeline {
 /// Ground truth of one worker in one frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct WorkerTruth {
+    /// Worker number.
     pub id: u32,
+    /// True x, map frame, metres.
     pub x: f64,
+    /// True y, map frame, metres.
     pub y: f64,
+    /// Walking (not laying bricks).
     pub moving: bool,
     /// In LiDAR range and line of sight of the robot.
     pub visible: bool,
@@ -360,23 +378,32 @@ pub struct WorkerTruth {
 /// What produced a box, known only to the simulator.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum BoxSource {
+    /// A worker.
     Worker(u32),
+    /// The poster (a person in a picture).
     Poster,
+    /// Random clutter.
     Clutter,
 }
 
 /// One simulated frame.
 #[derive(Debug, Clone)]
 pub struct SimFrame {
+    /// Frame number from 0.
     pub index: u32,
+    /// The scan's stamp, ns.
     pub stamp_ns: i64,
     /// SLAM's estimate of the LiDAR pose; the cloud is registered with it.
     pub map_from_lidar: Isometry3<f64>,
     /// The true LiDAR pose.
     pub true_map_from_lidar: Isometry3<f64>,
+    /// Points registered with the SLAM pose, map frame.
     pub points_in_map: Vec<[f32; 3]>,
+    /// The detector's boxes on the panorama.
     pub boxes: Vec<BoundingBox>,
+    /// What each box is of, in order.
     pub box_sources: Vec<BoxSource>,
+    /// The workers' true positions and whether the LiDAR sees them.
     pub workers: Vec<WorkerTruth>,
 }
 
@@ -425,6 +452,7 @@ impl Simulator {
         Self::with_scene(config, camera, Scene::bricklaying())
     }
 
+    /// A simulator of another scene.
     pub fn with_scene(config: SimConfig, camera: &CameraConfig, scene: Scene) -> Self {
         let mut plan_rng = ChaCha8Rng::seed_from_u64(config.seed);
         plan_rng.set_stream(1);
@@ -479,12 +507,9 @@ impl Simulator {
         }
     }
 
+    /// The scene.
     pub fn scene(&self) -> &Scene {
         &self.scene
-    }
-
-    pub fn config(&self) -> &SimConfig {
-        &self.config
     }
 
     /// Frames the run will produce.
@@ -628,7 +653,8 @@ impl Simulator {
         }
         // The poster: seen from anywhere it is in line of sight of.
         let poster_xy = [self.scene.poster[0], self.scene.poster[1] + 0.02];
-        let (theta, range) = sitetrack_perception::camera_azimuth(&camera_from_map, self.scene.poster[0], self.scene.poster[1], self.scene.poster[2]);
+        let (theta, range) =
+            sitetrack_perception::camera_azimuth(&camera_from_map, self.scene.poster[0], self.scene.poster[1], self.scene.poster[2]);
         if range <= det.max_range_m
             && self.scene.line_of_sight(cam_xy, poster_xy)
             && rng.random_bool(det.poster_probability.clamp(0.0, 1.0))

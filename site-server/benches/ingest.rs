@@ -14,14 +14,14 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use robot_agent::{Identity, Publisher, Sink, SourceConfig, to_wire};
-use sitetrack_perception::{Frame, Label, MotionState, Pipeline, TrackReport};
-use sitetrack_sim::Simulator;
+use site_server::Metrics;
 use site_server::demo::{DemoOptions, agent_config, server_config};
 use site_server::{Accepted, Ingest};
-use site_server::Metrics;
 use site_server::{Record, ResumeState, SqliteStore, Store};
 use site_server::{Server, ServerConfig};
+use sitetrack_perception::{Frame, Label, MotionState, Pipeline, TrackReport};
 use sitetrack_proto::Id;
+use sitetrack_sim::Simulator;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 
 /// Each robot's frames from the simulator and its pipeline, encoded as on the wire.

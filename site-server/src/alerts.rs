@@ -33,8 +33,11 @@ impl Default for AlertConfig {
 /// One proximity alert.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Alert {
+    /// Site track in the alert.
     pub track_id: u64,
+    /// Robot in the alert.
     pub robot_id: Id,
+    /// When it started, ns since the UNIX epoch.
     pub started_ns: i64,
     /// None while the alert is active.
     pub ended_ns: Option<i64>,
@@ -47,7 +50,9 @@ pub struct Alert {
 /// What an update changed.
 #[derive(Debug, Clone, PartialEq)]
 pub enum AlertChange {
+    /// An alert began.
     Started(Alert),
+    /// An alert ended.
     Ended(Alert),
 }
 
@@ -59,12 +64,9 @@ pub struct ProximityMonitor {
 }
 
 impl ProximityMonitor {
+    /// A monitor with no alert.
     pub fn new(config: AlertConfig) -> Self {
         Self { config, active: BTreeMap::new() }
-    }
-
-    pub fn config(&self) -> &AlertConfig {
-        &self.config
     }
 
     /// Active alerts, by track then robot.

@@ -23,10 +23,15 @@ pub struct ServerConfig {
     /// Frames of robots missing from `[robots]` are rejected (false) or taken with an
     /// identity map->site transform (true).
     pub accept_unknown_robots: bool,
+    /// The Zenoh session.
     pub zenoh: ServerZenohConfig,
+    /// Cross-robot fusion.
     pub fusion: SiteFusionConfig,
+    /// Ingest bookkeeping.
     pub ingest: IngestConfig,
+    /// The SQLite writer.
     pub store: StoreConfig,
+    /// Proximity alerts.
     pub alerts: crate::alerts::AlertConfig,
     /// Per robot: where its SLAM map frame sits in the site frame.
     pub robots: BTreeMap<String, RobotConfig>,
@@ -144,20 +149,30 @@ pub struct RobotConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot parse server configuration: {0}")]
+    /// Not TOML, or not these fields.
     Parse(String),
     #[error("{field} {value:?} must match [a-z0-9_-]{{1,64}}")]
-    BadId { field: String, value: String },
+    /// An id that cannot be used in a key expression.
+    BadId {
+        /// The field.
+        field: String,
+        /// Its value.
+        value: String,
+    },
     #[error("invalid server configuration: {0}")]
+    /// A value that cannot work.
     Invalid(String),
 }
 
 impl ServerConfig {
+    /// Parses and validates a configuration; missing fields take their defaults.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let c: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
         c.validate()?;
         Ok(c)
     }
 
+    /// The site id, checked.
     pub fn site(&self) -> Result<Id, ConfigError> {
         Id::parse(&self.site_id).ok_or_else(|| ConfigError::BadId { field: "site_id".into(), value: self.site_id.clone() })
     }
@@ -173,11 +188,11 @@ impl ServerConfig {
             .collect()
     }
 
+    /// Rejects values the server cannot run with.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.site()?;
         self.robot_transforms()?;
-        let finite_transforms =
-            self.robots.values().all(|r| r.site_from_map.is_finite());
+        let finite_transforms = self.robots.values().all(|r| r.site_from_map.is_finite());
         let f = &self.fusion;
         let checks = [
             (finite_transforms, "robot transforms must be finite"),

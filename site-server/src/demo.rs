@@ -34,11 +34,15 @@ const SCENE_SIDE_M: f64 = 10.5;
 /// How to run the demo.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DemoOptions {
+    /// Simulated robots (1..=32).
     pub robots: usize,
+    /// HTTP listen address.
     pub http_listen: String,
     /// Zenoh endpoint the server listens on and the robots connect to.
     pub zenoh_endpoint: String,
+    /// SQLite data directory.
     pub data_dir: PathBuf,
+    /// The site id.
     pub site_id: String,
     /// Scene seed shared by all robots.
     pub seed: u64,
@@ -75,6 +79,7 @@ pub fn placement(k: usize) -> (PlanarPose, RobotPath, u64) {
     (pose, RobotPath::LongCorridor, robot_seed)
 }
 
+/// Robot `k`'s id, `robot-k`.
 pub fn robot_id(k: usize) -> String {
     format!("robot-{k}")
 }
@@ -132,6 +137,7 @@ pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
 /// One simulated robot running in the background.
 #[derive(Debug)]
 pub struct RobotHandle {
+    /// The robot's id.
     pub robot_id: String,
     stop: Option<oneshot::Sender<()>>,
     task: tokio::task::JoinHandle<Result<RunSummary, AgentError>>,
@@ -179,6 +185,7 @@ pub(crate) fn openapi() -> utoipa::openapi::OpenApi {
 /// The running demo.
 #[derive(Debug)]
 pub struct Demo {
+    /// The site server.
     pub server: Server,
     robots: Robots,
     /// Stamp of every robot's first frame.
@@ -203,6 +210,7 @@ async fn stop_robot_route(State(robots): State<Robots>, Path(id): Path<String>) 
 }
 
 impl Demo {
+    /// Starts the server and the robots.
     pub async fn start(o: &DemoOptions) -> anyhow::Result<Self> {
         anyhow::ensure!((1..=32).contains(&o.robots), "--robots must be in 1..=32");
         let robots: Robots = Arc::new(Mutex::new(Vec::new()));

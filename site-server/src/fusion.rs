@@ -30,18 +30,29 @@ use crate::config::SiteFusionConfig;
 /// One robot's track in one frame, in the site frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Contribution {
+    /// The robot.
     pub robot: Id,
+    /// Its track id.
     pub track_id: u64,
+    /// The frame's stamp, ns.
     pub stamp_ns: i64,
+    /// Site-frame position, metres.
     pub position: Vector2<f64>,
+    /// Site-frame velocity, m/s.
     pub velocity: Vector2<f64>,
     /// Position covariance, m^2 (symmetric).
     pub covariance: Matrix2<f64>,
+    /// Label of the robot's track.
     pub label: Label,
+    /// Its label confidence.
     pub confidence: f32,
+    /// Moving or stationary.
     pub state: MotionState,
+    /// Half-width, metres.
     pub half_width: f64,
+    /// A LiDAR object supported it this frame.
     pub lidar: bool,
+    /// A camera box supported it this frame.
     pub camera: bool,
 }
 
@@ -55,16 +66,25 @@ impl Contribution {
 /// A fused site-level track.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SiteTrack {
+    /// Site track id: stable while the track lives, never reused.
     pub id: u64,
     /// Stamp the fused estimate refers to (the newest contribution's).
     pub stamp_ns: i64,
+    /// When the track started, ns.
     pub first_seen_ns: i64,
+    /// Fused site-frame position, metres.
     pub position: Vector2<f64>,
+    /// Fused site-frame velocity, m/s.
     pub velocity: Vector2<f64>,
+    /// Fused position covariance, m^2.
     pub covariance: Matrix2<f64>,
+    /// The label the contributions agree on.
     pub label: Label,
+    /// Its confidence.
     pub confidence: f32,
+    /// Moving or stationary.
     pub state: MotionState,
+    /// Half-width, metres.
     pub half_width: f64,
     /// Robots whose tracks are fused into this one, sorted.
     pub robots: Vec<Id>,
@@ -104,11 +124,6 @@ impl SiteFusion {
     /// Site track ids start at `next_id`.
     pub fn new(config: SiteFusionConfig, next_id: u64) -> Self {
         Self { config, entries: Vec::new(), next_id: next_id.max(1), clock_ns: i64::MIN }
-    }
-
-    /// The newest stamp seen.
-    pub fn clock_ns(&self) -> i64 {
-        self.clock_ns
     }
 
     /// Is a frame stamped `stamp_ns` too old to fuse live?

@@ -16,28 +16,36 @@ use nalgebra::{Isometry2, Matrix2, Point2, Vector2};
 use sitetrack_proto::{self as wire, Id};
 
 use crate::config::{IngestConfig, ServerConfig};
-use crate::fusion::{FusionOutput, Contribution, SiteFusion, SiteTrack};
+use crate::fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
 use crate::metrics::{Metrics, Rejection};
 use crate::store::{FrameRecord, ObservationRecord, ResumeState};
 
 /// What the server knows of one robot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotView {
+    /// The robot.
     pub robot_id: Id,
+    /// It has a `[robots]` entry (a site-frame transform).
     pub configured: bool,
+    /// Its liveliness token is up.
     pub token_alive: bool,
     /// Wall-clock receive time of the robot's last frame or status, ns.
     pub last_seen_ns: Option<i64>,
+    /// Stamp of its last frame, ns.
     pub last_stamp_ns: Option<i64>,
     /// x, y (m), yaw (rad) in the site frame.
     pub pose_site: Option<[f64; 3]>,
+    /// Frames per second, from its status.
     pub frame_rate_hz: Option<f64>,
     /// Stamp-to-arrival latency, exponentially averaged, ms.
     pub latency_ms: Option<f64>,
     /// The agent's own processing time per frame (from its status), ms.
     pub pipeline_ms: Option<f64>,
+    /// Agent run of the last frame.
     pub run_id: Option<u64>,
+    /// Seq of the last frame.
     pub last_seq: Option<u64>,
+    /// The agent's version, from its status.
     pub agent_version: Option<String>,
 }
 
@@ -53,6 +61,7 @@ pub enum Presence {
 }
 
 impl Presence {
+    /// The lower-case word used in JSON.
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Online => "online",
@@ -80,6 +89,7 @@ impl RobotView {
         }
     }
 
+    /// Presence at `now_ns`: online, stale (token up, silent) or offline.
     pub fn presence(&self, now_ns: i64, stale_after_ms: u64) -> Presence {
         let recent = self.last_seen_ns.is_some_and(|t| now_ns.saturating_sub(t) <= stale_after_ms as i64 * 1_000_000);
         match (self.token_alive, recent) {
@@ -155,9 +165,19 @@ impl RunState {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Accepted {
     /// Fused into the live site tracks and stored.
-    Live { record: FrameRecord, fusion: FusionOutput },
+    /// A frame fused live.
+    Live {
+        /// What to store.
+        record: FrameRecord,
+        /// What it did to the site tracks.
+        fusion: FusionOutput,
+    },
     /// Stored only: it came too late to fuse.
-    Late { record: FrameRecord },
+    /// A frame too old to fuse live: stored only.
+    Late {
+        /// What to store.
+        record: FrameRecord,
+    },
     /// Received before: nothing to do.
     Duplicate,
 }
@@ -209,16 +229,14 @@ impl Ingest {
         })
     }
 
+    /// The site.
     pub fn site(&self) -> &Id {
         &self.site
     }
 
+    /// The counters.
     pub fn metrics(&self) -> &Arc<Metrics> {
         &self.metrics
-    }
-
-    pub fn ingest_config(&self) -> &IngestConfig {
-        &self.config
     }
 
     /// The live site tracks.

@@ -26,9 +26,11 @@ pub enum Rejection {
 }
 
 impl Rejection {
+    /// Every reason, in order.
     pub const ALL: [Rejection; 6] =
         [Self::Malformed, Self::WrongSite, Self::KeyMismatch, Self::UnknownRobot, Self::QueueFull, Self::BadStamp];
 
+    /// The label used in `/metrics`.
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Malformed => "malformed",
@@ -78,11 +80,13 @@ pub struct Metrics {
 }
 
 impl Metrics {
+    /// Counts a rejected frame.
     pub fn reject(&self, why: Rejection) {
         let i = Rejection::ALL.iter().position(|r| *r == why).unwrap_or(0);
         self.rejected[i].fetch_add(1, Ordering::Relaxed);
     }
 
+    /// Frames rejected for `why`.
     pub fn rejected(&self, why: Rejection) -> u64 {
         let i = Rejection::ALL.iter().position(|r| *r == why).unwrap_or(0);
         self.rejected[i].load(Ordering::Relaxed)
@@ -93,6 +97,7 @@ impl Metrics {
         self.zenoh_missed.fetch_add(n, Ordering::Relaxed);
     }
 
+    /// Counts a rejected status message.
     pub fn reject_status(&self) {
         self.status_rejected.fetch_add(1, Ordering::Relaxed);
     }
@@ -103,19 +108,23 @@ impl Metrics {
         f(map.entry(robot.to_string()).or_default());
     }
 
+    /// A robot's counters.
     pub fn robot_counters(&self, robot: &str) -> RobotCounters {
         let map = self.robots.lock().unwrap_or_else(|p| p.into_inner());
         map.get(robot).copied().unwrap_or_default()
     }
 
+    /// The live site tracks now.
     pub fn set_live_tracks(&self, n: usize) {
         self.live_tracks.store(n as u64, Ordering::Relaxed);
     }
 
+    /// Batches waiting for the writer now.
     pub fn set_store_queue(&self, n: usize) {
         self.store_queue.store(n as u64, Ordering::Relaxed);
     }
 
+    /// A committed batch of `rows`, with each record's latency from receipt, seconds.
     pub fn stored(&self, rows: u64, latency_s: &[f64]) {
         self.stored_rows.fetch_add(rows, Ordering::Relaxed);
         let mut h = self.store_latency.lock().unwrap_or_else(|p| p.into_inner());
@@ -128,18 +137,22 @@ impl Metrics {
         }
     }
 
+    /// Rows stored since the start.
     pub fn stored_rows(&self) -> u64 {
         self.stored_rows.load(Ordering::Relaxed)
     }
 
+    /// Counts a failed batch.
     pub fn store_error(&self) {
         self.store_errors.fetch_add(1, Ordering::Relaxed);
     }
 
+    /// Rows removed by retention.
     pub fn purged(&self, rows: u64) {
         self.purged_rows.fetch_add(rows, Ordering::Relaxed);
     }
 
+    /// Counts a live-stream client that fell behind.
     pub fn stream_lagged(&self) {
         self.stream_lagged.fetch_add(1, Ordering::Relaxed);
     }

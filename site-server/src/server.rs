@@ -44,8 +44,11 @@ enum Input {
 pub struct TracksEvent {
     /// The frame that caused the update.
     pub robot_id: String,
+    /// Its seq.
     pub seq: u64,
+    /// Its stamp, ns.
     pub stamp_ns: i64,
+    /// When the server received it, ns.
     pub received_ns: i64,
     /// All live site tracks after the update.
     pub tracks: Vec<SiteTrackJson>,
@@ -68,7 +71,6 @@ pub struct Server {
     http_addr: SocketAddr,
     store: Arc<SqliteStore>,
     metrics: Arc<Metrics>,
-    live: Arc<RwLock<LiveSnapshot>>,
     stop: watch::Sender<bool>,
     session: zenoh::Session,
     tracks_sub: zenoh_ext::AdvancedSubscriber<()>,
@@ -247,12 +249,14 @@ impl Server {
             let shutdown = async move {
                 let _ = http_stop.changed().await;
             };
-            if let Err(e) = axum::serve(listener, api::with_fallback(api::routes(state).merge(extra))).with_graceful_shutdown(shutdown).await {
+            if let Err(e) =
+                axum::serve(listener, api::with_fallback(api::routes(state).merge(extra))).with_graceful_shutdown(shutdown).await
+            {
                 tracing::error!("HTTP server: {e}");
             }
         });
         tracing::info!(site = %site, http = %http_addr, zenoh = ?config.zenoh.listen, "site-server running");
-        Ok(Self { http_addr, store, metrics, live, stop, session, tracks_sub, ingest: ingest_task, http, writer })
+        Ok(Self { http_addr, store, metrics, stop, session, tracks_sub, ingest: ingest_task, http, writer })
     }
 
     /// Where the HTTP API listens (the real port when configured with port 0).
@@ -273,16 +277,14 @@ impl Server {
         lines
     }
 
+    /// The store.
     pub fn store(&self) -> Arc<dyn Store> {
         self.store.clone()
     }
 
+    /// The counters.
     pub fn metrics(&self) -> &Arc<Metrics> {
         &self.metrics
-    }
-
-    pub fn live(&self) -> LiveSnapshot {
-        self.live.read().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
     /// Stops taking samples, stores everything taken, and closes.

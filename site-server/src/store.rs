@@ -23,49 +23,75 @@ use crate::fusion::SiteTrack;
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
     #[error("sqlite: {0}")]
+    /// SQLite failed.
     Sqlite(#[from] rusqlite::Error),
     #[error("cannot create data directory {path}: {source}")]
-    DataDir { path: String, source: std::io::Error },
+    /// The data directory cannot be created.
+    DataDir {
+        /// The directory.
+        path: String,
+        /// What the system said.
+        source: std::io::Error,
+    },
     #[error("stored row {0} is corrupt")]
+    /// A stored value this version cannot read.
     Corrupt(&'static str),
 }
 
 /// One robot track of one frame, in the site frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObservationRecord {
+    /// The robot's track id.
     pub track_id: u64,
+    /// The site track it went to, if fused.
     pub site_track_id: Option<u64>,
+    /// Label.
     pub label: Label,
+    /// Label confidence.
     pub confidence: f32,
+    /// Site-frame position, metres.
     pub position: [f64; 2],
+    /// Site-frame velocity, m/s.
     pub velocity: [f64; 2],
+    /// Half-width, metres.
     pub half_width: f64,
+    /// Moving or stationary.
     pub state: MotionState,
     /// xx, xy, yy, m^2.
     pub covariance: [f64; 3],
+    /// A LiDAR object supported it.
     pub lidar: bool,
+    /// A camera box supported it.
     pub camera: bool,
 }
 
 /// One accepted frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameRecord {
+    /// The robot.
     pub robot_id: Id,
+    /// Its agent run.
     pub run_id: u64,
+    /// The frame's seq in the run.
     pub seq: u64,
+    /// The scan's stamp, ns.
     pub stamp_ns: i64,
+    /// When the server received it, ns.
     pub received_ns: i64,
     /// Robot pose in the site frame: x, y (m), yaw (rad).
     pub pose_site: [f64; 3],
     /// Stored only, not fused live (it came too late).
     pub late: bool,
+    /// The frame's tracks.
     pub observations: Vec<ObservationRecord>,
 }
 
 /// What the writer writes.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Record {
+    /// A received frame.
     Frame(FrameRecord),
+    /// Site-track updates.
     SiteTracks(Vec<SiteTrack>),
     /// An alert that started or changed (ended, or came closer): stored by
     /// `(track_id, robot_id, started_ns)`, the last write wins.
@@ -86,10 +112,15 @@ impl Record {
 /// A history query over site-track updates; times in ns since the UNIX epoch.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HistoryQuery {
+    /// Start, ns (inclusive).
     pub from_ns: i64,
+    /// End, ns (inclusive).
     pub to_ns: i64,
+    /// Only updates this robot contributed to.
     pub robot: Option<Id>,
+    /// Only this label.
     pub label: Option<Label>,
+    /// Page size; one more row is returned to tell whether a next page exists.
     pub limit: usize,
     /// Keyset cursor: rows strictly after `(stamp_ns, row)`.
     pub after: Option<(i64, i64)>,
@@ -98,13 +129,16 @@ pub struct HistoryQuery {
 /// A stored site-track update with its row id (for cursors).
 #[derive(Debug, Clone, PartialEq)]
 pub struct StoredTrack {
+    /// Keyset cursor of the row.
     pub row: i64,
+    /// The site track as stored.
     pub track: SiteTrack,
 }
 
 /// What the server needs after a restart.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ResumeState {
+    /// Highest site-track id stored.
     pub max_site_track_id: u64,
     /// Per robot: its latest run and the highest seq stored for it.
     pub robots: Vec<(Id, u64, u64)>,
@@ -122,6 +156,7 @@ pub trait Store: Send + Sync {
     fn trajectory(&self, id: u64, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<SiteTrack>, StoreError>;
     /// Frames stored for a robot, as `(run_id, seq)`, in order (for tests and audits).
     fn frame_seqs(&self, robot: &Id) -> Result<Vec<(u64, u64)>, StoreError>;
+    /// What a restart resumes from: per robot its latest run and seq, the highest site-track id.
     fn resume_state(&self) -> Result<ResumeState, StoreError>;
     /// Alerts active at some time in `[from_ns, to_ns]`, newest first.
     fn alerts(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<Alert>, StoreError>;

@@ -46,8 +46,7 @@ async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down(
     let start_ns = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
     let agent = RobotHandle::spawn(agent_config(&options, 1), start_ns);
     assert!(wait_stored(&first, &robot, 30, Duration::from_secs(20)).await, "first server stored no frames");
-    let everything =
-        site_server::HistoryQuery { from_ns: start_ns, to_ns: i64::MAX, robot: None, label: None, limit: 10, after: None };
+    let everything = site_server::HistoryQuery { from_ns: start_ns, to_ns: i64::MAX, robot: None, label: None, limit: 10, after: None };
     let tracked = wait_for(Duration::from_secs(20), || first.store().history(&everything).ok().filter(|h| !h.is_empty())).await;
     assert!(tracked.is_some(), "first server stored no site track");
     let before = stored_frames(&first, &robot).await;

@@ -24,17 +24,55 @@ use crate::runner::{Pace, pace};
 #[derive(Debug, thiserror::Error)]
 pub enum BagError {
     #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    /// The file or folder cannot be read.
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the system said.
+        source: std::io::Error,
+    },
     #[error("{}: {message}", path.display())]
-    Metadata { path: PathBuf, message: String },
+    /// `metadata.yaml` cannot be used.
+    Metadata {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        message: String,
+    },
     #[error("{}: storage {storage:?} is not supported; sitetrack reads MCAP bags (convert with `ros2 bag convert` or rosbags-convert)", path.display())]
-    Storage { path: PathBuf, storage: String },
+    /// The bag is not MCAP.
+    Storage {
+        /// The bag.
+        path: PathBuf,
+        /// Its storage identifier.
+        storage: String,
+    },
     #[error("{}: not a ROS 2 bag (a folder with metadata.yaml, or an .mcap file)", path.display())]
-    NotABag { path: PathBuf },
+    /// Neither a rosbag2 folder nor an MCAP file.
+    NotABag {
+        /// The path given.
+        path: PathBuf,
+    },
     #[error("{}: {source}", path.display())]
-    Mcap { path: PathBuf, source: mcap::McapError },
+    /// The MCAP file is corrupt or truncated.
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// What mcap said.
+        source: mcap::McapError,
+    },
     #[error("{}: message {sequence} on {topic}: zstd: {source}", path.display())]
-    Decompress { path: PathBuf, topic: String, sequence: u32, source: std::io::Error },
+    /// A message's rosbag2 zstd compression cannot be undone.
+    Decompress {
+        /// The file.
+        path: PathBuf,
+        /// The message's topic.
+        topic: String,
+        /// Its sequence number.
+        sequence: u32,
+        /// What zstd said.
+        source: std::io::Error,
+    },
 }
 
 #[derive(Debug, serde::Deserialize)]
@@ -56,6 +94,7 @@ struct BagInfo {
 /// rosbag2's compression of a bag (on top of MCAP's own chunk compression).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Compression {
+    /// No rosbag2 compression.
     None,
     /// Every file is one zstd stream.
     File,
@@ -89,6 +128,7 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> BagError + '_ {
 }
 
 impl Bag {
+    /// Opens a rosbag2 folder, its `metadata.yaml`, or an `.mcap` / `.mcap.zstd` file.
     pub fn open(path: &Path) -> Result<Self, BagError> {
         let meta = std::fs::metadata(path).map_err(io(path))?;
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -148,10 +188,6 @@ impl Bag {
             files.push(file);
         }
         Ok((files, compression))
-    }
-
-    pub fn compression(&self) -> Compression {
-        self.compression
     }
 
     /// Size of the bag's files, bytes.
@@ -244,6 +280,7 @@ impl Read for Counting {
 /// Messages of a bag by what became of them.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct MessageCounters {
+    /// Messages read.
     pub messages: u64,
     /// Messages on topics the configuration does not name (skipped).
     pub other_topics: u64,
@@ -379,4 +416,3 @@ impl<C: Clock> Source for BagSource<'_, C> {
         self.intake().bad() + self.pairing().dropped()
     }
 }
-

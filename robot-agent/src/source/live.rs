@@ -46,7 +46,8 @@ impl LiveRosSource {
         let (tx, rx) = mpsc::channel::<(Topic, Vec<u8>)>(queue.max(1));
         let overflow = Arc::new(AtomicU64::new(0));
         let mut subscribers = Vec::new();
-        for (topic, name) in [(Topic::Cloud, &ros.cloud_topic), (Topic::Pose, &ros.pose_topic), (Topic::Detections, &ros.detections_topic)] {
+        for (topic, name) in [(Topic::Cloud, &ros.cloud_topic), (Topic::Pose, &ros.pose_topic), (Topic::Detections, &ros.detections_topic)]
+        {
             let key = bridge_key(namespace, name);
             let (tx, overflow) = (tx.clone(), overflow.clone());
             let sub = session

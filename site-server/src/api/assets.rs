@@ -35,6 +35,11 @@ web! {
     "/js/export.js" => "js/export.js", "text/javascript; charset=utf-8";
 }
 
+/// The response serving `a`.
+pub fn response(a: &Asset) -> Response {
+    ([(header::CONTENT_TYPE, a.content_type), (header::CACHE_CONTROL, "no-cache")], a.body).into_response()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -51,9 +56,4 @@ mod tests {
             }
         }
     }
-}
-
-/// The response serving `a`.
-pub fn response(a: &Asset) -> Response {
-    ([(header::CONTENT_TYPE, a.content_type), (header::CACHE_CONTROL, "no-cache")], a.body).into_response()
 }

@@ -7,7 +7,9 @@ use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use sitetrack_proto::Id;
 
-use super::json::{AlertJson, HealthJson, HeatmapJson, LiveTracksJson, RobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json};
+use super::json::{
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, RobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json,
+};
 use super::params::{
     AlertParams, ApiPath, ApiQuery, CsvParams, HeatmapParams, HistoryParams, LiveParams, TrajectoryParams, decode_cursor, encode_cursor,
     parse_label_param, parse_limit, parse_range, parse_robot_param, parse_time, rfc3339,

@@ -17,23 +17,31 @@ pub struct SiteTrackJson {
     pub id: u64,
     /// `person`, `unknown`, `vehicle`, `other`.
     pub label: String,
+    /// Share of the label's votes.
     pub confidence: f32,
     /// Site-frame position, m.
     pub x: f64,
+    /// Site-frame y, metres.
     pub y: f64,
     /// Site-frame velocity, m/s.
     pub vx: f64,
+    /// Site-frame velocity along y, m/s.
     pub vy: f64,
+    /// Speed, m/s.
     pub speed_mps: f64,
     /// `moving` or `stationary`.
     pub state: String,
+    /// Half-width of the body, metres.
     pub half_width_m: f64,
     /// Position covariance xx, xy, yy, m^2.
     pub covariance: [f64; 3],
     /// Robots whose tracks are fused into this one.
     pub robots: Vec<String>,
+    /// Stamp of the estimate, RFC 3339.
     pub stamp: String,
+    /// Stamp of the estimate, ns since the UNIX epoch.
     pub stamp_ns: i64,
+    /// When the track started, RFC 3339.
     pub first_seen: String,
 }
 
@@ -62,33 +70,48 @@ impl From<&SiteTrack> for SiteTrackJson {
 /// A robot pose in the site frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PoseJson {
+    /// Site-frame x, metres.
     pub x: f64,
+    /// Site-frame y, metres.
     pub y: f64,
+    /// Heading, radians, counter-clockwise from x.
     pub yaw_rad: f64,
 }
 
 /// One robot of the site.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RobotJson {
+    /// The robot.
     pub robot_id: String,
     /// `online`, `stale` (token up, silent) or `offline`.
     pub state: String,
+    /// Its liveliness token is up and it sent frames recently.
     pub online: bool,
     /// Has a map->site transform in the configuration.
     pub configured: bool,
+    /// Last frame received, RFC 3339.
     pub last_seen: Option<String>,
+    /// Last frame received, ns since the UNIX epoch.
     pub last_seen_ns: Option<i64>,
+    /// Last pose in the site frame.
     pub pose: Option<PoseJson>,
+    /// Frames per second the agent reported.
     pub frame_rate_hz: Option<f64>,
     /// Scan stamp to arrival at the server, ms (exponential average).
     pub latency_ms: Option<f64>,
     /// The agent's processing time per frame, ms.
     pub pipeline_ms: Option<f64>,
+    /// Agent run of the last frame.
     pub run_id: Option<u64>,
+    /// Seq of the last frame.
     pub last_seq: Option<u64>,
+    /// The agent's version.
     pub agent_version: Option<String>,
+    /// Frames received.
     pub frames_in: u64,
+    /// Frames recovered from the robot's cache.
     pub frames_recovered: u64,
+    /// Frames lost (seq holes not filled).
     pub seq_gap_frames: u64,
 }
 
@@ -119,17 +142,25 @@ pub fn robot_json(r: &RobotView, metrics: &Metrics, now_ns: i64, stale_after_ms:
 /// A proximity alert: a worker closer to a robot than the configured distance.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct AlertJson {
+    /// Site track in the alert.
     pub track_id: u64,
+    /// Robot in the alert.
     pub robot_id: String,
+    /// Whether the alert is still on.
     pub active: bool,
+    /// When it started, RFC 3339.
     pub started: String,
+    /// When it started, ns since the UNIX epoch.
     pub started_ns: i64,
+    /// When it ended, RFC 3339.
     pub ended: Option<String>,
+    /// When it ended, ns since the UNIX epoch.
     pub ended_ns: Option<i64>,
     /// Closest distance while the alert lasted (so far), m.
     pub min_distance_m: f64,
     /// Worker's site-frame position at the closest distance, m.
     pub x: f64,
+    /// Site-frame y of the closest approach, metres.
     pub y: f64,
 }
 
@@ -153,41 +184,58 @@ impl From<&Alert> for AlertJson {
 /// Site-track updates per cell over a time range (a presence heatmap).
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct HeatmapJson {
+    /// Cell edge, metres.
     pub cell_m: f64,
     /// Site-frame corner of cell (0, 0): `[x, y]`, m.
     pub origin: [f64; 2],
+    /// Cells along x.
     pub cols: usize,
+    /// Cells along y.
     pub rows: usize,
     /// Row-major counts, `rows * cols`, row 0 at `origin.y`.
     pub counts: Vec<u64>,
+    /// The largest count.
     pub max: u64,
 }
 
 #[derive(Debug, Serialize, ToSchema)]
+/// `GET /health`.
 pub struct HealthJson {
+    /// `ok`.
     pub status: String,
+    /// The site served.
     pub site_id: String,
+    /// The server's version.
     pub version: String,
+    /// Rows stored since the start.
     pub stored_rows: u64,
 }
 
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
+/// `GET /tracks/live`.
 pub struct LiveTracksJson {
+    /// The site served.
     pub site_id: String,
     /// Server time of the answer.
     pub now: String,
+    /// The live site tracks.
     pub tracks: Vec<SiteTrackJson>,
 }
 
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
+/// `GET /tracks`: one page.
 pub struct TrackPageJson {
+    /// Site-track updates, oldest first.
     pub items: Vec<SiteTrackJson>,
     /// Pass as `cursor` for the next page; absent on the last page.
     pub next_cursor: Option<String>,
 }
 
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
+/// `GET /tracks/{id}`.
 pub struct TrajectoryJson {
+    /// The site track.
     pub id: u64,
+    /// Its updates, oldest first.
     pub points: Vec<SiteTrackJson>,
 }

@@ -25,7 +25,9 @@ use tokio::sync::broadcast;
 use utoipa::OpenApi;
 
 pub use handlers::SITE_TRACK_CSV_HEADER;
-pub use json::{AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PoseJson, RobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json};
+pub use json::{
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PoseJson, RobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json,
+};
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};
 pub use stream::SnapshotJson;

@@ -53,7 +53,6 @@ pub(super) fn parse_time(name: &str, text: &str) -> Result<i64, Problem> {
     i64::try_from(t.unix_timestamp_nanos()).map_err(|_| Problem::bad_request(format!("{name} is out of range")))
 }
 
-
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]

@@ -10,7 +10,6 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::broadcast;
 use utoipa::ToSchema;
 
-
 use super::AppState;
 use super::json::{AlertJson, RobotJson, SiteTrackJson, robot_json};
 

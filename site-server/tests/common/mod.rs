@@ -7,8 +7,8 @@ use std::net::{SocketAddr, TcpStream};
 use std::time::{Duration, Instant};
 
 use robot_agent::{AgentConfig, SourceConfig};
-use sitetrack_sim::Simulator;
 use site_server::demo::DemoOptions;
+use sitetrack_sim::Simulator;
 
 /// Demo options on loopback port 0 (HTTP and Zenoh) and a temporary data directory; the
 /// ports come back from the server ([`zenoh_endpoint`]).
