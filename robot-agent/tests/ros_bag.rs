@@ -245,9 +245,12 @@ fn realtime_replay_keeps_the_recorded_pace_with_stamps_from_now() {
         assert!((a.xy[0] - b.xy[0]).abs() < 1e-3 && (a.xy[1] - b.xy[1]).abs() < 1e-3);
     }
     // Restamped into the run's own wall-clock time: the first scan played after the start,
-    // the last (2.9 s of recorded pace later) before the end, so the replay kept the pace.
+    // the last (seconds of recorded pace later) before the end, so the replay kept the pace.
     assert!(rows[0].stamp_ns >= wall_ns(before) && rows.last().unwrap().stamp_ns <= wall_ns(after));
-    assert!(reference.last().unwrap().stamp_ns - reference[0].stamp_ns >= 2_800_000_000, "the bag spans its 3 s");
+    // The scans themselves: 30 of them 100 ms apart, played (and restamped) inside the run.
+    let (first, last) = (s["first_stamp_ns"].as_i64().unwrap(), s["last_stamp_ns"].as_i64().unwrap());
+    assert_eq!(last - first, 2_900_000_000, "the recorded spacing is kept");
+    assert!(first >= wall_ns(before) && last <= wall_ns(after), "played at the recorded pace: {first}..{last}");
 }
 
 /// A Zenoh session listening on a loopback port it picks itself, and the endpoint it

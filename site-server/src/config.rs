@@ -2,6 +2,7 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::time::Duration;
 
 use nalgebra::Isometry2;
 use serde::{Deserialize, Serialize};
@@ -143,6 +144,40 @@ impl Default for StoreConfig {
 pub struct RobotConfig {
     /// Pose of the robot's map frame in the site frame.
     pub site_from_map: PlanarPose,
+}
+
+/// `d` in nanoseconds, saturating at `i64::MAX`.
+pub(crate) fn ns(d: Duration) -> i64 {
+    i64::try_from(d.as_nanos()).unwrap_or(i64::MAX)
+}
+
+impl SiteFusionConfig {
+    /// `max_age_ms` as a duration.
+    pub fn max_age(&self) -> Duration {
+        Duration::from_millis(self.max_age_ms)
+    }
+}
+
+impl IngestConfig {
+    /// `recovered_after_ms` as a duration.
+    pub fn recovered_after(&self) -> Duration {
+        Duration::from_millis(self.recovered_after_ms)
+    }
+
+    /// `gap_grace_ms` as a duration.
+    pub fn gap_grace(&self) -> Duration {
+        Duration::from_millis(self.gap_grace_ms)
+    }
+
+    /// `stale_after_ms` as a duration.
+    pub fn stale_after(&self) -> Duration {
+        Duration::from_millis(self.stale_after_ms)
+    }
+
+    /// `max_future_ms` as a duration.
+    pub fn max_future(&self) -> Duration {
+        Duration::from_millis(self.max_future_ms)
+    }
 }
 
 /// Why a configuration cannot be used.

@@ -132,7 +132,7 @@ impl SiteFusion {
     }
 
     fn max_age_ns(&self) -> i64 {
-        self.config.max_age_ms.min(i64::MAX as u64 / 1_000_000) as i64 * 1_000_000
+        crate::config::ns(self.config.max_age())
     }
 
     /// The live site tracks, by id.

@@ -11,11 +11,12 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::sync::Arc;
+use std::time::Duration;
 
 use nalgebra::{Isometry2, Matrix2, Point2, Vector2};
 use sitetrack_proto::{self as wire, Id};
 
-use crate::config::{IngestConfig, ServerConfig};
+use crate::config::{IngestConfig, ServerConfig, ns};
 use crate::fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
 use crate::metrics::{Metrics, Rejection};
 use crate::store::{FrameRecord, ObservationRecord, ResumeState};
@@ -54,7 +55,7 @@ pub struct RobotView {
 pub enum Presence {
     /// Its liveliness token is up and it sent something recently.
     Online,
-    /// Its token is up but it has been silent for `stale_after_ms`.
+    /// Its token is up but it has been silent for `ingest.stale_after_ms`.
     Stale,
     /// No token.
     Offline,
@@ -90,8 +91,8 @@ impl RobotView {
     }
 
     /// Presence at `now_ns`: online, stale (token up, silent) or offline.
-    pub fn presence(&self, now_ns: i64, stale_after_ms: u64) -> Presence {
-        let recent = self.last_seen_ns.is_some_and(|t| now_ns.saturating_sub(t) <= stale_after_ms as i64 * 1_000_000);
+    pub fn presence(&self, now_ns: i64, stale_after: Duration) -> Presence {
+        let recent = self.last_seen_ns.is_some_and(|t| now_ns.saturating_sub(t) <= ns(stale_after));
         match (self.token_alive, recent) {
             (false, _) => Presence::Offline,
             (true, true) => Presence::Online,
@@ -287,7 +288,7 @@ impl Ingest {
             Rejection::Malformed
         })?;
         self.check_key(key, &frame.site_id, &frame.robot_id)?;
-        let max_future_ns = self.config.max_future_ms.min(i64::MAX as u64 / 1_000_000) as i64 * 1_000_000;
+        let max_future_ns = ns(self.config.max_future());
         if frame.stamp_ns <= 0 || frame.stamp_ns.saturating_sub(received_ns) > max_future_ns {
             return Err(Rejection::BadStamp);
         }
@@ -311,10 +312,10 @@ impl Ingest {
             self.metrics.robot(robot.as_str(), |c| c.frames_duplicate += 1);
             return Ok(Accepted::Duplicate);
         }
-        let age_ms = received_ns.saturating_sub(frame.stamp_ns) / 1_000_000;
+        let age_ns = received_ns.saturating_sub(frame.stamp_ns);
         // Recovered: a hole filled, or a new frame that came late (from the cache). Frames
         // from before a restart (history returns the whole cache) are not counted.
-        let recovered = outcome == SeqOutcome::FillsHole || (outcome == SeqOutcome::Next && age_ms > self.config.recovered_after_ms as i64);
+        let recovered = outcome == SeqOutcome::FillsHole || (outcome == SeqOutcome::Next && age_ns > ns(self.config.recovered_after()));
         let fresh =
             frame.run_id == run.run_id && run.fused_stamp_ns.is_none_or(|s| frame.stamp_ns > s) && !self.fusion.is_stale(frame.stamp_ns);
         if fresh {
@@ -440,7 +441,7 @@ impl Ingest {
 
     /// Periodic work at wall-clock `now_ns`: holes past their grace become gaps.
     pub fn tick(&mut self, now_ns: i64) {
-        let grace_ns = self.config.gap_grace_ms as i64 * 1_000_000;
+        let grace_ns = ns(self.config.gap_grace());
         for (robot, run) in &mut self.runs {
             let lost = run.expire(now_ns, grace_ns);
             if lost > 0 {
@@ -609,11 +610,11 @@ mod tests {
         g.liveliness("sitetrack/site-a/robot/r1", true);
         g.frame(key, &payload("site-a", "r1", 1, 0, 1, [1.0, 1.0]), 0).unwrap();
         let view = |g: &Ingest| g.robots().into_iter().find(|r| r.robot_id == id("r1")).unwrap();
-        assert_eq!(view(&g).presence(1_000 * MS, 2000), Presence::Online);
-        assert_eq!(view(&g).presence(3_000 * MS, 2000), Presence::Stale);
+        assert_eq!(view(&g).presence(1_000 * MS, Duration::from_secs(2)), Presence::Online);
+        assert_eq!(view(&g).presence(3_000 * MS, Duration::from_secs(2)), Presence::Stale);
         let ended = g.liveliness("sitetrack/site-a/robot/r1", false);
         assert_eq!(ended.len(), 1, "its site track ends with it");
-        assert_eq!(view(&g).presence(1_000 * MS, 2000), Presence::Offline);
+        assert_eq!(view(&g).presence(1_000 * MS, Duration::from_secs(2)), Presence::Offline);
         // Tokens of other sites and garbage keys are ignored.
         assert!(g.liveliness("sitetrack/site-b/robot/r1", true).is_empty());
         assert!(g.liveliness("not/a/key", true).is_empty());

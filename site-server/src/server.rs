@@ -190,7 +190,7 @@ impl Server {
         drop(to_ingest);
 
         // Ingest task.
-        let stale_after_ms = config.ingest.stale_after_ms;
+        let stale_after = config.ingest.stale_after();
         let ingest_task = {
             let metrics = metrics.clone();
             let mut task = IngestTask {
@@ -199,7 +199,7 @@ impl Server {
                 to_writer,
                 live: live.clone(),
                 events: events.clone(),
-                stale_after_ms,
+                stale_after,
             };
             let mut stop_rx = stop_rx.clone();
             tokio::spawn(async move {
@@ -240,7 +240,7 @@ impl Server {
             store: store.clone(),
             metrics: metrics.clone(),
             events: events.clone(),
-            stale_after_ms,
+            stale_after,
             clock: Arc::new(WallClock),
             shutdown: stop_rx.clone(),
         };
@@ -316,7 +316,7 @@ struct IngestTask {
     to_writer: mpsc::Sender<(Instant, Record)>,
     live: Arc<RwLock<LiveSnapshot>>,
     events: broadcast::Sender<LiveMessage>,
-    stale_after_ms: u64,
+    stale_after: Duration,
 }
 
 impl IngestTask {
@@ -403,7 +403,7 @@ impl IngestTask {
 
     fn publish_robots(&self, now: i64) {
         let robots = self.ingest.robots();
-        let json: Vec<_> = robots.iter().map(|r| robot_json(r, self.ingest.metrics(), now, self.stale_after_ms)).collect();
+        let json: Vec<_> = robots.iter().map(|r| robot_json(r, self.ingest.metrics(), now, self.stale_after)).collect();
         self.live.write().unwrap_or_else(|p| p.into_inner()).robots = robots;
         self.broadcast("robots", &json);
     }

@@ -61,7 +61,7 @@ fn state(dir: &std::path::Path) -> AppState {
         store,
         metrics: Arc::new(Metrics::default()),
         events: tokio::sync::broadcast::channel(16).0,
-        stale_after_ms: 2000,
+        stale_after: std::time::Duration::from_secs(2),
         clock: std::sync::Arc::new(sitetrack_common::ManualClock::new(T0 + 3_600_000_000_000)),
         shutdown: tokio::sync::watch::channel(false).1,
     }

@@ -41,7 +41,7 @@ pub(super) async fn health(State(s): State<AppState>) -> Json<HealthJson> {
 pub(super) async fn robots(State(s): State<AppState>) -> Json<Vec<RobotJson>> {
     let now = s.clock.now_ns();
     let live = s.live.read().unwrap_or_else(|p| p.into_inner());
-    Json(live.robots.iter().map(|r| robot_json(r, &s.metrics, now, s.stale_after_ms)).collect())
+    Json(live.robots.iter().map(|r| robot_json(r, &s.metrics, now, s.stale_after)).collect())
 }
 
 #[utoipa::path(get, path = "/api/v1/tracks/live", params(LiveParams),

@@ -116,8 +116,8 @@ pub struct RobotJson {
 }
 
 /// JSON of a robot as the API shows it at `now_ns`.
-pub fn robot_json(r: &RobotView, metrics: &Metrics, now_ns: i64, stale_after_ms: u64) -> RobotJson {
-    let presence = r.presence(now_ns, stale_after_ms);
+pub fn robot_json(r: &RobotView, metrics: &Metrics, now_ns: i64, stale_after: std::time::Duration) -> RobotJson {
+    let presence = r.presence(now_ns, stale_after);
     let c = metrics.robot_counters(r.robot_id.as_str());
     RobotJson {
         robot_id: r.robot_id.to_string(),

@@ -71,8 +71,8 @@ pub struct AppState {
     pub metrics: Arc<Metrics>,
     /// The live stream's broadcast.
     pub events: broadcast::Sender<LiveMessage>,
-    /// A robot silent this long is `stale`, ms.
-    pub stale_after_ms: u64,
+    /// A robot silent this long is `stale`.
+    pub stale_after: std::time::Duration,
     /// Wall clock (tests pass a [`sitetrack_common::ManualClock`]).
     pub clock: Arc<dyn Clock>,
     /// Becomes true when the server shuts down: live streams end then.

@@ -67,7 +67,7 @@ fn snapshot_event(s: &AppState) -> Event {
     let live = s.live.read().unwrap_or_else(|p| p.into_inner());
     let snap = SnapshotJson {
         tracks: live.tracks.iter().map(SiteTrackJson::from).collect(),
-        robots: live.robots.iter().map(|r| robot_json(r, &s.metrics, now, s.stale_after_ms)).collect(),
+        robots: live.robots.iter().map(|r| robot_json(r, &s.metrics, now, s.stale_after)).collect(),
         alerts: live.alerts.iter().map(AlertJson::from).collect(),
     };
     Event::default().event("snapshot").data(serde_json::to_string(&snap).unwrap_or_default())
