@@ -66,7 +66,7 @@ pub struct RunSummary {
     pub frames_published: u64,
     /// Frames the pipeline rejected (bad stamp, no usable point, bad pose).
     pub frames_rejected: u64,
-    /// Frames or statuses the sink failed to send.
+    /// Frames the sink failed to send.
     pub publish_errors: u64,
     /// Status messages the sink took.
     pub status_published: u64,
@@ -278,10 +278,8 @@ impl<S: Sink, C: Clock> Runner<S, C> {
         let status = self.status();
         match self.sink.send_status(&status).await {
             Ok(()) => self.summary.status_published += 1,
-            Err(e) => {
-                self.summary.publish_errors += 1;
-                tracing::warn!("{e}");
-            }
+            // Logged only: `publish_errors` counts frames, which statuses report as dropped.
+            Err(e) => tracing::warn!("status not sent: {e}"),
         }
         self.last_status_ns = now;
         (self.period_frames, self.period_total_ms, self.period_max_ms) = (0, 0.0, 0.0);

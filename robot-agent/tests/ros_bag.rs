@@ -3,6 +3,8 @@
 //! in-process simulator run. Needs `pip install -r tests/requirements.txt`.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -253,24 +255,11 @@ fn realtime_replay_keeps_the_recorded_pace_with_stamps_from_now() {
     assert!(first >= wall_ns(before) && last <= wall_ns(after), "played at the recorded pace: {first}..{last}");
 }
 
-/// A Zenoh session listening on a loopback port it picks itself, and the endpoint it
-/// bound (read back from the session: no probing for a free port).
-async fn listener() -> (zenoh::Session, String) {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").expect("mode");
-    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]").expect("listen");
-    c.insert_json5("connect/endpoints", "[]").expect("connect");
-    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
-    let session = zenoh::open(c).await.expect("open listener session");
-    let endpoint = session.info().locators().await.first().map(ToString::to_string).expect("a bound endpoint");
-    (session, endpoint)
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn replay_publish_sends_every_paired_scan_as_a_track_frame() {
     let dir = tempfile::tempdir().unwrap();
     let bag = write_bag(dir.path(), "none");
-    let (session, endpoint) = listener().await;
+    let (session, endpoint) = common::listener().await;
     let site = sitetrack_proto::Id::parse("site-r").unwrap();
     let frames = session.declare_subscriber(sitetrack_proto::keys::all_tracks(&site)).await.unwrap();
     let cfg = dir.path().join("agent.toml");

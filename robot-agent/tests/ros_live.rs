@@ -4,6 +4,8 @@
 //! scouting off.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::time::Duration;
 
 use robot_agent::{AgentConfig, SourceConfig, ZenohConfig};
@@ -12,19 +14,6 @@ use sitetrack_proto as wire;
 use sitetrack_ros::msgs::datatype;
 use sitetrack_ros::{Detection2D, Detection2DArray, Endianness, Header, Hypothesis, Odometry, PointCloud2, PointField, Pose};
 use sitetrack_sim::{SimConfig, Simulator};
-
-/// A Zenoh session listening on a loopback port it picks itself, and the endpoint it
-/// bound (read back from the session: no probing for a free port).
-async fn listener() -> (zenoh::Session, String) {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").expect("mode");
-    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]").expect("listen");
-    c.insert_json5("connect/endpoints", "[]").expect("connect");
-    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
-    let session = zenoh::open(c).await.expect("open listener session");
-    let endpoint = session.info().locators().await.first().map(ToString::to_string).expect("a bound endpoint");
-    (session, endpoint)
-}
 
 fn header(stamp_ns: i64, frame: &str) -> Header {
     Header { stamp_ns, frame_id: frame.into() }
@@ -59,8 +48,8 @@ fn cloud(stamp_ns: i64, points: &[[f32; 3]]) -> Vec<u8> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
-    let (bridge, bridge_endpoint) = listener().await;
-    let (site, site_endpoint) = listener().await;
+    let (bridge, bridge_endpoint) = common::listener().await;
+    let (site, site_endpoint) = common::listener().await;
     let site_id = wire::Id::parse("demo").unwrap();
     let frames_sub = site.declare_subscriber(wire::keys::all_tracks(&site_id)).await.unwrap();
 

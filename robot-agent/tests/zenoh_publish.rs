@@ -2,28 +2,17 @@
 //! contiguous `TrackFrame` seqs, decodable payloads, status messages and a liveliness
 //! token that goes away when the agent stops.
 
+mod common;
+
 use std::process::Command;
 use std::time::Duration;
 
 use sitetrack_proto as wire;
 use zenoh::sample::SampleKind;
 
-/// A Zenoh session listening on a loopback port it picks itself, and the endpoint it
-/// bound (read back from the session: no probing for a free port).
-async fn listener() -> (zenoh::Session, String) {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").expect("mode");
-    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]").expect("listen");
-    c.insert_json5("connect/endpoints", "[]").expect("connect");
-    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
-    let session = zenoh::open(c).await.expect("open listener session");
-    let endpoint = session.info().locators().await.first().map(ToString::to_string).expect("a bound endpoint");
-    (session, endpoint)
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn agent_binary_publishes_frames_status_and_liveliness() {
-    let (session, endpoint) = listener().await;
+    let (session, endpoint) = common::listener().await;
     let site = wire::Id::parse("test-site").expect("id");
     let frames = session.declare_subscriber(wire::keys::all_tracks(&site)).await.expect("subscriber");
     let status = session.declare_subscriber(wire::keys::all_status(&site)).await.expect("subscriber");
