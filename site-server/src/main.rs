@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use site_server::ServerConfig;
+#[cfg(feature = "demo")]
 use site_server::demo::{Demo, DemoOptions};
 
 /// Input that cannot be used: exit code 2.
@@ -31,6 +32,7 @@ enum Command {
         config: Option<PathBuf>,
     },
     /// The server plus simulated robots whose views overlap, on loopback, until Ctrl-C.
+    #[cfg(feature = "demo")]
     Demo {
         /// Simulated robots (1..=32).
         #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=32))]
@@ -88,6 +90,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 server.shutdown().await
             })
         }
+        #[cfg(feature = "demo")]
         Command::Demo { robots, listen, zenoh, data_dir } => {
             if listen.parse::<std::net::SocketAddr>().is_err() {
                 return Err(BadInput(format!("--listen {listen:?} is not an address such as 127.0.0.1:8080")).into());
