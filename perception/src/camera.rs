@@ -35,19 +35,19 @@ pub struct BoundingBox {
 /// Why a box was skipped.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum BoxError {
-    #[error("box has a non-finite column or score")]
     /// A column or the score is NaN or infinite.
+    #[error("box has a non-finite column or score")]
     NonFinite,
-    #[error("box has u_min {u_min} > u_max {u_max}")]
     /// The left edge is right of the right edge.
+    #[error("box has u_min {u_min} > u_max {u_max}")]
     Inverted {
         /// Left edge, pixels.
         u_min: f64,
         /// Right edge, pixels.
         u_max: f64,
     },
-    #[error("box is {width_px} px wide, wider than the panorama")]
     /// The box spans a full turn or more.
+    #[error("box is {width_px} px wide, wider than the panorama")]
     TooWide {
         /// Its width, pixels.
         width_px: f64,

@@ -104,8 +104,8 @@ impl PairingCounters {
 /// Scans queued at most; past this the oldest is paired with what has been seen.
 const MAX_QUEUED_SCANS: usize = 64;
 
-#[derive(Debug, Clone)]
 /// Pairs stamped scans with the pose at their stamp and the nearest detections.
+#[derive(Debug, Clone)]
 pub struct Pairer {
     tolerance_ns: i64,
     max_gap_ns: i64,

@@ -35,8 +35,8 @@ pub struct Frame<'a> {
 /// Why a frame was rejected. The pipeline's state is unchanged by a rejected frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
-    #[error("scan stamp {stamp_ns} ns does not come after the previous scan's {previous_ns} ns; frame skipped")]
     /// The stamp goes back or repeats.
+    #[error("scan stamp {stamp_ns} ns does not come after the previous scan's {previous_ns} ns; frame skipped")]
     StampNotIncreasing {
         /// The previous frame's stamp, ns.
         previous_ns: i64,
@@ -57,8 +57,8 @@ pub enum FrameError {
         /// Points in the band but outside the grid.
         out_of_grid: u64,
     },
-    #[error("LiDAR pose is not finite; frame skipped")]
     /// The LiDAR pose holds a NaN or infinite value.
+    #[error("LiDAR pose is not finite; frame skipped")]
     NonFinitePose,
 }
 

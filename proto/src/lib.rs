@@ -20,33 +20,33 @@ pub use domain::{Id, Label, MotionState};
 /// Why a payload could not be turned into a domain message.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WireError {
-    #[error("malformed protobuf: {0}")]
     /// The bytes are not protobuf of this message.
+    #[error("malformed protobuf: {0}")]
     Decode(#[from] prost::DecodeError),
-    #[error("missing field {0}")]
     /// A required message field is absent.
+    #[error("missing field {0}")]
     MissingField(&'static str),
-    #[error("field {field} holds {value:?}, not an id of [a-z0-9_-]{{1,64}}")]
     /// A site or robot id that cannot be used in a key expression.
+    #[error("field {field} holds {value:?}, not an id of [a-z0-9_-]{{1,64}}")]
     InvalidId {
         /// The field.
         field: &'static str,
         /// Its value (at most 80 characters).
         value: String,
     },
-    #[error("field {0} is not a finite number")]
     /// A number is NaN or infinite.
+    #[error("field {0} is not a finite number")]
     NonFinite(&'static str),
-    #[error("field {field} holds unknown enum value {value}")]
     /// An enum holds a value this version does not know.
+    #[error("field {field} holds unknown enum value {value}")]
     UnknownEnum {
         /// The field.
         field: &'static str,
         /// The raw value.
         value: i32,
     },
-    #[error("field {0} holds a zero quaternion")]
     /// A quaternion of length zero.
+    #[error("field {0} holds a zero quaternion")]
     ZeroQuaternion(&'static str),
 }
 

@@ -27,8 +27,8 @@ use sitetrack_perception::{BoundingBox, Extrinsic, Label, Paired, Pairer, Pairin
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum PoseType {
-    #[default]
     /// `nav_msgs/msg/Odometry`.
+    #[default]
     Odometry,
     /// `geometry_msgs/msg/PoseStamped`.
     PoseStamped,
@@ -161,24 +161,24 @@ pub enum Topic {
 /// Why a message was not taken.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MessageError {
-    #[error("{topic}: {source}")]
     /// The payload is not valid CDR of the topic's type.
+    #[error("{topic}: {source}")]
     Cdr {
         /// The topic.
         topic: String,
         /// What the decoder said.
         source: CdrError,
     },
-    #[error("{topic}: {source}")]
     /// The cloud cannot be read as x, y, z points.
+    #[error("{topic}: {source}")]
     Cloud {
         /// The topic.
         topic: String,
         /// What the reader said.
         source: CloudError,
     },
-    #[error("{topic}: carries {got}, expected {expected}")]
     /// The message's schema is not the topic's type.
+    #[error("{topic}: carries {got}, expected {expected}")]
     WrongType {
         /// The topic.
         topic: String,

@@ -16,20 +16,20 @@ pub enum Endianness {
 /// Why a payload cannot be decoded. `at` is a byte offset after the 4-byte header.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum CdrError {
-    #[error("payload of {len} bytes is shorter than the 4-byte CDR encapsulation header")]
     /// The payload is shorter than the encapsulation header.
+    #[error("payload of {len} bytes is shorter than the 4-byte CDR encapsulation header")]
     NoHeader {
         /// Its length.
         len: usize,
     },
-    #[error("unsupported CDR encapsulation {kind:#06x}: plain CDR (0x0000 big endian, 0x0001 little endian) is what ROS 2 sends")]
     /// An encapsulation other than plain CDR.
+    #[error("unsupported CDR encapsulation {kind:#06x}: plain CDR (0x0000 big endian, 0x0001 little endian) is what ROS 2 sends")]
     Encapsulation {
         /// The encapsulation id.
         kind: u16,
     },
-    #[error("truncated at {what}: {need} bytes needed at offset {at}, the payload ends at {len}")]
     /// The payload ends inside a field.
+    #[error("truncated at {what}: {need} bytes needed at offset {at}, the payload ends at {len}")]
     Truncated {
         /// The field.
         what: &'static str,
@@ -40,8 +40,8 @@ pub enum CdrError {
         /// Bytes in the payload.
         len: usize,
     },
-    #[error("{what}: a sequence of {count} elements cannot fit in the {left} bytes left")]
     /// A sequence longer than what is left of the payload.
+    #[error("{what}: a sequence of {count} elements cannot fit in the {left} bytes left")]
     Length {
         /// The field.
         what: &'static str,
@@ -50,20 +50,20 @@ pub enum CdrError {
         /// Bytes left.
         left: usize,
     },
-    #[error("{what}: string is not NUL-terminated")]
     /// A string without its terminating NUL.
+    #[error("{what}: string is not NUL-terminated")]
     Unterminated {
         /// The field.
         what: &'static str,
     },
-    #[error("{what}: string is not UTF-8")]
     /// A string that is not UTF-8.
+    #[error("{what}: string is not UTF-8")]
     Utf8 {
         /// The field.
         what: &'static str,
     },
-    #[error("{0}")]
     /// A value the message does not allow.
+    #[error("{0}")]
     Invalid(String),
 }
 

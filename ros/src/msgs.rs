@@ -219,22 +219,22 @@ pub struct PointCloud2<'a> {
 /// Why a PointCloud2's points cannot be read.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum CloudError {
-    #[error(transparent)]
     /// The payload is not CDR of a PointCloud2.
+    #[error(transparent)]
     Cdr(#[from] CdrError),
-    #[error("the cloud has no `{0}` field")]
     /// No field of this name.
+    #[error("the cloud has no `{0}` field")]
     NoField(&'static str),
-    #[error("field `{name}` has datatype {datatype}; x, y and z must be FLOAT32 (7) or FLOAT64 (8)")]
     /// A coordinate field of a type that is not a number.
+    #[error("field `{name}` has datatype {datatype}; x, y and z must be FLOAT32 (7) or FLOAT64 (8)")]
     FieldType {
         /// The field.
         name: &'static str,
         /// Its type.
         datatype: u8,
     },
-    #[error("field `{name}` at offset {offset} ({size} bytes) does not fit in point_step {point_step}")]
     /// A field that does not fit in a point.
+    #[error("field `{name}` at offset {offset} ({size} bytes) does not fit in point_step {point_step}")]
     FieldOutsidePoint {
         /// The field.
         name: &'static str,
@@ -245,8 +245,8 @@ pub enum CloudError {
         /// Bytes per point.
         point_step: u32,
     },
-    #[error("row_step {row_step} is smaller than width {width} x point_step {point_step}")]
     /// Rows shorter than their points.
+    #[error("row_step {row_step} is smaller than width {width} x point_step {point_step}")]
     RowStep {
         /// Bytes per row.
         row_step: u32,
@@ -255,8 +255,8 @@ pub enum CloudError {
         /// Bytes per point.
         point_step: u32,
     },
-    #[error("data has {len} bytes; height {height} x row_step {row_step} needs {need}")]
     /// Fewer data bytes than the rows need.
+    #[error("data has {len} bytes; height {height} x row_step {row_step} needs {need}")]
     DataLength {
         /// Bytes of data.
         len: usize,

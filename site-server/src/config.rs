@@ -183,19 +183,19 @@ impl IngestConfig {
 /// Why a configuration cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot parse server configuration: {0}")]
     /// Not TOML, or not these fields.
+    #[error("cannot parse server configuration: {0}")]
     Parse(String),
-    #[error("{field} {value:?} must match [a-z0-9_-]{{1,64}}")]
     /// An id that cannot be used in a key expression.
+    #[error("{field} {value:?} must match [a-z0-9_-]{{1,64}}")]
     BadId {
         /// The field.
         field: String,
         /// Its value.
         value: String,
     },
-    #[error("invalid server configuration: {0}")]
     /// A value that cannot work.
+    #[error("invalid server configuration: {0}")]
     Invalid(String),
 }
 

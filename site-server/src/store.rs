@@ -22,19 +22,19 @@ use crate::fusion::SiteTrack;
 /// A storage operation failed.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    #[error("sqlite: {0}")]
     /// SQLite failed.
+    #[error("sqlite: {0}")]
     Sqlite(#[from] rusqlite::Error),
-    #[error("cannot create data directory {path}: {source}")]
     /// The data directory cannot be created.
+    #[error("cannot create data directory {path}: {source}")]
     DataDir {
         /// The directory.
         path: String,
         /// What the system said.
         source: std::io::Error,
     },
-    #[error("stored row {0} is corrupt")]
     /// A stored value this version cannot read.
+    #[error("stored row {0} is corrupt")]
     Corrupt(&'static str),
 }
 

@@ -23,46 +23,46 @@ use crate::runner::{Pace, pace};
 /// Why a bag cannot be read.
 #[derive(Debug, thiserror::Error)]
 pub enum BagError {
-    #[error("{}: {source}", path.display())]
     /// The file or folder cannot be read.
+    #[error("{}: {source}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
         /// What the system said.
         source: std::io::Error,
     },
-    #[error("{}: {message}", path.display())]
     /// `metadata.yaml` cannot be used.
+    #[error("{}: {message}", path.display())]
     Metadata {
         /// The file.
         path: PathBuf,
         /// What was wrong.
         message: String,
     },
-    #[error("{}: storage {storage:?} is not supported; sitetrack reads MCAP bags (convert with `ros2 bag convert` or rosbags-convert)", path.display())]
     /// The bag is not MCAP.
+    #[error("{}: storage {storage:?} is not supported; sitetrack reads MCAP bags (convert with `ros2 bag convert` or rosbags-convert)", path.display())]
     Storage {
         /// The bag.
         path: PathBuf,
         /// Its storage identifier.
         storage: String,
     },
-    #[error("{}: not a ROS 2 bag (a folder with metadata.yaml, or an .mcap file)", path.display())]
     /// Neither a rosbag2 folder nor an MCAP file.
+    #[error("{}: not a ROS 2 bag (a folder with metadata.yaml, or an .mcap file)", path.display())]
     NotABag {
         /// The path given.
         path: PathBuf,
     },
-    #[error("{}: {source}", path.display())]
     /// The MCAP file is corrupt or truncated.
+    #[error("{}: {source}", path.display())]
     Mcap {
         /// The file.
         path: PathBuf,
         /// What mcap said.
         source: mcap::McapError,
     },
-    #[error("{}: message {sequence} on {topic}: zstd: {source}", path.display())]
     /// A message's rosbag2 zstd compression cannot be undone.
+    #[error("{}: message {sequence} on {topic}: zstd: {source}", path.display())]
     Decompress {
         /// The file.
         path: PathBuf,

@@ -198,8 +198,8 @@ pub struct HeatmapJson {
     pub max: u64,
 }
 
-#[derive(Debug, Serialize, ToSchema)]
 /// `GET /health`.
+#[derive(Debug, Serialize, ToSchema)]
 pub struct HealthJson {
     /// `ok`.
     pub status: String,
@@ -211,8 +211,8 @@ pub struct HealthJson {
     pub stored_rows: u64,
 }
 
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
 /// `GET /tracks/live`.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct LiveTracksJson {
     /// The site served.
     pub site_id: String,
@@ -222,8 +222,8 @@ pub struct LiveTracksJson {
     pub tracks: Vec<SiteTrackJson>,
 }
 
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
 /// `GET /tracks`: one page.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct TrackPageJson {
     /// Site-track updates, oldest first.
     pub items: Vec<SiteTrackJson>,
@@ -231,8 +231,8 @@ pub struct TrackPageJson {
     pub next_cursor: Option<String>,
 }
 
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
 /// `GET /tracks/{id}`.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct TrajectoryJson {
     /// The site track.
     pub id: u64,

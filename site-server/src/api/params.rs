@@ -53,19 +53,19 @@ pub(super) fn parse_time(name: &str, text: &str) -> Result<i64, Problem> {
     i64::try_from(t.unix_timestamp_nanos()).map_err(|_| Problem::bad_request(format!("{name} is out of range")))
 }
 
+/// `GET /tracks/live`.
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
-/// `GET /tracks/live`.
 pub struct LiveParams {
     /// Only tracks with this label.
     pub label: Option<String>,
 }
 
+/// `GET /tracks`.
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
-/// `GET /tracks`.
 pub struct HistoryParams {
     /// Start, RFC 3339 (default: one hour before `to`).
     pub from: Option<String>,
@@ -81,10 +81,10 @@ pub struct HistoryParams {
     pub cursor: Option<String>,
 }
 
+/// `GET /alerts`.
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
-/// `GET /alerts`.
 pub struct AlertParams {
     /// Start, RFC 3339 (default: one hour before `to`).
     pub from: Option<String>,
@@ -96,10 +96,10 @@ pub struct AlertParams {
     pub limit: Option<String>,
 }
 
+/// `GET /heatmap`.
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
-/// `GET /heatmap`.
 pub struct HeatmapParams {
     /// Start, RFC 3339 (default: one hour before `to`).
     pub from: Option<String>,
@@ -111,10 +111,10 @@ pub struct HeatmapParams {
     pub cell_m: Option<String>,
 }
 
+/// `GET /tracks.csv`.
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
-/// `GET /tracks.csv`.
 pub struct CsvParams {
     /// Start, RFC 3339 (default: one hour before `to`).
     pub from: Option<String>,
@@ -126,10 +126,10 @@ pub struct CsvParams {
     pub label: Option<String>,
 }
 
+/// `GET /tracks/{id}`.
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
-/// `GET /tracks/{id}`.
 pub struct TrajectoryParams {
     /// Start, RFC 3339 (default: the track's beginning).
     pub from: Option<String>,
