@@ -56,6 +56,17 @@ pub fn session_config(s: &SessionSettings<'_>) -> Result<zenoh::Config, ZenohCon
     Ok(c)
 }
 
+/// `d` in nanoseconds, as stamps are counted, saturating at `i64::MAX`.
+pub fn nanos(d: Duration) -> i64 {
+    i64::try_from(d.as_nanos()).unwrap_or(i64::MAX)
+}
+
+/// The endpoints a Zenoh session listens on, with the ports it really bound (a
+/// configured `tcp/127.0.0.1:0` comes back with its port).
+pub async fn bound_endpoints(session: &zenoh::Session) -> Vec<String> {
+    session.info().locators().await.iter().map(ToString::to_string).collect()
+}
+
 /// Wall time as sitetrack stamps it: nanoseconds since the UNIX epoch.
 pub trait Clock: Send + Sync + std::fmt::Debug {
     /// Now, ns since the UNIX epoch.
@@ -85,7 +96,7 @@ impl ManualClock {
 
     /// Moves the clock forward by `d`.
     pub fn advance(&self, d: Duration) {
-        self.0.fetch_add(i64::try_from(d.as_nanos()).unwrap_or(i64::MAX), Ordering::SeqCst);
+        self.0.fetch_add(nanos(d), Ordering::SeqCst);
     }
 
     /// Sets the clock.

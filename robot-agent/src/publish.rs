@@ -75,7 +75,7 @@ impl Publisher {
     /// The endpoints this session listens on, with their bound ports (none unless
     /// `zenoh.listen` names some).
     pub async fn endpoints(&self) -> Vec<String> {
-        self.session.info().locators().await.iter().map(ToString::to_string).collect()
+        sitetrack_common::bound_endpoints(&self.session).await
     }
 
     /// Waits until a subscriber matches the tracks key, at most `timeout`; returns

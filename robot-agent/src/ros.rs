@@ -252,6 +252,11 @@ impl Intake {
         &self.counters
     }
 
+    /// Input dropped before the pipeline: messages not taken and scans not paired.
+    pub fn dropped(&self) -> u64 {
+        self.counters.bad() + self.pairer.counters().dropped()
+    }
+
     /// What the pairing did.
     pub fn pairing(&self) -> &PairingCounters {
         self.pairer.counters()

@@ -89,8 +89,7 @@ pub enum Pace {
 /// late (a sensor's period: after a stall every frame whose time has passed is dropped
 /// at once, without waiting, and the next one is processed on time), else waited for.
 pub fn pace(due_ns: i64, now_ns: i64, late_after: Duration) -> Pace {
-    let late_after_ns = i64::try_from(late_after.as_nanos()).unwrap_or(i64::MAX);
-    if now_ns.saturating_sub(due_ns) > late_after_ns {
+    if now_ns.saturating_sub(due_ns) > sitetrack_common::nanos(late_after) {
         Pace::Late
     } else {
         Pace::Wait(Duration::from_nanos(due_ns.saturating_sub(now_ns).max(0).unsigned_abs()))
@@ -272,7 +271,7 @@ impl<S: Sink, C: Clock> Runner<S, C> {
     /// Sends a RobotStatus if its period has passed since the last one.
     pub async fn status_if_due(&mut self) {
         let now = self.clock.now_ns();
-        if now.saturating_sub(self.last_status_ns) < i64::try_from(self.status_period.as_nanos()).unwrap_or(i64::MAX) {
+        if now.saturating_sub(self.last_status_ns) < sitetrack_common::nanos(self.status_period) {
             return;
         }
         let status = self.status();

@@ -146,11 +146,6 @@ pub struct RobotConfig {
     pub site_from_map: PlanarPose,
 }
 
-/// `d` in nanoseconds, saturating at `i64::MAX`.
-pub(crate) fn ns(d: Duration) -> i64 {
-    i64::try_from(d.as_nanos()).unwrap_or(i64::MAX)
-}
-
 impl SiteFusionConfig {
     /// `max_age_ms` as a duration.
     pub fn max_age(&self) -> Duration {

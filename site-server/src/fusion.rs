@@ -132,7 +132,7 @@ impl SiteFusion {
     }
 
     fn max_age_ns(&self) -> i64 {
-        crate::config::ns(self.config.max_age())
+        sitetrack_common::nanos(self.config.max_age())
     }
 
     /// The live site tracks, by id.

@@ -14,9 +14,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use nalgebra::{Isometry2, Matrix2, Point2, Vector2};
+use sitetrack_common::nanos as ns;
 use sitetrack_proto::{self as wire, Id};
 
-use crate::config::{IngestConfig, ServerConfig, ns};
+use crate::config::{IngestConfig, ServerConfig};
 use crate::fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
 use crate::metrics::{Metrics, Rejection};
 use crate::store::{FrameRecord, ObservationRecord, ResumeState};

@@ -267,7 +267,7 @@ impl Server {
     /// The endpoints the Zenoh session listens on, with the ports it really bound (a
     /// configured `tcp/127.0.0.1:0` comes back with its port).
     pub async fn zenoh_endpoints(&self) -> Vec<String> {
-        self.session.info().locators().await.iter().map(ToString::to_string).collect()
+        sitetrack_common::bound_endpoints(&self.session).await
     }
 
     /// One [`sitetrack_common::listening_line`] per listener, HTTP first.

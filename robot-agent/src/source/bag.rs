@@ -413,6 +413,6 @@ impl<C: Clock> Source for BagSource<'_, C> {
     }
 
     fn dropped(&self) -> u64 {
-        self.intake().bad() + self.pairing().dropped()
+        self.intake.dropped()
     }
 }

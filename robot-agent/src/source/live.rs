@@ -124,7 +124,7 @@ impl Source for LiveRosSource {
     }
 
     fn dropped(&self) -> u64 {
-        self.intake.counters().bad() + self.intake.pairing().dropped() + self.overflow.load(Ordering::Relaxed)
+        self.intake.dropped() + self.overflow.load(Ordering::Relaxed)
     }
 }
 
