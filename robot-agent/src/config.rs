@@ -7,7 +7,7 @@
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
-use sitetrack_common::{SessionSettings, ZenohConfigError, session_config};
+use sitetrack_common::{SessionSettings, TlsFiles, ZenohConfigError, refuse_plain_tcp_off_loopback, session_config};
 use sitetrack_perception::{ConfigError, PipelineConfig};
 use sitetrack_proto as wire;
 use sitetrack_sim::SimConfig;
@@ -104,6 +104,10 @@ pub struct ZenohConfig {
     /// Longest wait between attempts to reconnect to a peer that went away (the site
     /// server restarting, say), milliseconds; attempts start 4 times more often.
     pub reconnect_max_ms: u64,
+    /// Mutual TLS (`[zenoh.tls]`: the site CA, this robot's certificate with CN = its
+    /// robot id, and its key; from `site-server certs robot ID`). Needed for `tls/`
+    /// endpoints; without it the endpoints must be plain TCP on loopback.
+    pub tls: Option<TlsFiles>,
 }
 
 impl Default for ZenohConfig {
@@ -116,19 +120,35 @@ impl Default for ZenohConfig {
             cache_frames: 600,
             heartbeat_ms: 500,
             reconnect_max_ms: 1000,
+            tls: None,
         }
     }
 }
 
 impl ZenohConfig {
     /// The zenoh configuration of these settings.
+    /// Plain TCP is refused off loopback (anyone on the network could read the tracks
+    /// and publish as this robot), and `tls/` endpoints need `[zenoh.tls]`.
     pub fn to_zenoh(&self) -> Result<zenoh::Config, ZenohConfigError> {
+        let refuse = |key, message| Err(ZenohConfigError { key, message });
+        if let Err(m) = refuse_plain_tcp_off_loopback("zenoh.connect", &self.connect) {
+            return refuse("connect/endpoints", m);
+        }
+        if let Err(m) = refuse_plain_tcp_off_loopback("zenoh.listen", &self.listen) {
+            return refuse("listen/endpoints", m);
+        }
+        match (&self.tls, self.connect.iter().chain(&self.listen).find(|e| e.starts_with("tls/"))) {
+            (None, Some(e)) => return refuse("transport/link/tls", format!("{e:?} needs [zenoh.tls] (site-server certs robot ID)")),
+            (Some(t), _) => t.check_readable().map_err(|message| ZenohConfigError { key: "transport/link/tls", message })?,
+            (None, None) => {}
+        }
         session_config(&SessionSettings {
             mode: &self.mode,
             connect: &self.connect,
             listen: &self.listen,
             multicast_scouting: self.multicast_scouting,
             reconnect_max: Some(Duration::from_millis(self.reconnect_max_ms)),
+            tls: self.tls.as_ref(),
         })
     }
 
@@ -292,5 +312,9 @@ mod tests {
         assert!(c.to_zenoh().is_ok());
         let bad = ZenohConfig { mode: "satellite".into(), ..ZenohConfig::default() };
         assert!(bad.to_zenoh().is_err());
+        let open = ZenohConfig { connect: vec!["tcp/10.0.0.2:7447".into()], ..ZenohConfig::default() };
+        assert_eq!(open.to_zenoh().unwrap_err().key, "connect/endpoints");
+        let no_files = ZenohConfig { connect: vec!["tls/10.0.0.2:7447".into()], ..ZenohConfig::default() };
+        assert!(no_files.to_zenoh().unwrap_err().message.contains("[zenoh.tls]"));
     }
 }

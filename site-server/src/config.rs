@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use nalgebra::Isometry2;
 use serde::{Deserialize, Serialize};
+use sitetrack_common::TlsFiles;
 use sitetrack_perception::PlanarPose;
 use sitetrack_proto::Id;
 
@@ -68,11 +69,51 @@ pub struct ServerZenohConfig {
     pub connect: Vec<String>,
     /// Multicast scouting; off so only the endpoints above are used.
     pub multicast_scouting: bool,
+    /// Mutual TLS (`site-server certs`): with it, `tls/` endpoints, and the access control
+    /// generated from `[robots]` and `viewers` (default deny). Without it, plain TCP on
+    /// loopback only.
+    pub tls: Option<TlsFiles>,
+    /// Certificate common names of viewers: sessions that may subscribe to the site's
+    /// keys and publish nothing.
+    pub viewers: Vec<String>,
 }
 
 impl Default for ServerZenohConfig {
     fn default() -> Self {
-        Self { mode: "peer".into(), listen: vec!["tcp/127.0.0.1:7447".into()], connect: Vec::new(), multicast_scouting: false }
+        Self {
+            mode: "peer".into(),
+            listen: vec!["tcp/127.0.0.1:7447".into()],
+            connect: Vec::new(),
+            multicast_scouting: false,
+            tls: None,
+            viewers: Vec::new(),
+        }
+    }
+}
+
+impl ServerZenohConfig {
+    /// The viewers' names, checked.
+    pub fn viewer_ids(&self) -> Result<Vec<Id>, ConfigError> {
+        self.viewers
+            .iter()
+            .map(|v| Id::parse(v).ok_or_else(|| ConfigError::BadId { field: "zenoh.viewers".into(), value: v.clone() }))
+            .collect()
+    }
+
+    /// Plain TCP stays on loopback, `tls/` needs the TLS files, a viewer is not a robot.
+    fn validate(&self, robots: &BTreeMap<String, RobotConfig>) -> Result<(), ConfigError> {
+        sitetrack_common::refuse_plain_tcp_off_loopback("zenoh.listen", &self.listen).map_err(ConfigError::Invalid)?;
+        sitetrack_common::refuse_plain_tcp_off_loopback("zenoh.connect", &self.connect).map_err(ConfigError::Invalid)?;
+        let tls_endpoint = self.listen.iter().chain(&self.connect).find(|e| e.starts_with("tls/"));
+        if let (Some(e), None) = (tls_endpoint, &self.tls) {
+            return Err(ConfigError::Invalid(format!("zenoh: {e:?} needs [zenoh.tls] (site-server certs init)")));
+        }
+        for v in self.viewer_ids()? {
+            if robots.contains_key(v.as_str()) {
+                return Err(ConfigError::Invalid(format!("zenoh.viewers: {v} is also a robot")));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -222,6 +263,7 @@ impl ServerConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.site()?;
         self.robot_transforms()?;
+        self.zenoh.validate(&self.robots)?;
         let finite_transforms = self.robots.values().all(|r| r.site_from_map.is_finite());
         let f = &self.fusion;
         let checks = [
@@ -271,6 +313,9 @@ mod tests {
             ("[fusion]\ngate_m = -1.0", "gate_m"),
             ("http_listen = \"localhost\"", "http_listen"),
             ("colour = 3", "unknown field"),
+            ("[zenoh]\nlisten = [\"tcp/0.0.0.0:7447\"]", "zenoh.listen"),
+            ("[zenoh]\nlisten = [\"tls/0.0.0.0:7447\"]", "[zenoh.tls]"),
+            ("[zenoh]\nviewers = [\"robot-1\"]\n[robots.robot-1]", "also a robot"),
         ] {
             let err = ServerConfig::from_toml(text).unwrap_err().to_string();
             assert!(err.contains(needle), "{text}: {err}");

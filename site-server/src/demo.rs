@@ -8,6 +8,11 @@
 //! `robot-agent eval` with `robot_path = "short-corridor"` shows it.) Each robot's SLAM map
 //! frame sits elsewhere in the site frame (as a SLAM map starts where its robot
 //! started), and the server is told where: the tracks it serves are in the site frame.
+//!
+//! The demo runs production's security: mutual TLS and the per-robot access control,
+//! with a site PKI it makes in `{data_dir}/pki` on first start ([`provision`]): a CA, the
+//! server's certificate for `localhost` and `127.0.0.1`, one certificate per robot and
+//! one for the viewer [`VIEWER`].
 
 use std::path::PathBuf;
 
@@ -24,9 +29,18 @@ use sitetrack_sim::{RobotPath, SimConfig};
 use tokio::sync::{Mutex, oneshot};
 use utoipa::OpenApi;
 
+use sitetrack_proto::Id;
+
 use crate::api::{Problem, ProblemBody, Routes};
+use crate::certs::{Holder, Pki};
 use crate::config::{RobotConfig, ServerConfig, ServerZenohConfig};
 use crate::server::Server;
+
+/// The viewer certificate the demo makes (`{data_dir}/pki/viewers/viewer.pem`).
+pub const VIEWER: &str = "viewer";
+
+/// Days the demo's certificates are valid.
+const DEMO_CERT_DAYS: u32 = 365;
 
 /// Side of the square the scene (and every robot's grid) covers, m.
 const SCENE_SIDE_M: f64 = 10.5;
@@ -38,7 +52,7 @@ pub struct DemoOptions {
     pub robots: usize,
     /// HTTP listen address.
     pub http_listen: String,
-    /// Zenoh endpoint the server listens on and the robots connect to.
+    /// Zenoh endpoint the server listens on and the robots connect to (`tls/...`).
     pub zenoh_endpoint: String,
     /// SQLite data directory.
     pub data_dir: PathBuf,
@@ -55,7 +69,7 @@ impl Default for DemoOptions {
         Self {
             robots: 2,
             http_listen: "127.0.0.1:8080".into(),
-            zenoh_endpoint: "tcp/127.0.0.1:7447".into(),
+            zenoh_endpoint: "tls/127.0.0.1:7447".into(),
             data_dir: PathBuf::from("sitetrack-data/demo"),
             site_id: "demo".into(),
             seed: 7,
@@ -84,13 +98,47 @@ pub fn robot_id(k: usize) -> String {
     format!("robot-{k}")
 }
 
-/// The server's configuration for the demo.
+/// The demo's PKI directory, `{data_dir}/pki`.
+pub fn pki(o: &DemoOptions) -> Pki {
+    Pki::new(o.data_dir.join("pki"))
+}
+
+fn demo_id(name: &str) -> anyhow::Result<Id> {
+    Id::parse(name).ok_or_else(|| anyhow::anyhow!("{name:?} is not an id"))
+}
+
+/// Makes what the demo's PKI lacks: the CA and server certificate on first start, a
+/// certificate for each robot and the viewer; certificates within a day of expiry are
+/// re-issued. Returns the PKI.
+pub fn provision(o: &DemoOptions) -> anyhow::Result<Pki> {
+    let pki = pki(o);
+    if !pki.exists() {
+        pki.init(&["localhost".into(), "127.0.0.1".into()], 10 * DEMO_CERT_DAYS, DEMO_CERT_DAYS)?;
+    }
+    let soon = WallClock.now_ns() / 1_000_000_000 + 86_400;
+    let holders = (1..=o.robots).map(|k| (Holder::Robot, robot_id(k))).chain([(Holder::Viewer, VIEWER.to_string())]);
+    for (holder, name) in holders {
+        let id = demo_id(&name)?;
+        let cert = pki.files(holder, &id).certificate;
+        if !cert.exists() || crate::certs::not_after(&cert).map_or(true, |t| t < soon) {
+            pki.issue(holder, &id, DEMO_CERT_DAYS)?;
+        }
+    }
+    Ok(pki)
+}
+
+/// The server's configuration for the demo (mutual TLS with the files of [`provision`]).
 pub fn server_config(o: &DemoOptions) -> ServerConfig {
     let mut c = ServerConfig {
         site_id: o.site_id.clone(),
         http_listen: o.http_listen.clone(),
         data_dir: o.data_dir.clone(),
-        zenoh: ServerZenohConfig { listen: vec![o.zenoh_endpoint.clone()], ..ServerZenohConfig::default() },
+        zenoh: ServerZenohConfig {
+            listen: vec![o.zenoh_endpoint.clone()],
+            tls: Some(pki(o).server_files()),
+            viewers: vec![VIEWER.into()],
+            ..ServerZenohConfig::default()
+        },
         ..ServerConfig::default()
     };
     for k in 1..=o.robots {
@@ -128,7 +176,11 @@ pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
             sim: SimConfig { duration_secs: o.duration_secs, seed: o.seed, robot_path, robot_seed, scene_from_map, ..SimConfig::default() },
             realtime: true,
         },
-        zenoh: ZenohConfig { connect: vec![o.zenoh_endpoint.clone()], ..ZenohConfig::default() },
+        zenoh: ZenohConfig {
+            connect: vec![o.zenoh_endpoint.clone()],
+            tls: demo_id(&robot_id(k)).ok().map(|id| pki(o).files(Holder::Robot, &id)),
+            ..ZenohConfig::default()
+        },
         ros: Default::default(),
         pipeline,
     }
@@ -213,6 +265,8 @@ impl Demo {
     /// Starts the server and the robots.
     pub async fn start(o: &DemoOptions) -> anyhow::Result<Self> {
         anyhow::ensure!((1..=32).contains(&o.robots), "--robots must be in 1..=32");
+        anyhow::ensure!(o.zenoh_endpoint.starts_with("tls/"), "--zenoh must be a tls/ endpoint: the demo runs mutual TLS");
+        provision(o)?;
         let robots: Robots = Arc::new(Mutex::new(Vec::new()));
         let server = Server::start_with_routes(server_config(o), routes().with_state(robots.clone())).await?;
         // The robots dial the port the server really bound (the option may say port 0).

@@ -5,10 +5,13 @@
 //! Plain parts: [`SiteFusion`] (cross-robot association and covariance-weighted
 //! fusion), [`Ingest`] (validation, site frame, seq/gap bookkeeping), [`Store`] (the
 //! trait, and [`SqliteStore`]), [`ProximityMonitor`]. Adapters: [`api`] (axum),
-//! [`Server`] (Zenoh, tasks) and, with the `demo` feature, [`demo`].
+//! [`Server`] (Zenoh, tasks) and, with the `demo` feature, [`demo`]. Identity: [`certs`]
+//! (the site's PKI) and the Zenoh access control generated from the configuration.
 
+mod acl;
 mod alerts;
 pub mod api;
+pub mod certs;
 mod config;
 #[cfg(feature = "demo")]
 pub mod demo;

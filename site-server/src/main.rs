@@ -40,8 +40,8 @@ enum Command {
         /// HTTP listen address.
         #[arg(long, default_value = "127.0.0.1:8080")]
         listen: String,
-        /// Zenoh endpoint the server listens on and the robots connect to.
-        #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+        /// Zenoh endpoint the server listens on and the robots connect to (mutual TLS).
+        #[arg(long, default_value = "tls/127.0.0.1:7447")]
         zenoh: String,
         /// SQLite data directory.
         #[arg(long, default_value = "sitetrack-data/demo")]

@@ -25,7 +25,7 @@ use crate::api::{self, AlertJson, AppState, LiveMessage, LiveSnapshot, SiteTrack
 fn now_ns() -> i64 {
     WallClock.now_ns()
 }
-use crate::config::{ServerConfig, ServerZenohConfig};
+use crate::config::ServerConfig;
 use crate::ingest::{Accepted, Ingest};
 use crate::metrics::{Metrics, Rejection};
 use crate::store::{Record, SqliteStore, Store};
@@ -56,14 +56,29 @@ pub struct TracksEvent {
     pub ended: Vec<u64>,
 }
 
-fn zenoh_config(z: &ServerZenohConfig) -> anyhow::Result<zenoh::Config> {
-    Ok(sitetrack_common::session_config(&sitetrack_common::SessionSettings {
+/// The server's Zenoh session: with TLS, mutual TLS and the access control of
+/// [`crate::acl`]; without, plain TCP on loopback (checked by the configuration).
+fn zenoh_config(config: &ServerConfig) -> anyhow::Result<zenoh::Config> {
+    let z = &config.zenoh;
+    if let Some(tls) = &z.tls {
+        tls.check_readable().map_err(|e| anyhow::anyhow!("zenoh.{e}"))?;
+    }
+    let mut c = sitetrack_common::session_config(&sitetrack_common::SessionSettings {
         mode: &z.mode,
         connect: &z.connect,
         listen: &z.listen,
         multicast_scouting: z.multicast_scouting,
         reconnect_max: None,
-    })?)
+        tls: z.tls.as_ref(),
+    })?;
+    if z.tls.is_some() {
+        let robots = config.robot_transforms()?;
+        let acl = crate::acl::access_control(&config.site()?, robots.keys(), &z.viewer_ids()?);
+        c.insert_json5("access_control", &acl.to_string()).map_err(|e| anyhow::anyhow!("zenoh access_control: {e}"))?;
+    } else {
+        tracing::warn!("zenoh without TLS: loopback only, and any local process may publish as any robot");
+    }
+    Ok(c)
 }
 
 /// A running site server.
@@ -116,7 +131,7 @@ impl Server {
         };
 
         // Zenoh.
-        let session = zenoh::open(zenoh_config(&config.zenoh)?).await.map_err(|e| anyhow::anyhow!("zenoh session: {e}"))?;
+        let session = zenoh::open(zenoh_config(&config)?).await.map_err(|e| anyhow::anyhow!("zenoh session: {e}"))?;
         let (to_ingest, mut inputs) = mpsc::channel::<Input>(config.ingest.queue_frames);
         let push = {
             let metrics = metrics.clone();

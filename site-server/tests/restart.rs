@@ -14,7 +14,9 @@ use site_server::demo::{RobotHandle, agent_config, server_config};
 use site_server::{Server, ServerConfig};
 use sitetrack_proto::Id;
 
+/// The demo's server configuration (mutual TLS, default-deny ACL), its PKI made.
 fn config(options: &site_server::demo::DemoOptions) -> ServerConfig {
+    site_server::demo::provision(options).unwrap();
     let mut c = server_config(options);
     c.ingest.gap_grace_ms = 1000;
     c

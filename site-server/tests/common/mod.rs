@@ -16,15 +16,30 @@ pub fn demo_options(robots: usize, data_dir: &std::path::Path) -> DemoOptions {
     DemoOptions {
         robots,
         http_listen: "127.0.0.1:0".into(),
-        zenoh_endpoint: "tcp/127.0.0.1:0".into(),
+        zenoh_endpoint: "tls/127.0.0.1:0".into(),
         data_dir: data_dir.to_path_buf(),
         ..DemoOptions::default()
     }
 }
 
-/// The TCP endpoint a running server's Zenoh session bound.
+/// The TCP or TLS endpoint a running server's Zenoh session bound.
 pub async fn zenoh_endpoint(server: &site_server::Server) -> String {
-    server.zenoh_endpoints().await.into_iter().find(|e| e.starts_with("tcp/")).expect("the server listens on TCP")
+    server.zenoh_endpoints().await.into_iter().find(|e| e.starts_with("tcp/") || e.starts_with("tls/")).expect("the server listens")
+}
+
+/// A Zenoh session in `mode` to `endpoint` with mutual TLS `files`, multicast scouting off.
+pub async fn tls_session(mode: &str, endpoint: &str, files: &sitetrack_common::TlsFiles) -> zenoh::Result<zenoh::Session> {
+    let connect = vec![endpoint.to_string()];
+    let c = sitetrack_common::session_config(&sitetrack_common::SessionSettings {
+        mode,
+        connect: &connect,
+        listen: &[],
+        multicast_scouting: false,
+        reconnect_max: None,
+        tls: Some(files),
+    })
+    .unwrap();
+    zenoh::open(c).await
 }
 
 /// A Zenoh peer session to `endpoint`, multicast scouting off.
