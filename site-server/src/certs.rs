@@ -70,7 +70,7 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CertError + '_ {
 
 /// Writes `text` to `path` with `mode`, through a temporary file renamed into place (a
 /// crash never leaves half a key).
-fn write_file(path: &Path, text: &str, mode: u32) -> Result<(), CertError> {
+pub(crate) fn write_file(path: &Path, text: &str, mode: u32) -> Result<(), CertError> {
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(io(parent))?;
     }

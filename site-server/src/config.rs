@@ -25,6 +25,8 @@ pub struct ServerConfig {
     /// Frames of robots missing from `[robots]` are rejected (false) or taken with an
     /// identity map->site transform (true).
     pub accept_unknown_robots: bool,
+    /// Who may use the HTTP side, and its limits.
+    pub http: HttpConfig,
     /// The Zenoh session.
     pub zenoh: ServerZenohConfig,
     /// Cross-robot fusion.
@@ -47,6 +49,7 @@ impl Default for ServerConfig {
             data_dir: PathBuf::from("sitetrack-data"),
             retention_hours: 72.0,
             accept_unknown_robots: false,
+            http: HttpConfig::default(),
             zenoh: ServerZenohConfig::default(),
             fusion: SiteFusionConfig::default(),
             ingest: IngestConfig::default(),
@@ -54,6 +57,98 @@ impl Default for ServerConfig {
             alerts: crate::alerts::AlertConfig::default(),
             robots: BTreeMap::new(),
         }
+    }
+}
+
+/// Access to, and limits of, the HTTP side (REST, live stream, dashboard, metrics).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HttpConfig {
+    /// Every route but `/api/v1/health`, `/api/v1/openapi.json` and the dashboard's files
+    /// needs a bearer token (`site-server token create`). Off is allowed on a loopback
+    /// bind only.
+    pub require_tokens: bool,
+    /// HTTPS with this certificate and key (PEM). A non-loopback bind needs it, unless
+    /// `behind_proxy` says a TLS-terminating proxy sits in front.
+    pub tls: Option<HttpTlsConfig>,
+    /// A TLS-terminating reverse proxy forwards to this server (plain HTTP on its bind).
+    pub behind_proxy: bool,
+    /// Host names (without port) requests may name in their `Host` header; empty: the
+    /// loopback names and the bind address only. A guard against DNS rebinding.
+    pub allowed_hosts: Vec<String>,
+    /// A connection that has not sent a request's headers within this is closed, ms.
+    pub header_read_timeout_ms: u64,
+    /// A request (other than the live stream and CSV export) answered within this or 503, ms.
+    pub request_timeout_ms: u64,
+    /// Open connections at most; more wait to be accepted.
+    pub max_connections: usize,
+    /// Live-stream clients at most; more get 503.
+    pub max_stream_clients: usize,
+    /// Rows one CSV export may hold; a range with more gets 400 (narrow it).
+    pub export_max_rows: u64,
+    /// Tokens are re-read from the store this often (a revoked token stops working
+    /// within it), ms.
+    pub tokens_reload_ms: u64,
+}
+
+impl Default for HttpConfig {
+    fn default() -> Self {
+        Self {
+            require_tokens: true,
+            tls: None,
+            behind_proxy: false,
+            allowed_hosts: Vec::new(),
+            header_read_timeout_ms: 10_000,
+            request_timeout_ms: 30_000,
+            max_connections: 1024,
+            max_stream_clients: 64,
+            export_max_rows: 5_000_000,
+            tokens_reload_ms: 5_000,
+        }
+    }
+}
+
+/// HTTPS material.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HttpTlsConfig {
+    /// Certificate chain, PEM.
+    pub certificate: PathBuf,
+    /// Private key, PEM.
+    pub private_key: PathBuf,
+}
+
+impl HttpConfig {
+    /// `header_read_timeout_ms` as a duration.
+    pub fn header_read_timeout(&self) -> Duration {
+        Duration::from_millis(self.header_read_timeout_ms)
+    }
+
+    /// `request_timeout_ms` as a duration.
+    pub fn request_timeout(&self) -> Duration {
+        Duration::from_millis(self.request_timeout_ms)
+    }
+
+    /// `tokens_reload_ms` as a duration.
+    pub fn tokens_reload(&self) -> Duration {
+        Duration::from_millis(self.tokens_reload_ms)
+    }
+
+    /// Off loopback: tokens, and TLS or a proxy that terminates it.
+    fn validate(&self, listen: &std::net::SocketAddr) -> Result<(), ConfigError> {
+        let invalid = |m: &str| Err(ConfigError::Invalid(m.into()));
+        if self.header_read_timeout_ms == 0 || self.request_timeout_ms == 0 || self.max_connections == 0 || self.max_stream_clients == 0 {
+            return invalid("http timeouts and caps must be > 0");
+        }
+        if !listen.ip().is_loopback() {
+            if !self.require_tokens {
+                return invalid("http.require_tokens = false is allowed on a loopback http_listen only");
+            }
+            if self.tls.is_none() && !self.behind_proxy {
+                return invalid("http_listen off loopback needs [http.tls] (or http.behind_proxy = true behind a TLS proxy)");
+            }
+        }
+        Ok(())
     }
 }
 
@@ -282,10 +377,11 @@ impl ServerConfig {
             ),
             (self.http_listen.parse::<std::net::SocketAddr>().is_ok(), "http_listen must be an address such as 127.0.0.1:8080"),
         ];
-        match checks.iter().find(|(ok, _)| !ok) {
-            Some((_, reason)) => Err(ConfigError::Invalid((*reason).into())),
-            None => Ok(()),
+        if let Some((_, reason)) = checks.iter().find(|(ok, _)| !ok) {
+            return Err(ConfigError::Invalid((*reason).into()));
         }
+        let listen = self.http_listen.parse().map_err(|_| ConfigError::Invalid("http_listen".into()))?;
+        self.http.validate(&listen)
     }
 }
 
@@ -316,6 +412,8 @@ mod tests {
             ("[zenoh]\nlisten = [\"tcp/0.0.0.0:7447\"]", "zenoh.listen"),
             ("[zenoh]\nlisten = [\"tls/0.0.0.0:7447\"]", "[zenoh.tls]"),
             ("[zenoh]\nviewers = [\"robot-1\"]\n[robots.robot-1]", "also a robot"),
+            ("http_listen = \"0.0.0.0:8080\"", "[http.tls]"),
+            ("http_listen = \"0.0.0.0:8080\"\n[http]\nbehind_proxy = true\nrequire_tokens = false", "require_tokens"),
         ] {
             let err = ServerConfig::from_toml(text).unwrap_err().to_string();
             assert!(err.contains(needle), "{text}: {err}");

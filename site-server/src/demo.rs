@@ -31,7 +31,8 @@ use utoipa::OpenApi;
 
 use sitetrack_proto::Id;
 
-use crate::api::{Problem, ProblemBody, Routes};
+use crate::api::{Access, Problem, ProblemBody, Routes};
+use crate::auth::Scope;
 use crate::certs::{Holder, Pki};
 use crate::config::{RobotConfig, ServerConfig, ServerZenohConfig};
 use crate::server::Server;
@@ -222,7 +223,7 @@ type Robots = Arc<Mutex<Vec<RobotHandle>>>;
 
 /// The demo's controls, registered as the API's are.
 pub(crate) fn routes() -> Routes<Robots> {
-    Routes::default().route(Method::POST, "/api/v1/demo/robots/{id}/stop", post(stop_robot_route))
+    Routes::default().route(Method::POST, "/api/v1/demo/robots/{id}/stop", Access::Needs(Scope::Admin), post(stop_robot_route))
 }
 
 #[derive(OpenApi)]
@@ -242,6 +243,30 @@ pub struct Demo {
     robots: Robots,
     /// Stamp of every robot's first frame.
     pub start_ns: i64,
+    /// An `admin` token for the API and dashboard (also in [`Demo::admin_token_path`]).
+    pub admin_token: String,
+    /// The file holding it (mode 0600).
+    pub admin_token_path: PathBuf,
+    /// The viewer's TLS files (a Zenoh session that may subscribe to the site's keys).
+    pub viewer: sitetrack_common::TlsFiles,
+}
+
+/// The demo's admin token: the one in `{data_dir}/admin.token` if the store still holds it
+/// unrevoked, else a new one written there.
+fn admin_token(o: &DemoOptions) -> anyhow::Result<(String, PathBuf)> {
+    let path = o.data_dir.join("admin.token");
+    let store = crate::store::SqliteStore::open(&o.data_dir)?;
+    let known = crate::store::Store::tokens(&store)?;
+    if let Ok(text) = std::fs::read_to_string(&path) {
+        let token = text.trim().to_string();
+        let valid = known.iter().any(|t| !t.revoked && token.starts_with(&format!("st_{}_", t.id)));
+        if valid {
+            return Ok((token, path));
+        }
+    }
+    let (token, _) = crate::auth::create_token(&store, "demo-admin", &[o.site_id.clone()], &[Scope::Admin], WallClock.now_ns())?;
+    crate::certs::write_file(&path, &format!("{token}\n"), 0o600)?;
+    Ok((token, path))
 }
 
 /// `POST /api/v1/demo/robots/{id}/stop`: stops a simulated robot, as if it were switched
@@ -266,7 +291,8 @@ impl Demo {
     pub async fn start(o: &DemoOptions) -> anyhow::Result<Self> {
         anyhow::ensure!((1..=32).contains(&o.robots), "--robots must be in 1..=32");
         anyhow::ensure!(o.zenoh_endpoint.starts_with("tls/"), "--zenoh must be a tls/ endpoint: the demo runs mutual TLS");
-        provision(o)?;
+        let pki = provision(o)?;
+        let (admin_token, admin_token_path) = admin_token(o)?;
         let robots: Robots = Arc::new(Mutex::new(Vec::new()));
         let server = Server::start_with_routes(server_config(o), routes().with_state(robots.clone())).await?;
         // The robots dial the port the server really bound (the option may say port 0).
@@ -274,7 +300,8 @@ impl Demo {
         let o = DemoOptions { zenoh_endpoint: bound.first().cloned().unwrap_or_else(|| o.zenoh_endpoint.clone()), ..o.clone() };
         let start_ns = WallClock.now_ns();
         robots.lock().await.extend((1..=o.robots).map(|k| RobotHandle::spawn(agent_config(&o, k), start_ns)));
-        Ok(Self { server, robots, start_ns })
+        let viewer = pki.files(Holder::Viewer, &demo_id(VIEWER)?);
+        Ok(Self { server, robots, start_ns, admin_token, admin_token_path, viewer })
     }
 
     /// Stops one simulated robot; false if no such robot runs.

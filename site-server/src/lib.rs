@@ -11,18 +11,22 @@
 mod acl;
 mod alerts;
 pub mod api;
+pub mod auth;
 pub mod certs;
 mod config;
 #[cfg(feature = "demo")]
 pub mod demo;
 mod fusion;
+mod http;
 mod ingest;
 mod metrics;
 mod server;
 mod store;
 
 pub use alerts::{Alert, AlertChange, AlertConfig, ProximityMonitor};
-pub use config::{ConfigError, IngestConfig, RobotConfig, ServerConfig, ServerZenohConfig, SiteFusionConfig, StoreConfig};
+pub use config::{
+    ConfigError, HttpConfig, HttpTlsConfig, IngestConfig, RobotConfig, ServerConfig, ServerZenohConfig, SiteFusionConfig, StoreConfig,
+};
 pub use fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
 pub use ingest::{Accepted, Ingest, Presence, RobotView};
 pub use metrics::{Metrics, Rejection};

@@ -31,6 +31,16 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// The site's certificates: a CA and the server's, then one per robot and viewer.
+    Certs {
+        #[command(subcommand)]
+        action: CertsAction,
+    },
+    /// API tokens: create, list, revoke (in the store of the server's configuration).
+    Token {
+        #[command(subcommand)]
+        action: TokenAction,
+    },
     /// The server plus simulated robots whose views overlap, on loopback, until Ctrl-C.
     #[cfg(feature = "demo")]
     Demo {
@@ -47,6 +57,156 @@ enum Command {
         #[arg(long, default_value = "sitetrack-data/demo")]
         data_dir: PathBuf,
     },
+}
+
+#[derive(Debug, Subcommand)]
+enum CertsAction {
+    /// Makes the site CA and the server's certificate in an empty directory.
+    Init {
+        /// A name or address robots dial to reach the server (repeat for several).
+        #[arg(long = "san", required = true)]
+        sans: Vec<String>,
+        /// The PKI directory.
+        #[arg(long)]
+        dir: PathBuf,
+        /// Days the server certificate is valid (the CA: ten times as long).
+        #[arg(long, default_value_t = 365)]
+        days: u32,
+    },
+    /// Issues (or re-issues, to rotate) a robot's certificate, common name = its id.
+    Robot {
+        /// The robot id, as in the server's [robots].
+        name: String,
+        /// The PKI directory.
+        #[arg(long)]
+        dir: PathBuf,
+        /// Days the certificate is valid.
+        #[arg(long, default_value_t = 365)]
+        days: u32,
+    },
+    /// Issues (or re-issues) a viewer's certificate: it may subscribe, never publish.
+    Viewer {
+        /// The viewer's name, as in the server's zenoh.viewers.
+        name: String,
+        /// The PKI directory.
+        #[arg(long)]
+        dir: PathBuf,
+        /// Days the certificate is valid.
+        #[arg(long, default_value_t = 365)]
+        days: u32,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum TokenAction {
+    /// Makes a token and prints it (once; only its hash is stored).
+    Create {
+        /// Who holds it; stored actions record this name.
+        #[arg(long)]
+        user: String,
+        /// read, export, operate or admin (repeat for several).
+        #[arg(long = "scope", required = true)]
+        scopes: Vec<String>,
+        /// Sites it may see (repeat; `*` for all); default: the configuration's site.
+        #[arg(long = "site")]
+        sites: Vec<String>,
+        /// Server configuration (its data_dir holds the store).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Lists tokens (id, user, sites, scopes, revoked).
+    List {
+        /// Server configuration.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Revokes a token by id; a running server refuses it within http.tokens_reload_ms.
+    Revoke {
+        /// The token's id (the 16 hex digits after `st_`).
+        id: String,
+        /// Server configuration.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+}
+
+fn load_config(path: Option<&std::path::Path>) -> anyhow::Result<ServerConfig> {
+    Ok(match path {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| BadInput(format!("cannot read {}: {e}", path.display())))?;
+            ServerConfig::from_toml(&text).map_err(|e| BadInput(format!("{}: {e}", path.display())))?
+        }
+        None => ServerConfig::default(),
+    })
+}
+
+fn token(action: TokenAction) -> anyhow::Result<()> {
+    use site_server::Store as _;
+    use site_server::auth::{Scope, create_token};
+    let (TokenAction::Create { config, .. } | TokenAction::List { config } | TokenAction::Revoke { config, .. }) = &action;
+    let config = load_config(config.as_deref())?;
+    let store = site_server::SqliteStore::open(&config.data_dir)?;
+    match action {
+        TokenAction::Create { user, scopes, sites, .. } => {
+            let scopes = scopes
+                .iter()
+                .map(|s| Scope::parse(s).ok_or_else(|| BadInput(format!("--scope {s:?}: one of read, export, operate, admin"))))
+                .collect::<Result<Vec<_>, _>>()?;
+            let sites = if sites.is_empty() { vec![config.site_id.clone()] } else { sites };
+            let now = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
+            let (token, record) = create_token(&store, &user, &sites, &scopes, now).map_err(|e| match e {
+                site_server::auth::TokenError::Invalid(m) => anyhow::Error::from(BadInput(m)),
+                other => other.into(),
+            })?;
+            eprintln!("token {} for {} (sites {}): shown once, keep it", record.id, record.user, record.sites.join(","));
+            println!("{token}");
+        }
+        TokenAction::List { .. } => {
+            for t in store.tokens()? {
+                let scopes: Vec<&str> = t.scopes.iter().map(|s| s.as_str()).collect();
+                let state = if t.revoked { "revoked" } else { "active" };
+                println!("{}\t{}\t{}\t{}\t{state}", t.id, t.user, t.sites.join(","), scopes.join(","));
+            }
+        }
+        TokenAction::Revoke { id, .. } => {
+            if !store.revoke_token(&id)? {
+                return Err(BadInput(format!("no token {id:?}")).into());
+            }
+            println!("revoked {id}");
+        }
+    }
+    Ok(())
+}
+
+fn certs(action: CertsAction) -> anyhow::Result<()> {
+    use site_server::certs::{Holder, Pki, not_after};
+    let name_id = |name: &str| sitetrack_proto::Id::parse(name).ok_or_else(|| BadInput(format!("{name:?} must match [a-z0-9_-]{{1,64}}")));
+    let (pki, files) = match action {
+        CertsAction::Init { sans, dir, days } => {
+            let pki = Pki::new(dir);
+            pki.init(&sans, days.saturating_mul(10), days).map_err(|e| BadInput(e.to_string()))?;
+            let files = pki.server_files();
+            (pki, files)
+        }
+        CertsAction::Robot { name, dir, days } => {
+            let pki = Pki::new(dir);
+            let files = pki.issue(Holder::Robot, &name_id(&name)?, days).map_err(|e| BadInput(e.to_string()))?;
+            (pki, files)
+        }
+        CertsAction::Viewer { name, dir, days } => {
+            let pki = Pki::new(dir);
+            let files = pki.issue(Holder::Viewer, &name_id(&name)?, days).map_err(|e| BadInput(e.to_string()))?;
+            (pki, files)
+        }
+    };
+    let expires = not_after(&files.certificate).map(|s| site_server::api::rfc3339(s.saturating_mul(1_000_000_000)))?;
+    // A [zenoh.tls] section for the configuration of whoever holds the certificate.
+    println!("[zenoh.tls]");
+    println!("root_ca_certificate = {:?}", pki.ca_certificate().display().to_string());
+    println!("certificate = {:?}", files.certificate.display().to_string());
+    println!("private_key = {:?}", files.private_key.display().to_string());
+    println!("# expires {expires}");
+    Ok(())
 }
 
 fn main() -> ExitCode {
@@ -72,14 +232,10 @@ fn main() -> ExitCode {
 fn run(args: Args) -> anyhow::Result<()> {
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     match args.command {
+        Command::Certs { action } => certs(action),
+        Command::Token { action } => token(action),
         Command::Serve { config } => {
-            let config = match config {
-                Some(path) => {
-                    let text = std::fs::read_to_string(&path).map_err(|e| BadInput(format!("cannot read {}: {e}", path.display())))?;
-                    ServerConfig::from_toml(&text).map_err(|e| BadInput(format!("{}: {e}", path.display())))?
-                }
-                None => ServerConfig::default(),
-            };
+            let config = load_config(config.as_deref())?;
             runtime.block_on(async {
                 let server = site_server::Server::start(config).await?;
                 for line in server.listening_lines().await {
@@ -103,7 +259,14 @@ fn run(args: Args) -> anyhow::Result<()> {
                     println!("{line}");
                 }
                 let addr = demo.server.http_addr();
-                println!("sitetrack demo: {} simulated robots", options.robots);
+                println!("sitetrack demo: {} simulated robots, mutual TLS and tokens as in production", options.robots);
+                println!("  admin token      {} (paste it into the dashboard)", demo.admin_token_path.display());
+                println!(
+                    "  viewer TLS files {}, {}, CA {}",
+                    demo.viewer.certificate.display(),
+                    demo.viewer.private_key.display(),
+                    demo.viewer.root_ca_certificate.display()
+                );
                 println!("  dashboard  http://{addr}/");
                 println!("  live API   http://{addr}/api/v1/tracks/live");
                 println!("  robots     http://{addr}/api/v1/robots");

@@ -77,6 +77,9 @@ pub struct Metrics {
     purged_rows: AtomicU64,
     stream_lagged: AtomicU64,
     store_latency: Mutex<Histogram>,
+    certificates: Mutex<BTreeMap<String, i64>>,
+    auth_refused: [AtomicU64; 2],
+    http_refused: Mutex<BTreeMap<&'static str, u64>>,
 }
 
 impl Metrics {
@@ -158,8 +161,42 @@ impl Metrics {
     }
 
     /// The text exposition format.
+    /// Records when a TLS certificate the server uses expires (`notAfter`, UNIX seconds).
+    pub fn set_certificate_expiry(&self, certificate: &str, not_after_s: i64) {
+        self.certificates.lock().unwrap_or_else(|p| p.into_inner()).insert(certificate.to_string(), not_after_s);
+    }
+
+    /// Counts a request refused by authentication (`forbidden` false: 401; true: 403).
+    pub fn auth_refused(&self, forbidden: bool) {
+        self.auth_refused[usize::from(forbidden)].fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Counts a connection or request the HTTP limits refused, by reason.
+    pub fn http_refused(&self, reason: &'static str) {
+        *self.http_refused.lock().unwrap_or_else(|p| p.into_inner()).entry(reason).or_default() += 1;
+    }
+
+    /// The text exposition of every metric.
     pub fn render(&self) -> String {
         let mut out = String::with_capacity(4096);
+        let name = "sitetrack_tls_certificate_expiry_timestamp_seconds";
+        let _ = writeln!(out, "# HELP {name} When a certificate the server uses expires (notAfter).\n# TYPE {name} gauge");
+        for (c, t) in self.certificates.lock().unwrap_or_else(|p| p.into_inner()).iter() {
+            let _ = writeln!(out, "{name}{{certificate=\"{c}\"}} {t}");
+        }
+        let name = "sitetrack_http_auth_refused_total";
+        let _ = writeln!(
+            out,
+            "# HELP {name} Requests refused: no or unknown token (401), or a token without the scope (403).\n# TYPE {name} counter"
+        );
+        for (i, status) in ["401", "403"].iter().enumerate() {
+            let _ = writeln!(out, "{name}{{status=\"{status}\"}} {}", self.auth_refused[i].load(Ordering::Relaxed));
+        }
+        let name = "sitetrack_http_refused_total";
+        let _ = writeln!(out, "# HELP {name} Connections or requests refused by the HTTP limits, by reason.\n# TYPE {name} counter");
+        for (reason, n) in self.http_refused.lock().unwrap_or_else(|p| p.into_inner()).iter() {
+            let _ = writeln!(out, "{name}{{reason=\"{reason}\"}} {n}");
+        }
         let robots = self.robots.lock().unwrap_or_else(|p| p.into_inner()).clone();
         let per_robot = |out: &mut String, name: &str, help: &str, get: fn(&RobotCounters) -> u64| {
             let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} counter");

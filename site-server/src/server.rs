@@ -113,6 +113,14 @@ impl Server {
         let store = Arc::new(SqliteStore::open(&config.data_dir).with_context(|| format!("store in {}", config.data_dir.display()))?);
         let resume = store.resume_state()?;
         let metrics = Arc::new(Metrics::default());
+        if let Some(tls) = &config.zenoh.tls {
+            for (name, path) in [("zenoh_server", &tls.certificate), ("site_ca", &tls.root_ca_certificate)] {
+                match crate::certs::not_after(path) {
+                    Ok(t) => metrics.set_certificate_expiry(name, t),
+                    Err(e) => tracing::warn!("certificate expiry of {name}: {e}"),
+                }
+            }
+        }
         let ingest = Ingest::new(&config, &resume, metrics.clone())?;
         let live = Arc::new(RwLock::new(LiveSnapshot { robots: ingest.robots(), ..LiveSnapshot::default() }));
         let (events, _) = broadcast::channel::<LiveMessage>(1024);
@@ -258,18 +266,22 @@ impl Server {
             stale_after,
             clock: Arc::new(WallClock),
             shutdown: stop_rx.clone(),
+            auth: Arc::new(crate::auth::Auth::new(site.clone(), config.http.require_tokens, store.clone(), config.http.tokens_reload())),
+            limits: Arc::new(api::HttpLimits::new(&config.http, http_addr)),
         };
-        let mut http_stop = stop_rx.clone();
-        let http = tokio::spawn(async move {
-            let shutdown = async move {
-                let _ = http_stop.changed().await;
+        let http = {
+            let app = api::with_fallback(api::routes(state.clone()).merge(extra), state);
+            let limits = crate::http::ConnectionLimits {
+                max_connections: config.http.max_connections,
+                header_read_timeout: config.http.header_read_timeout(),
             };
-            if let Err(e) =
-                axum::serve(listener, api::with_fallback(api::routes(state).merge(extra))).with_graceful_shutdown(shutdown).await
-            {
-                tracing::error!("HTTP server: {e}");
-            }
-        });
+            let tls = match &config.http.tls {
+                Some(t) => Some(crate::http::tls_acceptor(&t.certificate, &t.private_key)?),
+                None => None,
+            };
+            let (metrics, stop) = (metrics.clone(), stop_rx.clone());
+            tokio::spawn(crate::http::serve(listener, app, limits, tls, metrics, stop, Duration::from_secs(4)))
+        };
         tracing::info!(site = %site, http = %http_addr, zenoh = ?config.zenoh.listen, "site-server running");
         Ok(Self { http_addr, store, metrics, stop, session, tracks_sub, ingest: ingest_task, http, writer })
     }

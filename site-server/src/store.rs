@@ -17,6 +17,7 @@ use rusqlite::{Connection, OptionalExtension, params};
 use sitetrack_proto::{Id, Label, MotionState};
 
 use crate::alerts::Alert;
+use crate::auth::{Scope, TokenRecord};
 use crate::fusion::SiteTrack;
 
 /// A storage operation failed.
@@ -36,6 +37,14 @@ pub enum StoreError {
     /// A stored value this version cannot read.
     #[error("stored row {0} is corrupt")]
     Corrupt(&'static str),
+    /// The database was written by a newer version (its schema is ahead of this one's).
+    #[error("database schema version {found} is newer than this server's {known}; upgrade the server")]
+    NewerSchema {
+        /// The database's `user_version`.
+        found: i64,
+        /// The newest this server knows.
+        known: usize,
+    },
 }
 
 /// One robot track of one frame, in the site frame.
@@ -163,6 +172,12 @@ pub trait Store: Send + Sync {
     /// Site-track updates per cell of `cell_m` in a time range: `(ix, iy, count)` with
     /// cell `(ix, iy)` covering `[ix * cell_m, (ix + 1) * cell_m)` and likewise in y.
     fn heatmap(&self, from_ns: i64, to_ns: i64, label: Option<Label>, cell_m: f64) -> Result<Vec<(i64, i64, u64)>, StoreError>;
+    /// Stores an API token (its hash).
+    fn put_token(&self, token: &TokenRecord) -> Result<(), StoreError>;
+    /// Every API token, revoked ones included.
+    fn tokens(&self) -> Result<Vec<TokenRecord>, StoreError>;
+    /// Revokes a token; false if there is none with that id.
+    fn revoke_token(&self, id: &str) -> Result<bool, StoreError>;
 }
 
 /// SQLite behind [`Store`].
@@ -170,6 +185,34 @@ pub trait Store: Send + Sync {
 pub struct SqliteStore {
     writer: Mutex<Connection>,
     reader: Mutex<Connection>,
+}
+
+/// Schema migrations, in order: the database's `user_version` is how many were applied.
+/// The first is the schema before versioning (`IF NOT EXISTS`, so databases made before
+/// it take it as they are). Append only.
+const MIGRATIONS: [&str; 2] = [SCHEMA, TOKENS];
+
+const TOKENS: &str = "
+CREATE TABLE tokens (
+    id TEXT PRIMARY KEY, user_name TEXT NOT NULL, sites TEXT NOT NULL, scopes TEXT NOT NULL,
+    sha256 TEXT NOT NULL, created_ns INTEGER NOT NULL, revoked INTEGER NOT NULL DEFAULT 0
+) WITHOUT ROWID;
+";
+
+/// Brings the database to the newest schema, one transaction per migration.
+fn migrate(c: &mut Connection) -> Result<(), StoreError> {
+    let version: i64 = c.pragma_query_value(None, "user_version", |r| r.get(0))?;
+    let applied = usize::try_from(version).unwrap_or(usize::MAX);
+    if applied > MIGRATIONS.len() {
+        return Err(StoreError::NewerSchema { found: version, known: MIGRATIONS.len() });
+    }
+    for (i, m) in MIGRATIONS.iter().enumerate().skip(applied) {
+        let tx = c.transaction()?;
+        tx.execute_batch(m)?;
+        tx.pragma_update(None, "user_version", i64::try_from(i + 1).unwrap_or(i64::MAX))?;
+        tx.commit()?;
+    }
+    Ok(())
 }
 
 const SCHEMA: &str = "
@@ -238,8 +281,8 @@ impl SqliteStore {
     pub fn open(dir: &Path) -> Result<Self, StoreError> {
         std::fs::create_dir_all(dir).map_err(|source| StoreError::DataDir { path: dir.display().to_string(), source })?;
         let path = dir.join("sitetrack.sqlite3");
-        let writer = open_connection(&path)?;
-        writer.execute_batch(SCHEMA)?;
+        let mut writer = open_connection(&path)?;
+        migrate(&mut writer)?;
         let reader = open_connection(&path)?;
         Ok(Self { writer: Mutex::new(writer), reader: Mutex::new(reader) })
     }
@@ -508,6 +551,39 @@ impl Store for SqliteStore {
             })?
             .collect::<Result<_, _>>()?;
         Ok(cells)
+    }
+
+    fn put_token(&self, t: &TokenRecord) -> Result<(), StoreError> {
+        let scopes: Vec<&str> = t.scopes.iter().map(|s| s.as_str()).collect();
+        self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute(
+            "INSERT INTO tokens (id, user_name, sites, scopes, sha256, created_ns, revoked) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+            params![t.id, t.user, t.sites.join(","), scopes.join(","), t.sha256, t.created_ns, t.revoked],
+        )?;
+        Ok(())
+    }
+
+    fn tokens(&self) -> Result<Vec<TokenRecord>, StoreError> {
+        let conn = self.reader();
+        let mut stmt =
+            conn.prepare_cached("SELECT id, user_name, sites, scopes, sha256, created_ns, revoked FROM tokens ORDER BY created_ns")?;
+        let rows = stmt
+            .query_map([], |r| {
+                Ok((r.get::<_, String>(0)?, r.get(1)?, r.get::<_, String>(2)?, r.get::<_, String>(3)?, r.get(4)?, r.get(5)?, r.get(6)?))
+            })?
+            .collect::<Result<Vec<(String, String, String, String, String, i64, bool)>, _>>()?;
+        rows.into_iter()
+            .map(|(id, user, sites, scopes, sha256, created_ns, revoked)| {
+                let scopes =
+                    scopes.split(',').map(|s| Scope::parse(s).ok_or(StoreError::Corrupt("tokens.scopes"))).collect::<Result<_, _>>()?;
+                Ok(TokenRecord { id, user, sites: sites.split(',').map(str::to_string).collect(), scopes, sha256, created_ns, revoked })
+            })
+            .collect()
+    }
+
+    fn revoke_token(&self, id: &str) -> Result<bool, StoreError> {
+        let n =
+            self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute("UPDATE tokens SET revoked = 1 WHERE id = ?1", params![id])?;
+        Ok(n > 0)
     }
 }
 

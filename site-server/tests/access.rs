@@ -65,7 +65,7 @@ async fn a_robot_certificate_publishes_only_its_own_keys_and_a_viewer_only_liste
     let server = Server::start(server_config(&options)).await.unwrap();
     let endpoint = zenoh_endpoint(&server).await;
     assert!(endpoint.starts_with("tls/"), "{endpoint}");
-    let addr = server.http_addr();
+    let api = Api::for_server(&server);
     let (r1, r2) = (Id::parse("robot-1").unwrap(), Id::parse("robot-2").unwrap());
     let tracks1 = "sitetrack/demo/robot/robot-1/tracks";
 
@@ -108,12 +108,12 @@ async fn a_robot_certificate_publishes_only_its_own_keys_and_a_viewer_only_liste
     robot1.put(tracks1, frame("robot-1", 1, 3)).await.unwrap();
     assert!(wait_for(Duration::from_secs(10), || (stored_now(&server, &r1).len() == 4).then_some(())).await.is_some());
     assert_eq!(stored(&server, &r1).await, vec![(1, 0), (1, 1), (1, 2), (1, 3)]);
-    let (_, _, metrics) = get(addr, "/metrics");
+    let (_, _, metrics) = get(&api, "/metrics");
     assert_eq!(metric(&metrics, "sitetrack_frames_in_total{robot=\"robot-1\"}"), Some(4.0), "{metrics}");
     // Robot-2's own token, declared after the forged one, is up: the forged one was not.
     // (A token counts once it is up, whatever the frames: robot-2 is stale, not offline.)
     let online = |id: &str| {
-        let robots = get_json(addr, "/api/v1/robots");
+        let robots = get_json(&api, "/api/v1/robots");
         robots.as_array().unwrap().iter().find(|r| r["robot_id"] == id).is_some_and(|r| r["state"] != "offline")
     };
     assert!(wait_for(Duration::from_secs(10), || online("robot-2").then_some(())).await.is_some(), "robot-2's own token");

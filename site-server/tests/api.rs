@@ -58,17 +58,20 @@ fn state(dir: &std::path::Path) -> AppState {
     AppState {
         site_id: Id::parse("demo").unwrap(),
         live: Arc::new(RwLock::new(live)),
-        store,
+        store: store.clone(),
         metrics: Arc::new(Metrics::default()),
         events: tokio::sync::broadcast::channel(16).0,
         stale_after: std::time::Duration::from_secs(2),
         clock: std::sync::Arc::new(sitetrack_common::ManualClock::new(T0 + 3_600_000_000_000)),
         shutdown: tokio::sync::watch::channel(false).1,
+        // Tokens off (a loopback test of the handlers); tests/auth.rs checks them.
+        auth: Arc::new(site_server::auth::Auth::new(Id::parse("demo").unwrap(), false, store, std::time::Duration::from_secs(5))),
+        limits: Arc::new(site_server::api::HttpLimits::new(&site_server::HttpConfig::default(), "127.0.0.1:8080".parse().unwrap())),
     }
 }
 
 async fn call_text(state: &AppState, uri: &str) -> (StatusCode, String, String) {
-    let r = app(state.clone()).oneshot(Request::get(uri).body(Body::empty()).unwrap()).await.unwrap();
+    let r = app(state.clone()).oneshot(Request::get(uri).header("host", "127.0.0.1:8080").body(Body::empty()).unwrap()).await.unwrap();
     let status = r.status();
     let ct = r.headers().get("content-type").map(|v| v.to_str().unwrap().to_string()).unwrap_or_default();
     let bytes = r.into_body().collect().await.unwrap().to_bytes();
@@ -180,7 +183,7 @@ async fn live_trajectory_health_and_openapi() {
 async fn the_stream_starts_with_a_snapshot_and_metrics_are_prometheus_text() {
     let dir = tempfile::tempdir().unwrap();
     let s = state(dir.path());
-    let r = app(s.clone()).oneshot(Request::get("/api/v1/stream").body(Body::empty()).unwrap()).await.unwrap();
+    let r = app(s.clone()).oneshot(Request::get("/api/v1/stream").header("host", "localhost").body(Body::empty()).unwrap()).await.unwrap();
     assert_eq!(r.headers()["content-type"], "text/event-stream");
     let mut body = r.into_body();
     let first = body.frame().await.unwrap().unwrap().into_data().unwrap();
@@ -193,7 +196,7 @@ async fn the_stream_starts_with_a_snapshot_and_metrics_are_prometheus_text() {
     let next = body.frame().await.unwrap().unwrap().into_data().unwrap();
     assert_eq!(String::from_utf8(next.to_vec()).unwrap(), "event: tracks\ndata: {\"n\":1}\n\n");
 
-    let r = app(s).oneshot(Request::get("/metrics").body(Body::empty()).unwrap()).await.unwrap();
+    let r = app(s).oneshot(Request::get("/metrics").header("host", "localhost").body(Body::empty()).unwrap()).await.unwrap();
     assert_eq!(r.headers()["content-type"], "text/plain; version=0.0.4");
     let text = String::from_utf8(r.into_body().collect().await.unwrap().to_bytes().to_vec()).unwrap();
     assert!(text.contains("# TYPE sitetrack_store_latency_seconds histogram"));

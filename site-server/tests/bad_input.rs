@@ -52,7 +52,7 @@ async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
     };
     config.robots.insert("robot-1".into(), RobotConfig::default());
     let server = Server::start(config).await.unwrap();
-    let addr = server.http_addr();
+    let api = Api::for_server(&server);
 
     let session = peer_session(&zenoh_endpoint(&server).await).await;
     let tracks = "sitetrack/demo/robot/robot-1/tracks";
@@ -60,7 +60,7 @@ async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
     // One good frame first: what is accepted must survive what follows.
     session.put(tracks, frame("demo", "robot-1", 0, 2.0, 3.0)).await.unwrap();
     let live = wait_for(Duration::from_secs(10), || {
-        let v = get_json(addr, "/api/v1/tracks/live");
+        let v = get_json(&api, "/api/v1/tracks/live");
         (v["tracks"].as_array()?.len() == 1).then_some(v)
     })
     .await
@@ -83,7 +83,7 @@ async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
 
     let expected = [("malformed", 3.0), ("wrong_site", 1.0), ("key_mismatch", 1.0), ("unknown_robot", 1.0)];
     let counted = wait_for(Duration::from_secs(10), || {
-        let (_, _, m) = get(addr, "/metrics");
+        let (_, _, m) = get(&api, "/metrics");
         expected
             .iter()
             .all(|(reason, n)| metric(&m, &format!("sitetrack_frames_rejected_total{{reason=\"{reason}\"}}")) == Some(*n))
@@ -91,24 +91,24 @@ async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
     })
     .await;
     let Some(m) = counted else {
-        let (_, _, m) = get(addr, "/metrics");
+        let (_, _, m) = get(&api, "/metrics");
         panic!("rejections not counted as expected {expected:?}: {m}");
     };
     assert_eq!(metric(&m, "sitetrack_status_rejected_total"), Some(1.0));
     assert_eq!(metric(&m, "sitetrack_frames_in_total{robot=\"robot-1\"}"), Some(1.0), "only the good frame was taken");
 
     // The accepted track is untouched, and the next good frame still goes through.
-    let live = get_json(addr, "/api/v1/tracks/live");
+    let live = get_json(&api, "/api/v1/tracks/live");
     assert_eq!(live["tracks"].as_array().unwrap().len(), 1);
     assert_eq!(live["tracks"][0]["x"], before["x"]);
     session.put(tracks, frame("demo", "robot-1", 1, 2.1, 3.0)).await.unwrap();
     let moved = wait_for(Duration::from_secs(10), || {
-        let v = get_json(addr, "/api/v1/tracks/live");
+        let v = get_json(&api, "/api/v1/tracks/live");
         (v["tracks"][0]["x"].as_f64()? > 2.0).then_some(())
     })
     .await;
     assert!(moved.is_some(), "a good frame after the bad ones is taken");
-    let robots = get_json(addr, "/api/v1/robots");
+    let robots = get_json(&api, "/api/v1/robots");
     assert!(robots.as_array().unwrap().iter().all(|r| r["robot_id"] != "robot-9"), "unknown robots are not listed: {robots}");
 
     // Bad query parameters: 400 with a problem document.
@@ -124,23 +124,25 @@ async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
         "/api/v1/tracks/live?label=cat",
         "/api/v1/tracks/abc",
     ] {
-        let (status, content_type, body) = get(addr, path);
+        let (status, content_type, body) = get(&api, path);
         assert_eq!(status, 400, "{path}: {body}");
         assert_eq!(content_type, "application/problem+json", "{path}");
         let p: serde_json::Value = serde_json::from_str(&body).unwrap();
         assert_eq!(p["status"], 400);
         assert!(!p["detail"].as_str().unwrap().is_empty());
     }
-    let (status, content_type, _) = get(addr, "/api/v1/tracks/999999");
+    let (status, content_type, _) = get(&api, "/api/v1/tracks/999999");
     assert_eq!((status, content_type.as_str()), (404, "application/problem+json"));
-    let (status, _, _) = get(addr, "/api/v1/nothing-here");
+    let (status, _, _) = get(&api, "/api/v1/nothing-here");
     assert_eq!(status, 404);
-    let (status, _, _) = get(addr, "/api/v1/health");
+    let (status, _, _) = get(&api, "/api/v1/health");
     assert_eq!(status, 200, "the server still answers");
 
     // A dashboard keeping its live stream open does not hold the shutdown up.
+    let (addr, token) = (api.addr, api.token.clone().unwrap());
     let mut sse = std::net::TcpStream::connect(addr).unwrap();
-    std::io::Write::write_all(&mut sse, format!("GET /api/v1/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes()).unwrap();
+    let head = format!("GET /api/v1/stream HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\n\r\n");
+    std::io::Write::write_all(&mut sse, head.as_bytes()).unwrap();
     let mut first = [0u8; 64];
     let n = std::io::Read::read(&mut sse, &mut first).unwrap();
     assert!(String::from_utf8_lossy(&first[..n]).starts_with("HTTP/1.1 200"));

@@ -17,17 +17,17 @@ async fn workers_reach_the_api_in_the_site_frame_fused_once_and_a_stopped_robot_
     let dir = tempfile::tempdir().unwrap();
     let options = demo_options(2, dir.path());
     let demo = Demo::start(&options).await.expect("demo starts");
-    let addr = demo.server.http_addr();
+    let api = Api { addr: demo.server.http_addr(), token: Some(demo.admin_token.clone()) };
     let truth = truth(&agent_config(&options, 1), 1200);
 
     // Both robots online and a person track seen by both.
     let fused = wait_for(Duration::from_secs(40), || {
-        let live = get_json(addr, "/api/v1/tracks/live?label=person");
+        let live = get_json(&api, "/api/v1/tracks/live?label=person");
         live["tracks"].as_array()?.iter().any(|t| t["robots"].as_array().is_some_and(|r| r.len() == 2)).then_some(())
     })
     .await;
     assert!(fused.is_some(), "no person track fused from two robots within 40 s");
-    let robots = get_json(addr, "/api/v1/robots");
+    let robots = get_json(&api, "/api/v1/robots");
     assert_eq!(robots.as_array().unwrap().iter().filter(|r| r["state"] == "online").count(), 2, "{robots}");
 
     // Live tracks against ground truth, sampled over a few seconds: every worker a robot
@@ -35,7 +35,7 @@ async fn workers_reach_the_api_in_the_site_frame_fused_once_and_a_stopped_robot_
     // (precision), and no worker has two site tracks.
     let (mut near, mut total, mut found, mut visible, mut duplicated, mut samples) = (0, 0, 0, 0, 0, 0);
     for _ in 0..24 {
-        let live = get_json(addr, "/api/v1/tracks/live?label=person");
+        let live = get_json(&api, "/api/v1/tracks/live?label=person");
         let tracks = live["tracks"].as_array().unwrap().clone();
         samples += 1;
         let stamp = tracks.iter().filter_map(|t| t["stamp_ns"].as_i64()).max();
@@ -79,7 +79,7 @@ async fn workers_reach_the_api_in_the_site_frame_fused_once_and_a_stopped_robot_
         if let Some(c) = &cursor {
             path.push_str(&format!("&cursor={c}"));
         }
-        let page = get_json(addr, &path);
+        let page = get_json(&api, &path);
         items.extend(page["items"].as_array().unwrap().iter().cloned());
         pages += 1;
         match page["next_cursor"].as_str() {
@@ -100,7 +100,7 @@ async fn workers_reach_the_api_in_the_site_frame_fused_once_and_a_stopped_robot_
 
     // One site track's trajectory.
     let id = items.last().unwrap()["id"].as_u64().unwrap();
-    let trajectory = get_json(addr, &format!("/api/v1/tracks/{id}"));
+    let trajectory = get_json(&api, &format!("/api/v1/tracks/{id}"));
     assert!(!trajectory["points"].as_array().unwrap().is_empty());
     assert!(trajectory["points"].as_array().unwrap().iter().all(|p| p["id"] == id));
 
@@ -108,13 +108,13 @@ async fn workers_reach_the_api_in_the_site_frame_fused_once_and_a_stopped_robot_
     let stopped = Instant::now();
     assert!(demo.stop_robot("robot-2").await.expect("agent stops cleanly"));
     let offline = wait_for(Duration::from_secs(3), || {
-        let robots = get_json(addr, "/api/v1/robots");
+        let robots = get_json(&api, "/api/v1/robots");
         robots.as_array()?.iter().any(|r| r["robot_id"] == "robot-2" && r["state"] == "offline").then_some(())
     })
     .await;
     assert!(offline.is_some(), "robot-2 not offline 3 s after it stopped");
     eprintln!("robot-2 offline {:?} after stopping", stopped.elapsed());
-    let robots = get_json(addr, "/api/v1/robots");
+    let robots = get_json(&api, "/api/v1/robots");
     assert!(robots.as_array().unwrap().iter().any(|r| r["robot_id"] == "robot-1" && r["state"] == "online"), "{robots}");
 
     demo.shutdown().await.unwrap();

@@ -59,7 +59,7 @@ async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down(
     // the publisher's cache only.
     tokio::time::sleep(Duration::from_secs(2)).await;
     let second = Server::start(config(&options)).await.unwrap();
-    let addr = second.http_addr();
+    let api = Api::for_server(&second);
     // Ready again when the outage's frames came back and live ones follow them.
     assert!(wait_stored(&second, &robot, before + 30, Duration::from_secs(30)).await, "the agent never reached the second server");
     let summary = agent.stop().await.unwrap();
@@ -69,7 +69,7 @@ async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down(
     let seqs = second.store().frame_seqs(&robot).unwrap();
     let expected: Vec<(u64, u64)> = (0..published as u64).map(|s| (start_ns as u64, s)).collect();
     assert_eq!(seqs, expected, "every seq of the run exactly once");
-    let (_, _, metrics) = get(addr, "/metrics");
+    let (_, _, metrics) = get(&api, "/metrics");
     let recovered = metric(&metrics, "sitetrack_frames_recovered_total{robot=\"robot-1\"}").unwrap();
     let gaps = metric(&metrics, "sitetrack_seq_gap_frames_total{robot=\"robot-1\"}").unwrap();
     eprintln!("published {published}, recovered after the restart {recovered}, gap frames {gaps}");
@@ -79,7 +79,7 @@ async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down(
     // History from before the restart is still served.
     let from = site_server::api::rfc3339(start_ns);
     let to = site_server::api::rfc3339(down_ns);
-    let page = get_json(addr, &format!("/api/v1/tracks?from={from}&to={to}&limit=10"));
+    let page = get_json(&api, &format!("/api/v1/tracks?from={from}&to={to}&limit=10"));
     assert!(!page["items"].as_array().unwrap().is_empty(), "no history from before the restart: {page}");
     second.shutdown().await.unwrap();
 }
@@ -100,7 +100,7 @@ async fn frames_the_cache_no_longer_holds_are_counted_as_a_gap() {
     // The outage: down for 3 s, about 30 frames, of which the cache keeps 5.
     tokio::time::sleep(Duration::from_secs(3)).await;
     let second = Server::start(config(&options)).await.unwrap();
-    let addr = second.http_addr();
+    let api = Api::for_server(&second);
     // Live frames after the outage reach the second server.
     assert!(wait_stored(&second, &robot, before + 20, Duration::from_secs(30)).await, "the agent never reached the second server");
     let published = agent.stop().await.unwrap().frames_published;
@@ -108,13 +108,13 @@ async fn frames_the_cache_no_longer_holds_are_counted_as_a_gap() {
     let counted = wait_for(Duration::from_secs(10), || {
         let stored = second.store().frame_seqs(&robot).ok()?;
         let missing = published - stored.len() as u64;
-        let (_, _, metrics) = get(addr, "/metrics");
+        let (_, _, metrics) = get(&api, "/metrics");
         let gaps = metric(&metrics, "sitetrack_seq_gap_frames_total{robot=\"robot-1\"}")? as u64;
         (missing > 0 && gaps == missing).then_some((missing, stored))
     })
     .await;
     let Some((missing, stored)) = counted else {
-        let (_, _, metrics) = get(addr, "/metrics");
+        let (_, _, metrics) = get(&api, "/metrics");
         panic!("gap frames never matched the missing seqs ({published} published): {metrics}");
     };
     eprintln!("published {published}, stored {}, missing {missing}: all counted as gap frames", stored.len());

@@ -8,6 +8,7 @@
 //! ([`Problem`]).
 
 mod assets;
+mod guard;
 mod handlers;
 mod json;
 mod params;
@@ -24,6 +25,7 @@ use sitetrack_proto::Id;
 use tokio::sync::broadcast;
 use utoipa::OpenApi;
 
+pub use guard::{Access, HttpLimits};
 pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
     AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PoseJson, RobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json,
@@ -33,6 +35,7 @@ pub use problem::{Problem, ProblemBody};
 pub use stream::SnapshotJson;
 
 use crate::alerts::Alert;
+use crate::auth::Scope;
 use crate::fusion::SiteTrack;
 use crate::ingest::RobotView;
 use crate::metrics::Metrics;
@@ -77,6 +80,10 @@ pub struct AppState {
     pub clock: Arc<dyn Clock>,
     /// Becomes true when the server shuts down: live streams end then.
     pub shutdown: tokio::sync::watch::Receiver<bool>,
+    /// The API tokens.
+    pub auth: Arc<crate::auth::Auth>,
+    /// Host rule, timeouts and caps.
+    pub limits: Arc<HttpLimits>,
 }
 
 impl std::fmt::Debug for AppState {
@@ -85,24 +92,27 @@ impl std::fmt::Debug for AppState {
     }
 }
 
-/// Routes as they are registered: the router, and the method and path of each, so that
-/// what is served and what is documented can be compared.
+/// Routes as they are registered: the router, and the method, path and access of each,
+/// so that what is served and what is documented can be compared and every route has a
+/// stated access.
 #[derive(Debug)]
 pub struct Routes<S = AppState> {
     router: Router<S>,
     table: Vec<(Method, &'static str)>,
+    access: Vec<((Method, &'static str), Access)>,
 }
 
 impl<S: Clone + Send + Sync + 'static> Default for Routes<S> {
     fn default() -> Self {
-        Self { router: Router::new(), table: Vec::new() }
+        Self { router: Router::new(), table: Vec::new(), access: Vec::new() }
     }
 }
 
 impl<S: Clone + Send + Sync + 'static> Routes<S> {
-    /// Serves `handler` (one method's) at `path`.
-    pub fn route(mut self, method: Method, path: &'static str, handler: MethodRouter<S>) -> Self {
+    /// Serves `handler` (one method's) at `path` to requests with `access`.
+    pub fn route(mut self, method: Method, path: &'static str, access: Access, handler: MethodRouter<S>) -> Self {
         self.router = self.router.route(path, handler);
+        self.access.push(((method.clone(), path), access));
         self.table.push((method, path));
         self
     }
@@ -114,7 +124,7 @@ impl<S: Clone + Send + Sync + 'static> Routes<S> {
 
     /// The routes with their state given.
     pub fn with_state<T>(self, state: S) -> Routes<T> {
-        Routes { router: self.router.with_state(state), table: self.table }
+        Routes { router: self.router.with_state(state), table: self.table, access: self.access }
     }
 }
 
@@ -123,29 +133,32 @@ impl Routes<()> {
     pub fn merge(mut self, other: Routes<()>) -> Self {
         self.router = self.router.merge(other.router);
         self.table.extend(other.table);
+        self.access.extend(other.access);
         self
     }
 
-    /// The router, for serving.
-    pub fn into_router(self) -> Router {
-        self.router
+    /// The router, for serving, behind the guard (host, token and scope, JSON bodies,
+    /// request timeout) of `state`.
+    pub fn into_router(self, state: AppState) -> Router {
+        let table: guard::AccessTable = self.access.into_iter().collect();
+        self.router.route_layer(axum::middleware::from_fn_with_state((state, Arc::new(table)), guard::guard))
     }
 }
 
 /// The API's own routes (the dashboard's files excluded).
 fn api_routes() -> Routes {
     Routes::default()
-        .route(Method::GET, "/api/v1/health", get(handlers::health))
-        .route(Method::GET, "/api/v1/robots", get(handlers::robots))
-        .route(Method::GET, "/api/v1/tracks/live", get(handlers::tracks_live))
-        .route(Method::GET, "/api/v1/tracks", get(handlers::tracks_history))
-        .route(Method::GET, "/api/v1/tracks/{id}", get(handlers::track_by_id))
-        .route(Method::GET, "/api/v1/tracks.csv", get(handlers::tracks_csv))
-        .route(Method::GET, "/api/v1/alerts", get(handlers::alerts))
-        .route(Method::GET, "/api/v1/heatmap", get(handlers::heatmap))
-        .route(Method::GET, "/api/v1/stream", get(stream::live_stream))
-        .route(Method::GET, "/api/v1/openapi.json", get(handlers::openapi_json))
-        .route(Method::GET, "/metrics", get(handlers::metrics))
+        .route(Method::GET, "/api/v1/health", Access::Open, get(handlers::health))
+        .route(Method::GET, "/api/v1/robots", Access::Needs(Scope::Read), get(handlers::robots))
+        .route(Method::GET, "/api/v1/tracks/live", Access::Needs(Scope::Read), get(handlers::tracks_live))
+        .route(Method::GET, "/api/v1/tracks", Access::Needs(Scope::Read), get(handlers::tracks_history))
+        .route(Method::GET, "/api/v1/tracks/{id}", Access::Needs(Scope::Read), get(handlers::track_by_id))
+        .route(Method::GET, "/api/v1/tracks.csv", Access::Needs(Scope::Export), get(handlers::tracks_csv))
+        .route(Method::GET, "/api/v1/alerts", Access::Needs(Scope::Read), get(handlers::alerts))
+        .route(Method::GET, "/api/v1/heatmap", Access::Needs(Scope::Read), get(handlers::heatmap))
+        .route(Method::GET, "/api/v1/stream", Access::Needs(Scope::Read), get(stream::live_stream))
+        .route(Method::GET, "/api/v1/openapi.json", Access::Open, get(handlers::openapi_json))
+        .route(Method::GET, "/metrics", Access::Needs(Scope::Read), get(handlers::metrics))
 }
 
 #[derive(OpenApi)]
@@ -192,21 +205,24 @@ pub fn openapi() -> utoipa::openapi::OpenApi {
 /// The API's routes with `state`, and the dashboard's files.
 pub fn routes(state: AppState) -> Routes<()> {
     let mut web = Routes::<()>::default();
+    // The dashboard's files are open: the page asks for a token before it reads data.
     for a in assets::ASSETS {
         web.router = web.router.route(a.path, get(move || async move { assets::response(a) }));
+        web.access.push(((Method::GET, a.path), Access::Open));
     }
     web.router = web.router.route("/favicon.ico", get(|| async { StatusCode::NO_CONTENT }));
+    web.access.push(((Method::GET, "/favicon.ico"), Access::Open));
     api_routes().with_state(state).merge(web)
 }
 
 /// The whole HTTP application.
 pub fn app(state: AppState) -> Router {
-    with_fallback(routes(state))
+    with_fallback(routes(state.clone()), state)
 }
 
-/// `routes` as a router whose unknown paths are 404 problems.
-pub fn with_fallback(routes: Routes<()>) -> Router {
-    routes.into_router().fallback(handlers::not_found)
+/// `routes` behind the guard, as a router whose unknown paths are 404 problems.
+pub fn with_fallback(routes: Routes<()>, state: AppState) -> Router {
+    routes.into_router(state).fallback(handlers::not_found)
 }
 
 #[cfg(test)]
@@ -245,7 +261,8 @@ mod tests {
 
     #[test]
     fn the_comparison_fails_on_an_undocumented_route() {
-        let table = api_routes().route(Method::POST, "/api/v1/undocumented", axum::routing::post(|| async {})).table().to_vec();
+        let table =
+            api_routes().route(Method::POST, "/api/v1/undocumented", Access::Open, axum::routing::post(|| async {})).table().to_vec();
         assert!(served(&table).difference(&documented()).any(|(_, p)| p == "/api/v1/undocumented"));
     }
 }

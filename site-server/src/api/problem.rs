@@ -30,6 +30,11 @@ pub struct Problem {
 }
 
 impl Problem {
+    /// A problem with any status.
+    pub fn new(status: StatusCode, detail: impl Into<String>) -> Self {
+        Self { status, detail: detail.into() }
+    }
+
     /// 400: a parameter a client sent cannot be used.
     pub fn bad_request(detail: impl Into<String>) -> Self {
         Self { status: StatusCode::BAD_REQUEST, detail: detail.into() }

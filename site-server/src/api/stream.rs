@@ -10,20 +10,28 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::broadcast;
 use utoipa::ToSchema;
 
-use super::AppState;
+use axum::http::StatusCode;
+
 use super::json::{AlertJson, RobotJson, SiteTrackJson, robot_json};
+use super::{AppState, Problem};
 
 /// Live stream (Server-Sent Events): `snapshot` first (all live tracks and robots),
 /// then `tracks` after every fused frame, `alert` when a proximity alert starts or ends,
 /// and `robots` every second and on changes.
 /// A client that falls behind gets a fresh `snapshot` instead of the messages it missed.
-#[utoipa::path(get, path = "/api/v1/stream", responses((status = 200, description = "text/event-stream of snapshot, tracks and robots events")))]
-pub(super) async fn live_stream(State(s): State<AppState>) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
+#[utoipa::path(get, path = "/api/v1/stream", responses((status = 200, description = "text/event-stream of snapshot, tracks and robots events"),
+    (status = 503, body = super::ProblemBody, content_type = "application/problem+json")))]
+pub(super) async fn live_stream(State(s): State<AppState>) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, Problem> {
+    // The slot goes with the stream: it is freed when the client goes.
+    let Ok(slot) = s.limits.stream_slots.clone().try_acquire_owned() else {
+        s.metrics.http_refused("stream_clients");
+        return Err(Problem::new(StatusCode::SERVICE_UNAVAILABLE, "too many live-stream clients (http.max_stream_clients)"));
+    };
     let rx = s.events.subscribe();
     let first = snapshot_event(&s);
-    let stream = stream::unfold((Some(first), rx, s), |(pending, mut rx, mut s)| async move {
+    let stream = stream::unfold((Some(first), rx, s, slot), |(pending, mut rx, mut s, slot)| async move {
         if let Some(ev) = pending {
-            return Some((Ok(ev), (None, rx, s)));
+            return Some((Ok(ev), (None, rx, s, slot)));
         }
         if *s.shutdown.borrow() {
             return None;
@@ -39,16 +47,16 @@ pub(super) async fn live_stream(State(s): State<AppState>) -> Sse<impl Stream<It
             _ = shutdown => return None,
         };
         match received {
-            Ok(m) => Some((Ok(Event::default().event(m.event).data(&*m.data)), (None, rx, s))),
+            Ok(m) => Some((Ok(Event::default().event(m.event).data(&*m.data)), (None, rx, s, slot))),
             Err(broadcast::error::RecvError::Lagged(_)) => {
                 s.metrics.stream_lagged();
                 let ev = snapshot_event(&s);
-                Some((Ok(ev), (None, rx, s)))
+                Some((Ok(ev), (None, rx, s, slot)))
             }
             Err(broadcast::error::RecvError::Closed) => None,
         }
     });
-    Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(10)))
+    Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(10))))
 }
 
 /// The `snapshot` event's data.

@@ -70,11 +70,48 @@ pub async fn wait_for_subscriber(session: &zenoh::Session, key: &str, timeout: D
     assert!(matched.is_ok(), "no subscriber on {key} after {timeout:?}");
 }
 
+/// A server's HTTP address and the bearer token requests carry.
+#[derive(Debug, Clone)]
+pub struct Api {
+    /// Where the server listens.
+    pub addr: SocketAddr,
+    /// `Authorization: Bearer` of every request, if any.
+    pub token: Option<String>,
+}
+
+impl Api {
+    /// `server`'s API with a new `read` + `export` token made in its store.
+    pub fn for_server(server: &site_server::Server) -> Self {
+        let now = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
+        let scopes = [site_server::auth::Scope::Read, site_server::auth::Scope::Export];
+        let (token, _) = site_server::auth::create_token(server.store().as_ref(), "test", &["*".into()], &scopes, now).unwrap();
+        Self { addr: server.http_addr(), token: Some(token) }
+    }
+
+    /// The same server without a token.
+    pub fn anonymous(&self) -> Self {
+        Self { addr: self.addr, token: None }
+    }
+}
+
 /// GET `path`; returns (status, content type, body).
-pub fn get(addr: SocketAddr, path: &str) -> (u16, String, String) {
+pub fn get(api: &Api, path: &str) -> (u16, String, String) {
+    request(api, "GET", path, &[], "")
+}
+
+/// A request with extra `headers` and `body`; returns (status, content type, body).
+pub fn request(api: &Api, method: &str, path: &str, headers: &[(&str, &str)], body: &str) -> (u16, String, String) {
+    let addr = api.addr;
     let mut s = TcpStream::connect(addr).expect("connect");
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut head = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n", body.len());
+    if let Some(t) = &api.token {
+        head.push_str(&format!("Authorization: Bearer {t}\r\n"));
+    }
+    for (k, v) in headers {
+        head.push_str(&format!("{k}: {v}\r\n"));
+    }
+    write!(s, "{head}\r\n{body}").unwrap();
     let mut raw = Vec::new();
     s.read_to_end(&mut raw).expect("read");
     let text = String::from_utf8_lossy(&raw).to_string();
@@ -100,8 +137,8 @@ fn dechunk(mut body: &str) -> String {
 }
 
 /// GET a JSON document (status 200).
-pub fn get_json(addr: SocketAddr, path: &str) -> serde_json::Value {
-    let (status, _, body) = get(addr, path);
+pub fn get_json(api: &Api, path: &str) -> serde_json::Value {
+    let (status, _, body) = get(api, path);
     assert_eq!(status, 200, "{path}: {body}");
     serde_json::from_str(&body).unwrap_or_else(|e| panic!("{path}: {e}: {body}"))
 }
