@@ -172,6 +172,9 @@ pub trait Store: Send + Sync {
     /// Site-track updates per cell of `cell_m` in a time range: `(ix, iy, count)` with
     /// cell `(ix, iy)` covering `[ix * cell_m, (ix + 1) * cell_m)` and likewise in y.
     fn heatmap(&self, from_ns: i64, to_ns: i64, label: Option<Label>, cell_m: f64) -> Result<Vec<(i64, i64, u64)>, StoreError>;
+    /// Site-track updates `history(q)` would page through (ignoring `q.limit` and
+    /// `q.after`), counted up to `cap + 1` at most.
+    fn history_count(&self, q: &HistoryQuery, cap: u64) -> Result<u64, StoreError>;
     /// Stores an API token (its hash).
     fn put_token(&self, token: &TokenRecord) -> Result<(), StoreError>;
     /// Every API token, revoked ones included.
@@ -463,6 +466,21 @@ impl Store for SqliteStore {
             )?
             .collect::<Result<Vec<_>, _>>()?;
         raw.into_iter().map(finish_track).collect()
+    }
+
+    fn history_count(&self, q: &HistoryQuery, cap: u64) -> Result<u64, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached(
+            "SELECT count(*) FROM (SELECT 1 FROM site_tracks
+             WHERE stamp_ns >= ?1 AND stamp_ns <= ?2
+               AND (?3 IS NULL OR instr(',' || robots || ',', ',' || ?3 || ',') > 0)
+               AND (?4 IS NULL OR label = ?4)
+             LIMIT ?5)",
+        )?;
+        let limit = i64::try_from(cap.saturating_add(1)).unwrap_or(i64::MAX);
+        let n: i64 =
+            stmt.query_row(params![q.from_ns, q.to_ns, q.robot.as_ref().map(Id::as_str), q.label.map(Label::as_str), limit], |r| r.get(0))?;
+        Ok(u64::try_from(n).unwrap_or(0))
     }
 
     fn trajectory(&self, id: u64, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<SiteTrack>, StoreError> {

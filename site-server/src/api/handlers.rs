@@ -152,48 +152,74 @@ pub(super) async fn tracks_csv(State(s): State<AppState>, ApiQuery(q): ApiQuery<
     let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), s.clock.now_ns())?;
     let robot = parse_robot_param(q.robot.as_deref())?;
     let label = parse_label_param(q.label.as_deref())?;
-    const MAX_ROWS: usize = 1_000_000;
-    let text = blocking(&s, move |store| -> Result<String, StoreError> {
-        use std::fmt::Write as _;
-        let mut out = String::from(SITE_TRACK_CSV_HEADER);
-        out.push('\n');
-        let mut after = None;
-        let mut written = 0;
-        loop {
-            let page = store.history(&HistoryQuery { from_ns, to_ns, robot: robot.clone(), label, limit: 10_000, after })?;
-            for r in page.iter().take(10_000) {
-                let t = &r.track;
-                let robots = t.robots.iter().map(Id::as_str).collect::<Vec<_>>().join(" ");
-                let _ = writeln!(
-                    out,
-                    "{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{},{}",
-                    rfc3339(t.stamp_ns),
-                    t.stamp_ns,
-                    t.id,
-                    t.label.as_str(),
-                    t.confidence,
-                    t.position.x,
-                    t.position.y,
-                    t.velocity.x,
-                    t.velocity.y,
-                    t.state.as_str(),
-                    robots
-                );
-                written += 1;
-            }
-            match page.get(9_999) {
-                Some(last) if page.len() > 10_000 && written < MAX_ROWS => after = Some((last.track.stamp_ns, last.row)),
-                _ => break,
-            }
-        }
-        Ok(out)
+    let query = HistoryQuery { from_ns, to_ns, robot, label, limit: CSV_PAGE_ROWS, after: None };
+    let cap = s.limits.export_max_rows;
+    let count = blocking(&s, {
+        let query = query.clone();
+        move |store| store.history_count(&query, cap)
     })
     .await?;
+    if count > cap {
+        return Err(Problem::bad_request(format!("the range holds more than {cap} rows (http.export_max_rows); narrow from/to")));
+    }
+    // Streamed page by page from a blocking task: memory stays one page per export
+    // whatever the range. A store error mid-way ends the body without its last chunk,
+    // which the client sees as a broken transfer, not as a short file.
+    let (tx, rx) = tokio::sync::mpsc::channel::<Result<axum::body::Bytes, std::io::Error>>(2);
+    let store = s.store.clone();
+    tokio::task::spawn_blocking(move || csv_pages(store.as_ref(), query, &tx));
+    let body = axum::body::Body::from_stream(futures_util::stream::unfold(rx, |mut rx| async move { rx.recv().await.map(|c| (c, rx)) }));
     Ok((
         [(header::CONTENT_TYPE, "text/csv; charset=utf-8"), (header::CONTENT_DISPOSITION, "attachment; filename=\"site-tracks.csv\"")],
-        text,
+        body,
     )
         .into_response())
+}
+
+/// Rows per page (and per chunk) of a CSV export.
+const CSV_PAGE_ROWS: usize = 2_000;
+
+/// Sends the CSV of `query` to `tx`, one chunk per page, until done or the client goes.
+fn csv_pages(store: &dyn Store, mut query: HistoryQuery, tx: &tokio::sync::mpsc::Sender<Result<axum::body::Bytes, std::io::Error>>) {
+    use std::fmt::Write as _;
+    let mut out = String::from(SITE_TRACK_CSV_HEADER);
+    out.push('\n');
+    loop {
+        let page = match store.history(&query) {
+            Ok(p) => p,
+            Err(e) => {
+                tracing::error!("CSV export: {e}");
+                let _ = tx.blocking_send(Err(std::io::Error::other(e.to_string())));
+                return;
+            }
+        };
+        for r in page.iter().take(CSV_PAGE_ROWS) {
+            let t = &r.track;
+            let robots = t.robots.iter().map(Id::as_str).collect::<Vec<_>>().join(" ");
+            let _ = writeln!(
+                out,
+                "{},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{},{}",
+                rfc3339(t.stamp_ns),
+                t.stamp_ns,
+                t.id,
+                t.label.as_str(),
+                t.confidence,
+                t.position.x,
+                t.position.y,
+                t.velocity.x,
+                t.velocity.y,
+                t.state.as_str(),
+                robots
+            );
+        }
+        if tx.blocking_send(Ok(std::mem::take(&mut out).into())).is_err() {
+            return; // the client went away
+        }
+        match page.get(CSV_PAGE_ROWS - 1) {
+            Some(last) if page.len() > CSV_PAGE_ROWS => query.after = Some((last.track.stamp_ns, last.row)),
+            _ => return,
+        }
+    }
 }
 
 /// `GET /metrics`: Prometheus text format.

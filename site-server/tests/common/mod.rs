@@ -104,7 +104,10 @@ pub fn request(api: &Api, method: &str, path: &str, headers: &[(&str, &str)], bo
     let addr = api.addr;
     let mut s = TcpStream::connect(addr).expect("connect");
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    let mut head = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n", body.len());
+    let mut head = format!("{method} {path} HTTP/1.1\r\nConnection: close\r\nContent-Length: {}\r\n", body.len());
+    if !headers.iter().any(|(k, _)| k.eq_ignore_ascii_case("host")) {
+        head.push_str(&format!("Host: {addr}\r\n"));
+    }
     if let Some(t) = &api.token {
         head.push_str(&format!("Authorization: Bearer {t}\r\n"));
     }

@@ -1,0 +1,148 @@
+//! The HTTP side over real sockets: tokens and scopes, a control that a cross-site form
+//! cannot trigger, the Host allow-list, and the limits (connection cap with the header
+//! timeout, live-stream clients, export range).
+
+// Setup failures in tests and their helpers panic with the error.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::io::{Read as _, Write as _};
+use std::time::Duration;
+
+use common::*;
+use site_server::auth::{Scope, create_token};
+use site_server::demo::Demo;
+use site_server::{RobotConfig, Server, ServerConfig};
+
+fn token(server: &Server, scopes: &[Scope]) -> String {
+    let now = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
+    create_token(server.store().as_ref(), "tester", &["demo".into()], scopes, now).unwrap().0
+}
+
+fn problem_status(api: &Api, method: &str, path: &str, headers: &[(&str, &str)], body: &str) -> u16 {
+    let (status, content_type, text) = request(api, method, path, headers, body);
+    if status >= 400 {
+        assert_eq!(content_type, "application/problem+json", "{method} {path}: {text}");
+    }
+    status
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn tokens_scopes_and_the_demo_control() {
+    let dir = tempfile::tempdir().unwrap();
+    let demo = Demo::start(&demo_options(1, dir.path())).await.unwrap();
+    let admin = Api { addr: demo.server.http_addr(), token: Some(demo.admin_token.clone()) };
+    let nobody = admin.anonymous();
+    let reader = Api { token: Some(token(&demo.server, &[Scope::Read])), ..nobody.clone() };
+    let stop = "/api/v1/demo/robots/robot-1/stop";
+    let json = [("Content-Type", "application/json")];
+
+    // Open: health, the OpenAPI document, the dashboard. Everything else needs a token.
+    for path in ["/api/v1/health", "/api/v1/openapi.json", "/", "/app.js"] {
+        assert_eq!(get(&nobody, path).0, 200, "{path}");
+    }
+    for path in ["/api/v1/robots", "/api/v1/tracks/live", "/api/v1/stream", "/metrics", "/api/v1/tracks.csv"] {
+        assert_eq!(problem_status(&nobody, "GET", path, &[], ""), 401, "{path}");
+    }
+    let bad = Api { token: Some("st_0123456789abcdef_forged".into()), ..nobody.clone() };
+    assert_eq!(problem_status(&bad, "GET", "/api/v1/robots", &[], ""), 401);
+    assert_eq!(get(&reader, "/api/v1/robots").0, 200);
+    // read is not export.
+    assert_eq!(problem_status(&reader, "GET", "/api/v1/tracks.csv", &[], ""), 403);
+
+    // The stop control: read is refused; a cross-site form (no Authorization header, form
+    // encoding) is refused; so is the admin token with a form body. JSON with admin works.
+    assert_eq!(problem_status(&reader, "POST", stop, &json, "{}"), 403);
+    let form = [("Content-Type", "application/x-www-form-urlencoded")];
+    assert_eq!(problem_status(&nobody, "POST", stop, &form, "a=1"), 401);
+    assert_eq!(problem_status(&admin, "POST", stop, &form, "a=1"), 415);
+    let (status, _, body) = request(&admin, "POST", stop, &json, "{}");
+    assert_eq!(status, 200, "{body}");
+
+    // A Host that is not this server's (DNS rebinding) is refused, token or not.
+    let (status, _, _) = request(&admin, "GET", "/api/v1/robots", &[("Host", "evil.example")], "");
+    assert!(status == 421 || status == 400, "{status}");
+
+    // The certificate expiry and the refusals are in /metrics.
+    let (_, _, metrics) = get(&reader, "/metrics");
+    let expiry = metric(&metrics, "sitetrack_tls_certificate_expiry_timestamp_seconds{certificate=\"zenoh_server\"}").unwrap();
+    assert!(expiry > 1.7e9, "{metrics}");
+    assert!(metric(&metrics, "sitetrack_http_auth_refused_total{status=\"401\"}").unwrap() >= 6.0);
+    demo.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn idle_connections_do_not_lock_out_a_new_client_and_caps_answer_503_or_400() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = ServerConfig {
+        http_listen: "127.0.0.1:0".into(),
+        data_dir: dir.path().to_path_buf(),
+        zenoh: site_server::ServerZenohConfig { listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
+        ..ServerConfig::default()
+    };
+    config.robots.insert("robot-1".into(), RobotConfig::default());
+    config.http.max_connections = 64;
+    config.http.header_read_timeout_ms = 500;
+    config.http.max_stream_clients = 1;
+    config.http.export_max_rows = 0;
+    let server = Server::start(config).await.unwrap();
+    let api = Api::for_server(&server);
+
+    // 100 connections that start a request and never finish its headers: 64 take every
+    // slot, 36 wait in the backlog.
+    let idle: Vec<std::net::TcpStream> = (0..100)
+        .map(|_| {
+            let mut s = std::net::TcpStream::connect(api.addr).unwrap();
+            s.write_all(b"GET /api/v1/health HTTP/1.1\r\nHost: localhost\r\nX-Slow: ").unwrap();
+            s
+        })
+        .collect();
+    // A new client is still answered: the header timeout frees the slots.
+    let health = tokio::task::spawn_blocking({
+        let api = api.anonymous();
+        move || get(&api, "/api/v1/health").0
+    });
+    assert_eq!(health.await.unwrap(), 200);
+    // The idle ones were closed by the server (they read EOF or a 408).
+    let mut closed = 0;
+    for mut s in idle {
+        s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+        let mut buf = Vec::new();
+        if s.read_to_end(&mut buf).is_ok() {
+            closed += 1;
+        }
+    }
+    assert_eq!(closed, 100);
+
+    // One stream client at most: the second gets 503.
+    let token = api.token.clone().unwrap();
+    let mut first = std::net::TcpStream::connect(api.addr).unwrap();
+    write!(first, "GET /api/v1/stream HTTP/1.1\r\nHost: localhost\r\nAuthorization: Bearer {token}\r\n\r\n").unwrap();
+    let mut head = [0u8; 12];
+    first.read_exact(&mut head).unwrap();
+    assert_eq!(&head, b"HTTP/1.1 200");
+    assert_eq!(problem_status(&api, "GET", "/api/v1/stream", &[], ""), 503);
+    drop(first);
+
+    // An export range over the cap is a 400, not a short file: one row stored, cap 0.
+    let now = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
+    let row = site_server::SiteTrack {
+        id: 1,
+        stamp_ns: now,
+        first_seen_ns: now,
+        position: nalgebra::Vector2::new(1.0, 1.0),
+        velocity: nalgebra::Vector2::zeros(),
+        covariance: nalgebra::Matrix2::identity(),
+        label: sitetrack_proto::Label::Person,
+        confidence: 0.9,
+        state: sitetrack_proto::MotionState::Moving,
+        half_width: 0.25,
+        robots: vec![sitetrack_proto::Id::parse("robot-1").unwrap()],
+    };
+    server.store().append(&[site_server::Record::SiteTracks(vec![row])]).unwrap();
+    let (status, _, body) = request(&api, "GET", "/api/v1/tracks.csv", &[], "");
+    assert_eq!(status, 400, "{body}");
+    assert!(body.contains("export_max_rows"), "{body}");
+    server.shutdown().await.unwrap();
+}
