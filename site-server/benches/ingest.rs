@@ -2,7 +2,8 @@
 //! 1. stored track updates per second through ingest (decode, site frame, fusion) and
 //!    SQLite (batched transactions), with N simulated robots' real TrackFrames;
 //! 2. publish -> live-stream latency (p50, p99) with 20 robots publishing at 10 Hz
-//!    through Zenoh on loopback to a running server, measured by an SSE client.
+//!    through Zenoh on loopback to a running server, measured by an SSE client: over
+//!    mutual TLS with the ACL (as deployed) and over plain TCP, in the same run.
 //!
 //! Figures are medians of repeated runs where it matters; the machine is shared.
 
@@ -133,25 +134,35 @@ fn synthetic_tracks(k: usize, t: f64) -> Vec<TrackReport> {
         .collect()
 }
 
-async fn latency() {
+/// `tls`: mutual TLS and the default-deny ACL, as the demo and production run; else
+/// plain TCP on loopback without either.
+async fn latency(tls: bool) {
     const ROBOTS: usize = 20;
     const SECONDS: u64 = 20;
     let dir = tempfile::tempdir().unwrap();
     let mut options = DemoOptions {
         robots: ROBOTS,
         http_listen: "127.0.0.1:0".into(),
-        zenoh_endpoint: "tcp/127.0.0.1:0".into(),
+        zenoh_endpoint: if tls { "tls/127.0.0.1:0" } else { "tcp/127.0.0.1:0" }.into(),
         data_dir: dir.path().to_path_buf(),
         ..DemoOptions::default()
     };
-    let config: ServerConfig = server_config(&options);
+    site_server::demo::provision(&options).unwrap();
+    let mut config: ServerConfig = server_config(&options);
+    if !tls {
+        config.zenoh.tls = None;
+    }
     let server = Server::start(config).await.unwrap();
     let addr = server.http_addr();
     options.zenoh_endpoint = server.zenoh_endpoints().await.into_iter().next().expect("a zenoh listener");
+    let now = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
+    let scopes = [site_server::auth::Scope::Read];
+    let (token, _) = site_server::auth::create_token(server.store().as_ref(), "bench", &["demo".into()], &scopes, now).unwrap();
 
     // SSE client.
     let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
-    stream.write_all(format!("GET /api/v1/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes()).await.unwrap();
+    let head = format!("GET /api/v1/stream HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\n\r\n");
+    stream.write_all(head.as_bytes()).await.unwrap();
     let reader = tokio::spawn(async move {
         let mut lines = BufReader::new(stream).lines();
         let mut latencies_ms = Vec::new();
@@ -179,7 +190,10 @@ async fn latency() {
     // Robots: the real advanced publishers, one Zenoh session each, 10 Hz.
     let mut publishers = Vec::new();
     for k in 1..=ROBOTS {
-        let a = agent_config(&options, k);
+        let mut a = agent_config(&options, k);
+        if !tls {
+            a.zenoh.tls = None;
+        }
         let identity =
             Identity { site: Id::parse("demo").unwrap(), robot: Id::parse(&a.agent.robot_id).unwrap(), map_frame_id: "map".into() };
         publishers.push((Publisher::open(&a.zenoh, &identity).await.unwrap(), identity));
@@ -207,13 +221,14 @@ async fn latency() {
     let frames_in: f64 = (1..=ROBOTS).map(|k| server.metrics().robot_counters(&format!("robot-{k}")).frames_in as f64).sum();
     server.shutdown().await.unwrap();
     latencies.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    let transport = if tls { "mutual TLS + ACL" } else { "plain TCP" };
     if latencies.is_empty() {
-        println!("publish -> live stream: no events received");
+        println!("publish -> live stream over {transport}: no events received");
         return;
     }
     let pct = |p: f64| latencies[((latencies.len() - 1) as f64 * p).round() as usize];
     println!(
-        "publish -> live stream ({ROBOTS} robots x 10 Hz, {} s, {} events of {} frames ingested): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        "publish -> live stream over {transport:<16} ({ROBOTS} robots x 10 Hz, {} s, {} events of {} frames ingested): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
         SECONDS,
         latencies.len(),
         frames_in,
@@ -231,5 +246,6 @@ fn main() {
     }
     throughput();
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
-    runtime.block_on(latency());
+    runtime.block_on(latency(true));
+    runtime.block_on(latency(false));
 }

@@ -7,7 +7,7 @@
 // node tests/browser/dashboard.test.mjs   (SITE_SERVER_BIN: the binary, default target/debug/site-server)
 
 import { spawn } from "node:child_process";
-import { mkdirSync, mkdtempSync, writeFileSync } from "node:fs";
+import { mkdirSync, mkdtempSync, readFileSync, writeFileSync } from "node:fs";
 import { createServer } from "node:net";
 import { tmpdir } from "node:os";
 import { dirname, join, resolve } from "node:path";
@@ -31,7 +31,7 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 async function startDemo(robots) {
   const http = await freePort(), zenoh = await freePort();
   const dataDir = mkdtempSync(join(tmpdir(), "sitetrack-browser-"));
-  const child = spawn(bin, ["demo", "--robots", String(robots), "--listen", `127.0.0.1:${http}`, "--zenoh", `tcp/127.0.0.1:${zenoh}`, "--data-dir", dataDir], {
+  const child = spawn(bin, ["demo", "--robots", String(robots), "--listen", `127.0.0.1:${http}`, "--zenoh", `tls/127.0.0.1:${zenoh}`, "--data-dir", dataDir], {
     stdio: ["ignore", "pipe", "pipe"],
     env: { ...process.env, RUST_LOG: "warn" },
   });
@@ -40,7 +40,14 @@ async function startDemo(robots) {
   child.stderr.on("data", (d) => { log += d; });
   const base = `http://127.0.0.1:${http}`;
   for (let i = 0; i < 150; i++) {
-    try { if ((await fetch(`${base}/api/v1/health`)).ok) return { child, base, log: () => log }; } catch (_) { /* not up yet */ }
+    try {
+      if ((await fetch(`${base}/api/v1/health`)).ok) {
+        // The demo's admin token, made on its first start (mutual TLS and tokens as in production).
+        const token = readFileSync(join(dataDir, "admin.token"), "utf8").trim();
+        const authed = (path, init = {}) => fetch(base + path, { ...init, headers: { ...(init.headers || {}), Authorization: `Bearer ${token}` } });
+        return { child, base, token, authed, log: () => log };
+      }
+    } catch (_) { /* not up yet */ }
     if (child.exitCode !== null) break;
     await sleep(200);
   }
@@ -86,6 +93,12 @@ try {
   page.on("pageerror", (e) => consoleErrors.push(String(e)));
   page.on("console", (m) => { if (m.type() === "error") consoleErrors.push(m.text()); });
   await page.goto(demo.base + "/");
+  // The page asks for a token before it reads anything.
+  await page.waitForSelector("#login[open]", { timeout: 10000 });
+  await page.fill("#login-token", demo.token);
+  await page.click("#login-submit");
+  assert.equal(await page.evaluate(() => sessionStorage.getItem("sitetrack.token")), demo.token);
+  assert.equal((await fetch(`${demo.base}/api/v1/robots`)).status, 401, "no token, no data");
 
   // The map shows both robots and at least one person.
   await page.waitForSelector('#map[data-robots="2"]', { timeout: 40000 });
@@ -116,7 +129,7 @@ try {
 
   // A proximity alert: on the map's list (robot 1 walks beside worker 1) and in the API.
   await page.waitForSelector("#alerts li.active", { timeout: 90000 });
-  const apiAlerts = await (await fetch(`${demo.base}/api/v1/alerts`)).json();
+  const apiAlerts = await (await demo.authed("/api/v1/alerts")).json();
   assert.ok(apiAlerts.length >= 1, "alerts served by the API");
   results.first_alert = apiAlerts[apiAlerts.length - 1];
 
@@ -129,7 +142,7 @@ try {
   // The time bar: scrub 5 s back, history loads; follow live again. First make sure the
   // store holds more than 8 s of tracks, so the 10 s before that instant have some.
   const since = new Date(Date.now() - 600000).toISOString();
-  const first = (await (await fetch(`${demo.base}/api/v1/tracks?from=${since}&limit=1`)).json()).items[0];
+  const first = (await (await demo.authed(`/api/v1/tracks?from=${since}&limit=1`)).json()).items[0];
   const firstMs = first.stamp_ns / 1e6;
   if (Date.now() - firstMs < 8000) await sleep(8000 - (Date.now() - firstMs));
   await page.locator("#scrub").fill("-5");
@@ -144,13 +157,17 @@ try {
 
   // CSV export of the range in the inputs.
   const href = await page.getAttribute("#export", "href");
-  const csv = await (await fetch(demo.base + href)).text();
+  const csv = await (await demo.authed(href)).text();
   const lines = csv.trim().split("\n");
   assert.equal(lines[0], "stamp,stamp_ns,track_id,label,confidence,x,y,vx,vy,state,robots");
   assert.ok(lines.length > 1, "CSV has rows");
 
   // Stop robot-2: offline in the robot panel.
-  const stop = await fetch(`${demo.base}/api/v1/demo/robots/robot-2/stop`, { method: "POST" });
+  // A cross-site form post (no token header, form encoding) cannot stop it.
+  const forged = await fetch(`${demo.base}/api/v1/demo/robots/robot-2/stop`, {
+    method: "POST", headers: { "Content-Type": "application/x-www-form-urlencoded" }, body: "x=1" });
+  assert.equal(forged.status, 401);
+  const stop = await demo.authed("/api/v1/demo/robots/robot-2/stop", { method: "POST", headers: { "Content-Type": "application/json" }, body: "{}" });
   assert.equal(stop.status, 200);
   const stoppedAt = Date.now();
   await page.waitForSelector('#robots tr[data-robot="robot-2"][data-state="offline"]', { timeout: 5000 });
@@ -182,6 +199,7 @@ if (!failed) {
   const big = await startDemo(20);
   try {
     const page = await browser.newPage({ viewport: { width: 1400, height: 950 } });
+    await page.addInitScript((t) => sessionStorage.setItem("sitetrack.token", t), big.token);
     await page.goto(big.base + "/");
     await page.waitForSelector('#map[data-robots="20"]', { timeout: 60000 });
     await sleep(3000);
@@ -190,7 +208,7 @@ if (!failed) {
   } catch (e) {
     failed = e;
     console.error(big.log().slice(-4000));
-    const robots = await fetch(`${big.base}/api/v1/robots`).then((r) => r.json()).catch((err) => String(err));
+    const robots = await big.authed("/api/v1/robots").then((r) => r.json()).catch((err) => String(err));
     console.error("robots:", JSON.stringify(robots).slice(0, 6000));
   } finally {
     await stopDemo(big);

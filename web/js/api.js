@@ -1,24 +1,51 @@
-// The REST API: every request checks its status, and a problem+json error becomes an
-// Error with the server's detail.
+// The REST API: every request carries the token and checks its status; a problem+json
+// error becomes an Error with the server's detail; a 401 asks for a token and retries.
 
-export async function getJson(url) {
-  const res = await fetch(url);
-  if (!res.ok) {
-    let detail = res.statusText;
-    try {
-      const p = await res.json();
-      if (p && p.detail) detail = p.detail;
-    } catch (_) { /* not JSON: keep the status text */ }
-    throw new Error(`${res.status} ${detail}`);
+import { authHeaders, ensureToken, rejected } from "./auth.js";
+
+async function problem(res) {
+  let detail = res.statusText;
+  try {
+    const p = await res.json();
+    if (p && p.detail) detail = p.detail;
+  } catch (_) { /* not JSON: keep the status text */ }
+  return new Error(`${res.status} ${detail}`);
+}
+
+// fetch with the token; one retry after a 401 and a new token.
+export async function authFetch(url, init = {}) {
+  await ensureToken();
+  let res = await fetch(url, { ...init, headers: { ...(init.headers || {}), ...authHeaders() } });
+  if (res.status === 401) {
+    await rejected(401);
+    res = await fetch(url, { ...init, headers: { ...(init.headers || {}), ...authHeaders() } });
   }
+  return res;
+}
+
+export async function getJson(url, { open = false } = {}) {
+  const res = open ? await fetch(url) : await authFetch(url);
+  if (!res.ok) throw await problem(res);
   return res.json();
 }
 
 const q = encodeURIComponent;
 
-export const health = () => getJson("/api/v1/health");
+export const health = () => getJson("/api/v1/health", { open: true });
 export const historyPage = (from, to, cursor) =>
   getJson(`/api/v1/tracks?from=${q(from)}&to=${q(to)}&limit=5000` + (cursor ? `&cursor=${q(cursor)}` : ""));
 export const heatmap = (from, to) => getJson(`/api/v1/heatmap?from=${q(from)}&to=${q(to)}&cell_m=0.5&label=person`);
 export const alertsSince = (from) => getJson(`/api/v1/alerts?from=${q(from)}&limit=100`);
 export const csvUrl = (params) => `/api/v1/tracks.csv?${params}`;
+
+// Downloads `url` (with the token, which a plain link cannot carry) as `filename`.
+export async function download(url, filename) {
+  const res = await authFetch(url);
+  if (!res.ok) throw await problem(res);
+  const blob = await res.blob();
+  const a = document.createElement("a");
+  a.href = URL.createObjectURL(blob);
+  a.download = filename;
+  a.click();
+  setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+}

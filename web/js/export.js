@@ -1,6 +1,7 @@
 // CSV export of a time range (local times in the inputs). A bound the user has not
 // edited follows the clock: "from" 15 minutes ago, "to" now, recomputed when the link is
-// used, so a page left open exports what happened since it was loaded.
+// used, so a page left open exports what happened since it was loaded. The link's href
+// names the export; a click fetches it with the token (a link cannot carry a header).
 
 import { $ } from "./state.js";
 import * as api from "./api.js";
@@ -34,8 +35,14 @@ export function bindExport() {
     $(id).addEventListener("change", () => { edited[id] = $(id).value !== ""; updateExport(); });
   }
   for (const id of ["filter-label", "filter-robot"]) $(id).addEventListener("change", updateExport);
-  // Before the browser follows the link, bring the untouched bounds to now.
-  $("export").addEventListener("click", updateExport);
-  $("export").addEventListener("mousedown", updateExport);
+  // Bring the untouched bounds to now, then download with the token.
+  $("export").addEventListener("click", (e) => {
+    e.preventDefault();
+    updateExport();
+    api.download($("export").getAttribute("href"), "site-tracks.csv").catch((err) => {
+      $("export").title = `export failed: ${err.message}`;
+      console.warn(`CSV export: ${err.message}`);
+    });
+  });
   updateExport();
 }

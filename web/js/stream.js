@@ -1,6 +1,9 @@
-// The live stream (SSE /api/v1/stream): snapshot, tracks, robots and alert events.
+// The live stream (SSE /api/v1/stream): snapshot, tracks, robots and alert events. Read
+// with fetch, not EventSource, so that the token goes in a header and not in the URL;
+// reconnects with a growing delay (1 s to 10 s) when the stream ends or fails.
 
 import { state, nowNs, TRAIL_SECONDS } from "./state.js";
+import { authFetch } from "./api.js";
 import { renderAlerts, renderConnection, renderRobots } from "./panels.js";
 
 export function setLiveTracks(list) {
@@ -33,22 +36,72 @@ export function addAlert(a) {
   renderAlerts();
 }
 
-export function connect() {
-  const es = new EventSource("/api/v1/stream");
-  es.onopen = () => { state.connected = true; renderConnection(); };
-  es.onerror = () => { state.connected = false; renderConnection(); };
-  es.addEventListener("snapshot", (e) => {
-    const s = JSON.parse(e.data);
+const handlers = {
+  snapshot(data) {
+    const s = JSON.parse(data);
     state.liveTracks.clear();
     setLiveTracks(s.tracks);
     state.robots = s.robots;
     for (const a of s.alerts) addAlert(a);
     renderRobots();
-  });
-  es.addEventListener("tracks", (e) => {
+  },
+  tracks(data) {
     state.events++;
-    setLiveTracks(JSON.parse(e.data).tracks);
-  });
-  es.addEventListener("robots", (e) => { state.robots = JSON.parse(e.data); renderRobots(); });
-  es.addEventListener("alert", (e) => addAlert(JSON.parse(e.data)));
+    setLiveTracks(JSON.parse(data).tracks);
+  },
+  robots(data) { state.robots = JSON.parse(data); renderRobots(); },
+  alert(data) { addAlert(JSON.parse(data)); },
+};
+
+// Feeds complete SSE messages of `buffer` to the handlers; returns what is left.
+function dispatch(buffer) {
+  let end;
+  while ((end = buffer.indexOf("\n\n")) >= 0) {
+    const message = buffer.slice(0, end);
+    buffer = buffer.slice(end + 2);
+    let event = "message";
+    const data = [];
+    for (const line of message.split("\n")) {
+      if (line.startsWith(":")) continue; // keep-alive comment
+      const colon = line.indexOf(":");
+      const field = colon < 0 ? line : line.slice(0, colon);
+      const value = colon < 0 ? "" : line.slice(colon + 1).replace(/^ /, "");
+      if (field === "event") event = value;
+      else if (field === "data") data.push(value);
+    }
+    const h = handlers[event];
+    if (h && data.length) h(data.join("\n"));
+  }
+  return buffer;
+}
+
+async function readStream() {
+  const res = await authFetch("/api/v1/stream", { headers: { Accept: "text/event-stream" } });
+  if (!res.ok || !res.body) throw new Error(`stream: ${res.status}`);
+  state.connected = true;
+  renderConnection();
+  const reader = res.body.pipeThrough(new TextDecoderStream()).getReader();
+  let buffer = "";
+  for (;;) {
+    const { value, done } = await reader.read();
+    if (done) return;
+    buffer = dispatch((buffer + value).replace(/\r\n/g, "\n"));
+  }
+}
+
+export async function connect() {
+  let delay = 1000;
+  for (;;) {
+    const opened = Date.now();
+    try {
+      await readStream();
+    } catch (err) {
+      console.warn(`live stream: ${err.message}`);
+    }
+    state.connected = false;
+    renderConnection();
+    // A stream that ran for a while starts the delay over.
+    delay = Date.now() - opened > 30000 ? 1000 : Math.min(delay * 2, 10000);
+    await new Promise((r) => setTimeout(r, delay));
+  }
 }

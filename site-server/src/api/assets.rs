@@ -27,6 +27,7 @@ web! {
     "/app.js" => "app.js", "text/javascript; charset=utf-8";
     "/js/state.js" => "js/state.js", "text/javascript; charset=utf-8";
     "/js/api.js" => "js/api.js", "text/javascript; charset=utf-8";
+    "/js/auth.js" => "js/auth.js", "text/javascript; charset=utf-8";
     "/js/stream.js" => "js/stream.js", "text/javascript; charset=utf-8";
     "/js/view.js" => "js/view.js", "text/javascript; charset=utf-8";
     "/js/draw.js" => "js/draw.js", "text/javascript; charset=utf-8";
