@@ -145,3 +145,14 @@ fn the_pure_crates_and_the_bare_server_do_not_link_what_they_must_not() {
     }
     assert!(server.contains("sitetrack-perception") && server.contains("zenoh"), "{server:?}");
 }
+
+#[test]
+fn tls_has_one_crypto_provider_ring() {
+    for package in ["site-server", "robot-agent"] {
+        let deps = tree(&["-p", package]);
+        assert!(deps.contains("ring") && deps.contains("rustls"), "{package}: {deps:?}");
+        for banned in ["aws-lc-rs", "aws-lc-sys", "cmake", "openssl-sys"] {
+            assert!(!deps.contains(banned), "{package} reaches {banned}: one provider, no CMake");
+        }
+    }
+}

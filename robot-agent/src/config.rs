@@ -228,6 +228,14 @@ impl AgentConfig {
         let c: Self = toml::from_str(text).map_err(|e| AgentConfigError::Parse(e.to_string()))?;
         c.identity()?;
         c.pipeline.validate()?;
+        let mut sessions = vec![("zenoh", &c.zenoh)];
+        if let SourceConfig::Ros2 { zenoh, .. } = &c.source {
+            sessions.push(("source.zenoh", zenoh));
+        }
+        for (name, z) in sessions {
+            refuse_plain_tcp_off_loopback(&format!("{name}.connect"), &z.connect).map_err(AgentConfigError::Source)?;
+            refuse_plain_tcp_off_loopback(&format!("{name}.listen"), &z.listen).map_err(AgentConfigError::Source)?;
+        }
         match &c.source {
             SourceConfig::Sim { sim, .. } => sim.validate().map_err(AgentConfigError::Source)?,
             SourceConfig::Ros2 { namespace, queue_messages, .. } => {
@@ -278,6 +286,10 @@ mod tests {
         assert_eq!(r.pipeline.camera, CameraConfig::default());
         assert!(AgentConfig::from_toml("[source]\nkind = \"ros2\"\nnamespace = \"/a b\"\n").is_err());
         assert!(AgentConfig::from_toml("[ros]\ncloud_topic = \"points\"\n").is_err());
+        let err = AgentConfig::from_toml("[zenoh]\nconnect = [\"tcp/10.0.0.2:7447\"]\n").unwrap_err().to_string();
+        assert!(err.contains("zenoh.connect"), "{err}");
+        assert_eq!(r.zenoh.connect, ["tls/site-server.local:7447"]);
+        assert!(r.zenoh.tls.is_some());
     }
 
     #[test]

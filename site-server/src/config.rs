@@ -147,6 +147,9 @@ impl HttpConfig {
             if self.tls.is_none() && !self.behind_proxy {
                 return invalid("http_listen off loopback needs [http.tls] (or http.behind_proxy = true behind a TLS proxy)");
             }
+            if listen.ip().is_unspecified() && self.allowed_hosts.is_empty() {
+                return invalid("http_listen on every interface needs http.allowed_hosts: the names clients use to reach the server");
+            }
         }
         Ok(())
     }
@@ -413,6 +416,7 @@ mod tests {
             ("[zenoh]\nlisten = [\"tls/0.0.0.0:7447\"]", "[zenoh.tls]"),
             ("[zenoh]\nviewers = [\"robot-1\"]\n[robots.robot-1]", "also a robot"),
             ("http_listen = \"0.0.0.0:8080\"", "[http.tls]"),
+            ("http_listen = \"0.0.0.0:8080\"\n[http]\nbehind_proxy = true", "allowed_hosts"),
             ("http_listen = \"0.0.0.0:8080\"\n[http]\nbehind_proxy = true\nrequire_tokens = false", "require_tokens"),
         ] {
             let err = ServerConfig::from_toml(text).unwrap_err().to_string();
