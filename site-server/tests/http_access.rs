@@ -146,3 +146,62 @@ async fn idle_connections_do_not_lock_out_a_new_client_and_caps_answer_503_or_40
     assert!(body.contains("export_max_rows"), "{body}");
     server.shutdown().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn https_with_the_site_certificate() {
+    use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
+    let dir = tempfile::tempdir().unwrap();
+    let options = demo_options(1, dir.path());
+    let pki = site_server::demo::provision(&options).unwrap();
+    let files = pki.server_files();
+    let mut config = ServerConfig {
+        http_listen: "127.0.0.1:0".into(),
+        data_dir: dir.path().join("data"),
+        zenoh: site_server::ServerZenohConfig { listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
+        ..ServerConfig::default()
+    };
+    config.http.tls = Some(site_server::HttpTlsConfig { certificate: files.certificate.clone(), private_key: files.private_key.clone() });
+    let server = Server::start(config).await.unwrap();
+    let addr = server.http_addr();
+
+    let mut roots = rustls::RootCertStore::empty();
+    let ca = std::fs::read(&files.root_ca_certificate).unwrap();
+    for cert in rustls::pki_types::pem::PemObject::pem_slice_iter(&ca) {
+        roots.add(cert.unwrap()).unwrap();
+    }
+    #[allow(deprecated)]
+    let provider = std::sync::Arc::new(rustls::crypto::ring::default_provider());
+    let client = rustls::ClientConfig::builder_with_provider(provider)
+        .with_safe_default_protocol_versions()
+        .unwrap()
+        .with_root_certificates(roots)
+        .with_no_client_auth();
+    let connector = tokio_rustls::TlsConnector::from(std::sync::Arc::new(client));
+    let tcp = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let name = rustls::pki_types::ServerName::try_from("localhost").unwrap();
+    let mut tls = connector.connect(name, tcp).await.unwrap();
+    tls.write_all(b"GET /api/v1/health HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n").await.unwrap();
+    let mut response = Vec::new();
+    let _ = tls.read_to_end(&mut response).await;
+    let text = String::from_utf8_lossy(&response);
+    assert!(text.starts_with("HTTP/1.1 200"), "{text}");
+    assert!(text.contains("\"status\":\"ok\""), "{text}");
+
+    // Plain HTTP to the HTTPS port gets no answer: the handshake fails and is counted.
+    let plain = tokio::task::spawn_blocking(move || {
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        s.write_all(b"GET /api/v1/health HTTP/1.1\r\nHost: localhost\r\n\r\n").unwrap();
+        let mut buf = Vec::new();
+        let _ = s.read_to_end(&mut buf);
+        String::from_utf8_lossy(&buf).to_string()
+    })
+    .await
+    .unwrap();
+    assert!(!plain.contains("200 OK"), "{plain}");
+    let counted = wait_for(Duration::from_secs(10), || {
+        server.metrics().render().contains("sitetrack_http_refused_total{reason=\"tls_handshake\"} 1").then_some(())
+    });
+    assert!(counted.await.is_some(), "the failed handshake is counted");
+    server.shutdown().await.unwrap();
+}
