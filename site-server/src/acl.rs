@@ -50,10 +50,19 @@ pub fn access_control<'a>(site: &Id, robots: impl IntoIterator<Item = &'a Id>, v
         let site_keys = [format!("sitetrack/{site}/**"), format!("{prefix}/*/*/@adv/**")];
         rules.push(json!({
             "id": "viewer-asks",
-            "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query", "query", "liveliness_token"],
+            "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query", "query"],
             "flows": ["ingress"],
             "permission": "allow",
             "key_exprs": site_keys,
+        }));
+        // A viewer's advanced subscriber announces itself; a token on a robot's own key
+        // would make that robot look online.
+        rules.push(json!({
+            "id": "viewer-subscriber-token",
+            "messages": ["liveliness_token"],
+            "flows": ["ingress"],
+            "permission": "allow",
+            "key_exprs": [format!("{prefix}/*/*/@adv/sub/**")],
         }));
         rules.push(json!({
             "id": "viewer-receives",
@@ -63,7 +72,11 @@ pub fn access_control<'a>(site: &Id, robots: impl IntoIterator<Item = &'a Id>, v
             "key_exprs": site_keys,
         }));
         subjects.push(json!({ "id": "viewers", "cert_common_names": viewers.iter().map(Id::as_str).collect::<Vec<_>>() }));
-        policies.push(json!({ "id": "viewers", "rules": ["viewer-asks", "viewer-receives"], "subjects": ["viewers"] }));
+        policies.push(json!({
+            "id": "viewers",
+            "rules": ["viewer-asks", "viewer-subscriber-token", "viewer-receives"],
+            "subjects": ["viewers"],
+        }));
     }
     json!({
         "enabled": true,
@@ -90,6 +103,7 @@ mod tests {
         assert!(r1["key_exprs"].as_array().unwrap().contains(&json!("sitetrack/a/robot/robot-1/*/@adv/**")));
         let asks = rule("viewer-asks");
         assert!(!asks["messages"].as_array().unwrap().contains(&json!("put")));
+        assert!(!asks["messages"].as_array().unwrap().contains(&json!("liveliness_token")));
         assert_eq!(acl["subjects"].as_array().unwrap().len(), 3);
         // The configuration zenoh is given parses.
         let mut c = zenoh::Config::default();

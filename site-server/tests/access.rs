@@ -98,8 +98,9 @@ async fn a_robot_certificate_publishes_only_its_own_keys_and_a_viewer_only_liste
     robot2.put("sitetrack/demo/robot/robot-1/status", b"forged".to_vec()).await.unwrap();
     let forged_token = robot2.liveliness().declare_token("sitetrack/demo/robot/robot-1").await.unwrap();
     let own_token = robot2.liveliness().declare_token("sitetrack/demo/robot/robot-2").await.unwrap();
-    // The viewer tries too.
+    // The viewer tries too, with a frame and robot-1's token.
     viewer.put(tracks1, frame("robot-1", u64::MAX / 2, 200)).await.unwrap();
+    let viewer_token = viewer.liveliness().declare_token("sitetrack/demo/robot/robot-1").await.unwrap();
     flush(&robot2, "sitetrack/demo/robot/robot-2").await;
     flush(&viewer, "sitetrack/demo/robot/*").await;
 
@@ -117,7 +118,7 @@ async fn a_robot_certificate_publishes_only_its_own_keys_and_a_viewer_only_liste
         robots.as_array().unwrap().iter().find(|r| r["robot_id"] == id).is_some_and(|r| r["state"] != "offline")
     };
     assert!(wait_for(Duration::from_secs(10), || online("robot-2").then_some(())).await.is_some(), "robot-2's own token");
-    assert!(!online("robot-1"), "robot-2's forged token made robot-1 online");
+    assert!(!online("robot-1"), "a forged token (robot-2's or the viewer's) made robot-1 online");
 
     // The viewer receives robot-1's frames through the server: at least seq 3, put after
     // the server had the viewer's subscription (declared before its flush); the first
@@ -138,6 +139,7 @@ async fn a_robot_certificate_publishes_only_its_own_keys_and_a_viewer_only_liste
     assert!(zenoh::open(anonymous).await.is_err(), "TLS without a client certificate was accepted");
 
     forged_token.undeclare().await.unwrap();
+    viewer_token.undeclare().await.unwrap();
     own_token.undeclare().await.unwrap();
     for s in [robot1, robot2, viewer] {
         s.close().await.unwrap();
