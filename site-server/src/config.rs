@@ -253,11 +253,33 @@ pub struct IngestConfig {
     /// Frames stamped more than this ahead of the server's clock are rejected: a robot
     /// clock that far off would push the site's time forward for everyone, ms.
     pub max_future_ms: u64,
+    /// A robot whose clock is off from the server's by more than this has its frames
+    /// rejected (bad_stamp) until it is fixed, ms.
+    pub max_clock_skew_ms: u64,
+    /// Within this offset a robot's stamps are taken as they are (its clock is synced);
+    /// past it they are moved into server time by the estimated offset, ms.
+    pub clock_tolerance_ms: u64,
+    /// The clock offset is the least stamp-to-arrival delay over this much arrival
+    /// time, ms.
+    pub clock_window_ms: u64,
+    /// No robot makes more frames per second of its stamps: a larger seq jump is
+    /// rejected (implausible).
+    pub max_frame_rate_hz: f64,
 }
 
 impl Default for IngestConfig {
     fn default() -> Self {
-        Self { recovered_after_ms: 1000, gap_grace_ms: 3000, stale_after_ms: 2000, queue_frames: 4096, max_future_ms: 5000 }
+        Self {
+            recovered_after_ms: 1000,
+            gap_grace_ms: 3000,
+            stale_after_ms: 2000,
+            queue_frames: 4096,
+            max_future_ms: 5000,
+            max_clock_skew_ms: 600_000,
+            clock_tolerance_ms: 250,
+            clock_window_ms: 10_000,
+            max_frame_rate_hz: 100.0,
+        }
     }
 }
 
@@ -311,6 +333,21 @@ impl IngestConfig {
     /// `max_future_ms` as a duration.
     pub fn max_future(&self) -> Duration {
         Duration::from_millis(self.max_future_ms)
+    }
+
+    /// `max_clock_skew_ms` as a duration.
+    pub fn max_clock_skew(&self) -> Duration {
+        Duration::from_millis(self.max_clock_skew_ms)
+    }
+
+    /// `clock_tolerance_ms` as a duration.
+    pub fn clock_tolerance(&self) -> Duration {
+        Duration::from_millis(self.clock_tolerance_ms)
+    }
+
+    /// `clock_window_ms` as a duration.
+    pub fn clock_window(&self) -> Duration {
+        Duration::from_millis(self.clock_window_ms)
     }
 }
 
@@ -370,6 +407,10 @@ impl ServerConfig {
             (f.gate_m.is_finite() && f.gate_m > 0.0, "fusion.gate_m must be > 0"),
             (f.split_m.is_finite() && f.split_m >= f.gate_m, "fusion.split_m must be >= fusion.gate_m"),
             (f.max_age_ms > 0, "fusion.max_age_ms must be > 0"),
+            (
+                self.ingest.max_frame_rate_hz.is_finite() && self.ingest.max_frame_rate_hz > 0.0 && self.ingest.clock_window_ms > 0,
+                "ingest.max_frame_rate_hz and ingest.clock_window_ms must be > 0",
+            ),
             (
                 self.alerts.distance_m.is_finite() && self.alerts.distance_m > 0.0 && self.alerts.clear_margin_m >= 0.0,
                 "alerts.distance_m must be > 0 and alerts.clear_margin_m >= 0",

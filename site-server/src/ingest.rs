@@ -8,6 +8,13 @@
 //! frame that fills it is recovered; a hole still open after `gap_grace_ms` is counted
 //! as gap frames; a frame seen before is a duplicate. Frames older than the fusion's
 //! horizon, or older than the robot's newest fused frame, are stored but not fused.
+//!
+//! Each robot's clock offset is estimated from arrivals ([`ClockEstimator`]); past
+//! `clock_tolerance_ms` its stamps are moved into server time before fusion and alerts
+//! (the robot's own stamp is stored beside), so one robot's wrong clock cannot push the
+//! site's time ahead of the others or keep itself behind the fusion horizon. Seqs and run
+//! ids out of SQLite's range, run ids from the future and seq jumps faster than
+//! `max_frame_rate_hz` are rejected as implausible; seq arithmetic saturates.
 
 use std::collections::{BTreeMap, HashMap};
 use std::sync::Arc;
@@ -49,6 +56,12 @@ pub struct RobotView {
     pub last_seq: Option<u64>,
     /// The agent's version, from its status.
     pub agent_version: Option<String>,
+    /// How far the robot's stamps lag the server's clock (transport delay included),
+    /// estimated from arrivals, ms; negative: the robot's clock is ahead.
+    pub clock_offset_ms: Option<f64>,
+    /// Its frames' stamps are moved into server time (the offset is past
+    /// `ingest.clock_tolerance_ms`).
+    pub clock_corrected: bool,
 }
 
 /// Where a robot stands.
@@ -88,6 +101,8 @@ impl RobotView {
             run_id: None,
             last_seq: None,
             agent_version: None,
+            clock_offset_ms: None,
+            clock_corrected: false,
         }
     }
 
@@ -123,11 +138,69 @@ struct RunState {
     fused_stamp_ns: Option<i64>,
     /// Seqs below this were handled by an earlier process (resumed from the store).
     resumed_below: u64,
+    /// Stamp of the highest seq, ns (plausibility of the next seq jump).
+    highest_stamp_ns: Option<i64>,
+}
+
+/// The offset between a robot's clock and the server's, estimated from arrival times:
+/// the third-smallest `received - stamp` of the frames received in the last `window`
+/// (transport and processing only add to the offset; the third, so that one bogus stamp
+/// does not move it). A frame far above the estimate (from a publisher's cache after an
+/// outage) is left out; only when every frame has been that far for a whole window (the
+/// robot's clock jumped back) does the estimate follow.
+#[derive(Debug, Clone, Default)]
+struct ClockEstimator {
+    /// (received, delay), oldest first.
+    samples: std::collections::VecDeque<(i64, i64)>,
+    /// Since when every sample was out of band, and the least of them.
+    out_of_band: Option<(i64, i64)>,
+}
+
+/// Samples below which every frame counts (no estimate to compare with yet).
+const CLOCK_MIN_SAMPLES: usize = 3;
+
+impl ClockEstimator {
+    fn estimate(&self) -> Option<i64> {
+        let mut d: Vec<i64> = self.samples.iter().map(|(_, d)| *d).collect();
+        d.sort_unstable();
+        d.get(CLOCK_MIN_SAMPLES.min(d.len()).checked_sub(1)?).copied()
+    }
+
+    /// Takes one frame's `received - stamp`; returns the estimate and how much arrival
+    /// time its samples span.
+    fn observe(&mut self, received_ns: i64, delay_ns: i64, window_ns: i64, band_ns: i64) -> (i64, i64) {
+        // Old samples go, but a silent robot keeps its last few.
+        while self.samples.len() > CLOCK_MIN_SAMPLES
+            && self.samples.front().is_some_and(|(r, _)| *r < received_ns.saturating_sub(window_ns))
+        {
+            self.samples.pop_front();
+        }
+        let current = self.estimate();
+        let in_band = self.samples.len() < CLOCK_MIN_SAMPLES || current.is_none_or(|e| delay_ns <= e.saturating_add(band_ns));
+        if in_band {
+            self.out_of_band = None;
+            self.samples.push_back((received_ns, delay_ns));
+        } else {
+            let (since, least) = self.out_of_band.get_or_insert((received_ns, delay_ns));
+            *least = (*least).min(delay_ns);
+            if received_ns.saturating_sub(*since) >= window_ns {
+                let (since, least) = (*since, *least);
+                self.samples.clear();
+                self.samples.extend([(since, least), (received_ns, least), (received_ns, delay_ns.max(least))]);
+                self.out_of_band = None;
+            }
+        }
+        let span = match (self.samples.front(), self.samples.back()) {
+            (Some((a, _)), Some((b, _))) => b.saturating_sub(*a),
+            _ => 0,
+        };
+        (self.estimate().unwrap_or(delay_ns), span)
+    }
 }
 
 impl RunState {
     fn accept(&mut self, seq: u64, now_ns: i64) -> SeqOutcome {
-        let next = self.highest.map_or(0, |h| h + 1);
+        let next = self.highest.map_or(0, |h| h.saturating_add(1));
         if seq >= next {
             if seq > next {
                 self.holes.insert(next, (seq, now_ns));
@@ -142,7 +215,7 @@ impl RunState {
                 if start < seq {
                     self.holes.insert(start, (seq, opened));
                 }
-                if seq + 1 < end {
+                if seq.saturating_add(1) < end {
                     self.holes.insert(seq + 1, (end, opened));
                 }
                 SeqOutcome::FillsHole
@@ -193,6 +266,7 @@ pub struct Ingest {
     config: IngestConfig,
     fusion: SiteFusion,
     runs: HashMap<Id, RunState>,
+    clocks: HashMap<Id, ClockEstimator>,
     robots: BTreeMap<Id, RobotView>,
     metrics: Arc<Metrics>,
 }
@@ -216,7 +290,10 @@ impl Ingest {
             .robots
             .iter()
             .map(|(robot, run_id, seq)| {
-                (robot.clone(), RunState { run_id: *run_id, highest: Some(*seq), resumed_below: seq + 1, ..RunState::default() })
+                (
+                    robot.clone(),
+                    RunState { run_id: *run_id, highest: Some(*seq), resumed_below: seq.saturating_add(1), ..RunState::default() },
+                )
             })
             .collect();
         Ok(Self {
@@ -226,6 +303,7 @@ impl Ingest {
             config: config.ingest.clone(),
             fusion: SiteFusion::new(config.fusion.clone(), resume.max_site_track_id + 1),
             runs,
+            clocks: HashMap::new(),
             robots,
             metrics,
         })
@@ -289,12 +367,54 @@ impl Ingest {
             Rejection::Malformed
         })?;
         self.check_key(key, &frame.site_id, &frame.robot_id)?;
-        let max_future_ns = ns(self.config.max_future());
-        if frame.stamp_ns <= 0 || frame.stamp_ns.saturating_sub(received_ns) > max_future_ns {
+        if frame.stamp_ns <= 0 {
             return Err(Rejection::BadStamp);
         }
         let robot = frame.robot_id.clone();
         let Some(site_from_map) = self.site_from_map(&robot) else { return Err(Rejection::UnknownRobot) };
+        // Seqs and run ids are stored as SQLite INTEGERs (i64); a run id is its agent's
+        // start stamp, so not far in the future.
+        let max_future_ns = ns(self.config.max_future());
+        let skew_limit_ns = ns(self.config.max_clock_skew());
+        if i64::try_from(frame.seq).is_err()
+            || i64::try_from(frame.run_id).is_err()
+            || i64::try_from(frame.run_id).is_ok_and(|r| r > received_ns.saturating_add(skew_limit_ns).saturating_add(max_future_ns))
+        {
+            return Err(Rejection::Implausible);
+        }
+        if let Some(run) = self.runs.get(&robot)
+            && run.run_id == frame.run_id
+            && let (Some(h), Some(t)) = (run.highest, run.highest_stamp_ns)
+            && frame.seq > h
+        {
+            // No robot makes more than max_frame_rate_hz frames per second of its stamps.
+            let elapsed_s = (frame.stamp_ns.saturating_sub(t)).max(0) as f64 / 1e9;
+            let allowed = 100.0 + elapsed_s * self.config.max_frame_rate_hz;
+            if (frame.seq - h) as f64 > allowed {
+                return Err(Rejection::Implausible);
+            }
+        }
+        // Server time: a robot clock off by more than the tolerance has its stamps moved
+        // by the estimated offset, so it cannot push the site's time ahead of the others
+        // (nor fall behind the fusion horizon).
+        let delay_ns = received_ns.saturating_sub(frame.stamp_ns);
+        let window_ns = ns(self.config.clock_window());
+        let (offset_ns, span_ns) =
+            self.clocks.entry(robot.clone()).or_default().observe(received_ns, delay_ns, window_ns, ns(self.config.recovered_after()));
+        if offset_ns.saturating_abs() > skew_limit_ns {
+            return Err(Rejection::BadStamp);
+        }
+        // A clock ahead shows at once (no frame arrives before it is stamped); one behind
+        // only once it has lasted half a window (frames from a cache arrive late too).
+        let tolerance_ns = ns(self.config.clock_tolerance());
+        let corrected = offset_ns < -tolerance_ns || (offset_ns > tolerance_ns && span_ns >= window_ns / 2);
+        let robot_stamp_ns = frame.stamp_ns;
+        let stamp_ns = if corrected { frame.stamp_ns.saturating_add(offset_ns) } else { frame.stamp_ns };
+        if stamp_ns.saturating_sub(received_ns) > max_future_ns {
+            return Err(Rejection::BadStamp);
+        }
+        let mut frame = frame;
+        frame.stamp_ns = stamp_ns;
 
         // seq bookkeeping per run.
         let run = self.runs.entry(robot.clone()).or_default();
@@ -309,6 +429,9 @@ impl Ingest {
         }
         let current_run = frame.run_id == run.run_id;
         let outcome = if current_run { run.accept(frame.seq, received_ns) } else { SeqOutcome::BeforeRestart };
+        if outcome == SeqOutcome::Next {
+            run.highest_stamp_ns = Some(frame.stamp_ns);
+        }
         if outcome == SeqOutcome::Duplicate {
             self.metrics.robot(robot.as_str(), |c| c.frames_duplicate += 1);
             return Ok(Accepted::Duplicate);
@@ -352,6 +475,7 @@ impl Ingest {
             run_id: frame.run_id,
             seq: frame.seq,
             stamp_ns: frame.stamp_ns,
+            robot_stamp_ns,
             received_ns,
             pose_site: [pose.x, pose.y, yaw],
             late: !fresh,
@@ -378,9 +502,12 @@ impl Ingest {
             c.frames_recovered += u64::from(recovered);
             c.frames_late += u64::from(!fresh);
         });
+        self.metrics.set_clock_offset(robot.as_str(), offset_ns);
         let configured = self.transforms.contains_key(&robot);
         let view = self.robots.entry(robot.clone()).or_insert_with(|| RobotView::new(robot.clone(), configured));
         view.last_seen_ns = Some(view.last_seen_ns.map_or(received_ns, |t| t.max(received_ns)));
+        view.clock_offset_ms = Some(offset_ns as f64 / 1e6);
+        view.clock_corrected = corrected;
         // The robot's own state follows its newest frame, fused or not: a robot that lags
         // the others by more than the fusion horizon still has a pose and a latency.
         let newest = current_run && (view.run_id != Some(frame.run_id) || view.last_stamp_ns.is_none_or(|s| frame.stamp_ns > s));
@@ -391,6 +518,7 @@ impl Ingest {
             view.last_seq = Some(frame.seq);
             if !recovered {
                 let ms = received_ns.saturating_sub(frame.stamp_ns) as f64 / 1e6;
+                // (Server time when corrected: the delay past the estimated offset.)
                 view.latency_ms = Some(view.latency_ms.map_or(ms, |l| 0.9 * l + 0.1 * ms));
             }
         }
@@ -602,6 +730,95 @@ mod tests {
         };
         assert_eq!(fusion.assignment, vec![42], "site track ids continue after the stored ones");
         assert_eq!(g.metrics().robot_counters("r1").frames_recovered, 1, "it arrived 3.9 s after its stamp");
+    }
+
+    #[test]
+    fn robots_with_clocks_ahead_or_behind_do_not_blank_the_others() {
+        let mut c = config();
+        c.robots.insert("r3".into(), RobotConfig::default());
+        let mut g = Ingest::new(&c, &ResumeState::default(), Arc::new(Metrics::default())).unwrap();
+        let key = |r: &str| format!("sitetrack/site-a/robot/{r}/tracks");
+        let t0 = 1_000_000 * MS;
+        let (mut r1_live, mut r3_live_after) = (0, None);
+        for i in 0..80u64 {
+            let now = t0 + i as i64 * 100 * MS;
+            let arrive = now + 20 * MS;
+            // r1 on time; r2 3 s ahead; r3 3 s behind. Positions apart (no cross-fusion).
+            let a = g.frame(&key("r1"), &payload("site-a", "r1", 1, i, now, [1.0, 1.0]), arrive).unwrap();
+            r1_live += usize::from(matches!(a, Accepted::Live { .. }));
+            let b = g.frame(&key("r2"), &payload("site-a", "r2", 1, i, now + 3_000 * MS, [5.0, 5.0]), arrive).unwrap();
+            assert!(matches!(b, Accepted::Live { .. }), "r2 (ahead) frame {i} is moved into server time and fused");
+            if let Accepted::Live { record, .. } = &b {
+                assert_eq!(record.robot_stamp_ns, now + 3_000 * MS, "its own stamp is kept");
+                assert!((record.stamp_ns - arrive).abs() <= 100 * MS, "{}", record.stamp_ns - arrive);
+            }
+            let c3 = g.frame(&key("r3"), &payload("site-a", "r3", 1, i, now - 3_000 * MS, [-5.0, 5.0]), arrive).unwrap();
+            if matches!(c3, Accepted::Live { .. }) && r3_live_after.is_none() {
+                r3_live_after = Some(i);
+            }
+        }
+        assert_eq!(r1_live, 80, "a robot 3 s ahead never pushed the site's time past r1");
+        let after = r3_live_after.expect("r3 (3 s behind) is fused once its lag has lasted");
+        assert!((40..=60).contains(&after), "after half the clock window: frame {after}");
+        let view = |r: &str| g.robots().into_iter().find(|v| v.robot_id.as_str() == r).unwrap();
+        assert!((view("r2").clock_offset_ms.unwrap() + 2_980.0).abs() < 1.0 && view("r2").clock_corrected);
+        assert!((view("r3").clock_offset_ms.unwrap() - 3_020.0).abs() < 1.0 && view("r3").clock_corrected);
+        assert!((view("r1").clock_offset_ms.unwrap() - 20.0).abs() < 1.0 && !view("r1").clock_corrected);
+        let live: Vec<usize> = g.tracks().iter().map(|t| t.robots.len()).collect();
+        assert_eq!(live, vec![1, 1, 1], "three robots' tracks live at once");
+    }
+
+    #[test]
+    fn a_burst_from_a_cache_and_one_bogus_stamp_do_not_move_the_clock() {
+        let mut g = ingest();
+        let key = "sitetrack/site-a/robot/r1/tracks";
+        let t0 = 1_000_000 * MS;
+        for i in 0..60u64 {
+            let now = t0 + i as i64 * 100 * MS;
+            if i == 30 {
+                // One frame stamped an hour ahead: rejected, the estimate holds.
+                let far = payload("site-a", "r1", 1, 30, now + 3_600_000 * MS, [1.0, 1.0]);
+                assert_eq!(g.frame(key, &far, now + 10 * MS), Err(Rejection::BadStamp));
+            }
+            if (20..40).contains(&i) {
+                continue; // an outage: these come back from the cache below
+            }
+            assert!(
+                matches!(g.frame(key, &payload("site-a", "r1", 1, i, now, [1.0, 1.0]), now + 10 * MS), Ok(Accepted::Live { .. })),
+                "{i}"
+            );
+            if i == 40 {
+                for seq in 20..40u64 {
+                    let old = t0 + seq as i64 * 100 * MS;
+                    let r = g.frame(key, &payload("site-a", "r1", 1, seq, old, [1.0, 1.0]), now + 20 * MS).unwrap();
+                    assert!(matches!(r, Accepted::Late { .. }), "{seq}: stored, too old to fuse");
+                }
+            }
+        }
+        let v = g.robots().into_iter().find(|v| v.robot_id.as_str() == "r1").unwrap();
+        assert!((v.clock_offset_ms.unwrap() - 10.0).abs() < 1.0 && !v.clock_corrected, "{:?}", v.clock_offset_ms);
+        assert_eq!(g.metrics().robot_counters("r1").frames_recovered, 20);
+    }
+
+    #[test]
+    fn implausible_seqs_and_run_ids_are_rejected_and_arithmetic_saturates() {
+        let mut g = ingest();
+        let key = "sitetrack/site-a/robot/r1/tracks";
+        let at = |run: u64, seq: u64, stamp: i64| payload("site-a", "r1", run, seq, stamp, [1.0, 1.0]);
+        assert!(g.frame(key, &at(1, 10, 1_000 * MS), 1_000 * MS).is_ok());
+        // Beyond SQLite's INTEGER, a jump no robot makes in 0.1 s, a run from the future.
+        assert_eq!(g.frame(key, &at(1, u64::MAX, 1_100 * MS), 1_100 * MS), Err(Rejection::Implausible));
+        assert_eq!(g.frame(key, &at(1, u64::MAX / 2 - 1, 1_100 * MS), 1_100 * MS), Err(Rejection::Implausible));
+        assert_eq!(g.frame(key, &at(1, 1_000_000, 1_100 * MS), 1_100 * MS), Err(Rejection::Implausible));
+        assert_eq!(g.frame(key, &at(u64::MAX / 2, 0, 1_100 * MS), 1_100 * MS), Err(Rejection::Implausible));
+        assert_eq!(g.metrics().rejected(Rejection::Implausible), 4);
+        // The run goes on: the next frame is next, not a duplicate.
+        assert!(matches!(g.frame(key, &at(1, 11, 1_100 * MS), 1_100 * MS), Ok(Accepted::Live { .. })));
+        // A large jump after a long silence is plausible (10 minutes at 10 Hz).
+        assert!(matches!(g.frame(key, &at(1, 6_011, 601_100 * MS), 601_100 * MS), Ok(Accepted::Live { .. })));
+        // A run's seq at the i64 limit neither panics nor wraps.
+        let mut r = RunState { highest: Some(u64::MAX), ..RunState::default() };
+        assert_eq!(r.accept(u64::MAX, 0), SeqOutcome::Next);
     }
 
     #[test]

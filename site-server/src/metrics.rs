@@ -23,12 +23,14 @@ pub enum Rejection {
     QueueFull,
     /// Stamped before the epoch or too far ahead of the server's clock.
     BadStamp,
+    /// A seq or run id that cannot be (out of range, or a jump no robot makes).
+    Implausible,
 }
 
 impl Rejection {
     /// Every reason, in order.
-    pub const ALL: [Rejection; 6] =
-        [Self::Malformed, Self::WrongSite, Self::KeyMismatch, Self::UnknownRobot, Self::QueueFull, Self::BadStamp];
+    pub const ALL: [Rejection; 7] =
+        [Self::Malformed, Self::WrongSite, Self::KeyMismatch, Self::UnknownRobot, Self::QueueFull, Self::BadStamp, Self::Implausible];
 
     /// The label used in `/metrics`.
     pub fn as_str(self) -> &'static str {
@@ -39,6 +41,7 @@ impl Rejection {
             Self::UnknownRobot => "unknown_robot",
             Self::QueueFull => "queue_full",
             Self::BadStamp => "bad_stamp",
+            Self::Implausible => "implausible",
         }
     }
 }
@@ -66,7 +69,7 @@ pub struct RobotCounters {
 /// All of the server's metrics.
 #[derive(Debug, Default)]
 pub struct Metrics {
-    rejected: [AtomicU64; 6],
+    rejected: [AtomicU64; 7],
     status_rejected: AtomicU64,
     zenoh_missed: AtomicU64,
     robots: Mutex<BTreeMap<String, RobotCounters>>,
@@ -78,6 +81,7 @@ pub struct Metrics {
     stream_lagged: AtomicU64,
     store_latency: Mutex<Histogram>,
     certificates: Mutex<BTreeMap<String, i64>>,
+    clock_offsets: Mutex<BTreeMap<String, i64>>,
     auth_refused: [AtomicU64; 2],
     http_refused: Mutex<BTreeMap<&'static str, u64>>,
 }
@@ -161,6 +165,17 @@ impl Metrics {
     }
 
     /// The text exposition format.
+    /// Records a robot's estimated clock offset (ns).
+    pub fn set_clock_offset(&self, robot: &str, offset_ns: i64) {
+        let mut m = self.clock_offsets.lock().unwrap_or_else(|p| p.into_inner());
+        match m.get_mut(robot) {
+            Some(v) => *v = offset_ns,
+            None => {
+                m.insert(robot.to_string(), offset_ns);
+            }
+        }
+    }
+
     /// Records when a TLS certificate the server uses expires (`notAfter`, UNIX seconds).
     pub fn set_certificate_expiry(&self, certificate: &str, not_after_s: i64) {
         self.certificates.lock().unwrap_or_else(|p| p.into_inner()).insert(certificate.to_string(), not_after_s);
@@ -183,6 +198,12 @@ impl Metrics {
         let _ = writeln!(out, "# HELP {name} When a certificate the server uses expires (notAfter).\n# TYPE {name} gauge");
         for (c, t) in self.certificates.lock().unwrap_or_else(|p| p.into_inner()).iter() {
             let _ = writeln!(out, "{name}{{certificate=\"{c}\"}} {t}");
+        }
+        let name = "sitetrack_robot_clock_offset_seconds";
+        let _ =
+            writeln!(out, "# HELP {name} How far a robot's stamps lag the server's clock (transport delay included).\n# TYPE {name} gauge");
+        for (r, v) in self.clock_offsets.lock().unwrap_or_else(|p| p.into_inner()).iter() {
+            let _ = writeln!(out, "{name}{{robot=\"{r}\"}} {}", *v as f64 / 1e9);
         }
         let name = "sitetrack_http_auth_refused_total";
         let _ = writeln!(

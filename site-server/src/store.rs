@@ -83,8 +83,11 @@ pub struct FrameRecord {
     pub run_id: u64,
     /// The frame's seq in the run.
     pub seq: u64,
-    /// The scan's stamp, ns.
+    /// The scan's stamp in server time, ns (the robot's, moved by its clock offset when
+    /// that is past the tolerance).
     pub stamp_ns: i64,
+    /// The stamp the robot gave it, ns.
+    pub robot_stamp_ns: i64,
     /// When the server received it, ns.
     pub received_ns: i64,
     /// Robot pose in the site frame: x, y (m), yaw (rad).
@@ -193,7 +196,10 @@ pub struct SqliteStore {
 /// Schema migrations, in order: the database's `user_version` is how many were applied.
 /// The first is the schema before versioning (`IF NOT EXISTS`, so databases made before
 /// it take it as they are). Append only.
-const MIGRATIONS: [&str; 2] = [SCHEMA, TOKENS];
+const MIGRATIONS: [&str; 3] = [SCHEMA, TOKENS, ROBOT_STAMPS];
+
+/// The robot's own stamp beside the server-time one (NULL in rows from before: the same).
+const ROBOT_STAMPS: &str = "ALTER TABLE frames ADD COLUMN robot_stamp_ns INTEGER;";
 
 const TOKENS: &str = "
 CREATE TABLE tokens (
@@ -337,8 +343,8 @@ impl Store for SqliteStore {
         let mut rows = 0u64;
         {
             let mut frame = tx.prepare_cached(
-                "INSERT OR IGNORE INTO frames (robot_id, run_id, seq, stamp_ns, received_ns, x, y, yaw, tracks, late)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+                "INSERT OR IGNORE INTO frames (robot_id, run_id, seq, stamp_ns, received_ns, x, y, yaw, tracks, late, robot_stamp_ns)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
             )?;
             let mut obs = tx.prepare_cached(
                 "INSERT OR IGNORE INTO observations (robot_id, run_id, seq, track_id, stamp_ns, site_track_id, label, confidence,
@@ -369,7 +375,8 @@ impl Store for SqliteStore {
                             f.pose_site[1],
                             f.pose_site[2],
                             f.observations.len() as i64,
-                            f.late
+                            f.late,
+                            f.robot_stamp_ns
                         ])?;
                         if n == 0 {
                             continue; // stored before
@@ -636,6 +643,7 @@ mod tests {
             run_id,
             seq,
             stamp_ns: seq as i64 * 100,
+            robot_stamp_ns: seq as i64 * 100,
             received_ns: seq as i64 * 100 + 5,
             pose_site: [0.0, 0.0, 0.0],
             late: false,

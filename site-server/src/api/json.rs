@@ -113,6 +113,11 @@ pub struct RobotJson {
     pub frames_recovered: u64,
     /// Frames lost (seq holes not filled).
     pub seq_gap_frames: u64,
+    /// How far the robot's stamps lag the server's clock (transport delay included), ms;
+    /// negative: its clock is ahead.
+    pub clock_offset_ms: Option<f64>,
+    /// Its stamps are moved into server time (its clock is off past the tolerance).
+    pub clock_corrected: bool,
 }
 
 /// JSON of a robot as the API shows it at `now_ns`.
@@ -136,6 +141,8 @@ pub fn robot_json(r: &RobotView, metrics: &Metrics, now_ns: i64, stale_after: st
         frames_in: c.frames_in,
         frames_recovered: c.frames_recovered,
         seq_gap_frames: c.seq_gap_frames,
+        clock_offset_ms: r.clock_offset_ms,
+        clock_corrected: r.clock_corrected,
     }
 }
 
