@@ -45,6 +45,8 @@ pub struct Alert {
     pub min_distance_m: f64,
     /// Worker position (site frame) at the closest distance.
     pub position: [f64; 2],
+    /// Why it ended, when not seen to end (e.g. closed at a server start after a crash).
+    pub end_reason: Option<String>,
 }
 
 /// What an update changed.
@@ -101,6 +103,7 @@ impl ProximityMonitor {
                             ended_ns: None,
                             min_distance_m: d,
                             position: [t.position.x, t.position.y],
+                            end_reason: None,
                         };
                         changes.push(AlertChange::Started(alert.clone()));
                         self.active.insert(key.clone(), alert);

@@ -121,6 +121,11 @@ fn labels_compatible(a: Label, b: Label) -> bool {
 }
 
 impl SiteFusion {
+    /// The id the next new site track gets.
+    pub fn next_id(&self) -> u64 {
+        self.next_id
+    }
+
     /// Site track ids start at `next_id`.
     pub fn new(config: SiteFusionConfig, next_id: u64) -> Self {
         Self { config, entries: Vec::new(), next_id: next_id.max(1), clock_ns: i64::MIN }

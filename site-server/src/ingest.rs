@@ -319,6 +319,11 @@ impl Ingest {
         &self.metrics
     }
 
+    /// The id the next new site track gets.
+    pub fn next_site_track_id(&self) -> u64 {
+        self.fusion.next_id()
+    }
+
     /// The live site tracks.
     pub fn tracks(&self) -> Vec<SiteTrack> {
         self.fusion.tracks()

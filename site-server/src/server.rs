@@ -30,6 +30,12 @@ use crate::ingest::{Accepted, Ingest};
 use crate::metrics::{Metrics, Rejection};
 use crate::store::{Record, SqliteStore, Store};
 
+/// The `end_reason` of alerts a previous process left open.
+pub const ALERT_CLOSED_AT_START: &str = "server restart: the alert's end was not observed";
+
+/// Site-track ids reserved in the store ahead of the ones given out.
+const SITE_TRACK_ID_RESERVE: u64 = 10_000;
+
 /// What Zenoh hands the ingest task.
 #[derive(Debug)]
 enum Input {
@@ -111,7 +117,16 @@ impl Server {
         config.validate()?;
         let site = config.site()?;
         let store = Arc::new(SqliteStore::open(&config.data_dir).with_context(|| format!("store in {}", config.data_dir.display()))?);
+        // A process that stopped without ending its alerts (a crash, a kill) left them
+        // open: they end at the last stamp stored, saying why.
+        let closed = store.close_open_alerts(ALERT_CLOSED_AT_START)?;
+        if closed > 0 {
+            tracing::warn!(alerts = closed, "alerts left open by the previous run closed");
+        }
         let resume = store.resume_state()?;
+        // Ids are reserved ahead of use, so a crash that loses queued tracks never lets
+        // an id be given twice.
+        store.reserve_site_track_ids(resume.max_site_track_id + SITE_TRACK_ID_RESERVE)?;
         let metrics = Arc::new(Metrics::default());
         if let Some(tls) = &config.zenoh.tls {
             for (name, path) in [("zenoh_server", &tls.certificate), ("site_ca", &tls.root_ca_certificate)] {
@@ -216,7 +231,10 @@ impl Server {
         let stale_after = config.ingest.stale_after();
         let ingest_task = {
             let metrics = metrics.clone();
+            let reserved = resume.max_site_track_id + SITE_TRACK_ID_RESERVE;
             let mut task = IngestTask {
+                reserved_ids: reserved,
+                store: store.clone(),
                 ingest,
                 monitor: ProximityMonitor::new(config.alerts.clone()),
                 to_writer,
@@ -237,6 +255,7 @@ impl Server {
                         _ = tick.tick() => {
                             let now = now_ns();
                             task.ingest.tick(now);
+                            task.reserve_ids();
                             metrics.set_store_queue(task.to_writer.max_capacity() - task.to_writer.capacity());
                             if last_robots.elapsed() >= Duration::from_secs(1) {
                                 last_robots = Instant::now();
@@ -338,6 +357,9 @@ impl Server {
 
 /// The ingest task's state.
 struct IngestTask {
+    /// Site-track ids up to this are reserved in the store.
+    reserved_ids: u64,
+    store: Arc<SqliteStore>,
     ingest: Ingest,
     monitor: ProximityMonitor,
     to_writer: mpsc::Sender<(Instant, Record)>,
@@ -347,6 +369,18 @@ struct IngestTask {
 }
 
 impl IngestTask {
+    /// Moves the reservation ahead when half of it is used.
+    fn reserve_ids(&mut self) {
+        let next = self.ingest.next_site_track_id();
+        if next + SITE_TRACK_ID_RESERVE / 2 > self.reserved_ids {
+            let target = next + SITE_TRACK_ID_RESERVE;
+            match self.store.reserve_site_track_ids(target) {
+                Ok(()) => self.reserved_ids = target,
+                Err(e) => tracing::error!("reserving site-track ids: {e}"),
+            }
+        }
+    }
+
     fn broadcast<T: serde::Serialize>(&self, event: &'static str, data: &T) {
         if self.events.receiver_count() > 0
             && let Ok(data) = serde_json::to_string(data)

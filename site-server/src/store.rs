@@ -150,7 +150,7 @@ pub struct StoredTrack {
 /// What the server needs after a restart.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ResumeState {
-    /// Highest site-track id stored.
+    /// Highest site-track id stored or reserved.
     pub max_site_track_id: u64,
     /// Per robot: its latest run and the highest seq stored for it.
     pub robots: Vec<(Id, u64, u64)>,
@@ -184,6 +184,12 @@ pub trait Store: Send + Sync {
     fn tokens(&self) -> Result<Vec<TokenRecord>, StoreError>;
     /// Revokes a token; false if there is none with that id.
     fn revoke_token(&self, id: &str) -> Result<bool, StoreError>;
+    /// Records that site-track ids up to `id` may have been given out (never lowers it).
+    fn reserve_site_track_ids(&self, id: u64) -> Result<(), StoreError>;
+    /// Ends every alert still open, at the last stamp the store holds, with `reason`
+    /// (at start-up: the alerts of a process that stopped without ending them). Returns
+    /// how many.
+    fn close_open_alerts(&self, reason: &str) -> Result<u64, StoreError>;
 }
 
 /// SQLite behind [`Store`].
@@ -196,7 +202,14 @@ pub struct SqliteStore {
 /// Schema migrations, in order: the database's `user_version` is how many were applied.
 /// The first is the schema before versioning (`IF NOT EXISTS`, so databases made before
 /// it take it as they are). Append only.
-const MIGRATIONS: [&str; 3] = [SCHEMA, TOKENS, ROBOT_STAMPS];
+const MIGRATIONS: [&str; 4] = [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY];
+
+/// Why an alert ended when its end was not seen, and the site-track ids reserved ahead
+/// (so no id is given twice, whatever a crash lost).
+const CRASH_CONSISTENCY: &str = "
+ALTER TABLE alerts ADD COLUMN end_reason TEXT;
+CREATE TABLE meta (key TEXT PRIMARY KEY, value INTEGER NOT NULL) WITHOUT ROWID;
+";
 
 /// The robot's own stamp beside the server-time one (NULL in rows from before: the same).
 const ROBOT_STAMPS: &str = "ALTER TABLE frames ADD COLUMN robot_stamp_ns INTEGER;";
@@ -352,8 +365,8 @@ impl Store for SqliteStore {
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19)",
             )?;
             let mut alert = tx.prepare_cached(
-                "INSERT OR REPLACE INTO alerts (track_id, robot_id, started_ns, ended_ns, min_distance_m, x, y, stamp_ns)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?3)",
+                "INSERT OR REPLACE INTO alerts (track_id, robot_id, started_ns, ended_ns, min_distance_m, x, y, stamp_ns, end_reason)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?3, ?8)",
             )?;
             let mut site = tx.prepare_cached(
                 "INSERT INTO site_tracks (track_id, stamp_ns, first_seen_ns, label, confidence, x, y, vx, vy,
@@ -414,7 +427,8 @@ impl Store for SqliteStore {
                             a.ended_ns,
                             a.min_distance_m,
                             a.position[0],
-                            a.position[1]
+                            a.position[1],
+                            a.end_reason
                         ])? as u64;
                     }
                     Record::SiteTracks(tracks) => {
@@ -525,13 +539,16 @@ impl Store for SqliteStore {
             .into_iter()
             .filter_map(|(robot, run, seq)| Some((Id::parse(&robot)?, run, seq)))
             .collect();
-        Ok(ResumeState { max_site_track_id: max_site_track_id.unwrap_or(0).max(0) as u64, robots })
+        let reserved: Option<i64> =
+            conn.query_row("SELECT value FROM meta WHERE key = 'site_track_ids_reserved'", [], |r| r.get(0)).optional()?;
+        let max_id = max_site_track_id.unwrap_or(0).max(reserved.unwrap_or(0)).max(0) as u64;
+        Ok(ResumeState { max_site_track_id: max_id, robots })
     }
 
     fn alerts(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<Alert>, StoreError> {
         let conn = self.reader();
         let mut stmt = conn.prepare_cached(
-            "SELECT track_id, robot_id, started_ns, ended_ns, min_distance_m, x, y FROM alerts
+            "SELECT track_id, robot_id, started_ns, ended_ns, min_distance_m, x, y, end_reason FROM alerts
              WHERE started_ns <= ?2 AND (ended_ns IS NULL OR ended_ns >= ?1)
              ORDER BY started_ns DESC LIMIT ?3",
         )?;
@@ -545,11 +562,12 @@ impl Store for SqliteStore {
                     r.get::<_, f64>(4)?,
                     r.get::<_, f64>(5)?,
                     r.get::<_, f64>(6)?,
+                    r.get::<_, Option<String>>(7)?,
                 ))
             })?
             .collect::<Result<Vec<_>, _>>()?;
         raw.into_iter()
-            .map(|(track, robot, started_ns, ended_ns, min_distance_m, x, y)| {
+            .map(|(track, robot, started_ns, ended_ns, min_distance_m, x, y, end_reason)| {
                 Ok(Alert {
                     track_id: track as u64,
                     robot_id: Id::parse(&robot).ok_or(StoreError::Corrupt("alerts.robot_id"))?,
@@ -557,6 +575,7 @@ impl Store for SqliteStore {
                     ended_ns,
                     min_distance_m,
                     position: [x, y],
+                    end_reason,
                 })
             })
             .collect()
@@ -603,6 +622,26 @@ impl Store for SqliteStore {
                 Ok(TokenRecord { id, user, sites: sites.split(',').map(str::to_string).collect(), scopes, sha256, created_ns, revoked })
             })
             .collect()
+    }
+
+    fn reserve_site_track_ids(&self, id: u64) -> Result<(), StoreError> {
+        let id = i64::try_from(id).unwrap_or(i64::MAX);
+        self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute(
+            "INSERT INTO meta (key, value) VALUES ('site_track_ids_reserved', ?1)
+             ON CONFLICT (key) DO UPDATE SET value = max(value, excluded.value)",
+            params![id],
+        )?;
+        Ok(())
+    }
+
+    fn close_open_alerts(&self, reason: &str) -> Result<u64, StoreError> {
+        let n = self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute(
+            "UPDATE alerts SET end_reason = ?1,
+                ended_ns = max(started_ns, coalesce((SELECT max(stamp_ns) FROM frames), started_ns))
+             WHERE ended_ns IS NULL",
+            params![reason],
+        )?;
+        Ok(n as u64)
     }
 
     fn revoke_token(&self, id: &str) -> Result<bool, StoreError> {
@@ -715,7 +754,15 @@ mod tests {
     fn alerts_are_upserted_and_found_by_overlap_and_the_heatmap_counts_cells() {
         let dir = tempfile::tempdir().unwrap();
         let s = SqliteStore::open(dir.path()).unwrap();
-        let a = Alert { track_id: 3, robot_id: id("r1"), started_ns: 100, ended_ns: None, min_distance_m: 1.5, position: [1.0, 2.0] };
+        let a = Alert {
+            track_id: 3,
+            robot_id: id("r1"),
+            started_ns: 100,
+            ended_ns: None,
+            min_distance_m: 1.5,
+            position: [1.0, 2.0],
+            end_reason: None,
+        };
         s.append(&[Record::Alert(a.clone())]).unwrap();
         assert_eq!(s.alerts(500, 600, 10).unwrap(), vec![a.clone()], "active: overlaps any later range");
         let closed = Alert { ended_ns: Some(200), min_distance_m: 0.9, ..a };
@@ -730,6 +777,33 @@ mod tests {
         cells.sort();
         assert_eq!(cells, vec![(-1, 4, 1), (2, 4, 1)]);
         assert_eq!(s.heatmap(0, 100, None, 0.5).unwrap().iter().map(|c| c.2).sum::<u64>(), 3);
+    }
+
+    #[test]
+    fn open_alerts_close_at_the_last_stamp_and_reserved_ids_are_not_reused() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = SqliteStore::open(dir.path()).unwrap();
+        let open = Alert {
+            track_id: 3,
+            robot_id: id("r1"),
+            started_ns: 100,
+            ended_ns: None,
+            min_distance_m: 1.5,
+            position: [1.0, 2.0],
+            end_reason: None,
+        };
+        store.append(&[Record::Frame(frame("r1", 1, 9)), Record::Alert(open)]).unwrap();
+        assert_eq!(store.close_open_alerts("restart").unwrap(), 1);
+        let a = &store.alerts(0, i64::MAX, 10).unwrap()[0];
+        assert_eq!((a.ended_ns, a.end_reason.as_deref()), (Some(900), Some("restart")), "ended at the last frame's stamp");
+        assert_eq!(store.close_open_alerts("restart").unwrap(), 0);
+        store.append(&[Record::SiteTracks(vec![track(7, 1, &["r1"], Label::Person)])]).unwrap();
+        assert_eq!(store.resume_state().unwrap().max_site_track_id, 7);
+        store.reserve_site_track_ids(500).unwrap();
+        store.reserve_site_track_ids(200).unwrap();
+        drop(store);
+        let store = SqliteStore::open(dir.path()).unwrap();
+        assert_eq!(store.resume_state().unwrap().max_site_track_id, 500, "the reservation survives and never goes back");
     }
 
     #[test]

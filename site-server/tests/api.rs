@@ -50,6 +50,7 @@ fn state(dir: &std::path::Path) -> AppState {
         ended_ns: None,
         min_distance_m: 1.2,
         position: [1.0, 1.0],
+        end_reason: None,
     };
     let ended = Alert { track_id: 2, ended_ns: Some(T0 + 5_000_000_000), started_ns: T0 + 1_000_000_000, ..alert.clone() };
     store.append(&[Record::Alert(alert.clone()), Record::Alert(ended)]).unwrap();

@@ -169,6 +169,9 @@ pub struct AlertJson {
     pub x: f64,
     /// Site-frame y of the closest approach, metres.
     pub y: f64,
+    /// Why it ended when its end was not seen (`server restart`), else absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub end_reason: Option<String>,
 }
 
 impl From<&Alert> for AlertJson {
@@ -184,6 +187,7 @@ impl From<&Alert> for AlertJson {
             min_distance_m: a.min_distance_m,
             x: a.position[0],
             y: a.position[1],
+            end_reason: a.end_reason.clone(),
         }
     }
 }
