@@ -291,11 +291,29 @@ pub struct StoreConfig {
     pub batch_rows: usize,
     /// Batches waiting for the writer before ingest waits (back-pressure).
     pub queue_batches: usize,
+    /// Below this much free space on the data directory's disk the server is not ready
+    /// (`/api/v1/health/ready` 503), MB.
+    pub min_free_mb: u64,
+    /// A queue (ingest or writer) fuller than this fraction makes the server not ready.
+    pub ready_queue_fraction: f64,
+    /// The database is capped at this size, MB (0: no cap); past it writes wait as on a
+    /// full disk.
+    pub max_db_mb: u64,
+    /// A batch that fails for a transient reason (full, busy, I/O) is retried for this
+    /// long before it is dropped and counted, ms.
+    pub retry_ms: u64,
 }
 
 impl Default for StoreConfig {
     fn default() -> Self {
-        Self { batch_rows: 20_000, queue_batches: 1024 }
+        Self { batch_rows: 20_000, queue_batches: 1024, min_free_mb: 256, ready_queue_fraction: 0.9, max_db_mb: 0, retry_ms: 600_000 }
+    }
+}
+
+impl StoreConfig {
+    /// `retry_ms` as a duration.
+    pub fn retry_for(&self) -> Duration {
+        Duration::from_millis(self.retry_ms)
     }
 }
 

@@ -17,6 +17,7 @@ mod config;
 #[cfg(feature = "demo")]
 pub mod demo;
 mod fusion;
+pub mod health;
 mod http;
 mod ingest;
 mod metrics;

@@ -117,6 +117,9 @@ impl Server {
         config.validate()?;
         let site = config.site()?;
         let store = Arc::new(SqliteStore::open(&config.data_dir).with_context(|| format!("store in {}", config.data_dir.display()))?);
+        if config.store.max_db_mb > 0 {
+            store.set_max_size_mb(Some(config.store.max_db_mb))?;
+        }
         // A process that stopped without ending its alerts (a crash, a kill) left them
         // open: they end at the last stamp stored, saying why.
         let closed = store.close_open_alerts(ALERT_CLOSED_AT_START)?;
@@ -128,6 +131,8 @@ impl Server {
         // an id be given twice.
         store.reserve_site_track_ids(resume.max_site_track_id + SITE_TRACK_ID_RESERVE)?;
         let metrics = Arc::new(Metrics::default());
+        let health =
+            Arc::new(crate::health::Health::new(config.store.min_free_mb.saturating_mul(1_000_000), config.store.ready_queue_fraction));
         if let Some(tls) = &config.zenoh.tls {
             for (name, path) in [("zenoh_server", &tls.certificate), ("site_ca", &tls.root_ca_certificate)] {
                 match crate::certs::not_after(path) {
@@ -148,13 +153,17 @@ impl Server {
             let metrics = metrics.clone();
             let batch_rows = config.store.batch_rows;
             let retention_ns = (config.retention_hours * 3600e9) as i64;
-            std::thread::Builder::new()
-                .name("sqlite-writer".into())
-                .spawn(move || writer_loop(store, from_ingest, metrics, batch_rows, retention_ns))?
+            let retry_for = config.store.retry_for();
+            let health = health.clone();
+            std::thread::Builder::new().name("sqlite-writer".into()).spawn(move || {
+                let _alive = health.guard(true);
+                writer_loop(store, from_ingest, metrics, &health, batch_rows, retention_ns, retry_for)
+            })?
         };
 
         // Zenoh.
         let session = zenoh::open(zenoh_config(&config)?).await.map_err(|e| anyhow::anyhow!("zenoh session: {e}"))?;
+        health.watch_session(session.clone());
         let (to_ingest, mut inputs) = mpsc::channel::<Input>(config.ingest.queue_frames);
         let push = {
             let metrics = metrics.clone();
@@ -243,7 +252,10 @@ impl Server {
                 stale_after,
             };
             let mut stop_rx = stop_rx.clone();
+            let health = health.clone();
+            let data_dir = config.data_dir.clone();
             tokio::spawn(async move {
+                let _alive = health.guard(false);
                 let mut tick = tokio::time::interval(Duration::from_millis(250));
                 let mut last_robots = Instant::now();
                 loop {
@@ -256,9 +268,15 @@ impl Server {
                             let now = now_ns();
                             task.ingest.tick(now);
                             task.reserve_ids();
-                            metrics.set_store_queue(task.to_writer.max_capacity() - task.to_writer.capacity());
+                            let store_queue = task.to_writer.max_capacity() - task.to_writer.capacity();
+                            metrics.set_store_queue(store_queue);
+                            let fraction = |n: usize, of: usize| n as f64 / of.max(1) as f64;
+                            health.queues(fraction(inputs.len(), inputs.max_capacity()), fraction(store_queue, task.to_writer.max_capacity()));
                             if last_robots.elapsed() >= Duration::from_secs(1) {
                                 last_robots = Instant::now();
+                                if let Some(free) = crate::health::free_bytes(&data_dir) {
+                                    health.free_disk(free);
+                                }
                                 task.publish_robots(now);
                             }
                         }
@@ -285,6 +303,7 @@ impl Server {
             stale_after,
             clock: Arc::new(WallClock),
             shutdown: stop_rx.clone(),
+            health: health.clone(),
             auth: Arc::new(crate::auth::Auth::new(site.clone(), config.http.require_tokens, store.clone(), config.http.tokens_reload())),
             limits: Arc::new(api::HttpLimits::new(&config.http, http_addr)),
         };
@@ -474,8 +493,10 @@ fn writer_loop(
     store: Arc<dyn Store>,
     mut rx: mpsc::Receiver<(Instant, Record)>,
     metrics: Arc<Metrics>,
+    health: &crate::health::Health,
     batch_rows: usize,
     retention_ns: i64,
+    retry_for: Duration,
 ) {
     let mut last_purge = Instant::now();
     let mut batch: Vec<Record> = Vec::new();
@@ -494,13 +515,14 @@ fn writer_loop(
                 Err(_) => break,
             }
         }
-        match store.append(&batch) {
+        match append_with_retry(store.as_ref(), &batch, &metrics, health, retry_for) {
             Ok(n) => {
                 let latencies: Vec<f64> = arrivals.iter().map(|t| t.elapsed().as_secs_f64()).collect();
                 metrics.stored(n, &latencies);
+                health.store_result(true);
             }
             Err(e) => {
-                metrics.store_error();
+                health.store_result(false);
                 tracing::error!(records = batch.len(), "store: {e}; batch lost");
             }
         }
@@ -511,6 +533,54 @@ fn writer_loop(
             match store.purge_before(now_ns() - retention_ns) {
                 Ok(n) => metrics.purged(n),
                 Err(e) => tracing::warn!("retention: {e}"),
+            }
+        }
+    }
+}
+
+/// Appends `batch`. A transient failure (disk or size cap full, busy, I/O) is retried
+/// with a growing pause (0.1 s to 5 s) for up to `retry_for`, the server not ready
+/// meanwhile (ingest waits on the full queue: nothing accepted is dropped); any other
+/// failure is a bad record, isolated by writing the records one by one, so only it is
+/// lost (and counted).
+fn append_with_retry(
+    store: &dyn Store,
+    batch: &[Record],
+    metrics: &Metrics,
+    health: &crate::health::Health,
+    retry_for: Duration,
+) -> Result<u64, crate::store::StoreError> {
+    let started = Instant::now();
+    let mut pause = Duration::from_millis(100);
+    loop {
+        match store.append(batch) {
+            Ok(n) => return Ok(n),
+            Err(e) if e.is_transient() && started.elapsed() < retry_for => {
+                metrics.store_error();
+                health.store_result(false);
+                tracing::warn!("store: {e}; retrying in {pause:?}");
+                std::thread::sleep(pause);
+                pause = (pause * 2).min(Duration::from_secs(5));
+            }
+            Err(e) if e.is_transient() => {
+                metrics.store_error();
+                return Err(e);
+            }
+            Err(e) if batch.len() > 1 => {
+                metrics.store_error();
+                tracing::warn!("store: {e}; writing the batch's {} records one by one", batch.len());
+                let mut rows = 0;
+                for r in batch {
+                    match append_with_retry(store, std::slice::from_ref(r), metrics, health, retry_for) {
+                        Ok(n) => rows += n,
+                        Err(e) => tracing::error!("store: {e}; one record lost"),
+                    }
+                }
+                return Ok(rows);
+            }
+            Err(e) => {
+                metrics.store_error();
+                return Err(e);
             }
         }
     }

@@ -184,6 +184,9 @@ pub trait Store: Send + Sync {
     fn tokens(&self) -> Result<Vec<TokenRecord>, StoreError>;
     /// Revokes a token; false if there is none with that id.
     fn revoke_token(&self, id: &str) -> Result<bool, StoreError>;
+    /// Caps the database at `max_mb` (None: no cap); past it writes fail as a full disk
+    /// would, and the writer waits and retries.
+    fn set_max_size_mb(&self, max_mb: Option<u64>) -> Result<(), StoreError>;
     /// Records that site-track ids up to `id` may have been given out (never lowers it).
     fn reserve_site_track_ids(&self, id: u64) -> Result<(), StoreError>;
     /// Ends every alert still open, at the last stamp the store holds, with `reason`
@@ -296,6 +299,21 @@ fn open_connection(path: &Path) -> Result<Connection, StoreError> {
     c.pragma_update(None, "synchronous", "NORMAL")?;
     c.busy_timeout(std::time::Duration::from_secs(5))?;
     Ok(c)
+}
+
+impl StoreError {
+    /// Whether trying again later may work: the disk (or the size cap) is full, the
+    /// database is busy, or I/O failed; not a constraint or a corrupt row.
+    pub fn is_transient(&self) -> bool {
+        use rusqlite::ErrorCode as C;
+        match self {
+            StoreError::Sqlite(rusqlite::Error::SqliteFailure(e, _)) => {
+                matches!(e.code, C::DiskFull | C::DatabaseBusy | C::DatabaseLocked | C::SystemIoFailure | C::OutOfMemory)
+            }
+            StoreError::DataDir { .. } => true,
+            _ => false,
+        }
+    }
 }
 
 impl SqliteStore {
@@ -622,6 +640,15 @@ impl Store for SqliteStore {
                 Ok(TokenRecord { id, user, sites: sites.split(',').map(str::to_string).collect(), scopes, sha256, created_ns, revoked })
             })
             .collect()
+    }
+
+    fn set_max_size_mb(&self, max_mb: Option<u64>) -> Result<(), StoreError> {
+        let conn = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+        let page: i64 = conn.pragma_query_value(None, "page_size", |r| r.get(0))?;
+        // SQLite's own ceiling when uncapped.
+        let pages = max_mb.map_or(0xFFFF_FFFE_i64, |mb| (i64::try_from(mb).unwrap_or(i64::MAX / 2) * 1_000_000 / page.max(512)).max(1));
+        let _: i64 = conn.query_row(&format!("PRAGMA max_page_count = {pages}"), [], |r| r.get(0))?;
+        Ok(())
     }
 
     fn reserve_site_track_ids(&self, id: u64) -> Result<(), StoreError> {

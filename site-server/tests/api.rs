@@ -65,7 +65,8 @@ fn state(dir: &std::path::Path) -> AppState {
         stale_after: std::time::Duration::from_secs(2),
         clock: std::sync::Arc::new(sitetrack_common::ManualClock::new(T0 + 3_600_000_000_000)),
         shutdown: tokio::sync::watch::channel(false).1,
-        // Tokens off (a loopback test of the handlers); tests/auth.rs checks them.
+        health: Arc::new(site_server::health::Health::default()),
+        // Tokens off (a loopback test of the handlers); tests/http_access.rs checks them.
         auth: Arc::new(site_server::auth::Auth::new(Id::parse("demo").unwrap(), false, store, std::time::Duration::from_secs(5))),
         limits: Arc::new(site_server::api::HttpLimits::new(&site_server::HttpConfig::default(), "127.0.0.1:8080".parse().unwrap())),
     }

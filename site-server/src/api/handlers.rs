@@ -1,6 +1,7 @@
 //! The REST handlers (DESIGN.md §3.4): live state from the snapshot, history from the
 //! store through [`blocking`].
 
+use crate::api::ProbeJson;
 use axum::Json;
 use axum::extract::State;
 use axum::http::header;
@@ -29,12 +30,33 @@ pub(super) async fn blocking<T: Send + 'static>(
 
 #[utoipa::path(get, path = "/api/v1/health", responses((status = 200, body = HealthJson)))]
 pub(super) async fn health(State(s): State<AppState>) -> Json<HealthJson> {
+    let reasons = s.health.not_ready();
     Json(HealthJson {
-        status: "ok".into(),
+        status: if reasons.is_empty() { "ok" } else { "degraded" }.into(),
         site_id: s.site_id.to_string(),
         version: env!("CARGO_PKG_VERSION").into(),
         stored_rows: s.metrics.stored_rows(),
+        reasons,
     })
+}
+
+fn probe(ok: &str, reasons: Vec<String>) -> Response {
+    let status = if reasons.is_empty() { axum::http::StatusCode::OK } else { axum::http::StatusCode::SERVICE_UNAVAILABLE };
+    let word = if reasons.is_empty() { ok.to_string() } else { format!("not {ok}") };
+    (status, Json(ProbeJson { status: word, reasons })).into_response()
+}
+
+/// Liveness: 503 when the ingest task or the store writer is gone (restart the process).
+#[utoipa::path(get, path = "/api/v1/health/live", responses((status = 200, body = ProbeJson), (status = 503, body = ProbeJson)))]
+pub(super) async fn health_live(State(s): State<AppState>) -> Response {
+    probe("live", s.health.not_live())
+}
+
+/// Readiness: 503 with the reasons (store failing, a queue nearly full, Zenoh closed,
+/// disk low, a task gone).
+#[utoipa::path(get, path = "/api/v1/health/ready", responses((status = 200, body = ProbeJson), (status = 503, body = ProbeJson)))]
+pub(super) async fn health_ready(State(s): State<AppState>) -> Response {
+    probe("ready", s.health.not_ready())
 }
 
 #[utoipa::path(get, path = "/api/v1/robots", responses((status = 200, body = Vec<RobotJson>)))]

@@ -212,7 +212,7 @@ pub struct HeatmapJson {
 /// `GET /health`.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct HealthJson {
-    /// `ok`.
+    /// `ok`, or `degraded` when not ready (the reasons say why).
     pub status: String,
     /// The site served.
     pub site_id: String,
@@ -220,6 +220,18 @@ pub struct HealthJson {
     pub version: String,
     /// Rows stored since the start.
     pub stored_rows: u64,
+    /// Why the server is not ready (as `/health/ready`); empty when it is.
+    #[serde(default)]
+    pub reasons: Vec<String>,
+}
+
+/// `GET /health/live` and `/health/ready`.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct ProbeJson {
+    /// `live` / `ready`, or `not live` / `not ready`.
+    pub status: String,
+    /// What is wrong; empty when nothing is.
+    pub reasons: Vec<String>,
 }
 
 /// `GET /tracks/live`.

@@ -28,7 +28,8 @@ use utoipa::OpenApi;
 pub use guard::{Access, HttpLimits};
 pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PoseJson, RobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PoseJson, ProbeJson, RobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson,
+    robot_json,
 };
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};
@@ -82,6 +83,8 @@ pub struct AppState {
     pub shutdown: tokio::sync::watch::Receiver<bool>,
     /// The API tokens.
     pub auth: Arc<crate::auth::Auth>,
+    /// What the health probes report.
+    pub health: Arc<crate::health::Health>,
     /// Host rule, timeouts and caps.
     pub limits: Arc<HttpLimits>,
 }
@@ -149,6 +152,8 @@ impl Routes<()> {
 fn api_routes() -> Routes {
     Routes::default()
         .route(Method::GET, "/api/v1/health", Access::Open, get(handlers::health))
+        .route(Method::GET, "/api/v1/health/live", Access::Open, get(handlers::health_live))
+        .route(Method::GET, "/api/v1/health/ready", Access::Open, get(handlers::health_ready))
         .route(Method::GET, "/api/v1/robots", Access::Needs(Scope::Read), get(handlers::robots))
         .route(Method::GET, "/api/v1/tracks/live", Access::Needs(Scope::Read), get(handlers::tracks_live))
         .route(Method::GET, "/api/v1/tracks", Access::Needs(Scope::Read), get(handlers::tracks_history))
@@ -166,6 +171,8 @@ fn api_routes() -> Routes {
     info(title = "sitetrack site-server", description = "Fused worker tracks of a construction site, from its robots."),
     paths(
         handlers::health,
+        handlers::health_live,
+        handlers::health_ready,
         handlers::robots,
         handlers::tracks_live,
         handlers::tracks_history,
@@ -183,6 +190,7 @@ fn api_routes() -> Routes {
         RobotJson,
         PoseJson,
         HealthJson,
+        ProbeJson,
         LiveTracksJson,
         TrackPageJson,
         TrajectoryJson,
