@@ -167,6 +167,8 @@ pub struct ServerZenohConfig {
     pub connect: Vec<String>,
     /// Multicast scouting; off so only the endpoints above are used.
     pub multicast_scouting: bool,
+    /// Zenoh drops messages larger than this, bytes (its own default is 1 GiB).
+    pub max_message_bytes: u64,
     /// Mutual TLS (`site-server certs`): with it, `tls/` endpoints, and the access control
     /// generated from `[robots]` and `viewers` (default deny). Without it, plain TCP on
     /// loopback only.
@@ -183,6 +185,7 @@ impl Default for ServerZenohConfig {
             listen: vec!["tcp/127.0.0.1:7447".into()],
             connect: Vec::new(),
             multicast_scouting: false,
+            max_message_bytes: 4 * 1024 * 1024,
             tls: None,
             viewers: Vec::new(),
         }
@@ -265,6 +268,60 @@ pub struct IngestConfig {
     /// No robot makes more frames per second of its stamps: a larger seq jump is
     /// rejected (implausible).
     pub max_frame_rate_hz: f64,
+    /// Physical bounds: a frame breaking one is rejected whole (out_of_bounds).
+    pub bounds: BoundsConfig,
+}
+
+/// What a frame may hold.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BoundsConfig {
+    /// Tracks in one frame at most.
+    pub max_tracks_per_frame: usize,
+    /// Site extent `[min_x, min_y, max_x, max_y]`, m; positions (tracks and robot) must
+    /// lie within it widened by `site_margin_m`. None: within `max_abs_position_m`.
+    pub site_extent_m: Option<[f64; 4]>,
+    /// How far outside the extent a position may be, m.
+    pub site_margin_m: f64,
+    /// Without an extent: |x| and |y| at most this, m.
+    pub max_abs_position_m: f64,
+    /// Track speed at most, m/s.
+    pub max_speed_mps: f64,
+    /// Position variance (each axis) at most, m^2; the covariance must also be positive
+    /// definite.
+    pub max_position_variance_m2: f64,
+    /// Track half-width at most, m.
+    pub max_half_width_m: f64,
+    /// Map frame id length at most, bytes.
+    pub max_string_bytes: usize,
+}
+
+impl Default for BoundsConfig {
+    fn default() -> Self {
+        Self {
+            max_tracks_per_frame: 500,
+            site_extent_m: None,
+            site_margin_m: 20.0,
+            max_abs_position_m: 100_000.0,
+            max_speed_mps: 50.0,
+            max_position_variance_m2: 10_000.0,
+            max_half_width_m: 10.0,
+            max_string_bytes: 256,
+        }
+    }
+}
+
+impl BoundsConfig {
+    /// Whether a site-frame position is within bounds.
+    pub fn position_ok(&self, x: f64, y: f64) -> bool {
+        match self.site_extent_m {
+            Some([x0, y0, x1, y1]) => {
+                let m = self.site_margin_m;
+                x >= x0 - m && x <= x1 + m && y >= y0 - m && y <= y1 + m
+            }
+            None => x.abs() <= self.max_abs_position_m && y.abs() <= self.max_abs_position_m,
+        }
+    }
 }
 
 impl Default for IngestConfig {
@@ -279,6 +336,7 @@ impl Default for IngestConfig {
             clock_tolerance_ms: 250,
             clock_window_ms: 10_000,
             max_frame_rate_hz: 100.0,
+            bounds: BoundsConfig::default(),
         }
     }
 }

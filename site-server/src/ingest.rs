@@ -357,6 +357,28 @@ impl Ingest {
         }
     }
 
+    /// The physical bounds of `[ingest.bounds]`, in the site frame.
+    fn check_bounds(&self, frame: &wire::TrackFrame, site_from_map: &Isometry2<f64>, pose: Point2<f64>) -> Result<(), Rejection> {
+        let b = &self.config.bounds;
+        let ok = frame.tracks.len() <= b.max_tracks_per_frame
+            && frame.map_frame_id.len() <= b.max_string_bytes
+            && b.position_ok(pose.x, pose.y)
+            && frame.tracks.iter().all(|t| {
+                let (p, v, c) = transform_track(t, site_from_map);
+                let (xx, yy, xy) = (c[(0, 0)], c[(1, 1)], c[(0, 1)]);
+                b.position_ok(p.x, p.y)
+                    && v.norm() <= b.max_speed_mps
+                    && xx > 0.0
+                    && yy > 0.0
+                    && xx * yy - xy * xy > 0.0
+                    && xx <= b.max_position_variance_m2
+                    && yy <= b.max_position_variance_m2
+                    && t.half_width >= 0.0
+                    && t.half_width <= b.max_half_width_m
+            });
+        if ok { Ok(()) } else { Err(Rejection::OutOfBounds) }
+    }
+
     /// Takes one TrackFrame payload received on `key` at wall-clock `received_ns`.
     pub fn frame(&mut self, key: &str, payload: &[u8], received_ns: i64) -> Result<Accepted, Rejection> {
         let result = self.frame_inner(key, payload, received_ns);
@@ -377,6 +399,8 @@ impl Ingest {
         }
         let robot = frame.robot_id.clone();
         let Some(site_from_map) = self.site_from_map(&robot) else { return Err(Rejection::UnknownRobot) };
+        let robot_position = site_from_map * Point2::new(frame.robot_pose.position[0], frame.robot_pose.position[1]);
+        self.check_bounds(&frame, &site_from_map, robot_position)?;
         // Seqs and run ids are stored as SQLite INTEGERs (i64); a run id is its agent's
         // start stamp, so not far in the future.
         let max_future_ns = ns(self.config.max_future());
@@ -824,6 +848,43 @@ mod tests {
         // A run's seq at the i64 limit neither panics nor wraps.
         let mut r = RunState { highest: Some(u64::MAX), ..RunState::default() };
         assert_eq!(r.accept(u64::MAX, 0), SeqOutcome::Next);
+    }
+
+    #[test]
+    fn frames_past_the_physical_bounds_are_rejected_and_the_others_fuse_on() {
+        let mut g = ingest();
+        let key = "sitetrack/site-a/robot/r1/tracks";
+        let ok = |seq: u64| payload("site-a", "r1", 1, seq, (seq as i64 + 1) * 100 * MS, [1.0, 1.0]);
+        assert!(g.frame(key, &ok(0), 100 * MS).is_ok());
+        let mut bad = Vec::new();
+        let base = wire::TrackFrame::decode(&ok(1)).unwrap();
+        let mut many = base.clone();
+        many.tracks = (0..10_000).map(|k| wire::Track { track_id: k + 1, ..base.tracks[0].clone() }).collect();
+        bad.push(many);
+        for change in [
+            |t: &mut wire::Track| t.velocity = [1.0e6, 0.0],
+            |t: &mut wire::Track| t.position = [1.0e9, 0.0],
+            |t: &mut wire::Track| t.position_covariance = [-1.0, 0.0, 0.01],
+            |t: &mut wire::Track| t.position_covariance = [0.01, 1.0, 0.01],
+            |t: &mut wire::Track| t.position_covariance = [1.0e6, 0.0, 1.0e6],
+            |t: &mut wire::Track| t.half_width = 1.0e3,
+        ] {
+            let mut f = base.clone();
+            change(&mut f.tracks[0]);
+            bad.push(f);
+        }
+        let mut far_robot = base.clone();
+        far_robot.robot_pose.position = [5.0e8, 0.0, 0.0];
+        bad.push(far_robot);
+        let n = bad.len() as u64;
+        for f in bad {
+            assert_eq!(g.frame(key, &f.encode(), 200 * MS), Err(Rejection::OutOfBounds));
+        }
+        assert_eq!(g.metrics().rejected(Rejection::OutOfBounds), n);
+        // Seq 1 was never taken: the good frame 1 is next, and r2 fuses on.
+        assert!(matches!(g.frame(key, &ok(1), 200 * MS), Ok(Accepted::Live { .. })));
+        let r2 = payload("site-a", "r2", 1, 0, 200 * MS, [1.0, 1.0]);
+        assert!(matches!(g.frame("sitetrack/site-a/robot/r2/tracks", &r2, 200 * MS), Ok(Accepted::Live { .. })));
     }
 
     #[test]

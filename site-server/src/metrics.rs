@@ -25,12 +25,22 @@ pub enum Rejection {
     BadStamp,
     /// A seq or run id that cannot be (out of range, or a jump no robot makes).
     Implausible,
+    /// A value past the physical bounds (`[ingest.bounds]`).
+    OutOfBounds,
 }
 
 impl Rejection {
     /// Every reason, in order.
-    pub const ALL: [Rejection; 7] =
-        [Self::Malformed, Self::WrongSite, Self::KeyMismatch, Self::UnknownRobot, Self::QueueFull, Self::BadStamp, Self::Implausible];
+    pub const ALL: [Rejection; 8] = [
+        Self::Malformed,
+        Self::WrongSite,
+        Self::KeyMismatch,
+        Self::UnknownRobot,
+        Self::QueueFull,
+        Self::BadStamp,
+        Self::Implausible,
+        Self::OutOfBounds,
+    ];
 
     /// The label used in `/metrics`.
     pub fn as_str(self) -> &'static str {
@@ -42,6 +52,7 @@ impl Rejection {
             Self::QueueFull => "queue_full",
             Self::BadStamp => "bad_stamp",
             Self::Implausible => "implausible",
+            Self::OutOfBounds => "out_of_bounds",
         }
     }
 }
@@ -69,7 +80,7 @@ pub struct RobotCounters {
 /// All of the server's metrics.
 #[derive(Debug, Default)]
 pub struct Metrics {
-    rejected: [AtomicU64; 7],
+    rejected: [AtomicU64; 8],
     status_rejected: AtomicU64,
     zenoh_missed: AtomicU64,
     robots: Mutex<BTreeMap<String, RobotCounters>>,

@@ -77,6 +77,8 @@ fn zenoh_config(config: &ServerConfig) -> anyhow::Result<zenoh::Config> {
         reconnect_max: None,
         tls: z.tls.as_ref(),
     })?;
+    c.insert_json5("transport/link/rx/max_message_size", &z.max_message_bytes.max(65_536).to_string())
+        .map_err(|e| anyhow::anyhow!("zenoh max_message_bytes: {e}"))?;
     if z.tls.is_some() {
         let robots = config.robot_transforms()?;
         let acl = crate::acl::access_control(&config.site()?, robots.keys(), &z.viewer_ids()?);
