@@ -438,6 +438,25 @@ pub mod keys {
         format!("sitetrack/{site}/robot/*")
     }
 
+    /// Liveliness token of one agent run, `sitetrack/{site}/robot/{robot}/run/{run_id}`,
+    /// beside the robot's: the server tells which of two runs still lives.
+    pub fn run_liveliness(site: &Id, robot: &Id, run_id: u64) -> String {
+        format!("sitetrack/{site}/robot/{robot}/run/{run_id}")
+    }
+
+    /// All runs' liveliness tokens of a site.
+    pub fn all_run_liveliness(site: &Id) -> String {
+        format!("sitetrack/{site}/robot/*/run/*")
+    }
+
+    /// `(site, robot, run_id)` of a [`run_liveliness`] key.
+    pub fn parse_run(key: &str) -> Option<(Id, Id, u64)> {
+        let (site, robot) = parse(key)?;
+        let rest = key.splitn(5, '/').nth(4)?;
+        let run = rest.strip_prefix("run/")?;
+        Some((site, robot, run.parse().ok()?))
+    }
+
     /// `(site, robot)` of a `sitetrack/{site}/robot/{robot}[/...]` key.
     pub fn parse(key: &str) -> Option<(Id, Id)> {
         let mut parts = key.split('/');
@@ -456,6 +475,16 @@ pub mod keys {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn run_liveliness_keys_round_trip() {
+        let (s, r) = (Id::parse("site-a").unwrap(), Id::parse("bot1").unwrap());
+        let k = keys::run_liveliness(&s, &r, 42);
+        assert_eq!(k, "sitetrack/site-a/robot/bot1/run/42");
+        assert_eq!(keys::parse_run(&k), Some((s.clone(), r.clone(), 42)));
+        assert_eq!(keys::parse_run("sitetrack/site-a/robot/bot1"), None);
+        assert_eq!(keys::parse_run("sitetrack/site-a/robot/bot1/run/x"), None);
+    }
 
     fn frame() -> TrackFrame {
         TrackFrame {

@@ -41,6 +41,7 @@ pub struct Publisher {
     tracks: AdvancedPublisher<'static>,
     status: zenoh::pubsub::Publisher<'static>,
     token: zenoh::liveliness::LivelinessToken,
+    run_token: zenoh::liveliness::LivelinessToken,
 }
 
 impl std::fmt::Debug for Publisher {
@@ -50,8 +51,9 @@ impl std::fmt::Debug for Publisher {
 }
 
 impl Publisher {
-    /// Opens the session and declares the publishers and the liveliness token.
-    pub async fn open(config: &ZenohConfig, identity: &Identity) -> Result<Self, PublishError> {
+    /// Opens the session and declares the publishers and the liveliness tokens (the
+    /// robot's, and run `run_id`'s: the server keeps the older of two live runs).
+    pub async fn open(config: &ZenohConfig, identity: &Identity, run_id: u64) -> Result<Self, PublishError> {
         let session = zenoh::open(config.to_zenoh()?).await.map_err(zerr("open session"))?;
         let tracks = session
             .declare_publisher(wire::keys::tracks(&identity.site, &identity.robot))
@@ -69,7 +71,12 @@ impl Publisher {
             .declare_token(wire::keys::liveliness(&identity.site, &identity.robot))
             .await
             .map_err(zerr("declare liveliness token"))?;
-        Ok(Self { session, tracks, status, token })
+        let run_token = session
+            .liveliness()
+            .declare_token(wire::keys::run_liveliness(&identity.site, &identity.robot, run_id))
+            .await
+            .map_err(zerr("declare run liveliness token"))?;
+        Ok(Self { session, tracks, status, token, run_token })
     }
 
     /// The endpoints this session listens on, with their bound ports (none unless
@@ -109,6 +116,7 @@ impl Sink for Publisher {
 
     /// Withdraws the liveliness token and closes the session.
     async fn close(self) -> Result<(), PublishError> {
+        self.run_token.undeclare().await.map_err(zerr("undeclare run token"))?;
         self.token.undeclare().await.map_err(zerr("undeclare token"))?;
         drop(self.tracks);
         drop(self.status);

@@ -61,11 +61,11 @@ pub fn replay(o: ReplayOptions) -> anyhow::Result<()> {
     let period = config.agent.status_period();
     let mut s = rt.block_on(async {
         if publish {
-            let publisher = Publisher::open(&config.zenoh, &identity).await?;
+            let run_id = WallClock.now_ns().max(0).unsigned_abs();
+            let publisher = Publisher::open(&config.zenoh, &identity, run_id).await?;
             if !publisher.wait_for_subscriber(Duration::from_secs(5)).await {
                 tracing::warn!("no subscriber on the tracks key after 5 s; publishing anyway (late subscribers recover from the cache)");
             }
-            let run_id = WallClock.now_ns().max(0).unsigned_abs();
             let runner = Runner::new(pipeline, publisher, WallClock, identity, run_id, period);
             play(runner, &bag, &config, realtime, csv.as_mut()).await
         } else {

@@ -349,14 +349,14 @@ async fn run_with(
 ) -> Result<RunSummary, AgentError> {
     let identity = config.identity()?;
     let pipeline = Pipeline::new(config.pipeline.clone())?;
-    let publisher = Publisher::open(&config.zenoh, &identity).await?;
+    let clock = WallClock;
+    let start_ns = start_ns.unwrap_or_else(|| clock.now_ns());
+    let publisher = Publisher::open(&config.zenoh, &identity, start_ns.max(0).unsigned_abs()).await?;
     if announce {
         for e in publisher.endpoints().await {
             println!("{}", sitetrack_common::listening_line("zenoh", &e));
         }
     }
-    let clock = WallClock;
-    let start_ns = start_ns.unwrap_or_else(|| clock.now_ns());
     tracing::info!(site = %identity.site, robot = %identity.robot, "agent publishing");
     let mut runner = Runner::new(pipeline, publisher, clock, identity, start_ns.max(0).unsigned_abs(), config.agent.status_period());
     match &config.source {

@@ -196,7 +196,7 @@ async fn latency(tls: bool) {
         }
         let identity =
             Identity { site: Id::parse("demo").unwrap(), robot: Id::parse(&a.agent.robot_id).unwrap(), map_frame_id: "map".into() };
-        publishers.push((Publisher::open(&a.zenoh, &identity).await.unwrap(), identity));
+        publishers.push((Publisher::open(&a.zenoh, &identity, 1).await.unwrap(), identity));
     }
     tokio::time::sleep(Duration::from_secs(2)).await;
     let mut tasks = Vec::new();

@@ -18,9 +18,9 @@ pub fn access_control<'a>(site: &Id, robots: impl IntoIterator<Item = &'a Id>, v
     let prefix = format!("sitetrack/{site}/robot");
     let robots: Vec<&Id> = robots.into_iter().collect();
     // What every robot session receives from the server: its subscriptions (tracks,
-    // status, liveliness), the advanced subscriber's liveliness token, heartbeat
+    // status, robot and run liveliness), the advanced subscriber's liveliness token, heartbeat
     // subscription and cache queries.
-    let all = [format!("{prefix}/*"), format!("{prefix}/*/*"), format!("{prefix}/*/*/@adv/**")];
+    let all = [format!("{prefix}/*"), format!("{prefix}/*/*"), format!("{prefix}/*/run/*"), format!("{prefix}/*/*/@adv/**")];
     let mut rules = vec![json!({
         "id": "server-to-robots",
         "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query", "query", "liveliness_token"],

@@ -38,6 +38,8 @@ pub struct RobotView {
     pub configured: bool,
     /// Its liveliness token is up.
     pub token_alive: bool,
+    /// Runs whose liveliness tokens are up (two or more: a conflict).
+    pub live_runs: Vec<u64>,
     /// Wall-clock receive time of the robot's last frame or status, ns.
     pub last_seen_ns: Option<i64>,
     /// Stamp of its last frame, ns.
@@ -73,6 +75,9 @@ pub enum Presence {
     Stale,
     /// No token.
     Offline,
+    /// Two runs publish as this robot (a duplicate publisher, a replay beside the live
+    /// robot): the older run's frames are taken, the newer one's refused.
+    Conflict,
 }
 
 impl Presence {
@@ -82,6 +87,7 @@ impl Presence {
             Self::Online => "online",
             Self::Stale => "stale",
             Self::Offline => "offline",
+            Self::Conflict => "conflict",
         }
     }
 }
@@ -92,6 +98,7 @@ impl RobotView {
             robot_id,
             configured,
             token_alive: false,
+            live_runs: Vec::new(),
             last_seen_ns: None,
             last_stamp_ns: None,
             pose_site: None,
@@ -109,6 +116,9 @@ impl RobotView {
     /// Presence at `now_ns`: online, stale (token up, silent) or offline.
     pub fn presence(&self, now_ns: i64, stale_after: Duration) -> Presence {
         let recent = self.last_seen_ns.is_some_and(|t| now_ns.saturating_sub(t) <= ns(stale_after));
+        if self.live_runs.len() > 1 {
+            return Presence::Conflict;
+        }
         match (self.token_alive, recent) {
             (false, _) => Presence::Offline,
             (true, true) => Presence::Online,
@@ -447,6 +457,12 @@ impl Ingest {
 
         // seq bookkeeping per run.
         let run = self.runs.entry(robot.clone()).or_default();
+        // A run is owned by its publisher: while the current run's liveliness token is up,
+        // a newer run (a duplicate publisher, a replay with this robot's identity) is
+        // refused and the robot shows `conflict`; once the token is gone it takes over.
+        if frame.run_id > run.run_id && self.robots.get(&robot).is_some_and(|v| v.live_runs.contains(&run.run_id)) {
+            return Err(Rejection::RunConflict);
+        }
         // A new run restarts the seq numbers; holes of the old one are lost for good. (A
         // frame of an earlier run, recovered late, is stored if the store lacks it.)
         if frame.run_id > run.run_id {
@@ -595,6 +611,27 @@ impl Ingest {
         let ended = self.fusion.drop_robot(&robot);
         self.metrics.set_live_tracks(self.fusion.tracks().len());
         ended
+    }
+
+    /// A run's liveliness token (`sitetrack/{site}/robot/{robot}/run/{run_id}`) appeared
+    /// or went away.
+    pub fn run_liveliness(&mut self, key: &str, alive: bool) {
+        let Some((site, robot, run_id)) = wire::keys::parse_run(key) else { return };
+        if site != self.site || self.site_from_map(&robot).is_none() {
+            return;
+        }
+        let configured = self.transforms.contains_key(&robot);
+        let view = self.robots.entry(robot.clone()).or_insert_with(|| RobotView::new(robot.clone(), configured));
+        view.live_runs.retain(|r| *r != run_id);
+        if alive {
+            view.live_runs.push(run_id);
+            view.live_runs.sort_unstable();
+        }
+        let conflict = view.live_runs.len() > 1;
+        if conflict {
+            tracing::warn!(robot = %robot, runs = ?view.live_runs, "two runs publish as one robot: the older keeps it");
+        }
+        self.metrics.set_conflict(robot.as_str(), conflict);
     }
 
     /// Periodic work at wall-clock `now_ns`: holes past their grace become gaps.
@@ -885,6 +922,29 @@ mod tests {
         assert!(matches!(g.frame(key, &ok(1), 200 * MS), Ok(Accepted::Live { .. })));
         let r2 = payload("site-a", "r2", 1, 0, 200 * MS, [1.0, 1.0]);
         assert!(matches!(g.frame("sitetrack/site-a/robot/r2/tracks", &r2, 200 * MS), Ok(Accepted::Live { .. })));
+    }
+
+    #[test]
+    fn a_newer_run_waits_while_the_older_lives_and_takes_over_after() {
+        let mut g = ingest();
+        let key = "sitetrack/site-a/robot/r1/tracks";
+        let run = |r: u64| format!("sitetrack/site-a/robot/r1/run/{r}");
+        g.liveliness("sitetrack/site-a/robot/r1", true);
+        g.run_liveliness(&run(100), true);
+        assert!(matches!(g.frame(key, &payload("site-a", "r1", 100, 0, 100 * MS, [1.0, 1.0]), 100 * MS), Ok(Accepted::Live { .. })));
+        // A second publisher with the same robot id (a replay, a duplicate config).
+        g.run_liveliness(&run(200), true);
+        assert_eq!(g.frame(key, &payload("site-a", "r1", 200, 0, 200 * MS, [5.0, 5.0]), 200 * MS), Err(Rejection::RunConflict));
+        let view = |g: &Ingest| g.robots().into_iter().find(|r| r.robot_id == id("r1")).unwrap();
+        assert_eq!(view(&g).presence(200 * MS, Duration::from_secs(2)), Presence::Conflict);
+        // The older run goes on, fused.
+        assert!(matches!(g.frame(key, &payload("site-a", "r1", 100, 1, 300 * MS, [1.0, 1.0]), 300 * MS), Ok(Accepted::Live { .. })));
+        assert!(g.metrics().render().contains("sitetrack_robot_run_conflict{robot=\"r1\"} 1"));
+        // The older run ends (its agent stopped): the newer one takes over.
+        g.run_liveliness(&run(100), false);
+        assert_eq!(view(&g).presence(400 * MS, Duration::from_secs(2)), Presence::Online);
+        assert!(matches!(g.frame(key, &payload("site-a", "r1", 200, 1, 400 * MS, [5.0, 5.0]), 400 * MS), Ok(Accepted::Live { .. })));
+        assert_eq!(g.metrics().rejected(Rejection::RunConflict), 1);
     }
 
     #[test]

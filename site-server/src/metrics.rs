@@ -27,11 +27,14 @@ pub enum Rejection {
     Implausible,
     /// A value past the physical bounds (`[ingest.bounds]`).
     OutOfBounds,
+    /// A newer run of a robot while its older run's liveliness token is still up (a
+    /// duplicate publisher, a replay next to the live robot): the older run keeps it.
+    RunConflict,
 }
 
 impl Rejection {
     /// Every reason, in order.
-    pub const ALL: [Rejection; 8] = [
+    pub const ALL: [Rejection; 9] = [
         Self::Malformed,
         Self::WrongSite,
         Self::KeyMismatch,
@@ -40,6 +43,7 @@ impl Rejection {
         Self::BadStamp,
         Self::Implausible,
         Self::OutOfBounds,
+        Self::RunConflict,
     ];
 
     /// The label used in `/metrics`.
@@ -53,6 +57,7 @@ impl Rejection {
             Self::BadStamp => "bad_stamp",
             Self::Implausible => "implausible",
             Self::OutOfBounds => "out_of_bounds",
+            Self::RunConflict => "run_conflict",
         }
     }
 }
@@ -80,7 +85,7 @@ pub struct RobotCounters {
 /// All of the server's metrics.
 #[derive(Debug, Default)]
 pub struct Metrics {
-    rejected: [AtomicU64; 8],
+    rejected: [AtomicU64; 9],
     status_rejected: AtomicU64,
     zenoh_missed: AtomicU64,
     robots: Mutex<BTreeMap<String, RobotCounters>>,
@@ -93,6 +98,7 @@ pub struct Metrics {
     store_latency: Mutex<Histogram>,
     certificates: Mutex<BTreeMap<String, i64>>,
     clock_offsets: Mutex<BTreeMap<String, i64>>,
+    conflicts: Mutex<BTreeMap<String, bool>>,
     auth_refused: [AtomicU64; 2],
     http_refused: Mutex<BTreeMap<&'static str, u64>>,
 }
@@ -176,6 +182,11 @@ impl Metrics {
     }
 
     /// The text exposition format.
+    /// Records whether two runs publish as `robot`.
+    pub fn set_conflict(&self, robot: &str, conflict: bool) {
+        self.conflicts.lock().unwrap_or_else(|p| p.into_inner()).insert(robot.to_string(), conflict);
+    }
+
     /// Records a robot's estimated clock offset (ns).
     pub fn set_clock_offset(&self, robot: &str, offset_ns: i64) {
         let mut m = self.clock_offsets.lock().unwrap_or_else(|p| p.into_inner());
@@ -215,6 +226,11 @@ impl Metrics {
             writeln!(out, "# HELP {name} How far a robot's stamps lag the server's clock (transport delay included).\n# TYPE {name} gauge");
         for (r, v) in self.clock_offsets.lock().unwrap_or_else(|p| p.into_inner()).iter() {
             let _ = writeln!(out, "{name}{{robot=\"{r}\"}} {}", *v as f64 / 1e9);
+        }
+        let name = "sitetrack_robot_run_conflict";
+        let _ = writeln!(out, "# HELP {name} 1 while two runs publish as this robot (the older keeps it).\n# TYPE {name} gauge");
+        for (r, c) in self.conflicts.lock().unwrap_or_else(|p| p.into_inner()).iter() {
+            let _ = writeln!(out, "{name}{{robot=\"{r}\"}} {}", u8::from(*c));
         }
         let name = "sitetrack_http_auth_refused_total";
         let _ = writeln!(

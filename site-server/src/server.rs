@@ -42,6 +42,7 @@ enum Input {
     Frame { key: String, payload: Vec<u8>, received_ns: i64 },
     Status { key: String, payload: Vec<u8>, received_ns: i64 },
     Liveliness { key: String, alive: bool },
+    RunLiveliness { key: String, alive: bool },
     Missed(u32),
 }
 
@@ -235,6 +236,21 @@ impl Server {
                 .background()
                 .await
                 .map_err(|e| anyhow::anyhow!("liveliness subscriber: {e}"))?;
+            let tx = to_ingest.clone();
+            session
+                .liveliness()
+                .declare_subscriber(keys::all_run_liveliness(&site))
+                .history(true)
+                .callback(move |s| {
+                    let input = Input::RunLiveliness { key: s.key_expr().to_string(), alive: s.kind() == SampleKind::Put };
+                    if let Err(mpsc::error::TrySendError::Full(input)) = tx.try_send(input) {
+                        let tx = tx.clone();
+                        tokio::spawn(async move { tx.send(input).await.ok() });
+                    }
+                })
+                .background()
+                .await
+                .map_err(|e| anyhow::anyhow!("run liveliness subscriber: {e}"))?;
         }
         drop(to_ingest);
 
@@ -455,6 +471,10 @@ impl IngestTask {
                 let now = now_ns();
                 self.check_alerts(now, arrived).await;
                 self.publish_robots(now);
+            }
+            Input::RunLiveliness { key, alive } => {
+                self.ingest.run_liveliness(&key, alive);
+                self.publish_robots(now_ns());
             }
             Input::Missed(n) => self.ingest.metrics().zenoh_missed(u64::from(n)),
         }
