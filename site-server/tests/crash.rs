@@ -1,0 +1,155 @@
+//! SIGKILL of a real `site-server serve` child process during a proximity alert, with a
+//! real `robot-agent run` child publishing over mutual TLS; the server restarts on the
+//! same data directory. Afterwards: every seq of the run stored exactly once or counted
+//! as a gap, the alert open at the kill ended (with its reason), no site-track id given
+//! twice.
+
+// Setup failures in tests panic with the error.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::io::{BufRead as _, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use common::*;
+use site_server::demo::{DemoOptions, agent_config, provision, server_config};
+use site_server::{HistoryQuery, SqliteStore, Store};
+use sitetrack_proto::Id;
+
+/// The robot-agent binary beside this package's: `cargo test --workspace` builds it for
+/// robot-agent's own tests; `cargo test -p site-server` alone builds it here.
+fn robot_agent_bin() -> PathBuf {
+    let site_server = PathBuf::from(env!("CARGO_BIN_EXE_site-server"));
+    let bin = site_server.with_file_name("robot-agent");
+    if bin.exists() {
+        return bin;
+    }
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = Command::new(cargo).args(["build", "-q", "-p", "robot-agent", "--bin", "robot-agent"]).status().unwrap();
+    assert!(status.success() && bin.exists(), "robot-agent built at {}", bin.display());
+    bin
+}
+
+/// Starts `site-server serve --config` and reads its listening lines: (child, http, zenoh).
+fn serve(config: &Path) -> (Child, std::net::SocketAddr, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_site-server"))
+        .args(["serve", "--config", config.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let (mut http, mut zenoh) = (None, None);
+    let mut line = String::new();
+    while (http.is_none() || zenoh.is_none()) && out.read_line(&mut line).unwrap() > 0 {
+        match sitetrack_common::parse_listening_line(&line) {
+            Some(("http", a)) => http = Some(a.parse().unwrap()),
+            Some(("zenoh", e)) => zenoh = Some(e.to_string()),
+            _ => {}
+        }
+        line.clear();
+    }
+    // Keep reading stdout so the child never blocks on a full pipe.
+    std::thread::spawn(move || for _ in out.lines() {});
+    (child, http.expect("listening http="), zenoh.expect("listening zenoh="))
+}
+
+fn write_server_config(path: &Path, options: &DemoOptions) {
+    let mut c = server_config(options);
+    c.alerts.distance_m = 6.0; // any worker the robot sees is near it in this scene
+    c.ingest.gap_grace_ms = 1000;
+    std::fs::write(path, toml::to_string(&c).unwrap()).unwrap();
+}
+
+#[test]
+fn sigkill_during_an_alert_loses_nothing_and_leaves_no_alert_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut options = DemoOptions {
+        robots: 1,
+        http_listen: "127.0.0.1:0".into(),
+        zenoh_endpoint: "tls/127.0.0.1:0".into(),
+        data_dir: dir.path().join("data"),
+        ..DemoOptions::default()
+    };
+    provision(&options).unwrap();
+    let token = {
+        let store = SqliteStore::open(&options.data_dir).unwrap();
+        let scopes = [site_server::auth::Scope::Read];
+        site_server::auth::create_token(&store, "crash-test", &["demo".into()], &scopes, 0).unwrap().0
+    };
+    let server_toml = dir.path().join("server.toml");
+    write_server_config(&server_toml, &options);
+    let (mut server, http, zenoh) = serve(&server_toml);
+    // The restarted server listens where this one did, so the agent finds it again.
+    options.zenoh_endpoint = zenoh;
+    write_server_config(&server_toml, &options);
+    let agent_toml = dir.path().join("agent.toml");
+    std::fs::write(&agent_toml, toml::to_string(&agent_config(&options, 1)).unwrap()).unwrap();
+    let mut agent = Command::new(robot_agent_bin())
+        .args(["run", "--config", agent_toml.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    let api = Api { addr: http, token: Some(token.clone()) };
+    let alert = rt.block_on(wait_for(Duration::from_secs(90), || {
+        let a = get_json(&api, "/api/v1/alerts?active=true");
+        a.as_array()?.first().cloned()
+    }));
+    let alert = alert.expect("a proximity alert while the robot walks beside a worker");
+    let robot = Id::parse("robot-1").unwrap();
+    // Every id the running server may have given out: stored or reserved.
+    let given_out = SqliteStore::open(&options.data_dir).unwrap().resume_state().unwrap().max_site_track_id;
+
+    server.kill().unwrap(); // SIGKILL: queued frames and open alerts die with it
+    server.wait().unwrap();
+    // The outage itself, not a wait for readiness.
+    std::thread::sleep(Duration::from_secs(2));
+    let (mut server, http, _) = serve(&server_toml);
+    let restarted_ns = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
+    let api = Api { addr: http, token: Some(token) };
+    let stored = |api: &Api| get_json(api, "/api/v1/robots")[0]["frames_in"].as_u64().unwrap_or(0);
+    assert!(rt.block_on(wait_for(Duration::from_secs(30), || (stored(&api) >= 30).then_some(()))).is_some(), "the agent came back");
+
+    // The alert open at the kill ended, saying why.
+    let from = site_server::api::rfc3339(alert["started_ns"].as_i64().unwrap());
+    let alerts = get_json(&api, &format!("/api/v1/alerts?from={from}&limit=100"));
+    let same = alerts.as_array().unwrap().iter().find(|a| a["started_ns"] == alert["started_ns"] && a["track_id"] == alert["track_id"]);
+    let same = same.expect("the alert is still in the history");
+    assert_eq!(same["active"], false, "{same}");
+    assert!(same["end_reason"].as_str().unwrap_or("").contains("restart"), "{same}");
+
+    // Stop the agent (Ctrl-C), let gaps settle, then account for every seq.
+    Command::new("kill").args(["-INT", &agent.id().to_string()]).status().unwrap();
+    let mut summary = String::new();
+    let _ = std::io::Read::read_to_string(agent.stdout.as_mut().unwrap(), &mut summary);
+    agent.wait().unwrap();
+    let published: u64 = summary.split_whitespace().nth(1).and_then(|n| n.parse().ok()).expect(&summary);
+    let accounted = rt.block_on(wait_for(Duration::from_secs(20), || {
+        let (_, _, m) = get(&api, "/metrics");
+        let gaps = metric(&m, "sitetrack_seq_gap_frames_total{robot=\"robot-1\"}")? as u64;
+        let store = SqliteStore::open(&options.data_dir).ok()?;
+        let seqs = store.frame_seqs(&robot).ok()?;
+        (seqs.len() as u64 + gaps == published).then_some((seqs, gaps))
+    }));
+    let (seqs, gaps) = accounted.expect("every published seq stored or counted as a gap");
+    let mut unique: Vec<(u64, u64)> = seqs.clone();
+    unique.dedup();
+    assert_eq!(unique.len(), seqs.len(), "each stored once");
+    eprintln!("published {published}, stored {}, gap frames {gaps}", seqs.len());
+
+    // No site-track id given twice: every site track updated by the restarted server has
+    // an id past all the killed one may have given out.
+    let store = SqliteStore::open(&options.data_dir).unwrap();
+    let after = HistoryQuery { from_ns: restarted_ns, to_ns: i64::MAX, robot: None, label: None, limit: 1_000_000, after: None };
+    let rows = store.history(&after).unwrap();
+    assert!(!rows.is_empty(), "site tracks after the restart");
+    assert!(rows.iter().all(|r| r.track.id > given_out), "an id at or below {given_out} was given again");
+    server.kill().unwrap();
+    server.wait().unwrap();
+}
