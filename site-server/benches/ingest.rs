@@ -136,12 +136,10 @@ fn synthetic_tracks(k: usize, t: f64) -> Vec<TrackReport> {
 
 /// `tls`: mutual TLS and the default-deny ACL, as the demo and production run; else
 /// plain TCP on loopback without either.
-async fn latency(tls: bool) {
-    const ROBOTS: usize = 20;
-    const SECONDS: u64 = 20;
+async fn latency(tls: bool, robots: usize, seconds: u64) {
     let dir = tempfile::tempdir().unwrap();
     let mut options = DemoOptions {
-        robots: ROBOTS,
+        robots,
         http_listen: "127.0.0.1:0".into(),
         zenoh_endpoint: if tls { "tls/127.0.0.1:0" } else { "tcp/127.0.0.1:0" }.into(),
         data_dir: dir.path().to_path_buf(),
@@ -167,7 +165,7 @@ async fn latency(tls: bool) {
         let mut lines = BufReader::new(stream).lines();
         let mut latencies_ms = Vec::new();
         let mut event = String::new();
-        let deadline = Instant::now() + Duration::from_secs(SECONDS + 15);
+        let deadline = Instant::now() + Duration::from_secs(seconds + 15);
         while Instant::now() < deadline {
             let Ok(Ok(Some(line))) = tokio::time::timeout(Duration::from_secs(3), lines.next_line()).await else { break };
             // Chunked transfer encoding: size lines are not SSE fields.
@@ -189,7 +187,7 @@ async fn latency(tls: bool) {
 
     // Robots: the real advanced publishers, one Zenoh session each, 10 Hz.
     let mut publishers = Vec::new();
-    for k in 1..=ROBOTS {
+    for k in 1..=robots {
         let mut a = agent_config(&options, k);
         if !tls {
             a.zenoh.tls = None;
@@ -205,7 +203,7 @@ async fn latency(tls: bool) {
             let mut tick = tokio::time::interval(Duration::from_millis(100));
             tokio::time::sleep(Duration::from_millis(5 * k as u64)).await;
             let pose = nalgebra::Isometry3::identity();
-            for i in 0..SECONDS * 10 {
+            for i in 0..seconds * 10 {
                 tick.tick().await;
                 let tracks = synthetic_tracks(k, i as f64 * 0.1);
                 let now = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
@@ -214,11 +212,22 @@ async fn latency(tls: bool) {
             p.close().await.ok();
         }));
     }
+    // Resident memory of this process (server and publishers) each minute.
+    let rss = tokio::spawn(async move {
+        let mut samples = Vec::new();
+        for minute in 1..=seconds / 60 {
+            tokio::time::sleep(Duration::from_secs(60)).await;
+            samples.push((minute, rss_mb()));
+        }
+        samples
+    });
     for t in tasks {
         t.await.unwrap();
     }
+    let rss = if seconds >= 60 { rss.await.unwrap_or_default() } else { Vec::new() };
     let mut latencies = reader.await.unwrap();
-    let frames_in: f64 = (1..=ROBOTS).map(|k| server.metrics().robot_counters(&format!("robot-{k}")).frames_in as f64).sum();
+    let queue_full = server.metrics().rejected(site_server::Rejection::QueueFull);
+    let frames_in: f64 = (1..=robots).map(|k| server.metrics().robot_counters(&format!("robot-{k}")).frames_in as f64).sum();
     server.shutdown().await.unwrap();
     latencies.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
     let transport = if tls { "mutual TLS + ACL" } else { "plain TCP" };
@@ -228,14 +237,27 @@ async fn latency(tls: bool) {
     }
     let pct = |p: f64| latencies[((latencies.len() - 1) as f64 * p).round() as usize];
     println!(
-        "publish -> live stream over {transport:<16} ({ROBOTS} robots x 10 Hz, {} s, {} events of {} frames ingested): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-        SECONDS,
+        "publish -> live stream over {transport:<16} ({robots} robots x 10 Hz, {} s, {} events of {} frames ingested): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        seconds,
         latencies.len(),
         frames_in,
         pct(0.5),
         pct(0.99),
         pct(1.0)
     );
+    println!("  queue-full drops {queue_full}; process RSS by minute (MB): {rss:?}, at the end {:.0}", rss_mb());
+}
+
+/// This process's resident set, MB.
+fn rss_mb() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next())
+        .and_then(|v| v.parse::<f64>().ok())
+        .unwrap_or(0.0)
+        / 1024.0
 }
 
 fn main() {
@@ -244,8 +266,16 @@ fn main() {
         println!("run with `cargo bench -p site-server --bench ingest`");
         return;
     }
-    throughput();
+    // SITETRACK_LOAD_ROBOTS / SITETRACK_LOAD_SECONDS: a load run instead (mutual TLS only),
+    // e.g. 100 robots for 600 s.
+    let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<u64>().ok());
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
-    runtime.block_on(latency(true));
-    runtime.block_on(latency(false));
+    if let Some(robots) = env("SITETRACK_LOAD_ROBOTS") {
+        let seconds = env("SITETRACK_LOAD_SECONDS").unwrap_or(600);
+        runtime.block_on(latency(true, robots as usize, seconds));
+        return;
+    }
+    throughput();
+    runtime.block_on(latency(true, 20, 20));
+    runtime.block_on(latency(false, 20, 20));
 }

@@ -896,7 +896,7 @@ mod tests {
         let mut bad = Vec::new();
         let base = wire::TrackFrame::decode(&ok(1)).unwrap();
         let mut many = base.clone();
-        many.tracks = (0..10_000).map(|k| wire::Track { track_id: k + 1, ..base.tracks[0].clone() }).collect();
+        many.tracks = (0..10_000).map(|k| wire::Track { track_id: k + 1, ..base.tracks[0] }).collect();
         bad.push(many);
         for change in [
             |t: &mut wire::Track| t.velocity = [1.0e6, 0.0],
