@@ -21,29 +21,7 @@ use site_server::demo::{VIEWER, provision, server_config};
 use sitetrack_proto::{self as wire, Id};
 
 fn frame(robot: &str, run_id: u64, seq: u64) -> Vec<u8> {
-    wire::TrackFrame {
-        site_id: Id::parse("demo").unwrap(),
-        robot_id: Id::parse(robot).unwrap(),
-        seq,
-        stamp_ns: sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock),
-        robot_pose: wire::Pose { position: [0.0, 0.0, 0.4], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
-        map_frame_id: "map".into(),
-        tracks: vec![wire::Track {
-            track_id: 3,
-            label: wire::Label::Person,
-            label_confidence: 0.9,
-            position: [2.0, 3.0],
-            velocity: [0.0, 0.0],
-            half_width: 0.25,
-            motion_state: wire::MotionState::Stationary,
-            life: 10,
-            position_covariance: [0.01, 0.0, 0.01],
-            lidar_support: true,
-            camera_support: false,
-        }],
-        run_id,
-    }
-    .encode()
+    track_frame("demo", robot, run_id, seq, &[[2.0, 3.0]])
 }
 
 /// Waits until the server has handled everything `session` sent before: a liveliness

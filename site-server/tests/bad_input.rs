@@ -11,47 +11,17 @@ use std::time::Duration;
 
 use common::*;
 use prost::Message as _;
-use site_server::RobotConfig;
 use site_server::{Server, ServerConfig};
-use sitetrack_proto::{self as wire, Id};
+use sitetrack_proto as wire;
 
 fn frame(site: &str, robot: &str, seq: u64, x: f64, y: f64) -> Vec<u8> {
-    wire::TrackFrame {
-        site_id: Id::parse(site).unwrap(),
-        robot_id: Id::parse(robot).unwrap(),
-        seq,
-        stamp_ns: sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock),
-        robot_pose: wire::Pose { position: [0.0, 0.0, 0.4], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
-        map_frame_id: "map".into(),
-        tracks: vec![wire::Track {
-            track_id: 3,
-            label: wire::Label::Person,
-            label_confidence: 0.9,
-            position: [x, y],
-            velocity: [0.0, 0.0],
-            half_width: 0.25,
-            motion_state: wire::MotionState::Stationary,
-            life: 10,
-            position_covariance: [0.01, 0.0, 0.01],
-            lidar_support: true,
-            camera_support: true,
-        }],
-        run_id: 1,
-    }
-    .encode()
+    track_frame(site, robot, 1, seq, &[[x, y]])
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let mut config = ServerConfig {
-        http_listen: "127.0.0.1:0".into(),
-        data_dir: dir.path().to_path_buf(),
-        zenoh: site_server::ServerZenohConfig { listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
-        ..ServerConfig::default()
-    };
-    config.robots.insert("robot-1".into(), RobotConfig::default());
-    let server = Server::start(config).await.unwrap();
+    let server = Server::start(loopback_config(dir.path())).await.unwrap();
     let api = Api::for_server(&server);
 
     let session = peer_session(&zenoh_endpoint(&server).await).await;

@@ -9,9 +9,8 @@
 
 mod common;
 
-use std::io::{BufRead as _, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use common::*;
@@ -31,30 +30,6 @@ fn robot_agent_bin() -> PathBuf {
     let status = Command::new(cargo).args(["build", "-q", "-p", "robot-agent", "--bin", "robot-agent"]).status().unwrap();
     assert!(status.success() && bin.exists(), "robot-agent built at {}", bin.display());
     bin
-}
-
-/// Starts `site-server serve --config` and reads its listening lines: (child, http, zenoh).
-fn serve(config: &Path) -> (Child, std::net::SocketAddr, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_site-server"))
-        .args(["serve", "--config", config.to_str().unwrap()])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let (mut http, mut zenoh) = (None, None);
-    let mut line = String::new();
-    while (http.is_none() || zenoh.is_none()) && out.read_line(&mut line).unwrap() > 0 {
-        match sitetrack_common::parse_listening_line(&line) {
-            Some(("http", a)) => http = Some(a.parse().unwrap()),
-            Some(("zenoh", e)) => zenoh = Some(e.to_string()),
-            _ => {}
-        }
-        line.clear();
-    }
-    // Keep reading stdout so the child never blocks on a full pipe.
-    std::thread::spawn(move || for _ in out.lines() {});
-    (child, http.expect("listening http="), zenoh.expect("listening zenoh="))
 }
 
 fn write_server_config(path: &Path, options: &DemoOptions) {
@@ -82,7 +57,7 @@ fn sigkill_during_an_alert_loses_nothing_and_leaves_no_alert_open() {
     };
     let server_toml = dir.path().join("server.toml");
     write_server_config(&server_toml, &options);
-    let (mut server, http, zenoh) = serve(&server_toml);
+    let (mut server, http, zenoh) = serve_child(&server_toml);
     // The restarted server listens where this one did, so the agent finds it again.
     options.zenoh_endpoint = zenoh;
     write_server_config(&server_toml, &options);
@@ -110,7 +85,7 @@ fn sigkill_during_an_alert_loses_nothing_and_leaves_no_alert_open() {
     server.wait().unwrap();
     // The outage itself, not a wait for readiness.
     std::thread::sleep(Duration::from_secs(2));
-    let (mut server, http, _) = serve(&server_toml);
+    let (mut server, http, _) = serve_child(&server_toml);
     let restarted_ns = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
     let api = Api { addr: http, token: Some(token) };
     let stored = |api: &Api| get_json(api, "/api/v1/robots")[0]["frames_in"].as_u64().unwrap_or(0);

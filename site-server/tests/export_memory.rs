@@ -9,8 +9,11 @@
 // Setup failures in tests panic with the error.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::io::{BufRead as _, BufReader, Read as _, Write as _};
-use std::process::{Command, Stdio};
+
+use common::serve_child;
 
 use site_server::auth::{Scope, create_token};
 use site_server::{Record, SiteTrack, SqliteStore, Store};
@@ -92,23 +95,9 @@ fn twenty_full_exports_at_once_keep_the_server_small() {
         data.display().to_string()
     );
     std::fs::write(&config, toml).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_site-server"))
-        .args(["serve", "--config", config.to_str().unwrap()])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let (mut child, addr, _) = serve_child(&config);
+    let addr = addr.to_string();
     let pid = child.id();
-    let mut out = BufReader::new(child.stdout.take().unwrap());
-    let mut addr = None;
-    let mut line = String::new();
-    while addr.is_none() && out.read_line(&mut line).unwrap() > 0 {
-        if let Some(("http", a)) = sitetrack_common::parse_listening_line(&line) {
-            addr = Some(a.to_string());
-        }
-        line.clear();
-    }
-    let addr = addr.expect("a listening http= line");
     let idle_kb = proc_status_kb(pid, "VmRSS:");
 
     let handles: Vec<_> = (0..CLIENTS)

@@ -13,7 +13,7 @@ use std::time::Duration;
 use common::*;
 use site_server::auth::{Scope, create_token};
 use site_server::demo::Demo;
-use site_server::{RobotConfig, Server, ServerConfig};
+use site_server::{Server, ServerConfig};
 
 fn token(server: &Server, scopes: &[Scope]) -> String {
     let now = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
@@ -75,13 +75,7 @@ async fn tokens_scopes_and_the_demo_control() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn idle_connections_do_not_lock_out_a_new_client_and_caps_answer_503_or_400() {
     let dir = tempfile::tempdir().unwrap();
-    let mut config = ServerConfig {
-        http_listen: "127.0.0.1:0".into(),
-        data_dir: dir.path().to_path_buf(),
-        zenoh: site_server::ServerZenohConfig { listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
-        ..ServerConfig::default()
-    };
-    config.robots.insert("robot-1".into(), RobotConfig::default());
+    let mut config = loopback_config(dir.path());
     config.http.max_connections = 64;
     config.http.header_read_timeout_ms = 500;
     config.http.max_stream_clients = 1;

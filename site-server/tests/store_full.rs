@@ -10,35 +10,12 @@ mod common;
 use std::time::Duration;
 
 use common::*;
-use site_server::{RobotConfig, Server, ServerConfig};
-use sitetrack_proto::{self as wire, Id};
+use site_server::Server;
+use sitetrack_proto::Id;
 
 fn frame(seq: u64) -> Vec<u8> {
-    wire::TrackFrame {
-        site_id: Id::parse("demo").unwrap(),
-        robot_id: Id::parse("robot-1").unwrap(),
-        seq,
-        stamp_ns: sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock),
-        robot_pose: wire::Pose { position: [0.0, 0.0, 0.4], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
-        map_frame_id: "map".into(),
-        tracks: (0..8)
-            .map(|k| wire::Track {
-                track_id: k + 1,
-                label: wire::Label::Person,
-                label_confidence: 0.9,
-                position: [k as f64 * 3.0, 1.0],
-                velocity: [0.0, 0.0],
-                half_width: 0.25,
-                motion_state: wire::MotionState::Stationary,
-                life: 10,
-                position_covariance: [0.01, 0.0, 0.01],
-                lidar_support: true,
-                camera_support: false,
-            })
-            .collect(),
-        run_id: 1,
-    }
-    .encode()
+    let positions: Vec<[f64; 2]> = (0..8).map(|k| [f64::from(k) * 3.0, 1.0]).collect();
+    track_frame("demo", "robot-1", 1, seq, &positions)
 }
 
 fn probe(api: &Api, path: &str) -> (u16, String) {
@@ -49,13 +26,7 @@ fn probe(api: &Api, path: &str) -> (u16, String) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_full_store_makes_the_server_unready_and_loses_nothing_accepted() {
     let dir = tempfile::tempdir().unwrap();
-    let mut config = ServerConfig {
-        http_listen: "127.0.0.1:0".into(),
-        data_dir: dir.path().to_path_buf(),
-        zenoh: site_server::ServerZenohConfig { listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
-        ..ServerConfig::default()
-    };
-    config.robots.insert("robot-1".into(), RobotConfig::default());
+    let mut config = loopback_config(dir.path());
     config.store.max_db_mb = 1;
     let server = Server::start(config).await.unwrap();
     let api = Api::for_server(&server);

@@ -22,6 +22,77 @@ pub fn demo_options(robots: usize, data_dir: &std::path::Path) -> DemoOptions {
     }
 }
 
+/// A server configuration on loopback port 0 (HTTP, plain-TCP Zenoh: no TLS, no ACL),
+/// data in `dir`, one configured robot `robot-1`.
+pub fn loopback_config(dir: &std::path::Path) -> site_server::ServerConfig {
+    let mut config = site_server::ServerConfig {
+        http_listen: "127.0.0.1:0".into(),
+        data_dir: dir.to_path_buf(),
+        zenoh: site_server::ServerZenohConfig { listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
+        ..site_server::ServerConfig::default()
+    };
+    config.robots.insert("robot-1".into(), site_server::RobotConfig::default());
+    config
+}
+
+/// A TrackFrame of `robot` on `site`, stamped now, with one stationary person track at
+/// each of `positions` (ids from 1).
+pub fn track_frame(site: &str, robot: &str, run_id: u64, seq: u64, positions: &[[f64; 2]]) -> Vec<u8> {
+    use sitetrack_proto as wire;
+    wire::TrackFrame {
+        site_id: wire::Id::parse(site).unwrap(),
+        robot_id: wire::Id::parse(robot).unwrap(),
+        seq,
+        stamp_ns: sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock),
+        robot_pose: wire::Pose { position: [0.0, 0.0, 0.4], rotation_xyzw: [0.0, 0.0, 0.0, 1.0] },
+        map_frame_id: "map".into(),
+        tracks: positions
+            .iter()
+            .zip(1..)
+            .map(|(&position, track_id)| wire::Track {
+                track_id,
+                label: wire::Label::Person,
+                label_confidence: 0.9,
+                position,
+                velocity: [0.0, 0.0],
+                half_width: 0.25,
+                motion_state: wire::MotionState::Stationary,
+                life: 10,
+                position_covariance: [0.01, 0.0, 0.01],
+                lidar_support: true,
+                camera_support: true,
+            })
+            .collect(),
+        run_id,
+    }
+    .encode()
+}
+
+/// Starts `site-server serve --config` as a child process and reads its listening
+/// lines: (child, HTTP address, Zenoh endpoint). Its stdout keeps being drained.
+pub fn serve_child(config: &std::path::Path) -> (std::process::Child, SocketAddr, String) {
+    use std::io::BufRead as _;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_site-server"))
+        .args(["serve", "--config", config.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+    let (mut http, mut zenoh) = (None, None);
+    let mut line = String::new();
+    while (http.is_none() || zenoh.is_none()) && out.read_line(&mut line).unwrap() > 0 {
+        match sitetrack_common::parse_listening_line(&line) {
+            Some(("http", a)) => http = Some(a.parse().unwrap()),
+            Some(("zenoh", e)) => zenoh = Some(e.to_string()),
+            _ => {}
+        }
+        line.clear();
+    }
+    std::thread::spawn(move || for _ in out.lines() {});
+    (child, http.expect("a listening http= line"), zenoh.expect("a listening zenoh= line"))
+}
+
 /// The TCP or TLS endpoint a running server's Zenoh session bound.
 pub async fn zenoh_endpoint(server: &site_server::Server) -> String {
     server.zenoh_endpoints().await.into_iter().find(|e| e.starts_with("tcp/") || e.starts_with("tls/")).expect("the server listens")
