@@ -703,6 +703,18 @@ mod tests {
         }
     }
 
+    fn open_alert() -> Alert {
+        Alert {
+            track_id: 3,
+            robot_id: id("r1"),
+            started_ns: 100,
+            ended_ns: None,
+            min_distance_m: 1.5,
+            position: [1.0, 2.0],
+            end_reason: None,
+        }
+    }
+
     fn frame(robot: &str, run_id: u64, seq: u64) -> FrameRecord {
         FrameRecord {
             robot_id: id(robot),
@@ -781,15 +793,7 @@ mod tests {
     fn alerts_are_upserted_and_found_by_overlap_and_the_heatmap_counts_cells() {
         let dir = tempfile::tempdir().unwrap();
         let s = SqliteStore::open(dir.path()).unwrap();
-        let a = Alert {
-            track_id: 3,
-            robot_id: id("r1"),
-            started_ns: 100,
-            ended_ns: None,
-            min_distance_m: 1.5,
-            position: [1.0, 2.0],
-            end_reason: None,
-        };
+        let a = open_alert();
         s.append(&[Record::Alert(a.clone())]).unwrap();
         assert_eq!(s.alerts(500, 600, 10).unwrap(), vec![a.clone()], "active: overlaps any later range");
         let closed = Alert { ended_ns: Some(200), min_distance_m: 0.9, ..a };
@@ -810,15 +814,7 @@ mod tests {
     fn open_alerts_close_at_the_last_stamp_and_reserved_ids_are_not_reused() {
         let dir = tempfile::tempdir().unwrap();
         let store = SqliteStore::open(dir.path()).unwrap();
-        let open = Alert {
-            track_id: 3,
-            robot_id: id("r1"),
-            started_ns: 100,
-            ended_ns: None,
-            min_distance_m: 1.5,
-            position: [1.0, 2.0],
-            end_reason: None,
-        };
+        let open = open_alert();
         store.append(&[Record::Frame(frame("r1", 1, 9)), Record::Alert(open)]).unwrap();
         assert_eq!(store.close_open_alerts("restart").unwrap(), 1);
         let a = &store.alerts(0, i64::MAX, 10).unwrap()[0];

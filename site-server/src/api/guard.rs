@@ -69,8 +69,8 @@ impl HttpLimits {
     }
 }
 
-/// Method and path pattern -> what the route needs.
-pub(super) type AccessTable = HashMap<(Method, &'static str), Access>;
+/// Method -> path pattern -> what the route needs.
+pub(super) type AccessTable = HashMap<Method, HashMap<&'static str, Access>>;
 
 /// Paths whose answers stream for as long as they need (no request timeout).
 const UNTIMED: [&str; 2] = ["/api/v1/stream", "/api/v1/tracks.csv"];
@@ -100,7 +100,7 @@ pub(super) async fn guard(State((state, table)): State<(AppState, Arc<AccessTabl
     }
     let path = req.extensions().get::<MatchedPath>().map(|p| p.as_str().to_string()).unwrap_or_default();
     // A route not in the table (none should be) needs the most.
-    let access = table.iter().find(|((m, p), _)| m == req.method() && *p == path).map_or(Access::Needs(Scope::Admin), |(_, a)| *a);
+    let access = table.get(req.method()).and_then(|paths| paths.get(path.as_str()).copied()).unwrap_or(Access::Needs(Scope::Admin));
     if let Access::Needs(scope) = access {
         let authorization = req.headers().get(header::AUTHORIZATION).and_then(|h| h.to_str().ok()).map(str::to_string);
         let auth = state.auth.clone();

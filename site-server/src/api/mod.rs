@@ -143,7 +143,10 @@ impl Routes<()> {
     /// The router, for serving, behind the guard (host, token and scope, JSON bodies,
     /// request timeout) of `state`.
     pub fn into_router(self, state: AppState) -> Router {
-        let table: guard::AccessTable = self.access.into_iter().collect();
+        let mut table = guard::AccessTable::new();
+        for ((method, path), access) in self.access {
+            table.entry(method).or_default().insert(path, access);
+        }
         self.router.route_layer(axum::middleware::from_fn_with_state((state, Arc::new(table)), guard::guard))
     }
 }
