@@ -156,6 +156,27 @@ impl Clock for WallClock {
     }
 }
 
+/// Another clock moved by a fixed offset: a robot whose clock is wrong (for tests and
+/// drills of the server's clock estimation).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct OffsetClock<C> {
+    inner: C,
+    offset_ns: i64,
+}
+
+impl<C> OffsetClock<C> {
+    /// `inner` read `offset_ns` later (negative: earlier).
+    pub fn new(inner: C, offset_ns: i64) -> Self {
+        Self { inner, offset_ns }
+    }
+}
+
+impl<C: Clock> Clock for OffsetClock<C> {
+    fn now_ns(&self) -> i64 {
+        self.inner.now_ns().saturating_add(self.offset_ns)
+    }
+}
+
 /// A clock that moves only when told to: for tests and simulated time. Clones share
 /// the same time.
 #[derive(Debug, Clone, Default)]

@@ -35,9 +35,11 @@ fn rules() -> BTreeMap<&'static str, Vec<(&'static str, Allowed)>> {
                 ("sitetrack-sim", Always),
             ],
         ),
+        ("sitetrack-site", vec![("sitetrack-perception", Always), ("sitetrack-proto", Always)]),
         (
             "site-server",
             vec![
+                ("sitetrack-site", Always),
                 ("sitetrack-perception", Always),
                 ("sitetrack-proto", Always),
                 ("sitetrack-common", Always),
@@ -103,8 +105,8 @@ fn every_edge_between_our_crates_is_allowed() {
     }
     assert_eq!(violations(&edges, &rules), Vec::<String>::new());
     assert!(
-        edges.iter().any(|(f, t, _, _)| f == "site-server" && t == "sitetrack-perception"),
-        "the server's fusion uses the perception's assignment"
+        edges.iter().any(|(f, t, _, _)| f == "sitetrack-site" && t == "sitetrack-perception"),
+        "the site fusion uses the perception's assignment"
     );
 }
 
@@ -135,6 +137,11 @@ fn the_pure_crates_and_the_bare_server_do_not_link_what_they_must_not() {
     for banned in ["zenoh", "tokio", "rusqlite", "mcap", "plotters", "sitetrack-common"] {
         assert!(!perception.contains(banned), "sitetrack-perception reaches {banned}");
     }
+    // The site server's core is fuzzed as it is: no networking, runtime, HTTP or database.
+    let site = tree(&["-p", "sitetrack-site"]);
+    for banned in ["zenoh", "tokio", "axum", "hyper", "rusqlite", "libsqlite3-sys", "sitetrack-common"] {
+        assert!(!site.contains(banned), "sitetrack-site reaches {banned}");
+    }
     let sim = tree(&["-p", "sitetrack-sim", "--no-default-features"]);
     for banned in ["zenoh", "tokio", "plotters", "image"] {
         assert!(!sim.contains(banned), "sitetrack-sim without figures reaches {banned}");
@@ -143,7 +150,7 @@ fn the_pure_crates_and_the_bare_server_do_not_link_what_they_must_not() {
     for banned in ["plotters", "image", "mcap", "zstd-sys", "lz4-sys", "robot-agent", "sitetrack-sim", "sitetrack-ros"] {
         assert!(!server.contains(banned), "site-server without its demo reaches {banned}");
     }
-    assert!(server.contains("sitetrack-perception") && server.contains("zenoh"), "{server:?}");
+    assert!(server.contains("sitetrack-site") && server.contains("zenoh"), "{server:?}");
 }
 
 #[test]

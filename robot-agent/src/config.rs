@@ -26,15 +26,25 @@ pub struct AgentIdentity {
     pub map_frame_id: String,
     /// Period of the RobotStatus messages, milliseconds (at least 100).
     pub status_period_ms: u64,
+    /// Added to the agent's clock (the simulator's stamps, the run id, status timing),
+    /// ms; 0 on a real robot. For tests and drills of a robot whose clock is wrong: the
+    /// site server estimates the offset and works in its own time. (The ROS 2 source's
+    /// stamps come from the messages.)
+    pub clock_offset_ms: i64,
 }
 
 impl Default for AgentIdentity {
     fn default() -> Self {
-        Self { site_id: "demo".into(), robot_id: "robot-1".into(), map_frame_id: "map".into(), status_period_ms: 1000 }
+        Self { site_id: "demo".into(), robot_id: "robot-1".into(), map_frame_id: "map".into(), status_period_ms: 1000, clock_offset_ms: 0 }
     }
 }
 
 impl AgentIdentity {
+    /// `clock_offset_ms` in ns.
+    pub fn clock_offset_ns(&self) -> i64 {
+        self.clock_offset_ms.saturating_mul(1_000_000)
+    }
+
     /// The status period as a duration (at least 100 ms).
     pub fn status_period(&self) -> Duration {
         Duration::from_millis(self.status_period_ms.max(100))

@@ -11,7 +11,7 @@ use std::future::Future;
 use std::time::Duration;
 
 use nalgebra::Isometry3;
-use sitetrack_common::{Clock, WallClock};
+use sitetrack_common::{Clock, OffsetClock, WallClock};
 use sitetrack_perception::{ConfigError, Frame, FrameOutput, Pipeline, TrackReport};
 use sitetrack_proto as wire;
 
@@ -349,8 +349,8 @@ async fn run_with(
 ) -> Result<RunSummary, AgentError> {
     let identity = config.identity()?;
     let pipeline = Pipeline::new(config.pipeline.clone())?;
-    let clock = WallClock;
-    let start_ns = start_ns.unwrap_or_else(|| clock.now_ns());
+    let clock = OffsetClock::new(WallClock, config.agent.clock_offset_ns());
+    let start_ns = start_ns.map_or_else(|| clock.now_ns(), |s| s.saturating_add(config.agent.clock_offset_ns()));
     let publisher = Publisher::open(&config.zenoh, &identity, start_ns.max(0).unsigned_abs()).await?;
     if announce {
         for e in publisher.endpoints().await {

@@ -62,7 +62,7 @@ fn store_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64,
     let options = DemoOptions { robots, data_dir: dir.path().to_path_buf(), ..DemoOptions::default() };
     let config = server_config(&options);
     let store = SqliteStore::open(&config.data_dir).unwrap();
-    let mut ingest = Ingest::new(&config, &ResumeState::default(), Arc::new(Metrics::default())).unwrap();
+    let mut ingest = Ingest::new(&config.ingest_setup().unwrap(), &ResumeState::default(), Arc::new(Metrics::default()));
     let frames = per_robot.iter().map(Vec::len).max().unwrap_or(0);
     let (mut observations, mut site_updates) = (0u64, 0u64);
     let mut batch: Vec<Record> = Vec::new();

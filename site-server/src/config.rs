@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use sitetrack_common::TlsFiles;
 use sitetrack_perception::PlanarPose;
 use sitetrack_proto::Id;
+pub use sitetrack_site::config::{IngestConfig, SiteFusionConfig};
 
 /// The whole configuration of `site-server serve`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -218,129 +219,6 @@ impl ServerZenohConfig {
     }
 }
 
-/// Cross-robot fusion in the site frame.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SiteFusionConfig {
-    /// Two robots' tracks closer than this (after prediction to a common stamp) may be
-    /// the same object, metres.
-    pub gate_m: f64,
-    /// A robot's track bound to a site track is unbound when it drifts this far from the
-    /// other robots' estimate, metres.
-    pub split_m: f64,
-    /// A robot's contribution is dropped when it is this much older than the newest
-    /// stamp of the site, milliseconds. Also: frames older than this are stored only.
-    pub max_age_ms: u64,
-}
-
-impl Default for SiteFusionConfig {
-    fn default() -> Self {
-        Self { gate_m: 1.0, split_m: 2.0, max_age_ms: 1000 }
-    }
-}
-
-/// Ingest bookkeeping.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct IngestConfig {
-    /// A frame that arrives this much after its stamp came from a publisher's cache
-    /// (history or retransmission) and is counted as recovered, milliseconds.
-    pub recovered_after_ms: u64,
-    /// A hole in a robot's seq numbers not filled within this is counted as a gap, ms.
-    pub gap_grace_ms: u64,
-    /// A robot whose liveliness token is up but that sent nothing for this long is
-    /// reported `stale`, milliseconds.
-    pub stale_after_ms: u64,
-    /// Frames waiting for the ingest task before new ones are dropped (and counted).
-    pub queue_frames: usize,
-    /// Frames stamped more than this ahead of the server's clock are rejected: a robot
-    /// clock that far off would push the site's time forward for everyone, ms.
-    pub max_future_ms: u64,
-    /// A robot whose clock is off from the server's by more than this has its frames
-    /// rejected (bad_stamp) until it is fixed, ms.
-    pub max_clock_skew_ms: u64,
-    /// Within this offset a robot's stamps are taken as they are (its clock is synced);
-    /// past it they are moved into server time by the estimated offset, ms.
-    pub clock_tolerance_ms: u64,
-    /// The clock offset is the least stamp-to-arrival delay over this much arrival
-    /// time, ms.
-    pub clock_window_ms: u64,
-    /// No robot makes more frames per second of its stamps: a larger seq jump is
-    /// rejected (implausible).
-    pub max_frame_rate_hz: f64,
-    /// Physical bounds: a frame breaking one is rejected whole (out_of_bounds).
-    pub bounds: BoundsConfig,
-}
-
-/// What a frame may hold.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct BoundsConfig {
-    /// Tracks in one frame at most.
-    pub max_tracks_per_frame: usize,
-    /// Site extent `[min_x, min_y, max_x, max_y]`, m; positions (tracks and robot) must
-    /// lie within it widened by `site_margin_m`. None: within `max_abs_position_m`.
-    pub site_extent_m: Option<[f64; 4]>,
-    /// How far outside the extent a position may be, m.
-    pub site_margin_m: f64,
-    /// Without an extent: |x| and |y| at most this, m.
-    pub max_abs_position_m: f64,
-    /// Track speed at most, m/s.
-    pub max_speed_mps: f64,
-    /// Position variance (each axis) at most, m^2; the covariance must also be positive
-    /// definite.
-    pub max_position_variance_m2: f64,
-    /// Track half-width at most, m.
-    pub max_half_width_m: f64,
-    /// Map frame id length at most, bytes.
-    pub max_string_bytes: usize,
-}
-
-impl Default for BoundsConfig {
-    fn default() -> Self {
-        Self {
-            max_tracks_per_frame: 500,
-            site_extent_m: None,
-            site_margin_m: 20.0,
-            max_abs_position_m: 100_000.0,
-            max_speed_mps: 50.0,
-            max_position_variance_m2: 10_000.0,
-            max_half_width_m: 10.0,
-            max_string_bytes: 256,
-        }
-    }
-}
-
-impl BoundsConfig {
-    /// Whether a site-frame position is within bounds.
-    pub fn position_ok(&self, x: f64, y: f64) -> bool {
-        match self.site_extent_m {
-            Some([x0, y0, x1, y1]) => {
-                let m = self.site_margin_m;
-                x >= x0 - m && x <= x1 + m && y >= y0 - m && y <= y1 + m
-            }
-            None => x.abs() <= self.max_abs_position_m && y.abs() <= self.max_abs_position_m,
-        }
-    }
-}
-
-impl Default for IngestConfig {
-    fn default() -> Self {
-        Self {
-            recovered_after_ms: 1000,
-            gap_grace_ms: 3000,
-            stale_after_ms: 2000,
-            queue_frames: 4096,
-            max_future_ms: 5000,
-            max_clock_skew_ms: 600_000,
-            clock_tolerance_ms: 250,
-            clock_window_ms: 10_000,
-            max_frame_rate_hz: 100.0,
-            bounds: BoundsConfig::default(),
-        }
-    }
-}
-
 /// The SQLite writer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -357,6 +235,12 @@ pub struct StoreConfig {
     /// The database is capped at this size, MB (0: no cap); past it writes wait as on a
     /// full disk.
     pub max_db_mb: u64,
+    /// Size-based retention beside `retention_hours`: while the history takes more than
+    /// this, MB, its oldest tenth is deleted (0: none). Below `max_db_mb` when both are
+    /// set, so the cap is never reached by history alone.
+    pub retention_max_mb: u64,
+    /// How often retention (time and size) runs, ms.
+    pub retention_check_ms: u64,
     /// A batch that fails for a transient reason (full, busy, I/O) is retried for this
     /// long before it is dropped and counted, ms.
     pub retry_ms: u64,
@@ -364,7 +248,16 @@ pub struct StoreConfig {
 
 impl Default for StoreConfig {
     fn default() -> Self {
-        Self { batch_rows: 20_000, queue_batches: 1024, min_free_mb: 256, ready_queue_fraction: 0.9, max_db_mb: 0, retry_ms: 600_000 }
+        Self {
+            batch_rows: 20_000,
+            queue_batches: 1024,
+            min_free_mb: 256,
+            ready_queue_fraction: 0.9,
+            max_db_mb: 0,
+            retention_max_mb: 0,
+            retention_check_ms: 60_000,
+            retry_ms: 600_000,
+        }
     }
 }
 
@@ -372,6 +265,11 @@ impl StoreConfig {
     /// `retry_ms` as a duration.
     pub fn retry_for(&self) -> Duration {
         Duration::from_millis(self.retry_ms)
+    }
+
+    /// `retention_check_ms` as a duration (at least 10 ms).
+    pub fn retention_check(&self) -> Duration {
+        Duration::from_millis(self.retention_check_ms.max(10))
     }
 }
 
@@ -381,50 +279,6 @@ impl StoreConfig {
 pub struct RobotConfig {
     /// Pose of the robot's map frame in the site frame.
     pub site_from_map: PlanarPose,
-}
-
-impl SiteFusionConfig {
-    /// `max_age_ms` as a duration.
-    pub fn max_age(&self) -> Duration {
-        Duration::from_millis(self.max_age_ms)
-    }
-}
-
-impl IngestConfig {
-    /// `recovered_after_ms` as a duration.
-    pub fn recovered_after(&self) -> Duration {
-        Duration::from_millis(self.recovered_after_ms)
-    }
-
-    /// `gap_grace_ms` as a duration.
-    pub fn gap_grace(&self) -> Duration {
-        Duration::from_millis(self.gap_grace_ms)
-    }
-
-    /// `stale_after_ms` as a duration.
-    pub fn stale_after(&self) -> Duration {
-        Duration::from_millis(self.stale_after_ms)
-    }
-
-    /// `max_future_ms` as a duration.
-    pub fn max_future(&self) -> Duration {
-        Duration::from_millis(self.max_future_ms)
-    }
-
-    /// `max_clock_skew_ms` as a duration.
-    pub fn max_clock_skew(&self) -> Duration {
-        Duration::from_millis(self.max_clock_skew_ms)
-    }
-
-    /// `clock_tolerance_ms` as a duration.
-    pub fn clock_tolerance(&self) -> Duration {
-        Duration::from_millis(self.clock_tolerance_ms)
-    }
-
-    /// `clock_window_ms` as a duration.
-    pub fn clock_window(&self) -> Duration {
-        Duration::from_millis(self.clock_window_ms)
-    }
 }
 
 /// Why a configuration cannot be used.
@@ -470,6 +324,17 @@ impl ServerConfig {
             .collect()
     }
 
+    /// What the ingest of this configuration is made from.
+    pub fn ingest_setup(&self) -> Result<sitetrack_site::IngestSetup, ConfigError> {
+        Ok(sitetrack_site::IngestSetup {
+            site: self.site()?,
+            transforms: self.robot_transforms()?,
+            accept_unknown: self.accept_unknown_robots,
+            ingest: self.ingest.clone(),
+            fusion: self.fusion.clone(),
+        })
+    }
+
     /// Rejects values the server cannot run with.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.site()?;
@@ -494,6 +359,10 @@ impl ServerConfig {
             (
                 self.ingest.queue_frames > 0 && self.store.queue_batches > 0 && self.store.batch_rows > 0,
                 "queue and batch sizes must be > 0",
+            ),
+            (
+                self.store.max_db_mb == 0 || self.store.retention_max_mb < self.store.max_db_mb,
+                "store.retention_max_mb must be below store.max_db_mb (else the cap stops writes first)",
             ),
             (self.http_listen.parse::<std::net::SocketAddr>().is_ok(), "http_listen must be an address such as 127.0.0.1:8080"),
         ];

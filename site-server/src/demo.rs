@@ -171,7 +171,7 @@ pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
             site_id: o.site_id.clone(),
             robot_id: robot_id(k),
             map_frame_id: format!("map-{k}"),
-            status_period_ms: 1000,
+            ..AgentIdentity::default()
         },
         source: SourceConfig::Sim {
             sim: SimConfig { duration_secs: o.duration_secs, seed: o.seed, robot_path, robot_seed, scene_from_map, ..SimConfig::default() },

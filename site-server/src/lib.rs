@@ -2,34 +2,32 @@
 //! them in the site frame, fuses the same worker seen by several robots, stores the
 //! history in SQLite and serves it (REST, live stream, Prometheus metrics).
 //!
-//! Plain parts: [`SiteFusion`] (cross-robot association and covariance-weighted
+//! Plain parts (from the `sitetrack-site` crate, which links no networking nor database):
+//! [`SiteFusion`] (cross-robot association and covariance-weighted
 //! fusion), [`Ingest`] (validation, site frame, seq/gap bookkeeping), [`Store`] (the
 //! trait, and [`SqliteStore`]), [`ProximityMonitor`]. Adapters: [`api`] (axum),
 //! [`Server`] (Zenoh, tasks) and, with the `demo` feature, [`demo`]. Identity: [`certs`]
 //! (the site's PKI) and the Zenoh access control generated from the configuration.
 
 mod acl;
-mod alerts;
 pub mod api;
 pub mod auth;
 pub mod certs;
 mod config;
 #[cfg(feature = "demo")]
 pub mod demo;
-mod fusion;
 pub mod health;
 mod http;
-mod ingest;
-mod metrics;
 mod server;
 mod store;
 
-pub use alerts::{Alert, AlertChange, AlertConfig, ProximityMonitor};
 pub use config::{
     ConfigError, HttpConfig, HttpTlsConfig, IngestConfig, RobotConfig, ServerConfig, ServerZenohConfig, SiteFusionConfig, StoreConfig,
 };
-pub use fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
-pub use ingest::{Accepted, Ingest, Presence, RobotView};
-pub use metrics::{Metrics, Rejection};
 pub use server::{Server, TracksEvent};
+pub use sitetrack_site::{
+    Accepted, Contribution, FusionOutput, Ingest, IngestSetup, Metrics, Presence, Rejection, RobotView, SiteFusion, SiteTrack,
+};
+pub use sitetrack_site::{Alert, AlertChange, AlertConfig, ProximityMonitor};
+pub use sitetrack_site::{alerts, fusion, ingest, metrics};
 pub use store::{FrameRecord, HistoryQuery, ObservationRecord, Record, ResumeState, SqliteStore, Store, StoreError, StoredTrack};

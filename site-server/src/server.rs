@@ -144,7 +144,7 @@ impl Server {
                 }
             }
         }
-        let ingest = Ingest::new(&config, &resume, metrics.clone())?;
+        let ingest = Ingest::new(&config.ingest_setup()?, &resume, metrics.clone());
         let live = Arc::new(RwLock::new(LiveSnapshot { robots: ingest.robots(), ..LiveSnapshot::default() }));
         let (events, _) = broadcast::channel::<LiveMessage>(1024);
         let (stop, stop_rx) = watch::channel(false);
@@ -154,13 +154,12 @@ impl Server {
         let writer = {
             let store: Arc<dyn Store> = store.clone();
             let metrics = metrics.clone();
-            let batch_rows = config.store.batch_rows;
             let retention_ns = (config.retention_hours * 3600e9) as i64;
-            let retry_for = config.store.retry_for();
+            let settings = config.store.clone();
             let health = health.clone();
             std::thread::Builder::new().name("sqlite-writer".into()).spawn(move || {
                 let _alive = health.guard(true);
-                writer_loop(store, from_ingest, metrics, &health, batch_rows, retention_ns, retry_for)
+                writer_loop(store, from_ingest, metrics, &health, &settings, retention_ns)
             })?
         };
 
@@ -516,10 +515,10 @@ fn writer_loop(
     mut rx: mpsc::Receiver<(Instant, Record)>,
     metrics: Arc<Metrics>,
     health: &crate::health::Health,
-    batch_rows: usize,
+    settings: &crate::config::StoreConfig,
     retention_ns: i64,
-    retry_for: Duration,
 ) {
+    let (batch_rows, retry_for) = (settings.batch_rows, settings.retry_for());
     let mut last_purge = Instant::now();
     let mut batch: Vec<Record> = Vec::new();
     let mut arrivals: Vec<Instant> = Vec::new();
@@ -550,11 +549,23 @@ fn writer_loop(
         }
         batch.clear();
         arrivals.clear();
-        if retention_ns > 0 && last_purge.elapsed() >= Duration::from_secs(60) {
+        if last_purge.elapsed() >= settings.retention_check() {
             last_purge = Instant::now();
-            match store.purge_before(now_ns() - retention_ns) {
-                Ok(n) => metrics.purged(n),
-                Err(e) => tracing::warn!("retention: {e}"),
+            if retention_ns > 0 {
+                match store.purge_before(now_ns() - retention_ns) {
+                    Ok(n) => metrics.purged(n),
+                    Err(e) => tracing::warn!("retention: {e}"),
+                }
+            }
+            if settings.retention_max_mb > 0 {
+                match store.purge_to_size(settings.retention_max_mb.saturating_mul(1 << 20)) {
+                    Ok(0) => {}
+                    Ok(n) => {
+                        tracing::info!(rows = n, max_mb = settings.retention_max_mb, "size retention deleted the oldest history");
+                        metrics.purged(n);
+                    }
+                    Err(e) => tracing::warn!("size retention: {e}"),
+                }
             }
         }
     }

@@ -19,6 +19,7 @@ use sitetrack_proto::{Id, Label, MotionState};
 use crate::alerts::Alert;
 use crate::auth::{Scope, TokenRecord};
 use crate::fusion::SiteTrack;
+pub use sitetrack_site::records::{FrameRecord, ObservationRecord, ResumeState};
 
 /// A storage operation failed.
 #[derive(Debug, thiserror::Error)]
@@ -47,57 +48,6 @@ pub enum StoreError {
     },
 }
 
-/// One robot track of one frame, in the site frame.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ObservationRecord {
-    /// The robot's track id.
-    pub track_id: u64,
-    /// The site track it went to, if fused.
-    pub site_track_id: Option<u64>,
-    /// Label.
-    pub label: Label,
-    /// Label confidence.
-    pub confidence: f32,
-    /// Site-frame position, metres.
-    pub position: [f64; 2],
-    /// Site-frame velocity, m/s.
-    pub velocity: [f64; 2],
-    /// Half-width, metres.
-    pub half_width: f64,
-    /// Moving or stationary.
-    pub state: MotionState,
-    /// xx, xy, yy, m^2.
-    pub covariance: [f64; 3],
-    /// A LiDAR object supported it.
-    pub lidar: bool,
-    /// A camera box supported it.
-    pub camera: bool,
-}
-
-/// One accepted frame.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FrameRecord {
-    /// The robot.
-    pub robot_id: Id,
-    /// Its agent run.
-    pub run_id: u64,
-    /// The frame's seq in the run.
-    pub seq: u64,
-    /// The scan's stamp in server time, ns (the robot's, moved by its clock offset when
-    /// that is past the tolerance).
-    pub stamp_ns: i64,
-    /// The stamp the robot gave it, ns.
-    pub robot_stamp_ns: i64,
-    /// When the server received it, ns.
-    pub received_ns: i64,
-    /// Robot pose in the site frame: x, y (m), yaw (rad).
-    pub pose_site: [f64; 3],
-    /// Stored only, not fused live (it came too late).
-    pub late: bool,
-    /// The frame's tracks.
-    pub observations: Vec<ObservationRecord>,
-}
-
 /// What the writer writes.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Record {
@@ -114,7 +64,7 @@ impl Record {
     /// Rows this record becomes.
     pub fn rows(&self) -> usize {
         match self {
-            Record::Frame(f) => 1 + f.observations.len(),
+            Record::Frame(f) => 1 + f.observations.len() + f.backfill.len(),
             Record::SiteTracks(t) => t.len(),
             Record::Alert(_) => 1,
         }
@@ -147,21 +97,18 @@ pub struct StoredTrack {
     pub track: SiteTrack,
 }
 
-/// What the server needs after a restart.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct ResumeState {
-    /// Highest site-track id stored or reserved.
-    pub max_site_track_id: u64,
-    /// Per robot: its latest run and the highest seq stored for it.
-    pub robots: Vec<(Id, u64, u64)>,
-}
-
 /// Where frames and tracks are kept.
 pub trait Store: Send + Sync {
     /// Writes records in one transaction; returns the rows written.
     fn append(&self, records: &[Record]) -> Result<u64, StoreError>;
     /// Deletes everything stamped before `stamp_ns`; returns the rows deleted.
     fn purge_before(&self, stamp_ns: i64) -> Result<u64, StoreError>;
+    /// Bytes the stored data takes (pages in use; free pages not counted).
+    fn used_bytes(&self) -> Result<u64, StoreError>;
+    /// Size-based retention: deletes the oldest tenth of the history's time span (frames,
+    /// observations, site tracks, alerts; never tokens) until the data takes at most
+    /// `max_bytes` or nothing is left to delete. Returns the rows deleted.
+    fn purge_to_size(&self, max_bytes: u64) -> Result<u64, StoreError>;
     /// Site-track updates in a time range, oldest first, at most `limit + 1` rows.
     fn history(&self, q: &HistoryQuery) -> Result<Vec<StoredTrack>, StoreError>;
     /// One site track's updates in a time range, oldest first.
@@ -332,6 +279,28 @@ impl SqliteStore {
     }
 }
 
+/// One site-track history row.
+fn insert_site_track(stmt: &mut rusqlite::CachedStatement<'_>, t: &SiteTrack) -> Result<u64, StoreError> {
+    let robots = t.robots.iter().map(Id::as_str).collect::<Vec<_>>().join(",");
+    Ok(stmt.execute(params![
+        t.id as i64,
+        t.stamp_ns,
+        t.first_seen_ns,
+        t.label.as_str(),
+        f64::from(t.confidence),
+        t.position.x,
+        t.position.y,
+        t.velocity.x,
+        t.velocity.y,
+        t.covariance[(0, 0)],
+        t.covariance[(0, 1)],
+        t.covariance[(1, 1)],
+        t.state.as_str(),
+        t.half_width,
+        robots
+    ])? as u64)
+}
+
 fn row_to_track(r: &rusqlite::Row<'_>) -> rusqlite::Result<(i64, SiteTrack, String, String, String)> {
     let robots: String = r.get(15)?;
     Ok((
@@ -413,6 +382,9 @@ impl Store for SqliteStore {
                             continue; // stored before
                         }
                         rows += 1;
+                        for t in &f.backfill {
+                            rows += insert_site_track(&mut site, t)?;
+                        }
                         for o in &f.observations {
                             rows += obs.execute(params![
                                 f.robot_id.as_str(),
@@ -451,24 +423,7 @@ impl Store for SqliteStore {
                     }
                     Record::SiteTracks(tracks) => {
                         for t in tracks {
-                            let robots = t.robots.iter().map(Id::as_str).collect::<Vec<_>>().join(",");
-                            rows += site.execute(params![
-                                t.id as i64,
-                                t.stamp_ns,
-                                t.first_seen_ns,
-                                t.label.as_str(),
-                                f64::from(t.confidence),
-                                t.position.x,
-                                t.position.y,
-                                t.velocity.x,
-                                t.velocity.y,
-                                t.covariance[(0, 0)],
-                                t.covariance[(0, 1)],
-                                t.covariance[(1, 1)],
-                                t.state.as_str(),
-                                t.half_width,
-                                robots
-                            ])? as u64;
+                            rows += insert_site_track(&mut site, t)?;
                         }
                     }
                 }
@@ -485,6 +440,41 @@ impl Store for SqliteStore {
             n += conn.execute(&format!("DELETE FROM {table} WHERE stamp_ns < ?1"), [stamp_ns])? as u64;
         }
         Ok(n)
+    }
+
+    fn used_bytes(&self) -> Result<u64, StoreError> {
+        let conn = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+        let pages: i64 = conn.pragma_query_value(None, "page_count", |r| r.get(0))?;
+        let free: i64 = conn.pragma_query_value(None, "freelist_count", |r| r.get(0))?;
+        let size: i64 = conn.pragma_query_value(None, "page_size", |r| r.get(0))?;
+        Ok(u64::try_from(pages.saturating_sub(free).saturating_mul(size)).unwrap_or(0))
+    }
+
+    fn purge_to_size(&self, max_bytes: u64) -> Result<u64, StoreError> {
+        let mut deleted = 0;
+        // Bounded: each pass deletes a tenth of what is left's time span.
+        for _ in 0..64 {
+            if self.used_bytes()? <= max_bytes {
+                break;
+            }
+            let span: (Option<i64>, Option<i64>) = {
+                let conn = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+                conn.query_row(
+                    "SELECT min(lo), max(hi) FROM (SELECT min(stamp_ns) AS lo, max(stamp_ns) AS hi FROM frames
+                     UNION ALL SELECT min(stamp_ns), max(stamp_ns) FROM site_tracks)",
+                    [],
+                    |r| Ok((r.get(0)?, r.get(1)?)),
+                )?
+            };
+            let (Some(lo), Some(hi)) = span else { break };
+            let cut = lo.saturating_add((hi.saturating_sub(lo) / 10).max(1));
+            let n = self.purge_before(cut)?;
+            deleted += n;
+            if n == 0 {
+                break;
+            }
+        }
+        Ok(deleted)
     }
 
     fn history(&self, q: &HistoryQuery) -> Result<Vec<StoredTrack>, StoreError> {
@@ -738,6 +728,7 @@ mod tests {
                 lidar: true,
                 camera: false,
             }],
+            backfill: Vec::new(),
         }
     }
 
@@ -754,6 +745,11 @@ mod tests {
         assert_eq!(t, vec![track(4, 50, &["r1", "r2"], Label::Person)]);
         let r = s.resume_state().unwrap();
         assert_eq!(r, ResumeState { max_site_track_id: 4, robots: vec![(id("r1"), 9, 1)] });
+        // A late frame's backfilled history is written with the frame, once.
+        let late = FrameRecord { late: true, backfill: vec![track(7, 250, &["r1"], Label::Person)], ..frame("r1", 9, 2) };
+        assert_eq!(s.append(&[Record::Frame(late.clone())]).unwrap(), 3);
+        assert_eq!(s.append(&[Record::Frame(late)]).unwrap(), 0);
+        assert_eq!(s.trajectory(7, 0, 1000, 10).unwrap(), vec![track(7, 250, &["r1"], Label::Person)]);
     }
 
     #[test]
@@ -841,5 +837,35 @@ mod tests {
         let s = SqliteStore::open(dir.path()).unwrap();
         assert_eq!(s.frame_seqs(&id("r1")).unwrap(), vec![(1, 5)]);
         assert_eq!(s.trajectory(1, 0, 1000, 10).unwrap().len(), 1);
+    }
+
+    #[test]
+    fn size_based_retention_deletes_the_oldest_until_the_history_fits() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::open(dir.path()).unwrap();
+        let record = TokenRecord {
+            id: "t1".into(),
+            user: "u".into(),
+            sites: vec!["*".into()],
+            scopes: vec![Scope::Read],
+            sha256: "00".into(),
+            created_ns: 0,
+            revoked: false,
+        };
+        s.put_token(&record).unwrap();
+        for chunk in 0..20u64 {
+            let frames: Vec<Record> = (0..500).map(|k| Record::Frame(frame("r1", 1, chunk * 500 + k))).collect();
+            s.append(&frames).unwrap();
+        }
+        let full = s.used_bytes().unwrap();
+        assert_eq!(s.purge_to_size(full).unwrap(), 0, "it fits: nothing deleted");
+        let deleted = s.purge_to_size(full / 2).unwrap();
+        assert!(deleted > 0 && s.used_bytes().unwrap() <= full / 2, "{} > {}", s.used_bytes().unwrap(), full / 2);
+        let seqs = s.frame_seqs(&id("r1")).unwrap();
+        assert_eq!(seqs.last(), Some(&(1, 9_999)), "the newest stays");
+        assert!(seqs.first().unwrap().1 > 2_000, "the oldest went first: {:?}", seqs.first());
+        let kept = seqs.len();
+        assert!(seqs.windows(2).all(|w| w[1].1 == w[0].1 + 1), "one contiguous newest part, {kept} frames");
+        assert_eq!(s.tokens().unwrap().len(), 1, "tokens are not history");
     }
 }

@@ -9,28 +9,13 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::path::Path;
 use std::time::Duration;
 
 use common::*;
 use site_server::demo::{DemoOptions, agent_config, provision, server_config};
 use site_server::{HistoryQuery, SqliteStore, Store};
 use sitetrack_proto::Id;
-
-/// The robot-agent binary beside this package's: `cargo test --workspace` builds it for
-/// robot-agent's own tests; `cargo test -p site-server` alone builds it here.
-fn robot_agent_bin() -> PathBuf {
-    let site_server = PathBuf::from(env!("CARGO_BIN_EXE_site-server"));
-    let bin = site_server.with_file_name("robot-agent");
-    if bin.exists() {
-        return bin;
-    }
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let status = Command::new(cargo).args(["build", "-q", "-p", "robot-agent", "--bin", "robot-agent"]).status().unwrap();
-    assert!(status.success() && bin.exists(), "robot-agent built at {}", bin.display());
-    bin
-}
 
 fn write_server_config(path: &Path, options: &DemoOptions) {
     let mut c = server_config(options);
@@ -61,14 +46,7 @@ fn sigkill_during_an_alert_loses_nothing_and_leaves_no_alert_open() {
     // The restarted server listens where this one did, so the agent finds it again.
     options.zenoh_endpoint = zenoh;
     write_server_config(&server_toml, &options);
-    let agent_toml = dir.path().join("agent.toml");
-    std::fs::write(&agent_toml, toml::to_string(&agent_config(&options, 1)).unwrap()).unwrap();
-    let mut agent = Command::new(robot_agent_bin())
-        .args(["run", "--config", agent_toml.to_str().unwrap()])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let agent = spawn_agent(&agent_config(&options, 1), dir.path(), "agent");
 
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     let api = Api { addr: http, token: Some(token.clone()) };
@@ -81,6 +59,7 @@ fn sigkill_during_an_alert_loses_nothing_and_leaves_no_alert_open() {
     // Every id the running server may have given out: stored or reserved.
     let given_out = SqliteStore::open(&options.data_dir).unwrap().resume_state().unwrap().max_site_track_id;
 
+    let killed_ns = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
     server.kill().unwrap(); // SIGKILL: queued frames and open alerts die with it
     server.wait().unwrap();
     // The outage itself, not a wait for readiness.
@@ -99,12 +78,19 @@ fn sigkill_during_an_alert_loses_nothing_and_leaves_no_alert_open() {
     assert_eq!(same["active"], false, "{same}");
     assert!(same["end_reason"].as_str().unwrap_or("").contains("restart"), "{same}");
 
+    // The outage window is in the history: the frames the agent's cache held came back
+    // and were fused (or backfilled) into the site tracks.
+    let window =
+        format!("/api/v1/tracks?from={}&to={}&limit=1000", site_server::api::rfc3339(killed_ns), site_server::api::rfc3339(restarted_ns));
+    let outage = rt.block_on(wait_for(Duration::from_secs(20), || {
+        let rows = get_json(&api, &window);
+        let n = rows["items"].as_array().map_or(0, Vec::len);
+        (n > 0).then_some(n)
+    }));
+    assert!(outage.is_some(), "site-track history between the kill and the restart");
+
     // Stop the agent (Ctrl-C), let gaps settle, then account for every seq.
-    Command::new("kill").args(["-INT", &agent.id().to_string()]).status().unwrap();
-    let mut summary = String::new();
-    let _ = std::io::Read::read_to_string(agent.stdout.as_mut().unwrap(), &mut summary);
-    agent.wait().unwrap();
-    let published: u64 = summary.split_whitespace().nth(1).and_then(|n| n.parse().ok()).expect(&summary);
+    let published = stop_agent(agent);
     let accounted = rt.block_on(wait_for(Duration::from_secs(20), || {
         let (_, _, m) = get(&api, "/metrics");
         let gaps = metric(&m, "sitetrack_seq_gap_frames_total{robot=\"robot-1\"}")? as u64;

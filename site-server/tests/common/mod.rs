@@ -93,6 +93,43 @@ pub fn serve_child(config: &std::path::Path) -> (std::process::Child, SocketAddr
     (child, http.expect("a listening http= line"), zenoh.expect("a listening zenoh= line"))
 }
 
+/// The robot-agent binary beside this package's: `cargo test --workspace` builds it for
+/// robot-agent's own tests; `cargo test -p site-server` alone builds it here.
+pub fn robot_agent_bin() -> std::path::PathBuf {
+    let site_server = std::path::PathBuf::from(env!("CARGO_BIN_EXE_site-server"));
+    let bin = site_server.with_file_name("robot-agent");
+    if bin.exists() {
+        return bin;
+    }
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = std::process::Command::new(cargo).args(["build", "-q", "-p", "robot-agent", "--bin", "robot-agent"]).status().unwrap();
+    assert!(status.success() && bin.exists(), "robot-agent built at {}", bin.display());
+    bin
+}
+
+/// A `robot-agent run` child process with `config` (written beside `dir`), stdout piped
+/// (it prints its summary there when stopped).
+pub fn spawn_agent(config: &AgentConfig, dir: &std::path::Path, name: &str) -> std::process::Child {
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, toml::to_string(config).unwrap()).unwrap();
+    std::process::Command::new(robot_agent_bin())
+        .args(["run", "--config", path.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// Stops an agent child with Ctrl-C (SIGINT) and returns how many frames it published
+/// (the second word of its summary).
+pub fn stop_agent(mut agent: std::process::Child) -> u64 {
+    std::process::Command::new("kill").args(["-INT", &agent.id().to_string()]).status().unwrap();
+    let mut summary = String::new();
+    let _ = std::io::Read::read_to_string(agent.stdout.as_mut().unwrap(), &mut summary);
+    agent.wait().unwrap();
+    summary.split_whitespace().nth(1).and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("agent summary: {summary:?}"))
+}
+
 /// The TCP or TLS endpoint a running server's Zenoh session bound.
 pub async fn zenoh_endpoint(server: &site_server::Server) -> String {
     server.zenoh_endpoints().await.into_iter().find(|e| e.starts_with("tcp/") || e.starts_with("tls/")).expect("the server listens")

@@ -75,10 +75,15 @@ struct Histogram {
 /// Per-robot counters.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub struct RobotCounters {
+    /// TrackFrames accepted.
     pub frames_in: u64,
+    /// Of them, frames that came from a publisher's cache (a hole filled, or late).
     pub frames_recovered: u64,
+    /// Of them, frames too old to fuse live (stored, backfilled into history).
     pub frames_late: u64,
+    /// Frames received again and skipped.
     pub frames_duplicate: u64,
+    /// Frames never received: seq holes not filled within the grace.
     pub seq_gap_frames: u64,
 }
 

@@ -126,6 +126,13 @@ impl SiteFusion {
         self.next_id
     }
 
+    /// Gives out a new site-track id (for a track that never fused live).
+    pub fn allocate_id(&mut self) -> u64 {
+        let id = self.next_id;
+        self.next_id = self.next_id.saturating_add(1);
+        id
+    }
+
     /// Site track ids start at `next_id`.
     pub fn new(config: SiteFusionConfig, next_id: u64) -> Self {
         Self { config, entries: Vec::new(), next_id: next_id.max(1), clock_ns: i64::MIN }
@@ -137,7 +144,7 @@ impl SiteFusion {
     }
 
     fn max_age_ns(&self) -> i64 {
-        sitetrack_common::nanos(self.config.max_age())
+        crate::nanos(self.config.max_age())
     }
 
     /// The live site tracks, by id.
@@ -220,8 +227,7 @@ impl SiteFusion {
                 }
                 None => {
                     // 3. A new site track.
-                    let id = self.next_id;
-                    self.next_id += 1;
+                    let id = self.allocate_id();
                     let track = SiteTrack {
                         id,
                         stamp_ns: o.stamp_ns,

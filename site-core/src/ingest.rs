@@ -21,13 +21,28 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use nalgebra::{Isometry2, Matrix2, Point2, Vector2};
-use sitetrack_common::nanos as ns;
 use sitetrack_proto::{self as wire, Id};
 
-use crate::config::{IngestConfig, ServerConfig};
+use crate::config::{IngestConfig, SiteFusionConfig};
 use crate::fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
 use crate::metrics::{Metrics, Rejection};
-use crate::store::{FrameRecord, ObservationRecord, ResumeState};
+use crate::nanos as ns;
+use crate::records::{FrameRecord, ObservationRecord, ResumeState};
+
+/// What an [`Ingest`] is made from (the server builds it from its configuration).
+#[derive(Debug, Clone, PartialEq)]
+pub struct IngestSetup {
+    /// This server's site.
+    pub site: Id,
+    /// Each configured robot's map->site transform.
+    pub transforms: BTreeMap<Id, Isometry2<f64>>,
+    /// Robots without a transform are taken in the site frame as they are.
+    pub accept_unknown: bool,
+    /// `[ingest]`.
+    pub ingest: IngestConfig,
+    /// `[fusion]`.
+    pub fusion: SiteFusionConfig,
+}
 
 /// What the server knows of one robot.
 #[derive(Debug, Clone, PartialEq)]
@@ -267,6 +282,15 @@ pub enum Accepted {
     Duplicate,
 }
 
+/// The site track a robot track fed (for backfilling late frames into history).
+#[derive(Debug, Clone, Copy)]
+struct Binding {
+    site_track_id: u64,
+    first_seen_ns: i64,
+    /// Wall-clock time it was last used, ns.
+    used_ns: i64,
+}
+
 /// The ingest state of one site.
 #[derive(Debug)]
 pub struct Ingest {
@@ -278,6 +302,8 @@ pub struct Ingest {
     runs: HashMap<Id, RunState>,
     clocks: HashMap<Id, ClockEstimator>,
     robots: BTreeMap<Id, RobotView>,
+    /// (robot, run, robot track) -> the site track it fed.
+    bindings: HashMap<(Id, u64, u64), Binding>,
     metrics: Arc<Metrics>,
 }
 
@@ -292,9 +318,8 @@ fn transform_track(t: &wire::Track, site_from_map: &Isometry2<f64>) -> (Vector2<
 
 impl Ingest {
     /// A fresh ingest resuming after `resume` (ids and seq numbers from the store).
-    pub fn new(config: &ServerConfig, resume: &ResumeState, metrics: Arc<Metrics>) -> Result<Self, crate::config::ConfigError> {
-        let site = config.site()?;
-        let transforms = config.robot_transforms()?;
+    pub fn new(setup: &IngestSetup, resume: &ResumeState, metrics: Arc<Metrics>) -> Self {
+        let IngestSetup { site, transforms, accept_unknown, ingest, fusion } = setup.clone();
         let robots = transforms.keys().map(|id| (id.clone(), RobotView::new(id.clone(), true))).collect();
         let runs = resume
             .robots
@@ -306,17 +331,18 @@ impl Ingest {
                 )
             })
             .collect();
-        Ok(Self {
+        Self {
             site,
             transforms,
-            accept_unknown: config.accept_unknown_robots,
-            config: config.ingest.clone(),
-            fusion: SiteFusion::new(config.fusion.clone(), resume.max_site_track_id + 1),
+            accept_unknown,
+            config: ingest,
+            fusion: SiteFusion::new(fusion, resume.max_site_track_id.saturating_add(1)),
             runs,
             clocks: HashMap::new(),
             robots,
+            bindings: HashMap::new(),
             metrics,
-        })
+        }
     }
 
     /// The site.
@@ -433,6 +459,16 @@ impl Ingest {
                 return Err(Rejection::Implausible);
             }
         }
+        // A run is owned by its publisher: while the current run's liveliness token is up,
+        // a newer run (a duplicate publisher, a replay with this robot's identity) is
+        // refused and the robot shows `conflict`; once the token is gone it takes over.
+        // (Before the clock estimate: the other publisher's stamps must not move it.)
+        if let Some(run) = self.runs.get(&robot)
+            && frame.run_id > run.run_id
+            && self.robots.get(&robot).is_some_and(|v| v.live_runs.contains(&run.run_id))
+        {
+            return Err(Rejection::RunConflict);
+        }
         // Server time: a robot clock off by more than the tolerance has its stamps moved
         // by the estimated offset, so it cannot push the site's time ahead of the others
         // (nor fall behind the fusion horizon).
@@ -457,12 +493,6 @@ impl Ingest {
 
         // seq bookkeeping per run.
         let run = self.runs.entry(robot.clone()).or_default();
-        // A run is owned by its publisher: while the current run's liveliness token is up,
-        // a newer run (a duplicate publisher, a replay with this robot's identity) is
-        // refused and the robot shows `conflict`; once the token is gone it takes over.
-        if frame.run_id > run.run_id && self.robots.get(&robot).is_some_and(|v| v.live_runs.contains(&run.run_id)) {
-            return Err(Rejection::RunConflict);
-        }
         // A new run restarts the seq numbers; holes of the old one are lost for good. (A
         // frame of an earlier run, recovered late, is stored if the store lacks it.)
         if frame.run_id > run.run_id {
@@ -515,6 +545,15 @@ impl Ingest {
             })
             .collect();
         let fusion = fresh.then(|| self.fusion.update(&robot, frame.stamp_ns, &observations));
+        let backfill = match &fusion {
+            Some(f) => {
+                self.remember_bindings(&robot, frame.run_id, &observations, f, received_ns);
+                Vec::new()
+            }
+            None if self.config.backfill_history => self.backfill(&robot, frame.run_id, &observations, received_ns),
+            None => Vec::new(),
+        };
+        let site_track_of = |i: usize| fusion.as_ref().and_then(|f| f.assignment.get(i).copied()).or_else(|| backfill.get(i).map(|t| t.id));
         let record = FrameRecord {
             robot_id: robot.clone(),
             run_id: frame.run_id,
@@ -529,7 +568,7 @@ impl Ingest {
                 .enumerate()
                 .map(|(i, o)| ObservationRecord {
                     track_id: o.track_id,
-                    site_track_id: fusion.as_ref().and_then(|f| f.assignment.get(i).copied()),
+                    site_track_id: site_track_of(i),
                     label: o.label,
                     confidence: o.confidence,
                     position: [o.position.x, o.position.y],
@@ -541,6 +580,7 @@ impl Ingest {
                     camera: o.camera,
                 })
                 .collect(),
+            backfill,
         };
         self.metrics.robot(robot.as_str(), |c| {
             c.frames_in += 1;
@@ -572,6 +612,54 @@ impl Ingest {
             Some(fusion) => Accepted::Live { record, fusion },
             None => Accepted::Late { record },
         })
+    }
+
+    /// Remembers which site track each robot track of a live frame fed.
+    fn remember_bindings(&mut self, robot: &Id, run_id: u64, observations: &[Contribution], fusion: &FusionOutput, now_ns: i64) {
+        for (o, site_track_id) in observations.iter().zip(&fusion.assignment) {
+            let first_seen_ns =
+                fusion.updated.iter().find(|t| t.id == *site_track_id).map_or(o.stamp_ns, |t| t.first_seen_ns.min(o.stamp_ns));
+            self.bindings
+                .insert((robot.clone(), run_id, o.track_id), Binding { site_track_id: *site_track_id, first_seen_ns, used_ns: now_ns });
+        }
+    }
+
+    /// A late frame's tracks as site-track history samples: each under the site track
+    /// its robot track fed live (before or after the outage), or under a new id that
+    /// the same robot track keeps. Only this robot's view: late frames are not fused
+    /// with the other robots' (their moment has passed).
+    fn backfill(&mut self, robot: &Id, run_id: u64, observations: &[Contribution], now_ns: i64) -> Vec<SiteTrack> {
+        observations
+            .iter()
+            .map(|o| {
+                let key = (robot.clone(), run_id, o.track_id);
+                let b = match self.bindings.get_mut(&key) {
+                    Some(b) => {
+                        b.first_seen_ns = b.first_seen_ns.min(o.stamp_ns);
+                        b.used_ns = now_ns;
+                        *b
+                    }
+                    None => {
+                        let b = Binding { site_track_id: self.fusion.allocate_id(), first_seen_ns: o.stamp_ns, used_ns: now_ns };
+                        self.bindings.insert(key, b);
+                        b
+                    }
+                };
+                SiteTrack {
+                    id: b.site_track_id,
+                    stamp_ns: o.stamp_ns,
+                    first_seen_ns: b.first_seen_ns,
+                    position: o.position,
+                    velocity: o.velocity,
+                    covariance: o.covariance,
+                    label: o.label,
+                    confidence: o.confidence,
+                    state: o.state,
+                    half_width: o.half_width,
+                    robots: vec![robot.clone()],
+                }
+            })
+            .collect()
     }
 
     /// Takes one RobotStatus payload. Returns whether it was valid.
@@ -634,8 +722,11 @@ impl Ingest {
         self.metrics.set_conflict(robot.as_str(), conflict);
     }
 
-    /// Periodic work at wall-clock `now_ns`: holes past their grace become gaps.
+    /// Periodic work at wall-clock `now_ns`: holes past their grace become gaps; track
+    /// bindings unused for `backfill_memory_ms` are forgotten.
     pub fn tick(&mut self, now_ns: i64) {
+        let memory_ns = ns(self.config.backfill_memory());
+        self.bindings.retain(|_, b| now_ns.saturating_sub(b.used_ns) <= memory_ns);
         let grace_ns = ns(self.config.gap_grace());
         for (robot, run) in &mut self.runs {
             let lost = run.expire(now_ns, grace_ns);
@@ -656,22 +747,26 @@ fn wrap_angle(a: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::RobotConfig;
-    use sitetrack_perception::PlanarPose;
 
     fn id(s: &str) -> Id {
         Id::parse(s).unwrap()
     }
 
-    fn config() -> ServerConfig {
-        let mut c = ServerConfig { site_id: "site-a".into(), ..ServerConfig::default() };
-        c.robots.insert("r1".into(), RobotConfig::default());
-        c.robots.insert("r2".into(), RobotConfig { site_from_map: PlanarPose { x_m: 10.0, y_m: 0.0, yaw_deg: 90.0 } });
-        c
+    /// Site `site-a`: r1's map is the site frame, r2's is 10 m along x, turned 90 degrees.
+    fn config() -> IngestSetup {
+        let transforms =
+            [(id("r1"), Isometry2::identity()), (id("r2"), Isometry2::new(Vector2::new(10.0, 0.0), std::f64::consts::FRAC_PI_2))];
+        IngestSetup {
+            site: id("site-a"),
+            transforms: transforms.into_iter().collect(),
+            accept_unknown: false,
+            ingest: IngestConfig::default(),
+            fusion: SiteFusionConfig::default(),
+        }
     }
 
     fn ingest() -> Ingest {
-        Ingest::new(&config(), &ResumeState::default(), Arc::new(Metrics::default())).unwrap()
+        Ingest::new(&config(), &ResumeState::default(), Arc::new(Metrics::default()))
     }
 
     fn payload(site: &str, robot: &str, run_id: u64, seq: u64, stamp_ns: i64, xy: [f64; 2]) -> Vec<u8> {
@@ -789,7 +884,7 @@ mod tests {
     #[test]
     fn after_a_restart_older_frames_are_stored_only_and_new_ones_continue() {
         let resume = ResumeState { max_site_track_id: 41, robots: vec![(id("r1"), 7, 10)] };
-        let mut g = Ingest::new(&config(), &resume, Arc::new(Metrics::default())).unwrap();
+        let mut g = Ingest::new(&config(), &resume, Arc::new(Metrics::default()));
         let key = "sitetrack/site-a/robot/r1/tracks";
         let Ok(Accepted::Live { fusion, .. }) = g.frame(key, &payload("site-a", "r1", 7, 11, 1_100 * MS, [1.0, 1.0]), 5_000 * MS) else {
             panic!("live")
@@ -801,8 +896,8 @@ mod tests {
     #[test]
     fn robots_with_clocks_ahead_or_behind_do_not_blank_the_others() {
         let mut c = config();
-        c.robots.insert("r3".into(), RobotConfig::default());
-        let mut g = Ingest::new(&c, &ResumeState::default(), Arc::new(Metrics::default())).unwrap();
+        c.transforms.insert(id("r3"), Isometry2::identity());
+        let mut g = Ingest::new(&c, &ResumeState::default(), Arc::new(Metrics::default()));
         let key = |r: &str| format!("sitetrack/site-a/robot/{r}/tracks");
         let t0 = 1_000_000 * MS;
         let (mut r1_live, mut r3_live_after) = (0, None);
@@ -864,6 +959,61 @@ mod tests {
         let v = g.robots().into_iter().find(|v| v.robot_id.as_str() == "r1").unwrap();
         assert!((v.clock_offset_ms.unwrap() - 10.0).abs() < 1.0 && !v.clock_corrected, "{:?}", v.clock_offset_ms);
         assert_eq!(g.metrics().robot_counters("r1").frames_recovered, 20);
+    }
+
+    #[test]
+    fn late_frames_go_into_the_history_under_the_site_track_their_robot_track_fed() {
+        let mut g = ingest();
+        let key = |r: &str| format!("sitetrack/site-a/robot/{r}/tracks");
+        let t0 = 1_000_000 * MS;
+        let mut r1_site = Vec::new();
+        for i in 0..40u64 {
+            let now = t0 + i as i64 * 100 * MS;
+            // r2 keeps the site's time going while r1 is cut off (frames 10..30).
+            assert!(matches!(
+                g.frame(&key("r2"), &payload("site-a", "r2", 1, i, now, [1.0, 1.0]), now + 10 * MS),
+                Ok(Accepted::Live { .. })
+            ));
+            if (10..30).contains(&i) {
+                continue;
+            }
+            let Ok(Accepted::Live { fusion, record }) = g.frame(&key("r1"), &payload("site-a", "r1", 1, i, now, [1.0, 1.0]), now + 10 * MS)
+            else {
+                panic!("r1 frame {i} live")
+            };
+            assert!(record.backfill.is_empty());
+            r1_site.push(fusion.assignment[0]);
+        }
+        let bound = *r1_site.last().unwrap();
+        // The outage's frames come back from r1's cache: too old to fuse, yet in the history
+        // under the site track r1's track 1 feeds; a track seen only in them gets a new id
+        // that it keeps.
+        let back = t0 + 4_000 * MS;
+        let next_before = g.next_site_track_id();
+        for seq in 10..30u64 {
+            let stamp = t0 + seq as i64 * 100 * MS;
+            let mut f = wire::TrackFrame::decode(&payload("site-a", "r1", 1, seq, stamp, [1.0, 1.0])).unwrap();
+            f.tracks.push(wire::Track { track_id: 9, position: [3.0, 3.0], ..f.tracks[0] });
+            let Ok(Accepted::Late { record }) = g.frame(&key("r1"), &f.encode(), back) else { panic!("late {seq}") };
+            let ids: Vec<u64> = record.backfill.iter().map(|t| t.id).collect();
+            assert_eq!(ids, vec![bound, next_before], "{seq}");
+            assert!(record.backfill.iter().all(|t| t.stamp_ns == stamp && t.robots == vec![id("r1")]));
+            assert_eq!(record.observations.iter().map(|o| o.site_track_id).collect::<Vec<_>>(), vec![Some(bound), Some(next_before)]);
+            assert_eq!(record.backfill[1].first_seen_ns, t0 + 1_000 * MS, "first seen at its first late frame");
+        }
+        assert_eq!(g.next_site_track_id(), next_before + 1, "one id for the late-only track");
+        // Forgotten after backfill_memory_ms; off by config.
+        g.tick(back + ns(g.config.backfill_memory()) + 1);
+        assert!(g.bindings.is_empty());
+        let mut c = config();
+        c.ingest.backfill_history = false;
+        let mut g = Ingest::new(&c, &ResumeState::default(), Arc::new(Metrics::default()));
+        for i in [0u64, 20, 1] {
+            let now = t0 + i as i64 * 100 * MS;
+            if let Ok(Accepted::Late { record }) = g.frame(&key("r1"), &payload("site-a", "r1", 1, i, now, [1.0, 1.0]), t0 + 2_100 * MS) {
+                assert!(record.backfill.is_empty() && record.observations[0].site_track_id.is_none());
+            }
+        }
     }
 
     #[test]

@@ -1,0 +1,187 @@
+//! The configuration of ingest and site fusion (`[ingest]`, `[ingest.bounds]`, `[fusion]`
+//! of the server's TOML).
+
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+/// Cross-robot fusion in the site frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SiteFusionConfig {
+    /// Two robots' tracks closer than this (after prediction to a common stamp) may be
+    /// the same object, metres.
+    pub gate_m: f64,
+    /// A robot's track bound to a site track is unbound when it drifts this far from the
+    /// other robots' estimate, metres.
+    pub split_m: f64,
+    /// A robot's contribution is dropped when it is this much older than the newest
+    /// stamp of the site, milliseconds. Also: frames older than this are stored only.
+    pub max_age_ms: u64,
+}
+
+impl Default for SiteFusionConfig {
+    fn default() -> Self {
+        Self { gate_m: 1.0, split_m: 2.0, max_age_ms: 1000 }
+    }
+}
+
+/// Ingest bookkeeping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IngestConfig {
+    /// A frame that arrives this much after its stamp came from a publisher's cache
+    /// (history or retransmission) and is counted as recovered, milliseconds.
+    pub recovered_after_ms: u64,
+    /// A hole in a robot's seq numbers not filled within this is counted as a gap, ms.
+    pub gap_grace_ms: u64,
+    /// A robot whose liveliness token is up but that sent nothing for this long is
+    /// reported `stale`, milliseconds.
+    pub stale_after_ms: u64,
+    /// Frames waiting for the ingest task before new ones are dropped (and counted).
+    pub queue_frames: usize,
+    /// Frames stamped more than this ahead of the server's clock are rejected: a robot
+    /// clock that far off would push the site's time forward for everyone, ms.
+    pub max_future_ms: u64,
+    /// A robot whose clock is off from the server's by more than this has its frames
+    /// rejected (bad_stamp) until it is fixed, ms.
+    pub max_clock_skew_ms: u64,
+    /// Within this offset a robot's stamps are taken as they are (its clock is synced);
+    /// past it they are moved into server time by the estimated offset, ms.
+    pub clock_tolerance_ms: u64,
+    /// The clock offset is the least stamp-to-arrival delay over this much arrival
+    /// time, ms.
+    pub clock_window_ms: u64,
+    /// No robot makes more frames per second of its stamps: a larger seq jump is
+    /// rejected (implausible).
+    pub max_frame_rate_hz: f64,
+    /// Frames that came too late to fuse live (recovered from a publisher's cache after an
+    /// outage) still go into the stored site-track history: each track under the site
+    /// track its robot track fed live (or a new id), so the API shows the outage window.
+    pub backfill_history: bool,
+    /// How long the binding of a robot track to its site track is remembered for
+    /// backfilling, ms (an outage longer than this gets new site-track ids).
+    pub backfill_memory_ms: u64,
+    /// Physical bounds: a frame breaking one is rejected whole (out_of_bounds).
+    pub bounds: BoundsConfig,
+}
+
+/// What a frame may hold.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BoundsConfig {
+    /// Tracks in one frame at most.
+    pub max_tracks_per_frame: usize,
+    /// Site extent `[min_x, min_y, max_x, max_y]`, m; positions (tracks and robot) must
+    /// lie within it widened by `site_margin_m`. None: within `max_abs_position_m`.
+    pub site_extent_m: Option<[f64; 4]>,
+    /// How far outside the extent a position may be, m.
+    pub site_margin_m: f64,
+    /// Without an extent: |x| and |y| at most this, m.
+    pub max_abs_position_m: f64,
+    /// Track speed at most, m/s.
+    pub max_speed_mps: f64,
+    /// Position variance (each axis) at most, m^2; the covariance must also be positive
+    /// definite.
+    pub max_position_variance_m2: f64,
+    /// Track half-width at most, m.
+    pub max_half_width_m: f64,
+    /// Map frame id length at most, bytes.
+    pub max_string_bytes: usize,
+}
+
+impl Default for BoundsConfig {
+    fn default() -> Self {
+        Self {
+            max_tracks_per_frame: 500,
+            site_extent_m: None,
+            site_margin_m: 20.0,
+            max_abs_position_m: 100_000.0,
+            max_speed_mps: 50.0,
+            max_position_variance_m2: 10_000.0,
+            max_half_width_m: 10.0,
+            max_string_bytes: 256,
+        }
+    }
+}
+
+impl BoundsConfig {
+    /// Whether a site-frame position is within bounds.
+    pub fn position_ok(&self, x: f64, y: f64) -> bool {
+        match self.site_extent_m {
+            Some([x0, y0, x1, y1]) => {
+                let m = self.site_margin_m;
+                x >= x0 - m && x <= x1 + m && y >= y0 - m && y <= y1 + m
+            }
+            None => x.abs() <= self.max_abs_position_m && y.abs() <= self.max_abs_position_m,
+        }
+    }
+}
+
+impl Default for IngestConfig {
+    fn default() -> Self {
+        Self {
+            recovered_after_ms: 1000,
+            gap_grace_ms: 3000,
+            stale_after_ms: 2000,
+            queue_frames: 4096,
+            max_future_ms: 5000,
+            max_clock_skew_ms: 600_000,
+            clock_tolerance_ms: 250,
+            clock_window_ms: 10_000,
+            max_frame_rate_hz: 100.0,
+            backfill_history: true,
+            backfill_memory_ms: 600_000,
+            bounds: BoundsConfig::default(),
+        }
+    }
+}
+
+impl SiteFusionConfig {
+    /// `max_age_ms` as a duration.
+    pub fn max_age(&self) -> Duration {
+        Duration::from_millis(self.max_age_ms)
+    }
+}
+
+impl IngestConfig {
+    /// `recovered_after_ms` as a duration.
+    pub fn recovered_after(&self) -> Duration {
+        Duration::from_millis(self.recovered_after_ms)
+    }
+
+    /// `gap_grace_ms` as a duration.
+    pub fn gap_grace(&self) -> Duration {
+        Duration::from_millis(self.gap_grace_ms)
+    }
+
+    /// `stale_after_ms` as a duration.
+    pub fn stale_after(&self) -> Duration {
+        Duration::from_millis(self.stale_after_ms)
+    }
+
+    /// `backfill_memory_ms` as a duration.
+    pub fn backfill_memory(&self) -> Duration {
+        Duration::from_millis(self.backfill_memory_ms)
+    }
+
+    /// `max_future_ms` as a duration.
+    pub fn max_future(&self) -> Duration {
+        Duration::from_millis(self.max_future_ms)
+    }
+
+    /// `max_clock_skew_ms` as a duration.
+    pub fn max_clock_skew(&self) -> Duration {
+        Duration::from_millis(self.max_clock_skew_ms)
+    }
+
+    /// `clock_tolerance_ms` as a duration.
+    pub fn clock_tolerance(&self) -> Duration {
+        Duration::from_millis(self.clock_tolerance_ms)
+    }
+
+    /// `clock_window_ms` as a duration.
+    pub fn clock_window(&self) -> Duration {
+        Duration::from_millis(self.clock_window_ms)
+    }
+}
