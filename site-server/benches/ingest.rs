@@ -175,9 +175,13 @@ async fn latency(tls: bool, robots: usize, seconds: u64) {
                 && event == "tracks"
             {
                 let now = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
-                if let Ok(v) = serde_json::from_str::<serde_json::Value>(data)
-                    && let Some(stamp) = v["stamp_ns"].as_i64()
-                {
+                // The event's own stamp comes before its tracks: read just that, so the
+                // client (in this process) does not parse every track of every event.
+                let stamp = data.split_once("\"stamp_ns\":").and_then(|(_, rest)| {
+                    let end = rest.find(|c: char| !c.is_ascii_digit() && c != '-').unwrap_or(rest.len());
+                    rest[..end].parse::<i64>().ok()
+                });
+                if let Some(stamp) = stamp {
                     latencies_ms.push((now - stamp) as f64 / 1e6);
                 }
             }

@@ -7,6 +7,7 @@
 //! bounded channel (full: ingest waits, back-pressure); the writer thread commits
 //! batches in one transaction each and applies the retention.
 
+use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::{Arc, RwLock};
 use std::time::{Duration, Instant};
@@ -26,6 +27,7 @@ fn now_ns() -> i64 {
     WallClock.now_ns()
 }
 use crate::config::ServerConfig;
+use crate::fusion::SiteTrack;
 use crate::ingest::{Accepted, Ingest};
 use crate::metrics::{Metrics, Rejection};
 use crate::store::{Record, SqliteStore, Store};
@@ -267,6 +269,7 @@ impl Server {
                 live: live.clone(),
                 events: events.clone(),
                 stale_after,
+                track_json: TrackJsonCache::default(),
             };
             let mut stop_rx = stop_rx.clone();
             let health = health.clone();
@@ -402,6 +405,42 @@ struct IngestTask {
     live: Arc<RwLock<LiveSnapshot>>,
     events: broadcast::Sender<LiveMessage>,
     stale_after: Duration,
+    track_json: TrackJsonCache,
+}
+
+/// The JSON of each live site track, kept while the track does not change: a frame
+/// changes a few tracks, and the `tracks` event carries them all (at 100 robots x 10 Hz,
+/// serialising every track for every frame was most of the ingest task's time).
+#[derive(Debug, Default)]
+struct TrackJsonCache {
+    tracks: BTreeMap<u64, (SiteTrack, String)>,
+}
+
+impl TrackJsonCache {
+    /// The `tracks` event's data ([`TracksEvent`] as JSON) for `tracks`, reusing the JSON
+    /// of tracks unchanged since the last event.
+    fn event(&mut self, robot_id: &str, seq: u64, stamp_ns: i64, received_ns: i64, tracks: &[SiteTrack], ended: &[u64]) -> String {
+        self.tracks.retain(|id, _| tracks.binary_search_by_key(id, |t| t.id).is_ok());
+        let mut data = format!(
+            "{{\"robot_id\":{},\"seq\":{seq},\"stamp_ns\":{stamp_ns},\"received_ns\":{received_ns},\"tracks\":[",
+            serde_json::Value::from(robot_id)
+        );
+        for (k, t) in tracks.iter().enumerate() {
+            let entry = self.tracks.entry(t.id).or_insert_with(|| (t.clone(), String::new()));
+            if entry.1.is_empty() || entry.0 != *t {
+                entry.0 = t.clone();
+                entry.1 = serde_json::to_string(&SiteTrackJson::from(t)).unwrap_or_default();
+            }
+            if k > 0 {
+                data.push(',');
+            }
+            data.push_str(&entry.1);
+        }
+        data.push_str("],\"ended\":");
+        data.push_str(&serde_json::to_string(ended).unwrap_or_else(|_| "[]".into()));
+        data.push('}');
+        data
+    }
 }
 
 impl IngestTask {
@@ -442,16 +481,11 @@ impl IngestTask {
                         self.store(arrived, Record::SiteTracks(fusion.updated)).await;
                     }
                     let tracks = self.ingest.tracks();
-                    let event = TracksEvent {
-                        robot_id,
-                        seq,
-                        stamp_ns,
-                        received_ns,
-                        tracks: tracks.iter().map(SiteTrackJson::from).collect(),
-                        ended: fusion.ended,
-                    };
+                    if self.events.receiver_count() > 0 {
+                        let data = self.track_json.event(&robot_id, seq, stamp_ns, received_ns, &tracks, &fusion.ended);
+                        let _ = self.events.send(LiveMessage { event: "tracks", data: data.into() });
+                    }
                     self.live.write().unwrap_or_else(|p| p.into_inner()).tracks = tracks;
-                    self.broadcast("tracks", &event);
                     self.check_alerts(stamp_ns, arrived).await;
                 }
                 Ok(Accepted::Late { record }) => self.store(arrived, Record::Frame(record)).await,
@@ -615,6 +649,58 @@ fn append_with_retry(
                 metrics.store_error();
                 return Err(e);
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix2, Vector2};
+    use sitetrack_proto::{Id, Label, MotionState};
+
+    fn track(id: u64, x: f64) -> SiteTrack {
+        SiteTrack {
+            id,
+            stamp_ns: 5,
+            first_seen_ns: 1,
+            position: Vector2::new(x, 2.0),
+            velocity: Vector2::new(0.1, 0.0),
+            covariance: Matrix2::new(0.1, 0.0, 0.0, 0.1),
+            label: Label::Person,
+            confidence: 0.8,
+            state: MotionState::Moving,
+            half_width: 0.3,
+            robots: vec![Id::parse("r1").unwrap()],
+        }
+    }
+
+    fn serde_event(robot_id: &str, tracks: &[SiteTrack], ended: &[u64]) -> serde_json::Value {
+        let e = TracksEvent {
+            robot_id: robot_id.into(),
+            seq: 3,
+            stamp_ns: 4,
+            received_ns: 6,
+            tracks: tracks.iter().map(SiteTrackJson::from).collect(),
+            ended: ended.to_vec(),
+        };
+        serde_json::from_str(&serde_json::to_string(&e).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn the_cached_tracks_event_is_the_serialised_one_as_tracks_change_and_end() {
+        let mut cache = TrackJsonCache::default();
+        let steps: [(Vec<SiteTrack>, Vec<u64>); 4] = [
+            (vec![track(1, 1.0), track(2, 2.0)], vec![]),
+            (vec![track(1, 1.5), track(2, 2.0)], vec![]),
+            (vec![track(2, 2.0), track(3, 3.0)], vec![1]),
+            (vec![], vec![2, 3]),
+        ];
+        for (tracks, ended) in steps {
+            let data = cache.event("robot-\"1\"", 3, 4, 6, &tracks, &ended);
+            let parsed: serde_json::Value = serde_json::from_str(&data).unwrap();
+            assert_eq!(parsed, serde_event("robot-\"1\"", &tracks, &ended));
+            assert_eq!(cache.tracks.len(), tracks.len(), "ended tracks leave the cache");
         }
     }
 }
