@@ -84,7 +84,15 @@ impl ProximityMonitor {
         let mut seen = Vec::new();
         for t in tracks.iter().filter(|t| t.label == Label::Person) {
             for (robot, p) in robots {
-                let d = (t.position.x - p[0]).hypot(t.position.y - p[1]);
+                let (dx, dy) = (t.position.x - p[0], t.position.y - p[1]);
+                // Farther than the clear distance: no alert starts, an active one ends
+                // (it is not seen), so neither the key nor the distance is needed. (Most
+                // pairs of a large site; this keeps the per-frame check cheap.)
+                let d2 = dx * dx + dy * dy;
+                if d2.is_nan() || d2 > clear * clear {
+                    continue;
+                }
+                let d = dx.hypot(dy);
                 let key = (t.id, robot.clone());
                 match self.active.get_mut(&key) {
                     Some(a) if d <= clear => {

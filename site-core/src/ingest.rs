@@ -7,7 +7,9 @@
 //! numbers are followed: a frame past the next expected one opens a hole; a later
 //! frame that fills it is recovered; a hole still open after `gap_grace_ms` is counted
 //! as gap frames; a frame seen before is a duplicate. Frames older than the fusion's
-//! horizon, or older than the robot's newest fused frame, are stored but not fused.
+//! horizon, or older than the robot's newest fused frame, are stored but not fused live;
+//! their tracks are backfilled into the site-track history under the site track their
+//! robot track fed live (`ingest.backfill_history`).
 //!
 //! Each robot's clock offset is estimated from arrivals ([`ClockEstimator`]); past
 //! `clock_tolerance_ms` its stamps are moved into server time before fusion and alerts
@@ -368,6 +370,17 @@ impl Ingest {
     /// Every robot known: configured ones and those that sent something.
     pub fn robots(&self) -> Vec<RobotView> {
         self.robots.values().cloned().collect()
+    }
+
+    /// Robots whose liveliness token is up and whose last frame is stamped within
+    /// `horizon_ns` of `stamp_ns`, with their site-frame position (what proximity alerts
+    /// are checked against).
+    pub fn present_robots(&self, stamp_ns: i64, horizon_ns: i64) -> Vec<(Id, [f64; 2])> {
+        self.robots
+            .values()
+            .filter(|r| r.token_alive && r.last_stamp_ns.is_some_and(|t| stamp_ns.saturating_sub(t).saturating_abs() <= horizon_ns))
+            .filter_map(|r| r.pose_site.map(|p| (r.robot_id.clone(), [p[0], p[1]])))
+            .collect()
     }
 
     /// Holes in a robot's seq numbers not yet filled nor counted.

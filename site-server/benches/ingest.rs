@@ -159,7 +159,10 @@ async fn latency(tls: bool, robots: usize, seconds: u64) {
 
     // SSE client.
     let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let head = format!("GET /api/v1/stream HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\n\r\n");
+    // SITETRACK_STREAM_TRACKS=all: every event carries every live track (as the dashboard
+    // takes them); the default, changes, only what changed (as a client of many robots).
+    let mode = std::env::var("SITETRACK_STREAM_TRACKS").unwrap_or_else(|_| "changes".into());
+    let head = format!("GET /api/v1/stream?tracks={mode} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\n\r\n");
     stream.write_all(head.as_bytes()).await.unwrap();
     let reader = tokio::spawn(async move {
         let mut lines = BufReader::new(stream).lines();
@@ -231,6 +234,8 @@ async fn latency(tls: bool, robots: usize, seconds: u64) {
     let rss = if seconds >= 60 { rss.await.unwrap_or_default() } else { Vec::new() };
     let mut latencies = reader.await.unwrap();
     let queue_full = server.metrics().rejected(site_server::Rejection::QueueFull);
+    let rendered = server.metrics().render();
+    let lagged = rendered.lines().find_map(|l| l.strip_prefix("sitetrack_stream_lagged_total ")).unwrap_or("?").to_string();
     let frames_in: f64 = (1..=robots).map(|k| server.metrics().robot_counters(&format!("robot-{k}")).frames_in as f64).sum();
     server.shutdown().await.unwrap();
     latencies.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
@@ -249,7 +254,10 @@ async fn latency(tls: bool, robots: usize, seconds: u64) {
         pct(0.99),
         pct(1.0)
     );
-    println!("  queue-full drops {queue_full}; process RSS by minute (MB): {rss:?}, at the end {:.0}", rss_mb());
+    println!(
+        "  stream tracks={mode}, client fell behind (fresh snapshot) {lagged} times; queue-full drops {queue_full}; process RSS by minute (MB): {rss:?}, at the end {:.0}",
+        rss_mb()
+    );
 }
 
 /// This process's resident set, MB.

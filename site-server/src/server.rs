@@ -418,28 +418,60 @@ struct TrackJsonCache {
 
 impl TrackJsonCache {
     /// The `tracks` event's data ([`TracksEvent`] as JSON) for `tracks`, reusing the JSON
-    /// of tracks unchanged since the last event.
-    fn event(&mut self, robot_id: &str, seq: u64, stamp_ns: i64, received_ns: i64, tracks: &[SiteTrack], ended: &[u64]) -> String {
-        self.tracks.retain(|id, _| tracks.binary_search_by_key(id, |t| t.id).is_ok());
-        let mut data = format!(
+    /// of tracks unchanged since the last event; and the same with only the tracks that
+    /// changed since the last event, `ended` then holding every id gone since.
+    fn event(
+        &mut self,
+        robot_id: &str,
+        seq: u64,
+        stamp_ns: i64,
+        received_ns: i64,
+        tracks: &[SiteTrack],
+        ended: &[u64],
+    ) -> (String, String) {
+        let mut gone: Vec<u64> = Vec::new();
+        self.tracks.retain(|id, _| {
+            let keep = tracks.binary_search_by_key(id, |t| t.id).is_ok();
+            if !keep {
+                gone.push(*id);
+            }
+            keep
+        });
+        let head = format!(
             "{{\"robot_id\":{},\"seq\":{seq},\"stamp_ns\":{stamp_ns},\"received_ns\":{received_ns},\"tracks\":[",
             serde_json::Value::from(robot_id)
         );
-        for (k, t) in tracks.iter().enumerate() {
+        let (mut all, mut changed) = (head.clone(), head);
+        let (mut first_all, mut first_changed) = (true, true);
+        for t in tracks {
             let entry = self.tracks.entry(t.id).or_insert_with(|| (t.clone(), String::new()));
             if entry.1.is_empty() || entry.0 != *t {
                 entry.0 = t.clone();
                 entry.1 = serde_json::to_string(&SiteTrackJson::from(t)).unwrap_or_default();
+                if !std::mem::take(&mut first_changed) {
+                    changed.push(',');
+                }
+                changed.push_str(&entry.1);
             }
-            if k > 0 {
-                data.push(',');
+            if !std::mem::take(&mut first_all) {
+                all.push(',');
             }
-            data.push_str(&entry.1);
+            all.push_str(&entry.1);
         }
-        data.push_str("],\"ended\":");
-        data.push_str(&serde_json::to_string(ended).unwrap_or_else(|_| "[]".into()));
-        data.push('}');
-        data
+        let json = |ids: &[u64]| serde_json::to_string(ids).unwrap_or_else(|_| "[]".into());
+        all.push_str("],\"ended\":");
+        all.push_str(&json(ended));
+        all.push('}');
+        for id in ended {
+            if !gone.contains(id) {
+                gone.push(*id);
+            }
+        }
+        gone.sort_unstable();
+        changed.push_str("],\"ended\":");
+        changed.push_str(&json(&gone));
+        changed.push('}');
+        (all, changed)
     }
 }
 
@@ -460,7 +492,7 @@ impl IngestTask {
         if self.events.receiver_count() > 0
             && let Ok(data) = serde_json::to_string(data)
         {
-            let _ = self.events.send(LiveMessage { event, data: data.into() });
+            let _ = self.events.send(LiveMessage { event, data: data.into(), changes: None });
         }
     }
 
@@ -482,11 +514,11 @@ impl IngestTask {
                     }
                     let tracks = self.ingest.tracks();
                     if self.events.receiver_count() > 0 {
-                        let data = self.track_json.event(&robot_id, seq, stamp_ns, received_ns, &tracks, &fusion.ended);
-                        let _ = self.events.send(LiveMessage { event: "tracks", data: data.into() });
+                        let (data, changes) = self.track_json.event(&robot_id, seq, stamp_ns, received_ns, &tracks, &fusion.ended);
+                        let _ = self.events.send(LiveMessage { event: "tracks", data: data.into(), changes: Some(changes.into()) });
                     }
+                    self.check_alerts(stamp_ns, arrived, &tracks).await;
                     self.live.write().unwrap_or_else(|p| p.into_inner()).tracks = tracks;
-                    self.check_alerts(stamp_ns, arrived).await;
                 }
                 Ok(Accepted::Late { record }) => self.store(arrived, Record::Frame(record)).await,
                 Ok(Accepted::Duplicate) | Err(_) => {}
@@ -500,9 +532,9 @@ impl IngestTask {
                     tracing::debug!(?ended, "site tracks ended with their robot");
                 }
                 let tracks = self.ingest.tracks();
-                self.live.write().unwrap_or_else(|p| p.into_inner()).tracks = tracks;
                 let now = now_ns();
-                self.check_alerts(now, arrived).await;
+                self.check_alerts(now, arrived, &tracks).await;
+                self.live.write().unwrap_or_else(|p| p.into_inner()).tracks = tracks;
                 self.publish_robots(now);
             }
             Input::RunLiveliness { key, alive } => {
@@ -514,16 +546,9 @@ impl IngestTask {
     }
 
     /// Proximity of the live person tracks to the robots present at `stamp_ns`.
-    async fn check_alerts(&mut self, stamp_ns: i64, arrived: Instant) {
-        let horizon_ns = 1_000_000_000;
-        let robots: Vec<(sitetrack_proto::Id, [f64; 2])> = self
-            .ingest
-            .robots()
-            .into_iter()
-            .filter(|r| r.token_alive && r.last_stamp_ns.is_some_and(|t| stamp_ns.saturating_sub(t).saturating_abs() <= horizon_ns))
-            .filter_map(|r| r.pose_site.map(|p| (r.robot_id, [p[0], p[1]])))
-            .collect();
-        let changes = self.monitor.update(stamp_ns, &self.ingest.tracks(), &robots);
+    async fn check_alerts(&mut self, stamp_ns: i64, arrived: Instant, tracks: &[SiteTrack]) {
+        let robots = self.ingest.present_robots(stamp_ns, 1_000_000_000);
+        let changes = self.monitor.update(stamp_ns, tracks, &robots);
         if changes.is_empty() {
             return;
         }
@@ -688,19 +713,34 @@ mod tests {
     }
 
     #[test]
-    fn the_cached_tracks_event_is_the_serialised_one_as_tracks_change_and_end() {
+    fn the_cached_tracks_event_is_the_serialised_one_and_changes_replay_to_it() {
         let mut cache = TrackJsonCache::default();
-        let steps: [(Vec<SiteTrack>, Vec<u64>); 4] = [
+        let steps: [(Vec<SiteTrack>, Vec<u64>); 5] = [
             (vec![track(1, 1.0), track(2, 2.0)], vec![]),
             (vec![track(1, 1.5), track(2, 2.0)], vec![]),
-            (vec![track(2, 2.0), track(3, 3.0)], vec![1]),
+            // Track 1 ended without being reported (its robot went offline meanwhile).
+            (vec![track(2, 2.0), track(3, 3.0)], vec![]),
+            (vec![track(2, 2.5), track(3, 3.0)], vec![]),
             (vec![], vec![2, 3]),
         ];
+        let mut replayed: BTreeMap<u64, serde_json::Value> = BTreeMap::new();
+        let mut changed_counts = Vec::new();
         for (tracks, ended) in steps {
-            let data = cache.event("robot-\"1\"", 3, 4, 6, &tracks, &ended);
-            let parsed: serde_json::Value = serde_json::from_str(&data).unwrap();
-            assert_eq!(parsed, serde_event("robot-\"1\"", &tracks, &ended));
+            let (data, changes) = cache.event("robot-\"1\"", 3, 4, 6, &tracks, &ended);
+            let full = serde_event("robot-\"1\"", &tracks, &ended);
+            assert_eq!(serde_json::from_str::<serde_json::Value>(&data).unwrap(), full);
             assert_eq!(cache.tracks.len(), tracks.len(), "ended tracks leave the cache");
+            // A client applying the changes in order holds the full list.
+            let c: serde_json::Value = serde_json::from_str(&changes).unwrap();
+            for t in c["tracks"].as_array().unwrap() {
+                replayed.insert(t["id"].as_u64().unwrap(), t.clone());
+            }
+            for id in c["ended"].as_array().unwrap() {
+                replayed.remove(&id.as_u64().unwrap());
+            }
+            assert_eq!(replayed.values().cloned().collect::<Vec<_>>(), full["tracks"].as_array().unwrap().clone());
+            changed_counts.push(c["tracks"].as_array().unwrap().len());
         }
+        assert_eq!(changed_counts, vec![2, 1, 1, 1, 0], "only what changed is sent");
     }
 }

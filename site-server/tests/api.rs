@@ -194,9 +194,20 @@ async fn the_stream_starts_with_a_snapshot_and_metrics_are_prometheus_text() {
     let data: serde_json::Value = serde_json::from_str(text.lines().nth(1).unwrap().strip_prefix("data: ").unwrap()).unwrap();
     assert_eq!(data["tracks"].as_array().unwrap().len(), 2);
     // Messages published after the snapshot follow it.
-    s.events.send(site_server::api::LiveMessage { event: "tracks", data: "{\"n\":1}".into() }).unwrap();
+    let message = || site_server::api::LiveMessage { event: "tracks", data: "{\"n\":2}".into(), changes: Some("{\"n\":1}".into()) };
+    s.events.send(message()).unwrap();
+    let next = body.frame().await.unwrap().unwrap().into_data().unwrap();
+    assert_eq!(String::from_utf8(next.to_vec()).unwrap(), "event: tracks\ndata: {\"n\":2}\n\n");
+    // ?tracks=changes: the changes' data instead; anything else is a bad request.
+    let get = |uri: &str| Request::get(uri).header("host", "localhost").body(Body::empty()).unwrap();
+    let r = app(s.clone()).oneshot(get("/api/v1/stream?tracks=changes")).await.unwrap();
+    let mut body = r.into_body();
+    let _snapshot = body.frame().await.unwrap().unwrap();
+    s.events.send(message()).unwrap();
     let next = body.frame().await.unwrap().unwrap().into_data().unwrap();
     assert_eq!(String::from_utf8(next.to_vec()).unwrap(), "event: tracks\ndata: {\"n\":1}\n\n");
+    let r = app(s.clone()).oneshot(get("/api/v1/stream?tracks=some")).await.unwrap();
+    assert_eq!(r.status(), StatusCode::BAD_REQUEST);
 
     let r = app(s).oneshot(Request::get("/metrics").header("host", "localhost").body(Body::empty()).unwrap()).await.unwrap();
     assert_eq!(r.headers()["content-type"], "text/plain; version=0.0.4");

@@ -60,6 +60,9 @@ pub struct LiveMessage {
     pub event: &'static str,
     /// Its JSON data.
     pub data: Arc<str>,
+    /// For `tracks` events: the data with only what changed since the previous `tracks`
+    /// event (the stream's `?tracks=changes`).
+    pub changes: Option<Arc<str>>,
 }
 
 /// Shared state of the HTTP side.

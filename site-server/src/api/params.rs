@@ -53,6 +53,18 @@ pub(super) fn parse_time(name: &str, text: &str) -> Result<i64, Problem> {
     i64::try_from(t.unix_timestamp_nanos()).map_err(|_| Problem::bad_request(format!("{name} is out of range")))
 }
 
+/// `GET /stream`.
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct StreamParams {
+    /// What a `tracks` event holds: `all` (default) every live site track; `changes` only
+    /// the tracks that changed since the previous `tracks` event, and in `ended` the ids
+    /// gone since (apply them in order to the `snapshot`; a client that falls behind gets
+    /// a fresh `snapshot`). For clients following many robots.
+    pub tracks: Option<String>,
+}
+
 /// `GET /tracks/live`.
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]

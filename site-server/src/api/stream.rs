@@ -13,15 +13,25 @@ use utoipa::ToSchema;
 use axum::http::StatusCode;
 
 use super::json::{AlertJson, RobotJson, SiteTrackJson, robot_json};
+use super::params::{ApiQuery, StreamParams};
 use super::{AppState, Problem};
 
 /// Live stream (Server-Sent Events): `snapshot` first (all live tracks and robots),
 /// then `tracks` after every fused frame, `alert` when a proximity alert starts or ends,
-/// and `robots` every second and on changes.
+/// and `robots` every second and on changes. With `?tracks=changes` a `tracks` event holds
+/// only the site tracks changed since the previous one and the ids ended since.
 /// A client that falls behind gets a fresh `snapshot` instead of the messages it missed.
-#[utoipa::path(get, path = "/api/v1/stream", responses((status = 200, description = "text/event-stream of snapshot, tracks and robots events"),
+#[utoipa::path(get, path = "/api/v1/stream", params(StreamParams), responses((status = 200, description = "text/event-stream of snapshot, tracks and robots events"),
     (status = 503, body = super::ProblemBody, content_type = "application/problem+json")))]
-pub(super) async fn live_stream(State(s): State<AppState>) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, Problem> {
+pub(super) async fn live_stream(
+    State(s): State<AppState>,
+    ApiQuery(q): ApiQuery<StreamParams>,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, Problem> {
+    let changes = match q.tracks.as_deref() {
+        None | Some("all") => false,
+        Some("changes") => true,
+        Some(other) => return Err(Problem::bad_request(format!("tracks={other:?}: expected all or changes"))),
+    };
     // The slot goes with the stream: it is freed when the client goes.
     let Ok(slot) = s.limits.stream_slots.clone().try_acquire_owned() else {
         s.metrics.http_refused("stream_clients");
@@ -29,7 +39,7 @@ pub(super) async fn live_stream(State(s): State<AppState>) -> Result<Sse<impl St
     };
     let rx = s.events.subscribe();
     let first = snapshot_event(&s);
-    let stream = stream::unfold((Some(first), rx, s, slot), |(pending, mut rx, mut s, slot)| async move {
+    let stream = stream::unfold((Some(first), rx, s, slot), move |(pending, mut rx, mut s, slot)| async move {
         if let Some(ev) = pending {
             return Some((Ok(ev), (None, rx, s, slot)));
         }
@@ -47,7 +57,13 @@ pub(super) async fn live_stream(State(s): State<AppState>) -> Result<Sse<impl St
             _ = shutdown => return None,
         };
         match received {
-            Ok(m) => Some((Ok(Event::default().event(m.event).data(&*m.data)), (None, rx, s, slot))),
+            Ok(m) => {
+                let data = match (&m.changes, changes) {
+                    (Some(c), true) => c,
+                    _ => &m.data,
+                };
+                Some((Ok(Event::default().event(m.event).data(&**data)), (None, rx, s, slot)))
+            }
             Err(broadcast::error::RecvError::Lagged(_)) => {
                 s.metrics.stream_lagged();
                 let ev = snapshot_event(&s);
