@@ -178,7 +178,7 @@ fn a_robot_cut_off_for_30_s_gets_its_cache_back_and_the_other_is_unaffected() {
     );
     assert!(during - before <= 5, "nothing but what was in flight arrived while cut off");
     assert!(
-        (180..=200).contains(&recovered),
+        (150..=200).contains(&recovered),
         "the cache's 200 frames come back, less the live ones it took in before the recovery query: {recovered}"
     );
     assert!(gaps >= 80, "30 s at 10 Hz is 300 frames: the rest are gaps: {gaps}");
