@@ -90,6 +90,25 @@ pub struct SiteTrack {
     pub robots: Vec<Id>,
 }
 
+impl SiteTrack {
+    /// A site track made of one contribution alone, first seen at `first_seen_ns`.
+    pub fn of_one(id: u64, first_seen_ns: i64, c: &Contribution) -> Self {
+        Self {
+            id,
+            stamp_ns: c.stamp_ns,
+            first_seen_ns,
+            position: c.position,
+            velocity: c.velocity,
+            covariance: c.covariance,
+            label: c.label,
+            confidence: c.confidence,
+            state: c.state,
+            half_width: c.half_width,
+            robots: vec![c.robot.clone()],
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 struct Entry {
     track: SiteTrack,
@@ -228,19 +247,7 @@ impl SiteFusion {
                 None => {
                     // 3. A new site track.
                     let id = self.allocate_id();
-                    let track = SiteTrack {
-                        id,
-                        stamp_ns: o.stamp_ns,
-                        first_seen_ns: o.stamp_ns,
-                        position: o.position,
-                        velocity: o.velocity,
-                        covariance: o.covariance,
-                        label: o.label,
-                        confidence: o.confidence,
-                        state: o.state,
-                        half_width: o.half_width,
-                        robots: vec![o.robot.clone()],
-                    };
+                    let track = SiteTrack::of_one(id, o.stamp_ns, &o);
                     self.entries.push(Entry { track, contributions: vec![o] });
                     result[i] = id;
                 }

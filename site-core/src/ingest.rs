@@ -658,19 +658,7 @@ impl Ingest {
                         b
                     }
                 };
-                SiteTrack {
-                    id: b.site_track_id,
-                    stamp_ns: o.stamp_ns,
-                    first_seen_ns: b.first_seen_ns,
-                    position: o.position,
-                    velocity: o.velocity,
-                    covariance: o.covariance,
-                    label: o.label,
-                    confidence: o.confidence,
-                    state: o.state,
-                    half_width: o.half_width,
-                    robots: vec![robot.clone()],
-                }
+                SiteTrack::of_one(b.site_track_id, b.first_seen_ns, o)
             })
             .collect()
     }
