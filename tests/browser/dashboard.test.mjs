@@ -210,6 +210,8 @@ if (!failed) {
     console.error(big.log().slice(-4000));
     const robots = await big.authed("/api/v1/robots").then((r) => r.json()).catch((err) => String(err));
     console.error("robots:", JSON.stringify(robots).slice(0, 6000));
+    const metrics = await big.authed("/metrics").then((r) => r.text()).catch((err) => String(err));
+    console.error("metrics:", metrics.split("\n").filter((l) => !l.startsWith("#") && !l.includes('robot="robot-')).join("\n"));
   } finally {
     await stopDemo(big);
   }
