@@ -67,7 +67,7 @@ def main():
         }
         for key, value in theirs.items():
             mine = ours[mode][key]
-            ok = abs(mine - value) < 1e-3 if isinstance(value, float) else mine == value
+            ok = abs(mine - value) < 1e-6 if isinstance(value, float) else mine == value
             print(f"{mode:>10} {key:<22} robot-agent {mine:<12.6g} py-motmetrics {value:<12.6g} {'ok' if ok else 'MISMATCH'}")
             failures += not ok
     if failures:

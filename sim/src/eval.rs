@@ -182,59 +182,100 @@ pub struct Scores {
     pub distance_errors_m: Vec<f64>,
 }
 
-/// Scores one mode's run.
+/// Scores one mode's run, as py-motmetrics scores the MOTChallenge files it writes.
+///
+/// Per frame: estimates that an optimal assignment over all workers (hidden ones too)
+/// gives to a hidden worker are dropped ("don't care"). The rest are matched to the
+/// visible workers as CLEAR MOT says: a worker keeps the track it was last matched to
+/// while that track is within the threshold, the others by an optimal assignment; a
+/// worker matched to another track than last time is an identity switch. IDF1 uses one
+/// global worker <-> track map maximising the frames in which the pair is within the
+/// threshold (co-occurrence, not only per-frame matches), as py-motmetrics does.
 pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Scores {
     let mut m = Scores { frames: exp.truth.len() as u64, ..Scores::default() };
     let mut last_match: BTreeMap<u32, u64> = BTreeMap::new();
+    // Frames in which a worker and a track were within the threshold (IDF1).
     let mut pair_frames: BTreeMap<(u32, u64), u64> = BTreeMap::new();
     let mut gt_ids = BTreeSet::new();
     let mut track_frames: BTreeMap<u64, (u64, u64)> = BTreeMap::new(); // (frames, matched)
     let mut position_error_sum = 0.0;
     let mut matches = 0u64;
     let mut pred_dets = 0u64;
+    let within = |g: &WorkerTruth, e: &TrackReport| {
+        let d = (g.x - e.x).hypot(g.y - e.y);
+        (d <= cfg.match_threshold_m).then_some(d)
+    };
     for (truth, tracks) in exp.truth.iter().zip(&run.tracks) {
-        let est: Vec<&TrackReport> = tracks.iter().filter(|t| is_person_estimate(run.mode, t)).collect();
-        m.estimates += est.len() as u64;
+        let all: Vec<&TrackReport> = tracks.iter().filter(|t| is_person_estimate(run.mode, t)).collect();
+        m.estimates += all.len() as u64;
+        // 1. Don't care: estimates the assignment over all workers gives to a hidden one.
         let gts = &truth.workers;
-        let mut costs = CostMatrix::new(gts.len(), est.len());
+        let mut costs = CostMatrix::new(gts.len(), all.len());
         for (i, g) in gts.iter().enumerate() {
-            for (j, e) in est.iter().enumerate() {
-                let d = (g.x - e.x).hypot(g.y - e.y);
-                if d <= cfg.match_threshold_m {
+            for (j, e) in all.iter().enumerate() {
+                if let Some(d) = within(g, e) {
                     costs.set(i, j, d);
                 }
             }
         }
-        let pairs = solve_assignment(&costs);
+        let dropped: BTreeSet<usize> = solve_assignment(&costs).into_iter().filter(|&(i, _)| !gts[i].visible).map(|(_, j)| j).collect();
+        let est: Vec<&TrackReport> = all.iter().enumerate().filter(|(j, _)| !dropped.contains(j)).map(|(_, e)| *e).collect();
+        let visible: Vec<&WorkerTruth> = gts.iter().filter(|g| g.visible).collect();
+
+        // 2. CLEAR MOT: continued matches first, then an optimal assignment of the rest.
+        let mut pairs: Vec<(usize, usize)> = Vec::new();
+        let mut gt_matched = vec![false; visible.len()];
         let mut est_matched = vec![false; est.len()];
-        let mut gt_matched = vec![false; gts.len()];
-        for &(i, j) in &pairs {
-            est_matched[j] = true;
-            gt_matched[i] = true;
-            let (g, e) = (&gts[i], est[j]);
-            if !g.visible {
-                continue; // don't care
+        for (i, g) in visible.iter().enumerate() {
+            if let Some(&prev) = last_match.get(&g.id)
+                && let Some(j) = est.iter().position(|e| e.id == prev)
+                && !est_matched[j]
+                && within(g, est[j]).is_some()
+            {
+                pairs.push((i, j));
+                gt_matched[i] = true;
+                est_matched[j] = true;
             }
-            matches += 1;
-            position_error_sum += costs.get(i, j).unwrap_or(0.0);
-            let d_est = (e.x - truth.robot_estimated[0]).hypot(e.y - truth.robot_estimated[1]);
-            let d_true = (g.x - truth.robot_true[0]).hypot(g.y - truth.robot_true[1]);
-            m.distance_errors_m.push((d_est - d_true).abs());
-            if let Some(prev) = last_match.insert(g.id, e.id)
-                && prev != e.id
+        }
+        let mut rest = CostMatrix::new(visible.len(), est.len());
+        for (i, g) in visible.iter().enumerate() {
+            for (j, e) in est.iter().enumerate() {
+                if let Some(d) = within(g, e)
+                    && !gt_matched[i]
+                    && !est_matched[j]
+                {
+                    rest.set(i, j, d);
+                }
+            }
+        }
+        for (i, j) in solve_assignment(&rest) {
+            if let Some(&prev) = last_match.get(&visible[i].id)
+                && prev != est[j].id
             {
                 m.id_switches += 1;
             }
-            *pair_frames.entry((g.id, e.id)).or_default() += 1;
+            pairs.push((i, j));
+            gt_matched[i] = true;
+            est_matched[j] = true;
+        }
+        for &(i, j) in &pairs {
+            let (g, e) = (visible[i], est[j]);
+            matches += 1;
+            position_error_sum += (g.x - e.x).hypot(g.y - e.y);
+            let d_est = (e.x - truth.robot_estimated[0]).hypot(e.y - truth.robot_estimated[1]);
+            let d_true = (g.x - truth.robot_true[0]).hypot(g.y - truth.robot_true[1]);
+            m.distance_errors_m.push((d_est - d_true).abs());
+            last_match.insert(g.id, e.id);
             track_frames.entry(e.id).or_default().1 += 1;
         }
         for (j, e) in est.iter().enumerate() {
-            let ignored = pairs.iter().any(|&(i, jj)| jj == j && !gts[i].visible);
-            if ignored {
-                continue;
-            }
             pred_dets += 1;
             track_frames.entry(e.id).or_default().0 += 1;
+            for g in &visible {
+                if within(g, e).is_some() {
+                    *pair_frames.entry((g.id, e.id)).or_default() += 1;
+                }
+            }
             if !est_matched[j] {
                 m.false_positives += 1;
                 let near_poster = (e.x - exp.poster[0]).hypot(e.y - exp.poster[1]) <= cfg.poster_radius_m;
@@ -243,16 +284,13 @@ pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Scores {
                 }
             }
         }
-        for (i, g) in gts.iter().enumerate() {
-            if !g.visible {
-                continue;
-            }
+        for (i, g) in visible.iter().enumerate() {
             gt_ids.insert(g.id);
             m.gt_worker_frames += 1;
             if !gt_matched[i] {
                 m.misses += 1;
             }
-            if est.iter().any(|e| (g.x - e.x).hypot(g.y - e.y) <= cfg.coverage_threshold_m) {
+            if all.iter().any(|e| (g.x - e.x).hypot(g.y - e.y) <= cfg.coverage_threshold_m) {
                 m.coverage += 1.0;
             }
         }
@@ -267,24 +305,32 @@ pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Scores {
         sorted.sort_by(f64::total_cmp);
         m.median_distance_error_m = sorted[sorted.len() / 2];
     }
-    // IDF1: one-to-one worker <-> track map maximising identity true positives.
+    m.idf1 = idf1(&gt_ids, &track_frames, &pair_frames, m.gt_worker_frames + pred_dets);
+    m.person_tracks = track_frames.len() as u64;
+    m.false_person_tracks = track_frames.values().filter(|(frames, matched)| *frames > 0 && 2 * matched < *frames).count() as u64;
+    m
+}
+
+/// IDF1 = 2 IDTP / (worker-frames + estimates), IDTP from the one-to-one worker <-> track
+/// map with the most co-occurring frames. Every pair is feasible (a pair that never
+/// co-occurs adds nothing), so the assignment maximises IDTP and nothing else.
+fn idf1(
+    gt_ids: &BTreeSet<u32>,
+    track_frames: &BTreeMap<u64, (u64, u64)>,
+    pair_frames: &BTreeMap<(u32, u64), u64>,
+    denominator: u64,
+) -> f64 {
     let gts: Vec<u32> = gt_ids.iter().copied().collect();
     let tids: Vec<u64> = track_frames.keys().copied().collect();
     let max_pair = pair_frames.values().copied().max().unwrap_or(0) as f64;
     let mut costs = CostMatrix::new(gts.len(), tids.len());
     for (i, g) in gts.iter().enumerate() {
         for (j, t) in tids.iter().enumerate() {
-            if let Some(&n) = pair_frames.get(&(*g, *t)) {
-                costs.set(i, j, max_pair - n as f64);
-            }
+            costs.set(i, j, max_pair - pair_frames.get(&(*g, *t)).copied().unwrap_or(0) as f64);
         }
     }
     let idtp: u64 = solve_assignment(&costs).iter().map(|&(i, j)| pair_frames.get(&(gts[i], tids[j])).copied().unwrap_or(0)).sum();
-    let denom = m.gt_worker_frames + pred_dets;
-    m.idf1 = if denom > 0 { 2.0 * idtp as f64 / denom as f64 } else { 0.0 };
-    m.person_tracks = track_frames.len() as u64;
-    m.false_person_tracks = track_frames.values().filter(|(frames, matched)| *frames > 0 && 2 * matched < *frames).count() as u64;
-    m
+    if denominator > 0 { 2.0 * idtp as f64 / denominator as f64 } else { 0.0 }
 }
 
 /// The CSV of DESIGN.md §3.3, header first.
@@ -312,10 +358,12 @@ pub fn write_track_csv_rows(out: &mut impl Write, stamp_ns: i64, robot_id: &str,
 
 /// MOTChallenge-3D ground truth: `frame,id,-1,-1,-1,-1,conf,x,y,z` (frames from 1;
 /// `conf` 0 marks a worker out of sight, which evaluators treat as "don't care").
+/// Positions are written in full (shortest round-trip) precision, so an outside scorer
+/// reads the very numbers scored here.
 pub fn write_mot_ground_truth(out: &mut impl Write, exp: &Experiment) -> std::io::Result<()> {
     for t in &exp.truth {
         for w in &t.workers {
-            writeln!(out, "{},{},-1,-1,-1,-1,{},{:.4},{:.4},0", t.index + 1, w.id, u8::from(w.visible), w.x, w.y)?;
+            writeln!(out, "{},{},-1,-1,-1,-1,{},{},{},0", t.index + 1, w.id, u8::from(w.visible), w.x, w.y)?;
         }
     }
     Ok(())
@@ -325,7 +373,7 @@ pub fn write_mot_ground_truth(out: &mut impl Write, exp: &Experiment) -> std::io
 pub fn write_mot_tracks(out: &mut impl Write, exp: &Experiment, run: &ModeRun) -> std::io::Result<()> {
     for (t, tracks) in exp.truth.iter().zip(&run.tracks) {
         for e in tracks.iter().filter(|e| is_person_estimate(run.mode, e)) {
-            writeln!(out, "{},{},-1,-1,-1,-1,{:.3},{:.4},{:.4},0", t.index + 1, e.id, e.confidence.max(0.01), e.x, e.y)?;
+            writeln!(out, "{},{},-1,-1,-1,-1,{:.3},{},{},0", t.index + 1, e.id, e.confidence.max(0.01), e.x, e.y)?;
         }
     }
     Ok(())
