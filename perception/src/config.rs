@@ -244,6 +244,29 @@ pub struct TrackerConfig {
     pub half_width_alpha: f64,
     /// Votes a label needs before a track carries it.
     pub min_label_votes: u32,
+    /// Mahalanobis gate of an association (squared, chi-square with 2 degrees of
+    /// freedom; 0 = off): a pair within `gate_m` is also refused when the object lies
+    /// this far outside the track's predicted position uncertainty. 13.8 is the 99.9%
+    /// point.
+    pub gate_chi2: f64,
+    /// A tentative track is confirmed once it has `min_hits` associations within this
+    /// many frames of its birth (k of n), and dropped when it cannot get them any more;
+    /// `min_hits` here is the paper's reading (dropped at its first miss).
+    pub confirm_window_frames: u32,
+    /// A track no LiDAR object matched but a camera box confirmed gets the static update
+    /// (held at its last position, velocity driven to zero) at once only below this
+    /// speed, m/s; a faster one is first predicted for `moving_coast_frames` frames: a
+    /// walker the LiDAR missed for a frame is not pulled back and stopped.
+    pub static_hold_max_speed_mps: f64,
+    /// Frames a fast camera-confirmed track is predicted through LiDAR misses before the
+    /// static update holds it (a worker who stopped and went static in the grid).
+    pub moving_coast_frames: u32,
+    /// Longest a track lives on camera confirmations alone, ms (0 = no bound): after it,
+    /// boxes no longer raise its life and it fades like any track the LiDAR lost.
+    pub camera_hold_max_ms: u64,
+    /// Factor on a track's label votes at each new observation (1 = never forget): the
+    /// label follows what the camera has said lately.
+    pub label_vote_decay: f32,
 }
 
 impl Default for TrackerConfig {
@@ -261,7 +284,37 @@ impl Default for TrackerConfig {
             stationary_speed_mps: 0.2,
             half_width_alpha: 0.3,
             min_label_votes: 2,
+            gate_chi2: 0.0,
+            confirm_window_frames: 5,
+            static_hold_max_speed_mps: 0.5,
+            moving_coast_frames: 3,
+            camera_hold_max_ms: 60_000,
+            label_vote_decay: 0.98,
         }
+    }
+}
+
+impl TrackerConfig {
+    /// The tracker as the paper describes it (DESIGN.md §1.4): a tentative track dies at
+    /// its first miss, every camera-confirmed track the LiDAR missed is held in place, the
+    /// camera may hold a track for ever, and label votes never fade.
+    pub fn paper() -> Self {
+        Self {
+            confirm_window_frames: Self::default().min_hits,
+            moving_coast_frames: 0,
+            camera_hold_max_ms: 0,
+            label_vote_decay: 1.0,
+            gate_chi2: 0.0,
+            ..Self::default()
+        }
+    }
+}
+
+impl PipelineConfig {
+    /// The paper's method as first built (`config/paper.toml`): the defaults with the
+    /// paper's tracker, for comparison with what the defaults add.
+    pub fn paper() -> Self {
+        Self { tracker: TrackerConfig::paper(), ..Self::default() }
     }
 }
 
@@ -319,6 +372,10 @@ impl PipelineConfig {
             check(v.is_finite() && v > 0.0, name, "must be > 0")?;
         }
         check((0.0..=1.0).contains(&t.half_width_alpha), "tracker.half_width_alpha", "must be in [0, 1]")?;
+        check(t.gate_chi2.is_finite() && t.gate_chi2 >= 0.0, "tracker.gate_chi2", "must be >= 0 (0 = off)")?;
+        check(t.confirm_window_frames >= t.min_hits, "tracker.confirm_window_frames", "must be >= min_hits")?;
+        check(t.static_hold_max_speed_mps >= 0.0, "tracker.static_hold_max_speed_mps", "must be >= 0")?;
+        check(t.label_vote_decay > 0.0 && t.label_vote_decay <= 1.0, "tracker.label_vote_decay", "must be in (0, 1]")?;
         Ok(())
     }
 }

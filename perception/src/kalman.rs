@@ -82,6 +82,17 @@ impl ConstantVelocityKf {
         self.p = symmetrise(f * self.p * f.transpose() + process_noise(dt, sigma_accel));
     }
 
+    /// Squared Mahalanobis distance of a position measurement from the position
+    /// predicted `dt` ahead (innovation covariance `H P' H^T + r`); `None` when singular.
+    pub fn mahalanobis2(&self, dt: f64, sigma_accel: f64, z: [f64; 2], r: Matrix2<f64>) -> Option<f64> {
+        let f = transition(dt);
+        let p = f * self.p * f.transpose() + process_noise(dt, sigma_accel);
+        let h = observation();
+        let innovation = Vector2::new(z[0], z[1]) - h * (f * self.x);
+        let s_inv = (h * p * h.transpose() + r).try_inverse()?;
+        Some((innovation.transpose() * s_inv * innovation)[(0, 0)])
+    }
+
     /// Observation update with a position measurement of covariance `r`.
     pub fn update_position(&mut self, z: [f64; 2], r: Matrix2<f64>) -> Result<(), SingularInnovation> {
         let h = observation();

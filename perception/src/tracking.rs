@@ -80,27 +80,44 @@ struct Track {
     half_width: f64,
     life: u32,
     hits: u32,
+    /// Frames since birth (for k-of-n confirmation).
+    age: u32,
     confirmed: bool,
-    votes: [u32; Label::ALL.len()],
-    observations: u32,
+    /// Label votes and observations, each decayed by `label_vote_decay` per observation.
+    votes: [f32; Label::ALL.len()],
+    observations: f32,
     last_measurement: [f64; 2],
+    /// Stamp of the last LiDAR association (bounds the camera-only hold).
+    last_lidar_ns: i64,
+    /// Consecutive frames without a LiDAR association.
+    lidar_misses: u32,
     lidar: bool,
     camera: bool,
 }
 
 impl Track {
     fn label(&self, min_votes: u32) -> (Label, f32) {
-        let best = Label::ALL.iter().copied().filter(|&l| l != Label::Unknown).max_by_key(|l| self.votes[l.index()]);
+        let best = Label::ALL
+            .iter()
+            .copied()
+            .filter(|&l| l != Label::Unknown)
+            .max_by(|a, b| self.votes[a.index()].total_cmp(&self.votes[b.index()]));
         match best {
-            Some(l) if self.votes[l.index()] >= min_votes.max(1) => (l, self.votes[l.index()] as f32 / self.observations.max(1) as f32),
+            // A small tolerance: decayed votes sum to a hair under a whole number.
+            Some(l) if self.votes[l.index()] + 1e-3 >= min_votes.max(1) as f32 => {
+                (l, (self.votes[l.index()] / self.observations.max(1e-6)).min(1.0))
+            }
             _ => (Label::Unknown, 0.0),
         }
     }
 
-    fn vote(&mut self, label: Option<(Label, f32)>) {
-        self.observations += 1;
+    fn vote(&mut self, label: Option<(Label, f32)>, decay: f32) {
+        self.observations = self.observations * decay + 1.0;
+        for v in &mut self.votes {
+            *v *= decay;
+        }
         if let Some((l, _)) = label {
-            self.votes[l.index()] += 1;
+            self.votes[l.index()] += 1.0;
         }
     }
 }
@@ -137,12 +154,15 @@ impl Tracker {
         let mut counts = StepCounts::default();
 
         // 1. LiDAR objects <-> predicted tracks, gated optimal assignment on distance.
+        let r = Matrix2::identity() * (cfg.sigma_measurement_m * cfg.sigma_measurement_m);
         let mut costs = CostMatrix::new(self.tracks.len(), observations.len());
         for (i, t) in self.tracks.iter().enumerate() {
             let [px, py] = t.kf.predicted_position(dt);
             for (j, o) in observations.iter().enumerate() {
                 let d = (px - o.x).hypot(py - o.y);
-                if d <= cfg.gate_m {
+                let inside = cfg.gate_chi2 <= 0.0
+                    || t.kf.mahalanobis2(dt, cfg.sigma_accel_mps2, [o.x, o.y], r).is_some_and(|m2| m2 <= cfg.gate_chi2);
+                if d <= cfg.gate_m && inside {
                     costs.set(i, j, d);
                 }
             }
@@ -154,21 +174,44 @@ impl Tracker {
             obs_used[j] = true;
         }
 
-        // 2. Leftover boxes <-> confirmed tracks that no object matched, by azimuth.
+        // 2. Leftover boxes <-> confirmed tracks that no object matched, by azimuth (a
+        // track held on boxes alone for longer than the bound takes none).
         let mut track_box: Vec<Option<usize>> = vec![None; self.tracks.len()];
+        // Whether a track the camera confirms is held (stopped) rather than predicted.
+        let mut track_held: Vec<bool> = vec![true; self.tracks.len()];
+        let hold_ns = i64::try_from(cfg.camera_hold_max_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
+        let may_hold = |t: &Track| cfg.camera_hold_max_ms == 0 || stamp_ns.saturating_sub(t.last_lidar_ns) <= hold_ns;
         if let Some(cam) = camera {
-            let sight = |t: &Track| {
-                let [x, y] = t.kf.position();
+            let sight_at = |[x, y]: [f64; 2]| {
                 let (azimuth_rad, range_m) = camera::camera_azimuth(cam.camera_from_map, x, y, cam.track_z_m);
                 camera::Sighting { azimuth_rad, range_m }
             };
-            let candidates: Vec<(usize, camera::Sighting)> = self
+            let nearest_box = |s: &camera::Sighting| {
+                cam.boxes.iter().map(|b| crate::geometry::azimuth_distance(b.center_rad, s.azimuth_rad)).fold(f64::INFINITY, f64::min)
+            };
+            // Two hypotheses for a fast track the LiDAR lost: still walking (where it will
+            // be) or stopped (where it was last measured); the camera tells them apart.
+            // A slow one, or one lost for longer than `moving_coast_frames`, is stopped.
+            let hypothesis = |t: &Track| -> (camera::Sighting, bool) {
+                let [vx, vy] = t.kf.velocity();
+                let fast = vx.hypot(vy) > cfg.static_hold_max_speed_mps && t.lidar_misses < cfg.moving_coast_frames;
+                let held = sight_at(if fast { t.last_measurement } else { t.kf.position() });
+                if !fast {
+                    return (held, true);
+                }
+                let walking = sight_at(t.kf.predicted_position(dt));
+                if nearest_box(&held) < nearest_box(&walking) { (held, true) } else { (walking, false) }
+            };
+            let candidates: Vec<(usize, camera::Sighting, bool)> = self
                 .tracks
                 .iter()
                 .enumerate()
-                .filter(|(i, t)| track_obs[*i].is_none() && t.confirmed)
-                .map(|(i, t)| (i, sight(t)))
-                .filter(|(_, s)| s.range_m <= cam.max_range_m)
+                .filter(|(i, t)| track_obs[*i].is_none() && t.confirmed && may_hold(t))
+                .map(|(i, t)| {
+                    let (s, held) = hypothesis(t);
+                    (i, s, held)
+                })
+                .filter(|(_, s, _)| s.range_m <= cam.max_range_m)
                 .collect();
             // Tracks that this frame's objects support hide what lies behind them too.
             let occluders: Vec<camera::Sighting> = self
@@ -176,17 +219,18 @@ impl Tracker {
                 .iter()
                 .enumerate()
                 .filter(|(i, t)| track_obs[*i].is_some() && t.confirmed && t.label(cfg.min_label_votes).0 == Label::Person)
-                .map(|(_, t)| sight(t))
+                .map(|(_, t)| sight_at(t.kf.position()))
                 .collect();
             let sightings: Vec<camera::Sighting> = candidates.iter().map(|c| c.1).collect();
             for (k, b) in camera::match_front_most(&sightings, &occluders, cam.boxes, cam.gate_margin_rad, cam.occlusion_margin_m) {
                 track_box[candidates[k].0] = Some(b);
+                track_held[candidates[k].0] = candidates[k].2;
             }
         }
 
         // 3. Apply the life rules and the filter steps.
-        let r = Matrix2::identity() * (cfg.sigma_measurement_m * cfg.sigma_measurement_m);
         for (i, t) in self.tracks.iter_mut().enumerate() {
+            t.age = t.age.saturating_add(1);
             if let Some(j) = track_obs[i] {
                 let o = observations[j];
                 t.kf.predict(dt, cfg.sigma_accel_mps2);
@@ -196,31 +240,52 @@ impl Tracker {
                 t.life = cfg.life_max;
                 t.hits += 1;
                 t.confirmed |= t.hits >= cfg.min_hits;
-                t.vote(o.label);
+                t.vote(o.label, cfg.label_vote_decay);
                 t.half_width += cfg.half_width_alpha * (o.half_width - t.half_width);
                 t.last_measurement = [o.x, o.y];
+                t.last_lidar_ns = stamp_ns;
+                t.lidar_misses = 0;
                 t.lidar = true;
                 t.camera = o.label.is_some();
                 counts.associated += 1;
             } else if let (Some(b), Some(cam)) = (track_box[i], camera) {
-                // Temporarily static: no motion prediction; time still adds uncertainty.
-                t.kf.p += crate::kalman::process_noise(dt, cfg.sigma_accel_mps2);
-                let held = t.last_measurement;
-                if t.kf.update_static(held, cfg.sigma_static_position_m, cfg.sigma_static_velocity_mps).is_err() {
-                    t.kf = ConstantVelocityKf::new(held, [0.0, 0.0], cfg.sigma_static_position_m, cfg.sigma_static_velocity_mps);
+                t.lidar_misses = t.lidar_misses.saturating_add(1);
+                if !track_held[i] {
+                    // Walking and missed by the LiDAR this frame: predicted, not snapped back.
+                    t.kf.predict(dt, cfg.sigma_accel_mps2);
+                } else {
+                    // Temporarily static: no motion prediction; time still adds uncertainty.
+                    t.kf.p += crate::kalman::process_noise(dt, cfg.sigma_accel_mps2);
+                    let held = t.last_measurement;
+                    if t.kf.update_static(held, cfg.sigma_static_position_m, cfg.sigma_static_velocity_mps).is_err() {
+                        t.kf = ConstantVelocityKf::new(held, [0.0, 0.0], cfg.sigma_static_position_m, cfg.sigma_static_velocity_mps);
+                    }
                 }
                 t.life = (t.life + cfg.camera_life_bonus).min(cfg.life_max);
                 let cue = cam.boxes[b];
-                t.vote(Some((cue.label, cue.score)));
+                t.vote(Some((cue.label, cue.score)), cfg.label_vote_decay);
                 t.lidar = false;
                 t.camera = true;
                 counts.camera_confirmed += 1;
             } else {
                 t.kf.predict(dt, cfg.sigma_accel_mps2);
-                t.life = if t.confirmed { t.life.saturating_sub(1) } else { 0 };
+                t.lidar_misses = t.lidar_misses.saturating_add(1);
+                // A tentative track survives misses while it can still reach min_hits
+                // within its confirmation window.
+                let can_confirm = t.age < cfg.confirm_window_frames && t.hits + (cfg.confirm_window_frames - t.age) >= cfg.min_hits;
+                t.life = if t.confirmed {
+                    t.life.saturating_sub(1)
+                } else if can_confirm {
+                    t.life
+                } else {
+                    0
+                };
                 t.lidar = false;
                 t.camera = false;
                 counts.coasted += 1;
+            }
+            if !t.confirmed && t.age >= cfg.confirm_window_frames {
+                t.life = 0;
             }
         }
         let before = self.tracks.len();
@@ -238,14 +303,17 @@ impl Tracker {
                 half_width: o.half_width,
                 life: cfg.life_max,
                 hits: 1,
+                age: 1,
                 confirmed: cfg.min_hits <= 1,
-                votes: [0; Label::ALL.len()],
-                observations: 0,
+                votes: [0.0; Label::ALL.len()],
+                observations: 0.0,
                 last_measurement: [o.x, o.y],
+                last_lidar_ns: stamp_ns,
+                lidar_misses: 0,
                 lidar: true,
                 camera: o.label.is_some(),
             };
-            t.vote(o.label);
+            t.vote(o.label, cfg.label_vote_decay);
             self.next_id += 1;
             self.tracks.push(t);
             counts.born += 1;
@@ -334,11 +402,29 @@ mod tests {
         assert_eq!(tr.reports()[0].life, cfg.life_max - 2);
         tr.step(6 * DT_NS, &[obs(1.0, 1.0)], None);
         assert_eq!(tr.reports()[0].life, cfg.life_max);
-        // A tentative track seen once and then missed is gone at once.
+        // A tentative track seen once lives while it can still get min_hits (3) within
+        // confirm_window_frames (5) of its birth: two more misses, not three.
         tr.step(7 * DT_NS, &[obs(1.0, 1.0), obs(5.0, 5.0)], None);
         assert_eq!(tr.tracks.len(), 2);
-        tr.step(8 * DT_NS, &[obs(1.0, 1.0)], None);
+        for k in 8..10 {
+            tr.step(k * DT_NS, &[obs(1.0, 1.0)], None);
+            assert_eq!(tr.tracks.len(), 2, "frame {k}");
+        }
+        tr.step(10 * DT_NS, &[obs(1.0, 1.0)], None);
         assert_eq!(tr.tracks.len(), 1);
+        // With the window at min_hits (the paper's reading) it is gone at its first miss.
+        let paper = TrackerConfig { confirm_window_frames: cfg.min_hits, ..cfg.clone() };
+        let mut tr = Tracker::new(&paper);
+        tr.step(0, &[obs(5.0, 5.0)], None);
+        tr.step(DT_NS, &[], None);
+        assert!(tr.tracks.is_empty());
+        // Two hits and a miss within the window still confirm (k of n).
+        let mut tr = Tracker::new(&cfg);
+        let seen = [obs(5.0, 5.0)];
+        for (k, hit) in [true, false, true, true].into_iter().enumerate() {
+            tr.step(k as i64 * DT_NS, if hit { &seen[..] } else { &[] }, None);
+        }
+        assert_eq!(tr.reports().len(), 1);
     }
 
     #[test]
@@ -392,7 +478,7 @@ mod tests {
 
     #[test]
     fn labels_need_votes() {
-        let cfg = TrackerConfig::default();
+        let cfg = TrackerConfig { label_vote_decay: 1.0, ..TrackerConfig::default() };
         let mut tr = Tracker::new(&cfg);
         tr.step(0, &[person(0.0, 0.0)], None);
         tr.step(DT_NS, &[obs(0.0, 0.0)], None);
@@ -402,6 +488,81 @@ mod tests {
         let r = tr.reports()[0];
         assert_eq!(r.label, Label::Person);
         assert!((r.confidence - 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn label_votes_decay_so_the_label_follows_the_camera() {
+        let cfg = TrackerConfig { label_vote_decay: 0.8, ..TrackerConfig::default() };
+        let mut tr = Tracker::new(&cfg);
+        let machine = |x: f64| Observation { label: Some((Label::Vehicle, 0.9)), ..obs(x, 0.0) };
+        for k in 0..10 {
+            tr.step(k * DT_NS, &[machine(0.0)], None);
+        }
+        assert_eq!(tr.reports()[0].label, Label::Vehicle);
+        for k in 10..16 {
+            tr.step(k * DT_NS, &[person(0.0, 0.0)], None);
+        }
+        let r = tr.reports()[0];
+        assert_eq!(r.label, Label::Person, "six recent person votes outweigh ten old ones at decay 0.8");
+        assert!(r.confidence > 0.5 && r.confidence <= 1.0, "{}", r.confidence);
+    }
+
+    #[test]
+    fn a_walker_missed_by_the_lidar_is_predicted_not_pulled_back() {
+        let cfg = TrackerConfig::default();
+        let mut tr = Tracker::new(&cfg);
+        let mut stamp = 0;
+        for k in 0..20 {
+            tr.step(stamp, &[person(0.1 * k as f64, 0.0)], None);
+            stamp += DT_NS;
+        }
+        // Camera at (-3, 0); the walker goes on along +x, on the camera's bearing 0.
+        let camera_from_map = Isometry3::new(Vector3::new(-3.0, 0.0, 1.0), Vector3::zeros()).inverse();
+        let boxes = [AzimuthBox { center_rad: 0.0, half_width_rad: 0.05, label: Label::Person, score: 0.8 }];
+        let cues = CameraCues {
+            camera_from_map: &camera_from_map,
+            track_z_m: 1.0,
+            boxes: &boxes,
+            gate_margin_rad: 0.05,
+            max_range_m: 15.0,
+            occlusion_margin_m: 1.5,
+        };
+        // One LiDAR miss: the track moves on at walking speed, then takes the next object.
+        tr.step(stamp, &[], Some(&cues));
+        stamp += DT_NS;
+        let r = tr.reports()[0];
+        assert!(r.x > 1.95 && r.vx > 0.8, "predicted through the miss: {r:?}");
+        tr.step(stamp, &[person(2.1, 0.0)], None);
+        let r = tr.reports()[0];
+        assert!(r.vx > 0.8 && (r.x - 2.1).abs() < 0.1, "{r:?}");
+    }
+
+    #[test]
+    fn the_camera_alone_holds_a_track_for_a_bounded_time() {
+        let cfg = TrackerConfig { camera_hold_max_ms: 2_000, ..TrackerConfig::default() };
+        let mut tr = Tracker::new(&cfg);
+        for k in 0..5 {
+            tr.step(k * DT_NS, &[person(2.0, 0.0)], None);
+        }
+        let camera_from_map = Isometry3::new(Vector3::new(-3.0, 0.0, 1.0), Vector3::zeros()).inverse();
+        let boxes = [AzimuthBox { center_rad: 0.0, half_width_rad: 0.05, label: Label::Person, score: 0.8 }];
+        let cues = CameraCues {
+            camera_from_map: &camera_from_map,
+            track_z_m: 1.0,
+            boxes: &boxes,
+            gate_margin_rad: 0.05,
+            max_range_m: 15.0,
+            occlusion_margin_m: 1.5,
+        };
+        let mut last_alive = 0;
+        for k in 5..60 {
+            tr.step(k * DT_NS, &[], Some(&cues));
+            if !tr.reports().is_empty() {
+                last_alive = k;
+            }
+        }
+        // Held 2 s after the last LiDAR hit (frame 4), then life_max frames of fading.
+        assert_eq!(last_alive, 4 + 20 + i64::from(cfg.life_max) - 1);
     }
 
     #[test]

@@ -315,6 +315,12 @@ mod tests {
     }
 
     #[test]
+    fn shipped_paper_preset_parses_to_the_papers_tracker() {
+        let parsed = pipeline_from_toml(include_str!("../config/paper.toml")).expect("paper.toml parses");
+        assert_eq!(parsed, PipelineConfig::paper());
+    }
+
+    #[test]
     fn partial_pipeline_config_keeps_other_defaults() {
         let parsed = pipeline_from_toml("[grid]\ngamma = 0.8\n").expect("parses");
         assert_eq!(parsed.grid.gamma, 0.8);
