@@ -22,6 +22,8 @@ pub struct DynamicObject {
     pub points: u32,
     /// Dynamic cells in the object.
     pub cells: u32,
+    /// Map z of the object's highest point, metres.
+    pub top_z: f64,
 }
 
 /// Objects rejected by the gates, for the frame's counters.
@@ -33,6 +35,20 @@ pub struct ClusterCounts {
 
 /// Groups dynamic cells into objects; `resolution_m` is the grid's cell edge.
 pub fn cluster(cells: &[DynamicCell], resolution_m: f64, config: &ClusterConfig, objects: &mut Vec<DynamicObject>) -> ClusterCounts {
+    cluster_within(cells, resolution_m, config, 1, objects)
+}
+
+/// As [`cluster`], with cells up to `reach` cells apart (in x and in y) joined: reach 1
+/// is 8-connectivity; reach 2 also bridges one-cell gaps (a wall a sparse LiDAR hits in
+/// patches is one wall).
+pub fn cluster_within(
+    cells: &[DynamicCell],
+    resolution_m: f64,
+    config: &ClusterConfig,
+    reach: u32,
+    objects: &mut Vec<DynamicObject>,
+) -> ClusterCounts {
+    let reach = i64::from(reach.max(1));
     objects.clear();
     let mut counts = ClusterCounts::default();
     let index: HashMap<(u32, u32), usize> = cells.iter().enumerate().map(|(k, c)| ((c.ix, c.iy), k)).collect();
@@ -44,7 +60,7 @@ pub fn cluster(cells: &[DynamicCell], resolution_m: f64, config: &ClusterConfig,
         }
         seen[start] = true;
         stack.push(start);
-        let (mut sx, mut sy, mut n, mut ncells) = (0.0f64, 0.0f64, 0u32, 0u32);
+        let (mut sx, mut sy, mut n, mut ncells, mut top) = (0.0f64, 0.0f64, 0u32, 0u32, f64::NEG_INFINITY);
         let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (u32::MAX, 0u32, u32::MAX, 0u32);
         while let Some(k) = stack.pop() {
             let c = cells[k];
@@ -52,12 +68,13 @@ pub fn cluster(cells: &[DynamicCell], resolution_m: f64, config: &ClusterConfig,
             sy += c.sum_y;
             n += c.points;
             ncells += 1;
+            top = top.max(c.z_max);
             x_lo = x_lo.min(c.ix);
             x_hi = x_hi.max(c.ix);
             y_lo = y_lo.min(c.iy);
             y_hi = y_hi.max(c.iy);
-            for dy in -1i64..=1 {
-                for dx in -1i64..=1 {
+            for dy in -reach..=reach {
+                for dx in -reach..=reach {
                     let (qx, qy) = (i64::from(c.ix) + dx, i64::from(c.iy) + dy);
                     if qx < 0 || qy < 0 {
                         continue;
@@ -80,7 +97,14 @@ pub fn cluster(cells: &[DynamicCell], resolution_m: f64, config: &ClusterConfig,
             counts.too_few_points += 1;
             continue;
         }
-        objects.push(DynamicObject { x: sx / f64::from(n), y: sy / f64::from(n), half_width: extent / 2.0, points: n, cells: ncells });
+        objects.push(DynamicObject {
+            x: sx / f64::from(n),
+            y: sy / f64::from(n),
+            half_width: extent / 2.0,
+            points: n,
+            cells: ncells,
+            top_z: top,
+        });
     }
     counts
 }
@@ -90,7 +114,7 @@ mod tests {
     use super::*;
 
     fn cell(ix: u32, iy: u32, x: f64, y: f64, points: u32) -> DynamicCell {
-        DynamicCell { ix, iy, sum_x: x * f64::from(points), sum_y: y * f64::from(points), points }
+        DynamicCell { ix, iy, sum_x: x * f64::from(points), sum_y: y * f64::from(points), points, z_max: 1.5 }
     }
 
     #[test]

@@ -58,6 +58,8 @@ pub struct PipelineConfig {
     pub fusion: CameraMatchConfig,
     /// The tracker.
     pub tracker: TrackerConfig,
+    /// Workers found standing still (fusion mode).
+    pub still: StillConfig,
 }
 
 /// Which cell state a cell's reward is keyed on.
@@ -216,6 +218,38 @@ impl Default for CameraMatchConfig {
     }
 }
 
+/// Workers found while they stand still (fusion mode): the grid flags only what moves,
+/// so a worker never seen walking, or one the grid has absorbed, is found as a cluster of
+/// occupied, non-dynamic cells whose highest points are at a person's height, narrow as a
+/// person, on the bearing of a camera box that no moving object took. Walls and columns
+/// (reaching above `top_max_m`), piles (below `top_min_m`) and wide things (above
+/// `max_extent_m`) never qualify, so a false box on structure finds nothing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StillConfig {
+    /// Look for still workers at all. Off by default: on the simulator's 16-beam LiDAR a
+    /// wall seen at a grazing angle breaks into person-sized patches, and a false box on
+    /// one (the poster) becomes a person track.
+    pub enabled: bool,
+    /// Lowest and highest top of a person's cells above the floor, metres.
+    pub top_min_m: f64,
+    pub top_max_m: f64,
+    /// Largest footprint of a person's cells, metres.
+    pub max_extent_m: f64,
+    /// Fewest points of a person's cells.
+    pub min_points: u32,
+    /// Occupied cells up to this many cells apart belong to one thing (2 bridges the
+    /// gaps in a wall a sparse LiDAR hits in patches; a person must stand that clear of
+    /// structure to be found).
+    pub reach_cells: u32,
+}
+
+impl Default for StillConfig {
+    fn default() -> Self {
+        Self { enabled: false, top_min_m: 1.2, top_max_m: 2.0, max_extent_m: 0.9, min_points: 4, reach_cells: 2 }
+    }
+}
+
 /// The modified Kalman tracker (DESIGN.md §1.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -349,6 +383,9 @@ impl PipelineConfig {
         }
         check(g.tau_dynamic.is_finite(), "grid.tau_dynamic", "must be finite")?;
         check(self.cluster.max_extent_m > 0.0, "cluster.max_extent_m", "must be > 0")?;
+        let st = &self.still;
+        check(st.top_min_m.is_finite() && st.top_min_m < st.top_max_m, "still.top_min_m", "must be below still.top_max_m")?;
+        check(st.max_extent_m > 0.0, "still.max_extent_m", "must be > 0")?;
         let c = &self.camera;
         check(c.panorama_width_px.is_finite() && c.panorama_width_px >= 1.0, "camera.panorama_width_px", "must be >= 1")?;
         check(c.theta0_rad.is_finite(), "camera.theta0_rad", "must be finite")?;

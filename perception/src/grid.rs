@@ -46,6 +46,8 @@ pub struct DynamicCell {
     pub sum_x: f64,
     pub sum_y: f64,
     pub points: u32,
+    /// Map z of the cell's highest point, metres.
+    pub z_max: f64,
 }
 
 /// Points skipped by one grid update, by reason.
@@ -76,7 +78,17 @@ pub struct OccupancyGrid {
     frame: u32,
     touched: Vec<u32>,
     occupied: Vec<u32>,
-    sums: Vec<(f64, f64, u32)>,
+    sums: Vec<CellSum>,
+}
+
+/// What the points of one occupied cell add up to in a frame.
+#[derive(Debug, Clone, Copy)]
+struct CellSum {
+    x: f64,
+    y: f64,
+    points: u32,
+    /// Highest point of the cell, map z.
+    z_max: f64,
 }
 
 impl OccupancyGrid {
@@ -202,14 +214,15 @@ impl OccupancyGrid {
             if self.state_frame[i] == self.frame {
                 let s = self.slot[i] as usize;
                 let e = &mut self.sums[s];
-                e.0 += x;
-                e.1 += y;
-                e.2 += 1;
+                e.x += x;
+                e.y += y;
+                e.points += 1;
+                e.z_max = e.z_max.max(z);
             } else {
                 self.touch(i, CellState::Occupied);
                 self.slot[i] = self.occupied.len() as u32;
                 self.occupied.push(i as u32);
-                self.sums.push((x, y, 1));
+                self.sums.push(CellSum { x, y, points: 1, z_max: z });
             }
         }
 
@@ -286,11 +299,39 @@ impl OccupancyGrid {
             self.value[i] = after;
             self.written[i] = self.frame;
             if state == CellState::Occupied && before < tau {
-                let (sx, sy, n) = self.sums[self.slot[i] as usize];
-                dynamic.push(DynamicCell { ix: (i % self.nx) as u32, iy: (i / self.nx) as u32, sum_x: sx, sum_y: sy, points: n });
+                let e = &self.sums[self.slot[i] as usize];
+                dynamic.push(DynamicCell {
+                    ix: (i % self.nx) as u32,
+                    iy: (i / self.nx) as u32,
+                    sum_x: e.x,
+                    sum_y: e.y,
+                    points: e.points,
+                    z_max: e.z_max,
+                });
             }
         }
         counts
+    }
+}
+
+impl OccupancyGrid {
+    /// Fills `out` (cleared first) with every occupied cell of the last frame, dynamic or
+    /// not: structure (whose cells the ray tracing flickers between free and occupied, so
+    /// some are dynamic) and people, standing or walking.
+    pub fn occupied_cells(&self, out: &mut Vec<DynamicCell>) {
+        out.clear();
+        for (k, &i) in self.occupied.iter().enumerate() {
+            let e = self.sums[k];
+            let i = i as usize;
+            out.push(DynamicCell {
+                ix: (i % self.nx) as u32,
+                iy: (i / self.nx) as u32,
+                sum_x: e.x,
+                sum_y: e.y,
+                points: e.points,
+                z_max: e.z_max,
+            });
+        }
     }
 }
 

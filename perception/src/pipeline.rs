@@ -91,6 +91,8 @@ pub struct Counters {
     pub objects: u64,
     /// Components larger than a person, dropped.
     pub objects_too_large: u64,
+    /// Still, person-shaped clusters that a camera box confirmed (fusion mode).
+    pub still_objects: u64,
     /// Components with too few points, dropped.
     pub objects_too_few_points: u64,
 }
@@ -120,6 +122,8 @@ pub struct Pipeline {
     counters: Counters,
     dynamic: Vec<DynamicCell>,
     objects: Vec<DynamicObject>,
+    still_cells: Vec<DynamicCell>,
+    still_objects: Vec<DynamicObject>,
 }
 
 impl Pipeline {
@@ -136,6 +140,8 @@ impl Pipeline {
             counters: Counters::default(),
             dynamic: Vec::new(),
             objects: Vec::new(),
+            still_cells: Vec::new(),
+            still_objects: Vec::new(),
         })
     }
 
@@ -147,6 +153,43 @@ impl Pipeline {
     /// The occupancy grid, for inspection.
     pub fn grid(&self) -> &OccupancyGrid {
         &self.grid
+    }
+
+    /// Person-shaped clusters of the frame's occupied cells matched to `boxes`
+    /// by bearing, front-most first: labelled observations, and which boxes they took.
+    fn still_workers(
+        &mut self,
+        camera_from_map: &nalgebra::Isometry3<f64>,
+        track_z_m: f64,
+        boxes: &[AzimuthBox],
+        occluders: &[camera::Sighting],
+    ) -> (Vec<Observation>, Vec<bool>) {
+        let st = &self.config.still;
+        let floor = self.config.grid.floor_z_m;
+        self.grid.occupied_cells(&mut self.still_cells);
+        let shape = crate::config::ClusterConfig { max_extent_m: st.max_extent_m, min_points: st.min_points };
+        cluster::cluster_within(&self.still_cells, self.config.grid.resolution_m, &shape, st.reach_cells, &mut self.still_objects);
+        // A person's height: walls and columns reach higher, piles stay lower.
+        let (top_lo, top_hi) = (floor + st.top_min_m, floor + st.top_max_m);
+        self.still_objects.retain(|o| o.top_z >= top_lo && o.top_z <= top_hi);
+        let mut used = vec![false; boxes.len()];
+        let mut sightings = Vec::new();
+        let mut candidates = Vec::new();
+        for (k, o) in self.still_objects.iter().enumerate() {
+            let (azimuth_rad, range_m) = camera::camera_azimuth(camera_from_map, o.x, o.y, track_z_m);
+            if range_m <= self.config.fusion.max_range_m {
+                candidates.push(k);
+                sightings.push(camera::Sighting { azimuth_rad, range_m });
+            }
+        }
+        let f = &self.config.fusion;
+        let mut out = Vec::new();
+        for (k, b) in camera::match_front_most(&sightings, occluders, boxes, f.gate_margin_rad, f.occlusion_margin_m) {
+            let o = self.still_objects[candidates[k]];
+            out.push(Observation { x: o.x, y: o.y, half_width: o.half_width, label: Some((boxes[b].label, boxes[b].score)) });
+            used[b] = true;
+        }
+        (out, used)
     }
 
     /// Runs one frame.
@@ -197,6 +240,7 @@ impl Pipeline {
         c.points_out_of_grid += points.out_of_grid;
 
         let gates = cluster::cluster(&self.dynamic, self.config.grid.resolution_m, &self.config.cluster, &mut self.objects);
+        let c = &mut self.counters;
         c.objects += self.objects.len() as u64;
         c.objects_too_large += u64::from(gates.too_large);
         c.objects_too_few_points += u64::from(gates.too_few_points);
@@ -254,6 +298,13 @@ impl Pipeline {
                 labelled_objects += 1;
             }
             leftover = azimuth_boxes.iter().zip(&box_used).filter(|(_, used)| !**used).map(|(b, _)| *b).collect();
+            // Boxes no moving object took: a worker standing still, found by his shape.
+            if self.config.still.enabled && !leftover.is_empty() {
+                let (still, used) = self.still_workers(&camera_from_map, track_z_m, &leftover, &occluders);
+                self.counters.still_objects += still.len() as u64;
+                observations.extend(still);
+                leftover = leftover.iter().zip(&used).filter(|(_, used)| !**used).map(|(b, _)| *b).collect();
+            }
         }
         let cues = CameraCues {
             camera_from_map: &camera_from_map,
@@ -267,5 +318,72 @@ impl Pipeline {
         self.tracker.step(frame.stamp_ns, &observations, camera);
 
         Ok(FrameOutput { stamp_ns: frame.stamp_ns, objects: self.objects.clone(), labelled_objects, tracks: self.tracker.reports() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Panorama;
+    use crate::config::StillConfig;
+    use nalgebra::{Isometry3, Point3, Vector3};
+
+    /// A person standing at `(px, py)` (a 0.2 m column of points up to 1.7 m) and a wall
+    /// along y = `wall_y` from x = 0 to 8 (points up to 2.2 m, the band's top), seen from
+    /// a LiDAR at the origin 0.5 m up.
+    fn scene(px: f64, py: f64, wall_y: f64) -> Vec<[f32; 3]> {
+        let mut points = Vec::new();
+        for k in 0..12 {
+            let a = f64::from(k) * std::f64::consts::TAU / 12.0;
+            for h in 0..8 {
+                let z = 0.2 + 0.2 * f64::from(h);
+                points.push([(px + 0.15 * a.cos()) as f32, (py + 0.15 * a.sin()) as f32, z as f32]);
+            }
+        }
+        for i in 0..80 {
+            for h in 0..11 {
+                points.push([(0.1 * f64::from(i)) as f32, wall_y as f32, (0.2 + 0.2 * f64::from(h)) as f32]);
+            }
+        }
+        points
+    }
+
+    /// A person box centred on the camera's bearing to `(x, y)`.
+    fn box_on(config: &PipelineConfig, map_from_lidar: &Isometry3<f64>, x: f64, y: f64) -> BoundingBox {
+        let camera_from_map = (map_from_lidar * config.camera.lidar_from_camera.isometry()).inverse();
+        let c = camera_from_map * Point3::new(x, y, 1.0);
+        let u = Panorama::from_config(&config.camera).column(c.y.atan2(c.x));
+        BoundingBox { u_min: u - 15.0, u_max: u + 15.0, label: Label::Person, score: 0.9 }
+    }
+
+    fn run(still: bool) -> (Vec<TrackReport>, Counters) {
+        let mut config = PipelineConfig {
+            grid: crate::config::GridConfig { origin_x_m: -5.0, origin_y_m: -5.0, ..Default::default() },
+            ..Default::default()
+        };
+        config.still = StillConfig { enabled: still, ..StillConfig::default() };
+        let mut pipeline = Pipeline::new(config.clone()).expect("valid");
+        let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+        let points = scene(2.5, 1.0, -1.5);
+        // The person's box, and a false one on the wall (a poster).
+        let boxes = [box_on(&config, &pose, 2.5, 1.0), box_on(&config, &pose, 3.0, -1.5)];
+        let mut out = Vec::new();
+        for k in 0..20 {
+            let frame = Frame { stamp_ns: 1 + k * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&boxes) };
+            out = pipeline.process(&frame).expect("frame").tracks;
+        }
+        (out, *pipeline.counters())
+    }
+
+    #[test]
+    fn a_worker_standing_still_from_the_first_frame_is_found_by_shape_and_box_and_the_wall_is_not() {
+        let (tracks, counters) = run(true);
+        assert!(counters.still_objects >= 19, "{counters:?}");
+        let persons: Vec<_> = tracks.iter().filter(|t| t.label == Label::Person).collect();
+        assert_eq!(persons.len(), 1, "{tracks:?}");
+        assert!((persons[0].x - 2.5).abs() < 0.15 && (persons[0].y - 1.0).abs() < 0.15, "{:?}", persons[0]);
+        // Without it, nothing ever moved: no object, no track.
+        let (tracks, counters) = run(false);
+        assert!(tracks.is_empty() && counters.still_objects == 0, "{tracks:?}");
     }
 }
