@@ -46,3 +46,19 @@ fn literal_previous_state_keying_flags_almost_nothing() {
     assert!(objects(&current) > 50, "{}", objects(&current));
     assert!(objects(&previous) * 10 < objects(&current), "{} vs {}", objects(&previous), objects(&current));
 }
+
+/// The paper's tracker (`config/paper.toml`) on the whole 150 s corridor, over the
+/// reporting seeds: fusion still gives at least 1.8x the LiDAR-only person estimates.
+#[test]
+fn the_paper_preset_keeps_the_papers_ratio_over_reporting_seeds() {
+    for seed in 101..=105 {
+        let sim = SimConfig { seed, ..SimConfig::default() };
+        let exp = eval::run_experiment(&sim, &PipelineConfig::paper()).expect("valid config");
+        let cfg = ScoreConfig::default();
+        let by_name = |n: &str| exp.runs.iter().find(|r| r.name == n).expect("run present");
+        let lidar = eval::score(&exp, by_name("lidar_only"), &cfg);
+        let fusion = eval::score(&exp, by_name("fusion"), &cfg);
+        let ratio = fusion.estimates as f64 / lidar.estimates.max(1) as f64;
+        assert!(ratio >= 1.8, "seed {seed}: fusion {} vs lidar-only {} ({ratio:.2}x)", fusion.estimates, lidar.estimates);
+    }
+}
