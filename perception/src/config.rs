@@ -94,7 +94,8 @@ impl Default for RewardTable {
     }
 }
 
-/// Occupancy grid of DESIGN.md §1.1, fixed in the SLAM map frame.
+/// Occupancy grid of DESIGN.md §1.1, in the SLAM map frame: fixed (the paper's), or a
+/// window that follows the robot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GridConfig {
@@ -123,6 +124,18 @@ pub struct GridConfig {
     pub keying: RewardKeying,
     /// A cell occupied now whose value before this frame is below this is dynamic.
     pub tau_dynamic: f32,
+    /// The grid is a window centred on the LiDAR, moved by whole cells when the LiDAR
+    /// strays more than `recenter_m` from its centre (cells that stay keep their memory;
+    /// `origin_*` is then ignored). For SLAM maps whose origin is where the robot started
+    /// (FAST-LIO): a fixed grid would leave most of the robot's surroundings outside.
+    pub follow_robot: bool,
+    /// How far the LiDAR may stray from the window's centre before it moves, metres
+    /// (0 = a quarter of the window's smaller side).
+    pub recenter_m: f64,
+    /// A pose that moves farther than this between two frames (a SLAM relocalisation or
+    /// loop closure) clears the grid's memory, metres (0 = never): the walls would show
+    /// up in cells the grid had seen free, as ghost objects.
+    pub reset_on_jump_m: f64,
 }
 
 impl Default for GridConfig {
@@ -140,6 +153,9 @@ impl Default for GridConfig {
             rewards: RewardTable::default(),
             keying: RewardKeying::Current,
             tau_dynamic: 0.0,
+            follow_robot: false,
+            recenter_m: 0.0,
+            reset_on_jump_m: 1.5,
         }
     }
 }
@@ -375,6 +391,8 @@ impl PipelineConfig {
         check(g.resolution_m.is_finite() && g.resolution_m > 0.0, "grid.resolution_m", "must be > 0")?;
         check(g.origin_x_m.is_finite() && g.origin_y_m.is_finite(), "grid.origin", "must be finite")?;
         check(g.floor_z_m.is_finite(), "grid.floor_z_m", "must be finite")?;
+        check(g.recenter_m.is_finite() && g.recenter_m >= 0.0, "grid.recenter_m", "must be >= 0")?;
+        check(g.reset_on_jump_m.is_finite() && g.reset_on_jump_m >= 0.0, "grid.reset_on_jump_m", "must be >= 0 (0 = never)")?;
         check(g.min_height_m < g.max_height_m, "grid.min_height_m", "must be below max_height_m")?;
         check((0.0..1.0).contains(&g.gamma), "grid.gamma", "must be in [0, 1)")?;
         let r = g.rewards;

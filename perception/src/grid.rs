@@ -79,6 +79,13 @@ pub struct OccupancyGrid {
     touched: Vec<u32>,
     occupied: Vec<u32>,
     sums: Vec<CellSum>,
+    /// Map-frame lower-left corner of the grid now (moves when it follows the robot).
+    origin: [f64; 2],
+    /// A following window has been placed on the LiDAR.
+    placed: bool,
+    /// Times the window moved, and times its memory was cleared.
+    moves: u64,
+    resets: u64,
 }
 
 /// What the points of one occupied cell add up to in a frame.
@@ -111,14 +118,129 @@ impl OccupancyGrid {
             touched: Vec::new(),
             occupied: Vec::new(),
             sums: Vec::new(),
+            origin: [config.origin_x_m, config.origin_y_m],
+            placed: false,
+            moves: 0,
+            resets: 0,
         }
+    }
+
+    /// Map-frame lower-left corner of the grid now, metres.
+    pub fn origin(&self) -> [f64; 2] {
+        self.origin
+    }
+
+    /// Times a following window moved, and times the memory was cleared.
+    pub fn moves_and_resets(&self) -> (u64, u64) {
+        (self.moves, self.resets)
+    }
+
+    /// Forgets every cell (all unobserved, value 0), keeping the window where it is.
+    pub fn reset(&mut self) {
+        self.clear();
+        self.resets += 1;
+    }
+
+    fn clear(&mut self) {
+        self.value.iter_mut().for_each(|v| *v = 0.0);
+        self.written.iter_mut().for_each(|w| *w = self.frame);
+        self.state_frame.iter_mut().for_each(|f| *f = 0);
+        self.previous_state.iter_mut().for_each(|s| *s = 0);
+    }
+
+    /// Where a following window will be for a LiDAR at `lidar_in_map`: its origin, and
+    /// the move in cells (`None` when it stays, or for a fixed grid).
+    fn planned(&self, lidar_in_map: [f64; 3]) -> ([f64; 2], Option<(i64, i64)>) {
+        if !self.config.follow_robot || !(lidar_in_map[0].is_finite() && lidar_in_map[1].is_finite()) {
+            return (self.origin, None);
+        }
+        let r = self.config.resolution_m;
+        let half = [self.nx as f64 * r / 2.0, self.ny as f64 * r / 2.0];
+        if !self.placed {
+            // Snapped to the configured origin's lattice, so cells stay where they were.
+            let snapped = |v: f64, h: f64, base: f64| base + ((v - h - base) / r).round() * r;
+            let origin =
+                [snapped(lidar_in_map[0], half[0], self.config.origin_x_m), snapped(lidar_in_map[1], half[1], self.config.origin_y_m)];
+            return (origin, Some((0, 0)));
+        }
+        let limit = if self.config.recenter_m > 0.0 { self.config.recenter_m } else { 0.5 * half[0].min(half[1]) };
+        let off = [lidar_in_map[0] - (self.origin[0] + half[0]), lidar_in_map[1] - (self.origin[1] + half[1])];
+        if off[0].abs() <= limit && off[1].abs() <= limit {
+            return (self.origin, None);
+        }
+        let (dx, dy) = ((off[0] / r).round() as i64, (off[1] / r).round() as i64);
+        ([self.origin[0] + dx as f64 * r, self.origin[1] + dy as f64 * r], Some((dx, dy)))
+    }
+
+    /// Whether a map-frame point falls inside the grid once it has followed a LiDAR at
+    /// `lidar_in_map` (the grid itself is not moved).
+    pub fn contains_after_follow(&self, lidar_in_map: [f64; 3], x: f64, y: f64) -> bool {
+        let (origin, _) = self.planned(lidar_in_map);
+        let r = self.config.resolution_m;
+        let (gx, gy) = ((x - origin[0]) / r, (y - origin[1]) / r);
+        gx >= 0.0 && gy >= 0.0 && gx < self.nx as f64 && gy < self.ny as f64
+    }
+
+    /// Places a following window on the LiDAR, or moves it by whole cells when the LiDAR
+    /// has strayed more than `recenter_m` from its centre; cells that stay in the window
+    /// keep their memory, cells that come in start unobserved. A fixed grid never moves.
+    /// [`OccupancyGrid::update`] calls it.
+    pub fn follow(&mut self, lidar_in_map: [f64; 3]) {
+        let (origin, shift) = self.planned(lidar_in_map);
+        let Some((dx, dy)) = shift else { return };
+        if self.placed {
+            self.shift(dx, dy);
+            self.moves += 1;
+        }
+        self.origin = origin;
+        self.placed = true;
+    }
+
+    /// Moves the window by `(dx, dy)` cells: the cell at local `(x, y)` becomes `(x - dx,
+    /// y - dy)`.
+    fn shift(&mut self, dx: i64, dy: i64) {
+        let (nx, ny) = (self.nx as i64, self.ny as i64);
+        if dx.abs() >= nx || dy.abs() >= ny {
+            self.clear();
+            return;
+        }
+        let frame = self.frame;
+        let n = self.value.len();
+        let mut value = vec![0.0f32; n];
+        let mut written = vec![frame; n];
+        let mut state = vec![0u8; n];
+        let mut state_frame = vec![0u32; n];
+        let mut previous_state = vec![0u8; n];
+        for y in 0..ny {
+            let sy = y + dy;
+            if sy < 0 || sy >= ny {
+                continue;
+            }
+            for x in 0..nx {
+                let sx = x + dx;
+                if sx < 0 || sx >= nx {
+                    continue;
+                }
+                let (to, from) = ((y * nx + x) as usize, (sy * nx + sx) as usize);
+                value[to] = self.value[from];
+                written[to] = self.written[from];
+                state[to] = self.state[from];
+                state_frame[to] = self.state_frame[from];
+                previous_state[to] = self.previous_state[from];
+            }
+        }
+        self.value = value;
+        self.written = written;
+        self.state = state;
+        self.state_frame = state_frame;
+        self.previous_state = previous_state;
     }
 
     /// The cell containing a map-frame point, if it is inside the grid.
     pub fn cell_of(&self, x: f64, y: f64) -> Option<(u32, u32)> {
         let r = self.config.resolution_m;
-        let gx = (x - self.config.origin_x_m) / r;
-        let gy = (y - self.config.origin_y_m) / r;
+        let gx = (x - self.origin[0]) / r;
+        let gy = (y - self.origin[1]) / r;
         if !(gx >= 0.0 && gy >= 0.0 && gx < self.nx as f64 && gy < self.ny as f64) {
             return None;
         }
@@ -174,6 +296,7 @@ impl OccupancyGrid {
     /// dynamic cells into `dynamic` (cleared first).
     pub fn update(&mut self, points_in_map: &[[f32; 3]], lidar_in_map: [f64; 3], dynamic: &mut Vec<DynamicCell>) -> PointCounts {
         dynamic.clear();
+        self.follow(lidar_in_map);
         self.frame = self.frame.wrapping_add(1);
         if self.frame == 0 {
             // 2^32 frames (13 years at 10 Hz): restart the frame stamps.
@@ -186,7 +309,7 @@ impl OccupancyGrid {
         self.sums.clear();
         let mut counts = PointCounts::default();
         let cfg = &self.config;
-        let (ox, oy, res) = (cfg.origin_x_m, cfg.origin_y_m, cfg.resolution_m);
+        let (ox, oy, res) = (self.origin[0], self.origin[1], cfg.resolution_m);
         let inv_res = 1.0 / res;
         let z_lo = cfg.floor_z_m + cfg.min_height_m;
         let z_hi = cfg.floor_z_m + cfg.max_height_m;
@@ -539,6 +662,67 @@ mod tests {
         }
         // ln(1.8)/ln(1/0.9) ≈ 5.6 frames to climb from -0.8 to 0, so ~6 dynamic frames.
         assert!((5..=8).contains(&dynamic_frames), "{dynamic_frames}");
+    }
+
+    /// A scan of a square room of walls 6 m from the LiDAR (points every 0.25 m).
+    fn room(cx: f64, cy: f64) -> Vec<[f32; 3]> {
+        let mut pts = Vec::new();
+        for k in -24..=24 {
+            let t = f64::from(k) * 0.25;
+            for (x, y) in [(cx + t, cy - 6.0), (cx + t, cy + 6.0), (cx - 6.0, cy + t), (cx + 6.0, cy + t)] {
+                pts.push([x as f32, y as f32, 1.0]);
+            }
+        }
+        pts
+    }
+
+    #[test]
+    fn a_following_window_moves_with_the_lidar_and_keeps_what_it_saw() {
+        // 20 x 20 cells of 1 m: a fixed grid at the origin would lose the robot at x = 20.
+        let config = GridConfig { cells_x: 20, cells_y: 20, resolution_m: 1.0, follow_robot: true, ..GridConfig::default() };
+        let mut g = OccupancyGrid::new(&config);
+        let mut dynamic = Vec::new();
+        // The robot walks 30 m along x in a long corridor (walls at y = +-3, seen 4.5 m
+        // ahead and behind), 0.1 m a frame.
+        let corridor = |x0: f64| -> Vec<[f32; 3]> {
+            (0..36)
+                .flat_map(|k| {
+                    let x = x0 - 4.5 + 0.25 * f64::from(k);
+                    [[x as f32, 3.0, 1.0], [x as f32, -3.0, 1.0]]
+                })
+                .collect()
+        };
+        let mut ghost_frames = 0;
+        for k in 0..300 {
+            let x = 0.1 * f64::from(k);
+            let counts = g.update(&corridor(x), [x, 0.0, 0.5], &mut dynamic);
+            assert_eq!(counts.out_of_grid, 0, "the corridor stays inside the window");
+            // The walls were seen before they came close: after the first frames, cells
+            // coming into the window at its far edge are new (value 0, not dynamic).
+            if k > 20 && !dynamic.is_empty() {
+                ghost_frames += 1;
+            }
+            let centre = [g.origin()[0] + 10.0, g.origin()[1] + 10.0];
+            assert!((centre[0] - x).abs() <= 5.0 + 1e-9 && centre[1].abs() <= 5.0 + 1e-9, "frame {k}: {centre:?}");
+        }
+        assert_eq!(ghost_frames, 0, "static walls never turn dynamic when the window moves");
+        let (moves, resets) = g.moves_and_resets();
+        assert!(moves >= 4 && resets == 0, "{moves} moves");
+        // A cell that stayed in the window kept its memory: the wall beside the robot.
+        let (ix, iy) = g.cell_of(29.9, 3.0).expect("inside");
+        assert!(g.value(ix, iy) > 0.5, "{}", g.value(ix, iy));
+        // Something standing in the free corridor ahead is dynamic, as in a fixed grid.
+        g.update(&[corridor(30.0), vec![[32.3, 1.5, 1.0]]].concat(), [30.0, 0.0, 0.5], &mut dynamic);
+        assert_eq!(dynamic.len(), 1, "{dynamic:?}");
+    }
+
+    #[test]
+    fn a_fixed_grid_never_moves() {
+        let mut g = grid(10);
+        let mut dynamic = Vec::new();
+        let counts = g.update(&room(20.0, 20.0), [20.0, 20.0, 0.5], &mut dynamic);
+        assert_eq!(g.origin(), [0.0, 0.0]);
+        assert_eq!(counts.used, 0);
     }
 
     #[test]

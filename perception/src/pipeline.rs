@@ -91,6 +91,8 @@ pub struct Counters {
     pub objects: u64,
     /// Components larger than a person, dropped.
     pub objects_too_large: u64,
+    /// Pose jumps that cleared the grid's memory (`grid.reset_on_jump_m`).
+    pub pose_jumps: u64,
     /// Still, person-shaped clusters that a camera box confirmed (fusion mode).
     pub still_objects: u64,
     /// Components with too few points, dropped.
@@ -124,6 +126,8 @@ pub struct Pipeline {
     objects: Vec<DynamicObject>,
     still_cells: Vec<DynamicCell>,
     still_objects: Vec<DynamicObject>,
+    /// The LiDAR's map position in the last accepted frame.
+    last_lidar: Option<[f64; 3]>,
 }
 
 impl Pipeline {
@@ -142,6 +146,7 @@ impl Pipeline {
             objects: Vec::new(),
             still_cells: Vec::new(),
             still_objects: Vec::new(),
+            last_lidar: None,
         })
     }
 
@@ -207,10 +212,11 @@ impl Pipeline {
             return Err(FrameError::NonFinitePose);
         }
         // A scan with no usable point is rejected before it can touch the grid.
+        let lidar = [pose.translation.vector.x, pose.translation.vector.y, pose.translation.vector.z];
         let usable = |p: &&[f32; 3]| {
             let g = &self.config.grid;
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            z >= g.floor_z_m + g.min_height_m && z <= g.floor_z_m + g.max_height_m && self.grid.cell_of(x, y).is_some()
+            z >= g.floor_z_m + g.min_height_m && z <= g.floor_z_m + g.max_height_m && self.grid.contains_after_follow(lidar, x, y)
         };
         if !frame.points_in_map.iter().any(|p| usable(&p)) {
             self.counters.frames_rejected_empty += 1;
@@ -229,6 +235,16 @@ impl Pipeline {
             return Err(FrameError::EmptyScan { total, non_finite, out_of_band, out_of_grid: total - non_finite - out_of_band });
         }
         self.last_stamp_ns = Some(frame.stamp_ns);
+        // A pose jump (relocalisation, loop closure) moves the map under the grid's memory.
+        let jump = self.config.grid.reset_on_jump_m;
+        if let Some(prev) = self.last_lidar
+            && jump > 0.0
+            && (lidar[0] - prev[0]).hypot(lidar[1] - prev[1]) > jump
+        {
+            self.grid.reset();
+            self.counters.pose_jumps += 1;
+        }
+        self.last_lidar = Some(lidar);
 
         let origin = pose.translation.vector;
         let points = self.grid.update(frame.points_in_map, [origin.x, origin.y, origin.z], &mut self.dynamic);
@@ -385,5 +401,67 @@ mod tests {
         // Without it, nothing ever moved: no object, no track.
         let (tracks, counters) = run(false);
         assert!(tracks.is_empty() && counters.still_objects == 0, "{tracks:?}");
+    }
+
+    /// Pillars (0.2 m) at 3 m around the LiDAR inside a room of walls at 6 m, all shifted
+    /// by `shift_x` (the map after a SLAM relocalisation).
+    fn pillars(shift_x: f64) -> Vec<[f32; 3]> {
+        let mut pts = Vec::new();
+        for (px, py) in [(3.0, 0.0), (0.0, 3.0), (-3.0, 0.0), (0.0, -3.0), (2.5, 2.5)] {
+            for k in 0..8 {
+                let a = f64::from(k) * std::f64::consts::TAU / 8.0;
+                for z in [0.5, 1.0, 1.5] {
+                    pts.push([(shift_x + px + 0.1 * a.cos()) as f32, (py + 0.1 * a.sin()) as f32, z]);
+                }
+            }
+        }
+        for k in -48..=48 {
+            let t = f64::from(k) * 0.125;
+            for (x, y) in [(t, -6.0), (t, 6.0), (-6.0, t), (6.0, t)] {
+                pts.push([(shift_x + x) as f32, y as f32, 1.0]);
+            }
+        }
+        pts
+    }
+
+    fn objects_after_a_jump(reset_on_jump_m: f64) -> (u64, Counters) {
+        let grid = crate::config::GridConfig {
+            origin_x_m: -8.0,
+            origin_y_m: -8.0,
+            cells_x: 60,
+            cells_y: 60,
+            reset_on_jump_m,
+            ..Default::default()
+        };
+        let config = PipelineConfig { mode: Mode::LidarOnly, grid, ..Default::default() };
+        let mut pipeline = Pipeline::new(config).expect("valid");
+        let mut stamp = 0;
+        let mut step = |pipeline: &mut Pipeline, lidar_x: f64, points: &[[f32; 3]]| {
+            stamp += 100_000_000;
+            let pose = Isometry3::new(Vector3::new(lidar_x, 0.0, 0.5), Vector3::zeros());
+            let frame = Frame { stamp_ns: stamp, map_from_lidar: &pose, points_in_map: points, boxes: None };
+            pipeline.process(&frame).expect("frame").objects.len() as u64
+        };
+        let before = pillars(0.0);
+        for _ in 0..30 {
+            step(&mut pipeline, 0.0, &before);
+        }
+        // The SLAM relocalises: robot and scene jump 2 m along x in the map frame.
+        let after = pillars(2.0);
+        let mut objects = 0;
+        for _ in 0..5 {
+            objects += step(&mut pipeline, 2.0, &after);
+        }
+        (objects, *pipeline.counters())
+    }
+
+    #[test]
+    fn a_pose_jump_clears_the_grid_so_static_structure_leaves_no_ghosts() {
+        let (ghosts, counters) = objects_after_a_jump(0.0);
+        assert!(ghosts >= 5, "without the reset, pillars moved into free cells are dynamic: {ghosts}");
+        assert_eq!(counters.pose_jumps, 0);
+        let (ghosts, counters) = objects_after_a_jump(1.5);
+        assert_eq!(ghosts, 0);
+        assert_eq!(counters.pose_jumps, 1);
     }
 }

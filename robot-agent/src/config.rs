@@ -294,6 +294,7 @@ mod tests {
         assert_eq!(namespace, "/bot1");
         assert_eq!(zenoh.connect, ["tcp/127.0.0.1:7447"]);
         assert_eq!(r.pipeline.camera, CameraConfig::default());
+        assert!(r.pipeline.grid.follow_robot && r.pipeline.grid.cells_x == 200, "FAST-LIO's map frame wants a following grid");
         assert!(AgentConfig::from_toml("[source]\nkind = \"ros2\"\nnamespace = \"/a b\"\n").is_err());
         assert!(AgentConfig::from_toml("[ros]\ncloud_topic = \"points\"\n").is_err());
         let err = AgentConfig::from_toml("[zenoh]\nconnect = [\"tcp/10.0.0.2:7447\"]\n").unwrap_err().to_string();
