@@ -151,7 +151,7 @@ impl OccupancyGrid {
     /// Where a following window will be for a LiDAR at `lidar_in_map`: its origin, and
     /// the move in cells (`None` when it stays, or for a fixed grid).
     fn planned(&self, lidar_in_map: [f64; 3]) -> ([f64; 2], Option<(i64, i64)>) {
-        if !self.config.follow_robot || !(lidar_in_map[0].is_finite() && lidar_in_map[1].is_finite()) {
+        if !(self.config.follow_robot && lidar_in_map[0].is_finite() && lidar_in_map[1].is_finite()) {
             return (self.origin, None);
         }
         let r = self.config.resolution_m;
