@@ -1,5 +1,6 @@
 //! Subcommands: `sim` and `eval` (DESIGN.md §3.5).
 
+use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -124,6 +125,36 @@ struct EvalArgs {
     /// Also run fusion with the paper's literal reward keying (previous state).
     #[arg(long)]
     keying_study: bool,
+    /// Run once per seed (`101-105`, or `1,4,9`) and report each metric's mean, standard
+    /// deviation, min and max over them; --out then gets one folder per seed.
+    #[arg(long, value_parser = parse_seeds, conflicts_with = "seed")]
+    seeds: Option<SeedList>,
+}
+
+/// Seeds of a multi-seed evaluation.
+#[derive(Debug, Clone)]
+struct SeedList(Vec<u64>);
+
+fn parse_seeds(text: &str) -> Result<SeedList, String> {
+    let mut seeds = Vec::new();
+    for part in text.split(',') {
+        let part = part.trim();
+        let bad = || format!("not a seed or a range of seeds: {part:?} (e.g. 101-105 or 1,4,9)");
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b): (u64, u64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
+                if a > b || b - a >= 1000 {
+                    return Err(format!("range {part:?} must go up, by at most 1000 seeds"));
+                }
+                seeds.extend(a..=b);
+            }
+            None => seeds.push(part.parse().map_err(|_| bad())?),
+        }
+    }
+    if seeds.is_empty() || seeds.len() > 1000 {
+        return Err("give 1 to 1000 seeds".into());
+    }
+    Ok(SeedList(seeds))
 }
 
 fn parse_duration(text: &str) -> Result<f64, String> {
@@ -278,18 +309,13 @@ fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
         literal.grid.keying = RewardKeying::Previous;
         variants.push(("fusion_literal_keying".to_string(), literal));
     }
+    if let Some(SeedList(seeds)) = &a.seeds {
+        return eval_seeds(&a, &sim, &config, &variants, seeds);
+    }
     let exp = eval::run_variants(&sim, &config.camera, &variants).map_err(|e| BadInput(e.to_string()))?;
     let score_config = ScoreConfig::default();
     let metrics: Vec<Scores> = exp.runs.iter().map(|r| eval::score(&exp, r, &score_config)).collect();
-    let mut report = serde_json::Map::new();
-    for (r, m) in exp.runs.iter().zip(&metrics) {
-        report.insert(r.name.clone(), serde_json::to_value(m)?);
-    }
-    report.insert(
-        "run".into(),
-        json!({ "duration_secs": sim.duration_secs, "seed": sim.seed, "frames": exp.truth.len(), "score": score_config }),
-    );
-    let report = serde_json::Value::Object(report);
+    let report = run_report(&exp, &metrics, &score_config)?;
     if let Some(dir) = &a.out {
         write_outputs(dir, &exp, &metrics, &report)?;
     }
@@ -300,6 +326,108 @@ fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
         if let Some(dir) = &a.out {
             println!("\nfigures, CSV and MOTChallenge files written to {}", dir.display());
         }
+    }
+    Ok(())
+}
+
+/// One run's scores per variant, and what the run was (metrics.json, `--json`).
+fn run_report(exp: &Experiment, metrics: &[Scores], score_config: &ScoreConfig) -> anyhow::Result<serde_json::Value> {
+    let mut report = serde_json::Map::new();
+    for (r, m) in exp.runs.iter().zip(metrics) {
+        report.insert(r.name.clone(), serde_json::to_value(m)?);
+    }
+    report.insert(
+        "run".into(),
+        json!({ "duration_secs": exp.sim.duration_secs, "seed": exp.sim.seed, "frames": exp.truth.len(), "score": score_config }),
+    );
+    Ok(serde_json::Value::Object(report))
+}
+
+/// The experiment once per seed, every numeric score summarised over the seeds.
+fn eval_seeds(
+    a: &EvalArgs,
+    sim: &SimConfig,
+    config: &PipelineConfig,
+    variants: &[(String, PipelineConfig)],
+    seeds: &[u64],
+) -> anyhow::Result<()> {
+    let score_config = ScoreConfig::default();
+    // Per variant, per numeric score: its value on each seed.
+    let mut values: Vec<BTreeMap<String, Vec<f64>>> = vec![BTreeMap::new(); variants.len()];
+    let mut ratios = Vec::new();
+    for &seed in seeds {
+        let sim = SimConfig { seed, ..sim.clone() };
+        let exp = eval::run_variants(&sim, &config.camera, variants).map_err(|e| BadInput(e.to_string()))?;
+        let metrics: Vec<Scores> = exp.runs.iter().map(|r| eval::score(&exp, r, &score_config)).collect();
+        for (k, m) in metrics.iter().enumerate() {
+            if let serde_json::Value::Object(fields) = serde_json::to_value(m)? {
+                for (key, v) in fields {
+                    if let Some(x) = v.as_f64() {
+                        values[k].entry(key).or_default().push(x);
+                    }
+                }
+            }
+        }
+        if let (Some(l), Some(f)) = (metrics.first(), metrics.get(1)) {
+            ratios.push(f.estimates as f64 / l.estimates.max(1) as f64);
+        }
+        if let Some(dir) = &a.out {
+            write_outputs(&dir.join(format!("seed-{seed}")), &exp, &metrics, &run_report(&exp, &metrics, &score_config)?)?;
+        }
+    }
+    let summary = |v: &[f64]| {
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let sd = (v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n).sqrt();
+        let (min, max) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+        json!({ "mean": mean, "sd": sd, "min": min, "max": max })
+    };
+    let mut report = serde_json::Map::new();
+    for ((name, _), scores) in variants.iter().zip(&values) {
+        report.insert(name.clone(), serde_json::Value::Object(scores.iter().map(|(k, v)| (k.clone(), summary(v))).collect()));
+    }
+    report.insert("fusion_over_lidar_only_estimates".into(), summary(&ratios));
+    report.insert("seeds".into(), json!(seeds));
+    report.insert("duration_secs".into(), json!(sim.duration_secs));
+    if a.json {
+        println!("{}", serde_json::Value::Object(report));
+        return Ok(());
+    }
+    println!(
+        "sitetrack eval: simulated bricklaying, {:.0} s, {} seeds ({:?}); mean ± sd (min..max)",
+        sim.duration_secs,
+        seeds.len(),
+        seeds
+    );
+    print!("{:<26}", "metric");
+    for (name, _) in variants {
+        print!("{name:>36}");
+    }
+    println!();
+    let rows =
+        ["estimates", "coverage", "mota", "idf1", "id_switches", "false_person_tracks", "poster_person_estimates", "mean_distance_error_m"];
+    for key in rows {
+        print!("{key:<26}");
+        for scores in &values {
+            let v = scores.get(key).map(Vec::as_slice).unwrap_or(&[]);
+            if v.is_empty() {
+                print!("{:>36}", "-");
+                continue;
+            }
+            let s = summary(v);
+            let f = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+            print!("{:>36}", format!("{:.3} ± {:.3} ({:.3}..{:.3})", f("mean"), f("sd"), f("min"), f("max")));
+        }
+        println!();
+    }
+    if !ratios.is_empty() {
+        let s = summary(&ratios);
+        println!(
+            "\nfusion / lidar-only person estimates: {:.2}x ± {:.2} (min {:.2}x)",
+            s["mean"].as_f64().unwrap_or(0.0),
+            s["sd"].as_f64().unwrap_or(0.0),
+            s["min"].as_f64().unwrap_or(0.0)
+        );
     }
     Ok(())
 }

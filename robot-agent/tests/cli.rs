@@ -31,6 +31,40 @@ fn a_bad_config_file_exits_2_with_its_name() {
 }
 
 #[test]
+fn eval_over_seeds_summarises_each_seeds_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = agent().args(["eval", "--duration-secs", "10", "--seeds", "3-4", "--json", "--out"]).arg(dir.path()).output().expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    assert_eq!(v["seeds"], serde_json::json!([3, 4]));
+    // Each seed's own metrics.json; the summary is their mean and spread.
+    let per_seed: Vec<serde_json::Value> = [3, 4]
+        .iter()
+        .map(|s| {
+            let text = std::fs::read_to_string(dir.path().join(format!("seed-{s}/metrics.json"))).expect("per-seed metrics");
+            serde_json::from_str(&text).expect("json")
+        })
+        .collect();
+    for mode in ["lidar_only", "fusion"] {
+        for key in ["estimates", "coverage", "mota", "idf1"] {
+            let values: Vec<f64> = per_seed.iter().map(|m| m[mode][key].as_f64().expect("number")).collect();
+            let s = &v[mode][key];
+            let mean = (values[0] + values[1]) / 2.0;
+            assert!((s["mean"].as_f64().expect("mean") - mean).abs() < 1e-9, "{mode}.{key}: {s} vs {values:?}");
+            assert!((s["sd"].as_f64().expect("sd") - (values[0] - values[1]).abs() / 2.0).abs() < 1e-9, "{mode}.{key}: {s}");
+            assert_eq!(s["min"].as_f64(), Some(values[0].min(values[1])));
+        }
+    }
+    let table = agent().args(["eval", "--duration-secs", "5", "--seeds", "1,2"]).output().expect("runs");
+    assert!(table.status.success());
+    assert!(String::from_utf8_lossy(&table.stdout).contains("fusion / lidar-only person estimates"));
+    for bad in ["5-1", "x", "", "1-5000"] {
+        let out = agent().args(["eval", "--seeds", bad]).output().expect("runs");
+        assert_eq!(out.status.code(), Some(2), "--seeds {bad:?}");
+    }
+}
+
+#[test]
 fn eval_json_and_out_dir() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = agent().args(["eval", "--duration-secs", "20", "--seed", "2", "--json", "--out"]).arg(dir.path()).output().expect("runs");
