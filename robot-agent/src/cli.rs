@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 use robot_agent::{AgentConfig, pipeline_from_toml, sim_from_toml};
 use serde_json::json;
 use sitetrack_perception::{Label, Mode, Pipeline, PipelineConfig, RewardKeying};
-use sitetrack_sim::{self as eval, Experiment, SceneExport, ScoreConfig, Scores, SimConfig, Simulator};
+use sitetrack_sim::{self as eval, Experiment, SceneExport, ScoreConfig, Scores, SimConfig, Simulator, WorkersConfig};
 
 /// Input that cannot be used (bad file, bad value): exit code 2.
 #[derive(Debug, thiserror::Error)]
@@ -129,6 +129,10 @@ struct EvalArgs {
     /// deviation, min and max over them; --out then gets one folder per seed.
     #[arg(long, value_parser = parse_seeds, conflicts_with = "seed")]
     seeds: Option<SeedList>,
+    /// Run each named scene of the corridor (`all`, or some of corridor, slow, standing,
+    /// long-work) over the seeds of --seeds (or --seed), one table each.
+    #[arg(long, value_delimiter = ',')]
+    scenes: Vec<String>,
 }
 
 /// Seeds of a multi-seed evaluation.
@@ -309,8 +313,33 @@ fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
         literal.grid.keying = RewardKeying::Previous;
         variants.push(("fusion_literal_keying".to_string(), literal));
     }
+    if !a.scenes.is_empty() {
+        let names: Vec<String> = if a.scenes.iter().any(|n| n == "all") {
+            WorkersConfig::SCENES.iter().map(|n| n.to_string()).collect()
+        } else {
+            a.scenes.clone()
+        };
+        let seeds = a.seeds.as_ref().map_or_else(|| vec![sim.seed], |s| s.0.clone());
+        let mut report = serde_json::Map::new();
+        for name in &names {
+            let workers = WorkersConfig::scene(name)
+                .ok_or_else(|| BadInput(format!("unknown scene {name:?}: one of {} or all", WorkersConfig::SCENES.join(", "))))?;
+            let scene_sim = SimConfig { workers, ..sim.clone() };
+            let out = a.out.as_ref().map(|d| d.join(name));
+            let summary = eval_seeds(&scene_sim, &config, &variants, &seeds, out.as_deref(), (!a.json).then_some(name.as_str()))?;
+            report.insert(name.clone(), summary);
+        }
+        if a.json {
+            println!("{}", serde_json::Value::Object(report));
+        }
+        return Ok(());
+    }
     if let Some(SeedList(seeds)) = &a.seeds {
-        return eval_seeds(&a, &sim, &config, &variants, seeds);
+        let summary = eval_seeds(&sim, &config, &variants, seeds, a.out.as_deref(), (!a.json).then_some("corridor"))?;
+        if a.json {
+            println!("{summary}");
+        }
+        return Ok(());
     }
     let exp = eval::run_variants(&sim, &config.camera, &variants).map_err(|e| BadInput(e.to_string()))?;
     let score_config = ScoreConfig::default();
@@ -343,14 +372,16 @@ fn run_report(exp: &Experiment, metrics: &[Scores], score_config: &ScoreConfig) 
     Ok(serde_json::Value::Object(report))
 }
 
-/// The experiment once per seed, every numeric score summarised over the seeds.
+/// The experiment once per seed, every numeric score summarised over the seeds (and
+/// printed as a table headed `table` when given); `out` gets one folder per seed.
 fn eval_seeds(
-    a: &EvalArgs,
     sim: &SimConfig,
     config: &PipelineConfig,
     variants: &[(String, PipelineConfig)],
     seeds: &[u64],
-) -> anyhow::Result<()> {
+    out: Option<&Path>,
+    table: Option<&str>,
+) -> anyhow::Result<serde_json::Value> {
     let score_config = ScoreConfig::default();
     // Per variant, per numeric score: its value on each seed.
     let mut values: Vec<BTreeMap<String, Vec<f64>>> = vec![BTreeMap::new(); variants.len()];
@@ -371,7 +402,7 @@ fn eval_seeds(
         if let (Some(l), Some(f)) = (metrics.first(), metrics.get(1)) {
             ratios.push(f.estimates as f64 / l.estimates.max(1) as f64);
         }
-        if let Some(dir) = &a.out {
+        if let Some(dir) = out {
             write_outputs(&dir.join(format!("seed-{seed}")), &exp, &metrics, &run_report(&exp, &metrics, &score_config)?)?;
         }
     }
@@ -389,19 +420,13 @@ fn eval_seeds(
     report.insert("fusion_over_lidar_only_estimates".into(), summary(&ratios));
     report.insert("seeds".into(), json!(seeds));
     report.insert("duration_secs".into(), json!(sim.duration_secs));
-    if a.json {
-        println!("{}", serde_json::Value::Object(report));
-        return Ok(());
-    }
-    println!(
-        "sitetrack eval: simulated bricklaying, {:.0} s, {} seeds ({:?}); mean ± sd (min..max)",
-        sim.duration_secs,
-        seeds.len(),
-        seeds
-    );
+    report.insert("workers".into(), serde_json::to_value(sim.workers)?);
+    let report = serde_json::Value::Object(report);
+    let Some(scene) = table else { return Ok(report) };
+    println!("sitetrack eval: scene {scene}, {:.0} s, {} seeds ({:?}); mean ± sd (min..max)", sim.duration_secs, seeds.len(), seeds);
     print!("{:<26}", "metric");
     for (name, _) in variants {
-        print!("{name:>36}");
+        print!(" {name:>37}");
     }
     println!();
     let rows =
@@ -411,12 +436,12 @@ fn eval_seeds(
         for scores in &values {
             let v = scores.get(key).map(Vec::as_slice).unwrap_or(&[]);
             if v.is_empty() {
-                print!("{:>36}", "-");
+                print!(" {:>37}", "-");
                 continue;
             }
             let s = summary(v);
             let f = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
-            print!("{:>36}", format!("{:.3} ± {:.3} ({:.3}..{:.3})", f("mean"), f("sd"), f("min"), f("max")));
+            print!(" {:>37}", format!("{:.3} ± {:.3} ({:.3}..{:.3})", f("mean"), f("sd"), f("min"), f("max")));
         }
         println!();
     }
@@ -429,7 +454,8 @@ fn eval_seeds(
             s["min"].as_f64().unwrap_or(0.0)
         );
     }
-    Ok(())
+    println!();
+    Ok(report)
 }
 
 fn write_outputs(dir: &Path, exp: &Experiment, metrics: &[Scores], report: &serde_json::Value) -> anyhow::Result<()> {

@@ -65,6 +65,19 @@ fn eval_over_seeds_summarises_each_seeds_run() {
 }
 
 #[test]
+fn eval_runs_named_scenes() {
+    let out = agent().args(["eval", "--duration-secs", "10", "--scenes", "slow,corridor", "--json"]).output().expect("runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    assert_eq!(v["slow"]["workers"]["speed_scale"], 0.35);
+    assert_eq!(v["corridor"]["workers"]["speed_scale"], 1.0);
+    assert!(v["slow"]["fusion"]["coverage"]["mean"].is_number(), "{v}");
+    let bad = agent().args(["eval", "--scenes", "moon"]).output().expect("runs");
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown scene"));
+}
+
+#[test]
 fn eval_json_and_out_dir() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = agent().args(["eval", "--duration-secs", "20", "--seed", "2", "--json", "--out"]).arg(dir.path()).output().expect("runs");

@@ -22,4 +22,6 @@ pub use eval::{
 pub use export::SceneExport;
 #[cfg(feature = "figures")]
 pub use plot::{PlotError, distance_error_figure, positions_figure};
-pub use sim::{Aabb, BoxSource, DetectorConfig, LidarConfig, RobotPath, Scene, SimConfig, SimFrame, Simulator, SlamNoise, WorkerTruth};
+pub use sim::{
+    Aabb, BoxSource, DetectorConfig, LidarConfig, RobotPath, Scene, SimConfig, SimFrame, Simulator, SlamNoise, WorkerTruth, WorkersConfig,
+};

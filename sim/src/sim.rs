@@ -134,6 +134,48 @@ pub struct SimConfig {
     /// Pose of the robot's SLAM map frame in the scene frame (a SLAM map starts where
     /// its robot started). Points, poses and ground truth come out in the map frame.
     pub scene_from_map: PlanarPose,
+    /// How the workers move (the scenes of `robot-agent eval --scenes`).
+    pub workers: WorkersConfig,
+}
+
+/// How the two workers move; their speeds and dwells are drawn per seed from the
+/// paper-like ranges (worker 1: 0.7-1.0 m/s, worker 2: 0.6-0.9 m/s; 2-4 s at the pile,
+/// 8-12 s at the wall), scaled by these factors.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorkersConfig {
+    /// Factor on the walking speeds (0.35: workers slower than 0.5 m/s).
+    pub speed_scale: f64,
+    /// Factor on the dwells (3: half a minute of work at the wall).
+    pub dwell_scale: f64,
+    /// Worker 2 stands at his wall from the first frame for this long, seconds (0: he
+    /// starts somewhere along his shuttle, as in the paper).
+    pub standing_start_s: f64,
+}
+
+impl Default for WorkersConfig {
+    fn default() -> Self {
+        Self { speed_scale: 1.0, dwell_scale: 1.0, standing_start_s: 0.0 }
+    }
+}
+
+impl WorkersConfig {
+    /// The named scenes of the corridor: `corridor` (the paper's), `slow` (workers below
+    /// 0.5 m/s), `standing` (worker 2 stands still from the first frame for 40 s) and
+    /// `long-work` (dwells three times as long: stop-and-go).
+    pub const SCENES: [&'static str; 4] = ["corridor", "slow", "standing", "long-work"];
+
+    /// The workers of a named scene.
+    pub fn scene(name: &str) -> Option<Self> {
+        let d = Self::default();
+        match name {
+            "corridor" => Some(d),
+            "slow" => Some(Self { speed_scale: 0.35, ..d }),
+            "standing" => Some(Self { standing_start_s: 40.0, ..d }),
+            "long-work" => Some(Self { dwell_scale: 3.0, ..d }),
+            _ => None,
+        }
+    }
 }
 
 /// The robot's walk through the scene.
@@ -162,6 +204,7 @@ impl Default for SimConfig {
             robot_path: RobotPath::LongCorridor,
             robot_seed: 0,
             scene_from_map: PlanarPose::default(),
+            workers: WorkersConfig::default(),
         }
     }
 }
@@ -185,6 +228,15 @@ impl SimConfig {
                 "lidar ranges, noise and mount height must be positive",
             ),
             (self.scene_from_map.is_finite(), "scene_from_map must be finite"),
+            (
+                self.workers.speed_scale.is_finite()
+                    && self.workers.speed_scale > 0.0
+                    && self.workers.dwell_scale.is_finite()
+                    && self.workers.dwell_scale > 0.0
+                    && self.workers.standing_start_s.is_finite()
+                    && self.workers.standing_start_s >= 0.0,
+                "workers: speed_scale and dwell_scale must be > 0, standing_start_s >= 0",
+            ),
             (self.slam.position_sigma_m >= 0.0 && self.slam.yaw_sigma_rad >= 0.0, "slam noise must be >= 0"),
             (
                 (0.0..=1.0).contains(&d.miss_probability) && (0.0..=1.0).contains(&d.poster_probability),
@@ -461,10 +513,23 @@ impl Simulator {
         let mut detector_rng = ChaCha8Rng::seed_from_u64(config.seed);
         detector_rng.set_stream(3);
         let until = config.duration_secs.max(0.0);
+        let wc = config.workers;
+        let speed = |lo: f64, hi: f64| (lo * wc.speed_scale, hi * wc.speed_scale);
+        let dwell = |lo: f64, hi: f64| (lo * wc.dwell_scale, hi * wc.dwell_scale);
         // Worker 1: pile by the crossing -> wall at the end of the long (west) arm.
-        let w1 = Timeline::shuttle(&mut plan_rng, [4.7, 5.55], [1.4, 5.3], (0.7, 1.0), (2.0, 4.0), (8.0, 12.0), until);
+        let w1 = Timeline::shuttle(&mut plan_rng, [4.7, 5.55], [1.4, 5.3], speed(0.7, 1.0), dwell(2.0, 4.0), dwell(8.0, 12.0), until);
         // Worker 2: pile in the north arm -> wall at the end of the short (north) arm.
-        let w2 = Timeline::shuttle(&mut plan_rng, [7.5, 7.0], [7.2, 8.6], (0.6, 0.9), (2.0, 4.0), (8.0, 12.0), until);
+        let mut w2 = Timeline::shuttle(&mut plan_rng, [7.5, 7.0], [7.2, 8.6], speed(0.6, 0.9), dwell(2.0, 4.0), dwell(8.0, 12.0), until);
+        if wc.standing_start_s > 0.0 {
+            // At his wall from the first frame, then on with his shuttle from there.
+            let wall = [7.2, 8.6];
+            let rest = Timeline::shuttle(&mut plan_rng, wall, [7.5, 7.0], speed(0.6, 0.9), dwell(8.0, 12.0), dwell(2.0, 4.0), until);
+            let mut segments = vec![Segment { t0: -1.0, t1: wc.standing_start_s, from: wall, to: wall, heading: 0.0 }];
+            // The shuttle's first leg starts at its random phase; shift it past the stand.
+            let offset = wc.standing_start_s - rest.segments.first().map_or(0.0, |s| s.t0);
+            segments.extend(rest.segments.iter().map(|s| Segment { t0: s.t0 + offset, t1: s.t1 + offset, ..*s }));
+            w2 = Timeline { segments };
+        }
         let mut own_rng = ChaCha8Rng::seed_from_u64(config.robot_seed);
         own_rng.set_stream(4);
         let robot_rng = if config.robot_seed == 0 { &mut plan_rng } else { &mut own_rng };
@@ -835,5 +900,24 @@ mod tests {
         let ys: Vec<f64> = Simulator::new(cfg, &CameraConfig::default()).map(|f| f.true_map_from_lidar.translation.vector.y).collect();
         let span = ys.iter().cloned().fold(f64::MIN, f64::max) - ys.iter().cloned().fold(f64::MAX, f64::min);
         assert!(span > 2.5, "robot moved {span} m along y");
+    }
+
+    #[test]
+    fn the_standing_scene_has_worker_2_at_his_wall_from_the_first_frame() {
+        let config = SimConfig { duration_secs: 50.0, workers: WorkersConfig::scene("standing").expect("a scene"), ..SimConfig::default() };
+        let frames: Vec<SimFrame> = Simulator::new(config, &CameraConfig::default()).collect();
+        for f in frames.iter().take(400) {
+            let w2 = f.workers.iter().find(|w| w.id == 2).expect("worker 2");
+            assert!(!w2.moving && (w2.x - 7.2).abs() < 0.1 && (w2.y - 8.6).abs() < 0.1, "frame {}: {w2:?}", f.index);
+        }
+        assert!(frames.iter().skip(400).any(|f| f.workers.iter().any(|w| w.id == 2 && w.moving)), "then he walks");
+        let slow = SimConfig { duration_secs: 60.0, workers: WorkersConfig::scene("slow").expect("a scene"), ..SimConfig::default() };
+        let frames: Vec<SimFrame> = Simulator::new(slow, &CameraConfig::default()).collect();
+        // Over whole seconds (the sway of a worker at work averages out).
+        let per_second = frames
+            .windows(11)
+            .flat_map(|p| p[0].workers.iter().zip(&p[10].workers).map(|(a, b)| (b.x - a.x).hypot(b.y - a.y)))
+            .fold(0.0, f64::max);
+        assert!(per_second < 0.5, "every worker slower than 0.5 m/s: {per_second}");
     }
 }
