@@ -1,13 +1,18 @@
 //! Multi-object tracking with the modified Kalman filter (DESIGN.md §1.4, paper §III-C).
 //!
 //! Each frame: LiDAR objects are associated with the tracks' predicted positions by a
-//! gated optimal assignment. Associated tracks are predicted and updated, and their life
-//! is reset to full. Camera boxes that matched no object are then matched by azimuth to
-//! the confirmed tracks no object matched: such a track is a temporarily static worker,
-//! so it skips the motion prediction, is updated with its last known position and zero
-//! velocity, and has its life raised. Every other track coasts (prediction only) and
-//! loses one life; tentative tracks that miss are dropped, tracks at life 0 are deleted.
-//! Unmatched objects start tentative tracks, confirmed after `min_hits` associations.
+//! gated optimal assignment (distance, optionally Mahalanobis). Associated tracks are
+//! predicted and updated, and their life is reset to full. Camera boxes that matched no
+//! object are then matched by azimuth to the confirmed tracks no object matched: a slow
+//! such track is a temporarily static worker, so it skips the motion prediction, is
+//! updated with its last known position and zero velocity, and has its life raised; a
+//! fast one is predicted instead when the box sits nearer its predicted bearing (a walker
+//! the LiDAR missed), for at most `moving_coast_frames` frames. The camera alone holds a
+//! track for at most `camera_hold_max_ms`. Every other track coasts (prediction only) and
+//! loses one life; tracks at life 0 are deleted. Unmatched objects start tentative
+//! tracks, confirmed after `min_hits` associations within `confirm_window_frames` frames
+//! and dropped once they cannot get them. Label votes decay by `label_vote_decay`.
+//! `TrackerConfig::paper()` is the paper's reading of all of this.
 
 use nalgebra::{Isometry3, Matrix2};
 use serde::Serialize;
