@@ -98,6 +98,13 @@ struct CellSum {
     z_max: f64,
 }
 
+impl CellSum {
+    /// The cell at index `i` of a grid `nx` cells wide, with these points.
+    fn cell(&self, i: usize, nx: usize) -> DynamicCell {
+        DynamicCell { ix: (i % nx) as u32, iy: (i / nx) as u32, sum_x: self.x, sum_y: self.y, points: self.points, z_max: self.z_max }
+    }
+}
+
 impl OccupancyGrid {
     /// A grid with every cell unobserved and value 0. The config must be validated.
     pub fn new(config: &GridConfig) -> Self {
@@ -422,15 +429,7 @@ impl OccupancyGrid {
             self.value[i] = after;
             self.written[i] = self.frame;
             if state == CellState::Occupied && before < tau {
-                let e = &self.sums[self.slot[i] as usize];
-                dynamic.push(DynamicCell {
-                    ix: (i % self.nx) as u32,
-                    iy: (i / self.nx) as u32,
-                    sum_x: e.x,
-                    sum_y: e.y,
-                    points: e.points,
-                    z_max: e.z_max,
-                });
+                dynamic.push(self.sums[self.slot[i] as usize].cell(i, self.nx));
             }
         }
         counts
@@ -443,18 +442,7 @@ impl OccupancyGrid {
     /// some are dynamic) and people, standing or walking.
     pub fn occupied_cells(&self, out: &mut Vec<DynamicCell>) {
         out.clear();
-        for (k, &i) in self.occupied.iter().enumerate() {
-            let e = self.sums[k];
-            let i = i as usize;
-            out.push(DynamicCell {
-                ix: (i % self.nx) as u32,
-                iy: (i / self.nx) as u32,
-                sum_x: e.x,
-                sum_y: e.y,
-                points: e.points,
-                z_max: e.z_max,
-            });
-        }
+        out.extend(self.occupied.iter().zip(&self.sums).map(|(&i, e)| e.cell(i as usize, self.nx)));
     }
 }
 

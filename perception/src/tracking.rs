@@ -370,6 +370,27 @@ mod tests {
         Observation { x, y, half_width: 0.3, label: None }
     }
 
+    /// A camera 3 m behind the origin along -x, 1 m up, and a person box on its bearing 0
+    /// (the +x axis).
+    fn camera_behind_at_bearing_zero() -> (Isometry3<f64>, [AzimuthBox; 1]) {
+        let camera_from_map = Isometry3::new(Vector3::new(-3.0, 0.0, 1.0), Vector3::zeros()).inverse();
+        (camera_from_map, [AzimuthBox { center_rad: 0.0, half_width_rad: 0.05, label: Label::Person, score: 0.8 }])
+    }
+
+    fn cues<'a>(camera_from_map: &'a Isometry3<f64>, boxes: &'a [AzimuthBox]) -> CameraCues<'a> {
+        CameraCues { camera_from_map, track_z_m: 1.0, boxes, gate_margin_rad: 0.05, max_range_m: 15.0, occlusion_margin_m: 1.5 }
+    }
+
+    /// A tracker that followed a person walking along +x at 1 m/s for 2 s from the
+    /// origin, and the stamp of the next frame.
+    fn walked_along_x(cfg: &TrackerConfig) -> (Tracker, i64) {
+        let mut tr = Tracker::new(cfg);
+        for k in 0..20 {
+            tr.step(k * DT_NS, &[person(0.1 * k as f64, 0.0)], None);
+        }
+        (tr, 20 * DT_NS)
+    }
+
     fn person(x: f64, y: f64) -> Observation {
         Observation { label: Some((Label::Person, 0.9)), ..obs(x, y) }
     }
@@ -435,29 +456,15 @@ mod tests {
     #[test]
     fn camera_confirmed_stopped_track_keeps_life_and_velocity_converges_to_zero() {
         let cfg = TrackerConfig::default();
-        let mut tr = Tracker::new(&cfg);
         // Walk along +x at 1 m/s with person labels, then stop: LiDAR loses the worker.
-        let mut stamp = 0;
-        for k in 0..20 {
-            tr.step(stamp, &[person(0.1 * k as f64, 0.0)], None);
-            stamp += DT_NS;
-        }
+        let (mut tr, mut stamp) = walked_along_x(&cfg);
         let moving = tr.reports()[0];
         assert!(moving.vx > 0.8, "{moving:?}");
         assert_eq!(moving.state, MotionState::Moving);
         assert_eq!(moving.label, Label::Person);
         // The camera sits at the origin looking up; the worker is at azimuth ~0.
-        let map_from_camera = Isometry3::new(Vector3::new(-3.0, 0.0, 1.0), Vector3::zeros());
-        let camera_from_map = map_from_camera.inverse();
-        let boxes = [AzimuthBox { center_rad: 0.0, half_width_rad: 0.05, label: Label::Person, score: 0.8 }];
-        let cues = CameraCues {
-            camera_from_map: &camera_from_map,
-            track_z_m: 1.0,
-            boxes: &boxes,
-            gate_margin_rad: 0.05,
-            max_range_m: 15.0,
-            occlusion_margin_m: 1.5,
-        };
+        let (camera_from_map, boxes) = camera_behind_at_bearing_zero();
+        let cues = cues(&camera_from_map, &boxes);
         let mut speeds = Vec::new();
         for _ in 0..60 {
             let c = tr.step(stamp, &[], Some(&cues));
@@ -515,23 +522,10 @@ mod tests {
     #[test]
     fn a_walker_missed_by_the_lidar_is_predicted_not_pulled_back() {
         let cfg = TrackerConfig::default();
-        let mut tr = Tracker::new(&cfg);
-        let mut stamp = 0;
-        for k in 0..20 {
-            tr.step(stamp, &[person(0.1 * k as f64, 0.0)], None);
-            stamp += DT_NS;
-        }
+        let (mut tr, mut stamp) = walked_along_x(&cfg);
         // Camera at (-3, 0); the walker goes on along +x, on the camera's bearing 0.
-        let camera_from_map = Isometry3::new(Vector3::new(-3.0, 0.0, 1.0), Vector3::zeros()).inverse();
-        let boxes = [AzimuthBox { center_rad: 0.0, half_width_rad: 0.05, label: Label::Person, score: 0.8 }];
-        let cues = CameraCues {
-            camera_from_map: &camera_from_map,
-            track_z_m: 1.0,
-            boxes: &boxes,
-            gate_margin_rad: 0.05,
-            max_range_m: 15.0,
-            occlusion_margin_m: 1.5,
-        };
+        let (camera_from_map, boxes) = camera_behind_at_bearing_zero();
+        let cues = cues(&camera_from_map, &boxes);
         // One LiDAR miss: the track moves on at walking speed, then takes the next object.
         tr.step(stamp, &[], Some(&cues));
         stamp += DT_NS;
@@ -549,16 +543,8 @@ mod tests {
         for k in 0..5 {
             tr.step(k * DT_NS, &[person(2.0, 0.0)], None);
         }
-        let camera_from_map = Isometry3::new(Vector3::new(-3.0, 0.0, 1.0), Vector3::zeros()).inverse();
-        let boxes = [AzimuthBox { center_rad: 0.0, half_width_rad: 0.05, label: Label::Person, score: 0.8 }];
-        let cues = CameraCues {
-            camera_from_map: &camera_from_map,
-            track_z_m: 1.0,
-            boxes: &boxes,
-            gate_margin_rad: 0.05,
-            max_range_m: 15.0,
-            occlusion_margin_m: 1.5,
-        };
+        let (camera_from_map, boxes) = camera_behind_at_bearing_zero();
+        let cues = cues(&camera_from_map, &boxes);
         let mut last_alive = 0;
         for k in 5..60 {
             tr.step(k * DT_NS, &[], Some(&cues));
