@@ -179,13 +179,21 @@ impl OccupancyGrid {
         ([self.origin[0] + dx as f64 * r, self.origin[1] + dy as f64 * r], Some((dx, dy)))
     }
 
-    /// Whether a map-frame point falls inside the grid once it has followed a LiDAR at
-    /// `lidar_in_map` (the grid itself is not moved).
-    pub fn contains_after_follow(&self, lidar_in_map: [f64; 3], x: f64, y: f64) -> bool {
-        let (origin, _) = self.planned(lidar_in_map);
+    /// The origin the grid will have once it has followed a LiDAR at `lidar_in_map` (the
+    /// grid itself is not moved): ask [`OccupancyGrid::cell_in`] about a scan before
+    /// [`OccupancyGrid::update`].
+    pub fn origin_after_follow(&self, lidar_in_map: [f64; 3]) -> [f64; 2] {
+        self.planned(lidar_in_map).0
+    }
+
+    /// The cell that would hold a map-frame point were the grid's origin `origin`.
+    pub fn cell_in(&self, origin: [f64; 2], x: f64, y: f64) -> Option<(u32, u32)> {
         let r = self.config.resolution_m;
         let (gx, gy) = ((x - origin[0]) / r, (y - origin[1]) / r);
-        gx >= 0.0 && gy >= 0.0 && gx < self.nx as f64 && gy < self.ny as f64
+        if !(gx >= 0.0 && gy >= 0.0 && gx < self.nx as f64 && gy < self.ny as f64) {
+            return None;
+        }
+        Some((gx as u32, gy as u32))
     }
 
     /// Places a following window on the LiDAR, or moves it by whole cells when the LiDAR
@@ -245,13 +253,7 @@ impl OccupancyGrid {
 
     /// The cell containing a map-frame point, if it is inside the grid.
     pub fn cell_of(&self, x: f64, y: f64) -> Option<(u32, u32)> {
-        let r = self.config.resolution_m;
-        let gx = (x - self.origin[0]) / r;
-        let gy = (y - self.origin[1]) / r;
-        if !(gx >= 0.0 && gy >= 0.0 && gx < self.nx as f64 && gy < self.ny as f64) {
-            return None;
-        }
-        Some((gx as u32, gy as u32))
+        self.cell_in(self.origin, x, y)
     }
 
     /// The value G of a cell as of the last update (unobserved frames applied).

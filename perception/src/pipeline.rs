@@ -91,12 +91,12 @@ pub struct Counters {
     pub objects: u64,
     /// Components larger than a person, dropped.
     pub objects_too_large: u64,
+    /// Components with too few points, dropped.
+    pub objects_too_few_points: u64,
     /// Pose jumps that cleared the grid's memory (`grid.reset_on_jump_m`).
     pub pose_jumps: u64,
     /// Still, person-shaped clusters that a camera box confirmed (fusion mode).
     pub still_objects: u64,
-    /// Components with too few points, dropped.
-    pub objects_too_few_points: u64,
 }
 
 /// What one processed frame produced.
@@ -128,6 +128,31 @@ pub struct Pipeline {
     still_objects: Vec<DynamicObject>,
     /// The LiDAR's map position in the last accepted frame.
     last_lidar: Option<[f64; 3]>,
+}
+
+/// Objects within the camera's range matched to boxes by bearing, front-most first
+/// (`occluders` hide what lies behind them): `(object index, box index)` pairs.
+fn match_objects(
+    f: &crate::config::CameraMatchConfig,
+    objects: &[DynamicObject],
+    camera_from_map: &nalgebra::Isometry3<f64>,
+    track_z_m: f64,
+    boxes: &[AzimuthBox],
+    occluders: &[camera::Sighting],
+) -> Vec<(usize, usize)> {
+    let mut candidates = Vec::new();
+    let mut sightings = Vec::new();
+    for (k, o) in objects.iter().enumerate() {
+        let (azimuth_rad, range_m) = camera::camera_azimuth(camera_from_map, o.x, o.y, track_z_m);
+        if range_m <= f.max_range_m {
+            candidates.push(k);
+            sightings.push(camera::Sighting { azimuth_rad, range_m });
+        }
+    }
+    camera::match_front_most(&sightings, occluders, boxes, f.gate_margin_rad, f.occlusion_margin_m)
+        .into_iter()
+        .map(|(k, b)| (candidates[k], b))
+        .collect()
 }
 
 impl Pipeline {
@@ -178,19 +203,9 @@ impl Pipeline {
         let (top_lo, top_hi) = (floor + st.top_min_m, floor + st.top_max_m);
         self.still_objects.retain(|o| o.top_z >= top_lo && o.top_z <= top_hi);
         let mut used = vec![false; boxes.len()];
-        let mut sightings = Vec::new();
-        let mut candidates = Vec::new();
-        for (k, o) in self.still_objects.iter().enumerate() {
-            let (azimuth_rad, range_m) = camera::camera_azimuth(camera_from_map, o.x, o.y, track_z_m);
-            if range_m <= self.config.fusion.max_range_m {
-                candidates.push(k);
-                sightings.push(camera::Sighting { azimuth_rad, range_m });
-            }
-        }
-        let f = &self.config.fusion;
         let mut out = Vec::new();
-        for (k, b) in camera::match_front_most(&sightings, occluders, boxes, f.gate_margin_rad, f.occlusion_margin_m) {
-            let o = self.still_objects[candidates[k]];
+        for (k, b) in match_objects(&self.config.fusion, &self.still_objects, camera_from_map, track_z_m, boxes, occluders) {
+            let o = self.still_objects[k];
             out.push(Observation { x: o.x, y: o.y, half_width: o.half_width, label: Some((boxes[b].label, boxes[b].score)) });
             used[b] = true;
         }
@@ -213,10 +228,11 @@ impl Pipeline {
         }
         // A scan with no usable point is rejected before it can touch the grid.
         let lidar = [pose.translation.vector.x, pose.translation.vector.y, pose.translation.vector.z];
+        let window = self.grid.origin_after_follow(lidar);
         let usable = |p: &&[f32; 3]| {
             let g = &self.config.grid;
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            z >= g.floor_z_m + g.min_height_m && z <= g.floor_z_m + g.max_height_m && self.grid.contains_after_follow(lidar, x, y)
+            z >= g.floor_z_m + g.min_height_m && z <= g.floor_z_m + g.max_height_m && self.grid.cell_in(window, x, y).is_some()
         };
         if !frame.points_in_map.iter().any(|p| usable(&p)) {
             self.counters.frames_rejected_empty += 1;
@@ -246,8 +262,7 @@ impl Pipeline {
         }
         self.last_lidar = Some(lidar);
 
-        let origin = pose.translation.vector;
-        let points = self.grid.update(frame.points_in_map, [origin.x, origin.y, origin.z], &mut self.dynamic);
+        let points = self.grid.update(frame.points_in_map, lidar, &mut self.dynamic);
         let c = &mut self.counters;
         c.frames_processed += 1;
         c.points_used += points.used;
@@ -283,15 +298,6 @@ impl Pipeline {
         let mut labelled_objects = 0;
         let mut leftover: Vec<AzimuthBox> = Vec::new();
         if !azimuth_boxes.is_empty() {
-            let mut candidates = Vec::new();
-            let mut sightings = Vec::new();
-            for (k, o) in self.objects.iter().enumerate() {
-                let (azimuth_rad, range_m) = camera::camera_azimuth(&camera_from_map, o.x, o.y, track_z_m);
-                if range_m <= self.config.fusion.max_range_m {
-                    candidates.push(k);
-                    sightings.push(camera::Sighting { azimuth_rad, range_m });
-                }
-            }
             // Person tracks (a stopped worker held by the camera has no object) hide what
             // lies behind them. Other tracks may be ghosts of the grid and hide nothing.
             let occluders: Vec<camera::Sighting> = self
@@ -304,12 +310,11 @@ impl Pipeline {
                     camera::Sighting { azimuth_rad, range_m }
                 })
                 .collect();
-            let f = &self.config.fusion;
-            let pairs = camera::match_front_most(&sightings, &occluders, &azimuth_boxes, f.gate_margin_rad, f.occlusion_margin_m);
+            let pairs = match_objects(&self.config.fusion, &self.objects, &camera_from_map, track_z_m, &azimuth_boxes, &occluders);
             let mut box_used = vec![false; azimuth_boxes.len()];
             for (k, b) in pairs {
                 let cue = azimuth_boxes[b];
-                observations[candidates[k]].label = Some((cue.label, cue.score));
+                observations[k].label = Some((cue.label, cue.score));
                 box_used[b] = true;
                 labelled_objects += 1;
             }
