@@ -60,6 +60,38 @@ pub struct PipelineConfig {
     pub tracker: TrackerConfig,
     /// Workers found standing still (fusion mode).
     pub still: StillConfig,
+    /// The robot's own body in its scan (`[pipeline.own_body]`).
+    pub own_body: OwnBodyConfig,
+}
+
+/// The robot's own body (legs, arm, payload) as a box in the LiDAR frame: points inside it
+/// are dropped before the grid, or the legs swinging under a low LiDAR move with the robot
+/// and are flagged dynamic in every frame. The default fits the simulator's quadruped
+/// (hips 0.3 m ahead and behind, 0.17 m beside the LiDAR, feet 0.45 m below it); size it to
+/// your robot, and keep it inside the body (a worker cannot stand where the robot is).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OwnBodyConfig {
+    /// Drop the points inside the box.
+    pub enabled: bool,
+    /// Rear end of the box along the LiDAR's x (forward), metres.
+    pub x_min_m: f64,
+    /// Front end along x, metres.
+    pub x_max_m: f64,
+    /// Right side along the LiDAR's y (left), metres.
+    pub y_min_m: f64,
+    /// Left side along y, metres.
+    pub y_max_m: f64,
+    /// Bottom along the LiDAR's z (up), metres.
+    pub z_min_m: f64,
+    /// Top along z, metres.
+    pub z_max_m: f64,
+}
+
+impl Default for OwnBodyConfig {
+    fn default() -> Self {
+        Self { enabled: true, x_min_m: -0.45, x_max_m: 0.45, y_min_m: -0.22, y_max_m: 0.22, z_min_m: -0.6, z_max_m: 0.0 }
+    }
 }
 
 /// Which cell state a cell's reward is keyed on.
@@ -247,8 +279,9 @@ pub struct StillConfig {
     /// wall seen at a grazing angle breaks into person-sized patches, and a false box on
     /// one (the poster) becomes a person track.
     pub enabled: bool,
-    /// Lowest and highest top of a person's cells above the floor, metres.
+    /// Lowest top of a person's cells above the floor, metres.
     pub top_min_m: f64,
+    /// Highest top of a person's cells above the floor, metres.
     pub top_max_m: f64,
     /// Largest footprint of a person's cells, metres.
     pub max_extent_m: f64,
@@ -404,6 +437,15 @@ impl PipelineConfig {
         let st = &self.still;
         check(st.top_min_m.is_finite() && st.top_min_m < st.top_max_m, "still.top_min_m", "must be below still.top_max_m")?;
         check(st.max_extent_m > 0.0, "still.max_extent_m", "must be > 0")?;
+        let b = &self.own_body;
+        check(
+            [b.x_min_m, b.x_max_m, b.y_min_m, b.y_max_m, b.z_min_m, b.z_max_m].iter().all(|v| v.is_finite())
+                && b.x_min_m <= b.x_max_m
+                && b.y_min_m <= b.y_max_m
+                && b.z_min_m <= b.z_max_m,
+            "own_body",
+            "must be finite with min <= max on each axis",
+        )?;
         let c = &self.camera;
         check(c.panorama_width_px.is_finite() && c.panorama_width_px >= 1.0, "camera.panorama_width_px", "must be >= 1")?;
         check(c.theta0_rad.is_finite(), "camera.theta0_rad", "must be finite")?;

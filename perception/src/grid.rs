@@ -10,7 +10,9 @@
 //! applied in closed form when it is next read (`G_k = u + gamma^k (G_0 - u)` for the
 //! constant unobserved reward `u`).
 
-use crate::config::{GridConfig, RewardKeying};
+use nalgebra::{Isometry3, Matrix3, Vector3};
+
+use crate::config::{GridConfig, OwnBodyConfig, RewardKeying};
 
 /// The state a cell is given in one frame, decided in the paper's order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -54,9 +56,48 @@ pub struct DynamicCell {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PointCounts {
     pub used: u64,
+    pub own_body: u64,
     pub non_finite: u64,
     pub out_of_band: u64,
     pub out_of_grid: u64,
+}
+
+/// The robot's own body in one frame: the configured box of the LiDAR frame placed at the
+/// frame's pose.
+#[derive(Debug, Clone, Copy)]
+pub struct OwnBody {
+    lidar: Vector3<f64>,
+    lidar_from_map: Matrix3<f64>,
+    min: [f64; 3],
+    max: [f64; 3],
+    /// Squared radius of a sphere about the LiDAR that holds the box (a cheap first test).
+    reach2: f64,
+}
+
+impl OwnBody {
+    /// The box of `config` at the LiDAR pose `map_from_lidar`.
+    pub fn new(config: &OwnBodyConfig, map_from_lidar: &Isometry3<f64>) -> Self {
+        let min = [config.x_min_m, config.y_min_m, config.z_min_m];
+        let max = [config.x_max_m, config.y_max_m, config.z_max_m];
+        let reach2 = (0..3).map(|k| min[k].abs().max(max[k].abs()).powi(2)).sum();
+        Self {
+            lidar: map_from_lidar.translation.vector,
+            lidar_from_map: map_from_lidar.rotation.to_rotation_matrix().matrix().transpose(),
+            min,
+            max,
+            reach2,
+        }
+    }
+
+    /// Whether a map point lies inside the body.
+    pub fn contains(&self, x: f64, y: f64, z: f64) -> bool {
+        let d = Vector3::new(x, y, z) - self.lidar;
+        if d.norm_squared() > self.reach2 {
+            return false;
+        }
+        let q = self.lidar_from_map * d;
+        (0..3).all(|k| q[k] >= self.min[k] && q[k] <= self.max[k])
+    }
 }
 
 /// The grid and its per-cell memory.
@@ -303,7 +344,13 @@ impl OccupancyGrid {
 
     /// One frame: decides every observed cell's state, updates values, and returns the
     /// dynamic cells into `dynamic` (cleared first).
-    pub fn update(&mut self, points_in_map: &[[f32; 3]], lidar_in_map: [f64; 3], dynamic: &mut Vec<DynamicCell>) -> PointCounts {
+    pub fn update(
+        &mut self,
+        points_in_map: &[[f32; 3]],
+        lidar_in_map: [f64; 3],
+        body: Option<&OwnBody>,
+        dynamic: &mut Vec<DynamicCell>,
+    ) -> PointCounts {
         dynamic.clear();
         self.follow(lidar_in_map);
         self.frame = self.frame.wrapping_add(1);
@@ -333,6 +380,12 @@ impl OccupancyGrid {
             }
             if z < z_lo || z > z_hi {
                 counts.out_of_band += 1;
+                continue;
+            }
+            if let Some(b) = body
+                && b.contains(x, y, z)
+            {
+                counts.own_body += 1;
                 continue;
             }
             let gx = (x - ox) * inv_res;
@@ -614,7 +667,7 @@ mod tests {
         let mut g = grid(10);
         let mut dynamic = Vec::new();
         // LiDAR at (0.5, 0.5), one point in cell (5, 0).
-        g.update(&[[5.5, 0.5, 1.0]], [0.5, 0.5, 0.5], &mut dynamic);
+        g.update(&[[5.5, 0.5, 1.0]], [0.5, 0.5, 0.5], None, &mut dynamic);
         assert_eq!(g.state(5, 0), CellState::Occupied);
         assert_eq!(g.state(2, 0), CellState::Free);
         assert_eq!(g.state(0, 0), CellState::Free);
@@ -634,14 +687,14 @@ mod tests {
         // Wall at x = 8 seen through free space at x = 4 for a while.
         let wall = [8.5f32, 0.5, 1.0];
         for _ in 0..20 {
-            g.update(&[wall], [0.5, 0.5, 0.5], &mut dynamic);
+            g.update(&[wall], [0.5, 0.5, 0.5], None, &mut dynamic);
             assert!(dynamic.is_empty());
         }
         assert!(g.value(4, 0) < -0.8);
         // A worker steps into cell 4 and stays.
         let mut dynamic_frames = 0;
         for frame in 0..30 {
-            g.update(&[wall, [4.4, 0.6, 1.0], [4.6, 0.4, 1.2]], [0.5, 0.5, 0.5], &mut dynamic);
+            g.update(&[wall, [4.4, 0.6, 1.0], [4.6, 0.4, 1.2]], [0.5, 0.5, 0.5], None, &mut dynamic);
             if frame == 0 {
                 assert_eq!(dynamic.len(), 1);
                 let d = dynamic[0];
@@ -685,7 +738,7 @@ mod tests {
         let mut ghost_frames = 0;
         for k in 0..300 {
             let x = 0.1 * f64::from(k);
-            let counts = g.update(&corridor(x), [x, 0.0, 0.5], &mut dynamic);
+            let counts = g.update(&corridor(x), [x, 0.0, 0.5], None, &mut dynamic);
             assert_eq!(counts.out_of_grid, 0, "the corridor stays inside the window");
             // The walls were seen before they came close: after the first frames, cells
             // coming into the window at its far edge are new (value 0, not dynamic).
@@ -702,7 +755,7 @@ mod tests {
         let (ix, iy) = g.cell_of(29.9, 3.0).expect("inside");
         assert!(g.value(ix, iy) > 0.5, "{}", g.value(ix, iy));
         // Something standing in the free corridor ahead is dynamic, as in a fixed grid.
-        g.update(&[corridor(30.0), vec![[32.3, 1.5, 1.0]]].concat(), [30.0, 0.0, 0.5], &mut dynamic);
+        g.update(&[corridor(30.0), vec![[32.3, 1.5, 1.0]]].concat(), [30.0, 0.0, 0.5], None, &mut dynamic);
         assert_eq!(dynamic.len(), 1, "{dynamic:?}");
     }
 
@@ -710,7 +763,7 @@ mod tests {
     fn a_fixed_grid_never_moves() {
         let mut g = grid(10);
         let mut dynamic = Vec::new();
-        let counts = g.update(&room(20.0, 20.0), [20.0, 20.0, 0.5], &mut dynamic);
+        let counts = g.update(&room(20.0, 20.0), [20.0, 20.0, 0.5], None, &mut dynamic);
         assert_eq!(g.origin(), [0.0, 0.0]);
         assert_eq!(counts.used, 0);
     }
@@ -719,11 +772,11 @@ mod tests {
     fn unobserved_cells_decay_lazily_to_zero() {
         let mut g = grid(10);
         let mut dynamic = Vec::new();
-        g.update(&[[5.5, 5.5, 1.0]], [0.5, 5.5, 0.5], &mut dynamic);
+        g.update(&[[5.5, 5.5, 1.0]], [0.5, 5.5, 0.5], None, &mut dynamic);
         let v1 = g.value(5, 5);
         // Ten frames observing only another corner.
         for _ in 0..10 {
-            g.update(&[[0.5, 0.5, 1.0]], [0.5, 1.5, 0.5], &mut dynamic);
+            g.update(&[[0.5, 0.5, 1.0]], [0.5, 1.5, 0.5], None, &mut dynamic);
         }
         let expected = v1 * 0.9f32.powi(10);
         assert!((g.value(5, 5) - expected).abs() < 1e-6);
@@ -742,18 +795,18 @@ mod tests {
             [100.0, 1.0, 1.0],
             [1.5, 1.5, 1.0],
         ];
-        let c = g.update(&pts, [0.5, 0.5, 0.5], &mut dynamic);
-        assert_eq!(c, PointCounts { used: 1, non_finite: 2, out_of_band: 2, out_of_grid: 2 });
+        let c = g.update(&pts, [0.5, 0.5, 0.5], None, &mut dynamic);
+        assert_eq!(c, PointCounts { used: 1, non_finite: 2, out_of_band: 2, out_of_grid: 2, own_body: 0 });
     }
 
     #[test]
     fn lidar_outside_the_grid_still_traces_the_inside_part() {
         let mut g = grid(10);
         let mut dynamic = Vec::new();
-        g.update(&[[5.5, 0.5, 1.0]], [-20.5, 0.5, 0.5], &mut dynamic);
+        g.update(&[[5.5, 0.5, 1.0]], [-20.5, 0.5, 0.5], None, &mut dynamic);
         assert_eq!(g.state(0, 0), CellState::Free);
         assert_eq!(g.state(3, 0), CellState::Free);
-        g.update(&[[5.5, 0.5, 1.0]], [f64::NAN, 0.5, 0.5], &mut dynamic);
+        g.update(&[[5.5, 0.5, 1.0]], [f64::NAN, 0.5, 0.5], None, &mut dynamic);
         assert_eq!(g.state(5, 0), CellState::Occupied);
     }
 
@@ -770,7 +823,7 @@ mod tests {
                     // A walker moving one cell every two frames across seen-free space.
                     pts.push([2.5 + (t - 20) as f32 * 0.4, 1.5, 1.0]);
                 }
-                g.update(&pts, [0.5, 1.5, 0.5], &mut dynamic);
+                g.update(&pts, [0.5, 1.5, 0.5], None, &mut dynamic);
                 flagged += usize::from(!dynamic.is_empty());
             }
             flagged

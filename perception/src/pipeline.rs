@@ -16,7 +16,7 @@ use crate::config::{Mode, PipelineConfig};
 use sitetrack_proto::Label;
 
 use crate::camera::{self, AzimuthBox, BoundingBox, Panorama};
-use crate::grid::{DynamicCell, OccupancyGrid};
+use crate::grid::{DynamicCell, OccupancyGrid, OwnBody};
 use crate::tracking::{CameraCues, Observation, TrackReport, Tracker};
 
 /// One registered scan and what came with it.
@@ -81,6 +81,8 @@ pub struct Counters {
     pub points_out_of_band: u64,
     /// Points outside the grid.
     pub points_out_of_grid: u64,
+    /// Points on the robot's own body (`own_body`), dropped.
+    pub points_own_body: u64,
     /// Boxes used for matching.
     pub boxes_used: u64,
     /// Malformed boxes (non-finite, inverted, wider than the panorama).
@@ -262,10 +264,12 @@ impl Pipeline {
         }
         self.last_lidar = Some(lidar);
 
-        let points = self.grid.update(frame.points_in_map, lidar, &mut self.dynamic);
+        let body = self.config.own_body.enabled.then(|| OwnBody::new(&self.config.own_body, pose));
+        let points = self.grid.update(frame.points_in_map, lidar, body.as_ref(), &mut self.dynamic);
         let c = &mut self.counters;
         c.frames_processed += 1;
         c.points_used += points.used;
+        c.points_own_body += points.own_body;
         c.points_non_finite += points.non_finite;
         c.points_out_of_band += points.out_of_band;
         c.points_out_of_grid += points.out_of_grid;
@@ -468,5 +472,29 @@ mod tests {
         let (ghosts, counters) = objects_after_a_jump(1.5);
         assert_eq!(ghosts, 0);
         assert_eq!(counters.pose_jumps, 1);
+    }
+
+    #[test]
+    fn points_on_the_robots_own_body_never_reach_the_grid() {
+        // A "leg" 0.3 m ahead of the LiDAR swinging in and out of its cell every frame, and
+        // a worker-like return 2 m away that stays put.
+        let run = |enabled: bool| {
+            let mut config = PipelineConfig { mode: Mode::LidarOnly, ..PipelineConfig::default() };
+            config.own_body.enabled = enabled;
+            let mut p = Pipeline::new(config).expect("valid");
+            let pose = Isometry3::translation(5.0, 5.0, 0.45);
+            let mut objects = 0;
+            for k in 0..40 {
+                let swing = if k % 2 == 0 { 0.0 } else { 0.2 };
+                let points = [[5.1 + swing, 5.1, 0.2], [5.1 + swing, 5.15, 0.3], [5.15 + swing, 5.1, 0.35], [7.0, 5.0, 0.8]];
+                let frame = Frame { stamp_ns: 1 + k, map_from_lidar: &pose, points_in_map: &points, boxes: None };
+                objects += p.process(&frame).expect("a frame").tracks.len();
+            }
+            (objects, p.counters().points_own_body)
+        };
+        let (_, dropped) = run(true);
+        assert_eq!(dropped, 40 * 3);
+        let (_, kept) = run(false);
+        assert_eq!(kept, 0);
     }
 }

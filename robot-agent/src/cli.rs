@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 use robot_agent::{AgentConfig, pipeline_from_toml, sim_from_toml};
 use serde_json::json;
 use sitetrack_perception::{Label, Mode, Pipeline, PipelineConfig, RewardKeying};
-use sitetrack_sim::{self as eval, Experiment, SceneExport, ScoreConfig, Scores, SimConfig, Simulator, WorkersConfig};
+use sitetrack_sim::{self as eval, Experiment, SceneExport, SceneSpec, ScoreConfig, Scores, SimConfig, Simulator};
 
 /// Input that cannot be used (bad file, bad value): exit code 2.
 #[derive(Debug, thiserror::Error)]
@@ -129,8 +129,9 @@ struct EvalArgs {
     /// deviation, min and max over them; --out then gets one folder per seed.
     #[arg(long, value_parser = parse_seeds, conflicts_with = "seed")]
     seeds: Option<SeedList>,
-    /// Run each named scene of the corridor (`all`, or some of corridor, slow, standing,
-    /// long-work) over the seeds of --seeds (or --seed), one table each.
+    /// Run each scene over the seeds of --seeds (or --seed), one table each: `all`, names
+    /// of the compiled-in scenes (corridor, slow, standing, long-work, crossing, occlusion,
+    /// bent-over, machine, legs, drift-jump, calibration) or paths to `.toml` scene files.
     #[arg(long, value_delimiter = ',')]
     scenes: Vec<String>,
 }
@@ -314,20 +315,19 @@ fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
         variants.push(("fusion_literal_keying".to_string(), literal));
     }
     if !a.scenes.is_empty() {
-        let names: Vec<String> = if a.scenes.iter().any(|n| n == "all") {
-            WorkersConfig::SCENES.iter().map(|n| n.to_string()).collect()
-        } else {
-            a.scenes.clone()
-        };
+        let names: Vec<String> =
+            if a.scenes.iter().any(|n| n == "all") { SceneSpec::names().map(str::to_string).collect() } else { a.scenes.clone() };
         let seeds = a.seeds.as_ref().map_or_else(|| vec![sim.seed], |s| s.0.clone());
         let mut report = serde_json::Map::new();
         for name in &names {
-            let workers = WorkersConfig::scene(name)
-                .ok_or_else(|| BadInput(format!("unknown scene {name:?}: one of {} or all", WorkersConfig::SCENES.join(", "))))?;
-            let scene_sim = SimConfig { workers, ..sim.clone() };
-            let out = a.out.as_ref().map(|d| d.join(name));
-            let summary = eval_seeds(&scene_sim, &config, &variants, &seeds, out.as_deref(), (!a.json).then_some(name.as_str()))?;
-            report.insert(name.clone(), summary);
+            let scene = SceneSpec::load(name).map_err(BadInput)?;
+            let key = scene.name.clone();
+            let scene_sim = SimConfig { scene, ..sim.clone() };
+            scene_sim.validate().map_err(BadInput)?;
+            let folder: String = key.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
+            let out = a.out.as_ref().map(|d| d.join(folder));
+            let summary = eval_seeds(&scene_sim, &config, &variants, &seeds, out.as_deref(), (!a.json).then_some(key.as_str()))?;
+            report.insert(key, summary);
         }
         if a.json {
             println!("{}", serde_json::Value::Object(report));
@@ -335,7 +335,7 @@ fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     if let Some(SeedList(seeds)) = &a.seeds {
-        let summary = eval_seeds(&sim, &config, &variants, seeds, a.out.as_deref(), (!a.json).then_some("corridor"))?;
+        let summary = eval_seeds(&sim, &config, &variants, seeds, a.out.as_deref(), (!a.json).then_some(sim.scene.name.as_str()))?;
         if a.json {
             println!("{summary}");
         }
@@ -420,7 +420,7 @@ fn eval_seeds(
     report.insert("fusion_over_lidar_only_estimates".into(), summary(&ratios));
     report.insert("seeds".into(), json!(seeds));
     report.insert("duration_secs".into(), json!(sim.duration_secs));
-    report.insert("workers".into(), serde_json::to_value(sim.workers)?);
+    report.insert("scene".into(), serde_json::to_value(&sim.scene)?);
     let report = serde_json::Value::Object(report);
     let Some(scene) = table else { return Ok(report) };
     println!("sitetrack eval: scene {scene}, {:.0} s, {} seeds ({:?}); mean ± sd (min..max)", sim.duration_secs, seeds.len(), seeds);
@@ -429,8 +429,17 @@ fn eval_seeds(
         print!(" {name:>37}");
     }
     println!();
-    let rows =
-        ["estimates", "coverage", "mota", "idf1", "id_switches", "false_person_tracks", "poster_person_estimates", "mean_distance_error_m"];
+    let rows = [
+        "estimates",
+        "coverage",
+        "mota",
+        "idf1",
+        "id_switches",
+        "false_person_tracks",
+        "poster_person_tracks",
+        "machine_person_tracks",
+        "mean_distance_error_m",
+    ];
     for key in rows {
         print!("{key:<26}");
         for scores in &values {

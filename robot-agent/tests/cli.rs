@@ -65,16 +65,26 @@ fn eval_over_seeds_summarises_each_seeds_run() {
 }
 
 #[test]
-fn eval_runs_named_scenes() {
-    let out = agent().args(["eval", "--duration-secs", "10", "--scenes", "slow,corridor", "--json"]).output().expect("runs");
+fn eval_runs_named_scenes_and_scene_files() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("one-worker.toml");
+    std::fs::write(&file, "name = \"one-worker\"\n[[workers]]\npath = [[2.0, 5.5], [5.0, 5.5]]\n[[machines]]\nroute = { path = [[7.25, 2.5], [7.25, 4.5]] }\n")
+        .expect("write");
+    let scenes = format!("slow,machine,{}", file.display());
+    let out = agent().args(["eval", "--duration-secs", "10", "--scenes", &scenes, "--json"]).output().expect("runs");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
-    assert_eq!(v["slow"]["workers"]["speed_scale"], 0.35);
-    assert_eq!(v["corridor"]["workers"]["speed_scale"], 1.0);
+    assert_eq!(v["slow"]["scene"]["workers"][0]["speed_mps"][1], 0.35);
+    assert_eq!(v["machine"]["scene"]["machines"][0]["length_m"], 2.0);
+    assert_eq!(v["one-worker"]["scene"]["workers"].as_array().map(Vec::len), Some(1));
+    assert!(v["machine"]["fusion"]["machine_person_tracks"]["mean"].is_number(), "{v}");
     assert!(v["slow"]["fusion"]["coverage"]["mean"].is_number(), "{v}");
-    let bad = agent().args(["eval", "--scenes", "moon"]).output().expect("runs");
-    assert_eq!(bad.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown scene"));
+    for bad in ["moon", "missing.toml"] {
+        let out = agent().args(["eval", "--scenes", bad]).output().expect("runs");
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("unknown scene") || err.contains("cannot read scene"), "{err}");
+    }
 }
 
 #[test]

@@ -20,7 +20,7 @@ use sitetrack_perception::{
     CameraConfig, ConfigError, CostMatrix, Counters, Label, Mode, Pipeline, PipelineConfig, TrackReport, solve_assignment,
 };
 
-use crate::sim::{SimConfig, Simulator, WorkerTruth};
+use crate::sim::{MachineTruth, SimConfig, Simulator, WorkerTruth};
 
 /// Matching thresholds of the scores.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -29,13 +29,17 @@ pub struct ScoreConfig {
     pub match_threshold_m: f64,
     /// A worker-frame is covered when a person estimate is this close, metres.
     pub coverage_threshold_m: f64,
-    /// A person estimate this close to the poster and not to a worker counts against it.
+    /// A person estimate this close to the poster and not to a worker counts against it;
+    /// a person track this close to the poster or to a machine's footprint for
+    /// `on_object_min_s` is a person track on it (DESIGN.md §4), metres.
     pub poster_radius_m: f64,
+    /// How long a person track must stay on the poster or a machine to count, seconds.
+    pub on_object_min_s: f64,
 }
 
 impl Default for ScoreConfig {
     fn default() -> Self {
-        Self { match_threshold_m: 1.0, coverage_threshold_m: 0.5, poster_radius_m: 1.0 }
+        Self { match_threshold_m: 1.0, coverage_threshold_m: 0.5, poster_radius_m: 1.0, on_object_min_s: 1.0 }
     }
 }
 
@@ -52,6 +56,8 @@ pub struct TruthFrame {
     pub robot_true: [f64; 2],
     /// The workers' true positions.
     pub workers: Vec<WorkerTruth>,
+    /// The machines' true footprints.
+    pub machines: Vec<MachineTruth>,
 }
 
 /// One mode's output over the run.
@@ -118,6 +124,7 @@ pub fn run_variants(
             robot_estimated: [est.x, est.y],
             robot_true: [tru.x, tru.y],
             workers: f.workers.clone(),
+            machines: f.machines.clone(),
         });
         let frame = f.frame();
         for (p, r) in pipelines.iter_mut().zip(runs.iter_mut()) {
@@ -169,6 +176,12 @@ pub struct Scores {
     pub person_tracks: u64,
     /// Person estimates near the poster and near no worker.
     pub poster_person_estimates: u64,
+    /// Person tracks that stayed on the poster, and on no worker, for `on_object_min_s` or
+    /// more.
+    pub poster_person_tracks: u64,
+    /// Person tracks that stayed on a machine, and on no worker, for `on_object_min_s` or
+    /// more.
+    pub machine_person_tracks: u64,
     /// Track-frames matched to no worker.
     pub false_positives: u64,
     /// Worker-frames matched to no track.
@@ -201,6 +214,15 @@ pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Scores {
     let mut position_error_sum = 0.0;
     let mut matches = 0u64;
     let mut pred_dets = 0u64;
+    // Per track: consecutive frames on the poster / on a machine, and whether it counted.
+    let mut on_poster: BTreeMap<u64, (u32, bool)> = BTreeMap::new();
+    let mut on_machine: BTreeMap<u64, (u32, bool)> = BTreeMap::new();
+    let frame_s = if exp.truth.len() > 1 {
+        (exp.truth[exp.truth.len() - 1].stamp_ns - exp.truth[0].stamp_ns) as f64 / 1e9 / (exp.truth.len() - 1) as f64
+    } else {
+        0.1
+    };
+    let min_frames = ((cfg.on_object_min_s / frame_s.max(1e-6)).round() as u32).max(1);
     let within = |g: &WorkerTruth, e: &TrackReport| {
         let d = (g.x - e.x).hypot(g.y - e.y);
         (d <= cfg.match_threshold_m).then_some(d)
@@ -208,6 +230,22 @@ pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Scores {
     for (truth, tracks) in exp.truth.iter().zip(&run.tracks) {
         let all: Vec<&TrackReport> = tracks.iter().filter(|t| is_person_estimate(run.mode, t)).collect();
         m.estimates += all.len() as u64;
+        if run.mode == Mode::Fusion {
+            let count = |runs: &mut BTreeMap<u64, (u32, bool)>, on: &dyn Fn(&TrackReport) -> bool| {
+                for e in &all {
+                    let r = runs.entry(e.id).or_default();
+                    r.0 = if on(e) { r.0 + 1 } else { 0 };
+                    r.1 |= r.0 >= min_frames;
+                }
+                // A track that is gone starts over.
+                runs.retain(|id, r| r.1 || all.iter().any(|e| e.id == *id));
+            };
+            // On the object and not on a worker beside it (a worker passing the poster or
+            // working next to the machine is tracked rightly).
+            let on_worker = |e: &TrackReport| truth.workers.iter().any(|g| (g.x - e.x).hypot(g.y - e.y) <= cfg.coverage_threshold_m);
+            count(&mut on_poster, &|e| (e.x - exp.poster[0]).hypot(e.y - exp.poster[1]) <= cfg.poster_radius_m && !on_worker(e));
+            count(&mut on_machine, &|e| truth.machines.iter().any(|mt| mt.distance_to(e.x, e.y) <= cfg.poster_radius_m) && !on_worker(e));
+        }
         // 1. Don't care: estimates the assignment over all workers gives to a hidden one.
         let gts = &truth.workers;
         let mut costs = CostMatrix::new(gts.len(), all.len());
@@ -307,6 +345,8 @@ pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Scores {
     }
     m.idf1 = idf1(&gt_ids, &track_frames, &pair_frames, m.gt_worker_frames + pred_dets);
     m.person_tracks = track_frames.len() as u64;
+    m.poster_person_tracks = on_poster.values().filter(|r| r.1).count() as u64;
+    m.machine_person_tracks = on_machine.values().filter(|r| r.1).count() as u64;
     m.false_person_tracks = track_frames.values().filter(|(frames, matched)| *frames > 0 && 2 * matched < *frames).count() as u64;
     m
 }
@@ -409,6 +449,7 @@ mod tests {
             robot_estimated: [0.0, 0.0],
             robot_true: [0.0, 0.0],
             workers: workers.iter().map(|&(id, x, y, visible)| WorkerTruth { id, x, y, moving: false, visible }).collect(),
+            machines: Vec::new(),
         }
     }
 
@@ -445,5 +486,29 @@ mod tests {
         assert!((m.idf1 - 4.0 / 9.0).abs() < 1e-12, "{}", m.idf1);
         assert_eq!(m.person_tracks, 3);
         assert_eq!(m.false_person_tracks, 1);
+    }
+
+    #[test]
+    fn a_person_track_on_the_machine_counts_and_the_worker_beside_it_does_not() {
+        let machine = MachineTruth { id: 1, x: 5.0, y: 0.0, heading_rad: 0.0, half_length_m: 1.0, half_width_m: 0.6, moving: true };
+        // 20 frames at 10 Hz: track 40 sits on the machine's side, track 41 on worker 1
+        // working 0.8 m from it; track 42 touches the machine for 5 frames only.
+        let truth: Vec<TruthFrame> = (0..20)
+            .map(|k| TruthFrame { machines: vec![machine], stamp_ns: i64::from(k) * 100_000_000, ..truth(k, &[(1, 5.0, 1.4, true)]) })
+            .collect();
+        let tracks = (0..20)
+            .map(|k| {
+                let mut t = vec![report(40, 6.1, 0.0), report(41, 5.0, 1.35)];
+                if k < 5 {
+                    t.push(report(42, 4.0, -0.9));
+                }
+                t
+            })
+            .collect();
+        let exp = Experiment { sim: SimConfig::default(), truth, poster: [50.0, 50.0], corridor: Vec::new(), runs: Vec::new() };
+        let run = ModeRun { name: "fusion".into(), mode: Mode::Fusion, tracks, counters: Default::default(), rejected_frames: 0 };
+        let m = score(&exp, &run, &ScoreConfig::default());
+        assert_eq!(m.machine_person_tracks, 1);
+        assert_eq!(m.poster_person_tracks, 0);
     }
 }

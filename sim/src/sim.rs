@@ -21,6 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Poisson, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use crate::scene::{MachineSpec, Route, SceneSpec};
 use sitetrack_perception::{BoundingBox, CameraConfig, Label, Panorama, PlanarPose};
 
 /// LiDAR model.
@@ -91,6 +92,8 @@ pub struct DetectorConfig {
     pub poster_probability: f64,
     /// Half the width a person shows the camera, metres.
     pub person_half_width_m: f64,
+    /// A worker behind another worker or a machine, as the camera sees them, gets no box.
+    pub people_occlude: bool,
 }
 
 impl Default for DetectorConfig {
@@ -103,6 +106,7 @@ impl Default for DetectorConfig {
             false_positives_per_frame: 0.05,
             poster_probability: 0.7,
             person_half_width_m: 0.3,
+            people_occlude: true,
         }
     }
 }
@@ -134,48 +138,10 @@ pub struct SimConfig {
     /// Pose of the robot's SLAM map frame in the scene frame (a SLAM map starts where
     /// its robot started). Points, poses and ground truth come out in the map frame.
     pub scene_from_map: PlanarPose,
-    /// How the workers move (the scenes of `robot-agent eval --scenes`).
-    pub workers: WorkersConfig,
-}
-
-/// How the two workers move; their speeds and dwells are drawn per seed from the
-/// paper-like ranges (worker 1: 0.7-1.0 m/s, worker 2: 0.6-0.9 m/s; 2-4 s at the pile,
-/// 8-12 s at the wall), scaled by these factors.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct WorkersConfig {
-    /// Factor on the walking speeds (0.35: workers slower than 0.5 m/s).
-    pub speed_scale: f64,
-    /// Factor on the dwells (3: half a minute of work at the wall).
-    pub dwell_scale: f64,
-    /// Worker 2 stands at his wall from the first frame for this long, seconds (0: he
-    /// starts somewhere along his shuttle, as in the paper).
-    pub standing_start_s: f64,
-}
-
-impl Default for WorkersConfig {
-    fn default() -> Self {
-        Self { speed_scale: 1.0, dwell_scale: 1.0, standing_start_s: 0.0 }
-    }
-}
-
-impl WorkersConfig {
-    /// The named scenes of the corridor: `corridor` (the paper's), `slow` (workers below
-    /// 0.5 m/s), `standing` (worker 2 stands still from the first frame for 40 s) and
-    /// `long-work` (dwells three times as long: stop-and-go).
-    pub const SCENES: [&'static str; 4] = ["corridor", "slow", "standing", "long-work"];
-
-    /// The workers of a named scene.
-    pub fn scene(name: &str) -> Option<Self> {
-        let d = Self::default();
-        match name {
-            "corridor" => Some(d),
-            "slow" => Some(Self { speed_scale: 0.35, ..d }),
-            "standing" => Some(Self { standing_start_s: 40.0, ..d }),
-            "long-work" => Some(Self { dwell_scale: 3.0, ..d }),
-            _ => None,
-        }
-    }
+    /// What is simulated: structure, workers, machines, detector behaviour, calibration
+    /// error, SLAM faults (the scenes of `robot-agent eval --scenes`; default: the paper's
+    /// corridor).
+    pub scene: SceneSpec,
 }
 
 /// The robot's walk through the scene.
@@ -204,7 +170,7 @@ impl Default for SimConfig {
             robot_path: RobotPath::LongCorridor,
             robot_seed: 0,
             scene_from_map: PlanarPose::default(),
-            workers: WorkersConfig::default(),
+            scene: SceneSpec::default(),
         }
     }
 }
@@ -228,15 +194,6 @@ impl SimConfig {
                 "lidar ranges, noise and mount height must be positive",
             ),
             (self.scene_from_map.is_finite(), "scene_from_map must be finite"),
-            (
-                self.workers.speed_scale.is_finite()
-                    && self.workers.speed_scale > 0.0
-                    && self.workers.dwell_scale.is_finite()
-                    && self.workers.dwell_scale > 0.0
-                    && self.workers.standing_start_s.is_finite()
-                    && self.workers.standing_start_s >= 0.0,
-                "workers: speed_scale and dwell_scale must be > 0, standing_start_s >= 0",
-            ),
             (self.slam.position_sigma_m >= 0.0 && self.slam.yaw_sigma_rad >= 0.0, "slam noise must be >= 0"),
             (
                 (0.0..=1.0).contains(&d.miss_probability) && (0.0..=1.0).contains(&d.poster_probability),
@@ -253,13 +210,14 @@ impl SimConfig {
         ];
         match checks.iter().find(|(ok, _)| !ok) {
             Some((_, reason)) => Err(format!("invalid simulator configuration: {reason}")),
-            None => Ok(()),
+            None => self.scene.validate().map_err(|e| format!("invalid scene {:?}: {e}", self.scene.name)),
         }
     }
 }
 
 /// An axis-aligned box, metres.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Aabb {
     /// Lower corner, metres.
     pub min: [f64; 3],
@@ -268,7 +226,8 @@ pub struct Aabb {
 }
 
 /// The static scene, in the map frame (metres; z up from the floor at 0).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Scene {
     /// Boundary of the walkable corridor, counter-clockwise; walls stand on its edges.
     pub corridor: Vec<[f64; 2]>,
@@ -282,6 +241,12 @@ pub struct Scene {
     pub worker_radius_m: f64,
     /// Height of a worker, metres.
     pub worker_height_m: f64,
+}
+
+impl Default for Scene {
+    fn default() -> Self {
+        Self::bricklaying()
+    }
 }
 
 impl Scene {
@@ -371,35 +336,54 @@ struct Sample {
     moving: bool,
 }
 
+/// A draw from `[lo, hi)`, or `lo` when the range is empty.
+fn draw(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
+    if r[1] > r[0] { rng.random_range(r[0]..r[1]) } else { r[0] }
+}
+
 impl Timeline {
-    /// Shuttles between `a` and `b` from `t = 0` to `until`, dwelling at each end for a
-    /// duration drawn from its range; starts `phase` seconds into its first leg.
-    fn shuttle(
-        rng: &mut ChaCha8Rng,
-        a: [f64; 2],
-        b: [f64; 2],
-        speed: (f64, f64),
-        dwell_a: (f64, f64),
-        dwell_b: (f64, f64),
-        until: f64,
-    ) -> Self {
+    /// Walks `path` back and forth from `t = 0` to `until` as `route` says (its speeds and
+    /// dwells drawn from `rng`, leg by leg); `path` is the route's, jittered per seed.
+    fn patrol(rng: &mut ChaCha8Rng, route: &Route, path: &[[f64; 2]], until: f64) -> Self {
+        let n = path.len();
         let mut segments = Vec::new();
-        let mut t = -rng.random_range(0.0..8.0);
-        let mut at_a = true;
-        let mut heading = (b[1] - a[1]).atan2(b[0] - a[0]);
+        let still = route.start_still_s > 0.0;
+        let mut t = if still { 0.0 } else { -draw(rng, route.phase_s) };
+        let mut heading = if n > 1 { (path[1][1] - path[0][1]).atan2(path[1][0] - path[0][0]) } else { 0.0 };
+        let (mut i, mut forward) = (0usize, true);
+        let dwell_of = |i: usize| route.dwell_s.get(i).or(route.dwell_s.last()).copied().unwrap_or([0.0, 0.0]);
         while t < until + 1.0 {
-            let (here, there, dwell) = if at_a { (a, b, dwell_a) } else { (b, a, dwell_b) };
-            let d = rng.random_range(dwell.0..dwell.1);
-            segments.push(Segment { t0: t, t1: t + d, from: here, to: here, heading });
+            let here = path[i];
+            let d = if still && segments.is_empty() { route.start_still_s } else { draw(rng, dwell_of(i)) };
+            let t0 = if segments.is_empty() { t.min(-1.0) } else { t };
+            segments.push(Segment { t0, t1: t + d, from: here, to: here, heading });
             t += d;
+            if n == 1 {
+                if let Some(last) = segments.last_mut() {
+                    last.t1 = last.t1.max(until + 1.0);
+                }
+                break;
+            }
+            if i + 1 == n {
+                forward = false;
+            } else if i == 0 {
+                forward = true;
+            }
+            let j = if forward { i + 1 } else { i - 1 };
+            let there = path[j];
             let len = sub(there, here)[0].hypot(sub(there, here)[1]);
-            let v = rng.random_range(speed.0..speed.1);
+            let v = draw(rng, route.speed_mps).max(1e-3);
             heading = (there[1] - here[1]).atan2(there[0] - here[0]);
             segments.push(Segment { t0: t, t1: t + len / v, from: here, to: there, heading });
             t += len / v;
-            at_a = !at_a;
+            i = j;
         }
         Self { segments }
+    }
+
+    /// The stretches of its dwells, seconds.
+    fn dwells(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.segments.iter().filter(|s| s.from == s.to).map(|s| (s.t0, s.t1))
     }
 
     fn at(&self, t: f64) -> Sample {
@@ -457,6 +441,8 @@ pub struct SimFrame {
     pub box_sources: Vec<BoxSource>,
     /// The workers' true positions and whether the LiDAR sees them.
     pub workers: Vec<WorkerTruth>,
+    /// The machines' true footprints.
+    pub machines: Vec<MachineTruth>,
 }
 
 impl SimFrame {
@@ -485,10 +471,13 @@ impl SimFrame {
 #[derive(Debug, Clone)]
 pub struct Simulator {
     config: SimConfig,
-    scene: Scene,
     panorama: Panorama,
+    /// Where the camera really is (the configured calibration moved by the scene's error).
     lidar_from_camera: Isometry3<f64>,
     workers: Vec<Timeline>,
+    /// Per worker, the stretches he is bent over (seconds).
+    bends: Vec<Vec<(f64, f64)>>,
+    machines: Vec<(Timeline, MachineSpec)>,
     robot: Timeline,
     map_from_scene: Isometry3<f64>,
     frames: u32,
@@ -498,38 +487,77 @@ pub struct Simulator {
     beam_directions: Vec<(f64, f64)>,
 }
 
-impl Simulator {
-    /// The bricklaying experiment seen through the given camera model.
-    pub fn new(config: SimConfig, camera: &CameraConfig) -> Self {
-        Self::with_scene(config, camera, Scene::bricklaying())
-    }
+/// A machine's true footprint in one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MachineTruth {
+    /// Machine number from 1.
+    pub id: u32,
+    /// Centre x, map frame, metres.
+    pub x: f64,
+    /// Centre y, map frame, metres.
+    pub y: f64,
+    /// Heading, map frame, radians.
+    pub heading_rad: f64,
+    /// Half its length, metres.
+    pub half_length_m: f64,
+    /// Half its width, metres.
+    pub half_width_m: f64,
+    /// Driving (not parked).
+    pub moving: bool,
+}
 
-    /// A simulator of another scene.
-    pub fn with_scene(config: SimConfig, camera: &CameraConfig, scene: Scene) -> Self {
+impl MachineTruth {
+    /// Distance from a floor point to its footprint (0 inside), metres.
+    pub fn distance_to(&self, x: f64, y: f64) -> f64 {
+        let (s, c) = self.heading_rad.sin_cos();
+        let (dx, dy) = (x - self.x, y - self.y);
+        let (along, across) = (c * dx + s * dy, -s * dx + c * dy);
+        let ex = (along.abs() - self.half_length_m).max(0.0);
+        let ey = (across.abs() - self.half_width_m).max(0.0);
+        ex.hypot(ey)
+    }
+}
+
+/// What the rays can hit besides the structure, in the scene frame.
+struct Bodies {
+    /// Workers: floor position and height.
+    workers: Vec<([f64; 2], f64)>,
+    /// Machines: footprint centre, heading, half length, half width, height.
+    machines: Vec<([f64; 2], f64, f64, f64, f64)>,
+    /// The robot's legs.
+    legs: Vec<Aabb>,
+}
+
+impl Simulator {
+    /// The scene of `config.scene` seen through the given camera model.
+    pub fn new(config: SimConfig, camera: &CameraConfig) -> Self {
         let mut plan_rng = ChaCha8Rng::seed_from_u64(config.seed);
         plan_rng.set_stream(1);
         let mut lidar_rng = ChaCha8Rng::seed_from_u64(config.seed);
         lidar_rng.set_stream(2);
         let mut detector_rng = ChaCha8Rng::seed_from_u64(config.seed);
         detector_rng.set_stream(3);
+        let mut scene_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        scene_rng.set_stream(5);
         let until = config.duration_secs.max(0.0);
-        let wc = config.workers;
-        let speed = |lo: f64, hi: f64| (lo * wc.speed_scale, hi * wc.speed_scale);
-        let dwell = |lo: f64, hi: f64| (lo * wc.dwell_scale, hi * wc.dwell_scale);
-        // Worker 1: pile by the crossing -> wall at the end of the long (west) arm.
-        let w1 = Timeline::shuttle(&mut plan_rng, [4.7, 5.55], [1.4, 5.3], speed(0.7, 1.0), dwell(2.0, 4.0), dwell(8.0, 12.0), until);
-        // Worker 2: pile in the north arm -> wall at the end of the short (north) arm.
-        let mut w2 = Timeline::shuttle(&mut plan_rng, [7.5, 7.0], [7.2, 8.6], speed(0.6, 0.9), dwell(2.0, 4.0), dwell(8.0, 12.0), until);
-        if wc.standing_start_s > 0.0 {
-            // At his wall from the first frame, then on with his shuttle from there.
-            let wall = [7.2, 8.6];
-            let rest = Timeline::shuttle(&mut plan_rng, wall, [7.5, 7.0], speed(0.6, 0.9), dwell(8.0, 12.0), dwell(2.0, 4.0), until);
-            let mut segments = vec![Segment { t0: -1.0, t1: wc.standing_start_s, from: wall, to: wall, heading: 0.0 }];
-            // The shuttle's first leg starts at its random phase; shift it past the stand.
-            let offset = wc.standing_start_s - rest.segments.first().map_or(0.0, |s| s.t0);
-            segments.extend(rest.segments.iter().map(|s| Segment { t0: s.t0 + offset, t1: s.t1 + offset, ..*s }));
-            w2 = Timeline { segments };
-        }
+        let spec = &config.scene;
+        let jitter = spec.position_jitter_m;
+        let mut jittered = |route: &Route| -> Vec<[f64; 2]> {
+            route
+                .path
+                .iter()
+                .map(|p| {
+                    if jitter > 0.0 {
+                        [p[0] + scene_rng.random_range(-jitter..jitter), p[1] + scene_rng.random_range(-jitter..jitter)]
+                    } else {
+                        *p
+                    }
+                })
+                .collect()
+        };
+        let paths: Vec<Vec<[f64; 2]>> = spec.workers.iter().map(&mut jittered).collect();
+        let machine_paths: Vec<Vec<[f64; 2]>> = spec.machines.iter().map(|m| jittered(&m.route)).collect();
+        let workers: Vec<Timeline> = spec.workers.iter().zip(&paths).map(|(r, p)| Timeline::patrol(&mut plan_rng, r, p, until)).collect();
         let mut own_rng = ChaCha8Rng::seed_from_u64(config.robot_seed);
         own_rng.set_stream(4);
         let robot_rng = if config.robot_seed == 0 { &mut plan_rng } else { &mut own_rng };
@@ -540,7 +568,40 @@ impl Simulator {
         if config.robot_seed % 2 == 1 {
             std::mem::swap(&mut a, &mut b);
         }
-        let robot = Timeline::shuttle(robot_rng, a, b, (0.3, 0.45), (2.0, 4.0), (2.0, 4.0), until);
+        let robot_route = Route { path: vec![a, b], speed_mps: [0.3, 0.45], dwell_s: vec![[2.0, 4.0]], ..Route::default() };
+        let robot = Timeline::patrol(robot_rng, &robot_route, &robot_route.path, until);
+        let machines = spec
+            .machines
+            .iter()
+            .zip(&machine_paths)
+            .map(|(m, p)| (Timeline::patrol(&mut plan_rng, &m.route, p, until), m.clone()))
+            .collect();
+        // Bends while at work: a Poisson process over each dwell.
+        let mut bend_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        bend_rng.set_stream(6);
+        let bo = spec.bent_over;
+        let bends = workers
+            .iter()
+            .map(|w| {
+                let mut out = Vec::new();
+                if bo.rate_hz > 0.0 {
+                    for (t0, t1) in w.dwells() {
+                        let mut t = t0.max(0.0);
+                        loop {
+                            let u: f64 = bend_rng.random_range(f64::EPSILON..1.0);
+                            t += -u.ln() / bo.rate_hz;
+                            if t >= t1 || t > until {
+                                break;
+                            }
+                            let end = (t + draw(&mut bend_rng, bo.duration_s)).min(t1);
+                            out.push((t, end));
+                            t = end;
+                        }
+                    }
+                }
+                out
+            })
+            .collect();
         let l = &config.lidar;
         let beams = l.beams.max(1);
         let samples = l.samples_per_beam.max(1);
@@ -556,11 +617,15 @@ impl Simulator {
             }
         }
         let frames = (config.duration_secs * config.rate_hz).floor().max(0.0) as u32;
+        let ce = spec.camera_error;
+        let camera_error =
+            Isometry3::from_parts(Translation3::new(0.0, 0.0, ce.height_m), UnitQuaternion::from_euler_angles(0.0, 0.0, ce.yaw_rad));
         Self {
             panorama: Panorama::from_config(camera),
-            lidar_from_camera: camera.lidar_from_camera.isometry(),
-            scene,
-            workers: vec![w1, w2],
+            lidar_from_camera: camera.lidar_from_camera.isometry() * camera_error,
+            workers,
+            bends,
+            machines,
             robot,
             map_from_scene: config.scene_from_map.isometry3().inverse(),
             frames,
@@ -572,9 +637,9 @@ impl Simulator {
         }
     }
 
-    /// The scene.
+    /// The scene's structure.
     pub fn scene(&self) -> &Scene {
-        &self.scene
+        &self.config.scene.structure
     }
 
     /// Frames the run will produce.
@@ -590,8 +655,40 @@ impl Simulator {
         )
     }
 
+    /// The SLAM's drift at `t` (map frame, metres): grows, and a loop closure takes it back.
+    fn drift(&self, t: f64) -> [f64; 2] {
+        let f = &self.config.scene.slam_faults;
+        let (s, c) = f.drift_heading_deg.to_radians().sin_cos();
+        if f.jump_at_s > 0.0 && t >= f.jump_at_s {
+            let d = f.drift_mps * (t - f.jump_at_s);
+            [f.jump_m[0] + d * c, f.jump_m[1] + d * s]
+        } else {
+            let d = f.drift_mps * t;
+            [d * c, d * s]
+        }
+    }
+
+    /// The robot's legs at `t` around the true LiDAR pose: a trot, diagonal pairs in phase.
+    fn legs(&self, t: f64, pose: &Isometry3<f64>, moving: bool) -> Vec<Aabb> {
+        let g = &self.config.scene.legs;
+        if !g.enabled {
+            return Vec::new();
+        }
+        let top = (self.config.lidar.mount_height_m - g.hip_below_lidar_m).max(0.0);
+        let half = 0.5 * g.thickness_m;
+        [(1.0, 1.0, 0.0), (1.0, -1.0, std::f64::consts::PI), (-1.0, 1.0, std::f64::consts::PI), (-1.0, -1.0, 0.0)]
+            .iter()
+            .map(|&(sx, sy, phase)| {
+                let swing = if moving { g.swing_m * (TAU * 1.5 * t + phase).sin() } else { 0.0 };
+                let c = pose * Point3::new(sx * g.half_length_m + swing, sy * g.half_width_m, 0.0);
+                Aabb { min: [c.x - half, c.y - half, 0.0], max: [c.x + half, c.y + half, top] }
+            })
+            .collect()
+    }
+
     /// First hit along a ray, as the distance along the unit direction `d`.
-    fn cast(&self, o: [f64; 3], d: [f64; 3], workers: &[[f64; 2]]) -> Option<f64> {
+    fn cast(&self, o: [f64; 3], d: [f64; 3], bodies: &Bodies) -> Option<f64> {
+        let scene = &self.config.scene.structure;
         let mut best = self.config.lidar.max_range_m;
         let mut hit = false;
         let mut take = |t: f64| {
@@ -604,7 +701,7 @@ impl Simulator {
             take(-o[2] / d[2]);
         }
         let (dxy, oxy) = ([d[0], d[1]], [o[0], o[1]]);
-        for (p, q) in self.scene.wall_edges() {
+        for (p, q) in scene.wall_edges() {
             let e = sub(q, p);
             let denom = cross(dxy, e);
             if denom.abs() < 1e-12 {
@@ -615,20 +712,30 @@ impl Simulator {
             let u = cross(op, dxy) / denom;
             if t > 0.0 && (0.0..=1.0).contains(&u) {
                 let z = o[2] + t * d[2];
-                if (0.0..=self.scene.wall_height_m).contains(&z) {
+                if (0.0..=scene.wall_height_m).contains(&z) {
                     take(t);
                 }
             }
         }
-        for b in &self.scene.piles {
+        for b in scene.piles.iter().chain(&bodies.legs) {
             if let Some(t) = ray_aabb(o, d, b) {
                 take(t);
             }
         }
-        let r = self.scene.worker_radius_m;
+        for &(c, heading, hl, hw, h) in &bodies.machines {
+            // The ray in the machine's frame, where its body is an axis-aligned box.
+            let (s, co) = heading.sin_cos();
+            let (rx, ry) = (o[0] - c[0], o[1] - c[1]);
+            let o2 = [co * rx + s * ry, -s * rx + co * ry, o[2]];
+            let d2 = [co * d[0] + s * d[1], -s * d[0] + co * d[1], d[2]];
+            if let Some(t) = ray_aabb(o2, d2, &Aabb { min: [-hl, -hw, 0.0], max: [hl, hw, h] }) {
+                take(t);
+            }
+        }
+        let r = scene.worker_radius_m;
         let a = dxy[0] * dxy[0] + dxy[1] * dxy[1];
         if a > 1e-12 {
-            for w in workers {
+            for (w, height) in &bodies.workers {
                 let oc = sub(oxy, *w);
                 let bq = 2.0 * (oc[0] * dxy[0] + oc[1] * dxy[1]);
                 let c = oc[0] * oc[0] + oc[1] * oc[1] - r * r;
@@ -638,12 +745,34 @@ impl Simulator {
                 }
                 let t = (-bq - disc.sqrt()) / (2.0 * a);
                 let z = o[2] + t * d[2];
-                if (0.0..=self.scene.worker_height_m).contains(&z) {
+                if (0.0..=*height).contains(&z) {
                     take(t);
                 }
             }
         }
         hit.then_some(best)
+    }
+
+    /// Whether a body nearer the camera hides the worker at `p` (`k`-th) from it: another
+    /// worker covering his centre's bearing, or a machine across the line of sight.
+    fn hidden_from_camera(&self, cam: [f64; 2], k: usize, bodies: &Bodies) -> bool {
+        let p = bodies.workers[k].0;
+        let r = self.config.scene.structure.worker_radius_m;
+        let (dx, dy) = (p[0] - cam[0], p[1] - cam[1]);
+        let range = dx.hypot(dy);
+        let bearing = dy.atan2(dx);
+        let by_worker = bodies.workers.iter().enumerate().any(|(j, (q, _))| {
+            let (ex, ey) = (q[0] - cam[0], q[1] - cam[1]);
+            let rj = ex.hypot(ey);
+            j != k && rj < range && rj > r && sitetrack_perception::wrap_pi(ey.atan2(ex) - bearing).abs() < (r / rj).asin()
+        });
+        let by_machine = bodies.machines.iter().any(|&(c, heading, hl, hw, _)| {
+            let (s, co) = heading.sin_cos();
+            let corner = |u: f64, v: f64| [c[0] + co * u - s * v, c[1] + s * u + co * v];
+            let corners = [corner(hl, hw), corner(-hl, hw), corner(-hl, -hw), corner(hl, -hw)];
+            (0..4).any(|i| segments_cross(cam, p, corners[i], corners[(i + 1) % 4]))
+        });
+        by_worker || by_machine
     }
 
     fn normal(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
@@ -655,6 +784,8 @@ impl Simulator {
         let t = f64::from(index) / self.config.rate_hz;
         let stamp_ns = self.config.start_stamp_ns + (t * 1e9).round() as i64;
         let true_pose = self.lidar_pose(t);
+        let spec = &self.config.scene;
+        let structure = &spec.structure;
         let truths: Vec<(Sample, [f64; 2])> = self
             .workers
             .iter()
@@ -666,15 +797,26 @@ impl Simulator {
                 (s, [s.position[0] + sway[0], s.position[1] + sway[1]])
             })
             .collect();
-        let worker_xy: Vec<[f64; 2]> = truths.iter().map(|(_, p)| *p).collect();
+        let bent: Vec<bool> = self.bends.iter().map(|b| b.iter().any(|&(t0, t1)| t >= t0 && t < t1)).collect();
+        let machines: Vec<(Sample, &MachineSpec)> = self.machines.iter().map(|(tl, m)| (tl.at(t), m)).collect();
+        let bodies = Bodies {
+            workers: truths
+                .iter()
+                .zip(&bent)
+                .map(|((_, p), &b)| (*p, if b { spec.bent_over.height_m } else { structure.worker_height_m }))
+                .collect(),
+            machines: machines.iter().map(|(s, m)| (s.position, s.heading, 0.5 * m.length_m, 0.5 * m.width_m, m.height_m)).collect(),
+            legs: self.legs(t, &true_pose, self.robot.at(t).moving),
+        };
 
-        // SLAM estimate of the pose: the true one perturbed.
+        // SLAM estimate of the pose: the true one perturbed, and drifted.
         let slam = &self.config.slam;
         let ex = Self::normal(&mut self.lidar_rng, slam.position_sigma_m);
         let ey = Self::normal(&mut self.lidar_rng, slam.position_sigma_m);
         let eyaw = Self::normal(&mut self.lidar_rng, slam.yaw_sigma_rad);
         let error = Isometry3::from_parts(Translation3::new(ex, ey, 0.0), UnitQuaternion::from_euler_angles(0.0, 0.0, eyaw));
-        let estimated_pose = true_pose * error;
+        let drift = self.drift(t);
+        let estimated_pose = Translation3::new(drift[0], drift[1], 0.0) * true_pose * error;
         let register = estimated_pose * true_pose.inverse();
 
         let o = true_pose.translation.vector;
@@ -686,7 +828,7 @@ impl Simulator {
             let (ce, se) = (elevation.cos(), elevation.sin());
             let a = azimuth + yaw;
             let d = [ce * a.cos(), ce * a.sin(), se];
-            let Some(range) = self.cast(origin, d, &worker_xy) else { continue };
+            let Some(range) = self.cast(origin, d, &bodies) else { continue };
             let range = range + Self::normal(&mut self.lidar_rng, self.config.lidar.range_noise_m);
             let p = register * Point3::new(origin[0] + range * d[0], origin[1] + range * d[1], origin[2] + range * d[2]);
             points.push([p.x as f32, p.y as f32, p.z as f32]);
@@ -697,32 +839,38 @@ impl Simulator {
         let camera_from_map = map_from_camera.inverse();
         let cam_xy = [map_from_camera.translation.vector.x, map_from_camera.translation.vector.y];
         let det = self.config.detector.clone();
-        let panorama = self.panorama;
-        let rng = &mut self.detector_rng;
+        let structure = &self.config.scene.structure;
         let mut boxes = Vec::new();
         let mut box_sources = Vec::new();
         let mut workers = Vec::with_capacity(truths.len());
         for (k, (s, p)) in truths.iter().enumerate() {
             let lidar_range = (p[0] - origin[0]).hypot(p[1] - origin[1]);
-            let visible = lidar_range <= self.config.lidar.max_range_m && self.scene.line_of_sight([origin[0], origin[1]], *p);
+            let visible = lidar_range <= self.config.lidar.max_range_m && structure.line_of_sight([origin[0], origin[1]], *p);
             let id = k as u32 + 1;
             workers.push(WorkerTruth { id, x: p[0], y: p[1], moving: s.moving, visible });
             let (theta, range) = sitetrack_perception::camera_azimuth(&camera_from_map, p[0], p[1], 1.0);
-            if range > det.max_range_m || !self.scene.line_of_sight(cam_xy, *p) || rng.random_bool(det.miss_probability.clamp(0.0, 1.0)) {
+            let hidden = det.people_occlude && self.hidden_from_camera(cam_xy, k, &bodies);
+            if range > det.max_range_m
+                || bent[k]
+                || hidden
+                || !structure.line_of_sight(cam_xy, *p)
+                || self.detector_rng.random_bool(det.miss_probability.clamp(0.0, 1.0))
+            {
                 continue;
             }
+            let rng = &mut self.detector_rng;
             let half = (det.person_half_width_m / range.max(0.3)).atan() * (1.0 + Self::normal(rng, det.width_sigma)).max(0.3);
             let center = theta + Self::normal(rng, det.azimuth_sigma_rad);
-            boxes.push(box_at(&panorama, center, half, rng.random_range(0.5..0.95)));
+            boxes.push(box_at(&self.panorama, center, half, rng.random_range(0.5..0.95)));
             box_sources.push(BoxSource::Worker(id));
         }
+        let panorama = self.panorama;
+        let rng = &mut self.detector_rng;
         // The poster: seen from anywhere it is in line of sight of.
-        let poster_xy = [self.scene.poster[0], self.scene.poster[1] + 0.02];
+        let poster_xy = [structure.poster[0], structure.poster[1] + 0.02];
         let (theta, range) =
-            sitetrack_perception::camera_azimuth(&camera_from_map, self.scene.poster[0], self.scene.poster[1], self.scene.poster[2]);
-        if range <= det.max_range_m
-            && self.scene.line_of_sight(cam_xy, poster_xy)
-            && rng.random_bool(det.poster_probability.clamp(0.0, 1.0))
+            sitetrack_perception::camera_azimuth(&camera_from_map, structure.poster[0], structure.poster[1], structure.poster[2]);
+        if range <= det.max_range_m && structure.line_of_sight(cam_xy, poster_xy) && rng.random_bool(det.poster_probability.clamp(0.0, 1.0))
         {
             let half = (det.person_half_width_m / range.max(0.3)).atan();
             let center = theta + Self::normal(rng, det.azimuth_sigma_rad);
@@ -740,6 +888,19 @@ impl Simulator {
                 box_sources.push(BoxSource::Clutter);
             }
         }
+        let mut machine_truths: Vec<MachineTruth> = machines
+            .iter()
+            .enumerate()
+            .map(|(k, (s, m))| MachineTruth {
+                id: k as u32 + 1,
+                x: s.position[0],
+                y: s.position[1],
+                heading_rad: s.heading,
+                half_length_m: 0.5 * m.length_m,
+                half_width_m: 0.5 * m.width_m,
+                moving: s.moving,
+            })
+            .collect();
 
         // Everything above is in the scene frame; the robot reports in its map frame.
         let m = self.map_from_scene;
@@ -752,6 +913,12 @@ impl Simulator {
                 let q = m * Point3::new(w.x, w.y, 0.0);
                 (w.x, w.y) = (q.x, q.y);
             }
+            let (_, _, map_yaw) = m.rotation.euler_angles();
+            for mt in &mut machine_truths {
+                let q = m * Point3::new(mt.x, mt.y, 0.0);
+                (mt.x, mt.y) = (q.x, q.y);
+                mt.heading_rad += map_yaw;
+            }
         }
         SimFrame {
             index,
@@ -762,6 +929,7 @@ impl Simulator {
             boxes,
             box_sources,
             workers,
+            machines: machine_truths,
         }
     }
 }
@@ -904,14 +1072,14 @@ mod tests {
 
     #[test]
     fn the_standing_scene_has_worker_2_at_his_wall_from_the_first_frame() {
-        let config = SimConfig { duration_secs: 50.0, workers: WorkersConfig::scene("standing").expect("a scene"), ..SimConfig::default() };
+        let config = SimConfig { duration_secs: 50.0, scene: SceneSpec::named("standing").expect("a scene"), ..SimConfig::default() };
         let frames: Vec<SimFrame> = Simulator::new(config, &CameraConfig::default()).collect();
         for f in frames.iter().take(400) {
             let w2 = f.workers.iter().find(|w| w.id == 2).expect("worker 2");
             assert!(!w2.moving && (w2.x - 7.2).abs() < 0.1 && (w2.y - 8.6).abs() < 0.1, "frame {}: {w2:?}", f.index);
         }
         assert!(frames.iter().skip(400).any(|f| f.workers.iter().any(|w| w.id == 2 && w.moving)), "then he walks");
-        let slow = SimConfig { duration_secs: 60.0, workers: WorkersConfig::scene("slow").expect("a scene"), ..SimConfig::default() };
+        let slow = SimConfig { duration_secs: 60.0, scene: SceneSpec::named("slow").expect("a scene"), ..SimConfig::default() };
         let frames: Vec<SimFrame> = Simulator::new(slow, &CameraConfig::default()).collect();
         // Over whole seconds (the sway of a worker at work averages out).
         let per_second = frames
@@ -919,5 +1087,109 @@ mod tests {
             .flat_map(|p| p[0].workers.iter().zip(&p[10].workers).map(|(a, b)| (b.x - a.x).hypot(b.y - a.y)))
             .fold(0.0, f64::max);
         assert!(per_second < 0.5, "every worker slower than 0.5 m/s: {per_second}");
+    }
+
+    fn scene_frames(name: &str, seconds: f64, seed: u64) -> Vec<SimFrame> {
+        let config = SimConfig { duration_secs: seconds, seed, scene: SceneSpec::named(name).expect("a scene"), ..SimConfig::default() };
+        Simulator::new(config, &CameraConfig::default()).collect()
+    }
+
+    #[test]
+    fn the_machine_is_in_the_scan_drives_and_gets_no_box() {
+        let frames = scene_frames("machine", 40.0, 3);
+        let moved = frames.iter().filter(|f| f.machines.first().is_some_and(|m| m.moving)).count();
+        assert!(moved > 50, "the dumper drives: {moved} frames");
+        let hit = frames
+            .iter()
+            .filter(|f| {
+                f.machines
+                    .iter()
+                    .any(|m| f.points_in_map.iter().any(|p| p[2] > 0.3 && m.distance_to(f64::from(p[0]), f64::from(p[1])) < 0.05))
+            })
+            .count();
+        assert!(hit > 50, "the LiDAR sees it in {hit} frames");
+        assert!(frames.iter().all(|f| f.box_sources.iter().all(|s| !matches!(s, BoxSource::Worker(id) if *id > 2))));
+    }
+
+    #[test]
+    fn the_legs_scene_puts_points_beside_the_lidar_and_the_corridor_does_not() {
+        // Points under the LiDAR within the body's footprint (the pipeline's own_body box).
+        let on_body = |frames: &[SimFrame]| {
+            frames
+                .iter()
+                .map(|f| {
+                    let lidar_from_map = f.true_map_from_lidar.inverse();
+                    f.points_in_map
+                        .iter()
+                        .map(|p| lidar_from_map * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
+                        .filter(|q| q.x.abs() < 0.45 && q.y.abs() < 0.22 && q.z < 0.0)
+                        .count()
+                })
+                .sum::<usize>()
+        };
+        assert!(on_body(&scene_frames("legs", 5.0, 2)) > 200);
+        assert_eq!(on_body(&scene_frames("corridor", 5.0, 2)), 0);
+    }
+
+    #[test]
+    fn slam_drift_grows_and_the_loop_closure_takes_it_back_in_one_frame() {
+        let frames = scene_frames("drift-jump", 80.0, 4);
+        let error = |f: &SimFrame| (f.map_from_lidar.translation.vector - f.true_map_from_lidar.translation.vector).xy().norm();
+        let before = error(&frames[749]);
+        let after = error(&frames[751]);
+        assert!(before > 0.3 && after < 0.1, "error {before} m before the jump, {after} m after");
+    }
+
+    #[test]
+    fn bent_workers_are_missed_for_seconds_and_calibration_error_moves_the_boxes() {
+        let frames = scene_frames("bent-over", 120.0, 5);
+        // Longest run of frames in which a visible, working worker got no box.
+        let mut longest = 0;
+        for id in 1..=2 {
+            let mut run = 0;
+            for f in &frames {
+                let w = f.workers.iter().find(|w| w.id == id).expect("worker");
+                let boxed = f.box_sources.contains(&BoxSource::Worker(id));
+                run = if !w.moving && !boxed && (w.x - f.true_map_from_lidar.translation.vector.x).abs() < 6.0 { run + 1 } else { 0 };
+                longest = longest.max(run);
+            }
+        }
+        assert!(longest >= 10, "a bend hides a worker for a second or more: {longest} frames");
+        let base = SimConfig { duration_secs: 1.0, seed: 9, ..SimConfig::default() };
+        let off = SimConfig { scene: SceneSpec::named("calibration").expect("scene"), ..base.clone() };
+        let a = Simulator::new(base, &CameraConfig::default()).nth(3).expect("frame");
+        let b =
+            Simulator::new(SimConfig { scene: SceneSpec { position_jitter_m: 0.0, ..off.scene.clone() }, ..off }, &CameraConfig::default())
+                .nth(3)
+                .expect("frame");
+        assert_eq!(a.points_in_map, b.points_in_map, "the LiDAR is the same");
+        assert_ne!(a.boxes, b.boxes, "the camera is not where it is calibrated");
+    }
+
+    #[test]
+    fn a_worker_behind_another_gets_no_box() {
+        let frames = scene_frames("occlusion", 150.0, 6);
+        let hidden = frames
+            .iter()
+            .filter(|f| {
+                let cam = f.true_map_from_lidar.translation.vector;
+                let (a, b) = (f.workers[0], f.workers[1]);
+                let bearing = |w: &WorkerTruth| (w.y - cam.y).atan2(w.x - cam.x);
+                let (ra, rb) = ((a.x - cam.x).hypot(a.y - cam.y), (b.x - cam.x).hypot(b.y - cam.y));
+                let (far, near, r) = if ra > rb { (a, b, rb) } else { (b, a, ra) };
+                sitetrack_perception::wrap_pi(bearing(&far) - bearing(&near)).abs() < 0.5 * (0.22 / r).asin()
+                    && f.box_sources.contains(&BoxSource::Worker(far.id))
+            })
+            .count();
+        assert_eq!(hidden, 0, "frames with a box on a worker hidden behind another");
+        let aligned = frames
+            .iter()
+            .filter(|f| {
+                let cam = f.true_map_from_lidar.translation.vector;
+                let bearing = |w: &WorkerTruth| (w.y - cam.y).atan2(w.x - cam.x);
+                sitetrack_perception::wrap_pi(bearing(&f.workers[0]) - bearing(&f.workers[1])).abs() < 0.05
+            })
+            .count();
+        assert!(aligned > 5, "the scene lines them up: {aligned} frames");
     }
 }
