@@ -164,10 +164,14 @@ pub struct GridConfig {
     /// How far the LiDAR may stray from the window's centre before it moves, metres
     /// (0 = a quarter of the window's smaller side).
     pub recenter_m: f64,
-    /// A pose that moves farther than this between two frames (a SLAM relocalisation or
-    /// loop closure) clears the grid's memory, metres (0 = never): the walls would show
+    /// A pose that moves farther than this between two frames beyond what the robot can
+    /// walk in the time between them (`max_robot_speed_mps`), a SLAM relocalisation or
+    /// loop closure, clears the grid's memory, metres (0 = never): the walls would show
     /// up in cells the grid had seen free, as ghost objects.
     pub reset_on_jump_m: f64,
+    /// The fastest the robot walks, m/s (a quadruped: 1.5-2; the allowance of
+    /// `reset_on_jump_m`).
+    pub max_robot_speed_mps: f64,
 }
 
 impl Default for GridConfig {
@@ -187,7 +191,8 @@ impl Default for GridConfig {
             tau_dynamic: 0.0,
             follow_robot: false,
             recenter_m: 0.0,
-            reset_on_jump_m: 1.5,
+            reset_on_jump_m: 0.15,
+            max_robot_speed_mps: 1.5,
         }
     }
 }
@@ -426,6 +431,7 @@ impl PipelineConfig {
         check(g.floor_z_m.is_finite(), "grid.floor_z_m", "must be finite")?;
         check(g.recenter_m.is_finite() && g.recenter_m >= 0.0, "grid.recenter_m", "must be >= 0")?;
         check(g.reset_on_jump_m.is_finite() && g.reset_on_jump_m >= 0.0, "grid.reset_on_jump_m", "must be >= 0 (0 = never)")?;
+        check(g.max_robot_speed_mps.is_finite() && g.max_robot_speed_mps >= 0.0, "grid.max_robot_speed_mps", "must be >= 0")?;
         check(g.min_height_m < g.max_height_m, "grid.min_height_m", "must be below max_height_m")?;
         check((0.0..1.0).contains(&g.gamma), "grid.gamma", "must be in [0, 1)")?;
         let r = g.rewards;

@@ -252,17 +252,19 @@ impl Pipeline {
                 .count() as u64;
             return Err(FrameError::EmptyScan { total, non_finite, out_of_band, out_of_grid: total - non_finite - out_of_band });
         }
-        self.last_stamp_ns = Some(frame.stamp_ns);
         // A pose jump (relocalisation, loop closure) moves the map under the grid's memory.
-        let jump = self.config.grid.reset_on_jump_m;
-        if let Some(prev) = self.last_lidar
+        let (jump, speed) = (self.config.grid.reset_on_jump_m, self.config.grid.max_robot_speed_mps);
+        if let (Some(prev), Some(prev_ns)) = (self.last_lidar, self.last_stamp_ns)
             && jump > 0.0
-            && (lidar[0] - prev[0]).hypot(lidar[1] - prev[1]) > jump
         {
-            self.grid.reset();
-            self.counters.pose_jumps += 1;
+            let walked = speed * (frame.stamp_ns - prev_ns) as f64 / 1e9;
+            if (lidar[0] - prev[0]).hypot(lidar[1] - prev[1]) > walked + jump {
+                self.grid.reset();
+                self.counters.pose_jumps += 1;
+            }
         }
         self.last_lidar = Some(lidar);
+        self.last_stamp_ns = Some(frame.stamp_ns);
 
         let body = self.config.own_body.enabled.then(|| OwnBody::new(&self.config.own_body, pose));
         let points = self.grid.update(frame.points_in_map, lidar, body.as_ref(), &mut self.dynamic);
@@ -472,6 +474,19 @@ mod tests {
         let (ghosts, counters) = objects_after_a_jump(1.5);
         assert_eq!(ghosts, 0);
         assert_eq!(counters.pose_jumps, 1);
+        // The default catches it too (2 m in 0.1 s is no walk).
+        let (ghosts, counters) = objects_after_a_jump(crate::config::GridConfig::default().reset_on_jump_m);
+        assert_eq!((ghosts, counters.pose_jumps), (0, 1));
+        // A walk at the robot's top speed is no jump (100 ms frames).
+        let grid = crate::config::GridConfig { origin_x_m: -8.0, origin_y_m: -8.0, cells_x: 60, cells_y: 60, ..Default::default() };
+        let mut pipeline = Pipeline::new(PipelineConfig { mode: Mode::LidarOnly, grid, ..Default::default() }).expect("valid");
+        let points = pillars(0.0);
+        for k in 0..20 {
+            let pose = Isometry3::new(Vector3::new(-3.0 + 0.15 * k as f64, 0.0, 0.5), Vector3::zeros());
+            let frame = Frame { stamp_ns: (k + 1) * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: None };
+            pipeline.process(&frame).expect("frame");
+        }
+        assert_eq!((pipeline.counters().frames_processed, pipeline.counters().pose_jumps), (20, 0));
     }
 
     #[test]
