@@ -63,7 +63,8 @@ def main():
             "id_switches": int(s["num_switches"].iloc[0]),
             "false_positives": int(s["num_false_positives"].iloc[0]),
             "misses": int(s["num_misses"].iloc[0]),
-            "mean_position_error_m": float(s["motp"].iloc[0]),
+            # MOTP of a run with no match is NaN in py-motmetrics, 0 in robot-agent.
+            "mean_position_error_m": float(np.nan_to_num(s["motp"].iloc[0], nan=0.0)),
         }
         for key, value in theirs.items():
             mine = ours[mode][key]
