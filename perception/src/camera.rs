@@ -6,7 +6,8 @@
 //! panorama column `u`. A detector box `[u_min, u_max]` is an interval of azimuth; boxes
 //! that cross the panorama's seam are given with `u_max > W` (or `u_min < 0`).
 //! Matching of objects to boxes is an optimal assignment on azimuth distance, each pair
-//! gated by the box's angular half-width plus a margin.
+//! gated by the box's angular half-width plus a margin and, for boxes with rows, by the
+//! range their bottom row gives (rows linear in elevation, DESIGN.md §4).
 
 use std::f64::consts::TAU;
 
@@ -16,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use sitetrack_proto::Label;
 
 use crate::assign::{self, CostMatrix};
-use crate::config::{CameraConfig, PanoramaDirection};
+use crate::config::{CameraConfig, CameraMatchConfig, PanoramaDirection};
 use crate::geometry::{azimuth_distance, wrap_pi};
 
 /// One detector box on the panorama, in pixels.
@@ -30,6 +31,9 @@ pub struct BoundingBox {
     pub label: Label,
     /// The detector's score in [0, 1].
     pub score: f32,
+    /// Top and bottom rows, pixels (row 0 at the top), when the detector gives them.
+    #[serde(default)]
+    pub rows: Option<[f64; 2]>,
 }
 
 /// Why a box was skipped.
@@ -52,6 +56,14 @@ pub enum BoxError {
         /// Its width, pixels.
         width_px: f64,
     },
+    /// Its rows are not finite or its top is below its bottom.
+    #[error("box rows {top} .. {bottom} are not a finite, ordered interval")]
+    Rows {
+        /// Top row, pixels.
+        top: f64,
+        /// Bottom row, pixels.
+        bottom: f64,
+    },
 }
 
 /// A box as an interval of camera-frame azimuth.
@@ -65,9 +77,58 @@ pub struct AzimuthBox {
     pub label: Label,
     /// The detector's score in [0, 1].
     pub score: f32,
+    /// Elevations of the box's top and bottom, radians, when it has rows; whether its
+    /// bottom is the panorama's last row (cut by the image's edge).
+    pub elevations: Option<([f64; 2], bool)>,
+    /// Horizontal range from the camera the box's body may be at, metres (the range gate).
+    pub range: Option<RangeGate>,
 }
 
-/// The panorama's column <-> azimuth mapping.
+/// Horizontal ranges from the camera a box's body may be at, metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeGate {
+    /// Nearest, metres.
+    pub near_m: f64,
+    /// Farthest, metres.
+    pub far_m: f64,
+}
+
+impl RangeGate {
+    /// Whether a body at this range fits.
+    pub fn admits(&self, range_m: f64) -> bool {
+        range_m >= self.near_m && range_m <= self.far_m
+    }
+}
+
+impl AzimuthBox {
+    /// A box on azimuth alone (no rows).
+    pub fn new(center_rad: f64, half_width_rad: f64, label: Label, score: f32) -> Self {
+        Self { center_rad, half_width_rad, label, score, elevations: None, range: None }
+    }
+
+    /// The range gate of a box with rows, for a camera `camera_height_m` above the floor:
+    /// the bottom row's elevation gives the feet's range; a box as tall as a standing
+    /// person there (within `full_height_fraction` either way) is gated both ways; a
+    /// shorter one (bent over) or a taller one (legs hidden, so the feet are nearer) or one
+    /// cut by the image's edge only farther out. `None` without rows or when the bottom is
+    /// not below the horizon.
+    pub fn range_gate(&self, camera_height_m: f64, f: &CameraMatchConfig) -> Option<RangeGate> {
+        let ([top, bottom], cut) = self.elevations?;
+        if bottom >= -0.02 || !(camera_height_m > 0.0) {
+            return None;
+        }
+        let feet_m = camera_height_m / (-bottom).tan();
+        let standing = ((f.person_height_m - camera_height_m) / feet_m).atan() - bottom;
+        // Taller than a standing person there: the feet are hidden lower down (nearer).
+        let ratio = (top - bottom) / standing;
+        let whole = !cut && ratio >= f.full_height_fraction && ratio * f.full_height_fraction <= 1.0;
+        let far_m = feet_m * (1.0 + f.range_tolerance) + f.range_margin_m;
+        let near_m = if whole { (feet_m * (1.0 - f.range_tolerance) - f.range_margin_m).max(0.0) } else { 0.0 };
+        Some(RangeGate { near_m, far_m })
+    }
+}
+
+/// The panorama's column <-> azimuth and row <-> elevation mappings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Panorama {
     /// Width of one full turn, pixels.
@@ -76,12 +137,35 @@ pub struct Panorama {
     pub theta0_rad: f64,
     /// Whether columns grow clockwise or counter-clockwise.
     pub direction: PanoramaDirection,
+    /// Height, pixels.
+    pub height_px: f64,
+    /// Elevation of the last row, radians.
+    pub elevation_min_rad: f64,
+    /// Elevation of row 0, radians.
+    pub elevation_max_rad: f64,
 }
 
 impl Panorama {
     /// The mapping of `[pipeline.camera]`.
     pub fn from_config(c: &CameraConfig) -> Self {
-        Self { width_px: c.panorama_width_px, theta0_rad: c.theta0_rad, direction: c.direction }
+        Self {
+            width_px: c.panorama_width_px,
+            theta0_rad: c.theta0_rad,
+            direction: c.direction,
+            height_px: c.panorama_height_px,
+            elevation_min_rad: c.elevation_min_rad,
+            elevation_max_rad: c.elevation_max_rad,
+        }
+    }
+
+    /// Elevation of a row (row 0 at `elevation_max_rad`, the last at `elevation_min_rad`).
+    pub fn elevation(&self, v: f64) -> f64 {
+        self.elevation_max_rad - v * (self.elevation_max_rad - self.elevation_min_rad) / (self.height_px - 1.0).max(1.0)
+    }
+
+    /// Row of an elevation (not clamped to the image).
+    pub fn row(&self, elevation_rad: f64) -> f64 {
+        (self.elevation_max_rad - elevation_rad) * (self.height_px - 1.0).max(1.0) / (self.elevation_max_rad - self.elevation_min_rad)
     }
 
     /// Column in `[0, W)` of a camera-frame azimuth.
@@ -115,11 +199,20 @@ impl Panorama {
         if width >= self.width_px {
             return Err(BoxError::TooWide { width_px: width });
         }
+        let elevations = match b.rows {
+            None => None,
+            Some([top, bottom]) if top.is_finite() && bottom.is_finite() && top <= bottom => {
+                Some(([self.elevation(top), self.elevation(bottom)], bottom >= self.height_px - 1.5))
+            }
+            Some([top, bottom]) => return Err(BoxError::Rows { top, bottom }),
+        };
         Ok(AzimuthBox {
             center_rad: self.azimuth(0.5 * (b.u_min + b.u_max)),
             half_width_rad: 0.5 * width * TAU / self.width_px,
             label: b.label,
             score: b.score,
+            elevations,
+            range: None,
         })
     }
 }
@@ -141,7 +234,8 @@ pub struct Sighting {
 
 /// [`match_azimuths`] with occlusion: a box shows the front-most body along it, so a
 /// candidate may take a box only if no other candidate nor occluder lies within the
-/// box's span more than `depth_margin_m` nearer to the camera. Returns
+/// box's span more than `depth_margin_m` nearer to the camera. A box with a range gate
+/// takes only bodies within it, and bodies outside it hide nothing. Returns
 /// `(candidate index, box index)`.
 pub fn match_front_most(
     candidates: &[Sighting],
@@ -156,12 +250,13 @@ pub fn match_front_most(
         let nearest = candidates
             .iter()
             .chain(occluders)
-            .filter(|s| azimuth_distance(s.azimuth_rad, b.center_rad) <= gate)
+            // A body the range gate rules out is not what the box shows.
+            .filter(|s| azimuth_distance(s.azimuth_rad, b.center_rad) <= gate && b.range.is_none_or(|g| g.admits(s.range_m)))
             .map(|s| s.range_m)
             .fold(f64::INFINITY, f64::min);
         for (i, c) in candidates.iter().enumerate() {
             let d = azimuth_distance(c.azimuth_rad, b.center_rad);
-            if d <= gate && c.range_m <= nearest + depth_margin_m {
+            if d <= gate && c.range_m <= nearest + depth_margin_m && b.range.is_none_or(|g| g.admits(c.range_m)) {
                 m.set(i, j, d);
             }
         }
@@ -191,7 +286,7 @@ mod tests {
     }
 
     fn pano(direction: PanoramaDirection) -> Panorama {
-        Panorama { width_px: 1920.0, theta0_rad: 0.3, direction }
+        Panorama { width_px: 1920.0, theta0_rad: 0.3, direction, height_px: 640.0, elevation_min_rad: -0.6, elevation_max_rad: 1.0 }
     }
 
     proptest! {
@@ -212,9 +307,55 @@ mod tests {
         }
     }
 
+    /// A box of a body from `z0` to `z1` at horizontal range `r`, camera `h` above the floor.
+    fn box_of_body(p: &Panorama, r: f64, h: f64, z0: f64, z1: f64) -> AzimuthBox {
+        let rows = [p.row(((z1 - h) / r).atan()), p.row(((z0 - h) / r).atan())];
+        p.box_azimuth(&BoundingBox { u_min: 100.0, u_max: 110.0, label: Label::Person, score: 0.9, rows: Some(rows) }).expect("valid")
+    }
+
+    #[test]
+    fn rows_give_a_range_gate_two_sided_for_a_whole_person_one_sided_for_a_short_box() {
+        let p = pano(PanoramaDirection::Clockwise);
+        for v in [0.0, 100.0, 639.0] {
+            assert!((p.row(p.elevation(v)) - v).abs() < 1e-9);
+        }
+        assert!((p.elevation(0.0) - 1.0).abs() < 1e-12 && (p.elevation(639.0) + 0.6).abs() < 1e-12);
+        let f = CameraMatchConfig::default();
+        let h = 0.57;
+        let whole = box_of_body(&p, 4.0, h, 0.0, 1.75).range_gate(h, &f).expect("a gate");
+        assert!(whole.admits(4.0) && !whole.admits(1.5) && !whole.admits(8.0), "{whole:?}");
+        // Bent over (1.1 m): the feet still give the range; nearer is allowed, farther not.
+        let bent = box_of_body(&p, 4.0, h, 0.0, 1.1).range_gate(h, &f).expect("a gate");
+        assert!(bent.admits(4.0) && bent.admits(1.5) && !bent.admits(8.0), "{bent:?}");
+        // Legs hidden: the bottom row is the top of what hides them, so the body is nearer.
+        let hidden = box_of_body(&p, 4.0, h, 0.4, 1.75).range_gate(h, &f).expect("a gate");
+        assert!(hidden.admits(4.0) && hidden.admits(1.0), "{hidden:?}");
+        // Bottom above the horizon (a poster high on a wall, clutter): no range.
+        assert!(box_of_body(&p, 4.0, h, 0.8, 1.75).range_gate(h, &f).is_none());
+        // Cut by the image's edge: one-sided.
+        let cut = box_of_body(&p, 0.6, h, 0.0, 1.75);
+        assert!(cut.elevations.is_some_and(|(_, cut)| cut));
+        // Bad rows are refused.
+        let bad = BoundingBox { u_min: 1.0, u_max: 2.0, label: Label::Person, score: 0.5, rows: Some([300.0, 200.0]) };
+        assert!(matches!(p.box_azimuth(&bad), Err(BoxError::Rows { .. })));
+        let nan = BoundingBox { rows: Some([f64::NAN, 200.0]), ..bad };
+        assert!(matches!(p.box_azimuth(&nan), Err(BoxError::Rows { .. })));
+    }
+
+    #[test]
+    fn a_body_the_range_gate_rules_out_neither_takes_the_box_nor_hides_the_body_behind() {
+        let mut b = AzimuthBox::new(1.0, 0.05, Label::Person, 0.9);
+        b.range = Some(RangeGate { near_m: 4.5, far_m: 8.0 });
+        let near = Sighting { azimuth_rad: 1.0, range_m: 2.0 };
+        let far = Sighting { azimuth_rad: 1.01, range_m: 6.0 };
+        assert_eq!(match_front_most(&[near, far], &[], &[b], 0.0, 0.5), vec![(1, 0)]);
+        assert_eq!(match_front_most(&[far], &[near], &[b], 0.0, 0.5), vec![(0, 0)], "a held track in front hides nothing");
+        assert!(match_front_most(&[near], &[], &[b], 0.0, 0.5).is_empty());
+    }
+
     #[test]
     fn a_box_goes_to_the_front_most_body_along_it() {
-        let b = AzimuthBox { center_rad: 1.0, half_width_rad: 0.05, label: Label::Person, score: 0.9 };
+        let b = AzimuthBox::new(1.0, 0.05, Label::Person, 0.9);
         let near = Sighting { azimuth_rad: 1.02, range_m: 3.0 };
         let far = Sighting { azimuth_rad: 1.0, range_m: 6.0 };
         // Both candidates: the near one wins although the far one is better centred.
@@ -229,18 +370,32 @@ mod tests {
 
     #[test]
     fn clockwise_columns_grow_as_azimuth_falls() {
-        let p = Panorama { width_px: 360.0, theta0_rad: 0.0, direction: PanoramaDirection::Clockwise };
+        let p = Panorama {
+            width_px: 360.0,
+            theta0_rad: 0.0,
+            direction: PanoramaDirection::Clockwise,
+            height_px: 640.0,
+            elevation_min_rad: -0.6,
+            elevation_max_rad: 1.0,
+        };
         assert!((p.column((-10.0f64).to_radians()) - 10.0).abs() < 1e-9);
         assert!((p.column(PI / 2.0) - 270.0).abs() < 1e-9);
     }
 
     #[test]
     fn matching_works_across_the_panorama_seam() {
-        let p = Panorama { width_px: 1920.0, theta0_rad: 0.0, direction: PanoramaDirection::Clockwise };
+        let p = Panorama {
+            width_px: 1920.0,
+            theta0_rad: 0.0,
+            direction: PanoramaDirection::Clockwise,
+            height_px: 640.0,
+            elevation_min_rad: -0.6,
+            elevation_max_rad: 1.0,
+        };
         // A box hanging over the right edge: columns 1900..1940 (i.e. 1900..1920 and 0..20).
-        let seam_box = p.box_azimuth(&BoundingBox { u_min: 1900.0, u_max: 1940.0, label: Label::Person, score: 0.9 }).unwrap();
+        let seam_box = p.box_azimuth(&BoundingBox { u_min: 1900.0, u_max: 1940.0, label: Label::Person, score: 0.9, rows: None }).unwrap();
         // A box on the far side of the image.
-        let far_box = p.box_azimuth(&BoundingBox { u_min: 940.0, u_max: 980.0, label: Label::Person, score: 0.9 }).unwrap();
+        let far_box = p.box_azimuth(&BoundingBox { u_min: 940.0, u_max: 980.0, label: Label::Person, score: 0.9, rows: None }).unwrap();
         // An object just left of the seam (column 5) and one just right of it (column 1915).
         let objects = [p.azimuth(5.0), p.azimuth(1915.0), p.azimuth(960.0)];
         let pairs = match_azimuths(&objects[..1], &[far_box, seam_box], 0.0);
@@ -257,7 +412,7 @@ mod tests {
     #[test]
     fn bad_boxes_are_rejected() {
         let p = pano(PanoramaDirection::Clockwise);
-        let b = |u_min, u_max| BoundingBox { u_min, u_max, label: Label::Person, score: 0.5 };
+        let b = |u_min, u_max| BoundingBox { u_min, u_max, label: Label::Person, score: 0.5, rows: None };
         assert!(matches!(p.box_azimuth(&b(50.0, 10.0)), Err(BoxError::Inverted { .. })));
         assert!(matches!(p.box_azimuth(&b(f64::NAN, 10.0)), Err(BoxError::NonFinite)));
         assert!(matches!(p.box_azimuth(&b(0.0, 5000.0)), Err(BoxError::TooWide { .. })));

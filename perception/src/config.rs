@@ -237,6 +237,12 @@ pub struct CameraConfig {
     pub theta0_rad: f64,
     /// Whether panorama columns grow clockwise or counter-clockwise.
     pub direction: PanoramaDirection,
+    /// Height of the panorama in pixels; rows are linear in elevation (DESIGN.md §4).
+    pub panorama_height_px: f64,
+    /// Elevation of the last row (the lowest), radians.
+    pub elevation_min_rad: f64,
+    /// Elevation of row 0 (the highest), radians.
+    pub elevation_max_rad: f64,
 }
 
 impl Default for CameraConfig {
@@ -246,6 +252,9 @@ impl Default for CameraConfig {
             panorama_width_px: 1920.0,
             theta0_rad: 0.0,
             direction: PanoramaDirection::Clockwise,
+            panorama_height_px: 640.0,
+            elevation_min_rad: -0.6,
+            elevation_max_rad: 1.0,
         }
     }
 }
@@ -263,11 +272,36 @@ pub struct CameraMatchConfig {
     /// A box shows the front-most body along it: an object or track is not matched to a
     /// box when another one lies in the box's span more than this much nearer, metres.
     pub occlusion_margin_m: f64,
+    /// Gate in range too, for boxes with rows: the box's bottom row gives the range of
+    /// the feet (the camera's height above the floor from the extrinsic and the pose).
+    /// A box as tall as a standing person there is gated both ways; a shorter one (bent
+    /// over, cut by the image's edge, legs hidden) only farther out, since the feet are
+    /// then at or below the bottom row.
+    pub range_gate: bool,
+    /// The height of a standing person, metres.
+    pub person_height_m: f64,
+    /// Relative tolerance of the range from rows (0.3: +-30 %).
+    pub range_tolerance: f64,
+    /// Added to the range gate both ways, metres.
+    pub range_margin_m: f64,
+    /// A box at least this share of a standing person's angular height at the range of
+    /// its bottom row is a whole person (gated both ways).
+    pub full_height_fraction: f64,
 }
 
 impl Default for CameraMatchConfig {
     fn default() -> Self {
-        Self { min_box_score: 0.25, gate_margin_rad: 0.05, max_range_m: 15.0, occlusion_margin_m: 1.5 }
+        Self {
+            min_box_score: 0.25,
+            gate_margin_rad: 0.05,
+            max_range_m: 15.0,
+            occlusion_margin_m: 1.5,
+            range_gate: true,
+            person_height_m: 1.75,
+            range_tolerance: 0.3,
+            range_margin_m: 0.5,
+            full_height_fraction: 0.8,
+        }
     }
 }
 
@@ -400,9 +434,14 @@ impl TrackerConfig {
 
 impl PipelineConfig {
     /// The paper's method as first built (`config/paper.toml`): the defaults with the
-    /// paper's tracker, for comparison with what the defaults add.
+    /// paper's tracker and matching on azimuth alone, for comparison with what the
+    /// defaults add.
     pub fn paper() -> Self {
-        Self { tracker: TrackerConfig::paper(), ..Self::default() }
+        Self {
+            tracker: TrackerConfig::paper(),
+            fusion: CameraMatchConfig { range_gate: false, ..CameraMatchConfig::default() },
+            ..Self::default()
+        }
     }
 }
 
@@ -455,12 +494,26 @@ impl PipelineConfig {
         let c = &self.camera;
         check(c.panorama_width_px.is_finite() && c.panorama_width_px >= 1.0, "camera.panorama_width_px", "must be >= 1")?;
         check(c.theta0_rad.is_finite(), "camera.theta0_rad", "must be finite")?;
+        check(c.panorama_height_px.is_finite() && c.panorama_height_px >= 2.0, "camera.panorama_height_px", "must be >= 2")?;
+        check(
+            c.elevation_min_rad.is_finite()
+                && c.elevation_max_rad.is_finite()
+                && c.elevation_min_rad < c.elevation_max_rad
+                && c.elevation_min_rad > -std::f64::consts::FRAC_PI_2
+                && c.elevation_max_rad < std::f64::consts::FRAC_PI_2,
+            "camera.elevation_min_rad/elevation_max_rad",
+            "must be ordered, within (-pi/2, pi/2)",
+        )?;
         let e = c.lidar_from_camera;
         check(e.translation_m.iter().chain(e.rpy_rad.iter()).all(|v| v.is_finite()), "camera.lidar_from_camera", "must be finite")?;
         let f = &self.fusion;
         check(f.gate_margin_rad >= 0.0 && f.gate_margin_rad < std::f64::consts::PI, "fusion.gate_margin_rad", "must be in [0, pi)")?;
         check(f.max_range_m > 0.0, "fusion.max_range_m", "must be > 0")?;
         check(f.occlusion_margin_m >= 0.0, "fusion.occlusion_margin_m", "must be >= 0")?;
+        check(f.person_height_m.is_finite() && f.person_height_m > 0.0, "fusion.person_height_m", "must be > 0")?;
+        check(f.range_tolerance.is_finite() && f.range_tolerance >= 0.0, "fusion.range_tolerance", "must be >= 0")?;
+        check(f.range_margin_m.is_finite() && f.range_margin_m >= 0.0, "fusion.range_margin_m", "must be >= 0")?;
+        check((0.0..=1.0).contains(&f.full_height_fraction), "fusion.full_height_fraction", "must be in [0, 1]")?;
         let t = &self.tracker;
         check(t.gate_m > 0.0, "tracker.gate_m", "must be > 0")?;
         check(t.life_max > 0, "tracker.life_max", "must be > 0")?;

@@ -287,7 +287,7 @@ mod tests {
     }
 
     fn boxes(u: f64) -> Vec<BoundingBox> {
-        vec![BoundingBox { u_min: u, u_max: u + 10.0, label: Label::Person, score: 0.9 }]
+        vec![BoundingBox { u_min: u, u_max: u + 10.0, label: Label::Person, score: 0.9, rows: None }]
     }
 
     #[test]

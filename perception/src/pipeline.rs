@@ -81,6 +81,8 @@ pub struct Counters {
     pub points_out_of_band: u64,
     /// Points outside the grid.
     pub points_out_of_grid: u64,
+    /// Boxes whose rows gave a range gate (`fusion.range_gate`).
+    pub boxes_range_gated: u64,
     /// Points on the robot's own body (`own_body`), dropped.
     pub points_own_body: u64,
     /// Boxes used for matching.
@@ -290,16 +292,25 @@ impl Pipeline {
             (Mode::Fusion, Some(b)) => b,
             _ => &[],
         };
+        let map_from_camera = pose * self.lidar_from_camera;
+        let camera_height_m = map_from_camera.translation.vector.z - self.config.grid.floor_z_m;
+        let fusion = &self.config.fusion;
         let mut azimuth_boxes: Vec<AzimuthBox> = Vec::with_capacity(boxes.len());
         for b in boxes {
             match self.panorama.box_azimuth(b) {
-                Ok(a) if a.score >= self.config.fusion.min_box_score => azimuth_boxes.push(a),
+                Ok(mut a) if a.score >= fusion.min_box_score => {
+                    if fusion.range_gate {
+                        a.range = a.range_gate(camera_height_m, fusion);
+                        c.boxes_range_gated += u64::from(a.range.is_some());
+                    }
+                    azimuth_boxes.push(a);
+                }
                 Ok(_) => c.boxes_low_score += 1,
                 Err(_) => c.boxes_invalid += 1,
             }
         }
         c.boxes_used += azimuth_boxes.len() as u64;
-        let camera_from_map = (pose * self.lidar_from_camera).inverse();
+        let camera_from_map = map_from_camera.inverse();
         let track_z_m = self.config.grid.floor_z_m + 0.5 * (self.config.grid.min_height_m + self.config.grid.max_height_m);
         let mut labelled_objects = 0;
         let mut leftover: Vec<AzimuthBox> = Vec::new();
@@ -380,7 +391,7 @@ mod tests {
         let camera_from_map = (map_from_lidar * config.camera.lidar_from_camera.isometry()).inverse();
         let c = camera_from_map * Point3::new(x, y, 1.0);
         let u = Panorama::from_config(&config.camera).column(c.y.atan2(c.x));
-        BoundingBox { u_min: u - 15.0, u_max: u + 15.0, label: Label::Person, score: 0.9 }
+        BoundingBox { u_min: u - 15.0, u_max: u + 15.0, label: Label::Person, score: 0.9, rows: None }
     }
 
     fn run(still: bool) -> (Vec<TrackReport>, Counters) {

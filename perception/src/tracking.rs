@@ -374,7 +374,7 @@ mod tests {
     /// (the +x axis).
     fn camera_behind_at_bearing_zero() -> (Isometry3<f64>, [AzimuthBox; 1]) {
         let camera_from_map = Isometry3::new(Vector3::new(-3.0, 0.0, 1.0), Vector3::zeros()).inverse();
-        (camera_from_map, [AzimuthBox { center_rad: 0.0, half_width_rad: 0.05, label: Label::Person, score: 0.8 }])
+        (camera_from_map, [AzimuthBox::new(0.0, 0.05, Label::Person, 0.8)])
     }
 
     fn cues<'a>(camera_from_map: &'a Isometry3<f64>, boxes: &'a [AzimuthBox]) -> CameraCues<'a> {

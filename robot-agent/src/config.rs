@@ -57,9 +57,9 @@ impl AgentIdentity {
 pub enum SourceConfig {
     /// The simulated bricklaying experiment.
     Sim {
-        /// The simulation.
+        /// The simulation (boxed: the scene makes it the largest variant by far).
         #[serde(default)]
-        sim: SimConfig,
+        sim: Box<SimConfig>,
         /// Pace frames at the sensor rate (false: as fast as possible).
         #[serde(default = "yes")]
         realtime: bool,
@@ -91,7 +91,7 @@ fn yes() -> bool {
 
 impl Default for SourceConfig {
     fn default() -> Self {
-        SourceConfig::Sim { sim: SimConfig { duration_secs: 3600.0, ..SimConfig::default() }, realtime: true }
+        SourceConfig::Sim { sim: Box::new(SimConfig { duration_secs: 3600.0, ..SimConfig::default() }), realtime: true }
     }
 }
 

@@ -128,14 +128,17 @@ impl RosConfig {
     }
 
     /// Panorama boxes of a detection array: the column interval from the box centre and
-    /// width, the best hypothesis's class and score (no hypothesis: unknown, score 0).
+    /// width, the rows from its centre and height (none when the height is 0), the best
+    /// hypothesis's class and score (no hypothesis: unknown, score 0).
     pub fn boxes(&self, d: &Detection2DArray) -> Vec<BoundingBox> {
         d.detections
             .iter()
             .map(|det| {
                 let (label, score) = det.best().map_or((Label::Unknown, 0.0), |h| (self.label(&h.class_id), h.score as f32));
                 let half = det.size[0] / 2.0;
-                BoundingBox { u_min: det.center[0] - half, u_max: det.center[0] + half, label, score }
+                // A box of no height carries no rows (a detector that gives columns only).
+                let rows = (det.size[1] != 0.0).then(|| [det.center[1] - det.size[1] / 2.0, det.center[1] + det.size[1] / 2.0]);
+                BoundingBox { u_min: det.center[0] - half, u_max: det.center[0] + half, label, score, rows }
             })
             .collect()
     }
@@ -383,7 +386,7 @@ mod tests {
                     results: vec![],
                     center: [1910.0, 50.0],
                     theta: 0.0,
-                    size: [30.0, 90.0],
+                    size: [30.0, 0.0],
                     id: String::new(),
                 },
             ],
@@ -391,6 +394,8 @@ mod tests {
         let b = c.boxes(&d);
         assert_eq!((b[0].u_min, b[0].u_max, b[0].label, b[0].score), (80.0, 120.0, Label::Person, 0.8));
         assert_eq!((b[1].u_min, b[1].u_max, b[1].label), (1895.0, 1925.0, Label::Unknown), "a box over the seam keeps u_max > W");
+        assert_eq!(b[0].rows, Some([5.0, 95.0]), "rows from the centre and height");
+        assert_eq!(b[1].rows, None, "a box of no height has no rows");
     }
 
     fn cloud_payload(frame: &str, stamp_ns: i64) -> Vec<u8> {

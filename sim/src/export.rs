@@ -39,6 +39,8 @@ struct SceneFrame {
 struct SceneBox {
     u_min: f64,
     u_max: f64,
+    /// Top and bottom rows, when the box has them.
+    rows: Option<[f64; 2]>,
     label: &'static str,
     score: f32,
 }
@@ -79,7 +81,11 @@ impl SceneExport {
             position: [t.x, t.y, t.z],
             orientation_xyzw: [q.x, q.y, q.z, q.w],
             points: f.points_in_map.len(),
-            boxes: f.boxes.iter().map(|b| SceneBox { u_min: b.u_min, u_max: b.u_max, label: b.label.as_str(), score: b.score }).collect(),
+            boxes: f
+                .boxes
+                .iter()
+                .map(|b| SceneBox { u_min: b.u_min, u_max: b.u_max, rows: b.rows, label: b.label.as_str(), score: b.score })
+                .collect(),
         });
         Ok(())
     }

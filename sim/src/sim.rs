@@ -94,6 +94,8 @@ pub struct DetectorConfig {
     pub person_half_width_m: f64,
     /// A worker behind another worker or a machine, as the camera sees them, gets no box.
     pub people_occlude: bool,
+    /// Standard deviation of a box's top and bottom rows, pixels.
+    pub row_sigma_px: f64,
 }
 
 impl Default for DetectorConfig {
@@ -107,6 +109,7 @@ impl Default for DetectorConfig {
             poster_probability: 0.7,
             person_half_width_m: 0.3,
             people_occlude: true,
+            row_sigma_px: 3.0,
         }
     }
 }
@@ -201,6 +204,7 @@ impl SimConfig {
             ),
             (
                 d.azimuth_sigma_rad >= 0.0
+                    && d.row_sigma_px >= 0.0
                     && d.width_sigma >= 0.0
                     && d.false_positives_per_frame >= 0.0
                     && d.max_range_m > 0.0
@@ -861,7 +865,8 @@ impl Simulator {
             let rng = &mut self.detector_rng;
             let half = (det.person_half_width_m / range.max(0.3)).atan() * (1.0 + Self::normal(rng, det.width_sigma)).max(0.3);
             let center = theta + Self::normal(rng, det.azimuth_sigma_rad);
-            boxes.push(box_at(&self.panorama, center, half, rng.random_range(0.5..0.95)));
+            let rows = rows_of(&self.panorama, &camera_from_map, (p[0], p[1]), (0.0, structure.worker_height_m), det.row_sigma_px, rng);
+            boxes.push(box_at(&self.panorama, center, half, rows, rng.random_range(0.5..0.95)));
             box_sources.push(BoxSource::Worker(id));
         }
         let panorama = self.panorama;
@@ -874,7 +879,10 @@ impl Simulator {
         {
             let half = (det.person_half_width_m / range.max(0.3)).atan();
             let center = theta + Self::normal(rng, det.azimuth_sigma_rad);
-            boxes.push(box_at(&panorama, center, half, rng.random_range(0.4..0.8)));
+            // A picture of a person 0.9 m tall.
+            let z = structure.poster[2];
+            let rows = rows_of(&panorama, &camera_from_map, (poster_xy[0], poster_xy[1]), (z - 0.45, z + 0.45), det.row_sigma_px, rng);
+            boxes.push(box_at(&panorama, center, half, rows, rng.random_range(0.4..0.8)));
             box_sources.push(BoxSource::Poster);
         }
         if det.false_positives_per_frame > 0.0
@@ -884,7 +892,9 @@ impl Simulator {
             for _ in 0..(n as u32).min(20) {
                 let center = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
                 let half = rng.random_range(0.02..0.08);
-                boxes.push(box_at(&panorama, center, half, rng.random_range(0.3..0.6)));
+                let top = rng.random_range(0.2..0.5) * panorama.height_px;
+                let rows = [top, (top + rng.random_range(0.1..0.4) * panorama.height_px).min(panorama.height_px - 1.0)];
+                boxes.push(box_at(&panorama, center, half, rows, rng.random_range(0.3..0.6)));
                 box_sources.push(BoxSource::Clutter);
             }
         }
@@ -936,10 +946,30 @@ impl Simulator {
 
 /// A box centred at camera azimuth `center` with angular half-width `half`; a box over
 /// the seam extends past the right edge (`u_max > W`) or the left one (`u_min < 0`).
-fn box_at(panorama: &Panorama, center: f64, half: f64, score: f64) -> BoundingBox {
+fn box_at(panorama: &Panorama, center: f64, half: f64, rows: [f64; 2], score: f64) -> BoundingBox {
     let u = panorama.column(center);
     let half_px = half * panorama.width_px / TAU;
-    BoundingBox { u_min: u - half_px, u_max: u + half_px, label: Label::Person, score: score as f32 }
+    BoundingBox { u_min: u - half_px, u_max: u + half_px, label: Label::Person, score: score as f32, rows: Some(rows) }
+}
+
+/// Top and bottom rows of an upright body from `z_bottom` to `z_top` standing at `(x, y)`
+/// (map frame), clipped to the panorama, with `sigma_px` of noise on each edge.
+fn rows_of(
+    panorama: &Panorama,
+    camera_from_map: &Isometry3<f64>,
+    (x, y): (f64, f64),
+    (z_bottom, z_top): (f64, f64),
+    sigma_px: f64,
+    rng: &mut ChaCha8Rng,
+) -> [f64; 2] {
+    let row = |z: f64| {
+        let p = camera_from_map * Point3::new(x, y, z);
+        panorama.row(p.z.atan2(p.x.hypot(p.y)))
+    };
+    let last = panorama.height_px - 1.0;
+    let top = (row(z_top) + Simulator::normal(rng, sigma_px)).clamp(0.0, last);
+    let bottom = (row(z_bottom) + Simulator::normal(rng, sigma_px)).clamp(0.0, last);
+    [top.min(bottom), top.max(bottom)]
 }
 
 impl Iterator for Simulator {

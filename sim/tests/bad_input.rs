@@ -119,9 +119,9 @@ fn inverted_and_non_finite_boxes_are_counted_and_skipped() {
     let (mut p, frames) = warmed_up();
     let last = frames.last().expect("frames");
     let mut boxes = last.boxes.clone();
-    boxes.push(BoundingBox { u_min: 900.0, u_max: 800.0, label: Label::Person, score: 0.9 });
-    boxes.push(BoundingBox { u_min: f64::NAN, u_max: 800.0, label: Label::Person, score: 0.9 });
-    boxes.push(BoundingBox { u_min: 100.0, u_max: 120.0, label: Label::Person, score: f32::NAN });
+    boxes.push(BoundingBox { u_min: 900.0, u_max: 800.0, label: Label::Person, score: 0.9, rows: None });
+    boxes.push(BoundingBox { u_min: f64::NAN, u_max: 800.0, label: Label::Person, score: 0.9, rows: None });
+    boxes.push(BoundingBox { u_min: 100.0, u_max: 120.0, label: Label::Person, score: f32::NAN, rows: None });
     let before = p.counters().boxes_invalid;
     let out = p.process(&Frame {
         stamp_ns: last.stamp_ns + 100_000_000,

@@ -22,7 +22,7 @@ use site_server::{Record, ResumeState, SqliteStore, Store};
 use site_server::{Server, ServerConfig};
 use sitetrack_perception::{Frame, Label, MotionState, Pipeline, TrackReport};
 use sitetrack_proto::Id;
-use sitetrack_sim::Simulator;
+use sitetrack_sim::{SimConfig, Simulator};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 
 /// Each robot's frames from the simulator and its pipeline, encoded as on the wire.
@@ -36,7 +36,7 @@ fn simulated_frames(robots: usize, frames: usize, start_ns: i64) -> Vec<Vec<(Str
             let mut pipeline = Pipeline::new(config.pipeline.clone()).unwrap();
             let key = sitetrack_proto::keys::tracks(&identity.site, &identity.robot);
             let offset = start_ns - sim.start_stamp_ns;
-            Simulator::new(sim.clone(), &config.pipeline.camera)
+            Simulator::new(SimConfig::clone(sim), &config.pipeline.camera)
                 .take(frames)
                 .enumerate()
                 .filter_map(|(seq, f)| {

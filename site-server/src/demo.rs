@@ -174,7 +174,14 @@ pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
             ..AgentIdentity::default()
         },
         source: SourceConfig::Sim {
-            sim: SimConfig { duration_secs: o.duration_secs, seed: o.seed, robot_path, robot_seed, scene_from_map, ..SimConfig::default() },
+            sim: Box::new(SimConfig {
+                duration_secs: o.duration_secs,
+                seed: o.seed,
+                robot_path,
+                robot_seed,
+                scene_from_map,
+                ..SimConfig::default()
+            }),
             realtime: true,
         },
         zenoh: ZenohConfig {

@@ -119,7 +119,9 @@ def main() -> int:
             for b in f["boxes"]:
                 hyp = HypPose(hypothesis=Hyp(class_id=b["label"], score=float(b["score"])),
                               pose=PoseWithCovariance(pose=Pose(position=Point(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)), covariance=zeros36))
-                bbox = BBox(center=Pose2D(position=Point2D(x=(b["u_min"] + b["u_max"]) / 2.0, y=240.0), theta=0.0), size_x=b["u_max"] - b["u_min"], size_y=200.0)
+                # Rows as the detector gives them (size_y 0: a box without rows).
+                top, bottom = b["rows"] if b.get("rows") else (0.0, 0.0)
+                bbox = BBox(center=Pose2D(position=Point2D(x=(b["u_min"] + b["u_max"]) / 2.0, y=(top + bottom) / 2.0), theta=0.0), size_x=b["u_max"] - b["u_min"], size_y=bottom - top)
                 dets.append(D2(header=header(dstamp, "panorama"), results=[hyp], bbox=bbox, id=""))
             arr = D2A(header=header(dstamp, "panorama"), detections=dets)
             writer.write(det_c, dstamp + 20_000_000, ts.serialize_cdr(arr, D2A.__msgtype__))

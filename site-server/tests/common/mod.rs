@@ -279,7 +279,7 @@ pub fn truth(config: &AgentConfig, frames: usize) -> Vec<Vec<[f64; 2]>> {
     let SourceConfig::Sim { sim, .. } = &config.source else { panic!("demo robots are simulated") };
     // Same duration as the agent: the walks are drawn for the whole run.
     let scene_from_map = sim.scene_from_map.isometry3();
-    Simulator::new(sim.clone(), &config.pipeline.camera)
+    Simulator::new(sitetrack_sim::SimConfig::clone(sim), &config.pipeline.camera)
         .take(frames)
         .map(|f| {
             f.workers
