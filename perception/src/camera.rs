@@ -114,7 +114,7 @@ impl AzimuthBox {
     /// not below the horizon.
     pub fn range_gate(&self, camera_height_m: f64, f: &CameraMatchConfig) -> Option<RangeGate> {
         let ([top, bottom], cut) = self.elevations?;
-        if bottom >= -0.02 || !(camera_height_m > 0.0) {
+        if bottom >= -0.02 || camera_height_m.is_nan() || camera_height_m <= 0.0 {
             return None;
         }
         let feet_m = camera_height_m / (-bottom).tan();
