@@ -25,7 +25,7 @@ use axum::routing::post;
 use robot_agent::{AgentConfig, AgentError, AgentIdentity, RunSummary, SourceConfig, ZenohConfig};
 use sitetrack_common::{Clock, WallClock};
 use sitetrack_perception::{PipelineConfig, PlanarPose};
-use sitetrack_sim::{RobotPath, SimConfig};
+use sitetrack_sim::{RobotPath, SceneSpec, SimConfig};
 use tokio::sync::{Mutex, oneshot};
 use utoipa::OpenApi;
 
@@ -63,6 +63,9 @@ pub struct DemoOptions {
     pub seed: u64,
     /// Simulated seconds each robot runs for.
     pub duration_secs: f64,
+    /// What the robots see (`--scene`: a named scene of `sim/scenes/` or a scene file;
+    /// its structure must be the corridor's, which the robots' walks and grids assume).
+    pub scene: SceneSpec,
 }
 
 impl Default for DemoOptions {
@@ -75,6 +78,7 @@ impl Default for DemoOptions {
             site_id: "demo".into(),
             seed: 7,
             duration_secs: 3600.0,
+            scene: SceneSpec::default(),
         }
     }
 }
@@ -180,6 +184,7 @@ pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
                 robot_path,
                 robot_seed,
                 scene_from_map,
+                scene: o.scene.clone(),
                 ..SimConfig::default()
             }),
             realtime: true,
@@ -339,7 +344,7 @@ mod tests {
 
     #[test]
     fn every_robot_grid_covers_the_scene_in_its_map_frame() {
-        let o = DemoOptions { robots: 4, ..DemoOptions::default() };
+        let o = DemoOptions { robots: 4, scene: SceneSpec::named("machine").expect("a scene"), ..DemoOptions::default() };
         for k in 1..=4 {
             let a = agent_config(&o, k);
             a.pipeline.validate().unwrap();
@@ -347,6 +352,7 @@ mod tests {
             assert_eq!((g.cells_x, g.cells_y), (35, 35), "robot {k}");
             let SourceConfig::Sim { sim, .. } = &a.source else { panic!("the demo simulates its robots") };
             sim.validate().unwrap();
+            assert_eq!(sim.scene.name, "machine", "every robot sees the demo's scene");
             // The scene's centre lies inside the grid.
             let c = sim.scene_from_map.isometry3().inverse() * nalgebra::Point3::new(5.25, 5.25, 0.0);
             assert!(c.x > g.origin_x_m && c.x < g.origin_x_m + 10.5 && c.y > g.origin_y_m && c.y < g.origin_y_m + 10.5);

@@ -56,6 +56,10 @@ enum Command {
         /// SQLite data directory.
         #[arg(long, default_value = "sitetrack-data/demo")]
         data_dir: PathBuf,
+        /// What the robots see: a named scene (corridor, machine, crossing, ...: the files
+        /// of sim/scenes/) or a scene file of the corridor's structure.
+        #[arg(long, default_value = "corridor")]
+        scene: String,
     },
 }
 
@@ -247,12 +251,19 @@ fn run(args: Args) -> anyhow::Result<()> {
             })
         }
         #[cfg(feature = "demo")]
-        Command::Demo { robots, listen, zenoh, data_dir } => {
+        Command::Demo { robots, listen, zenoh, data_dir, scene } => {
             if listen.parse::<std::net::SocketAddr>().is_err() {
                 return Err(BadInput(format!("--listen {listen:?} is not an address such as 127.0.0.1:8080")).into());
             }
-            let options =
-                DemoOptions { robots: usize::from(robots), http_listen: listen, zenoh_endpoint: zenoh, data_dir, ..DemoOptions::default() };
+            let scene = sitetrack_sim::SceneSpec::load(&scene).map_err(BadInput)?;
+            let options = DemoOptions {
+                robots: usize::from(robots),
+                http_listen: listen,
+                zenoh_endpoint: zenoh,
+                data_dir,
+                scene,
+                ..DemoOptions::default()
+            };
             runtime.block_on(async {
                 let demo = Demo::start(&options).await?;
                 for line in demo.server.listening_lines().await {

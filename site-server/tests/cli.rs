@@ -23,6 +23,8 @@ fn bad_usage_and_bad_input_exit_2() {
         vec!["launch"],
         vec!["demo", "--robots", "0"],
         vec!["demo", "--listen", "nowhere"],
+        vec!["demo", "--scene", "moon"],
+        vec!["demo", "--scene", "/nonexistent/scene.toml"],
         vec!["serve", "--config", "/nonexistent/server.toml"],
     ] {
         let out = site_server(&args);
