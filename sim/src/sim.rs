@@ -488,6 +488,8 @@ pub struct Simulator {
     next: u32,
     lidar_rng: ChaCha8Rng,
     detector_rng: ChaCha8Rng,
+    /// The boxes' rows (their own stream: the rest of the detector draws as before rows).
+    row_rng: ChaCha8Rng,
     beam_directions: Vec<(f64, f64)>,
 }
 
@@ -543,6 +545,8 @@ impl Simulator {
         detector_rng.set_stream(3);
         let mut scene_rng = ChaCha8Rng::seed_from_u64(config.seed);
         scene_rng.set_stream(5);
+        let mut row_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        row_rng.set_stream(7);
         let until = config.duration_secs.max(0.0);
         let spec = &config.scene;
         let jitter = spec.position_jitter_m;
@@ -636,6 +640,7 @@ impl Simulator {
             next: 0,
             lidar_rng,
             detector_rng,
+            row_rng,
             beam_directions,
             config,
         }
@@ -865,12 +870,20 @@ impl Simulator {
             let rng = &mut self.detector_rng;
             let half = (det.person_half_width_m / range.max(0.3)).atan() * (1.0 + Self::normal(rng, det.width_sigma)).max(0.3);
             let center = theta + Self::normal(rng, det.azimuth_sigma_rad);
-            let rows = rows_of(&self.panorama, &camera_from_map, (p[0], p[1]), (0.0, structure.worker_height_m), det.row_sigma_px, rng);
+            let rows = rows_of(
+                &self.panorama,
+                &camera_from_map,
+                (p[0], p[1]),
+                (0.0, structure.worker_height_m),
+                det.row_sigma_px,
+                &mut self.row_rng,
+            );
             boxes.push(box_at(&self.panorama, center, half, rows, rng.random_range(0.5..0.95)));
             box_sources.push(BoxSource::Worker(id));
         }
         let panorama = self.panorama;
         let rng = &mut self.detector_rng;
+        let row_rng = &mut self.row_rng;
         // The poster: seen from anywhere it is in line of sight of.
         let poster_xy = [structure.poster[0], structure.poster[1] + 0.02];
         let (theta, range) =
@@ -881,7 +894,7 @@ impl Simulator {
             let center = theta + Self::normal(rng, det.azimuth_sigma_rad);
             // A picture of a person 0.9 m tall.
             let z = structure.poster[2];
-            let rows = rows_of(&panorama, &camera_from_map, (poster_xy[0], poster_xy[1]), (z - 0.45, z + 0.45), det.row_sigma_px, rng);
+            let rows = rows_of(&panorama, &camera_from_map, (poster_xy[0], poster_xy[1]), (z - 0.45, z + 0.45), det.row_sigma_px, row_rng);
             boxes.push(box_at(&panorama, center, half, rows, rng.random_range(0.4..0.8)));
             box_sources.push(BoxSource::Poster);
         }
@@ -892,8 +905,8 @@ impl Simulator {
             for _ in 0..(n as u32).min(20) {
                 let center = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
                 let half = rng.random_range(0.02..0.08);
-                let top = rng.random_range(0.2..0.5) * panorama.height_px;
-                let rows = [top, (top + rng.random_range(0.1..0.4) * panorama.height_px).min(panorama.height_px - 1.0)];
+                let top = row_rng.random_range(0.2..0.5) * panorama.height_px;
+                let rows = [top, (top + row_rng.random_range(0.1..0.4) * panorama.height_px).min(panorama.height_px - 1.0)];
                 boxes.push(box_at(&panorama, center, half, rows, rng.random_range(0.3..0.6)));
                 box_sources.push(BoxSource::Clutter);
             }
