@@ -10,8 +10,12 @@
 //!   false positives, and the poster as a persistent false positive;
 //! - the true position, motion and visibility of every worker.
 //!
-//! Everything is deterministic from the seed: the trajectories, the LiDAR noise and the
-//! detector use separate random streams, so changing one leaves the others alone.
+//! Other scenes ([`SceneSpec`]: machines, bent-over workers, calibration error, SLAM
+//! faults, the robot's legs) change what is simulated; the corridor is the default.
+//!
+//! Everything is deterministic from the seed: the trajectories, the LiDAR noise, the
+//! detector, the boxes' rows, the scene's jitter and the bends use separate random
+//! streams, so changing one leaves the others alone.
 
 use std::f64::consts::TAU;
 
