@@ -502,25 +502,22 @@ mod tests {
 
     #[test]
     fn points_on_the_robots_own_body_never_reach_the_grid() {
-        // A "leg" 0.3 m ahead of the LiDAR swinging in and out of its cell every frame, and
+        // A "leg" just ahead of the LiDAR swinging in and out of its cell every frame, and
         // a worker-like return 2 m away that stays put.
-        let run = |enabled: bool| {
+        let dropped = |enabled: bool| {
             let mut config = PipelineConfig { mode: Mode::LidarOnly, ..PipelineConfig::default() };
             config.own_body.enabled = enabled;
             let mut p = Pipeline::new(config).expect("valid");
             let pose = Isometry3::translation(5.0, 5.0, 0.45);
-            let mut objects = 0;
             for k in 0..40 {
                 let swing = if k % 2 == 0 { 0.0 } else { 0.2 };
                 let points = [[5.1 + swing, 5.1, 0.2], [5.1 + swing, 5.15, 0.3], [5.15 + swing, 5.1, 0.35], [7.0, 5.0, 0.8]];
                 let frame = Frame { stamp_ns: 1 + k, map_from_lidar: &pose, points_in_map: &points, boxes: None };
-                objects += p.process(&frame).expect("a frame").tracks.len();
+                p.process(&frame).expect("a frame");
             }
-            (objects, p.counters().points_own_body)
+            p.counters().points_own_body
         };
-        let (_, dropped) = run(true);
-        assert_eq!(dropped, 40 * 3);
-        let (_, kept) = run(false);
-        assert_eq!(kept, 0);
+        assert_eq!(dropped(true), 40 * 3);
+        assert_eq!(dropped(false), 0);
     }
 }

@@ -517,11 +517,17 @@ pub struct MachineTruth {
 }
 
 impl MachineTruth {
+    /// A floor vector (an offset from the centre when `offset`) in the machine's frame:
+    /// along and across its heading.
+    fn to_body(&self, v: [f64; 2], offset: bool) -> [f64; 2] {
+        let (s, c) = self.heading_rad.sin_cos();
+        let (dx, dy) = if offset { (v[0] - self.x, v[1] - self.y) } else { (v[0], v[1]) };
+        [c * dx + s * dy, -s * dx + c * dy]
+    }
+
     /// Distance from a floor point to its footprint (0 inside), metres.
     pub fn distance_to(&self, x: f64, y: f64) -> f64 {
-        let (s, c) = self.heading_rad.sin_cos();
-        let (dx, dy) = (x - self.x, y - self.y);
-        let (along, across) = (c * dx + s * dy, -s * dx + c * dy);
+        let [along, across] = self.to_body([x, y], true);
         let ex = (along.abs() - self.half_length_m).max(0.0);
         let ey = (across.abs() - self.half_width_m).max(0.0);
         ex.hypot(ey)
@@ -532,8 +538,8 @@ impl MachineTruth {
 struct Bodies {
     /// Workers: floor position and height.
     workers: Vec<([f64; 2], f64)>,
-    /// Machines: footprint centre, heading, half length, half width, height.
-    machines: Vec<([f64; 2], f64, f64, f64, f64)>,
+    /// Machines: footprint (scene frame) and height.
+    machines: Vec<(MachineTruth, f64)>,
     /// The robot's legs.
     legs: Vec<Aabb>,
 }
@@ -735,13 +741,11 @@ impl Simulator {
                 take(t);
             }
         }
-        for &(c, heading, hl, hw, h) in &bodies.machines {
+        for (m, h) in &bodies.machines {
             // The ray in the machine's frame, where its body is an axis-aligned box.
-            let (s, co) = heading.sin_cos();
-            let (rx, ry) = (o[0] - c[0], o[1] - c[1]);
-            let o2 = [co * rx + s * ry, -s * rx + co * ry, o[2]];
-            let d2 = [co * d[0] + s * d[1], -s * d[0] + co * d[1], d[2]];
-            if let Some(t) = ray_aabb(o2, d2, &Aabb { min: [-hl, -hw, 0.0], max: [hl, hw, h] }) {
+            let ([ox, oy], [dx, dy]) = (m.to_body([o[0], o[1]], true), m.to_body([d[0], d[1]], false));
+            let (hl, hw) = (m.half_length_m, m.half_width_m);
+            if let Some(t) = ray_aabb([ox, oy, o[2]], [dx, dy, d[2]], &Aabb { min: [-hl, -hw, 0.0], max: [hl, hw, *h] }) {
                 take(t);
             }
         }
@@ -779,11 +783,12 @@ impl Simulator {
             let rj = ex.hypot(ey);
             j != k && rj < range && rj > r && sitetrack_perception::wrap_pi(ey.atan2(ex) - bearing).abs() < (r / rj).asin()
         });
-        let by_machine = bodies.machines.iter().any(|&(c, heading, hl, hw, _)| {
-            let (s, co) = heading.sin_cos();
-            let corner = |u: f64, v: f64| [c[0] + co * u - s * v, c[1] + s * u + co * v];
-            let corners = [corner(hl, hw), corner(-hl, hw), corner(-hl, -hw), corner(hl, -hw)];
-            (0..4).any(|i| segments_cross(cam, p, corners[i], corners[(i + 1) % 4]))
+        let by_machine = bodies.machines.iter().any(|(m, _)| {
+            // The line of sight in the machine's frame, against its footprint's edges.
+            let (a, b) = (m.to_body(cam, true), m.to_body(p, true));
+            let (hl, hw) = (m.half_length_m, m.half_width_m);
+            let corners = [[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]];
+            (0..4).any(|i| segments_cross(a, b, corners[i], corners[(i + 1) % 4]))
         });
         by_worker || by_machine
     }
@@ -811,14 +816,28 @@ impl Simulator {
             })
             .collect();
         let bent: Vec<bool> = self.bends.iter().map(|b| b.iter().any(|&(t0, t1)| t >= t0 && t < t1)).collect();
-        let machines: Vec<(Sample, &MachineSpec)> = self.machines.iter().map(|(tl, m)| (tl.at(t), m)).collect();
+        let mut machine_truths: Vec<MachineTruth> = Vec::with_capacity(self.machines.len());
+        let mut machine_heights = Vec::with_capacity(self.machines.len());
+        for (k, (tl, m)) in self.machines.iter().enumerate() {
+            let s = tl.at(t);
+            machine_truths.push(MachineTruth {
+                id: k as u32 + 1,
+                x: s.position[0],
+                y: s.position[1],
+                heading_rad: s.heading,
+                half_length_m: 0.5 * m.length_m,
+                half_width_m: 0.5 * m.width_m,
+                moving: s.moving,
+            });
+            machine_heights.push(m.height_m);
+        }
         let bodies = Bodies {
             workers: truths
                 .iter()
                 .zip(&bent)
                 .map(|((_, p), &b)| (*p, if b { spec.bent_over.height_m } else { structure.worker_height_m }))
                 .collect(),
-            machines: machines.iter().map(|(s, m)| (s.position, s.heading, 0.5 * m.length_m, 0.5 * m.width_m, m.height_m)).collect(),
+            machines: machine_truths.iter().copied().zip(machine_heights).collect(),
             legs: self.legs(t, &true_pose, self.robot.at(t).moving),
         };
 
@@ -915,20 +934,6 @@ impl Simulator {
                 box_sources.push(BoxSource::Clutter);
             }
         }
-        let mut machine_truths: Vec<MachineTruth> = machines
-            .iter()
-            .enumerate()
-            .map(|(k, (s, m))| MachineTruth {
-                id: k as u32 + 1,
-                x: s.position[0],
-                y: s.position[1],
-                heading_rad: s.heading,
-                half_length_m: 0.5 * m.length_m,
-                half_width_m: 0.5 * m.width_m,
-                moving: s.moving,
-            })
-            .collect();
-
         // Everything above is in the scene frame; the robot reports in its map frame.
         let m = self.map_from_scene;
         if m != Isometry3::identity() {
