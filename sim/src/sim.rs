@@ -519,7 +519,7 @@ pub struct MachineTruth {
 impl MachineTruth {
     /// A floor vector (an offset from the centre when `offset`) in the machine's frame:
     /// along and across its heading.
-    fn to_body(&self, v: [f64; 2], offset: bool) -> [f64; 2] {
+    fn in_body_frame(&self, v: [f64; 2], offset: bool) -> [f64; 2] {
         let (s, c) = self.heading_rad.sin_cos();
         let (dx, dy) = if offset { (v[0] - self.x, v[1] - self.y) } else { (v[0], v[1]) };
         [c * dx + s * dy, -s * dx + c * dy]
@@ -527,7 +527,7 @@ impl MachineTruth {
 
     /// Distance from a floor point to its footprint (0 inside), metres.
     pub fn distance_to(&self, x: f64, y: f64) -> f64 {
-        let [along, across] = self.to_body([x, y], true);
+        let [along, across] = self.in_body_frame([x, y], true);
         let ex = (along.abs() - self.half_length_m).max(0.0);
         let ey = (across.abs() - self.half_width_m).max(0.0);
         ex.hypot(ey)
@@ -743,7 +743,7 @@ impl Simulator {
         }
         for (m, h) in &bodies.machines {
             // The ray in the machine's frame, where its body is an axis-aligned box.
-            let ([ox, oy], [dx, dy]) = (m.to_body([o[0], o[1]], true), m.to_body([d[0], d[1]], false));
+            let ([ox, oy], [dx, dy]) = (m.in_body_frame([o[0], o[1]], true), m.in_body_frame([d[0], d[1]], false));
             let (hl, hw) = (m.half_length_m, m.half_width_m);
             if let Some(t) = ray_aabb([ox, oy, o[2]], [dx, dy, d[2]], &Aabb { min: [-hl, -hw, 0.0], max: [hl, hw, *h] }) {
                 take(t);
@@ -785,7 +785,7 @@ impl Simulator {
         });
         let by_machine = bodies.machines.iter().any(|(m, _)| {
             // The line of sight in the machine's frame, against its footprint's edges.
-            let (a, b) = (m.to_body(cam, true), m.to_body(p, true));
+            let (a, b) = (m.in_body_frame(cam, true), m.in_body_frame(p, true));
             let (hl, hw) = (m.half_length_m, m.half_width_m);
             let corners = [[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]];
             (0..4).any(|i| segments_cross(a, b, corners[i], corners[(i + 1) % 4]))
