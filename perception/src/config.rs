@@ -156,6 +156,15 @@ pub struct GridConfig {
     pub keying: RewardKeying,
     /// A cell occupied now whose value before this frame is below this is dynamic.
     pub tau_dynamic: f32,
+    /// A cell occupied now (and in the frame before) whose slow value, a second return
+    /// discounted by `arrival_gamma` instead of `gamma`, was below `arrival_value` is
+    /// dynamic too: it was seen free for long, something arrived. The neighbour reward
+    /// lifts the cells ahead of a walker before he enters them, so `tau_dynamic` alone
+    /// flags only walkers above about 0.45 m/s on 0.3 m cells at 10 Hz (0 = off, the
+    /// paper's rule).
+    pub arrival_gamma: f32,
+    /// The slow value below which a cell counts as long seen free.
+    pub arrival_value: f32,
     /// The grid is a window centred on the LiDAR, moved by whole cells when the LiDAR
     /// strays more than `recenter_m` from its centre (cells that stay keep their memory;
     /// `origin_*` is then ignored). For SLAM maps whose origin is where the robot started
@@ -189,6 +198,8 @@ impl Default for GridConfig {
             rewards: RewardTable::default(),
             keying: RewardKeying::Current,
             tau_dynamic: 0.0,
+            arrival_gamma: 0.995,
+            arrival_value: -0.2,
             follow_robot: false,
             recenter_m: 0.0,
             reset_on_jump_m: 0.15,
@@ -330,11 +341,19 @@ pub struct StillConfig {
     /// gaps in a wall a sparse LiDAR hits in patches; a person must stand that clear of
     /// structure to be found).
     pub reach_cells: u32,
+    /// A new track is born from a still cluster only where the LiDAR could have seen
+    /// above it: its top at least this angle under the highest beam (learned from the
+    /// scans, in the LiDAR frame). A wall, a column or a stack taller than the beams
+    /// reach shows its top at the highest beam and never qualifies. 1.5 beam spacings is
+    /// right (a 16-beam, 30-degree LiDAR: 3 degrees); larger only shortens the range at
+    /// which still workers are found. A still cluster within `tracker.gate_m` of a
+    /// person track feeds it without this test.
+    pub top_clearance_deg: f64,
 }
 
 impl Default for StillConfig {
     fn default() -> Self {
-        Self { enabled: false, top_min_m: 1.2, top_max_m: 2.0, max_extent_m: 0.9, min_points: 4, reach_cells: 2 }
+        Self { enabled: false, top_min_m: 1.2, top_max_m: 2.0, max_extent_m: 0.9, min_points: 4, reach_cells: 2, top_clearance_deg: 3.0 }
     }
 }
 
@@ -440,6 +459,7 @@ impl PipelineConfig {
         Self {
             tracker: TrackerConfig::paper(),
             fusion: CameraMatchConfig { range_gate: false, ..CameraMatchConfig::default() },
+            grid: GridConfig { arrival_gamma: 0.0, ..GridConfig::default() },
             ..Self::default()
         }
     }
@@ -478,10 +498,13 @@ impl PipelineConfig {
             check((-1.0..=1.0).contains(&v), "grid.rewards", format!("{name} must be in [-1, 1] (units of R)"))?;
         }
         check(g.tau_dynamic.is_finite(), "grid.tau_dynamic", "must be finite")?;
+        check(g.arrival_value.is_finite() && g.arrival_value < 0.0, "grid.arrival_value", "must be < 0")?;
+        check((0.0..1.0).contains(&g.arrival_gamma), "grid.arrival_gamma", "must be in [0, 1)")?;
         check(self.cluster.max_extent_m > 0.0, "cluster.max_extent_m", "must be > 0")?;
         let st = &self.still;
         check(st.top_min_m.is_finite() && st.top_min_m < st.top_max_m, "still.top_min_m", "must be below still.top_max_m")?;
         check(st.max_extent_m > 0.0, "still.max_extent_m", "must be > 0")?;
+        check((0.0..45.0).contains(&st.top_clearance_deg), "still.top_clearance_deg", "must be in [0, 45)")?;
         let b = &self.own_body;
         check(
             [b.x_min_m, b.x_max_m, b.y_min_m, b.y_max_m, b.z_min_m, b.z_max_m].iter().all(|v| v.is_finite())

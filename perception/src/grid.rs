@@ -114,6 +114,9 @@ pub struct OccupancyGrid {
     state_frame: Vec<u32>,
     /// State in the frame before (`Unobserved` unless it was touched then).
     previous_state: Vec<u8>,
+    /// A second value, discounted by `arrival_gamma` (a longer memory), at the end of
+    /// frame `written[i]`.
+    slow_value: Vec<f32>,
     /// Index into `occupied` for occupied cells of this frame.
     slot: Vec<u32>,
     frame: u32,
@@ -161,6 +164,7 @@ impl OccupancyGrid {
             state: vec![0; n],
             state_frame: vec![0; n],
             previous_state: vec![0; n],
+            slow_value: vec![0.0; n],
             slot: vec![0; n],
             frame: 0,
             touched: Vec::new(),
@@ -194,6 +198,7 @@ impl OccupancyGrid {
         self.written.iter_mut().for_each(|w| *w = self.frame);
         self.state_frame.iter_mut().for_each(|f| *f = 0);
         self.previous_state.iter_mut().for_each(|s| *s = 0);
+        self.slow_value.iter_mut().for_each(|v| *v = 0.0);
     }
 
     /// Where a following window will be for a LiDAR at `lidar_in_map`: its origin, and
@@ -267,6 +272,7 @@ impl OccupancyGrid {
         let mut state = vec![0u8; n];
         let mut state_frame = vec![0u32; n];
         let mut previous_state = vec![0u8; n];
+        let mut slow_value = vec![0.0f32; n];
         for y in 0..ny {
             let sy = y + dy;
             if sy < 0 || sy >= ny {
@@ -283,6 +289,7 @@ impl OccupancyGrid {
                 state[to] = self.state[from];
                 state_frame[to] = self.state_frame[from];
                 previous_state[to] = self.previous_state[from];
+                slow_value[to] = self.slow_value[from];
             }
         }
         self.value = value;
@@ -290,6 +297,7 @@ impl OccupancyGrid {
         self.state = state;
         self.state_frame = state_frame;
         self.previous_state = previous_state;
+        self.slow_value = slow_value;
     }
 
     /// The cell containing a map-frame point, if it is inside the grid.
@@ -331,6 +339,18 @@ impl OccupancyGrid {
         let u = self.config.rewards.unobserved;
         let decay = self.config.gamma.powi(missed.min(i32::MAX as u32) as i32);
         u + decay * (g - u)
+    }
+
+    /// The slow value of cell `i` at the end of `frame`, as [`Self::value_at`] with
+    /// discount `gamma`.
+    fn slow_at(&self, i: usize, frame: u32, gamma: f32) -> f32 {
+        let g = self.slow_value[i];
+        let missed = frame.saturating_sub(self.written[i]);
+        if missed == 0 || self.config.keying == RewardKeying::Previous {
+            return g;
+        }
+        let u = self.config.rewards.unobserved;
+        u + gamma.powi(missed.min(i32::MAX as u32) as i32) * (g - u)
     }
 
     fn touch(&mut self, i: usize, state: CellState) {
@@ -462,6 +482,7 @@ impl OccupancyGrid {
         let gamma = self.config.gamma;
         let rewards = self.config.rewards;
         let tau = self.config.tau_dynamic;
+        let (arrival_gamma, arrival_value) = (self.config.arrival_gamma, self.config.arrival_value);
         let keying = self.config.keying;
         for k in 0..self.touched.len() {
             let i = self.touched[k] as usize;
@@ -481,9 +502,14 @@ impl OccupancyGrid {
             };
             // The table is in units of R, so the normalised reward r/R is the entry itself.
             let after = (1.0 - gamma) * reward + gamma * before;
+            // Arrived: long seen free (the slow value), and occupied in the frame before as
+            // well: a wall seen at a grazing angle is hit in scattered frames; a body stays.
+            let slow_before = self.slow_at(i, self.frame - 1, arrival_gamma);
+            self.slow_value[i] = (1.0 - arrival_gamma) * reward + arrival_gamma * slow_before;
             self.value[i] = after;
             self.written[i] = self.frame;
-            if state == CellState::Occupied && before < tau {
+            let arrived = arrival_gamma > 0.0 && slow_before < arrival_value && self.previous_state[i] == CellState::Occupied as u8;
+            if state == CellState::Occupied && (before < tau || arrived) {
                 dynamic.push(self.sums[self.slot[i] as usize].cell(i, self.nx));
             }
         }
@@ -705,6 +731,65 @@ mod tests {
         }
         // ln(1.8)/ln(1/0.9) ≈ 5.6 frames to climb from -0.8 to 0, so ~6 dynamic frames.
         assert!((5..=8).contains(&dynamic_frames), "{dynamic_frames}");
+    }
+
+    /// Frames in which a body walking slowly along y = 0.5 (cells of 1 m, wall at x = 19
+    /// seen through the floor it walks on) is flagged dynamic, with `arrival_gamma` on or
+    /// off.
+    fn slow_walker_dynamic_frames(arrival_gamma: f32, speed_cells_per_frame: f64) -> (usize, usize) {
+        let config = GridConfig { cells_x: 20, cells_y: 2, resolution_m: 1.0, arrival_gamma, ..GridConfig::default() };
+        let mut g = OccupancyGrid::new(&config);
+        let mut dynamic = Vec::new();
+        let wall = [19.5f32, 0.5, 1.0];
+        // The floor is seen free for a long while first.
+        for _ in 0..300 {
+            g.update(&[wall], [0.5, 0.5, 0.5], None, &mut dynamic);
+        }
+        let (mut frames, mut flagged) = (0, 0);
+        let mut x = 4.2;
+        while x < 14.0 {
+            g.update(&[wall, [x as f32, 0.5, 1.0]], [0.5, 0.5, 0.5], None, &mut dynamic);
+            frames += 1;
+            flagged += usize::from(!dynamic.is_empty());
+            x += speed_cells_per_frame;
+        }
+        (frames, flagged)
+    }
+
+    #[test]
+    fn a_slow_walker_is_flagged_only_with_the_arrival_rule() {
+        // 0.03 cells a frame (0.3 m/s on 0.3 m cells at 10 Hz, the slow scene): the
+        // neighbour reward lifts each cell before the walker enters it.
+        let (frames, paper) = slow_walker_dynamic_frames(0.0, 0.1);
+        assert!(paper * 10 < frames, "the paper's rule flags a slow walker rarely: {paper} of {frames}");
+        let (frames, arrival) = slow_walker_dynamic_frames(0.995, 0.1);
+        assert!(arrival * 2 > frames, "arrival flags him most of the time: {arrival} of {frames}");
+    }
+
+    #[test]
+    fn a_wall_hit_in_scattered_frames_is_not_an_arrival() {
+        // A wall cell a sparse LiDAR sees at a grazing angle: long seen free (rays to
+        // farther wall points pass through it), then its neighbour is hit for a while
+        // (which lifts its value above tau), then it is hit once, and again free. The
+        // arrival rule must flag it no more often than the paper's rule does.
+        let run = |arrival_gamma: f32| {
+            let config = GridConfig { cells_x: 20, cells_y: 2, resolution_m: 1.0, arrival_gamma, ..GridConfig::default() };
+            let mut g = OccupancyGrid::new(&config);
+            let mut dynamic = Vec::new();
+            let far = [19.5f32, 0.5, 1.0];
+            let mut flagged = 0;
+            for frame in 0..2000 {
+                let points: &[[f32; 3]] = match frame % 100 {
+                    90..=98 => &[far, [9.5, 0.5, 1.0]],
+                    99 => &[far, [8.5, 0.5, 1.0]],
+                    _ => &[far],
+                };
+                g.update(points, [0.5, 0.5, 0.5], None, &mut dynamic);
+                flagged += dynamic.iter().filter(|d| d.ix == 8).count();
+            }
+            flagged
+        };
+        assert_eq!(run(0.995), run(0.0));
     }
 
     /// A scan of a square room of walls 6 m from the LiDAR (points every 0.25 m).

@@ -101,6 +101,19 @@ pub struct Counters {
     pub pose_jumps: u64,
     /// Still, person-shaped clusters that a camera box confirmed (fusion mode).
     pub still_objects: u64,
+    /// Still clusters on a box dropped because the LiDAR could not see above them and
+    /// no person track was near (`still.top_clearance_deg`).
+    pub still_top_unseen: u64,
+}
+
+/// What the still-worker search needs of the frame's camera matching.
+struct StillCues<'a> {
+    camera_from_map: &'a Isometry3<f64>,
+    track_z_m: f64,
+    boxes: &'a [AzimuthBox],
+    occluders: &'a [camera::Sighting],
+    /// Map positions of the person tracks.
+    people: &'a [[f64; 2]],
 }
 
 /// What one processed frame produced.
@@ -132,7 +145,14 @@ pub struct Pipeline {
     still_objects: Vec<DynamicObject>,
     /// The LiDAR's map position in the last accepted frame.
     last_lidar: Option<[f64; 3]>,
+    /// Tangent of the highest elevation any return has had in the LiDAR frame: the
+    /// highest beam, learned from the scans (`still.top_clearance_deg`).
+    lidar_max_tan: f64,
 }
+
+/// Every `LEARN_STRIDE`-th point teaches the highest beam's elevation (a prime, so it
+/// walks every beam whether scans are stored beam by beam or column by column).
+const LEARN_STRIDE: usize = 7;
 
 /// Objects within the camera's range matched to boxes by bearing, front-most first
 /// (`occluders` hide what lies behind them): `(object index, box index)` pairs.
@@ -176,6 +196,7 @@ impl Pipeline {
             still_cells: Vec::new(),
             still_objects: Vec::new(),
             last_lidar: None,
+            lidar_max_tan: f64::NEG_INFINITY,
         })
     }
 
@@ -191,13 +212,9 @@ impl Pipeline {
 
     /// Person-shaped clusters of the frame's occupied cells matched to `boxes`
     /// by bearing, front-most first: labelled observations, and which boxes they took.
-    fn still_workers(
-        &mut self,
-        camera_from_map: &nalgebra::Isometry3<f64>,
-        track_z_m: f64,
-        boxes: &[AzimuthBox],
-        occluders: &[camera::Sighting],
-    ) -> (Vec<Observation>, Vec<bool>) {
+    /// A cluster whose top the LiDAR could not see over starts nothing; it may only feed
+    /// a person track it lies within `tracker.gate_m` of.
+    fn still_workers(&mut self, map_from_lidar: &Isometry3<f64>, cues: &StillCues<'_>) -> (Vec<Observation>, Vec<bool>) {
         let st = &self.config.still;
         let floor = self.config.grid.floor_z_m;
         self.grid.occupied_cells(&mut self.still_cells);
@@ -206,14 +223,40 @@ impl Pipeline {
         // A person's height: walls and columns reach higher, piles stay lower.
         let (top_lo, top_hi) = (floor + st.top_min_m, floor + st.top_max_m);
         self.still_objects.retain(|o| o.top_z >= top_lo && o.top_z <= top_hi);
-        let mut used = vec![false; boxes.len()];
+        let ceiling_rad = self.lidar_max_tan.atan() - st.top_clearance_deg.to_radians();
+        let lidar_from_map = map_from_lidar.inverse();
+        let gate_m = self.config.tracker.gate_m;
+        let mut used = vec![false; cues.boxes.len()];
         let mut out = Vec::new();
-        for (k, b) in match_objects(&self.config.fusion, &self.still_objects, camera_from_map, track_z_m, boxes, occluders) {
+        let pairs = match_objects(&self.config.fusion, &self.still_objects, cues.camera_from_map, cues.track_z_m, cues.boxes, cues.occluders);
+        for (k, b) in pairs {
             let o = self.still_objects[k];
-            out.push(Observation { x: o.x, y: o.y, half_width: o.half_width, label: Some((boxes[b].label, boxes[b].score)) });
+            let top = lidar_from_map * nalgebra::Point3::new(o.x, o.y, o.top_z);
+            let top_seen = top.z.atan2(top.x.hypot(top.y)) <= ceiling_rad;
+            let feeds = cues.people.iter().any(|p| (p[0] - o.x).hypot(p[1] - o.y) <= gate_m);
+            if !(top_seen || feeds) {
+                self.counters.still_top_unseen += 1;
+                continue;
+            }
+            out.push(Observation { x: o.x, y: o.y, half_width: o.half_width, label: Some((cues.boxes[b].label, cues.boxes[b].score)) });
             used[b] = true;
         }
         (out, used)
+    }
+
+    /// Learns the highest beam's elevation from a subsample of the scan.
+    fn learn_highest_beam(&mut self, map_from_lidar: &Isometry3<f64>, points: &[[f32; 3]]) {
+        let lidar_from_map = map_from_lidar.inverse();
+        let mut best = self.lidar_max_tan;
+        for p in points.iter().step_by(LEARN_STRIDE) {
+            let q = lidar_from_map * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let horizontal = q.x.hypot(q.y);
+            // Skip points at the sensor (no direction) and non-finite ones (NaN fails `>`).
+            if horizontal > 0.05 && q.z > best * horizontal {
+                best = q.z / horizontal;
+            }
+        }
+        self.lidar_max_tan = best;
     }
 
     /// Runs one frame.
@@ -268,6 +311,9 @@ impl Pipeline {
         self.last_lidar = Some(lidar);
         self.last_stamp_ns = Some(frame.stamp_ns);
 
+        if self.config.still.enabled && self.config.mode == Mode::Fusion {
+            self.learn_highest_beam(pose, frame.points_in_map);
+        }
         let body = self.config.own_body.enabled.then(|| OwnBody::new(&self.config.own_body, pose));
         let points = self.grid.update(frame.points_in_map, lidar, body.as_ref(), &mut self.dynamic);
         let c = &mut self.counters;
@@ -317,13 +363,12 @@ impl Pipeline {
         if !azimuth_boxes.is_empty() {
             // Person tracks (a stopped worker held by the camera has no object) hide what
             // lies behind them. Other tracks may be ghosts of the grid and hide nothing.
-            let occluders: Vec<camera::Sighting> = self
-                .tracker
-                .reports()
+            let people: Vec<[f64; 2]> =
+                self.tracker.reports().iter().filter(|t| t.label == Label::Person).map(|t| [t.x, t.y]).collect();
+            let occluders: Vec<camera::Sighting> = people
                 .iter()
-                .filter(|t| t.label == Label::Person)
-                .map(|t| {
-                    let (azimuth_rad, range_m) = camera::camera_azimuth(&camera_from_map, t.x, t.y, track_z_m);
+                .map(|p| {
+                    let (azimuth_rad, range_m) = camera::camera_azimuth(&camera_from_map, p[0], p[1], track_z_m);
                     camera::Sighting { azimuth_rad, range_m }
                 })
                 .collect();
@@ -338,7 +383,8 @@ impl Pipeline {
             leftover = azimuth_boxes.iter().zip(&box_used).filter(|(_, used)| !**used).map(|(b, _)| *b).collect();
             // Boxes no moving object took: a worker standing still, found by his shape.
             if self.config.still.enabled && !leftover.is_empty() {
-                let (still, used) = self.still_workers(&camera_from_map, track_z_m, &leftover, &occluders);
+                let cues = StillCues { camera_from_map: &camera_from_map, track_z_m, boxes: &leftover, occluders: &occluders, people: &people };
+                let (still, used) = self.still_workers(pose, &cues);
                 self.counters.still_objects += still.len() as u64;
                 observations.extend(still);
                 leftover = leftover.iter().zip(&used).filter(|(_, used)| !**used).map(|(b, _)| *b).collect();

@@ -363,7 +363,12 @@ fn eval_cmd(a: EvalArgs) -> anyhow::Result<()> {
 fn run_report(exp: &Experiment, metrics: &[Scores], score_config: &ScoreConfig) -> anyhow::Result<serde_json::Value> {
     let mut report = serde_json::Map::new();
     for (r, m) in exp.runs.iter().zip(metrics) {
-        report.insert(r.name.clone(), serde_json::to_value(m)?);
+        let mut scores = serde_json::to_value(m)?;
+        // What the pipeline counted and skipped, beside what it scored.
+        if let serde_json::Value::Object(fields) = &mut scores {
+            fields.insert("counters".into(), serde_json::to_value(r.counters)?);
+        }
+        report.insert(r.name.clone(), scores);
     }
     report.insert(
         "run".into(),
