@@ -325,9 +325,10 @@ impl Default for CameraMatchConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct StillConfig {
-    /// Look for still workers at all. Off by default: on the simulator's 16-beam LiDAR a
-    /// wall seen at a grazing angle breaks into person-sized patches, and a false box on
-    /// one (the poster) becomes a person track.
+    /// Look for still workers at all. Off by default: with the grid's arrival rule on, it
+    /// adds no coverage on the simulated scenes, and on a 16-beam LiDAR a wall seen at a
+    /// grazing angle breaks into person-sized patches on which a false box (the poster)
+    /// now and then makes a person track.
     pub enabled: bool,
     /// Lowest top of a person's cells above the floor, metres.
     pub top_min_m: f64,
