@@ -2,7 +2,8 @@
 //!
 //! 8-connected components of the frame's dynamic cells. An object's centroid is the mean
 //! of its points (sub-cell accuracy), its half-width is half the larger extent of its
-//! cells, and components larger than a person or with too few points are dropped.
+//! cells, and components larger than a person or with too few points are dropped. A
+//! component that two tracks lie on is split between them (`split_by_tracks`).
 
 use std::collections::HashMap;
 
@@ -33,19 +34,18 @@ pub struct ClusterCounts {
     pub too_few_points: u32,
 }
 
-/// Groups dynamic cells into objects; `resolution_m` is the grid's cell edge.
-pub fn cluster(cells: &[DynamicCell], resolution_m: f64, config: &ClusterConfig, objects: &mut Vec<DynamicObject>) -> ClusterCounts {
-    cluster_within(cells, resolution_m, config, 1, objects)
-}
-
-/// As [`cluster`], with cells up to `reach` cells apart (in x and in y) joined: reach 1
-/// is 8-connectivity; reach 2 also bridges one-cell gaps (a wall a sparse LiDAR hits in
-/// patches is one wall).
+/// Groups dynamic cells into objects; `resolution_m` is the grid's cell edge. Cells up
+/// to `reach` cells apart (in x and in y) are joined: reach 1 is 8-connectivity; reach 2
+/// also bridges one-cell gaps (a wall a sparse LiDAR hits in patches is one wall). A component on which two or more of `seeds` (the tracks'
+/// predicted positions, map frame) lie is split between them, each cell going to the
+/// nearest (`config.split_by_tracks`): two workers side by side are one component but
+/// stay two objects; seeds closer than `split_min_separation_m` count as one.
 pub fn cluster_within(
     cells: &[DynamicCell],
     resolution_m: f64,
     config: &ClusterConfig,
     reach: u32,
+    seeds: &[[f64; 2]],
     objects: &mut Vec<DynamicObject>,
 ) -> ClusterCounts {
     let reach = i64::from(reach.max(1));
@@ -54,25 +54,19 @@ pub fn cluster_within(
     let index: HashMap<(u32, u32), usize> = cells.iter().enumerate().map(|(k, c)| ((c.ix, c.iy), k)).collect();
     let mut seen = vec![false; cells.len()];
     let mut stack = Vec::new();
+    let mut members = Vec::new();
+    let mut on = Vec::new();
+    let mut part = Vec::new();
     for start in 0..cells.len() {
         if seen[start] {
             continue;
         }
         seen[start] = true;
         stack.push(start);
-        let (mut sx, mut sy, mut n, mut ncells, mut top) = (0.0f64, 0.0f64, 0u32, 0u32, f64::NEG_INFINITY);
-        let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (u32::MAX, 0u32, u32::MAX, 0u32);
+        members.clear();
         while let Some(k) = stack.pop() {
+            members.push(k);
             let c = cells[k];
-            sx += c.sum_x;
-            sy += c.sum_y;
-            n += c.points;
-            ncells += 1;
-            top = top.max(c.z_max);
-            x_lo = x_lo.min(c.ix);
-            x_hi = x_hi.max(c.ix);
-            y_lo = y_lo.min(c.iy);
-            y_hi = y_hi.max(c.iy);
             for dy in -reach..=reach {
                 for dx in -reach..=reach {
                     let (qx, qy) = (i64::from(c.ix) + dx, i64::from(c.iy) + dy);
@@ -88,25 +82,105 @@ pub fn cluster_within(
                 }
             }
         }
-        let extent = f64::from((x_hi - x_lo + 1).max(y_hi - y_lo + 1)) * resolution_m;
-        if extent > config.max_extent_m {
-            counts.too_large += 1;
+        if config.split_by_tracks {
+            seeds_on(cells, &members, resolution_m, config.split_min_separation_m, seeds, &mut on);
+        } else {
+            on.clear();
+        }
+        if on.len() < 2 {
+            emit(cells, &members, resolution_m, config, &mut counts, objects);
             continue;
         }
-        if n < config.min_points.max(1) {
-            counts.too_few_points += 1;
-            continue;
+        for s in 0..on.len() {
+            part.clear();
+            part.extend(members.iter().copied().filter(|&k| nearest_seed(cells[k], &on) == s));
+            if !part.is_empty() {
+                emit(cells, &part, resolution_m, config, &mut counts, objects);
+            }
         }
-        objects.push(DynamicObject {
-            x: sx / f64::from(n),
-            y: sy / f64::from(n),
-            half_width: extent / 2.0,
-            points: n,
-            cells: ncells,
-            top_z: top,
-        });
     }
     counts
+}
+
+/// The mean position of a cell's points.
+fn centre(c: DynamicCell) -> [f64; 2] {
+    let n = f64::from(c.points.max(1));
+    [c.sum_x / n, c.sum_y / n]
+}
+
+fn nearest_seed(c: DynamicCell, seeds: &[[f64; 2]]) -> usize {
+    let p = centre(c);
+    let d2 = |s: &[f64; 2]| (s[0] - p[0]).powi(2) + (s[1] - p[1]).powi(2);
+    (0..seeds.len()).min_by(|&a, &b| d2(&seeds[a]).total_cmp(&d2(&seeds[b]))).unwrap_or(0)
+}
+
+/// Into `on` (cleared first), the seeds that lie on the component `members`: within a
+/// cell of one of its cells' points; of seeds closer together than `min_separation_m`,
+/// the first only.
+fn seeds_on(
+    cells: &[DynamicCell],
+    members: &[usize],
+    resolution_m: f64,
+    min_separation_m: f64,
+    seeds: &[[f64; 2]],
+    on: &mut Vec<[f64; 2]>,
+) {
+    on.clear();
+    if members.len() < 2 {
+        return;
+    }
+    let near = resolution_m * resolution_m;
+    for s in seeds {
+        let lies_on = members.iter().any(|&k| {
+            let p = centre(cells[k]);
+            (p[0] - s[0]).powi(2) + (p[1] - s[1]).powi(2) <= near
+        });
+        let apart = on.iter().all(|o| (o[0] - s[0]).hypot(o[1] - s[1]) >= min_separation_m);
+        if lies_on && apart {
+            on.push(*s);
+        }
+    }
+}
+
+/// One object from the cells `members`, if it passes the size and point gates.
+fn emit(
+    cells: &[DynamicCell],
+    members: &[usize],
+    resolution_m: f64,
+    config: &ClusterConfig,
+    counts: &mut ClusterCounts,
+    objects: &mut Vec<DynamicObject>,
+) {
+    let (mut sx, mut sy, mut n, mut top) = (0.0f64, 0.0f64, 0u32, f64::NEG_INFINITY);
+    let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (u32::MAX, 0u32, u32::MAX, 0u32);
+    for &k in members {
+        let c = cells[k];
+        sx += c.sum_x;
+        sy += c.sum_y;
+        n += c.points;
+        top = top.max(c.z_max);
+        x_lo = x_lo.min(c.ix);
+        x_hi = x_hi.max(c.ix);
+        y_lo = y_lo.min(c.iy);
+        y_hi = y_hi.max(c.iy);
+    }
+    let extent = f64::from((x_hi - x_lo + 1).max(y_hi - y_lo + 1)) * resolution_m;
+    if extent > config.max_extent_m {
+        counts.too_large += 1;
+        return;
+    }
+    if n < config.min_points.max(1) {
+        counts.too_few_points += 1;
+        return;
+    }
+    objects.push(DynamicObject {
+        x: sx / f64::from(n),
+        y: sy / f64::from(n),
+        half_width: extent / 2.0,
+        points: n,
+        cells: members.len() as u32,
+        top_z: top,
+    });
 }
 
 #[cfg(test)]
@@ -121,7 +195,7 @@ mod tests {
     fn diagonal_cells_join_and_far_cells_split() {
         let cells = [cell(1, 1, 0.4, 0.4, 3), cell(2, 2, 0.7, 0.7, 1), cell(9, 9, 2.8, 2.8, 2)];
         let mut objects = Vec::new();
-        let counts = cluster(&cells, 0.3, &ClusterConfig::default(), &mut objects);
+        let counts = cluster_within(&cells, 0.3, &ClusterConfig::default(), 1, &[], &mut objects);
         assert_eq!(counts, ClusterCounts::default());
         assert_eq!(objects.len(), 2);
         let a = objects.iter().find(|o| o.points == 4).expect("joined object");
@@ -136,8 +210,38 @@ mod tests {
         let mut cells = wall;
         cells.push(cell(20, 20, 6.0, 6.0, 1));
         let mut objects = Vec::new();
-        let counts = cluster(&cells, 0.3, &ClusterConfig::default(), &mut objects);
+        let counts = cluster_within(&cells, 0.3, &ClusterConfig::default(), 1, &[], &mut objects);
         assert!(objects.is_empty());
         assert_eq!(counts, ClusterCounts { too_large: 1, too_few_points: 1 });
+    }
+
+    #[test]
+    fn two_tracks_on_one_component_split_it_between_them() {
+        // Two workers side by side, 0.6 m apart: their cells touch, one component.
+        let cells = [cell(10, 10, 3.05, 3.05, 4), cell(11, 10, 3.3, 3.05, 2), cell(12, 10, 3.65, 3.05, 4)];
+        let config = ClusterConfig::default();
+        let mut objects = Vec::new();
+        cluster_within(&cells, 0.3, &config, 1, &[], &mut objects);
+        assert_eq!(objects.len(), 1, "no tracks: one object");
+        cluster_within(&cells, 0.3, &config, 1, &[[3.0, 3.05], [3.7, 3.05]], &mut objects);
+        assert_eq!(objects.len(), 2, "{objects:?}");
+        let mut xs: Vec<f64> = objects.iter().map(|o| o.x).collect();
+        xs.sort_by(f64::total_cmp);
+        assert!(xs[0] < 3.2 && xs[1] > 3.5, "{xs:?}");
+        // Two tracks of one worker (closer than split_min_separation_m) split nothing.
+        cluster_within(&cells, 0.3, &config, 1, &[[3.3, 3.05], [3.45, 3.05]], &mut objects);
+        assert_eq!(objects.len(), 1);
+        // Off: one object whatever the tracks.
+        let off = ClusterConfig { split_by_tracks: false, ..config };
+        cluster_within(&cells, 0.3, &off, 1, &[[3.0, 3.05], [3.7, 3.05]], &mut objects);
+        assert_eq!(objects.len(), 1);
+    }
+
+    #[test]
+    fn a_track_off_the_component_does_not_split_it() {
+        let cells = [cell(10, 10, 3.05, 3.05, 4), cell(11, 10, 3.3, 3.05, 2), cell(12, 10, 3.65, 3.05, 4)];
+        let mut objects = Vec::new();
+        cluster_within(&cells, 0.3, &ClusterConfig::default(), 1, &[[3.0, 3.05], [5.0, 5.0]], &mut objects);
+        assert_eq!(objects.len(), 1);
     }
 }

@@ -165,6 +165,14 @@ pub struct GridConfig {
     pub arrival_gamma: f32,
     /// The slow value below which a cell counts as long seen free.
     pub arrival_value: f32,
+    /// The slow value's reward for a neighbour cell (the others are `rewards`'). Below 0,
+    /// a cell beside a wall, lifted by the wall's neighbour reward in every frame, still
+    /// counts as long empty, so a worker stepping up to the wall arrives.
+    pub arrival_neighbor_reward: f32,
+    /// Frames in a row a cell must be occupied (this one included) to have arrived: a
+    /// wall seen at a grazing angle, or a wall's range noise in the next cell, is hit in
+    /// scattered frames; a body stays.
+    pub arrival_occupied_frames: u32,
     /// The grid is a window centred on the LiDAR, moved by whole cells when the LiDAR
     /// strays more than `recenter_m` from its centre (cells that stay keep their memory;
     /// `origin_*` is then ignored). For SLAM maps whose origin is where the robot started
@@ -200,6 +208,8 @@ impl Default for GridConfig {
             tau_dynamic: 0.0,
             arrival_gamma: 0.995,
             arrival_value: -0.2,
+            arrival_neighbor_reward: 1.0,
+            arrival_occupied_frames: 2,
             follow_robot: false,
             recenter_m: 0.0,
             reset_on_jump_m: 0.15,
@@ -216,11 +226,18 @@ pub struct ClusterConfig {
     pub max_extent_m: f64,
     /// Components with fewer points are noise and dropped.
     pub min_points: u32,
+    /// A component on which two or more tracks' predicted positions lie is split between
+    /// them, each cell to the nearest (two workers side by side, or crossing, touch in
+    /// the grid and would be one object).
+    pub split_by_tracks: bool,
+    /// Tracks closer together than this, metres, are one seed (two tracks on one worker
+    /// must not cut him in halves).
+    pub split_min_separation_m: f64,
 }
 
 impl Default for ClusterConfig {
     fn default() -> Self {
-        Self { max_extent_m: 1.5, min_points: 2 }
+        Self { max_extent_m: 1.5, min_points: 2, split_by_tracks: true, split_min_separation_m: 0.4 }
     }
 }
 
@@ -461,6 +478,7 @@ impl PipelineConfig {
             tracker: TrackerConfig::paper(),
             fusion: CameraMatchConfig { range_gate: false, ..CameraMatchConfig::default() },
             grid: GridConfig { arrival_gamma: 0.0, ..GridConfig::default() },
+            cluster: ClusterConfig { split_by_tracks: false, ..ClusterConfig::default() },
             ..Self::default()
         }
     }
@@ -501,7 +519,13 @@ impl PipelineConfig {
         check(g.tau_dynamic.is_finite(), "grid.tau_dynamic", "must be finite")?;
         check(g.arrival_value.is_finite() && g.arrival_value < 0.0, "grid.arrival_value", "must be < 0")?;
         check((0.0..1.0).contains(&g.arrival_gamma), "grid.arrival_gamma", "must be in [0, 1)")?;
+        check(g.arrival_neighbor_reward.is_finite(), "grid.arrival_neighbor_reward", "must be finite")?;
         check(self.cluster.max_extent_m > 0.0, "cluster.max_extent_m", "must be > 0")?;
+        check(
+            self.cluster.split_min_separation_m.is_finite() && self.cluster.split_min_separation_m >= 0.0,
+            "cluster.split_min_separation_m",
+            "must be >= 0",
+        )?;
         let st = &self.still;
         check(st.top_min_m.is_finite() && st.top_min_m < st.top_max_m, "still.top_min_m", "must be below still.top_max_m")?;
         check(st.max_extent_m > 0.0, "still.max_extent_m", "must be > 0")?;

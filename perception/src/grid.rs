@@ -114,6 +114,8 @@ pub struct OccupancyGrid {
     state_frame: Vec<u32>,
     /// State in the frame before (`Unobserved` unless it was touched then).
     previous_state: Vec<u8>,
+    /// Frames in a row the cell has been occupied, up to this one (saturating).
+    occupied_run: Vec<u8>,
     /// A second value, discounted by `arrival_gamma` (a longer memory), at the end of
     /// frame `written[i]`.
     slow_value: Vec<f32>,
@@ -164,6 +166,7 @@ impl OccupancyGrid {
             state: vec![0; n],
             state_frame: vec![0; n],
             previous_state: vec![0; n],
+            occupied_run: vec![0; n],
             slow_value: vec![0.0; n],
             slot: vec![0; n],
             frame: 0,
@@ -198,6 +201,7 @@ impl OccupancyGrid {
         self.written.iter_mut().for_each(|w| *w = self.frame);
         self.state_frame.iter_mut().for_each(|f| *f = 0);
         self.previous_state.iter_mut().for_each(|s| *s = 0);
+        self.occupied_run.iter_mut().for_each(|s| *s = 0);
         self.slow_value.iter_mut().for_each(|v| *v = 0.0);
     }
 
@@ -272,6 +276,7 @@ impl OccupancyGrid {
         let mut state = vec![0u8; n];
         let mut state_frame = vec![0u32; n];
         let mut previous_state = vec![0u8; n];
+        let mut occupied_run = vec![0u8; n];
         let mut slow_value = vec![0.0f32; n];
         for y in 0..ny {
             let sy = y + dy;
@@ -289,6 +294,7 @@ impl OccupancyGrid {
                 state[to] = self.state[from];
                 state_frame[to] = self.state_frame[from];
                 previous_state[to] = self.previous_state[from];
+                occupied_run[to] = self.occupied_run[from];
                 slow_value[to] = self.slow_value[from];
             }
         }
@@ -297,6 +303,7 @@ impl OccupancyGrid {
         self.state = state;
         self.state_frame = state_frame;
         self.previous_state = previous_state;
+        self.occupied_run = occupied_run;
         self.slow_value = slow_value;
     }
 
@@ -483,6 +490,8 @@ impl OccupancyGrid {
         let rewards = self.config.rewards;
         let tau = self.config.tau_dynamic;
         let (arrival_gamma, arrival_value) = (self.config.arrival_gamma, self.config.arrival_value);
+        let arrival_neighbor = self.config.arrival_neighbor_reward;
+        let arrival_min_run = self.config.arrival_occupied_frames.max(1);
         let keying = self.config.keying;
         for k in 0..self.touched.len() {
             let i = self.touched[k] as usize;
@@ -502,13 +511,22 @@ impl OccupancyGrid {
             };
             // The table is in units of R, so the normalised reward r/R is the entry itself.
             let after = (1.0 - gamma) * reward + gamma * before;
-            // Arrived: long seen free (the slow value), and occupied in the frame before as
-            // well: a wall seen at a grazing angle is hit in scattered frames; a body stays.
+            // Arrived: long seen free (the slow value), and occupied for some frames in a
+            // row: a wall seen at a grazing angle is hit in scattered frames; a body stays.
             let slow_before = self.slow_at(i, self.frame - 1, arrival_gamma);
-            self.slow_value[i] = (1.0 - arrival_gamma) * reward + arrival_gamma * slow_before;
+            let slow_reward = if keyed == CellState::Neighbor { arrival_neighbor } else { reward };
+            self.slow_value[i] = (1.0 - arrival_gamma) * slow_reward + arrival_gamma * slow_before;
             self.value[i] = after;
             self.written[i] = self.frame;
-            let arrived = arrival_gamma > 0.0 && slow_before < arrival_value && self.previous_state[i] == CellState::Occupied as u8;
+            let run = if state != CellState::Occupied {
+                0
+            } else if self.previous_state[i] == CellState::Occupied as u8 {
+                self.occupied_run[i].saturating_add(1)
+            } else {
+                1
+            };
+            self.occupied_run[i] = run;
+            let arrived = arrival_gamma > 0.0 && slow_before < arrival_value && u32::from(run) >= arrival_min_run;
             if state == CellState::Occupied && (before < tau || arrived) {
                 dynamic.push(self.sums[self.slot[i] as usize].cell(i, self.nx));
             }
@@ -790,6 +808,31 @@ mod tests {
             flagged
         };
         assert_eq!(run(0.995), run(0.0));
+    }
+
+    #[test]
+    fn a_worker_stepping_up_to_a_wall_arrives_only_if_neighbour_cells_count_as_empty() {
+        // A wall along y = 1 (row 1), seen every frame; a worker steps into row 0 beside it
+        // and stays: his cell has been the wall's neighbour (+1) all along.
+        let run = |arrival_neighbor_reward: f32| {
+            let config = GridConfig { cells_x: 20, cells_y: 3, resolution_m: 1.0, arrival_neighbor_reward, ..GridConfig::default() };
+            let mut g = OccupancyGrid::new(&config);
+            let mut dynamic = Vec::new();
+            let wall: Vec<[f32; 3]> = (2..18).map(|x| [x as f32 + 0.5, 1.5, 1.0]).collect();
+            for _ in 0..300 {
+                g.update(&wall, [0.5, 0.5, 0.5], None, &mut dynamic);
+            }
+            let mut with_worker = wall.clone();
+            with_worker.push([9.5, 0.5, 1.0]);
+            let mut flagged = 0;
+            for _ in 0..10 {
+                g.update(&with_worker, [0.5, 0.5, 0.5], None, &mut dynamic);
+                flagged += dynamic.iter().filter(|d| (d.ix, d.iy) == (9, 0)).count();
+            }
+            flagged
+        };
+        assert_eq!(run(1.0), 0, "the paper's neighbour reward hides him");
+        assert!(run(-1.0) >= 8, "counted as empty, his cell arrives: {}", run(-1.0));
     }
 
     /// A scan of a square room of walls 6 m from the LiDAR (points every 0.25 m).

@@ -218,8 +218,13 @@ impl Pipeline {
         let st = &self.config.still;
         let floor = self.config.grid.floor_z_m;
         self.grid.occupied_cells(&mut self.still_cells);
-        let shape = crate::config::ClusterConfig { max_extent_m: st.max_extent_m, min_points: st.min_points };
-        cluster::cluster_within(&self.still_cells, self.config.grid.resolution_m, &shape, st.reach_cells, &mut self.still_objects);
+        let shape = crate::config::ClusterConfig {
+            max_extent_m: st.max_extent_m,
+            min_points: st.min_points,
+            split_by_tracks: false,
+            ..Default::default()
+        };
+        cluster::cluster_within(&self.still_cells, self.config.grid.resolution_m, &shape, st.reach_cells, &[], &mut self.still_objects);
         // A person's height: walls and columns reach higher, piles stay lower.
         let (top_lo, top_hi) = (floor + st.top_min_m, floor + st.top_max_m);
         self.still_objects.retain(|o| o.top_z >= top_lo && o.top_z <= top_hi);
@@ -228,7 +233,8 @@ impl Pipeline {
         let gate_m = self.config.tracker.gate_m;
         let mut used = vec![false; cues.boxes.len()];
         let mut out = Vec::new();
-        let pairs = match_objects(&self.config.fusion, &self.still_objects, cues.camera_from_map, cues.track_z_m, cues.boxes, cues.occluders);
+        let pairs =
+            match_objects(&self.config.fusion, &self.still_objects, cues.camera_from_map, cues.track_z_m, cues.boxes, cues.occluders);
         for (k, b) in pairs {
             let o = self.still_objects[k];
             let top = lidar_from_map * nalgebra::Point3::new(o.x, o.y, o.top_z);
@@ -309,6 +315,7 @@ impl Pipeline {
             }
         }
         self.last_lidar = Some(lidar);
+        let since_s = self.last_stamp_ns.map_or(0.0, |previous| (frame.stamp_ns - previous) as f64 / 1e9);
         self.last_stamp_ns = Some(frame.stamp_ns);
 
         if self.config.still.enabled && self.config.mode == Mode::Fusion {
@@ -324,7 +331,14 @@ impl Pipeline {
         c.points_out_of_band += points.out_of_band;
         c.points_out_of_grid += points.out_of_grid;
 
-        let gates = cluster::cluster(&self.dynamic, self.config.grid.resolution_m, &self.config.cluster, &mut self.objects);
+        // Where the tracks will be: a component two of them lie on is split between them.
+        let seeds: Vec<[f64; 2]> = if self.config.cluster.split_by_tracks {
+            self.tracker.reports().iter().map(|t| [t.x + t.vx * since_s, t.y + t.vy * since_s]).collect()
+        } else {
+            Vec::new()
+        };
+        let gates =
+            cluster::cluster_within(&self.dynamic, self.config.grid.resolution_m, &self.config.cluster, 1, &seeds, &mut self.objects);
         let c = &mut self.counters;
         c.objects += self.objects.len() as u64;
         c.objects_too_large += u64::from(gates.too_large);
@@ -363,8 +377,7 @@ impl Pipeline {
         if !azimuth_boxes.is_empty() {
             // Person tracks (a stopped worker held by the camera has no object) hide what
             // lies behind them. Other tracks may be ghosts of the grid and hide nothing.
-            let people: Vec<[f64; 2]> =
-                self.tracker.reports().iter().filter(|t| t.label == Label::Person).map(|t| [t.x, t.y]).collect();
+            let people: Vec<[f64; 2]> = self.tracker.reports().iter().filter(|t| t.label == Label::Person).map(|t| [t.x, t.y]).collect();
             let occluders: Vec<camera::Sighting> = people
                 .iter()
                 .map(|p| {
@@ -383,7 +396,8 @@ impl Pipeline {
             leftover = azimuth_boxes.iter().zip(&box_used).filter(|(_, used)| !**used).map(|(b, _)| *b).collect();
             // Boxes no moving object took: a worker standing still, found by his shape.
             if self.config.still.enabled && !leftover.is_empty() {
-                let cues = StillCues { camera_from_map: &camera_from_map, track_z_m, boxes: &leftover, occluders: &occluders, people: &people };
+                let cues =
+                    StillCues { camera_from_map: &camera_from_map, track_z_m, boxes: &leftover, occluders: &occluders, people: &people };
                 let (still, used) = self.still_workers(pose, &cues);
                 self.counters.still_objects += still.len() as u64;
                 observations.extend(still);
