@@ -19,6 +19,8 @@ pub mod demo;
 pub mod health;
 mod http;
 mod server;
+#[cfg(feature = "demo")]
+pub mod site_eval;
 mod store;
 
 pub use config::{

@@ -61,6 +61,132 @@ enum Command {
         #[arg(long, default_value = "corridor")]
         scene: String,
     },
+    /// The site's fusion against ground truth: N simulated robots offline through the
+    /// server's ingest and fusion, scored in the site frame beside each robot alone.
+    #[cfg(feature = "demo")]
+    Eval {
+        /// Robots: one count or several (`1,2,4,8,16,32`), each 1..=32.
+        #[arg(long, default_value = "2")]
+        robots: String,
+        /// Simulated seconds per run.
+        #[arg(long, default_value_t = 60.0)]
+        duration_secs: f64,
+        /// Scene seeds: one, a list (`1,4,9`) or a range (`1-3`); mean, spread, min and
+        /// max are reported over them.
+        #[arg(long, default_value = "1")]
+        seeds: String,
+        /// What the robots see (a named scene or a scene file of the corridor's structure).
+        #[arg(long, default_value = "corridor")]
+        scene: String,
+        /// Robot 1's map-to-site transform off by `METRES,DEGREES` (the others by at most
+        /// 0.05 m and 0.5 degrees).
+        #[arg(long)]
+        bad_robot: Option<String>,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Directory for MOTChallenge files (site tracks and ground truth) and metrics.json,
+        /// one folder per robot count and seed.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+/// `1,4,9`, `1-3` or a mix: the numbers, in order, each once.
+#[cfg(feature = "demo")]
+fn parse_list(text: &str, what: &str) -> Result<Vec<u64>, BadInput> {
+    let bad = || BadInput(format!("--{what} {text:?}: numbers (`1,4,9`) or ranges (`1-3`)"));
+    let mut out = Vec::new();
+    for part in text.split(',').map(str::trim) {
+        let (lo, hi) = match part.split_once('-') {
+            Some((a, b)) => (a.trim().parse::<u64>().map_err(|_| bad())?, b.trim().parse::<u64>().map_err(|_| bad())?),
+            None => {
+                let v = part.parse::<u64>().map_err(|_| bad())?;
+                (v, v)
+            }
+        };
+        if lo > hi || hi - lo > 10_000 {
+            return Err(bad());
+        }
+        for v in lo..=hi {
+            if !out.contains(&v) {
+                out.push(v);
+            }
+        }
+    }
+    if out.is_empty() { Err(bad()) } else { Ok(out) }
+}
+
+#[cfg(feature = "demo")]
+fn site_eval(
+    robots: &str,
+    duration_secs: f64,
+    seeds: &str,
+    scene: &str,
+    bad_robot: Option<&str>,
+    json: bool,
+    out: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
+    use site_server::site_eval::{self, SiteEvalOptions};
+    let counts = parse_list(robots, "robots")?;
+    if let Some(n) = counts.iter().find(|n| !(1..=32).contains(*n)) {
+        return Err(BadInput(format!("--robots {n}: each count must be 1..=32")).into());
+    }
+    let seeds = parse_list(seeds, "seeds")?;
+    if !(duration_secs.is_finite() && duration_secs > 0.0 && duration_secs <= 86_400.0) {
+        return Err(BadInput(format!("--duration-secs {duration_secs}: must be in (0, 86400]")).into());
+    }
+    let scene = sitetrack_sim::SceneSpec::load(scene).map_err(BadInput)?;
+    let bad_robot = match bad_robot {
+        None => None,
+        Some(text) => {
+            let bad = || BadInput(format!("--bad-robot {text:?}: METRES,DEGREES such as 0.3,3"));
+            let (m, d) = text.split_once(',').ok_or_else(bad)?;
+            let (m, d) = (m.trim().parse::<f64>().map_err(|_| bad())?, d.trim().parse::<f64>().map_err(|_| bad())?);
+            if !(m.is_finite() && d.is_finite() && m.abs() <= 5.0 && d.abs() <= 45.0) {
+                return Err(bad().into());
+            }
+            Some((m, d))
+        }
+    };
+    let mut all = serde_json::Map::new();
+    for &n in &counts {
+        let mut reports = Vec::new();
+        for &seed in &seeds {
+            let options =
+                SiteEvalOptions { robots: n as usize, duration_secs, seed, scene: scene.clone(), bad_robot, ..SiteEvalOptions::default() };
+            let (report, exp, run) = site_eval::run(&options)?;
+            if let Some(dir) = out {
+                let dir = dir.join(format!("robots-{n}")).join(format!("seed-{seed}"));
+                std::fs::create_dir_all(dir.join("mot"))?;
+                let mut gt = std::io::BufWriter::new(std::fs::File::create(dir.join("mot/gt.txt"))?);
+                sitetrack_sim::write_mot_ground_truth(&mut gt, &exp)?;
+                let mut site = std::io::BufWriter::new(std::fs::File::create(dir.join("mot/site.txt"))?);
+                sitetrack_sim::write_mot_tracks(&mut site, &exp, &run)?;
+                std::fs::write(dir.join("metrics.json"), serde_json::to_string_pretty(&report)?)?;
+            }
+            reports.push(report);
+        }
+        let summary = site_eval::summarise(&reports);
+        if !json {
+            println!("sitetrack site eval: {n} robots, {duration_secs} s, seeds {seeds:?}; mean ± sd (min..max)");
+            for (name, [mean, sd, min, max]) in &summary {
+                println!("  {name:<30} {mean:>8.3} ± {sd:.3} ({min:.3}..{max:.3})");
+            }
+        }
+        let summary_json: serde_json::Map<String, serde_json::Value> = summary
+            .iter()
+            .map(|(k, [mean, sd, min, max])| (k.clone(), serde_json::json!({ "mean": mean, "sd": sd, "min": min, "max": max })))
+            .collect();
+        all.insert(
+            n.to_string(),
+            serde_json::json!({ "seeds": seeds, "duration_secs": duration_secs, "summary": summary_json, "runs": reports }),
+        );
+    }
+    if json {
+        println!("{}", serde_json::Value::Object(all));
+    }
+    Ok(())
 }
 
 #[derive(Debug, Subcommand)]
@@ -249,6 +375,10 @@ fn run(args: Args) -> anyhow::Result<()> {
                 let _ = tokio::signal::ctrl_c().await;
                 server.shutdown().await
             })
+        }
+        #[cfg(feature = "demo")]
+        Command::Eval { robots, duration_secs, seeds, scene, bad_robot, json, out } => {
+            site_eval(&robots, duration_secs, &seeds, &scene, bad_robot.as_deref(), json, out.as_deref())
         }
         #[cfg(feature = "demo")]
         Command::Demo { robots, listen, zenoh, data_dir, scene } => {

@@ -1,0 +1,339 @@
+//! `site-server eval`: the site's fusion measured against ground truth.
+//!
+//! N simulated robots walk the demo's scene (each its own walk, map frame and latency),
+//! their pipelines run offline, and their frames, encoded as on the wire, go through the
+//! server's own ingest and site fusion in the order they would arrive. The site's person
+//! tracks, sampled once per scan period a little after the scans (`sample_delay_ms`) and
+//! predicted to the scan's stamp, are scored against the simulator's workers in the site
+//! frame with the perception's scorer (MOTA, IDF1, ID switches, coverage, position error,
+//! MOT files for py-motmetrics), beside each robot's own scores, and counted for
+//! duplicates: a worker with two or more site person tracks within 1 m.
+//!
+//! The robots' configured map-to-site transforms are their true ones plus a small
+//! calibration error drawn per robot (`calibration_error_m`, `calibration_error_deg`);
+//! one robot can be given a larger one (`bad_robot`).
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use nalgebra::{Isometry2, Point2};
+use serde::Serialize;
+use sitetrack_perception::{Mode, PlanarPose, TrackReport};
+use sitetrack_proto::{Id, Label, keys};
+use sitetrack_sim::{Experiment, MachineTruth, ModeRun, SceneSpec, ScoreConfig, Scores, TruthFrame, WorkerTruth};
+use sitetrack_site::{Ingest, IngestSetup, Metrics, ResumeState, SiteFusionConfig};
+
+use crate::demo::{self, DemoOptions};
+
+/// What to evaluate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SiteEvalOptions {
+    /// Simulated robots (1..=32).
+    pub robots: usize,
+    /// Simulated seconds.
+    pub duration_secs: f64,
+    /// Scene seed (the workers' walks; each robot's walk has its own seed).
+    pub seed: u64,
+    /// What the robots see.
+    pub scene: SceneSpec,
+    /// The site's fusion settings.
+    pub fusion: SiteFusionConfig,
+    /// Largest calibration error of a robot's configured map-to-site transform, metres
+    /// (drawn uniformly per robot and axis).
+    pub calibration_error_m: f64,
+    /// Largest calibration error of its heading, degrees.
+    pub calibration_error_deg: f64,
+    /// Robot 1's transform off by this much instead (metres, degrees).
+    pub bad_robot: Option<(f64, f64)>,
+    /// Each robot's network latency lies in this range, ms (drawn per robot; every frame
+    /// adds up to a quarter of it again as jitter).
+    pub latency_ms: (f64, f64),
+    /// The site is sampled this long after each scan's stamp, ms.
+    pub sample_delay_ms: f64,
+}
+
+impl Default for SiteEvalOptions {
+    fn default() -> Self {
+        Self {
+            robots: 2,
+            duration_secs: 60.0,
+            seed: 7,
+            scene: SceneSpec::default(),
+            fusion: SiteFusionConfig::default(),
+            calibration_error_m: 0.05,
+            calibration_error_deg: 0.5,
+            bad_robot: None,
+            latency_ms: (20.0, 150.0),
+            sample_delay_ms: 250.0,
+        }
+    }
+}
+
+/// A run's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct SiteEvalReport {
+    /// Robots.
+    pub robots: usize,
+    /// Scene seed.
+    pub seed: u64,
+    /// The site's person tracks against the workers any robot sees.
+    pub site: Scores,
+    /// Worker-seconds in which a worker had two or more site person tracks within 1 m.
+    pub duplicate_worker_seconds: f64,
+    /// Their share of the worker-seconds any robot saw.
+    pub duplicate_share: f64,
+    /// Each robot's own tracks against the workers it sees (its map frame).
+    pub per_robot: Vec<Scores>,
+    /// The best single robot's coverage, MOTA, IDF1 and (lowest) position error.
+    pub best_robot: BestRobot,
+    /// Frames the ingest refused.
+    pub frames_rejected: u64,
+    /// Frames the ingest took.
+    pub frames_accepted: u64,
+}
+
+/// The best of the robots, figure by figure.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct BestRobot {
+    /// Highest coverage of a robot.
+    pub coverage: f64,
+    /// Highest MOTA.
+    pub mota: f64,
+    /// Highest IDF1.
+    pub idf1: f64,
+    /// Lowest mean position error, metres.
+    pub mean_position_error_m: f64,
+}
+
+/// A small deterministic generator (splitmix64) for the per-robot draws.
+struct Draws(u64);
+
+impl Draws {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Uniform in `[-a, a]`.
+    fn symmetric(&mut self, a: f64) -> f64 {
+        (2.0 * self.next() - 1.0) * a
+    }
+}
+
+/// One robot's run: its experiment (truth and tracks in its map frame), where its map
+/// really is in the site, and what the server is told.
+struct RobotRun {
+    id: Id,
+    exp: Experiment,
+    site_from_map: Isometry2<f64>,
+    configured: PlanarPose,
+    latency_ms: f64,
+}
+
+fn to_site(t: &Isometry2<f64>, x: f64, y: f64) -> (f64, f64) {
+    let p = t * Point2::new(x, y);
+    (p.x, p.y)
+}
+
+/// Runs the evaluation.
+pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, ModeRun)> {
+    anyhow::ensure!((1..=32).contains(&o.robots), "robots must be 1..=32");
+    anyhow::ensure!(o.duration_secs.is_finite() && o.duration_secs > 0.0, "duration must be > 0");
+    let demo_options =
+        DemoOptions { robots: o.robots, seed: o.seed, duration_secs: o.duration_secs, scene: o.scene.clone(), ..DemoOptions::default() };
+    let site = Id::parse(&demo_options.site_id).ok_or_else(|| anyhow::anyhow!("bad site id"))?;
+    let mut draws = Draws(o.seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x5EED);
+    let mut runs = Vec::new();
+    for k in 1..=o.robots {
+        let agent = demo::agent_config(&demo_options, k);
+        let sitetrack_agent_sim = match &agent.source {
+            robot_agent::SourceConfig::Sim { sim, .. } => (**sim).clone(),
+            _ => anyhow::bail!("the demo's robots are simulated"),
+        };
+        let (true_pose, _, _) = demo::placement(k);
+        let variants = [("fusion".to_string(), agent.pipeline.clone())];
+        let mut exp = sitetrack_sim::run_variants(&sitetrack_agent_sim, &agent.pipeline.camera, &variants)?;
+        let site_from_map = true_pose.isometry2();
+        // The scorer wants the poster in the map frame, as the truth.
+        let map_poster = site_from_map.inverse() * Point2::new(exp.poster[0], exp.poster[1]);
+        exp.poster = [map_poster.x, map_poster.y];
+        let (ex, ey, eyaw) = match (k, o.bad_robot) {
+            (1, Some((m, deg))) => (m, 0.0, deg),
+            _ => (draws.symmetric(o.calibration_error_m), draws.symmetric(o.calibration_error_m), draws.symmetric(o.calibration_error_deg)),
+        };
+        let configured = PlanarPose { x_m: true_pose.x_m + ex, y_m: true_pose.y_m + ey, yaw_deg: true_pose.yaw_deg + eyaw };
+        let latency_ms = o.latency_ms.0 + draws.next() * (o.latency_ms.1 - o.latency_ms.0).max(0.0);
+        let id = Id::parse(&demo::robot_id(k)).ok_or_else(|| anyhow::anyhow!("bad robot id"))?;
+        runs.push(RobotRun { id, exp, site_from_map, configured, latency_ms });
+    }
+
+    // Every robot's frames, as the wire carries them, in the order they arrive.
+    let mut arrivals: Vec<(i64, usize, usize)> = Vec::new();
+    for (r, run) in runs.iter().enumerate() {
+        for (i, t) in run.exp.truth.iter().enumerate() {
+            let ms = run.latency_ms * (1.0 + 0.25 * draws.next());
+            arrivals.push((t.stamp_ns + (ms * 1e6) as i64, r, i));
+        }
+    }
+    arrivals.sort();
+    let transforms = runs.iter().map(|r| (r.id.clone(), r.configured.isometry2())).collect();
+    let setup = IngestSetup { site: site.clone(), transforms, accept_unknown: false, ingest: Default::default(), fusion: o.fusion.clone() };
+    let mut ingest = Ingest::new(&setup, &ResumeState::default(), Arc::new(Metrics::default()));
+
+    let reference = &runs[0].exp.truth;
+    let delay_ns = (o.sample_delay_ms * 1e6) as i64;
+    let mut site_truth = Vec::with_capacity(reference.len());
+    let mut site_tracks: Vec<Vec<TrackReport>> = Vec::with_capacity(reference.len());
+    let (mut accepted, mut rejected) = (0u64, 0u64);
+    let mut next = arrivals.iter().peekable();
+    for (i, t) in reference.iter().enumerate() {
+        let sample_ns = t.stamp_ns + delay_ns;
+        while let Some(&&(arrival_ns, r, f)) = next.peek() {
+            if arrival_ns > sample_ns {
+                break;
+            }
+            next.next();
+            let run = &runs[r];
+            let truth = &run.exp.truth[f];
+            let pose = nalgebra::Isometry3::translation(truth.robot_estimated[0], truth.robot_estimated[1], 0.0);
+            let identity = robot_agent::Identity { site: site.clone(), robot: run.id.clone(), map_frame_id: format!("map-{}", r + 1) };
+            let frame = robot_agent::to_wire(&identity, 1, f as u64, truth.stamp_ns, &pose, &run.exp.runs[0].tracks[f]);
+            match ingest.frame(&keys::tracks(&site, &run.id), &frame.encode(), arrival_ns) {
+                Ok(_) => accepted += 1,
+                Err(_) => rejected += 1,
+            }
+        }
+        ingest.tick(sample_ns);
+        site_truth.push(site_truth_frame(&runs, i, t));
+        let dt = |stamp: i64| (t.stamp_ns - stamp) as f64 * 1e-9;
+        site_tracks.push(
+            ingest
+                .tracks()
+                .into_iter()
+                .filter(|s| s.label == Label::Person)
+                .map(|s| TrackReport {
+                    id: s.id,
+                    label: s.label,
+                    confidence: s.confidence,
+                    x: s.position.x + s.velocity.x * dt(s.stamp_ns),
+                    y: s.position.y + s.velocity.y * dt(s.stamp_ns),
+                    vx: s.velocity.x,
+                    vy: s.velocity.y,
+                    half_width: s.half_width,
+                    state: s.state,
+                    life: 0,
+                    covariance: [s.covariance[(0, 0)], s.covariance[(0, 1)], s.covariance[(1, 0)], s.covariance[(1, 1)]],
+                    lidar: true,
+                    camera: false,
+                })
+                .collect(),
+        );
+    }
+    let first = &runs[0];
+    let site_poster = first.site_from_map * Point2::new(first.exp.poster[0], first.exp.poster[1]);
+    let site_exp = Experiment {
+        sim: first.exp.sim.clone(),
+        truth: site_truth,
+        poster: [site_poster.x, site_poster.y],
+        corridor: first.exp.corridor.clone(),
+        runs: Vec::new(),
+    };
+    let site_run =
+        ModeRun { name: "site".into(), mode: Mode::Fusion, tracks: site_tracks, counters: Default::default(), rejected_frames: 0 };
+    let cfg = ScoreConfig::default();
+    let site_scores = sitetrack_sim::score(&site_exp, &site_run, &cfg);
+    let per_robot: Vec<Scores> = runs.iter().map(|r| sitetrack_sim::score(&r.exp, &r.exp.runs[0], &cfg)).collect();
+    let best_robot = BestRobot {
+        coverage: per_robot.iter().map(|s| s.coverage).fold(0.0, f64::max),
+        mota: per_robot.iter().map(|s| s.mota).fold(f64::NEG_INFINITY, f64::max),
+        idf1: per_robot.iter().map(|s| s.idf1).fold(0.0, f64::max),
+        mean_position_error_m: per_robot.iter().map(|s| s.mean_position_error_m).filter(|e| *e > 0.0).fold(f64::INFINITY, f64::min),
+    };
+    let (dup_frames, seen_frames) = duplicates(&site_exp, &site_run, cfg.match_threshold_m);
+    let frame_s = o.duration_secs / site_exp.truth.len().max(1) as f64;
+    let report = SiteEvalReport {
+        robots: o.robots,
+        seed: o.seed,
+        site: site_scores,
+        duplicate_worker_seconds: dup_frames as f64 * frame_s,
+        duplicate_share: if seen_frames > 0 { dup_frames as f64 / seen_frames as f64 } else { 0.0 },
+        per_robot,
+        best_robot,
+        frames_rejected: rejected,
+        frames_accepted: accepted,
+    };
+    Ok((report, site_exp, site_run))
+}
+
+/// The workers and machines of frame `i` in the site frame; a worker is visible when any
+/// robot sees him.
+fn site_truth_frame(runs: &[RobotRun], i: usize, reference: &TruthFrame) -> TruthFrame {
+    let first = &runs[0];
+    let workers = reference
+        .workers
+        .iter()
+        .map(|w| {
+            let (x, y) = to_site(&first.site_from_map, w.x, w.y);
+            let visible = runs.iter().any(|r| r.exp.truth.get(i).is_some_and(|t| t.workers.iter().any(|o| o.id == w.id && o.visible)));
+            WorkerTruth { x, y, visible, ..*w }
+        })
+        .collect();
+    let yaw = first.site_from_map.rotation.angle();
+    let machines = reference
+        .machines
+        .iter()
+        .map(|m| {
+            let (x, y) = to_site(&first.site_from_map, m.x, m.y);
+            MachineTruth { x, y, heading_rad: m.heading_rad + yaw, ..*m }
+        })
+        .collect();
+    // The robot's distance error means nothing for the site: both ends at the origin.
+    TruthFrame { index: reference.index, stamp_ns: reference.stamp_ns, robot_estimated: [0.0; 2], robot_true: [0.0; 2], workers, machines }
+}
+
+/// Worker-frames with two or more person tracks within `radius_m` of a visible worker,
+/// and visible worker-frames.
+fn duplicates(exp: &Experiment, run: &ModeRun, radius_m: f64) -> (u64, u64) {
+    let (mut dup, mut seen) = (0u64, 0u64);
+    for (truth, tracks) in exp.truth.iter().zip(&run.tracks) {
+        for w in truth.workers.iter().filter(|w| w.visible) {
+            seen += 1;
+            let near = tracks.iter().filter(|t| (t.x - w.x).hypot(t.y - w.y) <= radius_m).count();
+            dup += u64::from(near >= 2);
+        }
+    }
+    (dup, seen)
+}
+
+/// Mean, standard deviation, min and max of the named figures over several reports.
+pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
+    let figures: [(&str, fn(&SiteEvalReport) -> f64); 11] = [
+        ("site_coverage", |r| r.site.coverage),
+        ("site_mota", |r| r.site.mota),
+        ("site_idf1", |r| r.site.idf1),
+        ("site_id_switches", |r| r.site.id_switches as f64),
+        ("site_position_error_m", |r| r.site.mean_position_error_m),
+        ("site_person_tracks", |r| r.site.person_tracks as f64),
+        ("duplicate_share", |r| r.duplicate_share),
+        ("best_robot_coverage", |r| r.best_robot.coverage),
+        ("best_robot_mota", |r| r.best_robot.mota),
+        ("best_robot_idf1", |r| r.best_robot.idf1),
+        ("best_robot_position_error_m", |r| r.best_robot.mean_position_error_m),
+    ];
+    figures
+        .iter()
+        .map(|(name, f)| {
+            let v: Vec<f64> = reports.iter().map(f).collect();
+            let n = v.len().max(1) as f64;
+            let mean = v.iter().sum::<f64>() / n;
+            let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+            let min = v.iter().copied().fold(f64::INFINITY, f64::min);
+            let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (name.to_string(), [mean, sd, min, max])
+        })
+        .collect()
+}
