@@ -18,11 +18,21 @@ pub struct SiteFusionConfig {
     /// A robot's contribution is dropped when it is this much older than the newest
     /// stamp of the site, milliseconds. Also: frames older than this are stored only.
     pub max_age_ms: u64,
+    /// A site track no robot feeds any more lives on, unseen, for this long,
+    /// milliseconds: a robot track that takes up the same worker (the robot lost and
+    /// found him, or another robot did) within the gate of its last estimate gets its id
+    /// back instead of a new one (0: it ends at once).
+    pub coast_ms: u64,
+    /// Two site tracks fed by disjoint sets of robots, closer than this, metres...
+    pub merge_m: f64,
+    /// ...for this long, milliseconds, are one worker: the younger is merged into the
+    /// older (its robots' tracks go to the older id, its own id ends).
+    pub merge_after_ms: u64,
 }
 
 impl Default for SiteFusionConfig {
     fn default() -> Self {
-        Self { gate_m: 1.0, split_m: 2.0, max_age_ms: 1000 }
+        Self { gate_m: 1.0, split_m: 2.0, max_age_ms: 1000, coast_ms: 5000, merge_m: 0.6, merge_after_ms: 500 }
     }
 }
 

@@ -11,13 +11,17 @@
 //! 3. what stays unmatched starts a new site track with the next id (ids are never
 //!    reused; the server resumes from the highest stored one);
 //! 4. contributions older than `max_age_ms` than the newest stamp of the site are
-//!    dropped and site tracks left with none end;
+//!    dropped; a site track left with none coasts, unseen, and may be taken up again in
+//!    step 2 (from its last estimate) for `coast_ms`, then ends;
 //! 5. the site track's position is the covariance-weighted (information-form) mean of
 //!    its contributions predicted to the newest of their stamps:
 //!    `P = (sum P_i^-1)^-1`, `x = P sum P_i^-1 x_i`; velocity the same way. Only
 //!    contributions the LiDAR supported this frame take part when there are any: a
 //!    position a robot holds on camera evidence alone (a worker it believes stopped) is
-//!    a guess with a small covariance, and another robot's measurement beats it.
+//!    a guess with a small covariance, and another robot's measurement beats it;
+//! 6. two site tracks fed by disjoint sets of robots that stay within `merge_m` of each
+//!    other for `merge_after_ms` are one worker: the younger (higher id) is merged into
+//!    the older, its contributions move over, its id ends and is reported as merged.
 //!
 //! Plain data in, plain data out; stamps come with the observations.
 
@@ -122,8 +126,10 @@ pub struct FusionOutput {
     pub updated: Vec<SiteTrack>,
     /// For each observation of the frame, in order, the site track it went to.
     pub assignment: Vec<u64>,
-    /// Site tracks that ended.
+    /// Site tracks that ended (merged ones too).
     pub ended: Vec<u64>,
+    /// Site tracks merged into another: `(merged, into)`.
+    pub merged: Vec<(u64, u64)>,
 }
 
 /// The fusion state of one site.
@@ -133,6 +139,8 @@ pub struct SiteFusion {
     entries: Vec<Entry>,
     next_id: u64,
     clock_ns: i64,
+    /// Pairs of site tracks (lower id first) within `merge_m` since this stamp.
+    close_since: std::collections::HashMap<(u64, u64), i64>,
 }
 
 fn labels_compatible(a: Label, b: Label) -> bool {
@@ -154,7 +162,7 @@ impl SiteFusion {
 
     /// Site track ids start at `next_id`.
     pub fn new(config: SiteFusionConfig, next_id: u64) -> Self {
-        Self { config, entries: Vec::new(), next_id: next_id.max(1), clock_ns: i64::MIN }
+        Self { config, entries: Vec::new(), next_id: next_id.max(1), clock_ns: i64::MIN, close_since: Default::default() }
     }
 
     /// Is a frame stamped `stamp_ns` too old to fuse live?
@@ -166,25 +174,84 @@ impl SiteFusion {
         crate::nanos(self.config.max_age())
     }
 
-    /// The live site tracks, by id.
+    /// The live site tracks (those a robot feeds), by id.
     pub fn tracks(&self) -> Vec<SiteTrack> {
-        let mut v: Vec<SiteTrack> = self.entries.iter().map(|e| e.track.clone()).collect();
+        let mut v: Vec<SiteTrack> = self.entries.iter().filter(|e| !e.contributions.is_empty()).map(|e| e.track.clone()).collect();
         v.sort_by_key(|t| t.id);
         v
     }
 
-    /// Ends every contribution of `robot` (it went offline).
+    /// Ends every contribution of `robot` (it went offline); the site tracks it alone
+    /// fed end at once, as do those coasting.
     pub fn drop_robot(&mut self, robot: &Id) -> Vec<u64> {
         for e in &mut self.entries {
             e.contributions.retain(|c| &c.robot != robot);
         }
-        self.finish_empty()
+        self.finish_empty(i64::MAX)
     }
 
-    fn finish_empty(&mut self) -> Vec<u64> {
-        let ended: Vec<u64> = self.entries.iter().filter(|e| e.contributions.is_empty()).map(|e| e.track.id).collect();
-        self.entries.retain(|e| !e.contributions.is_empty());
+    /// Ends the site tracks no robot feeds whose last estimate is older than `keep_from_ns`.
+    fn finish_empty(&mut self, keep_from_ns: i64) -> Vec<u64> {
+        let done = |e: &Entry| e.contributions.is_empty() && e.track.stamp_ns < keep_from_ns;
+        let ended: Vec<u64> = self.entries.iter().filter(|e| done(e)).map(|e| e.track.id).collect();
+        self.entries.retain(|e| !done(e));
+        if !ended.is_empty() {
+            self.close_since.retain(|(a, b), _| !ended.contains(a) && !ended.contains(b));
+        }
         ended
+    }
+
+    /// Step 6: merges site tracks of disjoint robots that have coincided long enough.
+    fn merge_coinciding(&mut self, result: &mut [u64]) -> Vec<(u64, u64)> {
+        let (merge_m, after_ns) = (self.config.merge_m, crate::nanos(std::time::Duration::from_millis(self.config.merge_after_ms)));
+        let now = self.clock_ns;
+        let mut close = std::collections::HashMap::new();
+        let mut due = Vec::new();
+        for a in 0..self.entries.len() {
+            for b in a + 1..self.entries.len() {
+                let (ea, eb) = (&self.entries[a], &self.entries[b]);
+                if ea.contributions.is_empty() || eb.contributions.is_empty() || !labels_compatible(ea.track.label, eb.track.label) {
+                    continue;
+                }
+                let shared = ea.contributions.iter().any(|c| eb.contributions.iter().any(|d| d.robot == c.robot));
+                let (pa, _) = fuse_positions(&measured(&ea.contributions), now);
+                let (pb, _) = fuse_positions(&measured(&eb.contributions), now);
+                if shared || (pa - pb).norm() > merge_m {
+                    continue;
+                }
+                let key = (ea.track.id.min(eb.track.id), ea.track.id.max(eb.track.id));
+                let since = self.close_since.get(&key).copied().unwrap_or(now);
+                close.insert(key, since);
+                if now.saturating_sub(since) >= after_ns {
+                    due.push(key);
+                }
+            }
+        }
+        self.close_since = close;
+        let mut merged = Vec::new();
+        for (into, from) in due {
+            // Either may have been merged already this update.
+            let (Some(i), Some(f)) =
+                (self.entries.iter().position(|e| e.track.id == into), self.entries.iter().position(|e| e.track.id == from))
+            else {
+                continue;
+            };
+            if self.entries[f].contributions.iter().any(|c| self.entries[i].contributions.iter().any(|d| d.robot == c.robot)) {
+                continue;
+            }
+            let moved = std::mem::take(&mut self.entries[f].contributions);
+            self.entries[i].contributions.extend(moved);
+            let first_seen = self.entries[f].track.first_seen_ns;
+            let t = &mut self.entries[i].track;
+            t.first_seen_ns = t.first_seen_ns.min(first_seen);
+            self.entries.remove(f);
+            for r in result.iter_mut().filter(|r| **r == from) {
+                *r = into;
+            }
+            self.close_since.retain(|(a, b), _| *a != from && *b != from);
+            merged.push((from, into));
+        }
+        merged
     }
 
     /// Fuses one frame of `robot`: all its tracks at `stamp_ns`, in the site frame.
@@ -223,10 +290,16 @@ impl SiteFusion {
                 let o = &observations[i];
                 for (b, &j) in candidates.iter().enumerate() {
                     let e = &self.entries[j];
-                    if e.contributions.is_empty() || !labels_compatible(o.label, e.track.label) {
+                    if !labels_compatible(o.label, e.track.label) {
                         continue;
                     }
-                    let (p, _) = fuse_positions(&measured(&e.contributions), stamp_ns);
+                    // A coasting track from its last estimate.
+                    let p = if e.contributions.is_empty() {
+                        let dt = stamp_ns.saturating_sub(e.track.stamp_ns) as f64 * 1e-9;
+                        e.track.position + e.track.velocity * dt
+                    } else {
+                        fuse_positions(&measured(&e.contributions), stamp_ns).0
+                    };
                     let d = (p - o.position).norm();
                     if d <= self.config.gate_m {
                         m.set(a, b, d * d);
@@ -254,12 +327,18 @@ impl SiteFusion {
             }
         }
 
-        // 4. Age out.
+        // 4. Age out; coasting tracks end after coast_ms.
         let horizon = self.clock_ns.saturating_sub(self.max_age_ns());
         for e in &mut self.entries {
             e.contributions.retain(|c| c.stamp_ns >= horizon);
         }
-        let ended = self.finish_empty();
+        let coast_ns = crate::nanos(std::time::Duration::from_millis(self.config.coast_ms));
+        let mut ended = self.finish_empty(self.clock_ns.saturating_sub(coast_ns).saturating_add(1));
+
+        // 6. Coinciding tracks of disjoint robots (before fusing, so the survivor is fused
+        // with what it took over).
+        let merged = self.merge_coinciding(&mut result);
+        ended.extend(merged.iter().map(|m| m.0));
 
         // 5. Fuse the touched tracks.
         let mut updated = Vec::new();
@@ -271,7 +350,7 @@ impl SiteFusion {
             updated.push(e.track.clone());
         }
         updated.sort_by_key(|t| t.id);
-        FusionOutput { updated, assignment: result, ended }
+        FusionOutput { updated, assignment: result, ended, merged }
     }
 }
 
@@ -420,13 +499,68 @@ mod tests {
     }
 
     #[test]
-    fn tracks_that_a_robot_dropped_release_their_site_track() {
+    fn a_dropped_track_coasts_and_its_worker_taken_up_again_keeps_the_id() {
         let mut f = fusion();
         let a = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
-        let b = f.update(&id("r1"), 100, &[]);
-        assert_eq!(b.ended, a.assignment);
-        let c = f.update(&id("r1"), 200, &[obs("r1", 1, 200, 0.0, 0.0, 0.02)]);
-        assert!(c.assignment[0] > a.assignment[0], "ids are never reused");
+        // r1 loses the worker: the site track is no longer live, but it has not ended.
+        let b = f.update(&id("r1"), 100_000_000, &[]);
+        assert!(b.ended.is_empty() && f.tracks().is_empty(), "{b:?}");
+        // r1 finds him again under a new track id, 0.3 s later: the same site track.
+        let c = f.update(&id("r1"), 300_000_000, &[obs("r1", 5, 300_000_000, 0.2, 0.0, 0.02)]);
+        assert_eq!(c.assignment, a.assignment);
+        // Lost for longer than coast_ms: it ends, and ids are never reused.
+        f.update(&id("r1"), 400_000_000, &[]);
+        let d = f.update(&id("r1"), 5_500_000_000, &[]);
+        assert_eq!(d.ended, a.assignment);
+        let e = f.update(&id("r1"), 5_600_000_000, &[obs("r1", 6, 5_600_000_000, 0.2, 0.0, 0.02)]);
+        assert!(e.assignment[0] > a.assignment[0]);
+    }
+
+    #[test]
+    fn a_robot_going_offline_ends_what_it_alone_fed_at_once() {
+        let mut f = fusion();
+        let a = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        assert_eq!(f.drop_robot(&id("r1")), a.assignment);
+        assert!(f.tracks().is_empty());
+    }
+
+    #[test]
+    fn two_site_tracks_of_disjoint_robots_that_coincide_are_merged_into_the_older() {
+        let mut f = fusion();
+        let a = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        // r2 first sees the worker far off (a bad first estimate): a site track of its own.
+        let b = f.update(&id("r2"), 0, &[obs("r2", 1, 0, 3.0, 0.0, 0.02)]);
+        assert_ne!(a.assignment, b.assignment);
+        let (older, younger) = (a.assignment[0], b.assignment[0]);
+        // Then its track settles 0.3 m from r1's and stays there.
+        let mut merged = Vec::new();
+        for k in 1..=20 {
+            let t = k * 50_000_000;
+            let by_r1 = f.update(&id("r1"), t, &[obs("r1", 1, t, 0.0, 0.0, 0.02)]);
+            let by_r2 = f.update(&id("r2"), t, &[obs("r2", 1, t, 0.3, 0.0, 0.02)]);
+            assert_eq!(by_r2.assignment, if by_r1.merged.is_empty() && by_r2.merged.is_empty() { vec![younger] } else { vec![older] });
+            for out in [by_r1, by_r2] {
+                if !out.merged.is_empty() {
+                    assert!(out.ended.contains(&younger));
+                    merged = out.merged;
+                }
+            }
+            if !merged.is_empty() {
+                break;
+            }
+        }
+        assert_eq!(merged, vec![(younger, older)]);
+        let live = f.tracks();
+        assert_eq!(live.len(), 1);
+        assert_eq!(live[0].robots, vec![id("r1"), id("r2")]);
+        // Two workers side by side that one robot sees are never merged.
+        let mut g = fusion();
+        for k in 0..20 {
+            let t = k * 50_000_000;
+            let out = g.update(&id("r1"), t, &[obs("r1", 1, t, 0.0, 0.0, 0.02), obs("r1", 2, t, 0.4, 0.0, 0.02)]);
+            assert!(out.merged.is_empty());
+        }
+        assert_eq!(g.tracks().len(), 2);
     }
 
     #[test]

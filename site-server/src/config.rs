@@ -348,6 +348,8 @@ impl ServerConfig {
             (f.gate_m.is_finite() && f.gate_m > 0.0, "fusion.gate_m must be > 0"),
             (f.split_m.is_finite() && f.split_m >= f.gate_m, "fusion.split_m must be >= fusion.gate_m"),
             (f.max_age_ms > 0, "fusion.max_age_ms must be > 0"),
+            (f.merge_m.is_finite() && f.merge_m >= 0.0 && f.merge_m <= f.gate_m, "fusion.merge_m must be in [0, fusion.gate_m]"),
+            (f.coast_ms <= 60_000, "fusion.coast_ms must be at most 60000"),
             (
                 self.ingest.max_frame_rate_hz.is_finite() && self.ingest.max_frame_rate_hz > 0.0 && self.ingest.clock_window_ms > 0,
                 "ingest.max_frame_rate_hz and ingest.clock_window_ms must be > 0",

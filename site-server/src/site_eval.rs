@@ -84,8 +84,12 @@ pub struct SiteEvalReport {
     pub duplicate_share: f64,
     /// Each robot's own tracks against the workers it sees (its map frame).
     pub per_robot: Vec<Scores>,
-    /// The best single robot's coverage, MOTA, IDF1 and (lowest) position error.
+    /// The best single robot's coverage, MOTA, IDF1 and (lowest) position error, each
+    /// against the workers it sees.
     pub best_robot: BestRobot,
+    /// The same, each robot's tracks in the site frame against the site's workers (those
+    /// any robot sees): what the site would show with that robot alone.
+    pub best_robot_on_site: BestRobot,
     /// Frames the ingest refused.
     pub frames_rejected: u64,
     /// Frames the ingest took.
@@ -247,12 +251,31 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
     let cfg = ScoreConfig::default();
     let site_scores = sitetrack_sim::score(&site_exp, &site_run, &cfg);
     let per_robot: Vec<Scores> = runs.iter().map(|r| sitetrack_sim::score(&r.exp, &r.exp.runs[0], &cfg)).collect();
-    let best_robot = BestRobot {
-        coverage: per_robot.iter().map(|s| s.coverage).fold(0.0, f64::max),
-        mota: per_robot.iter().map(|s| s.mota).fold(f64::NEG_INFINITY, f64::max),
-        idf1: per_robot.iter().map(|s| s.idf1).fold(0.0, f64::max),
-        mean_position_error_m: per_robot.iter().map(|s| s.mean_position_error_m).filter(|e| *e > 0.0).fold(f64::INFINITY, f64::min),
-    };
+    // Each robot alone, its tracks put in the site frame as the server does, against the
+    // same workers as the site (those any robot sees).
+    let alone_on_site: Vec<Scores> = runs
+        .iter()
+        .map(|r| {
+            let site_from_map = r.configured.isometry2();
+            let tracks = r.exp.runs[0]
+                .tracks
+                .iter()
+                .map(|frame| {
+                    frame
+                        .iter()
+                        .map(|t| {
+                            let (x, y) = to_site(&site_from_map, t.x, t.y);
+                            TrackReport { x, y, ..t.clone() }
+                        })
+                        .collect()
+                })
+                .collect();
+            let run = ModeRun { name: r.id.to_string(), mode: Mode::Fusion, tracks, counters: Default::default(), rejected_frames: 0 };
+            sitetrack_sim::score(&site_exp, &run, &cfg)
+        })
+        .collect();
+    let best_robot = best(&per_robot);
+    let best_on_site = best(&alone_on_site);
     let (dup_frames, seen_frames) = duplicates(&site_exp, &site_run, cfg.match_threshold_m);
     let frame_s = o.duration_secs / site_exp.truth.len().max(1) as f64;
     let report = SiteEvalReport {
@@ -263,10 +286,21 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
         duplicate_share: if seen_frames > 0 { dup_frames as f64 / seen_frames as f64 } else { 0.0 },
         per_robot,
         best_robot,
+        best_robot_on_site: best_on_site,
         frames_rejected: rejected,
         frames_accepted: accepted,
     };
     Ok((report, site_exp, site_run))
+}
+
+/// The best of `scores`, figure by figure.
+fn best(scores: &[Scores]) -> BestRobot {
+    BestRobot {
+        coverage: scores.iter().map(|s| s.coverage).fold(0.0, f64::max),
+        mota: scores.iter().map(|s| s.mota).fold(f64::NEG_INFINITY, f64::max),
+        idf1: scores.iter().map(|s| s.idf1).fold(0.0, f64::max),
+        mean_position_error_m: scores.iter().map(|s| s.mean_position_error_m).filter(|e| *e > 0.0).fold(f64::INFINITY, f64::min),
+    }
 }
 
 /// The workers and machines of frame `i` in the site frame; a worker is visible when any
@@ -311,7 +345,7 @@ fn duplicates(exp: &Experiment, run: &ModeRun, radius_m: f64) -> (u64, u64) {
 
 /// Mean, standard deviation, min and max of the named figures over several reports.
 pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
-    let figures: [(&str, fn(&SiteEvalReport) -> f64); 11] = [
+    let figures: [(&str, fn(&SiteEvalReport) -> f64); 14] = [
         ("site_coverage", |r| r.site.coverage),
         ("site_mota", |r| r.site.mota),
         ("site_idf1", |r| r.site.idf1),
@@ -323,6 +357,9 @@ pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
         ("best_robot_mota", |r| r.best_robot.mota),
         ("best_robot_idf1", |r| r.best_robot.idf1),
         ("best_robot_position_error_m", |r| r.best_robot.mean_position_error_m),
+        ("best_alone_on_site_coverage", |r| r.best_robot_on_site.coverage),
+        ("best_alone_on_site_mota", |r| r.best_robot_on_site.mota),
+        ("best_alone_on_site_idf1", |r| r.best_robot_on_site.idf1),
     ];
     figures
         .iter()
