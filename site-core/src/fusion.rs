@@ -491,11 +491,13 @@ mod tests {
         // r2's track walks off 3 m: no longer the same object.
         let b = f.update(&id("r2"), 50_000_000, &[obs("r2", 1, 50_000_000, 3.2, 0.0, 0.02)]);
         assert_ne!(b.assignment[0], a.assignment[0]);
-        // r1 falls silent for longer than max_age: its track ends.
-        let c = f.update(&id("r2"), 2_000_000_000, &[obs("r2", 1, 2_000_000_000, 3.2, 0.0, 0.02)]);
-        assert!(c.ended.contains(&a.assignment[0]), "{c:?}");
+        // r1 falls silent for longer than max_age: its track is no longer live, and ends
+        // once it has coasted for coast_ms.
+        f.update(&id("r2"), 2_000_000_000, &[obs("r2", 1, 2_000_000_000, 3.2, 0.0, 0.02)]);
         assert_eq!(f.tracks().len(), 1);
         assert!(f.is_stale(0));
+        let c = f.update(&id("r2"), 6_000_000_000, &[obs("r2", 1, 6_000_000_000, 3.2, 0.0, 0.02)]);
+        assert!(c.ended.contains(&a.assignment[0]), "{c:?}");
     }
 
     #[test]
