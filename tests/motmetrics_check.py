@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Recomputes `robot-agent eval --out DIR`'s tracking metrics from its MOTChallenge files
 with py-motmetrics (an outside implementation) and fails if they disagree with
-DIR/metrics.json.
+DIR/metrics.json. `site-server eval --out` writes the same files for the site's tracks
+(mode `site`).
 
-Usage: python3 tests/motmetrics_check.py DIR
+Usage: python3 tests/motmetrics_check.py DIR [MODE ...]   (default: lidar_only fusion)
 Needs: pip install motmetrics scipy
 Workers hidden from the robot (gt conf 0) are "don't care": an estimate matched to one
 is dropped before scoring, as robot-agent's own scorer does.
@@ -43,7 +44,7 @@ def main():
     ours = json.load(open(f"{out}/metrics.json"))
     gt = load(f"{out}/mot/gt.txt")
     failures = 0
-    for mode in ("lidar_only", "fusion"):
+    for mode in sys.argv[2:] or ("lidar_only", "fusion"):
         tracks = load(f"{out}/mot/{mode}.txt")
         acc = mm.MOTAccumulator(auto_id=True)
         for frame in sorted(set(gt) | set(tracks)):
@@ -74,7 +75,7 @@ def main():
     if failures:
         print(f"{failures} metrics disagree")
         sys.exit(1)
-    print("py-motmetrics agrees with robot-agent eval")
+    print(f"py-motmetrics agrees with {out}/metrics.json")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,13 @@ fn bad_usage_and_bad_input_exit_2() {
         vec!["demo", "--scene", "moon"],
         vec!["demo", "--scene", "/nonexistent/scene.toml"],
         vec!["serve", "--config", "/nonexistent/server.toml"],
+        vec!["eval", "--robots", "0"],
+        vec!["eval", "--robots", "2,40"],
+        vec!["eval", "--seeds", "x"],
+        vec!["eval", "--seeds", "5-1"],
+        vec!["eval", "--duration-secs", "-1"],
+        vec!["eval", "--bad-robot", "0.3"],
+        vec!["eval", "--scene", "moon"],
     ] {
         let out = site_server(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
@@ -78,4 +85,28 @@ fn certs_and_tokens_from_the_command_line() {
     assert_eq!(site_server(&["token", "revoke", "0000000000000000", "--config", config]).status.code(), Some(2));
     let list = String::from_utf8_lossy(&site_server(&["token", "list", "--config", config]).stdout).to_string();
     assert!(list.contains("revoked"), "{list}");
+}
+
+#[test]
+fn site_eval_scores_the_fused_site_against_the_workers_and_writes_mot_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let out =
+        site_server(&["eval", "--robots", "1,3", "--seeds", "1", "--duration-secs", "20", "--json", "--out", dir.path().to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for n in ["1", "3"] {
+        let run = &v[n]["runs"][0];
+        assert_eq!(run["frames_rejected"], 0, "{run}");
+        assert!(run["frames_accepted"].as_u64().unwrap() >= 190 * n.parse::<u64>().unwrap(), "{run}");
+        let site = &run["site"];
+        // The site over its robots at least as good as its best robot alone on the same
+        // workers (up to a little noise), and no worker shown twice for long.
+        let (mine, alone) = (site["coverage"].as_f64().unwrap(), run["best_robot_on_site"]["coverage"].as_f64().unwrap());
+        assert!(mine > 0.3 && mine >= alone - 0.05, "{n} robots: site {mine} vs best alone {alone}");
+        assert!(run["duplicate_share"].as_f64().unwrap() <= 0.05, "{run}");
+        assert_eq!(run["per_robot"].as_array().unwrap().len(), n.parse::<usize>().unwrap());
+        let mot = dir.path().join(format!("robots-{n}/seed-1/mot"));
+        let lines = |f: &str| std::fs::read_to_string(mot.join(f)).unwrap().lines().count();
+        assert!(lines("gt.txt") >= 200 && lines("site.txt") > 0);
+    }
 }
