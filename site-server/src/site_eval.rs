@@ -265,7 +265,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
                         .iter()
                         .map(|t| {
                             let (x, y) = to_site(&site_from_map, t.x, t.y);
-                            TrackReport { x, y, ..t.clone() }
+                            TrackReport { x, y, ..*t }
                         })
                         .collect()
                 })
@@ -343,9 +343,12 @@ fn duplicates(exp: &Experiment, run: &ModeRun, radius_m: f64) -> (u64, u64) {
     (dup, seen)
 }
 
+/// A figure of a report, by name.
+type Figure = (&'static str, fn(&SiteEvalReport) -> f64);
+
 /// Mean, standard deviation, min and max of the named figures over several reports.
 pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
-    let figures: [(&str, fn(&SiteEvalReport) -> f64); 14] = [
+    let figures: [Figure; 14] = [
         ("site_coverage", |r| r.site.coverage),
         ("site_mota", |r| r.site.mota),
         ("site_idf1", |r| r.site.idf1),
