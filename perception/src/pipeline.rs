@@ -485,6 +485,67 @@ mod tests {
         assert!(tracks.is_empty() && counters.still_objects == 0, "{tracks:?}");
     }
 
+    /// A 16-beam LiDAR's view (beams every 2 degrees up to 15): a person 1.7 m tall at 7 m,
+    /// a pillar 0.3 m wide and 3 m tall at 4 m, which the top beam cuts at
+    /// 1.57 m, a person's height, and a far wall at 8 m.
+    fn cut_scene() -> Vec<[f32; 3]> {
+        let lidar_z = 0.5;
+        let mut points = Vec::new();
+        let beams = (0..16).map(|b| (-15.0 + 2.0 * f64::from(b)).to_radians());
+        for e in beams {
+            let mut hit = |x: f64, y: f64, top: f64| {
+                let z = lidar_z + x.hypot(y) * e.tan();
+                if z >= 0.0 && z <= top {
+                    points.push([x as f32, y as f32, z as f32]);
+                }
+            };
+            for k in -2..=2 {
+                hit(4.0, 1.0 + 0.06 * f64::from(k), 3.0);
+                hit(7.0, -1.0 + 0.06 * f64::from(k), 1.7);
+            }
+            for k in -60..=60 {
+                hit(8.0, 0.1 * f64::from(k), 3.0);
+            }
+        }
+        points
+    }
+
+    /// The person tracks after 2 s of `cut_scene`; `overhead`: returns far above (a lamp
+    /// at 40 degrees, above the height band) teach a higher top beam.
+    fn run_cut(overhead: bool) -> Vec<TrackReport> {
+        let mut config = PipelineConfig {
+            grid: crate::config::GridConfig { origin_x_m: -2.0, origin_y_m: -8.0, cells_x: 40, cells_y: 60, ..Default::default() },
+            ..Default::default()
+        };
+        config.still = StillConfig { enabled: true, ..StillConfig::default() };
+        let mut pipeline = Pipeline::new(config.clone()).expect("valid");
+        let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+        let mut points = cut_scene();
+        if overhead {
+            let z = (0.5 + 3.0 * 40f64.to_radians().tan()) as f32;
+            points.extend((0..20).map(|k| [3.0, -0.5 + 0.05 * k as f32, z]));
+        }
+        // The person's box, and a false one on the pillar.
+        let boxes = [box_on(&config, &pose, 7.0, -1.0), box_on(&config, &pose, 4.0, 1.0)];
+        let mut out = Vec::new();
+        for k in 0..20 {
+            let frame = Frame { stamp_ns: 1 + k * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&boxes) };
+            out = pipeline.process(&frame).expect("frame").tracks;
+        }
+        out.into_iter().filter(|t| t.label == Label::Person).collect()
+    }
+
+    #[test]
+    fn a_pillar_the_top_beam_cuts_at_a_persons_height_is_never_a_still_worker() {
+        let persons = run_cut(false);
+        assert_eq!(persons.len(), 1, "{persons:?}");
+        assert!((persons[0].x - 7.0).abs() < 0.3 && (persons[0].y + 1.0).abs() < 0.3, "{persons:?}");
+        // Were the top beam higher, the pillar's top would be a real one, at a person's
+        // height, and its box would make a person of it: the beam's reach is the test.
+        let persons = run_cut(true);
+        assert!(persons.iter().any(|t| (t.x - 4.0).abs() < 0.3 && (t.y - 1.0).abs() < 0.3), "{persons:?}");
+    }
+
     /// Pillars (0.2 m) at 3 m around the LiDAR inside a room of walls at 6 m, all shifted
     /// by `shift_x` (the map after a SLAM relocalisation).
     fn pillars(shift_x: f64) -> Vec<[f32; 3]> {
