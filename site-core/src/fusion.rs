@@ -284,6 +284,7 @@ impl SiteFusion {
         let candidates: Vec<usize> =
             (0..self.entries.len()).filter(|&j| !self.entries[j].contributions.iter().any(|c| &c.robot == robot)).collect();
         let mut matched = vec![None; free.len()];
+        let max_age_ns = self.max_age_ns();
         if !free.is_empty() && !candidates.is_empty() {
             let mut m = CostMatrix::new(free.len(), candidates.len());
             for (a, &i) in free.iter().enumerate() {
@@ -293,9 +294,10 @@ impl SiteFusion {
                     if !labels_compatible(o.label, e.track.label) {
                         continue;
                     }
-                    // A coasting track from its last estimate.
+                    // A coasting track from its last estimate, its velocity carried for
+                    // max_age at most (a worker lost while walking has often stopped).
                     let p = if e.contributions.is_empty() {
-                        let dt = stamp_ns.saturating_sub(e.track.stamp_ns) as f64 * 1e-9;
+                        let dt = stamp_ns.saturating_sub(e.track.stamp_ns).min(max_age_ns) as f64 * 1e-9;
                         e.track.position + e.track.velocity * dt
                     } else {
                         fuse_positions(&measured(&e.contributions), stamp_ns).0
