@@ -776,7 +776,7 @@ mod tests {
 
     #[test]
     fn a_slow_walker_is_flagged_only_with_the_arrival_rule() {
-        // 0.03 cells a frame (0.3 m/s on 0.3 m cells at 10 Hz, the slow scene): the
+        // 0.1 cells a frame (0.3 m/s on 0.3 m cells at 10 Hz, the slow scene): the
         // neighbour reward lifts each cell before the walker enters it.
         let (frames, paper) = slow_walker_dynamic_frames(0.0, 0.1);
         assert!(paper * 10 < frames, "the paper's rule flags a slow walker rarely: {paper} of {frames}");
