@@ -29,7 +29,7 @@ function frame(ts) {
   lastFrame = ts;
   const rect = measure();
   if (!fitted && state.robots.some((x) => x.pose) && state.tracks.size) { fit(); fitted = true; }
-  drawMap(rect);
+  canvas.dataset.robotNames = String(drawMap(rect));
   canvas.dataset.robots = String(state.robots.filter((x) => x.pose).length);
   canvas.dataset.persons = String([...state.tracks.values()].filter((t) => t.label === "person").length);
   requestAnimationFrame(frame);

@@ -203,6 +203,18 @@ if (!failed) {
     await page.goto(big.base + "/");
     await page.waitForSelector('#map[data-robots="20"]', { timeout: 60000 });
     await sleep(3000);
+    // Robots' names do not pile up: of names at one place one is drawn, apart ones all.
+    const names = await page.evaluate(() => Number(document.getElementById("map").dataset.robotNames));
+    results.robot_names_drawn_of_20 = names;
+    if (!(names >= 1 && names <= 20)) throw new Error(`robot names drawn with 20 robots: ${names}`);
+    const kept = await page.evaluate(async () => {
+      const { keepApart } = await import("/js/draw.js");
+      const at = (x, y) => ({ x, y, w: 50, h: 13 });
+      return [keepApart([at(0, 0), at(5, 3), at(10, 0), at(0, 6)]), keepApart([at(0, 0), at(60, 0), at(0, 20)])];
+    });
+    if (JSON.stringify(kept) !== JSON.stringify([[true, false, false, false], [true, true, true]])) {
+      throw new Error(`keepApart: ${JSON.stringify(kept)}`);
+    }
     results.frame_times_20_robots = await frameStats(page, 10);
     await page.screenshot({ path: join(artifacts, "dashboard-20-robots.png") });
   } catch (e) {

@@ -88,7 +88,23 @@ function drawAlerts() {
   ctx.setLineDash([]);
 }
 
+/// Of boxes `{x, y, w, h}` in order, which may be drawn: each one that covers none drawn
+/// before it (robots gathered in one place would pile their names up).
+export function keepApart(boxes) {
+  const taken = [];
+  return boxes.map((box) => {
+    const covers = (b) => box.x < b.x + b.w && b.x < box.x + box.w && box.y < b.y + b.h && b.y < box.y + box.h;
+    if (taken.some(covers)) return false;
+    taken.push(box);
+    return true;
+  });
+}
+
+/// Draws the robots, and their names where they do not cover one another (`keepApart`).
+/// Returns the names drawn.
 function drawRobots() {
+  const names = [];
+  ctx.font = "11px system-ui";
   for (const r of state.robots) {
     if (!r.pose) continue;
     const [sx, sy] = toScreen(r.pose.x, r.pose.y);
@@ -100,10 +116,16 @@ function drawRobots() {
     ctx.globalAlpha = r.state === "online" ? 1 : 0.55;
     ctx.beginPath(); ctx.moveTo(13, 0); ctx.lineTo(-8, 8); ctx.lineTo(-4, 0); ctx.lineTo(-8, -8); ctx.closePath(); ctx.fill();
     ctx.restore();
-    ctx.fillStyle = c;
-    ctx.font = "11px system-ui";
-    ctx.fillText(`${r.robot_id}${r.state === "online" ? "" : " (" + r.state + ")"}`, sx + 10, sy + 16);
+    const text = `${r.robot_id}${r.state === "online" ? "" : " (" + r.state + ")"}`;
+    names.push({ x: sx + 10, y: sy + 5, w: ctx.measureText(text).width, h: 13, text, colour: c });
   }
+  const keep = keepApart(names);
+  names.forEach((n, k) => {
+    if (!keep[k]) return;
+    ctx.fillStyle = n.colour;
+    ctx.fillText(n.text, n.x, n.y + 11);
+  });
+  return keep.filter(Boolean).length;
 }
 
 function drawTracks() {
@@ -131,17 +153,20 @@ function drawTracks() {
       ctx.beginPath(); ctx.arc(sx, sy, radius + 5, 0, 2 * Math.PI); ctx.stroke();
     }
     ctx.fillStyle = c;
-    ctx.fillText(`${t.label} #${t.id}${t.state === "stationary" ? " (stopped)" : ""}`, sx + radius + 4, sy - radius - 2);
+    // How many robots see it, when more than one does.
+    const seen = t.robots && t.robots.length > 1 ? ` \u00b7 ${t.robots.length} robots` : "";
+    ctx.fillText(`${t.label} #${t.id}${t.state === "stationary" ? " (stopped)" : ""}${seen}`, sx + radius + 4, sy - radius - 2);
   }
 }
 
-/// Draws everything on a canvas of `rect`'s size.
+/// Draws everything on a canvas of `rect`'s size; returns how many robot names it drew.
 export function drawMap(rect) {
   ctx.clearRect(0, 0, rect.width, rect.height);
   drawGrid(rect.width, rect.height);
   drawHeatmap();
   drawTrails();
   drawAlerts();
-  drawRobots();
+  const named = drawRobots();
   drawTracks();
+  return named;
 }
