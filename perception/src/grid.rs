@@ -338,20 +338,18 @@ impl OccupancyGrid {
     /// Value of cell `i` at the end of `frame`: the stored value with the frames it went
     /// unobserved since applied in closed form (none under previous-state keying).
     fn value_at(&self, i: usize, frame: u32) -> f32 {
-        let g = self.value[i];
-        let missed = frame.saturating_sub(self.written[i]);
-        if missed == 0 || self.config.keying == RewardKeying::Previous {
-            return g;
-        }
-        let u = self.config.rewards.unobserved;
-        let decay = self.config.gamma.powi(missed.min(i32::MAX as u32) as i32);
-        u + decay * (g - u)
+        self.decayed(self.value[i], i, frame, self.config.gamma)
     }
 
     /// The slow value of cell `i` at the end of `frame`, as [`Self::value_at`] with
     /// discount `gamma`.
     fn slow_at(&self, i: usize, frame: u32, gamma: f32) -> f32 {
-        let g = self.slow_value[i];
+        self.decayed(self.slow_value[i], i, frame, gamma)
+    }
+
+    /// `g`, cell `i`'s value as last written, with the frames until `frame` it went
+    /// unobserved applied at discount `gamma` (`G_k = u + gamma^k (G_0 - u)`).
+    fn decayed(&self, g: f32, i: usize, frame: u32, gamma: f32) -> f32 {
         let missed = frame.saturating_sub(self.written[i]);
         if missed == 0 || self.config.keying == RewardKeying::Previous {
             return g;

@@ -331,12 +331,16 @@ impl Pipeline {
         c.points_out_of_band += points.out_of_band;
         c.points_out_of_grid += points.out_of_grid;
 
-        // Where the tracks will be: a component two of them lie on is split between them.
-        let seeds: Vec<[f64; 2]> = if self.config.cluster.split_by_tracks {
-            self.tracker.reports().iter().map(|t| [t.x + t.vx * since_s, t.y + t.vy * since_s]).collect()
-        } else {
-            Vec::new()
+        // The tracks before this frame: they split components and hide what is behind them.
+        let boxes = match (self.config.mode, frame.boxes) {
+            (Mode::Fusion, Some(b)) => b,
+            _ => &[],
         };
+        let split = self.config.cluster.split_by_tracks;
+        let tracks_before = if split || !boxes.is_empty() { self.tracker.reports() } else { Vec::new() };
+        // Where the tracks will be: a component two of them lie on is split between them.
+        let seeds: Vec<[f64; 2]> =
+            if split { tracks_before.iter().map(|t| [t.x + t.vx * since_s, t.y + t.vy * since_s]).collect() } else { Vec::new() };
         let gates =
             cluster::cluster_within(&self.dynamic, self.config.grid.resolution_m, &self.config.cluster, 1, &seeds, &mut self.objects);
         let c = &mut self.counters;
@@ -348,10 +352,6 @@ impl Pipeline {
             self.objects.iter().map(|o| Observation { x: o.x, y: o.y, half_width: o.half_width, label: None }).collect();
 
         // Fusion: objects <-> boxes by azimuth; leftover boxes go to the tracker.
-        let boxes = match (self.config.mode, frame.boxes) {
-            (Mode::Fusion, Some(b)) => b,
-            _ => &[],
-        };
         let map_from_camera = pose * self.lidar_from_camera;
         let camera_height_m = map_from_camera.translation.vector.z - self.config.grid.floor_z_m;
         let fusion = &self.config.fusion;
@@ -377,7 +377,7 @@ impl Pipeline {
         if !azimuth_boxes.is_empty() {
             // Person tracks (a stopped worker held by the camera has no object) hide what
             // lies behind them. Other tracks may be ghosts of the grid and hide nothing.
-            let people: Vec<[f64; 2]> = self.tracker.reports().iter().filter(|t| t.label == Label::Person).map(|t| [t.x, t.y]).collect();
+            let people: Vec<[f64; 2]> = tracks_before.iter().filter(|t| t.label == Label::Person).map(|t| [t.x, t.y]).collect();
             let occluders: Vec<camera::Sighting> = people
                 .iter()
                 .map(|p| {

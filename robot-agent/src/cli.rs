@@ -141,25 +141,7 @@ struct EvalArgs {
 struct SeedList(Vec<u64>);
 
 fn parse_seeds(text: &str) -> Result<SeedList, String> {
-    let mut seeds = Vec::new();
-    for part in text.split(',') {
-        let part = part.trim();
-        let bad = || format!("not a seed or a range of seeds: {part:?} (e.g. 101-105 or 1,4,9)");
-        match part.split_once('-') {
-            Some((a, b)) => {
-                let (a, b): (u64, u64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
-                if a > b || b - a >= 1000 {
-                    return Err(format!("range {part:?} must go up, by at most 1000 seeds"));
-                }
-                seeds.extend(a..=b);
-            }
-            None => seeds.push(part.parse().map_err(|_| bad())?),
-        }
-    }
-    if seeds.is_empty() || seeds.len() > 1000 {
-        return Err("give 1 to 1000 seeds".into());
-    }
-    Ok(SeedList(seeds))
+    sitetrack_sim::parse_seeds(text).map(SeedList)
 }
 
 fn parse_duration(text: &str) -> Result<f64, String> {

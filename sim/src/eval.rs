@@ -373,6 +373,30 @@ fn idf1(
     if denominator > 0 { 2.0 * idtp as f64 / denominator as f64 } else { 0.0 }
 }
 
+/// Seeds of a multi-seed evaluation from `101-105`, `1,4,9` or a mix, in order: 1 to
+/// 1000 of them.
+pub fn parse_seeds(text: &str) -> Result<Vec<u64>, String> {
+    let mut seeds = Vec::new();
+    for part in text.split(',') {
+        let part = part.trim();
+        let bad = || format!("not a seed or a range of seeds: {part:?} (e.g. 101-105 or 1,4,9)");
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b): (u64, u64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
+                if a > b || b - a >= 1000 {
+                    return Err(format!("range {part:?} must go up, by at most 1000 seeds"));
+                }
+                seeds.extend(a..=b);
+            }
+            None => seeds.push(part.parse().map_err(|_| bad())?),
+        }
+    }
+    if seeds.is_empty() || seeds.len() > 1000 {
+        return Err("give 1 to 1000 seeds".into());
+    }
+    Ok(seeds)
+}
+
 /// The CSV of DESIGN.md §3.3, header first.
 pub const TRACK_CSV_HEADER: &str = "stamp_ns,robot_id,track_id,label,x,y,vx,vy,half_width,state,confidence";
 

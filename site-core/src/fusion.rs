@@ -207,15 +207,20 @@ impl SiteFusion {
         let now = self.clock_ns;
         let mut close = std::collections::HashMap::new();
         let mut due = Vec::new();
+        // Each live track's position at the site's newest stamp, once.
+        let at_now: Vec<Option<Vector2<f64>>> = self
+            .entries
+            .iter()
+            .map(|e| (!e.contributions.is_empty()).then(|| fuse_positions(&measured(&e.contributions), now).0))
+            .collect();
         for a in 0..self.entries.len() {
             for b in a + 1..self.entries.len() {
                 let (ea, eb) = (&self.entries[a], &self.entries[b]);
-                if ea.contributions.is_empty() || eb.contributions.is_empty() || !labels_compatible(ea.track.label, eb.track.label) {
+                let (Some(pa), Some(pb)) = (at_now[a], at_now[b]) else { continue };
+                if !labels_compatible(ea.track.label, eb.track.label) {
                     continue;
                 }
                 let shared = ea.contributions.iter().any(|c| eb.contributions.iter().any(|d| d.robot == c.robot));
-                let (pa, _) = fuse_positions(&measured(&ea.contributions), now);
-                let (pb, _) = fuse_positions(&measured(&eb.contributions), now);
                 if shared || (pa - pb).norm() > merge_m {
                     continue;
                 }

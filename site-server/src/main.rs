@@ -92,29 +92,10 @@ enum Command {
     },
 }
 
-/// `1,4,9`, `1-3` or a mix: the numbers, in order, each once.
+/// `1,4,9`, `1-3` or a mix (as `robot-agent eval --seeds`), for `--{what}`.
 #[cfg(feature = "demo")]
 fn parse_list(text: &str, what: &str) -> Result<Vec<u64>, BadInput> {
-    let bad = || BadInput(format!("--{what} {text:?}: numbers (`1,4,9`) or ranges (`1-3`)"));
-    let mut out = Vec::new();
-    for part in text.split(',').map(str::trim) {
-        let (lo, hi) = match part.split_once('-') {
-            Some((a, b)) => (a.trim().parse::<u64>().map_err(|_| bad())?, b.trim().parse::<u64>().map_err(|_| bad())?),
-            None => {
-                let v = part.parse::<u64>().map_err(|_| bad())?;
-                (v, v)
-            }
-        };
-        if lo > hi || hi - lo > 10_000 {
-            return Err(bad());
-        }
-        for v in lo..=hi {
-            if !out.contains(&v) {
-                out.push(v);
-            }
-        }
-    }
-    if out.is_empty() { Err(bad()) } else { Ok(out) }
+    sitetrack_sim::parse_seeds(text).map_err(|e| BadInput(format!("--{what} {text:?}: {e}")))
 }
 
 #[cfg(feature = "demo")]
