@@ -62,6 +62,8 @@ pub struct PipelineConfig {
     pub still: StillConfig,
     /// The robot's own body in its scan (`[pipeline.own_body]`).
     pub own_body: OwnBodyConfig,
+    /// The on-board safety output (`[pipeline.safety]`): levels, distances, speed limit.
+    pub safety: crate::safety::SafetyConfig,
 }
 
 /// The robot's own body (legs, arm, payload) as a box in the LiDAR frame: points inside it
@@ -530,6 +532,9 @@ impl PipelineConfig {
         check(st.top_min_m.is_finite() && st.top_min_m < st.top_max_m, "still.top_min_m", "must be below still.top_max_m")?;
         check(st.max_extent_m > 0.0, "still.max_extent_m", "must be > 0")?;
         check((0.0..45.0).contains(&st.top_clearance_deg), "still.top_clearance_deg", "must be in [0, 45)")?;
+        if let Err((field, reason)) = self.safety.check() {
+            return Err(ConfigError { field, reason });
+        }
         let b = &self.own_body;
         check(
             [b.x_min_m, b.x_max_m, b.y_min_m, b.y_max_m, b.z_min_m, b.z_max_m].iter().all(|v| v.is_finite())

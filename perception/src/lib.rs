@@ -18,6 +18,7 @@ mod grid;
 mod kalman;
 mod pairing;
 mod pipeline;
+mod safety;
 mod tracking;
 
 pub use assign::{CostMatrix, solve_assignment};
@@ -31,5 +32,6 @@ pub use geometry::{Extrinsic, PlanarPose, azimuth_distance, wrap_pi};
 pub use grid::{CellState, OccupancyGrid};
 pub use pairing::{Paired, Pairer, PairingConfig, PairingCounters};
 pub use pipeline::{Counters, Frame, FrameError, FrameOutput, Pipeline};
-pub use sitetrack_proto::{Label, MotionState};
+pub use safety::{Hazard, SafetyConfig, SafetyMonitor, SafetyOutput, footprint_gap};
+pub use sitetrack_proto::{Label, MotionState, SafetyLevel, SafetyReason};
 pub use tracking::TrackReport;

@@ -17,6 +17,7 @@ use sitetrack_proto::Label;
 
 use crate::camera::{self, AzimuthBox, BoundingBox, Panorama};
 use crate::grid::{DynamicCell, OccupancyGrid, OwnBody};
+use crate::safety::{SafetyConfig, SafetyMonitor, SafetyOutput};
 use crate::tracking::{CameraCues, Observation, TrackReport, Tracker};
 
 /// One registered scan and what came with it.
@@ -127,6 +128,8 @@ pub struct FrameOutput {
     pub labelled_objects: usize,
     /// Confirmed tracks after this frame.
     pub tracks: Vec<TrackReport>,
+    /// The on-board safety output of this frame.
+    pub safety: SafetyOutput,
 }
 
 /// The whole onboard pipeline.
@@ -148,6 +151,8 @@ pub struct Pipeline {
     /// Tangent of the highest elevation any return has had in the LiDAR frame: the
     /// highest beam, learned from the scans (`still.top_clearance_deg`).
     lidar_max_tan: f64,
+    /// The safety output's state (its hysteresis and the robot's velocity).
+    safety: SafetyMonitor,
 }
 
 /// Every `LEARN_STRIDE`-th point teaches the highest beam's elevation (a prime, so it
@@ -183,6 +188,10 @@ impl Pipeline {
     /// Builds a pipeline; the configuration is validated first.
     pub fn new(config: PipelineConfig) -> Result<Self, crate::config::ConfigError> {
         config.validate()?;
+        // Without the camera no track carries a label: every moving track is a person.
+        let lidar_only = config.mode == Mode::LidarOnly;
+        let safety =
+            SafetyMonitor::new(SafetyConfig { moving_unknown: config.safety.moving_unknown || lidar_only, ..config.safety.clone() });
         Ok(Self {
             grid: OccupancyGrid::new(&config.grid),
             tracker: Tracker::new(&config.tracker),
@@ -197,12 +206,19 @@ impl Pipeline {
             still_objects: Vec::new(),
             last_lidar: None,
             lidar_max_tan: f64::NEG_INFINITY,
+            safety,
         })
     }
 
     /// Everything skipped so far, by reason.
     pub fn counters(&self) -> &Counters {
         &self.counters
+    }
+
+    /// The safety output of a frame [`Pipeline::process`] rejected: the configured fault
+    /// level (the only state a rejected frame changes).
+    pub fn safety_fault(&mut self) -> SafetyOutput {
+        self.safety.fault()
     }
 
     /// The occupancy grid, for inspection.
@@ -415,7 +431,18 @@ impl Pipeline {
         let camera = (!leftover.is_empty()).then_some(&cues);
         self.tracker.step(frame.stamp_ns, &observations, camera);
 
-        Ok(FrameOutput { stamp_ns: frame.stamp_ns, objects: self.objects.clone(), labelled_objects, tracks: self.tracker.reports() })
+        let tracks = self.tracker.reports();
+        let g = &self.config.grid;
+        let band = (g.floor_z_m + g.min_height_m, g.floor_z_m + g.max_height_m);
+        let body_points = frame
+            .points_in_map
+            .iter()
+            .map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
+            .filter(|p| p.iter().all(|v| v.is_finite()) && p[2] >= band.0 && p[2] <= band.1)
+            .filter(|p| !body.as_ref().is_some_and(|b| b.contains(p[0], p[1], p[2])));
+        let camera = self.safety.camera_person(frame.stamp_ns, pose, &camera_from_map, body_points, &azimuth_boxes);
+        let safety = self.safety.update(frame.stamp_ns, pose, &tracks, &self.objects, camera);
+        Ok(FrameOutput { stamp_ns: frame.stamp_ns, objects: self.objects.clone(), labelled_objects, tracks, safety })
     }
 }
 

@@ -82,3 +82,66 @@ impl MotionState {
         }
     }
 }
+
+/// The on-board safety level, in increasing order of severity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafetyLevel {
+    /// Nobody within the caution distance or time to contact.
+    #[default]
+    Clear,
+    /// Someone within the caution distance or time to contact: slow down.
+    Caution,
+    /// Someone within the stop distance or stop time to contact, or no valid scan.
+    Stop,
+}
+
+impl SafetyLevel {
+    /// Lower-case word used in JSON and diagnostics.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SafetyLevel::Clear => "clear",
+            SafetyLevel::Caution => "caution",
+            SafetyLevel::Stop => "stop",
+        }
+    }
+}
+
+/// What set a safety level.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafetyReason {
+    /// Nothing near.
+    #[default]
+    None,
+    /// A person's distance to the footprint.
+    Distance,
+    /// A person's time to contact.
+    TimeToContact,
+    /// A moving object not (yet) tracked as a person, inside the stop distance.
+    MovingObject,
+    /// The scan was rejected: fail safe.
+    InputFault,
+    /// Held by hysteresis after its cause went away.
+    Hold,
+    /// A person box of the camera on LiDAR points inside the stop distance.
+    CameraPerson,
+    /// The run has just started: the grid has no memory yet.
+    Warmup,
+}
+
+impl SafetyReason {
+    /// Lower-case word used in JSON and diagnostics.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SafetyReason::None => "none",
+            SafetyReason::Distance => "distance",
+            SafetyReason::TimeToContact => "time_to_contact",
+            SafetyReason::MovingObject => "moving_object",
+            SafetyReason::InputFault => "input_fault",
+            SafetyReason::Hold => "hold",
+            SafetyReason::CameraPerson => "camera_person",
+            SafetyReason::Warmup => "warmup",
+        }
+    }
+}

@@ -15,7 +15,7 @@ pub mod pb {
 use prost::Message;
 
 mod domain;
-pub use domain::{Id, Label, MotionState};
+pub use domain::{Id, Label, MotionState, SafetyLevel, SafetyReason};
 
 /// Why a payload could not be turned into a domain message.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -404,6 +404,126 @@ impl RobotStatus {
     }
 }
 
+/// One scan's on-board safety output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SafetyState {
+    /// The site.
+    pub site_id: Id,
+    /// The robot.
+    pub robot_id: Id,
+    /// The agent run.
+    pub run_id: u64,
+    /// Seq of the TrackFrame of the same scan (of the next one for a rejected scan).
+    pub seq: u64,
+    /// The scan's stamp, ns since the UNIX epoch.
+    pub stamp_ns: i64,
+    /// Clear, caution or stop.
+    pub level: SafetyLevel,
+    /// What set the level.
+    pub reason: SafetyReason,
+    /// The nearest person's (or moving object's) body to the footprint, m.
+    pub nearest_distance_m: Option<f64>,
+    /// Its track id (none for an untracked moving object).
+    pub nearest_track_id: Option<u64>,
+    /// Its map-frame position, m (zero when there is none).
+    pub nearest_position: [f64; 2],
+    /// The shortest time to contact of anyone closing in, s.
+    pub time_to_contact_s: Option<f64>,
+    /// The speed limit, m/s (0 in stop).
+    pub speed_limit_mps: f64,
+    /// The robot's own speed, m/s.
+    pub robot_speed_mps: f64,
+    /// Persons within the caution distance.
+    pub persons_in_caution: u32,
+}
+
+impl TryFrom<&pb::SafetyState> for SafetyState {
+    type Error = WireError;
+    fn try_from(s: &pb::SafetyState) -> Result<Self, WireError> {
+        let level = match pb::SafetyLevel::try_from(s.level) {
+            Ok(pb::SafetyLevel::Clear) => SafetyLevel::Clear,
+            Ok(pb::SafetyLevel::Caution) => SafetyLevel::Caution,
+            Ok(pb::SafetyLevel::Stop) => SafetyLevel::Stop,
+            Ok(pb::SafetyLevel::Unspecified) => return Err(WireError::MissingField("safety_state.level")),
+            Err(_) => return Err(WireError::UnknownEnum { field: "safety_state.level", value: s.level }),
+        };
+        let reason = match pb::SafetyReason::try_from(s.reason) {
+            Ok(pb::SafetyReason::Unspecified | pb::SafetyReason::None) => SafetyReason::None,
+            Ok(pb::SafetyReason::Distance) => SafetyReason::Distance,
+            Ok(pb::SafetyReason::TimeToContact) => SafetyReason::TimeToContact,
+            Ok(pb::SafetyReason::MovingObject) => SafetyReason::MovingObject,
+            Ok(pb::SafetyReason::InputFault) => SafetyReason::InputFault,
+            Ok(pb::SafetyReason::Hold) => SafetyReason::Hold,
+            Ok(pb::SafetyReason::CameraPerson) => SafetyReason::CameraPerson,
+            Ok(pb::SafetyReason::Warmup) => SafetyReason::Warmup,
+            Err(_) => return Err(WireError::UnknownEnum { field: "safety_state.reason", value: s.reason }),
+        };
+        let p = s.nearest_position.unwrap_or_default();
+        Ok(Self {
+            site_id: id("safety_state.site_id", &s.site_id)?,
+            robot_id: id("safety_state.robot_id", &s.robot_id)?,
+            run_id: s.run_id,
+            seq: s.seq,
+            stamp_ns: s.stamp_ns,
+            level,
+            reason,
+            nearest_distance_m: s.nearest_distance_m.map(|d| finite("safety_state.nearest_distance_m", d)).transpose()?,
+            nearest_track_id: s.nearest_track_id,
+            nearest_position: [finite("safety_state.nearest_position.x", p.x)?, finite("safety_state.nearest_position.y", p.y)?],
+            time_to_contact_s: s.time_to_contact_s.map(|t| finite("safety_state.time_to_contact_s", t)).transpose()?,
+            speed_limit_mps: finite("safety_state.speed_limit_mps", s.speed_limit_mps)?,
+            robot_speed_mps: finite("safety_state.robot_speed_mps", s.robot_speed_mps)?,
+            persons_in_caution: s.persons_in_caution,
+        })
+    }
+}
+
+impl From<&SafetyState> for pb::SafetyState {
+    fn from(s: &SafetyState) -> Self {
+        Self {
+            site_id: s.site_id.as_str().to_string(),
+            robot_id: s.robot_id.as_str().to_string(),
+            run_id: s.run_id,
+            seq: s.seq,
+            stamp_ns: s.stamp_ns,
+            level: match s.level {
+                SafetyLevel::Clear => pb::SafetyLevel::Clear,
+                SafetyLevel::Caution => pb::SafetyLevel::Caution,
+                SafetyLevel::Stop => pb::SafetyLevel::Stop,
+            } as i32,
+            reason: match s.reason {
+                SafetyReason::None => pb::SafetyReason::None,
+                SafetyReason::Distance => pb::SafetyReason::Distance,
+                SafetyReason::TimeToContact => pb::SafetyReason::TimeToContact,
+                SafetyReason::MovingObject => pb::SafetyReason::MovingObject,
+                SafetyReason::InputFault => pb::SafetyReason::InputFault,
+                SafetyReason::Hold => pb::SafetyReason::Hold,
+                SafetyReason::CameraPerson => pb::SafetyReason::CameraPerson,
+                SafetyReason::Warmup => pb::SafetyReason::Warmup,
+            } as i32,
+            nearest_distance_m: s.nearest_distance_m,
+            nearest_track_id: s.nearest_track_id,
+            nearest_position: Some(pb::Vec2 { x: s.nearest_position[0], y: s.nearest_position[1] }),
+            time_to_contact_s: s.time_to_contact_s,
+            speed_limit_mps: s.speed_limit_mps,
+            robot_speed_mps: s.robot_speed_mps,
+            persons_in_caution: s.persons_in_caution,
+        }
+    }
+}
+
+impl SafetyState {
+    /// Decodes and validates a `SafetyState` payload.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        Self::try_from(&pb::SafetyState::decode(bytes)?)
+    }
+
+    /// The protobuf bytes.
+    pub fn encode(&self) -> Vec<u8> {
+        pb::SafetyState::from(self).encode_to_vec()
+    }
+}
+
 /// Zenoh key expressions of DESIGN.md §3.1.
 pub mod keys {
     use super::Id;
@@ -416,6 +536,16 @@ pub mod keys {
     /// `sitetrack/{site}/robot/{robot}/status`
     pub fn status(site: &Id, robot: &Id) -> String {
         format!("sitetrack/{site}/robot/{robot}/status")
+    }
+
+    /// `sitetrack/{site}/robot/{robot}/safety`
+    pub fn safety(site: &Id, robot: &Id) -> String {
+        format!("sitetrack/{site}/robot/{robot}/safety")
+    }
+
+    /// All robots' safety states of a site.
+    pub fn all_safety(site: &Id) -> String {
+        format!("sitetrack/{site}/robot/*/safety")
     }
 
     /// Liveliness token `sitetrack/{site}/robot/{robot}`.
@@ -597,10 +727,55 @@ mod tests {
         assert_eq!(RobotStatus::try_from(&s), Err(WireError::MissingField("robot_status.counters")));
     }
 
+    fn safety() -> SafetyState {
+        SafetyState {
+            site_id: Id::parse("site-a").unwrap(),
+            robot_id: Id::parse("spot_1").unwrap(),
+            run_id: 9,
+            seq: 41,
+            stamp_ns: 1_700_000_000_000_000_000,
+            level: SafetyLevel::Caution,
+            reason: SafetyReason::TimeToContact,
+            nearest_distance_m: Some(1.2),
+            nearest_track_id: Some(7),
+            nearest_position: [3.0, -1.5],
+            time_to_contact_s: Some(2.5),
+            speed_limit_mps: 0.4,
+            robot_speed_mps: 0.3,
+            persons_in_caution: 1,
+        }
+    }
+
+    #[test]
+    fn safety_state_round_trips_and_checks_its_fields() {
+        let s = safety();
+        assert_eq!(SafetyState::decode(&s.encode()), Ok(s.clone()));
+        let none = SafetyState { nearest_distance_m: None, nearest_track_id: None, time_to_contact_s: None, ..s.clone() };
+        assert_eq!(SafetyState::decode(&none.encode()), Ok(none), "absent stays absent, not zero");
+        let mut p = pb::SafetyState::from(&s);
+        p.level = 0;
+        assert_eq!(SafetyState::try_from(&p), Err(WireError::MissingField("safety_state.level")));
+        let mut p = pb::SafetyState::from(&s);
+        p.reason = 42;
+        assert_eq!(SafetyState::try_from(&p), Err(WireError::UnknownEnum { field: "safety_state.reason", value: 42 }));
+        let mut p = pb::SafetyState::from(&s);
+        p.time_to_contact_s = Some(f64::INFINITY);
+        assert_eq!(SafetyState::try_from(&p), Err(WireError::NonFinite("safety_state.time_to_contact_s")));
+        let bytes = s.encode();
+        for cut in 1..bytes.len() {
+            if let Ok(d) = SafetyState::decode(&bytes[..cut]) {
+                assert_ne!(d, s, "prefix of {cut} bytes decoded to the whole state");
+            }
+        }
+        assert!(SafetyLevel::Stop > SafetyLevel::Caution && SafetyLevel::Caution > SafetyLevel::Clear);
+    }
+
     #[test]
     fn keys_follow_the_contract() {
         let (s, r) = (Id::parse("site-a").unwrap(), Id::parse("spot_1").unwrap());
         assert_eq!(keys::tracks(&s, &r), "sitetrack/site-a/robot/spot_1/tracks");
+        assert_eq!(keys::safety(&s, &r), "sitetrack/site-a/robot/spot_1/safety");
+        assert_eq!(keys::parse(&keys::safety(&s, &r)), Some((s.clone(), r.clone())));
         assert_eq!(keys::parse("sitetrack/site-a/robot/spot_1/tracks"), Some((s.clone(), r.clone())));
         assert_eq!(keys::parse("sitetrack/site-a/robot/spot_1"), Some((s, r)));
         assert_eq!(keys::parse("sitetrack/Site/robot/x/tracks"), None);

@@ -426,6 +426,10 @@ fn eval_seeds(
         "poster_person_tracks",
         "machine_person_tracks",
         "mean_distance_error_m",
+        "stop_required_frames",
+        "missed_stops",
+        "stop_frames",
+        "false_stop_rate",
     ];
     for key in rows {
         print!("{key:<26}");

@@ -16,8 +16,10 @@ use std::io::Write;
 
 use serde::Serialize;
 
+use nalgebra::Isometry3;
 use sitetrack_perception::{
-    CameraConfig, ConfigError, CostMatrix, Counters, Label, Mode, Pipeline, PipelineConfig, TrackReport, solve_assignment,
+    CameraConfig, ConfigError, CostMatrix, Counters, Label, Mode, Pipeline, PipelineConfig, SafetyConfig, SafetyLevel, SafetyOutput,
+    TrackReport, footprint_gap, solve_assignment,
 };
 
 use crate::sim::{MachineTruth, SimConfig, Simulator, WorkerTruth};
@@ -58,10 +60,12 @@ pub struct TruthFrame {
     pub workers: Vec<WorkerTruth>,
     /// The machines' true footprints.
     pub machines: Vec<MachineTruth>,
+    /// The true LiDAR pose in the map frame (the safety output's truth).
+    pub true_map_from_lidar: Isometry3<f64>,
 }
 
 /// One mode's output over the run.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct ModeRun {
     /// Key of this run in reports (`lidar_only`, `fusion`, ...).
     pub name: String,
@@ -73,6 +77,10 @@ pub struct ModeRun {
     pub counters: Counters,
     /// Frames the pipeline rejected.
     pub rejected_frames: u64,
+    /// The safety output per frame (same indexing as the truth; empty: not scored).
+    pub safety: Vec<SafetyOutput>,
+    /// The safety configuration the run used.
+    pub safety_config: SafetyConfig,
 }
 
 /// A whole experiment.
@@ -112,7 +120,7 @@ pub fn run_variants(
     let corridor = sim.scene().corridor.clone();
     let mut runs: Vec<ModeRun> = variants
         .iter()
-        .map(|(name, c)| ModeRun { name: name.clone(), mode: c.mode, tracks: Vec::new(), counters: Default::default(), rejected_frames: 0 })
+        .map(|(name, c)| ModeRun { name: name.clone(), mode: c.mode, safety_config: c.safety.clone(), ..ModeRun::default() })
         .collect();
     let mut truth = Vec::new();
     for f in sim {
@@ -125,14 +133,19 @@ pub fn run_variants(
             robot_true: [tru.x, tru.y],
             workers: f.workers.clone(),
             machines: f.machines.clone(),
+            true_map_from_lidar: f.true_map_from_lidar,
         });
         let frame = f.frame();
         for (p, r) in pipelines.iter_mut().zip(runs.iter_mut()) {
             match p.process(&frame) {
-                Ok(out) => r.tracks.push(out.tracks),
+                Ok(out) => {
+                    r.tracks.push(out.tracks);
+                    r.safety.push(out.safety);
+                }
                 Err(_) => {
                     r.rejected_frames += 1;
                     r.tracks.push(Vec::new());
+                    r.safety.push(p.safety_fault());
                 }
             }
         }
@@ -190,6 +203,19 @@ pub struct Scores {
     pub gt_worker_frames: u64,
     /// Frames scored.
     pub frames: u64,
+    /// Frames in which a visible worker's body was inside the stop distance of the
+    /// robot's true footprint.
+    pub stop_required_frames: u64,
+    /// Of those, frames whose safety level was not `stop` (target 0).
+    pub missed_stops: u64,
+    /// Frames in `stop`.
+    pub stop_frames: u64,
+    /// Frames in `caution`.
+    pub caution_frames: u64,
+    /// Frames in `stop` with no worker (seen or not) within the caution distance.
+    pub false_stops: u64,
+    /// `false_stops` over all frames.
+    pub false_stop_rate: f64,
     /// Matched estimates' distance errors, for the histogram.
     #[serde(skip)]
     pub distance_errors_m: Vec<f64>,
@@ -348,7 +374,33 @@ pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Scores {
     m.poster_person_tracks = on_poster.values().filter(|r| r.1).count() as u64;
     m.machine_person_tracks = on_machine.values().filter(|r| r.1).count() as u64;
     m.false_person_tracks = track_frames.values().filter(|(frames, matched)| *frames > 0 && 2 * matched < *frames).count() as u64;
+    score_safety(exp, run, &mut m);
     m
+}
+
+/// The safety output against the truth: a visible worker whose body is inside the stop
+/// distance of the robot's true footprint needs `stop`; `stop` with no worker within the
+/// caution distance is a false stop.
+fn score_safety(exp: &Experiment, run: &ModeRun, m: &mut Scores) {
+    if run.safety.len() != exp.truth.len() {
+        return;
+    }
+    let c = &run.safety_config;
+    let radius = exp.sim.scene.structure.worker_radius_m;
+    for (truth, out) in exp.truth.iter().zip(&run.safety) {
+        let gap = |w: &WorkerTruth| footprint_gap(&c.footprint_m, &truth.true_map_from_lidar, w.x, w.y, radius);
+        let stop = out.level == SafetyLevel::Stop;
+        if truth.workers.iter().any(|w| w.visible && gap(w) < c.stop_distance_m) {
+            m.stop_required_frames += 1;
+            m.missed_stops += u64::from(!stop);
+        }
+        m.stop_frames += u64::from(stop);
+        m.caution_frames += u64::from(out.level == SafetyLevel::Caution);
+        if stop && !truth.workers.iter().any(|w| gap(w) < c.caution_distance_m) {
+            m.false_stops += 1;
+        }
+    }
+    m.false_stop_rate = m.false_stops as f64 / m.frames.max(1) as f64;
 }
 
 /// IDF1 = 2 IDTP / (worker-frames + estimates), IDTP from the one-to-one worker <-> track
@@ -474,7 +526,30 @@ mod tests {
             robot_true: [0.0, 0.0],
             workers: workers.iter().map(|&(id, x, y, visible)| WorkerTruth { id, x, y, moving: false, visible }).collect(),
             machines: Vec::new(),
+            true_map_from_lidar: Isometry3::identity(),
         }
+    }
+
+    #[test]
+    fn safety_scores_count_missed_and_false_stops_against_the_true_footprint() {
+        use sitetrack_perception::SafetyOutput;
+        let sim = SimConfig::default();
+        let radius = sim.scene.structure.worker_radius_m;
+        // The default footprint's front edge is at x = 0.45: a worker centred at
+        // 0.45 + radius + g has a body g metres from it.
+        let at = |g: f64, visible: bool| truth(0, &[(1, 0.45 + radius + g, 0.0, visible)]);
+        let frames = [at(0.3, true), at(0.3, true), at(0.3, false), at(1.0, true), at(3.0, true), at(3.0, true)];
+        let level = |l| SafetyOutput { level: l, ..SafetyOutput::default() };
+        let levels =
+            [SafetyLevel::Stop, SafetyLevel::Caution, SafetyLevel::Clear, SafetyLevel::Stop, SafetyLevel::Stop, SafetyLevel::Clear];
+        let exp = Experiment { sim, truth: frames.to_vec(), poster: [0.0; 2], corridor: Vec::new(), runs: Vec::new() };
+        let run = ModeRun { safety: levels.map(level).to_vec(), ..ModeRun::default() };
+        let m = score(&exp, &run, &ScoreConfig::default());
+        assert_eq!(m.stop_required_frames, 2, "the hidden worker at 0.3 m needs no stop");
+        assert_eq!(m.missed_stops, 1, "caution with a worker 0.3 m away");
+        assert_eq!((m.stop_frames, m.caution_frames), (3, 1));
+        assert_eq!(m.false_stops, 1, "stop with the worker 3 m away; at 1 m it is inside the caution distance");
+        assert!((m.false_stop_rate - 1.0 / 6.0).abs() < 1e-12);
     }
 
     #[test]
@@ -494,7 +569,7 @@ mod tests {
             vec![report(11, 2.9, 0.0), report(12, 8.0, 8.0)],
         ];
         let exp = Experiment { sim: SimConfig::default(), truth, poster: [8.0, 8.5], corridor: Vec::new(), runs: Vec::new() };
-        let run = ModeRun { name: "fusion".into(), mode: Mode::Fusion, tracks, counters: Default::default(), rejected_frames: 0 };
+        let run = ModeRun { name: "fusion".into(), mode: Mode::Fusion, tracks, ..ModeRun::default() };
         let m = score(&exp, &run, &ScoreConfig::default());
         assert_eq!(m.estimates, 6);
         assert_eq!(m.gt_worker_frames, 4);
@@ -530,7 +605,7 @@ mod tests {
             })
             .collect();
         let exp = Experiment { sim: SimConfig::default(), truth, poster: [50.0, 50.0], corridor: Vec::new(), runs: Vec::new() };
-        let run = ModeRun { name: "fusion".into(), mode: Mode::Fusion, tracks, counters: Default::default(), rejected_frames: 0 };
+        let run = ModeRun { name: "fusion".into(), mode: Mode::Fusion, tracks, ..ModeRun::default() };
         let m = score(&exp, &run, &ScoreConfig::default());
         assert_eq!(m.machine_person_tracks, 1);
         assert_eq!(m.poster_person_tracks, 0);

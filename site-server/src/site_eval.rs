@@ -246,8 +246,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
         corridor: first.exp.corridor.clone(),
         runs: Vec::new(),
     };
-    let site_run =
-        ModeRun { name: "site".into(), mode: Mode::Fusion, tracks: site_tracks, counters: Default::default(), rejected_frames: 0 };
+    let site_run = ModeRun { name: "site".into(), mode: Mode::Fusion, tracks: site_tracks, ..ModeRun::default() };
     let cfg = ScoreConfig::default();
     let site_scores = sitetrack_sim::score(&site_exp, &site_run, &cfg);
     let per_robot: Vec<Scores> = runs.iter().map(|r| sitetrack_sim::score(&r.exp, &r.exp.runs[0], &cfg)).collect();
@@ -270,7 +269,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
                         .collect()
                 })
                 .collect();
-            let run = ModeRun { name: r.id.to_string(), mode: Mode::Fusion, tracks, counters: Default::default(), rejected_frames: 0 };
+            let run = ModeRun { name: r.id.to_string(), mode: Mode::Fusion, tracks, ..ModeRun::default() };
             sitetrack_sim::score(&site_exp, &run, &cfg)
         })
         .collect();
@@ -326,7 +325,15 @@ fn site_truth_frame(runs: &[RobotRun], i: usize, reference: &TruthFrame) -> Trut
         })
         .collect();
     // The robot's distance error means nothing for the site: both ends at the origin.
-    TruthFrame { index: reference.index, stamp_ns: reference.stamp_ns, robot_estimated: [0.0; 2], robot_true: [0.0; 2], workers, machines }
+    TruthFrame {
+        index: reference.index,
+        stamp_ns: reference.stamp_ns,
+        robot_estimated: [0.0; 2],
+        robot_true: [0.0; 2],
+        workers,
+        machines,
+        true_map_from_lidar: reference.true_map_from_lidar,
+    }
 }
 
 /// Worker-frames with two or more person tracks within `radius_m` of a visible worker,
