@@ -10,11 +10,13 @@
 mod config;
 mod publish;
 mod ros;
+mod ros_out;
 mod runner;
 mod source;
 
 pub use config::{AgentConfig, AgentConfigError, AgentIdentity, Identity, SourceConfig, ZenohConfig, pipeline_from_toml, sim_from_toml};
 pub use publish::{PublishError, Publisher};
 pub use ros::{Intake, IntakeCounters, MessageError, PoseType, RosConfig, Topic};
-pub use runner::{AgentError, NullSink, Pace, RunSummary, Runner, Sink, drive, pace, pose_to_wire, run, run_from, to_wire};
+pub use ros_out::{RosOutputs, WithRos, detections as ros_detections, diagnostics as ros_diagnostics};
+pub use runner::{AgentError, NullSink, Pace, RunSummary, Runner, Sink, drive, pace, pose_to_wire, run, run_from, safety_to_wire, to_wire};
 pub use source::{Bag, BagError, BagSource, Compression, LiveRosSource, MessageCounters, SimSource, Source, bridge_key};

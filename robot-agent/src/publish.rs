@@ -5,6 +5,8 @@
 //!   detection, so a site server that comes back can recover the recent frames and count
 //!   what it could not;
 //! - `sitetrack/{site}/robot/{robot}/status`: `RobotStatus`, at the runner's period;
+//! - `sitetrack/{site}/robot/{robot}/safety`: `SafetyState`, one per scan, express and at
+//!   a high priority (it is what a controller on the robot waits for);
 //! - a liveliness token `sitetrack/{site}/robot/{robot}` while the publisher lives.
 
 use std::time::Duration;
@@ -40,6 +42,7 @@ pub struct Publisher {
     session: zenoh::Session,
     tracks: AdvancedPublisher<'static>,
     status: zenoh::pubsub::Publisher<'static>,
+    safety: zenoh::pubsub::Publisher<'static>,
     token: zenoh::liveliness::LivelinessToken,
     run_token: zenoh::liveliness::LivelinessToken,
 }
@@ -66,6 +69,12 @@ impl Publisher {
             .declare_publisher(wire::keys::status(&identity.site, &identity.robot))
             .await
             .map_err(zerr("declare status publisher"))?;
+        let safety = session
+            .declare_publisher(wire::keys::safety(&identity.site, &identity.robot))
+            .priority(zenoh::qos::Priority::InteractiveHigh)
+            .express(true)
+            .await
+            .map_err(zerr("declare safety publisher"))?;
         let token = session
             .liveliness()
             .declare_token(wire::keys::liveliness(&identity.site, &identity.robot))
@@ -76,7 +85,7 @@ impl Publisher {
             .declare_token(wire::keys::run_liveliness(&identity.site, &identity.robot, run_id))
             .await
             .map_err(zerr("declare run liveliness token"))?;
-        Ok(Self { session, tracks, status, token, run_token })
+        Ok(Self { session, tracks, status, safety, token, run_token })
     }
 
     /// The endpoints this session listens on, with their bound ports (none unless
@@ -114,12 +123,17 @@ impl Sink for Publisher {
         self.status.put(status.encode()).await.map_err(zerr("put status"))
     }
 
+    async fn send_safety(&mut self, state: &wire::SafetyState) -> Result<(), PublishError> {
+        self.safety.put(state.encode()).await.map_err(zerr("put safety"))
+    }
+
     /// Withdraws the liveliness token and closes the session.
     async fn close(self) -> Result<(), PublishError> {
         self.run_token.undeclare().await.map_err(zerr("undeclare run token"))?;
         self.token.undeclare().await.map_err(zerr("undeclare token"))?;
         drop(self.tracks);
         drop(self.status);
+        drop(self.safety);
         self.session.close().await.map_err(zerr("close session"))
     }
 }

@@ -61,6 +61,14 @@ pub struct RosConfig {
     /// Live: a scan waits at most this long (by the newest stamp on any topic) for the
     /// pose and detections after it, ms.
     pub max_wait_ms: u64,
+    /// Live: publish the outputs below back through the bridge.
+    pub publish_outputs: bool,
+    /// Output: the tracks as `vision_msgs/msg/Detection3DArray` (map frame).
+    pub tracks_out_topic: String,
+    /// Output: the safety speed limit as `std_msgs/msg/Float32`, m/s.
+    pub speed_limit_topic: String,
+    /// Output: the safety state as `diagnostic_msgs/msg/DiagnosticArray`.
+    pub diagnostics_topic: String,
 }
 
 impl Default for RosConfig {
@@ -77,6 +85,10 @@ impl Default for RosConfig {
             max_pose_gap_ms: 500,
             pose_tolerance_ms: 50,
             max_wait_ms: 500,
+            publish_outputs: true,
+            tracks_out_topic: "/sitetrack/tracks".into(),
+            speed_limit_topic: "/sitetrack/speed_limit".into(),
+            diagnostics_topic: "/diagnostics".into(),
         }
     }
 }
@@ -84,9 +96,14 @@ impl Default for RosConfig {
 impl RosConfig {
     /// Rejects topic names and tolerances that cannot work.
     pub fn validate(&self) -> Result<(), String> {
-        for (name, t) in
-            [("cloud_topic", &self.cloud_topic), ("pose_topic", &self.pose_topic), ("detections_topic", &self.detections_topic)]
-        {
+        for (name, t) in [
+            ("cloud_topic", &self.cloud_topic),
+            ("pose_topic", &self.pose_topic),
+            ("detections_topic", &self.detections_topic),
+            ("tracks_out_topic", &self.tracks_out_topic),
+            ("speed_limit_topic", &self.speed_limit_topic),
+            ("diagnostics_topic", &self.diagnostics_topic),
+        ] {
             if !t.starts_with('/')
                 || t.len() < 2
                 || t.ends_with('/')

@@ -12,11 +12,12 @@ use std::time::Duration;
 
 use nalgebra::Isometry3;
 use sitetrack_common::{Clock, OffsetClock, WallClock};
-use sitetrack_perception::{ConfigError, Frame, FrameOutput, Pipeline, TrackReport};
+use sitetrack_perception::{ConfigError, Frame, FrameOutput, Pipeline, SafetyOutput, TrackReport};
 use sitetrack_proto as wire;
 
 use crate::config::{AgentConfig, AgentConfigError, Identity, SourceConfig};
 use crate::publish::{PublishError, Publisher};
+use crate::ros_out::{RosOutputs, WithRos};
 use crate::source::{LiveRosSource, SimSource, Source};
 
 /// Where a runner's messages go.
@@ -25,6 +26,8 @@ pub trait Sink {
     fn send_frame(&mut self, frame: &wire::TrackFrame) -> impl Future<Output = Result<(), PublishError>> + Send;
     /// Sends a status message.
     fn send_status(&mut self, status: &wire::RobotStatus) -> impl Future<Output = Result<(), PublishError>> + Send;
+    /// Sends one scan's safety state (every scan, processed or rejected).
+    fn send_safety(&mut self, state: &wire::SafetyState) -> impl Future<Output = Result<(), PublishError>> + Send;
     /// Ends the run (withdraws the robot's presence).
     fn close(self) -> impl Future<Output = Result<(), PublishError>> + Send;
 }
@@ -38,6 +41,9 @@ impl Sink for NullSink {
         Ok(())
     }
     async fn send_status(&mut self, _: &wire::RobotStatus) -> Result<(), PublishError> {
+        Ok(())
+    }
+    async fn send_safety(&mut self, _: &wire::SafetyState) -> Result<(), PublishError> {
         Ok(())
     }
     async fn close(self) -> Result<(), PublishError> {
@@ -70,6 +76,8 @@ pub struct RunSummary {
     pub publish_errors: u64,
     /// Status messages the sink took.
     pub status_published: u64,
+    /// Safety states the sink took (one per scan, rejected scans included).
+    pub safety_published: u64,
     /// Input the source dropped before the pipeline saw it (late frames of a paced
     /// source, bad messages, unpaired scans, a full queue).
     pub source_dropped: u64,
@@ -136,6 +144,26 @@ pub fn to_wire(
                 camera_support: t.camera,
             })
             .collect(),
+    }
+}
+
+/// One scan's safety output as a wire `SafetyState`.
+pub fn safety_to_wire(id: &Identity, run_id: u64, seq: u64, stamp_ns: i64, s: &SafetyOutput) -> wire::SafetyState {
+    wire::SafetyState {
+        site_id: id.site.clone(),
+        robot_id: id.robot.clone(),
+        run_id,
+        seq,
+        stamp_ns,
+        level: s.level,
+        reason: s.reason,
+        nearest_distance_m: s.nearest.map(|n| n.distance_m),
+        nearest_track_id: s.nearest.and_then(|n| n.track_id),
+        nearest_position: s.nearest.map_or([0.0; 2], |n| [n.x, n.y]),
+        time_to_contact_s: s.time_to_contact_s,
+        speed_limit_mps: s.speed_limit_mps,
+        robot_speed_mps: s.robot_speed_mps,
+        persons_in_caution: s.persons_in_caution,
     }
 }
 
@@ -212,6 +240,8 @@ impl<S: Sink, C: Clock> Runner<S, C> {
                 // The seq is used even if the send fails: it is never reused.
                 let seq = self.next_seq;
                 self.next_seq += 1;
+                // The safety state first: it is what the robot's controller waits for.
+                self.send_safety(seq, frame.stamp_ns, &out.safety).await;
                 let wire = to_wire(&self.identity, self.run_id, seq, frame.stamp_ns, frame.map_from_lidar, &out.tracks);
                 match self.sink.send_frame(&wire).await {
                     Ok(()) => self.summary.frames_published += 1,
@@ -225,11 +255,21 @@ impl<S: Sink, C: Clock> Runner<S, C> {
             Err(e) => {
                 self.summary.frames_rejected += 1;
                 tracing::warn!("frame at {} ns: {e}", frame.stamp_ns);
+                let fault = self.pipeline.safety_fault();
+                self.send_safety(self.next_seq, frame.stamp_ns, &fault).await;
                 None
             }
         };
         self.status_if_due().await;
         output
+    }
+
+    async fn send_safety(&mut self, seq: u64, stamp_ns: i64, s: &SafetyOutput) {
+        let state = safety_to_wire(&self.identity, self.run_id, seq, stamp_ns, s);
+        match self.sink.send_safety(&state).await {
+            Ok(()) => self.summary.safety_published += 1,
+            Err(e) => tracing::warn!("safety state not sent: {e}"),
+        }
     }
 
     /// What the source has dropped so far, for the status's `frames_dropped`.
@@ -358,19 +398,33 @@ async fn run_with(
         }
     }
     tracing::info!(site = %identity.site, robot = %identity.robot, "agent publishing");
-    let mut runner = Runner::new(pipeline, publisher, clock, identity, start_ns.max(0).unsigned_abs(), config.agent.status_period());
+    let run_id = start_ns.max(0).unsigned_abs();
+    let period = config.agent.status_period();
     match &config.source {
         SourceConfig::Sim { sim, realtime } => {
+            let mut runner = Runner::new(pipeline, publisher, clock, identity, run_id, period);
             let mut source = SimSource::new(sim, &config.pipeline.camera, start_ns, realtime.then_some(clock));
             drive(&mut runner, &mut source, stop, |_| {}).await;
+            Ok(runner.finish().await?)
         }
         SourceConfig::Ros2 { namespace, zenoh, queue_messages } => {
             let mut source = LiveRosSource::open(&config.ros, namespace, zenoh, *queue_messages).await?;
-            drive(&mut runner, &mut source, stop, |_| {}).await;
+            let summary = if config.ros.publish_outputs {
+                let height = config.pipeline.fusion.person_height_m;
+                let outputs = RosOutputs::open(source.session(), &config.ros, namespace, height).await?;
+                let sink = WithRos::new(publisher, outputs, &identity.map_frame_id);
+                let mut runner = Runner::new(pipeline, sink, clock, identity, run_id, period);
+                drive(&mut runner, &mut source, stop, |_| {}).await;
+                runner.finish().await
+            } else {
+                let mut runner = Runner::new(pipeline, publisher, clock, identity, run_id, period);
+                drive(&mut runner, &mut source, stop, |_| {}).await;
+                runner.finish().await
+            };
             source.close().await;
+            Ok(summary?)
         }
     }
-    Ok(runner.finish().await?)
 }
 
 #[cfg(test)]
@@ -437,6 +491,7 @@ mod tests {
     struct VecSink {
         frames: Vec<wire::TrackFrame>,
         statuses: Vec<wire::RobotStatus>,
+        safety: Vec<wire::SafetyState>,
         fail_seq: Vec<u64>,
     }
 
@@ -450,6 +505,10 @@ mod tests {
         }
         async fn send_status(&mut self, status: &wire::RobotStatus) -> Result<(), PublishError> {
             self.statuses.push(status.clone());
+            Ok(())
+        }
+        async fn send_safety(&mut self, state: &wire::SafetyState) -> Result<(), PublishError> {
+            self.safety.push(state.clone());
             Ok(())
         }
         async fn close(self) -> Result<(), PublishError> {
@@ -484,6 +543,13 @@ mod tests {
         });
         let n = frames.len() as u64;
         assert_eq!(summary.frames_published, n - 1, "seq 3 failed to send");
+        // A safety state for every scan, the rejected one too (failing safe, with the seq
+        // the next frame takes), and for the frame whose tracks failed to send.
+        assert_eq!(summary.safety_published, n + 1);
+        let safety_seqs: Vec<u64> = sink.safety.iter().map(|s| s.seq).collect();
+        assert_eq!(&safety_seqs[..7], &[0, 1, 2, 3, 4, 5, 5]);
+        assert_eq!((sink.safety[5].level, sink.safety[5].reason), (wire::SafetyLevel::Stop, wire::SafetyReason::InputFault));
+        assert!(sink.safety.iter().all(|s| s.run_id == 77 && s.robot_id.as_str() == "r"));
         assert_eq!((summary.frames_rejected, summary.publish_errors), (1, 1));
         let seqs: Vec<u64> = sink.frames.iter().map(|f| f.seq).collect();
         assert_eq!(seqs, (0..n).filter(|&s| s != 3).collect::<Vec<_>>());

@@ -52,6 +52,11 @@ async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
     let (site, site_endpoint) = common::listener().await;
     let site_id = wire::Id::parse("demo").unwrap();
     let frames_sub = site.declare_subscriber(wire::keys::all_tracks(&site_id)).await.unwrap();
+    let safety_sub = site.declare_subscriber(wire::keys::all_safety(&site_id)).await.unwrap();
+    // What a ROS 2 node subscribing through the bridge would get.
+    let ros_tracks = bridge.declare_subscriber("bot1/sitetrack/tracks").await.unwrap();
+    let ros_speed = bridge.declare_subscriber("bot1/sitetrack/speed_limit").await.unwrap();
+    let ros_diag = bridge.declare_subscriber("bot1/diagnostics").await.unwrap();
 
     let config = AgentConfig {
         source: SourceConfig::Ros2 {
@@ -153,4 +158,71 @@ async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
         }
     }
     assert!(person_rows > 0, "the scene's workers are tracked as persons");
+
+    // One SafetyState per scan, and the same state to ROS 2 as a speed limit and a
+    // diagnostic; the tracks as Detection3DArray. Decoded by rosbags, not by our code.
+    // Each arrives on its own session: wait (bounded) until every scan's message has come.
+    let want = sim.len();
+    let collect = |sub: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>| async move {
+        let mut v = Vec::new();
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+        while v.len() < want {
+            let Ok(Ok(s)) = tokio::time::timeout_at(deadline, sub.recv_async()).await else { break };
+            v.push(s.payload().to_bytes().into_owned());
+        }
+        v
+    };
+    let states: Vec<wire::SafetyState> = collect(safety_sub).await.iter().map(|b| wire::SafetyState::decode(b).unwrap()).collect();
+    assert_eq!(states.len(), sim.len(), "a safety state per scan");
+    assert!(states.iter().any(|s| s.level == wire::SafetyLevel::Stop), "the warm-up at least is a stop");
+    let (tracks, speeds, diags) = (collect(ros_tracks).await, collect(ros_speed).await, collect(ros_diag).await);
+    assert_eq!((tracks.len(), speeds.len(), diags.len()), (sim.len(), sim.len(), sim.len()));
+    let dir = tempfile::tempdir().unwrap();
+    let mut n = 0;
+    for (kind, payloads) in [("tracks", &tracks), ("speed_limit", &speeds), ("diagnostics", &diags)] {
+        for p in payloads.iter() {
+            std::fs::write(dir.path().join(format!("{n}.{kind}.cdr")), p).unwrap();
+            n += 1;
+        }
+    }
+    let out = std::process::Command::new("python3")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/ros/decode_outputs.py"))
+        .arg(dir.path())
+        .output()
+        .expect("python3 runs");
+    assert!(out.status.success(), "rosbags decoder: {}", String::from_utf8_lossy(&out.stderr));
+    let decoded: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(decoded.len(), 3 * sim.len());
+    let (d_tracks, rest) = decoded.split_at(sim.len());
+    let (d_speeds, d_diags) = rest.split_at(sim.len());
+    let mut detections = 0;
+    for t in d_tracks {
+        let stamp = t["stamp_ns"].as_i64().unwrap();
+        let want = &expected[&stamp];
+        let have = t["detections"].as_array().unwrap();
+        assert_eq!(have.len(), want.len(), "detections at {stamp}");
+        assert_eq!(t["frame_id"], "map");
+        for (h, (id, label, xy)) in have.iter().zip(want) {
+            assert_eq!(h["id"].as_str().unwrap(), id.to_string());
+            assert_eq!(h["class_id"].as_str().unwrap(), label.as_str());
+            assert!((h["x"].as_f64().unwrap() - xy[0]).abs() < 1e-9 && (h["y"].as_f64().unwrap() - xy[1]).abs() < 1e-9);
+            assert!(h["size"][2].as_f64().unwrap() > 1.0 && h["cov_xx"].as_f64().unwrap() > 0.0);
+            detections += 1;
+        }
+    }
+    assert!(detections > 0);
+    for ((speed, diag), state) in d_speeds.iter().zip(d_diags).zip(&states) {
+        assert!((speed["data"].as_f64().unwrap() - state.speed_limit_mps).abs() < 1e-6, "{speed} vs {state:?}");
+        assert_eq!(diag["stamp_ns"].as_i64().unwrap(), state.stamp_ns);
+        let level = match state.level {
+            wire::SafetyLevel::Clear => 0,
+            wire::SafetyLevel::Caution => 1,
+            wire::SafetyLevel::Stop => 2,
+        };
+        assert_eq!(diag["level"].as_i64().unwrap(), level, "{diag}");
+        assert_eq!(diag["name"], "sitetrack: safety");
+        assert_eq!(diag["hardware_id"], "robot-1");
+        assert_eq!(diag["values"]["level"].as_str().unwrap(), state.level.as_str());
+        assert_eq!(diag["values"]["reason"].as_str().unwrap(), state.reason.as_str());
+    }
 }

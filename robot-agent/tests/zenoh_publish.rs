@@ -78,3 +78,81 @@ async fn agent_binary_publishes_frames_status_and_liveliness() {
     assert_eq!(kinds.last(), Some(&SampleKind::Delete), "token gone after the agent stopped: {kinds:?}");
     session.close().await.expect("close");
 }
+
+/// The safety state is the robot's own: with the site server gone, a subscriber on board
+/// (connected to the agent's own listener) keeps getting one per scan.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn safety_states_keep_coming_on_board_with_the_site_server_gone() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+
+    let (server, endpoint) = common::listener().await;
+    let site = wire::Id::parse("test-site").expect("id");
+    let at_server = server.declare_subscriber(wire::keys::all_safety(&site)).await.expect("subscriber");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = dir.path().join("agent.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[agent]\nsite_id = \"test-site\"\nrobot_id = \"r8\"\n\
+             [source]\nkind = \"sim\"\nrealtime = true\n[source.sim]\nduration_secs = 8.0\nseed = 3\n\
+             [zenoh]\nconnect = [\"{endpoint}\"]\nlisten = [\"tcp/127.0.0.1:0\"]\n"
+        ),
+    )
+    .expect("write config");
+    let mut agent = std::process::Command::new(env!("CARGO_BIN_EXE_robot-agent"))
+        .arg("run")
+        .arg("--config")
+        .arg(&cfg)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("agent starts");
+    let stdout = agent.stdout.take().expect("stdout");
+    // Read stdout to its end (a closed pipe would fail the agent's later prints).
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for l in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if let Some(e) = l.strip_prefix("listening zenoh=") {
+                let _ = tx.send(e.to_string());
+            }
+        }
+    });
+    let line = tokio::task::spawn_blocking(move || rx.recv_timeout(Duration::from_secs(30)))
+        .await
+        .expect("join")
+        .expect("the agent announces its listener");
+
+    // The on-board subscriber: a session of its own, connected to the agent only.
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").expect("mode");
+    c.insert_json5("listen/endpoints", "[]").expect("listen");
+    c.insert_json5("connect/endpoints", &format!("[\"{line}\"]")).expect("connect");
+    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
+    let on_board = zenoh::open(c).await.expect("on-board session");
+    let states = on_board.declare_subscriber(wire::keys::safety(&site, &wire::Id::parse("r8").expect("id"))).await.expect("subscriber");
+
+    // The server sees states, then goes away.
+    let first =
+        tokio::time::timeout(Duration::from_secs(20), at_server.recv_async()).await.expect("a state at the server").expect("sample");
+    assert!(wire::SafetyState::decode(&first.payload().to_bytes()).is_ok());
+    drop(at_server);
+    server.close().await.expect("server gone");
+
+    let mut seqs = Vec::new();
+    let mut levels = std::collections::BTreeSet::new();
+    while let Ok(Ok(s)) = tokio::time::timeout(Duration::from_secs(5), states.recv_async()).await {
+        let st = wire::SafetyState::decode(&s.payload().to_bytes()).expect("a valid SafetyState");
+        assert_eq!(st.robot_id.as_str(), "r8");
+        levels.insert(st.level.as_str());
+        seqs.push(st.seq);
+    }
+    let status = tokio::task::spawn_blocking(move || agent.wait()).await.expect("join").expect("agent ran");
+    assert!(status.success());
+    // 8 s at 10 Hz: the scans after the server left still came, one state each, in order.
+    assert!(seqs.len() >= 40, "{} states on board after the server left: {seqs:?}", seqs.len());
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "one state per scan: {seqs:?}");
+    assert_eq!(seqs.last(), Some(&79), "to the run's last scan");
+    assert!(levels.contains("stop"), "the warm-up is a stop: {levels:?}");
+    on_board.close().await.expect("close");
+}

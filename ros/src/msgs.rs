@@ -24,7 +24,7 @@ impl Header {
         Ok(Self { stamp_ns: i64::from(sec) * 1_000_000_000 + i64::from(nanosec), frame_id })
     }
 
-    fn write(&self, w: &mut CdrWriter) {
+    pub(crate) fn write(&self, w: &mut CdrWriter) {
         w.i32(self.stamp_ns.div_euclid(1_000_000_000) as i32).u32(self.stamp_ns.rem_euclid(1_000_000_000) as u32);
         w.string(&self.frame_id);
     }
@@ -50,7 +50,7 @@ impl Pose {
         Ok(Self { position: r.f64_array("pose.position")?, orientation_xyzw: r.f64_array("pose.orientation")? })
     }
 
-    fn write(&self, w: &mut CdrWriter) {
+    pub(crate) fn write(&self, w: &mut CdrWriter) {
         for v in self.position.iter().chain(&self.orientation_xyzw) {
             w.f64(*v);
         }

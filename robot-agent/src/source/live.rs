@@ -85,6 +85,11 @@ impl LiveRosSource {
         }
     }
 
+    /// The session to the bridge (the ROS 2 outputs publish on it).
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
     /// Undeclares the subscribers and closes the session, logging what was received.
     pub async fn close(self) {
         let (i, p) = (self.intake.counters(), self.intake.pairing());
