@@ -29,7 +29,7 @@ use crate::config::{IngestConfig, SiteFusionConfig};
 use crate::fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
 use crate::metrics::{Metrics, Rejection};
 use crate::nanos as ns;
-use crate::records::{FrameRecord, ObservationRecord, ResumeState};
+use crate::records::{FrameRecord, ObservationRecord, ResumeState, SafetyRecord};
 
 /// What an [`Ingest`] is made from (the server builds it from its configuration).
 #[derive(Debug, Clone, PartialEq)]
@@ -81,6 +81,37 @@ pub struct RobotView {
     /// Its frames' stamps are moved into server time (the offset is past
     /// `ingest.clock_tolerance_ms`).
     pub clock_corrected: bool,
+    /// Its latest on-board safety state.
+    pub safety: Option<RobotSafety>,
+    /// Times its safety level went to `stop` since this server started.
+    pub stops: u64,
+}
+
+/// A robot's latest on-board safety state, as the server keeps it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotSafety {
+    /// The agent run it came from.
+    pub run_id: u64,
+    /// The scan's stamp, ns (the robot's clock).
+    pub stamp_ns: i64,
+    /// When the server received it, ns.
+    pub received_ns: i64,
+    /// Clear, caution or stop.
+    pub level: wire::SafetyLevel,
+    /// What set it.
+    pub reason: wire::SafetyReason,
+    /// The stamp at which the level began, ns.
+    pub since_ns: i64,
+    /// The nearest person's body to the footprint, m.
+    pub nearest_distance_m: Option<f64>,
+    /// The shortest time to contact, s.
+    pub time_to_contact_s: Option<f64>,
+    /// The speed limit, m/s.
+    pub speed_limit_mps: f64,
+    /// The robot's speed, m/s.
+    pub robot_speed_mps: f64,
+    /// Persons within the caution distance.
+    pub persons_in_caution: u32,
 }
 
 /// Where a robot stands.
@@ -127,6 +158,8 @@ impl RobotView {
             agent_version: None,
             clock_offset_ms: None,
             clock_corrected: false,
+            safety: None,
+            stops: 0,
         }
     }
 
@@ -683,6 +716,63 @@ impl Ingest {
         true
     }
 
+    /// A `SafetyState` sample: checked like a status (payload ids against the key, a
+    /// known robot), and refused from a run other than the oldest live one (a conflict)
+    /// or when older than the last of its run. Returns the record to store when the
+    /// robot's level changed (the first state of a run counts as a change).
+    pub fn safety(&mut self, key: &str, payload: &[u8], received_ns: i64) -> Option<SafetyRecord> {
+        let Ok(s) = wire::SafetyState::decode(payload) else {
+            self.metrics.reject_safety();
+            return None;
+        };
+        if self.check_key(key, &s.site_id, &s.robot_id).is_err() || self.site_from_map(&s.robot_id).is_none() {
+            self.metrics.reject_safety();
+            return None;
+        }
+        let robot = s.robot_id.clone();
+        let configured = self.transforms.contains_key(&robot);
+        let view = self.robots.entry(robot.clone()).or_insert_with(|| RobotView::new(robot, configured));
+        let conflict_loser = view.live_runs.len() > 1 && view.live_runs.first() != Some(&s.run_id);
+        let stale = view.safety.is_some_and(|p| p.run_id == s.run_id && s.stamp_ns <= p.stamp_ns);
+        let older_run = view.safety.is_some_and(|p| s.run_id < p.run_id);
+        if conflict_loser || stale || older_run {
+            self.metrics.reject_safety();
+            return None;
+        }
+        view.last_seen_ns = Some(view.last_seen_ns.map_or(received_ns, |t| t.max(received_ns)));
+        let changed = view.safety.is_none_or(|p| p.run_id != s.run_id || p.level != s.level);
+        if changed && s.level == wire::SafetyLevel::Stop {
+            view.stops += 1;
+        }
+        let since_ns = match view.safety {
+            Some(p) if !changed => p.since_ns,
+            _ => s.stamp_ns,
+        };
+        view.safety = Some(RobotSafety {
+            run_id: s.run_id,
+            stamp_ns: s.stamp_ns,
+            received_ns,
+            level: s.level,
+            reason: s.reason,
+            since_ns,
+            nearest_distance_m: s.nearest_distance_m,
+            time_to_contact_s: s.time_to_contact_s,
+            speed_limit_mps: s.speed_limit_mps,
+            robot_speed_mps: s.robot_speed_mps,
+            persons_in_caution: s.persons_in_caution,
+        });
+        changed.then(|| SafetyRecord {
+            robot_id: s.robot_id,
+            run_id: s.run_id,
+            seq: s.seq,
+            stamp_ns: s.stamp_ns,
+            level: s.level,
+            reason: s.reason,
+            nearest_distance_m: s.nearest_distance_m,
+            speed_limit_mps: s.speed_limit_mps,
+        })
+    }
+
     /// A robot's liveliness token appeared (`alive`) or went away. Returns the site
     /// tracks that ended because the robot left.
     pub fn liveliness(&mut self, key: &str, alive: bool) -> Vec<u64> {
@@ -1136,5 +1226,49 @@ mod tests {
         assert!(!g.status("sitetrack/site-a/robot/r2/status", b"junk", 5));
         let v = g.robots().into_iter().find(|r| r.robot_id == id("r2")).unwrap();
         assert_eq!((v.frame_rate_hz, v.pipeline_ms), (Some(9.8), Some(0.4)));
+    }
+
+    #[test]
+    fn safety_states_keep_the_latest_count_stops_and_record_changes_only() {
+        let mut g = ingest();
+        let key = "sitetrack/site-a/robot/r1/safety";
+        let state = |run_id: u64, seq: u64, level: wire::SafetyLevel| wire::SafetyState {
+            site_id: id("site-a"),
+            robot_id: id("r1"),
+            run_id,
+            seq,
+            stamp_ns: 1_000 + seq as i64,
+            level,
+            reason: wire::SafetyReason::Distance,
+            nearest_distance_m: Some(0.4),
+            nearest_track_id: Some(3),
+            nearest_position: [1.0, 2.0],
+            time_to_contact_s: None,
+            speed_limit_mps: 0.0,
+            robot_speed_mps: 0.2,
+            persons_in_caution: 1,
+        };
+        use wire::SafetyLevel::{Caution, Clear, Stop};
+        let levels = [Clear, Clear, Stop, Stop, Caution, Stop, Clear];
+        let records: Vec<_> = levels.iter().enumerate().filter_map(|(k, &l)| g.safety(key, &state(1, k as u64, l).encode(), 9)).collect();
+        assert_eq!(
+            records.iter().map(|r| (r.seq, r.level)).collect::<Vec<_>>(),
+            [(0, Clear), (2, Stop), (4, Caution), (5, Stop), (6, Clear)]
+        );
+        let v = g.robots().into_iter().find(|r| r.robot_id == id("r1")).unwrap();
+        assert_eq!(v.stops, 2);
+        let s = v.safety.unwrap();
+        assert_eq!((s.level, s.since_ns, s.stamp_ns), (Clear, 1_006, 1_006));
+        // An older state, garbage, another robot's key, an unknown robot: refused.
+        assert!(g.safety(key, &state(1, 3, Stop).encode(), 9).is_none());
+        assert!(g.safety(key, b"junk", 9).is_none());
+        assert!(g.safety("sitetrack/site-a/robot/r2/safety", &state(1, 7, Stop).encode(), 9).is_none());
+        let mut stranger = state(1, 8, Stop);
+        stranger.robot_id = id("r9");
+        assert!(g.safety("sitetrack/site-a/robot/r9/safety", &stranger.encode(), 9).is_none());
+        assert_eq!(g.robots().into_iter().find(|r| r.robot_id == id("r1")).unwrap().stops, 2, "nothing refused counted");
+        // A new run starts with a record of its own, even at the same level.
+        assert_eq!(g.safety(key, &state(2, 0, Clear).encode(), 9).map(|r| r.run_id), Some(2));
+        assert!(g.safety(key, &state(1, 9, Stop).encode(), 9).is_none(), "the old run is over");
     }
 }

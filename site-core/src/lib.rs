@@ -16,9 +16,9 @@ pub mod records;
 pub use alerts::{Alert, AlertChange, AlertConfig, ProximityMonitor};
 pub use config::{BoundsConfig, IngestConfig, SiteFusionConfig};
 pub use fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
-pub use ingest::{Accepted, Ingest, IngestSetup, Presence, RobotView};
+pub use ingest::{Accepted, Ingest, IngestSetup, Presence, RobotSafety, RobotView};
 pub use metrics::{Metrics, Rejection};
-pub use records::{FrameRecord, ObservationRecord, ResumeState};
+pub use records::{FrameRecord, ObservationRecord, ResumeState, SafetyRecord};
 
 /// `d` in nanoseconds, as stamps are counted, saturating at `i64::MAX`.
 pub fn nanos(d: std::time::Duration) -> i64 {

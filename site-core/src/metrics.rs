@@ -92,6 +92,7 @@ pub struct RobotCounters {
 pub struct Metrics {
     rejected: [AtomicU64; 9],
     status_rejected: AtomicU64,
+    safety_rejected: AtomicU64,
     zenoh_missed: AtomicU64,
     robots: Mutex<BTreeMap<String, RobotCounters>>,
     live_tracks: AtomicU64,
@@ -129,6 +130,12 @@ impl Metrics {
     /// Counts a rejected status message.
     pub fn reject_status(&self) {
         self.status_rejected.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Counts a rejected safety state (malformed, wrong key, unknown robot, a conflicting
+    /// run's, or older than the last).
+    pub fn reject_safety(&self) {
+        self.safety_rejected.fetch_add(1, Ordering::Relaxed);
     }
 
     /// Changes one robot's counters.
@@ -273,6 +280,7 @@ impl Metrics {
         }
         let simple = [
             ("sitetrack_status_rejected_total", "counter", "RobotStatus payloads rejected.", self.status_rejected.load(Ordering::Relaxed)),
+            ("sitetrack_safety_rejected_total", "counter", "SafetyState payloads rejected.", self.safety_rejected.load(Ordering::Relaxed)),
             (
                 "sitetrack_zenoh_samples_missed_total",
                 "counter",

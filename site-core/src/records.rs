@@ -1,7 +1,7 @@
 //! What ingest hands to the store: accepted frames with their tracks in the site frame,
 //! and what a restarted server resumes from.
 
-use sitetrack_proto::{Id, Label, MotionState};
+use sitetrack_proto::{Id, Label, MotionState, SafetyLevel, SafetyReason};
 
 use crate::fusion::SiteTrack;
 
@@ -66,4 +66,26 @@ pub struct ResumeState {
     pub max_site_track_id: u64,
     /// Per robot: its latest run and the highest seq stored for it.
     pub robots: Vec<(Id, u64, u64)>,
+}
+
+/// A robot's on-board safety level changed (stored on changes only: the level holds
+/// until the next record of the same robot).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SafetyRecord {
+    /// The robot.
+    pub robot_id: Id,
+    /// Its agent run.
+    pub run_id: u64,
+    /// The seq of the scan it came with.
+    pub seq: u64,
+    /// The scan's stamp, ns (the robot's clock).
+    pub stamp_ns: i64,
+    /// The new level.
+    pub level: SafetyLevel,
+    /// What set it.
+    pub reason: SafetyReason,
+    /// The nearest person's body to the footprint, m.
+    pub nearest_distance_m: Option<f64>,
+    /// The speed limit, m/s.
+    pub speed_limit_mps: f64,
 }

@@ -101,6 +101,16 @@ mod tests {
         assert_eq!(r1["flows"], json!(["ingress"]));
         assert!(r1["key_exprs"].as_array().unwrap().iter().all(|k| k.as_str().unwrap().starts_with("sitetrack/a/robot/robot-1")));
         assert!(r1["key_exprs"].as_array().unwrap().contains(&json!("sitetrack/a/robot/robot-1/*/@adv/**")));
+        // Every key a robot publishes on is its own: tracks, status, safety.
+        for key in [sitetrack_proto::keys::tracks, sitetrack_proto::keys::status, sitetrack_proto::keys::safety] {
+            let k = zenoh::key_expr::KeyExpr::new(key(&id("a"), &id("robot-1"))).unwrap();
+            let covered = r1["key_exprs"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|e| zenoh::key_expr::KeyExpr::new(e.as_str().unwrap()).unwrap().includes(&k));
+            assert!(covered, "{k} is robot-1's");
+        }
         let asks = rule("viewer-asks");
         assert!(!asks["messages"].as_array().unwrap().contains(&json!("put")));
         assert!(!asks["messages"].as_array().unwrap().contains(&json!("liveliness_token")));

@@ -43,6 +43,7 @@ const SITE_TRACK_ID_RESERVE: u64 = 10_000;
 enum Input {
     Frame { key: String, payload: Vec<u8>, received_ns: i64 },
     Status { key: String, payload: Vec<u8>, received_ns: i64 },
+    Safety { key: String, payload: Vec<u8>, received_ns: i64 },
     Liveliness { key: String, alive: bool },
     RunLiveliness { key: String, alive: bool },
     Missed(u32),
@@ -205,6 +206,7 @@ impl Server {
         };
         {
             let tx = to_ingest.clone();
+            let push_safety = push.clone();
             let push = push.clone();
             session
                 .declare_subscriber(keys::all_status(&site))
@@ -221,6 +223,22 @@ impl Server {
                 .background()
                 .await
                 .map_err(|e| anyhow::anyhow!("status subscriber: {e}"))?;
+            let tx = to_ingest.clone();
+            session
+                .declare_subscriber(keys::all_safety(&site))
+                .callback(move |s| {
+                    push_safety(
+                        &tx,
+                        Input::Safety {
+                            key: s.key_expr().to_string(),
+                            payload: s.payload().to_bytes().into_owned(),
+                            received_ns: now_ns(),
+                        },
+                    )
+                })
+                .background()
+                .await
+                .map_err(|e| anyhow::anyhow!("safety subscriber: {e}"))?;
             let tx = to_ingest.clone();
             session
                 .liveliness()
@@ -525,6 +543,17 @@ impl IngestTask {
             },
             Input::Status { key, payload, received_ns } => {
                 self.ingest.status(&key, &payload, received_ns);
+            }
+            Input::Safety { key, payload, received_ns } => {
+                // Stored and pushed to the dashboard when the level changes; the latest
+                // state is in /robots at every poll.
+                if let Some(change) = self.ingest.safety(&key, &payload, received_ns) {
+                    self.store(arrived, Record::Safety(change)).await;
+                    self.publish_robots(now_ns());
+                } else {
+                    let robots = self.ingest.robots();
+                    self.live.write().unwrap_or_else(|p| p.into_inner()).robots = robots;
+                }
             }
             Input::Liveliness { key, alive } => {
                 let ended = self.ingest.liveliness(&key, alive);

@@ -14,12 +14,12 @@ use std::path::Path;
 use std::sync::Mutex;
 
 use rusqlite::{Connection, OptionalExtension, params};
-use sitetrack_proto::{Id, Label, MotionState};
+use sitetrack_proto::{Id, Label, MotionState, SafetyLevel, SafetyReason};
 
 use crate::alerts::Alert;
 use crate::auth::{Scope, TokenRecord};
 use crate::fusion::SiteTrack;
-pub use sitetrack_site::records::{FrameRecord, ObservationRecord, ResumeState};
+pub use sitetrack_site::records::{FrameRecord, ObservationRecord, ResumeState, SafetyRecord};
 
 /// A storage operation failed.
 #[derive(Debug, thiserror::Error)]
@@ -58,6 +58,8 @@ pub enum Record {
     /// An alert that started or changed (ended, or came closer): stored by
     /// `(track_id, robot_id, started_ns)`, the last write wins.
     Alert(Alert),
+    /// A robot's safety level changed.
+    Safety(SafetyRecord),
 }
 
 impl Record {
@@ -66,7 +68,7 @@ impl Record {
         match self {
             Record::Frame(f) => 1 + f.observations.len() + f.backfill.len(),
             Record::SiteTracks(t) => t.len(),
-            Record::Alert(_) => 1,
+            Record::Alert(_) | Record::Safety(_) => 1,
         }
     }
 }
@@ -117,6 +119,8 @@ pub trait Store: Send + Sync {
     fn frame_seqs(&self, robot: &Id) -> Result<Vec<(u64, u64)>, StoreError>;
     /// What a restart resumes from: per robot its latest run and seq, the highest site-track id.
     fn resume_state(&self) -> Result<ResumeState, StoreError>;
+    /// Safety level changes stamped in `[from_ns, to_ns]`, oldest first, at most `limit`.
+    fn safety_changes(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<SafetyRecord>, StoreError>;
     /// Alerts active at some time in `[from_ns, to_ns]`, newest first.
     fn alerts(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<Alert>, StoreError>;
     /// Site-track updates per cell of `cell_m` in a time range: `(ix, iy, count)` with
@@ -152,7 +156,18 @@ pub struct SqliteStore {
 /// Schema migrations, in order: the database's `user_version` is how many were applied.
 /// The first is the schema before versioning (`IF NOT EXISTS`, so databases made before
 /// it take it as they are). Append only.
-const MIGRATIONS: [&str; 4] = [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY];
+const MIGRATIONS: [&str; 5] = [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY, SAFETY];
+
+/// The robots' on-board safety levels, one row per change (the level holds until the
+/// robot's next row).
+const SAFETY: &str = "
+CREATE TABLE safety (
+    robot_id TEXT NOT NULL, run_id INTEGER NOT NULL, seq INTEGER NOT NULL, stamp_ns INTEGER NOT NULL,
+    level TEXT NOT NULL, reason TEXT NOT NULL, nearest_m REAL, speed_limit_mps REAL NOT NULL,
+    PRIMARY KEY (robot_id, run_id, seq)
+) WITHOUT ROWID;
+CREATE INDEX safety_by_stamp ON safety (stamp_ns);
+";
 
 /// Why an alert ended when its end was not seen, and the site-track ids reserved ahead
 /// (so no id is given twice, whatever a crash lost).
@@ -233,6 +248,19 @@ fn label_from(s: &str) -> Result<Label, StoreError> {
 /// A label's lower-case name (as in the CSV and the API) back to the label.
 pub fn parse_label(s: &str) -> Option<Label> {
     [Label::Unknown, Label::Person, Label::Vehicle, Label::Other].into_iter().find(|l| l.as_str() == s)
+}
+
+/// A safety level's name back to the level.
+pub fn parse_safety_level(s: &str) -> Option<SafetyLevel> {
+    [SafetyLevel::Clear, SafetyLevel::Caution, SafetyLevel::Stop].into_iter().find(|l| l.as_str() == s)
+}
+
+/// A safety reason's name back to the reason.
+pub fn parse_safety_reason(s: &str) -> Option<SafetyReason> {
+    use SafetyReason as R;
+    [R::None, R::Distance, R::TimeToContact, R::MovingObject, R::InputFault, R::Hold, R::CameraPerson, R::Warmup]
+        .into_iter()
+        .find(|r| r.as_str() == s)
 }
 
 /// A motion state's name back to the state.
@@ -355,6 +383,10 @@ impl Store for SqliteStore {
                 "INSERT OR REPLACE INTO alerts (track_id, robot_id, started_ns, ended_ns, min_distance_m, x, y, stamp_ns, end_reason)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?3, ?8)",
             )?;
+            let mut safety = tx.prepare_cached(
+                "INSERT OR IGNORE INTO safety (robot_id, run_id, seq, stamp_ns, level, reason, nearest_m, speed_limit_mps)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+            )?;
             let mut site = tx.prepare_cached(
                 "INSERT INTO site_tracks (track_id, stamp_ns, first_seen_ns, label, confidence, x, y, vx, vy,
                  cov_xx, cov_xy, cov_yy, state, half_width, robots)
@@ -426,6 +458,18 @@ impl Store for SqliteStore {
                             rows += insert_site_track(&mut site, t)?;
                         }
                     }
+                    Record::Safety(c) => {
+                        rows += safety.execute(params![
+                            c.robot_id.as_str(),
+                            c.run_id as i64,
+                            c.seq as i64,
+                            c.stamp_ns,
+                            c.level.as_str(),
+                            c.reason.as_str(),
+                            c.nearest_distance_m,
+                            c.speed_limit_mps
+                        ])? as u64;
+                    }
                 }
             }
         }
@@ -436,7 +480,7 @@ impl Store for SqliteStore {
     fn purge_before(&self, stamp_ns: i64) -> Result<u64, StoreError> {
         let conn = self.writer.lock().unwrap_or_else(|p| p.into_inner());
         let mut n = 0;
-        for table in ["frames", "observations", "site_tracks", "alerts"] {
+        for table in ["frames", "observations", "site_tracks", "alerts", "safety"] {
             n += conn.execute(&format!("DELETE FROM {table} WHERE stamp_ns < ?1"), [stamp_ns])? as u64;
         }
         Ok(n)
@@ -551,6 +595,42 @@ impl Store for SqliteStore {
             conn.query_row("SELECT value FROM meta WHERE key = 'site_track_ids_reserved'", [], |r| r.get(0)).optional()?;
         let max_id = max_site_track_id.unwrap_or(0).max(reserved.unwrap_or(0)).max(0) as u64;
         Ok(ResumeState { max_site_track_id: max_id, robots })
+    }
+
+    fn safety_changes(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<SafetyRecord>, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached(
+            "SELECT robot_id, run_id, seq, stamp_ns, level, reason, nearest_m, speed_limit_mps FROM safety
+             WHERE stamp_ns >= ?1 AND stamp_ns <= ?2 ORDER BY stamp_ns, robot_id LIMIT ?3",
+        )?;
+        let raw = stmt
+            .query_map(params![from_ns, to_ns, i64::try_from(limit).unwrap_or(i64::MAX)], |r| {
+                Ok((
+                    r.get::<_, String>(0)?,
+                    r.get::<_, i64>(1)?,
+                    r.get::<_, i64>(2)?,
+                    r.get::<_, i64>(3)?,
+                    r.get::<_, String>(4)?,
+                    r.get::<_, String>(5)?,
+                    r.get::<_, Option<f64>>(6)?,
+                    r.get::<_, f64>(7)?,
+                ))
+            })?
+            .collect::<Result<Vec<_>, _>>()?;
+        raw.into_iter()
+            .map(|(robot, run, seq, stamp_ns, level, reason, nearest, limit)| {
+                Ok(SafetyRecord {
+                    robot_id: Id::parse(&robot).ok_or(StoreError::Corrupt("safety.robot_id"))?,
+                    run_id: run as u64,
+                    seq: seq as u64,
+                    stamp_ns,
+                    level: parse_safety_level(&level).ok_or(StoreError::Corrupt("safety.level"))?,
+                    reason: parse_safety_reason(&reason).ok_or(StoreError::Corrupt("safety.reason"))?,
+                    nearest_distance_m: nearest,
+                    speed_limit_mps: limit,
+                })
+            })
+            .collect()
     }
 
     fn alerts(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<Alert>, StoreError> {
@@ -867,5 +947,30 @@ mod tests {
         let kept = seqs.len();
         assert!(seqs.windows(2).all(|w| w[1].1 == w[0].1 + 1), "one contiguous newest part, {kept} frames");
         assert_eq!(s.tokens().unwrap().len(), 1, "tokens are not history");
+    }
+
+    #[test]
+    fn safety_changes_are_stored_once_queried_by_time_and_purged() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = SqliteStore::open(dir.path()).unwrap();
+        let change = |robot: &str, seq: u64, level| SafetyRecord {
+            robot_id: id(robot),
+            run_id: 1,
+            seq,
+            stamp_ns: seq as i64 * 100,
+            level,
+            reason: SafetyReason::Distance,
+            nearest_distance_m: (level != SafetyLevel::Clear).then_some(0.4),
+            speed_limit_mps: 0.0,
+        };
+        let records = [change("r1", 1, SafetyLevel::Stop), change("r2", 2, SafetyLevel::Caution), change("r1", 3, SafetyLevel::Clear)];
+        let batch: Vec<Record> = records.iter().cloned().map(Record::Safety).collect();
+        assert_eq!(store.append(&batch).unwrap(), 3);
+        assert_eq!(store.append(&batch[..1]).unwrap(), 0, "the same change twice is one row");
+        assert_eq!(store.safety_changes(0, 1_000, 10).unwrap(), records);
+        assert_eq!(store.safety_changes(150, 1_000, 10).unwrap(), records[1..]);
+        assert_eq!(store.safety_changes(0, 1_000, 1).unwrap().len(), 1);
+        store.purge_before(250).unwrap();
+        assert_eq!(store.safety_changes(0, 1_000, 10).unwrap(), records[2..]);
     }
 }

@@ -98,6 +98,28 @@ async fn workers_reach_the_api_in_the_site_frame_fused_once_and_a_stopped_robot_
     eprintln!("history: {within} of {} person updates within 0.5 m of a worker", distances.len());
     assert!(within as f64 >= 0.7 * distances.len() as f64, "history: {within} of {} within 0.5 m", distances.len());
 
+    // The robots' own safety states reach the server: the latest in /robots, every change
+    // in /safety; the warm-up at the start of a run is a stop, so each robot has one.
+    let robots = get_json(&api, "/api/v1/robots");
+    for r in robots.as_array().unwrap() {
+        let level = r["safety"]["level"].as_str().unwrap_or_default();
+        assert!(["clear", "caution", "stop"].contains(&level), "{r}");
+        assert!(r["safety"]["speed_limit_mps"].as_f64().is_some(), "{r}");
+        assert!(r["stops"].as_u64().unwrap() >= 1, "{r}");
+    }
+    let report = get_json(&api, &format!("/api/v1/safety?from={from}"));
+    for robot in ["robot-1", "robot-2"] {
+        let row = report["robots"].as_array().unwrap().iter().find(|r| r["robot_id"] == robot).cloned();
+        let row = row.unwrap_or_else(|| panic!("{robot} in the safety report: {report}"));
+        assert!(row["stops"].as_u64().unwrap() >= 1 && row["stop_s"].as_f64().unwrap() > 0.0, "{row}");
+    }
+    let changes = report["changes"].as_array().unwrap();
+    assert!(changes.iter().all(|c| ["clear", "caution", "stop"].contains(&c["level"].as_str().unwrap())), "{report}");
+    assert_eq!(
+        changes.iter().filter(|c| c["level"] == "stop").count() as u64,
+        report["robots"].as_array().unwrap().iter().map(|r| r["stops"].as_u64().unwrap()).sum::<u64>()
+    );
+
     // One site track's trajectory.
     let id = items.last().unwrap()["id"].as_u64().unwrap();
     let trajectory = get_json(&api, &format!("/api/v1/tracks/{id}"));

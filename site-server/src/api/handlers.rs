@@ -9,11 +9,12 @@ use axum::response::{IntoResponse, Response};
 use sitetrack_proto::Id;
 
 use super::json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, RobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, RobotJson, SafetyReportJson, SiteTrackJson, TrackPageJson, TrajectoryJson,
+    robot_json, safety_report,
 };
 use super::params::{
-    AlertParams, ApiPath, ApiQuery, CsvParams, HeatmapParams, HistoryParams, LiveParams, TrajectoryParams, decode_cursor, encode_cursor,
-    parse_label_param, parse_limit, parse_range, parse_robot_param, parse_time, rfc3339,
+    AlertParams, ApiPath, ApiQuery, CsvParams, HeatmapParams, HistoryParams, LiveParams, SafetyParams, TrajectoryParams, decode_cursor,
+    encode_cursor, parse_label_param, parse_limit, parse_range, parse_robot_param, parse_time, rfc3339,
 };
 use super::{AppState, Problem, ProblemBody};
 use crate::store::{HistoryQuery, Store, StoreError};
@@ -125,6 +126,17 @@ pub(super) async fn alerts(State(s): State<AppState>, ApiQuery(q): ApiQuery<Aler
     }
     let rows = blocking(&s, move |store| store.alerts(from_ns, to_ns, limit)).await?;
     Ok(Json(rows.iter().map(AlertJson::from).collect()))
+}
+
+#[utoipa::path(get, path = "/api/v1/safety", params(SafetyParams),
+    responses((status = 200, body = SafetyReportJson), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+pub(super) async fn safety(State(s): State<AppState>, ApiQuery(q): ApiQuery<SafetyParams>) -> Result<Json<SafetyReportJson>, Problem> {
+    let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), s.clock.now_ns())?;
+    let limit = parse_limit(q.limit.as_deref(), 10_000, 100_000)?;
+    let mut rows = blocking(&s, move |store| store.safety_changes(from_ns, to_ns, limit + 1)).await?;
+    let truncated = rows.len() > limit;
+    rows.truncate(limit);
+    Ok(Json(safety_report(&rows, from_ns, to_ns, truncated)))
 }
 
 #[utoipa::path(get, path = "/api/v1/heatmap", params(HeatmapParams),

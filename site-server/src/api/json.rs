@@ -9,6 +9,7 @@ use crate::alerts::Alert;
 use crate::fusion::SiteTrack;
 use crate::ingest::RobotView;
 use crate::metrics::Metrics;
+use crate::store::SafetyRecord;
 
 /// A fused site-level track.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -118,6 +119,82 @@ pub struct RobotJson {
     pub clock_offset_ms: Option<f64>,
     /// Its stamps are moved into server time (its clock is off past the tolerance).
     pub clock_corrected: bool,
+    /// Its latest on-board safety state (none received yet: absent).
+    pub safety: Option<SafetyJson>,
+    /// Times its safety level went to `stop` since the server started.
+    pub stops: u64,
+}
+
+/// A robot's on-board safety state (advisory; computed on the robot).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SafetyJson {
+    /// `clear`, `caution` or `stop`.
+    pub level: String,
+    /// What set it: `none`, `distance`, `time_to_contact`, `moving_object`,
+    /// `camera_person`, `input_fault`, `warmup`, `hold`.
+    pub reason: String,
+    /// Since when the level holds, RFC 3339 (the robot's clock).
+    pub since: String,
+    /// The scan's stamp, ns since the UNIX epoch (the robot's clock).
+    pub stamp_ns: i64,
+    /// The nearest person's body to the robot's footprint, m.
+    pub nearest_distance_m: Option<f64>,
+    /// The shortest time to contact, s.
+    pub time_to_contact_s: Option<f64>,
+    /// The speed limit, m/s.
+    pub speed_limit_mps: f64,
+    /// The robot's speed, m/s.
+    pub robot_speed_mps: f64,
+    /// Persons within the caution distance.
+    pub persons_in_caution: u32,
+}
+
+/// One stored change of a robot's safety level.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SafetyChangeJson {
+    /// The robot.
+    pub robot_id: String,
+    /// Its agent run.
+    pub run_id: u64,
+    /// When, RFC 3339 (the robot's clock).
+    pub time: String,
+    /// When, ns since the UNIX epoch.
+    pub stamp_ns: i64,
+    /// The new level.
+    pub level: String,
+    /// What set it.
+    pub reason: String,
+    /// The nearest person's body to the footprint, m.
+    pub nearest_distance_m: Option<f64>,
+}
+
+/// Per robot over a time range: stops and time per level.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SafetyRobotJson {
+    /// The robot.
+    pub robot_id: String,
+    /// Changes into `stop` in the range.
+    pub stops: u64,
+    /// Seconds in `stop` within the range (from the changes; a level held until the next
+    /// change of the robot or the range's end).
+    pub stop_s: f64,
+    /// Seconds in `caution` within the range.
+    pub caution_s: f64,
+}
+
+/// `GET /safety`: the safety report of a time range.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SafetyReportJson {
+    /// Start of the range, RFC 3339.
+    pub from: String,
+    /// End of the range, RFC 3339.
+    pub to: String,
+    /// Per robot with a change in the range.
+    pub robots: Vec<SafetyRobotJson>,
+    /// The changes, oldest first.
+    pub changes: Vec<SafetyChangeJson>,
+    /// More changes than `limit` fell in the range (the figures cover the first `limit`).
+    pub truncated: bool,
 }
 
 /// JSON of a robot as the API shows it at `now_ns`.
@@ -143,6 +220,57 @@ pub fn robot_json(r: &RobotView, metrics: &Metrics, now_ns: i64, stale_after: st
         seq_gap_frames: c.seq_gap_frames,
         clock_offset_ms: r.clock_offset_ms,
         clock_corrected: r.clock_corrected,
+        safety: r.safety.map(|s| SafetyJson {
+            level: s.level.as_str().into(),
+            reason: s.reason.as_str().into(),
+            since: rfc3339(s.since_ns),
+            stamp_ns: s.stamp_ns,
+            nearest_distance_m: s.nearest_distance_m,
+            time_to_contact_s: s.time_to_contact_s,
+            speed_limit_mps: s.speed_limit_mps,
+            robot_speed_mps: s.robot_speed_mps,
+            persons_in_caution: s.persons_in_caution,
+        }),
+        stops: r.stops,
+    }
+}
+
+/// The safety report of `changes` (oldest first) over `[from_ns, to_ns]`.
+pub fn safety_report(changes: &[SafetyRecord], from_ns: i64, to_ns: i64, truncated: bool) -> SafetyReportJson {
+    let mut per: std::collections::BTreeMap<&str, (u64, f64, f64)> = std::collections::BTreeMap::new();
+    for (k, c) in changes.iter().enumerate() {
+        let end = changes[k + 1..].iter().find(|n| n.robot_id == c.robot_id).map_or(to_ns, |n| n.stamp_ns);
+        let held_s = (end.min(to_ns) - c.stamp_ns).max(0) as f64 * 1e-9;
+        let e = per.entry(c.robot_id.as_str()).or_default();
+        match c.level {
+            sitetrack_proto::SafetyLevel::Stop => {
+                e.0 += 1;
+                e.1 += held_s;
+            }
+            sitetrack_proto::SafetyLevel::Caution => e.2 += held_s,
+            sitetrack_proto::SafetyLevel::Clear => {}
+        }
+    }
+    SafetyReportJson {
+        from: rfc3339(from_ns),
+        to: rfc3339(to_ns),
+        robots: per
+            .into_iter()
+            .map(|(robot, (stops, stop_s, caution_s))| SafetyRobotJson { robot_id: robot.into(), stops, stop_s, caution_s })
+            .collect(),
+        changes: changes
+            .iter()
+            .map(|c| SafetyChangeJson {
+                robot_id: c.robot_id.to_string(),
+                run_id: c.run_id,
+                time: rfc3339(c.stamp_ns),
+                stamp_ns: c.stamp_ns,
+                level: c.level.as_str().into(),
+                reason: c.reason.as_str().into(),
+                nearest_distance_m: c.nearest_distance_m,
+            })
+            .collect(),
+        truncated,
     }
 }
 

@@ -28,8 +28,8 @@ use utoipa::OpenApi;
 pub use guard::{Access, HttpLimits};
 pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PoseJson, ProbeJson, RobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson,
-    robot_json,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PoseJson, ProbeJson, RobotJson, SafetyChangeJson, SafetyJson, SafetyReportJson,
+    SafetyRobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json, safety_report,
 };
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};
@@ -167,6 +167,7 @@ fn api_routes() -> Routes {
         .route(Method::GET, "/api/v1/tracks.csv", Access::Needs(Scope::Export), get(handlers::tracks_csv))
         .route(Method::GET, "/api/v1/alerts", Access::Needs(Scope::Read), get(handlers::alerts))
         .route(Method::GET, "/api/v1/heatmap", Access::Needs(Scope::Read), get(handlers::heatmap))
+        .route(Method::GET, "/api/v1/safety", Access::Needs(Scope::Read), get(handlers::safety))
         .route(Method::GET, "/api/v1/stream", Access::Needs(Scope::Read), get(stream::live_stream))
         .route(Method::GET, "/api/v1/openapi.json", Access::Open, get(handlers::openapi_json))
         .route(Method::GET, "/metrics", Access::Needs(Scope::Read), get(handlers::metrics))
@@ -186,6 +187,7 @@ fn api_routes() -> Routes {
         handlers::tracks_csv,
         handlers::alerts,
         handlers::heatmap,
+        handlers::safety,
         stream::live_stream,
         handlers::openapi_json,
         handlers::metrics
@@ -202,7 +204,11 @@ fn api_routes() -> Routes {
         TrajectoryJson,
         AlertJson,
         HeatmapJson,
-        SnapshotJson
+        SnapshotJson,
+        SafetyJson,
+        SafetyReportJson,
+        SafetyRobotJson,
+        SafetyChangeJson
     ))
 )]
 struct ApiDoc;

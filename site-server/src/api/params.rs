@@ -108,6 +108,19 @@ pub struct AlertParams {
     pub limit: Option<String>,
 }
 
+/// `GET /safety`.
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct SafetyParams {
+    /// Start, RFC 3339 (default: one hour before `to`).
+    pub from: Option<String>,
+    /// End, RFC 3339 (default: now).
+    pub to: Option<String>,
+    /// At most this many changes, 1..=100000 (default 10000), oldest first.
+    pub limit: Option<String>,
+}
+
 /// `GET /heatmap`.
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
