@@ -105,6 +105,15 @@ try {
   await page.waitForFunction(() => Number(document.getElementById("map").dataset.persons) >= 1, null, { timeout: 40000 });
   // The robot panel and the table fill.
   await page.waitForSelector('#robots tr[data-robot="robot-1"][data-state="online"]', { timeout: 10000 });
+  // The robots' own safety output: a level in the robot panel, and a halo on the map
+  // while a robot is in caution or stop (robot-1 walks the corridor beside worker 1).
+  await page.waitForSelector('#robots tr[data-robot="robot-1"]:not([data-safety="none"])', { timeout: 20000 });
+  await page.waitForFunction(() => {
+    const m = document.getElementById("map").dataset;
+    return Number(m.haloStop || 0) + Number(m.haloCaution || 0) >= 1;
+  }, null, { timeout: 60000 });
+  const safetyCell = await page.locator('#robots tr[data-robot="robot-1"] td:nth-child(3)').textContent();
+  assert.match(safetyCell, /^(clear|caution|stop).* stops$/, `safety cell: ${safetyCell}`);
   await page.waitForSelector("#tracks tbody tr", { timeout: 10000 });
   const rows = await page.locator("#tracks tbody tr").count();
   assert.ok(rows >= 1, "track table rows");

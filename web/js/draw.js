@@ -100,15 +100,28 @@ export function keepApart(boxes) {
   });
 }
 
-/// Draws the robots, and their names where they do not cover one another (`keepApart`).
-/// Returns the names drawn.
+/// Draws the robots, a halo around those whose own safety level is caution or stop
+/// (counted in the canvas's `data-halo-*`), and their names where they do not cover one
+/// another (`keepApart`). Returns the names drawn.
 function drawRobots() {
   const names = [];
+  const halos = { caution: 0, stop: 0 };
   ctx.font = "11px system-ui";
   for (const r of state.robots) {
     if (!r.pose) continue;
     const [sx, sy] = toScreen(r.pose.x, r.pose.y);
     const c = r.state === "online" ? css("--online") : r.state === "stale" ? css("--stale") : css("--offline");
+    // A halo in the colour of the robot's own safety level (caution, stop), while online.
+    const level = r.state === "online" && r.safety ? r.safety.level : "clear";
+    if (level !== "clear") {
+      ctx.save();
+      ctx.strokeStyle = css(level === "stop" ? "--alert" : "--stale");
+      ctx.lineWidth = level === "stop" ? 4 : 2;
+      ctx.globalAlpha = 0.8;
+      ctx.beginPath(); ctx.arc(sx, sy, 17, 0, 2 * Math.PI); ctx.stroke();
+      ctx.restore();
+      halos[level] += 1;
+    }
     ctx.save();
     ctx.translate(sx, sy);
     ctx.rotate(-r.pose.yaw_rad);
@@ -125,6 +138,8 @@ function drawRobots() {
     ctx.fillStyle = n.colour;
     ctx.fillText(n.text, n.x, n.y + 11);
   });
+  ctx.canvas.dataset.haloStop = String(halos.stop);
+  ctx.canvas.dataset.haloCaution = String(halos.caution);
   return keep.filter(Boolean).length;
 }
 

@@ -30,10 +30,15 @@ export function renderRobots() {
     const tr = document.createElement("tr");
     tr.dataset.robot = r.robot_id;
     tr.dataset.state = r.state;
+    const s = r.safety;
+    tr.dataset.safety = s ? s.level : "none";
+    const near = s && s.nearest_distance_m != null ? ` ${s.nearest_distance_m.toFixed(1)} m` : "";
+    const safety = s ? `${s.level}${near} \u2264${s.speed_limit_mps.toFixed(1)} m/s \u00b7 ${r.stops} stops` : "–";
     const latency = r.latency_ms == null ? "–" : `${r.latency_ms.toFixed(0)} ms` + (r.pipeline_ms == null ? "" : ` (+${r.pipeline_ms.toFixed(1)})`);
     tr.append(
       td(r.robot_id),
       td(r.state, `state-${r.state}`),
+      td(safety, s ? `safety-${s.level}` : ""),
       td(ago(r.last_seen_ns)),
       td(r.frame_rate_hz == null ? "–" : `${r.frame_rate_hz.toFixed(1)} Hz`),
       td(latency),
