@@ -434,13 +434,8 @@ impl Pipeline {
         let tracks = self.tracker.reports();
         let g = &self.config.grid;
         let band = (g.floor_z_m + g.min_height_m, g.floor_z_m + g.max_height_m);
-        let body_points = frame
-            .points_in_map
-            .iter()
-            .map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
-            .filter(|p| p.iter().all(|v| v.is_finite()) && p[2] >= band.0 && p[2] <= band.1)
-            .filter(|p| !body.as_ref().is_some_and(|b| b.contains(p[0], p[1], p[2])));
-        let camera = self.safety.camera_person(frame.stamp_ns, pose, &camera_from_map, body_points, &azimuth_boxes);
+        let camera =
+            self.safety.camera_person(frame.stamp_ns, pose, &camera_from_map, frame.points_in_map, band, body.as_ref(), &azimuth_boxes);
         let safety = self.safety.update(frame.stamp_ns, pose, &tracks, &self.objects, camera);
         Ok(FrameOutput { stamp_ns: frame.stamp_ns, objects: self.objects.clone(), labelled_objects, tracks, safety })
     }

@@ -79,6 +79,9 @@ pub struct SafetyConfig {
     pub camera_person: bool,
     /// Points a camera person needs.
     pub camera_min_points: u32,
+    /// Points of a scan the camera-person test looks at, at most (an even sample of a
+    /// larger scan: a person beside the robot leaves far more than `camera_min_points`).
+    pub camera_max_points: u32,
     /// A camera person the detector loses stays one this long while as many points
     /// remain within `camera_hold_radius_m` of where he was, ms.
     pub camera_hold_ms: u64,
@@ -115,6 +118,7 @@ impl Default for SafetyConfig {
             fault_level: SafetyLevel::Stop,
             camera_person: true,
             camera_min_points: 3,
+            camera_max_points: 16384,
             camera_hold_ms: 1500,
             camera_hold_radius_m: 0.4,
             camera_below_horizon: true,
@@ -134,10 +138,10 @@ impl SafetyConfig {
             return bad("safety.footprint_m", "must enclose an area");
         }
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
-        if !nonneg(self.stop_distance_m) || !(self.caution_distance_m.is_finite() && self.caution_distance_m > self.stop_distance_m) {
+        if !(nonneg(self.stop_distance_m) && self.caution_distance_m.is_finite() && self.caution_distance_m > self.stop_distance_m) {
             return bad("safety.caution_distance_m", "must be finite and above stop_distance_m >= 0");
         }
-        if !nonneg(self.stop_ttc_s) || !(self.caution_ttc_s.is_finite() && self.caution_ttc_s >= self.stop_ttc_s) {
+        if !(nonneg(self.stop_ttc_s) && self.caution_ttc_s.is_finite() && self.caution_ttc_s >= self.stop_ttc_s) {
             return bad("safety.caution_ttc_s", "must be finite and at least stop_ttc_s >= 0");
         }
         if !nonneg(self.camera_hold_radius_m) {
@@ -149,7 +153,7 @@ impl SafetyConfig {
         if !nonneg(self.hysteresis_m) || !nonneg(self.uncertainty_sigmas) {
             return bad("safety.hysteresis_m", "hysteresis_m and uncertainty_sigmas must be >= 0");
         }
-        if !(self.max_speed_mps.is_finite() && self.max_speed_mps > 0.0) || !(0.0..=self.max_speed_mps).contains(&self.caution_speed_mps) {
+        if !(self.max_speed_mps.is_finite() && self.max_speed_mps > 0.0 && (0.0..=self.max_speed_mps).contains(&self.caution_speed_mps)) {
             return bad("safety.caution_speed_mps", "must be in [0, max_speed_mps] with max_speed_mps > 0");
         }
         if !(self.velocity_smoothing > 0.0 && self.velocity_smoothing <= 1.0) {
@@ -219,6 +223,8 @@ pub struct SafetyMonitor {
     first_stamp_ns: Option<i64>,
     /// When and where (map frame) the last camera person was.
     camera_seen: Option<(i64, Vector2<f64>)>,
+    /// The frame's points near the footprint (map point, LiDAR-frame xy), reused.
+    near: Vec<([f64; 3], Vector2<f64>)>,
 }
 
 impl SafetyMonitor {
@@ -232,6 +238,7 @@ impl SafetyMonitor {
             velocity: Vector2::zeros(),
             first_stamp_ns: None,
             camera_seen: None,
+            near: Vec::new(),
         }
     }
 
@@ -391,15 +398,22 @@ impl SafetyMonitor {
     /// inside the stop distance of the footprint, when at least `camera_min_points` are.
     /// A camera person stays one for `camera_hold_ms` while as many points remain within
     /// `camera_hold_radius_m` of where it was, when the detector loses him (a worker bent
-    /// over at a wall). `points` are map-frame, at a person's heights, off the robot's own
-    /// body; `boxes` the frame's boxes; `camera_from_map` the camera's pose. Pass the
-    /// result to [`SafetyMonitor::update`].
+    /// over at a wall). `points` are the scan's, map frame; those between `band` (map z)
+    /// and off the robot's own `body` count; `boxes` are the frame's boxes;
+    /// `camera_from_map` the camera's pose. Pass the result to [`SafetyMonitor::update`].
+    ///
+    /// Cost: at most `camera_max_points` points of the scan are looked at (an even sample
+    /// of a larger scan), each first by cheap tests (height, a circle about the LiDAR, the
+    /// footprint's bounding box grown by the stop distance).
+    #[allow(clippy::too_many_arguments)]
     pub fn camera_person(
         &mut self,
         stamp_ns: i64,
         map_from_lidar: &Isometry3<f64>,
         camera_from_map: &Isometry3<f64>,
-        points: impl Iterator<Item = [f64; 3]>,
+        points: &[[f32; 3]],
+        band: (f64, f64),
+        body: Option<&crate::grid::OwnBody>,
         boxes: &[crate::camera::AzimuthBox],
     ) -> Option<Hazard> {
         let c = &self.config;
@@ -407,37 +421,70 @@ impl SafetyMonitor {
             return None;
         }
         let low = |b: &&crate::camera::AzimuthBox| !c.camera_below_horizon || b.elevations.is_none_or(|([_, bottom], _)| bottom < 0.0);
-        let boxes: Vec<_> = boxes.iter().filter(|b| c.labels.contains(&b.label)).filter(low).collect();
+        // Per person box: its centre's direction and the cosine of its half-width, so a
+        // point is tested with a dot product instead of an arctangent.
+        let cones: Vec<(f64, f64, f64, Option<crate::camera::RangeGate>)> = boxes
+            .iter()
+            .filter(|b| c.labels.contains(&b.label))
+            .filter(low)
+            .map(|b| (b.center_rad.cos(), b.center_rad.sin(), b.half_width_rad.min(std::f64::consts::PI).cos(), b.range))
+            .collect();
         let held = self.camera_seen.filter(|(then, _)| stamp_ns - then <= c.camera_hold_ms as i64 * 1_000_000).map(|(_, at)| at);
-        if boxes.is_empty() && held.is_none() {
+        if cones.is_empty() && held.is_none() {
             return None;
         }
         let t = map_from_lidar.translation.vector;
         let yaw = map_from_lidar.rotation.euler_angles().2;
         let frame = PlanarFrame { origin: Vector2::new(t.x, t.y), cos: yaw.cos(), sin: yaw.sin() };
         let reach = c.stop_distance_m;
-        let radius = c.footprint_m.iter().map(|v| v[0].hypot(v[1])).fold(0.0, f64::max) + reach;
-        let (mut seen, mut seen_sum, mut best_seen) = (0u32, Vector2::zeros(), None::<Hazard>);
-        let (mut kept, mut best_kept) = (0u32, None::<Hazard>);
-        for [x, y, z] in points {
-            let p = Vector2::new(x, y);
-            if (p - frame.origin).norm_squared() > radius * radius {
+        let (lo, hi) = c.footprint_m.iter().fold(([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]), |(lo, hi), v| {
+            ([lo[0].min(v[0]), lo[1].min(v[1])], [hi[0].max(v[0]), hi[1].max(v[1])])
+        });
+        let (lo, hi) = ([lo[0] - reach, lo[1] - reach], [hi[0] + reach, hi[1] + reach]);
+        // A circle about the LiDAR that holds the grown box: the first, cheapest test.
+        let r2 = lo.iter().chain(&hi).fold(0.0f64, |m, v| m.max(v.abs())).powi(2) * 2.0;
+        let (ox, oy, r2) = (frame.origin.x as f32, frame.origin.y as f32, r2 as f32);
+        let (z_lo, z_hi) = (band.0 as f32, band.1 as f32);
+        self.near.clear();
+        let stride = points.len().div_ceil(c.camera_max_points.max(1) as usize).max(1);
+        for p in points.iter().step_by(stride) {
+            // The floor first: most of the returns near a robot are floor.
+            let (dx, dy) = (p[0] - ox, p[1] - oy);
+            if !(p[2] >= z_lo && p[2] <= z_hi) || dx * dx + dy * dy > r2 {
                 continue;
             }
-            let d = frame.distance_to(&c.footprint_m, p);
+            let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let local = frame.to_lidar(Vector2::new(x - frame.origin.x, y - frame.origin.y));
+            // NaN fails every comparison: non-finite points drop out here.
+            if !(local.x >= lo[0] && local.x <= hi[0] && local.y >= lo[1] && local.y <= hi[1] && z >= band.0 && z <= band.1) {
+                continue;
+            }
+            if body.is_some_and(|b| b.contains(x, y, z)) {
+                continue;
+            }
+            self.near.push(([x, y, z], local));
+        }
+        let (mut seen, mut seen_sum, mut best_seen) = (0u32, Vector2::zeros(), None::<Hazard>);
+        let (mut kept, mut best_kept) = (0u32, None::<Hazard>);
+        for &([x, y, z], local) in &self.near {
+            let d = footprint_distance(&c.footprint_m, local).0;
             if d >= reach {
                 continue;
             }
+            let p = Vector2::new(x, y);
             let hazard = Hazard { track_id: None, label: Label::Person, x, y, distance_m: d };
-            let (azimuth, range) = crate::camera::camera_azimuth(camera_from_map, x, y, z);
-            let covered = boxes.iter().any(|b| {
-                crate::geometry::azimuth_distance(azimuth, b.center_rad) <= b.half_width_rad && b.range.is_none_or(|g| g.admits(range))
-            });
-            if covered {
-                seen += 1;
-                seen_sum += p;
-                if best_seen.is_none_or(|h| d < h.distance_m) {
-                    best_seen = Some(hazard);
+            if !cones.is_empty() {
+                let q = camera_from_map * nalgebra::Point3::new(x, y, z);
+                let range = q.x.hypot(q.y);
+                let covered = cones
+                    .iter()
+                    .any(|&(cx, cy, cos_half, gate)| q.x * cx + q.y * cy >= range * cos_half && gate.is_none_or(|g| g.admits(range)));
+                if covered {
+                    seen += 1;
+                    seen_sum += p;
+                    if best_seen.is_none_or(|h| d < h.distance_m) {
+                        best_seen = Some(hazard);
+                    }
                 }
             }
             if held.is_some_and(|at| (p - at).norm() <= c.camera_hold_radius_m) {
@@ -529,7 +576,7 @@ struct PlanarFrame {
 }
 
 impl PlanarFrame {
-    fn to_lidar(&self, v: Vector2<f64>) -> Vector2<f64> {
+    fn to_lidar(self, v: Vector2<f64>) -> Vector2<f64> {
         Vector2::new(self.cos * v.x + self.sin * v.y, -self.sin * v.x + self.cos * v.y)
     }
 
@@ -568,12 +615,12 @@ fn footprint_distance(poly: &[[f64; 2]], p: Vector2<f64>) -> (f64, Vector2<f64>)
         let ab = b - a;
         let k = ((p - a).dot(&ab) / ab.norm_squared().max(1e-12)).clamp(0.0, 1.0);
         let q = a + ab * k;
-        let d = (p - q).norm();
-        if d < best.0 {
-            best = (d, q);
+        let d2 = (p - q).norm_squared();
+        if d2 < best.0 {
+            best = (d2, q);
         }
     }
-    if inside { (0.0, p) } else { best }
+    if inside { (0.0, p) } else { (best.0.sqrt(), best.1) }
 }
 
 /// Signed area (shoelace), m^2.
@@ -602,6 +649,9 @@ mod tests {
     use nalgebra::{Translation3, UnitQuaternion};
 
     const MS: i64 = 1_000_000;
+
+    /// Heights of a person's body, map z.
+    const BAND: (f64, f64) = (0.1, 2.0);
 
     /// The defaults without the start-up stop, so a test's first frame is judged alone.
     fn calm() -> SafetyConfig {
@@ -771,10 +821,10 @@ mod tests {
         // The camera sits on the LiDAR, axes aligned: azimuth atan2(y, x) in the map.
         let camera_from_map = lidar.inverse();
         // A worker at a wall 0.3 m in front of the robot: points at x = 0.75..0.8.
-        let worker: Vec<[f64; 3]> = (0..6).map(|k| [0.75 + 0.01 * k as f64, -0.05 + 0.02 * k as f64, 1.0]).collect();
+        let worker: Vec<[f32; 3]> = (0..6).map(|k| [0.75 + 0.01 * k as f32, -0.05 + 0.02 * k as f32, 1.0]).collect();
         let ahead = AzimuthBox::new(0.0, 0.2, Label::Person, 0.9);
         let h = SafetyMonitor::new(c.clone())
-            .camera_person(0, &lidar, &camera_from_map, worker.iter().copied(), &[ahead])
+            .camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[ahead])
             .expect("a camera person");
         assert!((h.distance_m - 0.3).abs() < 1e-9 && h.track_id.is_none(), "{h:?}");
         let o = SafetyMonitor::new(c.clone()).update(0, &lidar, &[], &[], Some(h));
@@ -782,33 +832,31 @@ mod tests {
         // A box on another bearing, a non-person box, a range gate that puts the person
         // farther away, or too few points: nothing.
         let behind = AzimuthBox::new(3.0, 0.2, Label::Person, 0.9);
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, worker.iter().copied(), &[behind]).is_none());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[behind]).is_none());
         let machine = AzimuthBox::new(0.0, 0.2, Label::Vehicle, 0.9);
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, worker.iter().copied(), &[machine]).is_none());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[machine]).is_none());
         let far = AzimuthBox { range: Some(RangeGate { near_m: 3.0, far_m: 5.0 }), ..ahead };
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, worker.iter().copied(), &[far]).is_none());
-        assert!(
-            SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, worker.iter().take(2).copied(), &[ahead]).is_none()
-        );
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[far]).is_none());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker[..2], BAND, None, &[ahead]).is_none());
         // A box whose bottom is above the camera's horizon is a picture on the wall, not a
         // person beside the robot; reaching below it, or cut by the image's edge, it is.
         let picture = AzimuthBox { elevations: Some(([0.9, 0.2], false)), ..ahead };
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, worker.iter().copied(), &[picture]).is_none());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[picture]).is_none());
         let legs = AzimuthBox { elevations: Some(([0.9, -0.6], true)), ..ahead };
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, worker.iter().copied(), &[legs]).is_some());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[legs]).is_some());
         let any = SafetyConfig { camera_below_horizon: false, ..c.clone() };
-        assert!(SafetyMonitor::new(any).camera_person(0, &lidar, &camera_from_map, worker.iter().copied(), &[picture]).is_some());
+        assert!(SafetyMonitor::new(any).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[picture]).is_some());
         // The detector loses him (he bends over): he stays a camera person while his points
         // stay, for camera_hold_ms; points elsewhere do not keep him.
         let mut m = SafetyMonitor::new(c.clone());
-        assert!(m.camera_person(0, &lidar, &camera_from_map, worker.iter().copied(), &[ahead]).is_some());
-        assert!(m.camera_person(1_000 * MS, &lidar, &camera_from_map, worker.iter().copied(), &[]).is_some());
-        let elsewhere: Vec<[f64; 3]> = worker.iter().map(|p| [p[0], p[1] + 0.6, p[2]]).collect();
-        assert!(m.camera_person(1_200 * MS, &lidar, &camera_from_map, elsewhere.into_iter(), &[]).is_none());
-        assert!(m.camera_person(1_600 * MS, &lidar, &camera_from_map, worker.iter().copied(), &[]).is_none(), "held 1.5 s at most");
+        assert!(m.camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[ahead]).is_some());
+        assert!(m.camera_person(1_000 * MS, &lidar, &camera_from_map, &worker, BAND, None, &[]).is_some());
+        let elsewhere: Vec<[f32; 3]> = worker.iter().map(|p| [p[0], p[1] + 0.6, p[2]]).collect();
+        assert!(m.camera_person(1_200 * MS, &lidar, &camera_from_map, &elsewhere, BAND, None, &[]).is_none());
+        assert!(m.camera_person(1_600 * MS, &lidar, &camera_from_map, &worker, BAND, None, &[]).is_none(), "held 1.5 s at most");
         // Points beyond the stop distance are the tracker's business.
-        let beyond: Vec<[f64; 3]> = worker.iter().map(|p| [p[0] + 0.5, p[1], p[2]]).collect();
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, beyond.into_iter(), &[ahead]).is_none());
+        let beyond: Vec<[f32; 3]> = worker.iter().map(|p| [p[0] + 0.5, p[1], p[2]]).collect();
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &beyond, BAND, None, &[ahead]).is_none());
     }
 
     #[test]

@@ -761,7 +761,7 @@ impl Ingest {
             robot_speed_mps: s.robot_speed_mps,
             persons_in_caution: s.persons_in_caution,
         });
-        changed.then(|| SafetyRecord {
+        changed.then_some(SafetyRecord {
             robot_id: s.robot_id,
             run_id: s.run_id,
             seq: s.seq,
