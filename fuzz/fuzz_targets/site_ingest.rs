@@ -1,8 +1,8 @@
 //! Bytes as a stream of TrackFrames (raw payloads, and frames built from the bytes'
 //! numbers, absurd values included) from two configured robots and an unknown one, with
-//! liveliness changes and ticks, through the site server's ingest checks, site fusion and
-//! proximity alerts as they run (`sitetrack-site`): no panic, and every site track,
-//! every stored record and every alert finite.
+//! liveliness changes, ticks and safety states, through the site server's ingest checks,
+//! site fusion and proximity alerts as they run (`sitetrack-site`): no panic, and every
+//! site track, every stored record, every alert and every safety state kept finite.
 #![no_main]
 
 use std::sync::Arc;
@@ -98,6 +98,27 @@ fn frame(b: &mut Bytes<'_>, robot: &str, now_ns: i64) -> Vec<u8> {
     .encode()
 }
 
+fn safety(b: &mut Bytes<'_>, robot: &str) -> Vec<u8> {
+    let level = [wire::SafetyLevel::Clear, wire::SafetyLevel::Caution, wire::SafetyLevel::Stop][usize::from(b.u8() % 3)];
+    wire::SafetyState {
+        site_id: id("site"),
+        robot_id: id(robot),
+        run_id: 1 + u64::from(b.u8() % 3),
+        seq: u64::from(b.u16()),
+        stamp_ns: b.u64() as i64,
+        level,
+        reason: wire::SafetyReason::Distance,
+        nearest_distance_m: (b.u8() % 2 == 0).then(|| b.f64()),
+        nearest_track_id: None,
+        nearest_position: [b.f64(), b.f64()],
+        time_to_contact_s: (b.u8() % 2 == 0).then(|| b.f64()),
+        speed_limit_mps: b.f64(),
+        robot_speed_mps: b.f64(),
+        persons_in_caution: u32::from(b.u8()),
+    }
+    .encode()
+}
+
 fuzz_target!(|data: &[u8]| {
     let setup = IngestSetup {
         site: id("site"),
@@ -118,7 +139,7 @@ fuzz_target!(|data: &[u8]| {
         let op = b.u8();
         let robot = ROBOTS[usize::from(op / 8) % ROBOTS.len()];
         let key = format!("sitetrack/site/robot/{robot}/tracks");
-        let result = match op % 8 {
+        let result = match op % 10 {
             0 => {
                 let n = usize::from(b.u16() % 512);
                 let raw = b.slice(n).to_vec();
@@ -134,6 +155,24 @@ fuzz_target!(|data: &[u8]| {
             }
             3 => {
                 ingest.tick(now_ns);
+                continue;
+            }
+            4 | 5 => {
+                // A safety state: raw bytes, or one built from the bytes' numbers.
+                let payload = if op % 10 == 4 {
+                    let n = usize::from(b.u16() % 256);
+                    b.slice(n).to_vec()
+                } else {
+                    safety(&mut b, robot)
+                };
+                if let Some(change) = ingest.safety(&format!("sitetrack/site/robot/{robot}/safety"), &payload, now_ns) {
+                    assert!(change.speed_limit_mps.is_finite() && change.nearest_distance_m.is_none_or(f64::is_finite), "{change:?}");
+                }
+                for r in ingest.robots() {
+                    if let Some(s) = r.safety {
+                        assert!(s.speed_limit_mps.is_finite() && s.robot_speed_mps.is_finite(), "{s:?}");
+                    }
+                }
                 continue;
             }
             _ => {
