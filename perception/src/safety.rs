@@ -3,6 +3,9 @@
 //! robot's and the track's velocities, a level `clear` / `caution` / `stop` with
 //! hysteresis, and the speed limit that follows from it.
 //!
+//! Untracked hazards (moving objects, camera persons) are taken nearer by what the robot
+//! walks in `lookahead_ms`.
+//!
 //! Who counts: confirmed tracks labelled as `[safety] labels` says (persons), moving
 //! tracks the camera has not labelled yet when `moving_unknown` says so (always in
 //! LiDAR-only mode), and, for the stop distance only, moving objects the tracker has not
@@ -328,7 +331,10 @@ impl SafetyMonitor {
                 if tracks.iter().any(|tr| (Vector2::new(tr.x, tr.y) - p).norm() <= tr.half_width + o.half_width + 0.3) {
                     continue;
                 }
-                let d = (frame.distance_to(&c.footprint_m, p) - o.half_width).max(0.0);
+                // Where the robot will be after `lookahead_ms` (the object's own motion is
+                // not known without a track).
+                let approach = self.velocity.norm() * lookahead;
+                let d = (frame.distance_to(&c.footprint_m, p) - o.half_width - approach).max(0.0);
                 if d < c.stop_distance_m {
                     if nearest.is_none() || nearest.is_some_and(|n| n.track_id.is_none() && d < n.distance_m) {
                         nearest = Some(Hazard { track_id: None, label: Label::Unknown, x: o.x, y: o.y, distance_m: d });
@@ -436,7 +442,9 @@ impl SafetyMonitor {
         let t = map_from_lidar.translation.vector;
         let yaw = map_from_lidar.rotation.euler_angles().2;
         let frame = PlanarFrame { origin: Vector2::new(t.x, t.y), cos: yaw.cos(), sin: yaw.sin() };
-        let reach = c.stop_distance_m;
+        // What the robot walks up to in `lookahead_ms` counts as reached already.
+        let approach = self.velocity.norm() * c.lookahead_ms as f64 * 1e-3;
+        let reach = c.stop_distance_m + approach;
         let (lo, hi) = c.footprint_m.iter().fold(([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]), |(lo, hi), v| {
             ([lo[0].min(v[0]), lo[1].min(v[1])], [hi[0].max(v[0]), hi[1].max(v[1])])
         });
@@ -472,7 +480,7 @@ impl SafetyMonitor {
                 continue;
             }
             let p = Vector2::new(x, y);
-            let hazard = Hazard { track_id: None, label: Label::Person, x, y, distance_m: d };
+            let hazard = Hazard { track_id: None, label: Label::Person, x, y, distance_m: (d - approach).max(0.0) };
             if !cones.is_empty() {
                 let q = camera_from_map * nalgebra::Point3::new(x, y, z);
                 let range = q.x.hypot(q.y);
@@ -857,6 +865,25 @@ mod tests {
         // Points beyond the stop distance are the tracker's business.
         let beyond: Vec<[f32; 3]> = worker.iter().map(|p| [p[0] + 0.5, p[1], p[2]]).collect();
         assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &beyond, BAND, None, &[ahead]).is_none());
+    }
+
+    #[test]
+    fn untracked_hazards_count_what_the_robot_walks_in_the_lookahead() {
+        use crate::camera::AzimuthBox;
+        // A worker at a wall, his nearest point 0.6 m ahead of the front edge.
+        let worker: Vec<[f32; 3]> = (0..6).map(|k| [10.0 + 0.01 * k as f32, -0.05 + 0.02 * k as f32, 1.0]).collect();
+        let ahead = AzimuthBox::new(0.0, 0.2, Label::Person, 0.9);
+        let (standing, walking) = (pose(10.0 - 0.45 - 0.6, 0.0, 0.0), |k: i64| pose(10.0 - 0.45 - 0.6 - 0.1 * (4 - k) as f64, 0.0, 0.0));
+        // The robot standing: beyond the stop distance.
+        let mut m = SafetyMonitor::new(calm());
+        assert!(m.camera_person(0, &standing, &standing.inverse(), &worker, BAND, None, &[ahead]).is_none());
+        // Walking at 1 m/s: in 200 ms it is 0.4 m away, inside.
+        let mut m = SafetyMonitor::new(calm());
+        for k in 0..4 {
+            m.update(k * 100 * MS, &walking(k), &[], &[], None);
+        }
+        let h = m.camera_person(400 * MS, &walking(4), &walking(4).inverse(), &worker, BAND, None, &[ahead]).expect("stop ahead of time");
+        assert!(h.distance_m < 0.5, "{h:?}");
     }
 
     #[test]

@@ -477,6 +477,9 @@ fn write_outputs(dir: &Path, exp: &Experiment, metrics: &[Scores], report: &serd
             eval::write_track_csv_rows(&mut csv, t.stamp_ns, "robot-1", tracks)?;
         }
         csv.flush()?;
+        let mut safety = create(dir.join(format!("safety_{}.csv", run.name)))?;
+        eval::write_safety_csv(&mut safety, exp, run)?;
+        safety.flush()?;
     }
     // Figures compare the paper's two modes.
     let pick: Vec<usize> =

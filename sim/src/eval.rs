@@ -378,6 +378,41 @@ pub fn score(exp: &Experiment, run: &ModeRun, cfg: &ScoreConfig) -> Scores {
     m
 }
 
+/// Header of [`write_safety_csv`].
+pub const SAFETY_CSV_HEADER: &str =
+    "stamp_ns,level,reason,nearest_track_id,nearest_distance_m,time_to_contact_s,speed_limit_mps,true_gap_m,true_gap_visible";
+
+/// One row per frame: the run's safety output beside the truth (the nearest worker's
+/// body to the true footprint, and whether the LiDAR sees him), for finding where a stop
+/// was missed or made in vain.
+pub fn write_safety_csv(out: &mut impl Write, exp: &Experiment, run: &ModeRun) -> std::io::Result<()> {
+    writeln!(out, "{SAFETY_CSV_HEADER}")?;
+    let c = &run.safety_config;
+    let radius = exp.sim.scene.structure.worker_radius_m;
+    let opt = |v: Option<f64>| v.map_or_else(String::new, |v| format!("{v:.3}"));
+    for (truth, s) in exp.truth.iter().zip(&run.safety) {
+        let nearest = truth
+            .workers
+            .iter()
+            .map(|w| (footprint_gap(&c.footprint_m, &truth.true_map_from_lidar, w.x, w.y, radius), w.visible))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        writeln!(
+            out,
+            "{},{},{},{},{},{},{:.3},{},{}",
+            truth.stamp_ns,
+            s.level.as_str(),
+            s.reason.as_str(),
+            s.nearest.and_then(|n| n.track_id).map_or_else(String::new, |t| t.to_string()),
+            opt(s.nearest.map(|n| n.distance_m)),
+            opt(s.time_to_contact_s),
+            s.speed_limit_mps,
+            opt(nearest.map(|n| n.0)),
+            nearest.is_some_and(|n| n.1),
+        )?;
+    }
+    Ok(())
+}
+
 /// The safety output against the truth: a visible worker whose body is inside the stop
 /// distance of the robot's true footprint needs `stop`; `stop` with no worker within the
 /// caution distance is a false stop.
@@ -550,6 +585,12 @@ mod tests {
         assert_eq!((m.stop_frames, m.caution_frames), (3, 1));
         assert_eq!(m.false_stops, 1, "stop with the worker 3 m away; at 1 m it is inside the caution distance");
         assert!((m.false_stop_rate - 1.0 / 6.0).abs() < 1e-12);
+        let mut csv = Vec::new();
+        write_safety_csv(&mut csv, &exp, &run).unwrap();
+        let text = String::from_utf8(csv).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!((lines[0], lines.len()), (SAFETY_CSV_HEADER, 7));
+        assert!(lines[2].starts_with("0,caution,none,") && lines[2].ends_with(",0.300,true"), "{}", lines[2]);
     }
 
     #[test]

@@ -17,8 +17,8 @@ mod scene;
 mod sim;
 
 pub use eval::{
-    Experiment, ModeRun, ScoreConfig, Scores, TRACK_CSV_HEADER, TruthFrame, is_person_estimate, parse_seeds, run_experiment, run_variants,
-    score, write_mot_ground_truth, write_mot_tracks, write_track_csv_rows,
+    Experiment, ModeRun, SAFETY_CSV_HEADER, ScoreConfig, Scores, TRACK_CSV_HEADER, TruthFrame, is_person_estimate, parse_seeds,
+    run_experiment, run_variants, score, write_mot_ground_truth, write_mot_tracks, write_safety_csv, write_track_csv_rows,
 };
 pub use export::SceneExport;
 #[cfg(feature = "figures")]
