@@ -97,7 +97,12 @@ fn eval_json_and_out_dir() {
         for key in ["estimates", "mean_distance_error_m", "coverage", "mota", "idf1", "id_switches", "false_person_tracks"] {
             assert!(v[mode][key].is_number(), "{mode}.{key} missing in {v}");
         }
+        for key in ["stop_required_frames", "missed_stops", "stop_frames", "caution_frames", "false_stops", "false_stop_rate"] {
+            assert!(v[mode][key].is_number(), "{mode}.{key} missing in {v}");
+        }
     }
+    // The first seconds are a stop (warm-up): every run has stop frames.
+    assert!(v["fusion"]["stop_frames"].as_u64().unwrap() >= 30, "{v}");
     for f in [
         "fig7_positions.png",
         "fig8_distance_error.png",
@@ -107,6 +112,8 @@ fn eval_json_and_out_dir() {
         "mot/fusion.txt",
         "mot/lidar_only.txt",
         "metrics.json",
+        "safety_fusion.csv",
+        "safety_lidar_only.csv",
     ] {
         let p = dir.path().join(f);
         let meta = std::fs::metadata(&p).unwrap_or_else(|e| panic!("{f}: {e}"));
@@ -120,6 +127,13 @@ fn eval_json_and_out_dir() {
     let rows: Vec<&str> = lines.collect();
     assert!(rows.iter().any(|r| r.contains(",person,")), "fusion labels persons");
     assert!(rows.iter().all(|r| r.split(',').count() == 11));
+    let safety = std::fs::read_to_string(dir.path().join("safety_fusion.csv")).expect("read");
+    assert_eq!(safety.lines().next(), Some(sitetrack_sim::SAFETY_CSV_HEADER));
+    assert_eq!(safety.lines().count(), 201, "a row per frame of 20 s at 10 Hz");
+    assert!(
+        safety.lines().nth(1).is_some_and(|r| r.split(',').nth(1) == Some("stop")),
+        "the first frame is a stop (the warm-up's at least)"
+    );
     // MOT ground truth: frame,id,-1,-1,-1,-1,conf,x,y,z with frames from 1.
     let gt = std::fs::read_to_string(dir.path().join("mot/gt.txt")).expect("read");
     let first: Vec<&str> = gt.lines().next().expect("a row").split(',').collect();
