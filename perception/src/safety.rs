@@ -389,12 +389,18 @@ impl SafetyMonitor {
                 reason = SafetyReason::Hold;
             }
         }
+        // A held level's cause is gone: its speed limit is the level's lowest.
+        let speed_limit_mps = if reason == SafetyReason::Hold {
+            self.speed_limit(self.level, c.stop_distance_m, None)
+        } else {
+            self.speed_limit(self.level, enter.distance, enter.ttc)
+        };
         SafetyOutput {
             level: self.level,
             reason: if self.level == SafetyLevel::Clear { SafetyReason::None } else { reason },
             nearest,
             time_to_contact_s: min_ttc,
-            speed_limit_mps: self.speed_limit(self.level, enter.distance, enter.ttc),
+            speed_limit_mps,
             robot_speed_mps: self.velocity.norm(),
             persons_in_caution,
         }
@@ -721,7 +727,7 @@ mod tests {
         // Back out to 0.6 m: beyond the stop distance, inside its hysteresis band: stays.
         for k in 3..30 {
             let o = m.update(k * 100 * MS, &p, &at(0.6), &[], None);
-            assert_eq!((o.level, o.reason), (SafetyLevel::Stop, SafetyReason::Hold), "frame {k}");
+            assert_eq!((o.level, o.reason, o.speed_limit_mps), (SafetyLevel::Stop, SafetyReason::Hold, 0.0), "frame {k}");
         }
         // Out to 0.8 m: stop holds for hold_ms, then caution.
         let mut first_caution = None;
@@ -731,8 +737,12 @@ mod tests {
             }
         }
         assert_eq!(first_caution, Some(40), "1 s after the first frame that allowed it");
+        // Gone altogether: caution holds for hold_ms at caution's lowest speed, then clear.
+        let o = m.update(5_000 * MS, &p, &[], &[], None);
+        assert_eq!((o.level, o.reason, o.speed_limit_mps), (SafetyLevel::Caution, SafetyReason::Hold, 0.3));
+        assert_eq!(m.update(6_000 * MS, &p, &[], &[], None).speed_limit_mps, 1.0);
         // A jump back in is a stop at once.
-        assert_eq!(m.update(5_000 * MS, &p, &at(0.1), &[], None).level, SafetyLevel::Stop);
+        assert_eq!(m.update(6_100 * MS, &p, &at(0.1), &[], None).level, SafetyLevel::Stop);
     }
 
     #[test]

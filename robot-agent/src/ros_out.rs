@@ -133,10 +133,13 @@ impl<S> WithRos<S> {
 }
 
 impl<S: Sink + Send> Sink for WithRos<S> {
+    /// The ROS 2 side failing is logged, not the frame's failure: the site server's copy
+    /// is what the runner counts.
     async fn send_frame(&mut self, frame: &wire::TrackFrame) -> Result<(), PublishError> {
-        let ros = self.ros.tracks.put(detections(frame, self.ros.body_height_m).encode(Endianness::Little)).await;
-        self.inner.send_frame(frame).await?;
-        ros.map_err(zerr("put ROS 2 tracks"))
+        if let Err(e) = self.ros.tracks.put(detections(frame, self.ros.body_height_m).encode(Endianness::Little)).await {
+            tracing::warn!("ROS 2 tracks not sent: {e}");
+        }
+        self.inner.send_frame(frame).await
     }
 
     async fn send_status(&mut self, status: &wire::RobotStatus) -> Result<(), PublishError> {
@@ -145,12 +148,13 @@ impl<S: Sink + Send> Sink for WithRos<S> {
 
     async fn send_safety(&mut self, state: &wire::SafetyState) -> Result<(), PublishError> {
         let limit = Float32 { data: state.speed_limit_mps as f32 }.encode(Endianness::Little);
-        let speed = self.ros.speed_limit.put(limit).await;
-        let diag = self.ros.diagnostics.put(diagnostics(state, &self.map_frame_id).encode(Endianness::Little)).await;
-        let inner = self.inner.send_safety(state).await;
-        speed.map_err(zerr("put ROS 2 speed limit"))?;
-        diag.map_err(zerr("put ROS 2 diagnostics"))?;
-        inner
+        if let Err(e) = self.ros.speed_limit.put(limit).await {
+            tracing::warn!("ROS 2 speed limit not sent: {e}");
+        }
+        if let Err(e) = self.ros.diagnostics.put(diagnostics(state, &self.map_frame_id).encode(Endianness::Little)).await {
+            tracing::warn!("ROS 2 diagnostics not sent: {e}");
+        }
+        self.inner.send_safety(state).await
     }
 
     async fn close(self) -> Result<(), PublishError> {

@@ -396,6 +396,20 @@ pub struct Hypothesis {
     pub covariance: [f64; 36],
 }
 
+impl Hypothesis {
+    /// Writes `results` as a CDR sequence of `ObjectHypothesisWithPose`.
+    pub(crate) fn write_all(results: &[Hypothesis], w: &mut CdrWriter) {
+        w.u32(results.len() as u32);
+        for h in results {
+            w.string(&h.class_id).f64(h.score);
+            h.pose.write(w);
+            for v in &h.covariance {
+                w.f64(*v);
+            }
+        }
+    }
+}
+
 /// `vision_msgs/msg/Detection2D` (Humble, vision_msgs 4): a box given by its centre and
 /// size in image pixels, with the class hypotheses.
 #[derive(Debug, Clone, PartialEq)]
@@ -464,14 +478,7 @@ impl Detection2DArray {
         w.u32(self.detections.len() as u32);
         for d in &self.detections {
             d.header.write(&mut w);
-            w.u32(d.results.len() as u32);
-            for h in &d.results {
-                w.string(&h.class_id).f64(h.score);
-                h.pose.write(&mut w);
-                for v in &h.covariance {
-                    w.f64(*v);
-                }
-            }
+            Hypothesis::write_all(&d.results, &mut w);
             for v in [d.center[0], d.center[1], d.theta, d.size[0], d.size[1]] {
                 w.f64(v);
             }

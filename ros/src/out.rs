@@ -121,14 +121,7 @@ impl Detection3DArray {
         w.u32(self.detections.len() as u32);
         for d in &self.detections {
             d.header.write(&mut w);
-            w.u32(d.results.len() as u32);
-            for h in &d.results {
-                w.string(&h.class_id).f64(h.score);
-                h.pose.write(&mut w);
-                for v in &h.covariance {
-                    w.f64(*v);
-                }
-            }
+            Hypothesis::write_all(&d.results, &mut w);
             d.center.write(&mut w);
             for v in d.size {
                 w.f64(v);
