@@ -305,14 +305,18 @@ impl SafetyMonitor {
         let mut nearest: Option<Hazard> = None;
         let (mut persons_in_caution, mut min_ttc) = (0u32, None::<f64>);
         let mut enter = Assessment { level: SafetyLevel::Clear, reason: SafetyReason::None, distance: f64::INFINITY, ttc: None };
+        // The same frame judged with every distance threshold pushed out by the hysteresis
+        // (and no lookahead): the level the robot may step down to.
+        let mut stay = SafetyLevel::Clear;
         for tr in tracks.iter().filter(|tr| self.is_person(tr)) {
             let p = Vector2::new(tr.x, tr.y);
             let v = Vector2::new(tr.vx, tr.vy);
-            let sigma = max_eigen_sqrt(tr.covariance);
+            let margin = c.uncertainty_sigmas * max_eigen_sqrt(tr.covariance);
             let raw = (frame.distance_to(&c.footprint_m, p) - tr.half_width).max(0.0);
             let ahead = (frame.distance_to(&c.footprint_m, p + (v - self.velocity) * lookahead) - tr.half_width).max(0.0);
-            let d = (raw.min(ahead) - c.uncertainty_sigmas * sigma).max(0.0);
+            let d = (raw.min(ahead) - margin).max(0.0);
             let ttc = frame.time_to_contact(&c.footprint_m, p, v - self.velocity, raw);
+            stay = stay.max(self.assess((raw - margin).max(0.0), ttc, c.hysteresis_m).level);
             if nearest.is_none_or(|n| raw < n.distance_m) {
                 nearest = Some(Hazard { track_id: Some(tr.id), label: tr.label, x: tr.x, y: tr.y, distance_m: raw });
             }
@@ -356,17 +360,6 @@ impl SafetyMonitor {
         let first = *self.first_stamp_ns.get_or_insert(stamp_ns);
         if stamp_ns - first < c.warmup_ms as i64 * 1_000_000 {
             enter = worse(enter, Assessment { level: SafetyLevel::Stop, reason: SafetyReason::Warmup, distance: f64::INFINITY, ttc: None });
-        }
-        // The same frame judged with every distance threshold pushed out by the hysteresis:
-        // the level the robot may step down to.
-        let mut stay = SafetyLevel::Clear;
-        for tr in tracks.iter().filter(|tr| self.is_person(tr)) {
-            let p = Vector2::new(tr.x, tr.y);
-            let v = Vector2::new(tr.vx, tr.vy);
-            let raw = (frame.distance_to(&c.footprint_m, p) - tr.half_width).max(0.0);
-            let d = (raw - c.uncertainty_sigmas * max_eigen_sqrt(tr.covariance)).max(0.0);
-            let ttc = frame.time_to_contact(&c.footprint_m, p, v - self.velocity, raw);
-            stay = stay.max(self.assess(d, ttc, c.hysteresis_m).level);
         }
         stay = stay.max(enter.level);
 
@@ -556,11 +549,8 @@ impl SafetyMonitor {
 
 /// The more severe of two assessments (the nearer on a tie).
 fn worse(a: Assessment, b: Assessment) -> Assessment {
-    if b.level > a.level || (b.level == a.level && b.distance < a.distance) {
-        Assessment { distance: a.distance.min(b.distance), ttc: min_opt(a.ttc, b.ttc), ..b }
-    } else {
-        Assessment { distance: a.distance.min(b.distance), ttc: min_opt(a.ttc, b.ttc), ..a }
-    }
+    let pick = if b.level > a.level || (b.level == a.level && b.distance < a.distance) { b } else { a };
+    Assessment { distance: a.distance.min(b.distance), ttc: min_opt(a.ttc, b.ttc), ..pick }
 }
 
 fn min_opt(a: Option<f64>, b: Option<f64>) -> Option<f64> {

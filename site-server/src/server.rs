@@ -545,14 +545,11 @@ impl IngestTask {
                 self.ingest.status(&key, &payload, received_ns);
             }
             Input::Safety { key, payload, received_ns } => {
-                // Stored and pushed to the dashboard when the level changes; the latest
-                // state is in /robots at every poll.
+                // A change of level is stored and pushed to the dashboard at once; the
+                // latest figures reach /robots with the periodic robots update.
                 if let Some(change) = self.ingest.safety(&key, &payload, received_ns) {
                     self.store(arrived, Record::Safety(change)).await;
                     self.publish_robots(now_ns());
-                } else {
-                    let robots = self.ingest.robots();
-                    self.live.write().unwrap_or_else(|p| p.into_inner()).robots = robots;
                 }
             }
             Input::Liveliness { key, alive } => {
