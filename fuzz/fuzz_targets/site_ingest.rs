@@ -126,6 +126,7 @@ fuzz_target!(|data: &[u8]| {
         accept_unknown: false,
         ingest: IngestConfig { clock_window_ms: 2_000, ..IngestConfig::default() },
         fusion: SiteFusionConfig::default(),
+        calibration: Default::default(),
     };
     let mut ingest = Ingest::new(&setup, &ResumeState::default(), Arc::new(Metrics::default()));
     let mut alerts = ProximityMonitor::new(AlertConfig::default());

@@ -174,6 +174,11 @@ impl SiteFusion {
         crate::nanos(self.config.max_age())
     }
 
+    /// The robots' contributions to site track `id` (empty when it has none or is gone).
+    pub fn contributions(&self, id: u64) -> &[Contribution] {
+        self.entries.iter().find(|e| e.track.id == id).map_or(&[], |e| &e.contributions)
+    }
+
     /// The live site tracks (those a robot feeds), by id.
     pub fn tracks(&self) -> Vec<SiteTrack> {
         let mut v: Vec<SiteTrack> = self.entries.iter().filter(|e| !e.contributions.is_empty()).map(|e| e.track.clone()).collect();

@@ -25,6 +25,7 @@ use std::time::Duration;
 use nalgebra::{Isometry2, Matrix2, Point2, Vector2};
 use sitetrack_proto::{self as wire, Id};
 
+use crate::calibration::{CalibrationConfig, OffsetEstimate, SiteCalibration};
 use crate::config::{IngestConfig, SiteFusionConfig};
 use crate::fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
 use crate::metrics::{Metrics, Rejection};
@@ -44,6 +45,8 @@ pub struct IngestSetup {
     pub ingest: IngestConfig,
     /// `[fusion]`.
     pub fusion: SiteFusionConfig,
+    /// `[calibration]`.
+    pub calibration: CalibrationConfig,
 }
 
 /// What the server knows of one robot.
@@ -85,6 +88,8 @@ pub struct RobotView {
     pub safety: Option<RobotSafety>,
     /// Times its safety level went to `stop` since this server started.
     pub stops: u64,
+    /// The online estimate of its map-to-site offset (relative to its transform).
+    pub offset: Option<OffsetEstimate>,
 }
 
 /// A robot's latest on-board safety state, as the server keeps it.
@@ -160,6 +165,7 @@ impl RobotView {
             clock_corrected: false,
             safety: None,
             stops: 0,
+            offset: None,
         }
     }
 
@@ -339,6 +345,10 @@ pub struct Ingest {
     robots: BTreeMap<Id, RobotView>,
     /// (robot, run, robot track) -> the site track it fed.
     bindings: HashMap<(Id, u64, u64), Binding>,
+    calibration: SiteCalibration,
+    /// Each robot's last fused frame: its stamp and its tracks (id, position, velocity) in
+    /// the site frame of its transform, before the online correction.
+    uncorrected: HashMap<Id, (i64, Vec<(u64, Vector2<f64>, Vector2<f64>)>)>,
     metrics: Arc<Metrics>,
 }
 
@@ -354,7 +364,7 @@ fn transform_track(t: &wire::Track, site_from_map: &Isometry2<f64>) -> (Vector2<
 impl Ingest {
     /// A fresh ingest resuming after `resume` (ids and seq numbers from the store).
     pub fn new(setup: &IngestSetup, resume: &ResumeState, metrics: Arc<Metrics>) -> Self {
-        let IngestSetup { site, transforms, accept_unknown, ingest, fusion } = setup.clone();
+        let IngestSetup { site, transforms, accept_unknown, ingest, fusion, calibration } = setup.clone();
         let robots = transforms.keys().map(|id| (id.clone(), RobotView::new(id.clone(), true))).collect();
         let runs = resume
             .robots
@@ -376,6 +386,8 @@ impl Ingest {
             clocks: HashMap::new(),
             robots,
             bindings: HashMap::new(),
+            calibration: SiteCalibration::new(calibration),
+            uncorrected: HashMap::new(),
             metrics,
         }
     }
@@ -402,7 +414,7 @@ impl Ingest {
 
     /// Every robot known: configured ones and those that sent something.
     pub fn robots(&self) -> Vec<RobotView> {
-        self.robots.values().cloned().collect()
+        self.robots.values().map(|r| RobotView { offset: self.calibration.estimate(&r.robot_id), ..r.clone() }).collect()
     }
 
     /// Robots whose liveliness token is up and whose last frame is stamped within
@@ -547,6 +559,9 @@ impl Ingest {
                 self.metrics.robot(robot.as_str(), |c| c.seq_gap_frames += lost);
             }
             *run = RunState { run_id: frame.run_id, ..RunState::default() };
+            // A new run has a new map frame: what was learnt of the old one's offset is void.
+            self.calibration.reset(&robot);
+            self.uncorrected.remove(&robot);
         }
         let current_run = frame.run_id == run.run_id;
         let outcome = if current_run { run.accept(frame.seq, received_ns) } else { SeqOutcome::BeforeRestart };
@@ -567,6 +582,12 @@ impl Ingest {
             run.fused_stamp_ns = Some(frame.stamp_ns);
         }
 
+        // The online offset estimate's correction (none until it is observable).
+        let prior_from_map = site_from_map;
+        let correction = self
+            .calibration
+            .correction(&robot, (prior_from_map * Point2::new(frame.robot_pose.position[0], frame.robot_pose.position[1])).coords);
+        let site_from_map = correction.isometry() * prior_from_map;
         let pose = site_from_map * Point2::new(frame.robot_pose.position[0], frame.robot_pose.position[1]);
         let yaw = wrap_angle(frame.robot_pose.yaw() + site_from_map.rotation.angle());
         let observations: Vec<Contribution> = frame
@@ -591,6 +612,11 @@ impl Ingest {
             })
             .collect();
         let fusion = fresh.then(|| self.fusion.update(&robot, frame.stamp_ns, &observations));
+        if let Some(f) = &fusion
+            && self.calibration.enabled()
+        {
+            self.learn_offsets(&robot, &frame, &prior_from_map, f);
+        }
         let backfill = match &fusion {
             Some(f) => {
                 self.remember_bindings(&robot, frame.run_id, &observations, f, received_ns);
@@ -658,6 +684,36 @@ impl Ingest {
             Some(fusion) => Accepted::Live { record, fusion },
             None => Accepted::Late { record },
         })
+    }
+
+    /// Pairs for the offset estimate: each LiDAR-supported track of this frame against the
+    /// other robots' LiDAR-supported tracks its site track binds, all before correction.
+    fn learn_offsets(&mut self, robot: &Id, frame: &wire::TrackFrame, prior_from_map: &Isometry2<f64>, fusion: &FusionOutput) {
+        let max_dt_ns = i64::try_from(self.calibration.config().max_dt_ms).unwrap_or(i64::MAX).saturating_mul(1_000_000);
+        let mine: Vec<(u64, Vector2<f64>, Vector2<f64>)> = frame
+            .tracks
+            .iter()
+            .map(|t| {
+                let (p, v, _) = transform_track(t, prior_from_map);
+                (t.track_id, p, v)
+            })
+            .collect();
+        for ((t, (_, p, _)), site_track) in frame.tracks.iter().zip(&mine).zip(&fusion.assignment) {
+            if !t.lidar_support {
+                continue;
+            }
+            for c in self.fusion.contributions(*site_track) {
+                if &c.robot == robot || !c.lidar || (c.stamp_ns - frame.stamp_ns).abs() > max_dt_ns {
+                    continue;
+                }
+                let Some((stamp, tracks)) = self.uncorrected.get(&c.robot) else { continue };
+                let Some((_, q, v)) = tracks.iter().find(|(id, _, _)| *id == c.track_id) else { continue };
+                let q = q + v * (frame.stamp_ns.saturating_sub(*stamp) as f64 * 1e-9);
+                self.calibration.observe(robot, *p, &c.robot, q, frame.stamp_ns);
+            }
+        }
+        self.uncorrected.insert(robot.clone(), (frame.stamp_ns, mine));
+        self.calibration.maybe_solve(frame.stamp_ns);
     }
 
     /// Remembers which site track each robot track of a live frame fed.
@@ -853,6 +909,7 @@ mod tests {
             accept_unknown: false,
             ingest: IngestConfig::default(),
             fusion: SiteFusionConfig::default(),
+            calibration: Default::default(),
         }
     }
 
@@ -903,6 +960,47 @@ mod tests {
         assert_eq!(ra.observations[0].site_track_id, rb.observations[0].site_track_id);
         assert_eq!(g.tracks().len(), 1);
         assert_eq!(g.tracks()[0].robots.len(), 2);
+    }
+
+    #[test]
+    fn a_robot_whose_transform_is_off_is_corrected_from_the_workers_it_shares() {
+        let mut c = config();
+        c.transforms = ["r1", "r2", "r3"].iter().map(|r| (id(r), Isometry2::identity())).collect();
+        let mut g = Ingest::new(&c, &ResumeState::default(), Arc::new(Metrics::default()));
+        // A worker walks a 3 m circle; r3's map is 0.3 m off along x (its transform says
+        // nothing of it).
+        let mut last = None;
+        for k in 0..400u64 {
+            let t = k as f64 * 0.1;
+            let stamp = (1_000 + k as i64 * 100) * MS;
+            let w = [3.0 * (t * 0.2).cos(), 3.0 * (t * 0.2).sin()];
+            let v = [-0.6 * (t * 0.2).sin(), 0.6 * (t * 0.2).cos()];
+            for (r, dx) in [("r1", 0.0), ("r2", 0.0), ("r3", 0.3)] {
+                let key = format!("sitetrack/site-a/robot/{r}/tracks");
+                let mut frame = wire::TrackFrame::decode(&payload("site-a", r, 1, k, stamp, [w[0] + dx, w[1]])).unwrap();
+                frame.tracks[0].velocity = v;
+                let out = g.frame(&key, &frame.encode(), stamp).unwrap();
+                if r == "r3" {
+                    last = Some((out, w));
+                }
+            }
+        }
+        let views = g.robots();
+        let offset = |r: &str| views.iter().find(|v| v.robot_id == id(r)).and_then(|v| v.offset).unwrap();
+        let bad = offset("r3");
+        assert!(bad.observable, "{bad:?}");
+        assert!((bad.correction.shift - Vector2::new(-0.3, 0.0)).norm() < 0.03 && bad.correction.theta_rad.abs() < 0.01, "{bad:?}");
+        for r in ["r1", "r2"] {
+            assert!(offset(r).correction.shift.norm() < 0.03, "{r}: {:?}", offset(r));
+        }
+        // Its tracks are stored and fused where the worker is.
+        let Some((Accepted::Live { record, .. }, w)) = last else { panic!("live") };
+        let p = record.observations[0].position;
+        assert!((p[0] - w[0]).hypot(p[1] - w[1]) < 0.05, "{p:?} vs {w:?}");
+        assert_eq!(g.tracks().len(), 1);
+        // A new run of r3 (a new map frame) starts its estimate over.
+        g.frame("sitetrack/site-a/robot/r3/tracks", &payload("site-a", "r3", 2, 0, 41_100 * MS, [0.0, 0.0]), 41_100 * MS).unwrap();
+        assert!(!g.robots().iter().find(|v| v.robot_id == id("r3")).and_then(|v| v.offset).unwrap().observable);
     }
 
     #[test]

@@ -7,6 +7,7 @@
 //! Zenoh, SQLite and HTTP.
 
 pub mod alerts;
+pub mod calibration;
 pub mod config;
 pub mod fusion;
 pub mod ingest;
@@ -14,6 +15,7 @@ pub mod metrics;
 pub mod records;
 
 pub use alerts::{Alert, AlertChange, AlertConfig, ProximityMonitor};
+pub use calibration::{CalibrationConfig, Correction, OffsetEstimate, SiteCalibration};
 pub use config::{BoundsConfig, IngestConfig, SiteFusionConfig};
 pub use fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
 pub use ingest::{Accepted, Ingest, IngestSetup, Presence, RobotSafety, RobotView};

@@ -32,6 +32,8 @@ pub struct ServerConfig {
     pub zenoh: ServerZenohConfig,
     /// Cross-robot fusion.
     pub fusion: SiteFusionConfig,
+    /// The online estimate of the robots' map-to-site offsets.
+    pub calibration: sitetrack_site::CalibrationConfig,
     /// Ingest bookkeeping.
     pub ingest: IngestConfig,
     /// The SQLite writer.
@@ -53,6 +55,7 @@ impl Default for ServerConfig {
             http: HttpConfig::default(),
             zenoh: ServerZenohConfig::default(),
             fusion: SiteFusionConfig::default(),
+            calibration: sitetrack_site::CalibrationConfig::default(),
             ingest: IngestConfig::default(),
             store: StoreConfig::default(),
             alerts: crate::alerts::AlertConfig::default(),
@@ -332,6 +335,7 @@ impl ServerConfig {
             accept_unknown: self.accept_unknown_robots,
             ingest: self.ingest.clone(),
             fusion: self.fusion.clone(),
+            calibration: self.calibration.clone(),
         })
     }
 
@@ -371,6 +375,7 @@ impl ServerConfig {
         if let Some((_, reason)) = checks.iter().find(|(ok, _)| !ok) {
             return Err(ConfigError::Invalid((*reason).into()));
         }
+        self.calibration.validate().map_err(ConfigError::Invalid)?;
         let listen = self.http_listen.parse().map_err(|_| ConfigError::Invalid("http_listen".into()))?;
         self.http.validate(&listen)
     }

@@ -31,5 +31,6 @@ pub use sitetrack_site::{
     Accepted, Contribution, FusionOutput, Ingest, IngestSetup, Metrics, Presence, Rejection, RobotView, SiteFusion, SiteTrack,
 };
 pub use sitetrack_site::{Alert, AlertChange, AlertConfig, ProximityMonitor};
-pub use sitetrack_site::{alerts, fusion, ingest, metrics};
+pub use sitetrack_site::{CalibrationConfig, OffsetEstimate};
+pub use sitetrack_site::{alerts, calibration, fusion, ingest, metrics};
 pub use store::{FrameRecord, HistoryQuery, ObservationRecord, Record, ResumeState, SqliteStore, Store, StoreError, StoredTrack};

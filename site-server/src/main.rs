@@ -64,32 +64,41 @@ enum Command {
     /// The site's fusion against ground truth: N simulated robots offline through the
     /// server's ingest and fusion, scored in the site frame beside each robot alone.
     #[cfg(feature = "demo")]
-    Eval {
-        /// Robots: one count or several (`1,2,4,8,16,32`), each 1..=32.
-        #[arg(long, default_value = "2")]
-        robots: String,
-        /// Simulated seconds per run.
-        #[arg(long, default_value_t = 60.0)]
-        duration_secs: f64,
-        /// Scene seeds: one, a list (`1,4,9`) or a range (`1-3`); mean, spread, min and
-        /// max are reported over them.
-        #[arg(long, default_value = "1")]
-        seeds: String,
-        /// What the robots see (a named scene or a scene file of the corridor's structure).
-        #[arg(long, default_value = "corridor")]
-        scene: String,
-        /// Robot 1's map-to-site transform off by `METRES,DEGREES` (the others by at most
-        /// 0.05 m and 0.5 degrees).
-        #[arg(long)]
-        bad_robot: Option<String>,
-        /// Print one JSON object instead of the table.
-        #[arg(long)]
-        json: bool,
-        /// Directory for MOTChallenge files (site tracks and ground truth) and metrics.json,
-        /// one folder per robot count and seed.
-        #[arg(long)]
-        out: Option<PathBuf>,
-    },
+    Eval(EvalArgs),
+}
+
+/// `site-server eval`'s arguments.
+#[cfg(feature = "demo")]
+#[derive(Debug, clap::Args)]
+struct EvalArgs {
+    /// Robots: one count or several (`1,2,4,8,16,32`), each 1..=32.
+    #[arg(long, default_value = "2")]
+    robots: String,
+    /// Simulated seconds per run.
+    #[arg(long, default_value_t = 60.0)]
+    duration_secs: f64,
+    /// Scene seeds: one, a list (`1,4,9`) or a range (`1-3`); mean, spread, min and
+    /// max are reported over them.
+    #[arg(long, default_value = "1")]
+    seeds: String,
+    /// What the robots see (a named scene or a scene file of the corridor's structure).
+    #[arg(long, default_value = "corridor")]
+    scene: String,
+    /// Robot 1's map-to-site transform off by `METRES,DEGREES` (the others by at most
+    /// 0.05 m and 0.5 degrees).
+    #[arg(long)]
+    bad_robot: Option<String>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Directory for MOTChallenge files (site tracks and ground truth) and metrics.json,
+    /// one folder per robot count and seed.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// A server configuration (TOML) whose `[fusion]` and `[calibration]` the site uses
+    /// (default: the built-in ones).
+    #[arg(long)]
+    config: Option<PathBuf>,
 }
 
 /// `1,4,9`, `1-3` or a mix (as `robot-agent eval --seeds`), for `--{what}`.
@@ -99,16 +108,19 @@ fn parse_list(text: &str, what: &str) -> Result<Vec<u64>, BadInput> {
 }
 
 #[cfg(feature = "demo")]
-fn site_eval(
-    robots: &str,
-    duration_secs: f64,
-    seeds: &str,
-    scene: &str,
-    bad_robot: Option<&str>,
-    json: bool,
-    out: Option<&std::path::Path>,
-) -> anyhow::Result<()> {
+fn site_eval(args: &EvalArgs) -> anyhow::Result<()> {
     use site_server::site_eval::{self, SiteEvalOptions};
+    let EvalArgs { robots, duration_secs, seeds, scene, bad_robot, json, out, config } = args;
+    let (duration_secs, json, out) = (*duration_secs, *json, out.as_deref());
+    let base = match config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| BadInput(format!("--config {}: {e}", path.display())))?;
+            let c = ServerConfig::from_toml(&text).map_err(|e| BadInput(format!("--config {}: {e}", path.display())))?;
+            c.calibration.validate().map_err(|e| BadInput(format!("--config {}: {e}", path.display())))?;
+            SiteEvalOptions { fusion: c.fusion, calibration: c.calibration, ..SiteEvalOptions::default() }
+        }
+        None => SiteEvalOptions::default(),
+    };
     let counts = parse_list(robots, "robots")?;
     if let Some(n) = counts.iter().find(|n| !(1..=32).contains(*n)) {
         return Err(BadInput(format!("--robots {n}: each count must be 1..=32")).into());
@@ -118,7 +130,7 @@ fn site_eval(
         return Err(BadInput(format!("--duration-secs {duration_secs}: must be in (0, 86400]")).into());
     }
     let scene = sitetrack_sim::SceneSpec::load(scene).map_err(BadInput)?;
-    let bad_robot = match bad_robot {
+    let bad_robot = match bad_robot.as_deref() {
         None => None,
         Some(text) => {
             let bad = || BadInput(format!("--bad-robot {text:?}: METRES,DEGREES such as 0.3,3"));
@@ -134,8 +146,7 @@ fn site_eval(
     for &n in &counts {
         let mut reports = Vec::new();
         for &seed in &seeds {
-            let options =
-                SiteEvalOptions { robots: n as usize, duration_secs, seed, scene: scene.clone(), bad_robot, ..SiteEvalOptions::default() };
+            let options = SiteEvalOptions { robots: n as usize, duration_secs, seed, scene: scene.clone(), bad_robot, ..base.clone() };
             let (report, exp, run) = site_eval::run(&options)?;
             if let Some(dir) = out {
                 let dir = dir.join(format!("robots-{n}")).join(format!("seed-{seed}"));
@@ -358,9 +369,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             })
         }
         #[cfg(feature = "demo")]
-        Command::Eval { robots, duration_secs, seeds, scene, bad_robot, json, out } => {
-            site_eval(&robots, duration_secs, &seeds, &scene, bad_robot.as_deref(), json, out.as_deref())
-        }
+        Command::Eval(args) => site_eval(&args),
         #[cfg(feature = "demo")]
         Command::Demo { robots, listen, zenoh, data_dir, scene } => {
             if listen.parse::<std::net::SocketAddr>().is_err() {

@@ -21,7 +21,7 @@ use serde::Serialize;
 use sitetrack_perception::{Mode, PlanarPose, TrackReport};
 use sitetrack_proto::{Id, Label, keys};
 use sitetrack_sim::{Experiment, MachineTruth, ModeRun, SceneSpec, ScoreConfig, Scores, TruthFrame, WorkerTruth};
-use sitetrack_site::{Ingest, IngestSetup, Metrics, ResumeState, SiteFusionConfig};
+use sitetrack_site::{CalibrationConfig, Ingest, IngestSetup, Metrics, ResumeState, SiteFusionConfig};
 
 use crate::demo::{self, DemoOptions};
 
@@ -38,6 +38,8 @@ pub struct SiteEvalOptions {
     pub scene: SceneSpec,
     /// The site's fusion settings.
     pub fusion: SiteFusionConfig,
+    /// The online offset estimate's settings.
+    pub calibration: CalibrationConfig,
     /// Largest calibration error of a robot's configured map-to-site transform, metres
     /// (drawn uniformly per robot and axis).
     pub calibration_error_m: f64,
@@ -60,6 +62,7 @@ impl Default for SiteEvalOptions {
             seed: 7,
             scene: SceneSpec::default(),
             fusion: SiteFusionConfig::default(),
+            calibration: CalibrationConfig::default(),
             calibration_error_m: 0.05,
             calibration_error_deg: 0.5,
             bad_robot: None,
@@ -90,6 +93,11 @@ pub struct SiteEvalReport {
     /// The same, each robot's tracks in the site frame against the site's workers (those
     /// any robot sees): what the site would show with that robot alone.
     pub best_robot_on_site: BestRobot,
+    /// The site's position error beside the best robot's on the worker-frames both cover.
+    pub position_error_vs_best: SharedError,
+    /// Each robot's online offset estimate against the truth (its configured transform's
+    /// error).
+    pub offsets: Vec<OffsetReport>,
     /// Frames the ingest refused.
     pub frames_rejected: u64,
     /// Frames the ingest took.
@@ -185,7 +193,14 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
     }
     arrivals.sort();
     let transforms = runs.iter().map(|r| (r.id.clone(), r.configured.isometry2())).collect();
-    let setup = IngestSetup { site: site.clone(), transforms, accept_unknown: false, ingest: Default::default(), fusion: o.fusion.clone() };
+    let setup = IngestSetup {
+        site: site.clone(),
+        transforms,
+        accept_unknown: false,
+        ingest: Default::default(),
+        fusion: o.fusion.clone(),
+        calibration: o.calibration.clone(),
+    };
     let mut ingest = Ingest::new(&setup, &ResumeState::default(), Arc::new(Metrics::default()));
 
     let reference = &runs[0].exp.truth;
@@ -274,6 +289,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
         })
         .collect();
     let best_robot = best(&per_robot);
+    let shared = shared_position_errors(&site_exp, &site_run, &runs, cfg.match_threshold_m);
     let best_on_site = best(&alone_on_site);
     let (dup_frames, seen_frames) = duplicates(&site_exp, &site_run, cfg.match_threshold_m);
     let frame_s = o.duration_secs / site_exp.truth.len().max(1) as f64;
@@ -286,10 +302,123 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
         per_robot,
         best_robot,
         best_robot_on_site: best_on_site,
+        position_error_vs_best: shared,
+        offsets: offset_reports(&ingest, &runs),
         frames_rejected: rejected,
         frames_accepted: accepted,
     };
     Ok((report, site_exp, site_run))
+}
+
+/// A robot's online offset estimate at the end of the run, against the truth.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct OffsetReport {
+    /// The robot (1-based).
+    pub robot: usize,
+    /// The estimate is observable (and applied).
+    pub observable: bool,
+    /// The correction's shift where the robot started, metres.
+    pub shift_m: [f64; 2],
+    /// Its heading correction, degrees.
+    pub heading_deg: f64,
+    /// How far the configured transform was off where the robot started (the correction
+    /// it needed), metres...
+    pub needed_m: f64,
+    /// ...and in heading, degrees.
+    pub needed_deg: f64,
+    /// What is left after the correction: the largest position error over points within
+    /// 5 m of where it started, metres...
+    pub error_m: f64,
+    /// ...and the heading error, degrees.
+    pub error_deg: f64,
+}
+
+/// Each robot's offset estimate against the correction it needed.
+fn offset_reports(ingest: &Ingest, runs: &[RobotRun]) -> Vec<OffsetReport> {
+    let views = ingest.robots();
+    runs.iter()
+        .enumerate()
+        .map(|(k, r)| {
+            let configured = r.configured.isometry2();
+            // Prior site frame -> true site frame.
+            let needed = r.site_from_map * configured.inverse();
+            let Some(est) = views.iter().find(|v| v.robot_id == r.id).and_then(|v| v.offset) else {
+                return OffsetReport { robot: k + 1, ..OffsetReport::default() };
+            };
+            let applied = est.correction.isometry();
+            let c = est.correction.centre;
+            let probes = [(0.0, 0.0), (5.0, 0.0), (-5.0, 0.0), (0.0, 5.0), (0.0, -5.0)];
+            let moved = |t: &Isometry2<f64>, dx: f64, dy: f64| t * Point2::new(c.x + dx, c.y + dy);
+            let error_m = probes.iter().map(|&(dx, dy)| (moved(&applied, dx, dy) - moved(&needed, dx, dy)).norm()).fold(0.0, f64::max);
+            let wrap = |a: f64| (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+            OffsetReport {
+                robot: k + 1,
+                observable: est.observable,
+                shift_m: [est.correction.shift.x, est.correction.shift.y],
+                heading_deg: est.correction.theta_rad.to_degrees(),
+                needed_m: (moved(&needed, 0.0, 0.0).coords - c).norm(),
+                needed_deg: needed.rotation.angle().to_degrees(),
+                error_m,
+                error_deg: wrap(applied.rotation.angle() - needed.rotation.angle()).to_degrees().abs(),
+            }
+        })
+        .collect()
+}
+
+/// Position errors of the site and of one robot alone on the worker-frames both cover.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct SharedError {
+    /// The robot (1-based), the one whose error on its shared frames is lowest.
+    pub robot: usize,
+    /// Worker-frames both cover.
+    pub worker_frames: u64,
+    /// The site's mean position error on them, metres.
+    pub site_m: f64,
+    /// The robot's, its tracks put in the site frame with its configured transform.
+    pub robot_m: f64,
+}
+
+/// For each robot, the worker-frames (visible workers) where both the site and the robot
+/// alone have a person track within `radius_m` (the nearest counts), and both mean errors
+/// there; the robot with the lowest own error (over at least a tenth of the frames the
+/// most-covering robot shares) is reported.
+fn shared_position_errors(exp: &Experiment, site: &ModeRun, runs: &[RobotRun], radius_m: f64) -> SharedError {
+    let nearest = |tracks: &[TrackReport], x: f64, y: f64, tf: Option<&Isometry2<f64>>| {
+        tracks
+            .iter()
+            .filter(|t| sitetrack_sim::is_person_estimate(Mode::Fusion, t))
+            .map(|t| {
+                let (tx, ty) = tf.map_or((t.x, t.y), |tf| to_site(tf, t.x, t.y));
+                (tx - x).hypot(ty - y)
+            })
+            .filter(|d| *d <= radius_m)
+            .fold(None, |m: Option<f64>, d| Some(m.map_or(d, |m| m.min(d))))
+    };
+    let per: Vec<SharedError> = runs
+        .iter()
+        .enumerate()
+        .map(|(k, r)| {
+            let tf = r.configured.isometry2();
+            let (mut n, mut se, mut re) = (0u64, 0.0, 0.0);
+            for (i, truth) in exp.truth.iter().enumerate() {
+                let (Some(st), Some(rt)) = (site.tracks.get(i), r.exp.runs[0].tracks.get(i)) else { continue };
+                for w in truth.workers.iter().filter(|w| w.visible) {
+                    if let (Some(a), Some(b)) = (nearest(st, w.x, w.y, None), nearest(rt, w.x, w.y, Some(&tf))) {
+                        n += 1;
+                        se += a;
+                        re += b;
+                    }
+                }
+            }
+            let m = n.max(1) as f64;
+            SharedError { robot: k + 1, worker_frames: n, site_m: se / m, robot_m: re / m }
+        })
+        .collect();
+    let most = per.iter().map(|s| s.worker_frames).max().unwrap_or(0);
+    per.into_iter()
+        .filter(|s| s.worker_frames * 10 >= most && s.worker_frames > 0)
+        .min_by(|a, b| a.robot_m.total_cmp(&b.robot_m))
+        .unwrap_or_default()
 }
 
 /// The best of `scores`, figure by figure.
@@ -355,7 +484,7 @@ type Figure = (&'static str, fn(&SiteEvalReport) -> f64);
 
 /// Mean, standard deviation, min and max of the named figures over several reports.
 pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
-    let figures: [Figure; 14] = [
+    let figures: [Figure; 20] = [
         ("site_coverage", |r| r.site.coverage),
         ("site_mota", |r| r.site.mota),
         ("site_idf1", |r| r.site.idf1),
@@ -370,6 +499,12 @@ pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
         ("best_alone_on_site_coverage", |r| r.best_robot_on_site.coverage),
         ("best_alone_on_site_mota", |r| r.best_robot_on_site.mota),
         ("best_alone_on_site_idf1", |r| r.best_robot_on_site.idf1),
+        ("best_alone_on_site_position_error_m", |r| r.best_robot_on_site.mean_position_error_m),
+        ("shared_frames_site_position_error_m", |r| r.position_error_vs_best.site_m),
+        ("shared_frames_best_robot_position_error_m", |r| r.position_error_vs_best.robot_m),
+        ("robot1_offset_needed_m", |r| r.offsets.first().map_or(0.0, |o| o.needed_m)),
+        ("robot1_offset_error_m", |r| r.offsets.first().map_or(0.0, |o| o.error_m)),
+        ("robot1_offset_error_deg", |r| r.offsets.first().map_or(0.0, |o| o.error_deg)),
     ];
     figures
         .iter()

@@ -123,6 +123,26 @@ pub struct RobotJson {
     pub safety: Option<SafetyJson>,
     /// Times its safety level went to `stop` since the server started.
     pub stops: u64,
+    /// The online estimate of its map-to-site offset relative to its transform (absent
+    /// before it has shared a worker with another robot).
+    pub offset: Option<OffsetJson>,
+}
+
+/// A robot's online map-to-site offset estimate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OffsetJson {
+    /// Enough evidence: the correction is applied to its tracks and pose.
+    pub observable: bool,
+    /// The correction's shift where the robot started its run, site frame, m.
+    pub shift_m: [f64; 2],
+    /// Its heading correction, degrees.
+    pub heading_deg: f64,
+    /// Where the shift is measured (the robot's first site position of the run), m.
+    pub centre_m: [f64; 2],
+    /// Pairs' worth of evidence (two robots' tracks of one worker at one stamp).
+    pub pairs: f64,
+    /// Spread of its shared positions, rms m.
+    pub spread_m: f64,
 }
 
 /// A robot's on-board safety state (advisory; computed on the robot).
@@ -232,6 +252,14 @@ pub fn robot_json(r: &RobotView, metrics: &Metrics, now_ns: i64, stale_after: st
             persons_in_caution: s.persons_in_caution,
         }),
         stops: r.stops,
+        offset: r.offset.map(|o| OffsetJson {
+            observable: o.observable,
+            shift_m: [o.correction.shift.x, o.correction.shift.y],
+            heading_deg: o.correction.theta_rad.to_degrees(),
+            centre_m: [o.correction.centre.x, o.correction.centre.y],
+            pairs: o.pairs,
+            spread_m: o.spread_m,
+        }),
     }
 }
 

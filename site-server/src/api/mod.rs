@@ -28,8 +28,8 @@ use utoipa::OpenApi;
 pub use guard::{Access, HttpLimits};
 pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PoseJson, ProbeJson, RobotJson, SafetyChangeJson, SafetyJson, SafetyReportJson,
-    SafetyRobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json, safety_report,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, OffsetJson, PoseJson, ProbeJson, RobotJson, SafetyChangeJson, SafetyJson,
+    SafetyReportJson, SafetyRobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json, safety_report,
 };
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};
@@ -208,7 +208,8 @@ fn api_routes() -> Routes {
         SafetyJson,
         SafetyReportJson,
         SafetyRobotJson,
-        SafetyChangeJson
+        SafetyChangeJson,
+        OffsetJson
     ))
 )]
 struct ApiDoc;
