@@ -2,12 +2,17 @@
 //!
 //! Every robot reports its own tracks with its own ids. A site track binds at most one
 //! track of each robot. For a frame of robot `r`:
+//! 0. `r`'s superseded tracks (below) are filed under the site track of their
+//!    replacement and feed nothing;
 //! 1. `r`'s tracks already bound keep their site track, unless they drifted more than
 //!    `split_m` from what the other robots see (then they are unbound); `r`'s bindings
 //!    whose track is gone from the frame are dropped;
 //! 2. the unbound tracks are matched to site tracks that have no track of `r`, by an
 //!    optimal assignment (Hungarian) on the distance after predicting every estimate to
-//!    the frame's stamp, gated by `gate_m` and by label compatibility;
+//!    the frame's stamp, gated by `gate_m` and by label compatibility. A LiDAR-measured
+//!    track may also take a site track where `r` only coasts another track (no LiDAR
+//!    support): the robot found the worker again under a new id before dropping the old
+//!    one, which is then *superseded*;
 //! 3. what stays unmatched starts a new site track with the next id (ids are never
 //!    reused; the server resumes from the highest stored one);
 //! 4. contributions older than `max_age_ms` than the newest stamp of the site are
@@ -19,9 +24,11 @@
 //!    contributions the LiDAR supported this frame take part when there are any: a
 //!    position a robot holds on camera evidence alone (a worker it believes stopped) is
 //!    a guess with a small covariance, and another robot's measurement beats it;
-//! 6. two site tracks fed by disjoint sets of robots that stay within `merge_m` of each
-//!    other for `merge_after_ms` are one worker: the younger (higher id) is merged into
-//!    the older, its contributions move over, its id ends and is reported as merged.
+//! 6. two site tracks that stay within `merge_m` of each other for `merge_after_ms`, and
+//!    that no robot measures in both (disjoint robots, or a robot coasting one of its two
+//!    tracks), are one worker: the younger (higher id) is merged into the older, its
+//!    contributions move over (a robot on both keeps its measured track, the other is
+//!    superseded), its id ends and is reported as merged.
 //!
 //! Plain data in, plain data out; stamps come with the observations.
 
@@ -141,6 +148,10 @@ pub struct SiteFusion {
     clock_ns: i64,
     /// Pairs of site tracks (lower id first) within `merge_m` since this stamp.
     close_since: std::collections::HashMap<(u64, u64), i64>,
+    /// Robot tracks replaced by another track of the same robot on the same worker (the
+    /// robot coasted the old one while it found him again under a new id): they feed
+    /// nothing and are filed under the site track of their replacement.
+    superseded: std::collections::HashMap<(Id, u64), u64>,
 }
 
 fn labels_compatible(a: Label, b: Label) -> bool {
@@ -162,7 +173,14 @@ impl SiteFusion {
 
     /// Site track ids start at `next_id`.
     pub fn new(config: SiteFusionConfig, next_id: u64) -> Self {
-        Self { config, entries: Vec::new(), next_id: next_id.max(1), clock_ns: i64::MIN, close_since: Default::default() }
+        Self {
+            config,
+            entries: Vec::new(),
+            next_id: next_id.max(1),
+            clock_ns: i64::MIN,
+            close_since: Default::default(),
+            superseded: Default::default(),
+        }
     }
 
     /// Is a frame stamped `stamp_ns` too old to fuse live?
@@ -192,6 +210,7 @@ impl SiteFusion {
         for e in &mut self.entries {
             e.contributions.retain(|c| &c.robot != robot);
         }
+        self.superseded.retain(|(r, _), _| r != robot);
         self.finish_empty(i64::MAX)
     }
 
@@ -202,6 +221,7 @@ impl SiteFusion {
         self.entries.retain(|e| !done(e));
         if !ended.is_empty() {
             self.close_since.retain(|(a, b), _| !ended.contains(a) && !ended.contains(b));
+            self.superseded.retain(|_, s| !ended.contains(s));
         }
         ended
     }
@@ -225,8 +245,7 @@ impl SiteFusion {
                 if !labels_compatible(ea.track.label, eb.track.label) {
                     continue;
                 }
-                let shared = ea.contributions.iter().any(|c| eb.contributions.iter().any(|d| d.robot == c.robot));
-                if shared || (pa - pb).norm() > merge_m {
+                if !mergeable(&ea.contributions, &eb.contributions) || (pa - pb).norm() > merge_m {
                     continue;
                 }
                 let key = (ea.track.id.min(eb.track.id), ea.track.id.max(eb.track.id));
@@ -246,11 +265,27 @@ impl SiteFusion {
             else {
                 continue;
             };
-            if self.entries[f].contributions.iter().any(|c| self.entries[i].contributions.iter().any(|d| d.robot == c.robot)) {
+            if !mergeable(&self.entries[i].contributions, &self.entries[f].contributions) {
                 continue;
             }
+            // A robot on both keeps its measured track; the coasting one is superseded.
             let moved = std::mem::take(&mut self.entries[f].contributions);
-            self.entries[i].contributions.extend(moved);
+            for c in moved {
+                let into_entry = &mut self.entries[i];
+                match into_entry.contributions.iter().position(|d| d.robot == c.robot) {
+                    Some(k) if c.lidar => {
+                        let old = std::mem::replace(&mut into_entry.contributions[k], c);
+                        self.superseded.insert((old.robot, old.track_id), into);
+                    }
+                    Some(_) => {
+                        self.superseded.insert((c.robot, c.track_id), into);
+                    }
+                    None => into_entry.contributions.push(c),
+                }
+            }
+            for s in self.superseded.values_mut().filter(|s| **s == from) {
+                *s = into;
+            }
             let first_seen = self.entries[f].track.first_seen_ns;
             let t = &mut self.entries[i].track;
             t.first_seen_ns = t.first_seen_ns.min(first_seen);
@@ -271,6 +306,15 @@ impl SiteFusion {
         // The site track each observation goes to (0: not yet decided).
         let mut result: Vec<u64> = vec![0; observations.len()];
 
+        // 0. Tracks of this robot superseded by another of its tracks: filed under that
+        // one's site track, feeding nothing; forgotten once the robot drops them.
+        self.superseded.retain(|(r, t), _| r != robot || observations.iter().any(|o| o.track_id == *t));
+        for (i, o) in observations.iter().enumerate() {
+            if let Some(&s) = self.superseded.get(&(robot.clone(), o.track_id)) {
+                result[i] = s;
+            }
+        }
+
         // 1. Existing bindings of this robot.
         for e in self.entries.iter_mut() {
             let Some(k) = e.contributions.iter().position(|c| &c.robot == robot) else { continue };
@@ -289,10 +333,17 @@ impl SiteFusion {
             }
         }
 
-        // 2. Optimal matching of the rest to site tracks without this robot.
+        // 2. Optimal matching of the rest to site tracks without this robot, or (for a
+        // measured track) with a track of this robot that it only coasts: the robot found
+        // the worker again under a new id before dropping the old one.
         let free: Vec<usize> = (0..observations.len()).filter(|&i| result[i] == 0).collect();
-        let candidates: Vec<usize> =
-            (0..self.entries.len()).filter(|&j| !self.entries[j].contributions.iter().any(|c| &c.robot == robot)).collect();
+        let coasting_of = |e: &Entry| e.contributions.iter().position(|c| &c.robot == robot && !c.lidar);
+        let candidates: Vec<usize> = (0..self.entries.len())
+            .filter(|&j| {
+                let e = &self.entries[j];
+                !e.contributions.iter().any(|c| &c.robot == robot) || coasting_of(e).is_some()
+            })
+            .collect();
         let mut matched = vec![None; free.len()];
         let max_age_ns = self.max_age_ns();
         if !free.is_empty() && !candidates.is_empty() {
@@ -302,6 +353,10 @@ impl SiteFusion {
                 for (b, &j) in candidates.iter().enumerate() {
                     let e = &self.entries[j];
                     if !labels_compatible(o.label, e.track.label) {
+                        continue;
+                    }
+                    let mine = e.contributions.iter().any(|c| &c.robot == robot);
+                    if mine && !o.lidar {
                         continue;
                     }
                     // A coasting track from its last estimate, its velocity carried for
@@ -326,8 +381,13 @@ impl SiteFusion {
             let o = observations[i].clone();
             match matched[a] {
                 Some(j) => {
+                    let site_id = self.entries[j].track.id;
+                    if let Some(k) = coasting_of(&self.entries[j]) {
+                        let old = self.entries[j].contributions.remove(k);
+                        self.superseded.insert((old.robot, old.track_id), site_id);
+                    }
                     self.entries[j].contributions.push(o);
-                    result[i] = self.entries[j].track.id;
+                    result[i] = site_id;
                 }
                 None => {
                     // 3. A new site track.
@@ -364,6 +424,12 @@ impl SiteFusion {
         updated.sort_by_key(|t| t.id);
         FusionOutput { updated, assignment: result, ended, merged }
     }
+}
+
+/// Two site tracks may be one worker when no robot feeds both, or when no robot that does
+/// measures him in both (it coasts one of its two tracks).
+fn mergeable(a: &[Contribution], b: &[Contribution]) -> bool {
+    a.iter().all(|c| b.iter().find(|d| d.robot == c.robot).is_none_or(|d| !(c.lidar && d.lidar)))
 }
 
 /// The contributions the LiDAR supported, or all of them when none was.
@@ -575,6 +641,30 @@ mod tests {
             assert!(out.merged.is_empty());
         }
         assert_eq!(g.tracks().len(), 2);
+    }
+
+    #[test]
+    fn a_robot_finding_a_worker_again_under_a_new_id_while_coasting_the_old_feeds_one_site_track() {
+        let mut f = fusion();
+        let a = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        f.update(&id("r2"), 0, &[obs("r2", 5, 0, 0.1, 0.0, 0.02)]);
+        // r1 coasts track 1 (no LiDAR support) and measures the worker as track 2.
+        let mut coasting = obs("r1", 1, 100_000_000, 0.5, 0.0, 0.05);
+        coasting.lidar = false;
+        let b = f.update(&id("r1"), 100_000_000, &[coasting.clone(), obs("r1", 2, 100_000_000, 0.05, 0.0, 0.02)]);
+        assert_eq!(b.assignment, vec![a.assignment[0], a.assignment[0]], "both filed under the one site track");
+        let live = f.tracks();
+        assert_eq!(live.len(), 1);
+        assert_eq!(live[0].robots, vec![id("r1"), id("r2")]);
+        // The superseded track feeds nothing: the estimate is the measured tracks'.
+        assert!(live[0].position.x < 0.1, "{:?}", live[0].position);
+        coasting.stamp_ns = 200_000_000;
+        let c = f.update(&id("r1"), 200_000_000, &[coasting, obs("r1", 2, 200_000_000, 0.05, 0.0, 0.02)]);
+        assert_eq!(c.assignment, b.assignment);
+        assert_eq!(f.contributions(a.assignment[0]).iter().filter(|c| c.robot == id("r1")).count(), 1);
+        // Two measured tracks of one robot are two workers, as before.
+        let d = f.update(&id("r1"), 300_000_000, &[obs("r1", 2, 300_000_000, 0.05, 0.0, 0.02), obs("r1", 3, 300_000_000, 0.4, 0.0, 0.02)]);
+        assert_ne!(d.assignment[0], d.assignment[1]);
     }
 
     #[test]
