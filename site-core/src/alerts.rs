@@ -76,6 +76,27 @@ impl ProximityMonitor {
         self.active.values().cloned().collect()
     }
 
+    /// Site track `from` was merged into `into` (one worker): its alerts end, with the
+    /// reason, and go on under `into` from when they started (unless `into` has its own
+    /// with that robot), so the worker's alert follows the surviving id.
+    pub fn merged(&mut self, from: u64, into: u64, stamp_ns: i64) -> Vec<AlertChange> {
+        let keys: Vec<(u64, Id)> = self.active.keys().filter(|(t, _)| *t == from).cloned().collect();
+        let mut changes = Vec::new();
+        for k in keys {
+            let Some(mut a) = self.active.remove(&k) else { continue };
+            let key = (into, k.1.clone());
+            if !self.active.contains_key(&key) {
+                let go_on = Alert { track_id: into, ..a.clone() };
+                changes.push(AlertChange::Started(go_on.clone()));
+                self.active.insert(key, go_on);
+            }
+            a.ended_ns = Some(stamp_ns);
+            a.end_reason = Some(format!("merged into site track {into}"));
+            changes.push(AlertChange::Ended(a));
+        }
+        changes
+    }
+
     /// `tracks`: the live site tracks; `robots`: robots present now with their site-frame
     /// position. Only person tracks raise alerts.
     pub fn update(&mut self, stamp_ns: i64, tracks: &[SiteTrack], robots: &[(Id, [f64; 2])]) -> Vec<AlertChange> {
@@ -152,6 +173,22 @@ mod tests {
             half_width: 0.25,
             robots: Vec::new(),
         }
+    }
+
+    #[test]
+    fn a_merged_tracks_alert_goes_on_under_the_surviving_id() {
+        let mut m = ProximityMonitor::new(AlertConfig::default());
+        let r = Id::parse("r1").unwrap();
+        let robots = [(r.clone(), [0.0, 0.0])];
+        m.update(1, &[worker(7, 1.5, Label::Person)], &robots);
+        let c = m.merged(7, 3, 5);
+        let [AlertChange::Started(on), AlertChange::Ended(old)] = &c[..] else { panic!("{c:?}") };
+        assert_eq!((on.track_id, on.started_ns, on.ended_ns), (3, 1, None));
+        assert_eq!((old.track_id, old.ended_ns), (7, Some(5)));
+        assert_eq!(old.end_reason.as_deref(), Some("merged into site track 3"));
+        // The worker, now track 3, is still near: the same alert, nothing new.
+        assert!(m.update(6, &[worker(3, 1.4, Label::Person)], &robots).is_empty());
+        assert_eq!(m.active().len(), 1);
     }
 
     #[test]

@@ -30,7 +30,7 @@ use crate::config::{IngestConfig, SiteFusionConfig};
 use crate::fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
 use crate::metrics::{Metrics, Rejection};
 use crate::nanos as ns;
-use crate::records::{FrameRecord, ObservationRecord, ResumeState, SafetyRecord};
+use crate::records::{FrameRecord, ObservationRecord, ResumeState, RunTransformRecord, SafetyRecord};
 
 /// What an [`Ingest`] is made from (the server builds it from its configuration).
 #[derive(Debug, Clone, PartialEq)]
@@ -90,6 +90,9 @@ pub struct RobotView {
     pub stops: u64,
     /// The online estimate of its map-to-site offset (relative to its transform).
     pub offset: Option<OffsetEstimate>,
+    /// The map-to-site transform in effect (x, y in m, yaw in rad), and the run it was set
+    /// for (none: the configured one).
+    pub transform: Option<([f64; 3], Option<u64>)>,
 }
 
 /// A robot's latest on-board safety state, as the server keeps it.
@@ -117,6 +120,27 @@ pub struct RobotSafety {
     pub robot_speed_mps: f64,
     /// Persons within the caution distance.
     pub persons_in_caution: u32,
+}
+
+/// Why a transform was not set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TransformRefusal {
+    /// Not finite, or absurdly far.
+    Invalid,
+    /// Not a robot of this site.
+    UnknownRobot,
+    /// The robot has sent no frame yet: there is no run to set it for.
+    NoRun,
+}
+
+impl std::fmt::Display for TransformRefusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Invalid => "the transform must be finite, its position within 1e6 m",
+            Self::UnknownRobot => "unknown robot",
+            Self::NoRun => "the robot has no run yet: a transform is set for the run whose frames are coming",
+        })
+    }
 }
 
 /// Where a robot stands.
@@ -166,6 +190,7 @@ impl RobotView {
             safety: None,
             stops: 0,
             offset: None,
+            transform: None,
         }
     }
 
@@ -346,6 +371,8 @@ pub struct Ingest {
     /// (robot, run, robot track) -> the site track it fed.
     bindings: HashMap<(Id, u64, u64), Binding>,
     calibration: SiteCalibration,
+    /// Transforms set for one run of a robot: (run, site-from-map).
+    run_transforms: HashMap<Id, (u64, Isometry2<f64>)>,
     /// Each robot's last fused frame: its stamp and its tracks (id, position, velocity) in
     /// the site frame of its transform, before the online correction.
     uncorrected: HashMap<Id, (i64, Vec<(u64, Vector2<f64>, Vector2<f64>)>)>,
@@ -387,6 +414,15 @@ impl Ingest {
             robots,
             bindings: HashMap::new(),
             calibration: SiteCalibration::new(calibration),
+            run_transforms: resume
+                .run_transforms
+                .iter()
+                .filter(|t| t.site_from_map.iter().all(|v| v.is_finite()))
+                .map(|t| {
+                    let [x, y, yaw] = t.site_from_map;
+                    (t.robot_id.clone(), (t.run_id, Isometry2::new(Vector2::new(x, y), yaw)))
+                })
+                .collect(),
             uncorrected: HashMap::new(),
             metrics,
         }
@@ -414,7 +450,41 @@ impl Ingest {
 
     /// Every robot known: configured ones and those that sent something.
     pub fn robots(&self) -> Vec<RobotView> {
-        self.robots.values().map(|r| RobotView { offset: self.calibration.estimate(&r.robot_id), ..r.clone() }).collect()
+        self.robots
+            .values()
+            .map(|r| {
+                let run = self.runs.get(&r.robot_id).map(|s| s.run_id);
+                let transform = match self.run_transforms.get(&r.robot_id) {
+                    Some((for_run, t)) if Some(*for_run) == run => Some((pose3(t), Some(*for_run))),
+                    _ => self.transforms.get(&r.robot_id).map(|t| (pose3(t), None)),
+                };
+                RobotView { offset: self.calibration.estimate(&r.robot_id), transform, ..r.clone() }
+            })
+            .collect()
+    }
+
+    /// Sets `robot`'s map-to-site transform for its current run (the one whose frames
+    /// are coming; the next run goes back to the configured one) and starts its offset
+    /// estimate over. Returns what to store.
+    pub fn set_run_transform(
+        &mut self,
+        robot: &Id,
+        site_from_map: [f64; 3],
+        set_by: &str,
+        now_ns: i64,
+    ) -> Result<RunTransformRecord, TransformRefusal> {
+        if !site_from_map.iter().all(|v| v.is_finite()) || site_from_map[0].abs() > 1e6 || site_from_map[1].abs() > 1e6 {
+            return Err(TransformRefusal::Invalid);
+        }
+        if !self.transforms.contains_key(robot) && !(self.accept_unknown && self.robots.contains_key(robot)) {
+            return Err(TransformRefusal::UnknownRobot);
+        }
+        let Some(run) = self.runs.get(robot).map(|r| r.run_id).filter(|r| *r > 0) else { return Err(TransformRefusal::NoRun) };
+        let [x, y, yaw] = site_from_map;
+        self.run_transforms.insert(robot.clone(), (run, Isometry2::new(Vector2::new(x, y), yaw)));
+        self.calibration.reset(robot);
+        self.uncorrected.remove(robot);
+        Ok(RunTransformRecord { robot_id: robot.clone(), run_id: run, site_from_map, set_by: set_by.to_string(), set_ns: now_ns })
     }
 
     /// Robots whose liveliness token is up and whose last frame is stamped within
@@ -433,7 +503,17 @@ impl Ingest {
         self.runs.get(robot).map_or(0, RunState::open_hole_frames)
     }
 
-    fn site_from_map(&self, robot: &Id) -> Option<Isometry2<f64>> {
+    /// Frames of `robot` are taken (it is configured, or unknown robots are).
+    fn known(&self, robot: &Id) -> bool {
+        self.transforms.contains_key(robot) || self.accept_unknown
+    }
+
+    fn site_from_map(&self, robot: &Id, run_id: u64) -> Option<Isometry2<f64>> {
+        if let Some((run, t)) = self.run_transforms.get(robot)
+            && *run == run_id
+        {
+            return Some(*t);
+        }
         match self.transforms.get(robot) {
             Some(t) => Some(*t),
             None if self.accept_unknown => Some(Isometry2::identity()),
@@ -492,7 +572,7 @@ impl Ingest {
             return Err(Rejection::BadStamp);
         }
         let robot = frame.robot_id.clone();
-        let Some(site_from_map) = self.site_from_map(&robot) else { return Err(Rejection::UnknownRobot) };
+        let Some(site_from_map) = self.site_from_map(&robot, frame.run_id) else { return Err(Rejection::UnknownRobot) };
         let robot_position = site_from_map * Point2::new(frame.robot_pose.position[0], frame.robot_pose.position[1]);
         self.check_bounds(&frame, &site_from_map, robot_position)?;
         // Seqs and run ids are stored as SQLite INTEGERs (i64); a run id is its agent's
@@ -758,7 +838,7 @@ impl Ingest {
             self.metrics.reject_status();
             return false;
         };
-        if self.check_key(key, &status.site_id, &status.robot_id).is_err() || self.site_from_map(&status.robot_id).is_none() {
+        if self.check_key(key, &status.site_id, &status.robot_id).is_err() || !self.known(&status.robot_id) {
             self.metrics.reject_status();
             return false;
         }
@@ -781,7 +861,7 @@ impl Ingest {
             self.metrics.reject_safety();
             return None;
         };
-        if self.check_key(key, &s.site_id, &s.robot_id).is_err() || self.site_from_map(&s.robot_id).is_none() {
+        if self.check_key(key, &s.site_id, &s.robot_id).is_err() || !self.known(&s.robot_id) {
             self.metrics.reject_safety();
             return None;
         }
@@ -833,7 +913,7 @@ impl Ingest {
     /// tracks that ended because the robot left.
     pub fn liveliness(&mut self, key: &str, alive: bool) -> Vec<u64> {
         let Some((site, robot)) = wire::keys::parse(key) else { return Vec::new() };
-        if site != self.site || (self.site_from_map(&robot).is_none()) {
+        if site != self.site || (!self.known(&robot)) {
             return Vec::new();
         }
         let configured = self.transforms.contains_key(&robot);
@@ -852,7 +932,7 @@ impl Ingest {
     /// or went away.
     pub fn run_liveliness(&mut self, key: &str, alive: bool) {
         let Some((site, robot, run_id)) = wire::keys::parse_run(key) else { return };
-        if site != self.site || self.site_from_map(&robot).is_none() {
+        if site != self.site || !self.known(&robot) {
             return;
         }
         let configured = self.transforms.contains_key(&robot);
@@ -883,6 +963,11 @@ impl Ingest {
             }
         }
     }
+}
+
+/// x, y, yaw of a transform.
+fn pose3(t: &Isometry2<f64>) -> [f64; 3] {
+    [t.translation.x, t.translation.y, t.rotation.angle()]
 }
 
 fn wrap_angle(a: f64) -> f64 {
@@ -1004,6 +1089,38 @@ mod tests {
     }
 
     #[test]
+    fn a_transform_set_for_a_run_applies_to_that_run_only_and_survives_a_restart() {
+        let mut g = ingest();
+        let key = "sitetrack/site-a/robot/r1/tracks";
+        assert_eq!(g.set_run_transform(&id("r1"), [5.0, 0.0, 0.0], "ops", 0).unwrap_err(), TransformRefusal::NoRun);
+        assert_eq!(g.set_run_transform(&id("ghost"), [5.0, 0.0, 0.0], "ops", 0).unwrap_err(), TransformRefusal::UnknownRobot);
+        g.frame(key, &payload("site-a", "r1", 7, 0, 100 * MS, [1.0, 0.0]), 100 * MS).unwrap();
+        assert!(g.set_run_transform(&id("r1"), [f64::NAN, 0.0, 0.0], "ops", 0).is_err());
+        let rec = g.set_run_transform(&id("r1"), [5.0, 0.0, std::f64::consts::FRAC_PI_2], "ops", 150 * MS).unwrap();
+        assert_eq!((rec.run_id, rec.set_by.as_str()), (7, "ops"));
+        let view = |g: &Ingest| g.robots().into_iter().find(|v| v.robot_id == id("r1")).unwrap();
+        assert_eq!(view(&g).transform.unwrap().1, Some(7));
+        let Accepted::Live { record, .. } = g.frame(key, &payload("site-a", "r1", 7, 1, 200 * MS, [1.0, 0.0]), 200 * MS).unwrap() else {
+            panic!("live")
+        };
+        let p = record.observations[0].position;
+        assert!((p[0] - 5.0).abs() < 1e-9 && (p[1] - 1.0).abs() < 1e-9, "{p:?}");
+        // After a restart the same run keeps it.
+        let resume = ResumeState { robots: vec![(id("r1"), 7, 1)], run_transforms: vec![rec.clone()], ..ResumeState::default() };
+        let mut h = Ingest::new(&config(), &resume, Arc::new(Metrics::default()));
+        let Accepted::Live { record, .. } = h.frame(key, &payload("site-a", "r1", 7, 2, 300 * MS, [1.0, 0.0]), 300 * MS).unwrap() else {
+            panic!("live")
+        };
+        assert!((record.observations[0].position[0] - 5.0).abs() < 1e-9);
+        // A new run (a new map frame) goes back to the configured transform.
+        let Accepted::Live { record, .. } = h.frame(key, &payload("site-a", "r1", 8, 0, 400 * MS, [1.0, 0.0]), 400 * MS).unwrap() else {
+            panic!("live")
+        };
+        assert!((record.observations[0].position[0] - 1.0).abs() < 1e-9);
+        assert_eq!(view(&h).transform.unwrap().1, None);
+    }
+
+    #[test]
     fn a_robot_lagging_past_the_fusion_horizon_still_has_a_pose() {
         let mut g = ingest();
         g.frame("sitetrack/site-a/robot/r1/tracks", &payload("site-a", "r1", 1, 0, 5_000 * MS, [1.0, 1.0]), 5_000 * MS).unwrap();
@@ -1072,7 +1189,7 @@ mod tests {
 
     #[test]
     fn after_a_restart_older_frames_are_stored_only_and_new_ones_continue() {
-        let resume = ResumeState { max_site_track_id: 41, robots: vec![(id("r1"), 7, 10)] };
+        let resume = ResumeState { max_site_track_id: 41, robots: vec![(id("r1"), 7, 10)], ..ResumeState::default() };
         let mut g = Ingest::new(&config(), &resume, Arc::new(Metrics::default()));
         let key = "sitetrack/site-a/robot/r1/tracks";
         let Ok(Accepted::Live { fusion, .. }) = g.frame(key, &payload("site-a", "r1", 7, 11, 1_100 * MS, [1.0, 1.0]), 5_000 * MS) else {

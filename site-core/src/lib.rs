@@ -18,9 +18,9 @@ pub use alerts::{Alert, AlertChange, AlertConfig, ProximityMonitor};
 pub use calibration::{CalibrationConfig, Correction, OffsetEstimate, SiteCalibration};
 pub use config::{BoundsConfig, IngestConfig, SiteFusionConfig};
 pub use fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
-pub use ingest::{Accepted, Ingest, IngestSetup, Presence, RobotSafety, RobotView};
+pub use ingest::{Accepted, Ingest, IngestSetup, Presence, RobotSafety, RobotView, TransformRefusal};
 pub use metrics::{Metrics, Rejection};
-pub use records::{FrameRecord, ObservationRecord, ResumeState, SafetyRecord};
+pub use records::{FrameRecord, MergeRecord, ObservationRecord, ResumeState, RunTransformRecord, SafetyRecord};
 
 /// `d` in nanoseconds, as stamps are counted, saturating at `i64::MAX`.
 pub fn nanos(d: std::time::Duration) -> i64 {

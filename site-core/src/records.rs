@@ -66,6 +66,36 @@ pub struct ResumeState {
     pub max_site_track_id: u64,
     /// Per robot: its latest run and the highest seq stored for it.
     pub robots: Vec<(Id, u64, u64)>,
+    /// Per robot: the map-to-site transform last set for one of its runs.
+    pub run_transforms: Vec<RunTransformRecord>,
+}
+
+/// A map-to-site transform set for one run of a robot (its map frame changes every run),
+/// replacing the configured one for that run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunTransformRecord {
+    /// The robot.
+    pub robot_id: Id,
+    /// The run it applies to.
+    pub run_id: u64,
+    /// Where the map's origin sits in the site: x, y (m), yaw (rad).
+    pub site_from_map: [f64; 3],
+    /// Who set it (the token's user).
+    pub set_by: String,
+    /// When, ns.
+    pub set_ns: i64,
+}
+
+/// One site track merged into another (the same worker): its history and alerts follow
+/// the surviving id.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MergeRecord {
+    /// The id that ended.
+    pub merged: u64,
+    /// The id that lives on.
+    pub into: u64,
+    /// The site's stamp of the merge, ns.
+    pub stamp_ns: i64,
 }
 
 /// A robot's on-board safety level changed (stored on changes only: the level holds

@@ -30,7 +30,7 @@ use crate::config::ServerConfig;
 use crate::fusion::SiteTrack;
 use crate::ingest::{Accepted, Ingest};
 use crate::metrics::{Metrics, Rejection};
-use crate::store::{Record, SqliteStore, Store};
+use crate::store::{MergeRecord, Record, SqliteStore, Store};
 
 /// The `end_reason` of alerts a previous process left open.
 pub const ALERT_CLOSED_AT_START: &str = "server restart: the alert's end was not observed";
@@ -274,6 +274,7 @@ impl Server {
         drop(to_ingest);
 
         // Ingest task.
+        let (control_tx, mut control_rx) = mpsc::channel::<api::Control>(16);
         let stale_after = config.ingest.stale_after();
         let ingest_task = {
             let metrics = metrics.clone();
@@ -302,6 +303,7 @@ impl Server {
                             let Some(input) = input else { break };
                             task.handle(input).await;
                         }
+                        Some(request) = control_rx.recv() => task.control(request).await,
                         _ = tick.tick() => {
                             let now = now_ns();
                             task.ingest.tick(now);
@@ -344,6 +346,7 @@ impl Server {
             health: health.clone(),
             auth: Arc::new(crate::auth::Auth::new(site.clone(), config.http.require_tokens, store.clone(), config.http.tokens_reload())),
             limits: Arc::new(api::HttpLimits::new(&config.http, http_addr)),
+            control: Some(control_tx),
         };
         let http = {
             let app = api::with_fallback(api::routes(state.clone()).merge(extra), state);
@@ -527,6 +530,12 @@ impl IngestTask {
                 Ok(Accepted::Live { record, fusion }) => {
                     let (robot_id, seq, stamp_ns) = (record.robot_id.to_string(), record.seq, record.stamp_ns);
                     self.store(arrived, Record::Frame(record)).await;
+                    // A merged site track's history and alerts follow the surviving id.
+                    for &(merged, into) in &fusion.merged {
+                        self.store(arrived, Record::Merge(MergeRecord { merged, into, stamp_ns })).await;
+                        let changes = self.monitor.merged(merged, into, stamp_ns);
+                        self.alert_changes(arrived, changes).await;
+                    }
                     if !fusion.updated.is_empty() {
                         self.store(arrived, Record::SiteTracks(fusion.updated)).await;
                     }
@@ -571,10 +580,31 @@ impl IngestTask {
         }
     }
 
+    /// A request of the API.
+    async fn control(&mut self, request: api::Control) {
+        match request {
+            api::Control::SetTransform { robot, site_from_map, set_by, reply } => {
+                let now = now_ns();
+                let result = self.ingest.set_run_transform(&robot, site_from_map, &set_by, now);
+                if let Ok(r) = &result {
+                    tracing::info!(robot = %robot, run = r.run_id, ?site_from_map, set_by, "map-to-site transform set for the run");
+                    self.store(Instant::now(), Record::RunTransform(r.clone())).await;
+                    self.publish_robots(now);
+                }
+                let _ = reply.send(result);
+            }
+        }
+    }
+
     /// Proximity of the live person tracks to the robots present at `stamp_ns`.
     async fn check_alerts(&mut self, stamp_ns: i64, arrived: Instant, tracks: &[SiteTrack]) {
         let robots = self.ingest.present_robots(stamp_ns, 1_000_000_000);
         let changes = self.monitor.update(stamp_ns, tracks, &robots);
+        self.alert_changes(arrived, changes).await;
+    }
+
+    /// Stores and broadcasts alert changes.
+    async fn alert_changes(&mut self, arrived: Instant, changes: Vec<AlertChange>) {
         if changes.is_empty() {
             return;
         }

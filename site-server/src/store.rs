@@ -19,7 +19,7 @@ use sitetrack_proto::{Id, Label, MotionState, SafetyLevel, SafetyReason};
 use crate::alerts::Alert;
 use crate::auth::{Scope, TokenRecord};
 use crate::fusion::SiteTrack;
-pub use sitetrack_site::records::{FrameRecord, ObservationRecord, ResumeState, SafetyRecord};
+pub use sitetrack_site::records::{FrameRecord, MergeRecord, ObservationRecord, ResumeState, RunTransformRecord, SafetyRecord};
 
 /// A storage operation failed.
 #[derive(Debug, thiserror::Error)]
@@ -60,6 +60,10 @@ pub enum Record {
     Alert(Alert),
     /// A robot's safety level changed.
     Safety(SafetyRecord),
+    /// A map-to-site transform set for one run of a robot.
+    RunTransform(RunTransformRecord),
+    /// A site track merged into another.
+    Merge(MergeRecord),
 }
 
 impl Record {
@@ -68,7 +72,7 @@ impl Record {
         match self {
             Record::Frame(f) => 1 + f.observations.len() + f.backfill.len(),
             Record::SiteTracks(t) => t.len(),
-            Record::Alert(_) | Record::Safety(_) => 1,
+            Record::Alert(_) | Record::Safety(_) | Record::RunTransform(_) | Record::Merge(_) => 1,
         }
     }
 }
@@ -115,6 +119,9 @@ pub trait Store: Send + Sync {
     fn history(&self, q: &HistoryQuery) -> Result<Vec<StoredTrack>, StoreError>;
     /// One site track's updates in a time range, oldest first.
     fn trajectory(&self, id: u64, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<SiteTrack>, StoreError>;
+    /// The site track `id` was merged into (following merges to the survivor), and the
+    /// ids merged into it.
+    fn merges_of(&self, id: u64) -> Result<(Option<u64>, Vec<u64>), StoreError>;
     /// Frames stored for a robot, as `(run_id, seq)`, in order (for tests and audits).
     fn frame_seqs(&self, robot: &Id) -> Result<Vec<(u64, u64)>, StoreError>;
     /// What a restart resumes from: per robot its latest run and seq, the highest site-track id.
@@ -156,7 +163,20 @@ pub struct SqliteStore {
 /// Schema migrations, in order: the database's `user_version` is how many were applied.
 /// The first is the schema before versioning (`IF NOT EXISTS`, so databases made before
 /// it take it as they are). Append only.
-const MIGRATIONS: [&str; 5] = [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY, SAFETY];
+const MIGRATIONS: [&str; 6] = [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY, SAFETY, TRANSFORMS_AND_MERGES];
+
+/// Map-to-site transforms set for one run of a robot, and site tracks merged into others.
+const TRANSFORMS_AND_MERGES: &str = "
+CREATE TABLE run_transforms (
+    robot_id TEXT NOT NULL, run_id INTEGER NOT NULL, set_ns INTEGER NOT NULL,
+    x REAL NOT NULL, y REAL NOT NULL, yaw REAL NOT NULL, set_by TEXT NOT NULL,
+    PRIMARY KEY (robot_id, run_id, set_ns)
+) WITHOUT ROWID;
+CREATE TABLE merges (
+    merged INTEGER PRIMARY KEY, into_id INTEGER NOT NULL, stamp_ns INTEGER NOT NULL
+);
+CREATE INDEX merges_by_into ON merges (into_id);
+";
 
 /// The robots' on-board safety levels, one row per change (the level holds until the
 /// robot's next row).
@@ -387,6 +407,10 @@ impl Store for SqliteStore {
                 "INSERT OR IGNORE INTO safety (robot_id, run_id, seq, stamp_ns, level, reason, nearest_m, speed_limit_mps)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
             )?;
+            let mut transform = tx.prepare_cached(
+                "INSERT OR REPLACE INTO run_transforms (robot_id, run_id, set_ns, x, y, yaw, set_by) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+            )?;
+            let mut merge = tx.prepare_cached("INSERT OR REPLACE INTO merges (merged, into_id, stamp_ns) VALUES (?1, ?2, ?3)")?;
             let mut site = tx.prepare_cached(
                 "INSERT INTO site_tracks (track_id, stamp_ns, first_seen_ns, label, confidence, x, y, vx, vy,
                  cov_xx, cov_xy, cov_yy, state, half_width, robots)
@@ -469,6 +493,13 @@ impl Store for SqliteStore {
                             c.nearest_distance_m,
                             c.speed_limit_mps
                         ])? as u64;
+                    }
+                    Record::RunTransform(t) => {
+                        let [x, y, yaw] = t.site_from_map;
+                        rows += transform.execute(params![t.robot_id.as_str(), t.run_id as i64, t.set_ns, x, y, yaw, t.set_by])? as u64;
+                    }
+                    Record::Merge(m) => {
+                        rows += merge.execute(params![m.merged as i64, m.into as i64, m.stamp_ns])? as u64;
                     }
                 }
             }
@@ -568,6 +599,27 @@ impl Store for SqliteStore {
         raw.into_iter().map(|r| finish_track(r).map(|s| s.track)).collect()
     }
 
+    fn merges_of(&self, id: u64) -> Result<(Option<u64>, Vec<u64>), StoreError> {
+        let conn = self.reader();
+        let mut into = None;
+        let mut at = id;
+        // A chain of merges ends at the survivor (bounded: a cycle cannot be stored, but
+        // a corrupt file must not hang the reader).
+        for _ in 0..64 {
+            let next: Option<i64> = conn.query_row("SELECT into_id FROM merges WHERE merged = ?1", [at as i64], |r| r.get(0)).optional()?;
+            match next {
+                Some(n) if n as u64 != at => {
+                    at = n as u64;
+                    into = Some(at);
+                }
+                _ => break,
+            }
+        }
+        let mut stmt = conn.prepare_cached("SELECT merged FROM merges WHERE into_id = ?1 ORDER BY merged")?;
+        let from = stmt.query_map([id as i64], |r| Ok(r.get::<_, i64>(0)? as u64))?.collect::<Result<Vec<_>, _>>()?;
+        Ok((into, from))
+    }
+
     fn frame_seqs(&self, robot: &Id) -> Result<Vec<(u64, u64)>, StoreError> {
         let conn = self.reader();
         let mut stmt = conn.prepare_cached("SELECT run_id, seq FROM frames WHERE robot_id = ?1 ORDER BY run_id, seq")?;
@@ -594,7 +646,28 @@ impl Store for SqliteStore {
         let reserved: Option<i64> =
             conn.query_row("SELECT value FROM meta WHERE key = 'site_track_ids_reserved'", [], |r| r.get(0)).optional()?;
         let max_id = max_site_track_id.unwrap_or(0).max(reserved.unwrap_or(0)).max(0) as u64;
-        Ok(ResumeState { max_site_track_id: max_id, robots })
+        // Each robot's transform set last.
+        let mut stmt = conn.prepare(
+            "SELECT robot_id, run_id, x, y, yaw, set_by, set_ns FROM run_transforms t
+             WHERE set_ns = (SELECT max(set_ns) FROM run_transforms u WHERE u.robot_id = t.robot_id)",
+        )?;
+        let run_transforms = stmt
+            .query_map([], |r| {
+                Ok((
+                    r.get::<_, String>(0)?,
+                    r.get::<_, i64>(1)? as u64,
+                    [r.get::<_, f64>(2)?, r.get::<_, f64>(3)?, r.get::<_, f64>(4)?],
+                    r.get::<_, String>(5)?,
+                    r.get::<_, i64>(6)?,
+                ))
+            })?
+            .collect::<Result<Vec<_>, _>>()?
+            .into_iter()
+            .filter_map(|(robot, run_id, site_from_map, set_by, set_ns)| {
+                Some(RunTransformRecord { robot_id: Id::parse(&robot)?, run_id, site_from_map, set_by, set_ns })
+            })
+            .collect();
+        Ok(ResumeState { max_site_track_id: max_id, robots, run_transforms })
     }
 
     fn safety_changes(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<SafetyRecord>, StoreError> {
@@ -824,7 +897,26 @@ mod tests {
         let t = s.trajectory(4, 0, 100, 10).unwrap();
         assert_eq!(t, vec![track(4, 50, &["r1", "r2"], Label::Person)]);
         let r = s.resume_state().unwrap();
-        assert_eq!(r, ResumeState { max_site_track_id: 4, robots: vec![(id("r1"), 9, 1)] });
+        assert_eq!(r, ResumeState { max_site_track_id: 4, robots: vec![(id("r1"), 9, 1)], run_transforms: vec![] });
+        // Transforms set per run and merges are stored; the newest transform of a robot
+        // is what a restart resumes with.
+        let t = |run_id, x, set_ns| RunTransformRecord {
+            robot_id: id("r1"),
+            run_id,
+            site_from_map: [x, 2.0, 0.5],
+            set_by: "ops".into(),
+            set_ns,
+        };
+        s.append(&[Record::RunTransform(t(8, 1.0, 10)), Record::RunTransform(t(9, 3.0, 20))]).unwrap();
+        s.append(&[
+            Record::Merge(MergeRecord { merged: 5, into: 4, stamp_ns: 60 }),
+            Record::Merge(MergeRecord { merged: 4, into: 2, stamp_ns: 70 }),
+        ])
+        .unwrap();
+        assert_eq!(s.resume_state().unwrap().run_transforms, vec![t(9, 3.0, 20)]);
+        assert_eq!(s.merges_of(5).unwrap(), (Some(2), vec![]));
+        assert_eq!(s.merges_of(4).unwrap(), (Some(2), vec![5]));
+        assert_eq!(s.merges_of(2).unwrap(), (None, vec![4]));
         // A late frame's backfilled history is written with the frame, once.
         let late = FrameRecord { late: true, backfill: vec![track(7, 250, &["r1"], Label::Person)], ..frame("r1", 9, 2) };
         assert_eq!(s.append(&[Record::Frame(late.clone())]).unwrap(), 3);

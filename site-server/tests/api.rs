@@ -69,6 +69,7 @@ fn state(dir: &std::path::Path) -> AppState {
         // Tokens off (a loopback test of the handlers); tests/http_access.rs checks them.
         auth: Arc::new(site_server::auth::Auth::new(Id::parse("demo").unwrap(), false, store, std::time::Duration::from_secs(5))),
         limits: Arc::new(site_server::api::HttpLimits::new(&site_server::HttpConfig::default(), "127.0.0.1:8080".parse().unwrap())),
+        control: None,
     }
 }
 

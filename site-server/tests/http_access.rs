@@ -51,6 +51,28 @@ async fn tokens_scopes_and_the_demo_control() {
     // read is not export.
     assert_eq!(problem_status(&reader, "GET", "/api/v1/tracks.csv", &[], ""), 403);
 
+    // A robot's map-to-site transform for its current run: admin only, checked, stored
+    // and shown in /robots.
+    let transform = "/api/v1/robots/robot-1/transform";
+    let body = r#"{"x_m": 1.5, "y_m": -2.0, "yaw_deg": 10.0}"#;
+    assert_eq!(problem_status(&reader, "PUT", transform, &json, body), 403);
+    assert_eq!(problem_status(&admin, "PUT", transform, &json, r#"{"x_m": 1.5}"#), 400);
+    assert_eq!(problem_status(&admin, "PUT", transform, &json, r#"{"x_m": 1.5, "y_m": 0, "yaw_deg": 1e9}"#), 400);
+    assert_eq!(problem_status(&admin, "PUT", "/api/v1/robots/robot-9/transform", &json, body), 404);
+    let run = wait_for(Duration::from_secs(20), || get_json(&admin, "/api/v1/robots")[0]["run_id"].as_u64()).await.expect("a run");
+    let (status, _, text) = request(&admin, "PUT", transform, &json, body);
+    assert_eq!(status, 200, "{text}");
+    let set: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(set["run_id"].as_u64(), Some(run));
+    assert!((set["yaw_deg"].as_f64().unwrap() - 10.0).abs() < 1e-9 && !set["set_by"].as_str().unwrap().is_empty(), "{set}");
+    let shown = wait_for(Duration::from_secs(10), || {
+        let t = get_json(&admin, "/api/v1/robots")[0]["transform"].clone();
+        (t["run_id"].as_u64() == Some(run)).then_some(t)
+    })
+    .await
+    .expect("/robots shows the run's transform");
+    assert!((shown["x_m"].as_f64().unwrap() - 1.5).abs() < 1e-9, "{shown}");
+
     // The stop control: read is refused; a cross-site form (no Authorization header, form
     // encoding) is refused; so is the admin token with a form body. JSON with admin works.
     assert_eq!(problem_status(&reader, "POST", stop, &json, "{}"), 403);

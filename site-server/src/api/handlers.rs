@@ -9,8 +9,8 @@ use axum::response::{IntoResponse, Response};
 use sitetrack_proto::Id;
 
 use super::json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, RobotJson, SafetyReportJson, SiteTrackJson, TrackPageJson, TrajectoryJson,
-    robot_json, safety_report,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, RobotJson, RunTransformJson, SafetyReportJson, SiteTrackJson, TrackPageJson,
+    TrajectoryJson, TransformJson, robot_json, safety_report,
 };
 use super::params::{
     AlertParams, ApiPath, ApiQuery, CsvParams, HeatmapParams, HistoryParams, LiveParams, SafetyParams, TrajectoryParams, decode_cursor,
@@ -108,11 +108,53 @@ pub(super) async fn track_by_id(
         return Err(Problem::bad_request("from is after to"));
     }
     let limit = parse_limit(q.limit.as_deref(), 10_000, 100_000)?;
-    let points = blocking(&s, move |store| store.trajectory(id, from_ns, to_ns, limit)).await?;
+    let (points, (merged_into, merged_from)) =
+        blocking(&s, move |store| Ok((store.trajectory(id, from_ns, to_ns, limit)?, store.merges_of(id)?))).await?;
     if points.is_empty() {
         return Err(Problem::not_found(format!("no site track {id} in that time range")));
     }
-    Ok(Json(TrajectoryJson { id, points: points.iter().map(SiteTrackJson::from).collect() }))
+    Ok(Json(TrajectoryJson { id, merged_into, merged_from, points: points.iter().map(SiteTrackJson::from).collect() }))
+}
+
+#[utoipa::path(put, path = "/api/v1/robots/{id}/transform", params(("id" = String, Path, description = "robot id")),
+    request_body = TransformJson,
+    responses((status = 200, body = RunTransformJson), (status = 400, body = ProblemBody, content_type = "application/problem+json"),
+        (status = 404, body = ProblemBody, content_type = "application/problem+json"),
+        (status = 409, body = ProblemBody, content_type = "application/problem+json"),
+        (status = 503, body = ProblemBody, content_type = "application/problem+json")))]
+/// Sets where a robot's map frame sits in the site for its current run (`admin`).
+pub(super) async fn put_robot_transform(
+    State(s): State<AppState>,
+    principal: Option<axum::Extension<crate::auth::Principal>>,
+    ApiPath(robot): ApiPath<String>,
+    body: Result<Json<TransformJson>, axum::extract::rejection::JsonRejection>,
+) -> Result<Json<RunTransformJson>, Problem> {
+    let Json(t) = body.map_err(|e| Problem::bad_request(format!("body: {}", e.body_text())))?;
+    let robot = Id::parse(&robot).ok_or_else(|| Problem::bad_request(format!("{robot:?} is not a robot id")))?;
+    if !(t.yaw_deg.is_finite() && t.yaw_deg.abs() <= 360.0) {
+        return Err(Problem::bad_request("yaw_deg must be finite, within +-360"));
+    }
+    let set_by = principal.map_or_else(|| "local".to_string(), |p| p.0.user);
+    let control =
+        s.control.clone().ok_or_else(|| Problem::new(axum::http::StatusCode::SERVICE_UNAVAILABLE, "this server takes no changes"))?;
+    let (reply, answer) = tokio::sync::oneshot::channel();
+    let request = super::Control::SetTransform { robot, site_from_map: [t.x_m, t.y_m, t.yaw_deg.to_radians()], set_by, reply };
+    control.send(request).await.map_err(|_| Problem::new(axum::http::StatusCode::SERVICE_UNAVAILABLE, "the ingest task is gone"))?;
+    let done = answer.await.map_err(|_| Problem::new(axum::http::StatusCode::SERVICE_UNAVAILABLE, "the ingest task is gone"))?;
+    match done {
+        Ok(r) => Ok(Json(RunTransformJson {
+            robot_id: r.robot_id.to_string(),
+            run_id: r.run_id,
+            x_m: r.site_from_map[0],
+            y_m: r.site_from_map[1],
+            yaw_deg: r.site_from_map[2].to_degrees(),
+            set_by: r.set_by,
+            set_at: rfc3339(r.set_ns),
+        })),
+        Err(e @ sitetrack_site::TransformRefusal::UnknownRobot) => Err(Problem::not_found(e.to_string())),
+        Err(e @ sitetrack_site::TransformRefusal::NoRun) => Err(Problem::new(axum::http::StatusCode::CONFLICT, e.to_string())),
+        Err(e) => Err(Problem::bad_request(e.to_string())),
+    }
 }
 
 #[utoipa::path(get, path = "/api/v1/alerts", params(AlertParams),

@@ -126,6 +126,54 @@ pub struct RobotJson {
     /// The online estimate of its map-to-site offset relative to its transform (absent
     /// before it has shared a worker with another robot).
     pub offset: Option<OffsetJson>,
+    /// The map-to-site transform in effect: the one set for its current run, or the
+    /// configured one.
+    pub transform: Option<RobotTransformJson>,
+}
+
+/// Where a robot's map frame sits in the site.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RobotTransformJson {
+    /// The map origin's site x, m.
+    pub x_m: f64,
+    /// Its site y, m.
+    pub y_m: f64,
+    /// The map's heading in the site, degrees.
+    pub yaw_deg: f64,
+    /// The run it was set for (`PUT /robots/{id}/transform`); absent: the configured one.
+    pub run_id: Option<u64>,
+}
+
+/// `PUT /robots/{id}/transform`'s body: where the robot's map frame sits in the site for
+/// its current run (FAST-LIO and most SLAM start a new map frame on every run).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TransformJson {
+    /// The map origin's site x, m.
+    pub x_m: f64,
+    /// Its site y, m.
+    pub y_m: f64,
+    /// The map's heading in the site, degrees.
+    pub yaw_deg: f64,
+}
+
+/// A transform set for a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RunTransformJson {
+    /// The robot.
+    pub robot_id: String,
+    /// The run it applies to (the next run goes back to the configured transform).
+    pub run_id: u64,
+    /// The map origin's site x, m.
+    pub x_m: f64,
+    /// Its site y, m.
+    pub y_m: f64,
+    /// The map's heading in the site, degrees.
+    pub yaw_deg: f64,
+    /// Who set it (the token's user).
+    pub set_by: String,
+    /// When, RFC 3339.
+    pub set_at: String,
 }
 
 /// A robot's online map-to-site offset estimate.
@@ -260,6 +308,7 @@ pub fn robot_json(r: &RobotView, metrics: &Metrics, now_ns: i64, stale_after: st
             pairs: o.pairs,
             spread_m: o.spread_m,
         }),
+        transform: r.transform.map(|([x, y, yaw], run_id)| RobotTransformJson { x_m: x, y_m: y, yaw_deg: yaw.to_degrees(), run_id }),
     }
 }
 
@@ -415,6 +464,11 @@ pub struct TrackPageJson {
 pub struct TrajectoryJson {
     /// The site track.
     pub id: u64,
+    /// The site track it was merged into (the same worker; followed to the survivor),
+    /// whose history goes on from the merge.
+    pub merged_into: Option<u64>,
+    /// Site tracks merged into this one.
+    pub merged_from: Vec<u64>,
     /// Its updates, oldest first.
     pub points: Vec<SiteTrackJson>,
 }

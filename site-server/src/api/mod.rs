@@ -28,8 +28,9 @@ use utoipa::OpenApi;
 pub use guard::{Access, HttpLimits};
 pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, OffsetJson, PoseJson, ProbeJson, RobotJson, SafetyChangeJson, SafetyJson,
-    SafetyReportJson, SafetyRobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, robot_json, safety_report,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, OffsetJson, PoseJson, ProbeJson, RobotJson, RobotTransformJson, RunTransformJson,
+    SafetyChangeJson, SafetyJson, SafetyReportJson, SafetyRobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, TransformJson,
+    robot_json, safety_report,
 };
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};
@@ -90,6 +91,24 @@ pub struct AppState {
     pub health: Arc<crate::health::Health>,
     /// Host rule, timeouts and caps.
     pub limits: Arc<HttpLimits>,
+    /// Requests to the ingest task (none: changes answer 503).
+    pub control: Option<tokio::sync::mpsc::Sender<Control>>,
+}
+
+/// What the API asks of the ingest task.
+#[derive(Debug)]
+pub enum Control {
+    /// Set a robot's map-to-site transform for its current run.
+    SetTransform {
+        /// The robot.
+        robot: Id,
+        /// x, y (m), yaw (rad).
+        site_from_map: [f64; 3],
+        /// The token's user.
+        set_by: String,
+        /// The answer.
+        reply: tokio::sync::oneshot::Sender<Result<sitetrack_site::RunTransformRecord, sitetrack_site::TransformRefusal>>,
+    },
 }
 
 impl std::fmt::Debug for AppState {
@@ -161,6 +180,7 @@ fn api_routes() -> Routes {
         .route(Method::GET, "/api/v1/health/live", Access::Open, get(handlers::health_live))
         .route(Method::GET, "/api/v1/health/ready", Access::Open, get(handlers::health_ready))
         .route(Method::GET, "/api/v1/robots", Access::Needs(Scope::Read), get(handlers::robots))
+        .route(Method::PUT, "/api/v1/robots/{id}/transform", Access::Needs(Scope::Admin), axum::routing::put(handlers::put_robot_transform))
         .route(Method::GET, "/api/v1/tracks/live", Access::Needs(Scope::Read), get(handlers::tracks_live))
         .route(Method::GET, "/api/v1/tracks", Access::Needs(Scope::Read), get(handlers::tracks_history))
         .route(Method::GET, "/api/v1/tracks/{id}", Access::Needs(Scope::Read), get(handlers::track_by_id))
@@ -181,6 +201,7 @@ fn api_routes() -> Routes {
         handlers::health_live,
         handlers::health_ready,
         handlers::robots,
+        handlers::put_robot_transform,
         handlers::tracks_live,
         handlers::tracks_history,
         handlers::track_by_id,
@@ -209,7 +230,10 @@ fn api_routes() -> Routes {
         SafetyReportJson,
         SafetyRobotJson,
         SafetyChangeJson,
-        OffsetJson
+        OffsetJson,
+        RobotTransformJson,
+        TransformJson,
+        RunTransformJson
     ))
 )]
 struct ApiDoc;
