@@ -15,6 +15,7 @@ import { drawMap } from "./js/draw.js";
 import { select, renderAlerts, renderDetails, renderRobots, renderTable, bindTable } from "./js/panels.js";
 import { bindTimebar } from "./js/history.js";
 import { bindExport } from "./js/export.js";
+import { bindAlign } from "./js/align.js";
 
 window.sitetrack = state; // for tests and debugging
 state.toScreen = toScreen;
@@ -55,6 +56,7 @@ async function start() {
   bindTable();
   bindTimebar();
   bindExport();
+  bindAlign();
   measure();
   connect();
   loadRecentAlerts();

@@ -114,6 +114,27 @@ try {
   }, null, { timeout: 60000 });
   const safetyCell = await page.locator('#robots tr[data-robot="robot-1"] td:nth-child(3)').textContent();
   assert.match(safetyCell, /^(clear|caution|stop).* stops$/, `safety cell: ${safetyCell}`);
+  // Aligning robot-1's map frame: its row shows the configured transform; "align", a drag
+  // on the map and Save set the transform for its current run, as /robots then says.
+  await page.waitForFunction(() => /^config/.test(document.querySelector('#robots tr[data-robot="robot-1"] td.map-frame')?.textContent || ""), null, { timeout: 10000 });
+  const before = (await (await demo.authed("/api/v1/robots")).json()).find((r) => r.robot_id === "robot-1").transform;
+  await page.click('#robots tr[data-robot="robot-1"] button.align');
+  await page.waitForSelector("#align-bar:not([hidden])", { timeout: 5000 });
+  const mapBox = await page.locator("#map").boundingBox();
+  const px = await page.evaluate(() => window.sitetrack.view.scale);
+  await page.mouse.move(mapBox.x + 100, mapBox.y + 100);
+  await page.mouse.down();
+  await page.mouse.move(mapBox.x + 100 + px, mapBox.y + 100, { steps: 5 });  // 1 m to the right
+  await page.mouse.up();
+  const dx = Number(await page.getAttribute("#align-bar", "data-dx"));
+  assert.ok(Math.abs(dx - 1) < 0.1, `dragged ${dx} m`);
+  await page.click("#align-save");
+  await page.waitForSelector('#align-status[data-saved="robot-1"]', { timeout: 10000 });
+  const after = (await (await demo.authed("/api/v1/robots")).json()).find((r) => r.robot_id === "robot-1").transform;
+  assert.ok(after.run_id != null, `transform for the run: ${JSON.stringify(after)}`);
+  assert.ok(Math.abs(after.x_m - before.x_m - dx) < 2e-3 && Math.abs(after.y_m - before.y_m) < 2e-3, `${JSON.stringify(before)} -> ${JSON.stringify(after)}`);
+  await page.waitForFunction(() => /^run/.test(document.querySelector('#robots tr[data-robot="robot-1"] td.map-frame')?.textContent || ""), null, { timeout: 5000 });
+  results.aligned_transform = after;
   await page.waitForSelector("#tracks tbody tr", { timeout: 10000 });
   const rows = await page.locator("#tracks tbody tr").count();
   assert.ok(rows >= 1, "track table rows");

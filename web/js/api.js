@@ -38,6 +38,17 @@ export const heatmap = (from, to) => getJson(`/api/v1/heatmap?from=${q(from)}&to
 export const alertsSince = (from) => getJson(`/api/v1/alerts?from=${q(from)}&limit=100`);
 export const csvUrl = (params) => `/api/v1/tracks.csv?${params}`;
 
+/// Sets a robot's map-to-site transform for its current run (admin).
+export async function putTransform(robot, body) {
+  const res = await authFetch(`/api/v1/robots/${q(robot)}/transform`, {
+    method: "PUT",
+    headers: { "Content-Type": "application/json" },
+    body: JSON.stringify(body),
+  });
+  if (!res.ok) throw await problem(res);
+  return res.json();
+}
+
 // Downloads `url` (with the token, which a plain link cannot carry) as `filename`.
 export async function download(url, filename) {
   const res = await authFetch(url);

@@ -3,6 +3,7 @@
 
 import { state, nowNs, TRAIL_SECONDS } from "./state.js";
 import { ctx, toScreen, toSite } from "./view.js";
+import { alignedPose } from "./align.js";
 
 const cssCache = {};
 export function css(name) {
@@ -109,7 +110,8 @@ function drawRobots() {
   ctx.font = "11px system-ui";
   for (const r of state.robots) {
     if (!r.pose) continue;
-    const [sx, sy] = toScreen(r.pose.x, r.pose.y);
+    const pose = alignedPose(r);
+    const [sx, sy] = toScreen(pose.x, pose.y);
     const c = r.state === "online" ? css("--online") : r.state === "stale" ? css("--stale") : css("--offline");
     // A halo in the colour of the robot's own safety level (caution, stop), while online.
     const level = r.state === "online" && r.safety ? r.safety.level : "clear";
@@ -124,12 +126,19 @@ function drawRobots() {
     }
     ctx.save();
     ctx.translate(sx, sy);
-    ctx.rotate(-r.pose.yaw_rad);
+    ctx.rotate(-pose.yaw_rad);
     ctx.fillStyle = c;
     ctx.globalAlpha = r.state === "online" ? 1 : 0.55;
     ctx.beginPath(); ctx.moveTo(13, 0); ctx.lineTo(-8, 8); ctx.lineTo(-4, 0); ctx.lineTo(-8, -8); ctx.closePath(); ctx.fill();
     ctx.restore();
-    const text = `${r.robot_id}${r.state === "online" ? "" : " (" + r.state + ")"}`;
+    const aligning = state.align && state.align.robot === r.robot_id;
+    if (aligning) {
+      ctx.save();
+      ctx.strokeStyle = "#fff"; ctx.setLineDash([3, 3]);
+      ctx.beginPath(); ctx.arc(sx, sy, 22, 0, 2 * Math.PI); ctx.stroke();
+      ctx.restore();
+    }
+    const text = `${r.robot_id}${r.state === "online" ? "" : " (" + r.state + ")"}${aligning ? " (aligning)" : ""}`;
     names.push({ x: sx + 10, y: sy + 5, w: ctx.measureText(text).width, h: 13, text, colour: c });
   }
   const keep = keepApart(names);

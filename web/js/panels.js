@@ -1,6 +1,7 @@
 // The DOM panels: connection badge, robots, alerts, the selected track, the track table.
 
 import { state, $, ago, fmtTime } from "./state.js";
+import { startAlign } from "./align.js";
 
 function td(text, cls) {
   const e = document.createElement("td");
@@ -35,6 +36,20 @@ export function renderRobots() {
     const near = s && s.nearest_distance_m != null ? ` ${s.nearest_distance_m.toFixed(1)} m` : "";
     const safety = s ? `${s.level}${near} \u2264${s.speed_limit_mps.toFixed(1)} m/s \u00b7 ${r.stops} stops` : "–";
     const latency = r.latency_ms == null ? "–" : `${r.latency_ms.toFixed(0)} ms` + (r.pipeline_ms == null ? "" : ` (+${r.pipeline_ms.toFixed(1)})`);
+    // The map-to-site transform in effect (set for this run, or configured) and the
+    // online offset estimate once observable.
+    const t = r.transform, o = r.offset;
+    tr.dataset.offset = o ? (o.observable ? "observable" : "learning") : "none";
+    const frame = (t ? (t.run_id != null ? "run" : "config") : "–") +
+      (o && o.observable ? ` · offset ${Math.hypot(...o.shift_m).toFixed(2)} m ${o.heading_deg.toFixed(1)}°` : o ? " · learning" : "");
+    const map = td(frame, "map-frame");
+    const align = document.createElement("button");
+    align.type = "button";
+    align.textContent = "align";
+    align.className = "align";
+    align.title = "move and turn the robot onto the plan (admin): sets its map frame for this run";
+    align.addEventListener("click", () => startAlign(r.robot_id));
+    map.append(" ", align);
     tr.append(
       td(r.robot_id),
       td(r.state, `state-${r.state}`),
@@ -42,6 +57,7 @@ export function renderRobots() {
       td(ago(r.last_seen_ns)),
       td(r.frame_rate_hz == null ? "–" : `${r.frame_rate_hz.toFixed(1)} Hz`),
       td(latency),
+      map,
     );
     return tr;
   }));

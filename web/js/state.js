@@ -13,6 +13,7 @@ export const state = {
   robots: [],
   alerts: new Map(),       // "track/robot/started" -> alert JSON
   selected: null,
+  align: null,             // {robot, centre, dx, dy, dyaw} while aligning a robot's map
   view: { cx: 5.25, cy: 5.25, scale: 40 },
   heatmap: null,
   sort: { key: "id", asc: true },

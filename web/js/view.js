@@ -3,6 +3,7 @@
 // point.
 
 import { state } from "./state.js";
+import { alignDrag } from "./align.js";
 
 export const canvas = document.getElementById("map");
 export const ctx = canvas.getContext("2d");
@@ -55,8 +56,9 @@ export function pick(px, py) {
   return best;
 }
 
-/// Pan by dragging, zoom with the wheel about the pointer; a click without a drag
-/// calls onPick with the picked track's id (or null).
+/// Pan by dragging (while aligning a robot: move it, shift: turn it), zoom with the wheel
+/// about the pointer; a click without a drag calls onPick with the picked track's id (or
+/// null).
 export function bindPanZoom(onPick) {
   let drag = null;
   canvas.addEventListener("mousedown", (e) => { drag = { x: e.offsetX, y: e.offsetY, moved: false }; canvas.style.cursor = "grabbing"; });
@@ -72,8 +74,12 @@ export function bindPanZoom(onPick) {
     if (!drag) return;
     const dx = e.offsetX - drag.x, dy = e.offsetY - drag.y;
     if (Math.abs(dx) + Math.abs(dy) > 2) drag.moved = true;
-    state.view.cx -= dx / state.view.scale;
-    state.view.cy += dy / state.view.scale;
+    if (state.align) {
+      alignDrag(toSite(drag.x, drag.y), toSite(e.offsetX, e.offsetY), e.shiftKey);
+    } else {
+      state.view.cx -= dx / state.view.scale;
+      state.view.cy += dy / state.view.scale;
+    }
     drag.x = e.offsetX; drag.y = e.offsetY;
   });
   canvas.addEventListener("wheel", (e) => {

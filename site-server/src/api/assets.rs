@@ -34,6 +34,7 @@ web! {
     "/js/panels.js" => "js/panels.js", "text/javascript; charset=utf-8";
     "/js/history.js" => "js/history.js", "text/javascript; charset=utf-8";
     "/js/export.js" => "js/export.js", "text/javascript; charset=utf-8";
+    "/js/align.js" => "js/align.js", "text/javascript; charset=utf-8";
 }
 
 /// The response serving `a`.
