@@ -28,11 +28,44 @@ pub struct SiteFusionConfig {
     /// ...for this long, milliseconds, are one worker: the younger is merged into the
     /// older (its robots' tracks go to the older id, its own id ends).
     pub merge_after_ms: u64,
+    /// Beside `gate_m`, a robot's track and a site track pair only within this many
+    /// standard deviations of their difference (Mahalanobis, with both covariances and
+    /// `gate_floor_m`); 0: distance alone.
+    pub gate_sigmas: f64,
+    /// An isotropic standard deviation added to the difference's covariance in the gate
+    /// (what the tracks' covariances leave out: latency, calibration, body shape), metres.
+    pub gate_floor_m: f64,
+    /// How a site track's covariance combines its contributions' (the position is their
+    /// information-weighted mean either way): `covariance_intersection` (the robots'
+    /// estimates of one worker share errors, so the covariance is never tighter than what
+    /// they support) or `independent` (the information-form product, which treats them as
+    /// independent and grows confident with every robot).
+    pub combine: Combine,
+}
+
+/// How contributions combine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Combine {
+    /// Covariance intersection, weights by the inverse trace (fast CI).
+    CovarianceIntersection,
+    /// Information-form product (independent errors).
+    Independent,
 }
 
 impl Default for SiteFusionConfig {
     fn default() -> Self {
-        Self { gate_m: 1.0, split_m: 2.0, max_age_ms: 1000, coast_ms: 5000, merge_m: 0.6, merge_after_ms: 500 }
+        Self {
+            gate_m: 1.0,
+            split_m: 2.0,
+            max_age_ms: 1000,
+            coast_ms: 5000,
+            merge_m: 0.6,
+            merge_after_ms: 500,
+            gate_sigmas: 3.0,
+            gate_floor_m: 0.25,
+            combine: Combine::CovarianceIntersection,
+        }
     }
 }
 

@@ -9,7 +9,9 @@
 //!    whose track is gone from the frame are dropped;
 //! 2. the unbound tracks are matched to site tracks that have no track of `r`, by an
 //!    optimal assignment (Hungarian) on the distance after predicting every estimate to
-//!    the frame's stamp, gated by `gate_m` and by label compatibility. A LiDAR-measured
+//!    the frame's stamp, gated by `gate_m`, by the Mahalanobis distance with both
+//!    covariances (`gate_sigmas`, `gate_floor_m`) and by label compatibility, at the cost
+//!    of the squared Mahalanobis distance. A LiDAR-measured
 //!    track may also take a site track where `r` only coasts another track (no LiDAR
 //!    support): the robot found the worker again under a new id before dropping the old
 //!    one, which is then *superseded*;
@@ -20,7 +22,10 @@
 //!    step 2 (from its last estimate) for `coast_ms`, then ends;
 //! 5. the site track's position is the covariance-weighted (information-form) mean of
 //!    its contributions predicted to the newest of their stamps:
-//!    `P = (sum P_i^-1)^-1`, `x = P sum P_i^-1 x_i`; velocity the same way. Only
+//!    `x = (sum P_i^-1)^-1 sum P_i^-1 x_i`; velocity the same way. Its covariance, as the
+//!    robots' estimates of one worker share errors (the same body, the same moment), is
+//!    by covariance intersection (`combine`): `P = (sum w_i P_i^-1)^-1`, `sum w_i = 1`,
+//!    never tighter than the estimates support however many robots there are. Only
 //!    contributions the LiDAR supported this frame take part when there are any: a
 //!    position a robot holds on camera evidence alone (a worker it believes stopped) is
 //!    a guess with a small covariance, and another robot's measurement beats it;
@@ -36,7 +41,7 @@ use nalgebra::{Matrix2, Vector2};
 use sitetrack_perception::{CostMatrix, solve_assignment};
 use sitetrack_proto::{Id, Label, MotionState};
 
-use crate::config::SiteFusionConfig;
+use crate::config::{Combine, SiteFusionConfig};
 
 /// One robot's track in one frame, in the site frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -226,6 +231,20 @@ impl SiteFusion {
         ended
     }
 
+    /// The cost of pairing across a difference `d` of covariance `s` (both estimates'),
+    /// or none outside the gate: within `gate_m`, and (with `gate_sigmas`) within that many
+    /// standard deviations, `gate_floor_m` added to `s`. The cost is the squared
+    /// Mahalanobis distance (the squared distance in `gate_floor_m` units without it).
+    fn gate(&self, d: Vector2<f64>, s: &Matrix2<f64>) -> Option<f64> {
+        let (gate_m, sigmas, floor) = (self.config.gate_m, self.config.gate_sigmas, self.config.gate_floor_m.max(1e-3));
+        if !(d.norm() <= gate_m) {
+            return None;
+        }
+        let s = (s + s.transpose()) * 0.5 + Matrix2::identity() * floor * floor;
+        let m2 = s.try_inverse().map_or(f64::INFINITY, |inv| (d.transpose() * inv * d)[(0, 0)]);
+        if sigmas > 0.0 { (m2 <= sigmas * sigmas).then_some(m2) } else { Some(d.norm_squared() / (floor * floor)) }
+    }
+
     /// Step 6: merges site tracks of disjoint robots that have coincided long enough.
     fn merge_coinciding(&mut self, result: &mut [u64]) -> Vec<(u64, u64)> {
         let (merge_m, after_ns) = (self.config.merge_m, crate::nanos(std::time::Duration::from_millis(self.config.merge_after_ms)));
@@ -236,7 +255,7 @@ impl SiteFusion {
         let at_now: Vec<Option<Vector2<f64>>> = self
             .entries
             .iter()
-            .map(|e| (!e.contributions.is_empty()).then(|| fuse_positions(&measured(&e.contributions), now).0))
+            .map(|e| (!e.contributions.is_empty()).then(|| fuse_positions(&measured(&e.contributions), now, self.config.combine).0))
             .collect();
         for a in 0..self.entries.len() {
             for b in a + 1..self.entries.len() {
@@ -316,6 +335,7 @@ impl SiteFusion {
         }
 
         // 1. Existing bindings of this robot.
+        let combine = self.config.combine;
         for e in self.entries.iter_mut() {
             let Some(k) = e.contributions.iter().position(|c| &c.robot == robot) else { continue };
             let track_id = e.contributions[k].track_id;
@@ -324,7 +344,7 @@ impl SiteFusion {
             // Still consistent with the other robots?
             let others = measured(&e.contributions);
             let consistent = others.is_empty() || {
-                let (p, _) = fuse_positions(&others, stamp_ns);
+                let (p, _) = fuse_positions(&others, stamp_ns, combine);
                 (p - observations[i].position).norm() <= split
             };
             if consistent {
@@ -361,15 +381,14 @@ impl SiteFusion {
                     }
                     // A coasting track from its last estimate, its velocity carried for
                     // max_age at most (a worker lost while walking has often stopped).
-                    let p = if e.contributions.is_empty() {
+                    let (p, cov) = if e.contributions.is_empty() {
                         let dt = stamp_ns.saturating_sub(e.track.stamp_ns).min(max_age_ns) as f64 * 1e-9;
-                        e.track.position + e.track.velocity * dt
+                        (e.track.position + e.track.velocity * dt, e.track.covariance)
                     } else {
-                        fuse_positions(&measured(&e.contributions), stamp_ns).0
+                        fuse_positions(&measured(&e.contributions), stamp_ns, combine)
                     };
-                    let d = (p - o.position).norm();
-                    if d <= self.config.gate_m {
-                        m.set(a, b, d * d);
+                    if let Some(cost) = self.gate(p - o.position, &(cov + o.covariance)) {
+                        m.set(a, b, cost);
                     }
                 }
             }
@@ -413,12 +432,13 @@ impl SiteFusion {
         ended.extend(merged.iter().map(|m| m.0));
 
         // 5. Fuse the touched tracks.
+        let combine = self.config.combine;
         let mut updated = Vec::new();
         for e in &mut self.entries {
             if !result.contains(&e.track.id) {
                 continue;
             }
-            fuse_contributions(e);
+            fuse_contributions(e, combine);
             updated.push(e.track.clone());
         }
         updated.sort_by_key(|t| t.id);
@@ -438,18 +458,38 @@ fn measured(contributions: &[Contribution]) -> Vec<&Contribution> {
     if lidar.is_empty() { contributions.iter().collect() } else { lidar }
 }
 
-/// Information-form mean of the contributions' positions predicted to `stamp_ns`.
-fn fuse_positions(contributions: &[&Contribution], stamp_ns: i64) -> (Vector2<f64>, Matrix2<f64>) {
+/// The weight of each contribution's information in the fused covariance: one each when
+/// independent; for covariance intersection `w_i = (1 / tr P_i) / sum_j (1 / tr P_j)` (the
+/// fast, trace-based choice of Niehsen), so the weights sum to one and the covariance stays
+/// as wide as the estimates support however many robots share them.
+fn weights(contributions: &[&Contribution], combine: Combine) -> Vec<f64> {
+    match combine {
+        Combine::Independent => vec![1.0; contributions.len()],
+        Combine::CovarianceIntersection => {
+            let inv: Vec<f64> = contributions.iter().map(|c| 1.0 / c.covariance.trace().max(1e-6)).collect();
+            let sum: f64 = inv.iter().sum();
+            inv.iter().map(|w| if sum > 0.0 && sum.is_finite() { w / sum } else { 1.0 }).collect()
+        }
+    }
+}
+
+/// The contributions' positions predicted to `stamp_ns`: their information-weighted mean
+/// (measured on the site evaluation, it places workers best; covariance intersection's
+/// own mean, which leans on the sharpest estimates, was 5 mm worse and switched ids more),
+/// and its covariance combined with [`weights`].
+fn fuse_positions(contributions: &[&Contribution], stamp_ns: i64, combine: Combine) -> (Vector2<f64>, Matrix2<f64>) {
     let mut info = Matrix2::zeros();
     let mut info_x = Vector2::zeros();
-    for c in contributions {
+    let mut info_ci = Matrix2::zeros();
+    for (c, k) in contributions.iter().zip(weights(contributions, combine)) {
         let w = information(&c.covariance);
         info += w;
         info_x += w * c.predicted(stamp_ns);
+        info_ci += w * k;
     }
-    match info.try_inverse() {
-        Some(p) => (p * info_x, p),
-        None => {
+    match (info.try_inverse(), info_ci.try_inverse()) {
+        (Some(p), Some(p_ci)) => (p * info_x, if combine == Combine::Independent { p } else { p_ci }),
+        _ => {
             let n = contributions.len().max(1) as f64;
             (contributions.iter().map(|c| c.predicted(stamp_ns)).sum::<Vector2<f64>>() / n, Matrix2::identity())
         }
@@ -463,14 +503,14 @@ fn information(p: &Matrix2<f64>) -> Matrix2<f64> {
 }
 
 /// The site track's estimate from its contributions (step 5 of the module's rule).
-fn fuse_contributions(e: &mut Entry) {
+fn fuse_contributions(e: &mut Entry, combine: Combine) {
     let stamp = e.contributions.iter().map(|c| c.stamp_ns).max().unwrap_or(e.track.stamp_ns);
     let used = measured(&e.contributions);
-    let (position, covariance) = fuse_positions(&used, stamp);
+    let (position, covariance) = fuse_positions(&used, stamp, combine);
     let mut info = Matrix2::zeros();
     let mut info_v = Vector2::zeros();
-    for c in &used {
-        let w = information(&c.covariance);
+    for (c, k) in used.iter().zip(weights(&used, combine)) {
+        let w = information(&c.covariance) * k;
         info += w;
         info_v += w * c.velocity;
     }
@@ -538,9 +578,34 @@ mod tests {
         let t = &f.tracks()[0];
         assert_eq!(f.tracks().len(), 1);
         assert_eq!(t.robots, vec![id("r1"), id("r2")]);
-        // Weights 100 and 25: x = (100 * 1.0 + 25 * 1.3) / 125 = 1.06 (up to the floor).
+        // The information-weighted mean: weights 100 and 25, x = (100 * 1.0 + 25 * 1.3) /
+        // 125 = 1.06 (up to the floor). Its covariance by covariance intersection: weights
+        // 0.8 and 0.2 (inverse traces), information 0.8 * 100 + 0.2 * 25 = 85, so 1/85: no
+        // tighter than the sharper robot's.
+        assert!((t.position.x - 1.06).abs() < 2e-3, "{}", t.position.x);
+        assert!(t.covariance[(0, 0)] > 0.0101 && t.covariance[(0, 0)] < 0.04, "{}", t.covariance);
+        // Taken as independent: the same mean, a covariance tighter than either.
+        let mut f = SiteFusion::new(SiteFusionConfig { combine: Combine::Independent, ..SiteFusionConfig::default() }, 1);
+        f.update(&id("r1"), 0, &[obs("r1", 7, 0, 1.0, 0.0, 0.01)]);
+        f.update(&id("r2"), 10, &[obs("r2", 3, 10, 1.3, 0.0, 0.04)]);
+        let t = &f.tracks()[0];
         assert!((t.position.x - 1.06).abs() < 2e-3, "{}", t.position.x);
         assert!(t.covariance[(0, 0)] < 0.01, "fused covariance is tighter than either");
+    }
+
+    #[test]
+    fn the_gate_weighs_the_difference_by_both_covariances() {
+        let f = fusion();
+        let tight = Matrix2::identity() * 0.0004;
+        // 0.5 m apart with tight estimates: 0.5 / sqrt(0.0004 + 0.0625) = 2 sigma: in.
+        assert!(f.gate(Vector2::new(0.5, 0.0), &tight).is_some());
+        // 0.9 m: 3.6 sigma: out, though within gate_m.
+        assert!(f.gate(Vector2::new(0.9, 0.0), &tight).is_none());
+        // Uncertain estimates (a coasting track): 0.9 m is within 3 sigma.
+        assert!(f.gate(Vector2::new(0.9, 0.0), &(Matrix2::identity() * 0.1)).is_some());
+        // Never beyond gate_m.
+        assert!(f.gate(Vector2::new(1.1, 0.0), &(Matrix2::identity() * 10.0)).is_none());
+        assert!(f.gate(Vector2::new(f64::NAN, 0.0), &tight).is_none());
     }
 
     #[test]

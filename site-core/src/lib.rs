@@ -16,7 +16,7 @@ pub mod records;
 
 pub use alerts::{Alert, AlertChange, AlertConfig, ProximityMonitor};
 pub use calibration::{CalibrationConfig, Correction, OffsetEstimate, SiteCalibration};
-pub use config::{BoundsConfig, IngestConfig, SiteFusionConfig};
+pub use config::{BoundsConfig, Combine, IngestConfig, SiteFusionConfig};
 pub use fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
 pub use ingest::{Accepted, Ingest, IngestSetup, Presence, RobotSafety, RobotView, TransformRefusal};
 pub use metrics::{Metrics, Rejection};
