@@ -33,6 +33,7 @@ fn bad_usage_and_bad_input_exit_2() {
         vec!["eval", "--duration-secs", "-1"],
         vec!["eval", "--bad-robot", "0.3"],
         vec!["eval", "--scene", "moon"],
+        vec!["eval", "--config", "/nonexistent/server.toml"],
     ] {
         let out = site_server(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
@@ -108,5 +109,23 @@ fn site_eval_scores_the_fused_site_against_the_workers_and_writes_mot_files() {
         let mot = dir.path().join(format!("robots-{n}/seed-1/mot"));
         let lines = |f: &str| std::fs::read_to_string(mot.join(f)).unwrap().lines().count();
         assert!(lines("gt.txt") >= 200 && lines("site.txt") > 0);
+    }
+}
+
+#[test]
+fn site_eval_estimates_a_robot_whose_transform_is_off() {
+    // Robot 1's configured transform off by 0.3 m and 3 degrees, four robots, 60 s.
+    let out = site_server(&["eval", "--robots", "4", "--seeds", "1", "--duration-secs", "60", "--bad-robot", "0.3,3", "--json"]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let offsets = v["4"]["runs"][0]["offsets"].as_array().unwrap().clone();
+    let bad = &offsets[0];
+    assert_eq!(bad["robot"], 1);
+    assert!((bad["needed_deg"].as_f64().unwrap() + 3.0).abs() < 0.6, "{bad}");
+    assert_eq!(bad["observable"], true, "{bad}");
+    assert!(bad["error_m"].as_f64().unwrap() <= 0.1 && bad["error_deg"].as_f64().unwrap() <= 1.0, "{bad}");
+    // The others keep (about) their configured frames.
+    for o in &offsets[1..] {
+        assert!(o["error_m"].as_f64().unwrap() <= 0.15, "{o}");
     }
 }
