@@ -326,8 +326,8 @@ pub struct OffsetReport {
     pub needed_m: f64,
     /// ...and in heading, degrees.
     pub needed_deg: f64,
-    /// What is left after the correction: the largest position error over points within
-    /// 5 m of where it started, metres...
+    /// What is left after the correction (none until observable): the largest position
+    /// error over points within 5 m of where it started, metres...
     pub error_m: f64,
     /// ...and the heading error, degrees.
     pub error_deg: f64,
@@ -342,20 +342,19 @@ fn offset_reports(ingest: &Ingest, runs: &[RobotRun]) -> Vec<OffsetReport> {
             let configured = r.configured.isometry2();
             // Prior site frame -> true site frame.
             let needed = r.site_from_map * configured.inverse();
-            let Some(est) = views.iter().find(|v| v.robot_id == r.id).and_then(|v| v.offset) else {
-                return OffsetReport { robot: k + 1, ..OffsetReport::default() };
-            };
-            let applied = est.correction.isometry();
-            let c = est.correction.centre;
+            // No estimate, or one not yet observable: nothing is applied.
+            let est = views.iter().find(|v| v.robot_id == r.id).and_then(|v| v.offset);
+            let applied = est.filter(|e| e.observable).map_or(Isometry2::identity(), |e| e.correction.isometry());
+            let c = est.map_or_else(|| r.configured.isometry2().translation.vector, |e| e.correction.centre);
             let probes = [(0.0, 0.0), (5.0, 0.0), (-5.0, 0.0), (0.0, 5.0), (0.0, -5.0)];
             let moved = |t: &Isometry2<f64>, dx: f64, dy: f64| t * Point2::new(c.x + dx, c.y + dy);
             let error_m = probes.iter().map(|&(dx, dy)| (moved(&applied, dx, dy) - moved(&needed, dx, dy)).norm()).fold(0.0, f64::max);
             let wrap = |a: f64| (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
             OffsetReport {
                 robot: k + 1,
-                observable: est.observable,
-                shift_m: [est.correction.shift.x, est.correction.shift.y],
-                heading_deg: est.correction.theta_rad.to_degrees(),
+                observable: est.is_some_and(|e| e.observable),
+                shift_m: est.map_or([0.0; 2], |e| [e.correction.shift.x, e.correction.shift.y]),
+                heading_deg: est.map_or(0.0, |e| e.correction.theta_rad.to_degrees()),
                 needed_m: (moved(&needed, 0.0, 0.0).coords - c).norm(),
                 needed_deg: needed.rotation.angle().to_degrees(),
                 error_m,
