@@ -184,7 +184,8 @@ const SCALE_PRIOR: f64 = 1e7;
 pub struct SiteCalibration {
     config: CalibrationConfig,
     robots: BTreeMap<Id, RobotStats>,
-    pairs: HashMap<(Id, Id), PairStats>,
+    /// By the lower id, then the higher (nested so a lookup needs no key allocated).
+    pairs: HashMap<Id, HashMap<Id, PairStats>>,
     last_solve_ns: Option<i64>,
 }
 
@@ -217,7 +218,10 @@ impl SiteCalibration {
     /// transform set for it). Its next position becomes its centre.
     pub fn reset(&mut self, robot: &Id) {
         self.robots.remove(robot);
-        self.pairs.retain(|(a, b), _| a != robot && b != robot);
+        self.pairs.remove(robot);
+        for inner in self.pairs.values_mut() {
+            inner.remove(robot);
+        }
     }
 
     /// The correction applied to `robot`'s positions now (none until observable); `at` is
@@ -269,12 +273,11 @@ impl SiteCalibration {
         m.fixed_view_mut::<2, K>(0, 0).copy_from(&jacobian(pa, ca_centre));
         m.fixed_view_mut::<2, K>(0, K).copy_from(&(-jacobian(pb, cb_centre)));
         let d = pa - pb;
-        let e = self.pairs.entry((a.clone(), b.clone())).or_insert_with(|| PairStats {
-            ata: SMatrix::zeros(),
-            atd: SVector::zeros(),
-            weight: 0.0,
-            at_s: now_s,
-        });
+        if !self.pairs.get(a).is_some_and(|inner| inner.contains_key(b)) {
+            let empty = PairStats { ata: SMatrix::zeros(), atd: SVector::zeros(), weight: 0.0, at_s: now_s };
+            self.pairs.entry(a.clone()).or_default().insert(b.clone(), empty);
+        }
+        let Some(e) = self.pairs.get_mut(a).and_then(|inner| inner.get_mut(b)) else { return };
         let k = decay(e.at_s);
         e.ata = e.ata * k + m.transpose() * m;
         e.atd = e.atd * k + m.transpose() * d;
@@ -314,7 +317,7 @@ impl SiteCalibration {
         let tau = self.config.window_s;
         let mut h = DMatrix::<f64>::zeros(K * n, K * n);
         let mut g = DVector::<f64>::zeros(K * n);
-        for ((a, b), p) in &self.pairs {
+        for (a, b, p) in self.pairs.iter().flat_map(|(a, inner)| inner.iter().map(move |(b, p)| (a, b, p))) {
             let (Some(&i), Some(&j)) = (index.get(a), index.get(b)) else { continue };
             let k = (-(now_s - p.at_s).max(0.0) / tau).exp();
             for (bi, oi) in [(i, 0), (j, K)] {
