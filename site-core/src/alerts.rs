@@ -84,11 +84,10 @@ impl ProximityMonitor {
         let mut changes = Vec::new();
         for k in keys {
             let Some(mut a) = self.active.remove(&k) else { continue };
-            let key = (into, k.1.clone());
-            if !self.active.contains_key(&key) {
+            if let std::collections::btree_map::Entry::Vacant(slot) = self.active.entry((into, k.1.clone())) {
                 let go_on = Alert { track_id: into, ..a.clone() };
                 changes.push(AlertChange::Started(go_on.clone()));
-                self.active.insert(key, go_on);
+                slot.insert(go_on);
             }
             a.ended_ns = Some(stamp_ns);
             a.end_reason = Some(format!("merged into site track {into}"));

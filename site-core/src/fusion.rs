@@ -237,7 +237,8 @@ impl SiteFusion {
     /// Mahalanobis distance (the squared distance in `gate_floor_m` units without it).
     fn gate(&self, d: Vector2<f64>, s: &Matrix2<f64>) -> Option<f64> {
         let (gate_m, sigmas, floor) = (self.config.gate_m, self.config.gate_sigmas, self.config.gate_floor_m.max(1e-3));
-        if !(d.norm() <= gate_m) {
+        // (A NaN difference fails this too.)
+        if d.norm().partial_cmp(&gate_m).is_none_or(|o| o == std::cmp::Ordering::Greater) {
             return None;
         }
         let s = (s + s.transpose()) * 0.5 + Matrix2::identity() * floor * floor;

@@ -357,6 +357,9 @@ struct Binding {
     used_ns: i64,
 }
 
+/// A robot track before the online correction: id, site position, site velocity.
+type Uncorrected = (u64, Vector2<f64>, Vector2<f64>);
+
 /// The ingest state of one site.
 #[derive(Debug)]
 pub struct Ingest {
@@ -375,7 +378,7 @@ pub struct Ingest {
     run_transforms: HashMap<Id, (u64, Isometry2<f64>)>,
     /// Each robot's last fused frame: its stamp and its tracks (id, position, velocity) in
     /// the site frame of its transform, before the online correction.
-    uncorrected: HashMap<Id, (i64, Vec<(u64, Vector2<f64>, Vector2<f64>)>)>,
+    uncorrected: HashMap<Id, (i64, Vec<Uncorrected>)>,
     metrics: Arc<Metrics>,
 }
 
@@ -476,7 +479,7 @@ impl Ingest {
         if !site_from_map.iter().all(|v| v.is_finite()) || site_from_map[0].abs() > 1e6 || site_from_map[1].abs() > 1e6 {
             return Err(TransformRefusal::Invalid);
         }
-        if !self.transforms.contains_key(robot) && !(self.accept_unknown && self.robots.contains_key(robot)) {
+        if !(self.transforms.contains_key(robot) || self.accept_unknown && self.robots.contains_key(robot)) {
             return Err(TransformRefusal::UnknownRobot);
         }
         let Some(run) = self.runs.get(robot).map(|r| r.run_id).filter(|r| *r > 0) else { return Err(TransformRefusal::NoRun) };
@@ -770,7 +773,7 @@ impl Ingest {
     /// other robots' LiDAR-supported tracks its site track binds, all before correction.
     fn learn_offsets(&mut self, robot: &Id, frame: &wire::TrackFrame, prior_from_map: &Isometry2<f64>, fusion: &FusionOutput) {
         let max_dt_ns = i64::try_from(self.calibration.config().max_dt_ms).unwrap_or(i64::MAX).saturating_mul(1_000_000);
-        let mine: Vec<(u64, Vector2<f64>, Vector2<f64>)> = frame
+        let mine: Vec<Uncorrected> = frame
             .tracks
             .iter()
             .map(|t| {
