@@ -209,6 +209,12 @@ impl SiteFusion {
         v
     }
 
+    /// `robot` started a new run: its track ids start over, so none of its old tracks is
+    /// superseded any more.
+    pub fn new_run(&mut self, robot: &Id) {
+        self.superseded.retain(|(r, _), _| r != robot);
+    }
+
     /// Ends every contribution of `robot` (it went offline); the site tracks it alone
     /// fed end at once, as do those coasting.
     pub fn drop_robot(&mut self, robot: &Id) -> Vec<u64> {
@@ -731,6 +737,15 @@ mod tests {
         // Two measured tracks of one robot are two workers, as before.
         let d = f.update(&id("r1"), 300_000_000, &[obs("r1", 2, 300_000_000, 0.05, 0.0, 0.02), obs("r1", 3, 300_000_000, 0.4, 0.0, 0.02)]);
         assert_ne!(d.assignment[0], d.assignment[1]);
+        // After a new run of r1 its track ids start over: a new track 1 is not superseded.
+        let mut g = fusion();
+        g.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        let mut coasting = obs("r1", 1, 100_000_000, 0.3, 0.0, 0.05);
+        coasting.lidar = false;
+        g.update(&id("r1"), 100_000_000, &[coasting, obs("r1", 2, 100_000_000, 0.0, 0.0, 0.02)]);
+        g.new_run(&id("r1"));
+        g.update(&id("r1"), 200_000_000, &[obs("r1", 1, 200_000_000, 9.0, 0.0, 0.02)]);
+        assert!(g.tracks().iter().any(|t| (t.position.x - 9.0).abs() < 1e-6), "the new run's track 1 feeds a site track");
     }
 
     #[test]

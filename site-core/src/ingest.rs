@@ -645,6 +645,7 @@ impl Ingest {
             // A new run has a new map frame: what was learnt of the old one's offset is void.
             self.calibration.reset(&robot);
             self.uncorrected.remove(&robot);
+            self.fusion.new_run(&robot);
         }
         let current_run = frame.run_id == run.run_id;
         let outcome = if current_run { run.accept(frame.seq, received_ns) } else { SeqOutcome::BeforeRestart };
