@@ -134,11 +134,6 @@ impl Correction {
     pub fn apply(&self, p: Vector2<f64>) -> Vector2<f64> {
         (self.isometry() * Point2::from(p)).coords
     }
-
-    /// A position back to the prior's frame.
-    pub fn unapply(&self, p: Vector2<f64>) -> Vector2<f64> {
-        (self.isometry().inverse() * Point2::from(p)).coords
-    }
 }
 
 /// One robot's estimate, as `/robots` shows it.
@@ -191,6 +186,12 @@ pub struct SiteCalibration {
 
 /// Unknowns per robot: `[t_x, t_y, a, b]`.
 const K: usize = 4;
+
+/// How much of evidence last updated at `at_s` is left at `now_s` (seconds), with time
+/// constant `tau` (s).
+fn decay(now_s: f64, at_s: f64, tau: f64) -> f64 {
+    (-(now_s - at_s).max(0.0) / tau).exp()
+}
 
 /// d/dx of a corrected position: `[I, p - c, J (p - c)]` (2 x 4).
 fn jacobian(p: Vector2<f64>, c: Vector2<f64>) -> SMatrix<f64, 2, K> {
@@ -247,11 +248,6 @@ impl SiteCalibration {
         self.robots.get(robot).map(|r| r.estimate)
     }
 
-    /// Every robot's estimate.
-    pub fn estimates(&self) -> impl Iterator<Item = (&Id, &OffsetEstimate)> {
-        self.robots.iter().map(|(id, r)| (id, &r.estimate))
-    }
-
     /// One pair: `a` at `pa` and `b` at `pb`, both in the prior's site frame, at one stamp
     /// (`stamp_ns`). Skipped when either robot has no centre yet or the pair is an outlier.
     pub fn observe(&mut self, a: &Id, pa: Vector2<f64>, b: &Id, pb: Vector2<f64>, stamp_ns: i64) {
@@ -264,8 +260,7 @@ impl SiteCalibration {
             return;
         }
         let now_s = stamp_ns as f64 * 1e-9;
-        let tau = self.config.window_s;
-        let decay = |at_s: f64| (-(now_s - at_s).max(0.0) / tau).exp();
+        let decay = |at_s: f64| decay(now_s, at_s, self.config.window_s);
         // Ordered key: the residual is C_a(pa) - C_b(pb) with a < b.
         let (a, pa, ca_centre, b, pb, cb_centre) =
             if a < b { (a, pa, ra.centre, b, pb, rb.centre) } else { (b, pb, rb.centre, a, pa, ra.centre) };
@@ -295,15 +290,14 @@ impl SiteCalibration {
     }
 
     /// Solves for every robot's correction if `solve_every_ms` has passed since the last
-    /// solve. Returns whether it solved.
-    pub fn maybe_solve(&mut self, now_ns: i64) -> bool {
+    /// solve.
+    pub fn maybe_solve(&mut self, now_ns: i64) {
         let every = i64::try_from(self.config.solve_every_ms).unwrap_or(i64::MAX).saturating_mul(1_000_000);
         if !self.config.enabled || self.last_solve_ns.is_some_and(|t| now_ns.saturating_sub(t) < every) {
-            return false;
+            return;
         }
         self.last_solve_ns = Some(now_ns);
         self.solve(now_ns);
-        true
     }
 
     fn solve(&mut self, now_ns: i64) {
@@ -319,7 +313,7 @@ impl SiteCalibration {
         let mut g = DVector::<f64>::zeros(K * n);
         for (a, b, p) in self.pairs.iter().flat_map(|(a, inner)| inner.iter().map(move |(b, p)| (a, b, p))) {
             let (Some(&i), Some(&j)) = (index.get(a), index.get(b)) else { continue };
-            let k = (-(now_s - p.at_s).max(0.0) / tau).exp();
+            let k = decay(now_s, p.at_s, tau);
             for (bi, oi) in [(i, 0), (j, K)] {
                 for (bj, oj) in [(i, 0), (j, K)] {
                     let block = p.ata.fixed_view::<K, K>(oi, oj) * k;
@@ -339,8 +333,7 @@ impl SiteCalibration {
         let mut means: Vec<Vector2<f64>> = ids.iter().map(|id| self.robots[id].centre).collect();
         for (i, id) in ids.iter().enumerate() {
             let r = &self.robots[id];
-            let k = (-(now_s - r.at_s).max(0.0) / tau).exp();
-            let w = r.weight * k;
+            let w = r.weight * decay(now_s, r.at_s, tau);
             weights[i] = w;
             if w > 1e-9 {
                 let mean = r.sum_p / r.weight;

@@ -668,9 +668,7 @@ impl Ingest {
 
         // The online offset estimate's correction (none until it is observable).
         let prior_from_map = site_from_map;
-        let correction = self
-            .calibration
-            .correction(&robot, (prior_from_map * Point2::new(frame.robot_pose.position[0], frame.robot_pose.position[1])).coords);
+        let correction = self.calibration.correction(&robot, robot_position.coords);
         let site_from_map = correction.isometry() * prior_from_map;
         let pose = site_from_map * Point2::new(frame.robot_pose.position[0], frame.robot_pose.position[1]);
         let yaw = wrap_angle(frame.robot_pose.yaw() + site_from_map.rotation.angle());
