@@ -78,6 +78,10 @@ pub struct IngestConfig {
     pub recovered_after_ms: u64,
     /// A hole in a robot's seq numbers not filled within this is counted as a gap, ms.
     pub gap_grace_ms: u64,
+    /// When a hole opens, ask the robot's publisher cache for the frames it lacks (the
+    /// replies fill it). zenoh-ext's own recovery drops history replies older than a live
+    /// frame that beat them, which happens after a server restart on a loaded machine.
+    pub repair_holes: bool,
     /// A robot whose liveliness token is up but that sent nothing for this long is
     /// reported `stale`, milliseconds.
     pub stale_after_ms: u64,
@@ -166,6 +170,7 @@ impl Default for IngestConfig {
         Self {
             recovered_after_ms: 1000,
             gap_grace_ms: 3000,
+            repair_holes: true,
             stale_after_ms: 2000,
             queue_frames: 4096,
             max_future_ms: 5000,

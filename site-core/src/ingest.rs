@@ -231,6 +231,8 @@ struct RunState {
     resumed_below: u64,
     /// Stamp of the highest seq, ns (plausibility of the next seq jump).
     highest_stamp_ns: Option<i64>,
+    /// Frames missing just before the last accepted one, if it opened a hole.
+    opened: u64,
 }
 
 /// The offset between a robot's clock and the server's, estimated from arrival times:
@@ -292,9 +294,11 @@ impl ClockEstimator {
 impl RunState {
     fn accept(&mut self, seq: u64, now_ns: i64) -> SeqOutcome {
         let next = self.highest.map_or(0, |h| h.saturating_add(1));
+        self.opened = 0;
         if seq >= next {
             if seq > next {
                 self.holes.insert(next, (seq, now_ns));
+                self.opened = seq - next;
             }
             self.highest = Some(seq);
             return SeqOutcome::Next;
@@ -501,6 +505,12 @@ impl Ingest {
             .collect()
     }
 
+    /// How many frames are missing just before the last frame of `robot` accepted, if it
+    /// opened a hole (0 if it did not): what a repair query should ask the robot's cache for.
+    pub fn opened_hole(&self, robot: &Id) -> u64 {
+        self.runs.get(robot).map_or(0, |r| r.opened)
+    }
+
     /// Holes in a robot's seq numbers not yet filled nor counted.
     pub fn open_hole_frames(&self, robot: &Id) -> u64 {
         self.runs.get(robot).map_or(0, RunState::open_hole_frames)
@@ -648,7 +658,12 @@ impl Ingest {
             self.fusion.new_run(&robot);
         }
         let current_run = frame.run_id == run.run_id;
-        let outcome = if current_run { run.accept(frame.seq, received_ns) } else { SeqOutcome::BeforeRestart };
+        let outcome = if current_run {
+            run.accept(frame.seq, received_ns)
+        } else {
+            run.opened = 0;
+            SeqOutcome::BeforeRestart
+        };
         if outcome == SeqOutcome::Next {
             run.highest_stamp_ns = Some(frame.stamp_ns);
         }
@@ -1173,9 +1188,12 @@ mod tests {
         let m = g.metrics().clone();
         let key = "sitetrack/site-a/robot/r1/tracks";
         let at = |seq: u64| payload("site-a", "r1", 7, seq, (seq as i64 + 1) * 100 * MS, [1.0, 1.0]);
+        let mut opened = Vec::new();
         for seq in [0, 1, 2, 6, 7] {
             g.frame(key, &at(seq), (seq as i64 + 1) * 100 * MS).unwrap();
+            opened.push(g.opened_hole(&id("r1")));
         }
+        assert_eq!(opened, [0, 0, 0, 3, 0], "6 opened a hole of 3 frames, and only 6 did");
         assert_eq!(g.open_hole_frames(&id("r1")), 3);
         // 3 and 4 come back from the publisher's cache: stored, not fused (older than 7).
         assert!(matches!(g.frame(key, &at(4), 800 * MS), Ok(Accepted::Late { .. })));

@@ -41,11 +41,32 @@ const SITE_TRACK_ID_RESERVE: u64 = 10_000;
 /// What Zenoh hands the ingest task.
 #[derive(Debug)]
 enum Input {
-    Frame { key: String, payload: Vec<u8>, received_ns: i64 },
-    Status { key: String, payload: Vec<u8>, received_ns: i64 },
-    Safety { key: String, payload: Vec<u8>, received_ns: i64 },
-    Liveliness { key: String, alive: bool },
-    RunLiveliness { key: String, alive: bool },
+    /// `source`: the advanced publisher that sent it and its sample number there (what a
+    /// repair query asks that publisher's cache by); none for a repair's replies.
+    Frame {
+        key: String,
+        payload: Vec<u8>,
+        received_ns: i64,
+        source: Option<(zenoh::session::EntityGlobalId, u32)>,
+    },
+    Status {
+        key: String,
+        payload: Vec<u8>,
+        received_ns: i64,
+    },
+    Safety {
+        key: String,
+        payload: Vec<u8>,
+        received_ns: i64,
+    },
+    Liveliness {
+        key: String,
+        alive: bool,
+    },
+    RunLiveliness {
+        key: String,
+        alive: bool,
+    },
     Missed(u32),
 }
 
@@ -189,7 +210,12 @@ impl Server {
                 .callback(move |s| {
                     push(
                         &tx,
-                        Input::Frame { key: s.key_expr().to_string(), payload: s.payload().to_bytes().into_owned(), received_ns: now_ns() },
+                        Input::Frame {
+                            key: s.key_expr().to_string(),
+                            payload: s.payload().to_bytes().into_owned(),
+                            received_ns: now_ns(),
+                            source: s.source_info().map(|i| (*i.source_id(), i.source_sn())),
+                        },
                     )
                 })
                 .await
@@ -271,6 +297,11 @@ impl Server {
                 .await
                 .map_err(|e| anyhow::anyhow!("run liveliness subscriber: {e}"))?;
         }
+        let repair = config.ingest.repair_holes.then(|| HoleRepair {
+            session: session.clone(),
+            to_ingest: to_ingest.downgrade(),
+            timeout: config.ingest.gap_grace(),
+        });
         drop(to_ingest);
 
         // Ingest task.
@@ -289,6 +320,7 @@ impl Server {
                 events: events.clone(),
                 stale_after,
                 track_json: TrackJsonCache::default(),
+                repair,
             };
             let mut stop_rx = stop_rx.clone();
             let health = health.clone();
@@ -427,6 +459,64 @@ struct IngestTask {
     events: broadcast::Sender<LiveMessage>,
     stale_after: Duration,
     track_json: TrackJsonCache,
+    repair: Option<HoleRepair>,
+}
+
+/// Asks a robot's publisher cache for the frames of a seq hole as soon as it opens.
+///
+/// zenoh-ext's advanced subscriber queries a publisher's cache when the publisher appears
+/// (after a server restart) or misses a heartbeat, but delivers each publisher's samples in
+/// order: a history reply older than a live sample already delivered is dropped. On a
+/// loaded machine the live sample often wins that race, and the outage's frames would
+/// be lost although the cache holds them. The repair query's replies come back as
+/// ordinary frames; the ingest fills the hole with them (or skips them as duplicates).
+#[derive(Debug)]
+struct HoleRepair {
+    session: zenoh::Session,
+    /// Weak, so the repairs never keep the ingest queue open after the subscribers close.
+    to_ingest: mpsc::WeakSender<Input>,
+    timeout: Duration,
+}
+
+impl HoleRepair {
+    /// Queries the `missing` samples that publisher `source` sent before sample `sn`.
+    fn request(&self, key: &str, source: zenoh::session::EntityGlobalId, sn: u32, missing: u64) {
+        let (Some(last), Ok(max)) = (sn.checked_sub(1), u32::try_from(missing)) else { return };
+        let Ok(cache) = zenoh::key_expr::KeyExpr::try_from(format!("{key}/@adv/pub/{}/{}/**", source.zid().into_keyexpr(), source.eid()))
+        else {
+            return;
+        };
+        let mut parameters = zenoh::query::Parameters::empty();
+        parameters.insert("_sn", format!("..{last}"));
+        parameters.insert("_max", max.to_string());
+        tracing::info!(key, missing, "seq hole: asking the publisher's cache");
+        let (session, to_ingest, timeout) = (self.session.clone(), self.to_ingest.clone(), self.timeout);
+        tokio::spawn(async move {
+            let replies = session
+                .get(zenoh::query::Selector::from((cache, parameters)))
+                // Every reply has the tracks key: none may be consolidated away.
+                .consolidation(zenoh::query::ConsolidationMode::None)
+                .accept_replies(zenoh::query::ReplyKeyExpr::Any)
+                .timeout(timeout)
+                .await;
+            let replies = match replies {
+                Ok(r) => r,
+                Err(e) => return tracing::warn!("repair query: {e}"),
+            };
+            while let Ok(reply) = replies.recv_async().await {
+                let (Ok(sample), Some(tx)) = (reply.into_result(), to_ingest.upgrade()) else { continue };
+                let input = Input::Frame {
+                    key: sample.key_expr().to_string(),
+                    payload: sample.payload().to_bytes().into_owned(),
+                    received_ns: now_ns(),
+                    source: None,
+                };
+                if tx.send(input).await.is_err() {
+                    return;
+                }
+            }
+        });
+    }
 }
 
 /// The JSON of each live site track, kept while the track does not change: a frame
@@ -523,11 +613,21 @@ impl IngestTask {
         }
     }
 
+    /// If the frame just accepted from `robot` opened a seq hole, asks its publisher for
+    /// the missing frames.
+    fn repair_hole(&self, key: &str, robot: &sitetrack_proto::Id, source: Option<(zenoh::session::EntityGlobalId, u32)>) {
+        let missing = self.ingest.opened_hole(robot);
+        if let (Some(repair), Some((id, sn)), true) = (&self.repair, source, missing > 0) {
+            repair.request(key, id, sn, missing);
+        }
+    }
+
     async fn handle(&mut self, input: Input) {
         let arrived = Instant::now();
         match input {
-            Input::Frame { key, payload, received_ns } => match self.ingest.frame(&key, &payload, received_ns) {
+            Input::Frame { key, payload, received_ns, source } => match self.ingest.frame(&key, &payload, received_ns) {
                 Ok(Accepted::Live { record, fusion }) => {
+                    self.repair_hole(&key, &record.robot_id, source);
                     let (robot_id, seq, stamp_ns) = (record.robot_id.to_string(), record.seq, record.stamp_ns);
                     self.store(arrived, Record::Frame(record)).await;
                     // A merged site track's history and alerts follow the surviving id.
@@ -547,7 +647,10 @@ impl IngestTask {
                     self.check_alerts(stamp_ns, arrived, &tracks).await;
                     self.live.write().unwrap_or_else(|p| p.into_inner()).tracks = tracks;
                 }
-                Ok(Accepted::Late { record }) => self.store(arrived, Record::Frame(record)).await,
+                Ok(Accepted::Late { record }) => {
+                    self.repair_hole(&key, &record.robot_id, source);
+                    self.store(arrived, Record::Frame(record)).await;
+                }
                 Ok(Accepted::Duplicate) | Err(_) => {}
             },
             Input::Status { key, payload, received_ns } => {
@@ -798,5 +901,68 @@ mod tests {
             changed_counts.push(c["tracks"].as_array().unwrap().len());
         }
         assert_eq!(changed_counts, vec![2, 1, 1, 1, 0], "only what changed is sent");
+    }
+
+    /// Two loopback peers, multicast scouting off: one listening, one connected to it.
+    async fn peers() -> (zenoh::Session, zenoh::Session) {
+        let settings = |connect: &[String], listen: &[String]| {
+            sitetrack_common::session_config(&sitetrack_common::SessionSettings {
+                mode: "peer",
+                connect,
+                listen,
+                multicast_scouting: false,
+                reconnect_max: None,
+                tls: None,
+            })
+            .unwrap()
+        };
+        let a = zenoh::open(settings(&[], &["tcp/127.0.0.1:0".into()])).await.unwrap();
+        let endpoint = sitetrack_common::bound_endpoints(&a).await.into_iter().next().unwrap();
+        let b = zenoh::open(settings(&[endpoint], &[])).await.unwrap();
+        (a, b)
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_hole_repair_gets_exactly_the_missing_samples_from_the_publishers_cache() {
+        use zenoh_ext::{AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
+        let (robot, server) = peers().await;
+        let key = "sitetrack/site-a/robot/r1/tracks";
+        let publisher = robot
+            .declare_publisher(key)
+            .cache(CacheConfig::default().max_samples(50))
+            .sample_miss_detection(MissDetectionConfig::default())
+            .await
+            .unwrap();
+        // The server would have seen none of these: they reach the cache only.
+        for i in 0..10u8 {
+            publisher.put(vec![i]).await.unwrap();
+        }
+        // Ready when the server's session routes queries to the cache (declarations travel).
+        let mut reachable = false;
+        for _ in 0..100 {
+            let probe = server.get(format!("{key}/@adv/**")).accept_replies(zenoh::query::ReplyKeyExpr::Any).await.unwrap();
+            if probe.recv_async().await.is_ok() {
+                reachable = true;
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        assert!(reachable, "the cache never answered");
+        let (tx, mut rx) = mpsc::channel(64);
+        let repair = HoleRepair { session: server, to_ingest: tx.downgrade(), timeout: Duration::from_secs(5) };
+        // Sample 7 arrived and opened a hole of 4: samples 3..=6 are asked for.
+        repair.request(key, publisher.id(), 7, 4);
+        let mut got = Vec::new();
+        while let Ok(Some(input)) = tokio::time::timeout(Duration::from_secs(10), rx.recv()).await {
+            let Input::Frame { key: k, payload, source, .. } = input else { panic!("not a frame") };
+            assert_eq!((k.as_str(), source), (key, None), "replies come back as frames of the tracks key");
+            got.extend(payload);
+            if got.len() == 4 {
+                break;
+            }
+        }
+        assert_eq!(got, [3, 4, 5, 6]);
+        // A sample with nothing before it asks for nothing (and does not underflow).
+        repair.request(key, publisher.id(), 0, 3);
     }
 }

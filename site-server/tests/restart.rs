@@ -64,7 +64,13 @@ async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down(
     assert!(wait_stored(&second, &robot, before + 30, Duration::from_secs(30)).await, "the agent never reached the second server");
     let summary = agent.stop().await.unwrap();
     let published = summary.frames_published as usize;
-    assert!(wait_stored(&second, &robot, published, Duration::from_secs(15)).await, "not every frame stored");
+    if !wait_stored(&second, &robot, published, Duration::from_secs(15)).await {
+        let stored: std::collections::BTreeSet<u64> = second.store().frame_seqs(&robot).unwrap().into_iter().map(|(_, s)| s).collect();
+        let missing: Vec<u64> = (0..published as u64).filter(|s| !stored.contains(s)).collect();
+        let (_, _, metrics) = get(&api, "/metrics");
+        let metrics: Vec<&str> = metrics.lines().filter(|l| l.contains("robot-1") || l.contains("reject")).collect();
+        panic!("not every frame stored: {published} published, missing seqs {missing:?}\n{}", metrics.join("\n"));
+    }
 
     let seqs = second.store().frame_seqs(&robot).unwrap();
     let expected: Vec<(u64, u64)> = (0..published as u64).map(|s| (start_ns as u64, s)).collect();
