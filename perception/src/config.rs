@@ -235,11 +235,17 @@ pub struct ClusterConfig {
     /// Tracks closer together than this, metres, are one seed (two tracks on one worker
     /// must not cut him in halves).
     pub split_min_separation_m: f64,
+    /// The LiDAR sees only the near side of a body, so the mean of an object's points lies
+    /// short of its centre by about pi/4 of the body's radius along the line of sight.
+    /// Each object's position is moved this far away from the sensor, metres (0: the
+    /// points' centroid, as the paper). 0.12: a torso's half-depth 0.12 m and half-width
+    /// 0.2 m, averaged over the viewing direction, times pi/4.
+    pub surface_offset_m: f64,
 }
 
 impl Default for ClusterConfig {
     fn default() -> Self {
-        Self { max_extent_m: 1.5, min_points: 2, split_by_tracks: true, split_min_separation_m: 0.4 }
+        Self { max_extent_m: 1.5, min_points: 2, split_by_tracks: true, split_min_separation_m: 0.4, surface_offset_m: 0.12 }
     }
 }
 
@@ -480,7 +486,7 @@ impl PipelineConfig {
             tracker: TrackerConfig::paper(),
             fusion: CameraMatchConfig { range_gate: false, ..CameraMatchConfig::default() },
             grid: GridConfig { arrival_gamma: 0.0, ..GridConfig::default() },
-            cluster: ClusterConfig { split_by_tracks: false, ..ClusterConfig::default() },
+            cluster: ClusterConfig { split_by_tracks: false, surface_offset_m: 0.0, ..ClusterConfig::default() },
             ..Self::default()
         }
     }
@@ -528,6 +534,7 @@ impl PipelineConfig {
             "cluster.split_min_separation_m",
             "must be >= 0",
         )?;
+        check((0.0..=0.5).contains(&self.cluster.surface_offset_m), "cluster.surface_offset_m", "must be in [0, 0.5]")?;
         let st = &self.still;
         check(st.top_min_m.is_finite() && st.top_min_m < st.top_max_m, "still.top_min_m", "must be below still.top_max_m")?;
         check(st.max_extent_m > 0.0, "still.max_extent_m", "must be > 0")?;

@@ -161,6 +161,17 @@ const LEARN_STRIDE: usize = 7;
 
 /// Objects within the camera's range matched to boxes by bearing, front-most first
 /// (`occluders` hide what lies behind them): `(object index, box index)` pairs.
+/// Where the body behind `o`'s points is: their centroid moved `offset_m` away from the
+/// sensor at `sensor` (map frame), along the line of sight (the LiDAR sees the near side).
+fn body_centre(o: &DynamicObject, sensor: [f64; 2], offset_m: f64) -> [f64; 2] {
+    let (dx, dy) = (o.x - sensor[0], o.y - sensor[1]);
+    let range = dx.hypot(dy);
+    if offset_m <= 0.0 || !range.is_finite() || range < 1e-6 {
+        return [o.x, o.y];
+    }
+    [o.x + dx / range * offset_m, o.y + dy / range * offset_m]
+}
+
 fn match_objects(
     f: &crate::config::CameraMatchConfig,
     objects: &[DynamicObject],
@@ -260,7 +271,9 @@ impl Pipeline {
                 self.counters.still_top_unseen += 1;
                 continue;
             }
-            out.push(Observation { x: o.x, y: o.y, half_width: o.half_width, label: Some((cues.boxes[b].label, cues.boxes[b].score)) });
+            let sensor = [map_from_lidar.translation.vector.x, map_from_lidar.translation.vector.y];
+            let [x, y] = body_centre(&o, sensor, self.config.cluster.surface_offset_m);
+            out.push(Observation { x, y, half_width: o.half_width, label: Some((cues.boxes[b].label, cues.boxes[b].score)) });
             used[b] = true;
         }
         (out, used)
@@ -364,8 +377,15 @@ impl Pipeline {
         c.objects_too_large += u64::from(gates.too_large);
         c.objects_too_few_points += u64::from(gates.too_few_points);
 
-        let mut observations: Vec<Observation> =
-            self.objects.iter().map(|o| Observation { x: o.x, y: o.y, half_width: o.half_width, label: None }).collect();
+        let offset = self.config.cluster.surface_offset_m;
+        let mut observations: Vec<Observation> = self
+            .objects
+            .iter()
+            .map(|o| {
+                let [x, y] = body_centre(o, [lidar[0], lidar[1]], offset);
+                Observation { x, y, half_width: o.half_width, label: None }
+            })
+            .collect();
 
         // Fusion: objects <-> boxes by azimuth; leftover boxes go to the tracker.
         let map_from_camera = pose * self.lidar_from_camera;
