@@ -41,6 +41,15 @@ pub struct SiteFusionConfig {
     /// they support) or `independent` (the information-form product, which treats them as
     /// independent and grows confident with every robot).
     pub combine: Combine,
+    /// A robot's track is less certain in the site frame the farther it is from the robot
+    /// (the map-to-site heading error, sparser points): its covariance in the fusion
+    /// gains `(range_sigma_per_m * range)^2` on each axis, so a robot near a worker
+    /// outweighs one across the site. Metres of standard deviation per metre of range.
+    pub range_sigma_per_m: f64,
+    /// A contribution older than the site track's newest is predicted forward with its
+    /// velocity; its covariance in the fusion gains `(age_sigma_mps * age)^2` on each
+    /// axis, so a fresh measurement outweighs a stale one. Metres per second.
+    pub age_sigma_mps: f64,
 }
 
 /// How contributions combine.
@@ -65,6 +74,8 @@ impl Default for SiteFusionConfig {
             gate_sigmas: 3.0,
             gate_floor_m: 0.25,
             combine: Combine::CovarianceIntersection,
+            range_sigma_per_m: 0.02,
+            age_sigma_mps: 0.5,
         }
     }
 }

@@ -176,6 +176,11 @@ impl SiteFusion {
         id
     }
 
+    /// The configuration it runs with.
+    pub fn config(&self) -> &SiteFusionConfig {
+        &self.config
+    }
+
     /// Site track ids start at `next_id`.
     pub fn new(config: SiteFusionConfig, next_id: u64) -> Self {
         Self {
@@ -262,7 +267,10 @@ impl SiteFusion {
         let at_now: Vec<Option<Vector2<f64>>> = self
             .entries
             .iter()
-            .map(|e| (!e.contributions.is_empty()).then(|| fuse_positions(&measured(&e.contributions), now, self.config.combine).0))
+            .map(|e| {
+                (!e.contributions.is_empty())
+                    .then(|| fuse_positions(&measured(&e.contributions), now, self.config.combine, self.config.age_sigma_mps).0)
+            })
             .collect();
         for a in 0..self.entries.len() {
             for b in a + 1..self.entries.len() {
@@ -351,7 +359,7 @@ impl SiteFusion {
             // Still consistent with the other robots?
             let others = measured(&e.contributions);
             let consistent = others.is_empty() || {
-                let (p, _) = fuse_positions(&others, stamp_ns, combine);
+                let (p, _) = fuse_positions(&others, stamp_ns, combine, self.config.age_sigma_mps);
                 (p - observations[i].position).norm() <= split
             };
             if consistent {
@@ -392,7 +400,7 @@ impl SiteFusion {
                         let dt = stamp_ns.saturating_sub(e.track.stamp_ns).min(max_age_ns) as f64 * 1e-9;
                         (e.track.position + e.track.velocity * dt, e.track.covariance)
                     } else {
-                        fuse_positions(&measured(&e.contributions), stamp_ns, combine)
+                        fuse_positions(&measured(&e.contributions), stamp_ns, combine, self.config.age_sigma_mps)
                     };
                     if let Some(cost) = self.gate(p - o.position, &(cov + o.covariance)) {
                         m.set(a, b, cost);
@@ -439,13 +447,13 @@ impl SiteFusion {
         ended.extend(merged.iter().map(|m| m.0));
 
         // 5. Fuse the touched tracks.
-        let combine = self.config.combine;
+        let (combine, age_sigma) = (self.config.combine, self.config.age_sigma_mps);
         let mut updated = Vec::new();
         for e in &mut self.entries {
             if !result.contains(&e.track.id) {
                 continue;
             }
-            fuse_contributions(e, combine);
+            fuse_contributions(e, combine, age_sigma);
             updated.push(e.track.clone());
         }
         updated.sort_by_key(|t| t.id);
@@ -469,11 +477,11 @@ fn measured(contributions: &[Contribution]) -> Vec<&Contribution> {
 /// independent; for covariance intersection `w_i = (1 / tr P_i) / sum_j (1 / tr P_j)` (the
 /// fast, trace-based choice of Niehsen), so the weights sum to one and the covariance stays
 /// as wide as the estimates support however many robots share them.
-fn weights(contributions: &[&Contribution], combine: Combine) -> Vec<f64> {
+fn weights(covariances: &[Matrix2<f64>], combine: Combine) -> Vec<f64> {
     match combine {
-        Combine::Independent => vec![1.0; contributions.len()],
+        Combine::Independent => vec![1.0; covariances.len()],
         Combine::CovarianceIntersection => {
-            let inv: Vec<f64> = contributions.iter().map(|c| 1.0 / c.covariance.trace().max(1e-6)).collect();
+            let inv: Vec<f64> = covariances.iter().map(|c| 1.0 / c.trace().max(1e-6)).collect();
             let sum: f64 = inv.iter().sum();
             inv.iter().map(|w| if sum > 0.0 && sum.is_finite() { w / sum } else { 1.0 }).collect()
         }
@@ -483,13 +491,19 @@ fn weights(contributions: &[&Contribution], combine: Combine) -> Vec<f64> {
 /// The contributions' positions predicted to `stamp_ns`: their information-weighted mean
 /// (measured on the site evaluation, it places workers best; covariance intersection's
 /// own mean, which leans on the sharpest estimates, was 5 mm worse and switched ids more),
-/// and its covariance combined with [`weights`].
-fn fuse_positions(contributions: &[&Contribution], stamp_ns: i64, combine: Combine) -> (Vector2<f64>, Matrix2<f64>) {
+/// and its covariance combined with [`weights`]. `covariances`: the contributions'
+/// covariances at `stamp_ns`.
+fn fuse_with(
+    contributions: &[&Contribution],
+    covariances: &[Matrix2<f64>],
+    stamp_ns: i64,
+    combine: Combine,
+) -> (Vector2<f64>, Matrix2<f64>) {
     let mut info = Matrix2::zeros();
     let mut info_x = Vector2::zeros();
     let mut info_ci = Matrix2::zeros();
-    for (c, k) in contributions.iter().zip(weights(contributions, combine)) {
-        let w = information(&c.covariance);
+    for ((c, p), k) in contributions.iter().zip(covariances).zip(weights(covariances, combine)) {
+        let w = information(p);
         info += w;
         info_x += w * c.predicted(stamp_ns);
         info_ci += w * k;
@@ -509,15 +523,34 @@ fn information(p: &Matrix2<f64>) -> Matrix2<f64> {
     sym.try_inverse().unwrap_or_else(|| Matrix2::identity() * 1e4)
 }
 
+/// The contributions' covariances predicted to `stamp_ns`: one `age_s` away is as uncertain
+/// as its covariance plus `(age_sigma_mps * age_s)^2` per axis (the worker may have
+/// changed pace since).
+fn covariances_at(contributions: &[&Contribution], stamp_ns: i64, age_sigma_mps: f64) -> Vec<Matrix2<f64>> {
+    contributions
+        .iter()
+        .map(|c| {
+            let age_s = (stamp_ns.saturating_sub(c.stamp_ns) as f64 * 1e-9).abs();
+            c.covariance + Matrix2::identity() * (age_sigma_mps * age_s).powi(2)
+        })
+        .collect()
+}
+
+/// [`fuse_with`] the contributions' covariances predicted to `stamp_ns`.
+fn fuse_positions(contributions: &[&Contribution], stamp_ns: i64, combine: Combine, age_sigma_mps: f64) -> (Vector2<f64>, Matrix2<f64>) {
+    fuse_with(contributions, &covariances_at(contributions, stamp_ns, age_sigma_mps), stamp_ns, combine)
+}
+
 /// The site track's estimate from its contributions (step 5 of the module's rule).
-fn fuse_contributions(e: &mut Entry, combine: Combine) {
+fn fuse_contributions(e: &mut Entry, combine: Combine, age_sigma_mps: f64) {
     let stamp = e.contributions.iter().map(|c| c.stamp_ns).max().unwrap_or(e.track.stamp_ns);
     let used = measured(&e.contributions);
-    let (position, covariance) = fuse_positions(&used, stamp, combine);
+    let covariances = covariances_at(&used, stamp, age_sigma_mps);
+    let (position, covariance) = fuse_with(&used, &covariances, stamp, combine);
     let mut info = Matrix2::zeros();
     let mut info_v = Vector2::zeros();
-    for (c, k) in used.iter().zip(weights(&used, combine)) {
-        let w = information(&c.covariance) * k;
+    for ((c, p), k) in used.iter().zip(&covariances).zip(weights(&covariances, combine)) {
+        let w = information(p) * k;
         info += w;
         info_v += w * c.velocity;
     }
@@ -574,6 +607,22 @@ mod tests {
 
     fn fusion() -> SiteFusion {
         SiteFusion::new(SiteFusionConfig::default(), 1)
+    }
+
+    #[test]
+    fn a_stale_contribution_weighs_less_than_a_fresh_one() {
+        // Equal covariances; r1's estimate is 0.8 s older than r2's (both stand still, so
+        // prediction moves neither): age_sigma 0.5 m/s adds 0.16 m^2 to r1's.
+        let positions = |age_sigma_mps: f64| {
+            let mut f = SiteFusion::new(SiteFusionConfig { age_sigma_mps, ..SiteFusionConfig::default() }, 1);
+            f.update(&id("r1"), 0, &[obs("r1", 1, 0, 1.0, 0.0, 0.04)]);
+            f.update(&id("r2"), 800_000_000, &[obs("r2", 1, 800_000_000, 1.2, 0.0, 0.04)]);
+            assert_eq!(f.tracks().len(), 1);
+            f.tracks()[0].position.x
+        };
+        assert!((positions(0.0) - 1.1).abs() < 1e-3, "equal weights without the age term: {}", positions(0.0));
+        // Weights 1/0.2 and 1/0.04: x = (5 * 1.0 + 25 * 1.2) / 30 = 1.167.
+        assert!((positions(0.5) - 1.167).abs() < 2e-3, "the fresh one outweighs: {}", positions(0.5));
     }
 
     #[test]

@@ -687,11 +687,16 @@ impl Ingest {
         let site_from_map = correction.isometry() * prior_from_map;
         let pose = site_from_map * Point2::new(frame.robot_pose.position[0], frame.robot_pose.position[1]);
         let yaw = wrap_angle(frame.robot_pose.yaw() + site_from_map.rotation.angle());
+        let range_sigma = self.fusion.config().range_sigma_per_m;
+        let mut reported_covariances = Vec::with_capacity(frame.tracks.len());
         let observations: Vec<Contribution> = frame
             .tracks
             .iter()
             .map(|t| {
-                let (position, velocity, covariance) = transform_track(t, &site_from_map);
+                let (position, velocity, reported) = transform_track(t, &site_from_map);
+                reported_covariances.push(reported);
+                let range_var = (range_sigma * (position - pose.coords).norm()).powi(2);
+                let covariance = reported + Matrix2::identity() * range_var;
                 Contribution {
                     robot: robot.clone(),
                     track_id: t.track_id,
@@ -744,7 +749,10 @@ impl Ingest {
                     velocity: [o.velocity.x, o.velocity.y],
                     half_width: o.half_width,
                     state: o.state,
-                    covariance: [o.covariance[(0, 0)], o.covariance[(0, 1)], o.covariance[(1, 1)]],
+                    covariance: {
+                        let c = reported_covariances[i];
+                        [c[(0, 0)], c[(0, 1)], c[(1, 1)]]
+                    },
                     lidar: o.lidar,
                     camera: o.camera,
                 })
@@ -1062,6 +1070,29 @@ mod tests {
         assert_eq!(ra.observations[0].site_track_id, rb.observations[0].site_track_id);
         assert_eq!(g.tracks().len(), 1);
         assert_eq!(g.tracks()[0].robots.len(), 2);
+    }
+
+    #[test]
+    fn a_robot_near_the_worker_outweighs_one_across_the_site() {
+        // A worker near site (2, 0): r1 (at the site's origin, 2 m away) sees him at x 2.0,
+        // r2 (at site (10, 0), 7.8 m away) at x 2.2, where its covariance is the sharper.
+        let fused_x = |range_sigma_per_m: f64| {
+            let mut c = config();
+            c.fusion.range_sigma_per_m = range_sigma_per_m;
+            c.calibration.enabled = false;
+            let mut g = Ingest::new(&c, &ResumeState::default(), Arc::new(Metrics::default()));
+            g.frame("sitetrack/site-a/robot/r1/tracks", &payload("site-a", "r1", 1, 0, 100 * MS, [2.0, 0.0]), 100 * MS).unwrap();
+            let b = g.frame("sitetrack/site-a/robot/r2/tracks", &payload("site-a", "r2", 1, 0, 100 * MS, [0.0, 7.8]), 100 * MS).unwrap();
+            let Accepted::Live { record, .. } = b else { panic!("live") };
+            assert!((record.observations[0].covariance[0] - 0.01).abs() < 1e-12, "the stored covariance is the robot's");
+            assert_eq!(g.tracks().len(), 1);
+            g.tracks()[0].position.x
+        };
+        // Site-x variances 0.04 and 0.01: x = 2.16. With 0.02 per metre of range they
+        // become 0.0416 and 0.0343: x = 2.11, nearer what the near robot saw.
+        let (plain, ranged) = (fused_x(0.0), fused_x(0.02));
+        assert!((plain - 2.16).abs() < 0.01, "{plain}");
+        assert!((ranged - 2.11).abs() < 0.01, "{ranged}");
     }
 
     #[test]
