@@ -93,6 +93,8 @@ pub struct HttpConfig {
     /// Tokens are re-read from the store this often (a revoked token stops working
     /// within it), ms.
     pub tokens_reload_ms: u64,
+    /// Positions a site plan (`PUT /api/v1/site/plan`) may hold over all its geometries.
+    pub plan_max_vertices: usize,
 }
 
 impl Default for HttpConfig {
@@ -108,6 +110,7 @@ impl Default for HttpConfig {
             max_stream_clients: 64,
             export_max_rows: 5_000_000,
             tokens_reload_ms: 5_000,
+            plan_max_vertices: 200_000,
         }
     }
 }

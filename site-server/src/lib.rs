@@ -18,6 +18,7 @@ mod config;
 pub mod demo;
 pub mod health;
 mod http;
+pub mod plan;
 mod server;
 #[cfg(feature = "demo")]
 pub mod site_eval;

@@ -19,6 +19,7 @@ use sitetrack_proto::{Id, Label, MotionState, SafetyLevel, SafetyReason};
 use crate::alerts::Alert;
 use crate::auth::{Scope, TokenRecord};
 use crate::fusion::SiteTrack;
+use crate::plan::PlanRecord;
 pub use sitetrack_site::records::{FrameRecord, MergeRecord, ObservationRecord, ResumeState, RunTransformRecord, SafetyRecord};
 
 /// A storage operation failed.
@@ -151,6 +152,10 @@ pub trait Store: Send + Sync {
     /// (at start-up: the alerts of a process that stopped without ending them). Returns
     /// how many.
     fn close_open_alerts(&self, reason: &str) -> Result<u64, StoreError>;
+    /// The site plan, if one was set.
+    fn plan(&self) -> Result<Option<PlanRecord>, StoreError>;
+    /// Replaces the site plan (checked by [`crate::plan::validate`] before).
+    fn put_plan(&self, plan: &PlanRecord) -> Result<(), StoreError>;
 }
 
 /// SQLite behind [`Store`].
@@ -163,7 +168,14 @@ pub struct SqliteStore {
 /// Schema migrations, in order: the database's `user_version` is how many were applied.
 /// The first is the schema before versioning (`IF NOT EXISTS`, so databases made before
 /// it take it as they are). Append only.
-const MIGRATIONS: [&str; 6] = [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY, SAFETY, TRANSFORMS_AND_MERGES];
+const MIGRATIONS: [&str; 7] = [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY, SAFETY, TRANSFORMS_AND_MERGES, SITE_PLAN];
+
+/// The site plan: one row, replaced by each `PUT /api/v1/site/plan`; retention leaves it.
+const SITE_PLAN: &str = "
+CREATE TABLE site_plan (
+    id INTEGER PRIMARY KEY CHECK (id = 1), geojson TEXT NOT NULL, set_by TEXT NOT NULL, set_ns INTEGER NOT NULL
+);
+";
 
 /// Map-to-site transforms set for one run of a robot, and site tracks merged into others.
 const TRANSFORMS_AND_MERGES: &str = "
@@ -812,6 +824,21 @@ impl Store for SqliteStore {
             params![reason],
         )?;
         Ok(n as u64)
+    }
+
+    fn plan(&self) -> Result<Option<PlanRecord>, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached("SELECT geojson, set_by, set_ns FROM site_plan WHERE id = 1")?;
+        let mut rows = stmt.query_map([], |r| Ok(PlanRecord { geojson: r.get(0)?, set_by: r.get(1)?, set_ns: r.get(2)? }))?;
+        Ok(rows.next().transpose()?)
+    }
+
+    fn put_plan(&self, p: &PlanRecord) -> Result<(), StoreError> {
+        self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute(
+            "INSERT OR REPLACE INTO site_plan (id, geojson, set_by, set_ns) VALUES (1, ?1, ?2, ?3)",
+            params![p.geojson, p.set_by, p.set_ns],
+        )?;
+        Ok(())
     }
 
     fn revoke_token(&self, id: &str) -> Result<bool, StoreError> {

@@ -73,6 +73,30 @@ async fn tokens_scopes_and_the_demo_control() {
     .expect("/robots shows the run's transform");
     assert!((shown["x_m"].as_f64().unwrap() - 1.5).abs() < 1e-9, "{shown}");
 
+    // The site plan: GeoJSON in site coordinates, admin sets it, read gets it.
+    let plan_path = "/api/v1/site/plan";
+    assert_eq!(problem_status(&nobody, "GET", plan_path, &[], ""), 401);
+    assert_eq!(problem_status(&reader, "GET", plan_path, &[], ""), 404, "no plan yet");
+    let plan = serde_json::json!({ "type": "FeatureCollection", "features": [
+        { "type": "Feature", "properties": { "kind": "wall", "name": "north wall" },
+          "geometry": { "type": "LineString", "coordinates": [[0.0, 10.5], [10.5, 10.5]] } },
+        { "type": "Feature", "properties": { "kind": "area", "name": "bricks" },
+          "geometry": { "type": "Polygon", "coordinates": [[[1.0, 1.0], [3.0, 1.0], [3.0, 2.0], [1.0, 1.0]]] } },
+    ] })
+    .to_string();
+    assert_eq!(problem_status(&reader, "PUT", plan_path, &json, &plan), 403);
+    let (status, _, text) = request(&admin, "PUT", plan_path, &json, r#"{"type": "Feature"}"#);
+    assert!(status == 400 && text.contains("FeatureCollection"), "{status} {text}");
+    let far = plan.replace("[10.5,10.5]", "[-8500000.0,10.5]");
+    assert_ne!(far, plan);
+    assert_eq!(problem_status(&admin, "PUT", plan_path, &json, &far), 400, "longitude-like coordinates");
+    let (status, _, text) = request(&admin, "PUT", plan_path, &json, &plan);
+    assert_eq!(status, 200, "{text}");
+    let got = get_json(&reader, plan_path);
+    assert_eq!(got["plan"], serde_json::from_str::<serde_json::Value>(&plan).unwrap());
+    assert_eq!((got["features"].as_u64(), got["vertices"].as_u64()), (Some(2), Some(6)));
+    assert!(!got["set_by"].as_str().unwrap().is_empty() && got["set_at"].is_string(), "{got}");
+
     // The stop control: read is refused; a cross-site form (no Authorization header, form
     // encoding) is refused; so is the admin token with a form body. JSON with admin works.
     assert_eq!(problem_status(&reader, "POST", stop, &json, "{}"), 403);

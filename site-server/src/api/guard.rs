@@ -38,6 +38,8 @@ pub struct HttpLimits {
     pub stream_slots: Arc<tokio::sync::Semaphore>,
     /// Rows one CSV export may hold.
     pub export_max_rows: u64,
+    /// Positions a site plan may hold.
+    pub plan_max_vertices: usize,
 }
 
 impl HttpLimits {
@@ -49,6 +51,7 @@ impl HttpLimits {
             bind_host: bind.ip(),
             stream_slots: Arc::new(tokio::sync::Semaphore::new(http.max_stream_clients)),
             export_max_rows: http.export_max_rows,
+            plan_max_vertices: http.plan_max_vertices,
         }
     }
 

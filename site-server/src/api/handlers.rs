@@ -9,8 +9,8 @@ use axum::response::{IntoResponse, Response};
 use sitetrack_proto::Id;
 
 use super::json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, RobotJson, RunTransformJson, SafetyReportJson, SiteTrackJson, TrackPageJson,
-    TrajectoryJson, TransformJson, robot_json, safety_report,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, RobotJson, RunTransformJson, SafetyReportJson, SitePlanJson, SiteTrackJson,
+    TrackPageJson, TrajectoryJson, TransformJson, robot_json, safety_report,
 };
 use super::params::{
     AlertParams, ApiPath, ApiQuery, CsvParams, HeatmapParams, HistoryParams, LiveParams, SafetyParams, TrajectoryParams, decode_cursor,
@@ -155,6 +155,36 @@ pub(super) async fn put_robot_transform(
         Err(e @ sitetrack_site::TransformRefusal::NoRun) => Err(Problem::new(axum::http::StatusCode::CONFLICT, e.to_string())),
         Err(e) => Err(Problem::bad_request(e.to_string())),
     }
+}
+
+#[utoipa::path(get, path = "/api/v1/site/plan",
+    responses((status = 200, body = SitePlanJson), (status = 404, body = ProblemBody, content_type = "application/problem+json")))]
+/// The site plan an admin set (GeoJSON in site coordinates), drawn under the map.
+pub(super) async fn site_plan(State(s): State<AppState>) -> Result<Json<SitePlanJson>, Problem> {
+    let stored = blocking(&s, |store| store.plan()).await?;
+    let p = stored.ok_or_else(|| Problem::not_found("no site plan was set (PUT /api/v1/site/plan)"))?;
+    let plan: serde_json::Value = serde_json::from_str(&p.geojson).map_err(Problem::internal)?;
+    let size = crate::plan::validate(&plan, usize::MAX).map_err(Problem::internal)?;
+    Ok(Json(SitePlanJson { plan, features: size.features, vertices: size.vertices, set_by: p.set_by, set_at: rfc3339(p.set_ns) }))
+}
+
+#[utoipa::path(put, path = "/api/v1/site/plan",
+    request_body(content = Object, description = "a GeoJSON FeatureCollection in site coordinates (metres)"),
+    responses((status = 200, body = SitePlanJson), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+/// Replaces the site plan (`admin`): a GeoJSON FeatureCollection of Point, LineString,
+/// Polygon (and Multi-) geometries in site coordinates, metres.
+pub(super) async fn put_site_plan(
+    State(s): State<AppState>,
+    principal: Option<axum::Extension<crate::auth::Principal>>,
+    body: Result<Json<serde_json::Value>, axum::extract::rejection::JsonRejection>,
+) -> Result<Json<SitePlanJson>, Problem> {
+    let Json(plan) = body.map_err(|e| Problem::bad_request(format!("body: {}", e.body_text())))?;
+    let size = crate::plan::validate(&plan, s.limits.plan_max_vertices).map_err(Problem::bad_request)?;
+    let set_by = principal.map_or_else(|| "local".to_string(), |p| p.0.user);
+    let record = crate::plan::PlanRecord { geojson: plan.to_string(), set_by: set_by.clone(), set_ns: s.clock.now_ns() };
+    let set_ns = record.set_ns;
+    blocking(&s, move |store| store.put_plan(&record)).await?;
+    Ok(Json(SitePlanJson { plan, features: size.features, vertices: size.vertices, set_by, set_at: rfc3339(set_ns) }))
 }
 
 #[utoipa::path(get, path = "/api/v1/alerts", params(AlertParams),

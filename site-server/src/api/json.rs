@@ -472,3 +472,20 @@ pub struct TrajectoryJson {
     /// Its updates, oldest first.
     pub points: Vec<SiteTrackJson>,
 }
+
+/// The site plan: a GeoJSON FeatureCollection in site coordinates (metres, x right, y up).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SitePlanJson {
+    /// The FeatureCollection as it was set (lines: walls and edges, polygons: areas; the
+    /// dashboard reads `properties.kind` and `properties.name`).
+    #[schema(value_type = Object)]
+    pub plan: serde_json::Value,
+    /// Features in it.
+    pub features: usize,
+    /// Positions over all its geometries.
+    pub vertices: usize,
+    /// Who set it (the token's user).
+    pub set_by: String,
+    /// When, RFC 3339.
+    pub set_at: String,
+}

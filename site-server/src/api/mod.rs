@@ -29,8 +29,8 @@ pub use guard::{Access, HttpLimits};
 pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
     AlertJson, HealthJson, HeatmapJson, LiveTracksJson, OffsetJson, PoseJson, ProbeJson, RobotJson, RobotTransformJson, RunTransformJson,
-    SafetyChangeJson, SafetyJson, SafetyReportJson, SafetyRobotJson, SiteTrackJson, TrackPageJson, TrajectoryJson, TransformJson,
-    robot_json, safety_report,
+    SafetyChangeJson, SafetyJson, SafetyReportJson, SafetyRobotJson, SitePlanJson, SiteTrackJson, TrackPageJson, TrajectoryJson,
+    TransformJson, robot_json, safety_report,
 };
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};
@@ -181,6 +181,8 @@ fn api_routes() -> Routes {
         .route(Method::GET, "/api/v1/health/ready", Access::Open, get(handlers::health_ready))
         .route(Method::GET, "/api/v1/robots", Access::Needs(Scope::Read), get(handlers::robots))
         .route(Method::PUT, "/api/v1/robots/{id}/transform", Access::Needs(Scope::Admin), axum::routing::put(handlers::put_robot_transform))
+        .route(Method::GET, "/api/v1/site/plan", Access::Needs(Scope::Read), get(handlers::site_plan))
+        .route(Method::PUT, "/api/v1/site/plan", Access::Needs(Scope::Admin), axum::routing::put(handlers::put_site_plan))
         .route(Method::GET, "/api/v1/tracks/live", Access::Needs(Scope::Read), get(handlers::tracks_live))
         .route(Method::GET, "/api/v1/tracks", Access::Needs(Scope::Read), get(handlers::tracks_history))
         .route(Method::GET, "/api/v1/tracks/{id}", Access::Needs(Scope::Read), get(handlers::track_by_id))
@@ -202,6 +204,8 @@ fn api_routes() -> Routes {
         handlers::health_ready,
         handlers::robots,
         handlers::put_robot_transform,
+        handlers::site_plan,
+        handlers::put_site_plan,
         handlers::tracks_live,
         handlers::tracks_history,
         handlers::track_by_id,
@@ -233,7 +237,8 @@ fn api_routes() -> Routes {
         OffsetJson,
         RobotTransformJson,
         TransformJson,
-        RunTransformJson
+        RunTransformJson,
+        SitePlanJson
     ))
 )]
 struct ApiDoc;
