@@ -1,7 +1,7 @@
 // sitetrack dashboard: plain Canvas and DOM in ES modules, no framework, no build step,
 // nothing fetched from elsewhere. Data: the live stream (SSE /api/v1/stream) while
 // following live; the history endpoint (/api/v1/tracks) while scrubbed back;
-// /api/v1/heatmap and /api/v1/alerts. Site frame: x to the right, y up, metres.
+// /api/v1/heatmap, /api/v1/alerts and the site plan (/api/v1/site/plan). Site frame: x to the right, y up, metres.
 //
 // Modules: state (what is shown), api (REST calls), stream (SSE), view (site <-> pixels,
 // pan and zoom), draw (the map), panels (DOM tables), history (time bar, heatmap),
@@ -30,7 +30,9 @@ function frame(ts) {
   lastFrame = ts;
   const rect = measure();
   if (!fitted && state.robots.some((x) => x.pose) && state.tracks.size) { fit(); fitted = true; }
-  canvas.dataset.robotNames = String(drawMap(rect));
+  const drawn = drawMap(rect);
+  canvas.dataset.robotNames = String(drawn.named);
+  canvas.dataset.planFeatures = String(drawn.planFeatures);
   canvas.dataset.robots = String(state.robots.filter((x) => x.pose).length);
   canvas.dataset.persons = String([...state.tracks.values()].filter((t) => t.label === "person").length);
   requestAnimationFrame(frame);
@@ -41,6 +43,16 @@ async function loadRecentAlerts() {
     for (const a of await api.alertsSince(rfc3339(nowNs() - 15 * 60e9))) addAlert(a);
   } catch (err) {
     console.warn(`recent alerts unavailable (the stream brings new ones): ${err.message}`);
+  }
+}
+
+// The site plan: at start and every 30 s (an admin may replace it).
+async function loadPlan() {
+  try {
+    const p = await api.sitePlan();
+    state.plan = p ? p.plan : null;
+  } catch (err) {
+    console.warn(`site plan unavailable: ${err.message}`);
   }
 }
 
@@ -60,6 +72,8 @@ async function start() {
   measure();
   connect();
   loadRecentAlerts();
+  loadPlan();
+  setInterval(loadPlan, 30000);
   renderAlerts();
   setInterval(() => { if (state.mode === "live") renderTable(); renderRobots(); renderDetails(); }, 500);
   requestAnimationFrame(frame);

@@ -92,6 +92,14 @@ try {
   const consoleErrors = [];
   page.on("pageerror", (e) => consoleErrors.push(String(e)));
   page.on("console", (m) => { if (m.type() === "error") consoleErrors.push(m.text()); });
+  // The site plan (GeoJSON in site metres), set by the admin before the page opens: a
+  // wall along the corridor's far side and a named area.
+  const plan = { type: "FeatureCollection", features: [
+    { type: "Feature", properties: { kind: "wall", name: "north wall" }, geometry: { type: "LineString", coordinates: [[0, 10.5], [10.5, 10.5]] } },
+    { type: "Feature", properties: { kind: "area", name: "brick stock" }, geometry: { type: "Polygon", coordinates: [[[1, 1], [3, 1], [3, 2.5], [1, 2.5], [1, 1]]] } },
+  ] };
+  const planPut = await demo.authed("/api/v1/site/plan", { method: "PUT", headers: { "Content-Type": "application/json" }, body: JSON.stringify(plan) });
+  assert.equal(planPut.status, 200, await planPut.text());
   await page.goto(demo.base + "/");
   // The page asks for a token before it reads anything.
   await page.waitForSelector("#login[open]", { timeout: 10000 });
@@ -100,7 +108,8 @@ try {
   assert.equal(await page.evaluate(() => sessionStorage.getItem("sitetrack.token")), demo.token);
   assert.equal((await fetch(`${demo.base}/api/v1/robots`)).status, 401, "no token, no data");
 
-  // The map shows both robots and at least one person.
+  // The map draws the plan under it, and shows both robots and at least one person.
+  await page.waitForSelector('#map[data-plan-features="2"]', { timeout: 20000 });
   await page.waitForSelector('#map[data-robots="2"]', { timeout: 40000 });
   await page.waitForFunction(() => Number(document.getElementById("map").dataset.persons) >= 1, null, { timeout: 40000 });
   // The robot panel and the table fill.

@@ -38,6 +38,14 @@ export const heatmap = (from, to) => getJson(`/api/v1/heatmap?from=${q(from)}&to
 export const alertsSince = (from) => getJson(`/api/v1/alerts?from=${q(from)}&limit=100`);
 export const csvUrl = (params) => `/api/v1/tracks.csv?${params}`;
 
+/// The site plan (GeoJSON in site coordinates), or null when none was set (404).
+export async function sitePlan() {
+  const res = await authFetch("/api/v1/site/plan");
+  if (res.status === 404) return null;
+  if (!res.ok) throw await problem(res);
+  return res.json();
+}
+
 /// Sets a robot's map-to-site transform for its current run (admin).
 export async function putTransform(robot, body) {
   const res = await authFetch(`/api/v1/robots/${q(robot)}/transform`, {

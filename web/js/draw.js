@@ -1,5 +1,5 @@
-// The map, drawn on Canvas each animation frame: grid, heatmap, trails, alert lines,
-// robots and tracks.
+// The map, drawn on Canvas each animation frame: grid, site plan, heatmap, trails, alert
+// lines, robots and tracks.
 
 import { state, nowNs, TRAIL_SECONDS } from "./state.js";
 import { ctx, toScreen, toSite } from "./view.js";
@@ -35,6 +35,50 @@ function drawGrid(w, h) {
   const [ox, oy] = toScreen(0, 0);
   ctx.fillText("0,0", ox + 3, oy - 3);
   ctx.fillText(`${step} m grid`, 8, 14);
+}
+
+/// The site plan under everything else: areas filled faintly and named, walls and edges
+/// as lines, points as small marks. Returns how many features it drew.
+function drawPlan() {
+  const features = state.plan && Array.isArray(state.plan.features) ? state.plan.features : [];
+  const path = (ring) => ring.forEach(([x, y], i) => { const [sx, sy] = toScreen(x, y); i ? ctx.lineTo(sx, sy) : ctx.moveTo(sx, sy); });
+  let drawn = 0;
+  for (const f of features) {
+    const g = f && f.geometry;
+    if (!g || !Array.isArray(g.coordinates)) continue;
+    const kind = (f.properties && f.properties.kind) || "";
+    const name = f.properties && f.properties.name;
+    const c = g.coordinates;
+    ctx.beginPath();
+    switch (g.type) {
+      case "Polygon": c.forEach(path); break;
+      case "MultiPolygon": c.forEach((p) => p.forEach(path)); break;
+      case "LineString": path(c); break;
+      case "MultiLineString": c.forEach(path); break;
+      case "Point": case "MultiPoint":
+        for (const [x, y] of g.type === "Point" ? [c] : c) { const [sx, sy] = toScreen(x, y); ctx.rect(sx - 2, sy - 2, 4, 4); }
+        break;
+      default: continue;
+    }
+    const area = g.type.endsWith("Polygon");
+    if (area) {
+      ctx.fillStyle = kind === "wall" ? "rgba(150, 160, 175, 0.35)" : "rgba(120, 150, 200, 0.10)";
+      ctx.fill("evenodd");
+    }
+    ctx.strokeStyle = kind === "wall" || !area ? "#8a94a3" : "#4f6a8f";
+    ctx.lineWidth = kind === "wall" ? 3 : 1.5;
+    ctx.stroke();
+    if (name && area) {
+      const ring = g.type === "Polygon" ? c[0] : c[0][0];
+      const n = ring.length || 1;
+      const [sx, sy] = toScreen(ring.reduce((a, p) => a + p[0], 0) / n, ring.reduce((a, p) => a + p[1], 0) / n);
+      ctx.fillStyle = "#7d8da3";
+      ctx.font = "11px system-ui";
+      ctx.fillText(String(name), sx - ctx.measureText(String(name)).width / 2, sy);
+    }
+    drawn++;
+  }
+  return drawn;
 }
 
 function drawHeatmap() {
@@ -183,14 +227,16 @@ function drawTracks() {
   }
 }
 
-/// Draws everything on a canvas of `rect`'s size; returns how many robot names it drew.
+/// Draws everything on a canvas of `rect`'s size; returns how many robot names and plan
+/// features it drew.
 export function drawMap(rect) {
   ctx.clearRect(0, 0, rect.width, rect.height);
   drawGrid(rect.width, rect.height);
+  const planFeatures = drawPlan();
   drawHeatmap();
   drawTrails();
   drawAlerts();
   const named = drawRobots();
   drawTracks();
-  return named;
+  return { named, planFeatures };
 }

@@ -16,6 +16,7 @@ export const state = {
   align: null,             // {robot, centre, dx, dy, dyaw} while aligning a robot's map
   view: { cx: 5.25, cy: 5.25, scale: 40 },
   heatmap: null,
+  plan: null,              // the site plan's FeatureCollection (GeoJSON, site metres)
   sort: { key: "id", asc: true },
   frameTimes: [],
   events: 0,
