@@ -159,8 +159,6 @@ pub struct Pipeline {
 /// walks every beam whether scans are stored beam by beam or column by column).
 const LEARN_STRIDE: usize = 7;
 
-/// Objects within the camera's range matched to boxes by bearing, front-most first
-/// (`occluders` hide what lies behind them): `(object index, box index)` pairs.
 /// Where the body behind `o`'s points is: their centroid moved `offset_m` away from the
 /// sensor at `sensor` (map frame), along the line of sight (the LiDAR sees the near side).
 fn body_centre(o: &DynamicObject, sensor: [f64; 2], offset_m: f64) -> [f64; 2] {
@@ -172,6 +170,8 @@ fn body_centre(o: &DynamicObject, sensor: [f64; 2], offset_m: f64) -> [f64; 2] {
     [o.x + dx / range * offset_m, o.y + dy / range * offset_m]
 }
 
+/// Objects within the camera's range matched to boxes by bearing, front-most first
+/// (`occluders` hide what lies behind them): `(object index, box index)` pairs.
 fn match_objects(
     f: &crate::config::CameraMatchConfig,
     objects: &[DynamicObject],

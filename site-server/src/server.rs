@@ -489,8 +489,8 @@ impl HoleRepair {
         let mut parameters = zenoh::query::Parameters::empty();
         parameters.insert("_sn", format!("..{last}"));
         parameters.insert("_max", max.to_string());
-        tracing::info!(key, missing, "seq hole: asking the publisher's cache");
-        let (session, to_ingest, timeout) = (self.session.clone(), self.to_ingest.clone(), self.timeout);
+        tracing::debug!(key, missing, "seq hole: asking the publisher's cache");
+        let (session, to_ingest, timeout, key) = (self.session.clone(), self.to_ingest.clone(), self.timeout, key.to_string());
         tokio::spawn(async move {
             let replies = session
                 .get(zenoh::query::Selector::from((cache, parameters)))
@@ -505,6 +505,10 @@ impl HoleRepair {
             };
             while let Ok(reply) = replies.recv_async().await {
                 let (Ok(sample), Some(tx)) = (reply.into_result(), to_ingest.upgrade()) else { continue };
+                // Only the robot's own frames answer (the ingest checks the payload too).
+                if sample.key_expr().as_str() != key {
+                    continue;
+                }
                 let input = Input::Frame {
                     key: sample.key_expr().to_string(),
                     payload: sample.payload().to_bytes().into_owned(),
