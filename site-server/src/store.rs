@@ -152,10 +152,24 @@ pub trait Store: Send + Sync {
     /// (at start-up: the alerts of a process that stopped without ending them). Returns
     /// how many.
     fn close_open_alerts(&self, reason: &str) -> Result<u64, StoreError>;
+    /// Each robot's latest stored pose stamped in `[from_ns, to_ns]` (from its frames),
+    /// by robot id.
+    fn robot_poses(&self, from_ns: i64, to_ns: i64) -> Result<Vec<StoredPose>, StoreError>;
     /// The site plan, if one was set.
     fn plan(&self) -> Result<Option<PlanRecord>, StoreError>;
     /// Replaces the site plan (checked by [`crate::plan::validate`] before).
     fn put_plan(&self, plan: &PlanRecord) -> Result<(), StoreError>;
+}
+
+/// A robot's pose as its frames stored it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredPose {
+    /// The robot.
+    pub robot_id: Id,
+    /// The frame's stamp, ns.
+    pub stamp_ns: i64,
+    /// Site-frame x, y (m) and heading (rad).
+    pub pose_site: [f64; 3],
 }
 
 /// SQLite behind [`Store`].
@@ -824,6 +838,22 @@ impl Store for SqliteStore {
             params![reason],
         )?;
         Ok(n as u64)
+    }
+
+    fn robot_poses(&self, from_ns: i64, to_ns: i64) -> Result<Vec<StoredPose>, StoreError> {
+        let conn = self.reader();
+        // SQLite takes the bare columns from the row that holds the MAX.
+        let mut stmt = conn.prepare_cached(
+            "SELECT robot_id, MAX(stamp_ns), x, y, yaw FROM frames WHERE stamp_ns BETWEEN ?1 AND ?2 GROUP BY robot_id ORDER BY robot_id",
+        )?;
+        let rows = stmt
+            .query_map(params![from_ns, to_ns], |r| Ok((r.get::<_, String>(0)?, r.get(1)?, [r.get(2)?, r.get(3)?, r.get(4)?])))?
+            .collect::<Result<Vec<(String, i64, [f64; 3])>, _>>()?;
+        rows.into_iter()
+            .map(|(robot, stamp_ns, pose_site)| {
+                Ok(StoredPose { robot_id: Id::parse(&robot).ok_or(StoreError::Corrupt("robot_id"))?, stamp_ns, pose_site })
+            })
+            .collect()
     }
 
     fn plan(&self) -> Result<Option<PlanRecord>, StoreError> {

@@ -97,6 +97,24 @@ async fn tokens_scopes_and_the_demo_control() {
     assert_eq!((got["features"].as_u64(), got["vertices"].as_u64()), (Some(2), Some(6)));
     assert!(!got["set_by"].as_str().unwrap().is_empty() && got["set_at"].is_string(), "{got}");
 
+    // Where the robots were at an instant, from their stored frames (the time bar's robots).
+    let poses = wait_for(Duration::from_secs(20), || {
+        let p = get_json(&reader, "/api/v1/robots/poses");
+        p["robots"].as_array().is_some_and(|r| r.iter().any(|r| r["robot_id"] == "robot-1")).then_some(p)
+    })
+    .await
+    .expect("robot-1's pose is stored");
+    let robot1 = poses["robots"].as_array().unwrap().iter().find(|r| r["robot_id"] == "robot-1").unwrap().clone();
+    assert!(robot1["pose"]["x"].is_f64() && robot1["stamp"].is_string(), "{robot1}");
+    let stamp = robot1["stamp"].as_str().unwrap();
+    let earlier = get_json(&reader, &format!("/api/v1/robots/poses?at={stamp}&within_s=5"));
+    assert_eq!(earlier["robots"][0]["stamp_ns"], robot1["stamp_ns"], "the latest pose at or before the instant: {earlier}");
+    let long_ago = get_json(&reader, "/api/v1/robots/poses?at=2020-01-01T00:00:00Z");
+    assert_eq!(long_ago["robots"].as_array().map(Vec::len), Some(0), "no pose before the robot ran");
+    for bad in ["within_s=0", "within_s=x", "at=yesterday", "nope=1"] {
+        assert_eq!(problem_status(&reader, "GET", &format!("/api/v1/robots/poses?{bad}"), &[], ""), 400, "{bad}");
+    }
+
     // The stop control: read is refused; a cross-site form (no Authorization header, form
     // encoding) is refused; so is the admin token with a form body. JSON with admin works.
     assert_eq!(problem_status(&reader, "POST", stop, &json, "{}"), 403);

@@ -9,12 +9,12 @@ use axum::response::{IntoResponse, Response};
 use sitetrack_proto::Id;
 
 use super::json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, RobotJson, RunTransformJson, SafetyReportJson, SitePlanJson, SiteTrackJson,
-    TrackPageJson, TrajectoryJson, TransformJson, robot_json, safety_report,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PoseJson, RobotJson, RobotPoseJson, RobotPosesJson, RunTransformJson,
+    SafetyReportJson, SitePlanJson, SiteTrackJson, TrackPageJson, TrajectoryJson, TransformJson, robot_json, safety_report,
 };
 use super::params::{
-    AlertParams, ApiPath, ApiQuery, CsvParams, HeatmapParams, HistoryParams, LiveParams, SafetyParams, TrajectoryParams, decode_cursor,
-    encode_cursor, parse_label_param, parse_limit, parse_range, parse_robot_param, parse_time, rfc3339,
+    AlertParams, ApiPath, ApiQuery, CsvParams, HeatmapParams, HistoryParams, LiveParams, PosesParams, SafetyParams, TrajectoryParams,
+    decode_cursor, encode_cursor, parse_label_param, parse_limit, parse_range, parse_robot_param, parse_time, rfc3339,
 };
 use super::{AppState, Problem, ProblemBody};
 use crate::store::{HistoryQuery, Store, StoreError};
@@ -155,6 +155,34 @@ pub(super) async fn put_robot_transform(
         Err(e @ sitetrack_site::TransformRefusal::NoRun) => Err(Problem::new(axum::http::StatusCode::CONFLICT, e.to_string())),
         Err(e) => Err(Problem::bad_request(e.to_string())),
     }
+}
+
+#[utoipa::path(get, path = "/api/v1/robots/poses", params(PosesParams),
+    responses((status = 200, body = RobotPosesJson), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+/// Where each robot was at an instant (its latest stored pose before it, within
+/// `within_s`): what the dashboard's time bar draws for the robots.
+pub(super) async fn robot_poses(State(s): State<AppState>, ApiQuery(q): ApiQuery<PosesParams>) -> Result<Json<RobotPosesJson>, Problem> {
+    let at_ns = q.at.as_deref().map(|t| parse_time("at", t)).transpose()?.unwrap_or_else(|| s.clock.now_ns());
+    let within_s = match q.within_s.as_deref() {
+        None => 600,
+        Some(t) => t
+            .parse::<i64>()
+            .ok()
+            .filter(|n| (1..=86_400).contains(n))
+            .ok_or_else(|| Problem::bad_request(format!("within_s={t:?} must be an integer in 1..=86400")))?,
+    };
+    let from_ns = at_ns.saturating_sub(within_s * 1_000_000_000);
+    let rows = blocking(&s, move |store| store.robot_poses(from_ns, at_ns)).await?;
+    let robots = rows
+        .into_iter()
+        .map(|p| RobotPoseJson {
+            robot_id: p.robot_id.to_string(),
+            stamp: rfc3339(p.stamp_ns),
+            stamp_ns: p.stamp_ns,
+            pose: PoseJson { x: p.pose_site[0], y: p.pose_site[1], yaw_rad: p.pose_site[2] },
+        })
+        .collect();
+    Ok(Json(RobotPosesJson { at: rfc3339(at_ns), robots }))
 }
 
 #[utoipa::path(get, path = "/api/v1/site/plan",

@@ -473,6 +473,28 @@ pub struct TrajectoryJson {
     pub points: Vec<SiteTrackJson>,
 }
 
+/// Where each robot was at an instant: its latest stored pose before it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RobotPosesJson {
+    /// The instant asked for, RFC 3339.
+    pub at: String,
+    /// One per robot with a pose within the window, by robot id.
+    pub robots: Vec<RobotPoseJson>,
+}
+
+/// A robot's stored pose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RobotPoseJson {
+    /// The robot.
+    pub robot_id: String,
+    /// The stamp of the frame it is from, RFC 3339...
+    pub stamp: String,
+    /// ...and in ns since the epoch.
+    pub stamp_ns: i64,
+    /// The pose in the site frame.
+    pub pose: PoseJson,
+}
+
 /// The site plan: a GeoJSON FeatureCollection in site coordinates (metres, x right, y up).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SitePlanJson {

@@ -28,9 +28,9 @@ use utoipa::OpenApi;
 pub use guard::{Access, HttpLimits};
 pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, OffsetJson, PoseJson, ProbeJson, RobotJson, RobotTransformJson, RunTransformJson,
-    SafetyChangeJson, SafetyJson, SafetyReportJson, SafetyRobotJson, SitePlanJson, SiteTrackJson, TrackPageJson, TrajectoryJson,
-    TransformJson, robot_json, safety_report,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, OffsetJson, PoseJson, ProbeJson, RobotJson, RobotPoseJson, RobotPosesJson,
+    RobotTransformJson, RunTransformJson, SafetyChangeJson, SafetyJson, SafetyReportJson, SafetyRobotJson, SitePlanJson, SiteTrackJson,
+    TrackPageJson, TrajectoryJson, TransformJson, robot_json, safety_report,
 };
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};
@@ -181,6 +181,7 @@ fn api_routes() -> Routes {
         .route(Method::GET, "/api/v1/health/ready", Access::Open, get(handlers::health_ready))
         .route(Method::GET, "/api/v1/robots", Access::Needs(Scope::Read), get(handlers::robots))
         .route(Method::PUT, "/api/v1/robots/{id}/transform", Access::Needs(Scope::Admin), axum::routing::put(handlers::put_robot_transform))
+        .route(Method::GET, "/api/v1/robots/poses", Access::Needs(Scope::Read), get(handlers::robot_poses))
         .route(Method::GET, "/api/v1/site/plan", Access::Needs(Scope::Read), get(handlers::site_plan))
         .route(Method::PUT, "/api/v1/site/plan", Access::Needs(Scope::Admin), axum::routing::put(handlers::put_site_plan))
         .route(Method::GET, "/api/v1/tracks/live", Access::Needs(Scope::Read), get(handlers::tracks_live))
@@ -204,6 +205,7 @@ fn api_routes() -> Routes {
         handlers::health_ready,
         handlers::robots,
         handlers::put_robot_transform,
+        handlers::robot_poses,
         handlers::site_plan,
         handlers::put_site_plan,
         handlers::tracks_live,
@@ -238,6 +240,8 @@ fn api_routes() -> Routes {
         RobotTransformJson,
         TransformJson,
         RunTransformJson,
+        RobotPosesJson,
+        RobotPoseJson,
         SitePlanJson
     ))
 )]

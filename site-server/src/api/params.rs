@@ -121,6 +121,18 @@ pub struct SafetyParams {
     pub limit: Option<String>,
 }
 
+/// `GET /robots/poses`.
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct PosesParams {
+    /// The instant, RFC 3339 (default: now).
+    pub at: Option<String>,
+    /// Only poses at most this many seconds before `at`, 1..=86400 (default 600): a robot
+    /// silent longer is not shown.
+    pub within_s: Option<String>,
+}
+
 /// `GET /heatmap`.
 #[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
