@@ -7,7 +7,7 @@
 // pan and zoom), draw (the map), panels (DOM tables), history (time bar, heatmap),
 // export (CSV). This file wires them and runs the animation frame.
 
-import { state, $, nowNs, rfc3339 } from "./js/state.js";
+import { state, $, nowNs, rfc3339, shownRobots } from "./js/state.js";
 import * as api from "./js/api.js";
 import { connect, addAlert } from "./js/stream.js";
 import { canvas, measure, toScreen, fit, bindPanZoom } from "./js/view.js";
@@ -33,7 +33,7 @@ function frame(ts) {
   const drawn = drawMap(rect);
   canvas.dataset.robotNames = String(drawn.named);
   canvas.dataset.planFeatures = String(drawn.planFeatures);
-  canvas.dataset.robots = String(state.robots.filter((x) => x.pose).length);
+  canvas.dataset.robots = String(shownRobots().filter((x) => x.pose).length);
   canvas.dataset.persons = String([...state.tracks.values()].filter((t) => t.label === "person").length);
   requestAnimationFrame(frame);
 }

@@ -189,6 +189,9 @@ try {
     const s = document.getElementById("timebar-status");
     return s.dataset.mode === "history" && Number(s.dataset.loadedUpdates) >= 1;
   }, null, { timeout: 10000 });
+  // The robots of that moment, from their stored poses (not today's live positions).
+  await page.waitForFunction(() => document.getElementById("timebar-status").dataset.loadedRobots === "2", null, { timeout: 5000 });
+  await page.waitForSelector('#map[data-robots="2"]', { timeout: 5000 });
   results.history_status = await page.textContent("#timebar-status");
   await page.screenshot({ path: join(artifacts, "dashboard-history.png") });
   await page.click("#follow");

@@ -35,6 +35,7 @@ export const health = () => getJson("/api/v1/health", { open: true });
 export const historyPage = (from, to, cursor) =>
   getJson(`/api/v1/tracks?from=${q(from)}&to=${q(to)}&limit=5000` + (cursor ? `&cursor=${q(cursor)}` : ""));
 export const heatmap = (from, to) => getJson(`/api/v1/heatmap?from=${q(from)}&to=${q(to)}&cell_m=0.5&label=person`);
+export const robotPoses = (at) => getJson(`/api/v1/robots/poses?at=${q(at)}`);
 export const alertsSince = (from) => getJson(`/api/v1/alerts?from=${q(from)}&limit=100`);
 export const csvUrl = (params) => `/api/v1/tracks.csv?${params}`;
 

@@ -1,7 +1,7 @@
 // The map, drawn on Canvas each animation frame: grid, site plan, heatmap, trails, alert
 // lines, robots and tracks.
 
-import { state, nowNs, TRAIL_SECONDS } from "./state.js";
+import { state, nowNs, TRAIL_SECONDS, shownRobots, ago, fmtTime } from "./state.js";
 import { ctx, toScreen, toSite } from "./view.js";
 import { alignedPose } from "./align.js";
 
@@ -119,7 +119,7 @@ function drawTrails() {
 }
 
 function drawAlerts() {
-  const robotAt = new Map(state.robots.filter((r) => r.pose).map((r) => [r.robot_id, r.pose]));
+  const robotAt = new Map(shownRobots().filter((r) => r.pose).map((r) => [r.robot_id, r.pose]));
   ctx.strokeStyle = css("--alert");
   ctx.setLineDash([5, 4]);
   ctx.lineWidth = 1.5;
@@ -152,11 +152,11 @@ function drawRobots() {
   const names = [];
   const halos = { caution: 0, stop: 0 };
   ctx.font = "11px system-ui";
-  for (const r of state.robots) {
+  for (const r of shownRobots()) {
     if (!r.pose) continue;
     const pose = alignedPose(r);
     const [sx, sy] = toScreen(pose.x, pose.y);
-    const c = r.state === "online" ? css("--online") : r.state === "stale" ? css("--stale") : css("--offline");
+    const c = r.state === "online" || r.state === "history" ? css("--online") : r.state === "stale" ? css("--stale") : css("--offline");
     // A halo in the colour of the robot's own safety level (caution, stop), while online.
     const level = r.state === "online" && r.safety ? r.safety.level : "clear";
     if (level !== "clear") {
@@ -172,7 +172,7 @@ function drawRobots() {
     ctx.translate(sx, sy);
     ctx.rotate(-pose.yaw_rad);
     ctx.fillStyle = c;
-    ctx.globalAlpha = r.state === "online" ? 1 : 0.55;
+    ctx.globalAlpha = r.state === "online" || r.state === "history" ? 1 : 0.55;
     ctx.beginPath(); ctx.moveTo(13, 0); ctx.lineTo(-8, 8); ctx.lineTo(-4, 0); ctx.lineTo(-8, -8); ctx.closePath(); ctx.fill();
     ctx.restore();
     const aligning = state.align && state.align.robot === r.robot_id;
@@ -182,7 +182,12 @@ function drawRobots() {
       ctx.beginPath(); ctx.arc(sx, sy, 22, 0, 2 * Math.PI); ctx.stroke();
       ctx.restore();
     }
-    const text = `${r.robot_id}${r.state === "online" ? "" : " (" + r.state + ")"}${aligning ? " (aligning)" : ""}`;
+    // Offline: where it was last, and when. In history: when its pose is from, if it was
+    // silent for a while before the instant shown.
+    let status = "";
+    if (r.state === "history") status = state.historyAt - r.stamp_ns > 2e9 ? ` (at ${fmtTime(r.stamp_ns)})` : "";
+    else if (r.state !== "online") status = ` (${r.state}${r.last_seen_ns ? ", " + ago(r.last_seen_ns) : ""})`;
+    const text = `${r.robot_id}${status}${aligning ? " (aligning)" : ""}`;
     names.push({ x: sx + 10, y: sy + 5, w: ctx.measureText(text).width, h: 13, text, colour: c });
   }
   const keep = keepApart(names);

@@ -20,12 +20,16 @@ export async function showHistory(atNs) {
   const to = rfc3339(atNs);
   let items = [];
   let cursor = null;
+  let poses = null;
   try {
+    // Asked beside the tracks; robots whose poses are unavailable are simply not drawn.
+    poses = api.robotPoses(to).catch((err) => { console.warn(`robot poses unavailable: ${err.message}`); return null; });
     do {
       const page = await api.historyPage(from, to, cursor);
       items = items.concat(page.items || []);
       cursor = page.next_cursor;
     } while (cursor && items.length < 50000);
+    poses = await poses;
   } catch (err) {
     if (req === historyRequest) status.textContent = `history unavailable: ${err.message}`;
     return;
@@ -42,9 +46,11 @@ export async function showHistory(atNs) {
   for (const [id, t] of latest) if (atNs - t.stamp_ns > 1e9) latest.delete(id);
   state.tracks = latest;
   state.historyTrails = trails;
+  state.historyRobots = (poses ? poses.robots : []).map((r) => ({ robot_id: r.robot_id, pose: r.pose, stamp_ns: r.stamp_ns, state: "history" }));
   status.textContent = `history ${fmtTime(atNs)} — ${latest.size} tracks`;
   status.dataset.loadedTracks = String(latest.size);
   status.dataset.loadedUpdates = String(items.length);
+  status.dataset.loadedRobots = String(state.historyRobots.length);
   renderTable();
 }
 

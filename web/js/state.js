@@ -11,6 +11,7 @@ export const state = {
   trails: new Map(),       // id -> [{x, y, t}] (live)
   historyTrails: new Map(),
   robots: [],
+  historyRobots: [],       // in history: each robot's stored pose at the instant shown
   alerts: new Map(),       // "track/robot/started" -> alert JSON
   selected: null,
   align: null,             // {robot, centre, dx, dy, dyaw} while aligning a robot's map
@@ -24,6 +25,9 @@ export const state = {
 };
 
 export const $ = (id) => document.getElementById(id);
+
+/// The robots the map shows: live ones, or where they were at the instant of the history.
+export const shownRobots = () => (state.mode === "history" ? state.historyRobots : state.robots);
 
 export const nowNs = () => Date.now() * 1e6;
 export const fmtTime = (ns) => new Date(ns / 1e6).toLocaleTimeString([], { hour12: false });
