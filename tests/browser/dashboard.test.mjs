@@ -192,6 +192,11 @@ try {
   // The robots of that moment, from their stored poses (not today's live positions).
   await page.waitForFunction(() => document.getElementById("timebar-status").dataset.loadedRobots === "2", null, { timeout: 5000 });
   await page.waitForSelector('#map[data-robots="2"]', { timeout: 5000 });
+  // ...and the alerts active then, as the API has them for that instant.
+  const at = new Date((await page.evaluate(() => window.sitetrack.historyAt)) / 1e6).toISOString();
+  const alertsThen = await (await demo.authed(`/api/v1/alerts?from=${at}&to=${at}&limit=1000`)).json();
+  assert.equal(await page.getAttribute("#timebar-status", "data-loaded-alerts"), String(alertsThen.length), `alerts at ${at}`);
+  results.history_alerts = alertsThen.length;
   results.history_status = await page.textContent("#timebar-status");
   await page.screenshot({ path: join(artifacts, "dashboard-history.png") });
   await page.click("#follow");

@@ -36,6 +36,8 @@ export const historyPage = (from, to, cursor) =>
   getJson(`/api/v1/tracks?from=${q(from)}&to=${q(to)}&limit=5000` + (cursor ? `&cursor=${q(cursor)}` : ""));
 export const heatmap = (from, to) => getJson(`/api/v1/heatmap?from=${q(from)}&to=${q(to)}&cell_m=0.5&label=person`);
 export const robotPoses = (at) => getJson(`/api/v1/robots/poses?at=${q(at)}`);
+/// The alerts active at the instant `at` (RFC 3339).
+export const alertsAt = (at) => getJson(`/api/v1/alerts?from=${q(at)}&to=${q(at)}&limit=1000`);
 export const alertsSince = (from) => getJson(`/api/v1/alerts?from=${q(from)}&limit=100`);
 export const csvUrl = (params) => `/api/v1/tracks.csv?${params}`;
 

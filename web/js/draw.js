@@ -1,7 +1,7 @@
 // The map, drawn on Canvas each animation frame: grid, site plan, heatmap, trails, alert
 // lines, robots and tracks.
 
-import { state, nowNs, TRAIL_SECONDS, shownRobots, ago, fmtTime } from "./state.js";
+import { state, nowNs, TRAIL_SECONDS, shownRobots, shownActiveAlerts, ago, fmtTime } from "./state.js";
 import { ctx, toScreen, toSite } from "./view.js";
 import { alignedPose } from "./align.js";
 
@@ -123,8 +123,7 @@ function drawAlerts() {
   ctx.strokeStyle = css("--alert");
   ctx.setLineDash([5, 4]);
   ctx.lineWidth = 1.5;
-  for (const a of state.alerts.values()) {
-    if (!a.active) continue;
+  for (const a of shownActiveAlerts()) {
     const t = state.tracks.get(a.track_id), p = robotAt.get(a.robot_id);
     if (!t || !p) continue;
     const [ax, ay] = toScreen(t.x, t.y), [bx, by] = toScreen(p.x, p.y);
@@ -202,7 +201,7 @@ function drawRobots() {
 }
 
 function drawTracks() {
-  const alerted = new Set([...state.alerts.values()].filter((a) => a.active).map((a) => a.track_id));
+  const alerted = new Set(shownActiveAlerts().map((a) => a.track_id));
   ctx.font = "11px system-ui";
   for (const t of state.tracks.values()) {
     const [sx, sy] = toScreen(t.x, t.y);

@@ -21,15 +21,18 @@ export async function showHistory(atNs) {
   let items = [];
   let cursor = null;
   let poses = null;
+  let alerts = null;
   try {
     // Asked beside the tracks; robots whose poses are unavailable are simply not drawn.
     poses = api.robotPoses(to).catch((err) => { console.warn(`robot poses unavailable: ${err.message}`); return null; });
+    alerts = api.alertsAt(to).catch((err) => { console.warn(`alerts unavailable: ${err.message}`); return null; });
     do {
       const page = await api.historyPage(from, to, cursor);
       items = items.concat(page.items || []);
       cursor = page.next_cursor;
     } while (cursor && items.length < 50000);
     poses = await poses;
+    alerts = await alerts;
   } catch (err) {
     if (req === historyRequest) status.textContent = `history unavailable: ${err.message}`;
     return;
@@ -51,6 +54,8 @@ export async function showHistory(atNs) {
   status.dataset.loadedTracks = String(latest.size);
   status.dataset.loadedUpdates = String(items.length);
   status.dataset.loadedRobots = String(state.historyRobots.length);
+  state.historyAlerts = alerts || [];
+  status.dataset.loadedAlerts = String(state.historyAlerts.length);
   renderTable();
 }
 

@@ -12,6 +12,7 @@ export const state = {
   historyTrails: new Map(),
   robots: [],
   historyRobots: [],       // in history: each robot's stored pose at the instant shown
+  historyAlerts: [],       // in history: the alerts active at the instant shown
   alerts: new Map(),       // "track/robot/started" -> alert JSON
   selected: null,
   align: null,             // {robot, centre, dx, dy, dyaw} while aligning a robot's map
@@ -28,6 +29,9 @@ export const $ = (id) => document.getElementById(id);
 
 /// The robots the map shows: live ones, or where they were at the instant of the history.
 export const shownRobots = () => (state.mode === "history" ? state.historyRobots : state.robots);
+/// The alerts the map shows as active: live ones, or those active at the history's instant.
+export const shownActiveAlerts = () =>
+  state.mode === "history" ? state.historyAlerts : [...state.alerts.values()].filter((a) => a.active);
 
 export const nowNs = () => Date.now() * 1e6;
 export const fmtTime = (ns) => new Date(ns / 1e6).toLocaleTimeString([], { hour12: false });
