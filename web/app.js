@@ -33,6 +33,7 @@ function frame(ts) {
   const drawn = drawMap(rect);
   canvas.dataset.robotNames = String(drawn.named);
   canvas.dataset.planFeatures = String(drawn.planFeatures);
+  canvas.dataset.monitoring = String(drawn.monitoring);
   canvas.dataset.robots = String(shownRobots().filter((x) => x.pose).length);
   canvas.dataset.persons = String([...state.tracks.values()].filter((t) => t.label === "person").length);
   requestAnimationFrame(frame);
@@ -60,6 +61,7 @@ async function start() {
   try {
     const h = await api.health();
     $("site-id").textContent = `site ${h.site_id}`;
+    state.monitoredRangeM = h.monitored_range_m || 0;
   } catch (err) {
     $("site-id").textContent = `(health: ${err.message})`;
   }

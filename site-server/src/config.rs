@@ -95,6 +95,9 @@ pub struct HttpConfig {
     pub tokens_reload_ms: u64,
     /// Positions a site plan (`PUT /api/v1/site/plan`) may hold over all its geometries.
     pub plan_max_vertices: usize,
+    /// How far from an online robot its LiDAR reliably finds a standing worker, metres:
+    /// the dashboard shades the rest of the map "not monitored" (`/api/v1/health` says it).
+    pub monitored_range_m: f64,
 }
 
 impl Default for HttpConfig {
@@ -111,6 +114,7 @@ impl Default for HttpConfig {
             export_max_rows: 5_000_000,
             tokens_reload_ms: 5_000,
             plan_max_vertices: 200_000,
+            monitored_range_m: 8.0,
         }
     }
 }
@@ -146,6 +150,9 @@ impl HttpConfig {
         let invalid = |m: &str| Err(ConfigError::Invalid(m.into()));
         if self.header_read_timeout_ms == 0 || self.request_timeout_ms == 0 || self.max_connections == 0 || self.max_stream_clients == 0 {
             return invalid("http timeouts and caps must be > 0");
+        }
+        if !(self.monitored_range_m.is_finite() && self.monitored_range_m > 0.0) || self.plan_max_vertices == 0 {
+            return invalid("http.monitored_range_m and http.plan_max_vertices must be > 0");
         }
         if !listen.ip().is_loopback() {
             if !self.require_tokens {

@@ -112,6 +112,8 @@ try {
   await page.waitForSelector('#map[data-plan-features="2"]', { timeout: 20000 });
   await page.waitForSelector('#map[data-robots="2"]', { timeout: 40000 });
   await page.waitForFunction(() => Number(document.getElementById("map").dataset.persons) >= 1, null, { timeout: 40000 });
+  // What no robot watches is shaded: both online robots' ranges are cut out of the shade.
+  await page.waitForSelector('#map[data-monitoring="2"]', { timeout: 20000 });
   // The robot panel and the table fill.
   await page.waitForSelector('#robots tr[data-robot="robot-1"][data-state="online"]', { timeout: 10000 });
   // The robots' own safety output: a level in the robot panel, and a halo on the map
@@ -219,6 +221,10 @@ try {
   const stoppedAt = Date.now();
   await page.waitForSelector('#robots tr[data-robot="robot-2"][data-state="offline"]', { timeout: 5000 });
   results.offline_in_panel_ms = Date.now() - stoppedAt;
+  // Offline, robot-2 stays on the map at its last position, saying when it was seen, and
+  // no longer counts as watching: only robot-1's range is cut out of the shade.
+  await page.waitForSelector('#map[data-monitoring="1"]', { timeout: 5000 });
+  await page.screenshot({ path: join(artifacts, "dashboard-offline.png") });
 
   results.frame_times_2_robots = await frameStats(page, 5);
   assert.deepEqual(consoleErrors, [], "no errors in the page");

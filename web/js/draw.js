@@ -81,6 +81,38 @@ function drawPlan() {
   return drawn;
 }
 
+/// Shades what no robot watches: everything farther than the monitored range from every
+/// online robot (or, in history, every robot with a pose then), so no dots never reads as
+/// no workers. Returns how many robots' ranges it cut out (-1: nothing shaded).
+let shade = null;
+function drawUnmonitored(w, h) {
+  if (!(state.monitoredRangeM > 0)) return -1;
+  const watching = shownRobots().filter((r) => r.pose && (r.state === "online" || r.state === "history"));
+  const dpr = window.devicePixelRatio || 1;
+  if (!shade) shade = document.createElement("canvas");
+  if (shade.width !== Math.round(w * dpr) || shade.height !== Math.round(h * dpr)) {
+    shade.width = Math.round(w * dpr);
+    shade.height = Math.round(h * dpr);
+  }
+  const s = shade.getContext("2d");
+  s.setTransform(dpr, 0, 0, dpr, 0, 0);
+  s.globalCompositeOperation = "source-over";
+  s.clearRect(0, 0, w, h);
+  s.fillStyle = "rgba(0, 0, 0, 0.45)";
+  s.fillRect(0, 0, w, h);
+  s.globalCompositeOperation = "destination-out";
+  const radius = state.monitoredRangeM * state.view.scale;
+  for (const r of watching) {
+    const [sx, sy] = toScreen(r.pose.x, r.pose.y);
+    s.beginPath(); s.arc(sx, sy, radius, 0, 2 * Math.PI); s.fill();
+  }
+  ctx.drawImage(shade, 0, 0, w, h);
+  ctx.fillStyle = "#6b7380";
+  ctx.font = "10px system-ui";
+  ctx.fillText(`shaded: not monitored (beyond ${state.monitoredRangeM} m of every robot)`, 8, 28);
+  return watching.length;
+}
+
 function drawHeatmap() {
   const hm = state.heatmap;
   if (!hm || !hm.max) return;
@@ -238,9 +270,10 @@ export function drawMap(rect) {
   drawGrid(rect.width, rect.height);
   const planFeatures = drawPlan();
   drawHeatmap();
+  const monitoring = drawUnmonitored(rect.width, rect.height);
   drawTrails();
   drawAlerts();
   const named = drawRobots();
   drawTracks();
-  return { named, planFeatures };
+  return { named, planFeatures, monitoring };
 }

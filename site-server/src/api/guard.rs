@@ -40,6 +40,8 @@ pub struct HttpLimits {
     pub export_max_rows: u64,
     /// Positions a site plan may hold.
     pub plan_max_vertices: usize,
+    /// The dashboard's monitored range around each online robot, metres.
+    pub monitored_range_m: f64,
 }
 
 impl HttpLimits {
@@ -52,6 +54,7 @@ impl HttpLimits {
             stream_slots: Arc::new(tokio::sync::Semaphore::new(http.max_stream_clients)),
             export_max_rows: http.export_max_rows,
             plan_max_vertices: http.plan_max_vertices,
+            monitored_range_m: http.monitored_range_m,
         }
     }
 

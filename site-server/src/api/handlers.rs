@@ -38,6 +38,7 @@ pub(super) async fn health(State(s): State<AppState>) -> Json<HealthJson> {
         version: env!("CARGO_PKG_VERSION").into(),
         stored_rows: s.metrics.stored_rows(),
         reasons,
+        monitored_range_m: s.limits.monitored_range_m,
     })
 }
 

@@ -428,6 +428,10 @@ pub struct HealthJson {
     /// Why the server is not ready (as `/health/ready`); empty when it is.
     #[serde(default)]
     pub reasons: Vec<String>,
+    /// How far from an online robot workers are found, metres (`http.monitored_range_m`):
+    /// beyond every robot's, the dashboard shades the map "not monitored".
+    #[serde(default)]
+    pub monitored_range_m: f64,
 }
 
 /// `GET /health/live` and `/health/ready`.
