@@ -93,7 +93,8 @@ pub struct HttpConfig {
     /// Tokens are re-read from the store this often (a revoked token stops working
     /// within it), ms.
     pub tokens_reload_ms: u64,
-    /// Positions a site plan (`PUT /api/v1/site/plan`) may hold over all its geometries.
+    /// Positions a site plan (`PUT /api/v1/site/plan`) may hold over all its geometries
+    /// (a JSON request body is at most 2 MB, about 50,000 positions anyway).
     pub plan_max_vertices: usize,
     /// How far from an online robot its LiDAR reliably finds a standing worker, metres:
     /// the dashboard shades the rest of the map "not monitored" (`/api/v1/health` says it).
@@ -113,7 +114,7 @@ impl Default for HttpConfig {
             max_stream_clients: 64,
             export_max_rows: 5_000_000,
             tokens_reload_ms: 5_000,
-            plan_max_vertices: 200_000,
+            plan_max_vertices: 50_000,
             monitored_range_m: 8.0,
         }
     }
