@@ -121,6 +121,114 @@ fn position(v: &Value, at: &str) -> Result<(f64, f64), String> {
     Ok((xy[0], xy[1]))
 }
 
+/// A plan image: a drawing or photo of the site, placed by two reference points.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanImageRecord {
+    /// `image/png` or `image/jpeg`.
+    pub media_type: String,
+    /// The file's bytes.
+    pub data: Vec<u8>,
+    /// Its size in pixels, from its header.
+    pub width: u32,
+    /// Its height in pixels.
+    pub height: u32,
+    /// Two reference points: `[u, v, x, y]`, pixel (u right, v down from the top-left
+    /// corner) and where it lies in the site (metres).
+    pub points: [[f64; 4]; 2],
+    /// Who set it.
+    pub set_by: String,
+    /// When, ns since the epoch.
+    pub set_ns: i64,
+}
+
+/// The image's size from its header: PNG (IHDR) or baseline/progressive JPEG (SOF).
+pub fn image_size(media_type: &str, data: &[u8]) -> Result<(u32, u32), String> {
+    let (w, h) = match media_type {
+        "image/png" => {
+            const SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
+            if data.len() < 24 || data[..8] != SIGNATURE || &data[12..16] != b"IHDR" {
+                return Err("data: not a PNG file (signature and IHDR)".into());
+            }
+            let be = |i: usize| u32::from_be_bytes([data[i], data[i + 1], data[i + 2], data[i + 3]]);
+            (be(16), be(20))
+        }
+        "image/jpeg" => jpeg_size(data).ok_or("data: not a JPEG file with a frame header")?,
+        other => return Err(format!("media_type: {other:?} is not image/png or image/jpeg")),
+    };
+    if w == 0 || h == 0 || w > 20_000 || h > 20_000 {
+        return Err(format!("data: {w} x {h} pixels is not a plan image (1..=20000 each way)"));
+    }
+    Ok((w, h))
+}
+
+/// Walks a JPEG's markers to its first start-of-frame and reads the size there.
+fn jpeg_size(data: &[u8]) -> Option<(u32, u32)> {
+    if data.get(..2)? != [0xFF, 0xD8] {
+        return None;
+    }
+    let mut i = 2;
+    loop {
+        while *data.get(i)? == 0xFF && *data.get(i + 1)? == 0xFF {
+            i += 1;
+        }
+        if *data.get(i)? != 0xFF {
+            return None;
+        }
+        let marker = *data.get(i + 1)?;
+        if marker == 0x01 || (0xD0..=0xD7).contains(&marker) {
+            i += 2;
+            continue;
+        }
+        let length = usize::from(u16::from_be_bytes([*data.get(i + 2)?, *data.get(i + 3)?]));
+        let start_of_frame = matches!(marker, 0xC0..=0xC3 | 0xC5..=0xC7 | 0xC9..=0xCB | 0xCD..=0xCF);
+        if start_of_frame {
+            let h = u16::from_be_bytes([*data.get(i + 5)?, *data.get(i + 6)?]);
+            let w = u16::from_be_bytes([*data.get(i + 7)?, *data.get(i + 8)?]);
+            return Some((u32::from(w), u32::from(h)));
+        }
+        if marker == 0xD9 || marker == 0xDA || length < 2 {
+            return None;
+        }
+        i += 2 + length;
+    }
+}
+
+/// The similarity that puts pixel `(u, v)` (v down) at site `(x, y)` (y up) through the
+/// two reference points: `[ar, ai, bx, by]` with `x = ar u + ai v + bx` and
+/// `y = ai u - ar v + by` (the image drawn north up when `ai` is 0). Points must be inside
+/// the image, at least 10 pixels and 0.1 m apart, at 0.1 mm to 10 m per pixel.
+pub fn site_from_pixel(points: &[[f64; 4]; 2], width: u32, height: u32) -> Result<[f64; 4], String> {
+    for (k, [u, v, x, y]) in points.iter().enumerate() {
+        if ![u, v, x, y].iter().all(|c| c.is_finite()) {
+            return Err(format!("points[{k}]: must be finite numbers"));
+        }
+        if !(0.0..=f64::from(width)).contains(u) || !(0.0..=f64::from(height)).contains(v) {
+            return Err(format!("points[{k}].pixel: ({u}, {v}) is outside the {width} x {height} image"));
+        }
+        if x.abs() > MAX_COORDINATE_M || y.abs() > MAX_COORDINATE_M {
+            return Err(format!("points[{k}].site: farther than {MAX_COORDINATE_M} m from the site's origin"));
+        }
+    }
+    let [[u1, v1, x1, y1], [u2, v2, x2, y2]] = *points;
+    // Complex numbers: site z = a p + b with p = u - i v.
+    let (pr, pi) = (u2 - u1, -(v2 - v1));
+    let (sr, si) = (x2 - x1, y2 - y1);
+    let pixels = pr.hypot(pi);
+    let metres = sr.hypot(si);
+    if pixels < 10.0 || metres < 0.1 {
+        return Err(format!("points: {pixels:.1} pixels and {metres:.2} m apart; need at least 10 pixels and 0.1 m"));
+    }
+    let scale = metres / pixels;
+    if !(1e-4..=10.0).contains(&scale) {
+        return Err(format!("points: {scale} m per pixel is not a plan's scale (0.0001..=10)"));
+    }
+    let d = pr * pr + pi * pi;
+    let (ar, ai) = ((sr * pr + si * pi) / d, (si * pr - sr * pi) / d);
+    // b = s1 - a p1, p1 = u1 - i v1.
+    let (bx, by) = (x1 - (ar * u1 + ai * v1), y1 - (ai * u1 - ar * v1));
+    Ok([ar, ai, bx, by])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -167,5 +275,47 @@ mod tests {
         }
         let big = line(json!([[0, 0], [1, 0], [2, 0]]));
         assert!(validate(&big, 2).unwrap_err().contains("more than 2 positions"));
+    }
+
+    /// A PNG's first 24 bytes for a `w` x `h` image (what the size check reads).
+    fn png_header(w: u32, h: u32) -> Vec<u8> {
+        let mut d = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A, 0, 0, 0, 13];
+        d.extend_from_slice(b"IHDR");
+        d.extend_from_slice(&w.to_be_bytes());
+        d.extend_from_slice(&h.to_be_bytes());
+        d
+    }
+
+    #[test]
+    fn an_image_is_sized_from_its_header_and_placed_by_two_points() {
+        assert_eq!(image_size("image/png", &png_header(800, 600)), Ok((800, 600)));
+        // SOI, an APP0 of 16 bytes, SOF0: precision 8, height 480, width 640.
+        let mut jpeg = vec![0xFF, 0xD8, 0xFF, 0xE0, 0x00, 0x10];
+        jpeg.extend_from_slice(&[0; 14]);
+        jpeg.extend_from_slice(&[0xFF, 0xC0, 0x00, 0x11, 0x08, 0x01, 0xE0, 0x02, 0x80]);
+        assert_eq!(image_size("image/jpeg", &jpeg), Ok((640, 480)));
+        assert!(image_size("image/png", b"GIF89a......................").is_err());
+        assert!(image_size("image/gif", &png_header(8, 8)).unwrap_err().contains("media_type"));
+        assert!(image_size("image/png", &png_header(0, 8)).is_err());
+        assert!(image_size("image/jpeg", &[0xFF, 0xD8, 0xFF]).is_err(), "cut short: refused, no panic");
+
+        // 100 px = 5 m, north up: pixel (0, 0) at site (0, 30) and (100, 0) at (5, 30).
+        let m = site_from_pixel(&[[0.0, 0.0, 0.0, 30.0], [100.0, 0.0, 5.0, 30.0]], 800, 600).unwrap();
+        let at = |u: f64, v: f64| (m[0] * u + m[1] * v + m[2], m[1] * u - m[0] * v + m[3]);
+        let (x, y) = at(100.0, 200.0);
+        assert!((x - 5.0).abs() < 1e-9 && (y - 20.0).abs() < 1e-9, "v down is y down the site: {x} {y}");
+        // Turned 90 degrees: the image's u axis along the site's y.
+        let m = site_from_pixel(&[[0.0, 0.0, 10.0, 0.0], [100.0, 0.0, 10.0, 5.0]], 800, 600).unwrap();
+        let (x, y) = (m[0] * 0.0 + m[1] * 100.0 + m[2], m[1] * 0.0 - m[0] * 100.0 + m[3]);
+        assert!((x - 15.0).abs() < 1e-9 && y.abs() < 1e-9, "{x} {y}");
+        for bad in [
+            [[0.0, 0.0, 0.0, 0.0], [5.0, 0.0, 5.0, 0.0]],
+            [[0.0, 0.0, 0.0, 0.0], [100.0, 0.0, 0.01, 0.0]],
+            [[0.0, 0.0, 0.0, 0.0], [900.0, 0.0, 5.0, 0.0]],
+            [[0.0, 0.0, 0.0, 0.0], [100.0, 0.0, 5000.0, 0.0]],
+            [[0.0, f64::NAN, 0.0, 0.0], [100.0, 0.0, 5.0, 0.0]],
+        ] {
+            assert!(site_from_pixel(&bad, 800, 600).is_err(), "{bad:?}");
+        }
     }
 }

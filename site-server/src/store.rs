@@ -19,7 +19,7 @@ use sitetrack_proto::{Id, Label, MotionState, SafetyLevel, SafetyReason};
 use crate::alerts::Alert;
 use crate::auth::{Scope, TokenRecord};
 use crate::fusion::SiteTrack;
-use crate::plan::PlanRecord;
+use crate::plan::{PlanImageRecord, PlanRecord};
 pub use sitetrack_site::records::{FrameRecord, MergeRecord, ObservationRecord, ResumeState, RunTransformRecord, SafetyRecord};
 
 /// A storage operation failed.
@@ -159,6 +159,10 @@ pub trait Store: Send + Sync {
     fn plan(&self) -> Result<Option<PlanRecord>, StoreError>;
     /// Replaces the site plan (checked by [`crate::plan::validate`] before).
     fn put_plan(&self, plan: &PlanRecord) -> Result<(), StoreError>;
+    /// The plan image, if one was set.
+    fn plan_image(&self) -> Result<Option<PlanImageRecord>, StoreError>;
+    /// Replaces the plan image (checked before).
+    fn put_plan_image(&self, image: &PlanImageRecord) -> Result<(), StoreError>;
 }
 
 /// A robot's pose as its frames stored it.
@@ -184,10 +188,14 @@ pub struct SqliteStore {
 /// it take it as they are). Append only.
 const MIGRATIONS: [&str; 7] = [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY, SAFETY, TRANSFORMS_AND_MERGES, SITE_PLAN];
 
-/// The site plan: one row, replaced by each `PUT /api/v1/site/plan`; retention leaves it.
+/// The site plan and its image: one row each, replaced by each PUT; retention leaves them.
 const SITE_PLAN: &str = "
 CREATE TABLE site_plan (
     id INTEGER PRIMARY KEY CHECK (id = 1), geojson TEXT NOT NULL, set_by TEXT NOT NULL, set_ns INTEGER NOT NULL
+);
+CREATE TABLE site_plan_image (
+    id INTEGER PRIMARY KEY CHECK (id = 1), media_type TEXT NOT NULL, data BLOB NOT NULL,
+    width INTEGER NOT NULL, height INTEGER NOT NULL, points TEXT NOT NULL, set_by TEXT NOT NULL, set_ns INTEGER NOT NULL
 );
 ";
 
@@ -867,6 +875,28 @@ impl Store for SqliteStore {
         self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute(
             "INSERT OR REPLACE INTO site_plan (id, geojson, set_by, set_ns) VALUES (1, ?1, ?2, ?3)",
             params![p.geojson, p.set_by, p.set_ns],
+        )?;
+        Ok(())
+    }
+
+    fn plan_image(&self) -> Result<Option<PlanImageRecord>, StoreError> {
+        let conn = self.reader();
+        let mut stmt =
+            conn.prepare_cached("SELECT media_type, data, width, height, points, set_by, set_ns FROM site_plan_image WHERE id = 1")?;
+        let row = stmt
+            .query_row([], |r| Ok((r.get::<_, String>(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get::<_, String>(4)?, r.get(5)?, r.get(6)?)))
+            .optional()?;
+        let Some((media_type, data, width, height, points, set_by, set_ns)) = row else { return Ok(None) };
+        let points: [[f64; 4]; 2] = serde_json::from_str(&points).map_err(|_| StoreError::Corrupt("site_plan_image.points"))?;
+        Ok(Some(PlanImageRecord { media_type, data, width, height, points, set_by, set_ns }))
+    }
+
+    fn put_plan_image(&self, p: &PlanImageRecord) -> Result<(), StoreError> {
+        let points = serde_json::to_string(&p.points).map_err(|_| StoreError::Corrupt("site_plan_image.points"))?;
+        self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute(
+            "INSERT OR REPLACE INTO site_plan_image (id, media_type, data, width, height, points, set_by, set_ns)
+             VALUES (1, ?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+            params![p.media_type, p.data, p.width, p.height, points, p.set_by, p.set_ns],
         )?;
         Ok(())
     }

@@ -97,6 +97,39 @@ async fn tokens_scopes_and_the_demo_control() {
     assert_eq!((got["features"].as_u64(), got["vertices"].as_u64()), (Some(2), Some(6)));
     assert!(!got["set_by"].as_str().unwrap().is_empty() && got["set_at"].is_string(), "{got}");
 
+    // A plan image: a PNG (its header is what the server reads) placed by two points.
+    let image_path = "/api/v1/site/plan/image";
+    assert_eq!(problem_status(&reader, "GET", image_path, &[], ""), 404, "no image yet");
+    let mut png = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A, 0, 0, 0, 13];
+    png.extend_from_slice(b"IHDR");
+    png.extend_from_slice(&400u32.to_be_bytes());
+    png.extend_from_slice(&300u32.to_be_bytes());
+    png.extend_from_slice(&[8, 6, 0, 0, 0, 1, 2, 3, 4]);
+    let encoded = {
+        use base64::Engine as _;
+        base64::engine::general_purpose::STANDARD.encode(&png)
+    };
+    let upload = |media_type: &str, data: &str, points: &str| format!(r#"{{"media_type": "{media_type}", "data_base64": "{data}", "points": {points}}}"#);
+    let two = r#"[{"pixel": [0, 0], "site": [0, 15]}, {"pixel": [200, 0], "site": [10, 15]}]"#;
+    assert_eq!(problem_status(&reader, "PUT", image_path, &json, &upload("image/png", &encoded, two)), 403);
+    for (body, why) in [
+        (upload("image/png", "***", two), "base64"),
+        (upload("image/gif", &encoded, two), "media type"),
+        (upload("image/jpeg", &encoded, two), "not a JPEG"),
+        (upload("image/png", &encoded, r#"[{"pixel": [0, 0], "site": [0, 15]}]"#), "one point"),
+        (upload("image/png", &encoded, r#"[{"pixel": [0, 0], "site": [0, 15]}, {"pixel": [900, 0], "site": [10, 15]}]"#), "off the image"),
+    ] {
+        assert_eq!(problem_status(&admin, "PUT", image_path, &json, &body), 400, "{why}");
+    }
+    let (status, _, text) = request(&admin, "PUT", image_path, &json, &upload("image/png", &encoded, two));
+    assert_eq!(status, 200, "{text}");
+    let placed = get_json(&reader, image_path);
+    assert_eq!((placed["width"].as_u64(), placed["height"].as_u64(), placed["bytes"].as_u64()), (Some(400), Some(300), Some(png.len() as u64)));
+    assert!((placed["metres_per_pixel"].as_f64().unwrap() - 0.05).abs() < 1e-12, "{placed}");
+    let (status, content_type, body) = request(&reader, "GET", "/api/v1/site/plan/image/data", &[], "");
+    assert_eq!((status, content_type.as_str()), (200, "image/png"));
+    assert_eq!(body, String::from_utf8_lossy(&png), "the bytes as uploaded (compared as the helper's lossy text)");
+
     // Where the robots were at an instant, from their stored frames (the time bar's robots).
     let poses = wait_for(Duration::from_secs(20), || {
         let p = get_json(&reader, "/api/v1/robots/poses");

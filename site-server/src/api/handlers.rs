@@ -9,8 +9,9 @@ use axum::response::{IntoResponse, Response};
 use sitetrack_proto::Id;
 
 use super::json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PoseJson, RobotJson, RobotPoseJson, RobotPosesJson, RunTransformJson,
-    SafetyReportJson, SitePlanJson, SiteTrackJson, TrackPageJson, TrajectoryJson, TransformJson, robot_json, safety_report,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PlanImageJson, PlanImagePointJson, PlanImageUploadJson, PoseJson, RobotJson,
+    RobotPoseJson, RobotPosesJson, RunTransformJson, SafetyReportJson, SitePlanJson, SiteTrackJson, TrackPageJson, TrajectoryJson,
+    TransformJson, robot_json, safety_report,
 };
 use super::params::{
     AlertParams, ApiPath, ApiQuery, CsvParams, HeatmapParams, HistoryParams, LiveParams, PosesParams, SafetyParams, TrajectoryParams,
@@ -214,6 +215,67 @@ pub(super) async fn put_site_plan(
     let set_ns = record.set_ns;
     blocking(&s, move |store| store.put_plan(&record)).await?;
     Ok(Json(SitePlanJson { plan, features: size.features, vertices: size.vertices, set_by, set_at: rfc3339(set_ns) }))
+}
+
+/// The placement JSON of a stored, checked plan image.
+fn plan_image_json(p: &crate::plan::PlanImageRecord) -> Result<PlanImageJson, Problem> {
+    let m = crate::plan::site_from_pixel(&p.points, p.width, p.height).map_err(Problem::internal)?;
+    Ok(PlanImageJson {
+        media_type: p.media_type.clone(),
+        width: p.width,
+        height: p.height,
+        bytes: p.data.len(),
+        points: p.points.iter().map(|[u, v, x, y]| PlanImagePointJson { pixel: [*u, *v], site: [*x, *y] }).collect(),
+        site_from_pixel: m,
+        metres_per_pixel: m[0].hypot(m[1]),
+        set_by: p.set_by.clone(),
+        set_at: rfc3339(p.set_ns),
+    })
+}
+
+#[utoipa::path(put, path = "/api/v1/site/plan/image", request_body = PlanImageUploadJson,
+    responses((status = 200, body = PlanImageJson), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
+/// Replaces the plan image (`admin`): a PNG or JPEG of the site placed by two reference
+/// points (pixel -> site metres), drawn under the map.
+pub(super) async fn put_plan_image(
+    State(s): State<AppState>,
+    principal: Option<axum::Extension<crate::auth::Principal>>,
+    body: Result<Json<PlanImageUploadJson>, axum::extract::rejection::JsonRejection>,
+) -> Result<Json<PlanImageJson>, Problem> {
+    use base64::Engine as _;
+    let Json(up) = body.map_err(|e| Problem::bad_request(format!("body: {}", e.body_text())))?;
+    let data = base64::engine::general_purpose::STANDARD
+        .decode(up.data_base64.as_bytes())
+        .map_err(|e| Problem::bad_request(format!("data_base64: {e}")))?;
+    let (width, height) = crate::plan::image_size(&up.media_type, &data).map_err(Problem::bad_request)?;
+    let [a, b] = up.points.as_slice() else {
+        return Err(Problem::bad_request(format!("points: exactly 2 reference points, not {}", up.points.len())));
+    };
+    let points = [[a.pixel[0], a.pixel[1], a.site[0], a.site[1]], [b.pixel[0], b.pixel[1], b.site[0], b.site[1]]];
+    crate::plan::site_from_pixel(&points, width, height).map_err(Problem::bad_request)?;
+    let set_by = principal.map_or_else(|| "local".to_string(), |p| p.0.user);
+    let record = crate::plan::PlanImageRecord { media_type: up.media_type, data, width, height, points, set_by, set_ns: s.clock.now_ns() };
+    let reply = plan_image_json(&record)?;
+    blocking(&s, move |store| store.put_plan_image(&record)).await?;
+    Ok(Json(reply))
+}
+
+#[utoipa::path(get, path = "/api/v1/site/plan/image",
+    responses((status = 200, body = PlanImageJson), (status = 404, body = ProblemBody, content_type = "application/problem+json")))]
+/// Where the plan image lies in the site (the image: `/site/plan/image/data`).
+pub(super) async fn plan_image(State(s): State<AppState>) -> Result<Json<PlanImageJson>, Problem> {
+    let stored = blocking(&s, |store| store.plan_image()).await?;
+    let p = stored.ok_or_else(|| Problem::not_found("no plan image was set (PUT /api/v1/site/plan/image)"))?;
+    Ok(Json(plan_image_json(&p)?))
+}
+
+#[utoipa::path(get, path = "/api/v1/site/plan/image/data",
+    responses((status = 200, description = "the PNG or JPEG as uploaded"), (status = 404, body = ProblemBody, content_type = "application/problem+json")))]
+/// The plan image's file, as uploaded.
+pub(super) async fn plan_image_data(State(s): State<AppState>) -> Result<Response, Problem> {
+    let stored = blocking(&s, |store| store.plan_image()).await?;
+    let p = stored.ok_or_else(|| Problem::not_found("no plan image was set (PUT /api/v1/site/plan/image)"))?;
+    Ok(([(header::CONTENT_TYPE, p.media_type), (header::CACHE_CONTROL, "no-store".to_string())], p.data).into_response())
 }
 
 #[utoipa::path(get, path = "/api/v1/alerts", params(AlertParams),

@@ -499,6 +499,52 @@ pub struct RobotPoseJson {
     pub pose: PoseJson,
 }
 
+/// A reference point of a plan image: a pixel and where it lies in the site.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PlanImagePointJson {
+    /// `[u, v]`: pixels from the image's top-left corner, u right, v down.
+    pub pixel: [f64; 2],
+    /// `[x, y]`: site metres.
+    pub site: [f64; 2],
+}
+
+/// `PUT /site/plan/image`: a PNG or JPEG of the site and two reference points.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PlanImageUploadJson {
+    /// `image/png` or `image/jpeg`.
+    pub media_type: String,
+    /// The file, base64 (standard alphabet, padded); the whole request at most 2 MB.
+    pub data_base64: String,
+    /// Exactly two reference points.
+    pub points: Vec<PlanImagePointJson>,
+}
+
+/// The plan image's placement (the image itself: `GET /site/plan/image/data`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PlanImageJson {
+    /// `image/png` or `image/jpeg`.
+    pub media_type: String,
+    /// Size in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// The file's size, bytes.
+    pub bytes: usize,
+    /// The two reference points it was placed by.
+    pub points: Vec<PlanImagePointJson>,
+    /// `[ar, ai, bx, by]`: pixel `(u, v)` lies at site `x = ar u + ai v + bx`,
+    /// `y = ai u - ar v + by`.
+    pub site_from_pixel: [f64; 4],
+    /// Metres per pixel.
+    pub metres_per_pixel: f64,
+    /// Who set it (the token's user).
+    pub set_by: String,
+    /// When, RFC 3339.
+    pub set_at: String,
+}
+
 /// The site plan: a GeoJSON FeatureCollection in site coordinates (metres, x right, y up).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SitePlanJson {

@@ -28,9 +28,10 @@ use utoipa::OpenApi;
 pub use guard::{Access, HttpLimits};
 pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, OffsetJson, PoseJson, ProbeJson, RobotJson, RobotPoseJson, RobotPosesJson,
-    RobotTransformJson, RunTransformJson, SafetyChangeJson, SafetyJson, SafetyReportJson, SafetyRobotJson, SitePlanJson, SiteTrackJson,
-    TrackPageJson, TrajectoryJson, TransformJson, robot_json, safety_report,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, OffsetJson, PlanImageJson, PlanImagePointJson, PlanImageUploadJson, PoseJson,
+    ProbeJson, RobotJson, RobotPoseJson, RobotPosesJson, RobotTransformJson, RunTransformJson, SafetyChangeJson, SafetyJson,
+    SafetyReportJson, SafetyRobotJson, SitePlanJson, SiteTrackJson, TrackPageJson, TrajectoryJson, TransformJson, robot_json,
+    safety_report,
 };
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};
@@ -184,6 +185,9 @@ fn api_routes() -> Routes {
         .route(Method::GET, "/api/v1/robots/poses", Access::Needs(Scope::Read), get(handlers::robot_poses))
         .route(Method::GET, "/api/v1/site/plan", Access::Needs(Scope::Read), get(handlers::site_plan))
         .route(Method::PUT, "/api/v1/site/plan", Access::Needs(Scope::Admin), axum::routing::put(handlers::put_site_plan))
+        .route(Method::GET, "/api/v1/site/plan/image", Access::Needs(Scope::Read), get(handlers::plan_image))
+        .route(Method::PUT, "/api/v1/site/plan/image", Access::Needs(Scope::Admin), axum::routing::put(handlers::put_plan_image))
+        .route(Method::GET, "/api/v1/site/plan/image/data", Access::Needs(Scope::Read), get(handlers::plan_image_data))
         .route(Method::GET, "/api/v1/tracks/live", Access::Needs(Scope::Read), get(handlers::tracks_live))
         .route(Method::GET, "/api/v1/tracks", Access::Needs(Scope::Read), get(handlers::tracks_history))
         .route(Method::GET, "/api/v1/tracks/{id}", Access::Needs(Scope::Read), get(handlers::track_by_id))
@@ -208,6 +212,9 @@ fn api_routes() -> Routes {
         handlers::robot_poses,
         handlers::site_plan,
         handlers::put_site_plan,
+        handlers::plan_image,
+        handlers::put_plan_image,
+        handlers::plan_image_data,
         handlers::tracks_live,
         handlers::tracks_history,
         handlers::track_by_id,
@@ -242,7 +249,10 @@ fn api_routes() -> Routes {
         RunTransformJson,
         RobotPosesJson,
         RobotPoseJson,
-        SitePlanJson
+        SitePlanJson,
+        PlanImageJson,
+        PlanImagePointJson,
+        PlanImageUploadJson
     ))
 )]
 struct ApiDoc;
