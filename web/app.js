@@ -33,6 +33,7 @@ function frame(ts) {
   const drawn = drawMap(rect);
   canvas.dataset.robotNames = String(drawn.named);
   canvas.dataset.planFeatures = String(drawn.planFeatures);
+  canvas.dataset.planImage = drawn.planImage ? "drawn" : "none";
   canvas.dataset.monitoring = String(drawn.monitoring);
   canvas.dataset.robots = String(shownRobots().filter((x) => x.pose).length);
   canvas.dataset.persons = String([...state.tracks.values()].filter((t) => t.label === "person").length);
@@ -47,11 +48,17 @@ async function loadRecentAlerts() {
   }
 }
 
-// The site plan: at start and every 30 s (an admin may replace it).
+// The site plan and its image: at start and every 30 s (an admin may replace them; the
+// image is fetched again only when it changed).
 async function loadPlan() {
   try {
     const p = await api.sitePlan();
     state.plan = p ? p.plan : null;
+    const meta = await api.planImage();
+    if (!meta) state.planImage = null;
+    else if (!state.planImage || state.planImage.meta.set_at !== meta.set_at) {
+      state.planImage = { meta, bitmap: await api.planImageBitmap() };
+    }
   } catch (err) {
     console.warn(`site plan unavailable: ${err.message}`);
   }

@@ -109,7 +109,9 @@ async fn tokens_scopes_and_the_demo_control() {
         use base64::Engine as _;
         base64::engine::general_purpose::STANDARD.encode(&png)
     };
-    let upload = |media_type: &str, data: &str, points: &str| format!(r#"{{"media_type": "{media_type}", "data_base64": "{data}", "points": {points}}}"#);
+    let upload = |media_type: &str, data: &str, points: &str| {
+        format!(r#"{{"media_type": "{media_type}", "data_base64": "{data}", "points": {points}}}"#)
+    };
     let two = r#"[{"pixel": [0, 0], "site": [0, 15]}, {"pixel": [200, 0], "site": [10, 15]}]"#;
     assert_eq!(problem_status(&reader, "PUT", image_path, &json, &upload("image/png", &encoded, two)), 403);
     for (body, why) in [
@@ -124,7 +126,10 @@ async fn tokens_scopes_and_the_demo_control() {
     let (status, _, text) = request(&admin, "PUT", image_path, &json, &upload("image/png", &encoded, two));
     assert_eq!(status, 200, "{text}");
     let placed = get_json(&reader, image_path);
-    assert_eq!((placed["width"].as_u64(), placed["height"].as_u64(), placed["bytes"].as_u64()), (Some(400), Some(300), Some(png.len() as u64)));
+    assert_eq!(
+        (placed["width"].as_u64(), placed["height"].as_u64(), placed["bytes"].as_u64()),
+        (Some(400), Some(300), Some(png.len() as u64))
+    );
     assert!((placed["metres_per_pixel"].as_f64().unwrap() - 0.05).abs() < 1e-12, "{placed}");
     let (status, content_type, body) = request(&reader, "GET", "/api/v1/site/plan/image/data", &[], "");
     assert_eq!((status, content_type.as_str()), (200, "image/png"));

@@ -12,6 +12,7 @@ import { createServer } from "node:net";
 import { tmpdir } from "node:os";
 import { dirname, join, resolve } from "node:path";
 import { fileURLToPath } from "node:url";
+import { deflateSync } from "node:zlib";
 import assert from "node:assert/strict";
 import { chromium } from "playwright-core";
 
@@ -27,6 +28,35 @@ const freePort = () => new Promise((ok, fail) => {
   s.listen(0, "127.0.0.1", () => { const { port } = s.address(); s.close(() => ok(port)); });
 });
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+// A real w x h RGB PNG (a plan drawing stand-in: a grey field, a dark frame and a cross),
+// so the browser decodes and draws it.
+function planPng(w, h) {
+  const crcTable = Array.from({ length: 256 }, (_, n) => {
+    let c = n;
+    for (let k = 0; k < 8; k++) c = c & 1 ? 0xedb88320 ^ (c >>> 1) : c >>> 1;
+    return c >>> 0;
+  });
+  const crc = (buf) => { let c = 0xffffffff; for (const b of buf) c = crcTable[(c ^ b) & 0xff] ^ (c >>> 8); return (c ^ 0xffffffff) >>> 0; };
+  const chunk = (type, data) => {
+    const out = Buffer.alloc(12 + data.length);
+    out.writeUInt32BE(data.length, 0);
+    out.write(type, 4, "ascii");
+    data.copy(out, 8);
+    out.writeUInt32BE(crc(out.subarray(4, 8 + data.length)), 8 + data.length);
+    return out;
+  };
+  const ihdr = Buffer.alloc(13);
+  ihdr.writeUInt32BE(w, 0); ihdr.writeUInt32BE(h, 4); ihdr[8] = 8; ihdr[9] = 2;
+  const rows = Buffer.alloc((w * 3 + 1) * h);
+  for (let y = 0; y < h; y++) {
+    for (let x = 0; x < w; x++) {
+      const line = x < 2 || y < 2 || x >= w - 2 || y >= h - 2 || x === y || x === w - 1 - y;
+      rows.fill(line ? 40 : 170, y * (w * 3 + 1) + 1 + x * 3, y * (w * 3 + 1) + 4 + x * 3);
+    }
+  }
+  return Buffer.concat([Buffer.from([0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a]), chunk("IHDR", ihdr), chunk("IDAT", deflateSync(rows)), chunk("IEND", Buffer.alloc(0))]);
+}
 
 async function startDemo(robots) {
   const http = await freePort(), zenoh = await freePort();
@@ -100,6 +130,11 @@ try {
   ] };
   const planPut = await demo.authed("/api/v1/site/plan", { method: "PUT", headers: { "Content-Type": "application/json" }, body: JSON.stringify(plan) });
   assert.equal(planPut.status, 200, await planPut.text());
+  // And a plan image under it: 210 x 210 px over the 10.5 m scene, north up.
+  const image = { media_type: "image/png", data_base64: planPng(210, 210).toString("base64"),
+    points: [{ pixel: [0, 0], site: [0, 10.5] }, { pixel: [210, 210], site: [10.5, 0] }] };
+  const imagePut = await demo.authed("/api/v1/site/plan/image", { method: "PUT", headers: { "Content-Type": "application/json" }, body: JSON.stringify(image) });
+  assert.equal(imagePut.status, 200, await imagePut.text());
   await page.goto(demo.base + "/");
   // The page asks for a token before it reads anything.
   await page.waitForSelector("#login[open]", { timeout: 10000 });
@@ -110,6 +145,7 @@ try {
 
   // The map draws the plan under it, and shows both robots and at least one person.
   await page.waitForSelector('#map[data-plan-features="2"]', { timeout: 20000 });
+  await page.waitForSelector('#map[data-plan-image="drawn"]', { timeout: 20000 });
   await page.waitForSelector('#map[data-robots="2"]', { timeout: 40000 });
   await page.waitForFunction(() => Number(document.getElementById("map").dataset.persons) >= 1, null, { timeout: 40000 });
   // What no robot watches is shaded: both online robots' ranges are cut out of the shade.

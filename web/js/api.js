@@ -41,6 +41,21 @@ export const alertsAt = (at) => getJson(`/api/v1/alerts?from=${q(at)}&to=${q(at)
 export const alertsSince = (from) => getJson(`/api/v1/alerts?from=${q(from)}&limit=100`);
 export const csvUrl = (params) => `/api/v1/tracks.csv?${params}`;
 
+/// The plan image's placement, or null when none was set (404).
+export async function planImage() {
+  const res = await authFetch("/api/v1/site/plan/image");
+  if (res.status === 404) return null;
+  if (!res.ok) throw await problem(res);
+  return res.json();
+}
+
+/// The plan image's file, decoded for drawing.
+export async function planImageBitmap() {
+  const res = await authFetch("/api/v1/site/plan/image/data");
+  if (!res.ok) throw await problem(res);
+  return createImageBitmap(await res.blob());
+}
+
 /// The site plan (GeoJSON in site coordinates), or null when none was set (404).
 export async function sitePlan() {
   const res = await authFetch("/api/v1/site/plan");

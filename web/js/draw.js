@@ -37,6 +37,23 @@ function drawGrid(w, h) {
   ctx.fillText(`${step} m grid`, 8, 14);
 }
 
+/// The plan image under everything, placed by its reference points: pixel (u, v) lies at
+/// site (ar u + ai v + bx, ai u - ar v + by). Returns whether it drew one.
+function drawPlanImage() {
+  const p = state.planImage;
+  if (!p || !p.bitmap) return false;
+  const [ar, ai, bx, by] = p.meta.site_from_pixel;
+  const at = (u, v) => toScreen(ar * u + ai * v + bx, ai * u - ar * v + by);
+  const [ex, ey] = at(0, 0), [ux, uy] = at(1, 0), [vx, vy] = at(0, 1);
+  const dpr = window.devicePixelRatio || 1;
+  ctx.save();
+  ctx.setTransform(dpr * (ux - ex), dpr * (uy - ey), dpr * (vx - ex), dpr * (vy - ey), dpr * ex, dpr * ey);
+  ctx.globalAlpha = 0.5;
+  ctx.drawImage(p.bitmap, 0, 0);
+  ctx.restore();
+  return true;
+}
+
 /// The site plan under everything else: areas filled faintly and named, walls and edges
 /// as lines, points as small marks. Returns how many features it drew.
 function drawPlan() {
@@ -268,6 +285,7 @@ function drawTracks() {
 export function drawMap(rect) {
   ctx.clearRect(0, 0, rect.width, rect.height);
   drawGrid(rect.width, rect.height);
+  const planImage = drawPlanImage();
   const planFeatures = drawPlan();
   drawHeatmap();
   const monitoring = drawUnmonitored(rect.width, rect.height);
@@ -275,5 +293,5 @@ export function drawMap(rect) {
   drawAlerts();
   const named = drawRobots();
   drawTracks();
-  return { named, planFeatures, monitoring };
+  return { named, planFeatures, planImage, monitoring };
 }

@@ -19,6 +19,7 @@ export const state = {
   view: { cx: 5.25, cy: 5.25, scale: 40 },
   heatmap: null,
   plan: null,              // the site plan's FeatureCollection (GeoJSON, site metres)
+  planImage: null,         // {meta, bitmap}: the plan image and where it lies (site_from_pixel)
   monitoredRangeM: 0,      // from /health: beyond this from every online robot, "not monitored"
   sort: { key: "id", asc: true },
   frameTimes: [],
