@@ -86,14 +86,12 @@ fn positions(v: &Value, depth: usize, least: usize, rings: bool, at: &str, count
         if items.len() < least {
             return Err(format!("{at}: needs at least {least} positions, has {}", items.len()));
         }
-        let mut first_last = Vec::with_capacity(2);
+        let mut ends = (None, None);
         for (i, p) in items.iter().enumerate() {
             let xy = position(p, &format!("{at}[{i}]"))?;
-            if i == 0 || i + 1 == items.len() {
-                first_last.push(xy);
-            }
+            ends = (ends.0.or(Some(xy)), Some(xy));
         }
-        if rings && first_last.first() != first_last.last() {
+        if rings && ends.0 != ends.1 {
             return Err(format!("{at}: a polygon's ring must end where it starts"));
         }
         *count += items.len();
@@ -121,13 +119,14 @@ fn position(v: &Value, at: &str) -> Result<(f64, f64), String> {
     Ok((xy[0], xy[1]))
 }
 
-/// A plan image: a drawing or photo of the site, placed by two reference points.
+/// A plan image (a drawing or photo of the site) and where two reference points place
+/// it; the file itself is stored beside it and read only when it is asked for.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlanImageRecord {
     /// `image/png` or `image/jpeg`.
     pub media_type: String,
-    /// The file's bytes.
-    pub data: Vec<u8>,
+    /// The file's size, bytes.
+    pub bytes: usize,
     /// Its size in pixels, from its header.
     pub width: u32,
     /// Its height in pixels.

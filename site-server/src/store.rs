@@ -159,10 +159,12 @@ pub trait Store: Send + Sync {
     fn plan(&self) -> Result<Option<PlanRecord>, StoreError>;
     /// Replaces the site plan (checked by [`crate::plan::validate`] before).
     fn put_plan(&self, plan: &PlanRecord) -> Result<(), StoreError>;
-    /// The plan image, if one was set.
+    /// The plan image's placement, if one was set (not its file).
     fn plan_image(&self) -> Result<Option<PlanImageRecord>, StoreError>;
-    /// Replaces the plan image (checked before).
-    fn put_plan_image(&self, image: &PlanImageRecord) -> Result<(), StoreError>;
+    /// The plan image's media type and file, if one was set.
+    fn plan_image_data(&self) -> Result<Option<(String, Vec<u8>)>, StoreError>;
+    /// Replaces the plan image: its placement and its file `data` (checked before).
+    fn put_plan_image(&self, image: &PlanImageRecord, data: &[u8]) -> Result<(), StoreError>;
 }
 
 /// A robot's pose as its frames stored it.
@@ -881,22 +883,31 @@ impl Store for SqliteStore {
 
     fn plan_image(&self) -> Result<Option<PlanImageRecord>, StoreError> {
         let conn = self.reader();
-        let mut stmt =
-            conn.prepare_cached("SELECT media_type, data, width, height, points, set_by, set_ns FROM site_plan_image WHERE id = 1")?;
+        let mut stmt = conn
+            .prepare_cached("SELECT media_type, length(data), width, height, points, set_by, set_ns FROM site_plan_image WHERE id = 1")?;
         let row = stmt
-            .query_row([], |r| Ok((r.get::<_, String>(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get::<_, String>(4)?, r.get(5)?, r.get(6)?)))
+            .query_row([], |r| {
+                Ok((r.get::<_, String>(0)?, r.get::<_, i64>(1)?, r.get(2)?, r.get(3)?, r.get::<_, String>(4)?, r.get(5)?, r.get(6)?))
+            })
             .optional()?;
-        let Some((media_type, data, width, height, points, set_by, set_ns)) = row else { return Ok(None) };
+        let Some((media_type, bytes, width, height, points, set_by, set_ns)) = row else { return Ok(None) };
         let points: [[f64; 4]; 2] = serde_json::from_str(&points).map_err(|_| StoreError::Corrupt("site_plan_image.points"))?;
-        Ok(Some(PlanImageRecord { media_type, data, width, height, points, set_by, set_ns }))
+        let bytes = usize::try_from(bytes).map_err(|_| StoreError::Corrupt("site_plan_image.data"))?;
+        Ok(Some(PlanImageRecord { media_type, bytes, width, height, points, set_by, set_ns }))
     }
 
-    fn put_plan_image(&self, p: &PlanImageRecord) -> Result<(), StoreError> {
+    fn plan_image_data(&self) -> Result<Option<(String, Vec<u8>)>, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached("SELECT media_type, data FROM site_plan_image WHERE id = 1")?;
+        Ok(stmt.query_row([], |r| Ok((r.get(0)?, r.get(1)?))).optional()?)
+    }
+
+    fn put_plan_image(&self, p: &PlanImageRecord, data: &[u8]) -> Result<(), StoreError> {
         let points = serde_json::to_string(&p.points).map_err(|_| StoreError::Corrupt("site_plan_image.points"))?;
         self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute(
             "INSERT OR REPLACE INTO site_plan_image (id, media_type, data, width, height, points, set_by, set_ns)
              VALUES (1, ?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-            params![p.media_type, p.data, p.width, p.height, points, p.set_by, p.set_ns],
+            params![p.media_type, data, p.width, p.height, points, p.set_by, p.set_ns],
         )?;
         Ok(())
     }

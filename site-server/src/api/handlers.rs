@@ -224,7 +224,7 @@ fn plan_image_json(p: &crate::plan::PlanImageRecord) -> Result<PlanImageJson, Pr
         media_type: p.media_type.clone(),
         width: p.width,
         height: p.height,
-        bytes: p.data.len(),
+        bytes: p.bytes,
         points: p.points.iter().map(|[u, v, x, y]| PlanImagePointJson { pixel: [*u, *v], site: [*x, *y] }).collect(),
         site_from_pixel: m,
         metres_per_pixel: m[0].hypot(m[1]),
@@ -254,9 +254,17 @@ pub(super) async fn put_plan_image(
     let points = [[a.pixel[0], a.pixel[1], a.site[0], a.site[1]], [b.pixel[0], b.pixel[1], b.site[0], b.site[1]]];
     crate::plan::site_from_pixel(&points, width, height).map_err(Problem::bad_request)?;
     let set_by = principal.map_or_else(|| "local".to_string(), |p| p.0.user);
-    let record = crate::plan::PlanImageRecord { media_type: up.media_type, data, width, height, points, set_by, set_ns: s.clock.now_ns() };
+    let record = crate::plan::PlanImageRecord {
+        media_type: up.media_type,
+        bytes: data.len(),
+        width,
+        height,
+        points,
+        set_by,
+        set_ns: s.clock.now_ns(),
+    };
     let reply = plan_image_json(&record)?;
-    blocking(&s, move |store| store.put_plan_image(&record)).await?;
+    blocking(&s, move |store| store.put_plan_image(&record, &data)).await?;
     Ok(Json(reply))
 }
 
@@ -273,9 +281,9 @@ pub(super) async fn plan_image(State(s): State<AppState>) -> Result<Json<PlanIma
     responses((status = 200, description = "the PNG or JPEG as uploaded"), (status = 404, body = ProblemBody, content_type = "application/problem+json")))]
 /// The plan image's file, as uploaded.
 pub(super) async fn plan_image_data(State(s): State<AppState>) -> Result<Response, Problem> {
-    let stored = blocking(&s, |store| store.plan_image()).await?;
-    let p = stored.ok_or_else(|| Problem::not_found("no plan image was set (PUT /api/v1/site/plan/image)"))?;
-    Ok(([(header::CONTENT_TYPE, p.media_type), (header::CACHE_CONTROL, "no-store".to_string())], p.data).into_response())
+    let stored = blocking(&s, |store| store.plan_image_data()).await?;
+    let (media_type, data) = stored.ok_or_else(|| Problem::not_found("no plan image was set (PUT /api/v1/site/plan/image)"))?;
+    Ok(([(header::CONTENT_TYPE, media_type), (header::CACHE_CONTROL, "no-store".to_string())], data).into_response())
 }
 
 #[utoipa::path(get, path = "/api/v1/alerts", params(AlertParams),
