@@ -1,11 +1,11 @@
 // sitetrack dashboard: plain Canvas and DOM in ES modules, no framework, no build step,
 // nothing fetched from elsewhere. Data: the live stream (SSE /api/v1/stream) while
 // following live; the history endpoint (/api/v1/tracks) while scrubbed back;
-// /api/v1/heatmap, /api/v1/alerts and the site plan (/api/v1/site/plan). Site frame: x to the right, y up, metres.
+// /api/v1/heatmap, /api/v1/alerts, the site plan (/api/v1/site/plan) and the zones (/api/v1/zones). Site frame: x to the right, y up, metres.
 //
 // Modules: state (what is shown), api (REST calls), stream (SSE), view (site <-> pixels,
 // pan and zoom), draw (the map), panels (DOM tables), history (time bar, heatmap),
-// export (CSV). This file wires them and runs the animation frame.
+// export (CSV), zones (draw, list, edit), align (a robot's map frame). This file wires them and runs the animation frame.
 
 import { state, $, nowNs, rfc3339, shownRobots } from "./js/state.js";
 import * as api from "./js/api.js";
@@ -16,6 +16,8 @@ import { select, renderAlerts, renderDetails, renderRobots, renderTable, bindTab
 import { bindTimebar } from "./js/history.js";
 import { bindExport } from "./js/export.js";
 import { bindAlign } from "./js/align.js";
+import { bindZones } from "./js/zones.js";
+import { bindAlertActions } from "./js/panels.js";
 
 window.sitetrack = state; // for tests and debugging
 state.toScreen = toScreen;
@@ -35,6 +37,7 @@ function frame(ts) {
   canvas.dataset.planFeatures = String(drawn.planFeatures);
   canvas.dataset.planImage = drawn.planImage ? "drawn" : "none";
   canvas.dataset.monitoring = String(drawn.monitoring);
+  canvas.dataset.zones = String(drawn.zones);
   canvas.dataset.robots = String(shownRobots().filter((x) => x.pose).length);
   canvas.dataset.persons = String([...state.tracks.values()].filter((t) => t.label === "person").length);
   requestAnimationFrame(frame);
@@ -78,6 +81,8 @@ async function start() {
   bindTimebar();
   bindExport();
   bindAlign();
+  bindZones();
+  bindAlertActions();
   measure();
   connect();
   loadRecentAlerts();

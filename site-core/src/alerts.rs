@@ -1,4 +1,8 @@
-//! Proximity alerts: a worker closer to a robot than `distance_m`.
+//! Alerts, and the proximity monitor: a worker closer to a robot than `distance_m`.
+//!
+//! Every alert has a [`AlertKind`]: `proximity` (this monitor), `intrusion` and
+//! `zone_proximity` ([`crate::zones::ZoneMonitor`]). Its [`Alert::id`] names it for the
+//! alert workflow and the webhooks.
 //!
 //! [`ProximityMonitor::update`] takes the live site tracks and the robots' site-frame
 //! positions at a stamp and returns the alerts that started and ended. An alert is one
@@ -30,23 +34,73 @@ impl Default for AlertConfig {
     }
 }
 
-/// One proximity alert.
+/// What raised an alert.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlertKind {
+    /// A worker closer to a robot than `alerts.distance_m`.
+    Proximity,
+    /// A worker inside an exclusion zone for at least its dwell time.
+    Intrusion,
+    /// A worker inside a zone closer to a robot than the zone's `robot_distance_m`.
+    ZoneProximity,
+}
+
+impl AlertKind {
+    /// Every kind.
+    pub const ALL: [AlertKind; 3] = [AlertKind::Proximity, AlertKind::Intrusion, AlertKind::ZoneProximity];
+
+    /// The kind's name, as in the API and the store.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AlertKind::Proximity => "proximity",
+            AlertKind::Intrusion => "intrusion",
+            AlertKind::ZoneProximity => "zone_proximity",
+        }
+    }
+
+    /// A name back to the kind.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.as_str() == s)
+    }
+}
+
+/// One alert.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Alert {
+    /// What raised it.
+    pub kind: AlertKind,
     /// Site track in the alert.
     pub track_id: u64,
-    /// Robot in the alert.
-    pub robot_id: Id,
+    /// Robot in the alert (none for an intrusion).
+    pub robot_id: Option<Id>,
+    /// Zone of the alert (intrusion and zone proximity).
+    pub zone_id: Option<Id>,
     /// When it started, ns since the UNIX epoch.
     pub started_ns: i64,
     /// None while the alert is active.
     pub ended_ns: Option<i64>,
-    /// Closest distance so far, metres.
-    pub min_distance_m: f64,
-    /// Worker position (site frame) at the closest distance.
+    /// Closest distance to the robot so far, metres (none for an intrusion).
+    pub min_distance_m: Option<f64>,
+    /// Worker position (site frame) at the closest distance (an intrusion: where the
+    /// worker was when it was raised).
     pub position: [f64; 2],
     /// Why it ended, when not seen to end (e.g. closed at a server start after a crash).
     pub end_reason: Option<String>,
+}
+
+impl Alert {
+    /// The alert's id: kind, site track, robot or zone, start (ns). Stable for the
+    /// alert's life, unique in a site, `[a-z0-9_-]` only.
+    pub fn id(&self) -> String {
+        let of = match (&self.robot_id, &self.zone_id) {
+            (Some(r), Some(z)) => format!("{r}-{z}"),
+            (Some(r), None) => r.to_string(),
+            (None, Some(z)) => z.to_string(),
+            (None, None) => String::new(),
+        };
+        format!("{}-{}-{}-{}", self.kind.as_str(), self.track_id, of, self.started_ns)
+    }
 }
 
 /// What an update changed.
@@ -89,8 +143,7 @@ impl ProximityMonitor {
                 changes.push(AlertChange::Started(go_on.clone()));
                 slot.insert(go_on);
             }
-            a.ended_ns = Some(stamp_ns);
-            a.end_reason = Some(format!("merged into site track {into}"));
+            end_merged(&mut a, into, stamp_ns);
             changes.push(AlertChange::Ended(a));
         }
         changes
@@ -116,20 +169,19 @@ impl ProximityMonitor {
                 let key = (t.id, robot.clone());
                 match self.active.get_mut(&key) {
                     Some(a) if d <= clear => {
-                        if d < a.min_distance_m {
-                            a.min_distance_m = d;
-                            a.position = [t.position.x, t.position.y];
-                        }
+                        a.came_closer(d, [t.position.x, t.position.y]);
                         seen.push(key);
                     }
                     Some(_) => {}
                     None if d < self.config.distance_m => {
                         let alert = Alert {
+                            kind: AlertKind::Proximity,
                             track_id: t.id,
-                            robot_id: robot.clone(),
+                            robot_id: Some(robot.clone()),
+                            zone_id: None,
                             started_ns: stamp_ns,
                             ended_ns: None,
-                            min_distance_m: d,
+                            min_distance_m: Some(d),
                             position: [t.position.x, t.position.y],
                             end_reason: None,
                         };
@@ -152,26 +204,47 @@ impl ProximityMonitor {
     }
 }
 
+/// Ends `a` at `stamp_ns`: its site track was merged into `into`.
+pub(crate) fn end_merged(a: &mut Alert, into: u64, stamp_ns: i64) {
+    a.ended_ns = Some(stamp_ns);
+    a.end_reason = Some(format!("merged into site track {into}"));
+}
+
+impl Alert {
+    /// Keeps the closest distance `d` and where the worker was then.
+    pub(crate) fn came_closer(&mut self, d: f64, position: [f64; 2]) {
+        if self.min_distance_m.is_none_or(|m| d < m) {
+            self.min_distance_m = Some(d);
+            self.position = position;
+        }
+    }
+}
+
+/// A still site track at `p` (for tests of the monitors).
+#[cfg(test)]
+pub(crate) fn track_at(id: u64, p: [f64; 2], label: Label) -> SiteTrack {
+    use nalgebra::{Matrix2, Vector2};
+    SiteTrack {
+        id,
+        stamp_ns: 0,
+        first_seen_ns: 0,
+        position: Vector2::new(p[0], p[1]),
+        velocity: Vector2::zeros(),
+        covariance: Matrix2::identity() * 0.01,
+        label,
+        confidence: 1.0,
+        state: sitetrack_proto::MotionState::Moving,
+        half_width: 0.25,
+        robots: Vec::new(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Matrix2, Vector2};
-    use sitetrack_proto::MotionState;
 
     fn worker(id: u64, x: f64, label: Label) -> SiteTrack {
-        SiteTrack {
-            id,
-            stamp_ns: 0,
-            first_seen_ns: 0,
-            position: Vector2::new(x, 0.0),
-            velocity: Vector2::zeros(),
-            covariance: Matrix2::identity() * 0.01,
-            label,
-            confidence: 1.0,
-            state: MotionState::Moving,
-            half_width: 0.25,
-            robots: Vec::new(),
-        }
+        track_at(id, [x, 0.0], label)
     }
 
     #[test]
@@ -204,7 +277,8 @@ mod tests {
         assert_eq!(m.active().len(), 1);
         let c = m.update(4, &[worker(1, 2.5, Label::Person)], &robots);
         let [AlertChange::Ended(a)] = &c[..] else { panic!("{c:?}") };
-        assert_eq!((a.ended_ns, a.min_distance_m), (Some(4), 1.2));
+        assert_eq!((a.ended_ns, a.min_distance_m), (Some(4), Some(1.2)));
+        assert_eq!(a.id(), "proximity-1-r1-1");
     }
 
     #[test]

@@ -40,6 +40,8 @@ pub struct ServerConfig {
     pub store: StoreConfig,
     /// Proximity alerts.
     pub alerts: crate::alerts::AlertConfig,
+    /// Zones (exclusion, caution, work areas; set over the API) and their schedules.
+    pub zones: sitetrack_site::ZoneConfig,
     /// Per robot: where its SLAM map frame sits in the site frame.
     pub robots: BTreeMap<String, RobotConfig>,
 }
@@ -59,6 +61,7 @@ impl Default for ServerConfig {
             ingest: IngestConfig::default(),
             store: StoreConfig::default(),
             alerts: crate::alerts::AlertConfig::default(),
+            zones: sitetrack_site::ZoneConfig::default(),
             robots: BTreeMap::new(),
         }
     }
@@ -384,13 +387,24 @@ impl ServerConfig {
                 "store.retention_max_mb must be below store.max_db_mb (else the cap stops writes first)",
             ),
             (self.http_listen.parse::<std::net::SocketAddr>().is_ok(), "http_listen must be an address such as 127.0.0.1:8080"),
+            (self.zones.clear_margin_m.is_finite() && self.zones.clear_margin_m >= 0.0, "zones.clear_margin_m must be >= 0"),
         ];
         if let Some((_, reason)) = checks.iter().find(|(ok, _)| !ok) {
             return Err(ConfigError::Invalid((*reason).into()));
         }
         self.calibration.validate().map_err(ConfigError::Invalid)?;
+        self.time_zone()?;
         let listen = self.http_listen.parse().map_err(|_| ConfigError::Invalid("http_listen".into()))?;
         self.http.validate(&listen)
+    }
+}
+
+impl ServerConfig {
+    /// The site's time zone (`zones.time_zone`), from the system's tz database or the
+    /// bundled one.
+    pub fn time_zone(&self) -> Result<jiff::tz::TimeZone, ConfigError> {
+        jiff::tz::TimeZone::get(&self.zones.time_zone)
+            .map_err(|e| ConfigError::Invalid(format!("zones.time_zone {:?} is not an IANA time zone: {e}", self.zones.time_zone)))
     }
 }
 

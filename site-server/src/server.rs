@@ -18,7 +18,9 @@ use tokio::sync::{broadcast, mpsc, watch};
 use zenoh::sample::SampleKind;
 use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
 
-use crate::alerts::{AlertChange, ProximityMonitor};
+use crate::alerts::{Alert, AlertChange, ProximityMonitor};
+use crate::store::StoredAlert;
+use sitetrack_site::{LocalTime, Weekday, ZoneMonitor};
 use sitetrack_common::{Clock, WallClock};
 
 use crate::api::{self, AlertJson, AppState, LiveMessage, LiveSnapshot, SiteTrackJson, robot_json};
@@ -154,6 +156,12 @@ impl Server {
             tracing::warn!(alerts = closed, "alerts left open by the previous run closed");
         }
         let resume = store.resume_state()?;
+        // The zones and their mutes, as stored.
+        let mut zones = ZoneMonitor::new(&config.zones, config.alerts.clear_margin_m);
+        zones.set_zones(api::load_zones(store.as_ref())?, now_ns());
+        for m in store.mutes()? {
+            zones.mute(&m.zone_id, Some(m.until_ns));
+        }
         // Ids are reserved ahead of use, so a crash that loses queued tracks never lets
         // an id be given twice.
         store.reserve_site_track_ids(resume.max_site_track_id + SITE_TRACK_ID_RESERVE)?;
@@ -315,6 +323,8 @@ impl Server {
                 store: store.clone(),
                 ingest,
                 monitor: ProximityMonitor::new(config.alerts.clone()),
+                zones,
+                time_zone: config.time_zone()?,
                 to_writer,
                 live: live.clone(),
                 events: events.clone(),
@@ -379,6 +389,7 @@ impl Server {
             auth: Arc::new(crate::auth::Auth::new(site.clone(), config.http.require_tokens, store.clone(), config.http.tokens_reload())),
             limits: Arc::new(api::HttpLimits::new(&config.http, http_addr)),
             control: Some(control_tx),
+            zone_changes: Arc::default(),
         };
         let http = {
             let app = api::with_fallback(api::routes(state.clone()).merge(extra), state);
@@ -454,6 +465,9 @@ struct IngestTask {
     store: Arc<SqliteStore>,
     ingest: Ingest,
     monitor: ProximityMonitor,
+    zones: ZoneMonitor,
+    /// The site's time zone, for the zones' schedules.
+    time_zone: jiff::tz::TimeZone,
     to_writer: mpsc::Sender<(Instant, Record)>,
     live: Arc<RwLock<LiveSnapshot>>,
     events: broadcast::Sender<LiveMessage>,
@@ -637,7 +651,8 @@ impl IngestTask {
                     // A merged site track's history and alerts follow the surviving id.
                     for &(merged, into) in &fusion.merged {
                         self.store(arrived, Record::Merge(MergeRecord { merged, into, stamp_ns })).await;
-                        let changes = self.monitor.merged(merged, into, stamp_ns);
+                        let mut changes = self.monitor.merged(merged, into, stamp_ns);
+                        changes.extend(self.zones.merged(merged, into, stamp_ns));
                         self.alert_changes(arrived, changes).await;
                     }
                     if !fusion.updated.is_empty() {
@@ -700,13 +715,23 @@ impl IngestTask {
                 }
                 let _ = reply.send(result);
             }
+            api::Control::SetZones { zones } => {
+                tracing::info!(zones = zones.len(), "zones set");
+                let changes = self.zones.set_zones(zones, now_ns());
+                self.alert_changes(Instant::now(), changes).await;
+            }
+            api::Control::Mute { zone, until_ns } => self.zones.mute(&zone, until_ns),
         }
     }
 
     /// Proximity of the live person tracks to the robots present at `stamp_ns`.
     async fn check_alerts(&mut self, stamp_ns: i64, arrived: Instant, tracks: &[SiteTrack]) {
         let robots = self.ingest.present_robots(stamp_ns, 1_000_000_000);
-        let changes = self.monitor.update(stamp_ns, tracks, &robots);
+        let mut changes = self.monitor.update(stamp_ns, tracks, &robots);
+        if !self.zones.zones().is_empty() {
+            let local = local_time(&self.time_zone, stamp_ns);
+            changes.extend(self.zones.update(stamp_ns, local, tracks, &robots));
+        }
         self.alert_changes(arrived, changes).await;
     }
 
@@ -715,11 +740,28 @@ impl IngestTask {
         if changes.is_empty() {
             return;
         }
-        self.live.write().unwrap_or_else(|p| p.into_inner()).alerts = self.monitor.active();
-        for c in changes {
-            let (AlertChange::Started(a) | AlertChange::Ended(a)) = c;
+        // What people did about an alert stays with it (the API writes it into the live
+        // alerts; both under the one lock).
+        let ended: Vec<StoredAlert> = {
+            let mut live = self.live.write().unwrap_or_else(|p| p.into_inner());
+            let before = std::mem::take(&mut live.alerts);
+            let with_workflow = |a: Alert| {
+                let id = a.id();
+                let was = before.iter().find(|b| b.alert.id() == id);
+                StoredAlert { alert: a, acknowledged: was.and_then(|b| b.acknowledged.clone()), resolved: was.and_then(|b| b.resolved.clone()) }
+            };
+            live.alerts = self.monitor.active().into_iter().chain(self.zones.active()).map(with_workflow).collect();
+            changes
+                .into_iter()
+                .map(|c| match c {
+                    AlertChange::Started(a) => StoredAlert { alert: a, acknowledged: None, resolved: None },
+                    AlertChange::Ended(a) => with_workflow(a),
+                })
+                .collect()
+        };
+        for a in ended {
             let json = AlertJson::from(&a);
-            self.store(arrived, Record::Alert(a)).await;
+            self.store(arrived, Record::Alert(a.alert)).await;
             self.broadcast("alert", &json);
         }
     }
@@ -730,6 +772,13 @@ impl IngestTask {
         self.live.write().unwrap_or_else(|p| p.into_inner()).robots = robots;
         self.broadcast("robots", &json);
     }
+}
+
+/// The site's local time at `stamp_ns`.
+fn local_time(tz: &jiff::tz::TimeZone, stamp_ns: i64) -> LocalTime {
+    let t = jiff::Timestamp::from_nanosecond(i128::from(stamp_ns)).unwrap_or(jiff::Timestamp::UNIX_EPOCH).to_zoned_datetime(tz.clone());
+    let minute = u16::try_from(i16::from(t.hour()) * 60 + i16::from(t.minute())).unwrap_or(0);
+    LocalTime { weekday: Weekday::from_monday(usize::try_from(t.weekday().to_monday_zero_offset()).unwrap_or(0)), minute }
 }
 
 fn writer_loop(

@@ -16,7 +16,7 @@ use std::sync::Mutex;
 use rusqlite::{Connection, OptionalExtension, params};
 use sitetrack_proto::{Id, Label, MotionState, SafetyLevel, SafetyReason};
 
-use crate::alerts::Alert;
+use crate::alerts::{Alert, AlertKind};
 use crate::auth::{Scope, TokenRecord};
 use crate::fusion::SiteTrack;
 use crate::plan::{PlanImageRecord, PlanRecord};
@@ -129,8 +129,24 @@ pub trait Store: Send + Sync {
     fn resume_state(&self) -> Result<ResumeState, StoreError>;
     /// Safety level changes stamped in `[from_ns, to_ns]`, oldest first, at most `limit`.
     fn safety_changes(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<SafetyRecord>, StoreError>;
-    /// Alerts active at some time in `[from_ns, to_ns]`, newest first.
-    fn alerts(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<Alert>, StoreError>;
+    /// Alerts active at some time in `[q.from_ns, q.to_ns]` that pass `q`'s filters,
+    /// with their workflow, newest first.
+    fn alerts(&self, q: &AlertQuery) -> Result<Vec<StoredAlert>, StoreError>;
+    /// One alert by its id, with its workflow.
+    fn alert(&self, id: &str) -> Result<Option<StoredAlert>, StoreError>;
+    /// Records that `action.user` acknowledged or resolved alert `alert_id` (stored or
+    /// not yet: the writer may still hold it). False if it already was (the first stays).
+    fn put_alert_action(&self, alert_id: &str, action: &AlertAction) -> Result<bool, StoreError>;
+    /// The zones, by id.
+    fn zones(&self) -> Result<Vec<ZoneRecord>, StoreError>;
+    /// Creates or replaces a zone (checked before).
+    fn put_zone(&self, zone: &ZoneRecord) -> Result<(), StoreError>;
+    /// Deletes a zone; false if there is none with that id.
+    fn delete_zone(&self, id: &Id) -> Result<bool, StoreError>;
+    /// Records a zone's mute (an unmute is a mute until its own start).
+    fn put_mute(&self, mute: &MuteRecord) -> Result<(), StoreError>;
+    /// Each zone's latest mute, by zone id.
+    fn mutes(&self) -> Result<Vec<MuteRecord>, StoreError>;
     /// Site-track updates per cell of `cell_m` in a time range: `(ix, iy, count)` with
     /// cell `(ix, iy)` covering `[ix * cell_m, (ix + 1) * cell_m)` and likewise in y.
     fn heatmap(&self, from_ns: i64, to_ns: i64, label: Option<Label>, cell_m: f64) -> Result<Vec<(i64, i64, u64)>, StoreError>;
@@ -167,6 +183,158 @@ pub trait Store: Send + Sync {
     fn put_plan_image(&self, image: &PlanImageRecord, data: &[u8]) -> Result<(), StoreError>;
 }
 
+/// Where an alert is in its workflow, or whether it is on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AlertState {
+    /// Still on.
+    Active,
+    /// Over.
+    Ended,
+    /// Neither acknowledged nor resolved.
+    Open,
+    /// Acknowledged, not resolved.
+    Acknowledged,
+    /// Resolved.
+    Resolved,
+}
+
+impl AlertState {
+    /// Every state.
+    pub const ALL: [AlertState; 5] = [AlertState::Active, AlertState::Ended, AlertState::Open, AlertState::Acknowledged, AlertState::Resolved];
+
+    /// The state's name, as in the API.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AlertState::Active => "active",
+            AlertState::Ended => "ended",
+            AlertState::Open => "open",
+            AlertState::Acknowledged => "acknowledged",
+            AlertState::Resolved => "resolved",
+        }
+    }
+
+    /// A name back to the state.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.as_str() == s)
+    }
+}
+
+/// An alert query: the alerts active at some time in `[from_ns, to_ns]`, filtered.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AlertQuery {
+    /// Start, ns (inclusive).
+    pub from_ns: i64,
+    /// End, ns (inclusive).
+    pub to_ns: i64,
+    /// Only this kind.
+    pub kind: Option<AlertKind>,
+    /// Only this zone's.
+    pub zone: Option<Id>,
+    /// Only this robot's.
+    pub robot: Option<Id>,
+    /// Only this site track's.
+    pub track: Option<u64>,
+    /// Only in this state.
+    pub state: Option<AlertState>,
+    /// At most this many.
+    pub limit: usize,
+}
+
+impl AlertQuery {
+    /// Every alert active at some time in `[from_ns, to_ns]`, at most `limit`.
+    pub fn range(from_ns: i64, to_ns: i64, limit: usize) -> Self {
+        Self { from_ns, to_ns, kind: None, zone: None, robot: None, track: None, state: None, limit }
+    }
+
+    /// Whether `a` passes the filters (not the time range), as the store's query does.
+    pub fn admits(&self, a: &StoredAlert) -> bool {
+        let state = match self.state {
+            None => true,
+            Some(AlertState::Active) => a.alert.ended_ns.is_none(),
+            Some(AlertState::Ended) => a.alert.ended_ns.is_some(),
+            Some(AlertState::Open) => a.acknowledged.is_none() && a.resolved.is_none(),
+            Some(AlertState::Acknowledged) => a.acknowledged.is_some() && a.resolved.is_none(),
+            Some(AlertState::Resolved) => a.resolved.is_some(),
+        };
+        state
+            && self.kind.is_none_or(|k| k == a.alert.kind)
+            && self.zone.as_ref().is_none_or(|z| a.alert.zone_id.as_ref() == Some(z))
+            && self.robot.as_ref().is_none_or(|r| a.alert.robot_id.as_ref() == Some(r))
+            && self.track.is_none_or(|t| t == a.alert.track_id)
+    }
+}
+
+/// What was done to an alert.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionKind {
+    /// Seen, being handled.
+    Acknowledge,
+    /// Dealt with.
+    Resolve,
+}
+
+impl ActionKind {
+    /// The action's name, as in the store.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ActionKind::Acknowledge => "acknowledge",
+            ActionKind::Resolve => "resolve",
+        }
+    }
+}
+
+/// An acknowledgement or a resolution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AlertAction {
+    /// Which.
+    pub kind: ActionKind,
+    /// The token's user.
+    pub user: String,
+    /// What they wrote.
+    pub comment: String,
+    /// When, ns since the epoch.
+    pub at_ns: i64,
+}
+
+/// An alert with its workflow.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredAlert {
+    /// The alert.
+    pub alert: Alert,
+    /// Its acknowledgement.
+    pub acknowledged: Option<AlertAction>,
+    /// Its resolution.
+    pub resolved: Option<AlertAction>,
+}
+
+/// A stored zone: its definition as the API took it (JSON), who set it and when.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ZoneRecord {
+    /// The zone's id.
+    pub id: Id,
+    /// Its definition, JSON (`ZoneSpecJson`).
+    pub spec: String,
+    /// The token's user.
+    pub set_by: String,
+    /// When, ns since the epoch.
+    pub set_ns: i64,
+}
+
+/// A zone muted from `from_ns` until `until_ns`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MuteRecord {
+    /// The zone.
+    pub zone_id: Id,
+    /// When the mute was set, ns.
+    pub from_ns: i64,
+    /// When it ends, ns (at or before `from_ns`: an unmute).
+    pub until_ns: i64,
+    /// The token's user.
+    pub user: String,
+    /// Why.
+    pub comment: String,
+}
+
 /// A robot's pose as its frames stored it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StoredPose {
@@ -188,7 +356,34 @@ pub struct SqliteStore {
 /// Schema migrations, in order: the database's `user_version` is how many were applied.
 /// The first is the schema before versioning (`IF NOT EXISTS`, so databases made before
 /// it take it as they are). Append only.
-const MIGRATIONS: [&str; 7] = [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY, SAFETY, TRANSFORMS_AND_MERGES, SITE_PLAN];
+const MIGRATIONS: [&str; 8] = [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY, SAFETY, TRANSFORMS_AND_MERGES, SITE_PLAN, ZONES_AND_WORKFLOW];
+
+/// Zones and their mutes; alerts of every kind under an id, and what people did to them.
+/// The alerts before it are proximity alerts and keep their (track, robot, start).
+const ZONES_AND_WORKFLOW: &str = "
+CREATE TABLE alerts_by_id (
+    id TEXT PRIMARY KEY, kind TEXT NOT NULL, track_id INTEGER NOT NULL, robot_id TEXT, zone_id TEXT,
+    started_ns INTEGER NOT NULL, ended_ns INTEGER, min_distance_m REAL, x REAL NOT NULL, y REAL NOT NULL,
+    stamp_ns INTEGER NOT NULL, end_reason TEXT
+) WITHOUT ROWID;
+INSERT INTO alerts_by_id
+    SELECT 'proximity-' || track_id || '-' || robot_id || '-' || started_ns, 'proximity', track_id, robot_id, NULL,
+           started_ns, ended_ns, min_distance_m, x, y, stamp_ns, end_reason
+    FROM alerts;
+DROP TABLE alerts;
+ALTER TABLE alerts_by_id RENAME TO alerts;
+CREATE INDEX alerts_by_stamp ON alerts (stamp_ns);
+CREATE INDEX alerts_open ON alerts (ended_ns) WHERE ended_ns IS NULL;
+CREATE TABLE alert_actions (
+    alert_id TEXT NOT NULL, action TEXT NOT NULL, user_name TEXT NOT NULL, comment TEXT NOT NULL, at_ns INTEGER NOT NULL,
+    PRIMARY KEY (alert_id, action)
+) WITHOUT ROWID;
+CREATE TABLE zones (id TEXT PRIMARY KEY, spec TEXT NOT NULL, set_by TEXT NOT NULL, set_ns INTEGER NOT NULL) WITHOUT ROWID;
+CREATE TABLE zone_mutes (
+    zone_id TEXT NOT NULL, from_ns INTEGER NOT NULL, until_ns INTEGER NOT NULL, user_name TEXT NOT NULL, comment TEXT NOT NULL,
+    PRIMARY KEY (zone_id, from_ns)
+) WITHOUT ROWID;
+";
 
 /// The site plan and its image: one row each, replaced by each PUT; retention leaves them.
 const SITE_PLAN: &str = "
@@ -417,6 +612,56 @@ fn finish_track(raw: (i64, SiteTrack, String, String, String)) -> Result<StoredT
     Ok(StoredTrack { row, track: t })
 }
 
+const ALERT_COLUMNS: &str = "a.kind, a.track_id, a.robot_id, a.zone_id, a.started_ns, a.ended_ns, a.min_distance_m, a.x, a.y, a.end_reason,
+    ack.user_name, ack.comment, ack.at_ns, res.user_name, res.comment, res.at_ns";
+
+const ALERT_JOINS: &str = "LEFT JOIN alert_actions ack ON ack.alert_id = a.id AND ack.action = 'acknowledge'
+    LEFT JOIN alert_actions res ON res.alert_id = a.id AND res.action = 'resolve'";
+
+type RawAction = (Option<String>, Option<String>, Option<i64>);
+type RawAlert = (String, i64, Option<String>, Option<String>, i64, Option<i64>, Option<f64>, f64, f64, Option<String>, RawAction, RawAction);
+
+fn alert_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<RawAlert> {
+    Ok((
+        r.get(0)?,
+        r.get(1)?,
+        r.get(2)?,
+        r.get(3)?,
+        r.get(4)?,
+        r.get(5)?,
+        r.get(6)?,
+        r.get(7)?,
+        r.get(8)?,
+        r.get(9)?,
+        (r.get(10)?, r.get(11)?, r.get(12)?),
+        (r.get(13)?, r.get(14)?, r.get(15)?),
+    ))
+}
+
+fn finish_alert(raw: RawAlert) -> Result<StoredAlert, StoreError> {
+    let (kind, track, robot, zone, started_ns, ended_ns, min_distance_m, x, y, end_reason, ack, res) = raw;
+    let id = |s: Option<String>, what| s.map(|s| Id::parse(&s).ok_or(StoreError::Corrupt(what))).transpose();
+    let action = |kind, (user, comment, at): RawAction| match (user, comment, at) {
+        (Some(user), Some(comment), Some(at_ns)) => Some(AlertAction { kind, user, comment, at_ns }),
+        _ => None,
+    };
+    Ok(StoredAlert {
+        alert: Alert {
+            kind: AlertKind::parse(&kind).ok_or(StoreError::Corrupt("alerts.kind"))?,
+            track_id: track as u64,
+            robot_id: id(robot, "alerts.robot_id")?,
+            zone_id: id(zone, "alerts.zone_id")?,
+            started_ns,
+            ended_ns,
+            min_distance_m,
+            position: [x, y],
+            end_reason,
+        },
+        acknowledged: action(ActionKind::Acknowledge, ack),
+        resolved: action(ActionKind::Resolve, res),
+    })
+}
+
 const TRACK_COLUMNS: &str =
     "row, track_id, stamp_ns, first_seen_ns, label, confidence, x, y, vx, vy, cov_xx, cov_xy, cov_yy, state, half_width, robots";
 
@@ -436,8 +681,8 @@ impl Store for SqliteStore {
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19)",
             )?;
             let mut alert = tx.prepare_cached(
-                "INSERT OR REPLACE INTO alerts (track_id, robot_id, started_ns, ended_ns, min_distance_m, x, y, stamp_ns, end_reason)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?3, ?8)",
+                "INSERT OR REPLACE INTO alerts (id, kind, track_id, robot_id, zone_id, started_ns, ended_ns, min_distance_m, x, y, stamp_ns, end_reason)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?6, ?11)",
             )?;
             let mut safety = tx.prepare_cached(
                 "INSERT OR IGNORE INTO safety (robot_id, run_id, seq, stamp_ns, level, reason, nearest_m, speed_limit_mps)
@@ -503,8 +748,11 @@ impl Store for SqliteStore {
                     }
                     Record::Alert(a) => {
                         rows += alert.execute(params![
+                            a.id(),
+                            a.kind.as_str(),
                             a.track_id as i64,
-                            a.robot_id.as_str(),
+                            a.robot_id.as_ref().map(Id::as_str),
+                            a.zone_id.as_ref().map(Id::as_str),
                             a.started_ns,
                             a.ended_ns,
                             a.min_distance_m,
@@ -550,6 +798,10 @@ impl Store for SqliteStore {
         for table in ["frames", "observations", "site_tracks", "alerts", "safety"] {
             n += conn.execute(&format!("DELETE FROM {table} WHERE stamp_ns < ?1"), [stamp_ns])? as u64;
         }
+        // What was done to the alerts deleted, and mutes over by then (an alert's actions
+        // are never older than it).
+        n += conn.execute("DELETE FROM alert_actions WHERE at_ns < ?1 AND alert_id NOT IN (SELECT id FROM alerts)", [stamp_ns])? as u64;
+        n += conn.execute("DELETE FROM zone_mutes WHERE until_ns < ?1", [stamp_ns])? as u64;
         Ok(n)
     }
 
@@ -742,38 +994,95 @@ impl Store for SqliteStore {
             .collect()
     }
 
-    fn alerts(&self, from_ns: i64, to_ns: i64, limit: usize) -> Result<Vec<Alert>, StoreError> {
+    fn alerts(&self, q: &AlertQuery) -> Result<Vec<StoredAlert>, StoreError> {
         let conn = self.reader();
-        let mut stmt = conn.prepare_cached(
-            "SELECT track_id, robot_id, started_ns, ended_ns, min_distance_m, x, y, end_reason FROM alerts
-             WHERE started_ns <= ?2 AND (ended_ns IS NULL OR ended_ns >= ?1)
-             ORDER BY started_ns DESC LIMIT ?3",
-        )?;
-        let raw = stmt
-            .query_map(params![from_ns, to_ns, i64::try_from(limit).unwrap_or(i64::MAX)], |r| {
-                Ok((
-                    r.get::<_, i64>(0)?,
-                    r.get::<_, String>(1)?,
-                    r.get::<_, i64>(2)?,
-                    r.get::<_, Option<i64>>(3)?,
-                    r.get::<_, f64>(4)?,
-                    r.get::<_, f64>(5)?,
-                    r.get::<_, f64>(6)?,
-                    r.get::<_, Option<String>>(7)?,
-                ))
-            })?
+        let mut stmt = conn.prepare_cached(&format!(
+            "SELECT {ALERT_COLUMNS} FROM alerts a {ALERT_JOINS}
+             WHERE a.started_ns <= ?2 AND (a.ended_ns IS NULL OR a.ended_ns >= ?1)
+               AND (?3 IS NULL OR a.kind = ?3) AND (?4 IS NULL OR a.zone_id = ?4) AND (?5 IS NULL OR a.robot_id = ?5)
+               AND (?6 IS NULL OR a.track_id = ?6)
+               AND (?7 IS NULL OR (?7 = 'active' AND a.ended_ns IS NULL) OR (?7 = 'ended' AND a.ended_ns IS NOT NULL)
+                    OR (?7 = 'open' AND ack.alert_id IS NULL AND res.alert_id IS NULL)
+                    OR (?7 = 'acknowledged' AND ack.alert_id IS NOT NULL AND res.alert_id IS NULL)
+                    OR (?7 = 'resolved' AND res.alert_id IS NOT NULL))
+             ORDER BY a.started_ns DESC, a.id LIMIT ?8"
+        ))?;
+        let rows = stmt
+            .query_map(
+                params![
+                    q.from_ns,
+                    q.to_ns,
+                    q.kind.map(AlertKind::as_str),
+                    q.zone.as_ref().map(Id::as_str),
+                    q.robot.as_ref().map(Id::as_str),
+                    q.track.map(|t| t as i64),
+                    q.state.map(AlertState::as_str),
+                    i64::try_from(q.limit).unwrap_or(i64::MAX)
+                ],
+                alert_row,
+            )?
             .collect::<Result<Vec<_>, _>>()?;
-        raw.into_iter()
-            .map(|(track, robot, started_ns, ended_ns, min_distance_m, x, y, end_reason)| {
-                Ok(Alert {
-                    track_id: track as u64,
-                    robot_id: Id::parse(&robot).ok_or(StoreError::Corrupt("alerts.robot_id"))?,
-                    started_ns,
-                    ended_ns,
-                    min_distance_m,
-                    position: [x, y],
-                    end_reason,
-                })
+        rows.into_iter().map(finish_alert).collect()
+    }
+
+    fn alert(&self, id: &str) -> Result<Option<StoredAlert>, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached(&format!("SELECT {ALERT_COLUMNS} FROM alerts a {ALERT_JOINS} WHERE a.id = ?1"))?;
+        stmt.query_row([id], alert_row).optional()?.map(finish_alert).transpose()
+    }
+
+    fn put_alert_action(&self, alert_id: &str, a: &AlertAction) -> Result<bool, StoreError> {
+        let n = self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute(
+            "INSERT OR IGNORE INTO alert_actions (alert_id, action, user_name, comment, at_ns) VALUES (?1, ?2, ?3, ?4, ?5)",
+            params![alert_id, a.kind.as_str(), a.user, a.comment, a.at_ns],
+        )?;
+        Ok(n == 1)
+    }
+
+    fn zones(&self) -> Result<Vec<ZoneRecord>, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached("SELECT id, spec, set_by, set_ns FROM zones ORDER BY id")?;
+        let rows = stmt
+            .query_map([], |r| Ok((r.get::<_, String>(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))?
+            .collect::<Result<Vec<(String, String, String, i64)>, _>>()?;
+        rows.into_iter()
+            .map(|(id, spec, set_by, set_ns)| Ok(ZoneRecord { id: Id::parse(&id).ok_or(StoreError::Corrupt("zones.id"))?, spec, set_by, set_ns }))
+            .collect()
+    }
+
+    fn put_zone(&self, z: &ZoneRecord) -> Result<(), StoreError> {
+        self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute(
+            "INSERT OR REPLACE INTO zones (id, spec, set_by, set_ns) VALUES (?1, ?2, ?3, ?4)",
+            params![z.id.as_str(), z.spec, z.set_by, z.set_ns],
+        )?;
+        Ok(())
+    }
+
+    fn delete_zone(&self, id: &Id) -> Result<bool, StoreError> {
+        let n = self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute("DELETE FROM zones WHERE id = ?1", [id.as_str()])?;
+        Ok(n == 1)
+    }
+
+    fn put_mute(&self, m: &MuteRecord) -> Result<(), StoreError> {
+        self.writer.lock().unwrap_or_else(|p| p.into_inner()).execute(
+            "INSERT OR REPLACE INTO zone_mutes (zone_id, from_ns, until_ns, user_name, comment) VALUES (?1, ?2, ?3, ?4, ?5)",
+            params![m.zone_id.as_str(), m.from_ns, m.until_ns, m.user, m.comment],
+        )?;
+        Ok(())
+    }
+
+    fn mutes(&self) -> Result<Vec<MuteRecord>, StoreError> {
+        let conn = self.reader();
+        // SQLite takes the bare columns from the row that holds the MAX.
+        let mut stmt = conn.prepare_cached(
+            "SELECT zone_id, MAX(from_ns), until_ns, user_name, comment FROM zone_mutes GROUP BY zone_id ORDER BY zone_id",
+        )?;
+        let rows = stmt
+            .query_map([], |r| Ok((r.get::<_, String>(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?)))?
+            .collect::<Result<Vec<(String, i64, i64, String, String)>, _>>()?;
+        rows.into_iter()
+            .map(|(zone, from_ns, until_ns, user, comment)| {
+                Ok(MuteRecord { zone_id: Id::parse(&zone).ok_or(StoreError::Corrupt("zone_mutes.zone_id"))?, from_ns, until_ns, user, comment })
             })
             .collect()
     }
@@ -946,14 +1255,20 @@ mod tests {
 
     fn open_alert() -> Alert {
         Alert {
+            kind: AlertKind::Proximity,
             track_id: 3,
-            robot_id: id("r1"),
+            robot_id: Some(id("r1")),
+            zone_id: None,
             started_ns: 100,
             ended_ns: None,
-            min_distance_m: 1.5,
+            min_distance_m: Some(1.5),
             position: [1.0, 2.0],
             end_reason: None,
         }
+    }
+
+    fn bare(alerts: Vec<StoredAlert>) -> Vec<Alert> {
+        alerts.into_iter().map(|a| a.alert).collect()
     }
 
     fn frame(robot: &str, run_id: u64, seq: u64) -> FrameRecord {
@@ -1061,11 +1376,11 @@ mod tests {
         let s = SqliteStore::open(dir.path()).unwrap();
         let a = open_alert();
         s.append(&[Record::Alert(a.clone())]).unwrap();
-        assert_eq!(s.alerts(500, 600, 10).unwrap(), vec![a.clone()], "active: overlaps any later range");
-        let closed = Alert { ended_ns: Some(200), min_distance_m: 0.9, ..a };
+        assert_eq!(bare(s.alerts(&AlertQuery::range(500, 600, 10)).unwrap()), vec![a.clone()], "active: overlaps any later range");
+        let closed = Alert { ended_ns: Some(200), min_distance_m: Some(0.9), ..a };
         s.append(&[Record::Alert(closed.clone())]).unwrap();
-        assert_eq!(s.alerts(0, 1000, 10).unwrap(), vec![closed]);
-        assert!(s.alerts(300, 400, 10).unwrap().is_empty());
+        assert_eq!(bare(s.alerts(&AlertQuery::range(0, 1000, 10)).unwrap()), vec![closed]);
+        assert!(s.alerts(&AlertQuery::range(300, 400, 10)).unwrap().is_empty());
 
         let mut t = vec![track(1, 10, &["r1"], Label::Person), track(1, 20, &["r1"], Label::Person), track(2, 30, &["r1"], Label::Unknown)];
         t[1].position = Vector2::new(-0.2, 2.0);
@@ -1083,7 +1398,7 @@ mod tests {
         let open = open_alert();
         store.append(&[Record::Frame(frame("r1", 1, 9)), Record::Alert(open)]).unwrap();
         assert_eq!(store.close_open_alerts("restart").unwrap(), 1);
-        let a = &store.alerts(0, i64::MAX, 10).unwrap()[0];
+        let a = &store.alerts(&AlertQuery::range(0, i64::MAX, 10)).unwrap()[0].alert;
         assert_eq!((a.ended_ns, a.end_reason.as_deref()), (Some(900), Some("restart")), "ended at the last frame's stamp");
         assert_eq!(store.close_open_alerts("restart").unwrap(), 0);
         store.append(&[Record::SiteTracks(vec![track(7, 1, &["r1"], Label::Person)])]).unwrap();
@@ -1093,6 +1408,106 @@ mod tests {
         drop(store);
         let store = SqliteStore::open(dir.path()).unwrap();
         assert_eq!(store.resume_state().unwrap().max_site_track_id, 500, "the reservation survives and never goes back");
+    }
+
+    #[test]
+    fn alerts_are_filtered_by_kind_zone_robot_track_and_workflow_state() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::open(dir.path()).unwrap();
+        let near = open_alert();
+        let intrusion = Alert {
+            kind: AlertKind::Intrusion,
+            track_id: 4,
+            robot_id: None,
+            zone_id: Some(id("pit")),
+            started_ns: 150,
+            ended_ns: Some(300),
+            min_distance_m: None,
+            position: [5.0, 5.0],
+            end_reason: None,
+        };
+        s.append(&[Record::Alert(near.clone()), Record::Alert(intrusion.clone())]).unwrap();
+        let q = |f: &dyn Fn(&mut AlertQuery)| {
+            let mut q = AlertQuery::range(0, 1000, 10);
+            f(&mut q);
+            let rows = s.alerts(&q).unwrap();
+            assert!(rows.iter().all(|a| q.admits(a)), "the in-memory filter agrees");
+            rows.into_iter().map(|a| a.alert.id()).collect::<Vec<_>>()
+        };
+        assert_eq!(q(&|_| {}), vec![intrusion.id(), near.id()], "newest first");
+        assert_eq!(q(&|q| q.kind = Some(AlertKind::Intrusion)), vec![intrusion.id()]);
+        assert_eq!(q(&|q| q.zone = Some(id("pit"))), vec![intrusion.id()]);
+        assert_eq!(q(&|q| q.robot = Some(id("r1"))), vec![near.id()]);
+        assert_eq!(q(&|q| q.track = Some(4)), vec![intrusion.id()]);
+        assert_eq!(q(&|q| q.state = Some(AlertState::Active)), vec![near.id()]);
+        assert_eq!(q(&|q| q.state = Some(AlertState::Ended)), vec![intrusion.id()]);
+        // Acknowledged by one user once; then resolved.
+        let ack = AlertAction { kind: ActionKind::Acknowledge, user: "ana".into(), comment: "on my way".into(), at_ns: 400 };
+        assert!(s.put_alert_action(&intrusion.id(), &ack).unwrap());
+        assert!(!s.put_alert_action(&intrusion.id(), &AlertAction { user: "bo".into(), ..ack.clone() }).unwrap(), "the first stays");
+        assert_eq!(q(&|q| q.state = Some(AlertState::Open)), vec![near.id()]);
+        assert_eq!(q(&|q| q.state = Some(AlertState::Acknowledged)), vec![intrusion.id()]);
+        let res = AlertAction { kind: ActionKind::Resolve, user: "ana".into(), comment: "cleared".into(), at_ns: 500 };
+        assert!(s.put_alert_action(&intrusion.id(), &res).unwrap());
+        assert_eq!(q(&|q| q.state = Some(AlertState::Resolved)), vec![intrusion.id()]);
+        assert!(q(&|q| q.state = Some(AlertState::Acknowledged)).is_empty());
+        let got = s.alert(&intrusion.id()).unwrap().unwrap();
+        assert_eq!((got.alert, got.acknowledged, got.resolved), (intrusion.clone(), Some(ack), Some(res)));
+        assert!(s.alert("proximity-9-r1-1").unwrap().is_none());
+        // Retention takes the alert and what was done to it together.
+        s.purge_before(1000).unwrap();
+        let left: i64 = s.reader().query_row("SELECT count(*) FROM alert_actions", [], |r| r.get(0)).unwrap();
+        assert_eq!(left, 0);
+    }
+
+    #[test]
+    fn zones_and_mutes_are_stored_replaced_and_deleted() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::open(dir.path()).unwrap();
+        let z = ZoneRecord { id: id("pit"), spec: "{}".into(), set_by: "ana".into(), set_ns: 1 };
+        s.put_zone(&z).unwrap();
+        s.put_zone(&ZoneRecord { spec: "{\"a\":1}".into(), ..z.clone() }).unwrap();
+        s.put_zone(&ZoneRecord { id: id("bay"), ..z.clone() }).unwrap();
+        let zones = s.zones().unwrap();
+        assert_eq!(zones.iter().map(|z| (z.id.as_str(), z.spec.as_str())).collect::<Vec<_>>(), [("bay", "{}"), ("pit", "{\"a\":1}")]);
+        assert!(s.delete_zone(&id("bay")).unwrap());
+        assert!(!s.delete_zone(&id("bay")).unwrap());
+        let mute = MuteRecord { zone_id: id("pit"), from_ns: 10, until_ns: 100, user: "ana".into(), comment: "crane lift".into() };
+        s.put_mute(&mute).unwrap();
+        s.put_mute(&MuteRecord { from_ns: 50, until_ns: 50, ..mute.clone() }).unwrap();
+        assert_eq!(s.mutes().unwrap(), vec![MuteRecord { from_ns: 50, until_ns: 50, ..mute }], "the latest mute per zone");
+    }
+
+    #[test]
+    fn a_database_from_before_zones_is_migrated_and_a_newer_one_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            // A database as version 7 left it, with a proximity alert in the old table.
+            let mut c = open_connection(&dir.path().join("sitetrack.sqlite3")).unwrap();
+            for (i, m) in MIGRATIONS.iter().enumerate().take(7) {
+                let tx = c.transaction().unwrap();
+                tx.execute_batch(m).unwrap();
+                tx.pragma_update(None, "user_version", i as i64 + 1).unwrap();
+                tx.commit().unwrap();
+            }
+            c.execute(
+                "INSERT INTO alerts (track_id, robot_id, started_ns, ended_ns, min_distance_m, x, y, stamp_ns, end_reason)
+                 VALUES (3, 'r1', 100, NULL, 1.5, 1.0, 2.0, 100, NULL)",
+                [],
+            )
+            .unwrap();
+        }
+        let s = SqliteStore::open(dir.path()).unwrap();
+        let version: i64 = s.reader().pragma_query_value(None, "user_version", |r| r.get(0)).unwrap();
+        assert_eq!(version, MIGRATIONS.len() as i64);
+        let a = s.alert("proximity-3-r1-100").unwrap().expect("the old alert under its id");
+        assert_eq!(a.alert, open_alert());
+        drop(s);
+        let c = Connection::open(dir.path().join("sitetrack.sqlite3")).unwrap();
+        c.pragma_update(None, "user_version", MIGRATIONS.len() as i64 + 1).unwrap();
+        drop(c);
+        let err = SqliteStore::open(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("newer than this server") && err.contains("upgrade the server"), "{err}");
     }
 
     #[test]

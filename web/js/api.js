@@ -64,16 +64,29 @@ export async function sitePlan() {
   return res.json();
 }
 
-/// Sets a robot's map-to-site transform for its current run (admin).
-export async function putTransform(robot, body) {
-  const res = await authFetch(`/api/v1/robots/${q(robot)}/transform`, {
-    method: "PUT",
-    headers: { "Content-Type": "application/json" },
-    body: JSON.stringify(body),
-  });
+/// Sends `body` as JSON with `method`; the answer's JSON (null for 204).
+async function sendJson(method, url, body) {
+  const init = { method, headers: { "Content-Type": "application/json" } };
+  if (body !== undefined) init.body = JSON.stringify(body);
+  const res = await authFetch(url, init);
   if (!res.ok) throw await problem(res);
-  return res.json();
+  return res.status === 204 ? null : res.json();
 }
+
+/// Sets a robot's map-to-site transform for its current run (admin).
+export const putTransform = (robot, body) => sendJson("PUT", `/api/v1/robots/${q(robot)}/transform`, body);
+
+/// The site's zones.
+export const zones = () => getJson("/api/v1/zones");
+/// Creates a zone (admin): {name, kind, polygon, dwell_s, robot_distance_m, schedule}.
+export const createZone = (spec) => sendJson("POST", "/api/v1/zones", spec);
+/// Deletes a zone (admin).
+export const deleteZone = (id) => sendJson("DELETE", `/api/v1/zones/${q(id)}`);
+/// Mutes a zone for `minutes` (operate), or unmutes it (minutes null).
+export const muteZone = (id, minutes, comment) =>
+  minutes == null ? sendJson("DELETE", `/api/v1/zones/${q(id)}/mute`) : sendJson("PUT", `/api/v1/zones/${q(id)}/mute`, { minutes, comment });
+/// Acknowledges or resolves an alert (operate): `action` is "acknowledge" or "resolve".
+export const alertAction = (id, action, comment) => sendJson("POST", `/api/v1/alerts/${q(id)}/${action}`, { comment });
 
 // Downloads `url` (with the token, which a plain link cannot carry) as `filename`.
 export async function download(url, filename) {

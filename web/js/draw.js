@@ -4,6 +4,7 @@
 import { state, nowNs, TRAIL_SECONDS, shownRobots, shownActiveAlerts, ago, fmtTime } from "./state.js";
 import { ctx, toScreen, toSite } from "./view.js";
 import { alignedPose } from "./align.js";
+import { drawZones } from "./zones.js";
 
 const cssCache = {};
 export function css(name) {
@@ -280,18 +281,20 @@ function drawTracks() {
   }
 }
 
-/// Draws everything on a canvas of `rect`'s size; returns how many robot names and plan
-/// features it drew.
+/// Draws everything on a canvas of `rect`'s size; returns how many robot names, plan
+/// features and zones it drew, whether it drew the plan image, how many robots' ranges
+/// it cut out of the "not monitored" shade.
 export function drawMap(rect) {
   ctx.clearRect(0, 0, rect.width, rect.height);
   drawGrid(rect.width, rect.height);
   const planImage = drawPlanImage();
   const planFeatures = drawPlan();
+  const zones = drawZones();
   drawHeatmap();
   const monitoring = drawUnmonitored(rect.width, rect.height);
   drawTrails();
   drawAlerts();
   const named = drawRobots();
   drawTracks();
-  return { named, planFeatures, planImage, monitoring };
+  return { named, planFeatures, planImage, monitoring, zones };
 }

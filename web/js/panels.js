@@ -1,7 +1,9 @@
-// The DOM panels: connection badge, robots, alerts, the selected track, the track table.
+// The DOM panels: connection badge, robots, alerts (acknowledge, resolve), the selected
+// track, the track table.
 
 import { state, $, ago, fmtTime } from "./state.js";
 import { startAlign } from "./align.js";
+import * as api from "./api.js";
 
 function td(text, cls) {
   const e = document.createElement("td");
@@ -66,14 +68,43 @@ export function renderRobots() {
   for (const r of robots) if (!have.has(r.robot_id)) sel.append(new Option(r.robot_id, r.robot_id));
 }
 
+const zoneName = (id) => (state.zones.find((z) => z.id === id) || { name: id }).name;
+
+/// An alert in words: who, what, where.
+export function alertText(a) {
+  const d = a.min_distance_m != null ? a.min_distance_m.toFixed(1) : "?";
+  switch (a.kind) {
+    case "intrusion": return `worker #${a.track_id} in exclusion zone ${zoneName(a.zone_id)}`;
+    case "zone_proximity": return `worker #${a.track_id} within ${d} m of ${a.robot_id} in ${zoneName(a.zone_id)}`;
+    default: return `worker #${a.track_id} within ${d} m of ${a.robot_id}`;
+  }
+}
+
+const actionButton = (a, action, label) => {
+  const b = document.createElement("button");
+  b.type = "button";
+  b.className = action;
+  b.textContent = label;
+  b.addEventListener("click", (e) => { e.stopPropagation(); openAlertAction(a, action); });
+  return b;
+};
+
 export function renderAlerts() {
   const list = [...state.alerts.values()].sort((a, b) => (b.active - a.active) || (b.started_ns - a.started_ns)).slice(0, 50);
   $("alerts").replaceChildren(...list.map((a) => {
     const li = document.createElement("li");
     li.className = a.active ? "active" : "";
     li.dataset.track = a.track_id;
-    li.textContent = `${a.active ? "NOW" : fmtTime(a.started_ns)} worker #${a.track_id} within ${a.min_distance_m.toFixed(1)} m of ${a.robot_id}` +
-      (a.active ? ` since ${fmtTime(a.started_ns)}` : ` for ${((a.ended_ns - a.started_ns) / 1e9).toFixed(0)} s`);
+    li.dataset.id = a.id;
+    li.dataset.kind = a.kind;
+    li.dataset.state = a.state;
+    const by = a.resolved ? ` \u00b7 resolved by ${a.resolved.by}` : a.acknowledged ? ` \u00b7 acknowledged by ${a.acknowledged.by}` : "";
+    const text = document.createElement("span");
+    text.textContent = `${a.active ? "NOW" : fmtTime(a.started_ns)} ${alertText(a)}` +
+      (a.active ? ` since ${fmtTime(a.started_ns)}` : ` for ${((a.ended_ns - a.started_ns) / 1e9).toFixed(0)} s`) + by;
+    li.append(text);
+    if (a.state === "open") li.append(" ", actionButton(a, "acknowledge", "ack"));
+    if (a.state !== "resolved") li.append(" ", actionButton(a, "resolve", "resolve"));
     li.addEventListener("click", () => select(a.track_id));
     return li;
   }));
@@ -82,6 +113,34 @@ export function renderAlerts() {
     li.textContent = "none";
     $("alerts").replaceChildren(li);
   }
+}
+
+let pending = null;
+
+function openAlertAction(a, action) {
+  pending = { id: a.id, action };
+  $("alert-action-title").textContent = `${action === "acknowledge" ? "Acknowledge" : "Resolve"}: ${alertText(a)}`;
+  $("alert-action-comment").value = "";
+  $("alert-action-status").textContent = "";
+  $("alert-action").showModal();
+}
+
+/// The acknowledge/resolve dialog: a comment, then the call with the page's token (the
+/// server records the token's user); the answer replaces the alert in the list.
+export function bindAlertActions() {
+  $("alert-action-cancel").addEventListener("click", () => $("alert-action").close());
+  $("alert-action-form").addEventListener("submit", async (e) => {
+    e.preventDefault();
+    if (!pending) return;
+    try {
+      const a = await api.alertAction(pending.id, pending.action, $("alert-action-comment").value);
+      state.alerts.set(a.id, a);
+      renderAlerts();
+      $("alert-action").close();
+    } catch (err) {
+      $("alert-action-status").textContent = err.message;
+    }
+  });
 }
 
 export function renderDetails() {

@@ -13,7 +13,9 @@ export const state = {
   robots: [],
   historyRobots: [],       // in history: each robot's stored pose at the instant shown
   historyAlerts: [],       // in history: the alerts active at the instant shown
-  alerts: new Map(),       // "track/robot/started" -> alert JSON
+  alerts: new Map(),       // alert id -> alert JSON
+  zones: [],               // the site's zones (GET /api/v1/zones)
+  zoneDraft: null,         // [[x, y], ...] while a zone is being drawn
   selected: null,
   align: null,             // {robot, centre, dx, dy, dyaw} while aligning a robot's map
   view: { cx: 5.25, cy: 5.25, scale: 40 },

@@ -25,7 +25,7 @@ export function setLiveTracks(list) {
   if (state.mode === "live") state.tracks = new Map(state.liveTracks);
 }
 
-const alertKey = (a) => `${a.track_id}/${a.robot_id}/${a.started_ns}`;
+const alertKey = (a) => a.id;
 
 export function addAlert(a) {
   state.alerts.set(alertKey(a), a);

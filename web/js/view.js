@@ -64,8 +64,14 @@ export function bindPanZoom(onPick) {
   canvas.addEventListener("mousedown", (e) => { drag = { x: e.offsetX, y: e.offsetY, moved: false }; canvas.style.cursor = "grabbing"; });
   window.addEventListener("mouseup", (e) => {
     if (drag && !drag.moved && e.target === canvas) {
-      const t = pick(e.offsetX, e.offsetY);
-      onPick(t ? t.id : null);
+      if (state.zoneDraft) {
+        // Drawing a zone: a click adds a corner.
+        state.zoneDraft.push(toSite(e.offsetX, e.offsetY));
+        if (state.onDraftChange) state.onDraftChange();
+      } else {
+        const t = pick(e.offsetX, e.offsetY);
+        onPick(t ? t.id : null);
+      }
     }
     drag = null;
     canvas.style.cursor = "grab";

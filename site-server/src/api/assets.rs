@@ -35,6 +35,7 @@ web! {
     "/js/history.js" => "js/history.js", "text/javascript; charset=utf-8";
     "/js/export.js" => "js/export.js", "text/javascript; charset=utf-8";
     "/js/align.js" => "js/align.js", "text/javascript; charset=utf-8";
+    "/js/zones.js" => "js/zones.js", "text/javascript; charset=utf-8";
 }
 
 /// The response serving `a`.

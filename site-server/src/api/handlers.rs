@@ -290,12 +290,12 @@ pub(super) async fn plan_image_data(State(s): State<AppState>) -> Result<Respons
     responses((status = 200, body = Vec<AlertJson>), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
 pub(super) async fn alerts(State(s): State<AppState>, ApiQuery(q): ApiQuery<AlertParams>) -> Result<Json<Vec<AlertJson>>, Problem> {
     let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), s.clock.now_ns())?;
-    let limit = parse_limit(q.limit.as_deref(), 1000, 10_000)?;
+    let query = q.query(from_ns, to_ns)?;
     if q.active == Some(true) {
         let live = s.live.read().unwrap_or_else(|p| p.into_inner());
-        return Ok(Json(live.alerts.iter().take(limit).map(AlertJson::from).collect()));
+        return Ok(Json(live.alerts.iter().filter(|a| query.admits(a)).take(query.limit).map(AlertJson::from).collect()));
     }
-    let rows = blocking(&s, move |store| store.alerts(from_ns, to_ns, limit)).await?;
+    let rows = blocking(&s, move |store| store.alerts(&query)).await?;
     Ok(Json(rows.iter().map(AlertJson::from).collect()))
 }
 

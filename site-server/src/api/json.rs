@@ -5,7 +5,9 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::params::rfc3339;
-use crate::alerts::Alert;
+use crate::store::{AlertAction, StoredAlert};
+use sitetrack_proto::Id;
+use sitetrack_site::{Shift, Weekday, Zone, ZoneKind};
 use crate::fusion::SiteTrack;
 use crate::ingest::RobotView;
 use crate::metrics::Metrics;
@@ -351,13 +353,22 @@ pub fn safety_report(changes: &[SafetyRecord], from_ns: i64, to_ns: i64, truncat
     }
 }
 
-/// A proximity alert: a worker closer to a robot than the configured distance.
+/// An alert: `proximity` (a worker closer to a robot than `alerts.distance_m`),
+/// `intrusion` (a worker in an exclusion zone for its dwell time) or `zone_proximity` (a
+/// worker in a zone closer to a robot than the zone's `robot_distance_m`), with what
+/// people did about it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct AlertJson {
+    /// The alert's id (for acknowledging and resolving it, and the webhooks' events).
+    pub id: String,
+    /// `proximity`, `intrusion`, `zone_proximity`.
+    pub kind: String,
     /// Site track in the alert.
     pub track_id: u64,
-    /// Robot in the alert.
-    pub robot_id: String,
+    /// Robot in the alert (none for an intrusion).
+    pub robot_id: Option<String>,
+    /// Zone of the alert (intrusion, zone proximity).
+    pub zone_id: Option<String>,
     /// Whether the alert is still on.
     pub active: bool,
     /// When it started, RFC 3339.
@@ -368,22 +379,58 @@ pub struct AlertJson {
     pub ended: Option<String>,
     /// When it ended, ns since the UNIX epoch.
     pub ended_ns: Option<i64>,
-    /// Closest distance while the alert lasted (so far), m.
-    pub min_distance_m: f64,
-    /// Worker's site-frame position at the closest distance, m.
+    /// Closest distance to the robot while the alert lasted (so far), m (none for an
+    /// intrusion).
+    pub min_distance_m: Option<f64>,
+    /// Worker's site-frame position at the closest distance (an intrusion: when it was
+    /// raised), m.
     pub x: f64,
-    /// Site-frame y of the closest approach, metres.
+    /// Site-frame y of that position, metres.
     pub y: f64,
     /// Why it ended when its end was not seen (`server restart`), else absent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub end_reason: Option<String>,
+    /// `open`, `acknowledged` or `resolved`.
+    pub state: String,
+    /// Who acknowledged it, when, and what they wrote.
+    pub acknowledged: Option<AlertActionJson>,
+    /// Who resolved it, when, and what they wrote.
+    pub resolved: Option<AlertActionJson>,
 }
 
-impl From<&Alert> for AlertJson {
-    fn from(a: &Alert) -> Self {
+/// An acknowledgement or a resolution of an alert.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct AlertActionJson {
+    /// The token's user.
+    pub by: String,
+    /// When, RFC 3339.
+    pub at: String,
+    /// What they wrote.
+    pub comment: String,
+}
+
+impl From<&AlertAction> for AlertActionJson {
+    fn from(a: &AlertAction) -> Self {
+        Self { by: a.user.clone(), at: rfc3339(a.at_ns), comment: a.comment.clone() }
+    }
+}
+
+impl From<&StoredAlert> for AlertJson {
+    fn from(s: &StoredAlert) -> Self {
+        let a = &s.alert;
+        let state = if s.resolved.is_some() {
+            "resolved"
+        } else if s.acknowledged.is_some() {
+            "acknowledged"
+        } else {
+            "open"
+        };
         Self {
+            id: a.id(),
+            kind: a.kind.as_str().into(),
             track_id: a.track_id,
-            robot_id: a.robot_id.to_string(),
+            robot_id: a.robot_id.as_ref().map(ToString::to_string),
+            zone_id: a.zone_id.as_ref().map(ToString::to_string),
             active: a.ended_ns.is_none(),
             started: rfc3339(a.started_ns),
             started_ns: a.started_ns,
@@ -393,8 +440,103 @@ impl From<&Alert> for AlertJson {
             x: a.position[0],
             y: a.position[1],
             end_reason: a.end_reason.clone(),
+            state: state.into(),
+            acknowledged: s.acknowledged.as_ref().map(AlertActionJson::from),
+            resolved: s.resolved.as_ref().map(AlertActionJson::from),
         }
     }
+}
+
+/// What a user writes when acknowledging or resolving an alert.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct AlertCommentJson {
+    /// Up to 1,000 characters (may be empty).
+    #[serde(default)]
+    pub comment: String,
+}
+
+/// A shift of a zone's schedule, in the site's local time (`zones.time_zone`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ShiftJson {
+    /// Days it starts on, `mon` to `sun`; empty or absent: every day.
+    #[serde(default)]
+    #[schema(value_type = Vec<String>)]
+    pub days: Vec<Weekday>,
+    /// Start, `HH:MM`.
+    pub start: String,
+    /// End, `HH:MM` (`24:00` allowed); at or before the start: on the next day.
+    pub end: String,
+}
+
+/// A zone as a client sets it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ZoneSpecJson {
+    /// For people, 1-100 characters.
+    pub name: String,
+    /// `exclusion` (intrusion alerts), `caution`, `work_area`.
+    #[schema(value_type = String)]
+    pub kind: ZoneKind,
+    /// Outline in site metres, `[[x, y], ...]`: 3-1000 vertices (a closing vertex equal
+    /// to the first is dropped).
+    pub polygon: Vec<[f64; 2]>,
+    /// An exclusion zone raises an intrusion when a person is inside this long, s.
+    #[serde(default)]
+    pub dwell_s: f64,
+    /// A person inside closer than this to a robot raises a zone-proximity alert, m.
+    #[serde(default)]
+    pub robot_distance_m: Option<f64>,
+    /// When the zone is active; empty or absent: always.
+    #[serde(default)]
+    pub schedule: Vec<ShiftJson>,
+}
+
+impl ZoneSpecJson {
+    /// The zone, checked.
+    pub fn to_zone(&self, id: Id) -> Result<Zone, String> {
+        let schedule = self
+            .schedule
+            .iter()
+            .map(|s| Shift::parse(s.days.clone(), &s.start, &s.end))
+            .collect::<Result<Vec<_>, _>>()?;
+        Zone::new(id, &self.name, self.kind, self.polygon.clone(), self.dwell_s, self.robot_distance_m, schedule)
+    }
+}
+
+/// A zone as served.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ZoneJson {
+    /// Its id.
+    pub id: String,
+    /// Its definition.
+    #[serde(flatten)]
+    pub spec: ZoneSpecJson,
+    /// Who set it.
+    pub set_by: String,
+    /// When, RFC 3339.
+    pub set_at: String,
+    /// Muted (raises no new alert) until then, RFC 3339; absent when not muted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub muted_until: Option<String>,
+    /// Who muted it and why, while muted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub muted_by: Option<String>,
+    /// The mute's comment, while muted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mute_comment: Option<String>,
+}
+
+/// A zone's mute.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MuteJson {
+    /// For how long, minutes (1-10080, a week).
+    pub minutes: f64,
+    /// Why (up to 1,000 characters).
+    #[serde(default)]
+    pub comment: String,
 }
 
 /// Site-track updates per cell over a time range (a presence heatmap).

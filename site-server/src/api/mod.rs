@@ -14,12 +14,13 @@ mod json;
 mod params;
 mod problem;
 mod stream;
+mod supervision;
 
 use std::sync::{Arc, RwLock};
 
 use axum::Router;
 use axum::http::{Method, StatusCode};
-use axum::routing::{MethodRouter, get};
+use axum::routing::{MethodRouter, delete, get, post, put};
 use sitetrack_common::Clock;
 use sitetrack_proto::Id;
 use tokio::sync::broadcast;
@@ -28,7 +29,7 @@ use utoipa::OpenApi;
 pub use guard::{Access, HttpLimits};
 pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, OffsetJson, PlanImageJson, PlanImagePointJson, PlanImageUploadJson, PoseJson,
+    AlertActionJson, AlertCommentJson, AlertJson, MuteJson, ShiftJson, ZoneJson, ZoneSpecJson, HealthJson, HeatmapJson, LiveTracksJson, OffsetJson, PlanImageJson, PlanImagePointJson, PlanImageUploadJson, PoseJson,
     ProbeJson, RobotJson, RobotPoseJson, RobotPosesJson, RobotTransformJson, RunTransformJson, SafetyChangeJson, SafetyJson,
     SafetyReportJson, SafetyRobotJson, SitePlanJson, SiteTrackJson, TrackPageJson, TrajectoryJson, TransformJson, robot_json,
     safety_report,
@@ -36,8 +37,8 @@ pub use json::{
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};
 pub use stream::SnapshotJson;
+pub use supervision::load_zones;
 
-use crate::alerts::Alert;
 use crate::auth::Scope;
 use crate::fusion::SiteTrack;
 use crate::ingest::RobotView;
@@ -51,8 +52,8 @@ pub struct LiveSnapshot {
     pub tracks: Vec<SiteTrack>,
     /// Every robot known, with its presence.
     pub robots: Vec<RobotView>,
-    /// Proximity alerts active now.
-    pub alerts: Vec<Alert>,
+    /// Alerts active now, with what people did about them.
+    pub alerts: Vec<crate::store::StoredAlert>,
 }
 
 /// A message of the live stream: an SSE event name and its JSON data.
@@ -94,6 +95,8 @@ pub struct AppState {
     pub limits: Arc<HttpLimits>,
     /// Requests to the ingest task (none: changes answer 503).
     pub control: Option<tokio::sync::mpsc::Sender<Control>>,
+    /// Held while zones change, so the ingest task gets the sets in the order stored.
+    pub zone_changes: Arc<tokio::sync::Mutex<()>>,
 }
 
 /// What the API asks of the ingest task.
@@ -109,6 +112,18 @@ pub enum Control {
         set_by: String,
         /// The answer.
         reply: tokio::sync::oneshot::Sender<Result<sitetrack_site::RunTransformRecord, sitetrack_site::TransformRefusal>>,
+    },
+    /// The zones are now these (as stored).
+    SetZones {
+        /// Every zone.
+        zones: Vec<sitetrack_site::Zone>,
+    },
+    /// A zone is muted until then (None: unmuted).
+    Mute {
+        /// The zone.
+        zone: Id,
+        /// ns since the epoch.
+        until_ns: Option<i64>,
     },
 }
 
@@ -193,6 +208,14 @@ fn api_routes() -> Routes {
         .route(Method::GET, "/api/v1/tracks/{id}", Access::Needs(Scope::Read), get(handlers::track_by_id))
         .route(Method::GET, "/api/v1/tracks.csv", Access::Needs(Scope::Export), get(handlers::tracks_csv))
         .route(Method::GET, "/api/v1/alerts", Access::Needs(Scope::Read), get(handlers::alerts))
+        .route(Method::POST, "/api/v1/alerts/{id}/acknowledge", Access::Needs(Scope::Operate), post(supervision::acknowledge_alert))
+        .route(Method::POST, "/api/v1/alerts/{id}/resolve", Access::Needs(Scope::Operate), post(supervision::resolve_alert))
+        .route(Method::GET, "/api/v1/zones", Access::Needs(Scope::Read), get(supervision::zones))
+        .route(Method::POST, "/api/v1/zones", Access::Needs(Scope::Admin), post(supervision::create_zone))
+        .route(Method::PUT, "/api/v1/zones/{id}", Access::Needs(Scope::Admin), put(supervision::put_zone))
+        .route(Method::DELETE, "/api/v1/zones/{id}", Access::Needs(Scope::Admin), delete(supervision::delete_zone))
+        .route(Method::PUT, "/api/v1/zones/{id}/mute", Access::Needs(Scope::Operate), put(supervision::mute_zone))
+        .route(Method::DELETE, "/api/v1/zones/{id}/mute", Access::Needs(Scope::Operate), delete(supervision::unmute_zone))
         .route(Method::GET, "/api/v1/heatmap", Access::Needs(Scope::Read), get(handlers::heatmap))
         .route(Method::GET, "/api/v1/safety", Access::Needs(Scope::Read), get(handlers::safety))
         .route(Method::GET, "/api/v1/stream", Access::Needs(Scope::Read), get(stream::live_stream))
@@ -220,6 +243,14 @@ fn api_routes() -> Routes {
         handlers::track_by_id,
         handlers::tracks_csv,
         handlers::alerts,
+        supervision::acknowledge_alert,
+        supervision::resolve_alert,
+        supervision::zones,
+        supervision::create_zone,
+        supervision::put_zone,
+        supervision::delete_zone,
+        supervision::mute_zone,
+        supervision::unmute_zone,
         handlers::heatmap,
         handlers::safety,
         stream::live_stream,
@@ -237,6 +268,12 @@ fn api_routes() -> Routes {
         TrackPageJson,
         TrajectoryJson,
         AlertJson,
+        AlertActionJson,
+        AlertCommentJson,
+        ZoneJson,
+        ZoneSpecJson,
+        ShiftJson,
+        MuteJson,
         HeatmapJson,
         SnapshotJson,
         SafetyJson,

@@ -102,10 +102,64 @@ pub struct AlertParams {
     pub from: Option<String>,
     /// End, RFC 3339 (default: now).
     pub to: Option<String>,
-    /// `true`: only the alerts active now.
+    /// `true`: only the alerts active now (from the live state; the filters below apply).
     pub active: Option<bool>,
+    /// Only this kind: `proximity`, `intrusion`, `zone_proximity`.
+    pub kind: Option<String>,
+    /// Only this zone's.
+    pub zone: Option<String>,
+    /// Only this robot's.
+    pub robot: Option<String>,
+    /// Only this site track's (a worker).
+    pub track: Option<String>,
+    /// Only in this state: `active`, `ended`, `open` (neither acknowledged nor resolved),
+    /// `acknowledged` (not resolved), `resolved`.
+    pub state: Option<String>,
     /// At most this many, 1..=10000 (default 1000), newest first.
     pub limit: Option<String>,
+}
+
+impl AlertParams {
+    /// The store's query of these parameters, over `[from_ns, to_ns]`.
+    pub(super) fn query(&self, from_ns: i64, to_ns: i64) -> Result<crate::store::AlertQuery, Problem> {
+        use crate::store::{AlertQuery, AlertState};
+        let kind = self
+            .kind
+            .as_deref()
+            .map(|k| {
+                sitetrack_site::AlertKind::parse(k)
+                    .ok_or_else(|| Problem::bad_request(format!("kind={k:?} is not one of proximity, intrusion, zone_proximity")))
+            })
+            .transpose()?;
+        let state = self
+            .state
+            .as_deref()
+            .map(|k| {
+                AlertState::parse(k)
+                    .ok_or_else(|| Problem::bad_request(format!("state={k:?} is not one of active, ended, open, acknowledged, resolved")))
+            })
+            .transpose()?;
+        let zone = self
+            .zone
+            .as_deref()
+            .map(|z| Id::parse(z).ok_or_else(|| Problem::bad_request(format!("zone={z:?} is not an id of [a-z0-9_-]{{1,64}}"))))
+            .transpose()?;
+        let track = self
+            .track
+            .as_deref()
+            .map(|t| t.parse::<u64>().map_err(|_| Problem::bad_request(format!("track={t:?} is not a site-track id"))))
+            .transpose()?;
+        Ok(AlertQuery {
+            from_ns,
+            to_ns,
+            kind,
+            zone,
+            robot: parse_robot_param(self.robot.as_deref())?,
+            track,
+            state,
+            limit: parse_limit(self.limit.as_deref(), 1000, 10_000)?,
+        })
+    }
 }
 
 /// `GET /safety`.
