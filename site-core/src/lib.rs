@@ -21,8 +21,8 @@ pub use config::{BoundsConfig, Combine, IngestConfig, SiteFusionConfig};
 pub use fusion::{Contribution, FusionOutput, SiteFusion, SiteTrack};
 pub use ingest::{Accepted, Ingest, IngestSetup, Presence, RobotSafety, RobotView, TransformRefusal};
 pub use metrics::{Metrics, Rejection};
-pub use zones::{LocalTime, Shift, Weekday, Zone, ZoneConfig, ZoneKind, ZoneMonitor};
 pub use records::{FrameRecord, MergeRecord, ObservationRecord, ResumeState, RunTransformRecord, SafetyRecord};
+pub use zones::{LocalTime, Shift, Weekday, Zone, ZoneConfig, ZoneKind, ZoneMonitor};
 
 /// `d` in nanoseconds, as stamps are counted, saturating at `i64::MAX`.
 pub fn nanos(d: std::time::Duration) -> i64 {

@@ -484,10 +484,20 @@ mod tests {
         assert!((z.distance_to_edge([5.0, 2.0]) - 1.0).abs() < 1e-12);
         assert!(z.holds([4.2, 2.0], 0.3) && !z.holds([4.4, 2.0], 0.3));
         // A concave (L-shaped) zone: the notch is outside.
-        let l = Zone::new(id("l"), "L", ZoneKind::Caution, vec![[0.0, 0.0], [4.0, 0.0], [4.0, 1.0], [1.0, 1.0], [1.0, 4.0], [0.0, 4.0], [0.0, 0.0]], 0.0, None, vec![]).unwrap();
+        let l = Zone::new(
+            id("l"),
+            "L",
+            ZoneKind::Caution,
+            vec![[0.0, 0.0], [4.0, 0.0], [4.0, 1.0], [1.0, 1.0], [1.0, 4.0], [0.0, 4.0], [0.0, 0.0]],
+            0.0,
+            None,
+            vec![],
+        )
+        .unwrap();
         assert_eq!(l.polygon.len(), 6, "the closing vertex is dropped");
         assert!(l.contains([0.5, 3.0]) && l.contains([3.0, 0.5]) && !l.contains([2.0, 2.0]));
-        let bad = |p: Vec<[f64; 2]>, dwell: f64, d: Option<f64>| Zone::new(id("x"), "x", ZoneKind::Exclusion, p, dwell, d, vec![]).unwrap_err();
+        let bad =
+            |p: Vec<[f64; 2]>, dwell: f64, d: Option<f64>| Zone::new(id("x"), "x", ZoneKind::Exclusion, p, dwell, d, vec![]).unwrap_err();
         let sq = vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]];
         assert!(bad(vec![[0.0, 0.0], [1.0, 0.0]], 0.0, None).contains("3-1000 vertices"));
         assert!(bad(vec![[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]], 0.0, None).contains("no area"));

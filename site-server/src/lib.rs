@@ -5,7 +5,7 @@
 //! Plain parts (from the `sitetrack-site` crate, which links no networking nor database):
 //! [`SiteFusion`] (cross-robot association and covariance-weighted
 //! fusion), [`Ingest`] (validation, site frame, seq/gap bookkeeping), [`Store`] (the
-//! trait, and [`SqliteStore`]), [`ProximityMonitor`]. Adapters: [`api`] (axum),
+//! trait, and [`SqliteStore`]), [`ProximityMonitor`] and the zones' monitor. Adapters: [`api`] (axum),
 //! [`Server`] (Zenoh, tasks) and, with the `demo` feature, [`demo`]. Identity: [`certs`]
 //! (the site's PKI) and the Zenoh access control generated from the configuration.
 
@@ -33,5 +33,8 @@ pub use sitetrack_site::{
 };
 pub use sitetrack_site::{Alert, AlertChange, AlertConfig, ProximityMonitor};
 pub use sitetrack_site::{CalibrationConfig, OffsetEstimate};
-pub use sitetrack_site::{alerts, calibration, fusion, ingest, metrics};
-pub use store::{FrameRecord, HistoryQuery, ObservationRecord, Record, ResumeState, SqliteStore, Store, StoreError, StoredTrack};
+pub use sitetrack_site::{alerts, calibration, fusion, ingest, metrics, zones};
+pub use store::{
+    ActionKind, AlertAction, AlertQuery, AlertState, FrameRecord, HistoryQuery, MuteRecord, ObservationRecord, Record, ResumeState,
+    SqliteStore, Store, StoreError, StoredAlert, StoredTrack, ZoneRecord,
+};

@@ -20,8 +20,8 @@ use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
 
 use crate::alerts::{Alert, AlertChange, ProximityMonitor};
 use crate::store::StoredAlert;
-use sitetrack_site::{LocalTime, Weekday, ZoneMonitor};
 use sitetrack_common::{Clock, WallClock};
+use sitetrack_site::{LocalTime, Weekday, ZoneMonitor};
 
 use crate::api::{self, AlertJson, AppState, LiveMessage, LiveSnapshot, SiteTrackJson, robot_json};
 
@@ -748,7 +748,11 @@ impl IngestTask {
             let with_workflow = |a: Alert| {
                 let id = a.id();
                 let was = before.iter().find(|b| b.alert.id() == id);
-                StoredAlert { alert: a, acknowledged: was.and_then(|b| b.acknowledged.clone()), resolved: was.and_then(|b| b.resolved.clone()) }
+                StoredAlert {
+                    alert: a,
+                    acknowledged: was.and_then(|b| b.acknowledged.clone()),
+                    resolved: was.and_then(|b| b.resolved.clone()),
+                }
             };
             live.alerts = self.monitor.active().into_iter().chain(self.zones.active()).map(with_workflow).collect();
             changes

@@ -200,7 +200,8 @@ pub enum AlertState {
 
 impl AlertState {
     /// Every state.
-    pub const ALL: [AlertState; 5] = [AlertState::Active, AlertState::Ended, AlertState::Open, AlertState::Acknowledged, AlertState::Resolved];
+    pub const ALL: [AlertState; 5] =
+        [AlertState::Active, AlertState::Ended, AlertState::Open, AlertState::Acknowledged, AlertState::Resolved];
 
     /// The state's name, as in the API.
     pub fn as_str(self) -> &'static str {
@@ -356,7 +357,8 @@ pub struct SqliteStore {
 /// Schema migrations, in order: the database's `user_version` is how many were applied.
 /// The first is the schema before versioning (`IF NOT EXISTS`, so databases made before
 /// it take it as they are). Append only.
-const MIGRATIONS: [&str; 8] = [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY, SAFETY, TRANSFORMS_AND_MERGES, SITE_PLAN, ZONES_AND_WORKFLOW];
+const MIGRATIONS: [&str; 8] =
+    [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY, SAFETY, TRANSFORMS_AND_MERGES, SITE_PLAN, ZONES_AND_WORKFLOW];
 
 /// Zones and their mutes; alerts of every kind under an id, and what people did to them.
 /// The alerts before it are proximity alerts and keep their (track, robot, start).
@@ -619,7 +621,8 @@ const ALERT_JOINS: &str = "LEFT JOIN alert_actions ack ON ack.alert_id = a.id AN
     LEFT JOIN alert_actions res ON res.alert_id = a.id AND res.action = 'resolve'";
 
 type RawAction = (Option<String>, Option<String>, Option<i64>);
-type RawAlert = (String, i64, Option<String>, Option<String>, i64, Option<i64>, Option<f64>, f64, f64, Option<String>, RawAction, RawAction);
+type RawAlert =
+    (String, i64, Option<String>, Option<String>, i64, Option<i64>, Option<f64>, f64, f64, Option<String>, RawAction, RawAction);
 
 fn alert_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<RawAlert> {
     Ok((
@@ -1046,7 +1049,9 @@ impl Store for SqliteStore {
             .query_map([], |r| Ok((r.get::<_, String>(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))?
             .collect::<Result<Vec<(String, String, String, i64)>, _>>()?;
         rows.into_iter()
-            .map(|(id, spec, set_by, set_ns)| Ok(ZoneRecord { id: Id::parse(&id).ok_or(StoreError::Corrupt("zones.id"))?, spec, set_by, set_ns }))
+            .map(|(id, spec, set_by, set_ns)| {
+                Ok(ZoneRecord { id: Id::parse(&id).ok_or(StoreError::Corrupt("zones.id"))?, spec, set_by, set_ns })
+            })
             .collect()
     }
 
@@ -1082,7 +1087,13 @@ impl Store for SqliteStore {
             .collect::<Result<Vec<(String, i64, i64, String, String)>, _>>()?;
         rows.into_iter()
             .map(|(zone, from_ns, until_ns, user, comment)| {
-                Ok(MuteRecord { zone_id: Id::parse(&zone).ok_or(StoreError::Corrupt("zone_mutes.zone_id"))?, from_ns, until_ns, user, comment })
+                Ok(MuteRecord {
+                    zone_id: Id::parse(&zone).ok_or(StoreError::Corrupt("zone_mutes.zone_id"))?,
+                    from_ns,
+                    until_ns,
+                    user,
+                    comment,
+                })
             })
             .collect()
     }

@@ -44,18 +44,21 @@ fn state(dir: &std::path::Path) -> AppState {
     }
     store.append(&[Record::SiteTracks(rows)]).unwrap();
     let alert = Alert {
+        kind: sitetrack_site::AlertKind::Proximity,
         track_id: 1,
-        robot_id: Id::parse("robot-1").unwrap(),
+        robot_id: Some(Id::parse("robot-1").unwrap()),
+        zone_id: None,
         started_ns: T0,
         ended_ns: None,
-        min_distance_m: 1.2,
+        min_distance_m: Some(1.2),
         position: [1.0, 1.0],
         end_reason: None,
     };
     let ended = Alert { track_id: 2, ended_ns: Some(T0 + 5_000_000_000), started_ns: T0 + 1_000_000_000, ..alert.clone() };
     store.append(&[Record::Alert(alert.clone()), Record::Alert(ended)]).unwrap();
+    let live_alert = site_server::StoredAlert { alert, acknowledged: None, resolved: None };
     let live =
-        LiveSnapshot { tracks: vec![track(1, T0, &["robot-1"]), track(3, T0, &["robot-2"])], robots: Vec::new(), alerts: vec![alert] };
+        LiveSnapshot { tracks: vec![track(1, T0, &["robot-1"]), track(3, T0, &["robot-2"])], robots: Vec::new(), alerts: vec![live_alert] };
     AppState {
         site_id: Id::parse("demo").unwrap(),
         live: Arc::new(RwLock::new(live)),
@@ -70,6 +73,7 @@ fn state(dir: &std::path::Path) -> AppState {
         auth: Arc::new(site_server::auth::Auth::new(Id::parse("demo").unwrap(), false, store, std::time::Duration::from_secs(5))),
         limits: Arc::new(site_server::api::HttpLimits::new(&site_server::HttpConfig::default(), "127.0.0.1:8080".parse().unwrap())),
         control: None,
+        zone_changes: Arc::default(),
     }
 }
 

@@ -1,6 +1,7 @@
 // The dashboard in real headless Chromium (Debian's /usr/bin/chromium) against a running
 // `site-server demo`: robots and a person on the map, the table, the time bar loading
-// history, a worker's details, the heatmap, a proximity alert, CSV export, a stopped
+// history, a worker's details, the heatmap, a proximity alert, a zone drawn in the UI and
+// the intrusion it raises acknowledged, CSV export, a stopped
 // robot turning offline; then frame times with 20 robots at 10 Hz. Saves screenshots
 // and the measured figures under $ARTIFACT_DIR (default tests/browser/artifacts).
 //
@@ -209,6 +210,43 @@ try {
   const apiAlerts = await (await demo.authed("/api/v1/alerts")).json();
   assert.ok(apiAlerts.length >= 1, "alerts served by the API");
   results.first_alert = apiAlerts[apiAlerts.length - 1];
+
+  // A zone drawn in the UI: Draw zone, its corners clicked on the map, Save. An exclusion
+  // zone over the corridor with a 1 s dwell; it shows on the map.
+  await page.evaluate(() => { window.sitetrack.view = { cx: 5.25, cy: 5.25, scale: 20 }; });
+  await page.click("#zone-draw");
+  const corners = [[-1, -1], [11.5, -1], [11.5, 11.5], [-1, 11.5]];
+  const mapAt = await page.locator("#map").boundingBox();
+  for (const [x, y] of corners) {
+    const [sx, sy] = await page.evaluate(([x, y]) => window.sitetrack.toScreen(x, y), [x, y]);
+    await page.mouse.click(mapAt.x + sx, mapAt.y + sy);
+  }
+  const typed = (await page.inputValue("#zone-corners")).trim().split("\n").map((l) => l.split(",").map(Number));
+  assert.equal(typed.length, 4, `corners: ${typed}`);
+  typed.forEach(([x, y], i) => assert.ok(Math.hypot(x - corners[i][0], y - corners[i][1]) < 0.1, `corner ${i}: ${typed[i]}`));
+  await page.fill("#zone-name", "slab edge");
+  await page.selectOption("#zone-kind", "exclusion");
+  await page.fill("#zone-dwell", "1");
+  await page.click("#zone-save");
+  await page.waitForFunction(() => (document.getElementById("zone-status").dataset.saved || "").startsWith("zone-"), null, { timeout: 10000 });
+  await page.waitForSelector('#map[data-zones="1"]', { timeout: 5000 });
+  await page.waitForSelector('#zones li[data-kind="exclusion"]', { timeout: 5000 });
+  // A worker walking in it raises an intrusion; acknowledging it in the UI stores it
+  // with the token's user and the comment.
+  const intrusion = '#alerts li.active[data-kind="intrusion"]';
+  await page.waitForSelector(intrusion, { timeout: 60000 });
+  const intrusionId = await page.getAttribute(intrusion, "data-id");
+  await page.click(`#alerts li[data-id="${intrusionId}"] button.acknowledge`);
+  await page.waitForSelector("#alert-action[open]", { timeout: 5000 });
+  await page.fill("#alert-action-comment", "on my way to the slab edge");
+  await page.click("#alert-action-submit");
+  await page.waitForSelector(`#alerts li[data-id="${intrusionId}"][data-state="acknowledged"]`, { timeout: 10000 });
+  const acked = (await (await demo.authed(`/api/v1/alerts?kind=intrusion&state=acknowledged`)).json()).find((a) => a.id === intrusionId);
+  assert.ok(acked, "the acknowledgement is stored");
+  assert.equal(acked.acknowledged.by, "demo-admin");
+  assert.equal(acked.acknowledged.comment, "on my way to the slab edge");
+  results.intrusion = acked;
+  await page.click("#fit");
 
   // Heatmap of the last 5 minutes.
   await page.selectOption("#heatmap-range", "300");

@@ -5,13 +5,13 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::params::rfc3339;
-use crate::store::{AlertAction, StoredAlert};
-use sitetrack_proto::Id;
-use sitetrack_site::{Shift, Weekday, Zone, ZoneKind};
 use crate::fusion::SiteTrack;
 use crate::ingest::RobotView;
 use crate::metrics::Metrics;
 use crate::store::SafetyRecord;
+use crate::store::{AlertAction, StoredAlert};
+use sitetrack_proto::Id;
+use sitetrack_site::{Shift, Weekday, Zone, ZoneKind};
 
 /// A fused site-level track.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -496,11 +496,7 @@ pub struct ZoneSpecJson {
 impl ZoneSpecJson {
     /// The zone, checked.
     pub fn to_zone(&self, id: Id) -> Result<Zone, String> {
-        let schedule = self
-            .schedule
-            .iter()
-            .map(|s| Shift::parse(s.days.clone(), &s.start, &s.end))
-            .collect::<Result<Vec<_>, _>>()?;
+        let schedule = self.schedule.iter().map(|s| Shift::parse(s.days.clone(), &s.start, &s.end)).collect::<Result<Vec<_>, _>>()?;
         Zone::new(id, &self.name, self.kind, self.polygon.clone(), self.dwell_s, self.robot_distance_m, schedule)
     }
 }

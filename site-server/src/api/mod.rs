@@ -29,10 +29,10 @@ use utoipa::OpenApi;
 pub use guard::{Access, HttpLimits};
 pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
-    AlertActionJson, AlertCommentJson, AlertJson, MuteJson, ShiftJson, ZoneJson, ZoneSpecJson, HealthJson, HeatmapJson, LiveTracksJson, OffsetJson, PlanImageJson, PlanImagePointJson, PlanImageUploadJson, PoseJson,
-    ProbeJson, RobotJson, RobotPoseJson, RobotPosesJson, RobotTransformJson, RunTransformJson, SafetyChangeJson, SafetyJson,
-    SafetyReportJson, SafetyRobotJson, SitePlanJson, SiteTrackJson, TrackPageJson, TrajectoryJson, TransformJson, robot_json,
-    safety_report,
+    AlertActionJson, AlertCommentJson, AlertJson, HealthJson, HeatmapJson, LiveTracksJson, MuteJson, OffsetJson, PlanImageJson,
+    PlanImagePointJson, PlanImageUploadJson, PoseJson, ProbeJson, RobotJson, RobotPoseJson, RobotPosesJson, RobotTransformJson,
+    RunTransformJson, SafetyChangeJson, SafetyJson, SafetyReportJson, SafetyRobotJson, ShiftJson, SitePlanJson, SiteTrackJson,
+    TrackPageJson, TrajectoryJson, TransformJson, ZoneJson, ZoneSpecJson, robot_json, safety_report,
 };
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};

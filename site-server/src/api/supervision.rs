@@ -195,7 +195,11 @@ pub(super) async fn mute_zone(
 #[utoipa::path(delete, path = "/api/v1/zones/{id}/mute", params(("id" = String, Path, description = "zone id")),
     responses((status = 200, body = ZoneJson), (status = 404, body = ProblemBody, content_type = "application/problem+json")))]
 /// Ends zone `id`'s mute (`operate`).
-pub(super) async fn unmute_zone(State(s): State<AppState>, principal: Who, ApiPath(id): ApiPath<String>) -> Result<Json<ZoneJson>, Problem> {
+pub(super) async fn unmute_zone(
+    State(s): State<AppState>,
+    principal: Who,
+    ApiPath(id): ApiPath<String>,
+) -> Result<Json<ZoneJson>, Problem> {
     mute(&s, &id, principal, 0.0, "unmuted".into()).await
 }
 
