@@ -11,7 +11,8 @@ use libfuzzer_sys::fuzz_target;
 use nalgebra::{Isometry2, Vector2};
 use sitetrack_proto::{self as wire, Id};
 use sitetrack_site::{
-    Accepted, AlertConfig, Ingest, IngestConfig, IngestSetup, Metrics, ProximityMonitor, ResumeState, SiteFusionConfig, SiteTrack,
+    Accepted, AlertConfig, Ingest, IngestConfig, IngestSetup, LocalTime, Metrics, ProximityMonitor, ResumeState, Shift, SiteFusionConfig,
+    SiteTrack, Weekday, Zone, ZoneConfig, ZoneKind, ZoneMonitor,
 };
 
 /// Reads numbers off the input; zeros once it is used up.
@@ -130,6 +131,18 @@ fuzz_target!(|data: &[u8]| {
     };
     let mut ingest = Ingest::new(&setup, &ResumeState::default(), Arc::new(Metrics::default()));
     let mut alerts = ProximityMonitor::new(AlertConfig::default());
+    // An exclusion zone with robot proximity around the site's origin, and one that is
+    // never on shift, beside the proximity alerts.
+    let mut zones = ZoneMonitor::new(&ZoneConfig::default(), 0.3);
+    let square = vec![[-20.0, -20.0], [20.0, -20.0], [20.0, 20.0], [-20.0, 20.0]];
+    let never = Shift::parse(vec![Weekday::Sun], "03:00", "03:01").expect("a shift");
+    zones.set_zones(
+        vec![
+            Zone::new(id("pit"), "pit", ZoneKind::Exclusion, square.clone(), 0.5, Some(3.0), vec![]).expect("a zone"),
+            Zone::new(id("bay"), "bay", ZoneKind::WorkArea, square, 0.0, Some(2.0), vec![never.clone()]).expect("a zone"),
+        ],
+        0,
+    );
     let mut now_ns: i64 = 1_700_000_000_000_000_000;
     let mut b = Bytes(data);
     for _ in 0..64 {
@@ -188,9 +201,19 @@ fuzz_target!(|data: &[u8]| {
                 assert!(record.pose_site.iter().all(|v| v.is_finite()));
                 let robots: Vec<(Id, [f64; 2])> =
                     ingest.robots().into_iter().filter_map(|r| r.pose_site.map(|p| (r.robot_id, [p[0], p[1]]))).collect();
-                for change in alerts.update(record.stamp_ns, &ingest.tracks(), &robots) {
+                let tracks = ingest.tracks();
+                let local = LocalTime { weekday: Weekday::from_monday(usize::from(op % 7)), minute: b.u16() % 1440 };
+                let changes = alerts.update(record.stamp_ns, &tracks, &robots).into_iter().chain(zones.update(
+                    record.stamp_ns,
+                    local,
+                    &tracks,
+                    &robots,
+                ));
+                for change in changes {
                     let (sitetrack_site::AlertChange::Started(a) | sitetrack_site::AlertChange::Ended(a)) = change;
-                    assert!(a.min_distance_m.is_finite() && a.position.iter().all(|v| v.is_finite()), "{a:?}");
+                    assert!(a.min_distance_m.is_none_or(f64::is_finite) && a.position.iter().all(|v| v.is_finite()), "{a:?}");
+                    let off_shift = !never.covers(local) && a.ended_ns.is_none();
+                    assert!(!(off_shift && a.zone_id.as_ref().map(Id::as_str) == Some("bay")), "a zone off shift raised {a:?}");
                 }
             }
             Ok(Accepted::Late { record }) => {
