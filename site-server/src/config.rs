@@ -42,6 +42,8 @@ pub struct ServerConfig {
     pub alerts: crate::alerts::AlertConfig,
     /// Zones (exclusion, caution, work areas; set over the API) and their schedules.
     pub zones: sitetrack_site::ZoneConfig,
+    /// Outgoing webhooks for alert events.
+    pub webhooks: WebhooksConfig,
     /// Per robot: where its SLAM map frame sits in the site frame.
     pub robots: BTreeMap<String, RobotConfig>,
 }
@@ -62,6 +64,7 @@ impl Default for ServerConfig {
             store: StoreConfig::default(),
             alerts: crate::alerts::AlertConfig::default(),
             zones: sitetrack_site::ZoneConfig::default(),
+            webhooks: WebhooksConfig::default(),
             robots: BTreeMap::new(),
         }
     }
@@ -236,6 +239,61 @@ impl ServerZenohConfig {
     }
 }
 
+/// Outgoing webhooks: every alert event (`alert.started`, `alert.ended`,
+/// `alert.acknowledged`, `alert.resolved`) is POSTed as JSON to each hook, signed, kept in
+/// the store until delivered, retried with exponential back-off.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WebhooksConfig {
+    /// The receivers (none by default).
+    pub hooks: Vec<WebhookConfig>,
+    /// Attempts per event and hook before it is given up (and counted).
+    pub max_attempts: u32,
+    /// The first retry waits this long; each next one twice as long, ms.
+    pub backoff_initial_ms: u64,
+    /// No wait between attempts is longer than this, ms.
+    pub backoff_max_ms: u64,
+    /// A delivery (connect, TLS, request, status line) taking longer fails, ms.
+    pub timeout_ms: u64,
+}
+
+impl Default for WebhooksConfig {
+    fn default() -> Self {
+        Self { hooks: Vec::new(), max_attempts: 10, backoff_initial_ms: 1000, backoff_max_ms: 300_000, timeout_ms: 5000 }
+    }
+}
+
+/// One webhook receiver.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WebhookConfig {
+    /// Where events are POSTed: `https://host[:port]/path`, or `http://` to a loopback
+    /// address only (an event names workers and places).
+    pub url: String,
+    /// A file holding the HMAC-SHA256 key (its bytes, trailing whitespace dropped): the
+    /// `X-Sitetrack-Signature` header is `sha256=` and the hex HMAC of
+    /// `{X-Sitetrack-Timestamp}.{body}`.
+    pub secret_file: PathBuf,
+    /// CA certificates (PEM) that https receivers are checked against; default the
+    /// system's bundle (`/etc/ssl/certs/ca-certificates.crt`).
+    #[serde(default)]
+    pub ca_file: Option<PathBuf>,
+}
+
+impl WebhooksConfig {
+    fn validate(&self) -> Result<(), ConfigError> {
+        if self.max_attempts == 0 || self.backoff_initial_ms == 0 || self.backoff_max_ms < self.backoff_initial_ms || self.timeout_ms == 0 {
+            return Err(ConfigError::Invalid(
+                "webhooks: max_attempts, backoff_initial_ms and timeout_ms must be > 0, backoff_max_ms >= backoff_initial_ms".into(),
+            ));
+        }
+        for h in &self.hooks {
+            crate::webhooks::Target::parse(&h.url).map_err(|e| ConfigError::Invalid(format!("webhooks.hooks url {:?}: {e}", h.url)))?;
+        }
+        Ok(())
+    }
+}
+
 /// The SQLite writer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -394,6 +452,7 @@ impl ServerConfig {
         }
         self.calibration.validate().map_err(ConfigError::Invalid)?;
         self.time_zone()?;
+        self.webhooks.validate()?;
         let listen = self.http_listen.parse().map_err(|_| ConfigError::Invalid("http_listen".into()))?;
         self.http.validate(&listen)
     }

@@ -23,9 +23,11 @@ mod server;
 #[cfg(feature = "demo")]
 pub mod site_eval;
 mod store;
+pub mod webhooks;
 
 pub use config::{
     ConfigError, HttpConfig, HttpTlsConfig, IngestConfig, RobotConfig, ServerConfig, ServerZenohConfig, SiteFusionConfig, StoreConfig,
+    WebhookConfig, WebhooksConfig,
 };
 pub use server::{Server, TracksEvent};
 pub use sitetrack_site::{
@@ -36,5 +38,5 @@ pub use sitetrack_site::{CalibrationConfig, OffsetEstimate};
 pub use sitetrack_site::{alerts, calibration, fusion, ingest, metrics, zones};
 pub use store::{
     ActionKind, AlertAction, AlertQuery, AlertState, FrameRecord, HistoryQuery, MuteRecord, ObservationRecord, Record, ResumeState,
-    SqliteStore, Store, StoreError, StoredAlert, StoredTrack, ZoneRecord,
+    SqliteStore, Store, StoreError, StoredAlert, StoredTrack, WebhookDelivery, WebhookOutcome, ZoneRecord,
 };

@@ -314,6 +314,8 @@ impl Server {
 
         // Ingest task.
         let (control_tx, mut control_rx) = mpsc::channel::<api::Control>(16);
+        let webhooks = crate::webhooks::start(&config.webhooks, site.as_str(), store.clone(), Arc::new(WallClock), stop_rx.clone())?
+            .map(|(outbox, _task)| outbox);
         let stale_after = config.ingest.stale_after();
         let ingest_task = {
             let metrics = metrics.clone();
@@ -324,6 +326,7 @@ impl Server {
                 ingest,
                 monitor: ProximityMonitor::new(config.alerts.clone()),
                 zones,
+                webhooks: webhooks.clone(),
                 time_zone: config.time_zone()?,
                 to_writer,
                 live: live.clone(),
@@ -390,6 +393,7 @@ impl Server {
             limits: Arc::new(api::HttpLimits::new(&config.http, http_addr)),
             control: Some(control_tx),
             zone_changes: Arc::default(),
+            webhooks,
         };
         let http = {
             let app = api::with_fallback(api::routes(state.clone()).merge(extra), state);
@@ -466,6 +470,8 @@ struct IngestTask {
     ingest: Ingest,
     monitor: ProximityMonitor,
     zones: ZoneMonitor,
+    /// Alert events to the webhooks.
+    webhooks: Option<crate::webhooks::Outbox>,
     /// The site's time zone, for the zones' schedules.
     time_zone: jiff::tz::TimeZone,
     to_writer: mpsc::Sender<(Instant, Record)>,
@@ -765,6 +771,13 @@ impl IngestTask {
         };
         for a in ended {
             let json = AlertJson::from(&a);
+            if let Some(hooks) = &self.webhooks {
+                let (kind, at) = match a.alert.ended_ns {
+                    Some(t) => ("ended", t),
+                    None => ("started", a.alert.started_ns),
+                };
+                hooks.send(kind, &json, &api::rfc3339(at));
+            }
             self.store(arrived, Record::Alert(a.alert)).await;
             self.broadcast("alert", &json);
         }

@@ -147,6 +147,13 @@ pub trait Store: Send + Sync {
     fn put_mute(&self, mute: &MuteRecord) -> Result<(), StoreError>;
     /// Each zone's latest mute, by zone id.
     fn mutes(&self) -> Result<Vec<MuteRecord>, StoreError>;
+    /// Queues each `(event id, body)` for each hook `url`, due now; an event already
+    /// queued for a hook is not queued again. Returns the rows added.
+    fn enqueue_webhooks(&self, events: &[(String, String)], urls: &[String], now_ns: i64) -> Result<u64, StoreError>;
+    /// Undelivered webhook rows due by `now_ns`, oldest first, at most `limit`.
+    fn due_webhooks(&self, now_ns: i64, limit: usize) -> Result<Vec<WebhookDelivery>, StoreError>;
+    /// Records an attempt's outcome.
+    fn webhook_attempt(&self, event_id: &str, url: &str, outcome: &WebhookOutcome) -> Result<(), StoreError>;
     /// Site-track updates per cell of `cell_m` in a time range: `(ix, iy, count)` with
     /// cell `(ix, iy)` covering `[ix * cell_m, (ix + 1) * cell_m)` and likewise in y.
     fn heatmap(&self, from_ns: i64, to_ns: i64, label: Option<Label>, cell_m: f64) -> Result<Vec<(i64, i64, u64)>, StoreError>;
@@ -336,6 +343,41 @@ pub struct MuteRecord {
     pub comment: String,
 }
 
+/// An event waiting for a webhook.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WebhookDelivery {
+    /// The event's id.
+    pub event_id: String,
+    /// The hook.
+    pub url: String,
+    /// The JSON body.
+    pub body: String,
+    /// Attempts so far.
+    pub attempts: u32,
+}
+
+/// How a webhook attempt went.
+#[derive(Debug, Clone, PartialEq)]
+pub enum WebhookOutcome {
+    /// The receiver took it (2xx).
+    Delivered {
+        /// When, ns.
+        at_ns: i64,
+    },
+    /// Failed; try again at `next_ns`.
+    Retry {
+        /// When, ns.
+        next_ns: i64,
+        /// Why it failed.
+        error: String,
+    },
+    /// Failed the last allowed time.
+    GaveUp {
+        /// Why it failed.
+        error: String,
+    },
+}
+
 /// A robot's pose as its frames stored it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StoredPose {
@@ -360,7 +402,8 @@ pub struct SqliteStore {
 const MIGRATIONS: [&str; 8] =
     [SCHEMA, TOKENS, ROBOT_STAMPS, CRASH_CONSISTENCY, SAFETY, TRANSFORMS_AND_MERGES, SITE_PLAN, ZONES_AND_WORKFLOW];
 
-/// Zones and their mutes; alerts of every kind under an id, and what people did to them.
+/// Zones and their mutes; alerts of every kind under an id, what people did to them, and
+/// the webhooks' outbox.
 /// The alerts before it are proximity alerts and keep their (track, robot, start).
 const ZONES_AND_WORKFLOW: &str = "
 CREATE TABLE alerts_by_id (
@@ -385,6 +428,13 @@ CREATE TABLE zone_mutes (
     zone_id TEXT NOT NULL, from_ns INTEGER NOT NULL, until_ns INTEGER NOT NULL, user_name TEXT NOT NULL, comment TEXT NOT NULL,
     PRIMARY KEY (zone_id, from_ns)
 ) WITHOUT ROWID;
+CREATE TABLE webhook_outbox (
+    event_id TEXT NOT NULL, url TEXT NOT NULL, body TEXT NOT NULL, created_ns INTEGER NOT NULL,
+    attempts INTEGER NOT NULL DEFAULT 0, next_ns INTEGER NOT NULL, delivered_ns INTEGER, given_up INTEGER NOT NULL DEFAULT 0,
+    last_error TEXT,
+    PRIMARY KEY (event_id, url)
+) WITHOUT ROWID;
+CREATE INDEX webhook_due ON webhook_outbox (next_ns) WHERE delivered_ns IS NULL AND given_up = 0;
 ";
 
 /// The site plan and its image: one row each, replaced by each PUT; retention leaves them.
@@ -805,6 +855,8 @@ impl Store for SqliteStore {
         // are never older than it).
         n += conn.execute("DELETE FROM alert_actions WHERE at_ns < ?1 AND alert_id NOT IN (SELECT id FROM alerts)", [stamp_ns])? as u64;
         n += conn.execute("DELETE FROM zone_mutes WHERE until_ns < ?1", [stamp_ns])? as u64;
+        n += conn.execute("DELETE FROM webhook_outbox WHERE created_ns < ?1 AND (delivered_ns IS NOT NULL OR given_up = 1)", [stamp_ns])?
+            as u64;
         Ok(n)
     }
 
@@ -1073,6 +1125,59 @@ impl Store for SqliteStore {
             "INSERT OR REPLACE INTO zone_mutes (zone_id, from_ns, until_ns, user_name, comment) VALUES (?1, ?2, ?3, ?4, ?5)",
             params![m.zone_id.as_str(), m.from_ns, m.until_ns, m.user, m.comment],
         )?;
+        Ok(())
+    }
+
+    fn enqueue_webhooks(&self, events: &[(String, String)], urls: &[String], now_ns: i64) -> Result<u64, StoreError> {
+        let mut conn = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+        let tx = conn.transaction()?;
+        let mut n = 0;
+        {
+            let mut add = tx.prepare_cached(
+                "INSERT OR IGNORE INTO webhook_outbox (event_id, url, body, created_ns, next_ns) VALUES (?1, ?2, ?3, ?4, ?4)",
+            )?;
+            for (id, body) in events {
+                for url in urls {
+                    n += add.execute(params![id, url, body, now_ns])? as u64;
+                }
+            }
+        }
+        tx.commit()?;
+        Ok(n)
+    }
+
+    fn due_webhooks(&self, now_ns: i64, limit: usize) -> Result<Vec<WebhookDelivery>, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached(
+            "SELECT event_id, url, body, attempts FROM webhook_outbox
+             WHERE delivered_ns IS NULL AND given_up = 0 AND next_ns <= ?1 ORDER BY next_ns, created_ns LIMIT ?2",
+        )?;
+        let rows = stmt.query_map(params![now_ns, i64::try_from(limit).unwrap_or(i64::MAX)], |r| {
+            Ok(WebhookDelivery { event_id: r.get(0)?, url: r.get(1)?, body: r.get(2)?, attempts: r.get(3)? })
+        })?;
+        Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    fn webhook_attempt(&self, event_id: &str, url: &str, outcome: &WebhookOutcome) -> Result<(), StoreError> {
+        let conn = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+        let (sql, value, error): (&str, Option<i64>, Option<&str>) = match outcome {
+            WebhookOutcome::Delivered { at_ns } => (
+                "UPDATE webhook_outbox SET attempts = attempts + 1, delivered_ns = ?3, last_error = ?4 WHERE event_id = ?1 AND url = ?2",
+                Some(*at_ns),
+                None,
+            ),
+            WebhookOutcome::Retry { next_ns, error } => (
+                "UPDATE webhook_outbox SET attempts = attempts + 1, next_ns = ?3, last_error = ?4 WHERE event_id = ?1 AND url = ?2",
+                Some(*next_ns),
+                Some(error),
+            ),
+            WebhookOutcome::GaveUp { error } => (
+                "UPDATE webhook_outbox SET attempts = attempts + 1, given_up = 1, delivered_ns = ?3, last_error = ?4 WHERE event_id = ?1 AND url = ?2",
+                None,
+                Some(error),
+            ),
+        };
+        conn.execute(sql, params![event_id, url, value, error])?;
         Ok(())
     }
 
@@ -1487,6 +1592,30 @@ mod tests {
         s.put_mute(&mute).unwrap();
         s.put_mute(&MuteRecord { from_ns: 50, until_ns: 50, ..mute.clone() }).unwrap();
         assert_eq!(s.mutes().unwrap(), vec![MuteRecord { from_ns: 50, until_ns: 50, ..mute }], "the latest mute per zone");
+    }
+
+    #[test]
+    fn webhook_events_are_queued_once_per_hook_and_retried_until_delivered_or_given_up() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::open(dir.path()).unwrap();
+        let urls = ["http://127.0.0.1:1/a".to_string(), "http://127.0.0.1:1/b".to_string()];
+        let events = [("e1".to_string(), "{}".to_string()), ("e2".to_string(), "{}".to_string())];
+        assert_eq!(s.enqueue_webhooks(&events, &urls, 10).unwrap(), 4);
+        assert_eq!(s.enqueue_webhooks(&events[..1], &urls, 20).unwrap(), 0, "an event is queued once");
+        assert_eq!(s.due_webhooks(9, 10).unwrap().len(), 0);
+        let due = s.due_webhooks(10, 10).unwrap();
+        assert_eq!(due.len(), 4);
+        s.webhook_attempt("e1", &urls[0], &WebhookOutcome::Delivered { at_ns: 11 }).unwrap();
+        s.webhook_attempt("e1", &urls[1], &WebhookOutcome::Retry { next_ns: 100, error: "HTTP 503".into() }).unwrap();
+        s.webhook_attempt("e2", &urls[0], &WebhookOutcome::GaveUp { error: "HTTP 500".into() }).unwrap();
+        let due = s.due_webhooks(99, 10).unwrap();
+        assert_eq!(due.iter().map(|d| (d.event_id.as_str(), d.url.as_str())).collect::<Vec<_>>(), [("e2", urls[1].as_str())]);
+        let later = s.due_webhooks(100, 10).unwrap();
+        assert_eq!(later.len(), 2);
+        assert!(later.iter().any(|d| d.event_id == "e1" && d.attempts == 1));
+        // Retention takes what is done (delivered, given up), never what waits.
+        s.purge_before(1000).unwrap();
+        assert_eq!(s.due_webhooks(i64::MAX, 10).unwrap().len(), 2);
     }
 
     #[test]

@@ -74,6 +74,7 @@ fn state(dir: &std::path::Path) -> AppState {
         limits: Arc::new(site_server::api::HttpLimits::new(&site_server::HttpConfig::default(), "127.0.0.1:8080".parse().unwrap())),
         control: None,
         zone_changes: Arc::default(),
+        webhooks: None,
     }
 }
 

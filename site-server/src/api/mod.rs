@@ -97,6 +97,8 @@ pub struct AppState {
     pub control: Option<tokio::sync::mpsc::Sender<Control>>,
     /// Held while zones change, so the ingest task gets the sets in the order stored.
     pub zone_changes: Arc<tokio::sync::Mutex<()>>,
+    /// Alert events to the webhooks (none configured: None).
+    pub webhooks: Option<crate::webhooks::Outbox>,
 }
 
 /// What the API asks of the ingest task.

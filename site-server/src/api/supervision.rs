@@ -241,6 +241,9 @@ async fn act(
         slot(a);
     }
     let json = AlertJson::from(&current);
+    if let Some(hooks) = &s.webhooks {
+        hooks.send(if kind == ActionKind::Acknowledge { "acknowledged" } else { "resolved" }, &json, &rfc3339(action.at_ns));
+    }
     if let Ok(data) = serde_json::to_string(&json) {
         let _ = s.events.send(LiveMessage { event: "alert", data: data.into(), changes: None });
     }
