@@ -44,6 +44,8 @@ pub struct ServerConfig {
     pub zones: sitetrack_site::ZoneConfig,
     /// Outgoing webhooks for alert events.
     pub webhooks: WebhooksConfig,
+    /// Shift and day reports (`/api/v1/reports`).
+    pub reports: crate::reports::ReportConfig,
     /// Per robot: where its SLAM map frame sits in the site frame.
     pub robots: BTreeMap<String, RobotConfig>,
 }
@@ -65,6 +67,7 @@ impl Default for ServerConfig {
             alerts: crate::alerts::AlertConfig::default(),
             zones: sitetrack_site::ZoneConfig::default(),
             webhooks: WebhooksConfig::default(),
+            reports: crate::reports::ReportConfig::default(),
             robots: BTreeMap::new(),
         }
     }
@@ -446,6 +449,18 @@ impl ServerConfig {
             ),
             (self.http_listen.parse::<std::net::SocketAddr>().is_ok(), "http_listen must be an address such as 127.0.0.1:8080"),
             (self.zones.clear_margin_m.is_finite() && self.zones.clear_margin_m >= 0.0, "zones.clear_margin_m must be >= 0"),
+            (
+                [
+                    self.reports.near_miss_m,
+                    self.reports.gap_s,
+                    self.reports.coverage_step_s,
+                    self.reports.coverage_cell_m,
+                    self.reports.max_range_hours,
+                ]
+                .iter()
+                .all(|v| v.is_finite() && *v > 0.0),
+                "reports: near_miss_m, gap_s, coverage_step_s, coverage_cell_m and max_range_hours must be > 0",
+            ),
         ];
         if let Some((_, reason)) = checks.iter().find(|(ok, _)| !ok) {
             return Err(ConfigError::Invalid((*reason).into()));

@@ -19,6 +19,7 @@ pub mod demo;
 pub mod health;
 mod http;
 pub mod plan;
+pub mod reports;
 mod server;
 #[cfg(feature = "demo")]
 pub mod site_eval;

@@ -390,7 +390,7 @@ impl Server {
             shutdown: stop_rx.clone(),
             health: health.clone(),
             auth: Arc::new(crate::auth::Auth::new(site.clone(), config.http.require_tokens, store.clone(), config.http.tokens_reload())),
-            limits: Arc::new(api::HttpLimits::new(&config.http, http_addr)),
+            limits: Arc::new(api::HttpLimits { reports: config.reports.clone(), ..api::HttpLimits::new(&config.http, http_addr) }),
             control: Some(control_tx),
             zone_changes: Arc::default(),
             webhooks,

@@ -154,6 +154,10 @@ pub trait Store: Send + Sync {
     fn due_webhooks(&self, now_ns: i64, limit: usize) -> Result<Vec<WebhookDelivery>, StoreError>;
     /// Records an attempt's outcome.
     fn webhook_attempt(&self, event_id: &str, url: &str, outcome: &WebhookOutcome) -> Result<(), StoreError>;
+    /// Person site-track updates stamped in `[from_ns, to_ns]`, by track then stamp.
+    fn person_updates(&self, from_ns: i64, to_ns: i64) -> Result<Vec<crate::reports::PersonUpdate>, StoreError>;
+    /// Robots' frame positions stamped in `[from_ns, to_ns]`, by robot then stamp.
+    fn robot_fixes(&self, from_ns: i64, to_ns: i64) -> Result<Vec<crate::reports::RobotFix>, StoreError>;
     /// Site-track updates per cell of `cell_m` in a time range: `(ix, iy, count)` with
     /// cell `(ix, iy)` covering `[ix * cell_m, (ix + 1) * cell_m)` and likewise in y.
     fn heatmap(&self, from_ns: i64, to_ns: i64, label: Option<Label>, cell_m: f64) -> Result<Vec<(i64, i64, u64)>, StoreError>;
@@ -1179,6 +1183,42 @@ impl Store for SqliteStore {
         };
         conn.execute(sql, params![event_id, url, value, error])?;
         Ok(())
+    }
+
+    fn person_updates(&self, from_ns: i64, to_ns: i64) -> Result<Vec<crate::reports::PersonUpdate>, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached(
+            "SELECT track_id, stamp_ns, x, y, vx, vy FROM site_tracks
+             WHERE stamp_ns >= ?1 AND stamp_ns <= ?2 AND label = 'person' ORDER BY track_id, stamp_ns, row",
+        )?;
+        let rows = stmt.query_map(params![from_ns, to_ns], |r| {
+            Ok(crate::reports::PersonUpdate {
+                track_id: r.get::<_, i64>(0)? as u64,
+                stamp_ns: r.get(1)?,
+                position: [r.get(2)?, r.get(3)?],
+                velocity: [r.get(4)?, r.get(5)?],
+            })
+        })?;
+        Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    fn robot_fixes(&self, from_ns: i64, to_ns: i64) -> Result<Vec<crate::reports::RobotFix>, StoreError> {
+        let conn = self.reader();
+        let mut stmt = conn.prepare_cached(
+            "SELECT robot_id, stamp_ns, x, y FROM frames WHERE stamp_ns >= ?1 AND stamp_ns <= ?2 ORDER BY robot_id, stamp_ns, run_id, seq",
+        )?;
+        let rows = stmt
+            .query_map(params![from_ns, to_ns], |r| Ok((r.get::<_, String>(0)?, r.get(1)?, [r.get(2)?, r.get(3)?])))?
+            .collect::<Result<Vec<(String, i64, [f64; 2])>, _>>()?;
+        rows.into_iter()
+            .map(|(robot, stamp_ns, position)| {
+                Ok(crate::reports::RobotFix {
+                    robot_id: Id::parse(&robot).ok_or(StoreError::Corrupt("frames.robot_id"))?,
+                    stamp_ns,
+                    position,
+                })
+            })
+            .collect()
     }
 
     fn mutes(&self) -> Result<Vec<MuteRecord>, StoreError> {

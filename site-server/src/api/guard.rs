@@ -42,6 +42,8 @@ pub struct HttpLimits {
     pub plan_max_vertices: usize,
     /// The dashboard's monitored range around each online robot, metres.
     pub monitored_range_m: f64,
+    /// Report settings (`[reports]`; the defaults until the server sets them).
+    pub reports: crate::reports::ReportConfig,
 }
 
 impl HttpLimits {
@@ -55,6 +57,7 @@ impl HttpLimits {
             export_max_rows: http.export_max_rows,
             plan_max_vertices: http.plan_max_vertices,
             monitored_range_m: http.monitored_range_m,
+            reports: crate::reports::ReportConfig::default(),
         }
     }
 

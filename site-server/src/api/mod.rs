@@ -13,6 +13,7 @@ mod handlers;
 mod json;
 mod params;
 mod problem;
+mod reports;
 mod stream;
 mod supervision;
 
@@ -36,6 +37,7 @@ pub use json::{
 };
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};
+pub use reports::ReportJson;
 pub use stream::SnapshotJson;
 pub use supervision::load_zones;
 
@@ -212,6 +214,9 @@ fn api_routes() -> Routes {
         .route(Method::GET, "/api/v1/alerts", Access::Needs(Scope::Read), get(handlers::alerts))
         .route(Method::POST, "/api/v1/alerts/{id}/acknowledge", Access::Needs(Scope::Operate), post(supervision::acknowledge_alert))
         .route(Method::POST, "/api/v1/alerts/{id}/resolve", Access::Needs(Scope::Operate), post(supervision::resolve_alert))
+        .route(Method::GET, "/api/v1/reports", Access::Needs(Scope::Read), get(reports::report_json))
+        .route(Method::GET, "/api/v1/reports.csv", Access::Needs(Scope::Export), get(reports::report_csv))
+        .route(Method::GET, "/api/v1/reports.html", Access::Needs(Scope::Read), get(reports::report_html))
         .route(Method::GET, "/api/v1/zones", Access::Needs(Scope::Read), get(supervision::zones))
         .route(Method::POST, "/api/v1/zones", Access::Needs(Scope::Admin), post(supervision::create_zone))
         .route(Method::PUT, "/api/v1/zones/{id}", Access::Needs(Scope::Admin), put(supervision::put_zone))
@@ -248,6 +253,9 @@ fn api_routes() -> Routes {
         supervision::acknowledge_alert,
         supervision::resolve_alert,
         supervision::zones,
+        reports::report_json,
+        reports::report_csv,
+        reports::report_html,
         supervision::create_zone,
         supervision::put_zone,
         supervision::delete_zone,
@@ -276,6 +284,10 @@ fn api_routes() -> Routes {
         ZoneSpecJson,
         ShiftJson,
         MuteJson,
+        reports::ReportJson,
+        reports::ZoneExposureJson,
+        reports::CoverageJson,
+        reports::AlertCountsJson,
         HeatmapJson,
         SnapshotJson,
         SafetyJson,
