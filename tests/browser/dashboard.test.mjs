@@ -1,7 +1,7 @@
 // The dashboard in real headless Chromium (Debian's /usr/bin/chromium) against a running
 // `site-server demo`: robots and a person on the map, the table, the time bar loading
 // history, a worker's details, the heatmap, a proximity alert, a zone drawn in the UI and
-// the intrusion it raises acknowledged, CSV export, a stopped
+// the intrusion it raises acknowledged, CSV export, the printed report, a stopped
 // robot turning offline; then frame times with 20 robots at 10 Hz. Saves screenshots
 // and the measured figures under $ARTIFACT_DIR (default tests/browser/artifacts).
 //
@@ -284,6 +284,21 @@ try {
   const lines = csv.trim().split("\n");
   assert.equal(lines[0], "stamp,stamp_ns,track_id,label,confidence,x,y,vx,vy,state,robots");
   assert.ok(lines.length > 1, "CSV has rows");
+
+  // The printed report of the export's range: opened from the dashboard, it lists the
+  // near misses (under 2 m: robot 1 walks beside worker 1), as the API has them; printed
+  // to PDF by Chromium.
+  await page.fill("#report-near", "2");
+  const [report] = await Promise.all([page.context().waitForEvent("page", { timeout: 20000 }), page.click("#report")]);
+  await report.waitForSelector("#near-misses", { timeout: 20000 });
+  const printedRows = await report.locator("#near-misses tr[data-track]").count();
+  assert.ok(printedRows >= 1, "the printed report lists near misses");
+  const figures = await report.textContent("#figures");
+  assert.match(figures, /near misses \(under 2 m\)\s*(\d+)/);
+  assert.equal(Number(figures.match(/near misses \(under 2 m\)\s*(\d+)/)[1]), printedRows);
+  await report.pdf({ path: join(artifacts, "report.pdf") });
+  results.report_near_misses = printedRows;
+  await report.close();
 
   // Stop robot-2: offline in the robot panel.
   // A cross-site form post (no token header, form encoding) cannot stop it.

@@ -1,4 +1,4 @@
-// CSV export of a time range (local times in the inputs). A bound the user has not
+// CSV export and the printable report of a time range (local times in the inputs). A bound the user has not
 // edited follows the clock: "from" 15 minutes ago, "to" now, recomputed when the link is
 // used, so a page left open exports what happened since it was loaded. The link's href
 // names the export; a click fetches it with the token (a link cannot carry a header).
@@ -30,7 +30,37 @@ export function updateExport() {
   $("export").href = api.csvUrl(q);
 }
 
+/// The range of the inputs as query parameters (untouched bounds: the last 15 min to now).
+function rangeQuery() {
+  refreshDefaults();
+  const from = new Date($("export-from").value), to = new Date($("export-to").value);
+  const q = new URLSearchParams();
+  if (!isNaN(from)) q.set("from", from.toISOString());
+  if (!isNaN(to)) q.set("to", new Date(to.getTime() + (edited["export-to"] ? 0 : 1000)).toISOString());
+  return q;
+}
+
+/// The printable report of the range (near misses under the chosen distance), fetched
+/// with the token and opened in a new window, where the browser prints it to PDF.
+async function openReport() {
+  const q = rangeQuery();
+  const near = Number($("report-near").value);
+  if (near > 0) q.set("near_miss_m", String(near));
+  const status = $("report-status");
+  try {
+    const res = await api.authFetch(`/api/v1/reports.html?${q}`);
+    if (!res.ok) throw new Error(`${res.status} ${(await res.json().catch(() => ({}))).detail || res.statusText}`);
+    const url = URL.createObjectURL(new Blob([await res.text()], { type: "text/html" }));
+    window.open(url, "_blank");
+    setTimeout(() => URL.revokeObjectURL(url), 60000);
+    status.textContent = "";
+  } catch (err) {
+    status.textContent = `report: ${err.message}`;
+  }
+}
+
 export function bindExport() {
+  $("report").addEventListener("click", openReport);
   for (const id of ["export-from", "export-to"]) {
     $(id).addEventListener("change", () => { edited[id] = $(id).value !== ""; updateExport(); });
   }
