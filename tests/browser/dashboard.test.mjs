@@ -246,6 +246,17 @@ try {
   assert.equal(acked.acknowledged.by, "demo-admin");
   assert.equal(acked.acknowledged.comment, "on my way to the slab edge");
   results.intrusion = acked;
+  // Edited in the UI: renamed, with a shift on every day, stored by PUT.
+  const zoneId = await page.getAttribute('#zones li[data-kind="exclusion"]', "data-zone");
+  await page.click(`#zones li[data-zone="${zoneId}"] button.edit`);
+  await page.fill("#zone-name", "slab edge north");
+  await page.fill("#zone-schedule", "mon,tue,wed,thu,fri,sat,sun 00:00-24:00");
+  await page.click("#zone-save");
+  await page.waitForFunction((id) => /slab edge north/.test(document.querySelector(`#zones li[data-zone="${id}"]`)?.textContent || ""), zoneId, { timeout: 10000 });
+  const edited = (await (await demo.authed("/api/v1/zones")).json()).find((z) => z.id === zoneId);
+  assert.equal(edited.name, "slab edge north");
+  assert.deepEqual(edited.schedule, [{ days: ["mon", "tue", "wed", "thu", "fri", "sat", "sun"], start: "00:00", end: "24:00" }]);
+  assert.equal(edited.polygon.length, 4, "the corners kept");
   await page.click("#fit");
 
   // Heatmap of the last 5 minutes.

@@ -80,6 +80,8 @@ export const putTransform = (robot, body) => sendJson("PUT", `/api/v1/robots/${q
 export const zones = () => getJson("/api/v1/zones");
 /// Creates a zone (admin): {name, kind, polygon, dwell_s, robot_distance_m, schedule}.
 export const createZone = (spec) => sendJson("POST", "/api/v1/zones", spec);
+/// Replaces zone `id` (admin).
+export const putZone = (id, spec) => sendJson("PUT", `/api/v1/zones/${q(id)}`, spec);
 /// Deletes a zone (admin).
 export const deleteZone = (id) => sendJson("DELETE", `/api/v1/zones/${q(id)}`);
 /// Mutes a zone for `minutes` (operate), or unmutes it (minutes null).

@@ -16,6 +16,7 @@ export const state = {
   alerts: new Map(),       // alert id -> alert JSON
   zones: [],               // the site's zones (GET /api/v1/zones)
   zoneDraft: null,         // [[x, y], ...] while a zone is being drawn
+  editingZone: null,       // the id of the zone the form edits (null: a new zone)
   selected: null,
   align: null,             // {robot, centre, dx, dy, dyaw} while aligning a robot's map
   view: { cx: 5.25, cy: 5.25, scale: 40 },

@@ -1,6 +1,7 @@
 // Zones: drawn on the map (exclusion red, caution amber, work areas blue; dashed while
-// muted), listed in their panel with mute and delete, and drawn anew by clicking their
-// corners on the map (or typing them). Read every 30 s and after each change.
+// muted), listed in their panel with mute, edit and delete, and drawn (or edited) by
+// clicking their corners on the map or typing them, with a name, kind, dwell, robot
+// distance and shifts. Read every 30 s and after each change.
 
 import { state, $ } from "./state.js";
 import * as api from "./api.js";
@@ -64,6 +65,31 @@ function parseCorners(text) {
   return pts;
 }
 
+/// "mon,tue 07:00-17:00; 22:00-06:00" -> shifts (days optional); "" -> always.
+export function parseSchedule(text) {
+  return text.split(";").map((s) => s.trim()).filter(Boolean).map((s) => {
+    const m = s.match(/^(?:([a-z,]+)\s+)?(\d\d:\d\d)-(\d\d:\d\d)$/);
+    if (!m) throw new Error(`shift "${s}": [days] HH:MM-HH:MM`);
+    return { days: m[1] ? m[1].split(",").filter(Boolean) : [], start: m[2], end: m[3] };
+  });
+}
+
+const scheduleText = (schedule) => (schedule || []).map((s) => `${s.days.length ? s.days.join(",") + " " : ""}${s.start}-${s.end}`).join("; ");
+
+/// Opens the form on zone `z` (null: a new one).
+function openForm(z) {
+  state.editingZone = z ? z.id : null;
+  state.zoneDraft = z ? z.polygon.map((p) => [...p]) : [];
+  $("zone-name").value = z ? z.name : "";
+  $("zone-kind").value = z ? z.kind : "exclusion";
+  $("zone-dwell").value = z ? String(z.dwell_s) : "5";
+  $("zone-robot-distance").value = z && z.robot_distance_m ? String(z.robot_distance_m) : "";
+  $("zone-schedule").value = z ? scheduleText(z.schedule) : "";
+  $("zone-corners").value = draftText(state.zoneDraft);
+  $("zone-form").hidden = false;
+  $("zone-status").textContent = z ? `editing ${z.name}: click the map to add corners, or edit them` : "click the zone's corners on the map";
+}
+
 function renderZones() {
   const list = $("zones");
   if (!list) return;
@@ -88,12 +114,17 @@ function renderZones() {
     mute.className = "mute";
     mute.textContent = z.muted_until ? "unmute" : "mute 1 h";
     mute.addEventListener("click", () => change(() => api.muteZone(z.id, z.muted_until ? null : 60, "muted from the dashboard")));
+    const edit = document.createElement("button");
+    edit.type = "button";
+    edit.className = "edit";
+    edit.textContent = "edit";
+    edit.addEventListener("click", () => openForm(z));
     const del = document.createElement("button");
     del.type = "button";
     del.className = "delete";
     del.textContent = "delete";
     del.addEventListener("click", () => { if (confirm(`Delete zone ${z.name}?`)) change(() => api.deleteZone(z.id)); });
-    li.append(text, mute, del);
+    li.append(text, mute, edit, del);
     return li;
   }));
 }
@@ -114,16 +145,16 @@ async function change(call) {
 export function bindZones() {
   const form = $("zone-form"), corners = $("zone-corners");
   state.onDraftChange = () => { corners.value = draftText(state.zoneDraft || []); };
-  $("zone-draw").addEventListener("click", () => {
-    state.zoneDraft = [];
-    corners.value = "";
-    form.hidden = false;
-    $("zone-status").textContent = "click the zone's corners on the map";
-  });
+  $("zone-draw").addEventListener("click", () => openForm(null));
   corners.addEventListener("input", () => {
     try { state.zoneDraft = parseCorners(corners.value); } catch (_) { /* shown on save */ }
   });
-  $("zone-cancel").addEventListener("click", () => { state.zoneDraft = null; form.hidden = true; $("zone-status").textContent = ""; });
+  $("zone-cancel").addEventListener("click", () => {
+    state.zoneDraft = null;
+    state.editingZone = null;
+    form.hidden = true;
+    $("zone-status").textContent = "";
+  });
   form.addEventListener("submit", async (e) => {
     e.preventDefault();
     const status = $("zone-status");
@@ -133,11 +164,13 @@ export function bindZones() {
         kind: $("zone-kind").value,
         polygon: parseCorners(corners.value),
         dwell_s: Number($("zone-dwell").value || 0),
+        schedule: parseSchedule($("zone-schedule").value),
       };
       const near = Number($("zone-robot-distance").value || 0);
       if (near > 0) spec.robot_distance_m = near;
-      const z = await api.createZone(spec);
+      const z = state.editingZone ? await api.putZone(state.editingZone, spec) : await api.createZone(spec);
       state.zoneDraft = null;
+      state.editingZone = null;
       form.hidden = true;
       status.textContent = `zone ${z.name} saved`;
       status.dataset.saved = z.id;
