@@ -203,7 +203,7 @@ pub fn compute(
         for (robot, r, rv) in robots_at(&by_robot, u.stamp_ns, gap_ns, gap_ns) {
             let p = [u.position[0] - r[0], u.position[1] - r[1]];
             let d = p[0].hypot(p[1]);
-            if !(d < s.near_miss_m) {
+            if d.is_nan() || d >= s.near_miss_m {
                 continue;
             }
             near_now.insert(robot);
