@@ -135,18 +135,7 @@ impl ProximityMonitor {
     /// with that robot), so the worker's alert follows the surviving id.
     pub fn merged(&mut self, from: u64, into: u64, stamp_ns: i64) -> Vec<AlertChange> {
         let keys: Vec<(u64, Id)> = self.active.keys().filter(|(t, _)| *t == from).cloned().collect();
-        let mut changes = Vec::new();
-        for k in keys {
-            let Some(mut a) = self.active.remove(&k) else { continue };
-            if let std::collections::btree_map::Entry::Vacant(slot) = self.active.entry((into, k.1.clone())) {
-                let go_on = Alert { track_id: into, ..a.clone() };
-                changes.push(AlertChange::Started(go_on.clone()));
-                slot.insert(go_on);
-            }
-            end_merged(&mut a, into, stamp_ns);
-            changes.push(AlertChange::Ended(a));
-        }
-        changes
+        move_merged(&mut self.active, keys, |k| (into, k.1.clone()), into, stamp_ns)
     }
 
     /// `tracks`: the live site tracks; `robots`: robots present now with their site-frame
@@ -204,10 +193,29 @@ impl ProximityMonitor {
     }
 }
 
-/// Ends `a` at `stamp_ns`: its site track was merged into `into`.
-pub(crate) fn end_merged(a: &mut Alert, into: u64, stamp_ns: i64) {
-    a.ended_ns = Some(stamp_ns);
-    a.end_reason = Some(format!("merged into site track {into}"));
+/// The active alerts under `keys` (of a site track merged into `into`) end, with the
+/// reason, and go on under `into` (key `rekey(k)`) from when they started, unless `into`
+/// has that alert already.
+pub(crate) fn move_merged<K: Ord>(
+    active: &mut BTreeMap<K, Alert>,
+    keys: Vec<K>,
+    rekey: impl Fn(&K) -> K,
+    into: u64,
+    stamp_ns: i64,
+) -> Vec<AlertChange> {
+    let mut changes = Vec::new();
+    for k in keys {
+        let Some(mut a) = active.remove(&k) else { continue };
+        if let std::collections::btree_map::Entry::Vacant(slot) = active.entry(rekey(&k)) {
+            let go_on = Alert { track_id: into, ..a.clone() };
+            changes.push(AlertChange::Started(go_on.clone()));
+            slot.insert(go_on);
+        }
+        a.ended_ns = Some(stamp_ns);
+        a.end_reason = Some(format!("merged into site track {into}"));
+        changes.push(AlertChange::Ended(a));
+    }
+    changes
 }
 
 impl Alert {

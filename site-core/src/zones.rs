@@ -21,7 +21,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use serde::{Deserialize, Serialize};
 use sitetrack_proto::{Id, Label};
 
-use crate::alerts::{Alert, AlertChange, AlertKind, end_merged};
+use crate::alerts::{Alert, AlertChange, AlertKind, move_merged};
 use crate::fusion::SiteTrack;
 
 /// Zone settings (`[zones]` of the server's config).
@@ -340,19 +340,7 @@ impl ZoneMonitor {
             *e = (*e).min(since);
         }
         let keys: Vec<AlertKey> = self.active.keys().filter(|k| k.2 == from).cloned().collect();
-        let mut changes = Vec::new();
-        for k in keys {
-            let Some(mut a) = self.active.remove(&k) else { continue };
-            let to = (k.0, k.1.clone(), into, k.3.clone());
-            if let std::collections::btree_map::Entry::Vacant(slot) = self.active.entry(to) {
-                let go_on = Alert { track_id: into, ..a.clone() };
-                changes.push(AlertChange::Started(go_on.clone()));
-                slot.insert(go_on);
-            }
-            end_merged(&mut a, into, stamp_ns);
-            changes.push(AlertChange::Ended(a));
-        }
-        changes
+        move_merged(&mut self.active, keys, |k| (k.0, k.1.clone(), into, k.3.clone()), into, stamp_ns)
     }
 
     /// `tracks`: the live site tracks; `robots`: robots present with their site-frame
