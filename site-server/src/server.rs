@@ -748,7 +748,7 @@ impl IngestTask {
         }
         // What people did about an alert stays with it (the API writes it into the live
         // alerts; both under the one lock).
-        let ended: Vec<StoredAlert> = {
+        let changed: Vec<StoredAlert> = {
             let mut live = self.live.write().unwrap_or_else(|p| p.into_inner());
             let before = std::mem::take(&mut live.alerts);
             let with_workflow = |a: Alert| {
@@ -769,7 +769,7 @@ impl IngestTask {
                 })
                 .collect()
         };
-        for a in ended {
+        for a in changed {
             let json = AlertJson::from(&a);
             if let Some(hooks) = &self.webhooks {
                 let (kind, at) = match a.alert.ended_ns {

@@ -56,13 +56,23 @@ impl Target {
         if authority.is_empty() || authority.contains('@') || path.chars().any(|c| c.is_whitespace() || c.is_control()) {
             return Err("needs a host, no user info, no spaces".into());
         }
-        let (host, port) = match authority.rsplit_once(':') {
-            Some((h, p)) if !h.ends_with(']') || authority.starts_with('[') => {
-                (h.to_string(), p.parse::<u16>().map_err(|_| format!("port {p:?} is not a number"))?)
+        let default_port = if tls { 443 } else { 80 };
+        let port_of = |p: &str| p.parse::<u16>().map_err(|_| format!("port {p:?} is not a number"));
+        let (host, port) = if let Some(v6) = authority.strip_prefix('[') {
+            // [v6 address] or [v6 address]:port
+            let (h, rest) = v6.split_once(']').ok_or("an IPv6 address needs its closing ]")?;
+            let port = match rest.strip_prefix(':') {
+                Some(p) => port_of(p)?,
+                None if rest.is_empty() => default_port,
+                None => return Err("after ] only :port".into()),
+            };
+            (h.to_string(), port)
+        } else {
+            match authority.rsplit_once(':') {
+                Some((h, p)) => (h.to_string(), port_of(p)?),
+                None => (authority.to_string(), default_port),
             }
-            _ => (authority.to_string(), if tls { 443 } else { 80 }),
         };
-        let host = host.trim_start_matches('[').trim_end_matches(']').to_string();
         if host.is_empty() {
             return Err("needs a host".into());
         }
@@ -290,6 +300,9 @@ mod tests {
         let t = Target::parse("http://127.0.0.1:8099").unwrap();
         assert_eq!((t.tls, t.port, t.path.as_str()), (false, 8099, "/"));
         assert_eq!(Target::parse("http://[::1]:9/h").unwrap().host, "::1");
+        let t = Target::parse("http://[::1]/h").unwrap();
+        assert_eq!((t.host.as_str(), t.port), ("::1", 80));
+        assert_eq!(Target::parse("https://localhost:8443").unwrap().port, 8443);
         assert!(Target::parse("http://hooks.example.com/").unwrap_err().contains("loopback"));
         assert!(
             Target::parse("ftp://x/").is_err() && Target::parse("https://u:p@x/").is_err() && Target::parse("https://x:99999/").is_err()
