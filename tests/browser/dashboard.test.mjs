@@ -246,6 +246,13 @@ try {
   assert.equal(acked.acknowledged.by, "demo-admin");
   assert.equal(acked.acknowledged.comment, "on my way to the slab edge");
   results.intrusion = acked;
+  // The list filters by kind and state: intrusions acknowledged show, proximity alerts not.
+  await page.selectOption("#alert-kind", "intrusion");
+  await page.selectOption("#alert-state", "acknowledged");
+  await page.waitForSelector(`#alerts li[data-id="${intrusionId}"]`, { timeout: 5000 });
+  assert.equal(await page.locator('#alerts li[data-kind="proximity"]').count(), 0);
+  await page.selectOption("#alert-kind", "");
+  await page.selectOption("#alert-state", "");
   // Edited in the UI: renamed, with a shift on every day, stored by PUT.
   const zoneId = await page.getAttribute('#zones li[data-kind="exclusion"]', "data-zone");
   await page.click(`#zones li[data-zone="${zoneId}"] button.edit`);

@@ -89,8 +89,14 @@ const actionButton = (a, action, label) => {
   return b;
 };
 
+/// Whether alert `a` passes the list's kind and state filters.
+function shown(a) {
+  const kind = $("alert-kind").value, want = $("alert-state").value;
+  return (!kind || a.kind === kind) && (!want || (want === "active" ? a.active : a.state === want));
+}
+
 export function renderAlerts() {
-  const list = [...state.alerts.values()].sort((a, b) => (b.active - a.active) || (b.started_ns - a.started_ns)).slice(0, 50);
+  const list = [...state.alerts.values()].filter(shown).sort((a, b) => (b.active - a.active) || (b.started_ns - a.started_ns)).slice(0, 50);
   $("alerts").replaceChildren(...list.map((a) => {
     const li = document.createElement("li");
     li.className = a.active ? "active" : "";
@@ -128,6 +134,7 @@ function openAlertAction(a, action) {
 /// The acknowledge/resolve dialog: a comment, then the call with the page's token (the
 /// server records the token's user); the answer replaces the alert in the list.
 export function bindAlertActions() {
+  for (const id of ["alert-kind", "alert-state"]) $(id).addEventListener("change", renderAlerts);
   $("alert-action-cancel").addEventListener("click", () => $("alert-action").close());
   $("alert-action-form").addEventListener("submit", async (e) => {
     e.preventDefault();
