@@ -55,9 +55,9 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// One pass of all frames, interleaved by stamp as they would arrive; returns
-/// (track updates stored, seconds).
-fn store_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64, u64, f64) {
+/// One pass of all frames, interleaved by stamp as they would arrive; returns (robot-track
+/// rows, site-track rows, seconds in all, seconds in the store's appends).
+fn store_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64, u64, f64, f64) {
     let dir = tempfile::tempdir().unwrap();
     let options = DemoOptions { robots, data_dir: dir.path().to_path_buf(), ..DemoOptions::default() };
     let config = server_config(&options);
@@ -67,6 +67,7 @@ fn store_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64,
     let (mut observations, mut site_updates) = (0u64, 0u64);
     let mut batch: Vec<Record> = Vec::new();
     let mut rows = 0;
+    let mut in_store = 0.0;
     let started = Instant::now();
     for i in 0..frames {
         for robot in per_robot {
@@ -79,14 +80,18 @@ fn store_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64,
                 batch.push(Record::SiteTracks(fusion.updated));
             }
             if rows >= 20_000 {
+                let t = Instant::now();
                 store.append(&batch).unwrap();
+                in_store += t.elapsed().as_secs_f64();
                 batch.clear();
                 rows = 0;
             }
         }
     }
+    let t = Instant::now();
     store.append(&batch).unwrap();
-    (observations, site_updates, started.elapsed().as_secs_f64())
+    in_store += t.elapsed().as_secs_f64();
+    (observations, site_updates, started.elapsed().as_secs_f64(), in_store)
 }
 
 fn throughput() {
@@ -95,17 +100,19 @@ fn throughput() {
     for robots in [1usize, 5, 20] {
         let frames = 600; // 60 s at 10 Hz per robot
         let per_robot = simulated_frames(robots, frames, start_ns);
-        let mut rates = Vec::new();
+        let (mut rates, mut shares) = (Vec::new(), Vec::new());
         let mut last = (0, 0);
         for _ in 0..5 {
-            let (obs, site, secs) = store_pass(robots, &per_robot);
+            let (obs, site, secs, in_store) = store_pass(robots, &per_robot);
             rates.push((obs + site) as f64 / secs);
+            shares.push(in_store / secs);
             last = (obs, site);
         }
         let frames_total: usize = per_robot.iter().map(Vec::len).sum();
         println!(
-            "  {robots:>2} robots: {:>9.0} track updates/s (median of 5; {} frames, {} robot-track rows + {} site-track rows per pass)",
+            "  {robots:>2} robots: {:>9.0} track updates/s (median of 5; {:.0} % of the time in SQLite; {} frames, {} robot-track rows + {} site-track rows per pass)",
             median(rates),
+            median(shares) * 100.0,
             frames_total,
             last.0,
             last.1
