@@ -250,7 +250,8 @@ impl ServerZenohConfig {
 pub struct WebhooksConfig {
     /// The receivers (none by default).
     pub hooks: Vec<WebhookConfig>,
-    /// Attempts per event and hook before it is given up (and counted).
+    /// Attempts per event and hook before it is given up (logged, and marked so in the
+    /// outbox).
     pub max_attempts: u32,
     /// The first retry waits this long; each next one twice as long, ms.
     pub backoff_initial_ms: u64,
