@@ -79,8 +79,13 @@ impl TokenRecord {
     }
 }
 
+/// Lower-case hex of `bytes`.
+pub(crate) fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
 fn sha256_hex(text: &str) -> String {
-    ring::digest::digest(&ring::digest::SHA256, text.as_bytes()).as_ref().iter().map(|b| format!("{b:02x}")).collect()
+    hex(ring::digest::digest(&ring::digest::SHA256, text.as_bytes()).as_ref())
 }
 
 /// The id of a token string, if it has the shape of one.
@@ -111,7 +116,7 @@ pub fn create_token(
     let rng = ring::rand::SystemRandom::new();
     let mut bytes = [0u8; 40];
     ring::rand::SecureRandom::fill(&rng, &mut bytes).map_err(|_| TokenError::Invalid("no system randomness".into()))?;
-    let id: String = bytes[..8].iter().map(|b| format!("{b:02x}")).collect();
+    let id = hex(&bytes[..8]);
     let secret = base64::engine::general_purpose::URL_SAFE_NO_PAD.encode(&bytes[8..]);
     let token = format!("st_{id}_{secret}");
     let mut scopes = scopes.to_vec();

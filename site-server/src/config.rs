@@ -472,9 +472,7 @@ impl ServerConfig {
         let listen = self.http_listen.parse().map_err(|_| ConfigError::Invalid("http_listen".into()))?;
         self.http.validate(&listen)
     }
-}
 
-impl ServerConfig {
     /// The site's time zone (`zones.time_zone`), from the system's tz database or the
     /// bundled one.
     pub fn time_zone(&self) -> Result<jiff::tz::TimeZone, ConfigError> {

@@ -186,7 +186,7 @@ pub fn compute(
     let mut fig = Figures::default();
     let mut people = BTreeSet::new();
     // Open near misses per robot of the current track.
-    let mut open: BTreeMap<&Id, (NearMiss, i64)> = BTreeMap::new();
+    let mut open: BTreeMap<&Id, NearMiss> = BTreeMap::new();
     for (i, u) in updates.iter().enumerate() {
         people.insert(u.track_id);
         let next = updates.get(i + 1).filter(|n| n.track_id == u.track_id);
@@ -197,7 +197,7 @@ pub fn compute(
         }
         let new_track = i == 0 || updates[i - 1].track_id != u.track_id || u.stamp_ns - updates[i - 1].stamp_ns > gap_ns;
         if new_track {
-            fig.near_misses.extend(std::mem::take(&mut open).into_values().map(|(m, _)| m));
+            fig.near_misses.extend(std::mem::take(&mut open).into_values());
         }
         let mut near_now = BTreeSet::new();
         for (robot, r, rv) in robots_at(&by_robot, u.stamp_ns, gap_ns, gap_ns) {
@@ -210,21 +210,17 @@ pub fn compute(
             let v = [u.velocity[0] - rv[0], u.velocity[1] - rv[1]];
             let closing = if d > 0.0 { -(p[0] * v[0] + p[1] * v[1]) / d } else { 0.0 };
             let ttc = (closing > 0.05).then(|| d / closing);
-            let e = open.entry(robot).or_insert_with(|| {
-                let m = NearMiss {
-                    track_id: u.track_id,
-                    robot_id: robot.to_string(),
-                    start_ns: u.stamp_ns,
-                    end_ns: u.stamp_ns,
-                    closest_m: d,
-                    closest_ns: u.stamp_ns,
-                    x: u.position[0],
-                    y: u.position[1],
-                    min_ttc_s: None,
-                };
-                (m, u.stamp_ns)
+            let m = open.entry(robot).or_insert_with(|| NearMiss {
+                track_id: u.track_id,
+                robot_id: robot.to_string(),
+                start_ns: u.stamp_ns,
+                end_ns: u.stamp_ns,
+                closest_m: d,
+                closest_ns: u.stamp_ns,
+                x: u.position[0],
+                y: u.position[1],
+                min_ttc_s: None,
             });
-            let m = &mut e.0;
             m.end_ns = u.stamp_ns;
             if d < m.closest_m {
                 (m.closest_m, m.closest_ns, m.x, m.y) = (d, u.stamp_ns, u.position[0], u.position[1]);
@@ -235,12 +231,12 @@ pub fn compute(
         }
         let left: Vec<&Id> = open.keys().filter(|r| !near_now.contains(*r)).copied().collect();
         for r in left {
-            if let Some((m, _)) = open.remove(r) {
+            if let Some(m) = open.remove(r) {
                 fig.near_misses.push(m);
             }
         }
     }
-    fig.near_misses.extend(open.into_values().map(|(m, _)| m));
+    fig.near_misses.extend(open.into_values());
     fig.near_misses.sort_by(|a, b| (a.start_ns, a.track_id, &a.robot_id).cmp(&(b.start_ns, b.track_id, &b.robot_id)));
     fig.people = people.len();
     coverage(&mut fig, from_ns, to_ns, &by_robot, zones, plan_points, s);
@@ -278,11 +274,12 @@ fn coverage(
     fig.extent = e;
     fig.cells = nx * ny;
     let mut ever = vec![false; nx * ny];
+    let mut seen = vec![false; nx * ny];
     let step_ns = ((s.step_s * 1e9) as i64).max(1);
     let mut total = 0.0;
     let mut t = from_ns;
     while t <= to_ns {
-        let mut seen = vec![false; nx * ny];
+        seen.fill(false);
         for (_, r, _) in robots_at(by_robot, t, 2_000_000_000, 0) {
             let ix0 = (((r[0] - s.range_m - e[0]) / s.cell_m).floor().max(0.0)) as usize;
             let iy0 = (((r[1] - s.range_m - e[1]) / s.cell_m).floor().max(0.0)) as usize;

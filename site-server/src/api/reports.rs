@@ -136,12 +136,11 @@ async fn report(s: &AppState, q: &ReportParams) -> Result<ReportJson, Problem> {
         range_m: s.limits.monitored_range_m,
     };
     let gap_ns = (cfg.gap_s * 1e9) as i64;
-    let (updates, fixes, zone_records, zones, plan, alerts) = blocking(s, move |store| {
+    let (updates, fixes, zone_records, plan, alerts) = blocking(s, move |store| {
         Ok((
             store.person_updates(from_ns, to_ns)?,
             store.robot_fixes(from_ns.saturating_sub(gap_ns.max(2_000_000_000)), to_ns)?,
             store.zones()?,
-            super::load_zones(store)?,
             store.plan()?,
             store.alerts(&AlertQuery::range(from_ns, to_ns, usize::MAX))?,
         ))
@@ -151,6 +150,7 @@ async fn report(s: &AppState, q: &ReportParams) -> Result<ReportJson, Problem> {
     if let Some(p) = plan.and_then(|p| serde_json::from_str::<serde_json::Value>(&p.geojson).ok()) {
         crate::reports::geojson_points(&p, &mut plan_points);
     }
+    let zones = super::supervision::zones_of(&zone_records);
     let figures = crate::reports::compute(from_ns, to_ns, &updates, &fixes, &zones, &plan_points, settings);
     let started: Vec<_> = alerts.iter().filter(|a| a.alert.started_ns >= from_ns).collect();
     let mut counts = AlertCountsJson::default();

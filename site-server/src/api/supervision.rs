@@ -49,17 +49,20 @@ fn zone_json(record: &ZoneRecord, mutes: &[MuteRecord], now_ns: i64) -> Result<Z
     })
 }
 
-/// The zones the store holds, checked, as the monitor takes them; a stored zone this
-/// version cannot read is left out with a warning.
+/// The zones the store holds, checked, as the monitor takes them.
 pub fn load_zones(store: &dyn Store) -> Result<Vec<sitetrack_site::Zone>, StoreError> {
-    Ok(store
-        .zones()?
-        .into_iter()
+    Ok(zones_of(&store.zones()?))
+}
+
+/// Stored zones, checked; one this version cannot read is left out with a warning.
+pub(super) fn zones_of(records: &[ZoneRecord]) -> Vec<sitetrack_site::Zone> {
+    records
+        .iter()
         .filter_map(|r| {
             let zone = serde_json::from_str::<ZoneSpecJson>(&r.spec).map_err(|e| e.to_string()).and_then(|s| s.to_zone(r.id.clone()));
             zone.map_err(|e| tracing::warn!(zone = %r.id, "stored zone left out: {e}")).ok()
         })
-        .collect())
+        .collect()
 }
 
 async fn tell(s: &AppState, request: Control) -> Result<(), Problem> {
@@ -78,8 +81,9 @@ async fn change_zones(
     let now = s.clock.now_ns();
     let (changed, zones, record, mutes) = blocking(s, move |store| {
         let changed = change(store)?;
-        let record = store.zones()?.into_iter().find(|z| z.id == id);
-        Ok((changed, load_zones(store)?, record, store.mutes()?))
+        let records = store.zones()?;
+        let record = records.iter().find(|z| z.id == id).cloned();
+        Ok((changed, zones_of(&records), record, store.mutes()?))
     })
     .await?;
     if changed {
@@ -125,7 +129,7 @@ pub(super) async fn create_zone(
 ) -> Result<(StatusCode, Json<ZoneJson>), Problem> {
     let mut bytes = [0u8; 5];
     ring::rand::SecureRandom::fill(&ring::rand::SystemRandom::new(), &mut bytes).map_err(|_| Problem::internal("no randomness"))?;
-    let id = zone_id(&format!("zone-{}", bytes.iter().map(|b| format!("{b:02x}")).collect::<String>()))?;
+    let id = zone_id(&format!("zone-{}", crate::auth::hex(&bytes)))?;
     let spec = checked(body, &id)?;
     Ok((StatusCode::CREATED, Json(put(&s, id, spec, principal).await?)))
 }
