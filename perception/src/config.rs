@@ -60,6 +60,8 @@ pub struct PipelineConfig {
     pub tracker: TrackerConfig,
     /// Workers found standing still (fusion mode).
     pub still: StillConfig,
+    /// Person tracks held by the still body the LiDAR sees where they stand (fusion mode).
+    pub hold: HoldConfig,
     /// The robot's own body in its scan (`[pipeline.own_body]`).
     pub own_body: OwnBodyConfig,
     /// The on-board safety output (`[pipeline.safety]`): levels, distances, speed limit.
@@ -383,6 +385,41 @@ impl Default for StillConfig {
     }
 }
 
+/// A person track that no moving object matched is fed by the person-sized cluster of the
+/// frame's occupied cells it stands on (fusion mode): the grid stops flagging a worker
+/// who stops, and the camera misses one bent over at his work for seconds at a time, but
+/// the LiDAR still sees his body. The cluster only feeds a track that exists (it never
+/// starts one), must stand clear of structure (8-connected cells, no larger than a
+/// person) and reach a bent worker's height, and feeds it for a bounded time after the
+/// last moving object or box.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HoldConfig {
+    /// Feed person tracks from still clusters.
+    pub enabled: bool,
+    /// Farthest a cluster's body centre may lie from the track's predicted position, m.
+    pub gate_m: f64,
+    /// Lowest top of the cluster above the floor, metres (a worker bent over at his wall
+    /// is about 1.1 m high).
+    pub top_min_m: f64,
+    /// Highest top above the floor, metres (higher is structure).
+    pub top_max_m: f64,
+    /// Largest footprint of the cluster, metres (larger is structure, or the worker
+    /// against it: then the camera alone holds him).
+    pub max_extent_m: f64,
+    /// Fewest points of the cluster.
+    pub min_points: u32,
+    /// Longest a track is fed by still clusters alone since its last moving object or
+    /// camera box, ms: a track left on a pallet stack fades.
+    pub max_ms: u64,
+}
+
+impl Default for HoldConfig {
+    fn default() -> Self {
+        Self { enabled: true, gate_m: 0.6, top_min_m: 0.8, top_max_m: 2.0, max_extent_m: 0.9, min_points: 3, max_ms: 10_000 }
+    }
+}
+
 /// The modified Kalman tracker (DESIGN.md §1.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -487,6 +524,7 @@ impl PipelineConfig {
             fusion: CameraMatchConfig { range_gate: false, ..CameraMatchConfig::default() },
             grid: GridConfig { arrival_gamma: 0.0, ..GridConfig::default() },
             cluster: ClusterConfig { split_by_tracks: false, surface_offset_m: 0.0, ..ClusterConfig::default() },
+            hold: HoldConfig { enabled: false, ..HoldConfig::default() },
             ..Self::default()
         }
     }
@@ -538,6 +576,10 @@ impl PipelineConfig {
         let st = &self.still;
         check(st.top_min_m.is_finite() && st.top_min_m < st.top_max_m, "still.top_min_m", "must be below still.top_max_m")?;
         check(st.max_extent_m > 0.0, "still.max_extent_m", "must be > 0")?;
+        let h = &self.hold;
+        check(h.gate_m.is_finite() && h.gate_m > 0.0, "hold.gate_m", "must be > 0")?;
+        check(h.top_min_m.is_finite() && h.top_min_m < h.top_max_m, "hold.top_min_m", "must be below hold.top_max_m")?;
+        check(h.max_extent_m.is_finite() && h.max_extent_m > 0.0, "hold.max_extent_m", "must be > 0")?;
         check((0.0..45.0).contains(&st.top_clearance_deg), "still.top_clearance_deg", "must be in [0, 45)")?;
         if let Err((field, reason)) = self.safety.check() {
             return Err(ConfigError { field, reason });

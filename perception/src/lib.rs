@@ -26,7 +26,7 @@ pub use camera::{AzimuthBox, BoundingBox, BoxError, Panorama, Sighting, camera_a
 pub use cluster::DynamicObject;
 pub use config::{
     CameraConfig, CameraMatchConfig, ClusterConfig, ConfigError, GridConfig, Mode, OwnBodyConfig, PanoramaDirection, PipelineConfig,
-    RewardKeying, RewardTable, StillConfig, TrackerConfig,
+    HoldConfig, RewardKeying, RewardTable, StillConfig, TrackerConfig,
 };
 pub use geometry::{Extrinsic, PlanarPose, azimuth_distance, wrap_pi};
 pub use grid::{CellState, OccupancyGrid};

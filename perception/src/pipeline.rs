@@ -18,7 +18,7 @@ use sitetrack_proto::Label;
 use crate::camera::{self, AzimuthBox, BoundingBox, Panorama};
 use crate::grid::{DynamicCell, OccupancyGrid, OwnBody};
 use crate::safety::{SafetyConfig, SafetyMonitor, SafetyOutput};
-use crate::tracking::{CameraCues, Observation, TrackReport, Tracker};
+use crate::tracking::{CameraCues, Observation, Support, TrackReport, Tracker};
 
 /// One registered scan and what came with it.
 #[derive(Debug, Clone, Copy)]
@@ -105,6 +105,8 @@ pub struct Counters {
     /// Still clusters on a box dropped because the LiDAR could not see above them and
     /// no person track was near (`still.top_clearance_deg`).
     pub still_top_unseen: u64,
+    /// Track-frames of person tracks fed by the still body the LiDAR sees (`hold`).
+    pub tracks_held_by_lidar: u64,
 }
 
 /// What the still-worker search needs of the frame's camera matching.
@@ -146,6 +148,8 @@ pub struct Pipeline {
     objects: Vec<DynamicObject>,
     still_cells: Vec<DynamicCell>,
     still_objects: Vec<DynamicObject>,
+    hold_cells: Vec<DynamicCell>,
+    hold_objects: Vec<DynamicObject>,
     /// The LiDAR's map position in the last accepted frame.
     last_lidar: Option<[f64; 3]>,
     /// Tangent of the highest elevation any return has had in the LiDAR frame: the
@@ -215,6 +219,8 @@ impl Pipeline {
             objects: Vec::new(),
             still_cells: Vec::new(),
             still_objects: Vec::new(),
+            hold_cells: Vec::new(),
+            hold_objects: Vec::new(),
             last_lidar: None,
             lidar_max_tan: f64::NEG_INFINITY,
             safety,
@@ -277,6 +283,47 @@ impl Pipeline {
             used[b] = true;
         }
         (out, used)
+    }
+
+    /// Still clusters that may hold the person tracks at `people` (predicted positions)
+    /// that no moving object lies near: person-sized 8-connected clusters of the frame's
+    /// occupied cells, as high as a bent worker or a standing one, within `hold.gate_m`
+    /// of one of them. Only cells near those tracks are clustered, so the cost follows
+    /// the tracks, not the scan.
+    fn hold_clusters(&mut self, people: &[[f64; 2]], objects: &[Observation], sensor: [f64; 2]) -> Vec<Observation> {
+        let h = &self.config.hold;
+        let gate_m = self.config.tracker.gate_m;
+        let lost: Vec<[f64; 2]> = people
+            .iter()
+            .filter(|p| !objects.iter().any(|o| (o.x - p[0]).hypot(o.y - p[1]) <= gate_m))
+            .copied()
+            .collect();
+        if lost.is_empty() {
+            return Vec::new();
+        }
+        self.grid.occupied_cells(&mut self.hold_cells);
+        // Wide enough that a cluster cut by the radius is already too large to pass.
+        let res = self.config.grid.resolution_m;
+        let radius = h.gate_m + 2.0 * h.max_extent_m + 2.0 * res;
+        self.hold_cells.retain(|c| {
+            let n = f64::from(c.points.max(1));
+            let (x, y) = (c.sum_x / n, c.sum_y / n);
+            lost.iter().any(|p| (p[0] - x).hypot(p[1] - y) <= radius)
+        });
+        let shape =
+            crate::config::ClusterConfig { max_extent_m: h.max_extent_m, min_points: h.min_points, split_by_tracks: false, ..Default::default() };
+        cluster::cluster_within(&self.hold_cells, res, &shape, 1, &[], &mut self.hold_objects);
+        let floor = self.config.grid.floor_z_m;
+        let offset = self.config.cluster.surface_offset_m;
+        self.hold_objects
+            .iter()
+            .filter(|o| o.top_z >= floor + h.top_min_m && o.top_z <= floor + h.top_max_m)
+            .map(|o| {
+                let [x, y] = body_centre(o, sensor, offset);
+                Observation { x, y, half_width: o.half_width, label: None }
+            })
+            .filter(|o| lost.iter().any(|p| (p[0] - o.x).hypot(p[1] - o.y) <= h.gate_m))
+            .collect()
     }
 
     /// Learns the highest beam's elevation from a subsample of the scan.
@@ -366,7 +413,8 @@ impl Pipeline {
             _ => &[],
         };
         let split = self.config.cluster.split_by_tracks;
-        let tracks_before = if split || !boxes.is_empty() { self.tracker.reports() } else { Vec::new() };
+        let hold = self.config.hold.enabled && self.config.mode == Mode::Fusion;
+        let tracks_before = if split || hold || !boxes.is_empty() { self.tracker.reports() } else { Vec::new() };
         // Where the tracks will be: a component two of them lie on is split between them.
         let seeds: Vec<[f64; 2]> =
             if split { tracks_before.iter().map(|t| [t.x + t.vx * since_s, t.y + t.vy * since_s]).collect() } else { Vec::new() };
@@ -440,6 +488,30 @@ impl Pipeline {
                 leftover = leftover.iter().zip(&used).filter(|(_, used)| !**used).map(|(b, _)| *b).collect();
             }
         }
+        // Person tracks no moving object lies near: held by the still body under them.
+        let mut held = Vec::new();
+        if hold {
+            let people: Vec<[f64; 2]> = tracks_before
+                .iter()
+                .filter(|t| t.label == Label::Person)
+                .map(|t| [t.x + t.vx * since_s, t.y + t.vy * since_s])
+                .collect();
+            held = self.hold_clusters(&people, &observations, [lidar[0], lidar[1]]);
+            if !held.is_empty() && !leftover.is_empty() {
+                // A box on a still cluster labels it (and is not used again).
+                let objects: Vec<DynamicObject> = held
+                    .iter()
+                    .map(|o| DynamicObject { x: o.x, y: o.y, half_width: o.half_width, points: 0, cells: 0, top_z: 0.0 })
+                    .collect();
+                let pairs = match_objects(&self.config.fusion, &objects, &camera_from_map, track_z_m, &leftover, &[]);
+                let mut used = vec![false; leftover.len()];
+                for (k, b) in pairs {
+                    held[k].label = Some((leftover[b].label, leftover[b].score));
+                    used[b] = true;
+                }
+                leftover = leftover.iter().zip(&used).filter(|(_, used)| !**used).map(|(b, _)| *b).collect();
+            }
+        }
         let cues = CameraCues {
             camera_from_map: &camera_from_map,
             track_z_m,
@@ -449,7 +521,9 @@ impl Pipeline {
             occlusion_margin_m: self.config.fusion.occlusion_margin_m,
         };
         let camera = (!leftover.is_empty()).then_some(&cues);
-        self.tracker.step(frame.stamp_ns, &observations, camera);
+        let support = Support { clusters: &held, gate_m: self.config.hold.gate_m, max_ms: self.config.hold.max_ms };
+        let steps = self.tracker.step_supported(frame.stamp_ns, &observations, &support, camera);
+        self.counters.tracks_held_by_lidar += u64::from(steps.held_by_lidar);
 
         let tracks = self.tracker.reports();
         let g = &self.config.grid;
@@ -525,6 +599,59 @@ mod tests {
         // Without it, nothing ever moved: no object, no track.
         let (tracks, counters) = run(false);
         assert!(tracks.is_empty() && counters.still_objects == 0, "{tracks:?}");
+    }
+
+    /// A body (a 0.15 m column of points from 0.2 m up to `top`) at `(x, y)` and the wall
+    /// of [`scene`] along y = -1.5.
+    fn body_and_wall(x: f64, y: f64, top: f64) -> Vec<[f32; 3]> {
+        let mut points: Vec<[f32; 3]> = scene(x, y, -1.5).into_iter().filter(|p| p[1] < -1.0 || f64::from(p[2]) <= top).collect();
+        points.retain(|p| p[1] < -1.0 || (f64::from(p[0]) - x).hypot(f64::from(p[1]) - y) < 0.2);
+        points
+    }
+
+    /// A worker walks at 0.8 m/s from (5, 1) to (2.5, 1) with his box, then bends over
+    /// there (1.1 m high) for `bent_frames` frames with no box (the detector misses him).
+    /// Returns, per bent frame, whether a person track stands within 0.3 m of him.
+    fn bent_worker_held(hold: bool, bent_frames: i64) -> Vec<bool> {
+        let mut config = PipelineConfig {
+            grid: crate::config::GridConfig { origin_x_m: -5.0, origin_y_m: -5.0, ..Default::default() },
+            ..Default::default()
+        };
+        config.hold.enabled = hold;
+        let mut pipeline = Pipeline::new(config.clone()).expect("valid");
+        let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+        let mut stamp = 0;
+        let walk = 32;
+        let mut held = Vec::new();
+        for k in 0..walk + bent_frames {
+            stamp += 100_000_000;
+            let x = 5.0 - 0.08 * (k.min(walk) as f64);
+            let (points, boxes) = if k < walk {
+                (body_and_wall(x, 1.0, 1.7), vec![box_on(&config, &pose, x, 1.0)])
+            } else {
+                (body_and_wall(x, 1.0, 1.1), Vec::new())
+            };
+            let frame = Frame { stamp_ns: stamp, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&boxes) };
+            let tracks = pipeline.process(&frame).expect("frame").tracks;
+            if k >= walk {
+                held.push(tracks.iter().any(|t| t.label == Label::Person && (t.x - x).hypot(t.y - 1.0) < 0.3));
+            }
+        }
+        held
+    }
+
+    #[test]
+    fn a_worker_bent_over_where_he_stopped_stays_tracked_by_the_body_the_lidar_sees() {
+        // 3 s bent over, missed by the detector: held throughout.
+        let held = bent_worker_held(true, 30);
+        assert!(held.iter().all(|h| *h), "{held:?}");
+        // Without the hold the track has no object (he stopped) and no box: it dies.
+        let held = bent_worker_held(false, 30);
+        assert!(!held[held.len() - 1], "{held:?}");
+        // Fed by his body alone the track lasts `hold.max_ms` (10 s) after the last box,
+        // then fades: a track left on a pallet stack does not live for ever.
+        let held = bent_worker_held(true, 130);
+        assert!(held[..95].iter().all(|h| *h) && !held[held.len() - 1], "{held:?}");
     }
 
     /// A 16-beam LiDAR's view (beams every 2 degrees up to 15): a person 1.7 m tall at 7 m,

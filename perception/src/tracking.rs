@@ -34,6 +34,16 @@ pub struct Observation {
     pub label: Option<(Label, f32)>,
 }
 
+/// Still clusters (person-sized, of the frame's occupied cells) that may feed a
+/// confirmed person track no object matched, within `gate_m` of its predicted position,
+/// for at most `max_ms` after its last moving object or box.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Support<'a> {
+    pub clusters: &'a [Observation],
+    pub gate_m: f64,
+    pub max_ms: u64,
+}
+
 /// Camera boxes that matched no LiDAR object, for confirming static tracks.
 #[derive(Debug, Clone, Copy)]
 pub struct CameraCues<'a> {
@@ -94,6 +104,8 @@ struct Track {
     last_measurement: [f64; 2],
     /// Stamp of the last LiDAR association (bounds the camera-only hold).
     last_lidar_ns: i64,
+    /// Stamp of the last moving object or camera box (bounds the hold by still clusters).
+    last_cue_ns: i64,
     /// Consecutive frames without a LiDAR association.
     lidar_misses: u32,
     lidar: bool,
@@ -135,6 +147,8 @@ pub struct StepCounts {
     pub coasted: u32,
     pub born: u32,
     pub deleted: u32,
+    /// Person tracks fed by a still cluster.
+    pub held_by_lidar: u32,
 }
 
 /// The set of tracks.
@@ -152,7 +166,20 @@ impl Tracker {
     }
 
     /// One frame at `stamp_ns` (the caller guarantees stamps increase).
+    #[cfg(test)]
     pub fn step(&mut self, stamp_ns: i64, observations: &[Observation], camera: Option<&CameraCues<'_>>) -> StepCounts {
+        self.step_supported(stamp_ns, observations, &Support::default(), camera)
+    }
+
+    /// One frame, with still clusters that may feed person tracks no object matched
+    /// (never start one).
+    pub fn step_supported(
+        &mut self,
+        stamp_ns: i64,
+        observations: &[Observation],
+        support: &Support<'_>,
+        camera: Option<&CameraCues<'_>>,
+    ) -> StepCounts {
         let cfg = self.config.clone();
         let dt = self.last_stamp_ns.map_or(0.0, |prev| (stamp_ns.saturating_sub(prev)) as f64 * 1e-9).max(0.0);
         self.last_stamp_ns = Some(stamp_ns);
@@ -177,6 +204,32 @@ impl Tracker {
         for (i, j) in assign::solve_assignment(&costs) {
             track_obs[i] = Some(j);
             obs_used[j] = true;
+        }
+        // 1b. Still clusters <-> confirmed person tracks left over, within the hold's
+        // gate and time bound.
+        let mut track_support: Vec<Option<usize>> = vec![None; self.tracks.len()];
+        if !support.clusters.is_empty() {
+            let hold_ns = i64::try_from(support.max_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
+            let mut costs = CostMatrix::new(self.tracks.len(), support.clusters.len());
+            for (i, t) in self.tracks.iter().enumerate() {
+                let eligible = track_obs[i].is_none()
+                    && t.confirmed
+                    && t.label(cfg.min_label_votes).0 == Label::Person
+                    && stamp_ns.saturating_sub(t.last_cue_ns) <= hold_ns;
+                if !eligible {
+                    continue;
+                }
+                let [px, py] = t.kf.predicted_position(dt);
+                for (j, o) in support.clusters.iter().enumerate() {
+                    let d = (px - o.x).hypot(py - o.y);
+                    if d <= support.gate_m {
+                        costs.set(i, j, d);
+                    }
+                }
+            }
+            for (i, j) in assign::solve_assignment(&costs) {
+                track_support[i] = Some(j);
+            }
         }
 
         // 2. Leftover boxes <-> confirmed tracks that no object matched, by azimuth (a
@@ -211,7 +264,7 @@ impl Tracker {
                 .tracks
                 .iter()
                 .enumerate()
-                .filter(|(i, t)| track_obs[*i].is_none() && t.confirmed && may_hold(t))
+                .filter(|(i, t)| track_obs[*i].is_none() && track_support[*i].is_none() && t.confirmed && may_hold(t))
                 .map(|(i, t)| {
                     let (s, held) = hypothesis(t);
                     (i, s, held)
@@ -223,7 +276,11 @@ impl Tracker {
                 .tracks
                 .iter()
                 .enumerate()
-                .filter(|(i, t)| track_obs[*i].is_some() && t.confirmed && t.label(cfg.min_label_votes).0 == Label::Person)
+                .filter(|(i, t)| {
+                    (track_obs[*i].is_some() || track_support[*i].is_some())
+                        && t.confirmed
+                        && t.label(cfg.min_label_votes).0 == Label::Person
+                })
                 .map(|(_, t)| sight_at(t.kf.position()))
                 .collect();
             let sightings: Vec<camera::Sighting> = candidates.iter().map(|c| c.1).collect();
@@ -236,8 +293,8 @@ impl Tracker {
         // 3. Apply the life rules and the filter steps.
         for (i, t) in self.tracks.iter_mut().enumerate() {
             t.age = t.age.saturating_add(1);
-            if let Some(j) = track_obs[i] {
-                let o = observations[j];
+            let fed = track_obs[i].map(|j| (observations[j], true)).or(track_support[i].map(|j| (support.clusters[j], false)));
+            if let Some((o, moving)) = fed {
                 t.kf.predict(dt, cfg.sigma_accel_mps2);
                 if t.kf.update_position([o.x, o.y], r).is_err() {
                     t.kf = ConstantVelocityKf::new([o.x, o.y], [0.0, 0.0], cfg.sigma_measurement_m, cfg.sigma_initial_velocity_mps);
@@ -245,14 +302,21 @@ impl Tracker {
                 t.life = cfg.life_max;
                 t.hits += 1;
                 t.confirmed |= t.hits >= cfg.min_hits;
-                t.vote(o.label, cfg.label_vote_decay);
+                // A still cluster with no box says nothing of the label.
+                if moving || o.label.is_some() {
+                    t.vote(o.label, cfg.label_vote_decay);
+                }
                 t.half_width += cfg.half_width_alpha * (o.half_width - t.half_width);
                 t.last_measurement = [o.x, o.y];
                 t.last_lidar_ns = stamp_ns;
+                if moving || o.label.is_some() {
+                    t.last_cue_ns = stamp_ns;
+                }
                 t.lidar_misses = 0;
                 t.lidar = true;
                 t.camera = o.label.is_some();
                 counts.associated += 1;
+                counts.held_by_lidar += u32::from(!moving);
             } else if let (Some(b), Some(cam)) = (track_box[i], camera) {
                 t.lidar_misses = t.lidar_misses.saturating_add(1);
                 if !track_held[i] {
@@ -267,6 +331,7 @@ impl Tracker {
                     }
                 }
                 t.life = (t.life + cfg.camera_life_bonus).min(cfg.life_max);
+                t.last_cue_ns = stamp_ns;
                 let cue = cam.boxes[b];
                 t.vote(Some((cue.label, cue.score)), cfg.label_vote_decay);
                 t.lidar = false;
@@ -314,6 +379,7 @@ impl Tracker {
                 observations: 0.0,
                 last_measurement: [o.x, o.y],
                 last_lidar_ns: stamp_ns,
+                last_cue_ns: stamp_ns,
                 lidar_misses: 0,
                 lidar: true,
                 camera: o.label.is_some(),
