@@ -471,6 +471,17 @@ pub struct TrackerConfig {
     /// Factor on a track's label votes at each new observation (1 = never forget): the
     /// label follows what the camera has said lately.
     pub label_vote_decay: f32,
+    /// A confirmed track that died is remembered this long, ms (0 = never): a track
+    /// confirmed within reach of where it died takes its id back (the worker was lost
+    /// for a while and found again, not a new worker), not its label.
+    pub reacquire_ms: u64,
+    /// Reach of a remembered track: this far from where it died, metres...
+    pub reacquire_gate_m: f64,
+    /// ...plus this walking speed times the time since, m/s (capped at
+    /// `reacquire_max_m`).
+    pub reacquire_speed_mps: f64,
+    /// Largest reach of a remembered track, metres.
+    pub reacquire_max_m: f64,
 }
 
 impl Default for TrackerConfig {
@@ -494,6 +505,10 @@ impl Default for TrackerConfig {
             moving_coast_frames: 3,
             camera_hold_max_ms: 60_000,
             label_vote_decay: 0.98,
+            reacquire_ms: 30_000,
+            reacquire_gate_m: 1.0,
+            reacquire_speed_mps: 0.3,
+            reacquire_max_m: 3.0,
         }
     }
 }
@@ -509,6 +524,7 @@ impl TrackerConfig {
             camera_hold_max_ms: 0,
             label_vote_decay: 1.0,
             gate_chi2: 0.0,
+            reacquire_ms: 0,
             ..Self::default()
         }
     }

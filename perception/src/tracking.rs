@@ -139,6 +139,14 @@ impl Track {
     }
 }
 
+/// A confirmed track that died, remembered for `reacquire_ms`.
+#[derive(Debug, Clone)]
+struct Lost {
+    id: u64,
+    position: [f64; 2],
+    died_ns: i64,
+}
+
 /// What one tracker step did, for counters and tests.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct StepCounts {
@@ -149,6 +157,8 @@ pub struct StepCounts {
     pub deleted: u32,
     /// Person tracks fed by a still cluster.
     pub held_by_lidar: u32,
+    /// Newly confirmed tracks that took back the id of one that died near them.
+    pub reacquired: u32,
 }
 
 /// The set of tracks.
@@ -156,13 +166,14 @@ pub struct StepCounts {
 pub struct Tracker {
     config: TrackerConfig,
     tracks: Vec<Track>,
+    lost: Vec<Lost>,
     next_id: u64,
     last_stamp_ns: Option<i64>,
 }
 
 impl Tracker {
     pub fn new(config: &TrackerConfig) -> Self {
-        Self { config: config.clone(), tracks: Vec::new(), next_id: 1, last_stamp_ns: None }
+        Self { config: config.clone(), tracks: Vec::new(), lost: Vec::new(), next_id: 1, last_stamp_ns: None }
     }
 
     /// One frame at `stamp_ns` (the caller guarantees stamps increase).
@@ -291,6 +302,7 @@ impl Tracker {
         }
 
         // 3. Apply the life rules and the filter steps.
+        let was_confirmed: Vec<bool> = self.tracks.iter().map(|t| t.confirmed).collect();
         for (i, t) in self.tracks.iter_mut().enumerate() {
             t.age = t.age.saturating_add(1);
             let fed = track_obs[i].map(|j| (observations[j], true)).or(track_support[i].map(|j| (support.clusters[j], false)));
@@ -358,7 +370,17 @@ impl Tracker {
                 t.life = 0;
             }
         }
+        // 3b. Tracks confirmed in this frame near where a remembered one died take it back.
+        counts.reacquired = self.reacquire(stamp_ns, &was_confirmed);
         let before = self.tracks.len();
+        if cfg.reacquire_ms > 0 {
+            let lost = self.tracks.iter().filter(|t| t.life == 0 && t.confirmed).map(|t| Lost {
+                id: t.id,
+                position: t.kf.position(),
+                died_ns: stamp_ns,
+            });
+            self.lost.extend(lost);
+        }
         self.tracks.retain(|t| t.life > 0);
         counts.deleted = (before - self.tracks.len()) as u32;
 
@@ -390,6 +412,46 @@ impl Tracker {
             counts.born += 1;
         }
         counts
+    }
+
+    /// Gives the tracks confirmed in this step (`was_confirmed` false) the ids of
+    /// remembered tracks within reach (an optimal assignment on distance); forgets what
+    /// is older than `reacquire_ms`. How many took one back.
+    fn reacquire(&mut self, stamp_ns: i64, was_confirmed: &[bool]) -> u32 {
+        let cfg = &self.config;
+        let keep_ns = i64::try_from(cfg.reacquire_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
+        self.lost.retain(|l| stamp_ns.saturating_sub(l.died_ns) <= keep_ns);
+        let fresh: Vec<usize> = (0..was_confirmed.len()).filter(|&i| !was_confirmed[i] && self.tracks[i].confirmed).collect();
+        if fresh.is_empty() || self.lost.is_empty() {
+            return 0;
+        }
+        let mut costs = CostMatrix::new(fresh.len(), self.lost.len());
+        for (a, &i) in fresh.iter().enumerate() {
+            let p = self.tracks[i].kf.position();
+            for (b, l) in self.lost.iter().enumerate() {
+                let since_s = stamp_ns.saturating_sub(l.died_ns) as f64 * 1e-9;
+                let reach = (cfg.reacquire_gate_m + cfg.reacquire_speed_mps * since_s).min(cfg.reacquire_max_m);
+                let d = (p[0] - l.position[0]).hypot(p[1] - l.position[1]);
+                if d <= reach {
+                    costs.set(a, b, d);
+                }
+            }
+        }
+        let pairs = assign::solve_assignment(&costs);
+        let mut taken = vec![false; self.lost.len()];
+        for &(a, b) in &pairs {
+            let (t, l) = (&mut self.tracks[fresh[a]], &self.lost[b]);
+            // The id only: the label is earned again (a ghost born where a worker was
+            // lost must not start as a person).
+            t.id = l.id;
+            taken[b] = true;
+        }
+        let mut k = 0;
+        self.lost.retain(|_| {
+            k += 1;
+            !taken[k - 1]
+        });
+        pairs.len() as u32
     }
 
     /// Confirmed tracks, in id order.
@@ -459,6 +521,43 @@ mod tests {
 
     fn person(x: f64, y: f64) -> Observation {
         Observation { label: Some((Label::Person, 0.9)), ..obs(x, y) }
+    }
+
+    /// A worker tracked for 2 s, lost for 3 s (his track dies), then seen again at
+    /// `(x, y)`: the id of the track that follows him then.
+    fn id_after_a_loss(cfg: &TrackerConfig, x: f64, y: f64) -> (u64, u64) {
+        let (mut tr, start) = walked_along_x(cfg);
+        let first = tr.reports()[0].id;
+        let mut stamp = start;
+        for _ in 0..30 {
+            tr.step(stamp, &[], None);
+            stamp += DT_NS;
+        }
+        assert!(tr.reports().is_empty(), "dead after life_max frames");
+        for _ in 0..cfg.min_hits {
+            tr.step(stamp, &[person(x, y)], None);
+            stamp += DT_NS;
+        }
+        let now = tr.reports();
+        assert_eq!(now.len(), 1, "{now:?}");
+        (first, now[0].id)
+    }
+
+    #[test]
+    fn a_worker_found_again_near_where_his_track_died_gets_its_id_back() {
+        let cfg = TrackerConfig::default();
+        // Died at about x = 2.9 (coasted on 1 m/s for life_max frames); found 0.6 m on.
+        let (first, again) = id_after_a_loss(&cfg, 3.5, 0.0);
+        assert_eq!(again, first);
+        // Out of reach (1 m + 0.3 m/s x 3 s): a new worker.
+        let (first, again) = id_after_a_loss(&cfg, 6.0, 2.0);
+        assert_ne!(again, first);
+        // Forgetting at once (the paper): a new id.
+        let (first, again) = id_after_a_loss(&TrackerConfig { reacquire_ms: 0, ..cfg.clone() }, 3.5, 0.0);
+        assert_ne!(again, first);
+        // Remembered only for reacquire_ms.
+        let (first, again) = id_after_a_loss(&TrackerConfig { reacquire_ms: 1_000, ..cfg }, 3.5, 0.0);
+        assert_ne!(again, first);
     }
 
     #[test]
