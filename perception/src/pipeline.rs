@@ -285,12 +285,13 @@ impl Pipeline {
         (out, used)
     }
 
-    /// Still clusters that may hold the person tracks at `people` (predicted positions)
+    /// Still clusters that may hold the person tracks at `people` (their hold points)
     /// that no moving object lies near: person-sized 8-connected clusters of the frame's
     /// occupied cells, as high as a bent worker or a standing one, within `hold.gate_m`
     /// of one of them. Only cells near those tracks are clustered, so the cost follows
     /// the tracks, not the scan.
-    fn hold_clusters(&mut self, people: &[[f64; 2]], objects: &[Observation], sensor: [f64; 2]) -> Vec<Observation> {
+    fn hold_clusters(&mut self, people: &[[f64; 2]], objects: &[Observation], lidar: [f64; 3]) -> Vec<Observation> {
+        let sensor = [lidar[0], lidar[1]];
         let h = &self.config.hold;
         let gate_m = self.config.tracker.gate_m;
         let lost: Vec<[f64; 2]> = people
@@ -315,9 +316,16 @@ impl Pipeline {
         cluster::cluster_within(&self.hold_cells, res, &shape, 1, &[], &mut self.hold_objects);
         let floor = self.config.grid.floor_z_m;
         let offset = self.config.cluster.surface_offset_m;
+        // Near the robot the highest beam passes under a person's top: there the cluster
+        // must reach up to that beam (less a cell's worth of slack) instead.
+        let beam_tan = self.lidar_max_tan;
+        let top_min = |o: &DynamicObject| {
+            let beam_z = lidar[2] + (o.x - lidar[0]).hypot(o.y - lidar[1]) * beam_tan;
+            (floor + h.top_min_m).min(beam_z - res)
+        };
         self.hold_objects
             .iter()
-            .filter(|o| o.top_z >= floor + h.top_min_m && o.top_z <= floor + h.top_max_m)
+            .filter(|o| o.top_z >= top_min(o) && o.top_z <= floor + h.top_max_m)
             .map(|o| {
                 let [x, y] = body_centre(o, sensor, offset);
                 Observation { x, y, half_width: o.half_width, label: None }
@@ -394,7 +402,7 @@ impl Pipeline {
         let since_s = self.last_stamp_ns.map_or(0.0, |previous| (frame.stamp_ns - previous) as f64 / 1e9);
         self.last_stamp_ns = Some(frame.stamp_ns);
 
-        if self.config.still.enabled && self.config.mode == Mode::Fusion {
+        if (self.config.still.enabled || self.config.hold.enabled) && self.config.mode == Mode::Fusion {
             self.learn_highest_beam(pose, frame.points_in_map);
         }
         let body = self.config.own_body.enabled.then(|| OwnBody::new(&self.config.own_body, pose));
@@ -491,12 +499,8 @@ impl Pipeline {
         // Person tracks no moving object lies near: held by the still body under them.
         let mut held = Vec::new();
         if hold {
-            let people: Vec<[f64; 2]> = tracks_before
-                .iter()
-                .filter(|t| t.label == Label::Person)
-                .map(|t| [t.x + t.vx * since_s, t.y + t.vy * since_s])
-                .collect();
-            held = self.hold_clusters(&people, &observations, [lidar[0], lidar[1]]);
+            let people = self.tracker.hold_points(frame.stamp_ns, self.config.hold.max_ms);
+            held = self.hold_clusters(&people, &observations, lidar);
             if !held.is_empty() && !leftover.is_empty() {
                 // A box on a still cluster labels it (and is not used again).
                 let objects: Vec<DynamicObject> = held

@@ -128,6 +128,12 @@ impl Track {
         }
     }
 
+    /// Where a still cluster may hold this track: where it will be, and, once the LiDAR
+    /// lost it, where it was last measured (a walker who stopped while it coasted on).
+    fn hold_points(&self, dt: f64) -> [Option<[f64; 2]>; 2] {
+        [Some(self.kf.predicted_position(dt)), (self.lidar_misses > 0).then_some(self.last_measurement)]
+    }
+
     fn vote(&mut self, label: Option<(Label, f32)>, decay: f32) {
         self.observations = self.observations * decay + 1.0;
         for v in &mut self.votes {
@@ -230,9 +236,9 @@ impl Tracker {
                 if !eligible {
                     continue;
                 }
-                let [px, py] = t.kf.predicted_position(dt);
+                let points = t.hold_points(dt);
                 for (j, o) in support.clusters.iter().enumerate() {
-                    let d = (px - o.x).hypot(py - o.y);
+                    let d = points.iter().flatten().map(|p| (p[0] - o.x).hypot(p[1] - o.y)).fold(f64::INFINITY, f64::min);
                     if d <= support.gate_m {
                         costs.set(i, j, d);
                     }
@@ -412,6 +418,24 @@ impl Tracker {
             counts.born += 1;
         }
         counts
+    }
+
+    /// Where still clusters may hold person tracks at `stamp_ns` (see
+    /// [`Tracker::step_supported`]): the predicted and, for tracks the LiDAR lost, the
+    /// last measured positions of the confirmed person tracks within `max_ms` of their
+    /// last moving object or box.
+    pub fn hold_points(&self, stamp_ns: i64, max_ms: u64) -> Vec<[f64; 2]> {
+        let dt = self.last_stamp_ns.map_or(0.0, |prev| (stamp_ns.saturating_sub(prev)) as f64 * 1e-9).max(0.0);
+        let hold_ns = i64::try_from(max_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
+        self.tracks
+            .iter()
+            .filter(|t| {
+                t.confirmed
+                    && t.label(self.config.min_label_votes).0 == Label::Person
+                    && stamp_ns.saturating_sub(t.last_cue_ns) <= hold_ns
+            })
+            .flat_map(|t| t.hold_points(dt).into_iter().flatten())
+            .collect()
     }
 
     /// Gives the tracks confirmed in this step (`was_confirmed` false) the ids of
