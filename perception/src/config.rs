@@ -177,6 +177,18 @@ pub struct GridConfig {
     /// wall seen at a grazing angle, or a wall's range noise in the next cell, is hit in
     /// scattered frames; a body stays.
     pub arrival_occupied_frames: u32,
+    /// The slow value's reward for a neighbour cell a free ray also passed through in
+    /// this frame: the cells in front of a wall, which the LiDAR sees through to it (the
+    /// cells behind it, where the wall's range noise spills, are never seen through).
+    /// Below 0, a worker walking along a wall, closer to it than a cell (so in the cells
+    /// the wall's neighbour reward lifts), arrives; 1 = as any neighbour cell.
+    pub arrival_seen_through_reward: f32,
+    /// A cell counts as seen through only where the scan's points lie at most this many
+    /// cells apart (range times the angular size of one point of the scan, learned from
+    /// the scans), so the LiDAR resolves what is in it: farther out a wall's own cell,
+    /// whose centre lies in front of the wall, is seen through by the rays along the
+    /// wall, and would arrive whenever a beam hits it.
+    pub arrival_seen_through_spacing: f64,
     /// The grid is a window centred on the LiDAR, moved by whole cells when the LiDAR
     /// strays more than `recenter_m` from its centre (cells that stay keep their memory;
     /// `origin_*` is then ignored). For SLAM maps whose origin is where the robot started
@@ -214,6 +226,8 @@ impl Default for GridConfig {
             arrival_value: -0.2,
             arrival_neighbor_reward: 1.0,
             arrival_occupied_frames: 2,
+            arrival_seen_through_reward: -1.0,
+            arrival_seen_through_spacing: 0.4,
             follow_robot: false,
             recenter_m: 0.0,
             reset_on_jump_m: 0.15,
@@ -582,6 +596,16 @@ impl PipelineConfig {
         check(g.arrival_value.is_finite() && g.arrival_value < 0.0, "grid.arrival_value", "must be < 0")?;
         check((0.0..1.0).contains(&g.arrival_gamma), "grid.arrival_gamma", "must be in [0, 1)")?;
         check(g.arrival_neighbor_reward.is_finite(), "grid.arrival_neighbor_reward", "must be finite")?;
+        check(
+            (-1.0..=1.0).contains(&g.arrival_seen_through_reward),
+            "grid.arrival_seen_through_reward",
+            "must be in [-1, 1] (units of R)",
+        )?;
+        check(
+            g.arrival_seen_through_spacing.is_finite() && g.arrival_seen_through_spacing >= 0.0,
+            "grid.arrival_seen_through_spacing",
+            "must be >= 0",
+        )?;
         check(self.cluster.max_extent_m > 0.0, "cluster.max_extent_m", "must be > 0")?;
         check(
             self.cluster.split_min_separation_m.is_finite() && self.cluster.split_min_separation_m >= 0.0,

@@ -116,6 +116,9 @@ pub struct OccupancyGrid {
     previous_state: Vec<u8>,
     /// Frames in a row the cell has been occupied, up to this one (saturating).
     occupied_run: Vec<u8>,
+    /// Frame in which a free ray last passed through the cell (kept even where the
+    /// neighbour state overrides free).
+    through_frame: Vec<u32>,
     /// A second value, discounted by `arrival_gamma` (a longer memory), at the end of
     /// frame `written[i]`.
     slow_value: Vec<f32>,
@@ -132,6 +135,8 @@ pub struct OccupancyGrid {
     /// Times the window moved, and times its memory was cleared.
     moves: u64,
     resets: u64,
+    /// Solid angle one point of the scan stands for, steradians (0 = not known).
+    point_solid_angle_sr: f64,
 }
 
 /// What the points of one occupied cell add up to in a frame.
@@ -167,6 +172,7 @@ impl OccupancyGrid {
             state_frame: vec![0; n],
             previous_state: vec![0; n],
             occupied_run: vec![0; n],
+            through_frame: vec![0; n],
             slow_value: vec![0.0; n],
             slot: vec![0; n],
             frame: 0,
@@ -177,6 +183,7 @@ impl OccupancyGrid {
             placed: false,
             moves: 0,
             resets: 0,
+            point_solid_angle_sr: 0.0,
         }
     }
 
@@ -188,6 +195,13 @@ impl OccupancyGrid {
     /// Times a following window moved, and times the memory was cleared.
     pub fn moves_and_resets(&self) -> (u64, u64) {
         (self.moves, self.resets)
+    }
+
+    /// Sets the solid angle one point of the scan stands for (steradians; 0 = not known),
+    /// which tells how far apart the scan's points lie at a range
+    /// (`arrival_seen_through_spacing`).
+    pub fn set_point_solid_angle(&mut self, sr: f64) {
+        self.point_solid_angle_sr = if sr.is_finite() && sr > 0.0 { sr } else { 0.0 };
     }
 
     /// Forgets every cell (all unobserved, value 0), keeping the window where it is.
@@ -202,6 +216,7 @@ impl OccupancyGrid {
         self.state_frame.iter_mut().for_each(|f| *f = 0);
         self.previous_state.iter_mut().for_each(|s| *s = 0);
         self.occupied_run.iter_mut().for_each(|s| *s = 0);
+        self.through_frame.iter_mut().for_each(|f| *f = 0);
         self.slow_value.iter_mut().for_each(|v| *v = 0.0);
     }
 
@@ -304,6 +319,8 @@ impl OccupancyGrid {
         self.state_frame = state_frame;
         self.previous_state = previous_state;
         self.occupied_run = occupied_run;
+        // Valid within a frame only, and the window moves before the frame's tracing.
+        self.through_frame.iter_mut().for_each(|f| *f = 0);
         self.slow_value = slow_value;
     }
 
@@ -383,6 +400,7 @@ impl OccupancyGrid {
             // 2^32 frames (13 years at 10 Hz): restart the frame stamps.
             self.written.iter_mut().for_each(|w| *w = 0);
             self.state_frame.iter_mut().for_each(|w| *w = 0);
+            self.through_frame.iter_mut().for_each(|w| *w = 0);
             self.frame = 1;
         }
         self.touched.clear();
@@ -438,6 +456,14 @@ impl OccupancyGrid {
 
         // 3. Free: cells on the 2D ray from the LiDAR to each occupied cell's centre.
         let start = ((lidar_in_map[0] - ox) * inv_res, (lidar_in_map[1] - oy) * inv_res);
+        // Seen through only where the scan resolves a cell: its points at most
+        // `arrival_seen_through_spacing` cells apart (range in cells times the angular
+        // size of a point, the square root of its solid angle).
+        let through_r2 = if self.point_solid_angle_sr > 0.0 {
+            self.config.arrival_seen_through_spacing.powi(2) / self.point_solid_angle_sr
+        } else {
+            0.0
+        };
         if start.0.is_finite() && start.1.is_finite() {
             for k in 0..self.occupied.len() {
                 let i = self.occupied[k] as usize;
@@ -456,6 +482,10 @@ impl OccupancyGrid {
                     let occupied_now = self.state_frame[j] == self.frame && self.state[j] == CellState::Occupied as u8;
                     if !occupied_now {
                         self.touch(j, CellState::Free);
+                        let (ddx, ddy) = (cx as f64 + 0.5 - start.0, cy as f64 + 0.5 - start.1);
+                        if ddx * ddx + ddy * ddy <= through_r2 {
+                            self.through_frame[j] = self.frame;
+                        }
                     }
                 });
             }
@@ -489,6 +519,8 @@ impl OccupancyGrid {
         let tau = self.config.tau_dynamic;
         let (arrival_gamma, arrival_value) = (self.config.arrival_gamma, self.config.arrival_value);
         let arrival_neighbor = self.config.arrival_neighbor_reward;
+        let arrival_through = self.config.arrival_seen_through_reward;
+
         let arrival_min_run = self.config.arrival_occupied_frames.max(1);
         let keying = self.config.keying;
         for k in 0..self.touched.len() {
@@ -512,7 +544,11 @@ impl OccupancyGrid {
             // Arrived: long seen free (the slow value), and occupied for some frames in a
             // row: a wall seen at a grazing angle is hit in scattered frames; a body stays.
             let slow_before = self.slow_at(i, self.frame - 1, arrival_gamma);
-            let slow_reward = if keyed == CellState::Neighbor { arrival_neighbor } else { reward };
+            let slow_reward = match keyed {
+                CellState::Neighbor if self.through_frame[i] == self.frame => arrival_through,
+                CellState::Neighbor => arrival_neighbor,
+                _ => reward,
+            };
             self.slow_value[i] = (1.0 - arrival_gamma) * slow_reward + arrival_gamma * slow_before;
             self.value[i] = after;
             self.written[i] = self.frame;
@@ -831,6 +867,40 @@ mod tests {
         };
         assert_eq!(run(1.0), 0, "the paper's neighbour reward hides him");
         assert!(run(-1.0) >= 8, "counted as empty, his cell arrives: {}", run(-1.0));
+    }
+
+    #[test]
+    fn a_worker_walking_along_a_wall_closer_than_a_cell_arrives_where_the_lidar_sees_through_his_cell() {
+        // A wall along row 2 (its face at y = 2.05), the LiDAR in row 0: the rays to the
+        // wall pass through row 1, which the wall's neighbour reward lifts in every frame.
+        // A worker steps into row 1 under the LiDAR's eyes and stays.
+        let run = |arrival_seen_through_reward: f32, point_solid_angle_sr: f64| {
+            let config = GridConfig { cells_x: 20, cells_y: 3, resolution_m: 1.0, arrival_seen_through_reward, ..GridConfig::default() };
+            let mut g = OccupancyGrid::new(&config);
+            g.set_point_solid_angle(point_solid_angle_sr);
+            let mut dynamic = Vec::new();
+            let wall: Vec<[f32; 3]> = (2..18).map(|x| [x as f32 + 0.5, 2.05, 1.0]).collect();
+            let lidar = [10.5, 0.5, 0.5];
+            for _ in 0..300 {
+                g.update(&wall, lidar, None, &mut dynamic);
+            }
+            let mut with_worker = wall.clone();
+            with_worker.push([9.5, 1.6, 1.0]);
+            let mut flagged = 0;
+            for _ in 0..10 {
+                g.update(&with_worker, lidar, None, &mut dynamic);
+                flagged += dynamic.iter().filter(|d| (d.ix, d.iy) == (9, 1)).count();
+            }
+            flagged
+        };
+        // A dense scan (points 0.01 cells apart at 10 cells): his cell is seen through.
+        let dense = 1e-6;
+        assert_eq!(run(1.0, dense), 0, "as any neighbour cell, the wall's reward hides him");
+        assert!(run(-1.0, dense) >= 8, "seen through, his cell was long empty: {}", run(-1.0, dense));
+        // A scan too sparse to resolve a cell one cell away (points 2 cells apart at 1 m),
+        // or one whose density is not known yet: no cell counts as seen through.
+        assert_eq!(run(-1.0, 4.0), 0);
+        assert_eq!(run(-1.0, 0.0), 0);
     }
 
     /// A scan of a square room of walls 6 m from the LiDAR (points every 0.25 m).

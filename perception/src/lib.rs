@@ -25,8 +25,8 @@ pub use assign::{CostMatrix, solve_assignment};
 pub use camera::{AzimuthBox, BoundingBox, BoxError, Panorama, Sighting, camera_azimuth, match_front_most};
 pub use cluster::DynamicObject;
 pub use config::{
-    CameraConfig, CameraMatchConfig, ClusterConfig, ConfigError, GridConfig, Mode, OwnBodyConfig, PanoramaDirection, PipelineConfig,
-    HoldConfig, RewardKeying, RewardTable, StillConfig, TrackerConfig,
+    CameraConfig, CameraMatchConfig, ClusterConfig, ConfigError, GridConfig, HoldConfig, Mode, OwnBodyConfig, PanoramaDirection,
+    PipelineConfig, RewardKeying, RewardTable, StillConfig, TrackerConfig,
 };
 pub use geometry::{Extrinsic, PlanarPose, azimuth_distance, wrap_pi};
 pub use grid::{CellState, OccupancyGrid};

@@ -155,6 +155,8 @@ pub struct Pipeline {
     /// Tangent of the highest elevation any return has had in the LiDAR frame: the
     /// highest beam, learned from the scans (`still.top_clearance_deg`).
     lidar_max_tan: f64,
+    /// Tangent of the lowest beam's elevation, learned with the highest.
+    lidar_min_tan: f64,
     /// The safety output's state (its hysteresis and the robot's velocity).
     safety: SafetyMonitor,
 }
@@ -223,6 +225,7 @@ impl Pipeline {
             hold_objects: Vec::new(),
             last_lidar: None,
             lidar_max_tan: f64::NEG_INFINITY,
+            lidar_min_tan: f64::INFINITY,
             safety,
         })
     }
@@ -294,11 +297,8 @@ impl Pipeline {
         let sensor = [lidar[0], lidar[1]];
         let h = &self.config.hold;
         let gate_m = self.config.tracker.gate_m;
-        let lost: Vec<[f64; 2]> = people
-            .iter()
-            .filter(|p| !objects.iter().any(|o| (o.x - p[0]).hypot(o.y - p[1]) <= gate_m))
-            .copied()
-            .collect();
+        let lost: Vec<[f64; 2]> =
+            people.iter().filter(|p| !objects.iter().any(|o| (o.x - p[0]).hypot(o.y - p[1]) <= gate_m)).copied().collect();
         if lost.is_empty() {
             return Vec::new();
         }
@@ -311,8 +311,12 @@ impl Pipeline {
             let (x, y) = (c.sum_x / n, c.sum_y / n);
             lost.iter().any(|p| (p[0] - x).hypot(p[1] - y) <= radius)
         });
-        let shape =
-            crate::config::ClusterConfig { max_extent_m: h.max_extent_m, min_points: h.min_points, split_by_tracks: false, ..Default::default() };
+        let shape = crate::config::ClusterConfig {
+            max_extent_m: h.max_extent_m,
+            min_points: h.min_points,
+            split_by_tracks: false,
+            ..Default::default()
+        };
         cluster::cluster_within(&self.hold_cells, res, &shape, 1, &[], &mut self.hold_objects);
         let floor = self.config.grid.floor_z_m;
         let offset = self.config.cluster.surface_offset_m;
@@ -334,19 +338,33 @@ impl Pipeline {
             .collect()
     }
 
-    /// Learns the highest beam's elevation from a subsample of the scan.
-    fn learn_highest_beam(&mut self, map_from_lidar: &Isometry3<f64>, points: &[[f32; 3]]) {
+    /// Learns the highest and the lowest beam's elevation from a subsample of the scan.
+    fn learn_beams(&mut self, map_from_lidar: &Isometry3<f64>, points: &[[f32; 3]]) {
         let lidar_from_map = map_from_lidar.inverse();
-        let mut best = self.lidar_max_tan;
+        let (mut high, mut low) = (self.lidar_max_tan, self.lidar_min_tan);
         for p in points.iter().step_by(LEARN_STRIDE) {
             let q = lidar_from_map * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             let horizontal = q.x.hypot(q.y);
             // Skip points at the sensor (no direction) and non-finite ones (NaN fails `>`).
-            if horizontal > 0.05 && q.z > best * horizontal {
-                best = q.z / horizontal;
+            if horizontal > 0.05 {
+                if q.z > high * horizontal {
+                    high = q.z / horizontal;
+                }
+                if q.z < low * horizontal {
+                    low = q.z / horizontal;
+                }
             }
         }
-        self.lidar_max_tan = best;
+        (self.lidar_max_tan, self.lidar_min_tan) = (high, low);
+    }
+
+    /// The solid angle one point of this scan stands for: the band between the lowest
+    /// and the highest beam, all round, shared by the scan's points (0 until learned).
+    /// Beams that return nothing (sky) and drivers that drop points make it larger.
+    fn point_solid_angle(&self, points: usize) -> f64 {
+        let sin = |t: f64| t / (1.0 + t * t).sqrt();
+        let band = 2.0 * std::f64::consts::PI * (sin(self.lidar_max_tan) - sin(self.lidar_min_tan));
+        if points == 0 || !band.is_finite() || band <= 0.0 { 0.0 } else { band / points as f64 }
     }
 
     /// Runs one frame.
@@ -402,8 +420,11 @@ impl Pipeline {
         let since_s = self.last_stamp_ns.map_or(0.0, |previous| (frame.stamp_ns - previous) as f64 / 1e9);
         self.last_stamp_ns = Some(frame.stamp_ns);
 
-        if (self.config.still.enabled || self.config.hold.enabled) && self.config.mode == Mode::Fusion {
-            self.learn_highest_beam(pose, frame.points_in_map);
+        let fusion_shapes = (self.config.still.enabled || self.config.hold.enabled) && self.config.mode == Mode::Fusion;
+        let seen_through = self.config.grid.arrival_gamma > 0.0 && self.config.grid.arrival_seen_through_reward < 1.0;
+        if fusion_shapes || seen_through {
+            self.learn_beams(pose, frame.points_in_map);
+            self.grid.set_point_solid_angle(self.point_solid_angle(frame.points_in_map.len()));
         }
         let body = self.config.own_body.enabled.then(|| OwnBody::new(&self.config.own_body, pose));
         let points = self.grid.update(frame.points_in_map, lidar, body.as_ref(), &mut self.dynamic);
@@ -545,6 +566,30 @@ mod tests {
     use crate::camera::Panorama;
     use crate::config::StillConfig;
     use nalgebra::{Isometry3, Point3, Vector3};
+
+    #[test]
+    fn one_points_solid_angle_is_learned_from_the_scan() {
+        // The paper's 16 beams over +-15 degrees, 100 samples a turn, walls 5 m away.
+        let mut p = Pipeline::new(PipelineConfig::default()).unwrap();
+        let pose = Isometry3::translation(1.0, 2.0, 0.5);
+        assert_eq!(p.point_solid_angle(1600), 0.0, "not known before a scan");
+        let mut points = Vec::new();
+        for b in 0..16 {
+            let el = (-15.0 + 2.0 * f64::from(b)).to_radians();
+            for a in 0..100 {
+                let az = f64::from(a) * std::f64::consts::TAU / 100.0;
+                let q = pose * Point3::new(5.0 * el.cos() * az.cos(), 5.0 * el.cos() * az.sin(), 5.0 * el.sin());
+                points.push([q.x as f32, q.y as f32, q.z as f32]);
+            }
+        }
+        p.learn_beams(&pose, &points);
+        let expected = std::f64::consts::TAU * 2.0 * 15f64.to_radians().sin() / 1600.0;
+        let got = p.point_solid_angle(points.len());
+        assert!((got / expected - 1.0).abs() < 0.01, "{got} vs {expected}");
+        // About (3.6 degrees) x (2 degrees), the samples' spacing (16 beams share the 15
+        // spacings between the lowest and the highest: 6 % less).
+        assert!((got / (3.6f64.to_radians() * 2f64.to_radians()) - 1.0).abs() < 0.1);
+    }
 
     /// A person standing at `(px, py)` (a 0.2 m column of points up to 1.7 m) and a wall
     /// along y = `wall_y` from x = 0 to 8 (points up to 2.2 m, the band's top), seen from

@@ -430,9 +430,7 @@ impl Tracker {
         self.tracks
             .iter()
             .filter(|t| {
-                t.confirmed
-                    && t.label(self.config.min_label_votes).0 == Label::Person
-                    && stamp_ns.saturating_sub(t.last_cue_ns) <= hold_ns
+                t.confirmed && t.label(self.config.min_label_votes).0 == Label::Person && stamp_ns.saturating_sub(t.last_cue_ns) <= hold_ns
             })
             .flat_map(|t| t.hold_points(dt).into_iter().flatten())
             .collect()
