@@ -309,7 +309,8 @@ impl Pipeline {
         self.hold_cells.retain(|c| {
             let n = f64::from(c.points.max(1));
             let (x, y) = (c.sum_x / n, c.sum_y / n);
-            lost.iter().any(|p| (p[0] - x).hypot(p[1] - y) <= radius)
+            // Squared distances: this runs for every occupied cell.
+            lost.iter().any(|p| (p[0] - x).powi(2) + (p[1] - y).powi(2) <= radius * radius)
         });
         let shape = crate::config::ClusterConfig {
             max_extent_m: h.max_extent_m,
@@ -344,7 +345,7 @@ impl Pipeline {
         let (mut high, mut low) = (self.lidar_max_tan, self.lidar_min_tan);
         for p in points.iter().step_by(LEARN_STRIDE) {
             let q = lidar_from_map * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            let horizontal = q.x.hypot(q.y);
+            let horizontal = (q.x * q.x + q.y * q.y).sqrt();
             // Skip points at the sensor (no direction) and non-finite ones (NaN fails `>`).
             if horizontal > 0.05 {
                 if q.z > high * horizontal {

@@ -482,7 +482,7 @@ impl SafetyMonitor {
             let hazard = Hazard { track_id: None, label: Label::Person, x, y, distance_m: (d - approach).max(0.0) };
             if !cones.is_empty() {
                 let q = camera_from_map * nalgebra::Point3::new(x, y, z);
-                let range = q.x.hypot(q.y);
+                let range = (q.x * q.x + q.y * q.y).sqrt(); // not hypot: once per point near the robot
                 let covered = cones
                     .iter()
                     .any(|&(cx, cy, cos_half, gate)| q.x * cx + q.y * cy >= range * cos_half && gate.is_none_or(|g| g.admits(range)));
