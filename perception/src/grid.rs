@@ -520,7 +520,6 @@ impl OccupancyGrid {
         let (arrival_gamma, arrival_value) = (self.config.arrival_gamma, self.config.arrival_value);
         let arrival_neighbor = self.config.arrival_neighbor_reward;
         let arrival_through = self.config.arrival_seen_through_reward;
-
         let arrival_min_run = self.config.arrival_occupied_frames.max(1);
         let keying = self.config.keying;
         for k in 0..self.touched.len() {
