@@ -187,7 +187,7 @@ pub struct GridConfig {
     /// cells apart (range times the angular size of one point of the scan, learned from
     /// the scans), so the LiDAR resolves what is in it: farther out a wall's own cell,
     /// whose centre lies in front of the wall, is seen through by the rays along the
-    /// wall, and would arrive whenever a beam hits it.
+    /// wall, and would arrive whenever a beam hits it. 0 = no cell is.
     pub arrival_seen_through_spacing: f64,
     /// The grid is a window centred on the LiDAR, moved by whole cells when the LiDAR
     /// strays more than `recenter_m` from its centre (cells that stay keep their memory;

@@ -459,10 +459,10 @@ impl OccupancyGrid {
         // Seen through only where the scan resolves a cell: its points at most
         // `arrival_seen_through_spacing` cells apart (range in cells times the angular
         // size of a point, the square root of its solid angle).
-        let through_r2 = if self.point_solid_angle_sr > 0.0 {
+        let through_r2 = if self.point_solid_angle_sr > 0.0 && self.config.arrival_seen_through_spacing > 0.0 {
             self.config.arrival_seen_through_spacing.powi(2) / self.point_solid_angle_sr
         } else {
-            0.0
+            -1.0 // none
         };
         if start.0.is_finite() && start.1.is_finite() {
             for k in 0..self.occupied.len() {
