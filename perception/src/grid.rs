@@ -319,8 +319,8 @@ impl OccupancyGrid {
         self.state_frame = state_frame;
         self.previous_state = previous_state;
         self.occupied_run = occupied_run;
-        // Valid within a frame only, and the window moves before the frame's tracing.
-        self.through_frame.iter_mut().for_each(|f| *f = 0);
+        // `through_frame` is not moved: it only counts for the frame that sets it, and the
+        // window moves before the frame's tracing, so every stamp in it is older by then.
         self.slow_value = slow_value;
     }
 
