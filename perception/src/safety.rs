@@ -474,29 +474,34 @@ impl SafetyMonitor {
         let (mut seen, mut seen_sum, mut best_seen) = (0u32, Vector2::zeros(), None::<Hazard>);
         let (mut kept, mut best_kept) = (0u32, None::<Hazard>);
         for &([x, y, z], local) in &self.near {
+            // The cheap tests first: most points near the robot are structure no box covers.
+            let p = Vector2::new(x, y);
+            let covered = !cones.is_empty() && {
+                let q = camera_from_map * nalgebra::Point3::new(x, y, z);
+                let range = (q.x * q.x + q.y * q.y).sqrt(); // not hypot: once per point near the robot
+                cones
+                    .iter()
+                    .any(|&(cx, cy, cos_half, gate)| q.x * cx + q.y * cy >= range * cos_half && gate.is_none_or(|g| g.admits(range)))
+            };
+            let in_held = held.is_some_and(|at| (p - at).norm_squared() <= c.camera_hold_radius_m * c.camera_hold_radius_m);
+            if !covered && !in_held {
+                continue;
+            }
             let d = footprint_distance(&c.footprint_m, local).0;
             if d >= reach {
                 continue;
             }
-            let p = Vector2::new(x, y);
             let hazard = Hazard { track_id: None, label: Label::Person, x, y, distance_m: (d - approach).max(0.0) };
-            if !cones.is_empty() {
-                let q = camera_from_map * nalgebra::Point3::new(x, y, z);
-                let range = (q.x * q.x + q.y * q.y).sqrt(); // not hypot: once per point near the robot
-                let covered = cones
-                    .iter()
-                    .any(|&(cx, cy, cos_half, gate)| q.x * cx + q.y * cy >= range * cos_half && gate.is_none_or(|g| g.admits(range)));
-                if covered {
-                    seen += 1;
-                    seen_sum += p;
-                    if best_seen.is_none_or(|h| d < h.distance_m) {
-                        best_seen = Some(hazard);
-                    }
+            if covered {
+                seen += 1;
+                seen_sum += p;
+                if best_seen.is_none_or(|h| hazard.distance_m < h.distance_m) {
+                    best_seen = Some(hazard);
                 }
             }
-            if held.is_some_and(|at| (p - at).norm() <= c.camera_hold_radius_m) {
+            if in_held {
                 kept += 1;
-                if best_kept.is_none_or(|h| d < h.distance_m) {
+                if best_kept.is_none_or(|h| hazard.distance_m < h.distance_m) {
                     best_kept = Some(hazard);
                 }
             }
