@@ -3,9 +3,23 @@
 
 use serde::{Deserialize, Serialize};
 
-/// A site or robot id: `[a-z0-9_-]{1,64}`, as used in key expressions.
-#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct Id(String);
+/// A site or robot id: `[a-z0-9_-]{1,64}`, as used in key expressions. Shared text: the
+/// server keys many maps and every record by robot, and a clone is a count, not a copy.
+#[derive(Debug, Clone, Eq, PartialOrd, Ord)]
+pub struct Id(std::sync::Arc<str>);
+
+impl std::hash::Hash for Id {
+    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+        self.0.hash(state);
+    }
+}
+
+impl PartialEq for Id {
+    fn eq(&self, other: &Self) -> bool {
+        // The same text first (the server hands out one copy per robot), then the bytes.
+        std::sync::Arc::ptr_eq(&self.0, &other.0) || self.0 == other.0
+    }
+}
 
 impl Id {
     /// Checks `text` against `[a-z0-9_-]{1,64}`.
@@ -13,7 +27,7 @@ impl Id {
         let ok = !text.is_empty()
             && text.len() <= 64
             && text.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-');
-        ok.then(|| Self(text.to_string()))
+        ok.then(|| Self(text.into()))
     }
 
     /// The id's text.

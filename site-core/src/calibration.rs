@@ -169,6 +169,10 @@ struct RobotStats {
     sum_pp: Matrix2<f64>,
     at_s: f64,
     estimate: OffsetEstimate,
+    /// `estimate.correction` as an isometry (it is applied to every pair).
+    applied: Isometry2<f64>,
+    /// Its key in `pairs` (given once, never reused).
+    slot: u32,
 }
 
 /// The prior on the scale term `a`, pairs x m^2: far stiffer than any data.
@@ -179,8 +183,10 @@ const SCALE_PRIOR: f64 = 1e7;
 pub struct SiteCalibration {
     config: CalibrationConfig,
     robots: BTreeMap<Id, RobotStats>,
-    /// By the lower id, then the higher (nested so a lookup needs no key allocated).
-    pairs: HashMap<Id, HashMap<Id, PairStats>>,
+    /// By the slots of the lower id and of the higher (integer keys: a pair is looked up
+    /// for every pair of positions; ordered, so the solve sums in the same order each time).
+    pairs: BTreeMap<(u32, u32), PairStats>,
+    next_slot: u32,
     last_solve_ns: Option<i64>,
 }
 
@@ -202,7 +208,7 @@ fn jacobian(p: Vector2<f64>, c: Vector2<f64>) -> SMatrix<f64, 2, K> {
 impl SiteCalibration {
     /// An empty estimate.
     pub fn new(config: CalibrationConfig) -> Self {
-        Self { config, robots: BTreeMap::new(), pairs: HashMap::new(), last_solve_ns: None }
+        Self { config, robots: BTreeMap::new(), pairs: BTreeMap::new(), next_slot: 0, last_solve_ns: None }
     }
 
     /// Its configuration.
@@ -218,10 +224,8 @@ impl SiteCalibration {
     /// Forgets `robot`'s evidence and correction (a new run: a new map frame; or a new
     /// transform set for it). Its next position becomes its centre.
     pub fn reset(&mut self, robot: &Id) {
-        self.robots.remove(robot);
-        self.pairs.remove(robot);
-        for inner in self.pairs.values_mut() {
-            inner.remove(robot);
+        if let Some(r) = self.robots.remove(robot) {
+            self.pairs.retain(|&(i, j), _| i != r.slot && j != r.slot);
         }
     }
 
@@ -232,6 +236,7 @@ impl SiteCalibration {
         if !self.config.enabled {
             return Correction::none(at);
         }
+        let slot = &mut self.next_slot;
         let r = self.robots.entry(robot.clone()).or_insert_with(|| RobotStats {
             centre: at,
             weight: 0.0,
@@ -239,6 +244,11 @@ impl SiteCalibration {
             sum_pp: Matrix2::zeros(),
             at_s: 0.0,
             estimate: OffsetEstimate { correction: Correction::none(at), observable: false, pairs: 0.0, spread_m: 0.0 },
+            applied: Isometry2::identity(),
+            slot: {
+                *slot = slot.wrapping_add(1);
+                *slot
+            },
         });
         r.estimate.correction
     }
@@ -251,41 +261,60 @@ impl SiteCalibration {
     /// One pair: `a` at `pa` and `b` at `pb`, both in the prior's site frame, at one stamp
     /// (`stamp_ns`). Skipped when either robot has no centre yet or the pair is an outlier.
     pub fn observe(&mut self, a: &Id, pa: Vector2<f64>, b: &Id, pb: Vector2<f64>, stamp_ns: i64) {
-        if !self.config.enabled || a == b || !(pa.iter().chain(pb.iter()).all(|v| v.is_finite())) {
+        self.observe_many(a, stamp_ns, &[(pa, b, pb)]);
+    }
+
+    /// Pairs of one frame of robot `a`: each `(pa, b, pb)` as [`Self::observe`] would take
+    /// it, with `a`'s evidence looked up and decayed once.
+    pub fn observe_many(&mut self, a: &Id, stamp_ns: i64, seen: &[(Vector2<f64>, &Id, Vector2<f64>)]) {
+        if !self.config.enabled {
             return;
         }
-        let (Some(ra), Some(rb)) = (self.robots.get(a), self.robots.get(b)) else { return };
-        let (ca, cb) = (ra.estimate.correction, rb.estimate.correction);
-        if (ca.apply(pa) - cb.apply(pb)).norm() > self.config.outlier_m {
-            return;
-        }
+        let Some(ra) = self.robots.get(a) else { return };
+        let (a_applied, a_centre, a_slot) = (ra.applied, ra.centre, ra.slot);
         let now_s = stamp_ns as f64 * 1e-9;
-        let decay = |at_s: f64| decay(now_s, at_s, self.config.window_s);
-        // Ordered key: the residual is C_a(pa) - C_b(pb) with a < b.
-        let (a, pa, ca_centre, b, pb, cb_centre) =
-            if a < b { (a, pa, ra.centre, b, pb, rb.centre) } else { (b, pb, rb.centre, a, pa, ra.centre) };
-        let mut m = SMatrix::<f64, 2, { 2 * K }>::zeros();
-        m.fixed_view_mut::<2, K>(0, 0).copy_from(&jacobian(pa, ca_centre));
-        m.fixed_view_mut::<2, K>(0, K).copy_from(&(-jacobian(pb, cb_centre)));
-        let d = pa - pb;
-        if !self.pairs.get(a).is_some_and(|inner| inner.contains_key(b)) {
-            let empty = PairStats { ata: SMatrix::zeros(), atd: SVector::zeros(), weight: 0.0, at_s: now_s };
-            self.pairs.entry(a.clone()).or_default().insert(b.clone(), empty);
-        }
-        let Some(e) = self.pairs.get_mut(a).and_then(|inner| inner.get_mut(b)) else { return };
-        let k = decay(e.at_s);
-        e.ata = e.ata * k + m.transpose() * m;
-        e.atd = e.atd * k + m.transpose() * d;
-        e.weight = e.weight * k + 1.0;
-        e.at_s = e.at_s.max(now_s);
-        for (id, p) in [(a, pa), (b, pb)] {
-            if let Some(r) = self.robots.get_mut(id) {
-                let k = decay(r.at_s);
-                r.weight = r.weight * k + 1.0;
-                r.sum_p = r.sum_p * k + p;
-                r.sum_pp = r.sum_pp * k + p * p.transpose();
-                r.at_s = r.at_s.max(now_s);
+        let tau = self.config.window_s;
+        // `a`'s own sums over this frame's pairs (decayed once, below).
+        let (mut count, mut sum_p, mut sum_pp) = (0.0, Vector2::zeros(), Matrix2::zeros());
+        for &(pa, b, pb) in seen {
+            if a == b || !(pa.iter().chain(pb.iter()).all(|v| v.is_finite())) {
+                continue;
             }
+            let Some(rb) = self.robots.get_mut(b) else { continue };
+            let a_now = a_applied * Point2::from(pa);
+            if (a_now - rb.applied * Point2::from(pb)).norm() > self.config.outlier_m {
+                continue;
+            }
+            // Ordered key: the residual is C_a(pa) - C_b(pb) with a < b.
+            let (key, plo, clo, phi, chi) =
+                if a < b { ((a_slot, rb.slot), pa, a_centre, pb, rb.centre) } else { ((rb.slot, a_slot), pb, rb.centre, pa, a_centre) };
+            let mut m = SMatrix::<f64, 2, { 2 * K }>::zeros();
+            m.fixed_view_mut::<2, K>(0, 0).copy_from(&jacobian(plo, clo));
+            m.fixed_view_mut::<2, K>(0, K).copy_from(&(-jacobian(phi, chi)));
+            let d = plo - phi;
+            let k = decay(now_s, rb.at_s, tau);
+            rb.weight = rb.weight * k + 1.0;
+            rb.sum_p = rb.sum_p * k + pb;
+            rb.sum_pp = rb.sum_pp * k + pb * pb.transpose();
+            rb.at_s = rb.at_s.max(now_s);
+            let e = self.pairs.entry(key).or_insert(PairStats { ata: SMatrix::zeros(), atd: SVector::zeros(), weight: 0.0, at_s: now_s });
+            let k = decay(now_s, e.at_s, tau);
+            e.ata = e.ata * k + m.transpose() * m;
+            e.atd = e.atd * k + m.transpose() * d;
+            e.weight = e.weight * k + 1.0;
+            e.at_s = e.at_s.max(now_s);
+            count += 1.0;
+            sum_p += pa;
+            sum_pp += pa * pa.transpose();
+        }
+        if count > 0.0
+            && let Some(ra) = self.robots.get_mut(a)
+        {
+            let k = decay(now_s, ra.at_s, tau);
+            ra.weight = ra.weight * k + count;
+            ra.sum_p = ra.sum_p * k + sum_p;
+            ra.sum_pp = ra.sum_pp * k + sum_pp;
+            ra.at_s = ra.at_s.max(now_s);
         }
     }
 
@@ -306,12 +335,12 @@ impl SiteCalibration {
         if n == 0 {
             return;
         }
-        let index: HashMap<&Id, usize> = ids.iter().enumerate().map(|(i, id)| (id, i)).collect();
+        let index: HashMap<u32, usize> = ids.iter().enumerate().map(|(i, id)| (self.robots[id].slot, i)).collect();
         let now_s = now_ns as f64 * 1e-9;
         let tau = self.config.window_s;
         let mut h = DMatrix::<f64>::zeros(K * n, K * n);
         let mut g = DVector::<f64>::zeros(K * n);
-        for (a, b, p) in self.pairs.iter().flat_map(|(a, inner)| inner.iter().map(move |(b, p)| (a, b, p))) {
+        for ((a, b), p) in &self.pairs {
             let (Some(&i), Some(&j)) = (index.get(a), index.get(b)) else { continue };
             let k = decay(now_s, p.at_s, tau);
             for (bi, oi) in [(i, 0), (j, K)] {
@@ -419,6 +448,7 @@ impl SiteCalibration {
             let correction =
                 if observable[i] && finite { Correction { centre: r.centre, shift, theta_rad: theta } } else { Correction::none(r.centre) };
             r.estimate = OffsetEstimate { correction, observable: observable[i] && finite, pairs: weights[i], spread_m: spreads[i] };
+            r.applied = correction.isometry();
         }
     }
 }

@@ -263,23 +263,27 @@ impl SiteFusion {
         let now = self.clock_ns;
         let mut close = std::collections::HashMap::new();
         let mut due = Vec::new();
-        // Each live track's position at the site's newest stamp, once.
-        let at_now: Vec<Option<Vector2<f64>>> = self
-            .entries
-            .iter()
-            .map(|e| {
-                (!e.contributions.is_empty())
-                    .then(|| fuse_positions(&measured(&e.contributions), now, self.config.combine, self.config.age_sigma_mps).0)
+        // Each live track's position at the site's newest stamp, once, when a pair needs
+        // it (most pairs are not mergeable: one robot measures both).
+        let mut at_now: Vec<Option<Option<Vector2<f64>>>> = vec![None; self.entries.len()];
+        let (combine, age_sigma) = (self.config.combine, self.config.age_sigma_mps);
+        let mut position = |entries: &[Entry], i: usize| {
+            *at_now[i].get_or_insert_with(|| {
+                let e = &entries[i];
+                (!e.contributions.is_empty()).then(|| fuse_positions(&measured(&e.contributions), now, combine, age_sigma).0)
             })
-            .collect();
+        };
         for a in 0..self.entries.len() {
             for b in a + 1..self.entries.len() {
                 let (ea, eb) = (&self.entries[a], &self.entries[b]);
-                let (Some(pa), Some(pb)) = (at_now[a], at_now[b]) else { continue };
-                if !labels_compatible(ea.track.label, eb.track.label) {
+                if ea.contributions.is_empty() || eb.contributions.is_empty() || !labels_compatible(ea.track.label, eb.track.label) {
                     continue;
                 }
-                if !mergeable(&ea.contributions, &eb.contributions) || (pa - pb).norm() > merge_m {
+                if !mergeable(&ea.contributions, &eb.contributions) {
+                    continue;
+                }
+                let (Some(pa), Some(pb)) = (position(&self.entries, a), position(&self.entries, b)) else { continue };
+                if (pa - pb).norm() > merge_m {
                     continue;
                 }
                 let key = (ea.track.id.min(eb.track.id), ea.track.id.max(eb.track.id));

@@ -584,7 +584,9 @@ impl Ingest {
         if frame.stamp_ns <= 0 {
             return Err(Rejection::BadStamp);
         }
-        let robot = frame.robot_id.clone();
+        // One copy of each robot's id for every map and record (equal ids then compare by
+        // pointer).
+        let robot = self.runs.get_key_value(&frame.robot_id).map_or_else(|| frame.robot_id.clone(), |(k, _)| k.clone());
         let Some(site_from_map) = self.site_from_map(&robot, frame.run_id) else { return Err(Rejection::UnknownRobot) };
         let robot_position = site_from_map * Point2::new(frame.robot_pose.position[0], frame.robot_pose.position[1]);
         self.check_bounds(&frame, &site_from_map, robot_position)?;
@@ -803,6 +805,7 @@ impl Ingest {
                 (t.track_id, p, v)
             })
             .collect();
+        let mut seen = Vec::new();
         for ((t, (_, p, _)), site_track) in frame.tracks.iter().zip(&mine).zip(&fusion.assignment) {
             if !t.lidar_support {
                 continue;
@@ -814,9 +817,10 @@ impl Ingest {
                 let Some((stamp, tracks)) = self.uncorrected.get(&c.robot) else { continue };
                 let Some((_, q, v)) = tracks.iter().find(|(id, _, _)| *id == c.track_id) else { continue };
                 let q = q + v * (frame.stamp_ns.saturating_sub(*stamp) as f64 * 1e-9);
-                self.calibration.observe(robot, *p, &c.robot, q, frame.stamp_ns);
+                seen.push((*p, &c.robot, q));
             }
         }
+        self.calibration.observe_many(robot, frame.stamp_ns, &seen);
         self.uncorrected.insert(robot.clone(), (frame.stamp_ns, mine));
         self.calibration.maybe_solve(frame.stamp_ns);
     }
