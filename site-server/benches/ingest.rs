@@ -1,6 +1,8 @@
 //! `cargo bench -p site-server --bench ingest`: prints
 //! 1. stored track updates per second through ingest (decode, site frame, fusion) and
-//!    SQLite (batched transactions), with N simulated robots' real TrackFrames;
+//!    SQLite (batched transactions), with N simulated robots' real TrackFrames: on one
+//!    thread (the two costs summed), and with the writer on a thread of its own behind a
+//!    bounded queue, as the server runs them;
 //! 2. publish -> live-stream latency (p50, p99) with 20 robots publishing at 10 Hz
 //!    through Zenoh on loopback to a running server, measured by an SSE client: over
 //!    mutual TLS with the ACL (as deployed) and over plain TCP, in the same run.
@@ -61,7 +63,7 @@ fn store_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64,
     let dir = tempfile::tempdir().unwrap();
     let options = DemoOptions { robots, data_dir: dir.path().to_path_buf(), ..DemoOptions::default() };
     let config = server_config(&options);
-    let store = SqliteStore::open(&config.data_dir).unwrap();
+    let store = SqliteStore::open_tuned(&config.data_dir, &config.store.sqlite_tuning()).unwrap();
     let mut ingest = Ingest::new(&config.ingest_setup().unwrap(), &ResumeState::default(), Arc::new(Metrics::default()));
     let frames = per_robot.iter().map(Vec::len).max().unwrap_or(0);
     let (mut observations, mut site_updates) = (0u64, 0u64);
@@ -94,6 +96,51 @@ fn store_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64,
     (observations, site_updates, started.elapsed().as_secs_f64(), in_store)
 }
 
+/// One pass as the server runs it: ingest on this thread, the store on a writer thread
+/// fed through a bounded queue that commits whatever is queued (up to `batch_rows`) at a
+/// time. Returns (robot-track rows, site-track rows, seconds until the last commit).
+fn pipelined_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64, u64, f64) {
+    let dir = tempfile::tempdir().unwrap();
+    let options = DemoOptions { robots, data_dir: dir.path().to_path_buf(), ..DemoOptions::default() };
+    let config = server_config(&options);
+    let store = SqliteStore::open_tuned(&config.data_dir, &config.store.sqlite_tuning()).unwrap();
+    let mut ingest = Ingest::new(&config.ingest_setup().unwrap(), &ResumeState::default(), Arc::new(Metrics::default()));
+    let batch_rows = config.store.batch_rows;
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Record>(config.store.queue_batches);
+    let started = Instant::now();
+    let writer = std::thread::spawn(move || {
+        let mut batch = Vec::new();
+        while let Ok(r) = rx.recv() {
+            // As the server's writer: whatever is queued, up to batch_rows.
+            let mut rows = r.rows();
+            batch.push(r);
+            while rows < batch_rows {
+                let Ok(r) = rx.try_recv() else { break };
+                rows += r.rows();
+                batch.push(r);
+            }
+            store.append(&batch).unwrap();
+            batch.clear();
+        }
+    });
+    let frames = per_robot.iter().map(Vec::len).max().unwrap_or(0);
+    let (mut observations, mut site_updates) = (0u64, 0u64);
+    for i in 0..frames {
+        for robot in per_robot {
+            let Some((key, bytes, stamp)) = robot.get(i) else { continue };
+            if let Ok(Accepted::Live { record, fusion }) = ingest.frame(key, bytes, stamp + 10_000_000) {
+                observations += record.observations.len() as u64;
+                site_updates += fusion.updated.len() as u64;
+                tx.send(Record::Frame(record)).unwrap();
+                tx.send(Record::SiteTracks(fusion.updated)).unwrap();
+            }
+        }
+    }
+    drop(tx);
+    writer.join().unwrap();
+    (observations, site_updates, started.elapsed().as_secs_f64())
+}
+
 fn throughput() {
     println!("stored track updates per second (ingest + SQLite on one thread; robot tracks + fused site tracks):");
     let start_ns = 1_800_000_000_000_000_000;
@@ -108,11 +155,18 @@ fn throughput() {
             shares.push(in_store / secs);
             last = (obs, site);
         }
+        let piped: Vec<f64> = (0..5)
+            .map(|_| {
+                let (obs, site, secs) = pipelined_pass(robots, &per_robot);
+                (obs + site) as f64 / secs
+            })
+            .collect();
         let frames_total: usize = per_robot.iter().map(Vec::len).sum();
         println!(
-            "  {robots:>2} robots: {:>9.0} track updates/s (median of 5; {:.0} % of the time in SQLite; {} frames, {} robot-track rows + {} site-track rows per pass)",
+            "  {robots:>2} robots: {:>9.0} track updates/s on one thread (median of 5; {:.0} % of the time in SQLite), {:>9.0}/s with the writer on its own thread as in the server; {} frames, {} robot-track rows + {} site-track rows per pass",
             median(rates),
             median(shares) * 100.0,
+            median(piped),
             frames_total,
             last.0,
             last.1

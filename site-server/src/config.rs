@@ -323,6 +323,12 @@ pub struct StoreConfig {
     /// A batch that fails for a transient reason (full, busy, I/O) is retried for this
     /// long before it is dropped and counted, ms.
     pub retry_ms: u64,
+    /// SQLite's page cache per connection, MB.
+    pub cache_mb: u64,
+    /// The write-ahead log is checkpointed into the database once it holds this many
+    /// pages (SQLite's `wal_autocheckpoint`, there 1000); fewer, larger checkpoints write
+    /// a page the writer changed many times once.
+    pub wal_checkpoint_pages: u32,
 }
 
 impl Default for StoreConfig {
@@ -336,11 +342,18 @@ impl Default for StoreConfig {
             retention_max_mb: 0,
             retention_check_ms: 60_000,
             retry_ms: 600_000,
+            cache_mb: 64,
+            wal_checkpoint_pages: 10_000,
         }
     }
 }
 
 impl StoreConfig {
+    /// What the SQLite connections are opened with.
+    pub fn sqlite_tuning(&self) -> crate::store::SqliteTuning {
+        crate::store::SqliteTuning { cache_mb: self.cache_mb, wal_checkpoint_pages: self.wal_checkpoint_pages }
+    }
+
     /// `retry_ms` as a duration.
     pub fn retry_for(&self) -> Duration {
         Duration::from_millis(self.retry_ms)
@@ -444,6 +457,7 @@ impl ServerConfig {
                 self.ingest.queue_frames > 0 && self.store.queue_batches > 0 && self.store.batch_rows > 0,
                 "queue and batch sizes must be > 0",
             ),
+            (self.store.cache_mb > 0 && self.store.wal_checkpoint_pages > 0, "store.cache_mb and store.wal_checkpoint_pages must be > 0"),
             (
                 self.store.max_db_mb == 0 || self.store.retention_max_mb < self.store.max_db_mb,
                 "store.retention_max_mb must be below store.max_db_mb (else the cap stops writes first)",

@@ -39,5 +39,5 @@ pub use sitetrack_site::{CalibrationConfig, OffsetEstimate};
 pub use sitetrack_site::{alerts, calibration, fusion, ingest, metrics, zones};
 pub use store::{
     ActionKind, AlertAction, AlertQuery, AlertState, FrameRecord, HistoryQuery, MuteRecord, ObservationRecord, Record, ResumeState,
-    SqliteStore, Store, StoreError, StoredAlert, StoredTrack, WebhookDelivery, WebhookOutcome, ZoneRecord,
+    SqliteStore, SqliteTuning, Store, StoreError, StoredAlert, StoredTrack, WebhookDelivery, WebhookOutcome, ZoneRecord,
 };

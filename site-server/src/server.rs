@@ -145,7 +145,10 @@ impl Server {
     pub async fn start_with_routes(config: ServerConfig, extra: api::Routes<()>) -> anyhow::Result<Self> {
         config.validate()?;
         let site = config.site()?;
-        let store = Arc::new(SqliteStore::open(&config.data_dir).with_context(|| format!("store in {}", config.data_dir.display()))?);
+        let store = Arc::new(
+            SqliteStore::open_tuned(&config.data_dir, &config.store.sqlite_tuning())
+                .with_context(|| format!("store in {}", config.data_dir.display()))?,
+        );
         if config.store.max_db_mb > 0 {
             store.set_max_size_mb(Some(config.store.max_db_mb))?;
         }

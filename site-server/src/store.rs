@@ -575,10 +575,30 @@ pub fn parse_state(s: &str) -> Option<MotionState> {
     [MotionState::Moving, MotionState::Stationary].into_iter().find(|m| m.as_str() == s)
 }
 
-fn open_connection(path: &Path) -> Result<Connection, StoreError> {
+/// How the SQLite connections are opened (`[store]`'s `cache_mb`, `wal_checkpoint_pages`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SqliteTuning {
+    /// Page cache per connection, MB.
+    pub cache_mb: u64,
+    /// Write-ahead log pages at which it is checkpointed.
+    pub wal_checkpoint_pages: u32,
+}
+
+impl Default for SqliteTuning {
+    fn default() -> Self {
+        crate::config::StoreConfig::default().sqlite_tuning()
+    }
+}
+
+fn open_connection(path: &Path, tuning: &SqliteTuning) -> Result<Connection, StoreError> {
     let c = Connection::open(path)?;
     c.pragma_update(None, "journal_mode", "WAL")?;
     c.pragma_update(None, "synchronous", "NORMAL")?;
+    // Negative: KiB rather than pages.
+    c.pragma_update(None, "cache_size", -i64::try_from(tuning.cache_mb.saturating_mul(1024)).unwrap_or(i64::MAX))?;
+    c.pragma_update(None, "wal_autocheckpoint", i64::from(tuning.wal_checkpoint_pages.max(1)))?;
+    // After a checkpoint the log file is cut back to this (it is reused, not regrown).
+    c.pragma_update(None, "journal_size_limit", i64::from(tuning.wal_checkpoint_pages.max(1)) * 4096)?;
     c.busy_timeout(std::time::Duration::from_secs(5))?;
     Ok(c)
 }
@@ -601,11 +621,16 @@ impl StoreError {
 impl SqliteStore {
     /// Opens (or creates) `dir/sitetrack.sqlite3`.
     pub fn open(dir: &Path) -> Result<Self, StoreError> {
+        Self::open_tuned(dir, &SqliteTuning::default())
+    }
+
+    /// [`Self::open`] with the connections' cache and checkpoint size.
+    pub fn open_tuned(dir: &Path, tuning: &SqliteTuning) -> Result<Self, StoreError> {
         std::fs::create_dir_all(dir).map_err(|source| StoreError::DataDir { path: dir.display().to_string(), source })?;
         let path = dir.join("sitetrack.sqlite3");
-        let mut writer = open_connection(&path)?;
+        let mut writer = open_connection(&path, tuning)?;
         migrate(&mut writer)?;
-        let reader = open_connection(&path)?;
+        let reader = open_connection(&path, tuning)?;
         Ok(Self { writer: Mutex::new(writer), reader: Mutex::new(reader) })
     }
 
@@ -1663,7 +1688,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         {
             // A database as version 7 left it, with a proximity alert in the old table.
-            let mut c = open_connection(&dir.path().join("sitetrack.sqlite3")).unwrap();
+            let mut c = open_connection(&dir.path().join("sitetrack.sqlite3"), &SqliteTuning::default()).unwrap();
             for (i, m) in MIGRATIONS.iter().enumerate().take(7) {
                 let tx = c.transaction().unwrap();
                 tx.execute_batch(m).unwrap();
