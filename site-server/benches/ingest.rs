@@ -60,51 +60,62 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// One pass of all frames, interleaved by stamp as they would arrive; returns (robot-track
 /// rows, site-track rows, seconds in all, seconds in the store's appends).
 fn store_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64, u64, f64, f64) {
-    let dir = tempfile::tempdir().unwrap();
-    let options = DemoOptions { robots, data_dir: dir.path().to_path_buf(), ..DemoOptions::default() };
-    let config = server_config(&options);
-    let store = SqliteStore::open_tuned(&config.data_dir, &config.store.sqlite_tuning()).unwrap();
-    let mut ingest = Ingest::new(&config.ingest_setup().unwrap(), &ResumeState::default(), Arc::new(Metrics::default()));
-    let frames = per_robot.iter().map(Vec::len).max().unwrap_or(0);
-    let (mut observations, mut site_updates) = (0u64, 0u64);
+    let (_dir, config, store, mut ingest) = fresh(robots);
     let mut batch: Vec<Record> = Vec::new();
     let mut rows = 0;
     let mut in_store = 0.0;
     let started = Instant::now();
-    for i in 0..frames {
-        for robot in per_robot {
-            let Some((key, bytes, stamp)) = robot.get(i) else { continue };
-            if let Ok(Accepted::Live { record, fusion }) = ingest.frame(key, bytes, stamp + 10_000_000) {
-                observations += record.observations.len() as u64;
-                site_updates += fusion.updated.len() as u64;
-                rows += record.observations.len() + 1 + fusion.updated.len();
-                batch.push(Record::Frame(record));
-                batch.push(Record::SiteTracks(fusion.updated));
-            }
-            if rows >= 20_000 {
-                let t = Instant::now();
-                store.append(&batch).unwrap();
-                in_store += t.elapsed().as_secs_f64();
-                batch.clear();
-                rows = 0;
-            }
+    let (observations, site_updates) = ingest_all(&mut ingest, per_robot, |frame, site| {
+        rows += frame.rows() + site.rows();
+        batch.push(frame);
+        batch.push(site);
+        if rows >= config.store.batch_rows {
+            let t = Instant::now();
+            store.append(&batch).unwrap();
+            in_store += t.elapsed().as_secs_f64();
+            batch.clear();
+            rows = 0;
         }
-    }
+    });
     let t = Instant::now();
     store.append(&batch).unwrap();
     in_store += t.elapsed().as_secs_f64();
     (observations, site_updates, started.elapsed().as_secs_f64(), in_store)
 }
 
-/// One pass as the server runs it: ingest on this thread, the store on a writer thread
-/// fed through a bounded queue that commits whatever is queued (up to `batch_rows`) at a
-/// time. Returns (robot-track rows, site-track rows, seconds until the last commit).
-fn pipelined_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64, u64, f64) {
+/// A server's store (in a temporary directory) and ingest for `robots` demo robots.
+fn fresh(robots: usize) -> (tempfile::TempDir, ServerConfig, SqliteStore, Ingest) {
     let dir = tempfile::tempdir().unwrap();
     let options = DemoOptions { robots, data_dir: dir.path().to_path_buf(), ..DemoOptions::default() };
     let config = server_config(&options);
     let store = SqliteStore::open_tuned(&config.data_dir, &config.store.sqlite_tuning()).unwrap();
-    let mut ingest = Ingest::new(&config.ingest_setup().unwrap(), &ResumeState::default(), Arc::new(Metrics::default()));
+    let ingest = Ingest::new(&config.ingest_setup().unwrap(), &ResumeState::default(), Arc::new(Metrics::default()));
+    (dir, config, store, ingest)
+}
+
+/// Every frame through `ingest`, interleaved by stamp as they would arrive; each live
+/// one's records to `sink`. Returns (robot-track rows, site-track rows).
+fn ingest_all(ingest: &mut Ingest, per_robot: &[Vec<(String, Vec<u8>, i64)>], mut sink: impl FnMut(Record, Record)) -> (u64, u64) {
+    let frames = per_robot.iter().map(Vec::len).max().unwrap_or(0);
+    let (mut observations, mut site_updates) = (0u64, 0u64);
+    for i in 0..frames {
+        for robot in per_robot {
+            let Some((key, bytes, stamp)) = robot.get(i) else { continue };
+            if let Ok(Accepted::Live { record, fusion }) = ingest.frame(key, bytes, stamp + 10_000_000) {
+                observations += record.observations.len() as u64;
+                site_updates += fusion.updated.len() as u64;
+                sink(Record::Frame(record), Record::SiteTracks(fusion.updated));
+            }
+        }
+    }
+    (observations, site_updates)
+}
+
+/// One pass as the server runs it: ingest on this thread, the store on a writer thread
+/// fed through a bounded queue that commits whatever is queued (up to `batch_rows`) at a
+/// time. Returns (robot-track rows, site-track rows, seconds until the last commit).
+fn pipelined_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (u64, u64, f64) {
+    let (_dir, config, store, mut ingest) = fresh(robots);
     let batch_rows = config.store.batch_rows;
     let (tx, rx) = std::sync::mpsc::sync_channel::<Record>(config.store.queue_batches);
     let started = Instant::now();
@@ -123,19 +134,10 @@ fn pipelined_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (
             batch.clear();
         }
     });
-    let frames = per_robot.iter().map(Vec::len).max().unwrap_or(0);
-    let (mut observations, mut site_updates) = (0u64, 0u64);
-    for i in 0..frames {
-        for robot in per_robot {
-            let Some((key, bytes, stamp)) = robot.get(i) else { continue };
-            if let Ok(Accepted::Live { record, fusion }) = ingest.frame(key, bytes, stamp + 10_000_000) {
-                observations += record.observations.len() as u64;
-                site_updates += fusion.updated.len() as u64;
-                tx.send(Record::Frame(record)).unwrap();
-                tx.send(Record::SiteTracks(fusion.updated)).unwrap();
-            }
-        }
-    }
+    let (observations, site_updates) = ingest_all(&mut ingest, per_robot, |frame, site| {
+        tx.send(frame).unwrap();
+        tx.send(site).unwrap();
+    });
     drop(tx);
     writer.join().unwrap();
     (observations, site_updates, started.elapsed().as_secs_f64())
