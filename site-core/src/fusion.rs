@@ -265,13 +265,10 @@ impl SiteFusion {
         let mut due = Vec::new();
         // Each live track's position at the site's newest stamp, once, when a pair needs
         // it (most pairs are not mergeable: one robot measures both).
-        let mut at_now: Vec<Option<Option<Vector2<f64>>>> = vec![None; self.entries.len()];
+        let mut at_now: Vec<Option<Vector2<f64>>> = vec![None; self.entries.len()];
         let (combine, age_sigma) = (self.config.combine, self.config.age_sigma_mps);
         let mut position = |entries: &[Entry], i: usize| {
-            *at_now[i].get_or_insert_with(|| {
-                let e = &entries[i];
-                (!e.contributions.is_empty()).then(|| fuse_positions(&measured(&e.contributions), now, combine, age_sigma).0)
-            })
+            *at_now[i].get_or_insert_with(|| fuse_positions(&measured(&entries[i].contributions), now, combine, age_sigma).0)
         };
         for a in 0..self.entries.len() {
             for b in a + 1..self.entries.len() {
@@ -282,8 +279,7 @@ impl SiteFusion {
                 if !mergeable(&ea.contributions, &eb.contributions) {
                     continue;
                 }
-                let (Some(pa), Some(pb)) = (position(&self.entries, a), position(&self.entries, b)) else { continue };
-                if (pa - pb).norm() > merge_m {
+                if (position(&self.entries, a) - position(&self.entries, b)).norm() > merge_m {
                     continue;
                 }
                 let key = (ea.track.id.min(eb.track.id), ea.track.id.max(eb.track.id));

@@ -598,7 +598,8 @@ fn open_connection(path: &Path, tuning: &SqliteTuning) -> Result<Connection, Sto
     c.pragma_update(None, "cache_size", -i64::try_from(tuning.cache_mb.saturating_mul(1024)).unwrap_or(i64::MAX))?;
     c.pragma_update(None, "wal_autocheckpoint", i64::from(tuning.wal_checkpoint_pages.max(1)))?;
     // After a checkpoint the log file is cut back to this (it is reused, not regrown).
-    c.pragma_update(None, "journal_size_limit", i64::from(tuning.wal_checkpoint_pages.max(1)) * 4096)?;
+    let page: i64 = c.pragma_query_value(None, "page_size", |r| r.get(0))?;
+    c.pragma_update(None, "journal_size_limit", i64::from(tuning.wal_checkpoint_pages.max(1)).saturating_mul(page))?;
     c.busy_timeout(std::time::Duration::from_secs(5))?;
     Ok(c)
 }
