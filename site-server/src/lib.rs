@@ -18,18 +18,21 @@ mod config;
 pub mod demo;
 pub mod health;
 mod http;
+mod pg_store;
 pub mod plan;
 pub mod reports;
 mod server;
 #[cfg(feature = "demo")]
 pub mod site_eval;
 mod store;
+pub mod testing;
 pub mod webhooks;
 
 pub use config::{
     ConfigError, HttpConfig, HttpTlsConfig, IngestConfig, RobotConfig, ServerConfig, ServerZenohConfig, SiteFusionConfig, StoreConfig,
     WebhookConfig, WebhooksConfig,
 };
+pub use pg_store::{PgOptions, PgStore};
 pub use server::{Server, TracksEvent};
 pub use sitetrack_site::{
     Accepted, Contribution, FusionOutput, Ingest, IngestSetup, Metrics, Presence, Rejection, RobotView, SiteFusion, SiteTrack,

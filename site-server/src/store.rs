@@ -28,6 +28,12 @@ pub enum StoreError {
     /// SQLite failed.
     #[error("sqlite: {0}")]
     Sqlite(#[from] rusqlite::Error),
+    /// PostgreSQL failed (or could not be reached).
+    #[error("postgres: {0}")]
+    Postgres(#[from] postgres::Error),
+    /// The store's size cap (`[store] max_db_mb`) is reached.
+    #[error("the store is at its size cap (store.max_db_mb)")]
+    Full,
     /// The data directory cannot be created.
     #[error("cannot create data directory {path}: {source}")]
     DataDir {
@@ -613,7 +619,8 @@ impl StoreError {
             StoreError::Sqlite(rusqlite::Error::SqliteFailure(e, _)) => {
                 matches!(e.code, C::DiskFull | C::DatabaseBusy | C::DatabaseLocked | C::SystemIoFailure | C::OutOfMemory)
             }
-            StoreError::DataDir { .. } => true,
+            StoreError::Postgres(e) => crate::pg_store::is_transient(e),
+            StoreError::DataDir { .. } | StoreError::Full => true,
             _ => false,
         }
     }
@@ -1413,7 +1420,66 @@ impl Store for SqliteStore {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pg_store::{PgOptions, PgStore};
     use nalgebra::{Matrix2, Vector2};
+
+    /// A store under test: SQLite in a directory of its own, or PostgreSQL (the test
+    /// binary's server) under a site of its own.
+    enum TestStore {
+        Sqlite(SqliteStore, tempfile::TempDir),
+        Pg(PgStore, PgOptions),
+    }
+
+    impl std::ops::Deref for TestStore {
+        type Target = dyn Store;
+        fn deref(&self) -> &(dyn Store + 'static) {
+            match self {
+                TestStore::Sqlite(s, _) => s,
+                TestStore::Pg(s, _) => s,
+            }
+        }
+    }
+
+    impl TestStore {
+        /// The same store closed and opened again.
+        fn reopen(self) -> Self {
+            match self {
+                TestStore::Sqlite(s, dir) => {
+                    drop(s);
+                    TestStore::Sqlite(SqliteStore::open(dir.path()).unwrap(), dir)
+                }
+                TestStore::Pg(s, options) => {
+                    let site = s.site().to_string();
+                    drop(s);
+                    TestStore::Pg(PgStore::open(options.clone(), &site).unwrap(), options)
+                }
+            }
+        }
+
+        /// Rows of `table` of this store's site.
+        fn count(&self, table: &str) -> i64 {
+            match self {
+                TestStore::Sqlite(s, _) => s.reader().query_row(&format!("SELECT count(*) FROM {table}"), [], |r| r.get(0)).unwrap(),
+                TestStore::Pg(s, options) => {
+                    let mut c = options.config.connect(postgres::NoTls).unwrap();
+                    c.query_one(&format!("SELECT count(*) FROM {table} WHERE site = $1"), &[&s.site()]).unwrap().get(0)
+                }
+            }
+        }
+    }
+
+    fn pg_options() -> PgOptions {
+        PgOptions::parse(&crate::testing::shared_postgres().url(), None, 2).unwrap()
+    }
+
+    /// Each store, fresh.
+    fn stores() -> [TestStore; 2] {
+        let dir = tempfile::tempdir().unwrap();
+        let sqlite = SqliteStore::open(dir.path()).unwrap();
+        let options = pg_options();
+        let pg = PgStore::open(options.clone(), &crate::testing::unique_site("unit")).unwrap();
+        [TestStore::Sqlite(sqlite, dir), TestStore::Pg(pg, options)]
+    }
 
     fn id(s: &str) -> Id {
         Id::parse(s).unwrap()
@@ -1482,206 +1548,205 @@ mod tests {
 
     #[test]
     fn rows_round_trip_and_a_frame_received_twice_is_stored_once() {
-        let dir = tempfile::tempdir().unwrap();
-        let s = SqliteStore::open(dir.path()).unwrap();
-        let n = s.append(&[Record::Frame(frame("r1", 9, 0)), Record::Frame(frame("r1", 9, 1))]).unwrap();
-        assert_eq!(n, 4);
-        assert_eq!(s.append(&[Record::Frame(frame("r1", 9, 1))]).unwrap(), 0);
-        s.append(&[Record::SiteTracks(vec![track(4, 50, &["r1", "r2"], Label::Person)])]).unwrap();
-        assert_eq!(s.frame_seqs(&id("r1")).unwrap(), vec![(9, 0), (9, 1)]);
-        let t = s.trajectory(4, 0, 100, 10).unwrap();
-        assert_eq!(t, vec![track(4, 50, &["r1", "r2"], Label::Person)]);
-        let r = s.resume_state().unwrap();
-        assert_eq!(r, ResumeState { max_site_track_id: 4, robots: vec![(id("r1"), 9, 1)], run_transforms: vec![] });
-        // Transforms set per run and merges are stored; the newest transform of a robot
-        // is what a restart resumes with.
-        let t = |run_id, x, set_ns| RunTransformRecord {
-            robot_id: id("r1"),
-            run_id,
-            site_from_map: [x, 2.0, 0.5],
-            set_by: "ops".into(),
-            set_ns,
-        };
-        s.append(&[Record::RunTransform(t(8, 1.0, 10)), Record::RunTransform(t(9, 3.0, 20))]).unwrap();
-        s.append(&[
-            Record::Merge(MergeRecord { merged: 5, into: 4, stamp_ns: 60 }),
-            Record::Merge(MergeRecord { merged: 4, into: 2, stamp_ns: 70 }),
-        ])
-        .unwrap();
-        assert_eq!(s.resume_state().unwrap().run_transforms, vec![t(9, 3.0, 20)]);
-        assert_eq!(s.merges_of(5).unwrap(), (Some(2), vec![]));
-        assert_eq!(s.merges_of(4).unwrap(), (Some(2), vec![5]));
-        assert_eq!(s.merges_of(2).unwrap(), (None, vec![4]));
-        // A late frame's backfilled history is written with the frame, once.
-        let late = FrameRecord { late: true, backfill: vec![track(7, 250, &["r1"], Label::Person)], ..frame("r1", 9, 2) };
-        assert_eq!(s.append(&[Record::Frame(late.clone())]).unwrap(), 3);
-        assert_eq!(s.append(&[Record::Frame(late)]).unwrap(), 0);
-        assert_eq!(s.trajectory(7, 0, 1000, 10).unwrap(), vec![track(7, 250, &["r1"], Label::Person)]);
+        for s in stores() {
+            let n = s.append(&[Record::Frame(frame("r1", 9, 0)), Record::Frame(frame("r1", 9, 1))]).unwrap();
+            assert_eq!(n, 4);
+            assert_eq!(s.append(&[Record::Frame(frame("r1", 9, 1))]).unwrap(), 0);
+            s.append(&[Record::SiteTracks(vec![track(4, 50, &["r1", "r2"], Label::Person)])]).unwrap();
+            assert_eq!(s.frame_seqs(&id("r1")).unwrap(), vec![(9, 0), (9, 1)]);
+            let t = s.trajectory(4, 0, 100, 10).unwrap();
+            assert_eq!(t, vec![track(4, 50, &["r1", "r2"], Label::Person)]);
+            let r = s.resume_state().unwrap();
+            assert_eq!(r, ResumeState { max_site_track_id: 4, robots: vec![(id("r1"), 9, 1)], run_transforms: vec![] });
+            // Transforms set per run and merges are stored; the newest transform of a robot
+            // is what a restart resumes with.
+            let t = |run_id, x, set_ns| RunTransformRecord {
+                robot_id: id("r1"),
+                run_id,
+                site_from_map: [x, 2.0, 0.5],
+                set_by: "ops".into(),
+                set_ns,
+            };
+            s.append(&[Record::RunTransform(t(8, 1.0, 10)), Record::RunTransform(t(9, 3.0, 20))]).unwrap();
+            s.append(&[
+                Record::Merge(MergeRecord { merged: 5, into: 4, stamp_ns: 60 }),
+                Record::Merge(MergeRecord { merged: 4, into: 2, stamp_ns: 70 }),
+            ])
+            .unwrap();
+            assert_eq!(s.resume_state().unwrap().run_transforms, vec![t(9, 3.0, 20)]);
+            assert_eq!(s.merges_of(5).unwrap(), (Some(2), vec![]));
+            assert_eq!(s.merges_of(4).unwrap(), (Some(2), vec![5]));
+            assert_eq!(s.merges_of(2).unwrap(), (None, vec![4]));
+            // A late frame's backfilled history is written with the frame, once.
+            let late = FrameRecord { late: true, backfill: vec![track(7, 250, &["r1"], Label::Person)], ..frame("r1", 9, 2) };
+            assert_eq!(s.append(&[Record::Frame(late.clone())]).unwrap(), 3);
+            assert_eq!(s.append(&[Record::Frame(late)]).unwrap(), 0);
+            assert_eq!(s.trajectory(7, 0, 1000, 10).unwrap(), vec![track(7, 250, &["r1"], Label::Person)]);
+        }
     }
 
     #[test]
     fn history_filters_and_pages_with_a_keyset_cursor() {
-        let dir = tempfile::tempdir().unwrap();
-        let s = SqliteStore::open(dir.path()).unwrap();
-        let mut tracks = Vec::new();
-        for k in 0..10 {
-            let robots: &[&str] = if k % 2 == 0 { &["robot_1"] } else { &["robot-2", "robot1"] };
-            tracks.push(track(k, (k as i64 / 2) * 10, robots, if k < 8 { Label::Person } else { Label::Unknown }));
-        }
-        s.append(&[Record::SiteTracks(tracks)]).unwrap();
-        let q = HistoryQuery { from_ns: 0, to_ns: 1000, robot: None, label: None, limit: 3, after: None };
-        let mut seen = Vec::new();
-        let mut cursor = None;
-        loop {
-            let page = s.history(&HistoryQuery { after: cursor, ..q.clone() }).unwrap();
-            let more = page.len() > 3;
-            seen.extend(page.iter().take(3).map(|r| r.track.id));
-            if !more {
-                break;
+        for s in stores() {
+            let mut tracks = Vec::new();
+            for k in 0..10 {
+                let robots: &[&str] = if k % 2 == 0 { &["robot_1"] } else { &["robot-2", "robot1"] };
+                tracks.push(track(k, (k as i64 / 2) * 10, robots, if k < 8 { Label::Person } else { Label::Unknown }));
             }
-            let last = &page[2];
-            cursor = Some((last.track.stamp_ns, last.row));
+            s.append(&[Record::SiteTracks(tracks)]).unwrap();
+            let q = HistoryQuery { from_ns: 0, to_ns: 1000, robot: None, label: None, limit: 3, after: None };
+            let mut seen = Vec::new();
+            let mut cursor = None;
+            loop {
+                let page = s.history(&HistoryQuery { after: cursor, ..q.clone() }).unwrap();
+                let more = page.len() > 3;
+                seen.extend(page.iter().take(3).map(|r| r.track.id));
+                if !more {
+                    break;
+                }
+                let last = &page[2];
+                cursor = Some((last.track.stamp_ns, last.row));
+            }
+            assert_eq!(seen, (0..10).collect::<Vec<_>>(), "every row once, in order");
+            // `_` is not a wildcard: robot_1 matches only robot_1.
+            let r1 = s.history(&HistoryQuery { robot: Some(id("robot_1")), limit: 100, ..q.clone() }).unwrap();
+            assert_eq!(r1.iter().map(|r| r.track.id).collect::<Vec<_>>(), vec![0, 2, 4, 6, 8]);
+            let unknown = s.history(&HistoryQuery { label: Some(Label::Unknown), limit: 100, ..q.clone() }).unwrap();
+            assert_eq!(unknown.len(), 2);
+            let range = s.history(&HistoryQuery { from_ns: 10, to_ns: 20, limit: 100, ..q }).unwrap();
+            assert_eq!(range.len(), 4);
         }
-        assert_eq!(seen, (0..10).collect::<Vec<_>>(), "every row once, in order");
-        // `_` is not a wildcard: robot_1 matches only robot_1.
-        let r1 = s.history(&HistoryQuery { robot: Some(id("robot_1")), limit: 100, ..q.clone() }).unwrap();
-        assert_eq!(r1.iter().map(|r| r.track.id).collect::<Vec<_>>(), vec![0, 2, 4, 6, 8]);
-        let unknown = s.history(&HistoryQuery { label: Some(Label::Unknown), limit: 100, ..q.clone() }).unwrap();
-        assert_eq!(unknown.len(), 2);
-        let range = s.history(&HistoryQuery { from_ns: 10, to_ns: 20, limit: 100, ..q }).unwrap();
-        assert_eq!(range.len(), 4);
     }
 
     #[test]
     fn alerts_are_upserted_and_found_by_overlap_and_the_heatmap_counts_cells() {
-        let dir = tempfile::tempdir().unwrap();
-        let s = SqliteStore::open(dir.path()).unwrap();
-        let a = open_alert();
-        s.append(&[Record::Alert(a.clone())]).unwrap();
-        assert_eq!(bare(s.alerts(&AlertQuery::range(500, 600, 10)).unwrap()), vec![a.clone()], "active: overlaps any later range");
-        let closed = Alert { ended_ns: Some(200), min_distance_m: Some(0.9), ..a };
-        s.append(&[Record::Alert(closed.clone())]).unwrap();
-        assert_eq!(bare(s.alerts(&AlertQuery::range(0, 1000, 10)).unwrap()), vec![closed]);
-        assert!(s.alerts(&AlertQuery::range(300, 400, 10)).unwrap().is_empty());
+        for s in stores() {
+            let a = open_alert();
+            s.append(&[Record::Alert(a.clone())]).unwrap();
+            assert_eq!(bare(s.alerts(&AlertQuery::range(500, 600, 10)).unwrap()), vec![a.clone()], "active: overlaps any later range");
+            let closed = Alert { ended_ns: Some(200), min_distance_m: Some(0.9), ..a };
+            s.append(&[Record::Alert(closed.clone())]).unwrap();
+            assert_eq!(bare(s.alerts(&AlertQuery::range(0, 1000, 10)).unwrap()), vec![closed]);
+            assert!(s.alerts(&AlertQuery::range(300, 400, 10)).unwrap().is_empty());
 
-        let mut t = vec![track(1, 10, &["r1"], Label::Person), track(1, 20, &["r1"], Label::Person), track(2, 30, &["r1"], Label::Unknown)];
-        t[1].position = Vector2::new(-0.2, 2.0);
-        s.append(&[Record::SiteTracks(t)]).unwrap();
-        let mut cells = s.heatmap(0, 100, Some(Label::Person), 0.5).unwrap();
-        cells.sort();
-        assert_eq!(cells, vec![(-1, 4, 1), (2, 4, 1)]);
-        assert_eq!(s.heatmap(0, 100, None, 0.5).unwrap().iter().map(|c| c.2).sum::<u64>(), 3);
+            let mut t =
+                vec![track(1, 10, &["r1"], Label::Person), track(1, 20, &["r1"], Label::Person), track(2, 30, &["r1"], Label::Unknown)];
+            t[1].position = Vector2::new(-0.2, 2.0);
+            s.append(&[Record::SiteTracks(t)]).unwrap();
+            let mut cells = s.heatmap(0, 100, Some(Label::Person), 0.5).unwrap();
+            cells.sort();
+            assert_eq!(cells, vec![(-1, 4, 1), (2, 4, 1)]);
+            assert_eq!(s.heatmap(0, 100, None, 0.5).unwrap().iter().map(|c| c.2).sum::<u64>(), 3);
+        }
     }
 
     #[test]
     fn open_alerts_close_at_the_last_stamp_and_reserved_ids_are_not_reused() {
-        let dir = tempfile::tempdir().unwrap();
-        let store = SqliteStore::open(dir.path()).unwrap();
-        let open = open_alert();
-        store.append(&[Record::Frame(frame("r1", 1, 9)), Record::Alert(open)]).unwrap();
-        assert_eq!(store.close_open_alerts("restart").unwrap(), 1);
-        let a = &store.alerts(&AlertQuery::range(0, i64::MAX, 10)).unwrap()[0].alert;
-        assert_eq!((a.ended_ns, a.end_reason.as_deref()), (Some(900), Some("restart")), "ended at the last frame's stamp");
-        assert_eq!(store.close_open_alerts("restart").unwrap(), 0);
-        store.append(&[Record::SiteTracks(vec![track(7, 1, &["r1"], Label::Person)])]).unwrap();
-        assert_eq!(store.resume_state().unwrap().max_site_track_id, 7);
-        store.reserve_site_track_ids(500).unwrap();
-        store.reserve_site_track_ids(200).unwrap();
-        drop(store);
-        let store = SqliteStore::open(dir.path()).unwrap();
-        assert_eq!(store.resume_state().unwrap().max_site_track_id, 500, "the reservation survives and never goes back");
+        for store in stores() {
+            let open = open_alert();
+            store.append(&[Record::Frame(frame("r1", 1, 9)), Record::Alert(open)]).unwrap();
+            assert_eq!(store.close_open_alerts("restart").unwrap(), 1);
+            let a = &store.alerts(&AlertQuery::range(0, i64::MAX, 10)).unwrap()[0].alert;
+            assert_eq!((a.ended_ns, a.end_reason.as_deref()), (Some(900), Some("restart")), "ended at the last frame's stamp");
+            assert_eq!(store.close_open_alerts("restart").unwrap(), 0);
+            store.append(&[Record::SiteTracks(vec![track(7, 1, &["r1"], Label::Person)])]).unwrap();
+            assert_eq!(store.resume_state().unwrap().max_site_track_id, 7);
+            store.reserve_site_track_ids(500).unwrap();
+            store.reserve_site_track_ids(200).unwrap();
+            let store = store.reopen();
+            assert_eq!(store.resume_state().unwrap().max_site_track_id, 500, "the reservation survives and never goes back");
+        }
     }
 
     #[test]
     fn alerts_are_filtered_by_kind_zone_robot_track_and_workflow_state() {
-        let dir = tempfile::tempdir().unwrap();
-        let s = SqliteStore::open(dir.path()).unwrap();
-        let near = open_alert();
-        let intrusion = Alert {
-            kind: AlertKind::Intrusion,
-            track_id: 4,
-            robot_id: None,
-            zone_id: Some(id("pit")),
-            started_ns: 150,
-            ended_ns: Some(300),
-            min_distance_m: None,
-            position: [5.0, 5.0],
-            end_reason: None,
-        };
-        s.append(&[Record::Alert(near.clone()), Record::Alert(intrusion.clone())]).unwrap();
-        let q = |f: &dyn Fn(&mut AlertQuery)| {
-            let mut q = AlertQuery::range(0, 1000, 10);
-            f(&mut q);
-            let rows = s.alerts(&q).unwrap();
-            assert!(rows.iter().all(|a| q.admits(a)), "the in-memory filter agrees");
-            rows.into_iter().map(|a| a.alert.id()).collect::<Vec<_>>()
-        };
-        assert_eq!(q(&|_| {}), vec![intrusion.id(), near.id()], "newest first");
-        assert_eq!(q(&|q| q.kind = Some(AlertKind::Intrusion)), vec![intrusion.id()]);
-        assert_eq!(q(&|q| q.zone = Some(id("pit"))), vec![intrusion.id()]);
-        assert_eq!(q(&|q| q.robot = Some(id("r1"))), vec![near.id()]);
-        assert_eq!(q(&|q| q.track = Some(4)), vec![intrusion.id()]);
-        assert_eq!(q(&|q| q.state = Some(AlertState::Active)), vec![near.id()]);
-        assert_eq!(q(&|q| q.state = Some(AlertState::Ended)), vec![intrusion.id()]);
-        // Acknowledged by one user once; then resolved.
-        let ack = AlertAction { kind: ActionKind::Acknowledge, user: "ana".into(), comment: "on my way".into(), at_ns: 400 };
-        assert!(s.put_alert_action(&intrusion.id(), &ack).unwrap());
-        assert!(!s.put_alert_action(&intrusion.id(), &AlertAction { user: "bo".into(), ..ack.clone() }).unwrap(), "the first stays");
-        assert_eq!(q(&|q| q.state = Some(AlertState::Open)), vec![near.id()]);
-        assert_eq!(q(&|q| q.state = Some(AlertState::Acknowledged)), vec![intrusion.id()]);
-        let res = AlertAction { kind: ActionKind::Resolve, user: "ana".into(), comment: "cleared".into(), at_ns: 500 };
-        assert!(s.put_alert_action(&intrusion.id(), &res).unwrap());
-        assert_eq!(q(&|q| q.state = Some(AlertState::Resolved)), vec![intrusion.id()]);
-        assert!(q(&|q| q.state = Some(AlertState::Acknowledged)).is_empty());
-        let got = s.alert(&intrusion.id()).unwrap().unwrap();
-        assert_eq!((got.alert, got.acknowledged, got.resolved), (intrusion.clone(), Some(ack), Some(res)));
-        assert!(s.alert("proximity-9-r1-1").unwrap().is_none());
-        // Retention takes the alert and what was done to it together.
-        s.purge_before(1000).unwrap();
-        let left: i64 = s.reader().query_row("SELECT count(*) FROM alert_actions", [], |r| r.get(0)).unwrap();
-        assert_eq!(left, 0);
+        for s in stores() {
+            let near = open_alert();
+            let intrusion = Alert {
+                kind: AlertKind::Intrusion,
+                track_id: 4,
+                robot_id: None,
+                zone_id: Some(id("pit")),
+                started_ns: 150,
+                ended_ns: Some(300),
+                min_distance_m: None,
+                position: [5.0, 5.0],
+                end_reason: None,
+            };
+            s.append(&[Record::Alert(near.clone()), Record::Alert(intrusion.clone())]).unwrap();
+            let q = |f: &dyn Fn(&mut AlertQuery)| {
+                let mut q = AlertQuery::range(0, 1000, 10);
+                f(&mut q);
+                let rows = s.alerts(&q).unwrap();
+                assert!(rows.iter().all(|a| q.admits(a)), "the in-memory filter agrees");
+                rows.into_iter().map(|a| a.alert.id()).collect::<Vec<_>>()
+            };
+            assert_eq!(q(&|_| {}), vec![intrusion.id(), near.id()], "newest first");
+            assert_eq!(q(&|q| q.kind = Some(AlertKind::Intrusion)), vec![intrusion.id()]);
+            assert_eq!(q(&|q| q.zone = Some(id("pit"))), vec![intrusion.id()]);
+            assert_eq!(q(&|q| q.robot = Some(id("r1"))), vec![near.id()]);
+            assert_eq!(q(&|q| q.track = Some(4)), vec![intrusion.id()]);
+            assert_eq!(q(&|q| q.state = Some(AlertState::Active)), vec![near.id()]);
+            assert_eq!(q(&|q| q.state = Some(AlertState::Ended)), vec![intrusion.id()]);
+            // Acknowledged by one user once; then resolved.
+            let ack = AlertAction { kind: ActionKind::Acknowledge, user: "ana".into(), comment: "on my way".into(), at_ns: 400 };
+            assert!(s.put_alert_action(&intrusion.id(), &ack).unwrap());
+            assert!(!s.put_alert_action(&intrusion.id(), &AlertAction { user: "bo".into(), ..ack.clone() }).unwrap(), "the first stays");
+            assert_eq!(q(&|q| q.state = Some(AlertState::Open)), vec![near.id()]);
+            assert_eq!(q(&|q| q.state = Some(AlertState::Acknowledged)), vec![intrusion.id()]);
+            let res = AlertAction { kind: ActionKind::Resolve, user: "ana".into(), comment: "cleared".into(), at_ns: 500 };
+            assert!(s.put_alert_action(&intrusion.id(), &res).unwrap());
+            assert_eq!(q(&|q| q.state = Some(AlertState::Resolved)), vec![intrusion.id()]);
+            assert!(q(&|q| q.state = Some(AlertState::Acknowledged)).is_empty());
+            let got = s.alert(&intrusion.id()).unwrap().unwrap();
+            assert_eq!((got.alert, got.acknowledged, got.resolved), (intrusion.clone(), Some(ack), Some(res)));
+            assert!(s.alert("proximity-9-r1-1").unwrap().is_none());
+            // Retention takes the alert and what was done to it together.
+            s.purge_before(1000).unwrap();
+            assert_eq!(s.count("alert_actions"), 0);
+        }
     }
 
     #[test]
     fn zones_and_mutes_are_stored_replaced_and_deleted() {
-        let dir = tempfile::tempdir().unwrap();
-        let s = SqliteStore::open(dir.path()).unwrap();
-        let z = ZoneRecord { id: id("pit"), spec: "{}".into(), set_by: "ana".into(), set_ns: 1 };
-        s.put_zone(&z).unwrap();
-        s.put_zone(&ZoneRecord { spec: "{\"a\":1}".into(), ..z.clone() }).unwrap();
-        s.put_zone(&ZoneRecord { id: id("bay"), ..z.clone() }).unwrap();
-        let zones = s.zones().unwrap();
-        assert_eq!(zones.iter().map(|z| (z.id.as_str(), z.spec.as_str())).collect::<Vec<_>>(), [("bay", "{}"), ("pit", "{\"a\":1}")]);
-        assert!(s.delete_zone(&id("bay")).unwrap());
-        assert!(!s.delete_zone(&id("bay")).unwrap());
-        let mute = MuteRecord { zone_id: id("pit"), from_ns: 10, until_ns: 100, user: "ana".into(), comment: "crane lift".into() };
-        s.put_mute(&mute).unwrap();
-        s.put_mute(&MuteRecord { from_ns: 50, until_ns: 50, ..mute.clone() }).unwrap();
-        assert_eq!(s.mutes().unwrap(), vec![MuteRecord { from_ns: 50, until_ns: 50, ..mute }], "the latest mute per zone");
+        for s in stores() {
+            let z = ZoneRecord { id: id("pit"), spec: "{}".into(), set_by: "ana".into(), set_ns: 1 };
+            s.put_zone(&z).unwrap();
+            s.put_zone(&ZoneRecord { spec: "{\"a\":1}".into(), ..z.clone() }).unwrap();
+            s.put_zone(&ZoneRecord { id: id("bay"), ..z.clone() }).unwrap();
+            let zones = s.zones().unwrap();
+            assert_eq!(zones.iter().map(|z| (z.id.as_str(), z.spec.as_str())).collect::<Vec<_>>(), [("bay", "{}"), ("pit", "{\"a\":1}")]);
+            assert!(s.delete_zone(&id("bay")).unwrap());
+            assert!(!s.delete_zone(&id("bay")).unwrap());
+            let mute = MuteRecord { zone_id: id("pit"), from_ns: 10, until_ns: 100, user: "ana".into(), comment: "crane lift".into() };
+            s.put_mute(&mute).unwrap();
+            s.put_mute(&MuteRecord { from_ns: 50, until_ns: 50, ..mute.clone() }).unwrap();
+            assert_eq!(s.mutes().unwrap(), vec![MuteRecord { from_ns: 50, until_ns: 50, ..mute }], "the latest mute per zone");
+        }
     }
 
     #[test]
     fn webhook_events_are_queued_once_per_hook_and_retried_until_delivered_or_given_up() {
-        let dir = tempfile::tempdir().unwrap();
-        let s = SqliteStore::open(dir.path()).unwrap();
-        let urls = ["http://127.0.0.1:1/a".to_string(), "http://127.0.0.1:1/b".to_string()];
-        let events = [("e1".to_string(), "{}".to_string()), ("e2".to_string(), "{}".to_string())];
-        assert_eq!(s.enqueue_webhooks(&events, &urls, 10).unwrap(), 4);
-        assert_eq!(s.enqueue_webhooks(&events[..1], &urls, 20).unwrap(), 0, "an event is queued once");
-        assert_eq!(s.due_webhooks(9, 10).unwrap().len(), 0);
-        let due = s.due_webhooks(10, 10).unwrap();
-        assert_eq!(due.len(), 4);
-        s.webhook_attempt("e1", &urls[0], &WebhookOutcome::Delivered { at_ns: 11 }).unwrap();
-        s.webhook_attempt("e1", &urls[1], &WebhookOutcome::Retry { next_ns: 100, error: "HTTP 503".into() }).unwrap();
-        s.webhook_attempt("e2", &urls[0], &WebhookOutcome::GaveUp { error: "HTTP 500".into() }).unwrap();
-        let due = s.due_webhooks(99, 10).unwrap();
-        assert_eq!(due.iter().map(|d| (d.event_id.as_str(), d.url.as_str())).collect::<Vec<_>>(), [("e2", urls[1].as_str())]);
-        let later = s.due_webhooks(100, 10).unwrap();
-        assert_eq!(later.len(), 2);
-        assert!(later.iter().any(|d| d.event_id == "e1" && d.attempts == 1));
-        // Retention takes what is done (delivered, given up), never what waits.
-        s.purge_before(1000).unwrap();
-        assert_eq!(s.due_webhooks(i64::MAX, 10).unwrap().len(), 2);
+        for s in stores() {
+            let urls = ["http://127.0.0.1:1/a".to_string(), "http://127.0.0.1:1/b".to_string()];
+            let events = [("e1".to_string(), "{}".to_string()), ("e2".to_string(), "{}".to_string())];
+            assert_eq!(s.enqueue_webhooks(&events, &urls, 10).unwrap(), 4);
+            assert_eq!(s.enqueue_webhooks(&events[..1], &urls, 20).unwrap(), 0, "an event is queued once");
+            assert_eq!(s.due_webhooks(9, 10).unwrap().len(), 0);
+            let due = s.due_webhooks(10, 10).unwrap();
+            assert_eq!(due.len(), 4);
+            s.webhook_attempt("e1", &urls[0], &WebhookOutcome::Delivered { at_ns: 11 }).unwrap();
+            s.webhook_attempt("e1", &urls[1], &WebhookOutcome::Retry { next_ns: 100, error: "HTTP 503".into() }).unwrap();
+            s.webhook_attempt("e2", &urls[0], &WebhookOutcome::GaveUp { error: "HTTP 500".into() }).unwrap();
+            let due = s.due_webhooks(99, 10).unwrap();
+            assert_eq!(due.iter().map(|d| (d.event_id.as_str(), d.url.as_str())).collect::<Vec<_>>(), [("e2", urls[1].as_str())]);
+            let later = s.due_webhooks(100, 10).unwrap();
+            assert_eq!(later.len(), 2);
+            assert!(later.iter().any(|d| d.event_id == "e1" && d.attempts == 1));
+            // Retention takes what is done (delivered, given up), never what waits.
+            s.purge_before(1000).unwrap();
+            assert_eq!(s.due_webhooks(i64::MAX, 10).unwrap().len(), 2);
+        }
     }
 
     #[test]
@@ -1718,70 +1783,75 @@ mod tests {
 
     #[test]
     fn retention_purges_old_rows_and_the_store_reopens() {
-        let dir = tempfile::tempdir().unwrap();
-        {
-            let s = SqliteStore::open(dir.path()).unwrap();
+        for s in stores() {
             s.append(&[Record::Frame(frame("r1", 1, 0)), Record::Frame(frame("r1", 1, 5))]).unwrap();
             s.append(&[Record::SiteTracks(vec![track(1, 0, &["r1"], Label::Person), track(1, 500, &["r1"], Label::Person)])]).unwrap();
             assert_eq!(s.purge_before(100).unwrap(), 3);
+            let s = s.reopen();
+            assert_eq!(s.frame_seqs(&id("r1")).unwrap(), vec![(1, 5)]);
+            assert_eq!(s.trajectory(1, 0, 1000, 10).unwrap().len(), 1);
         }
-        let s = SqliteStore::open(dir.path()).unwrap();
-        assert_eq!(s.frame_seqs(&id("r1")).unwrap(), vec![(1, 5)]);
-        assert_eq!(s.trajectory(1, 0, 1000, 10).unwrap().len(), 1);
     }
 
     #[test]
     fn size_based_retention_deletes_the_oldest_until_the_history_fits() {
-        let dir = tempfile::tempdir().unwrap();
-        let s = SqliteStore::open(dir.path()).unwrap();
-        let record = TokenRecord {
-            id: "t1".into(),
-            user: "u".into(),
-            sites: vec!["*".into()],
-            scopes: vec![Scope::Read],
-            sha256: "00".into(),
-            created_ns: 0,
-            revoked: false,
-        };
-        s.put_token(&record).unwrap();
-        for chunk in 0..20u64 {
-            let frames: Vec<Record> = (0..500).map(|k| Record::Frame(frame("r1", 1, chunk * 500 + k))).collect();
-            s.append(&frames).unwrap();
+        for s in stores() {
+            let record = TokenRecord {
+                id: "t1".into(),
+                user: "u".into(),
+                sites: vec!["*".into()],
+                scopes: vec![Scope::Read],
+                sha256: "00".into(),
+                created_ns: 0,
+                revoked: false,
+            };
+            s.put_token(&record).unwrap();
+            // Half a week per chunk: PostgreSQL's size retention drops whole weeks.
+            const HALF_WEEK_NS: i64 = 302_400_000_000_000;
+            for chunk in 0..20u64 {
+                let frames: Vec<Record> = (0..500)
+                    .map(|k| {
+                        let stamp_ns = chunk as i64 * HALF_WEEK_NS + k as i64 * 1_000_000;
+                        Record::Frame(FrameRecord { stamp_ns, ..frame("r1", 1, chunk * 500 + k) })
+                    })
+                    .collect();
+                s.append(&frames).unwrap();
+            }
+            let full = s.used_bytes().unwrap();
+            assert_eq!(s.purge_to_size(full).unwrap(), 0, "it fits: nothing deleted");
+            let deleted = s.purge_to_size(full / 2).unwrap();
+            assert!(deleted > 0 && s.used_bytes().unwrap() <= full / 2, "{} > {}", s.used_bytes().unwrap(), full / 2);
+            let seqs = s.frame_seqs(&id("r1")).unwrap();
+            assert_eq!(seqs.last(), Some(&(1, 9_999)), "the newest stays");
+            assert!(seqs.first().unwrap().1 > 2_000, "the oldest went first: {:?}", seqs.first());
+            let kept = seqs.len();
+            assert!(seqs.windows(2).all(|w| w[1].1 == w[0].1 + 1), "one contiguous newest part, {kept} frames");
+            assert_eq!(s.tokens().unwrap().len(), 1, "tokens are not history");
         }
-        let full = s.used_bytes().unwrap();
-        assert_eq!(s.purge_to_size(full).unwrap(), 0, "it fits: nothing deleted");
-        let deleted = s.purge_to_size(full / 2).unwrap();
-        assert!(deleted > 0 && s.used_bytes().unwrap() <= full / 2, "{} > {}", s.used_bytes().unwrap(), full / 2);
-        let seqs = s.frame_seqs(&id("r1")).unwrap();
-        assert_eq!(seqs.last(), Some(&(1, 9_999)), "the newest stays");
-        assert!(seqs.first().unwrap().1 > 2_000, "the oldest went first: {:?}", seqs.first());
-        let kept = seqs.len();
-        assert!(seqs.windows(2).all(|w| w[1].1 == w[0].1 + 1), "one contiguous newest part, {kept} frames");
-        assert_eq!(s.tokens().unwrap().len(), 1, "tokens are not history");
     }
 
     #[test]
     fn safety_changes_are_stored_once_queried_by_time_and_purged() {
-        let dir = tempfile::tempdir().unwrap();
-        let store = SqliteStore::open(dir.path()).unwrap();
-        let change = |robot: &str, seq: u64, level| SafetyRecord {
-            robot_id: id(robot),
-            run_id: 1,
-            seq,
-            stamp_ns: seq as i64 * 100,
-            level,
-            reason: SafetyReason::Distance,
-            nearest_distance_m: (level != SafetyLevel::Clear).then_some(0.4),
-            speed_limit_mps: 0.0,
-        };
-        let records = [change("r1", 1, SafetyLevel::Stop), change("r2", 2, SafetyLevel::Caution), change("r1", 3, SafetyLevel::Clear)];
-        let batch: Vec<Record> = records.iter().cloned().map(Record::Safety).collect();
-        assert_eq!(store.append(&batch).unwrap(), 3);
-        assert_eq!(store.append(&batch[..1]).unwrap(), 0, "the same change twice is one row");
-        assert_eq!(store.safety_changes(0, 1_000, 10).unwrap(), records);
-        assert_eq!(store.safety_changes(150, 1_000, 10).unwrap(), records[1..]);
-        assert_eq!(store.safety_changes(0, 1_000, 1).unwrap().len(), 1);
-        store.purge_before(250).unwrap();
-        assert_eq!(store.safety_changes(0, 1_000, 10).unwrap(), records[2..]);
+        for store in stores() {
+            let change = |robot: &str, seq: u64, level| SafetyRecord {
+                robot_id: id(robot),
+                run_id: 1,
+                seq,
+                stamp_ns: seq as i64 * 100,
+                level,
+                reason: SafetyReason::Distance,
+                nearest_distance_m: (level != SafetyLevel::Clear).then_some(0.4),
+                speed_limit_mps: 0.0,
+            };
+            let records = [change("r1", 1, SafetyLevel::Stop), change("r2", 2, SafetyLevel::Caution), change("r1", 3, SafetyLevel::Clear)];
+            let batch: Vec<Record> = records.iter().cloned().map(Record::Safety).collect();
+            assert_eq!(store.append(&batch).unwrap(), 3);
+            assert_eq!(store.append(&batch[..1]).unwrap(), 0, "the same change twice is one row");
+            assert_eq!(store.safety_changes(0, 1_000, 10).unwrap(), records);
+            assert_eq!(store.safety_changes(150, 1_000, 10).unwrap(), records[1..]);
+            assert_eq!(store.safety_changes(0, 1_000, 1).unwrap().len(), 1);
+            store.purge_before(250).unwrap();
+            assert_eq!(store.safety_changes(0, 1_000, 10).unwrap(), records[2..]);
+        }
     }
 }
