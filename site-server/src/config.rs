@@ -329,6 +329,27 @@ pub struct StoreConfig {
     /// pages (SQLite's `wal_autocheckpoint`, there 1000); fewer, larger checkpoints write
     /// a page the writer changed many times once.
     pub wal_checkpoint_pages: u32,
+    /// Where the history is kept: `sqlite` (a file in `data_dir`) or `postgres`
+    /// (`postgres_url`; many site servers may share one database).
+    pub backend: StoreBackend,
+    /// PostgreSQL's connection URL (`postgres://user@host:port/database`); its host must be
+    /// loopback or a socket directory (the client speaks no TLS: reach a remote server
+    /// through a local tunnel).
+    pub postgres_url: String,
+    /// A file holding the PostgreSQL password (better than in the URL); none: the URL's.
+    pub postgres_password_file: Option<PathBuf>,
+    /// PostgreSQL connections for reads (API, reports) at most, beside the writer's one.
+    pub postgres_pool: usize,
+}
+
+/// Which store keeps the history.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StoreBackend {
+    /// SQLite, one file per site server.
+    Sqlite,
+    /// PostgreSQL, partitioned by site and week.
+    Postgres,
 }
 
 impl Default for StoreConfig {
@@ -344,6 +365,10 @@ impl Default for StoreConfig {
             retry_ms: 600_000,
             cache_mb: 64,
             wal_checkpoint_pages: 10_000,
+            backend: StoreBackend::Sqlite,
+            postgres_url: String::new(),
+            postgres_password_file: None,
+            postgres_pool: 4,
         }
     }
 }
@@ -352,6 +377,69 @@ impl StoreConfig {
     /// What the SQLite connections are opened with.
     pub fn sqlite_tuning(&self) -> crate::store::SqliteTuning {
         crate::store::SqliteTuning { cache_mb: self.cache_mb, wal_checkpoint_pages: self.wal_checkpoint_pages }
+    }
+
+    /// PostgreSQL's connection options (the password read from its file).
+    pub fn postgres_options(&self) -> anyhow::Result<crate::pg_store::PgOptions> {
+        let password = match &self.postgres_password_file {
+            Some(f) => Some(
+                std::fs::read_to_string(f)
+                    .map_err(|e| anyhow::anyhow!("store.postgres_password_file {}: {e}", f.display()))?
+                    .trim_end_matches(['\r', '\n'])
+                    .to_string(),
+            ),
+            None => None,
+        };
+        Ok(crate::pg_store::PgOptions::parse(&self.postgres_url, password.as_deref(), self.postgres_pool)?)
+    }
+
+    /// Opens the configured store for `site` (SQLite in `data_dir`).
+    pub fn open(&self, data_dir: &std::path::Path, site: &str) -> anyhow::Result<std::sync::Arc<dyn crate::store::Store>> {
+        use anyhow::Context;
+        Ok(match self.backend {
+            StoreBackend::Sqlite => std::sync::Arc::new(
+                crate::store::SqliteStore::open_tuned(data_dir, &self.sqlite_tuning())
+                    .with_context(|| format!("store in {}", data_dir.display()))?,
+            ),
+            StoreBackend::Postgres => {
+                let options = self.postgres_options()?;
+                let store = crate::pg_store::blocking(|| crate::pg_store::PgStore::open(options, site))
+                    .context("PostgreSQL store (store.postgres_url)")?;
+                std::sync::Arc::new(store)
+            }
+        })
+    }
+
+    fn validate_backend(&self) -> Result<(), ConfigError> {
+        if self.backend != StoreBackend::Postgres {
+            return Ok(());
+        }
+        let invalid = |m: String| Err(ConfigError::Invalid(m));
+        if self.postgres_pool == 0 {
+            return invalid("store.postgres_pool must be > 0".into());
+        }
+        let config: postgres::Config = match self.postgres_url.parse() {
+            Ok(c) => c,
+            Err(e) => return invalid(format!("store.postgres_url: {e}")),
+        };
+        for host in config.get_hosts() {
+            let ok = match host {
+                postgres::config::Host::Tcp(h) => {
+                    h == "localhost" || h.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+                }
+                postgres::config::Host::Unix(_) => true,
+            };
+            if !ok {
+                return invalid(format!(
+                    "store.postgres_url host {host:?} is not loopback: the PostgreSQL client speaks no TLS, so reach a remote \
+                     server through a local tunnel or socket"
+                ));
+            }
+        }
+        if config.get_hosts().is_empty() {
+            return invalid("store.postgres_url names no host".into());
+        }
+        Ok(())
     }
 
     /// `retry_ms` as a duration.
@@ -433,6 +521,7 @@ impl ServerConfig {
         self.site()?;
         self.robot_transforms()?;
         self.zenoh.validate(&self.robots)?;
+        self.store.validate_backend()?;
         let finite_transforms = self.robots.values().all(|r| r.site_from_map.is_finite());
         let f = &self.fusion;
         let checks = [

@@ -55,8 +55,10 @@ pub struct DemoOptions {
     pub http_listen: String,
     /// Zenoh endpoint the server listens on and the robots connect to (`tls/...`).
     pub zenoh_endpoint: String,
-    /// SQLite data directory.
+    /// Data directory: the PKI, the admin token, and SQLite's file.
     pub data_dir: PathBuf,
+    /// The store (`[store]`): SQLite in `data_dir` by default.
+    pub store: crate::config::StoreConfig,
     /// The site id.
     pub site_id: String,
     /// Scene seed shared by all robots.
@@ -75,6 +77,7 @@ impl Default for DemoOptions {
             http_listen: "127.0.0.1:8080".into(),
             zenoh_endpoint: "tls/127.0.0.1:7447".into(),
             data_dir: PathBuf::from("sitetrack-data/demo"),
+            store: crate::config::StoreConfig::default(),
             site_id: "demo".into(),
             seed: 7,
             duration_secs: 3600.0,
@@ -138,6 +141,7 @@ pub fn server_config(o: &DemoOptions) -> ServerConfig {
         site_id: o.site_id.clone(),
         http_listen: o.http_listen.clone(),
         data_dir: o.data_dir.clone(),
+        store: o.store.clone(),
         zenoh: ServerZenohConfig {
             listen: vec![o.zenoh_endpoint.clone()],
             tls: Some(pki(o).server_files()),
@@ -267,8 +271,9 @@ pub struct Demo {
 /// unrevoked, else a new one written there.
 fn admin_token(o: &DemoOptions) -> anyhow::Result<(String, PathBuf)> {
     let path = o.data_dir.join("admin.token");
-    let store = crate::store::SqliteStore::open(&o.data_dir)?;
-    let known = crate::store::Store::tokens(&store)?;
+    let store = o.store.open(&o.data_dir, &o.site_id)?;
+    let store = store.as_ref();
+    let known = store.tokens()?;
     if let Ok(text) = std::fs::read_to_string(&path) {
         let token = text.trim().to_string();
         let valid = known.iter().any(|t| !t.revoked && token.starts_with(&format!("st_{}_", t.id)));
@@ -277,7 +282,7 @@ fn admin_token(o: &DemoOptions) -> anyhow::Result<(String, PathBuf)> {
         }
     }
     let (token, _) =
-        crate::auth::create_token(&store, "demo-admin", std::slice::from_ref(&o.site_id), &[Scope::Admin], WallClock.now_ns())?;
+        crate::auth::create_token(store, "demo-admin", std::slice::from_ref(&o.site_id), &[Scope::Admin], WallClock.now_ns())?;
     crate::certs::write_file(&path, &format!("{token}\n"), 0o600)?;
     Ok((token, path))
 }

@@ -29,7 +29,7 @@ pub mod testing;
 pub mod webhooks;
 
 pub use config::{
-    ConfigError, HttpConfig, HttpTlsConfig, IngestConfig, RobotConfig, ServerConfig, ServerZenohConfig, SiteFusionConfig, StoreConfig,
+    ConfigError, HttpConfig, HttpTlsConfig, IngestConfig, RobotConfig, ServerConfig, ServerZenohConfig, SiteFusionConfig, StoreBackend, StoreConfig,
     WebhookConfig, WebhooksConfig,
 };
 pub use pg_store::{PgOptions, PgStore};

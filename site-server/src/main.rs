@@ -263,11 +263,11 @@ fn load_config(path: Option<&std::path::Path>) -> anyhow::Result<ServerConfig> {
 }
 
 fn token(action: TokenAction) -> anyhow::Result<()> {
-    use site_server::Store as _;
     use site_server::auth::{Scope, create_token};
     let (TokenAction::Create { config, .. } | TokenAction::List { config } | TokenAction::Revoke { config, .. }) = &action;
     let config = load_config(config.as_deref())?;
-    let store = site_server::SqliteStore::open(&config.data_dir)?;
+    let store = config.store.open(&config.data_dir, &config.site_id)?;
+    let store = store.as_ref();
     match action {
         TokenAction::Create { user, scopes, sites, .. } => {
             let scopes = scopes
@@ -276,7 +276,7 @@ fn token(action: TokenAction) -> anyhow::Result<()> {
                 .collect::<Result<Vec<_>, _>>()?;
             let sites = if sites.is_empty() { vec![config.site_id.clone()] } else { sites };
             let now = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
-            let (token, record) = create_token(&store, &user, &sites, &scopes, now).map_err(|e| match e {
+            let (token, record) = create_token(store, &user, &sites, &scopes, now).map_err(|e| match e {
                 site_server::auth::TokenError::Invalid(m) => anyhow::Error::from(BadInput(m)),
                 other => other.into(),
             })?;

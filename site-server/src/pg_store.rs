@@ -531,14 +531,18 @@ impl PgStore {
         Ok(over)
     }
 
-    fn read<T>(&self, f: impl FnOnce(&mut Client, &str) -> Result<T, StoreError>) -> Result<T, StoreError> {
-        let mut c = self.pool.get()?;
-        f(&mut c, &self.site)
+    fn read<T: Send>(&self, f: impl FnOnce(&mut Client, &str) -> Result<T, StoreError> + Send) -> Result<T, StoreError> {
+        blocking(|| {
+            let mut c = self.pool.get()?;
+            f(&mut c, &self.site)
+        })
     }
 
-    fn write<T>(&self, f: impl FnOnce(&mut Client, &str) -> Result<T, StoreError>) -> Result<T, StoreError> {
-        let mut w = self.writer()?;
-        f(w.client(), &self.site)
+    fn write<T: Send>(&self, f: impl FnOnce(&mut Client, &str) -> Result<T, StoreError> + Send) -> Result<T, StoreError> {
+        blocking(|| {
+            let mut w = self.writer()?;
+            f(w.client(), &self.site)
+        })
     }
 
     /// Drops this site's week partitions that end at or before `stamp_ns`; returns the
@@ -566,18 +570,8 @@ impl PgStore {
         known.retain(|(t, w)| !old.iter().any(|(ot, _, ow)| ot == t && ow == w));
         Ok(rows)
     }
-}
 
-struct WriterGuard<'a>(MutexGuard<'a, Option<Client>>);
-
-impl WriterGuard<'_> {
-    fn client(&mut self) -> &mut Client {
-        self.0.as_mut().expect("the writer connection is opened before the guard is made")
-    }
-}
-
-impl Store for PgStore {
-    fn append(&self, records: &[Record]) -> Result<u64, StoreError> {
+    fn append_here(&self, records: &[Record]) -> Result<u64, StoreError> {
         if self.over_cap()? {
             return Err(StoreError::Full);
         }
@@ -816,6 +810,30 @@ impl Store for PgStore {
         }
         tx.commit()?;
         Ok(rows)
+    }
+}
+
+impl Drop for PgStore {
+    /// A client closes through its own runtime, which cannot run on an async runtime's
+    /// thread: the connections are closed where [`blocking`] runs them.
+    fn drop(&mut self) {
+        let mut clients: Vec<Client> = std::mem::take(&mut self.pool.idle.lock().unwrap_or_else(|p| p.into_inner()).0);
+        clients.extend(self.writer.lock().unwrap_or_else(|p| p.into_inner()).take());
+        blocking(move || drop(clients));
+    }
+}
+
+struct WriterGuard<'a>(MutexGuard<'a, Option<Client>>);
+
+impl WriterGuard<'_> {
+    fn client(&mut self) -> &mut Client {
+        self.0.as_mut().expect("the writer connection is opened before the guard is made")
+    }
+}
+
+impl Store for PgStore {
+    fn append(&self, records: &[Record]) -> Result<u64, StoreError> {
+        blocking(|| self.append_here(records))
     }
 
     fn purge_before(&self, stamp_ns: i64) -> Result<u64, StoreError> {
@@ -1412,6 +1430,19 @@ impl Store for PgStore {
             Ok(())
         })
     }
+}
+
+/// Runs `f` where the synchronous client may block: on this thread, or on a scoped
+/// thread of its own when this one belongs to an async runtime (the client's own
+/// runtime cannot start inside another's worker).
+pub(crate) fn blocking<T: Send>(f: impl FnOnce() -> T + Send) -> T {
+    if tokio::runtime::Handle::try_current().is_err() {
+        return f();
+    }
+    std::thread::scope(|s| match s.spawn(f).join() {
+        Ok(v) => v,
+        Err(panic) => std::panic::resume_unwind(panic),
+    })
 }
 
 /// Whether a PostgreSQL error may pass by itself: the connection (lost, refused, timed

@@ -32,7 +32,7 @@ use crate::config::ServerConfig;
 use crate::fusion::SiteTrack;
 use crate::ingest::{Accepted, Ingest};
 use crate::metrics::{Metrics, Rejection};
-use crate::store::{MergeRecord, Record, SqliteStore, Store};
+use crate::store::{MergeRecord, Record, Store};
 
 /// The `end_reason` of alerts a previous process left open.
 pub const ALERT_CLOSED_AT_START: &str = "server restart: the alert's end was not observed";
@@ -119,7 +119,7 @@ fn zenoh_config(config: &ServerConfig) -> anyhow::Result<zenoh::Config> {
 /// A running site server.
 pub struct Server {
     http_addr: SocketAddr,
-    store: Arc<SqliteStore>,
+    store: Arc<dyn Store>,
     metrics: Arc<Metrics>,
     stop: watch::Sender<bool>,
     session: zenoh::Session,
@@ -145,10 +145,7 @@ impl Server {
     pub async fn start_with_routes(config: ServerConfig, extra: api::Routes<()>) -> anyhow::Result<Self> {
         config.validate()?;
         let site = config.site()?;
-        let store = Arc::new(
-            SqliteStore::open_tuned(&config.data_dir, &config.store.sqlite_tuning())
-                .with_context(|| format!("store in {}", config.data_dir.display()))?,
-        );
+        let store = config.store.open(&config.data_dir, site.as_str())?;
         if config.store.max_db_mb > 0 {
             store.set_max_size_mb(Some(config.store.max_db_mb))?;
         }
@@ -187,12 +184,12 @@ impl Server {
         // Writer thread.
         let (to_writer, from_ingest) = mpsc::channel::<(Instant, Record)>(config.store.queue_batches);
         let writer = {
-            let store: Arc<dyn Store> = store.clone();
+            let store = store.clone();
             let metrics = metrics.clone();
             let retention_ns = (config.retention_hours * 3600e9) as i64;
             let settings = config.store.clone();
             let health = health.clone();
-            std::thread::Builder::new().name("sqlite-writer".into()).spawn(move || {
+            std::thread::Builder::new().name("store-writer".into()).spawn(move || {
                 let _alive = health.guard(true);
                 writer_loop(store, from_ingest, metrics, &health, &settings, retention_ns)
             })?
@@ -469,7 +466,7 @@ impl Server {
 struct IngestTask {
     /// Site-track ids up to this are reserved in the store.
     reserved_ids: u64,
-    store: Arc<SqliteStore>,
+    store: Arc<dyn Store>,
     ingest: Ingest,
     monitor: ProximityMonitor,
     zones: ZoneMonitor,

@@ -63,6 +63,7 @@ fn free_port() -> std::io::Result<u16> {
 
 impl TempPostgres {
     /// Initialises and starts a server; waits (at most 60 s) until it takes connections.
+    /// Not on an async runtime's thread (it blocks; [`shared_postgres`] takes care of it).
     pub fn start() -> anyhow::Result<Self> {
         let bin = postgres_bin_dir().ok_or_else(|| {
             anyhow::anyhow!(
@@ -136,8 +137,12 @@ impl TempPostgres {
 
     /// A new database on this server, and its URL.
     pub fn create_database(&self, name: &str) -> anyhow::Result<String> {
-        let mut c = postgres::Client::connect(&self.url(), postgres::NoTls)?;
-        c.batch_execute(&format!("CREATE DATABASE \"{}\"", name.replace('"', "")))?;
+        let url = self.url();
+        crate::pg_store::blocking(|| -> anyhow::Result<()> {
+            let mut c = postgres::Client::connect(&url, postgres::NoTls)?;
+            c.batch_execute(&format!("CREATE DATABASE \"{}\"", name.replace('"', "")))?;
+            Ok(())
+        })?;
         Ok(format!("postgres://postgres:{}@127.0.0.1:{}/{}", self.password, self.port, name.replace('"', "")))
     }
 }
@@ -158,7 +163,7 @@ impl Drop for TempPostgres {
 /// site of its own, so they share it without meeting). It stops when the binary ends.
 pub fn shared_postgres() -> &'static TempPostgres {
     static PG: std::sync::OnceLock<TempPostgres> = std::sync::OnceLock::new();
-    PG.get_or_init(|| TempPostgres::start().unwrap_or_else(|e| panic!("{e:#}")))
+    PG.get_or_init(|| crate::pg_store::blocking(TempPostgres::start).unwrap_or_else(|e| panic!("{e:#}")))
 }
 
 /// A site id no other store of this test binary uses.

@@ -20,8 +20,17 @@ fn frame(site: &str, robot: &str, seq: u64, x: f64, y: f64) -> Vec<u8> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn bad_payloads_and_parameters_are_rejected_and_change_nothing() {
+    bad_payloads_and_parameters(site_server::StoreConfig::default()).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn bad_payloads_and_parameters_are_rejected_and_change_nothing_on_postgres() {
+    bad_payloads_and_parameters(postgres_store()).await;
+}
+
+async fn bad_payloads_and_parameters(store: site_server::StoreConfig) {
     let dir = tempfile::tempdir().unwrap();
-    let server = Server::start(loopback_config(dir.path())).await.unwrap();
+    let server = Server::start(site_server::ServerConfig { store, ..loopback_config(dir.path()) }).await.unwrap();
     let api = Api::for_server(&server);
 
     let session = peer_session(&zenoh_endpoint(&server).await).await;

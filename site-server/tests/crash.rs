@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use common::*;
 use site_server::demo::{DemoOptions, agent_config, provision, server_config};
-use site_server::{HistoryQuery, SqliteStore, Store};
+use site_server::{HistoryQuery, StoreConfig};
 use sitetrack_proto::Id;
 
 fn write_server_config(path: &Path, options: &DemoOptions) {
@@ -26,19 +26,29 @@ fn write_server_config(path: &Path, options: &DemoOptions) {
 
 #[test]
 fn sigkill_during_an_alert_loses_nothing_and_leaves_no_alert_open() {
+    sigkill_during_an_alert(StoreConfig::default());
+}
+
+#[test]
+fn sigkill_during_an_alert_loses_nothing_and_leaves_no_alert_open_on_postgres() {
+    sigkill_during_an_alert(postgres_store());
+}
+
+fn sigkill_during_an_alert(store: StoreConfig) {
     let dir = tempfile::tempdir().unwrap();
     let mut options = DemoOptions {
         robots: 1,
         http_listen: "127.0.0.1:0".into(),
         zenoh_endpoint: "tls/127.0.0.1:0".into(),
         data_dir: dir.path().join("data"),
+        store,
         ..DemoOptions::default()
     };
     provision(&options).unwrap();
     let token = {
-        let store = SqliteStore::open(&options.data_dir).unwrap();
+        let store = options.store.open(&options.data_dir, "demo").unwrap();
         let scopes = [site_server::auth::Scope::Read];
-        site_server::auth::create_token(&store, "crash-test", &["demo".into()], &scopes, 0).unwrap().0
+        site_server::auth::create_token(store.as_ref(), "crash-test", &["demo".into()], &scopes, 0).unwrap().0
     };
     let server_toml = dir.path().join("server.toml");
     write_server_config(&server_toml, &options);
@@ -57,7 +67,7 @@ fn sigkill_during_an_alert_loses_nothing_and_leaves_no_alert_open() {
     let alert = alert.expect("a proximity alert while the robot walks beside a worker");
     let robot = Id::parse("robot-1").unwrap();
     // Every id the running server may have given out: stored or reserved.
-    let given_out = SqliteStore::open(&options.data_dir).unwrap().resume_state().unwrap().max_site_track_id;
+    let given_out = options.store.open(&options.data_dir, "demo").unwrap().resume_state().unwrap().max_site_track_id;
 
     let killed_ns = sitetrack_common::Clock::now_ns(&sitetrack_common::WallClock);
     server.kill().unwrap(); // SIGKILL: queued frames and open alerts die with it
@@ -94,7 +104,7 @@ fn sigkill_during_an_alert_loses_nothing_and_leaves_no_alert_open() {
     let accounted = rt.block_on(wait_for(Duration::from_secs(20), || {
         let (_, _, m) = get(&api, "/metrics");
         let gaps = metric(&m, "sitetrack_seq_gap_frames_total{robot=\"robot-1\"}")? as u64;
-        let store = SqliteStore::open(&options.data_dir).ok()?;
+        let store = options.store.open(&options.data_dir, "demo").ok()?;
         let seqs = store.frame_seqs(&robot).ok()?;
         (seqs.len() as u64 + gaps == published).then_some((seqs, gaps))
     }));
@@ -106,7 +116,7 @@ fn sigkill_during_an_alert_loses_nothing_and_leaves_no_alert_open() {
 
     // No site-track id given twice: every site track updated by the restarted server has
     // an id past all the killed one may have given out.
-    let store = SqliteStore::open(&options.data_dir).unwrap();
+    let store = options.store.open(&options.data_dir, "demo").unwrap();
     let after = HistoryQuery { from_ns: restarted_ns, to_ns: i64::MAX, robot: None, label: None, limit: 1_000_000, after: None };
     let rows = store.history(&after).unwrap();
     assert!(!rows.is_empty(), "site tracks after the restart");

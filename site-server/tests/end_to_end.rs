@@ -14,8 +14,18 @@ use site_server::demo::{Demo, agent_config};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn workers_reach_the_api_in_the_site_frame_fused_once_and_a_stopped_robot_goes_offline() {
+    end_to_end(site_server::StoreConfig::default()).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn workers_reach_the_api_in_the_site_frame_fused_once_and_a_stopped_robot_goes_offline_on_postgres() {
+    end_to_end(postgres_store()).await;
+}
+
+async fn end_to_end(store: site_server::StoreConfig) {
     let dir = tempfile::tempdir().unwrap();
-    let options = demo_options(2, dir.path());
+    let mut options = demo_options(2, dir.path());
+    options.store = store;
     let demo = Demo::start(&options).await.expect("demo starts");
     let api = Api { addr: demo.server.http_addr(), token: Some(demo.admin_token.clone()) };
     let truth = truth(&agent_config(&options, 1), 1200);

@@ -39,8 +39,18 @@ async fn wait_stored(server: &Server, robot: &Id, n: usize, timeout: Duration) -
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down() {
+    restart_keeps_the_history(site_server::StoreConfig::default()).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_restart_keeps_the_history_and_recovers_what_was_published_while_down_on_postgres() {
+    restart_keeps_the_history(postgres_store()).await;
+}
+
+async fn restart_keeps_the_history(store: site_server::StoreConfig) {
     let dir = tempfile::tempdir().unwrap();
     let mut options = demo_options(1, dir.path());
+    options.store = store;
     let robot = Id::parse("robot-1").unwrap();
     let first = Server::start(config(&options)).await.unwrap();
     // The second server listens where the first really did, so the agent finds it again.

@@ -302,3 +302,11 @@ pub fn frame_index(start_ns: i64, stamp_ns: i64) -> usize {
 pub fn truth_distance(truth: &[Vec<[f64; 2]>], start_ns: i64, stamp_ns: i64, x: f64, y: f64) -> Option<f64> {
     truth.get(frame_index(start_ns, stamp_ns))?.iter().map(|w| (w[0] - x).hypot(w[1] - y)).reduce(f64::min)
 }
+
+/// The store configuration of a fresh PostgreSQL database on this test binary's server
+/// (one server per binary, one database per call).
+pub fn postgres_store() -> site_server::StoreConfig {
+    let pg = site_server::testing::shared_postgres();
+    let url = pg.create_database(&site_server::testing::unique_site("test").replace('-', "_")).unwrap();
+    site_server::StoreConfig { backend: site_server::StoreBackend::Postgres, postgres_url: url, ..Default::default() }
+}
