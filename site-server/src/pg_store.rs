@@ -1466,3 +1466,183 @@ pub(crate) fn is_transient(e: &postgres::Error) -> bool {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::FrameRecord;
+    use sitetrack_proto::MotionState;
+
+    fn options() -> PgOptions {
+        let pg = crate::testing::shared_postgres();
+        let db = crate::testing::unique_site("pgstore").replace('-', "_");
+        PgOptions::parse(&pg.create_database(&db).unwrap(), None, 2).unwrap()
+    }
+
+    fn frame(robot: &str, seq: u64, stamp_ns: i64) -> Record {
+        Record::Frame(FrameRecord {
+            robot_id: Id::parse(robot).unwrap(),
+            run_id: 1,
+            seq,
+            stamp_ns,
+            robot_stamp_ns: stamp_ns,
+            received_ns: stamp_ns,
+            pose_site: [0.0; 3],
+            late: false,
+            observations: Vec::new(),
+            backfill: Vec::new(),
+        })
+    }
+
+    fn track(id: u64, stamp_ns: i64) -> SiteTrack {
+        SiteTrack {
+            id,
+            stamp_ns,
+            first_seen_ns: 0,
+            position: nalgebra::Vector2::new(1.0, 2.0),
+            velocity: nalgebra::Vector2::zeros(),
+            covariance: nalgebra::Matrix2::identity(),
+            label: Label::Person,
+            confidence: 0.5,
+            state: MotionState::Moving,
+            half_width: 0.3,
+            robots: vec![Id::parse("r1").unwrap()],
+        }
+    }
+
+    fn every(s: &PgStore) -> Vec<u64> {
+        let q = HistoryQuery { from_ns: i64::MIN, to_ns: i64::MAX, robot: None, label: None, limit: 1000, after: None };
+        s.history(&q).unwrap().into_iter().map(|r| r.track.id).collect()
+    }
+
+    fn partitions(o: &PgOptions, site: &str) -> Vec<(String, i64)> {
+        let mut c = o.config.connect(NoTls).unwrap();
+        // Partitions as PostgreSQL's catalog has them, not only our list.
+        c.query(
+            "SELECT p.tbl, p.week FROM store_partitions p JOIN pg_inherits i ON i.inhrelid = to_regclass(p.name)
+             WHERE p.site = $1 ORDER BY 1, 2",
+            &[&site],
+        )
+        .unwrap()
+        .iter()
+        .map(|r| (r.get(0), r.get(1)))
+        .collect()
+    }
+
+    #[test]
+    fn two_sites_share_a_database_each_sees_its_own_rows_and_retention_drops_only_its_weeks() {
+        let o = options();
+        let a = PgStore::open(o.clone(), "site-a").unwrap();
+        let b = PgStore::open(o.clone(), "site-b").unwrap();
+        // Three weeks of each: weeks 1, 2 and 3 (each stamp a day into its week).
+        let stamp = |week: i64| WEEK_ORIGIN_NS + week * WEEK_NS + DAY_NS;
+        for (s, base) in [(&a, 0u64), (&b, 100)] {
+            for w in 1..=3 {
+                s.append(&[frame("r1", w as u64, stamp(w)), Record::SiteTracks(vec![track(base + w as u64, stamp(w))])]).unwrap();
+            }
+        }
+        assert_eq!(every(&a), vec![1, 2, 3]);
+        assert_eq!(every(&b), vec![101, 102, 103], "a site never sees another's rows");
+        assert_eq!(
+            partitions(&o, "site-a"),
+            [("frames", 1), ("frames", 2), ("frames", 3), ("site_tracks", 1), ("site_tracks", 2), ("site_tracks", 3)]
+                .map(|(t, w)| (t.to_string(), w))
+        );
+        // Retention into week 3: weeks 1 and 2 of site a dropped whole, week 3 kept.
+        assert_eq!(a.purge_before(stamp(3)).unwrap(), 4, "two frames and two site tracks");
+        assert_eq!(every(&a), vec![3]);
+        assert_eq!(a.frame_seqs(&Id::parse("r1").unwrap()).unwrap(), vec![(1, 3)]);
+        assert_eq!(partitions(&o, "site-a"), [("frames", 3), ("site_tracks", 3)].map(|(t, w)| (t.to_string(), w)));
+        assert_eq!(every(&b), vec![101, 102, 103], "the other site's rows stay");
+        assert_eq!(partitions(&o, "site-b").len(), 6, "and its partitions");
+        // A dropped week written again is made again.
+        a.append(&[Record::SiteTracks(vec![track(9, stamp(1))])]).unwrap();
+        assert_eq!(every(&a), vec![9, 3]);
+        // Reopened, a store knows its partitions and resumes from its own rows.
+        drop(a);
+        let a = PgStore::open(o.clone(), "site-a").unwrap();
+        assert_eq!(a.resume_state().unwrap().max_site_track_id, 9);
+        assert_eq!(b.resume_state().unwrap().max_site_track_id, 103);
+    }
+
+    #[test]
+    fn sites_opened_and_written_at_once_make_their_partitions_without_a_race() {
+        let o = options();
+        let handles: Vec<_> = (0..4)
+            .map(|k| {
+                let o = o.clone();
+                std::thread::spawn(move || {
+                    let s = PgStore::open(o, &format!("site-{k}")).unwrap();
+                    for w in 0..4 {
+                        let stamp_ns = WEEK_ORIGIN_NS + w * WEEK_NS;
+                        s.append(&[frame("r1", w as u64, stamp_ns), Record::SiteTracks(vec![track(1, stamp_ns)])]).unwrap();
+                    }
+                    every(&s).len()
+                })
+            })
+            .collect();
+        for h in handles {
+            assert_eq!(h.join().unwrap(), 4);
+        }
+        for k in 0..4 {
+            assert_eq!(partitions(&o, &format!("site-{k}")).len(), 8);
+        }
+    }
+
+    #[test]
+    fn a_lost_connection_is_transient_and_the_next_batch_reconnects() {
+        let o = options();
+        let s = PgStore::open(o.clone(), "site-a").unwrap();
+        s.append(&[frame("r1", 0, WEEK_ORIGIN_NS)]).unwrap();
+        assert_eq!(s.frame_seqs(&Id::parse("r1").unwrap()).unwrap().len(), 1);
+        // Every connection of the store cut, as a server restart or a network cut would.
+        let mut admin = o.config.connect(NoTls).unwrap();
+        let cut: i64 = admin
+            .query_one(
+                "SELECT count(*) FROM (SELECT pg_terminate_backend(pid) FROM pg_stat_activity
+                 WHERE application_name = 'sitetrack site-server' AND datname = current_database() AND pid <> pg_backend_pid()) t",
+                &[],
+            )
+            .unwrap()
+            .get(0);
+        assert!(cut >= 2, "the writer's and a reader's connections: {cut}");
+        std::thread::sleep(Duration::from_millis(200));
+        match s.append(&[frame("r1", 1, WEEK_ORIGIN_NS + 1)]) {
+            Ok(_) => {}
+            Err(e) => {
+                assert!(e.is_transient(), "{e}");
+                s.append(&[frame("r1", 1, WEEK_ORIGIN_NS + 1)]).unwrap();
+            }
+        }
+        // The readers' pool replaces its broken connections too.
+        let seqs = s.frame_seqs(&Id::parse("r1").unwrap()).or_else(|e| {
+            assert!(e.is_transient(), "{e}");
+            s.frame_seqs(&Id::parse("r1").unwrap())
+        });
+        assert_eq!(seqs.unwrap(), vec![(1, 0), (1, 1)], "nothing accepted was lost");
+    }
+
+    #[test]
+    fn a_database_from_a_newer_server_is_refused() {
+        let o = options();
+        drop(PgStore::open(o.clone(), "site-a").unwrap());
+        let mut c = o.config.connect(NoTls).unwrap();
+        c.execute("INSERT INTO schema_migrations (version) VALUES ($1)", &[&(MIGRATIONS.len() as i32 + 1)]).unwrap();
+        let err = PgStore::open(o, "site-a").unwrap_err().to_string();
+        assert!(err.contains("newer than this server"), "{err}");
+    }
+
+    #[test]
+    fn a_capped_store_refuses_writes_as_full_and_stamps_at_the_ends_of_time_are_stored() {
+        let o = options();
+        let s = PgStore::open(o, "site-a").unwrap();
+        // The first and last weeks have open bounds.
+        s.append(&[Record::SiteTracks(vec![track(1, i64::MIN), track(2, i64::MAX), track(3, -5)])]).unwrap();
+        assert_eq!(every(&s), vec![1, 3, 2]);
+        s.set_max_size_mb(Some(0)).unwrap();
+        let err = s.append(&[frame("r1", 0, 0)]).unwrap_err();
+        assert!(matches!(err, StoreError::Full) && err.is_transient(), "{err}");
+        s.set_max_size_mb(None).unwrap();
+        s.append(&[frame("r1", 0, 0)]).unwrap();
+    }
+}
