@@ -424,9 +424,7 @@ impl StoreConfig {
         };
         for host in config.get_hosts() {
             let ok = match host {
-                postgres::config::Host::Tcp(h) => {
-                    h == "localhost" || h.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
-                }
+                postgres::config::Host::Tcp(h) => h == "localhost" || h.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback()),
                 postgres::config::Host::Unix(_) => true,
             };
             if !ok {
@@ -614,6 +612,11 @@ mod tests {
             ("http_listen = \"0.0.0.0:8080\"", "[http.tls]"),
             ("http_listen = \"0.0.0.0:8080\"\n[http]\nbehind_proxy = true", "allowed_hosts"),
             ("http_listen = \"0.0.0.0:8080\"\n[http]\nbehind_proxy = true\nrequire_tokens = false", "require_tokens"),
+            ("[store]\nbackend = \"mysql\"", "unknown variant"),
+            ("[store]\nbackend = \"postgres\"\npostgres_url = \"postgres://u@db.example.com/st\"", "not loopback"),
+            ("[store]\nbackend = \"postgres\"\npostgres_url = \"postgres://u@10.0.0.5/st\"", "not loopback"),
+            ("[store]\nbackend = \"postgres\"\npostgres_url = \"not a url ://\"", "store.postgres_url"),
+            ("[store]\nbackend = \"postgres\"\npostgres_url = \"postgres://u@127.0.0.1/st\"\npostgres_pool = 0", "postgres_pool"),
         ] {
             let err = ServerConfig::from_toml(text).unwrap_err().to_string();
             assert!(err.contains(needle), "{text}: {err}");

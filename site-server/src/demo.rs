@@ -281,8 +281,7 @@ fn admin_token(o: &DemoOptions) -> anyhow::Result<(String, PathBuf)> {
             return Ok((token, path));
         }
     }
-    let (token, _) =
-        crate::auth::create_token(store, "demo-admin", std::slice::from_ref(&o.site_id), &[Scope::Admin], WallClock.now_ns())?;
+    let (token, _) = crate::auth::create_token(store, "demo-admin", std::slice::from_ref(&o.site_id), &[Scope::Admin], WallClock.now_ns())?;
     crate::certs::write_file(&path, &format!("{token}\n"), 0o600)?;
     Ok((token, path))
 }

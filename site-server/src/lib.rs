@@ -29,8 +29,8 @@ pub mod testing;
 pub mod webhooks;
 
 pub use config::{
-    ConfigError, HttpConfig, HttpTlsConfig, IngestConfig, RobotConfig, ServerConfig, ServerZenohConfig, SiteFusionConfig, StoreBackend, StoreConfig,
-    WebhookConfig, WebhooksConfig,
+    ConfigError, HttpConfig, HttpTlsConfig, IngestConfig, RobotConfig, ServerConfig, ServerZenohConfig, SiteFusionConfig, StoreBackend,
+    StoreConfig, WebhookConfig, WebhooksConfig,
 };
 pub use pg_store::{PgOptions, PgStore};
 pub use server::{Server, TracksEvent};

@@ -267,6 +267,13 @@ fn connect(options: &PgOptions) -> Result<Client, StoreError> {
     Ok(c)
 }
 
+/// The size cap, bytes, and when it was last checked with whether it was over.
+#[derive(Debug, Default)]
+struct SizeCap {
+    max_bytes: Option<u64>,
+    checked: Option<(Instant, bool)>,
+}
+
 /// PostgreSQL behind [`Store`], for one site.
 pub struct PgStore {
     site: String,
@@ -277,8 +284,7 @@ pub struct PgStore {
     pool: Pool,
     /// Week partitions known to exist, `(table, week)`.
     partitions: Mutex<HashSet<(&'static str, i64)>>,
-    /// The size cap, bytes, and when it was last checked with whether it was over.
-    cap: Mutex<(Option<u64>, Option<(Instant, bool)>)>,
+    cap: Mutex<SizeCap>,
 }
 
 impl std::fmt::Debug for PgStore {
@@ -466,7 +472,7 @@ impl PgStore {
             writer: Mutex::new(Some(writer)),
             pool,
             partitions: Mutex::new(known),
-            cap: Mutex::new((None, None)),
+            cap: Mutex::new(SizeCap::default()),
         })
     }
 
@@ -520,14 +526,14 @@ impl PgStore {
     /// Whether the size cap is set and passed (checked at most every [`SIZE_CHECK`]).
     fn over_cap(&self) -> Result<bool, StoreError> {
         let mut cap = self.cap.lock().unwrap_or_else(|p| p.into_inner());
-        let Some(max) = cap.0 else { return Ok(false) };
-        if let Some((at, over)) = cap.1
+        let Some(max) = cap.max_bytes else { return Ok(false) };
+        if let Some((at, over)) = cap.checked
             && at.elapsed() < SIZE_CHECK
         {
             return Ok(over);
         }
         let over = self.used_bytes()? > max;
-        cap.1 = Some((Instant::now(), over));
+        cap.checked = Some((Instant::now(), over));
         Ok(over)
     }
 
@@ -1320,7 +1326,8 @@ impl Store for PgStore {
     }
 
     fn set_max_size_mb(&self, max_mb: Option<u64>) -> Result<(), StoreError> {
-        *self.cap.lock().unwrap_or_else(|p| p.into_inner()) = (max_mb.map(|mb| mb.saturating_mul(1_000_000)), None);
+        *self.cap.lock().unwrap_or_else(|p| p.into_inner()) =
+            SizeCap { max_bytes: max_mb.map(|mb| mb.saturating_mul(1_000_000)), checked: None };
         Ok(())
     }
 

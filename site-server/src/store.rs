@@ -1427,7 +1427,7 @@ mod tests {
     /// binary's server) under a site of its own.
     enum TestStore {
         Sqlite(SqliteStore, tempfile::TempDir),
-        Pg(PgStore, PgOptions),
+        Pg(Box<PgStore>, PgOptions),
     }
 
     impl std::ops::Deref for TestStore {
@@ -1435,7 +1435,7 @@ mod tests {
         fn deref(&self) -> &(dyn Store + 'static) {
             match self {
                 TestStore::Sqlite(s, _) => s,
-                TestStore::Pg(s, _) => s,
+                TestStore::Pg(s, _) => s.as_ref(),
             }
         }
     }
@@ -1451,7 +1451,7 @@ mod tests {
                 TestStore::Pg(s, options) => {
                     let site = s.site().to_string();
                     drop(s);
-                    TestStore::Pg(PgStore::open(options.clone(), &site).unwrap(), options)
+                    TestStore::Pg(Box::new(PgStore::open(options.clone(), &site).unwrap()), options)
                 }
             }
         }
@@ -1478,7 +1478,7 @@ mod tests {
         let sqlite = SqliteStore::open(dir.path()).unwrap();
         let options = pg_options();
         let pg = PgStore::open(options.clone(), &crate::testing::unique_site("unit")).unwrap();
-        [TestStore::Sqlite(sqlite, dir), TestStore::Pg(pg, options)]
+        [TestStore::Sqlite(sqlite, dir), TestStore::Pg(Box::new(pg), options)]
     }
 
     fn id(s: &str) -> Id {
