@@ -153,6 +153,15 @@ pub struct Principal {
     pub user: String,
     /// The token's id.
     pub token_id: Option<String>,
+    /// The sites it may see (`*`: every site).
+    pub sites: Vec<String>,
+}
+
+impl Principal {
+    /// Whether it may see `site`'s data.
+    pub fn may_see(&self, site: &str) -> bool {
+        self.sites.iter().any(|s| s == "*" || s == site)
+    }
 }
 
 /// Why a request is refused.
@@ -218,7 +227,7 @@ impl Auth {
     /// store): call from a blocking context.
     pub fn check(&self, authorization: Option<&str>, need: Scope) -> Result<Principal, Refusal> {
         if !self.required {
-            return Ok(Principal { user: "local".into(), token_id: None });
+            return Ok(Principal { user: "local".into(), token_id: None, sites: vec!["*".into()] });
         }
         let token = authorization
             .and_then(|h| h.strip_prefix("Bearer ").or_else(|| h.strip_prefix("bearer ")))
@@ -245,7 +254,7 @@ impl Auth {
         if !record.allows(&self.site, need) {
             return Err(Refusal::Forbidden);
         }
-        Ok(Principal { user: record.user.clone(), token_id: Some(record.id.clone()) })
+        Ok(Principal { user: record.user.clone(), token_id: Some(record.id.clone()), sites: record.sites.clone() })
     }
 }
 

@@ -281,7 +281,9 @@ pub struct PgStore {
     site_n: i32,
     options: PgOptions,
     writer: Mutex<Option<Client>>,
-    pool: Pool,
+    pool: std::sync::Arc<Pool>,
+    /// A view of another site (reads only).
+    read_only: bool,
     /// Week partitions known to exist, `(table, week)`.
     partitions: Mutex<HashSet<(&'static str, i64)>>,
     cap: Mutex<SizeCap>,
@@ -464,13 +466,14 @@ impl PgStore {
                 Some((*PARTITIONED.iter().find(|t| **t == tbl)?, r.try_get(1).ok()?))
             })
             .collect();
-        let pool = Pool { options: options.clone(), idle: Mutex::new((Vec::new(), 0)), freed: Condvar::new() };
+        let pool = std::sync::Arc::new(Pool { options: options.clone(), idle: Mutex::new((Vec::new(), 0)), freed: Condvar::new() });
         Ok(Self {
             site: site.to_string(),
             site_n,
             options,
             writer: Mutex::new(Some(writer)),
             pool,
+            read_only: false,
             partitions: Mutex::new(known),
             cap: Mutex::new(SizeCap::default()),
         })
@@ -545,6 +548,9 @@ impl PgStore {
     }
 
     fn write<T: Send>(&self, f: impl FnOnce(&mut Client, &str) -> Result<T, StoreError> + Send) -> Result<T, StoreError> {
+        if self.read_only {
+            return Err(StoreError::ReadOnly(self.site.clone()));
+        }
         blocking(|| {
             let mut w = self.writer()?;
             f(w.client(), &self.site)
@@ -578,6 +584,9 @@ impl PgStore {
     }
 
     fn append_here(&self, records: &[Record]) -> Result<u64, StoreError> {
+        if self.read_only {
+            return Err(StoreError::ReadOnly(self.site.clone()));
+        }
         if self.over_cap()? {
             return Err(StoreError::Full);
         }
@@ -819,13 +828,19 @@ impl PgStore {
     }
 }
 
+// A client closes through its own runtime, which cannot run on an async runtime's
+// thread: the connections are closed where [`blocking`] runs them.
 impl Drop for PgStore {
-    /// A client closes through its own runtime, which cannot run on an async runtime's
-    /// thread: the connections are closed where [`blocking`] runs them.
     fn drop(&mut self) {
-        let mut clients: Vec<Client> = std::mem::take(&mut self.pool.idle.lock().unwrap_or_else(|p| p.into_inner()).0);
-        clients.extend(self.writer.lock().unwrap_or_else(|p| p.into_inner()).take());
-        blocking(move || drop(clients));
+        let writer = self.writer.lock().unwrap_or_else(|p| p.into_inner()).take();
+        blocking(move || drop(writer));
+    }
+}
+
+impl Drop for Pool {
+    fn drop(&mut self) {
+        let idle: Vec<Client> = std::mem::take(&mut self.idle.lock().unwrap_or_else(|p| p.into_inner()).0);
+        blocking(move || drop(idle));
     }
 }
 
@@ -1436,6 +1451,30 @@ impl Store for PgStore {
             )?;
             Ok(())
         })
+    }
+
+    fn other_sites(&self) -> Result<Vec<String>, StoreError> {
+        self.read(|c, site| c.query("SELECT site FROM sites WHERE site <> $1 ORDER BY site", &[&site])?.iter().map(|r| col(r, 0)).collect())
+    }
+
+    fn site_view(&self, site: &str) -> Result<Option<std::sync::Arc<dyn Store>>, StoreError> {
+        if site == self.site {
+            return Ok(None);
+        }
+        let n: Option<i32> =
+            self.read(|c, _| c.query_opt("SELECT n FROM sites WHERE site = $1", &[&site])?.map(|r| col(&r, 0)).transpose())?;
+        Ok(n.map(|site_n| {
+            std::sync::Arc::new(PgStore {
+                site: site.to_string(),
+                site_n,
+                options: self.options.clone(),
+                writer: Mutex::new(None),
+                pool: self.pool.clone(),
+                read_only: true,
+                partitions: Mutex::new(HashSet::new()),
+                cap: Mutex::new(SizeCap::default()),
+            }) as std::sync::Arc<dyn Store>
+        }))
     }
 }
 

@@ -31,6 +31,9 @@ pub enum StoreError {
     /// PostgreSQL failed (or could not be reached).
     #[error("postgres: {0}")]
     Postgres(#[from] postgres::Error),
+    /// A write to a read-only view of another site.
+    #[error("site {0} is read-only here: it is written by its own server")]
+    ReadOnly(String),
     /// The store's size cap (`[store] max_db_mb`) is reached.
     #[error("the store is at its size cap (store.max_db_mb)")]
     Full,
@@ -198,6 +201,16 @@ pub trait Store: Send + Sync {
     fn plan_image_data(&self) -> Result<Option<(String, Vec<u8>)>, StoreError>;
     /// Replaces the plan image: its placement and its file `data` (checked before).
     fn put_plan_image(&self, image: &PlanImageRecord, data: &[u8]) -> Result<(), StoreError>;
+    /// The other sites this store's database holds, by id (a shared PostgreSQL; SQLite
+    /// holds one site: none).
+    fn other_sites(&self) -> Result<Vec<String>, StoreError> {
+        Ok(Vec::new())
+    }
+    /// A read-only view of another site of the same database (its history, alerts,
+    /// reports); None if the database holds no such site.
+    fn site_view(&self, _site: &str) -> Result<Option<std::sync::Arc<dyn Store>>, StoreError> {
+        Ok(None)
+    }
 }
 
 /// Where an alert is in its workflow, or whether it is on.

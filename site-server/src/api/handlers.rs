@@ -10,8 +10,8 @@ use sitetrack_proto::Id;
 
 use super::json::{
     AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PlanImageJson, PlanImagePointJson, PlanImageUploadJson, PoseJson, RobotJson,
-    RobotPoseJson, RobotPosesJson, RunTransformJson, SafetyReportJson, SitePlanJson, SiteTrackJson, TrackPageJson, TrajectoryJson,
-    TransformJson, robot_json, safety_report,
+    RobotPoseJson, RobotPosesJson, RunTransformJson, SafetyReportJson, SiteJson, SitePlanJson, SiteTrackJson, TrackPageJson,
+    TrajectoryJson, TransformJson, robot_json, safety_report,
 };
 use super::params::{
     AlertParams, ApiPath, ApiQuery, CsvParams, HeatmapParams, HistoryParams, LiveParams, PosesParams, SafetyParams, TrajectoryParams,
@@ -62,6 +62,18 @@ pub(super) async fn health_ready(State(s): State<AppState>) -> Response {
     probe("ready", s.health.not_ready())
 }
 
+/// The sites the token may see: this server's, and the others of its PostgreSQL.
+#[utoipa::path(get, path = "/api/v1/sites", responses((status = 200, body = Vec<SiteJson>)))]
+pub(super) async fn sites(
+    State(s): State<AppState>,
+    axum::Extension(principal): axum::Extension<crate::auth::Principal>,
+) -> Result<Json<Vec<SiteJson>>, Problem> {
+    let others = blocking(&s, |store| store.other_sites()).await?;
+    let own = SiteJson { site_id: s.site_id.to_string(), served_here: true };
+    let others = others.into_iter().filter(|o| principal.may_see(o)).map(|site_id| SiteJson { site_id, served_here: false });
+    Ok(Json(std::iter::once(own).chain(others).collect()))
+}
+
 #[utoipa::path(get, path = "/api/v1/robots", responses((status = 200, body = Vec<RobotJson>)))]
 pub(super) async fn robots(State(s): State<AppState>) -> Json<Vec<RobotJson>> {
     let now = s.clock.now_ns();
@@ -82,8 +94,10 @@ pub(super) async fn tracks_live(State(s): State<AppState>, ApiQuery(q): ApiQuery
     responses((status = 200, body = TrackPageJson), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
 pub(super) async fn tracks_history(
     State(s): State<AppState>,
+    axum::Extension(principal): axum::Extension<crate::auth::Principal>,
     ApiQuery(q): ApiQuery<HistoryParams>,
 ) -> Result<Json<TrackPageJson>, Problem> {
+    let s = s.for_site(&principal, q.site.as_deref()).await?;
     let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), s.clock.now_ns())?;
     let robot = parse_robot_param(q.robot.as_deref())?;
     let label = parse_label_param(q.label.as_deref())?;
@@ -100,9 +114,11 @@ pub(super) async fn tracks_history(
         (status = 404, body = ProblemBody, content_type = "application/problem+json")))]
 pub(super) async fn track_by_id(
     State(s): State<AppState>,
+    axum::Extension(principal): axum::Extension<crate::auth::Principal>,
     ApiPath(id): ApiPath<u64>,
     ApiQuery(q): ApiQuery<TrajectoryParams>,
 ) -> Result<Json<TrajectoryJson>, Problem> {
+    let s = s.for_site(&principal, q.site.as_deref()).await?;
     let now = s.clock.now_ns();
     let to_ns = q.to.as_deref().map(|t| parse_time("to", t)).transpose()?.unwrap_or(now);
     let from_ns = q.from.as_deref().map(|t| parse_time("from", t)).transpose()?.unwrap_or(i64::MIN);
@@ -288,9 +304,18 @@ pub(super) async fn plan_image_data(State(s): State<AppState>) -> Result<Respons
 
 #[utoipa::path(get, path = "/api/v1/alerts", params(AlertParams),
     responses((status = 200, body = Vec<AlertJson>), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
-pub(super) async fn alerts(State(s): State<AppState>, ApiQuery(q): ApiQuery<AlertParams>) -> Result<Json<Vec<AlertJson>>, Problem> {
+pub(super) async fn alerts(
+    State(s): State<AppState>,
+    axum::Extension(principal): axum::Extension<crate::auth::Principal>,
+    ApiQuery(q): ApiQuery<AlertParams>,
+) -> Result<Json<Vec<AlertJson>>, Problem> {
     let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), s.clock.now_ns())?;
     let query = q.query(from_ns, to_ns)?;
+    let own = s.site_id.clone();
+    let s = s.for_site(&principal, q.site.as_deref()).await?;
+    if q.active == Some(true) && s.site_id != own {
+        return Err(Problem::bad_request(format!("active=true: site {}'s live alerts are served by its own server", s.site_id)));
+    }
     if q.active == Some(true) {
         let live = s.live.read().unwrap_or_else(|p| p.into_inner());
         return Ok(Json(live.alerts.iter().filter(|a| query.admits(a)).take(query.limit).map(AlertJson::from).collect()));
@@ -312,7 +337,12 @@ pub(super) async fn safety(State(s): State<AppState>, ApiQuery(q): ApiQuery<Safe
 
 #[utoipa::path(get, path = "/api/v1/heatmap", params(HeatmapParams),
     responses((status = 200, body = HeatmapJson), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
-pub(super) async fn heatmap(State(s): State<AppState>, ApiQuery(q): ApiQuery<HeatmapParams>) -> Result<Json<HeatmapJson>, Problem> {
+pub(super) async fn heatmap(
+    State(s): State<AppState>,
+    axum::Extension(principal): axum::Extension<crate::auth::Principal>,
+    ApiQuery(q): ApiQuery<HeatmapParams>,
+) -> Result<Json<HeatmapJson>, Problem> {
+    let s = s.for_site(&principal, q.site.as_deref()).await?;
     let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), s.clock.now_ns())?;
     let label = parse_label_param(Some(q.label.as_deref().unwrap_or("person")))?;
     let cell_m = match q.cell_m.as_deref() {
@@ -353,7 +383,12 @@ pub const SITE_TRACK_CSV_HEADER: &str = "stamp,stamp_ns,track_id,label,confidenc
 #[utoipa::path(get, path = "/api/v1/tracks.csv", params(CsvParams),
     responses((status = 200, description = "text/csv of site-track updates, oldest first", content_type = "text/csv"),
         (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
-pub(super) async fn tracks_csv(State(s): State<AppState>, ApiQuery(q): ApiQuery<CsvParams>) -> Result<Response, Problem> {
+pub(super) async fn tracks_csv(
+    State(s): State<AppState>,
+    axum::Extension(principal): axum::Extension<crate::auth::Principal>,
+    ApiQuery(q): ApiQuery<CsvParams>,
+) -> Result<Response, Problem> {
+    let s = s.for_site(&principal, q.site.as_deref()).await?;
     let (from_ns, to_ns) = parse_range(q.from.as_deref(), q.to.as_deref(), s.clock.now_ns())?;
     let robot = parse_robot_param(q.robot.as_deref())?;
     let label = parse_label_param(q.label.as_deref())?;

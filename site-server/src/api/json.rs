@@ -81,6 +81,17 @@ pub struct PoseJson {
     pub yaw_rad: f64,
 }
 
+/// A site whose history this server serves.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SiteJson {
+    /// The site.
+    pub site_id: String,
+    /// This server's own site: its live endpoints, robots and changes are here. The others
+    /// share its PostgreSQL: their history, alerts, reports and heatmap are served with
+    /// `site=`, their live data by their own servers.
+    pub served_here: bool,
+}
+
 /// One robot of the site.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RobotJson {

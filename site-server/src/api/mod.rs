@@ -32,7 +32,7 @@ pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
     AlertActionJson, AlertCommentJson, AlertJson, HealthJson, HeatmapJson, LiveTracksJson, MuteJson, OffsetJson, PlanImageJson,
     PlanImagePointJson, PlanImageUploadJson, PoseJson, ProbeJson, RobotJson, RobotPoseJson, RobotPosesJson, RobotTransformJson,
-    RunTransformJson, SafetyChangeJson, SafetyJson, SafetyReportJson, SafetyRobotJson, ShiftJson, SitePlanJson, SiteTrackJson,
+    RunTransformJson, SafetyChangeJson, SafetyJson, SafetyReportJson, SafetyRobotJson, ShiftJson, SiteJson, SitePlanJson, SiteTrackJson,
     TrackPageJson, TrajectoryJson, TransformJson, ZoneJson, ZoneSpecJson, robot_json, safety_report,
 };
 pub use params::rfc3339;
@@ -101,6 +101,24 @@ pub struct AppState {
     pub zone_changes: Arc<tokio::sync::Mutex<()>>,
     /// Alert events to the webhooks (none configured: None).
     pub webhooks: Option<crate::webhooks::Outbox>,
+}
+
+impl AppState {
+    /// This state for `site`: itself for none or its own site; else a read-only view of
+    /// another site of its PostgreSQL, if the token may see that site (403) and the store
+    /// holds it (404).
+    pub(super) async fn for_site(&self, principal: &crate::auth::Principal, site: Option<&str>) -> Result<AppState, Problem> {
+        let Some(site) = site.filter(|x| *x != self.site_id.as_str()) else { return Ok(self.clone()) };
+        let id = Id::parse(site).ok_or_else(|| Problem::bad_request(format!("site={site:?} is not a site id")))?;
+        if !principal.may_see(site) {
+            return Err(Problem::new(StatusCode::FORBIDDEN, format!("this token lacks site {site}")));
+        }
+        let name = site.to_string();
+        let view = handlers::blocking(self, move |store| store.site_view(&name))
+            .await?
+            .ok_or_else(|| Problem::new(StatusCode::NOT_FOUND, format!("this server's store holds no site {site}")))?;
+        Ok(AppState { site_id: id, store: view, ..self.clone() })
+    }
 }
 
 /// What the API asks of the ingest task.
@@ -199,6 +217,7 @@ fn api_routes() -> Routes {
         .route(Method::GET, "/api/v1/health", Access::Open, get(handlers::health))
         .route(Method::GET, "/api/v1/health/live", Access::Open, get(handlers::health_live))
         .route(Method::GET, "/api/v1/health/ready", Access::Open, get(handlers::health_ready))
+        .route(Method::GET, "/api/v1/sites", Access::Needs(Scope::Read), get(handlers::sites))
         .route(Method::GET, "/api/v1/robots", Access::Needs(Scope::Read), get(handlers::robots))
         .route(Method::PUT, "/api/v1/robots/{id}/transform", Access::Needs(Scope::Admin), axum::routing::put(handlers::put_robot_transform))
         .route(Method::GET, "/api/v1/robots/poses", Access::Needs(Scope::Read), get(handlers::robot_poses))
@@ -237,6 +256,7 @@ fn api_routes() -> Routes {
         handlers::health,
         handlers::health_live,
         handlers::health_ready,
+        handlers::sites,
         handlers::robots,
         handlers::put_robot_transform,
         handlers::robot_poses,
@@ -271,6 +291,7 @@ fn api_routes() -> Routes {
         ProblemBody,
         SiteTrackJson,
         RobotJson,
+        SiteJson,
         PoseJson,
         HealthJson,
         ProbeJson,

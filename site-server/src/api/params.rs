@@ -91,6 +91,9 @@ pub struct HistoryParams {
     pub limit: Option<String>,
     /// `next_cursor` of the previous page.
     pub cursor: Option<String>,
+    /// Another site of this server's PostgreSQL (the token must name it; default: this
+    /// server's site).
+    pub site: Option<String>,
 }
 
 /// `GET /alerts`.
@@ -117,6 +120,9 @@ pub struct AlertParams {
     pub state: Option<String>,
     /// At most this many, 1..=10000 (default 1000), newest first.
     pub limit: Option<String>,
+    /// Another site of this server's PostgreSQL (the token must name it; default: this
+    /// server's site).
+    pub site: Option<String>,
 }
 
 impl AlertParams {
@@ -200,6 +206,9 @@ pub struct HeatmapParams {
     pub label: Option<String>,
     /// Cell edge in metres, 0.1..=10 (default 0.5).
     pub cell_m: Option<String>,
+    /// Another site of this server's PostgreSQL (the token must name it; default: this
+    /// server's site).
+    pub site: Option<String>,
 }
 
 /// `GET /tracks.csv`.
@@ -215,6 +224,9 @@ pub struct CsvParams {
     pub robot: Option<String>,
     /// Only updates with this label.
     pub label: Option<String>,
+    /// Another site of this server's PostgreSQL (the token must name it; default: this
+    /// server's site).
+    pub site: Option<String>,
 }
 
 /// `GET /tracks/{id}`.
@@ -228,6 +240,9 @@ pub struct TrajectoryParams {
     pub to: Option<String>,
     /// At most this many points, 1..=100000 (default 10000).
     pub limit: Option<String>,
+    /// Another site of this server's PostgreSQL (the token must name it; default: this
+    /// server's site).
+    pub site: Option<String>,
 }
 
 pub(super) const HOUR_NS: i64 = 3_600_000_000_000;

@@ -31,6 +31,9 @@ pub struct ReportParams {
     pub near_miss_m: Option<String>,
     /// CSV only: `near_misses` (default) or `zones`.
     pub table: Option<String>,
+    /// Another site of this server's PostgreSQL (the token must name it; default: this
+    /// server's site).
+    pub site: Option<String>,
 }
 
 /// A zone's exposure in a report.
@@ -208,8 +211,12 @@ async fn report(s: &AppState, q: &ReportParams) -> Result<ReportJson, Problem> {
     responses((status = 200, body = ReportJson), (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
 /// A shift's or day's report: exposure per zone, near misses, worker-hours, coverage,
 /// alerts (definitions in the server's README).
-pub(super) async fn report_json(State(s): State<AppState>, ApiQuery(q): ApiQuery<ReportParams>) -> Result<Json<ReportJson>, Problem> {
-    Ok(Json(report(&s, &q).await?))
+pub(super) async fn report_json(
+    State(s): State<AppState>,
+    axum::Extension(principal): axum::Extension<crate::auth::Principal>,
+    ApiQuery(q): ApiQuery<ReportParams>,
+) -> Result<Json<ReportJson>, Problem> {
+    Ok(Json(report(&s.for_site(&principal, q.site.as_deref()).await?, &q).await?))
 }
 
 fn opt(v: Option<f64>) -> String {
@@ -220,12 +227,16 @@ fn opt(v: Option<f64>) -> String {
     responses((status = 200, description = "the report's near misses (table=near_misses) or zones (table=zones) as CSV", content_type = "text/csv"),
         (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
 /// The report's near misses or zone exposures as CSV (`export`), for spreadsheets.
-pub(super) async fn report_csv(State(s): State<AppState>, ApiQuery(q): ApiQuery<ReportParams>) -> Result<Response, Problem> {
+pub(super) async fn report_csv(
+    State(s): State<AppState>,
+    axum::Extension(principal): axum::Extension<crate::auth::Principal>,
+    ApiQuery(q): ApiQuery<ReportParams>,
+) -> Result<Response, Problem> {
     let table = q.table.clone().unwrap_or_else(|| "near_misses".into());
     if table != "near_misses" && table != "zones" {
         return Err(Problem::bad_request(format!("table={table:?} is not near_misses or zones")));
     }
-    let r = report(&s, &q).await?;
+    let r = report(&s.for_site(&principal, q.site.as_deref()).await?, &q).await?;
     let mut out = String::new();
     if table == "zones" {
         out.push_str("zone_id,name,kind,exposure_s,intrusions\n");
@@ -291,8 +302,12 @@ fn bars(rows: &[(String, f64)], unit: &str) -> String {
         (status = 400, body = ProblemBody, content_type = "application/problem+json")))]
 /// The report as a printable page (the browser prints it to PDF): figures, charts of
 /// exposure per zone and near misses per hour, the near-miss table.
-pub(super) async fn report_html(State(s): State<AppState>, ApiQuery(q): ApiQuery<ReportParams>) -> Result<Response, Problem> {
-    let r = report(&s, &q).await?;
+pub(super) async fn report_html(
+    State(s): State<AppState>,
+    axum::Extension(principal): axum::Extension<crate::auth::Principal>,
+    ApiQuery(q): ApiQuery<ReportParams>,
+) -> Result<Response, Problem> {
+    let r = report(&s.for_site(&principal, q.site.as_deref()).await?, &q).await?;
     let mut h = String::new();
     let _ = write!(
         h,
