@@ -18,6 +18,7 @@ mod config;
 pub mod demo;
 pub mod health;
 mod http;
+pub mod migrate;
 mod pg_store;
 pub mod plan;
 pub mod reports;
@@ -42,5 +43,5 @@ pub use sitetrack_site::{CalibrationConfig, OffsetEstimate};
 pub use sitetrack_site::{alerts, calibration, fusion, ingest, metrics, zones};
 pub use store::{
     ActionKind, AlertAction, AlertQuery, AlertState, FrameRecord, HistoryQuery, MuteRecord, ObservationRecord, Record, ResumeState,
-    SqliteStore, SqliteTuning, Store, StoreError, StoredAlert, StoredTrack, WebhookDelivery, WebhookOutcome, ZoneRecord,
+    SqliteStore, SqliteTuning, Store, StoreError, StoreExtras, StoredAlert, StoredTrack, WebhookDelivery, WebhookOutcome, ZoneRecord,
 };

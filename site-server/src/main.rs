@@ -41,6 +41,21 @@ enum Command {
         #[command(subcommand)]
         action: TokenAction,
     },
+    /// Copies a site's history from a SQLite store into an empty site of a PostgreSQL one.
+    Migrate {
+        /// `sqlite:PATH`: a data directory (holding sitetrack.sqlite3) or the file itself.
+        #[arg(long)]
+        from: String,
+        /// `postgres:URL` (`postgres://user@127.0.0.1:5432/db`; loopback or a socket directory).
+        #[arg(long)]
+        to: String,
+        /// The site the history belongs to (the old server's `site_id`).
+        #[arg(long)]
+        site: String,
+        /// A file holding the PostgreSQL password (else the URL's).
+        #[arg(long)]
+        password_file: Option<PathBuf>,
+    },
     /// The server plus simulated robots whose views overlap, on loopback, until Ctrl-C.
     #[cfg(feature = "demo")]
     Demo {
@@ -262,6 +277,41 @@ fn load_config(path: Option<&std::path::Path>) -> anyhow::Result<ServerConfig> {
     })
 }
 
+fn migrate(from: &str, to: &str, site: &str, password_file: Option<PathBuf>) -> anyhow::Result<()> {
+    let path = from.strip_prefix("sqlite:").ok_or_else(|| BadInput(format!("--from {from:?}: give sqlite:PATH")))?;
+    let url = to.strip_prefix("postgres:").ok_or_else(|| BadInput(format!("--to {to:?}: give postgres:URL")))?;
+    if sitetrack_proto::Id::parse(site).is_none() {
+        return Err(BadInput(format!("--site {site:?} must match [a-z0-9_-]{{1,64}}")).into());
+    }
+    let mut dir = PathBuf::from(path);
+    if dir.is_file() {
+        dir = dir.parent().map(PathBuf::from).unwrap_or_default();
+    }
+    if !dir.join("sitetrack.sqlite3").is_file() {
+        return Err(BadInput(format!("--from {from:?}: no sitetrack.sqlite3 there")).into());
+    }
+    let source = site_server::SqliteStore::open(&dir)?;
+    let store = site_server::StoreConfig {
+        backend: site_server::StoreBackend::Postgres,
+        postgres_url: url.to_string(),
+        postgres_password_file: password_file,
+        ..site_server::StoreConfig::default()
+    };
+    // The same checks as a server's (a loopback host, a pool).
+    site_server::ServerConfig { site_id: site.to_string(), store: store.clone(), ..site_server::ServerConfig::default() }.validate()?;
+    let target = store.open(&dir, site)?;
+    let started = std::time::Instant::now();
+    let m = site_server::migrate::migrate(&source, target.as_ref(), 20_000)?;
+    println!(
+        "migrated site {site}: {} records ({} rows) and {} tokens, zones, mutes, actions and plan items in {:.1} s",
+        m.records,
+        m.rows,
+        m.other,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn token(action: TokenAction) -> anyhow::Result<()> {
     use site_server::auth::{Scope, create_token};
     let (TokenAction::Create { config, .. } | TokenAction::List { config } | TokenAction::Revoke { config, .. }) = &action;
@@ -356,6 +406,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Command::Certs { action } => certs(action),
         Command::Token { action } => token(action),
+        Command::Migrate { from, to, site, password_file } => migrate(&from, &to, &site, password_file),
         Command::Serve { config } => {
             let config = load_config(config.as_deref())?;
             runtime.block_on(async {

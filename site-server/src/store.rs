@@ -1430,6 +1430,185 @@ impl Store for SqliteStore {
     }
 }
 
+/// What a store holds beside its [`Record`]s (for `site-server migrate`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StoreExtras {
+    /// What was done to alerts, by alert id.
+    pub alert_actions: Vec<(String, AlertAction)>,
+    /// The zones.
+    pub zones: Vec<ZoneRecord>,
+    /// Every mute (not only each zone's latest).
+    pub mutes: Vec<MuteRecord>,
+    /// The API tokens (hashes).
+    pub tokens: Vec<TokenRecord>,
+    /// The site plan.
+    pub plan: Option<PlanRecord>,
+    /// The plan image and its file.
+    pub plan_image: Option<(PlanImageRecord, Vec<u8>)>,
+    /// Site-track ids reserved (never to be given again).
+    pub reserved_ids: u64,
+}
+
+impl SqliteStore {
+    /// Everything this store holds, as the records that wrote it, in pages of about
+    /// `page` rows handed to `sink` in an order a fresh store can take them (frames with
+    /// their observations, site-track updates in stamp order, alerts, safety changes,
+    /// transforms, merges), then the rest. One read transaction: a consistent copy even
+    /// while a server writes.
+    pub fn export(&self, page: usize, sink: &mut dyn FnMut(Vec<Record>) -> Result<(), StoreError>) -> Result<StoreExtras, StoreError> {
+        let mut conn = self.reader();
+        let tx = conn.transaction()?;
+        let page = page.max(1);
+        let mut out: Vec<Record> = Vec::new();
+        let mut rows = 0usize;
+        let mut flush = |out: &mut Vec<Record>, rows: &mut usize, force: bool| -> Result<(), StoreError> {
+            if !out.is_empty() && (force || *rows >= page) {
+                sink(std::mem::take(out))?;
+                *rows = 0;
+            }
+            Ok(())
+        };
+        {
+            let mut stmt = tx.prepare(
+                "SELECT f.robot_id, f.run_id, f.seq, f.stamp_ns, coalesce(f.robot_stamp_ns, f.stamp_ns), f.received_ns, f.x, f.y, f.yaw, f.late,
+                        o.track_id, o.site_track_id, o.label, o.confidence, o.x, o.y, o.vx, o.vy, o.half_width, o.state,
+                        o.cov_xx, o.cov_xy, o.cov_yy, o.lidar, o.camera
+                 FROM frames f LEFT JOIN observations o USING (robot_id, run_id, seq) ORDER BY f.robot_id, f.run_id, f.seq, o.track_id",
+            )?;
+            let mut q = stmt.query([])?;
+            let mut current: Option<FrameRecord> = None;
+            while let Some(r) = q.next()? {
+                let robot: String = r.get(0)?;
+                let (run_id, seq) = (r.get::<_, i64>(1)? as u64, r.get::<_, i64>(2)? as u64);
+                let same = current.as_ref().is_some_and(|f| f.robot_id.as_str() == robot && f.run_id == run_id && f.seq == seq);
+                if !same {
+                    if let Some(f) = current.take() {
+                        rows += 1 + f.observations.len();
+                        out.push(Record::Frame(f));
+                        flush(&mut out, &mut rows, false)?;
+                    }
+                    current = Some(FrameRecord {
+                        robot_id: Id::parse(&robot).ok_or(StoreError::Corrupt("frames.robot_id"))?,
+                        run_id,
+                        seq,
+                        stamp_ns: r.get(3)?,
+                        robot_stamp_ns: r.get(4)?,
+                        received_ns: r.get(5)?,
+                        pose_site: [r.get(6)?, r.get(7)?, r.get(8)?],
+                        late: r.get(9)?,
+                        observations: Vec::new(),
+                        backfill: Vec::new(),
+                    });
+                }
+                if let (Some(f), Some(track_id)) = (current.as_mut(), r.get::<_, Option<i64>>(10)?) {
+                    let label: String = r.get(12)?;
+                    let state: String = r.get(19)?;
+                    f.observations.push(ObservationRecord {
+                        track_id: track_id as u64,
+                        site_track_id: r.get::<_, Option<i64>>(11)?.map(|v| v as u64),
+                        label: label_from(&label)?,
+                        confidence: r.get::<_, f64>(13)? as f32,
+                        position: [r.get(14)?, r.get(15)?],
+                        velocity: [r.get(16)?, r.get(17)?],
+                        half_width: r.get(18)?,
+                        state: parse_state(&state).ok_or(StoreError::Corrupt("observations.state"))?,
+                        covariance: [r.get(20)?, r.get(21)?, r.get(22)?],
+                        lidar: r.get(23)?,
+                        camera: r.get(24)?,
+                    });
+                }
+            }
+            if let Some(f) = current.take() {
+                rows += 1 + f.observations.len();
+                out.push(Record::Frame(f));
+            }
+            flush(&mut out, &mut rows, true)?;
+        }
+        {
+            let mut stmt = tx.prepare(&format!("SELECT {TRACK_COLUMNS} FROM site_tracks ORDER BY stamp_ns, row"))?;
+            let mut q = stmt.query([])?;
+            let mut tracks = Vec::new();
+            while let Some(r) = q.next()? {
+                tracks.push(finish_track(row_to_track(r)?)?.track);
+                if tracks.len() >= page {
+                    sink(vec![Record::SiteTracks(std::mem::take(&mut tracks))])?;
+                }
+            }
+            if !tracks.is_empty() {
+                sink(vec![Record::SiteTracks(tracks)])?;
+            }
+        }
+        drop(tx);
+        drop(conn);
+        let alerts = self.alerts(&AlertQuery::range(i64::MIN, i64::MAX, usize::MAX))?;
+        let mut alert_actions = Vec::new();
+        for a in &alerts {
+            for action in [&a.acknowledged, &a.resolved].into_iter().flatten() {
+                alert_actions.push((a.alert.id(), action.clone()));
+            }
+        }
+        for chunk in alerts.chunks(page) {
+            sink(chunk.iter().map(|a| Record::Alert(a.alert.clone())).collect())?;
+        }
+        for chunk in self.safety_changes(i64::MIN, i64::MAX, usize::MAX)?.chunks(page) {
+            sink(chunk.iter().cloned().map(Record::Safety).collect())?;
+        }
+        let conn = self.reader();
+        let transforms = conn
+            .prepare("SELECT robot_id, run_id, x, y, yaw, set_by, set_ns FROM run_transforms ORDER BY set_ns")?
+            .query_map([], |r| {
+                Ok((r.get::<_, String>(0)?, r.get::<_, i64>(1)?, [r.get(2)?, r.get(3)?, r.get(4)?], r.get::<_, String>(5)?, r.get(6)?))
+            })?
+            .collect::<Result<Vec<(String, i64, [f64; 3], String, i64)>, _>>()?;
+        let merges = conn
+            .prepare("SELECT merged, into_id, stamp_ns FROM merges ORDER BY stamp_ns, merged")?
+            .query_map([], |r| {
+                Ok(MergeRecord { merged: r.get::<_, i64>(0)? as u64, into: r.get::<_, i64>(1)? as u64, stamp_ns: r.get(2)? })
+            })?
+            .collect::<Result<Vec<_>, _>>()?;
+        let mutes = conn
+            .prepare("SELECT zone_id, from_ns, until_ns, user_name, comment FROM zone_mutes ORDER BY zone_id, from_ns")?
+            .query_map([], |r| Ok((r.get::<_, String>(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?)))?
+            .collect::<Result<Vec<(String, i64, i64, String, String)>, _>>()?;
+        let reserved: Option<i64> =
+            conn.query_row("SELECT value FROM meta WHERE key = 'site_track_ids_reserved'", [], |r| r.get(0)).optional()?;
+        drop(conn);
+        let mut records = Vec::new();
+        for (robot, run_id, site_from_map, set_by, set_ns) in transforms {
+            let robot_id = Id::parse(&robot).ok_or(StoreError::Corrupt("run_transforms.robot_id"))?;
+            records.push(Record::RunTransform(RunTransformRecord { robot_id, run_id: run_id as u64, site_from_map, set_by, set_ns }));
+        }
+        records.extend(merges.into_iter().map(Record::Merge));
+        for chunk in records.chunks(page) {
+            sink(chunk.to_vec())?;
+        }
+        let plan_image = match (self.plan_image()?, self.plan_image_data()?) {
+            (Some(image), Some((_, data))) => Some((image, data)),
+            _ => None,
+        };
+        Ok(StoreExtras {
+            alert_actions,
+            zones: self.zones()?,
+            mutes: mutes
+                .into_iter()
+                .map(|(zone, from_ns, until_ns, user, comment)| {
+                    Ok(MuteRecord {
+                        zone_id: Id::parse(&zone).ok_or(StoreError::Corrupt("zone_mutes.zone_id"))?,
+                        from_ns,
+                        until_ns,
+                        user,
+                        comment,
+                    })
+                })
+                .collect::<Result<_, StoreError>>()?,
+            tokens: self.tokens()?,
+            plan: self.plan()?,
+            plan_image,
+            reserved_ids: u64::try_from(reserved.unwrap_or(0)).unwrap_or(0),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
