@@ -62,9 +62,22 @@ fn free_port() -> std::io::Result<u16> {
 }
 
 impl TempPostgres {
-    /// Initialises and starts a server; waits (at most 60 s) until it takes connections.
-    /// Not on an async runtime's thread (it blocks; [`shared_postgres`] takes care of it).
+    /// Initialises and starts a server for tests (no fsync: a test's data need not survive
+    /// a power cut); waits (at most 60 s) until it takes connections. Not on an async
+    /// runtime's thread (it blocks; [`shared_postgres`] takes care of it).
     pub fn start() -> anyhow::Result<Self> {
+        Self::start_with("-c fsync=off -c synchronous_commit=off -c full_page_writes=off")
+    }
+
+    /// As durable as SQLite's `synchronous = NORMAL` (benchmarks compare the two): fsync at
+    /// checkpoints and on WAL flushes, full-page writes, commits not waiting for the WAL
+    /// flush (a power cut may lose the last commits, never corrupt).
+    pub fn start_durable() -> anyhow::Result<Self> {
+        Self::start_with("-c synchronous_commit=off -c shared_buffers=256MB -c max_wal_size=4GB")
+    }
+
+    /// [`Self::start`] with these `postgres` options (`-c name=value ...`).
+    pub fn start_with(settings: &str) -> anyhow::Result<Self> {
         let bin = postgres_bin_dir().ok_or_else(|| {
             anyhow::anyhow!(
                 "PostgreSQL is not installed: tests of the PostgreSQL store need Debian's `postgresql` package \
@@ -97,7 +110,7 @@ impl TempPostgres {
         // end it stops the server and removes the data.
         let script = format!(
             "\"$0\" -D '{data_s}' -p {port} -k '{sock_s}' -c listen_addresses=127.0.0.1 -c max_connections=300 \
-             -c fsync=off -c synchronous_commit=off -c full_page_writes=off > '{sock_s}/log' 2>&1 & pid=$!; \
+             {settings} > '{sock_s}/log' 2>&1 & pid=$!; \
              read -r _; kill -INT $pid; wait $pid; rm -rf '{sock_s}'"
         );
         let guard = as_server_user(Path::new("sh"), &["-c", &script, &bin.join("postgres").to_string_lossy()])
