@@ -558,7 +558,7 @@ impl PgStore {
     }
 
     /// Drops this site's week partitions that end at or before `stamp_ns`; returns the
-    /// rows they held.
+    /// rows they held (estimated from a sample for large ones).
     fn drop_weeks_before(&self, c: &mut Client, stamp_ns: i64) -> Result<u64, StoreError> {
         let old: Vec<(String, String, i64)> = c
             .query("SELECT tbl, name, week FROM store_partitions WHERE site = $1 AND hi_ns <= $2 ORDER BY week", &[&self.site, &stamp_ns])?
@@ -572,8 +572,15 @@ impl PgStore {
         let mut tx = c.transaction()?;
         tx.execute("SELECT pg_advisory_xact_lock($1)", &[&PARTITION_LOCK])?;
         for (table, name, week) in &old {
-            let n: i64 = tx.query_one(&format!("SELECT count(*) FROM {name}"), &[])?.try_get(0)?;
-            rows += n as u64;
+            // Rows by the planner's count, fresh from a sample (a week can hold 10^8 rows:
+            // counting them would stall the writer); exact for small partitions.
+            tx.batch_execute(&format!("ANALYZE {name}"))?;
+            let n: f32 = tx
+                .query_opt("SELECT reltuples FROM pg_class WHERE oid = to_regclass($1)", &[name])?
+                .map(|r| col(&r, 0))
+                .transpose()?
+                .unwrap_or(0.0);
+            rows += n.max(0.0).round() as u64;
             tx.batch_execute(&format!("DROP TABLE IF EXISTS {name}"))?;
             tx.execute("DELETE FROM store_partitions WHERE tbl = $1 AND site = $2 AND week = $3", &[table, &self.site, week])?;
         }

@@ -84,7 +84,11 @@ impl TempPostgres {
                  (apt-get install -y postgresql) or SITETRACK_PG_BIN set to its bin directory"
             )
         })?;
-        let dir = tempfile::Builder::new().prefix("sitetrack-pg-").tempdir()?;
+        // Under root the server runs as `postgres`, which must reach the directory: /tmp,
+        // not a TMPDIR that may sit under root's home.
+        let mut builder = tempfile::Builder::new();
+        builder.prefix("sitetrack-pg-");
+        let dir = if is_root() { builder.tempdir_in("/tmp")? } else { builder.tempdir()? };
         let data = dir.path().join("data");
         let pwfile = dir.path().join("pw");
         let mut secret = [0u8; 16];
