@@ -295,6 +295,10 @@ pub struct CameraConfig {
     pub elevation_min_rad: f64,
     /// Elevation of row 0 (the highest), radians.
     pub elevation_max_rad: f64,
+    /// The fisheye's calibration: the ROS `camera_info` YAML `camera_calibration` writes
+    /// (`distortion_model: equidistant`), from which `robot-agent panorama` makes this
+    /// panorama. None: boxes arrive already on a panorama.
+    pub camera_info: Option<std::path::PathBuf>,
 }
 
 impl Default for CameraConfig {
@@ -307,6 +311,7 @@ impl Default for CameraConfig {
             panorama_height_px: 640.0,
             elevation_min_rad: -0.6,
             elevation_max_rad: 1.0,
+            camera_info: None,
         }
     }
 }

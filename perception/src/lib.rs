@@ -13,6 +13,7 @@ mod assign;
 mod camera;
 mod cluster;
 mod config;
+mod fisheye;
 mod geometry;
 mod grid;
 mod kalman;
@@ -28,6 +29,7 @@ pub use config::{
     CameraConfig, CameraMatchConfig, ClusterConfig, ConfigError, GridConfig, HoldConfig, Mode, OwnBodyConfig, PanoramaDirection,
     PipelineConfig, RewardKeying, RewardTable, StillConfig, TrackerConfig,
 };
+pub use fisheye::{CameraInfo, FisheyeError, FisheyeModel, PanoramaRemap, YamlMatrix};
 pub use geometry::{Extrinsic, PlanarPose, azimuth_distance, wrap_pi};
 pub use grid::{CellState, OccupancyGrid};
 pub use pairing::{Paired, Pairer, PairingConfig, PairingCounters};

@@ -39,6 +39,45 @@ enum Command {
     /// Replay a ROS 2 bag (MCAP): pair scans with poses and detections, run the
     /// pipeline, write the tracks as CSV and/or publish them.
     Replay(ReplayArgs),
+    /// Turn a fisheye image into the cylindrical panorama of [pipeline.camera].
+    #[cfg(feature = "camera")]
+    Panorama(PanoramaArgs),
+}
+
+#[cfg(feature = "camera")]
+#[derive(Debug, clap::Args)]
+struct PanoramaArgs {
+    /// The fisheye's ROS camera_info YAML (distortion_model: equidistant); default:
+    /// [pipeline.camera] camera_info of --config.
+    #[arg(long)]
+    camera_info: Option<PathBuf>,
+    /// Agent configuration (TOML): the panorama's size, columns and elevations from
+    /// [pipeline.camera]; default: the built-in defaults.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The fisheye image, PNG or JPEG, of the calibration's size.
+    #[arg(long)]
+    image: PathBuf,
+    /// Where the panorama goes (PNG).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[cfg(feature = "camera")]
+fn panorama_cmd(a: PanoramaArgs) -> anyhow::Result<()> {
+    let camera = match &a.config {
+        Some(path) => load_agent_config(path)?.pipeline.camera,
+        None => sitetrack_perception::CameraConfig::default(),
+    };
+    let info = a
+        .camera_info
+        .as_ref()
+        .or(camera.camera_info.as_ref())
+        .ok_or_else(|| BadInput("give --camera-info FILE.yaml (or camera_info in [pipeline.camera] of --config)".into()))?;
+    let model = crate::panorama::load_camera_info(info)?;
+    let (w, h) = crate::panorama::panorama_file(&model, &camera, &a.image, &a.out)?;
+    println!("wrote {} ({w}x{h})", a.out.display());
+    Ok(())
 }
 
 #[derive(Debug, clap::Args)]
@@ -169,6 +208,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             realtime: a.realtime,
             json: a.json,
         }),
+        #[cfg(feature = "camera")]
+        Command::Panorama(a) => panorama_cmd(a),
     }
 }
 

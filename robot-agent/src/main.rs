@@ -4,6 +4,8 @@
 //! causes and maps them to exit codes (0 ok, 2 bad usage or input, 1 otherwise).
 
 mod cli;
+#[cfg(feature = "camera")]
+mod panorama;
 mod replay;
 
 use std::process::ExitCode;
