@@ -115,27 +115,21 @@ fn points_projected_by_opencv_land_within_a_pixel_of_their_panorama_column_and_r
         eprintln!("distortion {k:?}: largest offset {worst:.3} px over {} points", directions.len());
     }
     // A calibration of another size than the image is refused, as is another model.
-    let yaml = dir.path().join("small.yaml");
-    std::fs::write(&yaml, camera_info([0.0; 4]).replace("image_width: 640", "image_width: 320")).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_robot-agent"))
-        .args(["panorama", "--camera-info"])
-        .arg(&yaml)
-        .arg("--image")
-        .arg(dir.path().join("fisheye.png"))
-        .arg("--out")
-        .arg(dir.path().join("x.png"))
-        .output()
-        .unwrap();
+    let yaml = dir.path().join("other.yaml");
+    let refused = |text: String| {
+        std::fs::write(&yaml, text).unwrap();
+        Command::new(env!("CARGO_BIN_EXE_robot-agent"))
+            .args(["panorama", "--camera-info"])
+            .arg(&yaml)
+            .arg("--image")
+            .arg(dir.path().join("fisheye.png"))
+            .arg("--out")
+            .arg(dir.path().join("x.png"))
+            .output()
+            .unwrap()
+    };
+    let out = refused(camera_info([0.0; 4]).replace("image_width: 640", "image_width: 320"));
     assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
-    std::fs::write(&yaml, camera_info([0.0; 4]).replace("equidistant", "plumb_bob")).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_robot-agent"))
-        .args(["panorama", "--camera-info"])
-        .arg(&yaml)
-        .arg("--image")
-        .arg(dir.path().join("fisheye.png"))
-        .arg("--out")
-        .arg(dir.path().join("x.png"))
-        .output()
-        .unwrap();
+    let out = refused(camera_info([0.0; 4]).replace("equidistant", "plumb_bob"));
     assert!(String::from_utf8_lossy(&out.stderr).contains("equidistant"), "{}", String::from_utf8_lossy(&out.stderr));
 }

@@ -396,23 +396,22 @@ fn alert_row(r: &Row) -> Result<StoredAlert, StoreError> {
     })
 }
 
+/// Binary COPY column types: `stage_frames`, `observations`, `site_tracks` (in the COPYs' column order).
+#[rustfmt::skip]
+const FRAME_TYPES: [Type; 12] = [
+    Type::TEXT, Type::TEXT, Type::INT8, Type::INT8, Type::INT8, Type::INT8, Type::INT8,
+    Type::FLOAT8, Type::FLOAT8, Type::FLOAT8, Type::INT4, Type::BOOL,
+];
+#[rustfmt::skip]
+const OBSERVATION_TYPES: [Type; 20] = [
+    Type::TEXT, Type::TEXT, Type::INT8, Type::INT8, Type::INT8, Type::INT8, Type::INT8, Type::TEXT,
+    Type::FLOAT8, Type::FLOAT8, Type::FLOAT8, Type::FLOAT8, Type::FLOAT8, Type::FLOAT8, Type::TEXT,
+    Type::FLOAT8, Type::FLOAT8, Type::FLOAT8, Type::BOOL, Type::BOOL,
+];
+#[rustfmt::skip]
 const TRACK_TYPES: [Type; 16] = [
-    Type::TEXT,
-    Type::INT8,
-    Type::INT8,
-    Type::INT8,
-    Type::TEXT,
-    Type::FLOAT8,
-    Type::FLOAT8,
-    Type::FLOAT8,
-    Type::FLOAT8,
-    Type::FLOAT8,
-    Type::FLOAT8,
-    Type::FLOAT8,
-    Type::FLOAT8,
-    Type::TEXT,
-    Type::FLOAT8,
-    Type::TEXT_ARRAY,
+    Type::TEXT, Type::INT8, Type::INT8, Type::INT8, Type::TEXT, Type::FLOAT8, Type::FLOAT8, Type::FLOAT8,
+    Type::FLOAT8, Type::FLOAT8, Type::FLOAT8, Type::FLOAT8, Type::FLOAT8, Type::TEXT, Type::FLOAT8, Type::TEXT_ARRAY,
 ];
 
 fn copy_track(w: &mut BinaryCopyInWriter<'_>, site: &str, t: &SiteTrack) -> Result<(), StoreError> {
@@ -632,26 +631,12 @@ impl PgStore {
             .collect();
         let mut fresh: HashSet<(String, i64, i64)> = HashSet::new();
         if !frames.is_empty() {
-            let types = [
-                Type::TEXT,
-                Type::TEXT,
-                Type::INT8,
-                Type::INT8,
-                Type::INT8,
-                Type::INT8,
-                Type::INT8,
-                Type::FLOAT8,
-                Type::FLOAT8,
-                Type::FLOAT8,
-                Type::INT4,
-                Type::BOOL,
-            ];
             let mut wr = BinaryCopyInWriter::new(
                 tx.copy_in(
                     "COPY stage_frames (site, robot_id, run_id, seq, stamp_ns, received_ns, robot_stamp_ns, x, y, yaw, tracks, late)
                      FROM STDIN BINARY",
                 )?,
-                &types,
+                &FRAME_TYPES,
             );
             for f in &frames {
                 wr.write(&[
@@ -684,34 +669,12 @@ impl PgStore {
         let is_fresh = |f: &crate::store::FrameRecord| fresh.contains(&(f.robot_id.as_str().to_string(), f.run_id as i64, f.seq as i64));
         let new_frames: Vec<_> = frames.iter().filter(|f| is_fresh(f)).collect();
         if new_frames.iter().any(|f| !f.observations.is_empty()) {
-            let types = [
-                Type::TEXT,
-                Type::TEXT,
-                Type::INT8,
-                Type::INT8,
-                Type::INT8,
-                Type::INT8,
-                Type::INT8,
-                Type::TEXT,
-                Type::FLOAT8,
-                Type::FLOAT8,
-                Type::FLOAT8,
-                Type::FLOAT8,
-                Type::FLOAT8,
-                Type::FLOAT8,
-                Type::TEXT,
-                Type::FLOAT8,
-                Type::FLOAT8,
-                Type::FLOAT8,
-                Type::BOOL,
-                Type::BOOL,
-            ];
             let mut wr = BinaryCopyInWriter::new(
                 tx.copy_in(
                     "COPY observations (site, robot_id, run_id, seq, track_id, stamp_ns, site_track_id, label, confidence,
                      x, y, vx, vy, half_width, state, cov_xx, cov_xy, cov_yy, lidar, camera) FROM STDIN BINARY",
                 )?,
-                &types,
+                &OBSERVATION_TYPES,
             );
             for f in &new_frames {
                 for o in &f.observations {
