@@ -178,12 +178,20 @@ async fn live_trajectory_health_and_openapi() {
     assert_eq!(h["status"], "ok");
     let (status, _, doc) = call(&s, "/api/v1/openapi.json").await;
     assert_eq!(status, StatusCode::OK);
-    for path in ["/api/v1/health", "/api/v1/robots", "/api/v1/tracks/live", "/api/v1/tracks", "/api/v1/tracks/{id}", "/api/v1/stream"] {
+    for path in [
+        "/api/v1/health",
+        "/api/v1/sites",
+        "/api/v1/robots",
+        "/api/v1/tracks/live",
+        "/api/v1/tracks",
+        "/api/v1/tracks/{id}",
+        "/api/v1/stream",
+    ] {
         assert!(doc["paths"][path]["get"].is_object(), "{path} missing from the OpenAPI document");
     }
     let params: Vec<&str> =
         doc["paths"]["/api/v1/tracks"]["get"]["parameters"].as_array().unwrap().iter().map(|p| p["name"].as_str().unwrap()).collect();
-    assert_eq!(params, ["from", "to", "robot", "label", "limit", "cursor"]);
+    assert_eq!(params, ["from", "to", "robot", "label", "limit", "cursor", "site"]);
     assert!(doc["components"]["schemas"]["ProblemBody"].is_object());
 }
 
