@@ -706,12 +706,16 @@ impl PgStore {
         }
         // Site tracks in the batch's order (a fresh frame's backfill where the frame is), with
         // row numbers taken in that order.
+        // A frame twice in the batch gives its backfill once, as SQLite's does.
+        let mut backfilled = HashSet::new();
         let tracks: Vec<&SiteTrack> = records
             .iter()
             .flat_map(|r| -> Box<dyn Iterator<Item = &SiteTrack> + '_> {
                 match r {
                     Record::SiteTracks(ts) => Box::new(ts.iter()),
-                    Record::Frame(f) if is_fresh(f) => Box::new(f.backfill.iter()),
+                    Record::Frame(f) if is_fresh(f) && backfilled.insert((f.robot_id.clone(), f.run_id, f.seq)) => {
+                        Box::new(f.backfill.iter())
+                    }
                     _ => Box::new(std::iter::empty()),
                 }
             })

@@ -1773,6 +1773,10 @@ mod tests {
             let late = FrameRecord { late: true, backfill: vec![track(7, 250, &["r1"], Label::Person)], ..frame("r1", 9, 2) };
             assert_eq!(s.append(&[Record::Frame(late.clone())]).unwrap(), 3);
             assert_eq!(s.append(&[Record::Frame(late)]).unwrap(), 0);
+            // The same late frame twice in one batch: stored once, its backfill once.
+            let twice = FrameRecord { late: true, backfill: vec![track(8, 350, &["r1"], Label::Person)], ..frame("r1", 9, 3) };
+            assert_eq!(s.append(&[Record::Frame(twice.clone()), Record::Frame(twice)]).unwrap(), 3);
+            assert_eq!(s.trajectory(8, 0, 1000, 10).unwrap().len(), 1);
             assert_eq!(s.trajectory(7, 0, 1000, 10).unwrap(), vec![track(7, 250, &["r1"], Label::Person)]);
         }
     }
