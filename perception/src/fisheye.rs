@@ -114,11 +114,18 @@ impl FisheyeModel {
     /// The image point (x right, y down, pixels) of a camera-frame direction of azimuth
     /// `azimuth_rad` and elevation `elevation_rad` (any elevation: theta up to pi).
     pub fn project(&self, azimuth_rad: f64, elevation_rad: f64) -> [f64; 2] {
-        let theta = std::f64::consts::FRAC_PI_2 - elevation_rad;
+        self.pixel(self.radius(std::f64::consts::FRAC_PI_2 - elevation_rad), azimuth_rad.sin_cos())
+    }
+
+    /// Normalised image radius of a ray `theta` from the optical axis.
+    fn radius(&self, theta: f64) -> f64 {
         let t2 = theta * theta;
         let [k1, k2, k3, k4] = self.k;
-        let r = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))));
-        let (s, c) = azimuth_rad.sin_cos();
+        theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+    }
+
+    /// The pixel at normalised radius `r` in the direction of azimuth `(sin, cos)`.
+    fn pixel(&self, r: f64, (s, c): (f64, f64)) -> [f64; 2] {
         let (x, y) = (r * c, r * s);
         [self.fx * x + self.skew * y + self.cx, self.fy * y + self.cy]
     }
@@ -155,15 +162,9 @@ impl PanoramaRemap {
         // Azimuth per column once (pixel i's centre at column i + 0.5).
         let azimuths: Vec<(f64, f64)> = (0..width).map(|i| panorama.azimuth(i as f64 + 0.5).sin_cos()).collect();
         for j in 0..height {
-            let elevation = panorama.elevation(j as f64);
-            let theta = std::f64::consts::FRAC_PI_2 - elevation;
-            let t2 = theta * theta;
-            let [k1, k2, k3, k4] = model.k;
-            let r = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))));
-            for &(s, c) in &azimuths {
-                let (x, y) = (r * c, r * s);
-                let u = model.fx * x + model.skew * y + model.cx;
-                let v = model.fy * y + model.cy;
+            let r = model.radius(std::f64::consts::FRAC_PI_2 - panorama.elevation(j as f64));
+            for &azimuth in &azimuths {
+                let [u, v] = model.pixel(r, azimuth);
                 let (u0, v0) = (u.floor(), v.floor());
                 if !(u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < sw as f64 && v0 + 1.0 < sh as f64) {
                     index.push(u32::MAX);
@@ -189,50 +190,33 @@ impl PanoramaRemap {
             return false;
         }
         match channels {
-            1 => self.remap_n::<1>(src, out),
-            3 => self.remap_n::<3>(src, out),
-            4 => self.remap_n::<4>(src, out),
-            _ => self.remap_any(src, channels, out),
+            1 => self.remap_channels(src, 1, out),
+            3 => self.remap_channels(src, 3, out),
+            4 => self.remap_channels(src, 4, out),
+            n => self.remap_channels(src, n, out),
         }
         true
     }
 
-    /// [`Self::remap`] for `N` channels known at compile time (the common 1, 3, 4).
-    fn remap_n<const N: usize>(&self, src: &[u8], out: &mut [u8]) {
-        let row = self.src_width * N;
-        for ((dst, &i), w) in out.chunks_exact_mut(N).zip(&self.index).zip(&self.weights) {
+    /// [`Self::remap`] for `n` channels; inlined where `n` is a constant (1, 3, 4), so
+    /// those loops are specialised.
+    #[inline(always)]
+    fn remap_channels(&self, src: &[u8], n: usize, out: &mut [u8]) {
+        let row = self.src_width * n;
+        for ((dst, &i), w) in out.chunks_exact_mut(n).zip(&self.index).zip(&self.weights) {
             if i == u32::MAX {
-                dst.fill(0);
+                dst.fill(0); // its source is outside the image
                 continue;
             }
-            let p = i as usize * N;
-            let (Some(top), Some(bottom)) = (src.get(p..p + 2 * N), src.get(p + row..p + row + 2 * N)) else {
+            let p = i as usize * n;
+            let (Some(top), Some(bottom)) = (src.get(p..p + 2 * n), src.get(p + row..p + row + 2 * n)) else {
                 dst.fill(0);
                 continue;
             };
             let [a, b, c, d] = w.map(u32::from);
-            for k in 0..N {
-                let sum = u32::from(top[k]) * a + u32::from(top[k + N]) * b + u32::from(bottom[k]) * c + u32::from(bottom[k + N]) * d;
+            for k in 0..n {
+                let sum = u32::from(top[k]) * a + u32::from(top[k + n]) * b + u32::from(bottom[k]) * c + u32::from(bottom[k + n]) * d;
                 dst[k] = ((sum + 128) >> 8) as u8;
-            }
-        }
-    }
-
-    fn remap_any(&self, src: &[u8], channels: usize, out: &mut [u8]) {
-        let row = self.src_width * channels;
-        for ((dst, &i), w) in out.chunks_exact_mut(channels).zip(&self.index).zip(&self.weights) {
-            if i == u32::MAX {
-                dst.fill(0);
-                continue;
-            }
-            let p = i as usize * channels;
-            for (c, d) in dst.iter_mut().enumerate() {
-                let q = p + c;
-                let sum = u32::from(src[q]) * u32::from(w[0])
-                    + u32::from(src[q + channels]) * u32::from(w[1])
-                    + u32::from(src[q + row]) * u32::from(w[2])
-                    + u32::from(src[q + row + channels]) * u32::from(w[3]);
-                *d = ((sum + 128) >> 8) as u8;
             }
         }
     }
