@@ -62,7 +62,7 @@ fn main() -> std::io::Result<()> {
     let d = Detection2DArray {
         header: header.clone(),
         detections: vec![Detection2D {
-            header,
+            header: header.clone(),
             results: vec![hyp],
             center: [800.0, 240.0],
             theta: 0.0,
@@ -71,6 +71,12 @@ fn main() -> std::io::Result<()> {
         }],
     };
     std::fs::write(dir.join("detections"), d.encode(Endianness::Little))?;
+    // A 2x2 bgr8 image with a padded row, and a (truncated) JPEG.
+    let pixels = [10u8, 20, 30, 40, 50, 60, 0, 0, 70, 80, 90, 100, 110, 120, 0, 0];
+    let i = Image { header: header.clone(), height: 2, width: 2, encoding: "bgr8".into(), is_bigendian: false, step: 8, data: &pixels };
+    std::fs::write(dir.join("image_bgr8"), i.encode(Endianness::Little))?;
+    let jpeg = [0xffu8, 0xd8, 0xff, 0xe0, 0, 16, b'J', b'F', b'I', b'F', 0];
+    std::fs::write(dir.join("compressed_image"), CompressedImage { header, format: "jpeg".into(), data: &jpeg }.encode(Endianness::Big))?;
     println!("seeds written to {}", dir.display());
     Ok(())
 }

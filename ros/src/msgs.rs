@@ -1,6 +1,7 @@
 //! The ROS 2 messages sitetrack takes, decoded from (and encoded to) CDR: Humble
 //! layouts of `std_msgs/Header`, `geometry_msgs/PoseStamped`, `nav_msgs/Odometry`,
-//! `sensor_msgs/PointCloud2` and `vision_msgs/Detection2DArray`.
+//! `sensor_msgs/PointCloud2`, `vision_msgs/Detection2DArray`, `sensor_msgs/Image` and
+//! `sensor_msgs/CompressedImage`.
 
 use crate::cdr::{CdrError, CdrReader, CdrWriter, Endianness};
 
@@ -484,6 +485,138 @@ impl Detection2DArray {
             }
             w.string(&d.id);
         }
+        w.finish()
+    }
+}
+
+/// `sensor_msgs/msg/Image`: raw pixels, borrowed from the payload.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image<'a> {
+    /// Stamp and frame of the camera.
+    pub header: Header,
+    /// Rows.
+    pub height: u32,
+    /// Columns.
+    pub width: u32,
+    /// Pixel encoding (`rgb8`, `bgr8`, `mono8`, ...).
+    pub encoding: String,
+    /// Byte order of multi-byte pixels.
+    pub is_bigendian: bool,
+    /// Bytes per row.
+    pub step: u32,
+    /// The pixels' bytes.
+    pub data: &'a [u8],
+}
+
+/// Why an image's pixels cannot be read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ImageError {
+    /// The payload is not CDR of an Image.
+    #[error(transparent)]
+    Cdr(#[from] CdrError),
+    /// An encoding other than `rgb8`, `bgr8` or `mono8`.
+    #[error("image encoding {0:?} is not taken; use rgb8, bgr8 or mono8 (or a JPEG CompressedImage)")]
+    Encoding(String),
+    /// The sizes do not fit the data.
+    #[error("image {width}x{height} with step {step} needs {need} bytes, data has {len}")]
+    Size {
+        /// Columns.
+        width: u32,
+        /// Rows.
+        height: u32,
+        /// Bytes per row.
+        step: u32,
+        /// Bytes the sizes need.
+        need: u64,
+        /// Bytes there are.
+        len: usize,
+    },
+}
+
+impl<'a> Image<'a> {
+    /// Decodes a CDR payload (with its encapsulation header), borrowing the pixels.
+    pub fn decode(payload: &'a [u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        let header = Header::read(&mut r)?;
+        let height = r.u32("height")?;
+        let width = r.u32("width")?;
+        let encoding = r.string("encoding")?;
+        let is_bigendian = r.u8("is_bigendian")? != 0;
+        let step = r.u32("step")?;
+        let len = r.seq_len("data", 1)?;
+        let data = r.bytes("data", len)?;
+        Ok(Self { header, height, width, encoding, is_bigendian, step, data })
+    }
+
+    /// Encodes with the encapsulation header of `endian`.
+    pub fn encode(&self, endian: Endianness) -> Vec<u8> {
+        let mut w = CdrWriter::new(endian);
+        self.header.write(&mut w);
+        w.u32(self.height).u32(self.width).string(&self.encoding).u8(u8::from(self.is_bigendian)).u32(self.step);
+        w.u32(self.data.len() as u32).bytes(self.data);
+        w.finish()
+    }
+
+    /// Channels of the encoding: 3 for `rgb8` and `bgr8`, 1 for `mono8`.
+    pub fn channels(&self) -> Result<usize, ImageError> {
+        match self.encoding.as_str() {
+            "rgb8" | "bgr8" => Ok(3),
+            "mono8" => Ok(1),
+            other => Err(ImageError::Encoding(other.to_string())),
+        }
+    }
+
+    /// The pixels as packed RGB rows (`width * height * 3` bytes) into `out`: BGR is
+    /// swapped, grey repeated, row padding dropped.
+    pub fn to_rgb8(&self, out: &mut Vec<u8>) -> Result<(), ImageError> {
+        let channels = self.channels()?;
+        let (w, h, step) = (self.width as usize, self.height as usize, self.step as usize);
+        let need = if h == 0 { 0 } else { (h as u64 - 1) * step as u64 + (w * channels) as u64 };
+        if step < w * channels || need > self.data.len() as u64 {
+            return Err(ImageError::Size { width: self.width, height: self.height, step: self.step, need, len: self.data.len() });
+        }
+        out.clear();
+        out.reserve(w * h * 3);
+        for row in 0..h {
+            let px = &self.data[row * step..row * step + w * channels];
+            match self.encoding.as_str() {
+                "rgb8" => out.extend_from_slice(px),
+                "bgr8" => px.chunks_exact(3).for_each(|p| out.extend_from_slice(&[p[2], p[1], p[0]])),
+                _ => px.iter().for_each(|&g| out.extend_from_slice(&[g, g, g])),
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `sensor_msgs/msg/CompressedImage`: an encoded image (`format` names it, e.g.
+/// `jpeg` or `rgb8; jpeg compressed bgr8`), borrowed from the payload.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CompressedImage<'a> {
+    /// Stamp and frame of the camera.
+    pub header: Header,
+    /// The encoding as image_transport writes it.
+    pub format: String,
+    /// The encoded bytes.
+    pub data: &'a [u8],
+}
+
+impl<'a> CompressedImage<'a> {
+    /// Decodes a CDR payload (with its encapsulation header), borrowing the bytes.
+    pub fn decode(payload: &'a [u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(payload)?;
+        let header = Header::read(&mut r)?;
+        let format = r.string("format")?;
+        let len = r.seq_len("data", 1)?;
+        let data = r.bytes("data", len)?;
+        Ok(Self { header, format, data })
+    }
+
+    /// Encodes with the encapsulation header of `endian`.
+    pub fn encode(&self, endian: Endianness) -> Vec<u8> {
+        let mut w = CdrWriter::new(endian);
+        self.header.write(&mut w);
+        w.string(&self.format).u32(self.data.len() as u32).bytes(self.data);
         w.finish()
     }
 }

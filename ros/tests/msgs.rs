@@ -206,6 +206,51 @@ fn detections_round_trip_and_pick_the_best_hypothesis() {
     assert_eq!(Detection2DArray::decode(&empty.encode(Endianness::Little)).unwrap(), empty);
 }
 
+#[test]
+fn images_round_trip_and_read_as_rgb_whatever_their_encoding() {
+    // 2x2 pixels with 2 bytes of row padding.
+    let bgr = [1u8, 2, 3, 4, 5, 6, 0, 0, 7, 8, 9, 10, 11, 12, 0, 0];
+    let image = |encoding: &str, data| Image {
+        header: header(7, "fisheye"),
+        height: 2,
+        width: 2,
+        encoding: encoding.into(),
+        is_bigendian: false,
+        step: 8,
+        data,
+    };
+    for e in [Endianness::Little, Endianness::Big] {
+        let i = image("bgr8", &bgr);
+        let payload = i.encode(e);
+        assert_eq!(Image::decode(&payload).unwrap(), i);
+        for n in 0..payload.len() {
+            assert!(Image::decode(&payload[..n]).is_err(), "image cut at {n}");
+        }
+    }
+    let mut out = Vec::new();
+    image("bgr8", &bgr).to_rgb8(&mut out).unwrap();
+    assert_eq!(out, [3, 2, 1, 6, 5, 4, 9, 8, 7, 12, 11, 10]);
+    image("rgb8", &bgr).to_rgb8(&mut out).unwrap();
+    assert_eq!(out, [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]);
+    let mono = [1u8, 2, 0, 0, 0, 0, 0, 0, 3, 4];
+    image("mono8", &mono).to_rgb8(&mut out).unwrap();
+    assert_eq!(out, [1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4]);
+    assert!(matches!(image("rgb16", &bgr).to_rgb8(&mut out), Err(ImageError::Encoding(e)) if e == "rgb16"));
+    assert!(matches!(image("bgr8", &bgr[..13]).to_rgb8(&mut out), Err(ImageError::Size { need: 14, len: 13, .. })));
+    let narrow = Image { step: 5, ..image("bgr8", &bgr) };
+    assert!(matches!(narrow.to_rgb8(&mut out), Err(ImageError::Size { .. })), "a row step below width x channels");
+
+    let jpeg = [0xffu8, 0xd8, 0xff, 0xd9];
+    let c = CompressedImage { header: header(9, "fisheye"), format: "rgb8; jpeg compressed bgr8".into(), data: &jpeg };
+    for e in [Endianness::Little, Endianness::Big] {
+        let payload = c.encode(e);
+        assert_eq!(CompressedImage::decode(&payload).unwrap(), c);
+        for n in 0..payload.len() {
+            assert!(CompressedImage::decode(&payload[..n]).is_err(), "compressed image cut at {n}");
+        }
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(2000))]
 
@@ -222,6 +267,13 @@ proptest! {
         let _ = Odometry::decode(&payload);
         let _ = PoseStamped::decode(&payload);
         let _ = Detection2DArray::decode(&payload);
+        if let Ok(i) = Image::decode(&payload) {
+            let mut out = Vec::new();
+            if i.to_rgb8(&mut out).is_ok() {
+                prop_assert_eq!(out.len(), i.width as usize * i.height as usize * 3);
+            }
+        }
+        let _ = CompressedImage::decode(&payload);
     }
 
     #[test]
