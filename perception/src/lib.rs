@@ -13,6 +13,7 @@ mod assign;
 mod camera;
 mod cluster;
 mod config;
+mod detect;
 mod fisheye;
 mod geometry;
 mod grid;
@@ -29,6 +30,7 @@ pub use config::{
     CameraConfig, CameraMatchConfig, ClusterConfig, ConfigError, GridConfig, HoldConfig, Mode, OwnBodyConfig, PanoramaDirection,
     PipelineConfig, RewardKeying, RewardTable, StillConfig, TrackerConfig,
 };
+pub use detect::{DecodeConfig, DecodeError, Detection, Letterbox, decode_yolov8};
 pub use fisheye::{CameraInfo, FisheyeError, FisheyeModel, PanoramaRemap, YamlMatrix};
 pub use geometry::{Extrinsic, PlanarPose, azimuth_distance, wrap_pi};
 pub use grid::{CellState, OccupancyGrid};

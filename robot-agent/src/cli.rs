@@ -42,6 +42,53 @@ enum Command {
     /// Turn a fisheye image into the cylindrical panorama of [pipeline.camera].
     #[cfg(feature = "camera")]
     Panorama(PanoramaArgs),
+    /// Run the ONNX person detector on a panorama (or on a fisheye image, turned into
+    /// the panorama first when a calibration is given) and draw the boxes it finds.
+    #[cfg(feature = "onnx")]
+    Detect(DetectArgs),
+}
+
+#[cfg(feature = "onnx")]
+#[derive(Debug, clap::Args)]
+struct DetectArgs {
+    /// The ONNX model (YOLOv8-style output); default: [detector] model of --config.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Agent configuration (TOML): [detector] thresholds and classes, the panorama of
+    /// [pipeline.camera]; default: the built-in defaults.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The fisheye's camera_info YAML: the image is a fisheye image, made into the
+    /// panorama first; default: [pipeline.camera] camera_info of --config, else the
+    /// image is taken as the panorama.
+    #[arg(long)]
+    camera_info: Option<PathBuf>,
+    /// The image, PNG or JPEG.
+    #[arg(long)]
+    image: PathBuf,
+    /// Where the panorama with its boxes drawn goes (PNG).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[cfg(feature = "onnx")]
+fn detect_cmd(a: DetectArgs) -> anyhow::Result<()> {
+    let config = match &a.config {
+        Some(path) => load_agent_config(path)?,
+        None => AgentConfig::default(),
+    };
+    let model = a
+        .model
+        .as_ref()
+        .or(config.detector.model.as_ref())
+        .ok_or_else(|| BadInput("give --model FILE.onnx (or model in [detector] of --config)".into()))?;
+    let info = a.camera_info.as_ref().or(config.pipeline.camera.camera_info.as_ref());
+    let found = crate::panorama::detect_file(model, &config, info.map(PathBuf::as_path), &a.image, &a.out)?;
+    for b in &found {
+        println!("{}", json!({"label": b.label, "score": b.score, "u_min": b.u_min, "u_max": b.u_max, "rows": b.rows}));
+    }
+    eprintln!("{} boxes; drawn on {}", found.len(), a.out.display());
+    Ok(())
 }
 
 #[cfg(feature = "camera")]
@@ -210,6 +257,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }),
         #[cfg(feature = "camera")]
         Command::Panorama(a) => panorama_cmd(a),
+        #[cfg(feature = "onnx")]
+        Command::Detect(a) => detect_cmd(a),
     }
 }
 

@@ -12,6 +12,7 @@ use sitetrack_perception::{ConfigError, PipelineConfig};
 use sitetrack_proto as wire;
 use sitetrack_sim::SimConfig;
 
+use crate::camera::DetectorConfig;
 use crate::ros::RosConfig;
 
 /// Who this robot is.
@@ -182,6 +183,8 @@ pub struct AgentConfig {
     pub ros: RosConfig,
     /// The perception pipeline.
     pub pipeline: PipelineConfig,
+    /// The person detector run on the panoramas of `[ros] image_topic`.
+    pub detector: DetectorConfig,
 }
 
 /// Why a configuration cannot be used.
@@ -263,6 +266,12 @@ impl AgentConfig {
             }
         }
         c.ros.validate().map_err(AgentConfigError::Source)?;
+        c.detector.validate().map_err(AgentConfigError::Source)?;
+        if !c.ros.image_topic.is_empty() && (c.pipeline.camera.camera_info.is_none() || c.detector.model.is_none()) {
+            return Err(AgentConfigError::Source(
+                "ros.image_topic needs the fisheye's calibration (pipeline.camera.camera_info) and a model (detector.model)".into(),
+            ));
+        }
         Ok(c)
     }
 
@@ -289,6 +298,12 @@ mod tests {
         assert_eq!(c.pipeline, PipelineConfig::default());
         assert_eq!(c.zenoh, ZenohConfig::default());
         assert_eq!(c.ros, RosConfig::default());
+        assert_eq!(c.detector, DetectorConfig::default());
+        let with_images = "[ros]\nimage_topic = \"/fisheye/image_raw/compressed\"\n";
+        let err = AgentConfig::from_toml(with_images).unwrap_err().to_string();
+        assert!(err.contains("camera_info") && err.contains("detector.model"), "{err}");
+        assert!(AgentConfig::from_toml("[ros]\nimage_topic = \"fisheye\"\n").is_err(), "not a topic name");
+        assert!(AgentConfig::from_toml("[detector]\niou_threshold = 1.5\n").is_err());
         let r = AgentConfig::from_toml(include_str!("../config/ros2.toml")).expect("ros2.toml parses");
         let SourceConfig::Ros2 { namespace, zenoh, .. } = &r.source else { panic!("a ros2 source") };
         assert_eq!(namespace, "/bot1");

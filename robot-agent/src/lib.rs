@@ -7,7 +7,10 @@
 //! [`AgentConfig`]. The algorithms live in `sitetrack-perception`, the simulator in
 //! `sitetrack-sim`; this crate holds the I/O, the clock and the tasks.
 
+pub mod camera;
 mod config;
+#[cfg(feature = "onnx")]
+pub mod detector;
 mod publish;
 mod ros;
 mod ros_out;

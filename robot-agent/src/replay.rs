@@ -102,6 +102,9 @@ async fn play<S: Sink>(
     mut csv: Option<&mut BufWriter<File>>,
 ) -> anyhow::Result<ReplaySummary> {
     let mut source = BagSource::new(bag, &config.ros, realtime.then_some(WallClock));
+    if let Some(stage) = robot_agent::camera::camera_stage(config).map_err(BadInput)? {
+        source.set_camera(stage);
+    }
     let mut progress = Progress::new(bag.total_bytes());
     let started = Instant::now();
     let mut s = ReplaySummary::default();
@@ -229,6 +232,13 @@ impl ReplaySummary {
             "pipeline: {} frames, {} rejected; {} tracks ({} labelled person), {} track rows",
             self.frames_processed, self.frames_rejected, self.tracks, self.person_tracks, self.track_rows
         );
+        let c = &i.camera;
+        if c.images > 0 {
+            println!(
+                "camera: {} images, {} detected, {} unreadable, {} detector errors",
+                c.images, c.detected, c.images_bad, c.detector_errors
+            );
+        }
         if i.cloud_frame_mismatch > 0 {
             println!("warning: {} clouds are not in the poses' map frame (is the cloud topic registered?)", i.cloud_frame_mismatch);
         }

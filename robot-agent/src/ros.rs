@@ -22,6 +22,8 @@ use sitetrack_ros::{CdrError, CloudError, Detection2DArray, Odometry, PointCloud
 
 use sitetrack_perception::{BoundingBox, Extrinsic, Label, Paired, Pairer, PairingConfig, PairingCounters};
 
+use crate::camera::{CameraCounters, CameraError, ImageStage, ImageType};
+
 /// Which message the pose topic carries (bags name it in their schema; live topics
 /// through the bridge do not).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -48,6 +50,12 @@ pub struct RosConfig {
     pub pose_from_lidar: Extrinsic,
     /// `vision_msgs/msg/Detection2DArray` on the panorama.
     pub detections_topic: String,
+    /// The fisheye's images (`sensor_msgs/msg/Image` or `CompressedImage`), which the
+    /// agent turns into panoramas and runs `[detector]` on; empty: none, the boxes come
+    /// from `detections_topic`. When set, `detections_topic` is not read.
+    pub image_topic: String,
+    /// Which message the image topic carries when the source does not say (live topics).
+    pub image_type: ImageType,
     /// Class ids (as the detector writes them: names or COCO numbers) taken as persons.
     pub person_classes: Vec<String>,
     /// Class ids taken as vehicles; any other class is "other".
@@ -79,6 +87,8 @@ impl Default for RosConfig {
             pose_type: PoseType::Odometry,
             pose_from_lidar: Extrinsic { translation_m: [0.0; 3], rpy_rad: [0.0; 3] },
             detections_topic: "/detections".into(),
+            image_topic: String::new(),
+            image_type: ImageType::Auto,
             person_classes: vec!["person".into(), "0".into()],
             vehicle_classes: ["car", "truck", "bus", "2", "5", "7"].map(String::from).to_vec(),
             detection_tolerance_ms: 50,
@@ -103,7 +113,10 @@ impl RosConfig {
             ("tracks_out_topic", &self.tracks_out_topic),
             ("speed_limit_topic", &self.speed_limit_topic),
             ("diagnostics_topic", &self.diagnostics_topic),
-        ] {
+        ]
+        .into_iter()
+        .chain((!self.image_topic.is_empty()).then_some(("image_topic", &self.image_topic)))
+        {
             if !t.starts_with('/')
                 || t.len() < 2
                 || t.ends_with('/')
@@ -167,7 +180,7 @@ pub const ODOMETRY: &str = "nav_msgs/msg/Odometry";
 pub const POSE_STAMPED: &str = "geometry_msgs/msg/PoseStamped";
 pub const DETECTION2D_ARRAY: &str = "vision_msgs/msg/Detection2DArray";
 
-/// The three inputs.
+/// The inputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Topic {
     /// The point cloud topic.
@@ -176,6 +189,8 @@ pub enum Topic {
     Pose,
     /// The detections topic.
     Detections,
+    /// The fisheye's image topic.
+    Image,
 }
 
 /// Why a message was not taken.
@@ -196,6 +211,14 @@ pub enum MessageError {
         topic: String,
         /// What the reader said.
         source: CloudError,
+    },
+    /// An image that gave no boxes.
+    #[error("{topic}: {source}")]
+    Camera {
+        /// The topic.
+        topic: String,
+        /// What the camera path said.
+        source: CameraError,
     },
     /// The message's schema is not the topic's type.
     #[error("{topic}: carries {got}, expected {expected}")]
@@ -228,30 +251,65 @@ pub struct IntakeCounters {
     /// LiDAR's own frame (e.g. FAST-LIO's /cloud_registered_body) is not registered.
     /// Counted and warned about once; the scans are still used.
     pub cloud_frame_mismatch: u64,
+    /// The camera path (images, detector), when `image_topic` is set.
+    pub camera: CameraCounters,
 }
 
 impl IntakeCounters {
     /// Messages not taken, of every topic and reason.
     pub fn bad(&self) -> u64 {
-        self.clouds_bad + self.poses_bad + self.detections_bad + self.wrong_type
+        self.clouds_bad + self.poses_bad + self.detections_bad + self.wrong_type + self.camera.images_bad
     }
 }
 
-/// Decodes the three topics' CDR payloads into the [`Pairer`]: the path bags and live
+/// Decodes the topics' CDR payloads into the [`Pairer`]: the path bags and live
 /// topics share.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Intake {
     config: RosConfig,
     pairer: Pairer,
     counters: IntakeCounters,
     /// The pose topic's parent frame (the map), once a pose has come.
     map_frame: Option<String>,
+    /// Images to boxes, in line (bags); live topics run it in its own thread and hand
+    /// the results to [`Intake::camera_result`].
+    camera: Option<Box<dyn ImageStage>>,
 }
 
 impl Intake {
     /// An intake pairing as `config` says.
     pub fn new(config: &RosConfig) -> Self {
-        Self { config: config.clone(), pairer: Pairer::new(&config.pairing()), counters: IntakeCounters::default(), map_frame: None }
+        Self {
+            config: config.clone(),
+            pairer: Pairer::new(&config.pairing()),
+            counters: IntakeCounters::default(),
+            map_frame: None,
+            camera: None,
+        }
+    }
+
+    /// Runs `stage` in line on the image topic's messages.
+    pub fn set_camera(&mut self, stage: Box<dyn ImageStage>) {
+        self.camera = Some(stage);
+    }
+
+    /// Takes what the camera path made of one image (run elsewhere): its boxes are
+    /// paired as a detection array of the image's stamp.
+    pub fn camera_result(&mut self, result: Result<(i64, Vec<BoundingBox>), CameraError>) {
+        match result {
+            Ok((stamp, boxes)) => {
+                self.counters.camera.detected += 1;
+                self.pairer.push_detections(stamp, boxes);
+            }
+            Err(CameraError::Image(_)) => self.counters.camera.images_bad += 1,
+            Err(CameraError::Detector(_)) => self.counters.camera.detector_errors += 1,
+        }
+    }
+
+    /// Images a live camera thread took in and replaced unseen (its own counts).
+    pub fn camera_counts(&mut self, images: u64, skipped: u64) {
+        self.counters.camera.images = images;
+        self.counters.camera.images_skipped = skipped;
     }
 
     /// Which input a topic name is.
@@ -260,6 +318,8 @@ impl Intake {
             Some(Topic::Cloud)
         } else if name == self.config.pose_topic {
             Some(Topic::Pose)
+        } else if !self.config.image_topic.is_empty() {
+            (name == self.config.image_topic).then_some(Topic::Image)
         } else if name == self.config.detections_topic {
             Some(Topic::Detections)
         } else {
@@ -294,6 +354,8 @@ impl Intake {
                     Topic::Cloud => self.counters.clouds_bad += 1,
                     Topic::Pose => self.counters.poses_bad += 1,
                     Topic::Detections => self.counters.detections_bad += 1,
+                    // Counted by camera_result.
+                    Topic::Image => {}
                 },
             }
         }
@@ -305,6 +367,7 @@ impl Intake {
             Topic::Cloud => self.config.cloud_topic.clone(),
             Topic::Pose => self.config.pose_topic.clone(),
             Topic::Detections => self.config.detections_topic.clone(),
+            Topic::Image => self.config.image_topic.clone(),
         };
         let cdr = |source| MessageError::Cdr { topic: name(topic), source };
         let expect = |expected: &'static str| match schema {
@@ -363,6 +426,18 @@ impl Intake {
                 expect(DETECTION2D_ARRAY)?;
                 let d = Detection2DArray::decode(payload).map_err(cdr)?;
                 self.pairer.push_detections(d.header.stamp_ns, self.config.boxes(&d));
+            }
+            Topic::Image => {
+                self.counters.camera.images += 1;
+                let result = match self.camera.as_mut() {
+                    Some(stage) => stage.process(schema, payload),
+                    None => Err(CameraError::Image("no camera stage: the agent was started without one".into())),
+                };
+                let error = result.as_ref().err().cloned();
+                self.camera_result(result);
+                if let Some(source) = error {
+                    return Err(MessageError::Camera { topic: self.config.image_topic.clone(), source });
+                }
             }
         }
         Ok(())

@@ -408,7 +408,8 @@ async fn run_with(
             Ok(runner.finish().await?)
         }
         SourceConfig::Ros2 { namespace, zenoh, queue_messages } => {
-            let mut source = LiveRosSource::open(&config.ros, namespace, zenoh, *queue_messages).await?;
+            let camera = crate::camera::camera_stage(config).map_err(|message| PublishError { context: "camera path", message })?;
+            let mut source = LiveRosSource::open(&config.ros, namespace, zenoh, *queue_messages, camera).await?;
             let summary = if config.ros.publish_outputs {
                 let height = config.pipeline.fusion.person_height_m;
                 let outputs = RosOutputs::open(source.session(), &config.ros, namespace, height).await?;

@@ -330,6 +330,11 @@ impl<'b, C: Clock> BagSource<'b, C> {
         }
     }
 
+    /// Runs `stage` on the image topic's messages, in line: the same boxes every replay.
+    pub fn set_camera(&mut self, stage: Box<dyn crate::camera::ImageStage>) {
+        self.intake.set_camera(stage);
+    }
+
     /// The bag's messages by what became of them.
     pub fn messages(&self) -> &MessageCounters {
         &self.counters
