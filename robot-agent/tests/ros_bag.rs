@@ -29,10 +29,14 @@ fn write_bag(dir: &Path, compress: &str) -> PathBuf {
 }
 
 fn write_bag_secs(dir: &Path, compress: &str, secs: &str) -> PathBuf {
+    write_bag_with(dir, compress, secs, &[])
+}
+
+fn write_bag_with(dir: &Path, compress: &str, secs: &str, extra: &[&str]) -> PathBuf {
     let scene = dir.join(format!("scene-{secs}"));
     let out = agent().args(["sim", "--duration-secs", secs, "--seed", &SEED.to_string(), "--export-scene"]).arg(&scene).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let bag = dir.join(format!("bag-{compress}-{secs}"));
+    let bag = dir.join(format!("bag-{compress}-{secs}{}", extra.join("-")));
     let out = Command::new("python3")
         .arg(root().join("tests/ros/write_bag.py"))
         .arg(&scene)
@@ -41,6 +45,7 @@ fn write_bag_secs(dir: &Path, compress: &str, secs: &str) -> PathBuf {
             Some(c) => ["--chunks", c],
             None => ["--compress", compress],
         })
+        .args(extra)
         .output()
         .expect("python3 runs");
     assert!(
@@ -152,6 +157,63 @@ fn a_rosbags_bag_replays_to_the_in_process_tracks() {
     replay(&bag, &lidar, &["--mode", "lidar-only"]);
     let persons = |rows: &[Row]| rows.iter().filter(|r| r.label == "person").count();
     assert!(persons(&read_csv(&lidar)) < persons(&reference));
+}
+
+/// The fisheye of write_bag.py --images: 640 x 640, equidistant, f = 140 px, no distortion.
+const FISHEYE_INFO: &str = "image_width: 640\nimage_height: 640\ncamera_name: fisheye\n\
+    camera_matrix:\n  rows: 3\n  cols: 3\n  data: [140.0, 0.0, 319.5, 0.0, 140.0, 319.5, 0.0, 0.0, 1.0]\n\
+    distortion_model: equidistant\ndistortion_coefficients:\n  rows: 1\n  cols: 4\n  data: [0.0, 0.0, 0.0, 0.0]\n";
+
+#[cfg(feature = "onnx")]
+#[test]
+fn a_bag_of_fisheye_images_runs_through_the_panorama_and_the_detector() {
+    let dir = tempfile::tempdir().unwrap();
+    let info = dir.path().join("fisheye.yaml");
+    std::fs::write(&info, FISHEYE_INFO).unwrap();
+    // The test detector of tests/camera/detector_oracle.py: red is class 0, blue class 1.
+    let model = dir.path().join("detector.onnx");
+    let out = Command::new("python3")
+        .arg(root().join("tests/camera/detector_oracle.py"))
+        .arg("model")
+        .arg(&model)
+        .args(["--width", "512", "--height", "256", "--stride", "8"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The same scene's boxes as a detector topic, the reference.
+    let boxes_bag = write_bag(dir.path(), "none");
+    let reference = dir.path().join("boxes.csv");
+    replay(&boxes_bag, &reference, &[]);
+    let persons = |rows: &[Row]| rows.iter().filter(|r| r.label == "person").count();
+    let reference = persons(&read_csv(&reference));
+    for (kind, topic) in [("raw", "/fisheye/image_raw"), ("compressed", "/fisheye/image_raw/compressed")] {
+        let bag = write_bag_with(dir.path(), "none", SECS, &["--images", kind]);
+        let cfg = dir.path().join(format!("{kind}.toml"));
+        std::fs::write(
+            &cfg,
+            format!(
+                "[ros]\nimage_topic = \"{topic}\"\n[pipeline.camera]\ncamera_info = {info:?}\n\
+                 [detector]\nmodel = {model:?}\nperson_class_ids = [0]\nvehicle_class_ids = [1]\n"
+            ),
+        )
+        .unwrap();
+        let csv = dir.path().join(format!("{kind}.csv"));
+        let s = replay(&bag, &csv, &["--config", cfg.to_str().unwrap()]);
+        // Every scan paired with the boxes of the image 12 ms after it; the corrupt
+        // image counted and skipped.
+        assert_eq!(s["pairing"]["paired"], 200, "{kind}");
+        assert_eq!(s["pairing"]["with_detections"], 200, "{kind}");
+        let c = &s["intake"]["camera"];
+        assert_eq!(
+            (c["images"].as_u64(), c["detected"].as_u64(), c["images_bad"].as_u64()),
+            (Some(201), Some(200), Some(1)),
+            "{kind}: {c}"
+        );
+        // The workers painted into the fisheye come back as labelled persons, about as
+        // often as from the boxes they were painted from.
+        let found = persons(&read_csv(&csv));
+        assert!(found * 2 >= reference, "{kind}: {found} person rows from images, {reference} from boxes");
+    }
 }
 
 #[test]

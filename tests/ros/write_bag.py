@@ -10,9 +10,15 @@ ROS 2 Humble message types, as a robot running FAST-LIO and a YOLO node would re
 - /detections        vision_msgs/msg/Detection2DArray (vision_msgs 4, Humble), boxes on the
   panorama in pixels, stamped 12 ms after the scan (the camera's own clock);
 - /imu               sensor_msgs/msg/Imu at 50 Hz, a topic replay must skip;
+- with --images raw|compressed, the upward fisheye's images instead of /detections:
+  /fisheye/image_raw (sensor_msgs/msg/Image, bgr8) or /fisheye/image_raw/compressed
+  (sensor_msgs/msg/CompressedImage, JPEG), 640 x 640, equidistant lens f = 140 px without
+  distortion (the camera_info the test writes); each frame's panorama boxes painted
+  into it (persons red, vehicles blue, on grey), stamped as the detections would be;
 - one undecodable message on /detections, which replay must count and skip.
 
 usage: write_bag.py SCENE_DIR BAG_DIR [--compress none|file|message] [--chunks zstd|lz4]
+                    [--images raw|compressed]
   --compress: rosbag2's zstd compression of the file or of each message;
   --chunks:   the .mcap rewritten by Foxglove's `mcap` package with compressed chunks.
 """
@@ -39,6 +45,36 @@ VISION_MSGS = {
 CAMERA_DELAY_NS = 12_000_000
 NAN_POINTS = 5
 
+# The fisheye of --images, and the panorama of [pipeline.camera]'s defaults.
+FISHEYE_SIZE, FISHEYE_F, FISHEYE_C = 640, 140.0, 319.5
+PANO_W, PANO_H, PANO_EL_MIN, PANO_EL_MAX, PANO_THETA0 = 1920, 640, -0.6, 1.0, 0.0
+
+
+def fisheye_to_panorama():
+    """Each fisheye pixel's panorama column and row (columns clockwise from theta0)."""
+    y, x = np.mgrid[0:FISHEYE_SIZE, 0:FISHEYE_SIZE].astype(np.float64)
+    a, b = (x - FISHEYE_C) / FISHEYE_F, (y - FISHEYE_C) / FISHEYE_F
+    theta = np.hypot(a, b)  # equidistant, no distortion: r = f * theta
+    azimuth = np.arctan2(b, a)
+    elevation = np.pi / 2 - theta
+    u = PANO_W * np.mod(PANO_THETA0 - azimuth, 2 * np.pi) / (2 * np.pi)
+    v = (PANO_EL_MAX - elevation) * (PANO_H - 1) / (PANO_EL_MAX - PANO_EL_MIN)
+    return u, v
+
+
+def paint(boxes, u, v):
+    """A BGR fisheye image of grey with each box's panorama rectangle painted in."""
+    img = np.full((FISHEYE_SIZE, FISHEYE_SIZE, 3), 100, np.uint8)
+    for b in boxes:
+        colour = {"person": (40, 40, 220), "vehicle": (220, 40, 40)}.get(b["label"])
+        if colour is None or not b.get("rows"):
+            continue
+        top, bottom = b["rows"]
+        du = np.mod(u - b["u_min"], PANO_W)
+        inside = (du <= b["u_max"] - b["u_min"]) & (v >= top) & (v <= bottom)
+        img[inside] = colour
+    return img
+
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -46,6 +82,7 @@ def main() -> int:
     ap.add_argument("bag", type=Path)
     ap.add_argument("--compress", choices=["none", "file", "message"], default="none")
     ap.add_argument("--chunks", choices=["zstd", "lz4"])
+    ap.add_argument("--images", choices=["raw", "compressed"])
     args = ap.parse_args()
     if args.chunks and args.compress != "none":
         ap.error("--chunks rewrites an uncompressed .mcap; leave --compress out")
@@ -85,6 +122,14 @@ def main() -> int:
         cloud_c = writer.add_connection("/cloud_registered", PointCloud2.__msgtype__, typestore=ts)
         odom_c = writer.add_connection("/Odometry", Odometry.__msgtype__, typestore=ts)
         det_c = writer.add_connection("/detections", D2A.__msgtype__, typestore=ts)
+        if args.images:
+            import cv2
+
+            Image, CompressedImage = T["sensor_msgs/msg/Image"], T["sensor_msgs/msg/CompressedImage"]
+            image_type = Image if args.images == "raw" else CompressedImage
+            topic = "/fisheye/image_raw" + ("" if args.images == "raw" else "/compressed")
+            img_c = writer.add_connection(topic, image_type.__msgtype__, typestore=ts)
+            pano_u, pano_v = fisheye_to_panorama()
         imu_c = writer.add_connection("/imu", Imu.__msgtype__, typestore=ts)
         offset = 0
         frames = scene["frames"]
@@ -115,6 +160,21 @@ def main() -> int:
                             twist=TwistWithCovariance(twist=Twist(linear=Vector3(x=0.0, y=0.0, z=0.0), angular=Vector3(x=0.0, y=0.0, z=0.0)), covariance=zeros36))
             writer.write(odom_c, stamp + 4_000_000, ts.serialize_cdr(odom, Odometry.__msgtype__))
             dstamp = stamp + CAMERA_DELAY_NS
+            if args.images:
+                img = paint(f["boxes"], pano_u, pano_v)
+                if args.images == "raw":
+                    msg = Image(header=header(dstamp, "fisheye"), height=FISHEYE_SIZE, width=FISHEYE_SIZE, encoding="bgr8", is_bigendian=0,
+                                step=3 * FISHEYE_SIZE, data=img.reshape(-1))
+                else:
+                    ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+                    assert ok
+                    msg = CompressedImage(header=header(dstamp, "fisheye"), format="jpeg", data=jpeg.reshape(-1))
+                data = ts.serialize_cdr(msg, image_type.__msgtype__)
+                writer.write(img_c, dstamp + 20_000_000, data)
+                if k == len(frames) // 2:
+                    # A corrupt image (truncated), which replay must count and skip.
+                    writer.write(img_c, dstamp + 21_000_000, data[:40])
+                continue
             dets = []
             for b in f["boxes"]:
                 hyp = HypPose(hypothesis=Hyp(class_id=b["label"], score=float(b["score"])),
