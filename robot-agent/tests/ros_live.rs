@@ -226,3 +226,146 @@ async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
         assert_eq!(diag["values"]["reason"].as_str().unwrap(), state.reason.as_str());
     }
 }
+
+/// The fisheye of the live image test: 320 x 320, equidistant, f = 70 px, no distortion.
+const FISHEYE: u32 = 320;
+const FISHEYE_F: f64 = 70.0;
+const FISHEYE_C: f64 = 159.5;
+
+/// Each fisheye pixel's panorama column and row.
+fn fisheye_to_panorama(p: &sitetrack_perception::Panorama) -> Vec<(f64, f64)> {
+    (0..FISHEYE * FISHEYE)
+        .map(|i| {
+            let (a, b) = ((f64::from(i % FISHEYE) - FISHEYE_C) / FISHEYE_F, (f64::from(i / FISHEYE) - FISHEYE_C) / FISHEYE_F);
+            (p.column(b.atan2(a)), p.row(std::f64::consts::FRAC_PI_2 - a.hypot(b)))
+        })
+        .collect()
+}
+
+/// A bgr8 fisheye image of grey with each person box painted red.
+fn paint(boxes: &[sitetrack_perception::BoundingBox], map: &[(f64, f64)], width: f64) -> Vec<u8> {
+    let mut img = vec![100u8; map.len() * 3];
+    for b in boxes.iter().filter(|b| b.label == sitetrack_perception::Label::Person) {
+        let Some([top, bottom]) = b.rows else { continue };
+        for (px, &(u, v)) in img.chunks_exact_mut(3).zip(map) {
+            if (u - b.u_min).rem_euclid(width) <= b.u_max - b.u_min && (top..=bottom).contains(&v) {
+                px.copy_from_slice(&[40, 40, 220]);
+            }
+        }
+    }
+    img
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn live_fisheye_images_go_through_the_detector_thread_and_label_the_tracks() {
+    let dir = tempfile::tempdir().unwrap();
+    let info = dir.path().join("fisheye.yaml");
+    std::fs::write(
+        &info,
+        format!(
+            "image_width: {FISHEYE}\nimage_height: {FISHEYE}\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [{FISHEYE_F}, 0.0, {FISHEYE_C}, 0.0, {FISHEYE_F}, {FISHEYE_C}, 0.0, 0.0, 1.0]\n\
+             distortion_model: equidistant\ndistortion_coefficients:\n  rows: 1\n  cols: 4\n  data: [0.0, 0.0, 0.0, 0.0]\n"
+        ),
+    )
+    .unwrap();
+    let model = dir.path().join("detector.onnx");
+    let out = std::process::Command::new("python3")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/camera/detector_oracle.py"))
+        .arg("model")
+        .arg(&model)
+        .args(["--width", "512", "--height", "256", "--stride", "8"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let (bridge, bridge_endpoint) = common::listener().await;
+    let (site, site_endpoint) = common::listener().await;
+    let frames_sub = site.declare_subscriber(wire::keys::all_tracks(&wire::Id::parse("demo").unwrap())).await.unwrap();
+    let mut config = AgentConfig {
+        source: SourceConfig::Ros2 {
+            namespace: "/bot1".into(),
+            zenoh: ZenohConfig { connect: vec![bridge_endpoint.clone()], ..ZenohConfig::default() },
+            queue_messages: 4096,
+        },
+        zenoh: ZenohConfig { connect: vec![site_endpoint.clone()], ..ZenohConfig::default() },
+        ..AgentConfig::default()
+    };
+    config.ros.image_topic = "/fisheye/image_raw".into();
+    config.ros.publish_outputs = false;
+    config.pipeline.camera.camera_info = Some(info);
+    config.detector = robot_agent::camera::DetectorConfig {
+        model: Some(model),
+        person_class_ids: vec![0],
+        vehicle_class_ids: vec![1],
+        ..Default::default()
+    };
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let agent_config = config.clone();
+    let agent = tokio::spawn(async move {
+        robot_agent::run(&agent_config, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+    let cloud_pub = bridge.declare_publisher("bot1/cloud_registered").await.unwrap();
+    let odom_pub = bridge.declare_publisher("bot1/Odometry").await.unwrap();
+    let image_pub = bridge.declare_publisher("bot1/fisheye/image_raw").await.unwrap();
+    for _ in 0..200 {
+        let mut all = true;
+        for p in [&cloud_pub, &odom_pub, &image_pub] {
+            all &= p.matching_status().await.unwrap().matching();
+        }
+        if all {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+
+    let panorama = sitetrack_perception::Panorama::from_config(&config.pipeline.camera);
+    let map = fisheye_to_panorama(&panorama);
+    let sim: Vec<_> = Simulator::new(SimConfig { duration_secs: 8.0, seed: 5, ..SimConfig::default() }, &config.pipeline.camera).collect();
+    for (k, f) in sim.iter().enumerate() {
+        let (t, q) = (f.map_from_lidar.translation.vector, f.map_from_lidar.rotation.coords);
+        let odom = Odometry {
+            header: header(f.stamp_ns, "camera_init"),
+            child_frame_id: "body".into(),
+            pose: Pose { position: [t.x, t.y, t.z], orientation_xyzw: [q.x, q.y, q.z, q.w] },
+            ..Odometry::default()
+        };
+        let pixels = paint(&f.boxes, &map, panorama.width_px);
+        let image = sitetrack_ros::Image {
+            header: header(f.stamp_ns + 12_000_000, "fisheye"),
+            height: FISHEYE,
+            width: FISHEYE,
+            encoding: "bgr8".into(),
+            is_bigendian: false,
+            step: 3 * FISHEYE,
+            data: &pixels,
+        };
+        cloud_pub.put(cloud(f.stamp_ns, &f.points_in_map)).await.unwrap();
+        odom_pub.put(odom.encode(Endianness::Little)).await.unwrap();
+        image_pub.put(image.encode(Endianness::Little)).await.unwrap();
+        if k == 10 {
+            // An image of another size than the calibration's: skipped, counted.
+            let small = sitetrack_ros::Image { height: 2, width: 2, step: 6, data: &pixels[..12], ..image.clone() };
+            image_pub.put(small.encode(Endianness::Little)).await.unwrap();
+        }
+        // About a sensor's pace, so that the detector (a debug build's) keeps up.
+        tokio::time::sleep(Duration::from_millis(40)).await;
+    }
+
+    let mut got = std::collections::BTreeMap::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while got.len() < sim.len() {
+        let Ok(Ok(sample)) = tokio::time::timeout_at(deadline, frames_sub.recv_async()).await else { break };
+        let f = wire::TrackFrame::decode(&sample.payload().to_bytes()).unwrap();
+        got.insert(f.stamp_ns, f.tracks);
+    }
+    let _ = stop_tx.send(());
+    let summary = agent.await.unwrap().unwrap();
+    // LiDAR tracking never waits on the camera: every scan is published.
+    assert_eq!(got.len(), sim.len(), "every scan published ({summary:?})");
+    let person_rows: usize = got.values().map(|t| t.iter().filter(|t| t.label == wire::Label::Person).count()).sum();
+    assert!(person_rows > 0, "the painted workers are found by the detector and label the tracks");
+    assert!(summary.source_dropped >= 1, "the image of the wrong size is counted: {summary:?}");
+}
