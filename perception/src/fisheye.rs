@@ -131,9 +131,15 @@ impl FisheyeModel {
     }
 }
 
+/// Output columns per tile of the remap: a tile of the panorama is a narrow wedge of the
+/// fisheye, so its source pixels stay in cache while the tile is made.
+const TILE_COLUMNS: usize = 32;
+
 /// A precomputed fisheye-to-panorama remap: per output pixel, the top-left source
-/// pixel of its 2x2 neighbourhood and the four bilinear weights (fixed point, summing to
-/// 256); output pixels whose source falls outside the image are black.
+/// pixel of its 2x2 neighbourhood and its bilinear fractions (fixed point, 1/256);
+/// output pixels whose source falls outside the image are black. The table is laid out
+/// tile by tile (all rows of [`TILE_COLUMNS`] columns, then the next columns), so that
+/// it is read in order while the source is read a wedge at a time.
 #[derive(Debug, Clone)]
 pub struct PanoramaRemap {
     /// Output size, pixels.
@@ -144,10 +150,11 @@ pub struct PanoramaRemap {
     pub src_width: usize,
     /// Source size, pixels.
     pub src_height: usize,
-    /// Per output pixel: source index of the top-left neighbour (`u32::MAX`: outside).
+    /// Per output pixel, in tile order: source index of the top-left neighbour
+    /// (`u32::MAX`: outside).
     index: Vec<u32>,
-    /// Per output pixel: weights of top-left, top-right, bottom-left, bottom-right.
-    weights: Vec<[u16; 4]>,
+    /// Per output pixel, in tile order: the fractions along u and v, in 1/256.
+    fractions: Vec<[u8; 2]>,
 }
 
 impl PanoramaRemap {
@@ -158,28 +165,28 @@ impl PanoramaRemap {
         let height = panorama.height_px.round().max(1.0) as usize;
         let (sw, sh) = (model.width as usize, model.height as usize);
         let mut index = Vec::with_capacity(width * height);
-        let mut weights = Vec::with_capacity(width * height);
-        // Azimuth per column once (pixel i's centre at column i + 0.5).
+        let mut fractions = Vec::with_capacity(width * height);
+        // Azimuth per column once (pixel i's centre at column i + 0.5), radius per row.
         let azimuths: Vec<(f64, f64)> = (0..width).map(|i| panorama.azimuth(i as f64 + 0.5).sin_cos()).collect();
-        for j in 0..height {
-            let r = model.radius(std::f64::consts::FRAC_PI_2 - panorama.elevation(j as f64));
-            for &azimuth in &azimuths {
-                let [u, v] = model.pixel(r, azimuth);
-                let (u0, v0) = (u.floor(), v.floor());
-                if !(u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < sw as f64 && v0 + 1.0 < sh as f64) {
-                    index.push(u32::MAX);
-                    weights.push([0; 4]);
-                    continue;
+        let radii: Vec<f64> = (0..height).map(|j| model.radius(std::f64::consts::FRAC_PI_2 - panorama.elevation(j as f64))).collect();
+        for tile in azimuths.chunks(TILE_COLUMNS) {
+            for &r in &radii {
+                for &azimuth in tile {
+                    let [u, v] = model.pixel(r, azimuth);
+                    let (u0, v0) = (u.floor(), v.floor());
+                    if !(u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < sw as f64 && v0 + 1.0 < sh as f64) {
+                        index.push(u32::MAX);
+                        fractions.push([0; 2]);
+                        continue;
+                    }
+                    // A fraction that rounds to 256 is the next pixel's 0.
+                    let f = |a: f64| ((a * 256.0).round() as u16).min(255) as u8;
+                    index.push((v0 as usize * sw + u0 as usize) as u32);
+                    fractions.push([f(u - u0), f(v - v0)]);
                 }
-                let (fu, fv) = (u - u0, v - v0);
-                let w = |a: f64| (a * 256.0).round() as u16;
-                let (tl, tr, bl) = (w((1.0 - fu) * (1.0 - fv)), w(fu * (1.0 - fv)), w((1.0 - fu) * fv));
-                let br = 256u16.saturating_sub(tl + tr + bl);
-                index.push((v0 as usize * sw + u0 as usize) as u32);
-                weights.push([tl, tr, bl, br]);
             }
         }
-        Self { width, height, src_width: sw, src_height: sh, index, weights }
+        Self { width, height, src_width: sw, src_height: sh, index, fractions }
     }
 
     /// Remaps an interleaved 8-bit image of `channels` channels (`src` is
@@ -203,20 +210,28 @@ impl PanoramaRemap {
     #[inline(always)]
     fn remap_channels(&self, src: &[u8], n: usize, out: &mut [u8]) {
         let row = self.src_width * n;
-        for ((dst, &i), w) in out.chunks_exact_mut(n).zip(&self.index).zip(&self.weights) {
-            if i == u32::MAX {
-                dst.fill(0); // its source is outside the image
-                continue;
-            }
-            let p = i as usize * n;
-            let (Some(top), Some(bottom)) = (src.get(p..p + 2 * n), src.get(p + row..p + row + 2 * n)) else {
-                dst.fill(0);
-                continue;
-            };
-            let [a, b, c, d] = w.map(u32::from);
-            for k in 0..n {
-                let sum = u32::from(top[k]) * a + u32::from(top[k + n]) * b + u32::from(bottom[k]) * c + u32::from(bottom[k + n]) * d;
-                dst[k] = ((sum + 128) >> 8) as u8;
+        let mut at = 0;
+        for c0 in (0..self.width).step_by(TILE_COLUMNS) {
+            let cols = TILE_COLUMNS.min(self.width - c0);
+            for j in 0..self.height {
+                let dst_row = &mut out[(j * self.width + c0) * n..(j * self.width + c0 + cols) * n];
+                let (index, fractions) = (&self.index[at..at + cols], &self.fractions[at..at + cols]);
+                at += cols;
+                for ((dst, &i), &[fu, fv]) in dst_row.chunks_exact_mut(n).zip(index).zip(fractions) {
+                    let p = i as usize * n;
+                    // Outside the image (or a table that does not fit the source): black.
+                    let (Some(top), Some(bottom)) = (src.get(p..p + 2 * n), src.get(p + row..p + row + 2 * n)) else {
+                        dst.fill(0);
+                        continue;
+                    };
+                    let (fu, fv) = (u32::from(fu), u32::from(fv));
+                    let (a, b, c, d) = ((256 - fu) * (256 - fv), fu * (256 - fv), (256 - fu) * fv, fu * fv);
+                    for k in 0..n {
+                        let sum =
+                            u32::from(top[k]) * a + u32::from(top[k + n]) * b + u32::from(bottom[k]) * c + u32::from(bottom[k + n]) * d;
+                        dst[k] = ((sum + (1 << 15)) >> 16) as u8;
+                    }
+                }
             }
         }
     }
