@@ -177,6 +177,11 @@ struct Common {
     /// --duration-secs and --seed, when given, override its values.
     #[arg(long)]
     sim_config: Option<PathBuf>,
+    /// Render the upward fisheye and take the boxes from it (the panorama remap and a
+    /// colour-blob stand-in detector) instead of the simulated detector's; the same as
+    /// `[camera_render] enabled = true` in --sim-config.
+    #[arg(long)]
+    rendered_camera: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -295,6 +300,9 @@ fn sim_config(c: &Common) -> anyhow::Result<SimConfig> {
     }
     if let Some(s) = c.seed {
         config.seed = s;
+    }
+    if c.rendered_camera {
+        config.camera_render.enabled = true;
     }
     Ok(config)
 }

@@ -13,6 +13,7 @@ mod eval;
 mod export;
 #[cfg(feature = "figures")]
 mod plot;
+mod render;
 mod scene;
 mod sim;
 
@@ -23,6 +24,7 @@ pub use eval::{
 pub use export::SceneExport;
 #[cfg(feature = "figures")]
 pub use plot::{PlotError, distance_error_figure, positions_figure};
+pub use render::{RenderConfig, blob_boxes};
 pub use scene::{BentOverSpec, CameraErrorSpec, LegsSpec, MachineSpec, Route, SceneSpec, SlamFaultSpec};
 pub use sim::{
     Aabb, BoxSource, DetectorConfig, LidarConfig, MachineTruth, RobotPath, Scene, SimConfig, SimFrame, Simulator, SlamNoise, WorkerTruth,

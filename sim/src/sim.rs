@@ -25,8 +25,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Poisson, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use crate::render::{RenderConfig, Surface, blob_boxes, colour, poster_colour, worker_colour};
 use crate::scene::{MachineSpec, Route, SceneSpec};
-use sitetrack_perception::{BoundingBox, CameraConfig, Label, Panorama, PlanarPose};
+use sitetrack_perception::{BoundingBox, CameraConfig, Label, Panorama, PanoramaRemap, PlanarPose};
 
 /// LiDAR model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -149,6 +150,8 @@ pub struct SimConfig {
     /// error, SLAM faults (the scenes of `robot-agent eval --scenes`; default: the paper's
     /// corridor).
     pub scene: SceneSpec,
+    /// The rendered fisheye and its stand-in detector (off: boxes from `detector`).
+    pub camera_render: RenderConfig,
 }
 
 /// The robot's walk through the scene.
@@ -178,6 +181,7 @@ impl Default for SimConfig {
             robot_seed: 0,
             scene_from_map: PlanarPose::default(),
             scene: SceneSpec::default(),
+            camera_render: RenderConfig::default(),
         }
     }
 }
@@ -216,10 +220,11 @@ impl SimConfig {
                 "detector noise and sizes must be >= 0",
             ),
         ];
-        match checks.iter().find(|(ok, _)| !ok) {
-            Some((_, reason)) => Err(format!("invalid simulator configuration: {reason}")),
-            None => self.scene.validate().map_err(|e| format!("invalid scene {:?}: {e}", self.scene.name)),
+        if let Some((_, reason)) = checks.iter().find(|(ok, _)| !ok) {
+            return Err(format!("invalid simulator configuration: {reason}"));
         }
+        self.camera_render.validate()?;
+        self.scene.validate().map_err(|e| format!("invalid scene {:?}: {e}", self.scene.name))
     }
 }
 
@@ -428,6 +433,8 @@ pub enum BoxSource {
     Poster,
     /// Random clutter.
     Clutter,
+    /// Read off the rendered image (`[camera_render]`): whatever looked like a person.
+    Rendered,
 }
 
 /// One simulated frame.
@@ -495,6 +502,23 @@ pub struct Simulator {
     /// The boxes' rows (their own stream: the rest of the detector draws as before rows).
     row_rng: ChaCha8Rng,
     beam_directions: Vec<(f64, f64)>,
+    /// The rendered camera (`[camera_render]`): its rays, the remap to the panorama, the
+    /// stand-in detector's misses.
+    render: Option<Render>,
+}
+
+/// The rendered camera's precomputed parts.
+#[derive(Clone)]
+struct Render {
+    rays: Vec<Option<[f64; 3]>>,
+    remap: PanoramaRemap,
+    rng: ChaCha8Rng,
+}
+
+impl std::fmt::Debug for Render {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Render").field("rays", &self.rays.len()).finish_non_exhaustive()
+    }
 }
 
 /// A machine's true footprint in one frame.
@@ -638,8 +662,15 @@ impl Simulator {
         let ce = spec.camera_error;
         let camera_error =
             Isometry3::from_parts(Translation3::new(0.0, 0.0, ce.height_m), UnitQuaternion::from_euler_angles(0.0, 0.0, ce.yaw_rad));
+        let panorama = Panorama::from_config(camera);
+        let render = config.camera_render.enabled.then(|| {
+            let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+            rng.set_stream(8);
+            Render { rays: config.camera_render.rays(), remap: PanoramaRemap::new(&config.camera_render.model(), &panorama), rng }
+        });
         Self {
-            panorama: Panorama::from_config(camera),
+            panorama,
+            render,
             lidar_from_camera: camera.lidar_from_camera.isometry() * camera_error,
             workers,
             bends,
@@ -707,17 +738,22 @@ impl Simulator {
 
     /// First hit along a ray, as the distance along the unit direction `d`.
     fn cast(&self, o: [f64; 3], d: [f64; 3], bodies: &Bodies) -> Option<f64> {
+        self.cast_surface(o, d, bodies).map(|(t, _)| t)
+    }
+
+    /// First hit along a ray and what it hit.
+    fn cast_surface(&self, o: [f64; 3], d: [f64; 3], bodies: &Bodies) -> Option<(f64, Surface)> {
         let scene = &self.config.scene.structure;
         let mut best = self.config.lidar.max_range_m;
-        let mut hit = false;
-        let mut take = |t: f64| {
+        let mut hit = None;
+        let mut take = |t: f64, what: Surface| {
             if t > 1e-6 && t < best {
                 best = t;
-                hit = true;
+                hit = Some(what);
             }
         };
         if d[2] < 0.0 {
-            take(-o[2] / d[2]);
+            take(-o[2] / d[2], Surface::Floor);
         }
         let (dxy, oxy) = ([d[0], d[1]], [o[0], o[1]]);
         for (p, q) in scene.wall_edges() {
@@ -732,13 +768,18 @@ impl Simulator {
             if t > 0.0 && (0.0..=1.0).contains(&u) {
                 let z = o[2] + t * d[2];
                 if (0.0..=scene.wall_height_m).contains(&z) {
-                    take(t);
+                    take(t, Surface::Wall);
                 }
             }
         }
-        for b in scene.piles.iter().chain(&bodies.legs) {
+        for b in &scene.piles {
             if let Some(t) = ray_aabb(o, d, b) {
-                take(t);
+                take(t, Surface::Pile);
+            }
+        }
+        for b in &bodies.legs {
+            if let Some(t) = ray_aabb(o, d, b) {
+                take(t, Surface::Leg);
             }
         }
         for (m, h) in &bodies.machines {
@@ -746,7 +787,7 @@ impl Simulator {
             let ([ox, oy], [dx, dy]) = (m.in_body_frame([o[0], o[1]], true), m.in_body_frame([d[0], d[1]], false));
             let (hl, hw) = (m.half_length_m, m.half_width_m);
             if let Some(t) = ray_aabb([ox, oy, o[2]], [dx, dy, d[2]], &Aabb { min: [-hl, -hw, 0.0], max: [hl, hw, *h] }) {
-                take(t);
+                take(t, Surface::Machine);
             }
         }
         let r = scene.worker_radius_m;
@@ -763,11 +804,40 @@ impl Simulator {
                 let t = (-bq - disc.sqrt()) / (2.0 * a);
                 let z = o[2] + t * d[2];
                 if (0.0..=*height).contains(&z) {
-                    take(t);
+                    take(t, Surface::Worker(z));
                 }
             }
         }
-        hit.then_some(best)
+        hit.map(|what| (best, what))
+    }
+
+    /// The fisheye image the camera at `map_from_camera` (scene frame) sees, packed RGB.
+    fn render(&self, rays: &[Option<[f64; 3]>], map_from_camera: &Isometry3<f64>, bodies: &Bodies) -> Vec<u8> {
+        let structure = &self.config.scene.structure;
+        let o = map_from_camera.translation.vector;
+        let origin = [o.x, o.y, o.z];
+        let rot = map_from_camera.rotation;
+        let mut img = vec![0u8; rays.len() * 3];
+        for (px, ray) in img.chunks_exact_mut(3).zip(rays) {
+            let Some(r) = ray else { continue };
+            let d = rot * nalgebra::Vector3::new(r[0], r[1], r[2]);
+            let d = [d.x, d.y, d.z];
+            let c = match self.cast_surface(origin, d, bodies) {
+                None => colour::SKY,
+                Some((_, Surface::Floor)) => colour::FLOOR,
+                Some((t, Surface::Wall)) => {
+                    let (x, y, z) = (origin[0] + t * d[0], origin[1] + t * d[1], origin[2] + t * d[2]);
+                    let p = structure.poster;
+                    if (x - p[0]).hypot(y - p[1]) < 0.2 && (z - p[2]).abs() < 0.45 { poster_colour(z, p[2]) } else { colour::WALL }
+                }
+                Some((_, Surface::Pile)) => colour::BRICKS,
+                Some((_, Surface::Leg)) => colour::LEGS,
+                Some((_, Surface::Machine)) => colour::MACHINE,
+                Some((_, Surface::Worker(z))) => worker_colour(z),
+            };
+            px.copy_from_slice(&c);
+        }
+        img
     }
 
     /// Whether a body nearer the camera hides the worker at `p` (`k`-th) from it: another
@@ -880,6 +950,9 @@ impl Simulator {
             let visible = lidar_range <= self.config.lidar.max_range_m && structure.line_of_sight([origin[0], origin[1]], *p);
             let id = k as u32 + 1;
             workers.push(WorkerTruth { id, x: p[0], y: p[1], moving: s.moving, visible });
+            if self.render.is_some() {
+                continue; // the boxes come from the rendered image
+            }
             let (theta, range) = sitetrack_perception::camera_azimuth(&camera_from_map, p[0], p[1], 1.0);
             let hidden = det.people_occlude && self.hidden_from_camera(cam_xy, k, &bodies);
             if range > det.max_range_m
@@ -904,14 +977,33 @@ impl Simulator {
             boxes.push(box_at(&self.panorama, center, half, rows, rng.random_range(0.5..0.95)));
             box_sources.push(BoxSource::Worker(id));
         }
+        if let Some(r) = &self.render {
+            let image = self.render(&r.rays, &map_from_camera, &bodies);
+            let mut pano = vec![0u8; r.remap.width * r.remap.height * 3];
+            if r.remap.remap(&image, 3, &mut pano) {
+                for b in blob_boxes(&pano, r.remap.width, r.remap.height, &self.config.camera_render) {
+                    boxes.push(b);
+                    box_sources.push(BoxSource::Rendered);
+                }
+            }
+        }
+        if let Some(r) = &mut self.render {
+            // The stand-in misses as the simulated detector does.
+            let miss = det.miss_probability.clamp(0.0, 1.0);
+            (boxes, box_sources) = boxes.drain(..).zip(box_sources.drain(..)).filter(|_| !r.rng.random_bool(miss)).unzip();
+        }
         let panorama = self.panorama;
         let rng = &mut self.detector_rng;
         let row_rng = &mut self.row_rng;
-        // The poster: seen from anywhere it is in line of sight of.
+        let rendered = self.render.is_some();
+        // The poster: seen from anywhere it is in line of sight of (rendered: on its wall).
         let poster_xy = [structure.poster[0], structure.poster[1] + 0.02];
         let (theta, range) =
             sitetrack_perception::camera_azimuth(&camera_from_map, structure.poster[0], structure.poster[1], structure.poster[2]);
-        if range <= det.max_range_m && structure.line_of_sight(cam_xy, poster_xy) && rng.random_bool(det.poster_probability.clamp(0.0, 1.0))
+        if !rendered
+            && range <= det.max_range_m
+            && structure.line_of_sight(cam_xy, poster_xy)
+            && rng.random_bool(det.poster_probability.clamp(0.0, 1.0))
         {
             let half = (det.person_half_width_m / range.max(0.3)).atan();
             let center = theta + Self::normal(rng, det.azimuth_sigma_rad);
@@ -1090,6 +1182,45 @@ mod tests {
         let s = Scene::bricklaying();
         assert!(!s.line_of_sight([2.0, 4.7], [7.25, 8.5]), "north arm hidden from the west arm");
         assert!(s.line_of_sight([2.0, 4.7], [9.0, 5.5]));
+    }
+
+    #[test]
+    fn the_rendered_camera_finds_the_workers_and_the_poster_by_their_colours_alone() {
+        let camera = CameraConfig::default();
+        let config = SimConfig {
+            duration_secs: 20.0,
+            seed: 3,
+            camera_render: RenderConfig { enabled: true, ..RenderConfig::default() },
+            ..SimConfig::default()
+        };
+        let frames: Vec<SimFrame> = Simulator::new(config.clone(), &camera).collect();
+        let panorama = Panorama::from_config(&camera);
+        let covers = |b: &BoundingBox, u: f64| (u - b.u_min).rem_euclid(panorama.width_px) <= b.u_max - b.u_min;
+        let (mut seen, mut found, mut poster) = (0, 0, 0);
+        let structure = Scene::bricklaying();
+        for f in &frames {
+            assert!(f.box_sources.iter().all(|s| *s == BoxSource::Rendered || *s == BoxSource::Clutter));
+            let camera_from_map = (f.true_map_from_lidar * camera.lidar_from_camera.isometry()).inverse();
+            let cam = camera_from_map.inverse().translation.vector;
+            for w in &f.workers {
+                let (theta, range) = sitetrack_perception::camera_azimuth(&camera_from_map, w.x, w.y, 1.0);
+                if range < 8.0 && structure.line_of_sight([cam.x, cam.y], [w.x, w.y]) {
+                    seen += 1;
+                    found += usize::from(f.boxes.iter().any(|b| covers(b, panorama.column(theta))));
+                }
+            }
+            let p = structure.poster;
+            let (theta, _) = sitetrack_perception::camera_azimuth(&camera_from_map, p[0], p[1], p[2]);
+            poster += usize::from(f.boxes.iter().any(|b| covers(b, panorama.column(theta))));
+        }
+        // Misses (15 %), workers hidden by each other, and bends take some; most remain.
+        assert!(seen > 150 && found as f64 > 0.6 * seen as f64, "{found} of {seen} worker-frames have a box");
+        assert!(poster > 10, "the printed worker fools the stand-in too ({poster} frames)");
+        // Deterministic, and the LiDAR is the box-based run's.
+        let again: Vec<SimFrame> = Simulator::new(config.clone(), &camera).collect();
+        assert!(frames.iter().zip(&again).all(|(a, b)| a.boxes == b.boxes));
+        let boxes_run: Vec<SimFrame> = Simulator::new(SimConfig { camera_render: RenderConfig::default(), ..config }, &camera).collect();
+        assert!(frames.iter().zip(&boxes_run).all(|(a, b)| a.points_in_map == b.points_in_map));
     }
 
     #[test]
