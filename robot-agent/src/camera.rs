@@ -297,7 +297,7 @@ fn detector(config: &DetectorConfig, width: usize, height: usize) -> Result<Box<
     Ok(Box::new(crate::detector::OnnxDetector::load(path, config, width, height).map_err(|e| e.to_string())?))
 }
 
-#[cfg(not(feature = "onnx"))]
+#[cfg(all(feature = "camera", not(feature = "onnx")))]
 fn detector(_: &DetectorConfig, _: usize, _: usize) -> Result<Box<dyn Detector>, String> {
     Err("ros.image_topic needs the ONNX detector: this robot-agent was built without the `onnx` feature".into())
 }

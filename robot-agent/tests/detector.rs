@@ -18,7 +18,7 @@ use std::process::Command;
 
 use robot_agent::camera::DetectorConfig;
 use robot_agent::detector::OnnxDetector;
-use sitetrack_perception::{Label, Letterbox, decode_yolov8};
+use sitetrack_perception::{Letterbox, decode_yolov8};
 
 const W: usize = 1920;
 const H: usize = 640;

@@ -159,14 +159,13 @@ fn a_rosbags_bag_replays_to_the_in_process_tracks() {
     assert!(persons(&read_csv(&lidar)) < persons(&reference));
 }
 
-/// The fisheye of write_bag.py --images: 640 x 640, equidistant, f = 140 px, no distortion.
-const FISHEYE_INFO: &str = "image_width: 640\nimage_height: 640\ncamera_name: fisheye\n\
-    camera_matrix:\n  rows: 3\n  cols: 3\n  data: [140.0, 0.0, 319.5, 0.0, 140.0, 319.5, 0.0, 0.0, 1.0]\n\
-    distortion_model: equidistant\ndistortion_coefficients:\n  rows: 1\n  cols: 4\n  data: [0.0, 0.0, 0.0, 0.0]\n";
-
 #[cfg(feature = "onnx")]
 #[test]
 fn a_bag_of_fisheye_images_runs_through_the_panorama_and_the_detector() {
+    /// The fisheye of write_bag.py --images: 640 x 640, equidistant, f = 140 px, no distortion.
+    const FISHEYE_INFO: &str = "image_width: 640\nimage_height: 640\ncamera_name: fisheye\n\
+        camera_matrix:\n  rows: 3\n  cols: 3\n  data: [140.0, 0.0, 319.5, 0.0, 140.0, 319.5, 0.0, 0.0, 1.0]\n\
+        distortion_model: equidistant\ndistortion_coefficients:\n  rows: 1\n  cols: 4\n  data: [0.0, 0.0, 0.0, 0.0]\n";
     let dir = tempfile::tempdir().unwrap();
     let info = dir.path().join("fisheye.yaml");
     std::fs::write(&info, FISHEYE_INFO).unwrap();

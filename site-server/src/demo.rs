@@ -200,6 +200,7 @@ pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
         },
         ros: Default::default(),
         pipeline,
+        detector: Default::default(),
     }
 }
 
