@@ -171,14 +171,7 @@ fn a_bag_of_fisheye_images_runs_through_the_panorama_and_the_detector() {
     std::fs::write(&info, FISHEYE_INFO).unwrap();
     // The test detector of tests/camera/detector_oracle.py: red is class 0, blue class 1.
     let model = dir.path().join("detector.onnx");
-    let out = Command::new("python3")
-        .arg(root().join("tests/camera/detector_oracle.py"))
-        .arg("model")
-        .arg(&model)
-        .args(["--width", "512", "--height", "256", "--stride", "8"])
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    common::test_detector_model(&model);
     // The same scene's boxes as a detector topic, the reference.
     let boxes_bag = write_bag(dir.path(), "none");
     let reference = dir.path().join("boxes.csv");

@@ -46,6 +46,34 @@ fn cloud(stamp_ns: i64, points: &[[f32; 3]]) -> Vec<u8> {
     c.encode(Endianness::Big)
 }
 
+type AgentTask = tokio::task::JoinHandle<Result<robot_agent::RunSummary, robot_agent::AgentError>>;
+
+/// `robot-agent run` of `config` in a task, and the sender that stops it.
+fn spawn_agent(config: AgentConfig) -> (tokio::sync::oneshot::Sender<()>, AgentTask) {
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let agent = tokio::spawn(async move {
+        robot_agent::run(&config, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+    (stop_tx, agent)
+}
+
+/// Waits (bounded) until the agent subscribes to every publisher's key.
+async fn wait_matching(publishers: &[&zenoh::pubsub::Publisher<'_>]) {
+    for _ in 0..200 {
+        let mut all = true;
+        for p in publishers {
+            all &= p.matching_status().await.unwrap().matching();
+        }
+        if all {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
     let (bridge, bridge_endpoint) = common::listener().await;
@@ -67,28 +95,11 @@ async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
         zenoh: ZenohConfig { connect: vec![site_endpoint.clone()], ..ZenohConfig::default() },
         ..AgentConfig::default()
     };
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let agent = tokio::spawn(async move {
-        robot_agent::run(&config, async {
-            let _ = stop_rx.await;
-        })
-        .await
-    });
-
+    let (stop_tx, agent) = spawn_agent(config);
     let cloud_pub = bridge.declare_publisher("bot1/cloud_registered").await.unwrap();
     let odom_pub = bridge.declare_publisher("bot1/Odometry").await.unwrap();
     let det_pub = bridge.declare_publisher("bot1/detections").await.unwrap();
-    // Wait (bounded) until the agent subscribes to all three keys.
-    for _ in 0..200 {
-        let mut all = true;
-        for p in [&cloud_pub, &odom_pub, &det_pub] {
-            all &= p.matching_status().await.unwrap().matching();
-        }
-        if all {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    wait_matching(&[&cloud_pub, &odom_pub, &det_pub]).await;
 
     let pipeline_config = PipelineConfig::default();
     let sim: Vec<_> = Simulator::new(SimConfig { duration_secs: 10.0, seed: 5, ..SimConfig::default() }, &pipeline_config.camera).collect();
@@ -269,14 +280,7 @@ async fn live_fisheye_images_go_through_the_detector_thread_and_label_the_tracks
     )
     .unwrap();
     let model = dir.path().join("detector.onnx");
-    let out = std::process::Command::new("python3")
-        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/camera/detector_oracle.py"))
-        .arg("model")
-        .arg(&model)
-        .args(["--width", "512", "--height", "256", "--stride", "8"])
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    common::test_detector_model(&model);
 
     let (bridge, bridge_endpoint) = common::listener().await;
     let (site, site_endpoint) = common::listener().await;
@@ -299,27 +303,11 @@ async fn live_fisheye_images_go_through_the_detector_thread_and_label_the_tracks
         vehicle_class_ids: vec![1],
         ..Default::default()
     };
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let agent_config = config.clone();
-    let agent = tokio::spawn(async move {
-        robot_agent::run(&agent_config, async {
-            let _ = stop_rx.await;
-        })
-        .await
-    });
+    let (stop_tx, agent) = spawn_agent(config.clone());
     let cloud_pub = bridge.declare_publisher("bot1/cloud_registered").await.unwrap();
     let odom_pub = bridge.declare_publisher("bot1/Odometry").await.unwrap();
     let image_pub = bridge.declare_publisher("bot1/fisheye/image_raw").await.unwrap();
-    for _ in 0..200 {
-        let mut all = true;
-        for p in [&cloud_pub, &odom_pub, &image_pub] {
-            all &= p.matching_status().await.unwrap().matching();
-        }
-        if all {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    wait_matching(&[&cloud_pub, &odom_pub, &image_pub]).await;
 
     let panorama = sitetrack_perception::Panorama::from_config(&config.pipeline.camera);
     let map = fisheye_to_panorama(&panorama);
