@@ -384,8 +384,15 @@ mod stage {
             };
             let (stamp, (w, h)) = if compressed {
                 let c = CompressedImage::decode(payload).map_err(|e| bad(e.to_string()))?;
-                let decoded =
-                    image::load_from_memory(c.data).map_err(|e| bad(format!("{} ({:?}): {e}", "compressed image", c.format)))?.to_rgb8();
+                let jpeg = |e: String| bad(format!("compressed image ({:?}): {e}", c.format));
+                let mut reader =
+                    image::io::Reader::new(std::io::Cursor::new(c.data)).with_guessed_format().map_err(|e| jpeg(e.to_string()))?;
+                // Nothing larger than the calibration is decoded (a hostile header cannot
+                // ask for gigabytes).
+                let mut limits = image::io::Limits::default();
+                (limits.max_image_width, limits.max_image_height) = (Some(self.size.0), Some(self.size.1));
+                reader.limits(limits);
+                let decoded = reader.decode().map_err(|e| jpeg(e.to_string()))?.to_rgb8();
                 let size = decoded.dimensions();
                 self.rgb = decoded.into_raw();
                 (c.header.stamp_ns, size)
@@ -461,5 +468,61 @@ mod tests {
         assert!(skipped > 0, "the detector was busy");
         assert!(stamps.windows(2).all(|w| w[0] < w[1]), "results in stamp order: {stamps:?}");
         drop(worker);
+    }
+}
+
+#[cfg(all(test, feature = "camera"))]
+mod stage_tests {
+    use super::*;
+    use sitetrack_perception::{CameraConfig, FisheyeModel, Label};
+    use sitetrack_ros::{CompressedImage, Endianness, Header, Image};
+
+    /// One box per panorama, wherever it is.
+    #[derive(Debug)]
+    struct OneBox;
+
+    impl Detector for OneBox {
+        fn detect(&mut self, panorama: &[u8]) -> Result<Vec<BoundingBox>, String> {
+            assert_eq!(panorama.len(), 1920 * 640 * 3);
+            Ok(vec![BoundingBox { u_min: 1.0, u_max: 2.0, label: Label::Person, score: 0.9, rows: None }])
+        }
+    }
+
+    fn stage(topic: &str) -> CameraStage {
+        let model = FisheyeModel { width: 64, height: 48, fx: 15.0, fy: 15.0, cx: 31.5, cy: 23.5, skew: 0.0, k: [0.0; 4] };
+        CameraStage::new(&model, &CameraConfig::default(), Box::new(OneBox), ImageType::Auto, topic)
+    }
+
+    fn jpeg(w: u32, h: u32) -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        image::RgbImage::from_pixel(w, h, image::Rgb([200, 100, 50])).write_to(&mut out, image::ImageOutputFormat::Jpeg(80)).unwrap();
+        out.into_inner()
+    }
+
+    #[test]
+    fn images_of_every_kind_make_boxes_and_bad_ones_are_refused_before_decoding() {
+        let header = Header { stamp_ns: 42, frame_id: "fisheye".into() };
+        let data = jpeg(64, 48);
+        let compressed = CompressedImage { header: header.clone(), format: "jpeg".into(), data: &data }.encode(Endianness::Little);
+        // By the schema a bag names, or by the topic's name live.
+        let mut s = stage("/fisheye/image_raw/compressed");
+        assert_eq!(s.process(Some(COMPRESSED_IMAGE), &compressed).unwrap().0, 42);
+        assert_eq!(s.process(None, &compressed).unwrap().1.len(), 1);
+        let pixels = vec![7u8; 64 * 48 * 3];
+        let raw = Image { header, height: 48, width: 64, encoding: "rgb8".into(), is_bigendian: false, step: 64 * 3, data: &pixels }
+            .encode(Endianness::Little);
+        assert_eq!(stage("/fisheye/image_raw").process(None, &raw).unwrap().0, 42);
+        assert!(s.process(Some(IMAGE), &raw).is_ok(), "the bag's schema wins over the topic's name");
+        // A JPEG larger than the calibration is refused by its header, one of another
+        // size too, and garbage, and another message type.
+        let big = jpeg(640, 480);
+        let big = CompressedImage { header: Header::default(), format: "jpeg".into(), data: &big }.encode(Endianness::Little);
+        for bad in [&big, &raw[..20].to_vec(), &b"\x00\x01\x00\x00junk".to_vec()] {
+            assert!(matches!(s.process(Some(COMPRESSED_IMAGE), bad), Err(CameraError::Image(_))));
+        }
+        let small = jpeg(32, 24);
+        let small = CompressedImage { header: Header::default(), format: "jpeg".into(), data: &small }.encode(Endianness::Little);
+        assert!(matches!(s.process(None, &small), Err(CameraError::Image(e)) if e.contains("calibration")));
+        assert!(matches!(s.process(Some("sensor_msgs/msg/Imu"), &raw), Err(CameraError::Image(e)) if e.contains("Imu")));
     }
 }
