@@ -472,6 +472,7 @@ mod tests {
 }
 
 #[cfg(all(test, feature = "camera"))]
+#[allow(clippy::unwrap_used)]
 mod stage_tests {
     use super::*;
     use sitetrack_perception::{CameraConfig, FisheyeModel, Label};
