@@ -3,8 +3,8 @@
 //! panorama into the model's input and decodes and suppresses its output
 //! ([`sitetrack_perception::decode_yolov8`]); this runs the network between the two.
 //!
-//! Models: an ONNX file of opset 9 to 18 with one image input `[1, 3, H, W]` (float,
-//! RGB in [0, 1]) and one output `[1, 4 + classes, anchors]` (`cx, cy, w, h` in input
+//! Models: an ONNX file of tract 0.23's operators (the tests' model is opset 17) with
+//! one image input `[1, 3, H, W]` (float, RGB in [0, 1]) and one output `[1, 4 + classes, anchors]` (`cx, cy, w, h` in input
 //! pixels, then the class scores), as `yolo export format=onnx opset=17` writes for
 //! YOLOv8 and YOLO11. A model of a fixed input size is run at that size; a model of
 //! dynamic size at `[detector] input_width x input_height`.

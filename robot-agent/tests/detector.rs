@@ -171,6 +171,32 @@ fn the_detect_command_draws_what_the_model_finds() {
     let red = (0..3).flat_map(|du| (0..3).map(move |dv| (u + du, v + dv))).any(|(x, y)| drawn.get_pixel(x % W as u32, y)[0] == 230);
     assert!(red, "no red outline near ({u}, {v})");
 
+    // A fisheye image with its calibration is made into the panorama first: grey in,
+    // nothing found, the panorama's size out; an image of another size is refused.
+    let info = dir.path().join("fisheye.yaml");
+    std::fs::write(
+        &info,
+        "image_width: 320\nimage_height: 320\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [70.0, 0.0, 159.5, 0.0, 70.0, 159.5, 0.0, 0.0, 1.0]\n\
+         distortion_model: equidistant\ndistortion_coefficients:\n  rows: 1\n  cols: 4\n  data: [0.0, 0.0, 0.0, 0.0]\n",
+    )
+    .unwrap();
+    let fisheye = dir.path().join("fisheye.png");
+    image::RgbImage::from_pixel(320, 320, image::Rgb([100, 100, 100])).save(&fisheye).unwrap();
+    let detect_fisheye = |image: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_robot-agent"))
+            .args(["detect", "--model", f.model.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+            .args(["--camera-info", info.to_str().unwrap(), "--image", image.to_str().unwrap(), "--out", out.to_str().unwrap()])
+            .output()
+            .unwrap()
+    };
+    let run = detect_fisheye(&fisheye);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(run.stdout.is_empty(), "nothing on a grey fisheye: {}", String::from_utf8_lossy(&run.stdout));
+    assert_eq!(image::open(&out).unwrap().to_rgb8().dimensions(), (W as u32, H as u32));
+    let run = detect_fisheye(&f.panorama);
+    assert_eq!(run.status.code(), Some(2), "a panorama is not the calibration's size");
+    assert!(String::from_utf8_lossy(&run.stderr).contains("calibration"), "{}", String::from_utf8_lossy(&run.stderr));
+
     // A model that is not ONNX is a clear error, exit 2.
     let bad = dir.path().join("bad.onnx");
     std::fs::write(&bad, b"not a model").unwrap();
