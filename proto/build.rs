@@ -2,7 +2,7 @@
 //! generates the prost types.
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let files = ["sitetrack/v1/tracks.proto", "sitetrack/v1/status.proto", "sitetrack/v1/safety.proto"];
+    let files = ["sitetrack/v1/tracks.proto", "sitetrack/v1/status.proto", "sitetrack/v1/safety.proto", "sitetrack/v1/panorama.proto"];
     for f in files {
         println!("cargo:rerun-if-changed={f}");
     }

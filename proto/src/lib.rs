@@ -48,6 +48,9 @@ pub enum WireError {
     /// A quaternion of length zero.
     #[error("field {0} holds a zero quaternion")]
     ZeroQuaternion(&'static str),
+    /// A value out of its allowed range.
+    #[error("{0}")]
+    Invalid(&'static str),
 }
 
 fn id(field: &'static str, value: &str) -> Result<Id, WireError> {
@@ -524,6 +527,133 @@ impl SafetyState {
     }
 }
 
+/// A box of a [`PanoramaThumbnail`], in the thumbnail's pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ThumbnailBox {
+    /// Left edge, pixels.
+    pub u_min: f64,
+    /// Right edge, pixels (past the width for a box over the seam).
+    pub u_max: f64,
+    /// Top row, pixels.
+    pub top: f64,
+    /// Bottom row, pixels.
+    pub bottom: f64,
+    /// The detector's class.
+    pub label: Label,
+    /// The detector's score in [0, 1].
+    pub score: f32,
+}
+
+/// A robot's camera panorama at a low rate, scaled and JPEG-encoded, with the detector's
+/// boxes (DESIGN.md §3.1's robot keys: `sitetrack/{site}/robot/{robot}/panorama`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PanoramaThumbnail {
+    /// The site.
+    pub site_id: Id,
+    /// The robot.
+    pub robot_id: Id,
+    /// The image's stamp, ns since the UNIX epoch.
+    pub stamp_ns: i64,
+    /// Width of the JPEG, pixels.
+    pub width: u32,
+    /// Height of the JPEG, pixels.
+    pub height: u32,
+    /// The JPEG.
+    pub jpeg: Vec<u8>,
+    /// The boxes.
+    pub boxes: Vec<ThumbnailBox>,
+}
+
+/// The largest thumbnail accepted, bytes of JPEG.
+pub const MAX_THUMBNAIL_JPEG_BYTES: usize = 1 << 20;
+/// The most boxes a thumbnail may carry.
+pub const MAX_THUMBNAIL_BOXES: usize = 256;
+
+impl TryFrom<&pb::PanoramaThumbnail> for PanoramaThumbnail {
+    type Error = WireError;
+    fn try_from(t: &pb::PanoramaThumbnail) -> Result<Self, WireError> {
+        if !(1..=4096).contains(&t.width) || !(1..=4096).contains(&t.height) {
+            return Err(WireError::Invalid("panorama_thumbnail: width and height must be 1..=4096"));
+        }
+        if t.jpeg.len() > MAX_THUMBNAIL_JPEG_BYTES || !t.jpeg.starts_with(&[0xff, 0xd8]) {
+            return Err(WireError::Invalid("panorama_thumbnail.jpeg: not a JPEG of at most 1 MiB"));
+        }
+        if t.boxes.len() > MAX_THUMBNAIL_BOXES {
+            return Err(WireError::Invalid("panorama_thumbnail.boxes: more than 256"));
+        }
+        let boxes = t
+            .boxes
+            .iter()
+            .map(|b| {
+                let label = match pb::Label::try_from(b.label) {
+                    Ok(pb::Label::Unspecified | pb::Label::Unknown) => Label::Unknown,
+                    Ok(pb::Label::Person) => Label::Person,
+                    Ok(pb::Label::Vehicle) => Label::Vehicle,
+                    Ok(pb::Label::Other) => Label::Other,
+                    Err(_) => return Err(WireError::UnknownEnum { field: "panorama_box.label", value: b.label }),
+                };
+                if !f64::from(b.score).is_finite() {
+                    return Err(WireError::NonFinite("panorama_box.score"));
+                }
+                Ok(ThumbnailBox {
+                    u_min: finite("panorama_box.u_min", b.u_min)?,
+                    u_max: finite("panorama_box.u_max", b.u_max)?,
+                    top: finite("panorama_box.top", b.top)?,
+                    bottom: finite("panorama_box.bottom", b.bottom)?,
+                    label,
+                    score: b.score.clamp(0.0, 1.0),
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self {
+            site_id: id("panorama_thumbnail.site_id", &t.site_id)?,
+            robot_id: id("panorama_thumbnail.robot_id", &t.robot_id)?,
+            stamp_ns: t.stamp_ns,
+            width: t.width,
+            height: t.height,
+            jpeg: t.jpeg.clone(),
+            boxes,
+        })
+    }
+}
+
+impl From<&PanoramaThumbnail> for pb::PanoramaThumbnail {
+    fn from(t: &PanoramaThumbnail) -> Self {
+        Self {
+            site_id: t.site_id.as_str().to_string(),
+            robot_id: t.robot_id.as_str().to_string(),
+            stamp_ns: t.stamp_ns,
+            width: t.width,
+            height: t.height,
+            jpeg: t.jpeg.clone(),
+            boxes: t
+                .boxes
+                .iter()
+                .map(|b| pb::PanoramaBox {
+                    u_min: b.u_min,
+                    u_max: b.u_max,
+                    top: b.top,
+                    bottom: b.bottom,
+                    label: pb::Label::from(b.label) as i32,
+                    score: b.score,
+                })
+                .collect(),
+        }
+    }
+}
+
+impl PanoramaThumbnail {
+    /// Decodes and validates a `PanoramaThumbnail` payload.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        Self::try_from(&pb::PanoramaThumbnail::decode(bytes)?)
+    }
+
+    /// The protobuf bytes.
+    pub fn encode(&self) -> Vec<u8> {
+        pb::PanoramaThumbnail::from(self).encode_to_vec()
+    }
+}
+
 /// Zenoh key expressions of DESIGN.md §3.1.
 pub mod keys {
     use super::Id;
@@ -541,6 +671,16 @@ pub mod keys {
     /// `sitetrack/{site}/robot/{robot}/safety`
     pub fn safety(site: &Id, robot: &Id) -> String {
         format!("sitetrack/{site}/robot/{robot}/safety")
+    }
+
+    /// `sitetrack/{site}/robot/{robot}/panorama`: the camera thumbnail.
+    pub fn panorama(site: &Id, robot: &Id) -> String {
+        format!("sitetrack/{site}/robot/{robot}/panorama")
+    }
+
+    /// All robots' camera thumbnails of a site.
+    pub fn all_panoramas(site: &Id) -> String {
+        format!("sitetrack/{site}/robot/*/panorama")
     }
 
     /// All robots' safety states of a site.
@@ -614,6 +754,35 @@ mod tests {
         assert_eq!(keys::parse_run(&k), Some((s.clone(), r.clone(), 42)));
         assert_eq!(keys::parse_run("sitetrack/site-a/robot/bot1"), None);
         assert_eq!(keys::parse_run("sitetrack/site-a/robot/bot1/run/x"), None);
+    }
+
+    #[test]
+    fn panorama_thumbnails_round_trip_and_bad_ones_are_refused() {
+        let (s, r) = (Id::parse("site-a").unwrap(), Id::parse("bot1").unwrap());
+        assert_eq!(keys::panorama(&s, &r), "sitetrack/site-a/robot/bot1/panorama");
+        assert_eq!(keys::parse(&keys::panorama(&s, &r)), Some((s.clone(), r.clone())));
+        let t = PanoramaThumbnail {
+            site_id: s,
+            robot_id: r,
+            stamp_ns: 7,
+            width: 480,
+            height: 160,
+            jpeg: vec![0xff, 0xd8, 0xff, 0xd9],
+            boxes: vec![ThumbnailBox { u_min: 470.0, u_max: 490.0, top: 20.0, bottom: 90.0, label: Label::Person, score: 0.8 }],
+        };
+        assert_eq!(PanoramaThumbnail::decode(&t.encode()).unwrap(), t);
+        let bad = |f: &dyn Fn(&mut pb::PanoramaThumbnail)| {
+            let mut p = pb::PanoramaThumbnail::from(&t);
+            f(&mut p);
+            PanoramaThumbnail::decode(&p.encode_to_vec())
+        };
+        assert!(matches!(bad(&|p| p.width = 0), Err(WireError::Invalid(_))));
+        assert!(matches!(bad(&|p| p.jpeg = b"GIF89a".to_vec()), Err(WireError::Invalid(_))));
+        assert!(matches!(bad(&|p| p.jpeg = vec![0xff; MAX_THUMBNAIL_JPEG_BYTES + 1]), Err(WireError::Invalid(_))));
+        assert!(matches!(bad(&|p| p.boxes[0].top = f64::NAN), Err(WireError::NonFinite(_))));
+        assert!(matches!(bad(&|p| p.boxes[0].label = 99), Err(WireError::UnknownEnum { .. })));
+        assert!(matches!(bad(&|p| p.robot_id = "Bot 1".into()), Err(WireError::InvalidId { .. })));
+        assert!(PanoramaThumbnail::decode(b"\xff\xff\xff").is_err());
     }
 
     fn frame() -> TrackFrame {

@@ -87,6 +87,95 @@ impl DetectorConfig {
     }
 }
 
+/// The low-rate panorama thumbnail a robot sends the site server
+/// (`[panorama_thumbnail]`, on `sitetrack/{site}/robot/{robot}/panorama`): the scaled
+/// panorama as JPEG with the detector's boxes, so a supervisor sees what the robot sees.
+/// Off by default: the images show people (see the README).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ThumbnailConfig {
+    /// Send thumbnails (needs a camera: `[ros] image_topic`, or the simulator's rendered one).
+    pub enabled: bool,
+    /// At most one thumbnail per this many ms of image stamps.
+    pub period_ms: u64,
+    /// Width of the thumbnail, pixels (the height keeps the panorama's aspect).
+    pub width_px: u32,
+    /// JPEG quality, 1..=100.
+    pub jpeg_quality: u8,
+}
+
+impl Default for ThumbnailConfig {
+    fn default() -> Self {
+        Self { enabled: false, period_ms: 2000, width_px: 480, jpeg_quality: 70 }
+    }
+}
+
+impl ThumbnailConfig {
+    /// Rejects values that cannot work.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.period_ms < 100 || !(16..=4096).contains(&self.width_px) || !(1..=100).contains(&self.jpeg_quality) {
+            return Err("panorama_thumbnail: period_ms >= 100, width_px 16..=4096, jpeg_quality 1..=100".into());
+        }
+        Ok(())
+    }
+}
+
+/// One thumbnail made: the image's stamp, the JPEG and its size, the boxes scaled to it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Thumbnail {
+    /// The image's stamp, ns.
+    pub stamp_ns: i64,
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// The JPEG.
+    pub jpeg: Vec<u8>,
+    /// The boxes, in the thumbnail's pixels.
+    pub boxes: Vec<BoundingBox>,
+}
+
+/// Where thumbnails go (the publisher's queue); called from the camera's thread.
+pub type ThumbnailSink = Box<dyn FnMut(Thumbnail) + Send>;
+
+/// Makes a thumbnail of a panorama every `period_ms` of stamps and hands it on.
+pub struct ThumbnailTap {
+    config: ThumbnailConfig,
+    last_ns: Option<i64>,
+    #[cfg_attr(not(feature = "camera"), allow(dead_code))] // no panorama without the camera
+    sink: ThumbnailSink,
+}
+
+impl std::fmt::Debug for ThumbnailTap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ThumbnailTap").field("config", &self.config).field("last_ns", &self.last_ns).finish_non_exhaustive()
+    }
+}
+
+impl ThumbnailTap {
+    /// A tap sending to `sink` as `config` says.
+    pub fn new(config: ThumbnailConfig, sink: ThumbnailSink) -> Self {
+        Self { config, last_ns: None, sink }
+    }
+
+    /// Offers the panorama of `stamp_ns` (packed RGB, `width x height`) and its boxes; a
+    /// thumbnail is made when the period has passed since the last one.
+    #[cfg(feature = "camera")]
+    pub fn offer(&mut self, stamp_ns: i64, panorama: &[u8], width: usize, height: usize, boxes: &[BoundingBox]) {
+        let period_ns = i64::try_from(self.config.period_ms).unwrap_or(i64::MAX).saturating_mul(1_000_000);
+        if self.last_ns.is_some_and(|last| stamp_ns >= last && stamp_ns - last < period_ns) {
+            return;
+        }
+        match stage::thumbnail(stamp_ns, panorama, width, height, boxes, &self.config) {
+            Ok(t) => {
+                self.last_ns = Some(stamp_ns);
+                (self.sink)(t);
+            }
+            Err(e) => tracing::warn!("panorama thumbnail not made: {e}"),
+        }
+    }
+}
+
 /// Which message the image topic carries when the source does not say (live topics).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -147,7 +236,7 @@ pub struct CameraCounters {
 }
 
 #[cfg(feature = "camera")]
-pub use stage::{CameraStage, load_camera_info};
+pub use stage::{CameraStage, load_camera_info, thumbnail};
 
 struct Slot {
     pending: Option<(Option<String>, Vec<u8>)>,
@@ -277,9 +366,10 @@ impl Drop for CameraWorker {
 }
 
 /// The camera stage `config` asks for: none without `[ros] image_topic`; else the
-/// calibration of `pipeline.camera.camera_info` and the model of `detector.model`.
+/// calibration of `pipeline.camera.camera_info` and the model of `detector.model`,
+/// sending thumbnails to `thumbnails` when given.
 #[cfg(feature = "camera")]
-pub fn camera_stage(config: &crate::AgentConfig) -> Result<Option<Box<dyn ImageStage>>, String> {
+pub fn camera_stage(config: &crate::AgentConfig, thumbnails: Option<ThumbnailTap>) -> Result<Option<Box<dyn ImageStage>>, String> {
     if config.ros.image_topic.is_empty() {
         return Ok(None);
     }
@@ -288,7 +378,9 @@ pub fn camera_stage(config: &crate::AgentConfig) -> Result<Option<Box<dyn ImageS
     let camera = &config.pipeline.camera;
     let (w, h) = (camera.panorama_width_px.round() as usize, camera.panorama_height_px.round() as usize);
     let detector = detector(&config.detector, w, h)?;
-    Ok(Some(Box::new(CameraStage::new(&model, camera, detector, config.ros.image_type, &config.ros.image_topic))))
+    let mut stage = CameraStage::new(&model, camera, detector, config.ros.image_type, &config.ros.image_topic);
+    stage.thumbnails = thumbnails;
+    Ok(Some(Box::new(stage)))
 }
 
 #[cfg(feature = "onnx")]
@@ -304,7 +396,7 @@ fn detector(_: &DetectorConfig, _: usize, _: usize) -> Result<Box<dyn Detector>,
 
 /// Without the `camera` feature there is no camera stage.
 #[cfg(not(feature = "camera"))]
-pub fn camera_stage(config: &crate::AgentConfig) -> Result<Option<Box<dyn ImageStage>>, String> {
+pub fn camera_stage(config: &crate::AgentConfig, _: Option<ThumbnailTap>) -> Result<Option<Box<dyn ImageStage>>, String> {
     if config.ros.image_topic.is_empty() {
         Ok(None)
     } else {
@@ -318,6 +410,33 @@ mod stage {
     use sitetrack_ros::{CompressedImage, Image};
 
     use super::{COMPRESSED_IMAGE, CameraError, Detector, IMAGE, ImageType};
+
+    /// The thumbnail of a packed RGB panorama: scaled to `config.width_px` (triangle
+    /// filter), JPEG at `config.jpeg_quality`, the boxes scaled with it.
+    pub fn thumbnail(
+        stamp_ns: i64,
+        panorama: &[u8],
+        width: usize,
+        height: usize,
+        boxes: &[BoundingBox],
+        config: &super::ThumbnailConfig,
+    ) -> Result<super::Thumbnail, String> {
+        let (w, h) = (u32::try_from(width).map_err(|e| e.to_string())?, u32::try_from(height).map_err(|e| e.to_string())?);
+        let img = image::RgbImage::from_raw(w, h, panorama.to_vec()).ok_or("the panorama's buffer is not its size")?;
+        let scale = f64::from(config.width_px) / f64::from(w.max(1));
+        let th = ((f64::from(h) * scale).round() as u32).max(1);
+        let small = image::imageops::resize(&img, config.width_px, th, image::imageops::FilterType::Triangle);
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, config.jpeg_quality)
+            .encode_image(&small)
+            .map_err(|e| e.to_string())?;
+        let (sx, sy) = (scale, f64::from(th) / f64::from(h.max(1)));
+        let boxes = boxes
+            .iter()
+            .map(|b| BoundingBox { u_min: b.u_min * sx, u_max: b.u_max * sx, rows: b.rows.map(|[t, bottom]| [t * sy, bottom * sy]), ..*b })
+            .collect();
+        Ok(super::Thumbnail { stamp_ns, width: config.width_px, height: th, jpeg, boxes })
+    }
 
     /// The fisheye model of a ROS `camera_info` YAML file.
     pub fn load_camera_info(path: &std::path::Path) -> Result<FisheyeModel, String> {
@@ -336,6 +455,8 @@ mod stage {
         topic_compressed: bool,
         rgb: Vec<u8>,
         panorama: Vec<u8>,
+        /// Thumbnails of the panoramas, at a low rate.
+        pub(super) thumbnails: Option<super::ThumbnailTap>,
     }
 
     impl std::fmt::Debug for CameraStage {
@@ -358,6 +479,7 @@ mod stage {
                 topic_compressed: topic.ends_with("/compressed"),
                 rgb: Vec::new(),
                 panorama,
+                thumbnails: None,
             }
         }
 
@@ -415,6 +537,9 @@ mod stage {
         fn process(&mut self, schema: Option<&str>, payload: &[u8]) -> Result<(i64, Vec<BoundingBox>), CameraError> {
             let stamp = self.make_panorama(schema, payload)?;
             let boxes = self.detector.detect(&self.panorama).map_err(CameraError::Detector)?;
+            if let Some(tap) = &mut self.thumbnails {
+                tap.offer(stamp, &self.panorama, self.remap.width, self.remap.height, &boxes);
+            }
             Ok((stamp, boxes))
         }
     }

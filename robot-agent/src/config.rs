@@ -12,7 +12,7 @@ use sitetrack_perception::{ConfigError, PipelineConfig};
 use sitetrack_proto as wire;
 use sitetrack_sim::SimConfig;
 
-use crate::camera::DetectorConfig;
+use crate::camera::{DetectorConfig, ThumbnailConfig};
 use crate::ros::RosConfig;
 
 /// Who this robot is.
@@ -185,6 +185,8 @@ pub struct AgentConfig {
     pub pipeline: PipelineConfig,
     /// The person detector run on the panoramas of `[ros] image_topic`.
     pub detector: DetectorConfig,
+    /// The camera thumbnail sent to the site server (off by default).
+    pub panorama_thumbnail: ThumbnailConfig,
 }
 
 /// Why a configuration cannot be used.
@@ -267,6 +269,16 @@ impl AgentConfig {
         }
         c.ros.validate().map_err(AgentConfigError::Source)?;
         c.detector.validate().map_err(AgentConfigError::Source)?;
+        c.panorama_thumbnail.validate().map_err(AgentConfigError::Source)?;
+        let has_camera = match &c.source {
+            SourceConfig::Sim { sim, .. } => sim.camera_render.enabled,
+            SourceConfig::Ros2 { .. } => !c.ros.image_topic.is_empty(),
+        };
+        if c.panorama_thumbnail.enabled && !has_camera {
+            return Err(AgentConfigError::Source(
+                "panorama_thumbnail.enabled needs a camera: [ros] image_topic (ros2 source) or [source.sim.camera_render] enabled".into(),
+            ));
+        }
         if !c.ros.image_topic.is_empty() && (c.pipeline.camera.camera_info.is_none() || c.detector.model.is_none()) {
             return Err(AgentConfigError::Source(
                 "ros.image_topic needs the fisheye's calibration (pipeline.camera.camera_info) and a model (detector.model)".into(),
@@ -304,6 +316,11 @@ mod tests {
         assert!(err.contains("camera_info") && err.contains("detector.model"), "{err}");
         assert!(AgentConfig::from_toml("[ros]\nimage_topic = \"fisheye\"\n").is_err(), "not a topic name");
         assert!(AgentConfig::from_toml("[detector]\niou_threshold = 1.5\n").is_err());
+        assert_eq!(c.panorama_thumbnail, ThumbnailConfig::default());
+        let err = AgentConfig::from_toml("[panorama_thumbnail]\nenabled = true\n").unwrap_err().to_string();
+        assert!(err.contains("needs a camera"), "{err}");
+        let rendered = "[panorama_thumbnail]\nenabled = true\n[source]\nkind = \"sim\"\n[source.sim.camera_render]\nenabled = true\n";
+        assert!(AgentConfig::from_toml(rendered).is_ok());
         let r = AgentConfig::from_toml(include_str!("../config/ros2.toml")).expect("ros2.toml parses");
         let SourceConfig::Ros2 { namespace, zenoh, .. } = &r.source else { panic!("a ros2 source") };
         assert_eq!(namespace, "/bot1");

@@ -7,6 +7,9 @@
 //! - `sitetrack/{site}/robot/{robot}/status`: `RobotStatus`, at the runner's period;
 //! - `sitetrack/{site}/robot/{robot}/safety`: `SafetyState`, one per scan, express and at
 //!   a high priority (it is what a controller on the robot waits for);
+//! - `sitetrack/{site}/robot/{robot}/panorama`: `PanoramaThumbnail`, the camera's
+//!   panorama at a low rate (`[panorama_thumbnail]`, off by default), dropped rather
+//!   than queued when the network is slow;
 //! - a liveliness token `sitetrack/{site}/robot/{robot}` while the publisher lives.
 
 use std::time::Duration;
@@ -111,6 +114,50 @@ impl Publisher {
             false
         };
         tokio::time::timeout(timeout, wait).await.unwrap_or(false)
+    }
+}
+
+impl Publisher {
+    /// A sink for camera thumbnails (callable from the camera's thread): each is put on
+    /// this robot's panorama key by a task of this runtime; while one is on its way, at
+    /// most one more waits, the rest are dropped.
+    pub async fn thumbnail_sink(&self, identity: &Identity) -> Result<crate::camera::ThumbnailSink, PublishError> {
+        let publisher = self
+            .session
+            .declare_publisher(wire::keys::panorama(&identity.site, &identity.robot))
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .priority(zenoh::qos::Priority::Background)
+            .await
+            .map_err(zerr("declare panorama publisher"))?;
+        let (tx, mut rx) = tokio::sync::mpsc::channel::<crate::camera::Thumbnail>(1);
+        let (site, robot) = (identity.site.clone(), identity.robot.clone());
+        tokio::spawn(async move {
+            while let Some(t) = rx.recv().await {
+                let message = wire::PanoramaThumbnail {
+                    site_id: site.clone(),
+                    robot_id: robot.clone(),
+                    stamp_ns: t.stamp_ns,
+                    width: t.width,
+                    height: t.height,
+                    jpeg: t.jpeg,
+                    boxes: t
+                        .boxes
+                        .iter()
+                        .take(wire::MAX_THUMBNAIL_BOXES)
+                        .map(|b| {
+                            let [top, bottom] = b.rows.unwrap_or([0.0, f64::from(t.height)]);
+                            wire::ThumbnailBox { u_min: b.u_min, u_max: b.u_max, top, bottom, label: b.label, score: b.score }
+                        })
+                        .collect(),
+                };
+                if let Err(e) = publisher.put(message.encode()).await {
+                    tracing::warn!("panorama thumbnail not sent: {e}");
+                }
+            }
+        });
+        Ok(Box::new(move |t| {
+            let _ = tx.try_send(t);
+        }))
     }
 }
 

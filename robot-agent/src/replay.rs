@@ -102,7 +102,7 @@ async fn play<S: Sink>(
     mut csv: Option<&mut BufWriter<File>>,
 ) -> anyhow::Result<ReplaySummary> {
     let mut source = BagSource::new(bag, &config.ros, realtime.then_some(WallClock));
-    if let Some(stage) = robot_agent::camera::camera_stage(config).map_err(BadInput)? {
+    if let Some(stage) = robot_agent::camera::camera_stage(config, None).map_err(BadInput)? {
         source.set_camera(stage);
     }
     let mut progress = Progress::new(bag.total_bytes());

@@ -402,13 +402,23 @@ async fn run_with(
     let period = config.agent.status_period();
     match &config.source {
         SourceConfig::Sim { sim, realtime } => {
-            let mut runner = Runner::new(pipeline, publisher, clock, identity, run_id, period);
             let mut source = SimSource::new(sim, &config.pipeline.camera, start_ns, realtime.then_some(clock));
+            if config.panorama_thumbnail.enabled && sim.camera_render.enabled {
+                let sink = publisher.thumbnail_sink(&identity).await?;
+                source = source.with_thumbnails(crate::camera::ThumbnailTap::new(config.panorama_thumbnail.clone(), sink));
+            }
+            let mut runner = Runner::new(pipeline, publisher, clock, identity, run_id, period);
             drive(&mut runner, &mut source, stop, |_| {}).await;
             Ok(runner.finish().await?)
         }
         SourceConfig::Ros2 { namespace, zenoh, queue_messages } => {
-            let camera = crate::camera::camera_stage(config).map_err(|message| PublishError { context: "camera path", message })?;
+            let thumbnails = if config.panorama_thumbnail.enabled {
+                Some(crate::camera::ThumbnailTap::new(config.panorama_thumbnail.clone(), publisher.thumbnail_sink(&identity).await?))
+            } else {
+                None
+            };
+            let camera =
+                crate::camera::camera_stage(config, thumbnails).map_err(|message| PublishError { context: "camera path", message })?;
             let mut source = LiveRosSource::open(&config.ros, namespace, zenoh, *queue_messages, camera).await?;
             let summary = if config.ros.publish_outputs {
                 let height = config.pipeline.fusion.person_height_m;

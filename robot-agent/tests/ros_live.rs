@@ -239,11 +239,15 @@ async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
 }
 
 /// The fisheye of the live image test: 320 x 320, equidistant, f = 70 px, no distortion.
+#[cfg(feature = "onnx")]
 const FISHEYE: u32 = 320;
+#[cfg(feature = "onnx")]
 const FISHEYE_F: f64 = 70.0;
+#[cfg(feature = "onnx")]
 const FISHEYE_C: f64 = 159.5;
 
 /// Each fisheye pixel's panorama column and row.
+#[cfg(feature = "onnx")]
 fn fisheye_to_panorama(p: &sitetrack_perception::Panorama) -> Vec<(f64, f64)> {
     (0..FISHEYE * FISHEYE)
         .map(|i| {
@@ -254,6 +258,7 @@ fn fisheye_to_panorama(p: &sitetrack_perception::Panorama) -> Vec<(f64, f64)> {
 }
 
 /// A bgr8 fisheye image of grey with each person box painted red.
+#[cfg(feature = "onnx")]
 fn paint(boxes: &[sitetrack_perception::BoundingBox], map: &[(f64, f64)], width: f64) -> Vec<u8> {
     let mut img = vec![100u8; map.len() * 3];
     for b in boxes.iter().filter(|b| b.label == sitetrack_perception::Label::Person) {
@@ -267,6 +272,7 @@ fn paint(boxes: &[sitetrack_perception::BoundingBox], map: &[(f64, f64)], width:
     img
 }
 
+#[cfg(feature = "onnx")]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn live_fisheye_images_go_through_the_detector_thread_and_label_the_tracks() {
     let dir = tempfile::tempdir().unwrap();
@@ -285,6 +291,7 @@ async fn live_fisheye_images_go_through_the_detector_thread_and_label_the_tracks
     let (bridge, bridge_endpoint) = common::listener().await;
     let (site, site_endpoint) = common::listener().await;
     let frames_sub = site.declare_subscriber(wire::keys::all_tracks(&wire::Id::parse("demo").unwrap())).await.unwrap();
+    let thumbs_sub = site.declare_subscriber(wire::keys::all_panoramas(&wire::Id::parse("demo").unwrap())).await.unwrap();
     let mut config = AgentConfig {
         source: SourceConfig::Ros2 {
             namespace: "/bot1".into(),
@@ -296,6 +303,7 @@ async fn live_fisheye_images_go_through_the_detector_thread_and_label_the_tracks
     };
     config.ros.image_topic = "/fisheye/image_raw".into();
     config.ros.publish_outputs = false;
+    config.panorama_thumbnail = robot_agent::camera::ThumbnailConfig { enabled: true, period_ms: 1000, ..Default::default() };
     config.pipeline.camera.camera_info = Some(info);
     config.detector = robot_agent::camera::DetectorConfig {
         model: Some(model),
@@ -356,4 +364,17 @@ async fn live_fisheye_images_go_through_the_detector_thread_and_label_the_tracks
     let person_rows: usize = got.values().map(|t| t.iter().filter(|t| t.label == wire::Label::Person).count()).sum();
     assert!(person_rows > 0, "the painted workers are found by the detector and label the tracks");
     assert!(summary.source_dropped >= 1, "the image of the wrong size is counted: {summary:?}");
+
+    // Thumbnails of the panorama, one a second of image stamps at most, with the boxes.
+    let mut thumbs = Vec::new();
+    while let Ok(Some(s)) = thumbs_sub.try_recv() {
+        thumbs.push(wire::PanoramaThumbnail::decode(&s.payload().to_bytes()).unwrap());
+    }
+    assert!((4..=9).contains(&thumbs.len()), "{} thumbnails for 8 s of images", thumbs.len());
+    assert!(thumbs.windows(2).all(|w| w[1].stamp_ns - w[0].stamp_ns >= 1_000_000_000));
+    let t = &thumbs[0];
+    assert_eq!((t.robot_id.as_str(), t.width, t.height), ("robot-1", 480, 160));
+    let jpeg = image::load_from_memory(&t.jpeg).unwrap();
+    assert_eq!((jpeg.width(), jpeg.height()), (480, 160));
+    assert!(thumbs.iter().any(|t| t.boxes.iter().any(|b| b.label == wire::Label::Person && b.u_max <= 600.0 && b.bottom <= 160.5)));
 }

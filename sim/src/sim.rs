@@ -458,6 +458,9 @@ pub struct SimFrame {
     pub workers: Vec<WorkerTruth>,
     /// The machines' true footprints.
     pub machines: Vec<MachineTruth>,
+    /// The rendered camera's panorama (packed RGB, the panorama's size), with
+    /// `[camera_render]` only.
+    pub panorama: Option<Vec<u8>>,
 }
 
 impl SimFrame {
@@ -977,6 +980,7 @@ impl Simulator {
             boxes.push(box_at(&self.panorama, center, half, rows, rng.random_range(0.5..0.95)));
             box_sources.push(BoxSource::Worker(id));
         }
+        let mut rendered_panorama = None;
         if let Some(r) = &self.render {
             let image = self.render(&r.rays, &map_from_camera, &bodies);
             let mut pano = vec![0u8; r.remap.width * r.remap.height * 3];
@@ -985,6 +989,7 @@ impl Simulator {
                     boxes.push(b);
                     box_sources.push(BoxSource::Rendered);
                 }
+                rendered_panorama = Some(pano);
             }
         }
         if let Some(r) = &mut self.render {
@@ -1054,6 +1059,7 @@ impl Simulator {
             box_sources,
             workers,
             machines: machine_truths,
+            panorama: rendered_panorama,
         }
     }
 }

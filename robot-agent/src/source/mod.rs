@@ -39,9 +39,29 @@ pub struct SimSource<C> {
     period: Duration,
     clock: Option<C>,
     dropped: u64,
+    /// Thumbnails of the rendered camera's panoramas (`[camera_render]`).
+    thumbnails: Option<crate::camera::ThumbnailTap>,
+    #[cfg_attr(not(feature = "camera"), allow(dead_code))] // no thumbnails without the camera
+    panorama_size: (usize, usize),
 }
 
 impl<C: Clock> SimSource<C> {
+    /// Sends thumbnails of the rendered camera's panoramas to `tap` (the simulator must
+    /// render: `[camera_render] enabled`).
+    pub fn with_thumbnails(mut self, tap: crate::camera::ThumbnailTap) -> Self {
+        self.thumbnails = Some(tap);
+        self
+    }
+
+    /// A frame leaving the source: its thumbnail is offered, its ground truth dropped.
+    fn emit(&mut self, frame: SimFrame) -> Paired {
+        #[cfg(feature = "camera")]
+        if let (Some(tap), Some(pano)) = (&mut self.thumbnails, &frame.panorama) {
+            tap.offer(frame.stamp_ns, pano, self.panorama_size.0, self.panorama_size.1, &frame.boxes);
+        }
+        frame.into_paired()
+    }
+
     /// Frames of `sim` restamped to start at `start_ns`; with a clock, the frames already
     /// due at more than one period are skipped now, without being processed.
     pub fn new(sim: &SimConfig, camera: &CameraConfig, start_ns: i64, clock: Option<C>) -> Self {
@@ -56,7 +76,8 @@ impl<C: Clock> SimSource<C> {
             }
             tracing::info!(frames = total, skipped = skip, "simulated source");
         }
-        Self { frames, pending: None, offset_ns: start_ns - sim.start_stamp_ns, period, clock, dropped: 0 }
+        let panorama_size = (camera.panorama_width_px.round().max(1.0) as usize, camera.panorama_height_px.round().max(1.0) as usize);
+        Self { frames, pending: None, offset_ns: start_ns - sim.start_stamp_ns, period, clock, dropped: 0, thumbnails: None, panorama_size }
     }
 }
 
@@ -79,11 +100,11 @@ impl<C: Clock> Source for SimSource<C> {
                 }
                 Some(Pace::Wait(w)) => {
                     tokio::time::sleep(w).await;
-                    return self.pending.take().map(SimFrame::into_paired);
+                    return self.pending.take().map(|f| self.emit(f));
                 }
                 None => {
                     tokio::task::yield_now().await;
-                    return self.pending.take().map(SimFrame::into_paired);
+                    return self.pending.take().map(|f| self.emit(f));
                 }
             }
         }
