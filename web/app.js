@@ -5,7 +5,8 @@
 //
 // Modules: state (what is shown), api (REST calls), stream (SSE), view (site <-> pixels,
 // pan and zoom), draw (the map), panels (DOM tables), history (time bar, heatmap),
-// export (CSV), zones (draw, list, edit), align (a robot's map frame). This file wires them and runs the animation frame.
+// export (CSV), zones (draw, list, edit), align (a robot's map frame), camera (a robot's
+// panorama thumbnail). This file wires them and runs the animation frame.
 
 import { state, $, nowNs, rfc3339, shownRobots } from "./js/state.js";
 import * as api from "./js/api.js";
@@ -18,6 +19,7 @@ import { bindExport } from "./js/export.js";
 import { bindAlign } from "./js/align.js";
 import { bindZones } from "./js/zones.js";
 import { bindAlertActions } from "./js/panels.js";
+import { bindCamera } from "./js/camera.js";
 
 window.sitetrack = state; // for tests and debugging
 state.toScreen = toScreen;
@@ -83,6 +85,7 @@ async function start() {
   bindAlign();
   bindZones();
   bindAlertActions();
+  bindCamera();
   measure();
   connect();
   loadRecentAlerts();

@@ -68,6 +68,9 @@ pub struct DemoOptions {
     /// What the robots see (`--scene`: a named scene of `sim/scenes/` or a scene file;
     /// its structure must be the corridor's, which the robots' walks and grids assume).
     pub scene: SceneSpec,
+    /// The robots render their fisheye cameras, take their boxes from it and send
+    /// panorama thumbnails for the dashboard's robot panel (`--rendered-camera`).
+    pub rendered_camera: bool,
 }
 
 impl Default for DemoOptions {
@@ -82,6 +85,7 @@ impl Default for DemoOptions {
             seed: 7,
             duration_secs: 3600.0,
             scene: SceneSpec::default(),
+            rendered_camera: false,
         }
     }
 }
@@ -189,6 +193,7 @@ pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
                 robot_seed,
                 scene_from_map,
                 scene: o.scene.clone(),
+                camera_render: sitetrack_sim::RenderConfig { enabled: o.rendered_camera, ..Default::default() },
                 ..SimConfig::default()
             }),
             realtime: true,
@@ -201,6 +206,7 @@ pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
         ros: Default::default(),
         pipeline,
         detector: Default::default(),
+        panorama_thumbnail: robot_agent::camera::ThumbnailConfig { enabled: o.rendered_camera, ..Default::default() },
     }
 }
 

@@ -75,6 +75,10 @@ enum Command {
         /// of sim/scenes/) or a scene file of the corridor's structure.
         #[arg(long, default_value = "corridor")]
         scene: String,
+        /// The robots render their fisheye cameras and take their boxes from it, and send
+        /// panorama thumbnails, shown in the dashboard's robot panel.
+        #[arg(long)]
+        rendered_camera: bool,
     },
     /// The site's fusion against ground truth: N simulated robots offline through the
     /// server's ingest and fusion, scored in the site frame beside each robot alone.
@@ -422,7 +426,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         #[cfg(feature = "demo")]
         Command::Eval(args) => site_eval(&args),
         #[cfg(feature = "demo")]
-        Command::Demo { robots, listen, zenoh, data_dir, scene } => {
+        Command::Demo { robots, listen, zenoh, data_dir, scene, rendered_camera } => {
             if listen.parse::<std::net::SocketAddr>().is_err() {
                 return Err(BadInput(format!("--listen {listen:?} is not an address such as 127.0.0.1:8080")).into());
             }
@@ -433,6 +437,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 zenoh_endpoint: zenoh,
                 data_dir,
                 scene,
+                rendered_camera,
                 ..DemoOptions::default()
             };
             runtime.block_on(async {

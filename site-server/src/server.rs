@@ -199,6 +199,7 @@ impl Server {
         let session = zenoh::open(zenoh_config(&config)?).await.map_err(|e| anyhow::anyhow!("zenoh session: {e}"))?;
         health.watch_session(session.clone());
         let (to_ingest, mut inputs) = mpsc::channel::<Input>(config.ingest.queue_frames);
+        let panoramas = Arc::new(api::Panoramas::default());
         let push = {
             let metrics = metrics.clone();
             move |tx: &mpsc::Sender<Input>, input: Input| {
@@ -273,6 +274,16 @@ impl Server {
                 .background()
                 .await
                 .map_err(|e| anyhow::anyhow!("safety subscriber: {e}"))?;
+            // Camera thumbnails: kept in memory for the robot panel, never stored.
+            let (panoramas, own_site) = (panoramas.clone(), site.clone());
+            session
+                .declare_subscriber(keys::all_panoramas(&site))
+                .callback(move |s| {
+                    panoramas.accept(&own_site, s.key_expr().as_str(), &s.payload().to_bytes());
+                })
+                .background()
+                .await
+                .map_err(|e| anyhow::anyhow!("panorama subscriber: {e}"))?;
             let tx = to_ingest.clone();
             session
                 .liveliness()
@@ -394,6 +405,7 @@ impl Server {
             control: Some(control_tx),
             zone_changes: Arc::default(),
             webhooks,
+            panoramas: panoramas.clone(),
         };
         let http = {
             let app = api::with_fallback(api::routes(state.clone()).merge(extra), state);

@@ -75,6 +75,7 @@ fn state(dir: &std::path::Path) -> AppState {
         control: None,
         zone_changes: Arc::default(),
         webhooks: None,
+        panoramas: Arc::default(),
     }
 }
 
@@ -185,6 +186,7 @@ async fn live_trajectory_health_and_openapi() {
         "/api/v1/tracks/live",
         "/api/v1/tracks",
         "/api/v1/tracks/{id}",
+        "/api/v1/robots/{id}/panorama",
         "/api/v1/stream",
     ] {
         assert!(doc["paths"][path]["get"].is_object(), "{path} missing from the OpenAPI document");
@@ -193,6 +195,40 @@ async fn live_trajectory_health_and_openapi() {
         doc["paths"]["/api/v1/tracks"]["get"]["parameters"].as_array().unwrap().iter().map(|p| p["name"].as_str().unwrap()).collect();
     assert_eq!(params, ["from", "to", "robot", "label", "limit", "cursor", "site"]);
     assert!(doc["components"]["schemas"]["ProblemBody"].is_object());
+}
+
+#[tokio::test]
+async fn a_robots_latest_camera_thumbnail_is_served_and_bad_ones_are_refused() {
+    use sitetrack_proto::{PanoramaThumbnail, ThumbnailBox, keys};
+    let dir = tempfile::tempdir().unwrap();
+    let s = state(dir.path());
+    let (demo, robot) = (Id::parse("demo").unwrap(), Id::parse("robot-1").unwrap());
+    let (status, ct, _) = call(&s, "/api/v1/robots/robot-1/panorama").await;
+    assert_eq!((status, ct.as_str()), (StatusCode::NOT_FOUND, "application/problem+json"), "none sent yet");
+    let thumb = |stamp_ns: i64, robot_id: &Id| PanoramaThumbnail {
+        site_id: demo.clone(),
+        robot_id: robot_id.clone(),
+        stamp_ns,
+        width: 480,
+        height: 160,
+        jpeg: vec![0xff, 0xd8, 0xff, 0xd9],
+        boxes: vec![ThumbnailBox { u_min: 100.0, u_max: 120.0, top: 30.0, bottom: 120.0, label: Label::Person, score: 0.9 }],
+    };
+    let key = keys::panorama(&demo, &robot);
+    assert!(s.panoramas.accept(&demo, &key, &thumb(T0, &robot).encode()));
+    assert!(!s.panoramas.accept(&demo, &key, &thumb(T0 - 1, &robot).encode()), "an older one does not replace it");
+    let other = Id::parse("robot-2").unwrap();
+    assert!(!s.panoramas.accept(&demo, &key, &thumb(T0, &other).encode()), "a key naming another robot");
+    assert!(!s.panoramas.accept(&demo, &keys::panorama(&Id::parse("north").unwrap(), &robot), &thumb(T0, &robot).encode()));
+    assert!(!s.panoramas.accept(&demo, &key, b"\x08\x01garbage"));
+    assert_eq!(s.panoramas.rejected.load(std::sync::atomic::Ordering::Relaxed), 4);
+    let (status, _, p) = call(&s, "/api/v1/robots/robot-1/panorama").await;
+    assert_eq!(status, StatusCode::OK);
+    assert_eq!((p["robot_id"].as_str(), p["width"].as_u64(), p["stamp_ns"].as_i64()), (Some("robot-1"), Some(480), Some(T0)));
+    assert_eq!(p["jpeg_base64"], "/9j/2Q==");
+    assert_eq!(p["boxes"][0]["label"], "person");
+    let (status, _, _) = call(&s, "/api/v1/robots/Robot%201/panorama").await;
+    assert_eq!(status, StatusCode::BAD_REQUEST);
 }
 
 #[tokio::test]

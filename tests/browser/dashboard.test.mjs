@@ -59,10 +59,10 @@ function planPng(w, h) {
   return Buffer.concat([Buffer.from([0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a]), chunk("IHDR", ihdr), chunk("IDAT", deflateSync(rows)), chunk("IEND", Buffer.alloc(0))]);
 }
 
-async function startDemo(robots) {
+async function startDemo(robots, extra = []) {
   const http = await freePort(), zenoh = await freePort();
   const dataDir = mkdtempSync(join(tmpdir(), "sitetrack-browser-"));
-  const child = spawn(bin, ["demo", "--robots", String(robots), "--listen", `127.0.0.1:${http}`, "--zenoh", `tls/127.0.0.1:${zenoh}`, "--data-dir", dataDir], {
+  const child = spawn(bin, ["demo", "--robots", String(robots), "--listen", `127.0.0.1:${http}`, "--zenoh", `tls/127.0.0.1:${zenoh}`, "--data-dir", dataDir, ...extra], {
     stdio: ["ignore", "pipe", "pipe"],
     env: { ...process.env, RUST_LOG: "warn" },
   });
@@ -386,6 +386,37 @@ if (!failed) {
     console.error("metrics:", metrics.split("\n").filter((l) => !l.startsWith("#") && !l.includes('robot="robot-')).join("\n"));
   } finally {
     await stopDemo(big);
+  }
+}
+if (!failed) {
+  // The robot panel's camera: a robot rendering its fisheye sends panorama thumbnails;
+  // the dashboard shows the chosen robot's with the detector's boxes.
+  const cam = await startDemo(1, ["--rendered-camera"]);
+  try {
+    const page = await browser.newPage({ viewport: { width: 1400, height: 950 } });
+    await page.addInitScript((t) => sessionStorage.setItem("sitetrack.token", t), cam.token);
+    await page.goto(cam.base + "/");
+    await page.waitForSelector('#robots tr[data-robot="robot-1"] button.camera', { timeout: 60000 });
+    await page.click('#robots tr[data-robot="robot-1"] button.camera');
+    await page.waitForFunction(() => document.getElementById("camera-view").dataset.stamp, null, { timeout: 60000 });
+    const shown = await page.evaluate(() => {
+      const c = document.getElementById("camera-view");
+      const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+      const grey = new Set();
+      for (let i = 0; i < d.length; i += 4 * 97) grey.add(d[i] >> 4);
+      return { width: c.width, height: c.height, levels: grey.size, boxes: Number(c.dataset.boxes), caption: document.getElementById("camera-caption").textContent };
+    });
+    results.camera = shown;
+    if (shown.width !== 480 || shown.levels < 3) throw new Error(`camera view: ${JSON.stringify(shown)}`);
+    const api = await (await cam.authed("/api/v1/robots/robot-1/panorama")).json();
+    if (api.width !== 480 || !api.jpeg_base64.startsWith("/9j/")) throw new Error(`panorama API: width ${api.width}`);
+    await page.screenshot({ path: join(artifacts, "dashboard-camera.png") });
+    await page.close();
+  } catch (e) {
+    failed = e;
+    console.error(cam.log().slice(-4000));
+  } finally {
+    await stopDemo(cam);
   }
 }
 await browser.close();

@@ -56,6 +56,14 @@ export async function planImageBitmap() {
   return createImageBitmap(await res.blob());
 }
 
+/// A robot's latest camera thumbnail, or null when it sends none (404).
+export async function robotPanorama(id) {
+  const res = await authFetch(`/api/v1/robots/${encodeURIComponent(id)}/panorama`);
+  if (res.status === 404) return null;
+  if (!res.ok) throw await problem(res);
+  return res.json();
+}
+
 /// The site plan (GeoJSON in site coordinates), or null when none was set (404).
 export async function sitePlan() {
   const res = await authFetch("/api/v1/site/plan");

@@ -3,6 +3,7 @@
 
 import { state, $, ago, fmtTime } from "./state.js";
 import { startAlign } from "./align.js";
+import { showCamera } from "./camera.js";
 import * as api from "./api.js";
 
 function td(text, cls) {
@@ -52,8 +53,16 @@ export function renderRobots() {
     align.title = "move and turn the robot onto the plan (admin): sets its map frame for this run";
     align.addEventListener("click", () => startAlign(r.robot_id));
     map.append(" ", align);
+    const name = td(r.robot_id);
+    const camera = document.createElement("button");
+    camera.type = "button";
+    camera.textContent = "camera";
+    camera.className = "camera";
+    camera.title = "what the robot's camera sees (when the robot sends thumbnails)";
+    camera.addEventListener("click", () => showCamera(r.robot_id));
+    name.append(" ", camera);
     tr.append(
-      td(r.robot_id),
+      name,
       td(r.state, `state-${r.state}`),
       td(safety, s ? `safety-${s.level}` : ""),
       td(ago(r.last_seen_ns)),

@@ -36,6 +36,7 @@ web! {
     "/js/export.js" => "js/export.js", "text/javascript; charset=utf-8";
     "/js/align.js" => "js/align.js", "text/javascript; charset=utf-8";
     "/js/zones.js" => "js/zones.js", "text/javascript; charset=utf-8";
+    "/js/camera.js" => "js/camera.js", "text/javascript; charset=utf-8";
 }
 
 /// The response serving `a`.

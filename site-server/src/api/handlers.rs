@@ -9,9 +9,9 @@ use axum::response::{IntoResponse, Response};
 use sitetrack_proto::Id;
 
 use super::json::{
-    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PlanImageJson, PlanImagePointJson, PlanImageUploadJson, PoseJson, RobotJson,
-    RobotPoseJson, RobotPosesJson, RunTransformJson, SafetyReportJson, SiteJson, SitePlanJson, SiteTrackJson, TrackPageJson,
-    TrajectoryJson, TransformJson, robot_json, safety_report,
+    AlertJson, HealthJson, HeatmapJson, LiveTracksJson, PanoramaBoxJson, PanoramaJson, PlanImageJson, PlanImagePointJson,
+    PlanImageUploadJson, PoseJson, RobotJson, RobotPoseJson, RobotPosesJson, RunTransformJson, SafetyReportJson, SiteJson, SitePlanJson,
+    SiteTrackJson, TrackPageJson, TrajectoryJson, TransformJson, robot_json, safety_report,
 };
 use super::params::{
     AlertParams, ApiPath, ApiQuery, CsvParams, HeatmapParams, HistoryParams, LiveParams, PosesParams, SafetyParams, TrajectoryParams,
@@ -173,6 +173,39 @@ pub(super) async fn put_robot_transform(
         Err(e @ sitetrack_site::TransformRefusal::NoRun) => Err(Problem::new(axum::http::StatusCode::CONFLICT, e.to_string())),
         Err(e) => Err(Problem::bad_request(e.to_string())),
     }
+}
+
+#[utoipa::path(get, path = "/api/v1/robots/{id}/panorama", params(("id" = String, Path, description = "the robot")),
+    responses((status = 200, body = PanoramaJson), (status = 400, body = ProblemBody, content_type = "application/problem+json"),
+        (status = 404, body = ProblemBody, content_type = "application/problem+json")))]
+/// The robot's latest camera thumbnail (its panorama, scaled, with the detector's boxes),
+/// if it sends them (`[panorama_thumbnail]` on the robot; off by default).
+pub(super) async fn robot_panorama(State(s): State<AppState>, ApiPath(id): ApiPath<String>) -> Result<Json<PanoramaJson>, Problem> {
+    let robot = Id::parse(&id).ok_or_else(|| Problem::bad_request(format!("{id:?} is not a robot id")))?;
+    let t = s.panoramas.get(&robot).ok_or_else(|| {
+        Problem::not_found(format!("no camera thumbnail from {robot} (its [panorama_thumbnail] is off, or it has no camera)"))
+    })?;
+    use base64::Engine as _;
+    Ok(Json(PanoramaJson {
+        robot_id: t.robot_id.to_string(),
+        stamp: rfc3339(t.stamp_ns),
+        stamp_ns: t.stamp_ns,
+        width: t.width,
+        height: t.height,
+        jpeg_base64: base64::engine::general_purpose::STANDARD.encode(&t.jpeg),
+        boxes: t
+            .boxes
+            .iter()
+            .map(|b| PanoramaBoxJson {
+                u_min: b.u_min,
+                u_max: b.u_max,
+                top: b.top,
+                bottom: b.bottom,
+                label: b.label.as_str().into(),
+                score: b.score,
+            })
+            .collect(),
+    }))
 }
 
 #[utoipa::path(get, path = "/api/v1/robots/poses", params(PosesParams),

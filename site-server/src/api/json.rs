@@ -710,3 +710,39 @@ pub struct SitePlanJson {
     /// When, RFC 3339.
     pub set_at: String,
 }
+
+/// A robot's latest camera thumbnail: its panorama, scaled, with the detector's boxes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PanoramaJson {
+    /// The robot.
+    pub robot_id: String,
+    /// The image's stamp, RFC 3339...
+    pub stamp: String,
+    /// ...and in ns since the epoch.
+    pub stamp_ns: i64,
+    /// Width of the image, pixels.
+    pub width: u32,
+    /// Height of the image, pixels.
+    pub height: u32,
+    /// The JPEG, base64.
+    pub jpeg_base64: String,
+    /// The detector's boxes, in the image's pixels.
+    pub boxes: Vec<PanoramaBoxJson>,
+}
+
+/// A box on a [`PanoramaJson`] image.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PanoramaBoxJson {
+    /// Left edge, pixels.
+    pub u_min: f64,
+    /// Right edge, pixels (past the width for a box over the panorama's seam).
+    pub u_max: f64,
+    /// Top row, pixels.
+    pub top: f64,
+    /// Bottom row, pixels.
+    pub bottom: f64,
+    /// `person`, `vehicle`, `other` or `unknown`.
+    pub label: String,
+    /// The detector's score.
+    pub score: f32,
+}

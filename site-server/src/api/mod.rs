@@ -30,10 +30,10 @@ use utoipa::OpenApi;
 pub use guard::{Access, HttpLimits};
 pub use handlers::SITE_TRACK_CSV_HEADER;
 pub use json::{
-    AlertActionJson, AlertCommentJson, AlertJson, HealthJson, HeatmapJson, LiveTracksJson, MuteJson, OffsetJson, PlanImageJson,
-    PlanImagePointJson, PlanImageUploadJson, PoseJson, ProbeJson, RobotJson, RobotPoseJson, RobotPosesJson, RobotTransformJson,
-    RunTransformJson, SafetyChangeJson, SafetyJson, SafetyReportJson, SafetyRobotJson, ShiftJson, SiteJson, SitePlanJson, SiteTrackJson,
-    TrackPageJson, TrajectoryJson, TransformJson, ZoneJson, ZoneSpecJson, robot_json, safety_report,
+    AlertActionJson, AlertCommentJson, AlertJson, HealthJson, HeatmapJson, LiveTracksJson, MuteJson, OffsetJson, PanoramaBoxJson,
+    PanoramaJson, PlanImageJson, PlanImagePointJson, PlanImageUploadJson, PoseJson, ProbeJson, RobotJson, RobotPoseJson, RobotPosesJson,
+    RobotTransformJson, RunTransformJson, SafetyChangeJson, SafetyJson, SafetyReportJson, SafetyRobotJson, ShiftJson, SiteJson,
+    SitePlanJson, SiteTrackJson, TrackPageJson, TrajectoryJson, TransformJson, ZoneJson, ZoneSpecJson, robot_json, safety_report,
 };
 pub use params::rfc3339;
 pub use problem::{Problem, ProblemBody};
@@ -101,6 +101,51 @@ pub struct AppState {
     pub zone_changes: Arc<tokio::sync::Mutex<()>>,
     /// Alert events to the webhooks (none configured: None).
     pub webhooks: Option<crate::webhooks::Outbox>,
+    /// The robots' latest camera thumbnails.
+    pub panoramas: Arc<Panoramas>,
+}
+
+/// The robots' latest camera thumbnails (`sitetrack/{site}/robot/{robot}/panorama`), in
+/// memory only: a picture of the site now, not history.
+#[derive(Debug, Default)]
+pub struct Panoramas {
+    latest: std::sync::Mutex<std::collections::BTreeMap<Id, Arc<sitetrack_proto::PanoramaThumbnail>>>,
+    /// Thumbnails taken.
+    pub accepted: std::sync::atomic::AtomicU64,
+    /// Thumbnails refused: malformed, of another site, or from a key naming another robot.
+    pub rejected: std::sync::atomic::AtomicU64,
+}
+
+/// Robots whose thumbnails are kept at most (a flood of made-up robot ids stops here).
+const MAX_PANORAMA_ROBOTS: usize = 256;
+
+impl Panoramas {
+    /// Takes a thumbnail sample of `key` for `site`; returns whether it was kept.
+    pub fn accept(&self, site: &Id, key: &str, payload: &[u8]) -> bool {
+        use std::sync::atomic::Ordering::Relaxed;
+        let ok = sitetrack_proto::keys::parse(key).and_then(|(key_site, key_robot)| {
+            let t = sitetrack_proto::PanoramaThumbnail::decode(payload).ok()?;
+            (key_site == *site && t.site_id == *site && t.robot_id == key_robot).then_some(t)
+        });
+        let Some(t) = ok else {
+            self.rejected.fetch_add(1, Relaxed);
+            return false;
+        };
+        let mut latest = self.latest.lock().unwrap_or_else(|p| p.into_inner());
+        let newer = latest.get(&t.robot_id).is_none_or(|old| t.stamp_ns >= old.stamp_ns);
+        if !newer || (!latest.contains_key(&t.robot_id) && latest.len() >= MAX_PANORAMA_ROBOTS) {
+            self.rejected.fetch_add(1, Relaxed);
+            return false;
+        }
+        latest.insert(t.robot_id.clone(), Arc::new(t));
+        self.accepted.fetch_add(1, Relaxed);
+        true
+    }
+
+    /// The robot's latest thumbnail.
+    pub fn get(&self, robot: &Id) -> Option<Arc<sitetrack_proto::PanoramaThumbnail>> {
+        self.latest.lock().unwrap_or_else(|p| p.into_inner()).get(robot).cloned()
+    }
 }
 
 impl AppState {
@@ -221,6 +266,7 @@ fn api_routes() -> Routes {
         .route(Method::GET, "/api/v1/robots", Access::Needs(Scope::Read), get(handlers::robots))
         .route(Method::PUT, "/api/v1/robots/{id}/transform", Access::Needs(Scope::Admin), axum::routing::put(handlers::put_robot_transform))
         .route(Method::GET, "/api/v1/robots/poses", Access::Needs(Scope::Read), get(handlers::robot_poses))
+        .route(Method::GET, "/api/v1/robots/{id}/panorama", Access::Needs(Scope::Read), get(handlers::robot_panorama))
         .route(Method::GET, "/api/v1/site/plan", Access::Needs(Scope::Read), get(handlers::site_plan))
         .route(Method::PUT, "/api/v1/site/plan", Access::Needs(Scope::Admin), axum::routing::put(handlers::put_site_plan))
         .route(Method::GET, "/api/v1/site/plan/image", Access::Needs(Scope::Read), get(handlers::plan_image))
@@ -260,6 +306,7 @@ fn api_routes() -> Routes {
         handlers::robots,
         handlers::put_robot_transform,
         handlers::robot_poses,
+        handlers::robot_panorama,
         handlers::site_plan,
         handlers::put_site_plan,
         handlers::plan_image,
@@ -321,6 +368,8 @@ fn api_routes() -> Routes {
         RunTransformJson,
         RobotPosesJson,
         RobotPoseJson,
+        PanoramaJson,
+        PanoramaBoxJson,
         SitePlanJson,
         PlanImageJson,
         PlanImagePointJson,
