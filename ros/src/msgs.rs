@@ -571,11 +571,15 @@ impl<'a> Image<'a> {
     pub fn to_rgb8(&self, out: &mut Vec<u8>) -> Result<(), ImageError> {
         let channels = self.channels()?;
         let (w, h, step) = (self.width as usize, self.height as usize, self.step as usize);
-        let need = if h == 0 { 0 } else { (h as u64 - 1) * step as u64 + (w * channels) as u64 };
+        out.clear();
+        if w == 0 || h == 0 {
+            // No pixel (and no row loop: a zero-width image may claim 4 billion rows).
+            return Ok(());
+        }
+        let need = (h as u64 - 1) * step as u64 + (w * channels) as u64;
         if step < w * channels || need > self.data.len() as u64 {
             return Err(ImageError::Size { width: self.width, height: self.height, step: self.step, need, len: self.data.len() });
         }
-        out.clear();
         out.reserve(w * h * 3);
         for row in 0..h {
             let px = &self.data[row * step..row * step + w * channels];

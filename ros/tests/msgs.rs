@@ -237,6 +237,10 @@ fn images_round_trip_and_read_as_rgb_whatever_their_encoding() {
     assert_eq!(out, [1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4]);
     assert!(matches!(image("rgb16", &bgr).to_rgb8(&mut out), Err(ImageError::Encoding(e)) if e == "rgb16"));
     assert!(matches!(image("bgr8", &bgr[..13]).to_rgb8(&mut out), Err(ImageError::Size { need: 14, len: 13, .. })));
+    // No width and four billion rows: nothing to read, and no loop over the rows.
+    let empty = Image { width: 0, height: u32::MAX, step: 0, ..image("bgr8", &[]) };
+    empty.to_rgb8(&mut out).unwrap();
+    assert!(out.is_empty());
     let narrow = Image { step: 5, ..image("bgr8", &bgr) };
     assert!(matches!(narrow.to_rgb8(&mut out), Err(ImageError::Size { .. })), "a row step below width x channels");
 
