@@ -61,6 +61,17 @@ fn finite(field: &'static str, v: f64) -> Result<f64, WireError> {
     if v.is_finite() { Ok(v) } else { Err(WireError::NonFinite(field)) }
 }
 
+/// A wire label (unspecified reads as unknown).
+fn label(field: &'static str, raw: i32) -> Result<Label, WireError> {
+    match pb::Label::try_from(raw) {
+        Ok(pb::Label::Unspecified | pb::Label::Unknown) => Ok(Label::Unknown),
+        Ok(pb::Label::Person) => Ok(Label::Person),
+        Ok(pb::Label::Vehicle) => Ok(Label::Vehicle),
+        Ok(pb::Label::Other) => Ok(Label::Other),
+        Err(_) => Err(WireError::UnknownEnum { field, value: raw }),
+    }
+}
+
 impl From<Label> for pb::Label {
     fn from(l: Label) -> Self {
         match l {
@@ -143,13 +154,7 @@ impl TryFrom<&pb::Track> for Track {
         let p = t.position.as_ref().ok_or(WireError::MissingField("track.position"))?;
         let v = t.velocity.as_ref().ok_or(WireError::MissingField("track.velocity"))?;
         let c = t.position_covariance.as_ref().ok_or(WireError::MissingField("track.position_covariance"))?;
-        let label = match pb::Label::try_from(t.label) {
-            Ok(pb::Label::Unspecified | pb::Label::Unknown) => Label::Unknown,
-            Ok(pb::Label::Person) => Label::Person,
-            Ok(pb::Label::Vehicle) => Label::Vehicle,
-            Ok(pb::Label::Other) => Label::Other,
-            Err(_) => return Err(WireError::UnknownEnum { field: "track.label", value: t.label }),
-        };
+        let label = label("track.label", t.label)?;
         let motion_state = match pb::MotionState::try_from(t.motion_state) {
             Ok(pb::MotionState::Moving) => MotionState::Moving,
             Ok(pb::MotionState::Stationary) => MotionState::Stationary,
@@ -585,13 +590,7 @@ impl TryFrom<&pb::PanoramaThumbnail> for PanoramaThumbnail {
             .boxes
             .iter()
             .map(|b| {
-                let label = match pb::Label::try_from(b.label) {
-                    Ok(pb::Label::Unspecified | pb::Label::Unknown) => Label::Unknown,
-                    Ok(pb::Label::Person) => Label::Person,
-                    Ok(pb::Label::Vehicle) => Label::Vehicle,
-                    Ok(pb::Label::Other) => Label::Other,
-                    Err(_) => return Err(WireError::UnknownEnum { field: "panorama_box.label", value: b.label }),
-                };
+                let label = label("panorama_box.label", b.label)?;
                 if !f64::from(b.score).is_finite() {
                     return Err(WireError::NonFinite("panorama_box.score"));
                 }

@@ -112,7 +112,7 @@ impl OnnxDetector {
 
 impl crate::camera::Detector for OnnxDetector {
     fn detect(&mut self, panorama: &[u8]) -> Result<Vec<BoundingBox>, String> {
-        let decode = self.decode.clone();
-        OnnxDetector::detect(self, panorama).map(|d| d.iter().map(|d| d.to_box(&decode)).collect()).map_err(|e| e.to_string())
+        let found = OnnxDetector::detect(self, panorama).map_err(|e| e.to_string())?;
+        Ok(found.iter().map(|d| d.to_box(&self.decode)).collect())
     }
 }

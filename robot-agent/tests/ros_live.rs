@@ -74,6 +74,21 @@ async fn wait_matching(publishers: &[&zenoh::pubsub::Publisher<'_>]) {
     }
 }
 
+/// The tracks of up to `n` TrackFrames by stamp, waiting (bounded) for them.
+async fn track_frames(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    n: usize,
+) -> std::collections::BTreeMap<i64, Vec<wire::Track>> {
+    let mut got = std::collections::BTreeMap::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while got.len() < n {
+        let Ok(Ok(sample)) = tokio::time::timeout_at(deadline, sub.recv_async()).await else { break };
+        let f = wire::TrackFrame::decode(&sample.payload().to_bytes()).unwrap();
+        got.insert(f.stamp_ns, f.tracks);
+    }
+    got
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
     let (bridge, bridge_endpoint) = common::listener().await;
@@ -147,13 +162,7 @@ async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
         tokio::time::sleep(Duration::from_millis(3)).await;
     }
 
-    let mut got = std::collections::BTreeMap::new();
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
-    while got.len() < sim.len() {
-        let Ok(Ok(sample)) = tokio::time::timeout_at(deadline, frames_sub.recv_async()).await else { break };
-        let f = wire::TrackFrame::decode(&sample.payload().to_bytes()).unwrap();
-        got.insert(f.stamp_ns, f.tracks);
-    }
+    let got = track_frames(&frames_sub, sim.len()).await;
     let _ = stop_tx.send(());
     let summary = agent.await.unwrap().unwrap();
     assert_eq!(got.len(), sim.len(), "every scan published ({summary:?})");
@@ -350,13 +359,7 @@ async fn live_fisheye_images_go_through_the_detector_thread_and_label_the_tracks
         tokio::time::sleep(Duration::from_millis(40)).await;
     }
 
-    let mut got = std::collections::BTreeMap::new();
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
-    while got.len() < sim.len() {
-        let Ok(Ok(sample)) = tokio::time::timeout_at(deadline, frames_sub.recv_async()).await else { break };
-        let f = wire::TrackFrame::decode(&sample.payload().to_bytes()).unwrap();
-        got.insert(f.stamp_ns, f.tracks);
-    }
+    let got = track_frames(&frames_sub, sim.len()).await;
     let _ = stop_tx.send(());
     let summary = agent.await.unwrap().unwrap();
     // LiDAR tracking never waits on the camera: every scan is published.

@@ -15,6 +15,17 @@ function td(text, cls) {
 
 const byName = new Intl.Collator(undefined, { numeric: true });
 
+/// A button of class `text` labelled `text`.
+function button(text, title, onClick) {
+  const b = document.createElement("button");
+  b.type = "button";
+  b.textContent = text;
+  b.className = text;
+  b.title = title;
+  b.addEventListener("click", onClick);
+  return b;
+}
+
 export function select(id) {
   state.selected = id;
   renderDetails();
@@ -46,21 +57,9 @@ export function renderRobots() {
     const frame = (t ? (t.run_id != null ? "run" : "config") : "–") +
       (o && o.observable ? ` · offset ${Math.hypot(...o.shift_m).toFixed(2)} m ${o.heading_deg.toFixed(1)}°` : o ? " · learning" : "");
     const map = td(frame, "map-frame");
-    const align = document.createElement("button");
-    align.type = "button";
-    align.textContent = "align";
-    align.className = "align";
-    align.title = "move and turn the robot onto the plan (admin): sets its map frame for this run";
-    align.addEventListener("click", () => startAlign(r.robot_id));
-    map.append(" ", align);
+    map.append(" ", button("align", "move and turn the robot onto the plan (admin): sets its map frame for this run", () => startAlign(r.robot_id)));
     const name = td(r.robot_id);
-    const camera = document.createElement("button");
-    camera.type = "button";
-    camera.textContent = "camera";
-    camera.className = "camera";
-    camera.title = "what the robot's camera sees (when the robot sends thumbnails)";
-    camera.addEventListener("click", () => showCamera(r.robot_id));
-    name.append(" ", camera);
+    name.append(" ", button("camera", "what the robot's camera sees (when the robot sends thumbnails)", () => showCamera(r.robot_id)));
     tr.append(
       name,
       td(r.state, `state-${r.state}`),
