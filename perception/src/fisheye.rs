@@ -131,15 +131,34 @@ impl FisheyeModel {
     }
 }
 
-/// Output columns per tile of the remap: a tile of the panorama is a narrow wedge of the
-/// fisheye, so its source pixels stay in cache while the tile is made.
-const TILE_COLUMNS: usize = 32;
+/// Bits of the bilinear fractions: 1/32 of a pixel, as OpenCV's `remap` (`INTER_BITS`).
+const FRACTION_BITS: u32 = 5;
+const ONE: u32 = 1 << FRACTION_BITS;
+/// Fraction codes: `fu | fv << FRACTION_BITS`.
+const CODES: usize = 1 << (2 * FRACTION_BITS);
+
+/// The four bilinear weights of a fraction code (top-left, top-right, bottom-left,
+/// bottom-right) in 1/65536, the product of the fractions scaled to sum to 65536 (the
+/// one weight of 65536, at fractions 0, is held at 65535).
+fn weights(code: u16) -> [u16; 4] {
+    let (fu, fv) = (u32::from(code) & (ONE - 1), u32::from(code) >> FRACTION_BITS);
+    let q = |w: u32| (w << (16 - 2 * FRACTION_BITS)).min(u32::from(u16::MAX)) as u16;
+    [q((ONE - fu) * (ONE - fv)), q(fu * (ONE - fv)), q((ONE - fu) * fv), q(fu * fv)]
+}
+
+/// One channel's blend, the arithmetic of the vector path lane by lane: each tap is the
+/// byte times 256 times its weight, keeping the high 16 bits; the four are summed and
+/// rounded to the byte. Within 0.52 of exact bilinear at the code's fractions.
+#[inline(always)]
+fn blend_channel(taps: [u8; 4], w: [u16; 4]) -> u8 {
+    let tap = |t: u8, w: u16| ((u32::from(t) << 8) * u32::from(w)) >> 16;
+    let sum = tap(taps[0], w[0]) + tap(taps[1], w[1]) + tap(taps[2], w[2]) + tap(taps[3], w[3]);
+    ((sum + 128) >> 8) as u8
+}
 
 /// A precomputed fisheye-to-panorama remap: per output pixel, the top-left source
-/// pixel of its 2x2 neighbourhood and its bilinear fractions (fixed point, 1/256);
-/// output pixels whose source falls outside the image are black. The table is laid out
-/// tile by tile (all rows of [`TILE_COLUMNS`] columns, then the next columns), so that
-/// it is read in order while the source is read a wedge at a time.
+/// pixel of its 2x2 neighbourhood and its bilinear fractions (in 1/32 of a pixel);
+/// output pixels whose source falls outside the image are black.
 #[derive(Debug, Clone)]
 pub struct PanoramaRemap {
     /// Output size, pixels.
@@ -150,11 +169,15 @@ pub struct PanoramaRemap {
     pub src_width: usize,
     /// Source size, pixels.
     pub src_height: usize,
-    /// Per output pixel, in tile order: source index of the top-left neighbour
+    /// Per output pixel, row by row: source index of the top-left neighbour
     /// (`u32::MAX`: outside).
     index: Vec<u32>,
-    /// Per output pixel, in tile order: the fractions along u and v, in 1/256.
-    fractions: Vec<[u8; 2]>,
+    /// Per output pixel: its fraction code, `fu | fv << FRACTION_BITS`.
+    codes: Vec<u16>,
+    /// Per fraction code, the weights laid out for the RGB vector path: the top row's
+    /// (left x3, right x3, 0, 0) and the bottom row's.
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    rgb_weights: Box<[[safe_arch::m128i; 2]; CODES]>,
 }
 
 impl PanoramaRemap {
@@ -165,74 +188,132 @@ impl PanoramaRemap {
         let height = panorama.height_px.round().max(1.0) as usize;
         let (sw, sh) = (model.width as usize, model.height as usize);
         let mut index = Vec::with_capacity(width * height);
-        let mut fractions = Vec::with_capacity(width * height);
+        let mut codes = Vec::with_capacity(width * height);
         // Azimuth per column once (pixel i's centre at column i + 0.5), radius per row.
         let azimuths: Vec<(f64, f64)> = (0..width).map(|i| panorama.azimuth(i as f64 + 0.5).sin_cos()).collect();
-        let radii: Vec<f64> = (0..height).map(|j| model.radius(std::f64::consts::FRAC_PI_2 - panorama.elevation(j as f64))).collect();
-        for tile in azimuths.chunks(TILE_COLUMNS) {
-            for &r in &radii {
-                for &azimuth in tile {
-                    let [u, v] = model.pixel(r, azimuth);
-                    let (u0, v0) = (u.floor(), v.floor());
-                    if !(u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < sw as f64 && v0 + 1.0 < sh as f64) {
-                        index.push(u32::MAX);
-                        fractions.push([0; 2]);
-                        continue;
-                    }
-                    // A fraction that rounds to 256 is the next pixel's 0.
-                    let f = |a: f64| ((a * 256.0).round() as u16).min(255) as u8;
-                    index.push((v0 as usize * sw + u0 as usize) as u32);
-                    fractions.push([f(u - u0), f(v - v0)]);
+        for j in 0..height {
+            let r = model.radius(std::f64::consts::FRAC_PI_2 - panorama.elevation(j as f64));
+            for &azimuth in &azimuths {
+                let [u, v] = model.pixel(r, azimuth);
+                let (u0, v0) = (u.floor(), v.floor());
+                if !(u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < sw as f64 && v0 + 1.0 < sh as f64) {
+                    index.push(u32::MAX);
+                    codes.push(0);
+                    continue;
                 }
+                // A fraction that rounds to one is the next pixel's 0.
+                let f = |a: f64| ((a * f64::from(ONE)).round() as u32).min(ONE - 1) as u16;
+                index.push((v0 as usize * sw + u0 as usize) as u32);
+                codes.push(f(u - u0) | f(v - v0) << FRACTION_BITS);
             }
         }
-        Self { width, height, src_width: sw, src_height: sh, index, fractions }
+        Self {
+            width,
+            height,
+            src_width: sw,
+            src_height: sh,
+            index,
+            codes,
+            #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+            rgb_weights: Box::new(std::array::from_fn(|code| {
+                let [a, b, c, d] = weights(code as u16);
+                [[a, a, a, b, b, b, 0, 0].into(), [c, c, c, d, d, d, 0, 0].into()]
+            })),
+        }
     }
 
     /// Remaps an interleaved 8-bit image of `channels` channels (`src` is
     /// `src_width x src_height x channels`) into `out` (`width x height x channels`).
     /// Returns false, touching nothing, if a buffer has the wrong size.
+    ///
+    /// Three channels (RGB, what the camera stage feeds) take a vector path on x86-64:
+    /// SSE2, part of that target's baseline, through `safe_arch`'s safe wrappers, so no
+    /// detection at run time and no `unsafe`. Its output is bit-identical to the scalar
+    /// path, which every other case takes.
     pub fn remap(&self, src: &[u8], channels: usize, out: &mut [u8]) -> bool {
-        if channels == 0 || src.len() != self.src_width * self.src_height * channels || out.len() != self.width * self.height * channels {
+        if !self.fits(src, channels, out) {
             return false;
         }
         match channels {
-            1 => self.remap_channels(src, 1, out),
-            3 => self.remap_channels(src, 3, out),
-            4 => self.remap_channels(src, 4, out),
-            n => self.remap_channels(src, n, out),
+            1 => self.remap_scalar_n(src, 1, out),
+            #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+            3 => self.remap_rgb_sse2(src, out),
+            4 => self.remap_scalar_n(src, 4, out),
+            n => self.remap_scalar_n(src, n, out),
         }
         true
     }
 
-    /// [`Self::remap`] for `n` channels; inlined where `n` is a constant (1, 3, 4), so
-    /// those loops are specialised.
+    /// [`Self::remap`] by the scalar path for any number of channels: the reference the
+    /// vector path is tested against.
+    pub fn remap_scalar(&self, src: &[u8], channels: usize, out: &mut [u8]) -> bool {
+        if !self.fits(src, channels, out) {
+            return false;
+        }
+        self.remap_scalar_n(src, channels, out);
+        true
+    }
+
+    fn fits(&self, src: &[u8], channels: usize, out: &[u8]) -> bool {
+        channels != 0 && src.len() == self.src_width * self.src_height * channels && out.len() == self.width * self.height * channels
+    }
+
+    /// The scalar path; inlined where `n` is a constant (1, 4), so those loops are
+    /// specialised.
     #[inline(always)]
-    fn remap_channels(&self, src: &[u8], n: usize, out: &mut [u8]) {
+    fn remap_scalar_n(&self, src: &[u8], n: usize, out: &mut [u8]) {
         let row = self.src_width * n;
-        let mut at = 0;
-        for c0 in (0..self.width).step_by(TILE_COLUMNS) {
-            let cols = TILE_COLUMNS.min(self.width - c0);
-            for j in 0..self.height {
-                let dst_row = &mut out[(j * self.width + c0) * n..(j * self.width + c0 + cols) * n];
-                let (index, fractions) = (&self.index[at..at + cols], &self.fractions[at..at + cols]);
-                at += cols;
-                for ((dst, &i), &[fu, fv]) in dst_row.chunks_exact_mut(n).zip(index).zip(fractions) {
-                    let p = i as usize * n;
-                    // Outside the image (or a table that does not fit the source): black.
-                    let (Some(top), Some(bottom)) = (src.get(p..p + 2 * n), src.get(p + row..p + row + 2 * n)) else {
-                        dst.fill(0);
-                        continue;
-                    };
-                    let (fu, fv) = (u32::from(fu), u32::from(fv));
-                    let (a, b, c, d) = ((256 - fu) * (256 - fv), fu * (256 - fv), (256 - fu) * fv, fu * fv);
-                    for k in 0..n {
-                        let sum =
-                            u32::from(top[k]) * a + u32::from(top[k + n]) * b + u32::from(bottom[k]) * c + u32::from(bottom[k + n]) * d;
-                        dst[k] = ((sum + (1 << 15)) >> 16) as u8;
-                    }
-                }
+        for ((dst, &i), &code) in out.chunks_exact_mut(n).zip(&self.index).zip(&self.codes) {
+            let p = i as usize * n;
+            // Outside the image (or a table that does not fit the source): black.
+            let (Some(top), Some(bottom)) = (src.get(p..p + 2 * n), src.get(p + row..p + row + 2 * n)) else {
+                dst.fill(0);
+                continue;
+            };
+            let w = weights(code);
+            for (k, d) in dst.iter_mut().enumerate() {
+                *d = blend_channel([top[k], top[k + n], bottom[k], bottom[k + n]], w);
             }
+        }
+    }
+
+    /// The RGB path with SSE2. Per pixel, each source row's 8 bytes (two pixels and two
+    /// bytes of the next) widen to 16-bit lanes holding byte x 256; one multiply by the
+    /// row's weights (keeping the high half) and an add give the left and right sums in
+    /// lanes 0-2 and 3-5; a shift adds them, and the bytes are rounded and packed. The
+    /// output is written 4 bytes at a time, the 4th overwritten by the next pixel.
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    fn remap_rgb_sse2(&self, src: &[u8], out: &mut [u8]) {
+        use safe_arch::*;
+        let row = self.src_width * 3;
+        let zero = zeroed_m128i();
+        let half = set_splat_i16_m128i(128);
+        let table: &[[m128i; 2]; CODES] = &self.rgb_weights;
+        for ((dst, &i), &code) in out.chunks_exact_mut(3).zip(&self.index).zip(&self.codes) {
+            let p = i as usize * 3;
+            // Both rows' 8 bytes in one bounds check.
+            let Some(window) = src.get(p..p + row + 8) else {
+                // Outside the image, or its last pixels (no 8 bytes after them): the scalar
+                // blend, or black.
+                let (Some(top), Some(bottom)) = (src.get(p..p + 6), src.get(p + row..p + row + 6)) else {
+                    dst.fill(0);
+                    continue;
+                };
+                let w = weights(code);
+                for (c, d) in dst.iter_mut().enumerate() {
+                    *d = blend_channel([top[c], top[c + 3], bottom[c], bottom[c + 3]], w);
+                }
+                continue;
+            };
+            let word = |at: usize| i64::from_le_bytes(window[at..at + 8].try_into().unwrap_or([0; 8]));
+            let (top, bottom) = (word(0), word(row));
+            let [wt, wb] = table[usize::from(code) % CODES];
+            let t = unpack_low_i8_m128i(zero, set_i64_m128i_s(top));
+            let b = unpack_low_i8_m128i(zero, set_i64_m128i_s(bottom));
+            let s = add_i16_m128i(mul_u16_keep_high_m128i(t, wt), mul_u16_keep_high_m128i(b, wb));
+            let s = add_i16_m128i(s, byte_shr_imm_u128_m128i::<6>(s));
+            let bytes = pack_i16_to_u8_m128i(shr_imm_u16_m128i::<8>(add_i16_m128i(s, half)), zero);
+            dst.copy_from_slice(&get_i32_from_m128i_s(bytes).to_le_bytes()[..3]);
         }
     }
 }
@@ -289,6 +370,50 @@ mod tests {
                     let (want_c, want_r) = (p.column(az), p.row(el));
                     assert!((c + 0.5 - want_c).abs() < 1.0 && (r - want_r).abs() < 1.0, "{az} {el}: ({c}, {r}) vs ({want_c}, {want_r})");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn the_rgb_path_gives_the_scalar_paths_bytes_and_bilinear_within_half_a_grey_level() {
+        // A fisheye that fills its image, so the panorama's edge rows read its last pixels.
+        let m = FisheyeModel { width: 97, height: 61, fx: 30.0, fy: 30.0, cx: 48.0, cy: 30.0, skew: 0.0, k: [0.02, 0.0, 0.0, 0.0] };
+        let p = Panorama::from_config(&CameraConfig {
+            panorama_width_px: 400.0,
+            panorama_height_px: 90.0,
+            elevation_min_rad: -0.6,
+            ..CameraConfig::default()
+        });
+        let remap = PanoramaRemap::new(&m, &p);
+        let mut state = 0x9e37_79b9_u32;
+        let mut src: Vec<u8> = (0..97 * 61 * 3)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 17;
+                state ^= state << 5;
+                (state >> 24) as u8
+            })
+            .collect();
+        // Saturated patches, where a rounding that overflows would show.
+        src[..600].fill(255);
+        src[9000..9600].fill(0);
+        let (mut fast, mut slow) = (vec![1u8; 400 * 90 * 3], vec![2u8; 400 * 90 * 3]);
+        assert!(remap.remap(&src, 3, &mut fast) && remap.remap_scalar(&src, 3, &mut slow));
+        assert_eq!(fast, slow);
+        assert!(remap.index.contains(&(97 * 61 - 97 - 2)), "the last source pixel is read");
+        assert!(remap.index.contains(&u32::MAX), "some of the panorama is outside the image");
+        // Against bilinear in floating point at the table's fractions.
+        for (k, (&i, &code)) in remap.index.iter().zip(&remap.codes).enumerate() {
+            let px = &fast[k * 3..][..3];
+            if i == u32::MAX {
+                assert_eq!(px, [0, 0, 0]);
+                continue;
+            }
+            let (fu, fv) = (f64::from(code & 31) / 32.0, f64::from(code >> 5) / 32.0);
+            for (c, &got) in px.iter().enumerate() {
+                let s = |d: usize| f64::from(src[(i as usize + d) * 3 + c]);
+                let want = (1.0 - fv) * ((1.0 - fu) * s(0) + fu * s(1)) + fv * ((1.0 - fu) * s(97) + fu * s(98));
+                assert!((f64::from(got) - want).abs() <= 0.52, "{got} vs {want}");
             }
         }
     }
