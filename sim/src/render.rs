@@ -6,7 +6,9 @@
 //! only the panorama's colours: vest-coloured blobs of a standing person's shape, grown
 //! to the helmet above and the trousers below. It misses a blob at the simulated
 //! detector's `miss_probability`, adds its clutter, and is fooled by the poster as a real
-//! detector is; a worker bent over at his wall shows too little vest to be found.
+//! detector is, at the simulated detector's `poster_probability`: the printed vest is a
+//! duller orange, which it tells by colour; a worker bent over at his wall shows too
+//! little vest to be found.
 
 use serde::{Deserialize, Serialize};
 use sitetrack_perception::{BoundingBox, FisheyeModel, Label};
@@ -101,6 +103,8 @@ pub(crate) mod colour {
     pub const MACHINE: [u8; 3] = [230, 200, 30];
     pub const TROUSERS: [u8; 3] = [35, 45, 110];
     pub const VEST: [u8; 3] = [250, 130, 20];
+    /// The poster's vest: printed ink, a duller orange (still vest-coloured).
+    pub const PRINTED_VEST: [u8; 3] = [232, 150, 70];
     pub const HELMET: [u8; 3] = [245, 245, 245];
 }
 
@@ -122,11 +126,15 @@ pub(crate) fn poster_colour(z: f64, centre_z: f64) -> [u8; 3] {
     if from_top < 0.12 {
         colour::HELMET
     } else if from_top < 0.45 {
-        colour::VEST
+        colour::PRINTED_VEST
     } else {
         colour::TROUSERS
     }
 }
+
+/// Mean blue of a blob's vest pixels above which it looks printed (between the vest's
+/// 20 and the ink's 70).
+const PRINTED_MEAN_BLUE: f64 = 45.0;
 
 fn is_vest(p: &[u8]) -> bool {
     p[0] >= 200 && (80..=180).contains(&p[1]) && p[2] <= 90
@@ -149,6 +157,17 @@ struct Blob {
     v_min: usize,
     v_max: usize,
     area: usize,
+    /// Sum of the blue channel over the blob's pixels.
+    blue: u64,
+}
+
+/// A person box the stand-in detector found, and whether its vest looks printed (duller
+/// than cloth: a real detector scores a picture of a person lower, so the simulator keeps
+/// such boxes at the simulated detector's `poster_probability`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FoundBox {
+    pub bbox: BoundingBox,
+    pub printed: bool,
 }
 
 /// Union-find over runs.
@@ -164,24 +183,25 @@ fn find(parent: &mut [usize], mut i: usize) -> usize {
 /// `width x height`: vest blobs (4-connected, across the seam) of at least `min_blob_px`
 /// pixels and `min_aspect` height over width, their rows grown up through the helmet and
 /// down through the trousers in the blob's middle column. Best (largest) first.
-pub fn blob_boxes(rgb: &[u8], width: usize, height: usize, config: &RenderConfig) -> Vec<BoundingBox> {
+pub fn blob_boxes(rgb: &[u8], width: usize, height: usize, config: &RenderConfig) -> Vec<FoundBox> {
     if width == 0 || rgb.len() != width * height * 3 {
         return Vec::new();
     }
     let px = |u: usize, v: usize| &rgb[(v * width + u) * 3..(v * width + u) * 3 + 3];
-    // Runs of vest pixels per row: (row, first column, last column).
-    let mut runs: Vec<(usize, usize, usize)> = Vec::new();
+    // Runs of vest pixels per row: (row, first column, last column, sum of blue).
+    let mut runs: Vec<(usize, usize, usize, u64)> = Vec::new();
     let mut row_start = Vec::with_capacity(height + 1);
     for v in 0..height {
         row_start.push(runs.len());
         let mut u = 0;
         while u < width {
             if is_vest(px(u, v)) {
-                let start = u;
+                let (start, mut blue) = (u, 0);
                 while u < width && is_vest(px(u, v)) {
+                    blue += u64::from(px(u, v)[2]);
                     u += 1;
                 }
-                runs.push((v, start, u - 1));
+                runs.push((v, start, u - 1, blue));
             } else {
                 u += 1;
             }
@@ -220,16 +240,17 @@ pub fn blob_boxes(rgb: &[u8], width: usize, height: usize, config: &RenderConfig
     // Per blob: rows, area, and columns on the circle (runs that touch column 0 of a
     // blob that also reaches the right edge are counted one turn on).
     let mut blobs: std::collections::BTreeMap<usize, (Blob, bool, bool)> = std::collections::BTreeMap::new();
-    for (i, &(v, a, b)) in runs.iter().enumerate() {
+    for (i, &(v, a, b, blue)) in runs.iter().enumerate() {
         let root = find(&mut parent, i);
-        let e = blobs.entry(root).or_insert((Blob { u_min: usize::MAX, u_max: 0, v_min: v, v_max: v, area: 0 }, false, false));
+        let e = blobs.entry(root).or_insert((Blob { u_min: usize::MAX, u_max: 0, v_min: v, v_max: v, area: 0, blue: 0 }, false, false));
         e.0.v_min = e.0.v_min.min(v);
         e.0.v_max = e.0.v_max.max(v);
         e.0.area += b - a + 1;
+        e.0.blue += blue;
         e.1 |= a == 0;
         e.2 |= b == width - 1;
     }
-    for (i, &(_, a, b)) in runs.iter().enumerate() {
+    for (i, &(_, a, b, _)) in runs.iter().enumerate() {
         let root = find(&mut parent, i);
         let Some((blob, left, right)) = blobs.get_mut(&root) else { continue };
         // A blob over the seam: its left part is moved one turn right.
@@ -237,7 +258,7 @@ pub fn blob_boxes(rgb: &[u8], width: usize, height: usize, config: &RenderConfig
         blob.u_min = blob.u_min.min(a + shift);
         blob.u_max = blob.u_max.max(b + shift);
     }
-    let mut out: Vec<(usize, BoundingBox)> = Vec::new();
+    let mut out: Vec<(usize, FoundBox)> = Vec::new();
     for (blob, _, _) in blobs.values() {
         let (w, h) = (blob.u_max - blob.u_min + 1, blob.v_max - blob.v_min + 1);
         if blob.area < config.min_blob_px || (h as f64) < config.min_aspect * w as f64 {
@@ -253,18 +274,16 @@ pub fn blob_boxes(rgb: &[u8], width: usize, height: usize, config: &RenderConfig
             bottom += 1;
         }
         let score = 0.5 + 0.45 * (blob.area as f64 / 1500.0).min(1.0);
-        out.push((
-            blob.area,
-            BoundingBox {
-                u_min: blob.u_min as f64,
-                u_max: blob.u_max as f64 + 1.0,
-                label: Label::Person,
-                score: score as f32,
-                rows: Some([top as f64, bottom as f64 + 1.0]),
-            },
-        ));
+        let bbox = BoundingBox {
+            u_min: blob.u_min as f64,
+            u_max: blob.u_max as f64 + 1.0,
+            label: Label::Person,
+            score: score as f32,
+            rows: Some([top as f64, bottom as f64 + 1.0]),
+        };
+        out.push((blob.area, FoundBox { bbox, printed: blob.blue as f64 > PRINTED_MEAN_BLUE * blob.area as f64 }));
     }
-    out.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.u_min.total_cmp(&b.1.u_min)));
+    out.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.bbox.u_min.total_cmp(&b.1.bbox.u_min)));
     out.into_iter().map(|(_, b)| b).collect()
 }
 
@@ -296,8 +315,11 @@ mod tests {
         paint(&mut img, w, 100..130, 60..64, colour::VEST);
         // A speck.
         paint(&mut img, w, 150..152, 50..52, colour::VEST);
-        let boxes = blob_boxes(&img, w, h, &RenderConfig::default());
-        assert_eq!(boxes.len(), 2, "{boxes:?}");
+        // A printed worker (the poster's duller vest).
+        paint(&mut img, w, 170..176, 20..40, colour::PRINTED_VEST);
+        let found = blob_boxes(&img, w, h, &RenderConfig::default());
+        assert_eq!(found.iter().map(|f| f.printed).collect::<Vec<_>>(), [false, false, true], "{found:?}");
+        let boxes: Vec<BoundingBox> = found.iter().map(|f| f.bbox).collect();
         let b = boxes[0];
         assert_eq!((b.u_min, b.u_max, b.rows), (50.0, 60.0, Some([10.0, 70.0])));
         let s = boxes[1];

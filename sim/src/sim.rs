@@ -981,21 +981,26 @@ impl Simulator {
             box_sources.push(BoxSource::Worker(id));
         }
         let mut rendered_panorama = None;
+        let mut found = Vec::new();
         if let Some(r) = &self.render {
             let image = self.render(&r.rays, &map_from_camera, &bodies);
             let mut pano = vec![0u8; r.remap.width * r.remap.height * 3];
             if r.remap.remap(&image, 3, &mut pano) {
-                for b in blob_boxes(&pano, r.remap.width, r.remap.height, &self.config.camera_render) {
-                    boxes.push(b);
-                    box_sources.push(BoxSource::Rendered);
-                }
+                found = blob_boxes(&pano, r.remap.width, r.remap.height, &self.config.camera_render);
                 rendered_panorama = Some(pano);
             }
         }
         if let Some(r) = &mut self.render {
-            // The stand-in misses as the simulated detector does.
-            let miss = det.miss_probability.clamp(0.0, 1.0);
-            (boxes, box_sources) = boxes.drain(..).zip(box_sources.drain(..)).filter(|_| !r.rng.random_bool(miss)).unzip();
+            // The stand-in misses as the simulated detector does: a cloth vest at
+            // `miss_probability`, the printed one kept at `poster_probability`; the
+            // simulated clutter is kept as in the box-based run.
+            let mut keep = |p: f64| r.rng.random_bool(p.clamp(0.0, 1.0));
+            for f in found {
+                if keep(if f.printed { det.poster_probability } else { 1.0 - det.miss_probability }) {
+                    boxes.push(f.bbox);
+                    box_sources.push(BoxSource::Rendered);
+                }
+            }
         }
         let panorama = self.panorama;
         let rng = &mut self.detector_rng;
@@ -1227,6 +1232,38 @@ mod tests {
         assert!(frames.iter().zip(&again).all(|(a, b)| a.boxes == b.boxes));
         let boxes_run: Vec<SimFrame> = Simulator::new(SimConfig { camera_render: RenderConfig::default(), ..config }, &camera).collect();
         assert!(frames.iter().zip(&boxes_run).all(|(a, b)| a.points_in_map == b.points_in_map));
+        // Fooled about as often as the simulated detector (its `poster_probability`).
+        let simulated = boxes_run.iter().filter(|f| f.box_sources.contains(&BoxSource::Poster)).count();
+        assert!((poster as f64 / simulated as f64 - 1.0).abs() < 0.2, "poster in {poster} frames rendered, {simulated} simulated");
+    }
+
+    #[test]
+    fn the_stand_in_keeps_the_printed_worker_at_the_poster_probability() {
+        let camera = CameraConfig::default();
+        let panorama = Panorama::from_config(&camera);
+        let structure = Scene::bricklaying();
+        // Frames with a box on the poster's azimuth, with the poster kept always or never
+        // (and cloth vests missed half the time either way).
+        let poster_frames = |poster_probability: f64| {
+            let mut config = SimConfig {
+                duration_secs: 10.0,
+                seed: 11,
+                camera_render: RenderConfig { enabled: true, ..RenderConfig::default() },
+                ..SimConfig::default()
+            };
+            config.detector.poster_probability = poster_probability;
+            config.detector.miss_probability = 0.5;
+            Simulator::new(config, &camera)
+                .filter(|f| {
+                    let camera_from_map = (f.true_map_from_lidar * camera.lidar_from_camera.isometry()).inverse();
+                    let p = structure.poster;
+                    let u = panorama.column(sitetrack_perception::camera_azimuth(&camera_from_map, p[0], p[1], p[2]).0);
+                    f.boxes.iter().any(|b| b.rows.is_some() && (u - b.u_min).rem_euclid(panorama.width_px) <= b.u_max - b.u_min)
+                })
+                .count()
+        };
+        let (always, never) = (poster_frames(1.0), poster_frames(0.0));
+        assert!(always > 40 && (never as f64) < 0.15 * always as f64, "poster kept always: {always} frames, never: {never}");
     }
 
     #[test]
