@@ -270,13 +270,12 @@ impl AgentConfig {
         c.ros.validate().map_err(AgentConfigError::Source)?;
         c.detector.validate().map_err(AgentConfigError::Source)?;
         c.panorama_thumbnail.validate().map_err(AgentConfigError::Source)?;
-        let has_camera = match &c.source {
-            SourceConfig::Sim { sim, .. } => sim.camera_render.enabled,
-            SourceConfig::Ros2 { .. } => !c.ros.image_topic.is_empty(),
-        };
+        // `[ros]` is read by the ros2 source and by `replay` whatever the source.
+        let has_camera = !c.ros.image_topic.is_empty() || matches!(&c.source, SourceConfig::Sim { sim, .. } if sim.camera_render.enabled);
         if c.panorama_thumbnail.enabled && !has_camera {
             return Err(AgentConfigError::Source(
-                "panorama_thumbnail.enabled needs a camera: [ros] image_topic (ros2 source) or [source.sim.camera_render] enabled".into(),
+                "panorama_thumbnail.enabled needs a camera: [ros] image_topic (ros2 source, replay) or [source.sim.camera_render] enabled"
+                    .into(),
             ));
         }
         if !c.ros.image_topic.is_empty() && (c.pipeline.camera.camera_info.is_none() || c.detector.model.is_none()) {

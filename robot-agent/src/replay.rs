@@ -66,11 +66,19 @@ pub fn replay(o: ReplayOptions) -> anyhow::Result<()> {
             if !publisher.wait_for_subscriber(Duration::from_secs(5)).await {
                 tracing::warn!("no subscriber on the tracks key after 5 s; publishing anyway (late subscribers recover from the cache)");
             }
+            // The camera's thumbnails (`[panorama_thumbnail]`), as `run` sends them.
+            let thumbnails = match config.panorama_thumbnail.enabled {
+                true => Some(robot_agent::camera::ThumbnailTap::new(
+                    config.panorama_thumbnail.clone(),
+                    publisher.thumbnail_sink(&identity).await?,
+                )),
+                false => None,
+            };
             let runner = Runner::new(pipeline, publisher, WallClock, identity, run_id, period);
-            play(runner, &bag, &config, realtime, csv.as_mut()).await
+            play(runner, &bag, &config, realtime, csv.as_mut(), thumbnails).await
         } else {
             let runner = Runner::new(pipeline, NullSink, WallClock, identity, 0, period);
-            play(runner, &bag, &config, realtime, csv.as_mut()).await
+            play(runner, &bag, &config, realtime, csv.as_mut(), None).await
         }
     })?;
     s.bag = bag_path.display().to_string();
@@ -100,9 +108,10 @@ async fn play<S: Sink>(
     config: &AgentConfig,
     realtime: bool,
     mut csv: Option<&mut BufWriter<File>>,
+    thumbnails: Option<robot_agent::camera::ThumbnailTap>,
 ) -> anyhow::Result<ReplaySummary> {
     let mut source = BagSource::new(bag, &config.ros, realtime.then_some(WallClock));
-    if let Some(stage) = robot_agent::camera::camera_stage(config, None).map_err(BadInput)? {
+    if let Some(stage) = robot_agent::camera::camera_stage(config, thumbnails).map_err(BadInput)? {
         source.set_camera(stage);
     }
     let mut progress = Progress::new(bag.total_bytes());

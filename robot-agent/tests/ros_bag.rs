@@ -159,19 +159,38 @@ fn a_rosbags_bag_replays_to_the_in_process_tracks() {
     assert!(persons(&read_csv(&lidar)) < persons(&reference));
 }
 
+/// The fisheye of write_bag.py --images: 640 x 640, equidistant, f = 140 px, no distortion.
+#[cfg(feature = "onnx")]
+const FISHEYE_INFO: &str = "image_width: 640\nimage_height: 640\ncamera_name: fisheye\n\
+    camera_matrix:\n  rows: 3\n  cols: 3\n  data: [140.0, 0.0, 319.5, 0.0, 140.0, 319.5, 0.0, 0.0, 1.0]\n\
+    distortion_model: equidistant\ndistortion_coefficients:\n  rows: 1\n  cols: 4\n  data: [0.0, 0.0, 0.0, 0.0]\n";
+
+/// An agent config in `dir` reading the images of `topic` through `FISHEYE_INFO` and the
+/// test detector of tests/camera/detector_oracle.py (red is class 0, blue class 1), with
+/// `extra` appended.
+#[cfg(feature = "onnx")]
+fn camera_config(dir: &std::path::Path, name: &str, topic: &str, extra: &str) -> std::path::PathBuf {
+    let (info, model) = (dir.join("fisheye.yaml"), dir.join("detector.onnx"));
+    if !model.exists() {
+        std::fs::write(&info, FISHEYE_INFO).unwrap();
+        common::test_detector_model(&model);
+    }
+    let cfg = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &cfg,
+        format!(
+            "[ros]\nimage_topic = \"{topic}\"\n[pipeline.camera]\ncamera_info = {info:?}\n\
+             [detector]\nmodel = {model:?}\nperson_class_ids = [0]\nvehicle_class_ids = [1]\n{extra}"
+        ),
+    )
+    .unwrap();
+    cfg
+}
+
 #[cfg(feature = "onnx")]
 #[test]
 fn a_bag_of_fisheye_images_runs_through_the_panorama_and_the_detector() {
-    /// The fisheye of write_bag.py --images: 640 x 640, equidistant, f = 140 px, no distortion.
-    const FISHEYE_INFO: &str = "image_width: 640\nimage_height: 640\ncamera_name: fisheye\n\
-        camera_matrix:\n  rows: 3\n  cols: 3\n  data: [140.0, 0.0, 319.5, 0.0, 140.0, 319.5, 0.0, 0.0, 1.0]\n\
-        distortion_model: equidistant\ndistortion_coefficients:\n  rows: 1\n  cols: 4\n  data: [0.0, 0.0, 0.0, 0.0]\n";
     let dir = tempfile::tempdir().unwrap();
-    let info = dir.path().join("fisheye.yaml");
-    std::fs::write(&info, FISHEYE_INFO).unwrap();
-    // The test detector of tests/camera/detector_oracle.py: red is class 0, blue class 1.
-    let model = dir.path().join("detector.onnx");
-    common::test_detector_model(&model);
     // The same scene's boxes as a detector topic, the reference.
     let boxes_bag = write_bag(dir.path(), "none");
     let reference = dir.path().join("boxes.csv");
@@ -180,15 +199,7 @@ fn a_bag_of_fisheye_images_runs_through_the_panorama_and_the_detector() {
     let reference = persons(&read_csv(&reference));
     for (kind, topic) in [("raw", "/fisheye/image_raw"), ("compressed", "/fisheye/image_raw/compressed")] {
         let bag = write_bag_with(dir.path(), "none", SECS, &["--images", kind]);
-        let cfg = dir.path().join(format!("{kind}.toml"));
-        std::fs::write(
-            &cfg,
-            format!(
-                "[ros]\nimage_topic = \"{topic}\"\n[pipeline.camera]\ncamera_info = {info:?}\n\
-                 [detector]\nmodel = {model:?}\nperson_class_ids = [0]\nvehicle_class_ids = [1]\n"
-            ),
-        )
-        .unwrap();
+        let cfg = camera_config(dir.path(), kind, topic, "");
         let csv = dir.path().join(format!("{kind}.csv"));
         let s = replay(&bag, &csv, &["--config", cfg.to_str().unwrap()]);
         // Every scan paired with the boxes of the image 12 ms after it; the corrupt
@@ -339,4 +350,40 @@ async fn replay_publish_sends_every_paired_scan_as_a_track_frame() {
     }
     assert_eq!(seqs, (0..200).collect::<Vec<u64>>(), "every scan, in order");
     assert_eq!(rows, reference.len(), "the same tracks as the in-process run");
+}
+
+#[cfg(feature = "onnx")]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replay_publish_sends_the_cameras_thumbnails_with_their_boxes() {
+    let dir = tempfile::tempdir().unwrap();
+    // Seven seconds played at the recorded pace: a thumbnail every 2 s of stamps.
+    let bag = write_bag_with(dir.path(), "none", "7", &["--images", "compressed"]);
+    let (session, endpoint) = common::listener().await;
+    let site = sitetrack_proto::Id::parse("site-r").unwrap();
+    let thumbnails = session.declare_subscriber(sitetrack_proto::keys::all_panoramas(&site)).await.unwrap();
+    let extra = format!(
+        "[agent]\nsite_id = \"site-r\"\nrobot_id = \"bag-bot\"\n[zenoh]\nconnect = [\"{endpoint}\"]\n\
+         [panorama_thumbnail]\nenabled = true\n"
+    );
+    let cfg = camera_config(dir.path(), "thumbs", "/fisheye/image_raw/compressed", &extra);
+    let out = tokio::task::spawn_blocking(move || {
+        agent().arg("replay").arg("--bag").arg(&bag).arg("--config").arg(&cfg).arg("--publish").arg("--realtime").output()
+    })
+    .await
+    .unwrap()
+    .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut got = Vec::new();
+    while let Ok(Ok(s)) = tokio::time::timeout(std::time::Duration::from_secs(2), thumbnails.recv_async()).await {
+        got.push((s.key_expr().to_string(), sitetrack_proto::PanoramaThumbnail::decode(&s.payload().to_bytes()).unwrap()));
+    }
+    // One every 2 s of image stamps (the default period).
+    assert!(got.len() >= 3, "{} thumbnails", got.len());
+    for (key, t) in &got {
+        assert_eq!(key, &sitetrack_proto::keys::panorama(&site, &sitetrack_proto::Id::parse("bag-bot").unwrap()));
+        assert_eq!((t.robot_id.as_str(), t.width), ("bag-bot", 480));
+        assert!(t.jpeg.starts_with(&[0xff, 0xd8]), "a JPEG");
+    }
+    assert!(got.windows(2).all(|w| w[1].1.stamp_ns - w[0].1.stamp_ns >= 2_000_000_000), "at most one per period");
+    assert!(got.iter().any(|(_, t)| t.boxes.iter().any(|b| b.label == sitetrack_proto::Label::Person)), "the workers' boxes ride along");
 }
