@@ -135,6 +135,7 @@ impl FisheyeModel {
 const FRACTION_BITS: u32 = 5;
 const ONE: u32 = 1 << FRACTION_BITS;
 /// Fraction codes: `fu | fv << FRACTION_BITS`.
+#[cfg_attr(not(all(target_arch = "x86_64", target_feature = "sse2")), allow(dead_code))] // the vector path's table
 const CODES: usize = 1 << (2 * FRACTION_BITS);
 
 /// The four bilinear weights of a fraction code (top-left, top-right, bottom-left,
