@@ -265,8 +265,13 @@ impl PanoramaRemap {
     fn remap_scalar_n(&self, src: &[u8], n: usize, out: &mut [u8]) {
         let row = self.src_width * n;
         for ((dst, &i), &code) in out.chunks_exact_mut(n).zip(&self.index).zip(&self.codes) {
+            // Outside the image (or a table that does not fit the source): black. The
+            // marker is tested first: times `n` it would overflow a 32-bit usize.
+            if i == u32::MAX {
+                dst.fill(0);
+                continue;
+            }
             let p = i as usize * n;
-            // Outside the image (or a table that does not fit the source): black.
             let (Some(top), Some(bottom)) = (src.get(p..p + 2 * n), src.get(p + row..p + row + 2 * n)) else {
                 dst.fill(0);
                 continue;
@@ -281,8 +286,7 @@ impl PanoramaRemap {
     /// The RGB path with SSE2. Per pixel, each source row's 8 bytes (two pixels and two
     /// bytes of the next) widen to 16-bit lanes holding byte x 256; one multiply by the
     /// row's weights (keeping the high half) and an add give the left and right sums in
-    /// lanes 0-2 and 3-5; a shift adds them, and the bytes are rounded and packed. The
-    /// output is written 4 bytes at a time, the 4th overwritten by the next pixel.
+    /// lanes 0-2 and 3-5; a shift adds them, and the bytes are rounded and packed.
     #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
     fn remap_rgb_sse2(&self, src: &[u8], out: &mut [u8]) {
         use safe_arch::*;
