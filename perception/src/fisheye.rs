@@ -157,6 +157,22 @@ fn blend_channel(taps: [u8; 4], w: [u16; 4]) -> u8 {
     ((sum + 128) >> 8) as u8
 }
 
+/// The scalar blend of one output pixel of `dst.len()` channels whose top-left source
+/// neighbour starts at byte `p` (`row` bytes per source row); false, touching nothing,
+/// when the neighbourhood is not in `src`.
+#[inline(always)]
+fn blend_pixel(src: &[u8], p: usize, row: usize, code: u16, dst: &mut [u8]) -> bool {
+    let n = dst.len();
+    let (Some(top), Some(bottom)) = (src.get(p..p + 2 * n), src.get(p + row..p + row + 2 * n)) else {
+        return false;
+    };
+    let w = weights(code);
+    for (k, d) in dst.iter_mut().enumerate() {
+        *d = blend_channel([top[k], top[k + n], bottom[k], bottom[k + n]], w);
+    }
+    true
+}
+
 /// A precomputed fisheye-to-panorama remap: per output pixel, the top-left source
 /// pixel of its 2x2 neighbourhood and its bilinear fractions (in 1/32 of a pixel);
 /// output pixels whose source falls outside the image are black.
@@ -271,14 +287,8 @@ impl PanoramaRemap {
                 dst.fill(0);
                 continue;
             }
-            let p = i as usize * n;
-            let (Some(top), Some(bottom)) = (src.get(p..p + 2 * n), src.get(p + row..p + row + 2 * n)) else {
+            if !blend_pixel(src, i as usize * n, row, code, dst) {
                 dst.fill(0);
-                continue;
-            };
-            let w = weights(code);
-            for (k, d) in dst.iter_mut().enumerate() {
-                *d = blend_channel([top[k], top[k + n], bottom[k], bottom[k + n]], w);
             }
         }
     }
@@ -300,13 +310,8 @@ impl PanoramaRemap {
             let Some(window) = src.get(p..p + row + 8) else {
                 // Outside the image, or its last pixels (no 8 bytes after them): the scalar
                 // blend, or black.
-                let (Some(top), Some(bottom)) = (src.get(p..p + 6), src.get(p + row..p + row + 6)) else {
+                if !blend_pixel(src, p, row, code, dst) {
                     dst.fill(0);
-                    continue;
-                };
-                let w = weights(code);
-                for (c, d) in dst.iter_mut().enumerate() {
-                    *d = blend_channel([top[c], top[c + 3], bottom[c], bottom[c + 3]], w);
                 }
                 continue;
             };
