@@ -133,20 +133,27 @@ fn pipelined_pass(robots: usize, per_robot: &[Vec<(String, Vec<u8>, i64)>]) -> (
             store.append(&batch).unwrap();
             batch.clear();
         }
+        // Handed back, so closing it (SQLite's checkpoint of the log on close) falls
+        // outside the measurement, as in `store_pass`.
+        store
     });
     let (observations, site_updates) = ingest_all(&mut ingest, per_robot, |frame, site| {
         tx.send(frame).unwrap();
         tx.send(site).unwrap();
     });
     drop(tx);
-    writer.join().unwrap();
-    (observations, site_updates, started.elapsed().as_secs_f64())
+    let store = writer.join().unwrap();
+    let secs = started.elapsed().as_secs_f64();
+    drop(store);
+    (observations, site_updates, secs)
 }
 
 fn throughput() {
     println!("stored track updates per second (ingest + SQLite on one thread; robot tracks + fused site tracks):");
     let start_ns = 1_800_000_000_000_000_000;
-    for robots in [1usize, 5, 20] {
+    // SITETRACK_THROUGHPUT_ONLY=N: only N robots' throughput (to profile it).
+    let only = std::env::var("SITETRACK_THROUGHPUT_ONLY").ok().and_then(|v| v.parse::<usize>().ok());
+    for robots in only.map_or(vec![1usize, 5, 20], |n| vec![n]) {
         let frames = 600; // 60 s at 10 Hz per robot
         let per_robot = simulated_frames(robots, frames, start_ns);
         let (mut rates, mut shares) = (Vec::new(), Vec::new());
@@ -351,6 +358,9 @@ fn main() {
         return;
     }
     throughput();
+    if std::env::var_os("SITETRACK_THROUGHPUT_ONLY").is_some() {
+        return;
+    }
     runtime.block_on(latency(true, 20, 20));
     runtime.block_on(latency(false, 20, 20));
 }
