@@ -12,8 +12,9 @@ use sitetrack_perception::{CameraConfig, FisheyeModel, Panorama, PanoramaRemap};
 fn main() {
     let model =
         FisheyeModel { width: 1280, height: 1280, fx: 380.0, fy: 380.0, cx: 639.5, cy: 639.5, skew: 0.0, k: [0.05, -0.01, 0.002, -0.0004] };
+    let panorama = Panorama::from_config(&CameraConfig::default());
     let t = Instant::now();
-    let remap = PanoramaRemap::new(&model, &Panorama::from_config(&CameraConfig::default()));
+    let remap = PanoramaRemap::new(&model, &panorama);
     let build_ms = t.elapsed().as_secs_f64() * 1e3;
     let src: Vec<u8> = (0..1280 * 1280 * 3).map(|i| (i * 31 % 251) as u8).collect();
     let mut out = vec![0u8; remap.width * remap.height * 3];
@@ -29,11 +30,7 @@ fn main() {
         scalar.push(t.elapsed().as_secs_f64() * 1e3);
         std::hint::black_box(&out);
     }
-    let floor = nearest_floor(&model, &Panorama::from_config(&CameraConfig::default()), &src, &mut out);
-    let quantiles = |mut v: Vec<f64>| {
-        v.sort_by(|a, b| a.total_cmp(b));
-        (v[v.len() / 2], v[v.len() * 9 / 10])
-    };
+    let floor = nearest_floor(&model, &panorama, &src, &mut out);
     let ((median, p90), (scalar_median, _)) = (quantiles(fast), quantiles(scalar));
     println!(
         "fisheye 1280x1280 RGB -> panorama {}x{}: median {median:.2} ms, p90 {p90:.2} ms; the scalar path {scalar_median:.2} ms ({:.1}x) (table built once in {build_ms:.0} ms)",
@@ -81,9 +78,11 @@ fn nearest_floor(model: &FisheyeModel, panorama: &Panorama, src: &[u8], out: &mu
         copy(&in_order, out);
         b.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(|x, y| x.total_cmp(y));
-        v[v.len() / 2]
-    };
-    (median(a), median(b))
+    (quantiles(a).0, quantiles(b).0)
+}
+
+/// The median and the 90th percentile of `v`.
+fn quantiles(mut v: Vec<f64>) -> (f64, f64) {
+    v.sort_by(|a, b| a.total_cmp(b));
+    (v[v.len() / 2], v[v.len() * 9 / 10])
 }
