@@ -23,6 +23,12 @@ pub struct SiteFusionConfig {
     /// found him, or another robot did) within the gate of its last estimate gets its id
     /// back instead of a new one (0: it ends at once).
     pub coast_ms: u64,
+    /// A robot track that comes back under the same id within this long of its last
+    /// frame (a robot that re-acquires a worker it lost gives him his old track id, the
+    /// agent's `reacquire_ms`) gets its site track back without the gate, even after that
+    /// track ended, so the site keeps the identity the robot kept, milliseconds (0: a
+    /// returning track is matched like any other).
+    pub resume_ms: u64,
     /// Two site tracks fed by disjoint sets of robots, closer than this, metres...
     pub merge_m: f64,
     /// ...for this long, milliseconds, are one worker: the younger is merged into the
@@ -69,6 +75,7 @@ impl Default for SiteFusionConfig {
             split_m: 2.0,
             max_age_ms: 1000,
             coast_ms: 5000,
+            resume_ms: 30_000,
             merge_m: 0.6,
             merge_after_ms: 500,
             gate_sigmas: 3.0,

@@ -15,8 +15,13 @@
 //!    track may also take a site track where `r` only coasts another track (no LiDAR
 //!    support): the robot found the worker again under a new id before dropping the old
 //!    one, which is then *superseded*;
+//!    Before that, a track of `r` that comes back under an id it had within `resume_ms`
+//!    (a robot that re-acquires a worker gives him his old track id) takes back the site
+//!    track it fed, without the gate: still coasting, or ended (its id comes back), unless
+//!    another track of `r` took that one meanwhile or the other robots on it see the
+//!    worker more than `split_m` away;
 //! 3. what stays unmatched starts a new site track with the next id (ids are never
-//!    reused; the server resumes from the highest stored one);
+//!    given to another worker; the server resumes from the highest stored one);
 //! 4. contributions older than `max_age_ms` than the newest stamp of the site are
 //!    dropped; a site track left with none coasts, unseen, and may be taken up again in
 //!    step 2 (from its last estimate) for `coast_ms`, then ends;
@@ -157,6 +162,12 @@ pub struct SiteFusion {
     /// robot coasted the old one while it found him again under a new id): they feed
     /// nothing and are filed under the site track of their replacement.
     superseded: std::collections::HashMap<(Id, u64), u64>,
+    /// Robot tracks that left the frame: the site track each fed and the stamp of its last
+    /// contribution, kept `resume_ms`.
+    left: std::collections::HashMap<(Id, u64), (u64, i64)>,
+    /// Site tracks that ended without a merge, kept `resume_ms` after their last estimate
+    /// for a robot track that comes back.
+    ended_tracks: std::collections::HashMap<u64, SiteTrack>,
 }
 
 fn labels_compatible(a: Label, b: Label) -> bool {
@@ -190,6 +201,8 @@ impl SiteFusion {
             clock_ns: i64::MIN,
             close_since: Default::default(),
             superseded: Default::default(),
+            left: Default::default(),
+            ended_tracks: Default::default(),
         }
     }
 
@@ -218,6 +231,7 @@ impl SiteFusion {
     /// superseded any more.
     pub fn new_run(&mut self, robot: &Id) {
         self.superseded.retain(|(r, _), _| r != robot);
+        self.left.retain(|(r, _), _| r != robot);
     }
 
     /// Ends every contribution of `robot` (it went offline); the site tracks it alone
@@ -227,6 +241,7 @@ impl SiteFusion {
             e.contributions.retain(|c| &c.robot != robot);
         }
         self.superseded.retain(|(r, _), _| r != robot);
+        self.left.retain(|(r, _), _| r != robot);
         self.finish_empty(i64::MAX)
     }
 
@@ -234,6 +249,11 @@ impl SiteFusion {
     fn finish_empty(&mut self, keep_from_ns: i64) -> Vec<u64> {
         let done = |e: &Entry| e.contributions.is_empty() && e.track.stamp_ns < keep_from_ns;
         let ended: Vec<u64> = self.entries.iter().filter(|e| done(e)).map(|e| e.track.id).collect();
+        if self.config.resume_ms > 0 {
+            for e in self.entries.iter().filter(|e| done(e)) {
+                self.ended_tracks.insert(e.track.id, e.track.clone());
+            }
+        }
         self.entries.retain(|e| !done(e));
         if !ended.is_empty() {
             self.close_since.retain(|(a, b), _| !ended.contains(a) && !ended.contains(b));
@@ -257,8 +277,51 @@ impl SiteFusion {
         if sigmas > 0.0 { (m2 <= sigmas * sigmas).then_some(m2) } else { Some(d.norm_squared() / (floor * floor)) }
     }
 
-    /// Step 6: merges site tracks of disjoint robots that have coincided long enough.
-    fn merge_coinciding(&mut self, result: &mut [u64]) -> Vec<(u64, u64)> {
+    /// Step 2a: each unassigned observation of `robot` whose track id fed a site track
+    /// before it left the frame (within `resume_ms`) goes back to that site track: a live
+    /// one that has no other track of `robot` and whose other robots see the worker within
+    /// `split_m`, or an ended one, which lives again under its id.
+    /// Returns the site tracks taken back.
+    fn resume(&mut self, robot: &Id, stamp_ns: i64, observations: &[Contribution], result: &mut [u64]) -> Vec<u64> {
+        let mut resumed = Vec::new();
+        let (combine, age_sigma, split) = (self.config.combine, self.config.age_sigma_mps, self.config.split_m);
+        for (i, o) in observations.iter().enumerate() {
+            if result[i] != 0 {
+                continue;
+            }
+            let Some(&(site_id, _)) = self.left.get(&(robot.clone(), o.track_id)) else { continue };
+            let taken = match self.entries.iter_mut().find(|e| e.track.id == site_id) {
+                Some(e) => {
+                    let others = measured(&e.contributions);
+                    let fits = labels_compatible(o.label, e.track.label)
+                        && !e.contributions.iter().any(|c| &c.robot == robot)
+                        && (others.is_empty() || (fuse_positions(&others, stamp_ns, combine, age_sigma).0 - o.position).norm() <= split);
+                    if fits {
+                        e.contributions.push(o.clone());
+                    }
+                    fits
+                }
+                None => match self.ended_tracks.remove(&site_id) {
+                    Some(track) if labels_compatible(o.label, track.label) => {
+                        self.entries.push(Entry { track, contributions: vec![o.clone()] });
+                        true
+                    }
+                    _ => false,
+                },
+            };
+            self.left.remove(&(robot.clone(), o.track_id));
+            if taken {
+                result[i] = site_id;
+                resumed.push(site_id);
+            }
+        }
+        resumed
+    }
+
+    /// Step 6: merges site tracks of disjoint robots that have coincided long enough, or
+    /// at once when one of them was just taken back (`resumed`): the robot vouches for
+    /// its identity, and the other is what the site made of the worker while it was away.
+    fn merge_coinciding(&mut self, result: &mut [u64], resumed: &[u64]) -> Vec<(u64, u64)> {
         let (merge_m, after_ns) = (self.config.merge_m, crate::nanos(std::time::Duration::from_millis(self.config.merge_after_ms)));
         let now = self.clock_ns;
         let mut close = std::collections::HashMap::new();
@@ -283,7 +346,11 @@ impl SiteFusion {
                     continue;
                 }
                 let key = (ea.track.id.min(eb.track.id), ea.track.id.max(eb.track.id));
-                let since = self.close_since.get(&key).copied().unwrap_or(now);
+                let since = if resumed.contains(&key.0) || resumed.contains(&key.1) {
+                    now.saturating_sub(after_ns)
+                } else {
+                    self.close_since.get(&key).copied().unwrap_or(now)
+                };
                 close.insert(key, since);
                 if now.saturating_sub(since) >= after_ns {
                     due.push(key);
@@ -320,6 +387,9 @@ impl SiteFusion {
             for s in self.superseded.values_mut().filter(|s| **s == from) {
                 *s = into;
             }
+            for (s, _) in self.left.values_mut().filter(|(s, _)| *s == from) {
+                *s = into;
+            }
             let first_seen = self.entries[f].track.first_seen_ns;
             let t = &mut self.entries[i].track;
             t.first_seen_ns = t.first_seen_ns.min(first_seen);
@@ -353,9 +423,13 @@ impl SiteFusion {
         let combine = self.config.combine;
         for e in self.entries.iter_mut() {
             let Some(k) = e.contributions.iter().position(|c| &c.robot == robot) else { continue };
-            let track_id = e.contributions[k].track_id;
-            e.contributions.remove(k);
-            let Some(i) = observations.iter().position(|o| o.track_id == track_id) else { continue };
+            let gone = e.contributions.remove(k);
+            let Some(i) = observations.iter().position(|o| o.track_id == gone.track_id) else {
+                if self.config.resume_ms > 0 {
+                    self.left.insert((gone.robot, gone.track_id), (e.track.id, gone.stamp_ns));
+                }
+                continue;
+            };
             // Still consistent with the other robots?
             let others = measured(&e.contributions);
             let consistent = others.is_empty() || {
@@ -367,6 +441,15 @@ impl SiteFusion {
                 result[i] = e.track.id;
             }
         }
+
+        // 2a. Tracks that come back under an id they had: their site track back, within
+        // resume_ms of their last contribution.
+        if self.config.resume_ms > 0 {
+            let since = self.clock_ns.saturating_sub(crate::nanos(std::time::Duration::from_millis(self.config.resume_ms)));
+            self.left.retain(|_, (_, last)| *last >= since);
+            self.ended_tracks.retain(|_, t| t.stamp_ns >= since);
+        }
+        let resumed = if self.left.is_empty() { Vec::new() } else { self.resume(robot, stamp_ns, observations, &mut result) };
 
         // 2. Optimal matching of the rest to site tracks without this robot, or (for a
         // measured track) with a track of this robot that it only coasts: the robot found
@@ -435,15 +518,24 @@ impl SiteFusion {
 
         // 4. Age out; coasting tracks end after coast_ms.
         let horizon = self.clock_ns.saturating_sub(self.max_age_ns());
+        let resume = self.config.resume_ms > 0;
         for e in &mut self.entries {
-            e.contributions.retain(|c| c.stamp_ns >= horizon);
+            let id = e.track.id;
+            let left = &mut self.left;
+            e.contributions.retain(|c| {
+                let keep = c.stamp_ns >= horizon;
+                if !keep && resume {
+                    left.insert((c.robot.clone(), c.track_id), (id, c.stamp_ns));
+                }
+                keep
+            });
         }
         let coast_ns = crate::nanos(std::time::Duration::from_millis(self.config.coast_ms));
         let mut ended = self.finish_empty(self.clock_ns.saturating_sub(coast_ns).saturating_add(1));
 
         // 6. Coinciding tracks of disjoint robots (before fusing, so the survivor is fused
         // with what it took over).
-        let merged = self.merge_coinciding(&mut result);
+        let merged = self.merge_coinciding(&mut result, &resumed);
         ended.extend(merged.iter().map(|m| m.0));
 
         // 5. Fuse the touched tracks.
@@ -715,6 +807,54 @@ mod tests {
         assert_eq!(d.ended, a.assignment);
         let e = f.update(&id("r1"), 5_600_000_000, &[obs("r1", 6, 5_600_000_000, 0.2, 0.0, 0.02)]);
         assert!(e.assignment[0] > a.assignment[0]);
+    }
+
+    #[test]
+    fn a_robot_track_back_under_its_id_gets_its_site_track_back_even_after_that_ended() {
+        const S: i64 = 1_000_000_000;
+        let mut f = fusion();
+        let a = f.update(&id("r1"), 0, &[obs("r1", 3, 0, 0.0, 0.0, 0.02)]);
+        f.update(&id("r1"), S / 10, &[]);
+        // Coasted for coast_ms (5 s): ended.
+        assert_eq!(f.update(&id("r1"), 6 * S, &[]).ended, a.assignment);
+        // 12 s on, r1 re-acquires the worker under track 3, 2 m away (outside the gate):
+        // the site track comes back, with its first sighting.
+        let b = f.update(&id("r1"), 12 * S, &[obs("r1", 3, 12 * S, 2.0, 0.0, 0.02)]);
+        assert_eq!(b.assignment, a.assignment);
+        let live = f.tracks();
+        assert_eq!((live.len(), live[0].first_seen_ns, live[0].position.x), (1, 0, 2.0));
+        // A track id back after resume_ms (30 s) is matched like a new one.
+        f.update(&id("r1"), 13 * S, &[]);
+        assert_eq!(f.update(&id("r1"), 19 * S, &[]).ended, a.assignment);
+        let c = f.update(&id("r1"), 44 * S, &[obs("r1", 3, 44 * S, 2.0, 0.0, 0.02)]);
+        assert!(c.assignment[0] > a.assignment[0], "{c:?}");
+        // Off (resume_ms 0): a new site track at once.
+        let mut g = SiteFusion::new(SiteFusionConfig { resume_ms: 0, ..SiteFusionConfig::default() }, 1);
+        let a = g.update(&id("r1"), 0, &[obs("r1", 3, 0, 0.0, 0.0, 0.02)]);
+        g.update(&id("r1"), S / 10, &[]);
+        g.update(&id("r1"), 6 * S, &[]);
+        assert!(g.update(&id("r1"), 12 * S, &[obs("r1", 3, 12 * S, 2.0, 0.0, 0.02)]).assignment[0] > a.assignment[0]);
+    }
+
+    #[test]
+    fn a_resumed_site_track_takes_over_at_once_what_another_robot_made_of_its_worker() {
+        const S: i64 = 1_000_000_000;
+        let mut f = fusion();
+        let a = f.update(&id("r1"), 0, &[obs("r1", 3, 0, 0.0, 0.0, 0.02)]);
+        f.update(&id("r1"), S / 10, &[]);
+        // While r1 has lost him, r2 finds the worker 5 m on: a site track of its own (the
+        // first one ended).
+        let b = f.update(&id("r2"), 8 * S, &[obs("r2", 1, 8 * S, 5.0, 0.0, 0.02)]);
+        assert_ne!(b.assignment, a.assignment);
+        f.update(&id("r2"), 10 * S, &[obs("r2", 1, 10 * S, 5.0, 0.0, 0.02)]);
+        // r1 finds him again under his old track id: one site track, the older id.
+        let c = f.update(&id("r1"), 10 * S, &[obs("r1", 3, 10 * S, 5.1, 0.0, 0.02)]);
+        assert_eq!(c.merged, vec![(b.assignment[0], a.assignment[0])]);
+        assert_eq!(c.assignment, a.assignment);
+        let live = f.tracks();
+        assert_eq!(live.len(), 1);
+        assert_eq!(live[0].robots, vec![id("r1"), id("r2")]);
+        assert_eq!(f.update(&id("r2"), 10 * S + 1, &[obs("r2", 1, 10 * S + 1, 5.0, 0.0, 0.02)]).assignment, a.assignment);
     }
 
     #[test]
