@@ -93,6 +93,10 @@ pub struct SiteEvalReport {
     /// The same, each robot's tracks in the site frame against the site's workers (those
     /// any robot sees): what the site would show with that robot alone.
     pub best_robot_on_site: BestRobot,
+    /// The site scored on one robot's view (the workers that robot sees; site tracks on
+    /// the others are not counted), beside that robot's own figures: figure by figure,
+    /// the view of the robot best in that figure, so each compares with `best_robot`.
+    pub site_on_best_view: BestRobot,
     /// The site's position error beside the best robot's on the worker-frames both cover.
     pub position_error_vs_best: SharedError,
     /// Each robot's online offset estimate against the truth (its configured transform's
@@ -227,7 +231,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
             }
         }
         ingest.tick(sample_ns);
-        site_truth.push(site_truth_frame(&runs, i, t));
+        site_truth.push(site_truth_frame(&runs, i, t, None));
         let dt = |stamp: i64| (t.stamp_ns - stamp) as f64 * 1e-9;
         site_tracks.push(
             ingest
@@ -291,6 +295,16 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
     let best_robot = best(&per_robot);
     let shared = shared_position_errors(&site_exp, &site_run, &runs, cfg.match_threshold_m);
     let best_on_site = best(&alone_on_site);
+    let on_views: Vec<Scores> = (0..runs.len())
+        .map(|k| {
+            let view = Experiment {
+                truth: reference.iter().enumerate().map(|(i, t)| site_truth_frame(&runs, i, t, Some(k))).collect(),
+                ..site_exp.clone()
+            };
+            sitetrack_sim::score(&view, &site_run, &cfg)
+        })
+        .collect();
+    let site_on_best_view = on_best_view(&per_robot, &on_views);
     let (dup_frames, seen_frames) = duplicates(&site_exp, &site_run, cfg.match_threshold_m);
     let frame_s = o.duration_secs / site_exp.truth.len().max(1) as f64;
     let report = SiteEvalReport {
@@ -302,6 +316,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
         per_robot,
         best_robot,
         best_robot_on_site: best_on_site,
+        site_on_best_view,
         position_error_vs_best: shared,
         offsets: offset_reports(&ingest, &runs),
         frames_rejected: rejected,
@@ -430,16 +445,37 @@ fn best(scores: &[Scores]) -> BestRobot {
     }
 }
 
+/// Figure by figure, the site's (`on_views[k]`: on robot `k`'s view) on the view of the
+/// robot whose own figure (`own[k]`) is best.
+fn on_best_view(own: &[Scores], on_views: &[Scores]) -> BestRobot {
+    let of = |key: fn(&Scores) -> f64, lowest: bool| {
+        let k = (0..own.len())
+            .filter(|&k| !lowest || key(&own[k]) > 0.0)
+            .max_by(|&a, &b| if lowest { key(&own[b]).total_cmp(&key(&own[a])) } else { key(&own[a]).total_cmp(&key(&own[b])) });
+        k.map_or(0.0, |k| key(&on_views[k]))
+    };
+    BestRobot {
+        coverage: of(|s| s.coverage, false),
+        mota: of(|s| s.mota, false),
+        idf1: of(|s| s.idf1, false),
+        mean_position_error_m: of(|s| s.mean_position_error_m, true),
+    }
+}
+
 /// The workers and machines of frame `i` in the site frame; a worker is visible when any
-/// robot sees him.
-fn site_truth_frame(runs: &[RobotRun], i: usize, reference: &TruthFrame) -> TruthFrame {
+/// robot sees him (`view`: when robot `view` does).
+fn site_truth_frame(runs: &[RobotRun], i: usize, reference: &TruthFrame, view: Option<usize>) -> TruthFrame {
     let first = &runs[0];
     let workers = reference
         .workers
         .iter()
         .map(|w| {
             let (x, y) = to_site(&first.site_from_map, w.x, w.y);
-            let visible = runs.iter().any(|r| r.exp.truth.get(i).is_some_and(|t| t.workers.iter().any(|o| o.id == w.id && o.visible)));
+            let sees = |r: &RobotRun| r.exp.truth.get(i).is_some_and(|t| t.workers.iter().any(|o| o.id == w.id && o.visible));
+            let visible = match view {
+                Some(k) => sees(&runs[k]),
+                None => runs.iter().any(sees),
+            };
             WorkerTruth { x, y, visible, ..*w }
         })
         .collect();
@@ -483,7 +519,7 @@ type Figure = (&'static str, fn(&SiteEvalReport) -> f64);
 
 /// Mean, standard deviation, min and max of the named figures over several reports.
 pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
-    let figures: [Figure; 20] = [
+    let figures: [Figure; 24] = [
         ("site_coverage", |r| r.site.coverage),
         ("site_mota", |r| r.site.mota),
         ("site_idf1", |r| r.site.idf1),
@@ -495,6 +531,10 @@ pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
         ("best_robot_mota", |r| r.best_robot.mota),
         ("best_robot_idf1", |r| r.best_robot.idf1),
         ("best_robot_position_error_m", |r| r.best_robot.mean_position_error_m),
+        ("site_on_best_view_coverage", |r| r.site_on_best_view.coverage),
+        ("site_on_best_view_mota", |r| r.site_on_best_view.mota),
+        ("site_on_best_view_idf1", |r| r.site_on_best_view.idf1),
+        ("site_on_best_view_position_error_m", |r| r.site_on_best_view.mean_position_error_m),
         ("best_alone_on_site_coverage", |r| r.best_robot_on_site.coverage),
         ("best_alone_on_site_mota", |r| r.best_robot_on_site.mota),
         ("best_alone_on_site_idf1", |r| r.best_robot_on_site.idf1),

@@ -105,6 +105,16 @@ fn site_eval_scores_the_fused_site_against_the_workers_and_writes_mot_files() {
         let (mine, alone) = (site["coverage"].as_f64().unwrap(), run["best_robot_on_site"]["coverage"].as_f64().unwrap());
         assert!(mine > 0.3 && mine >= alone - 0.05, "{n} robots: site {mine} vs best alone {alone}");
         assert!(run["duplicate_share"].as_f64().unwrap() <= 0.05, "{run}");
+        // On the view of the robot best in each figure, the site at least as good as it.
+        for k in ["coverage", "mota", "idf1"] {
+            let (site, own) = (run["site_on_best_view"][k].as_f64().unwrap(), run["best_robot"][k].as_f64().unwrap());
+            assert!(site >= own - 0.05, "{n} robots, {k}: site {site} on the best robot's view vs its own {own}");
+        }
+        let (site, own) = (
+            run["site_on_best_view"]["mean_position_error_m"].as_f64().unwrap(),
+            run["best_robot"]["mean_position_error_m"].as_f64().unwrap(),
+        );
+        assert!(site <= own + 0.02, "{n} robots: site position error {site} vs the best robot's {own}");
         assert_eq!(run["per_robot"].as_array().unwrap().len(), n.parse::<usize>().unwrap());
         let mot = dir.path().join(format!("robots-{n}/seed-1/mot"));
         let lines = |f: &str| std::fs::read_to_string(mot.join(f)).unwrap().lines().count();
