@@ -26,7 +26,9 @@
 //! their mean (else its heading cannot be told); only then is it applied, and it is
 //! bounded to `max_offset_m` and `max_offset_deg`.
 //!
-//! With two robots only, which one is off cannot be told: the correction is shared.
+//! With two robots only, which one is off cannot be told: the correction is shared, unless
+//! one of them is an *anchor* (`anchors`: its configured transform was surveyed), whose
+//! frame is the site's while it is observable, whatever the majority says.
 
 use std::collections::{BTreeMap, HashMap};
 
@@ -65,6 +67,11 @@ pub struct CalibrationConfig {
     pub min_spread_m: f64,
     /// The estimate is solved at most this often, milliseconds.
     pub solve_every_ms: u64,
+    /// Robots whose configured transform is surveyed (a robot registered on the plan, a
+    /// fixed sensor): while any of them is observable the site frame is theirs, whatever
+    /// the majority says, so with two robots the other takes the whole correction. Empty
+    /// (the default): the frame of the majority that agrees.
+    pub anchors: Vec<String>,
 }
 
 impl Default for CalibrationConfig {
@@ -81,6 +88,7 @@ impl Default for CalibrationConfig {
             min_pairs: 100.0,
             min_spread_m: 1.0,
             solve_every_ms: 1000,
+            anchors: Vec::new(),
         }
     }
 }
@@ -101,7 +109,13 @@ impl CalibrationConfig {
             (self.min_pairs.is_finite() && self.min_pairs >= 0.0, "calibration.min_pairs must be >= 0"),
             (self.min_spread_m.is_finite() && self.min_spread_m > 0.0, "calibration.min_spread_m must be > 0"),
         ];
-        checks.iter().find(|(ok, _)| !ok).map_or(Ok(()), |(_, why)| Err(why.to_string()))
+        if let Some((_, why)) = checks.iter().find(|(ok, _)| !ok) {
+            return Err(why.to_string());
+        }
+        match self.anchors.iter().find(|a| Id::parse(a).is_none()) {
+            Some(bad) => Err(format!("calibration.anchors: {bad:?} is not a robot id")),
+            None => Ok(()),
+        }
     }
 }
 
@@ -147,6 +161,8 @@ pub struct OffsetEstimate {
     pub pairs: f64,
     /// Spread of its shared positions, metres.
     pub spread_m: f64,
+    /// The robot is an anchor (`anchors`): the site frame is its own while it is observable.
+    pub anchor: bool,
 }
 
 /// One pair of robots' accumulated evidence: the normal equations of their residuals in
@@ -243,7 +259,7 @@ impl SiteCalibration {
             sum_p: Vector2::zeros(),
             sum_pp: Matrix2::zeros(),
             at_s: 0.0,
-            estimate: OffsetEstimate { correction: Correction::none(at), observable: false, pairs: 0.0, spread_m: 0.0 },
+            estimate: OffsetEstimate { correction: Correction::none(at), observable: false, pairs: 0.0, spread_m: 0.0, anchor: false },
             applied: Isometry2::identity(),
             slot: {
                 *slot = slot.wrapping_add(1);
@@ -422,8 +438,15 @@ impl SiteCalibration {
                 best = Some((agree.len(), cost, agree));
             }
         }
-        let gauge = match best {
-            Some((count, _, group)) if 2 * count > candidates.len() => {
+        let anchored: Vec<usize> =
+            candidates.iter().copied().filter(|&i| self.config.anchors.iter().any(|a| a == ids[i].as_str())).collect();
+        let group = match best {
+            _ if !anchored.is_empty() => Some(anchored),
+            Some((count, _, group)) if 2 * count > candidates.len() => Some(group),
+            _ => None,
+        };
+        let gauge = match group {
+            Some(group) => {
                 // The group's mean heading and shift, undone about the group's centroid.
                 let m = group.len() as f64;
                 let theta = group.iter().map(|&j| solved[j].rotation.angle()).sum::<f64>() / m;
@@ -447,7 +470,9 @@ impl SiteCalibration {
             let finite = shift.iter().all(|v| v.is_finite()) && theta.is_finite();
             let correction =
                 if observable[i] && finite { Correction { centre: r.centre, shift, theta_rad: theta } } else { Correction::none(r.centre) };
-            r.estimate = OffsetEstimate { correction, observable: observable[i] && finite, pairs: weights[i], spread_m: spreads[i] };
+            let anchor = self.config.anchors.iter().any(|a| a == id.as_str());
+            r.estimate =
+                OffsetEstimate { correction, observable: observable[i] && finite, pairs: weights[i], spread_m: spreads[i], anchor };
             r.applied = correction.isometry();
         }
     }
@@ -464,7 +489,11 @@ mod tests {
     /// Workers walking about a 6 m square, seen by `robots`; robot `bad` sees them through
     /// a transform off by `off`. Returns the estimate after `secs` at 10 Hz.
     fn run(robots: usize, bad: Option<(usize, Isometry2<f64>)>, secs: usize) -> SiteCalibration {
-        let mut cal = SiteCalibration::new(CalibrationConfig::default());
+        run_with(CalibrationConfig::default(), robots, bad, secs)
+    }
+
+    fn run_with(config: CalibrationConfig, robots: usize, bad: Option<(usize, Isometry2<f64>)>, secs: usize) -> SiteCalibration {
+        let mut cal = SiteCalibration::new(config);
         let ids: Vec<Id> = (0..robots).map(|k| id(&format!("r{k}"))).collect();
         for (k, r) in ids.iter().enumerate() {
             cal.correction(r, Vector2::new(k as f64, 0.0));
@@ -525,6 +554,28 @@ mod tests {
         let gap = (a.correction.apply(Vector2::new(1.0, 1.0)) - b.correction.apply((off * Point2::new(1.0, 1.0)).coords)).norm();
         assert!(gap < 0.03, "{gap}: {a:?} {b:?}");
         assert!((a.correction.shift.x - 0.15).abs() < 0.03 && (b.correction.shift.x + 0.15).abs() < 0.03, "{a:?} {b:?}");
+    }
+
+    #[test]
+    fn with_two_robots_and_an_anchor_the_other_takes_the_whole_correction() {
+        let off = Isometry2::new(Vector2::new(0.3, 0.0), 3f64.to_radians());
+        let config = CalibrationConfig { anchors: vec!["r0".into()], ..CalibrationConfig::default() };
+        let cal = run_with(config.clone(), 2, Some((1, off)), 60);
+        let (anchor, bad) = (cal.estimate(&id("r0")).unwrap(), cal.estimate(&id("r1")).unwrap());
+        assert!(anchor.observable && bad.observable);
+        assert!(anchor.correction.shift.norm() < 0.02 && anchor.correction.theta_rad.abs() < 0.2f64.to_radians(), "{anchor:?}");
+        for p in [Vector2::new(0.0, 0.0), Vector2::new(3.0, -2.0), Vector2::new(-3.0, 3.0)] {
+            let err = (bad.correction.apply((off * Point2::from(p)).coords) - p).norm();
+            assert!(err < 0.05, "at {p:?}: {err}");
+        }
+        // An anchor outvotes a majority: with r1 the anchor, the two others that agree are
+        // corrected to it.
+        let config = CalibrationConfig { anchors: vec!["r1".into()], ..CalibrationConfig::default() };
+        let cal = run_with(config, 3, Some((1, off)), 60);
+        assert!(cal.estimate(&id("r1")).unwrap().correction.shift.norm() < 0.02);
+        assert!(cal.estimate(&id("r0")).unwrap().correction.shift.norm() > 0.2);
+        let bad_id = CalibrationConfig { anchors: vec!["not an id!".into()], ..CalibrationConfig::default() };
+        assert!(bad_id.validate().unwrap_err().contains("anchors"));
     }
 
     #[test]

@@ -569,6 +569,9 @@ impl ServerConfig {
             return Err(ConfigError::Invalid((*reason).into()));
         }
         self.calibration.validate().map_err(ConfigError::Invalid)?;
+        if let Some(a) = self.calibration.anchors.iter().find(|a| !self.robots.contains_key(*a)) {
+            return Err(ConfigError::Invalid(format!("calibration.anchors: {a} is not a robot of [robots]")));
+        }
         self.time_zone()?;
         self.webhooks.validate()?;
         let listen = self.http_listen.parse().map_err(|_| ConfigError::Invalid("http_listen".into()))?;
@@ -605,6 +608,8 @@ mod tests {
             ("site_id = \"Site A\"", "site_id"),
             ("[robots.\"Robot 1\"]", "robots.Robot 1"),
             ("[fusion]\ngate_m = -1.0", "gate_m"),
+            ("[calibration]\nanchors = [\"Robot 1\"]", "anchors"),
+            ("[calibration]\nanchors = [\"robot-9\"]", "not a robot of [robots]"),
             ("http_listen = \"localhost\"", "http_listen"),
             ("colour = 3", "unknown field"),
             ("[zenoh]\nlisten = [\"tcp/0.0.0.0:7447\"]", "zenoh.listen"),

@@ -54,7 +54,7 @@ export function renderRobots() {
     // online offset estimate once observable.
     const t = r.transform, o = r.offset;
     tr.dataset.offset = o ? (o.observable ? "observable" : "learning") : "none";
-    const frame = (t ? (t.run_id != null ? "run" : "config") : "–") +
+    const frame = (t ? (t.run_id != null ? "run" : "config") : "–") + (o && o.anchor ? " · anchor" : "") +
       (o && o.observable ? ` · offset ${Math.hypot(...o.shift_m).toFixed(2)} m ${o.heading_deg.toFixed(1)}°` : o ? " · learning" : "");
     const map = td(frame, "map-frame");
     map.append(" ", button("align", "move and turn the robot onto the plan (admin): sets its map frame for this run", () => startAlign(r.robot_id)));

@@ -204,6 +204,10 @@ pub struct OffsetJson {
     pub pairs: f64,
     /// Spread of its shared positions, rms m.
     pub spread_m: f64,
+    /// The robot is an anchor (`calibration.anchors`, a surveyed transform): the site
+    /// frame is its own.
+    #[serde(default)]
+    pub anchor: bool,
 }
 
 /// A robot's on-board safety state (advisory; computed on the robot).
@@ -320,6 +324,7 @@ pub fn robot_json(r: &RobotView, metrics: &Metrics, now_ns: i64, stale_after: st
             centre_m: [o.correction.centre.x, o.correction.centre.y],
             pairs: o.pairs,
             spread_m: o.spread_m,
+            anchor: o.anchor,
         }),
         transform: r.transform.map(|([x, y, yaw], run_id)| RobotTransformJson { x_m: x, y_m: y, yaw_deg: yaw.to_degrees(), run_id }),
     }
