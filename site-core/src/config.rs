@@ -29,6 +29,12 @@ pub struct SiteFusionConfig {
     /// track ended, so the site keeps the identity the robot kept, milliseconds (0: a
     /// returning track is matched like any other).
     pub resume_ms: u64,
+    /// A site track its robots only predict (no contribution supported by LiDAR or camera)
+    /// for longer than this is not shown live: it coasts, still fed and stored, and shows
+    /// again with its id once a sensor supports it; a robot's track drifting after the
+    /// worker it lost would show a worker where there is none, and with many robots some
+    /// robot always has one. Milliseconds (0: shown while fed).
+    pub unsupported_ms: u64,
     /// Two site tracks fed by disjoint sets of robots, closer than this, metres...
     pub merge_m: f64,
     /// ...for this long, milliseconds, are one worker: the younger is merged into the
@@ -76,6 +82,7 @@ impl Default for SiteFusionConfig {
             max_age_ms: 1000,
             coast_ms: 5000,
             resume_ms: 30_000,
+            unsupported_ms: 250,
             merge_m: 0.6,
             merge_after_ms: 500,
             gate_sigmas: 3.0,

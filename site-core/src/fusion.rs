@@ -24,7 +24,10 @@
 //!    given to another worker; the server resumes from the highest stored one);
 //! 4. contributions older than `max_age_ms` than the newest stamp of the site are
 //!    dropped; a site track left with none coasts, unseen, and may be taken up again in
-//!    step 2 (from its last estimate) for `coast_ms`, then ends;
+//!    step 2 (from its last estimate) for `coast_ms`, then ends; one that its robots only
+//!    predict (no contribution supported by LiDAR or camera) for longer than
+//!    `unsupported_ms` is fed and stored but not shown live (`tracks`) until a sensor
+//!    supports it again;
 //! 5. the site track's position is the covariance-weighted (information-form) mean of
 //!    its contributions predicted to the newest of their stamps:
 //!    `x = (sum P_i^-1)^-1 sum P_i^-1 x_i`; velocity the same way. Its covariance, as the
@@ -134,6 +137,14 @@ impl SiteTrack {
 struct Entry {
     track: SiteTrack,
     contributions: Vec<Contribution>,
+    /// The newest stamp of a contribution a sensor supported (LiDAR or camera).
+    supported_ns: i64,
+}
+
+impl Entry {
+    fn new(track: SiteTrack, first: Contribution) -> Self {
+        Entry { track, contributions: vec![first], supported_ns: i64::MIN }
+    }
 }
 
 /// What one frame did to the site tracks.
@@ -222,7 +233,12 @@ impl SiteFusion {
 
     /// The live site tracks (those a robot feeds), by id.
     pub fn tracks(&self) -> Vec<SiteTrack> {
-        let mut v: Vec<SiteTrack> = self.entries.iter().filter(|e| !e.contributions.is_empty()).map(|e| e.track.clone()).collect();
+        let unsupported_ns = crate::nanos(std::time::Duration::from_millis(self.config.unsupported_ms));
+        let shown = |e: &Entry| {
+            !e.contributions.is_empty()
+                && (self.config.unsupported_ms == 0 || e.track.stamp_ns.saturating_sub(e.supported_ns) <= unsupported_ns)
+        };
+        let mut v: Vec<SiteTrack> = self.entries.iter().filter(|e| shown(e)).map(|e| e.track.clone()).collect();
         v.sort_by_key(|t| t.id);
         v
     }
@@ -303,7 +319,7 @@ impl SiteFusion {
                 }
                 None => match self.ended_tracks.remove(&site_id) {
                     Some(track) if labels_compatible(o.label, track.label) => {
-                        self.entries.push(Entry { track, contributions: vec![o.clone()] });
+                        self.entries.push(Entry::new(track, o.clone()));
                         true
                     }
                     _ => false,
@@ -390,7 +406,8 @@ impl SiteFusion {
             for (s, _) in self.left.values_mut().filter(|(s, _)| *s == from) {
                 *s = into;
             }
-            let first_seen = self.entries[f].track.first_seen_ns;
+            let (first_seen, supported) = (self.entries[f].track.first_seen_ns, self.entries[f].supported_ns);
+            self.entries[i].supported_ns = self.entries[i].supported_ns.max(supported);
             let t = &mut self.entries[i].track;
             t.first_seen_ns = t.first_seen_ns.min(first_seen);
             self.entries.remove(f);
@@ -510,7 +527,7 @@ impl SiteFusion {
                     // 3. A new site track.
                     let id = self.allocate_id();
                     let track = SiteTrack::of_one(id, o.stamp_ns, &o);
-                    self.entries.push(Entry { track, contributions: vec![o] });
+                    self.entries.push(Entry::new(track, o));
                     result[i] = id;
                 }
             }
@@ -635,6 +652,9 @@ fn fuse_positions(contributions: &[&Contribution], stamp_ns: i64, combine: Combi
 
 /// The site track's estimate from its contributions (step 5 of the module's rule).
 fn fuse_contributions(e: &mut Entry, combine: Combine, age_sigma_mps: f64) {
+    if let Some(s) = e.contributions.iter().filter(|c| c.lidar || c.camera).map(|c| c.stamp_ns).max() {
+        e.supported_ns = e.supported_ns.max(s);
+    }
     let stamp = e.contributions.iter().map(|c| c.stamp_ns).max().unwrap_or(e.track.stamp_ns);
     let used = measured(&e.contributions);
     let covariances = covariances_at(&used, stamp, age_sigma_mps);
@@ -855,6 +875,28 @@ mod tests {
         assert_eq!(live.len(), 1);
         assert_eq!(live[0].robots, vec![id("r1"), id("r2")]);
         assert_eq!(f.update(&id("r2"), 10 * S + 1, &[obs("r2", 1, 10 * S + 1, 5.0, 0.0, 0.02)]).assignment, a.assignment);
+    }
+
+    #[test]
+    fn a_site_track_its_robots_only_predict_is_not_shown_until_a_sensor_supports_it_again() {
+        const MS: i64 = 1_000_000;
+        let predicted = |t: i64, x: f64| Contribution { lidar: false, camera: false, ..obs("r1", 1, t, x, 0.0, 0.02) };
+        let mut f = fusion();
+        let a = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        // The robot lost the worker and predicts him: shown for unsupported_ms (250 ms)...
+        f.update(&id("r1"), 200 * MS, &[predicted(200 * MS, 0.2)]);
+        assert_eq!(f.tracks().len(), 1);
+        // ...then hidden, though still fed (and stored: `updated`).
+        let b = f.update(&id("r1"), 300 * MS, &[predicted(300 * MS, 0.3)]);
+        assert!(f.tracks().is_empty() && b.updated.len() == 1 && b.ended.is_empty(), "{b:?}");
+        // Its LiDAR finds him again: shown, under the same id.
+        let c = f.update(&id("r1"), 400 * MS, &[obs("r1", 1, 400 * MS, 0.4, 0.0, 0.02)]);
+        assert_eq!((c.assignment, f.tracks().len()), (a.assignment, 1));
+        // Off (0): shown while fed.
+        let mut g = SiteFusion::new(SiteFusionConfig { unsupported_ms: 0, ..SiteFusionConfig::default() }, 1);
+        g.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        g.update(&id("r1"), 900 * MS, &[predicted(900 * MS, 0.3)]);
+        assert_eq!(g.tracks().len(), 1);
     }
 
     #[test]

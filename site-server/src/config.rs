@@ -531,6 +531,7 @@ impl ServerConfig {
             (f.merge_m.is_finite() && f.merge_m >= 0.0 && f.merge_m <= f.gate_m, "fusion.merge_m must be in [0, fusion.gate_m]"),
             (f.coast_ms <= 60_000, "fusion.coast_ms must be at most 60000"),
             (f.resume_ms <= 600_000, "fusion.resume_ms must be at most 600000"),
+            (f.unsupported_ms <= 60_000, "fusion.unsupported_ms must be at most 60000"),
             (f.gate_sigmas.is_finite() && f.gate_sigmas >= 0.0, "fusion.gate_sigmas must be >= 0"),
             (f.gate_floor_m.is_finite() && f.gate_floor_m > 0.0, "fusion.gate_floor_m must be > 0"),
             (
