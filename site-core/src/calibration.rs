@@ -428,6 +428,7 @@ impl SiteCalibration {
             (shift.norm_squared() + (t.rotation.angle() * spreads[j]).powi(2)).sqrt()
         };
         let candidates: Vec<usize> = (0..n).filter(|&i| observable[i]).collect();
+        let anchor: Vec<bool> = ids.iter().map(|id| self.config.anchors.iter().any(|a| a == id.as_str())).collect();
         let mut best: Option<(usize, f64, Vec<usize>)> = None;
         for &k in &candidates {
             let gauge = solved[k].inverse();
@@ -438,8 +439,7 @@ impl SiteCalibration {
                 best = Some((agree.len(), cost, agree));
             }
         }
-        let anchored: Vec<usize> =
-            candidates.iter().copied().filter(|&i| self.config.anchors.iter().any(|a| a == ids[i].as_str())).collect();
+        let anchored: Vec<usize> = candidates.iter().copied().filter(|&i| anchor[i]).collect();
         let group = match best {
             _ if !anchored.is_empty() => Some(anchored),
             Some((count, _, group)) if 2 * count > candidates.len() => Some(group),
@@ -470,9 +470,13 @@ impl SiteCalibration {
             let finite = shift.iter().all(|v| v.is_finite()) && theta.is_finite();
             let correction =
                 if observable[i] && finite { Correction { centre: r.centre, shift, theta_rad: theta } } else { Correction::none(r.centre) };
-            let anchor = self.config.anchors.iter().any(|a| a == id.as_str());
-            r.estimate =
-                OffsetEstimate { correction, observable: observable[i] && finite, pairs: weights[i], spread_m: spreads[i], anchor };
+            r.estimate = OffsetEstimate {
+                correction,
+                observable: observable[i] && finite,
+                pairs: weights[i],
+                spread_m: spreads[i],
+                anchor: anchor[i],
+            };
             r.applied = correction.isometry();
         }
     }
