@@ -371,10 +371,8 @@ impl Default for CameraMatchConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct StillConfig {
-    /// Look for still workers at all. Off by default: with the grid's arrival rule on, it
-    /// adds no coverage on the simulated scenes, and on a 16-beam LiDAR a wall seen at a
-    /// grazing angle breaks into person-sized patches on which a false box (the poster)
-    /// now and then makes a person track.
+    /// Look for still workers at all: a worker standing when he comes into view (or at
+    /// the start) is never flagged dynamic by the grid. Off in `paper()`.
     pub enabled: bool,
     /// Lowest top of a person's cells above the floor, metres.
     pub top_min_m: f64,
@@ -396,11 +394,39 @@ pub struct StillConfig {
     /// which still workers are found. A still cluster within `tracker.gate_m` of a
     /// person track feeds it without this test.
     pub top_clearance_deg: f64,
+    /// A cluster whose top the LiDAR could not see over (near the robot) may still start
+    /// a track when the box that takes it is as tall as a standing person there and its
+    /// two-sided range gate admits the cluster (`fusion.range_gate`): a false box on a
+    /// column rarely has a person's rows at the column's range.
+    pub whole_box_births: bool,
+    /// A still cluster must stand in front of what lies beside it: every return within
+    /// `side_window_deg` of its bearings on either side at least this much farther, m
+    /// (0 = off). A worker off his wall passes; a wall's patch or a corner does not.
+    pub background_margin_m: f64,
+    /// Width of the bearing window beside the cluster that must lie behind it, degrees:
+    /// at least two of the LiDAR's azimuth steps.
+    pub side_window_deg: f64,
+    /// A still cluster within this distance of a moving object of the frame is that
+    /// object's body, already observed (a worker stopping is both for a frame or two),
+    /// and is dropped, m (0 = off).
+    pub object_gate_m: f64,
 }
 
 impl Default for StillConfig {
     fn default() -> Self {
-        Self { enabled: false, top_min_m: 1.2, top_max_m: 2.0, max_extent_m: 0.9, min_points: 4, reach_cells: 2, top_clearance_deg: 3.0 }
+        Self {
+            enabled: true,
+            top_min_m: 1.2,
+            top_max_m: 2.0,
+            max_extent_m: 0.9,
+            min_points: 4,
+            reach_cells: 2,
+            top_clearance_deg: 3.0,
+            whole_box_births: true,
+            background_margin_m: 0.3,
+            side_window_deg: 8.0,
+            object_gate_m: 0.8,
+        }
     }
 }
 
@@ -501,6 +527,12 @@ pub struct TrackerConfig {
     pub reacquire_speed_mps: f64,
     /// Largest reach of a remembered track, metres.
     pub reacquire_max_m: f64,
+    /// Confirmed tracks are associated first, tentative ones with the objects left (a
+    /// cascade): a worker who stops splits into two objects for a frame or two, and a
+    /// tentative track born on the second would otherwise take the next object from his
+    /// confirmed track, a nearer fit, and his identity with it. false: one assignment over
+    /// all tracks (the paper's reading).
+    pub confirmed_first: bool,
 }
 
 impl Default for TrackerConfig {
@@ -528,6 +560,7 @@ impl Default for TrackerConfig {
             reacquire_gate_m: 1.0,
             reacquire_speed_mps: 0.3,
             reacquire_max_m: 3.0,
+            confirmed_first: true,
         }
     }
 }
@@ -544,6 +577,7 @@ impl TrackerConfig {
             label_vote_decay: 1.0,
             gate_chi2: 0.0,
             reacquire_ms: 0,
+            confirmed_first: false,
             ..Self::default()
         }
     }
@@ -560,6 +594,7 @@ impl PipelineConfig {
             grid: GridConfig { arrival_gamma: 0.0, ..GridConfig::default() },
             cluster: ClusterConfig { split_by_tracks: false, surface_offset_m: 0.0, ..ClusterConfig::default() },
             hold: HoldConfig { enabled: false, ..HoldConfig::default() },
+            still: StillConfig { enabled: false, ..StillConfig::default() },
             ..Self::default()
         }
     }
@@ -626,6 +661,9 @@ impl PipelineConfig {
         check(h.top_min_m.is_finite() && h.top_min_m < h.top_max_m, "hold.top_min_m", "must be below hold.top_max_m")?;
         check(h.max_extent_m.is_finite() && h.max_extent_m > 0.0, "hold.max_extent_m", "must be > 0")?;
         check((0.0..45.0).contains(&st.top_clearance_deg), "still.top_clearance_deg", "must be in [0, 45)")?;
+        check((0.0..=2.0).contains(&st.background_margin_m), "still.background_margin_m", "must be in [0, 2]")?;
+        check(st.side_window_deg > 0.0 && st.side_window_deg <= 45.0, "still.side_window_deg", "must be in (0, 45]")?;
+        check((0.0..=3.0).contains(&st.object_gate_m), "still.object_gate_m", "must be in [0, 3]")?;
         if let Err((field, reason)) = self.safety.check() {
             return Err(ConfigError { field, reason });
         }

@@ -105,6 +105,9 @@ pub struct Counters {
     /// Still clusters on a box dropped because the LiDAR could not see above them and
     /// no person track was near (`still.top_clearance_deg`).
     pub still_top_unseen: u64,
+    /// Still clusters on a box dropped because they did not stand out in front of what
+    /// lies beside them (a wall's patch, a corner; `still.background_margin_m`).
+    pub still_not_clear: u64,
     /// Track-frames of person tracks fed by the still body the LiDAR sees (`hold`).
     pub tracks_held_by_lidar: u64,
 }
@@ -117,6 +120,9 @@ struct StillCues<'a> {
     occluders: &'a [camera::Sighting],
     /// Map positions of the person tracks.
     people: &'a [[f64; 2]],
+    /// This frame's moving objects (body centres): a still cluster beside one is the
+    /// same body, already observed.
+    moving: &'a [Observation],
 }
 
 /// What one processed frame produced.
@@ -148,6 +154,8 @@ pub struct Pipeline {
     objects: Vec<DynamicObject>,
     still_cells: Vec<DynamicCell>,
     still_objects: Vec<DynamicObject>,
+    /// The scan's nearest return by bearing (`still`).
+    profile: RangeProfile,
     hold_cells: Vec<DynamicCell>,
     hold_objects: Vec<DynamicObject>,
     /// The LiDAR's map position in the last accepted frame.
@@ -159,6 +167,76 @@ pub struct Pipeline {
     lidar_min_tan: f64,
     /// The safety output's state (its hysteresis and the robot's velocity).
     safety: SafetyMonitor,
+}
+
+/// Bearing bins of [`RangeProfile`] (0.5 degrees each).
+const PROFILE_BINS: usize = 720;
+
+/// The scan's nearest horizontal range by bearing about the LiDAR (map-frame azimuth),
+/// over the points in the grid's height band off the robot's body: what a still cluster
+/// stands in front of.
+#[derive(Debug, Clone, Default)]
+struct RangeProfile {
+    nearest_m: Vec<f32>,
+}
+
+impl RangeProfile {
+    fn bin(azimuth_rad: f64) -> usize {
+        let turn = std::f64::consts::TAU;
+        let k = (azimuth_rad.rem_euclid(turn) / turn * PROFILE_BINS as f64) as usize;
+        k.min(PROFILE_BINS - 1)
+    }
+
+    fn update(&mut self, points: &[[f32; 3]], lidar: [f64; 3], band: (f64, f64), body: Option<&OwnBody>) {
+        self.nearest_m.clear();
+        self.nearest_m.resize(PROFILE_BINS, f32::INFINITY);
+        for p in points {
+            let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            // NaN fails both comparisons and is skipped.
+            if !(z >= band.0 && z <= band.1) || body.is_some_and(|b| b.contains(x, y, z)) {
+                continue;
+            }
+            let (dx, dy) = (x - lidar[0], y - lidar[1]);
+            let range = dx.hypot(dy);
+            if !range.is_finite() || range < 0.05 {
+                continue;
+            }
+            let k = Self::bin(dy.atan2(dx));
+            self.nearest_m[k] = self.nearest_m[k].min(range as f32);
+        }
+    }
+
+    /// Whether the cluster `o` stands in front of what lies beside it: every return
+    /// within `side_window_deg` on either side of its bearings lies at least
+    /// `background_margin_m` farther than the cluster (no return counts as clear). A
+    /// worker off his wall passes; a wall's patch, a corner, or a body against another
+    /// fails. Always true with the margin at 0 or before a scan.
+    fn stands_out(&self, sensor: [f64; 2], o: &DynamicObject, resolution_m: f64, st: &crate::config::StillConfig) -> bool {
+        if st.background_margin_m <= 0.0 || self.nearest_m.is_empty() {
+            return true;
+        }
+        let (dx, dy) = (o.x - sensor[0], o.y - sensor[1]);
+        let range = dx.hypot(dy);
+        if !range.is_finite() || range < 1e-3 {
+            return false;
+        }
+        let centre = dy.atan2(dx);
+        let inner = ((o.half_width + 0.5 * resolution_m) / range).atan();
+        let outer = inner + st.side_window_deg.to_radians();
+        let step = std::f64::consts::TAU / PROFILE_BINS as f64;
+        let behind = range + st.background_margin_m;
+        let clear = |sign: f64| {
+            let mut a = inner;
+            while a <= outer {
+                if f64::from(self.nearest_m[Self::bin(centre + sign * a)]) < behind {
+                    return false;
+                }
+                a += step;
+            }
+            true
+        };
+        clear(1.0) && clear(-1.0)
+    }
 }
 
 /// Every `LEARN_STRIDE`-th point teaches the highest beam's elevation (a prime, so it
@@ -221,6 +299,7 @@ impl Pipeline {
             objects: Vec::new(),
             still_cells: Vec::new(),
             still_objects: Vec::new(),
+            profile: RangeProfile::default(),
             hold_cells: Vec::new(),
             hold_objects: Vec::new(),
             last_lidar: None,
@@ -273,14 +352,25 @@ impl Pipeline {
             match_objects(&self.config.fusion, &self.still_objects, cues.camera_from_map, cues.track_z_m, cues.boxes, cues.occluders);
         for (k, b) in pairs {
             let o = self.still_objects[k];
+            let near = |m: &Observation| (m.x - o.x).hypot(m.y - o.y) <= st.object_gate_m;
+            if cues.moving.iter().any(near) {
+                continue;
+            }
             let top = lidar_from_map * nalgebra::Point3::new(o.x, o.y, o.top_z);
             let top_seen = top.z.atan2(top.x.hypot(top.y)) <= ceiling_rad;
             let feeds = cues.people.iter().any(|p| (p[0] - o.x).hypot(p[1] - o.y) <= gate_m);
-            if !(top_seen || feeds) {
+            // Near the robot the top is never seen over: a box as tall as a standing person
+            // whose two-sided range gate admits the cluster tells a person from a column.
+            let whole = st.whole_box_births && cues.boxes[b].range.is_some_and(|g| g.near_m > 0.0);
+            if !(top_seen || whole || feeds) {
                 self.counters.still_top_unseen += 1;
                 continue;
             }
             let sensor = [map_from_lidar.translation.vector.x, map_from_lidar.translation.vector.y];
+            if !self.profile.stands_out(sensor, &o, self.config.grid.resolution_m, st) {
+                self.counters.still_not_clear += 1;
+                continue;
+            }
             let [x, y] = body_centre(&o, sensor, self.config.cluster.surface_offset_m);
             out.push(Observation { x, y, half_width: o.half_width, label: Some((cues.boxes[b].label, cues.boxes[b].score)) });
             used[b] = true;
@@ -428,6 +518,11 @@ impl Pipeline {
             self.grid.set_point_solid_angle(self.point_solid_angle(frame.points_in_map.len()));
         }
         let body = self.config.own_body.enabled.then(|| OwnBody::new(&self.config.own_body, pose));
+        if self.config.still.enabled && self.config.mode == Mode::Fusion {
+            let g = &self.config.grid;
+            let band = (g.floor_z_m + g.min_height_m, g.floor_z_m + g.max_height_m);
+            self.profile.update(frame.points_in_map, lidar, band, body.as_ref());
+        }
         let points = self.grid.update(frame.points_in_map, lidar, body.as_ref(), &mut self.dynamic);
         let c = &mut self.counters;
         c.frames_processed += 1;
@@ -510,8 +605,14 @@ impl Pipeline {
             leftover = azimuth_boxes.iter().zip(&box_used).filter(|(_, used)| !**used).map(|(b, _)| *b).collect();
             // Boxes no moving object took: a worker standing still, found by his shape.
             if self.config.still.enabled && !leftover.is_empty() {
-                let cues =
-                    StillCues { camera_from_map: &camera_from_map, track_z_m, boxes: &leftover, occluders: &occluders, people: &people };
+                let cues = StillCues {
+                    camera_from_map: &camera_from_map,
+                    track_z_m,
+                    boxes: &leftover,
+                    occluders: &occluders,
+                    people: &people,
+                    moving: &observations,
+                };
                 let (still, used) = self.still_workers(pose, &cues);
                 self.counters.still_objects += still.len() as u64;
                 observations.extend(still);
@@ -763,6 +864,122 @@ mod tests {
         // height, and its box would make a person of it: the beam's reach is the test.
         let persons = run_cut(true);
         assert!(persons.iter().any(|t| (t.x - 4.0).abs() < 0.3 && (t.y - 1.0).abs() < 0.3), "{persons:?}");
+    }
+
+    /// A person box on `(x, y)` with the rows of a standing person there (feet on the
+    /// floor, head at `fusion.person_height_m`), seen from the camera of `map_from_lidar`.
+    fn whole_box_on(config: &PipelineConfig, map_from_lidar: &Isometry3<f64>, x: f64, y: f64) -> BoundingBox {
+        let camera = map_from_lidar * config.camera.lidar_from_camera.isometry();
+        let c = camera.translation.vector;
+        let range = (x - c.x).hypot(y - c.y);
+        let pano = Panorama::from_config(&config.camera);
+        let rows = [pano.row((config.fusion.person_height_m - c.z).atan2(range)), pano.row((-c.z).atan2(range))];
+        BoundingBox { rows: Some(rows), ..box_on(config, map_from_lidar, x, y) }
+    }
+
+    /// 16 beams every 2 degrees up to 15, from 0.5 m: a person 1.7 m tall at 3 m (the top
+    /// beam passes his head at 1.3 m: his top is never seen), a wall along y = -1.5 from
+    /// x = 1 to 8, and a far wall at x = 8; 100 points a beam (every 3.6 degrees), so the
+    /// side wall, seen at a grazing angle, breaks into person-sized patches.
+    fn near_scene() -> Vec<[f32; 3]> {
+        let lidar_z = 0.5;
+        let mut points = Vec::new();
+        for b in 0..16 {
+            let e = (-15.0 + 2.0 * f64::from(b)).to_radians();
+            for a in 0..100 {
+                let az = (f64::from(a) * 3.6).to_radians();
+                let (dx, dy) = (az.cos(), az.sin());
+                // The nearest surface along this ray: the person (a 0.2 m disc), the side
+                // wall, the far wall.
+                let mut hits: Vec<(f64, f64)> = Vec::new();
+                let (px, py, r) = (3.0, 0.6, 0.2);
+                let t = dx * px + dy * py;
+                let d2 = (px * px + py * py) - t * t;
+                if t > 0.0 && d2 < r * r {
+                    hits.push((t - (r * r - d2).sqrt(), 1.7));
+                }
+                if dy < -1e-6 {
+                    let t = -1.5 / dy;
+                    if (1.0..=8.0).contains(&(t * dx)) {
+                        hits.push((t, 3.0));
+                    }
+                }
+                if dx > 1e-6 {
+                    hits.push((8.0 / dx, 3.0));
+                }
+                if let Some(&(t, top)) = hits.iter().min_by(|a, b| a.0.total_cmp(&b.0)) {
+                    let z = lidar_z + t * e.tan();
+                    if z >= 0.0 && z <= top {
+                        points.push([(t * dx) as f32, (t * dy) as f32, z as f32]);
+                    }
+                }
+            }
+        }
+        points
+    }
+
+    /// The person tracks after 2 s of `near_scene` with a box on the person and a false
+    /// one on the side wall, both with a standing person's rows when `rows`.
+    fn run_near(rows: bool, background_margin_m: f64) -> (Vec<TrackReport>, Counters) {
+        let mut config = PipelineConfig {
+            grid: crate::config::GridConfig { origin_x_m: -2.0, origin_y_m: -8.0, cells_x: 40, cells_y: 60, ..Default::default() },
+            ..Default::default()
+        };
+        config.still = StillConfig { enabled: true, background_margin_m, ..StillConfig::default() };
+        let mut pipeline = Pipeline::new(config.clone()).expect("valid");
+        let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+        let points = near_scene();
+        let boxes: Vec<BoundingBox> = [(3.0, 0.6), (5.0, -1.5)]
+            .iter()
+            .map(|&(x, y)| if rows { whole_box_on(&config, &pose, x, y) } else { box_on(&config, &pose, x, y) })
+            .collect();
+        let mut out = Vec::new();
+        for k in 0..20 {
+            let frame = Frame { stamp_ns: 1 + k * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&boxes) };
+            out = pipeline.process(&frame).expect("frame").tracks;
+        }
+        (out.into_iter().filter(|t| t.label == Label::Person).collect(), *pipeline.counters())
+    }
+
+    #[test]
+    fn a_still_worker_near_the_robot_is_found_with_a_standing_persons_box_and_a_wall_patch_is_not() {
+        let margin = StillConfig::default().background_margin_m;
+        let (persons, counters) = run_near(true, margin);
+        assert_eq!(persons.len(), 1, "{persons:?}");
+        assert!((persons[0].x - 3.0).abs() < 0.3 && (persons[0].y - 0.6).abs() < 0.3, "{persons:?}");
+        // The wall's patch under the false box had the rows too: it did not stand out.
+        assert!(counters.still_not_clear >= 10, "{counters:?}");
+        // Without that test the patch is a person.
+        let (persons, _) = run_near(true, 0.0);
+        assert!(persons.iter().any(|t| (t.x - 5.0).abs() < 0.5 && (t.y + 1.5).abs() < 0.5), "{persons:?}");
+        // A box with no rows says nothing of range: the LiDAR never saw over his head, so
+        // he could be a column.
+        let (persons, counters) = run_near(false, margin);
+        assert!(persons.is_empty(), "{persons:?}");
+        assert!(counters.still_top_unseen >= 10, "{counters:?}");
+    }
+
+    #[test]
+    fn a_cluster_stands_out_only_with_what_is_beside_it_farther_behind() {
+        let st = StillConfig::default();
+        let mut profile = RangeProfile::default();
+        // A person at 3 m on bearing 0 with the wall 1 m behind him on either side.
+        let mut points: Vec<[f32; 3]> = (-20..=20).map(|k| [4.0, 0.1 * k as f32, 1.0]).collect();
+        points.extend((-2..=2).map(|k| [3.0, 0.05 * k as f32, 1.0]));
+        profile.update(&points, [0.0, 0.0, 0.5], (0.15, 2.2), None);
+        let person = DynamicObject { x: 3.0, y: 0.0, half_width: 0.15, points: 5, cells: 1, top_z: 1.0 };
+        assert!(profile.stands_out([0.0, 0.0], &person, 0.3, &st));
+        // A patch of the wall itself: its sides are the wall at its own range.
+        let patch = DynamicObject { x: 4.0, ..person };
+        assert!(!profile.stands_out([0.0, 0.0], &patch, 0.3, &st));
+        // Something at his side as near as he is (another body, a corner): not clear.
+        points.extend((0..3).map(|k| [3.0, 0.45 + 0.05 * k as f32, 1.0]));
+        profile.update(&points, [0.0, 0.0, 0.5], (0.15, 2.2), None);
+        assert!(!profile.stands_out([0.0, 0.0], &person, 0.3, &st));
+        // Off, it always passes; NaN points are skipped.
+        assert!(profile.stands_out([0.0, 0.0], &patch, 0.3, &StillConfig { background_margin_m: 0.0, ..st.clone() }));
+        profile.update(&[[f32::NAN, 0.0, 1.0], [3.0, 0.0, f32::NAN]], [0.0, 0.0, 0.5], (0.15, 2.2), None);
+        assert!(profile.stands_out([0.0, 0.0], &patch, 0.3, &st));
     }
 
     /// Pillars (0.2 m) at 3 m around the LiDAR inside a room of walls at 6 m, all shifted

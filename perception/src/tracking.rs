@@ -204,23 +204,33 @@ impl Tracker {
 
         // 1. LiDAR objects <-> predicted tracks, gated optimal assignment on distance.
         let r = Matrix2::identity() * (cfg.sigma_measurement_m * cfg.sigma_measurement_m);
-        let mut costs = CostMatrix::new(self.tracks.len(), observations.len());
-        for (i, t) in self.tracks.iter().enumerate() {
-            let [px, py] = t.kf.predicted_position(dt);
-            for (j, o) in observations.iter().enumerate() {
-                let d = (px - o.x).hypot(py - o.y);
-                let inside = cfg.gate_chi2 <= 0.0
-                    || t.kf.mahalanobis2(dt, cfg.sigma_accel_mps2, [o.x, o.y], r).is_some_and(|m2| m2 <= cfg.gate_chi2);
-                if d <= cfg.gate_m && inside {
-                    costs.set(i, j, d);
-                }
-            }
-        }
+        // With `confirmed_first`, in two rounds: confirmed tracks, then tentative ones.
         let mut track_obs: Vec<Option<usize>> = vec![None; self.tracks.len()];
         let mut obs_used = vec![false; observations.len()];
-        for (i, j) in assign::solve_assignment(&costs) {
-            track_obs[i] = Some(j);
-            obs_used[j] = true;
+        let rounds: &[Option<bool>] = if cfg.confirmed_first { &[Some(true), Some(false)] } else { &[None] };
+        for round in rounds {
+            let mut costs = CostMatrix::new(self.tracks.len(), observations.len());
+            for (i, t) in self.tracks.iter().enumerate() {
+                if round.is_some_and(|confirmed| confirmed != t.confirmed) {
+                    continue;
+                }
+                let [px, py] = t.kf.predicted_position(dt);
+                for (j, o) in observations.iter().enumerate() {
+                    if obs_used[j] {
+                        continue;
+                    }
+                    let d = (px - o.x).hypot(py - o.y);
+                    let inside = cfg.gate_chi2 <= 0.0
+                        || t.kf.mahalanobis2(dt, cfg.sigma_accel_mps2, [o.x, o.y], r).is_some_and(|m2| m2 <= cfg.gate_chi2);
+                    if d <= cfg.gate_m && inside {
+                        costs.set(i, j, d);
+                    }
+                }
+            }
+            for (i, j) in assign::solve_assignment(&costs) {
+                track_obs[i] = Some(j);
+                obs_used[j] = true;
+            }
         }
         // 1b. Still clusters <-> confirmed person tracks left over, within the hold's
         // gate and time bound.
@@ -580,6 +590,31 @@ mod tests {
         // Remembered only for reacquire_ms.
         let (first, again) = id_after_a_loss(&TrackerConfig { reacquire_ms: 1_000, ..cfg }, 3.5, 0.0);
         assert_ne!(again, first);
+    }
+
+    #[test]
+    fn a_confirmed_track_is_associated_before_a_tentative_one_that_fits_better() {
+        // A worker walks along +x at 1 m/s and stops at x = 2; for one frame he is two
+        // objects (a tentative track is born on the second, 0.35 m off), then one again,
+        // nearer the tentative track than his confirmed track's prediction.
+        let run = |confirmed_first: bool| {
+            let cfg = TrackerConfig { confirmed_first, ..TrackerConfig::default() };
+            let mut tr = Tracker::new(&cfg);
+            for k in 0..10 {
+                tr.step(k * DT_NS, &[obs(1.0 + 0.1 * k as f64, 2.0)], None);
+            }
+            let id = tr.reports()[0].id;
+            tr.step(10 * DT_NS, &[obs(2.0, 2.0), obs(2.0, 2.35)], None);
+            for k in 11..14 {
+                tr.step(k * DT_NS, &[obs(2.0, 2.3)], None);
+            }
+            let near: Vec<u64> = tr.reports().iter().filter(|t| (t.x - 2.0).hypot(t.y - 2.3) < 0.3).map(|t| t.id).collect();
+            (id, near)
+        };
+        let (id, near) = run(true);
+        assert_eq!(near, vec![id], "the worker keeps his id");
+        let (id, near) = run(false);
+        assert!(!near.contains(&id) && near.len() == 1, "one assignment: the newcomer took him ({near:?}, was {id})");
     }
 
     #[test]
