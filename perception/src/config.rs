@@ -212,9 +212,9 @@ impl Default for GridConfig {
         Self {
             origin_x_m: 0.0,
             origin_y_m: 0.0,
-            cells_x: 35,
-            cells_y: 35,
-            resolution_m: 0.3,
+            cells_x: 42,
+            cells_y: 42,
+            resolution_m: 0.25,
             floor_z_m: 0.0,
             min_height_m: 0.15,
             max_height_m: 2.2,
@@ -591,7 +591,7 @@ impl PipelineConfig {
         Self {
             tracker: TrackerConfig::paper(),
             fusion: CameraMatchConfig { range_gate: false, ..CameraMatchConfig::default() },
-            grid: GridConfig { arrival_gamma: 0.0, ..GridConfig::default() },
+            grid: GridConfig { arrival_gamma: 0.0, cells_x: 35, cells_y: 35, resolution_m: 0.3, ..GridConfig::default() },
             cluster: ClusterConfig { split_by_tracks: false, surface_offset_m: 0.0, ..ClusterConfig::default() },
             hold: HoldConfig { enabled: false, ..HoldConfig::default() },
             still: StillConfig { enabled: false, ..StillConfig::default() },

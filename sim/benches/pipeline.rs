@@ -45,9 +45,17 @@ fn bench_scale(c: &mut Criterion, name: &str, config: PipelineConfig, frames: Ve
 }
 
 fn pipeline_frame(c: &mut Criterion) {
-    let paper = PipelineConfig::default();
+    // The paper's scale: its 35 x 35 grid of 0.3 m, a 16 x 100 LiDAR; then the defaults'
+    // 42 x 42 of 0.25 m over the same square.
+    let paper = PipelineConfig {
+        grid: GridConfig { cells_x: 35, cells_y: 35, resolution_m: 0.3, ..GridConfig::default() },
+        ..PipelineConfig::default()
+    };
     let paper_frames = frames(&paper, LidarConfig::default(), 20.0);
     bench_scale(c, "paper_35x35_1600pts", paper, paper_frames);
+    let default = PipelineConfig::default();
+    let default_frames = frames(&default, LidarConfig::default(), 20.0);
+    bench_scale(c, "default_42x42_1600pts", default, default_frames);
 
     let large = PipelineConfig {
         grid: GridConfig { origin_x_m: -10.0, origin_y_m: -10.0, cells_x: 300, cells_y: 300, resolution_m: 0.1, ..GridConfig::default() },
