@@ -123,6 +123,9 @@ struct StillCues<'a> {
     /// This frame's moving objects (body centres): a still cluster beside one is the
     /// same body, already observed.
     moving: &'a [Observation],
+    /// The scan (map frame) and the robot's body, for the range profile.
+    points: &'a [[f32; 3]],
+    body: Option<&'a OwnBody>,
 }
 
 /// What one processed frame produced.
@@ -177,14 +180,30 @@ const PROFILE_BINS: usize = 720;
 /// stands in front of.
 #[derive(Debug, Clone, Default)]
 struct RangeProfile {
+    /// Squared nearest range per bin, m^2.
     nearest_m: Vec<f32>,
 }
 
 impl RangeProfile {
-    fn bin(azimuth_rad: f64) -> usize {
-        let turn = std::f64::consts::TAU;
-        let k = (azimuth_rad.rem_euclid(turn) / turn * PROFILE_BINS as f64) as usize;
-        k.min(PROFILE_BINS - 1)
+    /// The bin of a direction: an arctangent within 0.004 rad (a bin is 0.0087), as the
+    /// profile is made from every point of the scan.
+    fn bin(dx: f64, dy: f64) -> usize {
+        use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
+        let (ax, ay) = (dx.abs(), dy.abs());
+        let fast_atan = |t: f64| t * (FRAC_PI_4 + 0.273 * (1.0 - t));
+        // Angle in [0, pi/2] from the x axis, then into its quadrant.
+        let a = if ax >= ay { fast_atan(ay / ax.max(1e-12)) } else { FRAC_PI_2 - fast_atan(ax / ay) };
+        let a = match (dx >= 0.0, dy >= 0.0) {
+            (true, true) => a,
+            (false, true) => PI - a,
+            (false, false) => PI + a,
+            (true, false) => TAU - a,
+        };
+        ((a / TAU * PROFILE_BINS as f64) as usize).min(PROFILE_BINS - 1)
+    }
+
+    fn bin_of_angle(azimuth_rad: f64) -> usize {
+        Self::bin(azimuth_rad.cos(), azimuth_rad.sin())
     }
 
     fn update(&mut self, points: &[[f32; 3]], lidar: [f64; 3], band: (f64, f64), body: Option<&OwnBody>) {
@@ -197,12 +216,13 @@ impl RangeProfile {
                 continue;
             }
             let (dx, dy) = (x - lidar[0], y - lidar[1]);
-            let range = dx.hypot(dy);
-            if !range.is_finite() || range < 0.05 {
+            let range2 = dx * dx + dy * dy;
+            if !(range2.is_finite() && range2 >= 0.0025) {
                 continue;
             }
-            let k = Self::bin(dy.atan2(dx));
-            self.nearest_m[k] = self.nearest_m[k].min(range as f32);
+            // Squared ranges: this runs for every point.
+            let k = Self::bin(dx, dy);
+            self.nearest_m[k] = self.nearest_m[k].min(range2 as f32);
         }
     }
 
@@ -224,11 +244,11 @@ impl RangeProfile {
         let inner = ((o.half_width + 0.5 * resolution_m) / range).atan();
         let outer = inner + st.side_window_deg.to_radians();
         let step = std::f64::consts::TAU / PROFILE_BINS as f64;
-        let behind = range + st.background_margin_m;
+        let behind = (range + st.background_margin_m).powi(2);
         let clear = |sign: f64| {
             let mut a = inner;
             while a <= outer {
-                if f64::from(self.nearest_m[Self::bin(centre + sign * a)]) < behind {
+                if f64::from(self.nearest_m[Self::bin_of_angle(centre + sign * a)]) < behind {
                     return false;
                 }
                 a += step;
@@ -333,6 +353,18 @@ impl Pipeline {
         let st = &self.config.still;
         let floor = self.config.grid.floor_z_m;
         self.grid.occupied_cells(&mut self.still_cells);
+        // Only cells on the boxes' bearings are clustered, so the cost follows the boxes,
+        // not the scan: each box's span widened at the cell's range by a person's
+        // footprint and the reach, so a cluster the wedge cuts is already too large to pass.
+        let res = self.config.grid.resolution_m;
+        let widen_m = st.max_extent_m + f64::from(st.reach_cells + 1) * res;
+        let margin = self.config.fusion.gate_margin_rad;
+        self.still_cells.retain(|c| {
+            let n = f64::from(c.points.max(1));
+            let (azimuth, range) = camera::camera_azimuth(cues.camera_from_map, c.sum_x / n, c.sum_y / n, cues.track_z_m);
+            let widen = (widen_m / range.max(1e-3)).atan();
+            cues.boxes.iter().any(|b| crate::geometry::azimuth_distance(b.center_rad, azimuth) <= b.half_width_rad + margin + widen)
+        });
         let shape = crate::config::ClusterConfig {
             max_extent_m: st.max_extent_m,
             min_points: st.min_points,
@@ -350,6 +382,8 @@ impl Pipeline {
         let mut out = Vec::new();
         let pairs =
             match_objects(&self.config.fusion, &self.still_objects, cues.camera_from_map, cues.track_z_m, cues.boxes, cues.occluders);
+        // The profile costs a pass over the scan: made only for a frame that needs it.
+        let mut profiled = false;
         for (k, b) in pairs {
             let o = self.still_objects[k];
             let near = |m: &Observation| (m.x - o.x).hypot(m.y - o.y) <= st.object_gate_m;
@@ -367,6 +401,17 @@ impl Pipeline {
                 continue;
             }
             let sensor = [map_from_lidar.translation.vector.x, map_from_lidar.translation.vector.y];
+            if st.background_margin_m > 0.0 && !profiled {
+                let g = &self.config.grid;
+                let lidar = map_from_lidar.translation.vector;
+                self.profile.update(
+                    cues.points,
+                    [lidar.x, lidar.y, lidar.z],
+                    (g.floor_z_m + g.min_height_m, g.floor_z_m + g.max_height_m),
+                    cues.body,
+                );
+                profiled = true;
+            }
             if !self.profile.stands_out(sensor, &o, self.config.grid.resolution_m, st) {
                 self.counters.still_not_clear += 1;
                 continue;
@@ -518,11 +563,6 @@ impl Pipeline {
             self.grid.set_point_solid_angle(self.point_solid_angle(frame.points_in_map.len()));
         }
         let body = self.config.own_body.enabled.then(|| OwnBody::new(&self.config.own_body, pose));
-        if self.config.still.enabled && self.config.mode == Mode::Fusion {
-            let g = &self.config.grid;
-            let band = (g.floor_z_m + g.min_height_m, g.floor_z_m + g.max_height_m);
-            self.profile.update(frame.points_in_map, lidar, band, body.as_ref());
-        }
         let points = self.grid.update(frame.points_in_map, lidar, body.as_ref(), &mut self.dynamic);
         let c = &mut self.counters;
         c.frames_processed += 1;
@@ -612,6 +652,8 @@ impl Pipeline {
                     occluders: &occluders,
                     people: &people,
                     moving: &observations,
+                    points: frame.points_in_map,
+                    body: body.as_ref(),
                 };
                 let (still, used) = self.still_workers(pose, &cues);
                 self.counters.still_objects += still.len() as u64;
@@ -957,6 +999,28 @@ mod tests {
         let (persons, counters) = run_near(false, margin);
         assert!(persons.is_empty(), "{persons:?}");
         assert!(counters.still_top_unseen >= 10, "{counters:?}");
+    }
+
+    #[test]
+    fn still_settings_that_cannot_work_are_refused_by_name() {
+        let with = |still: StillConfig| Pipeline::new(PipelineConfig { still, ..PipelineConfig::default() }).err().map(|e| e.field);
+        let st = StillConfig::default();
+        assert_eq!(with(st.clone()), None);
+        assert_eq!(with(StillConfig { background_margin_m: f64::NAN, ..st.clone() }), Some("still.background_margin_m"));
+        assert_eq!(with(StillConfig { background_margin_m: -0.1, ..st.clone() }), Some("still.background_margin_m"));
+        assert_eq!(with(StillConfig { side_window_deg: 0.0, ..st.clone() }), Some("still.side_window_deg"));
+        assert_eq!(with(StillConfig { object_gate_m: f64::INFINITY, ..st }), Some("still.object_gate_m"));
+    }
+
+    #[test]
+    fn the_profiles_bins_follow_the_exact_bearing_within_one_bin() {
+        for k in 0..3600 {
+            let a = f64::from(k) * std::f64::consts::TAU / 3600.0 + 1e-4;
+            let exact = (a.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * PROFILE_BINS as f64) as i64;
+            let got = RangeProfile::bin(2.5 * a.cos(), 2.5 * a.sin()) as i64;
+            let off = (got - exact).rem_euclid(PROFILE_BINS as i64);
+            assert!(off <= 1 || off == PROFILE_BINS as i64 - 1, "angle {a}: bin {got}, exact {exact}");
+        }
     }
 
     #[test]
