@@ -40,6 +40,12 @@ pub struct SiteFusionConfig {
     /// ...for this long, milliseconds, are one worker: the younger is merged into the
     /// older (its robots' tracks go to the older id, its own id ends).
     pub merge_after_ms: u64,
+    /// A robot's contribution farther than this from what the site track's other robots
+    /// measure, metres, is an outlier there (a track of it that drifted off the worker,
+    /// onto a wall): it does not keep two coinciding site tracks apart as "that robot
+    /// measures both", and on their merge the robot keeps its track nearer the others
+    /// (0: every contribution counts).
+    pub merge_outlier_m: f64,
     /// Beside `gate_m`, a robot's track and a site track pair only within this many
     /// standard deviations of their difference (Mahalanobis, with both covariances and
     /// `gate_floor_m`); 0: distance alone.
@@ -85,6 +91,7 @@ impl Default for SiteFusionConfig {
             unsupported_ms: 250,
             merge_m: 0.6,
             merge_after_ms: 500,
+            merge_outlier_m: 0.6,
             gate_sigmas: 3.0,
             gate_floor_m: 0.25,
             combine: Combine::CovarianceIntersection,

@@ -355,7 +355,7 @@ impl SiteFusion {
                 if ea.contributions.is_empty() || eb.contributions.is_empty() || !labels_compatible(ea.track.label, eb.track.label) {
                     continue;
                 }
-                if !mergeable(&ea.contributions, &eb.contributions) {
+                if !mergeable(&ea.contributions, &eb.contributions, self.config.merge_outlier_m) {
                     continue;
                 }
                 if (position(&self.entries, a) - position(&self.entries, b)).norm() > merge_m {
@@ -382,14 +382,26 @@ impl SiteFusion {
             else {
                 continue;
             };
-            if !mergeable(&self.entries[i].contributions, &self.entries[f].contributions) {
+            if !mergeable(&self.entries[i].contributions, &self.entries[f].contributions, self.config.merge_outlier_m) {
                 continue;
             }
             // A robot on both keeps its measured track; the coasting one is superseded.
             let moved = std::mem::take(&mut self.entries[f].contributions);
+            let outlier_m = self.config.merge_outlier_m;
             for c in moved {
                 let into_entry = &mut self.entries[i];
                 match into_entry.contributions.iter().position(|d| d.robot == c.robot) {
+                    // Both measured: the robot keeps the one nearer the others.
+                    Some(k) if c.lidar && into_entry.contributions[k].lidar && outlier_m > 0.0 => {
+                        let all = &into_entry.contributions;
+                        let off = |x: &Contribution| off_others(x, all).unwrap_or(0.0);
+                        if off(&c) < off(&all[k]) {
+                            let old = std::mem::replace(&mut into_entry.contributions[k], c);
+                            self.superseded.insert((old.robot, old.track_id), into);
+                        } else {
+                            self.superseded.insert((c.robot, c.track_id), into);
+                        }
+                    }
                     Some(k) if c.lidar => {
                         let old = std::mem::replace(&mut into_entry.contributions[k], c);
                         self.superseded.insert((old.robot, old.track_id), into);
@@ -572,8 +584,31 @@ impl SiteFusion {
 
 /// Two site tracks may be one worker when no robot feeds both, or when no robot that does
 /// measures him in both (it coasts one of its two tracks).
-fn mergeable(a: &[Contribution], b: &[Contribution]) -> bool {
-    a.iter().all(|c| b.iter().find(|d| d.robot == c.robot).is_none_or(|d| !(c.lidar && d.lidar)))
+/// A robot's contribution that lies more than `outlier_m` from what the others measure
+/// (an outlier: its track drifted off the worker) does not count as measuring him.
+fn mergeable(a: &[Contribution], b: &[Contribution], outlier_m: f64) -> bool {
+    a.iter().all(|c| {
+        b.iter()
+            .find(|d| d.robot == c.robot)
+            .is_none_or(|d| !(c.lidar && d.lidar) || (outlier_m > 0.0 && (outlier(c, a, outlier_m) || outlier(d, b, outlier_m))))
+    })
+}
+
+/// Whether `c`, one of `all`, lies farther than `outlier_m` from the mean of the other
+/// LiDAR-supported contributions (false when there are none).
+fn outlier(c: &Contribution, all: &[Contribution], outlier_m: f64) -> bool {
+    off_others(c, all).is_some_and(|d| d > outlier_m)
+}
+
+/// How far `c` lies from the mean position of the other LiDAR-supported contributions of
+/// `all`, metres; `None` when there are none.
+fn off_others(c: &Contribution, all: &[Contribution]) -> Option<f64> {
+    let others: Vec<&Contribution> = all.iter().filter(|d| d.robot != c.robot && d.lidar).collect();
+    if others.is_empty() {
+        return None;
+    }
+    let mean = others.iter().map(|d| d.position).sum::<Vector2<f64>>() / others.len() as f64;
+    Some((c.position - mean).norm())
 }
 
 /// The contributions the LiDAR supported, or all of them when none was.
@@ -944,6 +979,43 @@ mod tests {
             assert!(out.merged.is_empty());
         }
         assert_eq!(g.tracks().len(), 2);
+    }
+
+    /// r1, r2 and r3 see a worker at the origin; r3's track 1 drifts off him to x = 1 (onto
+    /// a wall) and stays bound, and r3 finds him again as track 2. Returns the merges and
+    /// the live tracks after 1.5 s.
+    fn drifted_binding(merge_outlier_m: f64) -> (Vec<(u64, u64)>, Vec<SiteTrack>, u64) {
+        let mut f = SiteFusion::new(SiteFusionConfig { merge_outlier_m, ..SiteFusionConfig::default() }, 1);
+        let mut first = 0;
+        let mut merged = Vec::new();
+        for k in 0..30 {
+            let t = k * 50_000_000;
+            let a = f.update(&id("r1"), t, &[obs("r1", 1, t, 0.0, 0.0, 0.02)]);
+            f.update(&id("r2"), t, &[obs("r2", 1, t, 0.05, 0.0, 0.02)]);
+            let drift = obs("r3", 1, t, (0.1 + 0.15 * k as f64).min(1.0), 0.0, 0.02);
+            let mine = if k > 6 { vec![drift, obs("r3", 2, t, 0.1, 0.0, 0.02)] } else { vec![drift] };
+            let out = f.update(&id("r3"), t, &mine);
+            if k == 0 {
+                first = a.assignment[0];
+            }
+            merged.extend(out.merged);
+            merged.extend(a.merged);
+        }
+        (merged, f.tracks(), first)
+    }
+
+    #[test]
+    fn a_robot_whose_old_track_drifted_off_the_worker_does_not_keep_two_site_tracks_of_him() {
+        let (merged, live, first) = drifted_binding(SiteFusionConfig::default().merge_outlier_m);
+        assert_eq!(merged.len(), 1, "{merged:?}");
+        assert_eq!(merged[0].1, first, "the older id survives");
+        let near: Vec<_> = live.iter().filter(|t| t.position.norm() < 0.5).collect();
+        assert_eq!(near.len(), 1, "{live:?}");
+        assert_eq!(near[0].id, first);
+        // Every contribution counted (the rule before): r3 measures both, they stay two.
+        let (merged, live, _) = drifted_binding(0.0);
+        assert!(merged.is_empty(), "{merged:?}");
+        assert_eq!(live.iter().filter(|t| t.position.norm() < 0.5).count(), 2, "{live:?}");
     }
 
     #[test]

@@ -529,6 +529,7 @@ impl ServerConfig {
             (f.split_m.is_finite() && f.split_m >= f.gate_m, "fusion.split_m must be >= fusion.gate_m"),
             (f.max_age_ms > 0, "fusion.max_age_ms must be > 0"),
             (f.merge_m.is_finite() && f.merge_m >= 0.0 && f.merge_m <= f.gate_m, "fusion.merge_m must be in [0, fusion.gate_m]"),
+            (f.merge_outlier_m.is_finite() && (0.0..=10.0).contains(&f.merge_outlier_m), "fusion.merge_outlier_m must be in [0, 10]"),
             (f.coast_ms <= 60_000, "fusion.coast_ms must be at most 60000"),
             (f.resume_ms <= 600_000, "fusion.resume_ms must be at most 600000"),
             (f.unsupported_ms <= 60_000, "fusion.unsupported_ms must be at most 60000"),

@@ -164,8 +164,13 @@ pub fn server_config(o: &DemoOptions) -> ServerConfig {
 /// Robot `k`'s agent configuration: its walk, its map frame, and its grid placed over
 /// the scene in that map frame.
 pub fn agent_config(o: &DemoOptions, k: usize) -> AgentConfig {
+    agent_config_with(o, k, PipelineConfig::default())
+}
+
+/// [`agent_config`] with `pipeline` as the robot's pipeline, its grid placed over the
+/// scene at its own cell size.
+pub fn agent_config_with(o: &DemoOptions, k: usize, mut pipeline: PipelineConfig) -> AgentConfig {
     let (scene_from_map, robot_path, robot_seed) = placement(k);
-    let mut pipeline = PipelineConfig::default();
     let map_from_scene = scene_from_map.isometry3().inverse();
     let corners = [[0.0, 0.0], [SCENE_SIDE_M, 0.0], [0.0, SCENE_SIDE_M], [SCENE_SIDE_M, SCENE_SIDE_M]]
         .map(|[x, y]| map_from_scene * nalgebra::Point3::new(x, y, 0.0));

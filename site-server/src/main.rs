@@ -118,6 +118,10 @@ struct EvalArgs {
     /// (default: the built-in ones).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// The robots' pipeline configuration (TOML, as robot-agent's `--config` of `eval`;
+    /// default: robot-agent's defaults).
+    #[arg(long)]
+    pipeline_config: Option<PathBuf>,
 }
 
 /// `1,4,9`, `1-3` or a mix (as `robot-agent eval --seeds`), for `--{what}`.
@@ -129,7 +133,7 @@ fn parse_list(text: &str, what: &str) -> Result<Vec<u64>, BadInput> {
 #[cfg(feature = "demo")]
 fn site_eval(args: &EvalArgs) -> anyhow::Result<()> {
     use site_server::site_eval::{self, SiteEvalOptions};
-    let EvalArgs { robots, duration_secs, seeds, scene, bad_robot, json, out, config } = args;
+    let EvalArgs { robots, duration_secs, seeds, scene, bad_robot, json, out, config, pipeline_config } = args;
     let (duration_secs, json, out) = (*duration_secs, *json, out.as_deref());
     let base = match config {
         Some(path) => {
@@ -140,6 +144,14 @@ fn site_eval(args: &EvalArgs) -> anyhow::Result<()> {
         }
         None => SiteEvalOptions::default(),
     };
+    let pipeline = match pipeline_config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| BadInput(format!("--pipeline-config {}: {e}", path.display())))?;
+            Some(robot_agent::pipeline_from_toml(&text).map_err(|e| BadInput(format!("--pipeline-config {}: {e}", path.display())))?)
+        }
+        None => None,
+    };
+    let base = SiteEvalOptions { pipeline, ..base };
     let counts = parse_list(robots, "robots")?;
     if let Some(n) = counts.iter().find(|n| !(1..=32).contains(*n)) {
         return Err(BadInput(format!("--robots {n}: each count must be 1..=32")).into());

@@ -52,6 +52,9 @@ pub struct SiteEvalOptions {
     pub latency_ms: (f64, f64),
     /// The site is sampled this long after each scan's stamp, ms.
     pub sample_delay_ms: f64,
+    /// The robots' pipeline instead of robot-agent's defaults (its grid still placed over
+    /// the scene).
+    pub pipeline: Option<sitetrack_perception::PipelineConfig>,
 }
 
 impl Default for SiteEvalOptions {
@@ -68,6 +71,7 @@ impl Default for SiteEvalOptions {
             bad_robot: None,
             latency_ms: (20.0, 150.0),
             sample_delay_ms: 250.0,
+            pipeline: None,
         }
     }
 }
@@ -165,7 +169,10 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
     let mut draws = Draws(o.seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x5EED);
     let mut runs = Vec::new();
     for k in 1..=o.robots {
-        let agent = demo::agent_config(&demo_options, k);
+        let agent = match &o.pipeline {
+            Some(p) => demo::agent_config_with(&demo_options, k, p.clone()),
+            None => demo::agent_config(&demo_options, k),
+        };
         let sitetrack_agent_sim = match &agent.source {
             robot_agent::SourceConfig::Sim { sim, .. } => (**sim).clone(),
             _ => anyhow::bail!("the demo's robots are simulated"),
