@@ -365,7 +365,9 @@ mod tests {
             let a = agent_config(&o, k);
             a.pipeline.validate().unwrap();
             let g = &a.pipeline.grid;
-            assert_eq!((g.cells_x, g.cells_y), (35, 35), "robot {k}");
+            // The scene's 10.5 m square at the default cell size.
+            let side = (10.5 / g.resolution_m).round() as u32;
+            assert_eq!((g.cells_x, g.cells_y), (side, side), "robot {k}");
             let SourceConfig::Sim { sim, .. } = &a.source else { panic!("the demo simulates its robots") };
             sim.validate().unwrap();
             assert_eq!(sim.scene.name, "machine", "every robot sees the demo's scene");

@@ -29,6 +29,8 @@ async fn end_to_end(store: site_server::StoreConfig) {
     let demo = Demo::start(&options).await.expect("demo starts");
     let api = Api { addr: demo.server.http_addr(), token: Some(demo.admin_token.clone()) };
     let truth = truth(&agent_config(&options, 1), 1200);
+    // Whether either robot sees each worker, frame by frame.
+    let (seen_1, seen_2) = (seen(&agent_config(&options, 1), 1200), seen(&agent_config(&options, 2), 1200));
 
     // Both robots online and a person track seen by both.
     let fused = wait_for(Duration::from_secs(40), || {
@@ -41,7 +43,7 @@ async fn end_to_end(store: site_server::StoreConfig) {
     assert_eq!(robots.as_array().unwrap().iter().filter(|r| r["state"] == "online").count(), 2, "{robots}");
 
     // Live tracks against ground truth, sampled over a few seconds: every worker a robot
-    // sees has a site track within 0.5 m (recall), most person tracks are at a worker
+    // sees (in range and line of sight of either) has a site track within 0.5 m (recall), most person tracks are at a worker
     // (precision), and no worker has two site tracks.
     let (mut near, mut total, mut found, mut visible, mut duplicated, mut samples) = (0, 0, 0, 0, 0, 0);
     for _ in 0..24 {
@@ -65,7 +67,10 @@ async fn end_to_end(store: site_server::StoreConfig) {
         duplicated += usize::from(per_worker.iter().any(|&n| n > 1));
         if let Some(stamp) = stamp {
             let k = frame_index(demo.start_ns, stamp);
-            for w in &truth[k] {
+            for (j, w) in truth[k].iter().enumerate() {
+                if !(seen_1[k][j] || seen_2[k][j]) {
+                    continue;
+                }
                 visible += 1;
                 found +=
                     usize::from(tracks.iter().any(|t| (t["x"].as_f64().unwrap() - w[0]).hypot(t["y"].as_f64().unwrap() - w[1]) <= 0.5));

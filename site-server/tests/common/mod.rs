@@ -293,6 +293,15 @@ pub fn truth(config: &AgentConfig, frames: usize) -> Vec<Vec<[f64; 2]>> {
         .collect()
 }
 
+/// Per frame, whether each worker is in LiDAR range and line of sight of this robot.
+pub fn seen(config: &AgentConfig, frames: usize) -> Vec<Vec<bool>> {
+    let SourceConfig::Sim { sim, .. } = &config.source else { panic!("demo robots are simulated") };
+    Simulator::new(sitetrack_sim::SimConfig::clone(sim), &config.pipeline.camera)
+        .take(frames)
+        .map(|f| f.workers.iter().map(|w| w.visible).collect())
+        .collect()
+}
+
 /// Index of the frame stamped `stamp_ns` (frames every 100 ms from `start_ns`).
 pub fn frame_index(start_ns: i64, stamp_ns: i64) -> usize {
     usize::try_from((stamp_ns - start_ns + 50_000_000) / 100_000_000).unwrap_or(0)
