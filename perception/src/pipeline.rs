@@ -181,7 +181,7 @@ const PROFILE_BINS: usize = 720;
 #[derive(Debug, Clone, Default)]
 struct RangeProfile {
     /// Squared nearest range per bin, m^2.
-    nearest_m: Vec<f32>,
+    nearest_sq: Vec<f32>,
 }
 
 impl RangeProfile {
@@ -207,8 +207,8 @@ impl RangeProfile {
     }
 
     fn update(&mut self, points: &[[f32; 3]], lidar: [f64; 3], band: (f64, f64), body: Option<&OwnBody>) {
-        self.nearest_m.clear();
-        self.nearest_m.resize(PROFILE_BINS, f32::INFINITY);
+        self.nearest_sq.clear();
+        self.nearest_sq.resize(PROFILE_BINS, f32::INFINITY);
         for p in points {
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             // NaN fails both comparisons and is skipped.
@@ -222,7 +222,7 @@ impl RangeProfile {
             }
             // Squared ranges: this runs for every point.
             let k = Self::bin(dx, dy);
-            self.nearest_m[k] = self.nearest_m[k].min(range2 as f32);
+            self.nearest_sq[k] = self.nearest_sq[k].min(range2 as f32);
         }
     }
 
@@ -232,7 +232,7 @@ impl RangeProfile {
     /// worker off his wall passes; a wall's patch, a corner, or a body against another
     /// fails. Always true with the margin at 0 or before a scan.
     fn stands_out(&self, sensor: [f64; 2], o: &DynamicObject, resolution_m: f64, st: &crate::config::StillConfig) -> bool {
-        if st.background_margin_m <= 0.0 || self.nearest_m.is_empty() {
+        if st.background_margin_m <= 0.0 || self.nearest_sq.is_empty() {
             return true;
         }
         let (dx, dy) = (o.x - sensor[0], o.y - sensor[1]);
@@ -248,7 +248,7 @@ impl RangeProfile {
         let clear = |sign: f64| {
             let mut a = inner;
             while a <= outer {
-                if f64::from(self.nearest_m[Self::bin_of_angle(centre + sign * a)]) < behind {
+                if f64::from(self.nearest_sq[Self::bin_of_angle(centre + sign * a)]) < behind {
                     return false;
                 }
                 a += step;
@@ -387,7 +387,7 @@ impl Pipeline {
         for (k, b) in pairs {
             let o = self.still_objects[k];
             let near = |m: &Observation| (m.x - o.x).hypot(m.y - o.y) <= st.object_gate_m;
-            if cues.moving.iter().any(near) {
+            if st.object_gate_m > 0.0 && cues.moving.iter().any(near) {
                 continue;
             }
             let top = lidar_from_map * nalgebra::Point3::new(o.x, o.y, o.top_z);

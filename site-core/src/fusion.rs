@@ -40,9 +40,10 @@
 //! 6. two site tracks that stay within `merge_m` of each other for `merge_after_ms`, and
 //!    that no robot measures in both (disjoint robots, a robot coasting one of its two
 //!    tracks, or one whose contribution to either lies more than `merge_outlier_m` from
-//!    what that track's other robots measure: its track drifted off), are one worker: the younger (higher id) is merged into the older, its
-//!    contributions move over (a robot on both keeps its measured track, the other is
-//!    superseded), its id ends and is reported as merged.
+//!    what that track's other robots measure: its track drifted off), are one worker:
+//!    the younger (higher id) is merged into the older, its contributions move over (a
+//!    robot on both keeps its measured track, the other is superseded), its id ends and
+//!    is reported as merged.
 //!
 //! Plain data in, plain data out; stamps come with the observations.
 

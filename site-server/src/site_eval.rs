@@ -169,10 +169,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
     let mut draws = Draws(o.seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0x5EED);
     let mut runs = Vec::new();
     for k in 1..=o.robots {
-        let agent = match &o.pipeline {
-            Some(p) => demo::agent_config_with(&demo_options, k, p.clone()),
-            None => demo::agent_config(&demo_options, k),
-        };
+        let agent = demo::agent_config_with(&demo_options, k, o.pipeline.clone().unwrap_or_default());
         let sitetrack_agent_sim = match &agent.source {
             robot_agent::SourceConfig::Sim { sim, .. } => (**sim).clone(),
             _ => anyhow::bail!("the demo's robots are simulated"),

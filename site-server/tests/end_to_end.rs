@@ -28,9 +28,9 @@ async fn end_to_end(store: site_server::StoreConfig) {
     options.store = store;
     let demo = Demo::start(&options).await.expect("demo starts");
     let api = Api { addr: demo.server.http_addr(), token: Some(demo.admin_token.clone()) };
-    let truth = truth(&agent_config(&options, 1), 1200);
-    // Whether either robot sees each worker, frame by frame.
-    let (seen_1, seen_2) = (seen(&agent_config(&options, 1), 1200), seen(&agent_config(&options, 2), 1200));
+    // The workers in the site frame, and whether either robot sees each, frame by frame.
+    let (truth, seen_1) = truth_and_seen(&agent_config(&options, 1), 1200);
+    let (_, seen_2) = truth_and_seen(&agent_config(&options, 2), 1200);
 
     // Both robots online and a person track seen by both.
     let fused = wait_for(Duration::from_secs(40), || {
@@ -43,7 +43,8 @@ async fn end_to_end(store: site_server::StoreConfig) {
     assert_eq!(robots.as_array().unwrap().iter().filter(|r| r["state"] == "online").count(), 2, "{robots}");
 
     // Live tracks against ground truth, sampled over a few seconds: every worker a robot
-    // sees (in range and line of sight of either) has a site track within 0.5 m (recall), most person tracks are at a worker
+    // sees (in range and line of sight of either) has a site track within 0.5 m (recall),
+    // most person tracks are at a worker
     // (precision), and no worker has two site tracks.
     let (mut near, mut total, mut found, mut visible, mut duplicated, mut samples) = (0, 0, 0, 0, 0, 0);
     for _ in 0..24 {

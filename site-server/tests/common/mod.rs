@@ -276,30 +276,25 @@ pub fn metric(text: &str, name_and_labels: &str) -> Option<f64> {
 /// Workers' true site-frame positions per frame index, from robot `config`'s simulator
 /// (the same scene every demo robot simulates).
 pub fn truth(config: &AgentConfig, frames: usize) -> Vec<Vec<[f64; 2]>> {
+    truth_and_seen(config, frames).0
+}
+
+/// [`truth`], and per frame whether each worker is in LiDAR range and line of sight of
+/// this robot, from one run of its simulator.
+pub fn truth_and_seen(config: &AgentConfig, frames: usize) -> (Vec<Vec<[f64; 2]>>, Vec<Vec<bool>>) {
     let SourceConfig::Sim { sim, .. } = &config.source else { panic!("demo robots are simulated") };
     // Same duration as the agent: the walks are drawn for the whole run.
     let scene_from_map = sim.scene_from_map.isometry3();
     Simulator::new(sitetrack_sim::SimConfig::clone(sim), &config.pipeline.camera)
         .take(frames)
         .map(|f| {
-            f.workers
-                .iter()
-                .map(|w| {
-                    let p = scene_from_map * nalgebra::Point3::new(w.x, w.y, 0.0);
-                    [p.x, p.y]
-                })
-                .collect()
+            let at = |w: &sitetrack_sim::WorkerTruth| {
+                let p = scene_from_map * nalgebra::Point3::new(w.x, w.y, 0.0);
+                [p.x, p.y]
+            };
+            (f.workers.iter().map(at).collect::<Vec<_>>(), f.workers.iter().map(|w| w.visible).collect::<Vec<_>>())
         })
-        .collect()
-}
-
-/// Per frame, whether each worker is in LiDAR range and line of sight of this robot.
-pub fn seen(config: &AgentConfig, frames: usize) -> Vec<Vec<bool>> {
-    let SourceConfig::Sim { sim, .. } = &config.source else { panic!("demo robots are simulated") };
-    Simulator::new(sitetrack_sim::SimConfig::clone(sim), &config.pipeline.camera)
-        .take(frames)
-        .map(|f| f.workers.iter().map(|w| w.visible).collect())
-        .collect()
+        .unzip()
 }
 
 /// Index of the frame stamped `stamp_ns` (frames every 100 ms from `start_ns`).
