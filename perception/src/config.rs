@@ -410,6 +410,23 @@ pub struct StillConfig {
     /// object's body, already observed (a worker stopping is both for a frame or two),
     /// and is dropped, m (0 = off).
     pub object_gate_m: f64,
+    /// Boxes no cluster of cells took are tried on the scan's surfaces by bearing: a run
+    /// of adjacent returns at about one range, narrow as a person (`max_extent_m`), that
+    /// stands off the line of the returns beside it (`line_margin_m`). It finds the
+    /// worker whose cells run into his wall (3 cm off it) or his neighbour's, which the
+    /// cell clusters merge with them.
+    pub segments: bool,
+    /// Adjacent returns lie on one surface when their ranges differ by at most this, m
+    /// (more than a body's curvature between two azimuth steps, less than its depth).
+    pub segment_depth_m: f64,
+    /// ... and their bearings by at most this, degrees: more than one of the LiDAR's
+    /// azimuth steps (3.6 degrees at 100 points a beam), less than two.
+    pub segment_gap_deg: f64,
+    /// A segment stands off what lies beside it when it is at least this far in front
+    /// of the line through the returns beside it (within `side_window_deg`), toward the
+    /// sensor, m: a wall's patch lies on its wall's line at any angle, a worker at his
+    /// wall stands in front of it by his body's depth.
+    pub line_margin_m: f64,
 }
 
 impl Default for StillConfig {
@@ -426,6 +443,10 @@ impl Default for StillConfig {
             background_margin_m: 0.3,
             side_window_deg: 8.0,
             object_gate_m: 0.8,
+            segments: true,
+            segment_depth_m: 0.2,
+            segment_gap_deg: 5.0,
+            line_margin_m: 0.15,
         }
     }
 }
@@ -664,6 +685,9 @@ impl PipelineConfig {
         check((0.0..=2.0).contains(&st.background_margin_m), "still.background_margin_m", "must be in [0, 2]")?;
         check(st.side_window_deg > 0.0 && st.side_window_deg <= 45.0, "still.side_window_deg", "must be in (0, 45]")?;
         check((0.0..=3.0).contains(&st.object_gate_m), "still.object_gate_m", "must be in [0, 3]")?;
+        check(st.segment_depth_m > 0.0 && st.segment_depth_m <= 2.0, "still.segment_depth_m", "must be in (0, 2]")?;
+        check(st.segment_gap_deg >= 0.5 && st.segment_gap_deg <= 45.0, "still.segment_gap_deg", "must be in [0.5, 45] (a bin is 0.5)")?;
+        check((0.0..=2.0).contains(&st.line_margin_m), "still.line_margin_m", "must be in [0, 2]")?;
         if let Err((field, reason)) = self.safety.check() {
             return Err(ConfigError { field, reason });
         }

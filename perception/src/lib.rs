@@ -20,6 +20,7 @@ mod grid;
 mod kalman;
 mod pairing;
 mod pipeline;
+mod profile;
 mod safety;
 mod tracking;
 

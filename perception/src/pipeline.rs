@@ -17,6 +17,7 @@ use sitetrack_proto::Label;
 
 use crate::camera::{self, AzimuthBox, BoundingBox, Panorama};
 use crate::grid::{DynamicCell, OccupancyGrid, OwnBody};
+use crate::profile::{RangeProfile, Segment};
 use crate::safety::{SafetyConfig, SafetyMonitor, SafetyOutput};
 use crate::tracking::{CameraCues, Observation, Support, TrackReport, Tracker};
 
@@ -108,6 +109,9 @@ pub struct Counters {
     /// Still clusters on a box dropped because they did not stand out in front of what
     /// lies beside them (a wall's patch, a corner; `still.background_margin_m`).
     pub still_not_clear: u64,
+    /// Still workers found on the range profile's segments (`still.segments`): bodies
+    /// whose cells run into a wall or a neighbour.
+    pub still_segments: u64,
     /// Track-frames of person tracks fed by the still body the LiDAR sees (`hold`).
     pub tracks_held_by_lidar: u64,
 }
@@ -157,6 +161,7 @@ pub struct Pipeline {
     objects: Vec<DynamicObject>,
     still_cells: Vec<DynamicCell>,
     still_objects: Vec<DynamicObject>,
+    still_segments: Vec<Segment>,
     /// The scan's nearest return by bearing (`still`).
     profile: RangeProfile,
     hold_cells: Vec<DynamicCell>,
@@ -170,93 +175,6 @@ pub struct Pipeline {
     lidar_min_tan: f64,
     /// The safety output's state (its hysteresis and the robot's velocity).
     safety: SafetyMonitor,
-}
-
-/// Bearing bins of [`RangeProfile`] (0.5 degrees each).
-const PROFILE_BINS: usize = 720;
-
-/// The scan's nearest horizontal range by bearing about the LiDAR (map-frame azimuth),
-/// over the points in the grid's height band off the robot's body: what a still cluster
-/// stands in front of.
-#[derive(Debug, Clone, Default)]
-struct RangeProfile {
-    /// Squared nearest range per bin, m^2.
-    nearest_sq: Vec<f32>,
-}
-
-impl RangeProfile {
-    /// The bin of a direction: an arctangent within 0.004 rad (a bin is 0.0087), as the
-    /// profile is made from every point of the scan.
-    fn bin(dx: f64, dy: f64) -> usize {
-        use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
-        let (ax, ay) = (dx.abs(), dy.abs());
-        let fast_atan = |t: f64| t * (FRAC_PI_4 + 0.273 * (1.0 - t));
-        // Angle in [0, pi/2] from the x axis, then into its quadrant.
-        let a = if ax >= ay { fast_atan(ay / ax.max(1e-12)) } else { FRAC_PI_2 - fast_atan(ax / ay) };
-        let a = match (dx >= 0.0, dy >= 0.0) {
-            (true, true) => a,
-            (false, true) => PI - a,
-            (false, false) => PI + a,
-            (true, false) => TAU - a,
-        };
-        ((a / TAU * PROFILE_BINS as f64) as usize).min(PROFILE_BINS - 1)
-    }
-
-    fn bin_of_angle(azimuth_rad: f64) -> usize {
-        Self::bin(azimuth_rad.cos(), azimuth_rad.sin())
-    }
-
-    fn update(&mut self, points: &[[f32; 3]], lidar: [f64; 3], band: (f64, f64), body: Option<&OwnBody>) {
-        self.nearest_sq.clear();
-        self.nearest_sq.resize(PROFILE_BINS, f32::INFINITY);
-        for p in points {
-            let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            // NaN fails both comparisons and is skipped.
-            if !(z >= band.0 && z <= band.1) || body.is_some_and(|b| b.contains(x, y, z)) {
-                continue;
-            }
-            let (dx, dy) = (x - lidar[0], y - lidar[1]);
-            let range2 = dx * dx + dy * dy;
-            if !(range2.is_finite() && range2 >= 0.0025) {
-                continue;
-            }
-            // Squared ranges: this runs for every point.
-            let k = Self::bin(dx, dy);
-            self.nearest_sq[k] = self.nearest_sq[k].min(range2 as f32);
-        }
-    }
-
-    /// Whether the cluster `o` stands in front of what lies beside it: every return
-    /// within `side_window_deg` on either side of its bearings lies at least
-    /// `background_margin_m` farther than the cluster (no return counts as clear). A
-    /// worker off his wall passes; a wall's patch, a corner, or a body against another
-    /// fails. Always true with the margin at 0 or before a scan.
-    fn stands_out(&self, sensor: [f64; 2], o: &DynamicObject, resolution_m: f64, st: &crate::config::StillConfig) -> bool {
-        if st.background_margin_m <= 0.0 || self.nearest_sq.is_empty() {
-            return true;
-        }
-        let (dx, dy) = (o.x - sensor[0], o.y - sensor[1]);
-        let range = dx.hypot(dy);
-        if !range.is_finite() || range < 1e-3 {
-            return false;
-        }
-        let centre = dy.atan2(dx);
-        let inner = ((o.half_width + 0.5 * resolution_m) / range).atan();
-        let outer = inner + st.side_window_deg.to_radians();
-        let step = std::f64::consts::TAU / PROFILE_BINS as f64;
-        let behind = (range + st.background_margin_m).powi(2);
-        let clear = |sign: f64| {
-            let mut a = inner;
-            while a <= outer {
-                if f64::from(self.nearest_sq[Self::bin_of_angle(centre + sign * a)]) < behind {
-                    return false;
-                }
-                a += step;
-            }
-            true
-        };
-        clear(1.0) && clear(-1.0)
-    }
 }
 
 /// Every `LEARN_STRIDE`-th point teaches the highest beam's elevation (a prime, so it
@@ -319,6 +237,7 @@ impl Pipeline {
             objects: Vec::new(),
             still_cells: Vec::new(),
             still_objects: Vec::new(),
+            still_segments: Vec::new(),
             profile: RangeProfile::default(),
             hold_cells: Vec::new(),
             hold_objects: Vec::new(),
@@ -348,9 +267,11 @@ impl Pipeline {
     /// Person-shaped clusters of the frame's occupied cells matched to `boxes`
     /// by bearing, front-most first: labelled observations, and which boxes they took.
     /// A cluster whose top the LiDAR could not see over starts nothing; it may only feed
-    /// a person track it lies within `tracker.gate_m` of.
+    /// a person track it lies within `tracker.gate_m` of. Boxes no cluster took are then
+    /// tried on the range profile's segments (`still.segments`): a worker whose cells
+    /// run into his wall or his neighbour's.
     fn still_workers(&mut self, map_from_lidar: &Isometry3<f64>, cues: &StillCues<'_>) -> (Vec<Observation>, Vec<bool>) {
-        let st = &self.config.still;
+        let st = self.config.still.clone();
         let floor = self.config.grid.floor_z_m;
         self.grid.occupied_cells(&mut self.still_cells);
         // Only cells on the boxes' bearings are clustered, so the cost follows the boxes,
@@ -371,13 +292,11 @@ impl Pipeline {
             split_by_tracks: false,
             ..Default::default()
         };
-        cluster::cluster_within(&self.still_cells, self.config.grid.resolution_m, &shape, st.reach_cells, &[], &mut self.still_objects);
+        cluster::cluster_within(&self.still_cells, res, &shape, st.reach_cells, &[], &mut self.still_objects);
         // A person's height: walls and columns reach higher, piles stay lower.
         let (top_lo, top_hi) = (floor + st.top_min_m, floor + st.top_max_m);
         self.still_objects.retain(|o| o.top_z >= top_lo && o.top_z <= top_hi);
-        let ceiling_rad = self.lidar_max_tan.atan() - st.top_clearance_deg.to_radians();
-        let lidar_from_map = map_from_lidar.inverse();
-        let gate_m = self.config.tracker.gate_m;
+        let sensor = [map_from_lidar.translation.vector.x, map_from_lidar.translation.vector.y];
         let mut used = vec![false; cues.boxes.len()];
         let mut out = Vec::new();
         let pairs =
@@ -386,33 +305,14 @@ impl Pipeline {
         let mut profiled = false;
         for (k, b) in pairs {
             let o = self.still_objects[k];
-            let near = |m: &Observation| (m.x - o.x).hypot(m.y - o.y) <= st.object_gate_m;
-            if st.object_gate_m > 0.0 && cues.moving.iter().any(near) {
+            if !self.still_may_observe(map_from_lidar, &o, &cues.boxes[b], cues) {
                 continue;
             }
-            let top = lidar_from_map * nalgebra::Point3::new(o.x, o.y, o.top_z);
-            let top_seen = top.z.atan2(top.x.hypot(top.y)) <= ceiling_rad;
-            let feeds = cues.people.iter().any(|p| (p[0] - o.x).hypot(p[1] - o.y) <= gate_m);
-            // Near the robot the top is never seen over: a box as tall as a standing person
-            // whose two-sided range gate admits the cluster tells a person from a column.
-            let whole = st.whole_box_births && cues.boxes[b].range.is_some_and(|g| g.near_m > 0.0);
-            if !(top_seen || whole || feeds) {
-                self.counters.still_top_unseen += 1;
-                continue;
-            }
-            let sensor = [map_from_lidar.translation.vector.x, map_from_lidar.translation.vector.y];
             if st.background_margin_m > 0.0 && !profiled {
-                let g = &self.config.grid;
-                let lidar = map_from_lidar.translation.vector;
-                self.profile.update(
-                    cues.points,
-                    [lidar.x, lidar.y, lidar.z],
-                    (g.floor_z_m + g.min_height_m, g.floor_z_m + g.max_height_m),
-                    cues.body,
-                );
+                self.make_profile(map_from_lidar, cues);
                 profiled = true;
             }
-            if !self.profile.stands_out(sensor, &o, self.config.grid.resolution_m, st) {
+            if !self.profile.stands_out(sensor, &o, res, &st) {
                 self.counters.still_not_clear += 1;
                 continue;
             }
@@ -420,7 +320,69 @@ impl Pipeline {
             out.push(Observation { x, y, half_width: o.half_width, label: Some((cues.boxes[b].label, cues.boxes[b].score)) });
             used[b] = true;
         }
+        // Boxes left: the bodies on the profile's segments.
+        let left: Vec<usize> = (0..cues.boxes.len()).filter(|&b| !used[b]).collect();
+        if !st.segments || left.is_empty() {
+            return (out, used);
+        }
+        if !profiled {
+            self.make_profile(map_from_lidar, cues);
+        }
+        let mut segments = std::mem::take(&mut self.still_segments);
+        self.profile.segments(res, &st, &mut segments);
+        segments.retain(|s| s.object.top_z >= top_lo && s.object.top_z <= top_hi);
+        let objects: Vec<DynamicObject> = segments.iter().map(|s| s.object).collect();
+        let boxes: Vec<AzimuthBox> = left.iter().map(|&b| cues.boxes[b]).collect();
+        let pairs = match_objects(&self.config.fusion, &objects, cues.camera_from_map, cues.track_z_m, &boxes, cues.occluders);
+        for (k, j) in pairs {
+            let (seg, b) = (&segments[k], left[j]);
+            if !self.still_may_observe(map_from_lidar, &seg.object, &cues.boxes[b], cues) {
+                continue;
+            }
+            if !seg.stands_clear(sensor, &st) {
+                self.counters.still_not_clear += 1;
+                continue;
+            }
+            self.counters.still_segments += 1;
+            let [x, y] = body_centre(&seg.object, sensor, self.config.cluster.surface_offset_m);
+            out.push(Observation { x, y, half_width: seg.object.half_width, label: Some((cues.boxes[b].label, cues.boxes[b].score)) });
+            used[b] = true;
+        }
+        self.still_segments = segments;
         (out, used)
+    }
+
+    /// The profile of this frame's scan.
+    fn make_profile(&mut self, map_from_lidar: &Isometry3<f64>, cues: &StillCues<'_>) {
+        let g = &self.config.grid;
+        let lidar = map_from_lidar.translation.vector;
+        let band = (g.floor_z_m + g.min_height_m, g.floor_z_m + g.max_height_m);
+        self.profile.update(cues.points, [lidar.x, lidar.y, lidar.z], band, cues.body, self.config.still.segment_depth_m);
+    }
+
+    /// Whether a still candidate `o` on box `b` may become an observation: not the body
+    /// of a moving object, and either seen over by
+    /// the LiDAR, under a standing person's box (`still.whole_box_births`), or beside a
+    /// person track it feeds (counted when it fails the last).
+    fn still_may_observe(&mut self, map_from_lidar: &Isometry3<f64>, o: &DynamicObject, b: &AzimuthBox, cues: &StillCues<'_>) -> bool {
+        let st = &self.config.still;
+        let near = |m: &Observation| (m.x - o.x).hypot(m.y - o.y) <= st.object_gate_m;
+        if st.object_gate_m > 0.0 && cues.moving.iter().any(near) {
+            return false;
+        }
+        let ceiling_rad = self.lidar_max_tan.atan() - st.top_clearance_deg.to_radians();
+        let top = map_from_lidar.inverse() * nalgebra::Point3::new(o.x, o.y, o.top_z);
+        let top_seen = top.z.atan2(top.x.hypot(top.y)) <= ceiling_rad;
+        let gate_m = self.config.tracker.gate_m;
+        let feeds = cues.people.iter().any(|p| (p[0] - o.x).hypot(p[1] - o.y) <= gate_m);
+        // Near the robot the top is never seen over: a box as tall as a standing person
+        // whose two-sided range gate admits the cluster tells a person from a column.
+        let whole = st.whole_box_births && b.range.is_some_and(|g| g.near_m > 0.0);
+        if !(top_seen || whole || feeds) {
+            self.counters.still_top_unseen += 1;
+            return false;
+        }
+        true
     }
 
     /// Still clusters that may hold the person tracks at `people` (their hold points)
@@ -794,6 +756,65 @@ mod tests {
         assert!(tracks.is_empty() && counters.still_objects == 0, "{tracks:?}");
     }
 
+    /// A 16-beam, +-15 degree, 100-step LiDAR at the origin 0.5 m up: the nearest hit of
+    /// each ray on a 3 m wall along y = 1.45 and a worker (0.22 m radius, 1.75 m tall)
+    /// standing at `(x, 1.2)`, 3 cm off it.
+    fn worker_at_his_wall(x: f64) -> Vec<[f32; 3]> {
+        let mut points = Vec::new();
+        for b in 0..16 {
+            let el = (-15.0 + 2.0 * f64::from(b)).to_radians();
+            for k in 0..100 {
+                let a = f64::from(k) * std::f64::consts::TAU / 100.0 + 0.013;
+                let d = [a.cos(), a.sin()];
+                let mut best = if d[1] > 1e-9 { 1.45 / d[1] } else { f64::INFINITY };
+                let (cx, cy) = (x, 1.2);
+                let along = d[0] * cx + d[1] * cy;
+                let disc = along * along - (cx * cx + cy * cy - 0.22 * 0.22);
+                if disc >= 0.0 {
+                    let t = along - disc.sqrt();
+                    if t > 0.0 && 0.5 + t * el.tan() <= 1.75 {
+                        best = best.min(t);
+                    }
+                }
+                let z = 0.5 + best * el.tan();
+                if best < 20.0 && (0.0..=3.0).contains(&z) {
+                    points.push([(best * d[0]) as f32, (best * d[1]) as f32, z as f32]);
+                }
+            }
+        }
+        points
+    }
+
+    #[test]
+    fn a_still_worker_three_cm_off_his_wall_is_found_on_the_scans_surfaces_and_not_by_cells() {
+        let run = |segments: bool| {
+            let mut config = PipelineConfig {
+                grid: crate::config::GridConfig { origin_x_m: -8.0, origin_y_m: -5.0, ..Default::default() },
+                ..Default::default()
+            };
+            config.still.segments = segments;
+            let mut pipeline = Pipeline::new(config.clone()).expect("valid");
+            let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+            // Far enough (6.5 m) that the LiDAR sees over his head.
+            let points = worker_at_his_wall(-6.4);
+            let boxes = [box_on(&config, &pose, -6.4, 1.2)];
+            let mut tracks = Vec::new();
+            for k in 0..20 {
+                let frame = Frame { stamp_ns: 1 + k * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&boxes) };
+                tracks = pipeline.process(&frame).expect("frame").tracks;
+            }
+            (tracks, *pipeline.counters())
+        };
+        let (tracks, counters) = run(true);
+        assert!(counters.still_segments >= 15, "{counters:?}");
+        let persons: Vec<_> = tracks.iter().filter(|t| t.label == Label::Person).collect();
+        assert_eq!(persons.len(), 1, "{tracks:?}");
+        assert!((persons[0].x + 6.4).hypot(persons[0].y - 1.2) < 0.25, "{:?}", persons[0]);
+        // His cells run into the wall's: the cell clusters alone never find him.
+        let (tracks, counters) = run(false);
+        assert!(tracks.is_empty() && counters.still_objects == 0, "{tracks:?} {counters:?}");
+    }
+
     /// A body (a 0.15 m column of points from 0.2 m up to `top`) at `(x, y)` and the wall
     /// of [`scene`] along y = -1.5.
     fn body_and_wall(x: f64, y: f64, top: f64) -> Vec<[f32; 3]> {
@@ -1010,40 +1031,6 @@ mod tests {
         assert_eq!(with(StillConfig { background_margin_m: -0.1, ..st.clone() }), Some("still.background_margin_m"));
         assert_eq!(with(StillConfig { side_window_deg: 0.0, ..st.clone() }), Some("still.side_window_deg"));
         assert_eq!(with(StillConfig { object_gate_m: f64::INFINITY, ..st }), Some("still.object_gate_m"));
-    }
-
-    #[test]
-    fn the_profiles_bins_follow_the_exact_bearing_within_one_bin() {
-        for k in 0..3600 {
-            let a = f64::from(k) * std::f64::consts::TAU / 3600.0 + 1e-4;
-            let exact = (a.rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * PROFILE_BINS as f64) as i64;
-            let got = RangeProfile::bin(2.5 * a.cos(), 2.5 * a.sin()) as i64;
-            let off = (got - exact).rem_euclid(PROFILE_BINS as i64);
-            assert!(off <= 1 || off == PROFILE_BINS as i64 - 1, "angle {a}: bin {got}, exact {exact}");
-        }
-    }
-
-    #[test]
-    fn a_cluster_stands_out_only_with_what_is_beside_it_farther_behind() {
-        let st = StillConfig::default();
-        let mut profile = RangeProfile::default();
-        // A person at 3 m on bearing 0 with the wall 1 m behind him on either side.
-        let mut points: Vec<[f32; 3]> = (-20..=20).map(|k| [4.0, 0.1 * k as f32, 1.0]).collect();
-        points.extend((-2..=2).map(|k| [3.0, 0.05 * k as f32, 1.0]));
-        profile.update(&points, [0.0, 0.0, 0.5], (0.15, 2.2), None);
-        let person = DynamicObject { x: 3.0, y: 0.0, half_width: 0.15, points: 5, cells: 1, top_z: 1.0 };
-        assert!(profile.stands_out([0.0, 0.0], &person, 0.3, &st));
-        // A patch of the wall itself: its sides are the wall at its own range.
-        let patch = DynamicObject { x: 4.0, ..person };
-        assert!(!profile.stands_out([0.0, 0.0], &patch, 0.3, &st));
-        // Something at his side as near as he is (another body, a corner): not clear.
-        points.extend((0..3).map(|k| [3.0, 0.45 + 0.05 * k as f32, 1.0]));
-        profile.update(&points, [0.0, 0.0, 0.5], (0.15, 2.2), None);
-        assert!(!profile.stands_out([0.0, 0.0], &person, 0.3, &st));
-        // Off, it always passes; NaN points are skipped.
-        assert!(profile.stands_out([0.0, 0.0], &patch, 0.3, &StillConfig { background_margin_m: 0.0, ..st.clone() }));
-        profile.update(&[[f32::NAN, 0.0, 1.0], [3.0, 0.0, f32::NAN]], [0.0, 0.0, 0.5], (0.15, 2.2), None);
-        assert!(profile.stands_out([0.0, 0.0], &patch, 0.3, &st));
     }
 
     /// Pillars (0.2 m) at 3 m around the LiDAR inside a room of walls at 6 m, all shifted
