@@ -330,7 +330,14 @@ impl Pipeline {
         }
         let mut segments = std::mem::take(&mut self.still_segments);
         self.profile.segments(res, &st, &mut segments);
-        segments.retain(|s| s.object.top_z >= top_lo && s.object.top_z <= top_hi);
+        // Near the robot the highest beam passes under a person's head: there a segment
+        // must reach up to that beam (less a cell's worth of slack) instead.
+        let lidar = map_from_lidar.translation.vector;
+        let beam_tan = self.lidar_max_tan;
+        segments.retain(|s| {
+            let beam_z = lidar.z + (s.object.x - lidar.x).hypot(s.object.y - lidar.y) * beam_tan;
+            s.object.top_z >= top_lo.min(beam_z - res) && s.object.top_z <= top_hi
+        });
         let objects: Vec<DynamicObject> = segments.iter().map(|s| s.object).collect();
         let boxes: Vec<AzimuthBox> = left.iter().map(|&b| cues.boxes[b]).collect();
         let pairs = match_objects(&self.config.fusion, &objects, cues.camera_from_map, cues.track_z_m, &boxes, cues.occluders);
@@ -787,7 +794,8 @@ mod tests {
 
     #[test]
     fn a_still_worker_three_cm_off_his_wall_is_found_on_the_scans_surfaces_and_not_by_cells() {
-        let run = |segments: bool| {
+        // At `x` with a box of a standing person's rows (`whole`) or no rows.
+        let run_at = |x: f64, whole: bool, segments: bool| {
             let mut config = PipelineConfig {
                 grid: crate::config::GridConfig { origin_x_m: -8.0, origin_y_m: -5.0, ..Default::default() },
                 ..Default::default()
@@ -795,16 +803,18 @@ mod tests {
             config.still.segments = segments;
             let mut pipeline = Pipeline::new(config.clone()).expect("valid");
             let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
-            // Far enough (6.5 m) that the LiDAR sees over his head.
-            let points = worker_at_his_wall(-6.4);
-            let boxes = [box_on(&config, &pose, -6.4, 1.2)];
+            let points = worker_at_his_wall(x);
+            let boxes = [if whole { whole_box_on(&config, &pose, x, 1.2) } else { box_on(&config, &pose, x, 1.2) }];
             let mut tracks = Vec::new();
             for k in 0..20 {
                 let frame = Frame { stamp_ns: 1 + k * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&boxes) };
                 tracks = pipeline.process(&frame).expect("frame").tracks;
             }
-            (tracks, *pipeline.counters())
+            let persons: Vec<TrackReport> = tracks.into_iter().filter(|t| t.label == Label::Person).collect();
+            (persons, *pipeline.counters())
         };
+        // Far enough (6.5 m) that the LiDAR sees over his head.
+        let run = |segments: bool| run_at(-6.4, false, segments);
         let (tracks, counters) = run(true);
         assert!(counters.still_segments >= 15, "{counters:?}");
         let persons: Vec<_> = tracks.iter().filter(|t| t.label == Label::Person).collect();
@@ -813,6 +823,13 @@ mod tests {
         // His cells run into the wall's: the cell clusters alone never find him.
         let (tracks, counters) = run(false);
         assert!(tracks.is_empty() && counters.still_objects == 0, "{tracks:?} {counters:?}");
+        // 2.3 m away the highest beam passes his chest (1.1 m): his surface reaches up to
+        // it, and a box with a standing person's rows at his range starts his track; a
+        // box without rows does not (he could be a column).
+        let (tracks, _) = run_at(-2.0, true, true);
+        assert!(tracks.len() == 1 && (tracks[0].x + 2.0).hypot(tracks[0].y - 1.2) < 0.25, "{tracks:?}");
+        let (tracks, counters) = run_at(-2.0, false, true);
+        assert!(tracks.is_empty() && counters.still_top_unseen >= 15, "{tracks:?} {counters:?}");
     }
 
     /// A body (a 0.15 m column of points from 0.2 m up to `top`) at `(x, y)` and the wall
