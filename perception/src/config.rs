@@ -344,6 +344,13 @@ pub struct CameraMatchConfig {
     /// A box at least this share of a standing person's angular height at the range of
     /// its bottom row is a whole person (gated both ways).
     pub full_height_fraction: f64,
+    /// A moving object wider than one body (`split_min_half_width_m`) whose bearings
+    /// hold, besides the box it took, person boxes no object took (their range gates
+    /// admitting it) is that many people walking together, whom the grid's cells merged:
+    /// it becomes one observation per box, on the box's bearing at the object's range.
+    pub split_by_boxes: bool,
+    /// Half-width above which an object may hold more than one body, metres.
+    pub split_min_half_width_m: f64,
 }
 
 impl Default for CameraMatchConfig {
@@ -358,6 +365,8 @@ impl Default for CameraMatchConfig {
             range_tolerance: 0.3,
             range_margin_m: 0.5,
             full_height_fraction: 0.8,
+            split_by_boxes: true,
+            split_min_half_width_m: 0.3,
         }
     }
 }
@@ -478,11 +487,25 @@ pub struct HoldConfig {
     /// Longest a track is fed by still clusters alone since its last moving object or
     /// camera box, ms: a track left on a pallet stack fades.
     pub max_ms: u64,
+    /// A cluster must also be a body standing off what lies beside it: on a segment of
+    /// the scan's nearest returns that stands clear of the line of the returns beside it
+    /// (`still.segment_depth_m`, `still.line_margin_m`). A person-sized patch of a wall
+    /// seen at an angle otherwise holds a track that lost its worker on the wall.
+    pub clear_of_structure: bool,
 }
 
 impl Default for HoldConfig {
     fn default() -> Self {
-        Self { enabled: true, gate_m: 0.6, top_min_m: 0.8, top_max_m: 2.0, max_extent_m: 0.9, min_points: 3, max_ms: 10_000 }
+        Self {
+            enabled: true,
+            gate_m: 0.6,
+            top_min_m: 0.8,
+            top_max_m: 2.0,
+            max_extent_m: 0.9,
+            min_points: 3,
+            max_ms: 10_000,
+            clear_of_structure: true,
+        }
     }
 }
 
@@ -611,7 +634,7 @@ impl PipelineConfig {
     pub fn paper() -> Self {
         Self {
             tracker: TrackerConfig::paper(),
-            fusion: CameraMatchConfig { range_gate: false, ..CameraMatchConfig::default() },
+            fusion: CameraMatchConfig { range_gate: false, split_by_boxes: false, ..CameraMatchConfig::default() },
             grid: GridConfig { arrival_gamma: 0.0, cells_x: 35, cells_y: 35, resolution_m: 0.3, ..GridConfig::default() },
             cluster: ClusterConfig { split_by_tracks: false, surface_offset_m: 0.0, ..ClusterConfig::default() },
             hold: HoldConfig { enabled: false, ..HoldConfig::default() },
@@ -723,6 +746,7 @@ impl PipelineConfig {
         check(f.range_tolerance.is_finite() && f.range_tolerance >= 0.0, "fusion.range_tolerance", "must be >= 0")?;
         check(f.range_margin_m.is_finite() && f.range_margin_m >= 0.0, "fusion.range_margin_m", "must be >= 0")?;
         check((0.0..=1.0).contains(&f.full_height_fraction), "fusion.full_height_fraction", "must be in [0, 1]")?;
+        check((0.0..=5.0).contains(&f.split_min_half_width_m), "fusion.split_min_half_width_m", "must be in [0, 5]")?;
         let t = &self.tracker;
         check(t.gate_m > 0.0, "tracker.gate_m", "must be > 0")?;
         check(t.life_max > 0, "tracker.life_max", "must be > 0")?;

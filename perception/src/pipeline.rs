@@ -109,6 +109,12 @@ pub struct Counters {
     /// Still clusters on a box dropped because they did not stand out in front of what
     /// lies beside them (a wall's patch, a corner; `still.background_margin_m`).
     pub still_not_clear: u64,
+    /// Clusters that would have held a person track but lie on structure
+    /// (`hold.clear_of_structure`).
+    pub hold_on_structure: u64,
+    /// Moving objects split into one observation per person box on them
+    /// (`fusion.split_by_boxes`): people walking together whom the cells merged.
+    pub objects_split_by_boxes: u64,
     /// Still workers found on the range profile's segments (`still.segments`): bodies
     /// whose cells run into a wall or a neighbour.
     pub still_segments: u64,
@@ -164,6 +170,8 @@ pub struct Pipeline {
     still_segments: Vec<Segment>,
     /// The scan's nearest return by bearing (`still`).
     profile: RangeProfile,
+    /// The frame (`counters.frames_processed`) the profile was made in.
+    profile_frame: Option<u64>,
     hold_cells: Vec<DynamicCell>,
     hold_objects: Vec<DynamicObject>,
     /// The LiDAR's map position in the last accepted frame.
@@ -239,6 +247,7 @@ impl Pipeline {
             still_objects: Vec::new(),
             still_segments: Vec::new(),
             profile: RangeProfile::default(),
+            profile_frame: None,
             hold_cells: Vec::new(),
             hold_objects: Vec::new(),
             last_lidar: None,
@@ -302,15 +311,13 @@ impl Pipeline {
         let pairs =
             match_objects(&self.config.fusion, &self.still_objects, cues.camera_from_map, cues.track_z_m, cues.boxes, cues.occluders);
         // The profile costs a pass over the scan: made only for a frame that needs it.
-        let mut profiled = false;
         for (k, b) in pairs {
             let o = self.still_objects[k];
             if !self.still_may_observe(map_from_lidar, &o, &cues.boxes[b], cues) {
                 continue;
             }
-            if st.background_margin_m > 0.0 && !profiled {
-                self.make_profile(map_from_lidar, cues);
-                profiled = true;
+            if st.background_margin_m > 0.0 {
+                self.make_profile(map_from_lidar, cues.points, cues.body);
             }
             if !self.profile.stands_out(sensor, &o, res, &st) {
                 self.counters.still_not_clear += 1;
@@ -325,9 +332,7 @@ impl Pipeline {
         if !st.segments || left.is_empty() {
             return (out, used);
         }
-        if !profiled {
-            self.make_profile(map_from_lidar, cues);
-        }
+        self.make_profile(map_from_lidar, cues.points, cues.body);
         let mut segments = std::mem::take(&mut self.still_segments);
         self.profile.segments(res, &st, &mut segments);
         // Near the robot the highest beam passes under a person's head: there a segment
@@ -359,12 +364,94 @@ impl Pipeline {
         (out, used)
     }
 
-    /// The profile of this frame's scan.
-    fn make_profile(&mut self, map_from_lidar: &Isometry3<f64>, cues: &StillCues<'_>) {
+    /// Splits each moving object wider than one body (`fusion.split_min_half_width_m`)
+    /// whose bearings hold person boxes no object took, besides its own box, into one
+    /// observation per box: on the box's bearing at the object's range from the camera,
+    /// moved to the body's centre like any object. `box_of` is the box each object took;
+    /// the boxes used are marked. Returns the objects split.
+    fn split_by_boxes(
+        &self,
+        camera_from_map: &Isometry3<f64>,
+        track_z_m: f64,
+        boxes: &[AzimuthBox],
+        box_of: &[Option<usize>],
+        box_used: &mut [bool],
+        observations: &mut Vec<Observation>,
+    ) -> u64 {
+        let f = &self.config.fusion;
+        let map_from_camera = camera_from_map.inverse();
+        let sensor = map_from_camera.translation.vector;
+        let offset = self.config.cluster.surface_offset_m;
+        let res = self.config.grid.resolution_m;
+        let mut split = 0;
+        for (k, o) in self.objects.iter().enumerate() {
+            if o.half_width < f.split_min_half_width_m {
+                continue;
+            }
+            let at = camera_from_map * nalgebra::Point3::new(o.x, o.y, track_z_m);
+            let (azimuth, range) = (at.y.atan2(at.x), at.x.hypot(at.y));
+            if !(range > 1e-3 && range <= f.max_range_m) {
+                continue;
+            }
+            let span = (o.half_width / range).atan();
+            let person = |b: &AzimuthBox| b.label == Label::Person;
+            let mut on: Vec<usize> = box_of[k].filter(|&b| person(&boxes[b])).into_iter().collect();
+            on.extend((0..boxes.len()).filter(|&b| {
+                let bx = &boxes[b];
+                !box_used[b]
+                    && person(bx)
+                    && crate::geometry::azimuth_distance(bx.center_rad, azimuth) <= span
+                    && bx.range.is_none_or(|g| g.admits(range))
+            }));
+            if on.len() < 2 {
+                continue;
+            }
+            let n = on.len() as f64;
+            let bodies: Vec<Observation> = on
+                .iter()
+                .map(|&b| {
+                    let bx = &boxes[b];
+                    let q = map_from_camera * nalgebra::Point3::new(range * bx.center_rad.cos(), range * bx.center_rad.sin(), at.z);
+                    let surface = DynamicObject { x: q.x, y: q.y, ..*o };
+                    let [x, y] = body_centre(&surface, [sensor.x, sensor.y], offset);
+                    Observation { x, y, half_width: (o.half_width / n).max(0.5 * res), label: Some((bx.label, bx.score)) }
+                })
+                .collect();
+            for &b in &on {
+                box_used[b] = true;
+            }
+            observations[k] = bodies[0];
+            observations.extend_from_slice(&bodies[1..]);
+            split += 1;
+        }
+        split
+    }
+
+    /// The profile of this frame's scan (made once a frame, when first needed).
+    fn make_profile(&mut self, map_from_lidar: &Isometry3<f64>, points: &[[f32; 3]], body: Option<&OwnBody>) {
+        if self.profile_frame == Some(self.counters.frames_processed) {
+            return;
+        }
+        self.profile_frame = Some(self.counters.frames_processed);
         let g = &self.config.grid;
         let lidar = map_from_lidar.translation.vector;
         let band = (g.floor_z_m + g.min_height_m, g.floor_z_m + g.max_height_m);
-        self.profile.update(cues.points, [lidar.x, lidar.y, lidar.z], band, cues.body, self.config.still.segment_depth_m);
+        self.profile.update(points, [lidar.x, lidar.y, lidar.z], band, body, self.config.still.segment_depth_m);
+    }
+
+    /// The hold's clusters that are bodies standing off what lies beside them: each must
+    /// coincide (within `hold.gate_m`) with a segment of the range profile that stands
+    /// clear (`still.line_margin_m`). A patch of a wall seen at an angle, which the cells
+    /// make into a person-sized cluster, is on its wall's line.
+    fn clear_of_structure(&mut self, held: Vec<Observation>, lidar: [f64; 3]) -> Vec<Observation> {
+        let st = &self.config.still;
+        let sensor = [lidar[0], lidar[1]];
+        self.profile.segments(self.config.grid.resolution_m, st, &mut self.still_segments);
+        let offset = self.config.cluster.surface_offset_m;
+        let gate = self.config.hold.gate_m;
+        let clear: Vec<[f64; 2]> =
+            self.still_segments.iter().filter(|s| s.stands_clear(sensor, st)).map(|s| body_centre(&s.object, sensor, offset)).collect();
+        held.into_iter().filter(|o| clear.iter().any(|c| (c[0] - o.x).hypot(c[1] - o.y) <= gate)).collect()
     }
 
     /// Whether a still candidate `o` on box `b` may become an observation: not the body
@@ -605,11 +692,18 @@ impl Pipeline {
                 .collect();
             let pairs = match_objects(&self.config.fusion, &self.objects, &camera_from_map, track_z_m, &azimuth_boxes, &occluders);
             let mut box_used = vec![false; azimuth_boxes.len()];
+            let mut box_of = vec![None; self.objects.len()];
             for (k, b) in pairs {
                 let cue = azimuth_boxes[b];
                 observations[k].label = Some((cue.label, cue.score));
                 box_used[b] = true;
+                box_of[k] = Some(b);
                 labelled_objects += 1;
+            }
+            // Objects that hold more than one person box: people the cells merged.
+            if self.config.fusion.split_by_boxes {
+                let split = self.split_by_boxes(&camera_from_map, track_z_m, &azimuth_boxes, &box_of, &mut box_used, &mut observations);
+                self.counters.objects_split_by_boxes += split;
             }
             leftover = azimuth_boxes.iter().zip(&box_used).filter(|(_, used)| !**used).map(|(b, _)| *b).collect();
             // Boxes no moving object took: a worker standing still, found by his shape.
@@ -635,6 +729,12 @@ impl Pipeline {
         if hold {
             let people = self.tracker.hold_points(frame.stamp_ns, self.config.hold.max_ms);
             held = self.hold_clusters(&people, &observations, lidar);
+            if self.config.hold.clear_of_structure && !held.is_empty() {
+                self.make_profile(pose, frame.points_in_map, body.as_ref());
+                let before = held.len();
+                held = self.clear_of_structure(held, lidar);
+                self.counters.hold_on_structure += (before - held.len()) as u64;
+            }
             if !held.is_empty() && !leftover.is_empty() {
                 // A box on a still cluster labels it (and is not used again).
                 let objects: Vec<DynamicObject> = held
@@ -761,6 +861,119 @@ mod tests {
         // Without it, nothing ever moved: no object, no track.
         let (tracks, counters) = run(false);
         assert!(tracks.is_empty() && counters.still_objects == 0, "{tracks:?}");
+    }
+
+    /// `near_scene`'s walls (a side wall along y = -1.5 seen at a grazing angle, a far wall
+    /// at x = 8) and a worker (a 0.2 m disc, 1.7 m tall) at `worker` when there is one.
+    fn grazing_wall(worker: Option<[f64; 2]>) -> Vec<[f32; 3]> {
+        let mut points = Vec::new();
+        for b in 0..16 {
+            let e = (-15.0 + 2.0 * f64::from(b)).to_radians();
+            for a in 0..100 {
+                let az = (f64::from(a) * 3.6 + 0.7).to_radians();
+                let (dx, dy) = (az.cos(), az.sin());
+                let mut hits: Vec<(f64, f64)> = Vec::new();
+                if let Some([px, py]) = worker {
+                    let t = dx * px + dy * py;
+                    let d2 = (px * px + py * py) - t * t;
+                    if t > 0.0 && d2 < 0.04 {
+                        hits.push((t - (0.04 - d2).sqrt(), 1.7));
+                    }
+                }
+                if dy < -1e-6 && (1.0..=8.0).contains(&(-1.5 / dy * dx)) {
+                    hits.push((-1.5 / dy, 3.0));
+                }
+                if dx > 1e-6 {
+                    hits.push((8.0 / dx, 3.0));
+                }
+                if let Some(&(t, top)) = hits.iter().min_by(|a, b| a.0.total_cmp(&b.0)) {
+                    let z = 0.5 + t * e.tan();
+                    if (0.0..=top).contains(&z) {
+                        points.push([(t * dx) as f32, (t * dy) as f32, z as f32]);
+                    }
+                }
+            }
+        }
+        points
+    }
+
+    /// A worker walks along the grazing wall 0.25 m off it with his box, then is gone (no
+    /// return, no box): frames of the 30 after in which a person track stays by the wall.
+    fn track_left_by_the_wall(clear_of_structure: bool) -> usize {
+        let mut config = PipelineConfig {
+            grid: crate::config::GridConfig { origin_x_m: -2.0, origin_y_m: -8.0, cells_x: 44, cells_y: 60, ..Default::default() },
+            ..Default::default()
+        };
+        config.hold.clear_of_structure = clear_of_structure;
+        let mut pipeline = Pipeline::new(config.clone()).expect("valid");
+        let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+        let mut held = 0;
+        for k in 0..70 {
+            let x = 7.0 - 0.08 * f64::from(k.min(40));
+            let walking = k < 40;
+            let points = grazing_wall(walking.then_some([x, -1.25]));
+            let boxes = if walking { vec![box_on(&config, &pose, x, -1.25)] } else { Vec::new() };
+            let frame =
+                Frame { stamp_ns: 1 + i64::from(k) * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&boxes) };
+            let tracks = pipeline.process(&frame).expect("frame").tracks;
+            if !walking {
+                held += usize::from(tracks.iter().any(|t| t.label == Label::Person && (t.y + 1.5).abs() < 0.8));
+            }
+        }
+        held
+    }
+
+    #[test]
+    fn a_track_whose_worker_is_gone_is_not_held_on_a_patch_of_wall() {
+        // The track fades within its life instead of living on the wall's patches.
+        let held = track_left_by_the_wall(true);
+        assert!(held <= 12, "{held}");
+        assert!(track_left_by_the_wall(false) >= 25, "the patches held it for the whole 3 s before");
+    }
+
+    /// Two workers walking side by side toward the LiDAR at the origin, 0.45 m apart
+    /// (rings of points 0.15 m across from 0.2 m to 1.7 m), each with his box: the grid's
+    /// cells merge them into one object. The person tracks after 3 s.
+    fn side_by_side(split: bool) -> (Vec<TrackReport>, Counters) {
+        let mut config = PipelineConfig {
+            grid: crate::config::GridConfig { origin_x_m: -2.0, origin_y_m: -5.0, ..Default::default() },
+            ..Default::default()
+        };
+        config.fusion.split_by_boxes = split;
+        let mut pipeline = Pipeline::new(config.clone()).expect("valid");
+        let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+        let mut tracks = Vec::new();
+        for k in 0..30 {
+            let x = 6.5 - 0.08 * f64::from(k);
+            let mut points = Vec::new();
+            for y in [0.0, 0.45] {
+                for j in 0..12 {
+                    let a = f64::from(j) * std::f64::consts::TAU / 12.0;
+                    for h in 0..8 {
+                        points.push([(x + 0.15 * a.cos()) as f32, (y + 0.15 * a.sin()) as f32, (0.2 + 0.2 * f64::from(h)) as f32]);
+                    }
+                }
+            }
+            let boxes = [box_on(&config, &pose, x, 0.0), box_on(&config, &pose, x, 0.45)];
+            let frame =
+                Frame { stamp_ns: 1 + i64::from(k) * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&boxes) };
+            tracks = pipeline.process(&frame).expect("frame").tracks;
+        }
+        (tracks.into_iter().filter(|t| t.label == Label::Person).collect(), *pipeline.counters())
+    }
+
+    #[test]
+    fn two_workers_the_cells_merge_are_two_tracks_when_two_boxes_lie_on_their_object() {
+        let (persons, counters) = side_by_side(true);
+        assert!(counters.objects_split_by_boxes >= 10, "{counters:?}");
+        assert_eq!(persons.len(), 2, "{persons:?}");
+        let mut ys: Vec<f64> = persons.iter().map(|t| t.y).collect();
+        ys.sort_by(f64::total_cmp);
+        assert!(ys[0].abs() < 0.2 && (ys[1] - 0.45).abs() < 0.2, "{persons:?}");
+        // One object took one box: one track between them.
+        let (persons, counters) = side_by_side(false);
+        assert_eq!(counters.objects_split_by_boxes, 0);
+        assert_eq!(persons.len(), 1, "{persons:?}");
     }
 
     /// A 16-beam, +-15 degree, 100-step LiDAR at the origin 0.5 m up: the nearest hit of
