@@ -439,8 +439,8 @@ impl Pipeline {
         self.profile.update(points, [lidar.x, lidar.y, lidar.z], band, body, self.config.still.segment_depth_m);
     }
 
-    /// The hold's clusters that are bodies standing off what lies beside them: each must
-    /// coincide (within `hold.gate_m`) with a segment of the range profile that stands
+    /// The hold's clusters that a box labelled, or that are bodies standing off what lies
+    /// beside them: each of the others must coincide (within `hold.gate_m`) with a segment of the range profile that stands
     /// clear (`still.line_margin_m`). A patch of a wall seen at an angle, which the cells
     /// make into a person-sized cluster, is on its wall's line.
     fn clear_of_structure(&mut self, held: Vec<Observation>, lidar: [f64; 3]) -> Vec<Observation> {
@@ -451,7 +451,7 @@ impl Pipeline {
         let gate = self.config.hold.gate_m;
         let clear: Vec<[f64; 2]> =
             self.still_segments.iter().filter(|s| s.stands_clear(sensor, st)).map(|s| body_centre(&s.object, sensor, offset)).collect();
-        held.into_iter().filter(|o| clear.iter().any(|c| (c[0] - o.x).hypot(c[1] - o.y) <= gate)).collect()
+        held.into_iter().filter(|o| o.label.is_some() || clear.iter().any(|c| (c[0] - o.x).hypot(c[1] - o.y) <= gate)).collect()
     }
 
     /// Whether a still candidate `o` on box `b` may become an observation: not the body
@@ -729,12 +729,6 @@ impl Pipeline {
         if hold {
             let people = self.tracker.hold_points(frame.stamp_ns, self.config.hold.max_ms);
             held = self.hold_clusters(&people, &observations, lidar);
-            if self.config.hold.clear_of_structure && !held.is_empty() {
-                self.make_profile(pose, frame.points_in_map, body.as_ref());
-                let before = held.len();
-                held = self.clear_of_structure(held, lidar);
-                self.counters.hold_on_structure += (before - held.len()) as u64;
-            }
             if !held.is_empty() && !leftover.is_empty() {
                 // A box on a still cluster labels it (and is not used again).
                 let objects: Vec<DynamicObject> = held
@@ -748,6 +742,13 @@ impl Pipeline {
                     used[b] = true;
                 }
                 leftover = leftover.iter().zip(&used).filter(|(_, used)| !**used).map(|(b, _)| *b).collect();
+            }
+            // Clusters no box confirms must be bodies off the wall's line.
+            if self.config.hold.clear_of_structure && held.iter().any(|o| o.label.is_none()) {
+                self.make_profile(pose, frame.points_in_map, body.as_ref());
+                let before = held.len();
+                held = self.clear_of_structure(held, lidar);
+                self.counters.hold_on_structure += (before - held.len()) as u64;
             }
         }
         let cues = CameraCues {
