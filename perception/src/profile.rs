@@ -36,7 +36,8 @@ struct Surface {
 }
 
 /// The scan's nearest horizontal range by bearing about the LiDAR (map-frame azimuth),
-/// over the points in the grid's height band off the robot's body.
+/// over the points in the grid's height band off the robot's body (a dense scan read in
+/// a stride, [`stride`]).
 #[derive(Debug, Clone, Default)]
 pub(crate) struct RangeProfile {
     /// Squared nearest range per bin, m^2.
@@ -108,7 +109,7 @@ impl RangeProfile {
         self.nearest_sq.resize(PROFILE_BINS, f32::INFINITY);
         self.surfaces.clear();
         self.surfaces.resize(PROFILE_BINS, Surface::default());
-        for p in points {
+        for p in points.iter().step_by(stride(points.len())) {
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             // NaN fails both comparisons and is skipped.
             if !(z >= band.0 && z <= band.1) || body.is_some_and(|b| b.contains(x, y, z)) {
@@ -358,6 +359,18 @@ impl Segment {
     }
 }
 
+/// Points a bin should see at least, on average, before the profile reads a subsample.
+const POINTS_PER_BIN: usize = 24;
+
+/// The step through a scan's points: every point of a sparse scan (the paper's 16 x 100
+/// reads all 1,600), a prime stride through a dense one so that a bin still sees about
+/// [`POINTS_PER_BIN`] of them (a prime walks every beam whether the scan is stored beam
+/// by beam or column by column; 128 x 1024: every 7th).
+fn stride(points: usize) -> usize {
+    let wanted = points / (PROFILE_BINS * POINTS_PER_BIN);
+    [13, 11, 7, 5, 3, 2].into_iter().find(|&p| p <= wanted).unwrap_or(1)
+}
+
 /// Bins between two bins, either way round.
 fn bins_apart(a: usize, b: usize) -> usize {
     let d = (b + PROFILE_BINS - a) % PROFILE_BINS;
@@ -506,6 +519,19 @@ mod tests {
         let segments = segments_of(&scan(&end, &[[-3.6, 0.9]]));
         assert!(near(&segments, [-3.6, 0.9], 0.3).contains(&true));
         assert!(!segments.iter().any(|s| (s.object.x + 5.0).abs() < 0.1 && s.stands_clear([0.0, 0.0], &st)));
+    }
+
+    #[test]
+    fn a_dense_scan_is_read_in_a_prime_stride_and_a_sparse_one_whole() {
+        assert_eq!(stride(1_600), 1);
+        assert_eq!(stride(16 * 1024), 1);
+        assert_eq!(stride(128 * 1024), 7);
+        assert_eq!(stride(10_000_000), 13);
+        // Every point of a 128 x 1024 scan stored beam by beam or column by column: each
+        // beam and each column is read.
+        let step = stride(128 * 1024);
+        let read: Vec<usize> = (0..128 * 1024).step_by(step).collect();
+        assert!((0..128).all(|b| read.iter().any(|k| k / 1024 == b) && read.iter().any(|k| k % 128 == b)));
     }
 
     #[test]
