@@ -144,9 +144,10 @@ async fn bridged_ros2_topics_run_through_the_pipeline_and_are_published() {
                         pose: Pose::default(),
                         covariance: [0.0; 36],
                     }],
-                    center: [(b.u_min + b.u_max) / 2.0, 240.0],
+                    // The box's own rows (none: no height), as the reference saw them.
+                    center: [(b.u_min + b.u_max) / 2.0, b.rows.map_or(240.0, |[t, bottom]| (t + bottom) / 2.0)],
                     theta: 0.0,
-                    size: [b.u_max - b.u_min, 200.0],
+                    size: [b.u_max - b.u_min, b.rows.map_or(0.0, |[t, bottom]| bottom - t)],
                     id: String::new(),
                 })
                 .collect(),
