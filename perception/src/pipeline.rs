@@ -864,6 +864,18 @@ mod tests {
         assert!(tracks.is_empty() && counters.still_objects == 0, "{tracks:?}");
     }
 
+    /// A pipeline on the defaults with its grid's corner at `origin` and `tweak` applied,
+    /// its configuration, and a LiDAR pose at the origin 0.5 m up.
+    fn test_pipeline(origin: [f64; 2], tweak: impl FnOnce(&mut PipelineConfig)) -> (PipelineConfig, Pipeline, Isometry3<f64>) {
+        let mut config = PipelineConfig {
+            grid: crate::config::GridConfig { origin_x_m: origin[0], origin_y_m: origin[1], ..Default::default() },
+            ..Default::default()
+        };
+        tweak(&mut config);
+        let pipeline = Pipeline::new(config.clone()).expect("valid");
+        (config, pipeline, Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros()))
+    }
+
     /// `near_scene`'s walls (a side wall along y = -1.5 seen at a grazing angle, a far wall
     /// at x = 8) and a worker (a 0.2 m disc, 1.7 m tall) at `worker` when there is one.
     fn grazing_wall(worker: Option<[f64; 2]>) -> Vec<[f32; 3]> {
@@ -901,13 +913,10 @@ mod tests {
     /// A worker walks along the grazing wall 0.25 m off it with his box, then is gone (no
     /// return, no box): frames of the 30 after in which a person track stays by the wall.
     fn track_left_by_the_wall(clear_of_structure: bool) -> usize {
-        let mut config = PipelineConfig {
-            grid: crate::config::GridConfig { origin_x_m: -2.0, origin_y_m: -8.0, cells_x: 44, cells_y: 60, ..Default::default() },
-            ..Default::default()
-        };
-        config.hold.clear_of_structure = clear_of_structure;
-        let mut pipeline = Pipeline::new(config.clone()).expect("valid");
-        let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+        let (config, mut pipeline, pose) = test_pipeline([-2.0, -8.0], |c| {
+            (c.grid.cells_x, c.grid.cells_y) = (44, 60);
+            c.hold.clear_of_structure = clear_of_structure;
+        });
         let mut held = 0;
         for k in 0..70 {
             let x = 7.0 - 0.08 * f64::from(k.min(40));
@@ -936,13 +945,7 @@ mod tests {
     /// (rings of points 0.15 m across from 0.2 m to 1.7 m), each with his box: the grid's
     /// cells merge them into one object. The person tracks after 3 s.
     fn side_by_side(split: bool) -> (Vec<TrackReport>, Counters) {
-        let mut config = PipelineConfig {
-            grid: crate::config::GridConfig { origin_x_m: -2.0, origin_y_m: -5.0, ..Default::default() },
-            ..Default::default()
-        };
-        config.fusion.split_by_boxes = split;
-        let mut pipeline = Pipeline::new(config.clone()).expect("valid");
-        let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+        let (config, mut pipeline, pose) = test_pipeline([-2.0, -5.0], |c| c.fusion.split_by_boxes = split);
         let mut tracks = Vec::new();
         for k in 0..30 {
             let x = 6.5 - 0.08 * f64::from(k);
@@ -1010,13 +1013,7 @@ mod tests {
     fn a_still_worker_three_cm_off_his_wall_is_found_on_the_scans_surfaces_and_not_by_cells() {
         // At `x` with a box of a standing person's rows (`whole`) or no rows.
         let run_at = |x: f64, whole: bool, segments: bool| {
-            let mut config = PipelineConfig {
-                grid: crate::config::GridConfig { origin_x_m: -8.0, origin_y_m: -5.0, ..Default::default() },
-                ..Default::default()
-            };
-            config.still.segments = segments;
-            let mut pipeline = Pipeline::new(config.clone()).expect("valid");
-            let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+            let (config, mut pipeline, pose) = test_pipeline([-8.0, -5.0], |c| c.still.segments = segments);
             let points = worker_at_his_wall(x);
             let boxes = [if whole { whole_box_on(&config, &pose, x, 1.2) } else { box_on(&config, &pose, x, 1.2) }];
             let mut tracks = Vec::new();
