@@ -487,10 +487,11 @@ pub struct HoldConfig {
     /// Longest a track is fed by still clusters alone since its last moving object or
     /// camera box, ms: a track left on a pallet stack fades.
     pub max_ms: u64,
-    /// A cluster no box confirms must also be a body standing off what lies beside it: on a segment of
-    /// the scan's nearest returns that stands clear of the line of the returns beside it
-    /// (`still.segment_depth_m`, `still.line_margin_m`). A person-sized patch of a wall
-    /// seen at an angle otherwise holds a track that lost its worker on the wall.
+    /// A cluster no box confirms must also be a body standing off what lies beside it: on
+    /// a segment of the scan's nearest returns that stands clear of the line of the
+    /// returns beside it (`still.segment_depth_m`, `still.line_margin_m`). A person-sized
+    /// patch of a wall seen at an angle otherwise holds a track that lost its worker on
+    /// the wall.
     pub clear_of_structure: bool,
 }
 

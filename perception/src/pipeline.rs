@@ -440,9 +440,10 @@ impl Pipeline {
     }
 
     /// The hold's clusters that a box labelled, or that are bodies standing off what lies
-    /// beside them: each of the others must coincide (within `hold.gate_m`) with a segment of the range profile that stands
-    /// clear (`still.line_margin_m`). A patch of a wall seen at an angle, which the cells
-    /// make into a person-sized cluster, is on its wall's line.
+    /// beside them: each of the others must coincide (within `hold.gate_m`) with a
+    /// segment of the range profile that stands clear (`still.line_margin_m`). A patch of
+    /// a wall seen at an angle, which the cells make into a person-sized cluster, is on
+    /// its wall's line.
     fn clear_of_structure(&mut self, held: Vec<Observation>, lidar: [f64; 3]) -> Vec<Observation> {
         let st = &self.config.still;
         let sensor = [lidar[0], lidar[1]];
@@ -455,9 +456,9 @@ impl Pipeline {
     }
 
     /// Whether a still candidate `o` on box `b` may become an observation: not the body
-    /// of a moving object, and either seen over by
-    /// the LiDAR, under a standing person's box (`still.whole_box_births`), or beside a
-    /// person track it feeds (counted when it fails the last).
+    /// of a moving object, and either seen over by the LiDAR, under a standing person's
+    /// box (`still.whole_box_births`), or beside a person track it feeds (counted when it
+    /// fails the last).
     fn still_may_observe(&mut self, map_from_lidar: &Isometry3<f64>, o: &DynamicObject, b: &AzimuthBox, cues: &StillCues<'_>) -> bool {
         let st = &self.config.still;
         let near = |m: &Observation| (m.x - o.x).hypot(m.y - o.y) <= st.object_gate_m;
