@@ -167,7 +167,9 @@ pub struct Pipeline {
     objects: Vec<DynamicObject>,
     still_cells: Vec<DynamicCell>,
     still_objects: Vec<DynamicObject>,
+    /// The profile's segments, unfiltered (made once a frame, when first needed).
     still_segments: Vec<Segment>,
+    segments_frame: Option<u64>,
     /// The scan's nearest return by bearing (`still`).
     profile: RangeProfile,
     /// The frame (`counters.frames_processed`) the profile was made in.
@@ -246,6 +248,7 @@ impl Pipeline {
             still_cells: Vec::new(),
             still_objects: Vec::new(),
             still_segments: Vec::new(),
+            segments_frame: None,
             profile: RangeProfile::default(),
             profile_frame: None,
             hold_cells: Vec::new(),
@@ -333,16 +336,20 @@ impl Pipeline {
             return (out, used);
         }
         self.make_profile(map_from_lidar, cues.points, cues.body);
-        let mut segments = std::mem::take(&mut self.still_segments);
-        self.profile.segments(res, &st, &mut segments);
+        self.make_segments();
         // Near the robot the highest beam passes under a person's head: there a segment
         // must reach up to that beam (less a cell's worth of slack) instead.
         let lidar = map_from_lidar.translation.vector;
         let beam_tan = self.lidar_max_tan;
-        segments.retain(|s| {
-            let beam_z = lidar.z + (s.object.x - lidar.x).hypot(s.object.y - lidar.y) * beam_tan;
-            s.object.top_z >= top_lo.min(beam_z - res) && s.object.top_z <= top_hi
-        });
+        let segments: Vec<Segment> = self
+            .still_segments
+            .iter()
+            .filter(|s| {
+                let beam_z = lidar.z + (s.object.x - lidar.x).hypot(s.object.y - lidar.y) * beam_tan;
+                s.object.top_z >= top_lo.min(beam_z - res) && s.object.top_z <= top_hi
+            })
+            .copied()
+            .collect();
         let objects: Vec<DynamicObject> = segments.iter().map(|s| s.object).collect();
         let boxes: Vec<AzimuthBox> = left.iter().map(|&b| cues.boxes[b]).collect();
         let pairs = match_objects(&self.config.fusion, &objects, cues.camera_from_map, cues.track_z_m, &boxes, cues.occluders);
@@ -360,7 +367,6 @@ impl Pipeline {
             out.push(Observation { x, y, half_width: seg.object.half_width, label: Some((cues.boxes[b].label, cues.boxes[b].score)) });
             used[b] = true;
         }
-        self.still_segments = segments;
         (out, used)
     }
 
@@ -439,15 +445,23 @@ impl Pipeline {
         self.profile.update(points, [lidar.x, lidar.y, lidar.z], band, body, self.config.still.segment_depth_m);
     }
 
+    /// The profile's segments of this frame (made once a frame, after the profile).
+    fn make_segments(&mut self) {
+        if self.segments_frame == Some(self.counters.frames_processed) {
+            return;
+        }
+        self.segments_frame = Some(self.counters.frames_processed);
+        self.profile.segments(self.config.grid.resolution_m, &self.config.still, &mut self.still_segments);
+    }
+
     /// The hold's clusters that a box labelled, or that are bodies standing off what lies
     /// beside them: each of the others must coincide (within `hold.gate_m`) with a
     /// segment of the range profile that stands clear (`still.line_margin_m`). A patch of
     /// a wall seen at an angle, which the cells make into a person-sized cluster, is on
     /// its wall's line.
-    fn clear_of_structure(&mut self, held: Vec<Observation>, lidar: [f64; 3]) -> Vec<Observation> {
+    fn clear_of_structure(&self, held: Vec<Observation>, lidar: [f64; 3]) -> Vec<Observation> {
         let st = &self.config.still;
         let sensor = [lidar[0], lidar[1]];
-        self.profile.segments(self.config.grid.resolution_m, st, &mut self.still_segments);
         let offset = self.config.cluster.surface_offset_m;
         let gate = self.config.hold.gate_m;
         let clear: Vec<[f64; 2]> =
@@ -747,6 +761,7 @@ impl Pipeline {
             // Clusters no box confirms must be bodies off the wall's line.
             if self.config.hold.clear_of_structure && held.iter().any(|o| o.label.is_none()) {
                 self.make_profile(pose, frame.points_in_map, body.as_ref());
+                self.make_segments();
                 let before = held.len();
                 held = self.clear_of_structure(held, lidar);
                 self.counters.hold_on_structure += (before - held.len()) as u64;
@@ -877,31 +892,39 @@ mod tests {
         (config, pipeline, Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros()))
     }
 
-    /// `near_scene`'s walls (a side wall along y = -1.5 seen at a grazing angle, a far wall
-    /// at x = 8) and a worker (a 0.2 m disc, 1.7 m tall) at `worker` when there is one.
-    fn grazing_wall(worker: Option<[f64; 2]>) -> Vec<[f32; 3]> {
+    /// The walls of [`near_scene`] (a side wall along y = -1.5 from x = 1 to 8, seen at a
+    /// grazing angle, and a far wall at x = 8), 3 m high, and a worker (a 0.2 m disc,
+    /// 1.7 m tall) at `worker` when there is one, seen by 16 beams every 2 degrees up to
+    /// 15 from 0.5 m, 100 points a beam (every 3.6 degrees from `azimuth_offset_deg`).
+    fn grazing_wall(worker: Option<[f64; 2]>, azimuth_offset_deg: f64) -> Vec<[f32; 3]> {
+        let lidar_z = 0.5;
         let mut points = Vec::new();
         for b in 0..16 {
             let e = (-15.0 + 2.0 * f64::from(b)).to_radians();
             for a in 0..100 {
-                let az = (f64::from(a) * 3.6 + 0.7).to_radians();
+                let az = (f64::from(a) * 3.6 + azimuth_offset_deg).to_radians();
                 let (dx, dy) = (az.cos(), az.sin());
+                // The nearest surface along this ray: the worker, the side wall, the far wall.
                 let mut hits: Vec<(f64, f64)> = Vec::new();
                 if let Some([px, py]) = worker {
+                    let r = 0.2;
                     let t = dx * px + dy * py;
                     let d2 = (px * px + py * py) - t * t;
-                    if t > 0.0 && d2 < 0.04 {
-                        hits.push((t - (0.04 - d2).sqrt(), 1.7));
+                    if t > 0.0 && d2 < r * r {
+                        hits.push((t - (r * r - d2).sqrt(), 1.7));
                     }
                 }
-                if dy < -1e-6 && (1.0..=8.0).contains(&(-1.5 / dy * dx)) {
-                    hits.push((-1.5 / dy, 3.0));
+                if dy < -1e-6 {
+                    let t = -1.5 / dy;
+                    if (1.0..=8.0).contains(&(t * dx)) {
+                        hits.push((t, 3.0));
+                    }
                 }
                 if dx > 1e-6 {
                     hits.push((8.0 / dx, 3.0));
                 }
                 if let Some(&(t, top)) = hits.iter().min_by(|a, b| a.0.total_cmp(&b.0)) {
-                    let z = 0.5 + t * e.tan();
+                    let z = lidar_z + t * e.tan();
                     if (0.0..=top).contains(&z) {
                         points.push([(t * dx) as f32, (t * dy) as f32, z as f32]);
                     }
@@ -922,7 +945,7 @@ mod tests {
         for k in 0..70 {
             let x = 7.0 - 0.08 * f64::from(k.min(40));
             let walking = k < 40;
-            let points = grazing_wall(walking.then_some([x, -1.25]));
+            let points = grazing_wall(walking.then_some([x, -1.25]), 0.7);
             let boxes = if walking { vec![box_on(&config, &pose, x, -1.25)] } else { Vec::new() };
             let frame =
                 Frame { stamp_ns: 1 + i64::from(k) * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&boxes) };
@@ -1174,40 +1197,7 @@ mod tests {
     /// x = 1 to 8, and a far wall at x = 8; 100 points a beam (every 3.6 degrees), so the
     /// side wall, seen at a grazing angle, breaks into person-sized patches.
     fn near_scene() -> Vec<[f32; 3]> {
-        let lidar_z = 0.5;
-        let mut points = Vec::new();
-        for b in 0..16 {
-            let e = (-15.0 + 2.0 * f64::from(b)).to_radians();
-            for a in 0..100 {
-                let az = (f64::from(a) * 3.6).to_radians();
-                let (dx, dy) = (az.cos(), az.sin());
-                // The nearest surface along this ray: the person (a 0.2 m disc), the side
-                // wall, the far wall.
-                let mut hits: Vec<(f64, f64)> = Vec::new();
-                let (px, py, r) = (3.0, 0.6, 0.2);
-                let t = dx * px + dy * py;
-                let d2 = (px * px + py * py) - t * t;
-                if t > 0.0 && d2 < r * r {
-                    hits.push((t - (r * r - d2).sqrt(), 1.7));
-                }
-                if dy < -1e-6 {
-                    let t = -1.5 / dy;
-                    if (1.0..=8.0).contains(&(t * dx)) {
-                        hits.push((t, 3.0));
-                    }
-                }
-                if dx > 1e-6 {
-                    hits.push((8.0 / dx, 3.0));
-                }
-                if let Some(&(t, top)) = hits.iter().min_by(|a, b| a.0.total_cmp(&b.0)) {
-                    let z = lidar_z + t * e.tan();
-                    if z >= 0.0 && z <= top {
-                        points.push([(t * dx) as f32, (t * dy) as f32, z as f32]);
-                    }
-                }
-            }
-        }
-        points
+        grazing_wall(Some([3.0, 0.6]), 0.0)
     }
 
     /// The person tracks after 2 s of `near_scene` with a box on the person and a false
