@@ -5,8 +5,6 @@
 //! cells, and components larger than a person or with too few points are dropped. A
 //! component that two tracks lie on is split between them (`split_by_tracks`).
 
-use std::collections::HashMap;
-
 use crate::config::ClusterConfig;
 use crate::grid::DynamicCell;
 
@@ -51,7 +49,12 @@ pub fn cluster_within(
     let reach = i64::from(reach.max(1));
     objects.clear();
     let mut counts = ClusterCounts::default();
-    let index: HashMap<(u32, u32), usize> = cells.iter().enumerate().map(|(k, c)| ((c.ix, c.iy), k)).collect();
+    // The cells by position, sorted for a binary search (a few hundred cells: cheaper
+    // than hashing each of the (2 reach + 1)^2 neighbours).
+    let key = |ix: u32, iy: u32| (u64::from(iy) << 32) | u64::from(ix);
+    let mut index: Vec<(u64, usize)> = cells.iter().enumerate().map(|(k, c)| (key(c.ix, c.iy), k)).collect();
+    index.sort_unstable();
+    let find = |ix: u32, iy: u32| index.binary_search_by_key(&key(ix, iy), |e| e.0).ok().map(|at| index[at].1);
     let mut seen = vec![false; cells.len()];
     let mut stack = Vec::new();
     let mut members = Vec::new();
@@ -73,7 +76,7 @@ pub fn cluster_within(
                     if qx < 0 || qy < 0 {
                         continue;
                     }
-                    if let Some(&j) = index.get(&(qx as u32, qy as u32))
+                    if let Some(j) = find(qx as u32, qy as u32)
                         && !seen[j]
                     {
                         seen[j] = true;

@@ -52,7 +52,8 @@ pub struct DynamicCell {
     pub z_max: f64,
 }
 
-/// Points skipped by one grid update, by reason.
+/// Points skipped by one grid update, by the first reason that applies (non-finite,
+/// out of the height band, out of the grid, on the robot's body); `used` the rest.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PointCounts {
     pub used: u64,
@@ -417,12 +418,25 @@ impl OccupancyGrid {
         // 2. Occupied: every cell holding at least one point.
         for p in points_in_map {
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
-                counts.non_finite += 1;
+            let finite = || x.is_finite() && y.is_finite() && z.is_finite();
+            // NaN fails the band and the grid's bounds: finiteness is asked only of a
+            // point one of them drops (most points pass both).
+            if !(z >= z_lo && z <= z_hi) {
+                if finite() {
+                    counts.out_of_band += 1;
+                } else {
+                    counts.non_finite += 1;
+                }
                 continue;
             }
-            if z < z_lo || z > z_hi {
-                counts.out_of_band += 1;
+            let gx = (x - ox) * inv_res;
+            let gy = (y - oy) * inv_res;
+            if !(gx >= 0.0 && gy >= 0.0 && gx < nx && gy < ny) {
+                if finite() {
+                    counts.out_of_grid += 1;
+                } else {
+                    counts.non_finite += 1;
+                }
                 continue;
             }
             if let Some(b) = body
@@ -431,14 +445,9 @@ impl OccupancyGrid {
                 counts.own_body += 1;
                 continue;
             }
-            let gx = (x - ox) * inv_res;
-            let gy = (y - oy) * inv_res;
-            if !(gx >= 0.0 && gy >= 0.0 && gx < nx && gy < ny) {
-                counts.out_of_grid += 1;
-                continue;
-            }
             counts.used += 1;
-            let i = gy as usize * self.nx + gx as usize;
+            // Both lie in [0, n): through i64, which is one instruction (usize is not).
+            let i = gy as i64 as usize * self.nx + gx as i64 as usize;
             if self.state_frame[i] == self.frame {
                 let s = self.slot[i] as usize;
                 let e = &mut self.sums[s];

@@ -26,13 +26,20 @@ struct Surface {
     sum_y: f64,
     /// Its nearest range, metres.
     range: f64,
-    /// Squared ranges a new point must lie within to join it (nearer than the first
-    /// starts a new surface), m^2.
-    lo_sq: f64,
+    /// Squared range a point must lie within to join it (`range` plus the depth), m^2.
     hi_sq: f64,
     /// Highest point, map z.
     top_z: f64,
     points: u32,
+}
+
+/// A return in the band, kept for the profile's second pass.
+#[derive(Debug, Clone, Copy)]
+struct Return {
+    range_sq: f64,
+    /// The point as the scan gave it (half the memory of f64).
+    point: [f32; 3],
+    bin: u16,
 }
 
 /// The scan's nearest horizontal range by bearing about the LiDAR (map-frame azimuth),
@@ -40,10 +47,12 @@ struct Surface {
 /// a stride, [`stride`]).
 #[derive(Debug, Clone, Default)]
 pub(crate) struct RangeProfile {
-    /// Squared nearest range per bin, m^2.
-    nearest_sq: Vec<f32>,
+    /// Squared nearest range per bin, m^2 (infinite: no return).
+    nearest_sq: Vec<f64>,
     /// The nearest surface per bin (`points == 0`: no return).
     surfaces: Vec<Surface>,
+    /// This frame's returns in the band (reused).
+    returns: Vec<Return>,
 }
 
 /// A segment of the profile: a candidate body and the returns beside it.
@@ -94,7 +103,8 @@ impl RangeProfile {
             (false, false) => PI + a,
             (true, false) => TAU - a,
         };
-        ((a / TAU * PROFILE_BINS as f64) as usize).min(PROFILE_BINS - 1)
+        // A product, not a quotient: this runs for every point.
+        ((a * (PROFILE_BINS as f64 / TAU)) as i64).clamp(0, PROFILE_BINS as i64 - 1) as usize
     }
 
     fn bin_of_angle(azimuth_rad: f64) -> usize {
@@ -102,40 +112,40 @@ impl RangeProfile {
     }
 
     /// Made from the scan: the points within `band` (map z) off the robot's `body`,
-    /// about the LiDAR at `lidar`; returns up to `depth_m` behind a bin's nearest are its
-    /// surface.
+    /// about the LiDAR at `lidar`; a bin's returns up to `depth_m` behind its nearest are
+    /// its surface. Two passes: the nearest range per bin, then the surfaces' sums (no
+    /// branch on a surface seen so far, and independent of the points' order).
     pub(crate) fn update(&mut self, points: &[[f32; 3]], lidar: [f64; 3], band: (f64, f64), body: Option<&OwnBody>, depth_m: f64) {
         self.nearest_sq.clear();
-        self.nearest_sq.resize(PROFILE_BINS, f32::INFINITY);
-        self.surfaces.clear();
-        self.surfaces.resize(PROFILE_BINS, Surface::default());
+        self.nearest_sq.resize(PROFILE_BINS, f64::INFINITY);
+        self.returns.clear();
         for p in points.iter().step_by(stride(points.len())) {
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             // NaN fails both comparisons and is skipped.
-            if !(z >= band.0 && z <= band.1) || body.is_some_and(|b| b.contains(x, y, z)) {
+            if !(z >= band.0 && z <= band.1) {
                 continue;
             }
             let (dx, dy) = (x - lidar[0], y - lidar[1]);
-            let range2 = dx * dx + dy * dy;
-            if !(range2.is_finite() && range2 >= 0.0025) {
+            let range_sq = dx * dx + dy * dy;
+            if !(range_sq.is_finite() && range_sq >= 0.0025) || body.is_some_and(|b| b.contains(x, y, z)) {
                 continue;
             }
-            // Squared ranges: this runs for every point (a root only for a new surface).
-            let k = Self::bin(dx, dy);
-            self.nearest_sq[k] = self.nearest_sq[k].min(range2 as f32);
-            let s = &mut self.surfaces[k];
-            if s.points == 0 || range2 < s.lo_sq {
-                let range = range2.sqrt();
-                let lo = (range - depth_m).max(0.0);
-                *s = Surface { sum_x: x, sum_y: y, range, lo_sq: lo * lo, hi_sq: (range + depth_m).powi(2), top_z: z, points: 1 };
-            } else if range2 <= s.hi_sq {
-                s.sum_x += x;
-                s.sum_y += y;
-                s.top_z = s.top_z.max(z);
+            let bin = Self::bin(dx, dy);
+            self.nearest_sq[bin] = self.nearest_sq[bin].min(range_sq);
+            self.returns.push(Return { range_sq, point: *p, bin: bin as u16 });
+        }
+        self.surfaces.clear();
+        self.surfaces.extend(self.nearest_sq.iter().map(|&n| {
+            let range = n.sqrt();
+            Surface { range, hi_sq: (range + depth_m).powi(2), top_z: f64::NEG_INFINITY, ..Surface::default() }
+        }));
+        for r in &self.returns {
+            let s = &mut self.surfaces[usize::from(r.bin)];
+            if r.range_sq <= s.hi_sq {
+                s.sum_x += f64::from(r.point[0]);
+                s.sum_y += f64::from(r.point[1]);
+                s.top_z = s.top_z.max(f64::from(r.point[2]));
                 s.points += 1;
-                if range2 < s.range * s.range {
-                    s.range = range2.sqrt();
-                }
             }
         }
     }
@@ -162,7 +172,7 @@ impl RangeProfile {
         let clear = |sign: f64| {
             let mut a = inner;
             while a <= outer {
-                if f64::from(self.nearest_sq[Self::bin_of_angle(centre + sign * a)]) < behind {
+                if self.nearest_sq[Self::bin_of_angle(centre + sign * a)] < behind {
                     return false;
                 }
                 a += step;
