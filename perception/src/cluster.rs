@@ -49,12 +49,7 @@ pub fn cluster_within(
     let reach = i64::from(reach.max(1));
     objects.clear();
     let mut counts = ClusterCounts::default();
-    // The cells by position, sorted for a binary search (a few hundred cells: cheaper
-    // than hashing each of the (2 reach + 1)^2 neighbours).
-    let key = |ix: u32, iy: u32| (u64::from(iy) << 32) | u64::from(ix);
-    let mut index: Vec<(u64, usize)> = cells.iter().enumerate().map(|(k, c)| (key(c.ix, c.iy), k)).collect();
-    index.sort_unstable();
-    let find = |ix: u32, iy: u32| index.binary_search_by_key(&key(ix, iy), |e| e.0).ok().map(|at| index[at].1);
+    let index = CellIndex::new(cells);
     let mut seen = vec![false; cells.len()];
     let mut stack = Vec::new();
     let mut members = Vec::new();
@@ -72,11 +67,7 @@ pub fn cluster_within(
             let c = cells[k];
             for dy in -reach..=reach {
                 for dx in -reach..=reach {
-                    let (qx, qy) = (i64::from(c.ix) + dx, i64::from(c.iy) + dy);
-                    if qx < 0 || qy < 0 {
-                        continue;
-                    }
-                    if let Some(j) = find(qx as u32, qy as u32)
+                    if let Some(j) = index.find(i64::from(c.ix) + dx, i64::from(c.iy) + dy)
                         && !seen[j]
                     {
                         seen[j] = true;
@@ -103,6 +94,70 @@ pub fn cluster_within(
         }
     }
     counts
+}
+
+/// The cells by position: a table over their bounding box when it is small next to
+/// their number (the usual case: cells near the robot), else sorted for a binary search.
+enum CellIndex {
+    /// `slots[(y - y0) * w + (x - x0)]` is the cell's index plus one (0: none).
+    Table {
+        x0: i64,
+        y0: i64,
+        w: i64,
+        h: i64,
+        slots: Vec<u32>,
+    },
+    Sorted(Vec<(u64, usize)>),
+}
+
+impl CellIndex {
+    /// A table's area at most this many slots per cell, plus [`TABLE_SLACK`].
+    const SLOTS_PER_CELL: i64 = 64;
+    const TABLE_SLACK: i64 = 4096;
+
+    fn new(cells: &[DynamicCell]) -> Self {
+        if cells.is_empty() {
+            return Self::Table { x0: 0, y0: 0, w: 0, h: 0, slots: Vec::new() };
+        }
+        let (mut lo, mut hi) = ([i64::MAX; 2], [i64::MIN; 2]);
+        for c in cells {
+            let (x, y) = (i64::from(c.ix), i64::from(c.iy));
+            lo = [lo[0].min(x), lo[1].min(y)];
+            hi = [hi[0].max(x), hi[1].max(y)];
+        }
+        let (w, h) = (hi[0] - lo[0] + 1, hi[1] - lo[1] + 1);
+        if w.saturating_mul(h) <= Self::SLOTS_PER_CELL * cells.len() as i64 + Self::TABLE_SLACK {
+            let mut slots = vec![0u32; (w * h) as usize];
+            for (k, c) in cells.iter().enumerate() {
+                slots[((i64::from(c.iy) - lo[1]) * w + i64::from(c.ix) - lo[0]) as usize] = k as u32 + 1;
+            }
+            return Self::Table { x0: lo[0], y0: lo[1], w, h, slots };
+        }
+        let mut sorted: Vec<(u64, usize)> = cells.iter().enumerate().map(|(k, c)| (Self::key(c.ix, c.iy), k)).collect();
+        sorted.sort_unstable();
+        Self::Sorted(sorted)
+    }
+
+    fn key(ix: u32, iy: u32) -> u64 {
+        (u64::from(iy) << 32) | u64::from(ix)
+    }
+
+    /// The index of the cell at `(x, y)`, if there is one.
+    fn find(&self, x: i64, y: i64) -> Option<usize> {
+        match self {
+            Self::Table { x0, y0, w, h, slots } => {
+                let (dx, dy) = (x - x0, y - y0);
+                if dx < 0 || dy < 0 || dx >= *w || dy >= *h {
+                    return None;
+                }
+                slots[(dy * w + dx) as usize].checked_sub(1).map(|k| k as usize)
+            }
+            Self::Sorted(sorted) => {
+                let (Ok(ix), Ok(iy)) = (u32::try_from(x), u32::try_from(y)) else { return None };
+                sorted.binary_search_by_key(&Self::key(ix, iy), |e| e.0).ok().map(|at| sorted[at].1)
+            }
+        }
+    }
 }
 
 /// The mean position of a cell's points.
@@ -192,6 +247,32 @@ mod tests {
 
     fn cell(ix: u32, iy: u32, x: f64, y: f64, points: u32) -> DynamicCell {
         DynamicCell { ix, iy, sum_x: x * f64::from(points), sum_y: y * f64::from(points), points, z_max: 1.5 }
+    }
+
+    #[test]
+    fn cell_index_finds_every_cell_as_a_table_and_sorted() {
+        // Near one another: a table; with one cell 10,000 cells away: sorted.
+        let near: Vec<DynamicCell> = (0..40).map(|k| cell(100 + (k * 7) % 13, 50 + (k * 5) % 11, 0.0, 0.0, 1)).collect();
+        let mut far = near.clone();
+        far.push(cell(10_100, 10_050, 0.0, 0.0, 1));
+        for (cells, table) in [(&near, true), (&far, false)] {
+            let index = CellIndex::new(cells);
+            assert_eq!(matches!(index, CellIndex::Table { .. }), table);
+            for x in 95..120i64 {
+                for y in 45..65i64 {
+                    let want = cells.iter().position(|c| i64::from(c.ix) == x && i64::from(c.iy) == y);
+                    let got = index.find(x, y);
+                    // Duplicated positions are not made by the grid; any match is one of them.
+                    assert_eq!(got.is_some(), want.is_some(), "({x}, {y})");
+                    if let Some(k) = got {
+                        assert_eq!((i64::from(cells[k].ix), i64::from(cells[k].iy)), (x, y));
+                    }
+                }
+            }
+            assert_eq!(index.find(-1, 50), None);
+            assert_eq!(index.find(10_100, 10_050).is_some(), !table);
+        }
+        assert!(matches!(CellIndex::new(&[]), CellIndex::Table { .. }));
     }
 
     #[test]

@@ -16,6 +16,7 @@ use crate::config::{Mode, PipelineConfig};
 use sitetrack_proto::Label;
 
 use crate::camera::{self, AzimuthBox, BoundingBox, Panorama};
+use crate::geometry::Wedge;
 use crate::grid::{DynamicCell, OccupancyGrid, OwnBody};
 use crate::profile::{RangeProfile, Segment};
 use crate::safety::{SafetyConfig, SafetyMonitor, SafetyOutput};
@@ -292,11 +293,13 @@ impl Pipeline {
         let res = self.config.grid.resolution_m;
         let widen_m = st.max_extent_m + f64::from(st.reach_cells + 1) * res;
         let margin = self.config.fusion.gate_margin_rad;
+        let wedges: Vec<Wedge> = cues.boxes.iter().map(|b| Wedge::new(b.center_rad, b.half_width_rad + margin)).collect();
         self.still_cells.retain(|c| {
             let n = f64::from(c.points.max(1));
-            let (azimuth, range) = camera::camera_azimuth(cues.camera_from_map, c.sum_x / n, c.sum_y / n, cues.track_z_m);
-            let widen = (widen_m / range.max(1e-3)).atan();
-            cues.boxes.iter().any(|b| crate::geometry::azimuth_distance(b.center_rad, azimuth) <= b.half_width_rad + margin + widen)
+            let p = cues.camera_from_map * nalgebra::Point3::new(c.sum_x / n, c.sum_y / n, cues.track_z_m);
+            let range = (p.x * p.x + p.y * p.y).sqrt();
+            // At the camera every bearing is its own: the cell is on every box's.
+            range < 1e-3 || wedges.iter().any(|w| w.admits(p.x, p.y, range, widen_m))
         });
         let shape = crate::config::ClusterConfig {
             max_extent_m: st.max_extent_m,
@@ -547,10 +550,13 @@ impl Pipeline {
 
     /// Learns the highest and the lowest beam's elevation from a subsample of the scan.
     fn learn_beams(&mut self, map_from_lidar: &Isometry3<f64>, points: &[[f32; 3]]) {
-        let lidar_from_map = map_from_lidar.inverse();
+        // As a matrix: three dot products a point (a quaternion's rotation costs twice that).
+        let m = map_from_lidar.inverse().to_homogeneous();
         let (mut high, mut low) = (self.lidar_max_tan, self.lidar_min_tan);
         for p in points.iter().step_by(LEARN_STRIDE) {
-            let q = lidar_from_map * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let row = |r: usize| m[(r, 0)] * x + m[(r, 1)] * y + m[(r, 2)] * z + m[(r, 3)];
+            let q = nalgebra::Point3::new(row(0), row(1), row(2));
             let horizontal = (q.x * q.x + q.y * q.y).sqrt();
             // Skip points at the sensor (no direction) and non-finite ones (NaN fails `>`).
             if horizontal > 0.05 {
