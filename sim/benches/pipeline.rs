@@ -3,7 +3,7 @@
 //! - `large`: a 300 x 300 grid of 0.1 m and a 128-beam x 1024-sample scan.
 //!
 //! Frames are simulated up front; only `Pipeline::process` is timed. Targets (reported,
-//! not asserted): <= 100 us per frame at paper scale, <= 5 ms at 128 x 1024, one core.
+//! not asserted): <= 50 us per frame at paper scale, <= 3 ms at 128 x 1024, one core.
 
 use std::hint::black_box;
 
