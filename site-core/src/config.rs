@@ -35,6 +35,19 @@ pub struct SiteFusionConfig {
     /// worker it lost would show a worker where there is none, and with many robots some
     /// robot always has one. Milliseconds (0: shown while fed).
     pub unsupported_ms: u64,
+    /// A site track one robot alone feeds is not shown live (`tracks`; still fed and
+    /// stored) while at least this many other robots, whose frames are fresh (within
+    /// `max_age_ms`) and who stand within `contradict_range_m` of it, feed no site track
+    /// within `contradict_clear_m` of it: they would see a worker there and see none, so
+    /// it is that robot's false track (a wall's patch, a ghost). With many robots every
+    /// robot's false tracks would otherwise add up on the site. 0: off.
+    pub contradict_robots: u32,
+    /// How near (metres) a robot stands to a site track to count against it: within its
+    /// sensors' reliable range, where it would see a worker in the open.
+    pub contradict_range_m: f64,
+    /// A robot that feeds a site track within this distance (metres) of the one alone
+    /// sees someone there: it does not count against it.
+    pub contradict_clear_m: f64,
     /// Two site tracks fed by disjoint sets of robots, closer than this, metres...
     pub merge_m: f64,
     /// ...for this long, milliseconds, are one worker: the younger is merged into the
@@ -89,6 +102,9 @@ impl Default for SiteFusionConfig {
             coast_ms: 5000,
             resume_ms: 30_000,
             unsupported_ms: 250,
+            contradict_robots: 3,
+            contradict_range_m: 4.0,
+            contradict_clear_m: 1.0,
             merge_m: 0.6,
             merge_after_ms: 500,
             merge_outlier_m: 0.6,

@@ -27,7 +27,9 @@
 //!    step 2 (from its last estimate) for `coast_ms`, then ends; one that its robots only
 //!    predict (no contribution supported by LiDAR or camera) for longer than
 //!    `unsupported_ms` is fed and stored but not shown live (`tracks`) until a sensor
-//!    supports it again;
+//!    supports it again; nor is one that one robot alone feeds while
+//!    `contradict_robots` other robots (fresh, within `contradict_range_m`; positions
+//!    from `robot_at`) feed no site track within `contradict_clear_m` of it;
 //! 5. the site track's position is the covariance-weighted (information-form) mean of
 //!    its contributions predicted to the newest of their stamps:
 //!    `x = (sum P_i^-1)^-1 sum P_i^-1 x_i`; velocity the same way. Its covariance, as the
@@ -181,6 +183,8 @@ pub struct SiteFusion {
     /// Site tracks that ended without a merge, kept `resume_ms` after their last estimate
     /// for a robot track that comes back.
     ended_tracks: std::collections::HashMap<u64, SiteTrack>,
+    /// Each robot's site-frame position at the stamp of its newest frame.
+    robot_positions: std::collections::HashMap<Id, (i64, Vector2<f64>)>,
 }
 
 fn labels_compatible(a: Label, b: Label) -> bool {
@@ -216,7 +220,46 @@ impl SiteFusion {
             superseded: Default::default(),
             left: Default::default(),
             ended_tracks: Default::default(),
+            robot_positions: Default::default(),
         }
+    }
+
+    /// `robot` stood at `position` (site frame) at `stamp_ns`: where it could see a
+    /// worker (`contradict_robots`). The newest stamp wins.
+    pub fn robot_at(&mut self, robot: &Id, stamp_ns: i64, position: Vector2<f64>) {
+        if !(position.x.is_finite() && position.y.is_finite()) {
+            return;
+        }
+        let e = self.robot_positions.entry(robot.clone()).or_insert((stamp_ns, position));
+        if stamp_ns >= e.0 {
+            *e = (stamp_ns, position);
+        }
+    }
+
+    /// Whether the site track of `e`, fed by one robot alone, is contradicted: at least
+    /// `contradict_robots` other robots, fresh and within `contradict_range_m` of it, feed
+    /// no site track within `contradict_clear_m` of it.
+    fn contradicted(&self, e: &Entry) -> bool {
+        let c = &self.config;
+        let Some(first) = e.contributions.first() else { return false };
+        if c.contradict_robots == 0 || e.contributions.iter().any(|o| o.robot != first.robot) {
+            return false;
+        }
+        let p = e.track.position;
+        let fresh_from = self.clock_ns.saturating_sub(self.max_age_ns());
+        let sees_someone = |robot: &Id| {
+            self.entries
+                .iter()
+                .any(|o| (o.track.position - p).norm() <= c.contradict_clear_m && o.contributions.iter().any(|k| &k.robot == robot))
+        };
+        let against = self
+            .robot_positions
+            .iter()
+            .filter(|(robot, (stamp, at))| {
+                **robot != first.robot && *stamp >= fresh_from && (at - p).norm() <= c.contradict_range_m && !sees_someone(robot)
+            })
+            .count();
+        against >= c.contradict_robots as usize
     }
 
     /// Is a frame stamped `stamp_ns` too old to fuse live?
@@ -239,6 +282,7 @@ impl SiteFusion {
         let shown = |e: &Entry| {
             !e.contributions.is_empty()
                 && (self.config.unsupported_ms == 0 || e.track.stamp_ns.saturating_sub(e.supported_ns) <= unsupported_ns)
+                && !self.contradicted(e)
         };
         let mut v: Vec<SiteTrack> = self.entries.iter().filter(|e| shown(e)).map(|e| e.track.clone()).collect();
         v.sort_by_key(|t| t.id);
@@ -255,6 +299,7 @@ impl SiteFusion {
     /// Ends every contribution of `robot` (it went offline); the site tracks it alone
     /// fed end at once, as do those coasting.
     pub fn drop_robot(&mut self, robot: &Id) -> Vec<u64> {
+        self.robot_positions.remove(robot);
         for e in &mut self.entries {
             e.contributions.retain(|c| &c.robot != robot);
         }
@@ -756,6 +801,66 @@ mod tests {
 
     fn fusion() -> SiteFusion {
         SiteFusion::new(SiteFusionConfig::default(), 1)
+    }
+
+    #[test]
+    fn a_track_one_robot_alone_sees_where_three_others_see_no_one_is_not_shown() {
+        const MS: i64 = 1_000_000;
+        let mut f = fusion();
+        // r1 reports a worker at (0, 0); r2..r4 stand 2-3 m from it and report nothing.
+        let at = |f: &mut SiteFusion, robot: &str, x: f64, stamp: i64| f.robot_at(&id(robot), stamp, Vector2::new(x, 1.0));
+        at(&mut f, "r1", -1.0, 0);
+        f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        assert_eq!(f.tracks().len(), 1, "no one against it yet");
+        for (k, robot) in ["r2", "r3"].iter().enumerate() {
+            at(&mut f, robot, 2.0 + k as f64 * 0.5, 10 * MS);
+            f.update(&id(robot), 10 * MS, &[]);
+        }
+        assert_eq!(f.tracks().len(), 1, "two robots against it: still shown (contradict_robots 3)");
+        at(&mut f, "r4", -2.0, 20 * MS);
+        f.update(&id("r4"), 20 * MS, &[]);
+        assert!(f.tracks().is_empty(), "three robots in range see no one there");
+        // Still fed: once r4 sees the worker too, the site track shows again, as one.
+        let seen = f.update(&id("r4"), 30 * MS, &[obs("r4", 7, 30 * MS, 0.05, 0.0, 0.02)]);
+        let live = f.tracks();
+        assert_eq!((live.len(), live[0].id), (1, seen.assignment[0]));
+        assert_eq!(live[0].robots.len(), 2);
+
+        // A robot that sees someone nearby (its own site track within contradict_clear_m)
+        // does not count against it; nor does one out of range, or one whose frames stopped.
+        let mut g = fusion();
+        at(&mut g, "r1", -1.0, 0);
+        let mine = g.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.0004)]).assignment[0];
+        at(&mut g, "r2", 2.0, 10 * MS);
+        // r2's track 0.95 m off r1's: 3.8 standard deviations, its own site track.
+        let other = g.update(&id("r2"), 10 * MS, &[obs("r2", 4, 10 * MS, 0.95, 0.0, 0.0004)]).assignment[0];
+        assert_ne!(other, mine);
+        at(&mut g, "r3", 9.0, 10 * MS);
+        g.update(&id("r3"), 10 * MS, &[]);
+        at(&mut g, "r4", 2.0, -5_000 * MS);
+        at(&mut g, "r5", 2.0, 10 * MS);
+        g.update(&id("r5"), 10 * MS, &[]);
+        // Against it: r5 alone (r2 sees someone, r3 is 9 m off, r4's frame is 5 s old).
+        assert!(g.tracks().iter().any(|t| t.id == mine), "{:?}", g.tracks());
+        at(&mut g, "r6", 2.5, 10 * MS);
+        at(&mut g, "r7", 1.5, 10 * MS);
+        g.update(&id("r7"), 10 * MS, &[]);
+        assert!(!g.tracks().iter().any(|t| t.id == mine), "r5, r6 and r7 against it: {:?}", g.tracks());
+        // Off: shown whatever the others see.
+        let mut h = SiteFusion::new(SiteFusionConfig { contradict_robots: 0, ..SiteFusionConfig::default() }, 1);
+        h.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        for robot in ["r2", "r3", "r4"] {
+            at(&mut h, robot, 1.0, 10 * MS);
+            h.update(&id(robot), 10 * MS, &[]);
+        }
+        assert_eq!(h.tracks().len(), 1);
+        // A robot gone offline no longer counts.
+        for robot in ["r2", "r3", "r4"] {
+            at(&mut f, robot, 1.0, 40 * MS);
+        }
+        f.update(&id("r1"), 40 * MS, &[obs("r1", 1, 40 * MS, 0.0, 0.0, 0.02)]);
+        f.drop_robot(&id("r4"));
+        assert_eq!(f.tracks().len(), 1, "{:?}", f.tracks());
     }
 
     #[test]

@@ -715,6 +715,9 @@ impl Ingest {
                 }
             })
             .collect();
+        if fresh {
+            self.fusion.robot_at(&robot, frame.stamp_ns, pose.coords);
+        }
         let fusion = fresh.then(|| self.fusion.update(&robot, frame.stamp_ns, &observations));
         if let Some(f) = &fusion
             && self.calibration.enabled()

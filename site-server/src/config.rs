@@ -533,6 +533,14 @@ impl ServerConfig {
             (f.coast_ms <= 60_000, "fusion.coast_ms must be at most 60000"),
             (f.resume_ms <= 600_000, "fusion.resume_ms must be at most 600000"),
             (f.unsupported_ms <= 60_000, "fusion.unsupported_ms must be at most 60000"),
+            (
+                f.contradict_range_m.is_finite()
+                    && f.contradict_range_m >= 0.0
+                    && f.contradict_clear_m.is_finite()
+                    && f.contradict_clear_m >= 0.0
+                    && f.contradict_robots <= 64,
+                "fusion.contradict_range_m and fusion.contradict_clear_m must be >= 0, fusion.contradict_robots at most 64",
+            ),
             (f.gate_sigmas.is_finite() && f.gate_sigmas >= 0.0, "fusion.gate_sigmas must be >= 0"),
             (f.gate_floor_m.is_finite() && f.gate_floor_m > 0.0, "fusion.gate_floor_m must be > 0"),
             (
@@ -610,6 +618,8 @@ mod tests {
             ("site_id = \"Site A\"", "site_id"),
             ("[robots.\"Robot 1\"]", "robots.Robot 1"),
             ("[fusion]\ngate_m = -1.0", "gate_m"),
+            ("[fusion]\ncontradict_range_m = -1.0", "contradict_range_m"),
+            ("[fusion]\ncontradict_clear_m = nan", "contradict_clear_m"),
             ("[calibration]\nanchors = [\"Robot 1\"]", "anchors"),
             ("[calibration]\nanchors = [\"robot-9\"]", "not a robot of [robots]"),
             ("http_listen = \"localhost\"", "http_listen"),
