@@ -94,7 +94,8 @@ pub struct Wedge {
 impl Wedge {
     pub fn new(centre_rad: f64, half_rad: f64) -> Self {
         let half = half_rad.max(0.0);
-        let all = !(half < PI);
+        // (`max` turns NaN into 0.)
+        let all = half >= PI;
         // With half above pi/2, the widened wedge is the whole circle once
         // atan(width / range) >= pi - half.
         let all_from_ratio = if half > FRAC_PI_2 && !all { (PI - half).tan() } else { f64::INFINITY };
