@@ -257,11 +257,25 @@ pub struct ClusterConfig {
     /// points' centroid, as the paper). 0.12: a torso's half-depth 0.12 m and half-width
     /// 0.2 m, averaged over the viewing direction, times pi/4.
     pub surface_offset_m: f64,
+    /// An object no box labels and no track lies near (within `tracker.gate_m`) starts a
+    /// track only where it coincides (within `hold.gate_m`) with a body of the range
+    /// profile that stands clear of what lies beside it (`still.line_margin_m`): a wall
+    /// the robot sees at a grazing angle comes into view cell by cell, and its new cells
+    /// look like something moving along it (a ghost that walks the wall and may take up a
+    /// worker, and his identity). false: every object may start one (the paper).
+    pub births_clear_of_structure: bool,
 }
 
 impl Default for ClusterConfig {
     fn default() -> Self {
-        Self { max_extent_m: 1.5, min_points: 2, split_by_tracks: true, split_min_separation_m: 0.4, surface_offset_m: 0.12 }
+        Self {
+            max_extent_m: 1.5,
+            min_points: 2,
+            split_by_tracks: true,
+            split_min_separation_m: 0.4,
+            surface_offset_m: 0.12,
+            births_clear_of_structure: true,
+        }
     }
 }
 
@@ -637,7 +651,12 @@ impl PipelineConfig {
             tracker: TrackerConfig::paper(),
             fusion: CameraMatchConfig { range_gate: false, split_by_boxes: false, ..CameraMatchConfig::default() },
             grid: GridConfig { arrival_gamma: 0.0, cells_x: 35, cells_y: 35, resolution_m: 0.3, ..GridConfig::default() },
-            cluster: ClusterConfig { split_by_tracks: false, surface_offset_m: 0.0, ..ClusterConfig::default() },
+            cluster: ClusterConfig {
+                split_by_tracks: false,
+                surface_offset_m: 0.0,
+                births_clear_of_structure: false,
+                ..ClusterConfig::default()
+            },
             hold: HoldConfig { enabled: false, ..HoldConfig::default() },
             still: StillConfig { enabled: false, ..StillConfig::default() },
             ..Self::default()

@@ -113,6 +113,9 @@ pub struct Counters {
     /// Clusters that would have held a person track but lie on structure
     /// (`hold.clear_of_structure`).
     pub hold_on_structure: u64,
+    /// Objects no box labels and no track lies near that lie on structure, dropped
+    /// (`cluster.births_clear_of_structure`).
+    pub births_on_structure: u64,
     /// Moving objects split into one observation per person box on them
     /// (`fusion.split_by_boxes`): people walking together whom the cells merged.
     pub objects_split_by_boxes: u64,
@@ -463,13 +466,21 @@ impl Pipeline {
     /// a wall seen at an angle, which the cells make into a person-sized cluster, is on
     /// its wall's line.
     fn clear_of_structure(&self, held: Vec<Observation>, lidar: [f64; 3]) -> Vec<Observation> {
-        let st = &self.config.still;
+        let bodies = self.clear_bodies(lidar);
+        held.into_iter().filter(|o| o.label.is_some() || self.on_a_body(o, &bodies)).collect()
+    }
+
+    /// The centres of this frame's profile segments that stand clear (`still.line_margin_m`).
+    fn clear_bodies(&self, lidar: [f64; 3]) -> Vec<[f64; 2]> {
         let sensor = [lidar[0], lidar[1]];
         let offset = self.config.cluster.surface_offset_m;
-        let gate = self.config.hold.gate_m;
-        let clear: Vec<[f64; 2]> =
-            self.still_segments.iter().filter(|s| s.stands_clear(sensor, st)).map(|s| body_centre(&s.object, sensor, offset)).collect();
-        held.into_iter().filter(|o| o.label.is_some() || clear.iter().any(|c| (c[0] - o.x).hypot(c[1] - o.y) <= gate)).collect()
+        let st = &self.config.still;
+        self.still_segments.iter().filter(|s| s.stands_clear(sensor, st)).map(|s| body_centre(&s.object, sensor, offset)).collect()
+    }
+
+    /// Whether `o` lies within `hold.gate_m` of one of `bodies`.
+    fn on_a_body(&self, o: &Observation, bodies: &[[f64; 2]]) -> bool {
+        bodies.iter().any(|c| (c[0] - o.x).hypot(c[1] - o.y) <= self.config.hold.gate_m)
     }
 
     /// Whether a still candidate `o` on box `b` may become an observation: not the body
@@ -773,6 +784,38 @@ impl Pipeline {
                 self.counters.hold_on_structure += (before - held.len()) as u64;
             }
         }
+        // Objects that would start a track on nothing but the grid must be bodies.
+        if self.config.cluster.births_clear_of_structure {
+            let gate = self.config.tracker.gate_m;
+            let near_track =
+                |o: &Observation| tracks_before.iter().any(|t| (t.x + t.vx * since_s - o.x).hypot(t.y + t.vy * since_s - o.y) <= gate);
+            // A person box left on its bearing (that its range gate admits) says someone is
+            // there: a worker at a pile, whose cells and surface the pile's run into.
+            let margin = self.config.fusion.gate_margin_rad;
+            let on_a_box = |o: &Observation| {
+                let (azimuth, range) = camera::camera_azimuth(&camera_from_map, o.x, o.y, track_z_m);
+                leftover.iter().any(|b| {
+                    b.label == Label::Person
+                        && crate::geometry::azimuth_distance(b.center_rad, azimuth) <= b.half_width_rad + margin
+                        && b.range.is_none_or(|g| g.admits(range))
+                })
+            };
+            let newborn: Vec<usize> = (0..observations.len())
+                .filter(|&k| observations[k].label.is_none() && !near_track(&observations[k]) && !on_a_box(&observations[k]))
+                .collect();
+            if !newborn.is_empty() {
+                self.make_profile(pose, frame.points_in_map, body.as_ref());
+                self.make_segments();
+                let bodies = self.clear_bodies(lidar);
+                let on_structure: Vec<usize> = newborn.into_iter().filter(|&k| !self.on_a_body(&observations[k], &bodies)).collect();
+                self.counters.births_on_structure += on_structure.len() as u64;
+                let mut k = 0;
+                observations.retain(|_| {
+                    k += 1;
+                    !on_structure.contains(&(k - 1))
+                });
+            }
+        }
         let cues = CameraCues {
             camera_from_map: &camera_from_map,
             track_z_m,
@@ -969,6 +1012,48 @@ mod tests {
         let held = track_left_by_the_wall(true);
         assert!(held <= 12, "{held}");
         assert!(track_left_by_the_wall(false) >= 25, "the patches held it for the whole 3 s before");
+    }
+
+    /// A wall along y = -1.5 from x = 1 that the scan sees a little farther every frame
+    /// (0.15 m: the robot walking past its corner), in front of a far wall at x = 9, with
+    /// no worker and no box: the confirmed tracks after 4 s.
+    fn revealed_wall(births_clear_of_structure: bool) -> (usize, u64) {
+        let (_, mut pipeline, pose) = test_pipeline([-2.0, -8.0], |c| {
+            (c.grid.cells_x, c.grid.cells_y) = (52, 60);
+            c.cluster.births_clear_of_structure = births_clear_of_structure;
+        });
+        let mut confirmed = 0;
+        for k in 0..40 {
+            let end_x = 3.0 + 0.15 * f64::from(k);
+            let mut points = Vec::new();
+            for b in 0..16 {
+                let e = (-15.0 + 2.0 * f64::from(b)).to_radians();
+                for a in 0..100 {
+                    let az = (f64::from(a) * 3.6 + 0.7).to_radians();
+                    let (dx, dy) = (az.cos(), az.sin());
+                    let side = (dy < -1e-6).then(|| -1.5 / dy).filter(|t| (1.0..=end_x).contains(&(t * dx)));
+                    let far = (dx > 1e-6).then(|| 9.0 / dx);
+                    if let Some(t) = side.or(far) {
+                        let z = 0.5 + t * e.tan();
+                        if (0.0..=3.0).contains(&z) {
+                            points.push([(t * dx) as f32, (t * dy) as f32, z as f32]);
+                        }
+                    }
+                }
+            }
+            let frame = Frame { stamp_ns: 1 + i64::from(k) * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&[]) };
+            confirmed = confirmed.max(pipeline.process(&frame).expect("frame").tracks.len());
+        }
+        (confirmed, pipeline.counters().births_on_structure)
+    }
+
+    #[test]
+    fn a_wall_coming_into_view_starts_no_track() {
+        let (tracks, on_structure) = revealed_wall(true);
+        assert_eq!(tracks, 0, "{on_structure} births on structure dropped");
+        assert!(on_structure > 0);
+        let (before, _) = revealed_wall(false);
+        assert!(before >= 1, "the wall's new cells walked along it as a track before");
     }
 
     /// Two workers walking side by side toward the LiDAR at the origin, 0.45 m apart
