@@ -509,13 +509,26 @@ fn site_truth_frame(runs: &[RobotRun], i: usize, reference: &TruthFrame, view: O
 fn duplicates(exp: &Experiment, run: &ModeRun, radius_m: f64) -> (u64, u64) {
     let (mut dup, mut seen) = (0u64, 0u64);
     for (truth, tracks) in exp.truth.iter().zip(&run.tracks) {
-        for w in truth.workers.iter().filter(|w| w.visible) {
-            seen += 1;
-            let near = tracks.iter().filter(|t| (t.x - w.x).hypot(t.y - w.y) <= radius_m).count();
-            dup += u64::from(near >= 2);
-        }
+        let (d, s) = duplicated(&truth.workers, tracks, radius_m);
+        dup += d;
+        seen += s;
     }
     (dup, seen)
+}
+
+/// One frame of [`duplicates`]: visible workers with two or more tracks within
+/// `radius_m` that lie nearer to him than to any other worker (two workers side by side,
+/// 0.7 m apart, each with his own track, are not duplicated), and visible workers.
+fn duplicated(workers: &[WorkerTruth], tracks: &[TrackReport], radius_m: f64) -> (u64, u64) {
+    let distance = |t: &TrackReport, w: &WorkerTruth| (t.x - w.x).hypot(t.y - w.y);
+    let nearest = |t: &TrackReport| (0..workers.len()).min_by(|&a, &b| distance(t, &workers[a]).total_cmp(&distance(t, &workers[b])));
+    let owner: Vec<Option<usize>> = tracks.iter().map(nearest).collect();
+    let mut dup = 0;
+    for (k, w) in workers.iter().enumerate().filter(|(_, w)| w.visible) {
+        let near = tracks.iter().zip(&owner).filter(|(t, o)| **o == Some(k) && distance(t, w) <= radius_m).count();
+        dup += u64::from(near >= 2);
+    }
+    (dup, workers.iter().filter(|w| w.visible).count() as u64)
 }
 
 /// A figure of a report, by name.
@@ -561,4 +574,48 @@ pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
             (name.to_string(), [mean, sd, min, max])
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sitetrack_proto::MotionState;
+
+    fn track(id: u64, x: f64, y: f64) -> TrackReport {
+        TrackReport {
+            id,
+            label: Label::Person,
+            confidence: 1.0,
+            x,
+            y,
+            vx: 0.0,
+            vy: 0.0,
+            half_width: 0.2,
+            state: MotionState::Stationary,
+            life: 10,
+            covariance: [0.01, 0.0, 0.0, 0.01],
+            lidar: true,
+            camera: true,
+        }
+    }
+
+    fn worker(id: u32, x: f64, y: f64, visible: bool) -> WorkerTruth {
+        WorkerTruth { id, x, y, moving: false, visible }
+    }
+
+    #[test]
+    fn a_worker_beside_another_is_not_a_duplicate_but_two_tracks_on_one_are() {
+        // Two workers 0.7 m apart, each with his own track: no duplicate, though each has
+        // both tracks within 1 m.
+        let workers = [worker(1, 0.0, 0.0, true), worker(2, 0.0, 0.7, true)];
+        assert_eq!(duplicated(&workers, &[track(1, 0.05, 0.0), track(2, 0.0, 0.72)], 1.0), (0, 2));
+        // A second track on worker 1, 0.3 m off him: one duplicated worker.
+        let three = [track(1, 0.05, 0.0), track(2, 0.0, 0.72), track(3, -0.3, -0.1)];
+        assert_eq!(duplicated(&workers, &three, 1.0), (1, 2));
+        // A hidden worker is not counted, and owns the tracks nearest him.
+        let hidden = [worker(1, 0.0, 0.0, true), worker(2, 0.0, 0.7, false)];
+        assert_eq!(duplicated(&hidden, &[track(1, 0.05, 0.0), track(2, 0.0, 0.72)], 1.0), (0, 1));
+        // No worker: nothing.
+        assert_eq!(duplicated(&[], &[track(1, 0.0, 0.0)], 1.0), (0, 0));
+    }
 }
