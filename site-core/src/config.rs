@@ -15,6 +15,13 @@ pub struct SiteFusionConfig {
     /// A robot's track bound to a site track is unbound when it drifts this far from the
     /// other robots' estimate, metres.
     pub split_m: f64,
+    /// A robot's track bound to a site track moves to another site track when that one's
+    /// other robots see the worker nearer to it, by at least this much, metres: the
+    /// robot's tracks of two workers close together (crossing, side by side) bound
+    /// crosswise to the site tracks (each site track then sits between them) are
+    /// rebound to the site track of their own worker. The moves are chosen together (an
+    /// optimal assignment of the robot's bound tracks), so two tracks may swap. 0: off.
+    pub rebind_m: f64,
     /// A robot's contribution is dropped when it is this much older than the newest
     /// stamp of the site, milliseconds. Also: frames older than this are stored only.
     pub max_age_ms: u64,
@@ -98,6 +105,7 @@ impl Default for SiteFusionConfig {
         Self {
             gate_m: 1.0,
             split_m: 2.0,
+            rebind_m: 0.3,
             max_age_ms: 1000,
             coast_ms: 5000,
             resume_ms: 30_000,

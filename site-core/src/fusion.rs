@@ -7,13 +7,18 @@
 //! 1. `r`'s tracks already bound keep their site track, unless they drifted more than
 //!    `split_m` from what the other robots see (then they are unbound); `r`'s bindings
 //!    whose track is gone from the frame are dropped;
+//!    Then, if one of `r`'s measured tracks lies more than `rebind_m` from what its site
+//!    track's other robots measure, `r`'s bound tracks are reassigned together (optimal
+//!    assignment, each kept binding at `rebind_m` less than its distance) to the site
+//!    tracks whose other robots see them nearest: two workers close together whose
+//!    tracks were bound crosswise (each site track between the two) get their own;
 //! 2. the unbound tracks are matched to site tracks that have no track of `r`, by an
 //!    optimal assignment (Hungarian) on the distance after predicting every estimate to
 //!    the frame's stamp, gated by `gate_m`, by the Mahalanobis distance with both
 //!    covariances (`gate_sigmas`, `gate_floor_m`) and by label compatibility, at the cost
 //!    of the squared Mahalanobis distance. A LiDAR-measured
 //!    track may also take a site track where `r` only coasts another track (no LiDAR
-//!    support): the robot found the worker again under a new id before dropping the old
+//!    or camera support; a worker held still on a camera box is seen): the robot found the worker again under a new id before dropping the old
 //!    one, which is then *superseded*;
 //!    Before that, a track of `r` that comes back under an id it had within `resume_ms`
 //!    (a robot that re-acquires a worker gives him his old track id) takes back the site
@@ -40,8 +45,8 @@
 //!    position a robot holds on camera evidence alone (a worker it believes stopped) is
 //!    a guess with a small covariance, and another robot's measurement beats it;
 //! 6. two site tracks that stay within `merge_m` of each other for `merge_after_ms`, and
-//!    that no robot measures in both (disjoint robots, a robot coasting one of its two
-//!    tracks, or one whose contribution to either lies more than `merge_outlier_m` from
+//!    that no robot sees in both (disjoint robots, a robot coasting one of its two
+//!    tracks without LiDAR or camera support, or one whose contribution to either lies more than `merge_outlier_m` from
 //!    what that track's other robots measure: its track drifted off), are one worker:
 //!    the younger (higher id) is merged into the older, its contributions move over (a
 //!    robot on both keeps its measured track, the other is superseded), its id ends and
@@ -85,6 +90,12 @@ pub struct Contribution {
 }
 
 impl Contribution {
+    /// A sensor supported it this frame: the LiDAR, or a camera box (a worker the robot
+    /// holds still on camera evidence is seen, not coasted).
+    fn sensed(&self) -> bool {
+        self.lidar || self.camera
+    }
+
     fn predicted(&self, stamp_ns: i64) -> Vector2<f64> {
         let dt = stamp_ns.saturating_sub(self.stamp_ns) as f64 * 1e-9;
         self.position + self.velocity * dt
@@ -381,6 +392,84 @@ impl SiteFusion {
         resumed
     }
 
+    /// Step 1b: `robot`'s measured tracks bound in step 1 to site tracks that other robots
+    /// also measure are reassigned, together, to the site tracks whose other robots see
+    /// them nearest (an optimal assignment over those site tracks and the ones `robot`
+    /// does not feed, within `gate_m`), a binding kept at `rebind_m` less than its
+    /// distance, a move only to a site track of the same label (a person track that
+    /// drifted onto a machine does not make the machine's track a person). Nothing is done
+    /// unless one of them lies more than `rebind_m` from its site track's other robots. A
+    /// site track only `robot` feeds is left alone.
+    fn rebind(&mut self, robot: &Id, stamp_ns: i64, observations: &[Contribution], result: &mut [u64]) {
+        let (combine, age_sigma, margin, gate) = (self.config.combine, self.config.age_sigma_mps, self.config.rebind_m, self.config.gate_m);
+        let outlier_m = self.config.merge_outlier_m;
+        // What the other robots measure, without their outliers (a track of theirs that
+        // drifted off the worker).
+        let seen_by_others = |e: &Entry| {
+            let others: Vec<Contribution> = e.contributions.iter().filter(|c| &c.robot != robot && c.lidar).cloned().collect();
+            let kept: Vec<&Contribution> = others.iter().filter(|c| outlier_m <= 0.0 || !outlier(c, &others, outlier_m)).collect();
+            (!kept.is_empty()).then(|| fuse_positions(&kept, stamp_ns, combine, age_sigma).0)
+        };
+        // (observation, entry it is bound to, where the entry's other robots see him).
+        let mut bound = Vec::new();
+        for (j, e) in self.entries.iter().enumerate() {
+            let Some(c) = e.contributions.iter().find(|c| &c.robot == robot && c.lidar) else { continue };
+            let Some(i) = (0..observations.len()).find(|&i| observations[i].track_id == c.track_id && result[i] == e.track.id) else {
+                continue;
+            };
+            if let Some(p) = seen_by_others(e) {
+                bound.push((i, j, p));
+            }
+        }
+        if !bound.iter().any(|&(i, _, p)| (observations[i].position - p).norm() > margin) {
+            return;
+        }
+        // Columns: the bound entries, then the measured ones robot does not feed near any
+        // of its bound tracks.
+        let mut columns: Vec<(usize, Vector2<f64>)> = bound.iter().map(|&(_, j, p)| (j, p)).collect();
+        for (j, e) in self.entries.iter().enumerate() {
+            if e.contributions.iter().any(|c| &c.robot == robot)
+                || !bound.iter().any(|&(i, _, _)| (e.track.position - observations[i].position).norm() <= 2.0 * gate)
+            {
+                continue;
+            }
+            if let Some(p) = seen_by_others(e) {
+                columns.push((j, p));
+            }
+        }
+        let mut m = CostMatrix::new(bound.len(), columns.len());
+        for (a, &(i, j, _)) in bound.iter().enumerate() {
+            let o = &observations[i];
+            for (b, &(k, p)) in columns.iter().enumerate() {
+                let d = (o.position - p).norm();
+                if k == j {
+                    m.set(a, b, (d - margin).max(0.0));
+                } else if d <= gate && o.label == self.entries[k].track.label {
+                    m.set(a, b, d);
+                }
+            }
+        }
+        let moves: Vec<(usize, usize, usize)> = solve_assignment(&m)
+            .into_iter()
+            .filter_map(|(a, b)| {
+                let (i, j, _) = bound[a];
+                let k = columns[b].0;
+                (k != j).then_some((i, j, k))
+            })
+            .collect();
+        let mut taken = Vec::with_capacity(moves.len());
+        for &(i, j, k) in &moves {
+            let e = &mut self.entries[j];
+            if let Some(n) = e.contributions.iter().position(|c| &c.robot == robot) {
+                taken.push((k, e.contributions.remove(n)));
+                result[i] = self.entries[k].track.id;
+            }
+        }
+        for (k, c) in taken {
+            self.entries[k].contributions.push(c);
+        }
+    }
+
     /// Step 6: merges site tracks of disjoint robots that have coincided long enough, or
     /// at once when one of them was just taken back (`resumed`): the robot vouches for
     /// its identity, and the other is what the site made of the worker while it was away.
@@ -517,6 +606,10 @@ impl SiteFusion {
                 result[i] = e.track.id;
             }
         }
+        // 1b. Bindings made crosswise between two workers close together: rebound.
+        if self.config.rebind_m > 0.0 {
+            self.rebind(robot, stamp_ns, observations, &mut result);
+        }
 
         // 2a. Tracks that come back under an id they had: their site track back, within
         // resume_ms of their last contribution.
@@ -531,7 +624,7 @@ impl SiteFusion {
         // measured track) with a track of this robot that it only coasts: the robot found
         // the worker again under a new id before dropping the old one.
         let free: Vec<usize> = (0..observations.len()).filter(|&i| result[i] == 0).collect();
-        let coasting_of = |e: &Entry| e.contributions.iter().position(|c| &c.robot == robot && !c.lidar);
+        let coasting_of = |e: &Entry| e.contributions.iter().position(|c| &c.robot == robot && !c.sensed());
         let candidates: Vec<usize> = (0..self.entries.len())
             .filter(|&j| {
                 let e = &self.entries[j];
@@ -630,14 +723,15 @@ impl SiteFusion {
 }
 
 /// Two site tracks may be one worker when no robot feeds both, or when no robot that does
-/// measures him in both (it coasts one of its two tracks).
+/// sees him in both (it coasts one of its two tracks, with neither LiDAR nor camera
+/// support: two workers side by side, one held still on camera, are two).
 /// A robot's contribution that lies more than `outlier_m` from what the others measure
 /// (an outlier: its track drifted off the worker) does not count as measuring him.
 fn mergeable(a: &[Contribution], b: &[Contribution], outlier_m: f64) -> bool {
     a.iter().all(|c| {
         b.iter()
             .find(|d| d.robot == c.robot)
-            .is_none_or(|d| !(c.lidar && d.lidar) || (outlier_m > 0.0 && (outlier(c, a, outlier_m) || outlier(d, b, outlier_m))))
+            .is_none_or(|d| !(c.sensed() && d.sensed()) || (outlier_m > 0.0 && (outlier(c, a, outlier_m) || outlier(d, b, outlier_m))))
     })
 }
 
@@ -861,6 +955,64 @@ mod tests {
         f.update(&id("r1"), 40 * MS, &[obs("r1", 1, 40 * MS, 0.0, 0.0, 0.02)]);
         f.drop_robot(&id("r4"));
         assert_eq!(f.tracks().len(), 1, "{:?}", f.tracks());
+    }
+
+    #[test]
+    fn tracks_of_two_workers_bound_crosswise_are_rebound_to_their_own_workers() {
+        const MS: i64 = 1_000_000;
+        // Two workers 0.6 m apart. r1 and r2 each track both; then r2's two tracks swap
+        // workers (its ids crossed while they passed): each of r2's tracks now lies 0.6 m
+        // from what r1 measures on its site track, well within split_m.
+        let run = |rebind_m: f64, swap: f64| {
+            let mut f = SiteFusion::new(SiteFusionConfig { rebind_m, merge_m: 0.0, ..SiteFusionConfig::default() }, 1);
+            let x = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.01)]).assignment[0];
+            let y =
+                f.update(&id("r1"), 10 * MS, &[obs("r1", 1, 10 * MS, 0.0, 0.0, 0.01), obs("r1", 2, 10 * MS, 0.6, 0.0, 0.01)]).assignment[1];
+            let b = f.update(&id("r2"), 20 * MS, &[obs("r2", 5, 20 * MS, 0.0, 0.0, 0.01), obs("r2", 6, 20 * MS, 0.6, 0.0, 0.01)]);
+            assert_eq!(b.assignment, vec![x, y], "bound by position");
+            let (p5, p6) = (swap, 0.6 - swap);
+            let b = f.update(&id("r2"), 30 * MS, &[obs("r2", 5, 30 * MS, p5, 0.0, 0.01), obs("r2", 6, 30 * MS, p6, 0.0, 0.01)]);
+            (b.assignment, [x, y], f)
+        };
+        let (got, [x, y], mut f) = run(0.3, 0.6);
+        assert_eq!(got, vec![y, x], "each of r2's tracks goes to the site track of the worker it now follows");
+        let live = f.tracks();
+        assert_eq!(live.len(), 2);
+        for t in &live {
+            let want = if t.id == x { 0.0 } else { 0.6 };
+            assert!((t.position.x - want).abs() < 1e-6, "site track {} at {} (between the two workers before)", t.id, t.position.x);
+        }
+        // They stay rebound on r1's next frame, and r1's own bindings do not move.
+        let next = f.update(&id("r1"), 40 * MS, &[obs("r1", 1, 40 * MS, 0.0, 0.0, 0.01), obs("r1", 2, 40 * MS, 0.6, 0.0, 0.01)]);
+        assert_eq!(next.assignment, vec![x, y]);
+        // Off, the crosswise binding stays; a track 0.25 m off its worker (within
+        // rebind_m of the other robots) keeps its binding.
+        assert_eq!(run(0.0, 0.6).0, vec![x, y]);
+        assert_eq!(run(0.3, 0.25).0, vec![x, y]);
+    }
+
+    #[test]
+    fn two_still_workers_side_by_side_one_held_on_camera_stay_two() {
+        // Two workers 0.45 m apart (within merge_m), both robots see both; each robot
+        // holds the second one still on its camera box alone (no LiDAR support: the first
+        // hides him). Seen is not coasting: they are never merged. Without the camera
+        // box the robots only coast him, and the two site tracks merge.
+        let run = |camera: bool| {
+            let mut f = fusion();
+            let mut merged = Vec::new();
+            for k in 0..20 {
+                let t = k * 50_000_000;
+                for robot in ["r1", "r2"] {
+                    let mut held = obs(robot, 2, t, 0.45, 0.0, 0.02);
+                    (held.lidar, held.camera) = (k < 2, camera || k < 2);
+                    merged.extend(f.update(&id(robot), t, &[obs(robot, 1, t, 0.0, 0.0, 0.02), held]).merged);
+                }
+            }
+            (merged, f.tracks().len())
+        };
+        assert_eq!(run(true), (vec![], 2));
+        let (merged, live) = run(false);
+        assert_eq!((merged.len(), live), (1, 1));
     }
 
     #[test]
@@ -1091,8 +1243,8 @@ mod tests {
     /// r1, r2 and r3 see a worker at the origin; r3's track 1 drifts off him to x = 1 (onto
     /// a wall) and stays bound, and r3 finds him again as track 2. Returns the merges and
     /// the live tracks after 1.5 s.
-    fn drifted_binding(merge_outlier_m: f64) -> (Vec<(u64, u64)>, Vec<SiteTrack>, u64) {
-        let mut f = SiteFusion::new(SiteFusionConfig { merge_outlier_m, ..SiteFusionConfig::default() }, 1);
+    fn drifted_binding(config: SiteFusionConfig) -> (Vec<(u64, u64)>, Vec<SiteTrack>, u64) {
+        let mut f = SiteFusion::new(config, 1);
         let mut first = 0;
         let mut merged = Vec::new();
         for k in 0..30 {
@@ -1113,14 +1265,15 @@ mod tests {
 
     #[test]
     fn a_robot_whose_old_track_drifted_off_the_worker_does_not_keep_two_site_tracks_of_him() {
-        let (merged, live, first) = drifted_binding(SiteFusionConfig::default().merge_outlier_m);
+        let (merged, live, first) = drifted_binding(SiteFusionConfig::default());
         assert_eq!(merged.len(), 1, "{merged:?}");
         assert_eq!(merged[0].1, first, "the older id survives");
         let near: Vec<_> = live.iter().filter(|t| t.position.norm() < 0.5).collect();
         assert_eq!(near.len(), 1, "{live:?}");
         assert_eq!(near[0].id, first);
-        // Every contribution counted (the rule before): r3 measures both, they stay two.
-        let (merged, live, _) = drifted_binding(0.0);
+        // Every contribution counted (the rule before): r3 measures both, they stay two
+        // (without rebinding, which moves r1's and r2's tracks off the drifting mean).
+        let (merged, live, _) = drifted_binding(SiteFusionConfig { merge_outlier_m: 0.0, rebind_m: 0.0, ..SiteFusionConfig::default() });
         assert!(merged.is_empty(), "{merged:?}");
         assert_eq!(live.iter().filter(|t| t.position.norm() < 0.5).count(), 2, "{live:?}");
     }
@@ -1132,7 +1285,7 @@ mod tests {
         f.update(&id("r2"), 0, &[obs("r2", 5, 0, 0.1, 0.0, 0.02)]);
         // r1 coasts track 1 (no LiDAR support) and measures the worker as track 2.
         let mut coasting = obs("r1", 1, 100_000_000, 0.5, 0.0, 0.05);
-        coasting.lidar = false;
+        (coasting.lidar, coasting.camera) = (false, false);
         let b = f.update(&id("r1"), 100_000_000, &[coasting.clone(), obs("r1", 2, 100_000_000, 0.05, 0.0, 0.02)]);
         assert_eq!(b.assignment, vec![a.assignment[0], a.assignment[0]], "both filed under the one site track");
         let live = f.tracks();
@@ -1151,7 +1304,7 @@ mod tests {
         let mut g = fusion();
         g.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
         let mut coasting = obs("r1", 1, 100_000_000, 0.3, 0.0, 0.05);
-        coasting.lidar = false;
+        (coasting.lidar, coasting.camera) = (false, false);
         g.update(&id("r1"), 100_000_000, &[coasting, obs("r1", 2, 100_000_000, 0.0, 0.0, 0.02)]);
         g.new_run(&id("r1"));
         g.update(&id("r1"), 200_000_000, &[obs("r1", 1, 200_000_000, 9.0, 0.0, 0.02)]);
