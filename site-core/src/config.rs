@@ -88,6 +88,11 @@ pub struct SiteFusionConfig {
     /// velocity; its covariance in the fusion gains `(age_sigma_mps * age)^2` on each
     /// axis, so a fresh measurement outweighs a stale one. Metres per second.
     pub age_sigma_mps: f64,
+    /// A site track is a person when at least this share of its contributions are robots'
+    /// person tracks (their cameras saw one); else it takes the best of the others' labels.
+    /// A machine many robots track, unlabelled, is not made a person by the one or two
+    /// robots whose person track drifted onto it. 0: a person when any robot says so.
+    pub person_min_share: f64,
 }
 
 /// How contributions combine.
@@ -121,6 +126,7 @@ impl Default for SiteFusionConfig {
             combine: Combine::CovarianceIntersection,
             range_sigma_per_m: 0.02,
             age_sigma_mps: 0.5,
+            person_min_share: 0.34,
         }
     }
 }

@@ -43,7 +43,9 @@
 //!    never tighter than the estimates support however many robots there are. Only
 //!    contributions the LiDAR supported this frame take part when there are any: a
 //!    position a robot holds on camera evidence alone (a worker it believes stopped) is
-//!    a guess with a small covariance, and another robot's measurement beats it;
+//!    a guess with a small covariance, and another robot's measurement beats it. Its
+//!    label is a person when at least `person_min_share` of its contributions are
+//!    person tracks (else the best of the other labels);
 //! 6. two site tracks that stay within `merge_m` of each other for `merge_after_ms`, and
 //!    that no robot sees in both (disjoint robots, a robot coasting one of its two
 //!    tracks without LiDAR or camera support, or one whose contribution to either lies more than `merge_outlier_m` from
@@ -714,7 +716,7 @@ impl SiteFusion {
             if !result.contains(&e.track.id) {
                 continue;
             }
-            fuse_contributions(e, combine, age_sigma);
+            fuse_contributions(e, combine, age_sigma, self.config.person_min_share);
             updated.push(e.track.clone());
         }
         updated.sort_by_key(|t| t.id);
@@ -827,7 +829,7 @@ fn fuse_positions(contributions: &[&Contribution], stamp_ns: i64, combine: Combi
 }
 
 /// The site track's estimate from its contributions (step 5 of the module's rule).
-fn fuse_contributions(e: &mut Entry, combine: Combine, age_sigma_mps: f64) {
+fn fuse_contributions(e: &mut Entry, combine: Combine, age_sigma_mps: f64, person_min_share: f64) {
     if let Some(s) = e.contributions.iter().filter(|c| c.lidar || c.camera).map(|c| c.stamp_ns).max() {
         e.supported_ns = e.supported_ns.max(s);
     }
@@ -843,8 +845,11 @@ fn fuse_contributions(e: &mut Entry, combine: Combine, age_sigma_mps: f64) {
         info_v += w * c.velocity;
     }
     let velocity = info.try_inverse().map(|p| p * info_v).unwrap_or(e.track.velocity);
-    // Label: a person if any robot says so (the camera saw one), with the best confidence.
-    let best = e.contributions.iter().max_by(|a, b| {
+    // Label: a person if at least `person_min_share` of the robots say so (their camera
+    // saw one), with the best confidence; else the best of the others' labels.
+    let persons = e.contributions.iter().filter(|c| c.label == Label::Person).count();
+    let person = persons > 0 && persons as f64 >= person_min_share * e.contributions.len() as f64;
+    let best = e.contributions.iter().filter(|c| person || c.label != Label::Person).max_by(|a, b| {
         (a.label == Label::Person, a.confidence).partial_cmp(&(b.label == Label::Person, b.confidence)).unwrap_or(std::cmp::Ordering::Equal)
     });
     // State: that of the most certain contribution used.
@@ -1325,6 +1330,33 @@ mod tests {
         assert_eq!(t.robots.len(), 2);
         assert!((t.position.x - 1.6).abs() < 1e-9, "{}", t.position.x);
         assert_eq!(t.state, MotionState::Moving);
+    }
+
+    #[test]
+    fn a_machine_many_robots_track_unlabelled_is_not_made_a_person_by_one() {
+        // r1..r4 track a machine, unlabelled; r5's person track drifted onto it.
+        let run = |person_min_share: f64| {
+            let mut f = SiteFusion::new(SiteFusionConfig { person_min_share, ..SiteFusionConfig::default() }, 1);
+            for k in 1..=4 {
+                let mut m = obs(&format!("r{k}"), 1, 0, 0.05 * k as f64, 0.0, 0.02);
+                (m.label, m.confidence) = (Label::Unknown, 0.0);
+                f.update(&id(&format!("r{k}")), 0, &[m]);
+            }
+            f.update(&id("r5"), 0, &[obs("r5", 3, 0, 0.1, 0.0, 0.02)]);
+            let live = f.tracks();
+            assert_eq!(live.len(), 1, "{live:?}");
+            live[0].label
+        };
+        assert_eq!(run(0.34), Label::Unknown, "1 of 5 robots says person");
+        assert_eq!(run(0.0), Label::Person, "any robot's person, as before");
+        // A worker two of three robots label (the third has no box yet) is a person.
+        let mut f = fusion();
+        f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+        f.update(&id("r2"), 0, &[obs("r2", 1, 0, 0.05, 0.0, 0.02)]);
+        let mut u = obs("r3", 1, 0, 0.1, 0.0, 0.02);
+        u.label = Label::Unknown;
+        f.update(&id("r3"), 0, &[u]);
+        assert_eq!(f.tracks()[0].label, Label::Person);
     }
 
     #[test]
