@@ -408,8 +408,12 @@ impl SiteFusion {
         // What the other robots measure, without their outliers (a track of theirs that
         // drifted off the worker).
         let seen_by_others = |e: &Entry| {
-            let others: Vec<Contribution> = e.contributions.iter().filter(|c| &c.robot != robot && c.lidar).cloned().collect();
-            let kept: Vec<&Contribution> = others.iter().filter(|c| outlier_m <= 0.0 || !outlier(c, &others, outlier_m)).collect();
+            let others: Vec<&Contribution> = e.contributions.iter().filter(|c| &c.robot != robot && c.lidar).collect();
+            let kept: Vec<&Contribution> = others
+                .iter()
+                .copied()
+                .filter(|c| outlier_m <= 0.0 || !off_among(c, others.iter().copied()).is_some_and(|d| d > outlier_m))
+                .collect();
             (!kept.is_empty()).then(|| fuse_positions(&kept, stamp_ns, combine, age_sigma).0)
         };
         // (observation, entry it is bound to, where the entry's other robots see him).
@@ -588,6 +592,11 @@ impl SiteFusion {
 
         // 1. Existing bindings of this robot.
         let combine = self.config.combine;
+        let (margin, outlier_m) = (self.config.rebind_m, self.config.merge_outlier_m);
+        // Whether step 1b may move anything: one of the robot's measured tracks lies more
+        // than rebind_m from what its site track's other robots measure (without their
+        // outliers; where there are outliers, step 1b looks itself).
+        let mut suspect = false;
         for e in self.entries.iter_mut() {
             let Some(k) = e.contributions.iter().position(|c| &c.robot == robot) else { continue };
             let gone = e.contributions.remove(k);
@@ -599,17 +608,23 @@ impl SiteFusion {
             };
             // Still consistent with the other robots?
             let others = measured(&e.contributions);
-            let consistent = others.is_empty() || {
-                let (p, _) = fuse_positions(&others, stamp_ns, combine, self.config.age_sigma_mps);
-                (p - observations[i].position).norm() <= split
-            };
-            if consistent {
+            let off = (!others.is_empty())
+                .then(|| (fuse_positions(&others, stamp_ns, combine, self.config.age_sigma_mps).0 - observations[i].position).norm());
+            if off.is_none_or(|d| d <= split) {
+                if observations[i].lidar
+                    && let Some(d) = off
+                    && others.iter().all(|c| c.lidar)
+                {
+                    let outliers =
+                        outlier_m > 0.0 && others.iter().any(|c| off_among(c, others.iter().copied()).is_some_and(|x| x > outlier_m));
+                    suspect |= outliers || d > margin;
+                }
                 e.contributions.push(observations[i].clone());
                 result[i] = e.track.id;
             }
         }
         // 1b. Bindings made crosswise between two workers close together: rebound.
-        if self.config.rebind_m > 0.0 {
+        if margin > 0.0 && suspect {
             self.rebind(robot, stamp_ns, observations, &mut result);
         }
 
@@ -746,12 +761,17 @@ fn outlier(c: &Contribution, all: &[Contribution], outlier_m: f64) -> bool {
 /// How far `c` lies from the mean position of the other LiDAR-supported contributions of
 /// `all`, metres; `None` when there are none.
 fn off_others(c: &Contribution, all: &[Contribution]) -> Option<f64> {
-    let others: Vec<&Contribution> = all.iter().filter(|d| d.robot != c.robot && d.lidar).collect();
-    if others.is_empty() {
-        return None;
+    off_among(c, all.iter())
+}
+
+/// [`off_others`] over any contributions, without collecting them.
+fn off_among<'a>(c: &Contribution, all: impl Iterator<Item = &'a Contribution>) -> Option<f64> {
+    let (mut sum, mut n) = (Vector2::zeros(), 0usize);
+    for d in all.filter(|d| d.robot != c.robot && d.lidar) {
+        sum += d.position;
+        n += 1;
     }
-    let mean = others.iter().map(|d| d.position).sum::<Vector2<f64>>() / others.len() as f64;
-    Some((c.position - mean).norm())
+    (n > 0).then(|| (c.position - sum / n as f64).norm())
 }
 
 /// The contributions the LiDAR supported, or all of them when none was.
