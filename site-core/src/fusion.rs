@@ -409,11 +409,7 @@ impl SiteFusion {
         // drifted off the worker).
         let seen_by_others = |e: &Entry| {
             let others: Vec<&Contribution> = e.contributions.iter().filter(|c| &c.robot != robot && c.lidar).collect();
-            let kept: Vec<&Contribution> = others
-                .iter()
-                .copied()
-                .filter(|c| outlier_m <= 0.0 || !off_among(c, others.iter().copied()).is_some_and(|d| d > outlier_m))
-                .collect();
+            let kept: Vec<&Contribution> = others.iter().copied().filter(|c| !outlier_among(c, &others, outlier_m)).collect();
             (!kept.is_empty()).then(|| fuse_positions(&kept, stamp_ns, combine, age_sigma).0)
         };
         // (observation, entry it is bound to, where the entry's other robots see him).
@@ -615,8 +611,7 @@ impl SiteFusion {
                     && let Some(d) = off
                     && others.iter().all(|c| c.lidar)
                 {
-                    let outliers =
-                        outlier_m > 0.0 && others.iter().any(|c| off_among(c, others.iter().copied()).is_some_and(|x| x > outlier_m));
+                    let outliers = others.iter().any(|c| outlier_among(c, &others, outlier_m));
                     suspect |= outliers || d > margin;
                 }
                 e.contributions.push(observations[i].clone());
@@ -762,6 +757,11 @@ fn outlier(c: &Contribution, all: &[Contribution], outlier_m: f64) -> bool {
 /// `all`, metres; `None` when there are none.
 fn off_others(c: &Contribution, all: &[Contribution]) -> Option<f64> {
     off_among(c, all.iter())
+}
+
+/// Whether `c` lies farther than `outlier_m` (> 0) from the mean of the others among `all`.
+fn outlier_among(c: &Contribution, all: &[&Contribution], outlier_m: f64) -> bool {
+    outlier_m > 0.0 && off_among(c, all.iter().copied()).is_some_and(|d| d > outlier_m)
 }
 
 /// [`off_others`] over any contributions, without collecting them.
