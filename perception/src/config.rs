@@ -569,6 +569,31 @@ pub struct TrackerConfig {
     /// Frames a fast camera-confirmed track is predicted through LiDAR misses before the
     /// static update holds it (a worker who stopped and went static in the grid).
     pub moving_coast_frames: u32,
+    /// A walking track the LiDAR lost but a box confirms is updated with the box's
+    /// bearing (and, for a box as tall as a standing person, its range from the rows),
+    /// not only predicted, and goes on walking while the box keeps nearer its walking
+    /// bearing than its last one: a worker walking along his wall, whose cells the grid
+    /// merges with it, is followed by the camera (false: predicted for
+    /// `moving_coast_frames` frames, then held).
+    pub camera_update: bool,
+    /// Standard deviation of a box's bearing in that update, degrees.
+    pub camera_sigma_bearing_deg: f64,
+    /// A confirmed person track that nothing fed this frame, while a person track that
+    /// an object of the frame fed stands in front of it on its bearing (the worker is
+    /// hidden behind another), is held without losing life for up to this long after its
+    /// last object or box, ms (0 = off), if it has been hidden so on every frame since it
+    /// was last fed (one lost in the open and then crossed by someone is not). The
+    /// detector misses a worker behind another one and the LiDAR sees only the front
+    /// one, for as long as the two stand lined up.
+    pub occlusion_hold_ms: u64,
+    /// The body in front must be at least this much nearer the sensor, metres (more than
+    /// a body's depth): a worker's own second object, or his neighbour at his side, is
+    /// no occluder.
+    pub occlusion_gap_m: f64,
+    /// While hidden a track is predicted with its velocity fading with this time
+    /// constant, s: a walker overtaken on the robot's line of sight walks on behind the
+    /// other (about speed x this far), one who stopped there is not walked away.
+    pub occlusion_velocity_s: f64,
     /// Longest a track lives on camera confirmations alone, ms (0 = no bound): after it,
     /// boxes no longer raise its life and it fades like any track the LiDAR lost.
     pub camera_hold_max_ms: u64,
@@ -613,6 +638,11 @@ impl Default for TrackerConfig {
             confirm_window_frames: 5,
             static_hold_max_speed_mps: 0.5,
             moving_coast_frames: 3,
+            camera_update: true,
+            camera_sigma_bearing_deg: 1.5,
+            occlusion_hold_ms: 10_000,
+            occlusion_gap_m: 0.6,
+            occlusion_velocity_s: 2.0,
             camera_hold_max_ms: 60_000,
             label_vote_decay: 0.98,
             reacquire_ms: 30_000,
@@ -632,6 +662,8 @@ impl TrackerConfig {
         Self {
             confirm_window_frames: Self::default().min_hits,
             moving_coast_frames: 0,
+            camera_update: false,
+            occlusion_hold_ms: 0,
             camera_hold_max_ms: 0,
             label_vote_decay: 1.0,
             gate_chi2: 0.0,
@@ -784,6 +816,13 @@ impl PipelineConfig {
         check(t.gate_chi2.is_finite() && t.gate_chi2 >= 0.0, "tracker.gate_chi2", "must be >= 0 (0 = off)")?;
         check(t.confirm_window_frames >= t.min_hits, "tracker.confirm_window_frames", "must be >= min_hits")?;
         check(t.static_hold_max_speed_mps >= 0.0, "tracker.static_hold_max_speed_mps", "must be >= 0")?;
+        check(
+            t.camera_sigma_bearing_deg.is_finite() && t.camera_sigma_bearing_deg > 0.0,
+            "tracker.camera_sigma_bearing_deg",
+            "must be > 0",
+        )?;
+        check(t.occlusion_velocity_s.is_finite() && t.occlusion_velocity_s > 0.0, "tracker.occlusion_velocity_s", "must be > 0")?;
+        check(t.occlusion_gap_m.is_finite() && t.occlusion_gap_m >= 0.0, "tracker.occlusion_gap_m", "must be >= 0")?;
         check(t.label_vote_decay > 0.0 && t.label_vote_decay <= 1.0, "tracker.label_vote_decay", "must be in (0, 1]")?;
         Ok(())
     }

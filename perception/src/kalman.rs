@@ -123,6 +123,22 @@ impl ConstantVelocityKf {
     }
 }
 
+impl ConstantVelocityKf {
+    /// Scales the velocity by `k` in [0, 1] (and its covariance with it): a velocity that
+    /// fades toward zero while nothing measures it.
+    pub fn fade_velocity(&mut self, k: f64) {
+        let k = k.clamp(0.0, 1.0);
+        for v in 2..4 {
+            self.x[v] *= k;
+            for c in 0..4 {
+                self.p[(v, c)] *= k;
+                self.p[(c, v)] *= k;
+            }
+        }
+        self.p = symmetrise(self.p);
+    }
+}
+
 fn symmetrise(m: Matrix4<f64>) -> Matrix4<f64> {
     (m + m.transpose()) * 0.5
 }
@@ -149,6 +165,20 @@ mod tests {
         assert!((kf.p[(0, 2)] - 1.0 / 3.0).abs() < 1e-12);
         assert!((kf.p[(2, 2)] - 2.0 / 3.0).abs() < 1e-12);
         assert!((kf.p[(1, 1)] - 2.0 / 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_faded_velocity_shrinks_with_its_covariance_and_leaves_the_position() {
+        let mut kf = ConstantVelocityKf::new([1.0, 2.0], [0.8, -0.4], 0.1, 0.3);
+        kf.predict(0.1, 1.0);
+        let before = kf.clone();
+        kf.fade_velocity(0.5);
+        assert_eq!(kf.position(), before.position());
+        assert!((kf.x[2] - 0.5 * before.x[2]).abs() < 1e-12 && (kf.x[3] - 0.5 * before.x[3]).abs() < 1e-12);
+        assert!((kf.p[(2, 2)] - 0.25 * before.p[(2, 2)]).abs() < 1e-12);
+        assert!((kf.p[(0, 2)] - 0.5 * before.p[(0, 2)]).abs() < 1e-12);
+        assert_eq!(kf.p[(0, 0)], before.p[(0, 0)]);
+        assert!(kf.p.cholesky().is_some(), "still positive definite");
     }
 
     #[test]

@@ -124,6 +124,8 @@ pub struct Counters {
     pub still_segments: u64,
     /// Track-frames of person tracks fed by the still body the LiDAR sees (`hold`).
     pub tracks_held_by_lidar: u64,
+    /// Person tracks held while a body in front hid them.
+    pub tracks_held_by_occlusion: u64,
 }
 
 /// What the still-worker search needs of the frame's camera matching.
@@ -824,10 +826,12 @@ impl Pipeline {
             max_range_m: self.config.fusion.max_range_m,
             occlusion_margin_m: self.config.fusion.occlusion_margin_m,
         };
-        let camera = (!leftover.is_empty()).then_some(&cues);
+        // In fusion mode always: the tracks hidden behind a body are found from the camera.
+        let camera = (self.config.mode == Mode::Fusion).then_some(&cues);
         let support = Support { clusters: &held, gate_m: self.config.hold.gate_m, max_ms: self.config.hold.max_ms };
         let steps = self.tracker.step_supported(frame.stamp_ns, &observations, &support, camera);
         self.counters.tracks_held_by_lidar += u64::from(steps.held_by_lidar);
+        self.counters.tracks_held_by_occlusion += u64::from(steps.held_by_occlusion);
 
         let tracks = self.tracker.reports();
         let g = &self.config.grid;

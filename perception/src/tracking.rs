@@ -7,14 +7,16 @@
 //! such track is a temporarily static worker, so it skips the motion prediction, is
 //! updated with its last known position and zero velocity, and has its life raised; a
 //! fast one is predicted instead when the box sits nearer its predicted bearing (a walker
-//! the LiDAR missed), for at most `moving_coast_frames` frames. The camera alone holds a
+//! the LiDAR missed), for at most `moving_coast_frames` frames; with `camera_update` it
+//! is also updated with the box's bearing (and range, from the box's rows) and may walk
+//! on as long as the boxes follow its walking bearing. The camera alone holds a
 //! track for at most `camera_hold_max_ms`. Every other track coasts (prediction only) and
 //! loses one life; tracks at life 0 are deleted. Unmatched objects start tentative
 //! tracks, confirmed after `min_hits` associations within `confirm_window_frames` frames
 //! and dropped once they cannot get them. Label votes decay by `label_vote_decay`.
 //! `TrackerConfig::paper()` is the paper's reading of all of this.
 
-use nalgebra::{Isometry3, Matrix2};
+use nalgebra::{Isometry3, Matrix2, Point3, Vector2};
 use serde::Serialize;
 use sitetrack_proto::{Label, MotionState};
 
@@ -108,6 +110,11 @@ struct Track {
     last_cue_ns: i64,
     /// Consecutive frames without a LiDAR association.
     lidar_misses: u32,
+    /// The last frame's box measured this walking track in range (`camera_update`).
+    ranged_on_camera: bool,
+    /// A frame went by with nothing feeding this track and nothing hiding it, since it
+    /// was last fed: it was lost in the open, and no longer counts as hidden.
+    lost_in_open: bool,
     lidar: bool,
     camera: bool,
 }
@@ -134,6 +141,15 @@ impl Track {
         [Some(self.kf.predicted_position(dt)), (self.lidar_misses > 0).then_some(self.last_measurement)]
     }
 
+    /// Speed across the camera's line of sight, m/s (what a box's bearing measures).
+    fn speed_across(&self, cam: &CameraCues<'_>) -> f64 {
+        let eye = cam.camera_from_map.inverse().translation.vector;
+        let [x, y] = self.kf.position();
+        let [vx, vy] = self.kf.velocity();
+        let (dx, dy) = (x - eye.x, y - eye.y);
+        ((vy * dx - vx * dy) / dx.hypot(dy).max(1e-6)).abs()
+    }
+
     fn vote(&mut self, label: Option<(Label, f32)>, decay: f32) {
         self.observations = self.observations * decay + 1.0;
         for v in &mut self.votes {
@@ -142,6 +158,51 @@ impl Track {
         if let Some((l, _)) = label {
             self.votes[l.index()] += 1.0;
         }
+    }
+}
+
+/// A box as a position measurement of the track it confirms (map frame, with its
+/// covariance): on the box's bearing, `sigma_bearing_rad` across it, and along it at the
+/// range of the box's rows when the box is a whole standing person (its two-sided range
+/// gate: the middle, a quarter of the gate's width as the deviation), else at the
+/// track's own range with a deviation as large as that range (a bearing alone).
+fn box_measurement(cam: &CameraCues<'_>, cue: &AzimuthBox, at: [f64; 2], sigma_bearing_rad: f64) -> Option<([f64; 2], Matrix2<f64>)> {
+    let in_camera = cam.camera_from_map * Point3::new(at[0], at[1], cam.track_z_m);
+    let own_range = in_camera.x.hypot(in_camera.y);
+    let (range, sigma_range) = match cue.range {
+        Some(g) if g.near_m > 0.0 && g.far_m > g.near_m => (0.5 * (g.near_m + g.far_m), 0.25 * (g.far_m - g.near_m)),
+        _ => (own_range, own_range.max(1.0)),
+    };
+    let (sin, cos) = cue.center_rad.sin_cos();
+    let map_from_camera = cam.camera_from_map.inverse();
+    let z = map_from_camera * Point3::new(range * cos, range * sin, in_camera.z);
+    let eye = map_from_camera.translation.vector;
+    let along = Vector2::new(z.x - eye.x, z.y - eye.y).try_normalize(1e-6)?;
+    let across = Vector2::new(-along.y, along.x);
+    let r = along * along.transpose() * (sigma_range * sigma_range) + across * across.transpose() * (range * sigma_bearing_rad).powi(2);
+    (z.x.is_finite() && z.y.is_finite()).then_some(([z.x, z.y], r))
+}
+
+/// The bearings a body hides from the camera (the LiDAR sits beside it).
+struct Shadow {
+    sighting: camera::Sighting,
+    half_width_rad: f64,
+}
+
+impl Shadow {
+    fn of(cam: &CameraCues<'_>, o: &Observation) -> Self {
+        let (azimuth_rad, range_m) = camera::camera_azimuth(cam.camera_from_map, o.x, o.y, cam.track_z_m);
+        let half_width_rad = (o.half_width.max(0.0) / range_m.max(1e-3)).min(1.0).asin();
+        Self { sighting: camera::Sighting { azimuth_rad, range_m }, half_width_rad }
+    }
+
+    /// Whether a body of this half-width at `at` lies behind, at least `gap_m` farther,
+    /// with some of its width inside the shadow.
+    fn hides(&self, cam: &CameraCues<'_>, at: [f64; 2], half_width_m: f64, gap_m: f64) -> bool {
+        let (azimuth_rad, range_m) = camera::camera_azimuth(cam.camera_from_map, at[0], at[1], cam.track_z_m);
+        let own = (half_width_m.max(0.0) / range_m.max(1e-3)).min(1.0).asin();
+        range_m >= self.sighting.range_m + gap_m
+            && crate::geometry::azimuth_distance(azimuth_rad, self.sighting.azimuth_rad) < self.half_width_rad + own
     }
 }
 
@@ -165,6 +226,8 @@ pub struct StepCounts {
     pub held_by_lidar: u32,
     /// Newly confirmed tracks that took back the id of one that died near them.
     pub reacquired: u32,
+    /// Person tracks held while a body in front hides them (`occlusion_hold_ms`).
+    pub held_by_occlusion: u32,
 }
 
 /// The set of tracks.
@@ -264,6 +327,8 @@ impl Tracker {
         let mut track_box: Vec<Option<usize>> = vec![None; self.tracks.len()];
         // Whether a track the camera confirms is held (stopped) rather than predicted.
         let mut track_held: Vec<bool> = vec![true; self.tracks.len()];
+        // Whether the box moves it onto its bearing (`camera_update`).
+        let mut track_followed: Vec<bool> = vec![false; self.tracks.len()];
         let hold_ns = i64::try_from(cfg.camera_hold_max_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
         let may_hold = |t: &Track| cfg.camera_hold_max_ms == 0 || stamp_ns.saturating_sub(t.last_lidar_ns) <= hold_ns;
         if let Some(cam) = camera {
@@ -277,26 +342,34 @@ impl Tracker {
             // Two hypotheses for a fast track the LiDAR lost: still walking (where it will
             // be) or stopped (where it was last measured); the camera tells them apart.
             // A slow one, or one lost for longer than `moving_coast_frames`, is stopped.
-            let hypothesis = |t: &Track| -> (camera::Sighting, bool) {
+            // The third: whether the box's bearing measures the walk (`camera_update`): a
+            // walk across the line of sight (faster across it than
+            // `static_hold_max_speed_mps`), or any walk the last box measured in range too
+            // (a box as tall as a standing person). Such a walk may go on past
+            // `moving_coast_frames`; a walk along the bearing with no range looks the same
+            // as a stop.
+            let across = |t: &Track| t.speed_across(cam);
+            let hypothesis = |t: &Track| -> (camera::Sighting, bool, bool) {
                 let [vx, vy] = t.kf.velocity();
-                let fast = vx.hypot(vy) > cfg.static_hold_max_speed_mps && t.lidar_misses < cfg.moving_coast_frames;
+                let crossing = cfg.camera_update && (across(t) > cfg.static_hold_max_speed_mps || t.ranged_on_camera);
+                let fast = vx.hypot(vy) > cfg.static_hold_max_speed_mps && (t.lidar_misses < cfg.moving_coast_frames || crossing);
                 let held = sight_at(if fast { t.last_measurement } else { t.kf.position() });
                 if !fast {
-                    return (held, true);
+                    return (held, true, false);
                 }
                 let walking = sight_at(t.kf.predicted_position(dt));
-                if nearest_box(&held) < nearest_box(&walking) { (held, true) } else { (walking, false) }
+                if nearest_box(&held) < nearest_box(&walking) { (held, true, false) } else { (walking, false, cfg.camera_update) }
             };
-            let candidates: Vec<(usize, camera::Sighting, bool)> = self
+            let candidates: Vec<(usize, camera::Sighting, bool, bool)> = self
                 .tracks
                 .iter()
                 .enumerate()
                 .filter(|(i, t)| track_obs[*i].is_none() && track_support[*i].is_none() && t.confirmed && may_hold(t))
                 .map(|(i, t)| {
-                    let (s, held) = hypothesis(t);
-                    (i, s, held)
+                    let (s, held, follow) = hypothesis(t);
+                    (i, s, held, follow)
                 })
-                .filter(|(_, s, _)| s.range_m <= cam.max_range_m)
+                .filter(|(_, s, _, _)| s.range_m <= cam.max_range_m)
                 .collect();
             // Tracks that this frame's objects support hide what lies behind them too.
             let occluders: Vec<camera::Sighting> = self
@@ -314,11 +387,38 @@ impl Tracker {
             for (k, b) in camera::match_front_most(&sightings, &occluders, cam.boxes, cam.gate_margin_rad, cam.occlusion_margin_m) {
                 track_box[candidates[k].0] = Some(b);
                 track_held[candidates[k].0] = candidates[k].2;
+                track_followed[candidates[k].0] = candidates[k].3;
             }
         }
 
         // 3. Apply the life rules and the filter steps.
         let was_confirmed: Vec<bool> = self.tracks.iter().map(|t| t.confirmed).collect();
+        // A confirmed person track nothing fed, hidden behind a person whose track an
+        // object or a still cluster of this frame fed (not behind a ghost of the grid).
+        let shadows: Vec<Shadow> = match camera {
+            Some(cam) if cfg.occlusion_hold_ms > 0 => self
+                .tracks
+                .iter()
+                .enumerate()
+                .filter(|(_, t)| t.confirmed && t.label(cfg.min_label_votes).0 == Label::Person)
+                .filter_map(|(i, _)| track_obs[i].map(|j| &observations[j]).or(track_support[i].map(|j| &support.clusters[j])))
+                .filter(|o| o.x.is_finite() && o.y.is_finite())
+                .map(|o| Shadow::of(cam, o))
+                .collect(),
+            _ => Vec::new(),
+        };
+        let occlusion_ns = i64::try_from(cfg.occlusion_hold_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
+        let occluded = |t: &Track| {
+            !shadows.is_empty()
+                && !t.lost_in_open
+                && t.confirmed
+                && t.label(cfg.min_label_votes).0 == Label::Person
+                && stamp_ns.saturating_sub(t.last_cue_ns) <= occlusion_ns
+                && camera.is_some_and(|cam| {
+                    let at = t.kf.predicted_position(dt);
+                    shadows.iter().any(|s| s.hides(cam, at, t.half_width, cfg.occlusion_gap_m))
+                })
+        };
         for (i, t) in self.tracks.iter_mut().enumerate() {
             t.age = t.age.saturating_add(1);
             let fed = track_obs[i].map(|j| (observations[j], true)).or(track_support[i].map(|j| (support.clusters[j], false)));
@@ -341,15 +441,32 @@ impl Tracker {
                     t.last_cue_ns = stamp_ns;
                 }
                 t.lidar_misses = 0;
+                t.lost_in_open = false;
+                t.ranged_on_camera = false;
                 t.lidar = true;
                 t.camera = o.label.is_some();
                 counts.associated += 1;
                 counts.held_by_lidar += u32::from(!moving);
             } else if let (Some(b), Some(cam)) = (track_box[i], camera) {
                 t.lidar_misses = t.lidar_misses.saturating_add(1);
+                let cue = cam.boxes[b];
+                t.lost_in_open = false;
+                t.ranged_on_camera = false;
                 if !track_held[i] {
                     // Walking and missed by the LiDAR this frame: predicted, not snapped back.
                     t.kf.predict(dt, cfg.sigma_accel_mps2);
+                    // ... and moved onto the box's bearing: the camera follows him. Where
+                    // it measured the walk, that is his last measured position.
+                    let ranged = cue.range.is_some_and(|g| g.near_m > 0.0);
+                    let measured = ranged || t.speed_across(cam) > cfg.static_hold_max_speed_mps;
+                    if track_followed[i]
+                        && let Some((z, r)) = box_measurement(cam, &cue, t.kf.position(), cfg.camera_sigma_bearing_deg.to_radians())
+                        && t.kf.update_position(z, r).is_ok()
+                        && measured
+                    {
+                        t.last_measurement = t.kf.position();
+                    }
+                    t.ranged_on_camera = track_followed[i] && ranged;
                 } else {
                     // Temporarily static: no motion prediction; time still adds uncertainty.
                     t.kf.p += crate::kalman::process_noise(dt, cfg.sigma_accel_mps2);
@@ -360,14 +477,27 @@ impl Tracker {
                 }
                 t.life = (t.life + cfg.camera_life_bonus).min(cfg.life_max);
                 t.last_cue_ns = stamp_ns;
-                let cue = cam.boxes[b];
                 t.vote(Some((cue.label, cue.score)), cfg.label_vote_decay);
                 t.lidar = false;
                 t.camera = true;
                 counts.camera_confirmed += 1;
+            } else if occluded(t) {
+                // Hidden behind a body in front: predicted without losing life, its
+                // velocity fading with `occlusion_velocity_s` (a walker overtaken on the
+                // robot's line of sight walks on behind the other; one who stopped there,
+                // or turned, is not walked through the walls for the whole hold).
+                t.kf.predict(dt, cfg.sigma_accel_mps2);
+                t.kf.fade_velocity((-dt / cfg.occlusion_velocity_s.max(1e-3)).exp());
+                t.lidar_misses = t.lidar_misses.saturating_add(1);
+                t.lidar = false;
+                t.camera = false;
+                t.ranged_on_camera = false;
+                counts.held_by_occlusion += 1;
             } else {
                 t.kf.predict(dt, cfg.sigma_accel_mps2);
                 t.lidar_misses = t.lidar_misses.saturating_add(1);
+                t.lost_in_open = true;
+                t.ranged_on_camera = false;
                 // A tentative track survives misses while it can still reach min_hits
                 // within its confirmation window.
                 let can_confirm = t.age < cfg.confirm_window_frames && t.hits + (cfg.confirm_window_frames - t.age) >= cfg.min_hits;
@@ -419,6 +549,8 @@ impl Tracker {
                 last_lidar_ns: stamp_ns,
                 last_cue_ns: stamp_ns,
                 lidar_misses: 0,
+                lost_in_open: false,
+                ranged_on_camera: false,
                 lidar: true,
                 camera: o.label.is_some(),
             };
@@ -756,6 +888,113 @@ mod tests {
         tr.step(stamp, &[person(2.1, 0.0)], None);
         let r = tr.reports()[0];
         assert!(r.vx > 0.8 && (r.x - 2.1).abs() < 0.1, "{r:?}");
+    }
+
+    /// A camera at the origin, 1 m up (map z 1 = the tracks' z), looking along +x.
+    fn camera_at_origin() -> Isometry3<f64> {
+        Isometry3::new(Vector3::new(0.0, 0.0, 1.0), Vector3::zeros()).inverse()
+    }
+
+    /// Two workers, one 2 m out on the camera's bearing 0 and one 4 m out 0.3 m beside it
+    /// (about 4 degrees apart), both tracked as persons for 2 s; then the LiDAR and the
+    /// camera see only the near one for `hidden` frames and both again after. The ids of
+    /// the far worker's track before and after, and whether it was reported all along.
+    fn far_worker_hidden(cfg: &TrackerConfig, hidden: i64, far_lost_first: bool) -> (u64, Option<u64>, bool) {
+        let camera_from_map = camera_at_origin();
+        let mut tr = Tracker::new(cfg);
+        let (near, far) = (person(2.0, 0.0), person(4.0, 0.3));
+        let mut stamp = 0;
+        let mut step = |tr: &mut Tracker, objects: &[Observation]| {
+            let c = cues(&camera_from_map, &[]);
+            tr.step(stamp, objects, Some(&c));
+            stamp += DT_NS;
+        };
+        for _ in 0..20 {
+            step(&mut tr, &[near, far]);
+        }
+        let far_id = tr.reports().iter().find(|r| r.x > 3.0).expect("far worker tracked").id;
+        let mut held = true;
+        for k in 0..hidden {
+            // Lost in the open: the near worker is elsewhere for the first frames.
+            let front = if far_lost_first && k < 3 { person(2.0, -2.0) } else { near };
+            step(&mut tr, &[front]);
+            held &= tr.reports().iter().any(|r| r.id == far_id && (r.x - 4.0).abs() < 0.3 && (r.y - 0.3).abs() < 0.3);
+        }
+        step(&mut tr, &[near, far]);
+        let after = tr.reports().iter().find(|r| r.x > 3.0).map(|r| r.id);
+        (far_id, after, held)
+    }
+
+    #[test]
+    fn a_worker_hidden_behind_another_is_held_until_he_comes_out() {
+        let cfg = TrackerConfig { reacquire_ms: 0, ..TrackerConfig::default() };
+        // Hidden for 5 s: held where he stood, and his track goes on when he comes out.
+        let (id, after, held) = far_worker_hidden(&cfg, 50, false);
+        assert!(held, "held while hidden");
+        assert_eq!(after, Some(id), "the same track after");
+        // Held for at most occlusion_hold_ms after his last object.
+        let short = TrackerConfig { occlusion_hold_ms: 2_000, ..cfg.clone() };
+        let (id, after, held) = far_worker_hidden(&short, 50, false);
+        assert!(!held && after != Some(id), "his track died once the hold ran out");
+        // Off: his track dies within life_max frames.
+        let off = TrackerConfig { occlusion_hold_ms: 0, ..cfg.clone() };
+        let (id, after, held) = far_worker_hidden(&off, 50, false);
+        assert!(!held && after != Some(id));
+        // A side neighbour (less than occlusion_gap_m nearer) hides nothing.
+        let gap = TrackerConfig { occlusion_gap_m: 2.5, ..cfg.clone() };
+        assert!(!far_worker_hidden(&gap, 50, false).2);
+        // Lost in the open (nobody in front) for a few frames, then crossed: not held.
+        assert!(!far_worker_hidden(&cfg, 50, true).2);
+    }
+
+    #[test]
+    fn a_hidden_walker_walks_on_with_a_fading_velocity() {
+        let cfg = TrackerConfig::default();
+        let camera_from_map = Isometry3::new(Vector3::new(0.1, -3.0, 1.0), Vector3::zeros()).inverse();
+        let (mut tr, mut stamp) = walked_along_x(&cfg);
+        // Another worker, tracked, comes between him and the camera (at a third of the
+        // way, walking with him) and hides him for 5 s.
+        let between = |r: &TrackReport| person(0.1 + (r.x - 0.1) / 3.0, -3.0 + (r.y + 3.0) / 3.0);
+        for _ in 0..5 {
+            let r = tr.reports()[0];
+            tr.step(stamp, &[person(r.x + 0.1, r.y), between(&r)], None);
+            stamp += DT_NS;
+        }
+        for _ in 0..50 {
+            let r = tr.reports().into_iter().find(|r| r.y.abs() < 0.5).expect("the walker is held");
+            let c = cues(&camera_from_map, &[]);
+            tr.step(stamp, &[between(&r)], Some(&c));
+            stamp += DT_NS;
+        }
+        let r = tr.reports().into_iter().find(|r| r.y.abs() < 0.5).expect("the walker is held");
+        // From x = 2.4 at 1 m/s with a 2 s time constant: about 2 m on, then stopped.
+        assert!(r.x > 3.5 && r.x < 4.7 && r.vx < 0.2, "{r:?}");
+    }
+
+    #[test]
+    fn a_walker_the_lidar_lost_is_followed_by_his_boxes() {
+        // Walking along y at x = 3, across the camera's view, at 0.8 m/s; the LiDAR loses
+        // him after 2 s and only his box (its true bearing, no rows) follows him for 3 s.
+        let run = |cfg: &TrackerConfig| {
+            let camera_from_map = camera_at_origin();
+            let mut tr = Tracker::new(cfg);
+            let at = |k: i64| [3.0, -1.0 + 0.08 * k as f64];
+            for k in 0..20 {
+                let [x, y] = at(k);
+                tr.step(k * DT_NS, &[person(x, y)], None);
+            }
+            for k in 20..50 {
+                let [x, y] = at(k);
+                let b = [AzimuthBox::new(y.atan2(x), 0.07, Label::Person, 0.8)];
+                tr.step(k * DT_NS, &[], Some(&cues(&camera_from_map, &b)));
+            }
+            // How far off the truth its track is (infinite once it died).
+            tr.reports().first().map_or(f64::INFINITY, |r| (r.y - at(49)[1]).abs())
+        };
+        let followed = run(&TrackerConfig::default());
+        assert!(followed < 0.3, "followed by the camera: {followed:.2} m off");
+        let held = run(&TrackerConfig { camera_update: false, ..TrackerConfig::default() });
+        assert!(held > 1.0, "without the update held where the LiDAR lost him, or lost: {held:.2} m off");
     }
 
     #[test]

@@ -364,6 +364,14 @@ mod tests {
         assert!(matches!(pipeline_from_toml("[grid]\ngama = 0.8\n"), Err(AgentConfigError::Parse(_))));
         let err = pipeline_from_toml("[grid]\ngamma = 1.5\n").unwrap_err();
         assert!(err.to_string().contains("grid.gamma"), "{err}");
+        for (bad, field) in [
+            ("camera_sigma_bearing_deg = 0.0", "tracker.camera_sigma_bearing_deg"),
+            ("occlusion_gap_m = -0.1", "tracker.occlusion_gap_m"),
+            ("occlusion_velocity_s = 0.0", "tracker.occlusion_velocity_s"),
+        ] {
+            let err = pipeline_from_toml(&format!("[tracker]\n{bad}\n")).unwrap_err();
+            assert!(err.to_string().contains(field), "{bad}: {err}");
+        }
     }
 
     #[test]
