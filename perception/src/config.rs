@@ -590,6 +590,9 @@ pub struct TrackerConfig {
     /// a body's depth): a worker's own second object, or his neighbour at his side, is
     /// no occluder.
     pub occlusion_gap_m: f64,
+    /// The body in front hides at least this far either side of its centre, metres (half
+    /// a person's shoulder width): its cells often show less of it.
+    pub occlusion_half_width_m: f64,
     /// While hidden a track is predicted with its velocity fading with this time
     /// constant, s: a walker overtaken on the robot's line of sight walks on behind the
     /// other (about speed x this far), one who stopped there is not walked away.
@@ -642,6 +645,7 @@ impl Default for TrackerConfig {
             camera_sigma_bearing_deg: 1.5,
             occlusion_hold_ms: 10_000,
             occlusion_gap_m: 0.6,
+            occlusion_half_width_m: 0.25,
             occlusion_velocity_s: 2.0,
             camera_hold_max_ms: 60_000,
             label_vote_decay: 0.98,
@@ -822,6 +826,7 @@ impl PipelineConfig {
             "must be > 0",
         )?;
         check(t.occlusion_velocity_s.is_finite() && t.occlusion_velocity_s > 0.0, "tracker.occlusion_velocity_s", "must be > 0")?;
+        check(t.occlusion_half_width_m.is_finite() && t.occlusion_half_width_m >= 0.0, "tracker.occlusion_half_width_m", "must be >= 0")?;
         check(t.occlusion_gap_m.is_finite() && t.occlusion_gap_m >= 0.0, "tracker.occlusion_gap_m", "must be >= 0")?;
         check(t.label_vote_decay > 0.0 && t.label_vote_decay <= 1.0, "tracker.label_vote_decay", "must be in (0, 1]")?;
         Ok(())

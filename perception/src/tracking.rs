@@ -190,9 +190,9 @@ struct Shadow {
 }
 
 impl Shadow {
-    fn of(cam: &CameraCues<'_>, o: &Observation) -> Self {
+    fn of(cam: &CameraCues<'_>, o: &Observation, min_half_width_m: f64) -> Self {
         let (azimuth_rad, range_m) = camera::camera_azimuth(cam.camera_from_map, o.x, o.y, cam.track_z_m);
-        let half_width_rad = (o.half_width.max(0.0) / range_m.max(1e-3)).min(1.0).asin();
+        let half_width_rad = (o.half_width.max(min_half_width_m).max(0.0) / range_m.max(1e-3)).min(1.0).asin();
         Self { sighting: camera::Sighting { azimuth_rad, range_m }, half_width_rad }
     }
 
@@ -403,7 +403,7 @@ impl Tracker {
                 .filter(|(_, t)| t.confirmed && t.label(cfg.min_label_votes).0 == Label::Person)
                 .filter_map(|(i, _)| track_obs[i].map(|j| &observations[j]).or(track_support[i].map(|j| &support.clusters[j])))
                 .filter(|o| o.x.is_finite() && o.y.is_finite())
-                .map(|o| Shadow::of(cam, o))
+                .map(|o| Shadow::of(cam, o, cfg.occlusion_half_width_m))
                 .collect(),
             _ => Vec::new(),
         };
