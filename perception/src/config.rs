@@ -607,7 +607,9 @@ pub struct TrackerConfig {
     /// confirmed within reach of where it died takes its id back (the worker was lost
     /// for a while and found again, not a new worker), not its label.
     pub reacquire_ms: u64,
-    /// Reach of a remembered track: this far from where it died, metres...
+    /// Reach of a remembered track: this far from where it died, metres (and the
+    /// association gate of a track held hidden, `occlusion_hold_ms`, widens the same
+    /// way from `gate_m`)...
     pub reacquire_gate_m: f64,
     /// ...plus this walking speed times the time since, m/s (capped at
     /// `reacquire_max_m`).

@@ -110,6 +110,8 @@ struct Track {
     last_cue_ns: i64,
     /// Consecutive frames without a LiDAR association.
     lidar_misses: u32,
+    /// Since when the track has been held hidden behind another (`occlusion_hold_ms`).
+    hidden_since_ns: Option<i64>,
     /// The last frame's box measured this walking track in range (`camera_update`).
     ranged_on_camera: bool,
     /// A frame went by with nothing feeding this track and nothing hiding it, since it
@@ -278,14 +280,22 @@ impl Tracker {
                     continue;
                 }
                 let [px, py] = t.kf.predicted_position(dt);
+                // A track held while hidden may have lost its worker's pace behind the other:
+                // its gate widens as a remembered track's reach does (`reacquire_*`), so the
+                // worker coming out takes it back rather than starting a track beside it.
+                let gate = t.hidden_since_ns.map_or(cfg.gate_m, |since| {
+                    let hidden_s = stamp_ns.saturating_sub(since) as f64 * 1e-9;
+                    (cfg.gate_m + cfg.reacquire_speed_mps * hidden_s).min(cfg.reacquire_max_m.max(cfg.gate_m))
+                });
                 for (j, o) in observations.iter().enumerate() {
                     if obs_used[j] {
                         continue;
                     }
                     let d = (px - o.x).hypot(py - o.y);
                     let inside = cfg.gate_chi2 <= 0.0
+                        || t.hidden_since_ns.is_some()
                         || t.kf.mahalanobis2(dt, cfg.sigma_accel_mps2, [o.x, o.y], r).is_some_and(|m2| m2 <= cfg.gate_chi2);
-                    if d <= cfg.gate_m && inside {
+                    if d <= gate && inside {
                         costs.set(i, j, d);
                     }
                 }
@@ -443,6 +453,7 @@ impl Tracker {
                 t.lidar_misses = 0;
                 t.lost_in_open = false;
                 t.ranged_on_camera = false;
+                t.hidden_since_ns = None;
                 t.lidar = true;
                 t.camera = o.label.is_some();
                 counts.associated += 1;
@@ -452,6 +463,7 @@ impl Tracker {
                 let cue = cam.boxes[b];
                 t.lost_in_open = false;
                 t.ranged_on_camera = false;
+                t.hidden_since_ns = None;
                 if !track_held[i] {
                     // Walking and missed by the LiDAR this frame: predicted, not snapped back.
                     t.kf.predict(dt, cfg.sigma_accel_mps2);
@@ -492,12 +504,14 @@ impl Tracker {
                 t.lidar = false;
                 t.camera = false;
                 t.ranged_on_camera = false;
+                t.hidden_since_ns.get_or_insert(stamp_ns);
                 counts.held_by_occlusion += 1;
             } else {
                 t.kf.predict(dt, cfg.sigma_accel_mps2);
                 t.lidar_misses = t.lidar_misses.saturating_add(1);
                 t.lost_in_open = true;
                 t.ranged_on_camera = false;
+                t.hidden_since_ns = None;
                 // A tentative track survives misses while it can still reach min_hits
                 // within its confirmation window.
                 let can_confirm = t.age < cfg.confirm_window_frames && t.hits + (cfg.confirm_window_frames - t.age) >= cfg.min_hits;
@@ -551,6 +565,7 @@ impl Tracker {
                 lidar_misses: 0,
                 lost_in_open: false,
                 ranged_on_camera: false,
+                hidden_since_ns: None,
                 lidar: true,
                 camera: o.label.is_some(),
             };
@@ -898,8 +913,14 @@ mod tests {
     /// Two workers, one 2 m out on the camera's bearing 0 and one 4 m out 0.3 m beside it
     /// (about 4 degrees apart), both tracked as persons for 2 s; then the LiDAR and the
     /// camera see only the near one for `hidden` frames and both again after. The ids of
-    /// the far worker's track before and after, and whether it was reported all along.
+    /// the far worker's track before and after (the reported track on him then), and
+    /// whether it was reported all along.
     fn far_worker_hidden(cfg: &TrackerConfig, hidden: i64, far_lost_first: bool) -> (u64, Option<u64>, bool) {
+        far_worker_hidden_out_at(cfg, hidden, far_lost_first, person(4.0, 0.3))
+    }
+
+    /// [`far_worker_hidden`], the far worker coming out at `out`.
+    fn far_worker_hidden_out_at(cfg: &TrackerConfig, hidden: i64, far_lost_first: bool, out: Observation) -> (u64, Option<u64>, bool) {
         let camera_from_map = camera_at_origin();
         let mut tr = Tracker::new(cfg);
         let (near, far) = (person(2.0, 0.0), person(4.0, 0.3));
@@ -920,8 +941,8 @@ mod tests {
             step(&mut tr, &[front]);
             held &= tr.reports().iter().any(|r| r.id == far_id && (r.x - 4.0).abs() < 0.3 && (r.y - 0.3).abs() < 0.3);
         }
-        step(&mut tr, &[near, far]);
-        let after = tr.reports().iter().find(|r| r.x > 3.0).map(|r| r.id);
+        step(&mut tr, &[near, out]);
+        let after = tr.reports().iter().find(|r| (r.x - out.x).hypot(r.y - out.y) < 0.5).map(|r| r.id);
         (far_id, after, held)
     }
 
@@ -940,6 +961,13 @@ mod tests {
         let off = TrackerConfig { occlusion_hold_ms: 0, ..cfg.clone() };
         let (id, after, held) = far_worker_hidden(&off, 50, false);
         assert!(!held && after != Some(id));
+        // Out 1.5 m on from where he was hidden (he walked on behind the other): the held
+        // track's gate has widened, so he is the same track...
+        let (id, after, _) = far_worker_hidden_out_at(&cfg, 50, false, person(5.5, 0.3));
+        assert_eq!(after, Some(id), "the same track 1.5 m on");
+        // ... which a track that was not hidden (the worker lost in the open) does not get.
+        let (id, after, _) = far_worker_hidden_out_at(&cfg, 5, true, person(5.5, 0.3));
+        assert_ne!(after, Some(id));
         // A side neighbour (less than occlusion_gap_m nearer) hides nothing.
         let gap = TrackerConfig { occlusion_gap_m: 2.5, ..cfg.clone() };
         assert!(!far_worker_hidden(&gap, 50, false).2);

@@ -368,6 +368,7 @@ mod tests {
             ("camera_sigma_bearing_deg = 0.0", "tracker.camera_sigma_bearing_deg"),
             ("occlusion_gap_m = -0.1", "tracker.occlusion_gap_m"),
             ("occlusion_velocity_s = 0.0", "tracker.occlusion_velocity_s"),
+            ("occlusion_half_width_m = -1.0", "tracker.occlusion_half_width_m"),
         ] {
             let err = pipeline_from_toml(&format!("[tracker]\n{bad}\n")).unwrap_err();
             assert!(err.to_string().contains(field), "{bad}: {err}");
