@@ -433,6 +433,12 @@ pub struct StillConfig {
     /// object's body, already observed (a worker stopping is both for a frame or two),
     /// and is dropped, m (0 = off).
     pub object_gate_m: f64,
+    /// The object gate applies only to a moving object on the box's own bearings (its
+    /// half-width plus `fusion.gate_margin_rad`): a moving object that took another
+    /// worker's box is that worker, and the still body on a box of its own beside him is
+    /// a second worker (two workers standing half a metre apart, one still and one
+    /// shuffling). false: any moving object within the gate (stop 37).
+    pub object_gate_on_box: bool,
     /// Boxes no cluster of cells took are tried on the scan's surfaces by bearing: a run
     /// of adjacent returns at about one range, narrow as a person (`max_extent_m`), that
     /// stands off the line of the returns beside it (`line_margin_m`). It finds the
@@ -466,6 +472,7 @@ impl Default for StillConfig {
             background_margin_m: 0.3,
             side_window_deg: 8.0,
             object_gate_m: 0.8,
+            object_gate_on_box: true,
             segments: true,
             segment_depth_m: 0.2,
             segment_gap_deg: 5.0,

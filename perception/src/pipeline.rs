@@ -491,7 +491,11 @@ impl Pipeline {
     /// fails the last).
     fn still_may_observe(&mut self, map_from_lidar: &Isometry3<f64>, o: &DynamicObject, b: &AzimuthBox, cues: &StillCues<'_>) -> bool {
         let st = &self.config.still;
-        let near = |m: &Observation| (m.x - o.x).hypot(m.y - o.y) <= st.object_gate_m;
+        let on_box = |m: &Observation| {
+            let at = cues.camera_from_map * nalgebra::Point3::new(m.x, m.y, cues.track_z_m);
+            crate::geometry::azimuth_distance(at.y.atan2(at.x), b.center_rad) <= b.half_width_rad + self.config.fusion.gate_margin_rad
+        };
+        let near = |m: &Observation| (m.x - o.x).hypot(m.y - o.y) <= st.object_gate_m && (!st.object_gate_on_box || on_box(m));
         if st.object_gate_m > 0.0 && cues.moving.iter().any(near) {
             return false;
         }
@@ -1334,6 +1338,37 @@ mod tests {
         let (persons, counters) = run_near(false, margin);
         assert!(persons.is_empty(), "{persons:?}");
         assert!(counters.still_top_unseen >= 10, "{counters:?}");
+    }
+
+    /// A worker standing still at (3, 0.3) with his box, while another walks at 0.8 m/s
+    /// from (4, -0.9) toward the LiDAR with his, always within `object_gate_m` (2 m
+    /// here) of him: the frames of 18 in which the walker is a moving object and the
+    /// still one is observed too.
+    fn still_beside_a_walker(on_box: bool) -> usize {
+        let (config, mut pipeline, pose) = test_pipeline([-5.0, -5.0], |c| {
+            c.still.object_gate_m = 2.0;
+            c.still.object_gate_on_box = on_box;
+        });
+        let mut both = 0;
+        for k in 0..18 {
+            let x = 4.0 - 0.08 * f64::from(k);
+            let mut points = body_and_wall(3.0, 0.3, 1.7);
+            points.extend(body_and_wall(x, -0.9, 1.7).into_iter().filter(|p| p[1] > -1.0));
+            let boxes = [box_on(&config, &pose, x, -0.9), box_on(&config, &pose, 3.0, 0.3)];
+            let frame =
+                Frame { stamp_ns: 1 + i64::from(k) * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&boxes) };
+            let before = pipeline.counters().still_objects;
+            let out = pipeline.process(&frame).expect("frame");
+            both += usize::from(!out.objects.is_empty() && pipeline.counters().still_objects > before);
+        }
+        both
+    }
+
+    #[test]
+    fn a_still_worker_beside_a_walker_is_found_on_his_own_box() {
+        assert!(still_beside_a_walker(true) >= 4);
+        // Any moving object within still.object_gate_m hid him as the walker's own body.
+        assert_eq!(still_beside_a_walker(false), 0);
     }
 
     #[test]
