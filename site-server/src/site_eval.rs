@@ -7,7 +7,9 @@
 //! predicted to the scan's stamp, are scored against the simulator's workers in the site
 //! frame with the perception's scorer (MOTA, IDF1, ID switches, coverage, position error,
 //! MOT files for py-motmetrics), beside each robot's own scores, and counted for
-//! duplicates: a worker with two or more site person tracks within 1 m.
+//! duplicates: a worker with a site person track beyond his own (after the tracks are
+//! matched one to one to the workers within the scorer's match threshold, a track left
+//! over within it of him, nearest him).
 //!
 //! The robots' configured map-to-site transforms are their true ones plus a small
 //! calibration error drawn per robot (`calibration_error_m`, `calibration_error_deg`);
@@ -516,19 +518,40 @@ fn duplicates(exp: &Experiment, run: &ModeRun, radius_m: f64) -> (u64, u64) {
     (dup, seen)
 }
 
-/// One frame of [`duplicates`]: visible workers with two or more tracks within
-/// `radius_m` that lie nearer to him than to any other worker (two workers side by side,
-/// 0.7 m apart, each with his own track, are not duplicated), and visible workers.
+/// One frame of [`duplicates`]: visible workers with a track beyond their own, and
+/// visible workers. The tracks are first matched one to one to the workers (hidden ones
+/// too) within `radius_m`, as many pairs as possible at the least total distance (as MOTA
+/// matches them); a track left over that lies within `radius_m` of a visible worker, and
+/// nearer him than any other worker, is a second track of his. Two workers side by side,
+/// each with his own track, are not duplicated even where one track sits nearer the
+/// other worker (a track pulled toward his neighbour is a position error, not a second
+/// track); a third track beside them is.
 fn duplicated(workers: &[WorkerTruth], tracks: &[TrackReport], radius_m: f64) -> (u64, u64) {
     let distance = |t: &TrackReport, w: &WorkerTruth| (t.x - w.x).hypot(t.y - w.y);
-    let nearest = |t: &TrackReport| (0..workers.len()).min_by(|&a, &b| distance(t, &workers[a]).total_cmp(&distance(t, &workers[b])));
-    let owner: Vec<Option<usize>> = tracks.iter().map(nearest).collect();
-    let mut dup = 0;
-    for (k, w) in workers.iter().enumerate().filter(|(_, w)| w.visible) {
-        let near = tracks.iter().zip(&owner).filter(|(t, o)| **o == Some(k) && distance(t, w) <= radius_m).count();
-        dup += u64::from(near >= 2);
+    let mut costs = sitetrack_perception::CostMatrix::new(tracks.len(), workers.len());
+    for (i, t) in tracks.iter().enumerate() {
+        for (k, w) in workers.iter().enumerate() {
+            let d = distance(t, w);
+            if d <= radius_m {
+                costs.set(i, k, d);
+            }
+        }
     }
-    (dup, workers.iter().filter(|w| w.visible).count() as u64)
+    let mut matched = vec![false; tracks.len()];
+    for (i, _) in sitetrack_perception::solve_assignment(&costs) {
+        matched[i] = true;
+    }
+    let mut duplicated = vec![false; workers.len()];
+    for (t, _) in tracks.iter().zip(&matched).filter(|(_, m)| !**m) {
+        let nearest = (0..workers.len()).min_by(|&a, &b| distance(t, &workers[a]).total_cmp(&distance(t, &workers[b])));
+        if let Some(k) = nearest
+            && workers[k].visible
+            && distance(t, &workers[k]) <= radius_m
+        {
+            duplicated[k] = true;
+        }
+    }
+    (duplicated.iter().filter(|d| **d).count() as u64, workers.iter().filter(|w| w.visible).count() as u64)
 }
 
 /// A figure of a report, by name.
@@ -615,6 +638,14 @@ mod tests {
         // A hidden worker is not counted, and owns the tracks nearest him.
         let hidden = [worker(1, 0.0, 0.0, true), worker(2, 0.0, 0.7, false)];
         assert_eq!(duplicated(&hidden, &[track(1, 0.05, 0.0), track(2, 0.0, 0.72)], 1.0), (0, 1));
+        // Two workers 0.55 m apart, worker 2's track pulled 0.3 m toward worker 1 (it lies
+        // nearer him): each still has one track, no duplicate.
+        let close = [worker(1, 0.0, 0.0, true), worker(2, 0.0, 0.55, true)];
+        assert_eq!(duplicated(&close, &[track(1, 0.0, 0.02), track(2, 0.0, 0.25)], 0.5), (0, 2));
+        // ... but with a third track there, one of them has two.
+        assert_eq!(duplicated(&close, &[track(1, 0.0, 0.02), track(2, 0.0, 0.25), track(3, 0.1, 0.6)], 0.5), (1, 2));
+        // Two tracks on worker 1, neither within the radius of worker 2: worker 1 has two.
+        assert_eq!(duplicated(&close, &[track(1, 0.0, 0.0), track(2, 0.1, -0.2)], 0.5), (1, 2));
         // No worker: nothing.
         assert_eq!(duplicated(&[], &[track(1, 0.0, 0.0)], 1.0), (0, 0));
     }
