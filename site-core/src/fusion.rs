@@ -275,6 +275,43 @@ impl SiteFusion {
         against >= c.contradict_robots as usize
     }
 
+    /// Whether the site track of `e` is some robots' second track of a worker another
+    /// site track holds (`contradict_shadow_m`): every robot feeding `e` feeds a site track
+    /// within `contradict_clear_m` of it too, and more robots than feed `e` (at least
+    /// `contradict_robots`), fresh and within `contradict_range_m`, feed that one and not
+    /// `e` while `e` does not lie in its shadow from where they stand.
+    fn seen_twice(&self, e: &Entry) -> bool {
+        let c = &self.config;
+        if c.contradict_robots == 0 || c.contradict_shadow_m <= 0.0 || e.contributions.is_empty() {
+            return false;
+        }
+        let feeds = |o: &Entry, robot: &Id| o.contributions.iter().any(|k| &k.robot == robot);
+        let mut mine: Vec<&Id> = e.contributions.iter().map(|k| &k.robot).collect();
+        mine.sort();
+        mine.dedup();
+        let p = e.track.position;
+        let fresh_from = self.clock_ns.saturating_sub(self.max_age_ns());
+        let need = (c.contradict_robots as usize).max(mine.len() + 1);
+        self.entries.iter().filter(|o| o.track.id != e.track.id && (o.track.position - p).norm() <= c.contradict_clear_m).any(|o| {
+            if !mine.iter().all(|r| feeds(o, r)) {
+                return false;
+            }
+            let front = o.track.position;
+            let against = self
+                .robot_positions
+                .iter()
+                .filter(|(robot, (stamp, at))| {
+                    *stamp >= fresh_from
+                        && (at - p).norm() <= c.contradict_range_m
+                        && feeds(o, robot)
+                        && !feeds(e, robot)
+                        && !in_shadow(*at, front, p, c.contradict_shadow_m)
+                })
+                .count();
+            against >= need
+        })
+    }
+
     /// Is a frame stamped `stamp_ns` too old to fuse live?
     pub fn is_stale(&self, stamp_ns: i64) -> bool {
         self.clock_ns != i64::MIN && stamp_ns < self.clock_ns - self.max_age_ns()
@@ -296,6 +333,7 @@ impl SiteFusion {
             !e.contributions.is_empty()
                 && (self.config.unsupported_ms == 0 || e.track.stamp_ns.saturating_sub(e.supported_ns) <= unsupported_ns)
                 && !self.contradicted(e)
+                && !self.seen_twice(e)
         };
         let mut v: Vec<SiteTrack> = self.entries.iter().filter(|e| shown(e)).map(|e| e.track.clone()).collect();
         v.sort_by_key(|t| t.id);
@@ -734,6 +772,18 @@ impl SiteFusion {
     }
 }
 
+/// Whether `behind` lies in the shadow of a body at `front` (half-width `half_width_m`)
+/// as seen from `eye`: farther, and within the body's angular half-width of its bearing.
+fn in_shadow(eye: Vector2<f64>, front: Vector2<f64>, behind: Vector2<f64>, half_width_m: f64) -> bool {
+    let (f, b) = (front - eye, behind - eye);
+    let (rf, rb) = (f.norm(), b.norm());
+    if rf <= 1e-6 || rb <= rf {
+        return false;
+    }
+    let angle = (f.x * b.y - f.y * b.x).atan2(f.dot(&b)).abs();
+    angle <= (half_width_m / rf).atan()
+}
+
 /// Two site tracks may be one worker when no robot feeds both, or when no robot that does
 /// sees him in both (it coasts one of its two tracks, with neither LiDAR nor camera
 /// support: two workers side by side, one held still on camera, are two).
@@ -980,6 +1030,45 @@ mod tests {
         f.update(&id("r1"), 40 * MS, &[obs("r1", 1, 40 * MS, 0.0, 0.0, 0.02)]);
         f.drop_robot(&id("r4"));
         assert_eq!(f.tracks().len(), 1, "{:?}", f.tracks());
+    }
+
+    #[test]
+    fn a_robots_second_track_of_a_worker_that_more_robots_see_once_is_not_shown() {
+        const MS: i64 = 1_000_000;
+        let at = |f: &mut SiteFusion, robot: &str, x: f64, y: f64, stamp: i64| f.robot_at(&id(robot), stamp, Vector2::new(x, y));
+        let run = |config: SiteFusionConfig| {
+            let mut f = SiteFusion::new(config, 1);
+            // r1's LiDAR split one worker at (0, 0) into two objects 0.35 m apart: two tracks.
+            at(&mut f, "r1", 0.0, -1.5, 0);
+            let split = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.0004), obs("r1", 2, 0, 0.35, 0.0, 0.0004)]);
+            let (one, two) = (split.assignment[0], split.assignment[1]);
+            assert_ne!(one, two, "a robot's two tracks are two site tracks");
+            let mut shown = vec![f.tracks().len()];
+            // Others see the worker once, from the south, the north, the west (from there the
+            // second track lies behind the first: that robot cannot tell) and the north again.
+            for (k, (robot, x, y)) in [("r2", 0.0, -2.0), ("r3", 0.0, 2.0), ("r4", -2.0, 0.0), ("r5", 0.2, 2.0)].into_iter().enumerate() {
+                let stamp = (k as i64 + 1) * 10 * MS;
+                at(&mut f, robot, x, y, stamp);
+                let seen = f.update(&id(robot), stamp, &[obs(robot, 1, stamp, 0.01, 0.0, 0.0004)]);
+                assert_eq!(seen.assignment, vec![one], "{robot} sees him on the first site track");
+                shown.push(f.tracks().len());
+            }
+            assert_eq!(f.contributions(two).len(), 1, "the second track is still fed");
+            (shown, f.tracks().iter().map(|t| t.id).collect::<Vec<_>>(), one)
+        };
+        let (shown, live, one) = run(SiteFusionConfig::default());
+        // r2 and r3 against it: not yet (contradict_robots 3); r4 sees it in the first one's
+        // shadow and does not count; r5 is the third.
+        assert_eq!(shown, vec![2, 2, 2, 2, 1]);
+        assert_eq!(live, vec![one]);
+        // Off: both shown.
+        let (shown, _, _) = run(SiteFusionConfig { contradict_shadow_m: 0.0, ..SiteFusionConfig::default() });
+        assert_eq!(shown, vec![2; 5]);
+        // The shadow itself: behind and on the bearing, not beside or in front.
+        let (eye, front) = (Vector2::new(-2.0, 0.0), Vector2::new(0.0, 0.0));
+        assert!(in_shadow(eye, front, Vector2::new(0.35, 0.0), 0.3));
+        assert!(!in_shadow(eye, front, Vector2::new(0.35, 0.5), 0.3));
+        assert!(!in_shadow(eye, front, Vector2::new(-0.35, 0.0), 0.3));
     }
 
     #[test]

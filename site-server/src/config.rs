@@ -543,6 +543,10 @@ impl ServerConfig {
                     && f.contradict_robots <= 64,
                 "fusion.contradict_range_m and fusion.contradict_clear_m must be >= 0, fusion.contradict_robots at most 64",
             ),
+            (
+                f.contradict_shadow_m.is_finite() && (0.0..=5.0).contains(&f.contradict_shadow_m),
+                "fusion.contradict_shadow_m must be in [0, 5]",
+            ),
             (f.gate_sigmas.is_finite() && f.gate_sigmas >= 0.0, "fusion.gate_sigmas must be >= 0"),
             (f.gate_floor_m.is_finite() && f.gate_floor_m > 0.0, "fusion.gate_floor_m must be > 0"),
             (
@@ -622,6 +626,7 @@ mod tests {
             ("[fusion]\ngate_m = -1.0", "gate_m"),
             ("[fusion]\ncontradict_range_m = -1.0", "contradict_range_m"),
             ("[fusion]\ncontradict_clear_m = nan", "contradict_clear_m"),
+            ("[fusion]\ncontradict_shadow_m = -0.1", "contradict_shadow_m"),
             ("[fusion]\nrebind_m = 5.0", "rebind_m"),
             ("[fusion]\nperson_min_share = 1.5", "person_min_share"),
             ("[calibration]\nanchors = [\"Robot 1\"]", "anchors"),
