@@ -286,26 +286,27 @@ impl SiteFusion {
             return false;
         }
         let feeds = |o: &Entry, robot: &Id| o.contributions.iter().any(|k| &k.robot == robot);
-        let mut mine: Vec<&Id> = e.contributions.iter().map(|k| &k.robot).collect();
-        mine.sort();
-        mine.dedup();
         let p = e.track.position;
+        // A robot feeds a site track once: its contributions are its robots.
+        let need = (c.contradict_robots as usize).max(e.contributions.len() + 1);
         let fresh_from = self.clock_ns.saturating_sub(self.max_age_ns());
-        let need = (c.contradict_robots as usize).max(mine.len() + 1);
-        self.entries.iter().filter(|o| o.track.id != e.track.id && (o.track.position - p).norm() <= c.contradict_clear_m).any(|o| {
-            if !mine.iter().all(|r| feeds(o, r)) {
+        self.entries.iter().any(|o| {
+            if o.track.id == e.track.id
+                || o.contributions.len() < need
+                || (o.track.position - p).norm() > c.contradict_clear_m
+                || !e.contributions.iter().all(|k| feeds(o, &k.robot))
+            {
                 return false;
             }
             let front = o.track.position;
-            let against = self
-                .robot_positions
+            let against = o
+                .contributions
                 .iter()
-                .filter(|(robot, (stamp, at))| {
-                    *stamp >= fresh_from
-                        && (at - p).norm() <= c.contradict_range_m
-                        && feeds(o, robot)
-                        && !feeds(e, robot)
-                        && !in_shadow(*at, front, p, c.contradict_shadow_m)
+                .filter(|k| !feeds(e, &k.robot))
+                .filter(|k| {
+                    self.robot_positions.get(&k.robot).is_some_and(|(stamp, at)| {
+                        *stamp >= fresh_from && (at - p).norm() <= c.contradict_range_m && !in_shadow(*at, front, p, c.contradict_shadow_m)
+                    })
                 })
                 .count();
             against >= need
@@ -328,16 +329,24 @@ impl SiteFusion {
 
     /// The live site tracks (those a robot feeds), by id.
     pub fn tracks(&self) -> Vec<SiteTrack> {
-        let unsupported_ns = crate::nanos(std::time::Duration::from_millis(self.config.unsupported_ms));
-        let shown = |e: &Entry| {
-            !e.contributions.is_empty()
-                && (self.config.unsupported_ms == 0 || e.track.stamp_ns.saturating_sub(e.supported_ns) <= unsupported_ns)
-                && !self.contradicted(e)
-                && !self.seen_twice(e)
-        };
-        let mut v: Vec<SiteTrack> = self.entries.iter().filter(|e| shown(e)).map(|e| e.track.clone()).collect();
+        let mut v: Vec<SiteTrack> = self.entries.iter().filter(|e| self.shown(e)).map(|e| e.track.clone()).collect();
         v.sort_by_key(|t| t.id);
         v
+    }
+
+    /// How many site tracks [`SiteFusion::tracks`] shows.
+    pub fn live_count(&self) -> usize {
+        self.entries.iter().filter(|e| self.shown(e)).count()
+    }
+
+    /// Whether a site track is shown live: fed, supported lately, and neither contradicted
+    /// nor a second track of a worker the others see once.
+    fn shown(&self, e: &Entry) -> bool {
+        let unsupported_ns = crate::nanos(std::time::Duration::from_millis(self.config.unsupported_ms));
+        !e.contributions.is_empty()
+            && (self.config.unsupported_ms == 0 || e.track.stamp_ns.saturating_sub(e.supported_ns) <= unsupported_ns)
+            && !self.contradicted(e)
+            && !self.seen_twice(e)
     }
 
     /// `robot` started a new run: its track ids start over, so none of its old tracks is

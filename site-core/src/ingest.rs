@@ -789,7 +789,7 @@ impl Ingest {
                 view.latency_ms = Some(view.latency_ms.map_or(ms, |l| 0.9 * l + 0.1 * ms));
             }
         }
-        self.metrics.set_live_tracks(self.fusion.tracks().len());
+        self.metrics.set_live_tracks(self.fusion.live_count());
         Ok(match fusion {
             Some(fusion) => Accepted::Live { record, fusion },
             None => Accepted::Late { record },
@@ -956,7 +956,7 @@ impl Ingest {
         }
         tracing::info!(robot = %robot, "robot offline");
         let ended = self.fusion.drop_robot(&robot);
-        self.metrics.set_live_tracks(self.fusion.tracks().len());
+        self.metrics.set_live_tracks(self.fusion.live_count());
         ended
     }
 
