@@ -291,8 +291,9 @@ impl SiteFusion {
         let need = (c.contradict_robots as usize).max(e.contributions.len() + 1);
         let fresh_from = self.clock_ns.saturating_sub(self.max_age_ns());
         self.entries.iter().any(|o| {
+            // With e's robots all on o, at most o's others count against e.
             if o.track.id == e.track.id
-                || o.contributions.len() < need
+                || o.contributions.len() < e.contributions.len() + need
                 || (o.track.position - p).norm() > c.contradict_clear_m
                 || !e.contributions.iter().all(|k| feeds(o, &k.robot))
             {
