@@ -55,14 +55,13 @@ pub struct SiteFusionConfig {
     /// A robot that feeds a site track within this distance (metres) of the one alone
     /// sees someone there: it does not count against it.
     pub contradict_clear_m: f64,
-    /// A site track whose robots all feed another site track within `contradict_clear_m`
-    /// is not shown live (still fed and stored) while more robots than feed it, and at
-    /// least `contradict_robots`, fresh and within `contradict_range_m` of it, feed that
-    /// other track and not it, and would see it (it does not lie behind the other,
-    /// within `contradict_shadow_m` of its bearing, from where they stand): they see one
-    /// worker there, its robots see him twice (a body their LiDAR split into two
-    /// objects, an old track left beside the new). Half-width of the shadow a body casts,
-    /// metres; 0: off.
+    /// A site track is not shown live either (still fed and stored) while more robots than
+    /// feed it, and at least `contradict_robots`, fresh and within `contradict_range_m` of
+    /// it, feed one other site track within `contradict_clear_m` of it and not it, and would
+    /// see it: it does not lie behind that one, within `contradict_shadow_m` of its bearing,
+    /// from where they stand. They see one worker there, its robots see him twice (a body
+    /// their LiDAR split into two objects, an old track left beside a new one). Half-width
+    /// of the shadow a body casts, metres; 0: off.
     pub contradict_shadow_m: f64,
     /// Two site tracks fed by disjoint sets of robots, closer than this, metres...
     pub merge_m: f64,

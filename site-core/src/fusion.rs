@@ -275,12 +275,12 @@ impl SiteFusion {
         against >= c.contradict_robots as usize
     }
 
-    /// Whether the site track of `e` is some robots' second track of a worker another
-    /// site track holds (`contradict_shadow_m`): every robot feeding `e` feeds a site track
-    /// within `contradict_clear_m` of it too, and more robots than feed `e` (at least
-    /// `contradict_robots`), fresh and within `contradict_range_m`, feed that one and not
-    /// `e` while `e` does not lie in its shadow from where they stand.
-    fn seen_twice(&self, e: &Entry) -> bool {
+    /// Whether the site track of `e` is outvoted (`contradict_shadow_m`): more robots than
+    /// feed it, at least `contradict_robots`, fresh and within `contradict_range_m` of it,
+    /// feed one other site track within `contradict_clear_m` of it and not it, while it does
+    /// not lie in that one's shadow from where they stand. They would see a second worker
+    /// there and see one: `e` is its robots' second view of him.
+    fn outvoted(&self, e: &Entry) -> bool {
         let c = &self.config;
         if c.contradict_robots == 0 || c.contradict_shadow_m <= 0.0 || e.contributions.is_empty() {
             return false;
@@ -291,12 +291,7 @@ impl SiteFusion {
         let need = (c.contradict_robots as usize).max(e.contributions.len() + 1);
         let fresh_from = self.clock_ns.saturating_sub(self.max_age_ns());
         self.entries.iter().any(|o| {
-            // With e's robots all on o, at most o's others count against e.
-            if o.track.id == e.track.id
-                || o.contributions.len() < e.contributions.len() + need
-                || (o.track.position - p).norm() > c.contradict_clear_m
-                || !e.contributions.iter().all(|k| feeds(o, &k.robot))
-            {
+            if o.track.id == e.track.id || o.contributions.len() < need || (o.track.position - p).norm() > c.contradict_clear_m {
                 return false;
             }
             let front = o.track.position;
@@ -341,13 +336,13 @@ impl SiteFusion {
     }
 
     /// Whether a site track is shown live: fed, supported lately, and neither contradicted
-    /// nor a second track of a worker the others see once.
+    /// nor outvoted.
     fn shown(&self, e: &Entry) -> bool {
         let unsupported_ns = crate::nanos(std::time::Duration::from_millis(self.config.unsupported_ms));
         !e.contributions.is_empty()
             && (self.config.unsupported_ms == 0 || e.track.stamp_ns.saturating_sub(e.supported_ns) <= unsupported_ns)
             && !self.contradicted(e)
-            && !self.seen_twice(e)
+            && !self.outvoted(e)
     }
 
     /// `robot` started a new run: its track ids start over, so none of its old tracks is
@@ -1043,7 +1038,7 @@ mod tests {
     }
 
     #[test]
-    fn a_robots_second_track_of_a_worker_that_more_robots_see_once_is_not_shown() {
+    fn a_track_more_robots_would_see_but_see_their_worker_beside_it_is_not_shown() {
         const MS: i64 = 1_000_000;
         let at = |f: &mut SiteFusion, robot: &str, x: f64, y: f64, stamp: i64| f.robot_at(&id(robot), stamp, Vector2::new(x, y));
         let run = |config: SiteFusionConfig| {
@@ -1074,6 +1069,22 @@ mod tests {
         // Off: both shown.
         let (shown, _, _) = run(SiteFusionConfig { contradict_shadow_m: 0.0, ..SiteFusionConfig::default() });
         assert_eq!(shown, vec![2; 5]);
+        // A lone robot's track 0.8 m off the worker (beyond merge_m, so never merged, and
+        // not contradicted: the others see someone within contradict_clear_m of it) while
+        // four robots beside it see the worker once: outvoted too.
+        let mut f = SiteFusion::new(SiteFusionConfig::default(), 1);
+        let worker = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.0004)]).assignment[0];
+        at(&mut f, "r1", 0.0, -2.0, 0);
+        at(&mut f, "r9", 0.8, -1.5, 0);
+        let off = f.update(&id("r9"), 0, &[obs("r9", 1, 0, 0.8, 0.0, 0.0004)]).assignment[0];
+        assert_ne!(off, worker);
+        assert_eq!(f.tracks().len(), 2, "one robot against it");
+        for (k, (robot, x, y)) in [("r2", 0.0, 2.0), ("r3", 1.5, 1.5), ("r4", 2.0, 0.5)].into_iter().enumerate() {
+            let stamp = (k as i64 + 1) * 10 * MS;
+            at(&mut f, robot, x, y, stamp);
+            f.update(&id(robot), stamp, &[obs(robot, 1, stamp, 0.01, 0.0, 0.0004)]);
+        }
+        assert_eq!(f.tracks().iter().map(|t| t.id).collect::<Vec<_>>(), vec![worker], "four robots see him once");
         // The shadow itself: behind and on the bearing, not beside or in front.
         let (eye, front) = (Vector2::new(-2.0, 0.0), Vector2::new(0.0, 0.0));
         assert!(in_shadow(eye, front, Vector2::new(0.35, 0.0), 0.3));
