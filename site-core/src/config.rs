@@ -49,6 +49,11 @@ pub struct SiteFusionConfig {
     /// it is that robot's false track (a wall's patch, a ghost). With many robots every
     /// robot's false tracks would otherwise add up on the site. 0: off.
     pub contradict_robots: u32,
+    /// So is one fed by up to this many robots while `contradict_robots` times as many
+    /// others count against it: with many robots, two or three robots' false tracks of the
+    /// same thing (tracks dragged off their worker onto the same object) meet where the
+    /// robots around see no one. 1: one robot alone.
+    pub contradict_feeders: u32,
     /// How near (metres) a robot stands to a site track to count against it: within its
     /// sensors' reliable range, where it would see a worker in the open.
     pub contradict_range_m: f64,
@@ -63,11 +68,25 @@ pub struct SiteFusionConfig {
     /// their LiDAR split into two objects, an old track left beside a new one). Half-width
     /// of the shadow a body casts, metres; 0: off.
     pub contradict_shadow_m: f64,
+    /// A robot track superseded by another of the same robot (step 0: it coasted while the
+    /// robot found its worker again under a new id) feeds again once the robot's LiDAR
+    /// measures it this far or farther from the site track it is filed under, metres: it
+    /// is a second worker the robot kept apart (two workers who walked through each other),
+    /// not a stale copy of the first. Above the 0.15-0.3 m at which a robot's LiDAR splits
+    /// one body in two. 0: a superseded track never feeds again.
+    pub release_m: f64,
     /// Two site tracks fed by disjoint sets of robots, closer than this, metres...
     pub merge_m: f64,
     /// ...for this long, milliseconds, are one worker: the younger is merged into the
     /// older (its robots' tracks go to the older id, its own id ends).
     pub merge_after_ms: u64,
+    /// Two such site tracks are not merged while at least this many robots keep a track in
+    /// both (coasting one: their LiDAR sees one object for now): they saw two workers, who
+    /// are walking through each other or side by side, and keep them apart; a robot's
+    /// stale copy of a worker it found again under a new id is one robot's. The site keeps
+    /// the identities those robots keep. 0: off (a robot coasting one never keeps two
+    /// site tracks apart).
+    pub apart_robots: u32,
     /// A robot's contribution farther than this from what the site track's other robots
     /// measure, metres, is an outlier there (a track of it that drifted off the worker,
     /// onto a wall): it does not keep two coinciding site tracks apart as "that robot
@@ -124,11 +143,14 @@ impl Default for SiteFusionConfig {
             resume_ms: 30_000,
             unsupported_ms: 250,
             contradict_robots: 3,
+            contradict_feeders: 3,
             contradict_range_m: 4.0,
             contradict_clear_m: 1.0,
             contradict_shadow_m: 0.3,
+            release_m: 0.4,
             merge_m: 0.6,
             merge_after_ms: 500,
+            apart_robots: 2,
             merge_outlier_m: 0.6,
             gate_sigmas: 3.0,
             gate_floor_m: 0.25,

@@ -3,7 +3,8 @@
 //! Every robot reports its own tracks with its own ids. A site track binds at most one
 //! track of each robot. For a frame of robot `r`:
 //! 0. `r`'s superseded tracks (below) are filed under the site track of their
-//!    replacement and feed nothing;
+//!    replacement and feed nothing, until `r`'s LiDAR measures one at least `release_m`
+//!    from that site track (a second worker, not a stale copy): it is then matched anew;
 //! 1. `r`'s tracks already bound keep their site track, unless they drifted more than
 //!    `split_m` from what the other robots see (then they are unbound); `r`'s bindings
 //!    whose track is gone from the frame are dropped;
@@ -34,7 +35,8 @@
 //!    `unsupported_ms` is fed and stored but not shown live (`tracks`) until a sensor
 //!    supports it again; nor is one that one robot alone feeds while
 //!    `contradict_robots` other robots (fresh, within `contradict_range_m`; positions
-//!    from `robot_at`) feed no site track within `contradict_clear_m` of it;
+//!    from `robot_at`) feed no site track within `contradict_clear_m` of it, or that
+//!    k <= `contradict_feeders` robots feed while k times as many others do so;
 //! 5. the site track's position is the covariance-weighted (information-form) mean of
 //!    its contributions predicted to the newest of their stamps:
 //!    `x = (sum P_i^-1)^-1 sum P_i^-1 x_i`; velocity the same way. Its covariance, as the
@@ -49,7 +51,9 @@
 //! 6. two site tracks that stay within `merge_m` of each other for `merge_after_ms`, and
 //!    that no robot sees in both (disjoint robots, a robot coasting one of its two
 //!    tracks without LiDAR or camera support, or one whose contribution to either lies more than `merge_outlier_m` from
-//!    what that track's other robots measure: its track drifted off), are one worker:
+//!    what that track's other robots measure: its track drifted off), and that fewer
+//!    than `apart_robots` robots keep a track in both (coasting one: they saw two
+//!    workers, who walk through each other), are one worker:
 //!    the younger (higher id) is merged into the older, its contributions move over (a
 //!    robot on both keeps its measured track, the other is superseded), its id ends and
 //!    is reported as merged.
@@ -249,15 +253,17 @@ impl SiteFusion {
         }
     }
 
-    /// Whether the site track of `e`, fed by one robot alone, is contradicted: at least
-    /// `contradict_robots` other robots, fresh and within `contradict_range_m` of it, feed
-    /// no site track within `contradict_clear_m` of it.
+    /// Whether the site track of `e`, fed by k robots (at most `contradict_feeders`), is
+    /// contradicted: at least k times `contradict_robots` other robots, fresh and within
+    /// `contradict_range_m` of it, feed no site track within `contradict_clear_m` of it.
     fn contradicted(&self, e: &Entry) -> bool {
         let c = &self.config;
-        let Some(first) = e.contributions.first() else { return false };
-        if c.contradict_robots == 0 || e.contributions.iter().any(|o| o.robot != first.robot) {
+        // A robot feeds a site track once: its contributions are its robots.
+        let feeders = e.contributions.len();
+        if c.contradict_robots == 0 || feeders == 0 || feeders > c.contradict_feeders.max(1) as usize {
             return false;
         }
+        let feeds = |robot: &Id| e.contributions.iter().any(|k| &k.robot == robot);
         let p = e.track.position;
         let fresh_from = self.clock_ns.saturating_sub(self.max_age_ns());
         let sees_someone = |robot: &Id| {
@@ -269,10 +275,10 @@ impl SiteFusion {
             .robot_positions
             .iter()
             .filter(|(robot, (stamp, at))| {
-                **robot != first.robot && *stamp >= fresh_from && (at - p).norm() <= c.contradict_range_m && !sees_someone(robot)
+                !feeds(robot) && *stamp >= fresh_from && (at - p).norm() <= c.contradict_range_m && !sees_someone(robot)
             })
             .count();
-        against >= c.contradict_robots as usize
+        against >= c.contradict_robots as usize * feeders
     }
 
     /// Whether the site track of `e` is outvoted (`contradict_shadow_m`): more robots than
@@ -536,7 +542,7 @@ impl SiteFusion {
                 if ea.contributions.is_empty() || eb.contributions.is_empty() || !labels_compatible(ea.track.label, eb.track.label) {
                     continue;
                 }
-                if !mergeable(&ea.contributions, &eb.contributions, self.config.merge_outlier_m) {
+                if !mergeable(&ea.contributions, &eb.contributions, self.config.merge_outlier_m, self.config.apart_robots) {
                     continue;
                 }
                 if (position(&self.entries, a) - position(&self.entries, b)).norm() > merge_m {
@@ -563,7 +569,12 @@ impl SiteFusion {
             else {
                 continue;
             };
-            if !mergeable(&self.entries[i].contributions, &self.entries[f].contributions, self.config.merge_outlier_m) {
+            if !mergeable(
+                &self.entries[i].contributions,
+                &self.entries[f].contributions,
+                self.config.merge_outlier_m,
+                self.config.apart_robots,
+            ) {
                 continue;
             }
             // A robot on both keeps its measured track; the coasting one is superseded.
@@ -622,9 +633,21 @@ impl SiteFusion {
 
         // 0. Tracks of this robot superseded by another of its tracks: filed under that
         // one's site track, feeding nothing; forgotten once the robot drops them.
+        // One the robot's LiDAR measures again `release_m` away from that site track is
+        // a second worker: it is matched like a new track (step 2).
         self.superseded.retain(|(r, t), _| r != robot || observations.iter().any(|o| o.track_id == *t));
         for (i, o) in observations.iter().enumerate() {
-            if let Some(&s) = self.superseded.get(&(robot.clone(), o.track_id)) {
+            let key = (robot.clone(), o.track_id);
+            let Some(&s) = self.superseded.get(&key) else { continue };
+            let release = self.config.release_m;
+            let apart = |e: &Entry| {
+                e.track.id == s
+                    && (e.track.position - o.position).norm() >= release
+                    && e.contributions.iter().any(|c| &c.robot != robot && c.lidar && (c.position - o.position).norm() < release)
+            };
+            if release > 0.0 && o.lidar && self.entries.iter().any(apart) {
+                self.superseded.remove(&key);
+            } else {
                 result[i] = s;
             }
         }
@@ -794,12 +817,19 @@ fn in_shadow(eye: Vector2<f64>, front: Vector2<f64>, behind: Vector2<f64>, half_
 /// support: two workers side by side, one held still on camera, are two).
 /// A robot's contribution that lies more than `outlier_m` from what the others measure
 /// (an outlier: its track drifted off the worker) does not count as measuring him.
-fn mergeable(a: &[Contribution], b: &[Contribution], outlier_m: f64) -> bool {
+/// Nor are they while at least `apart_robots` (> 0) robots keep a track in both (coasting
+/// one), neither an outlier: those robots saw two workers and see one object for now.
+fn mergeable(a: &[Contribution], b: &[Contribution], outlier_m: f64, apart_robots: u32) -> bool {
+    let mut apart = 0u32;
     a.iter().all(|c| {
-        b.iter()
-            .find(|d| d.robot == c.robot)
-            .is_none_or(|d| !(c.sensed() && d.sensed()) || (outlier_m > 0.0 && (outlier(c, a, outlier_m) || outlier(d, b, outlier_m))))
-    })
+        b.iter().find(|d| d.robot == c.robot).is_none_or(|d| {
+            let off = outlier_m > 0.0 && (outlier(c, a, outlier_m) || outlier(d, b, outlier_m));
+            if !off {
+                apart += 1;
+            }
+            !(c.sensed() && d.sensed()) || off
+        })
+    }) && (apart_robots == 0 || apart < apart_robots)
 }
 
 /// Whether `c`, one of `all`, lies farther than `outlier_m` from the mean of the other
@@ -952,6 +982,8 @@ fn fuse_contributions(e: &mut Entry, combine: Combine, age_sigma_mps: f64, perso
 mod tests {
     use super::*;
 
+    const MS: i64 = 1_000_000;
+
     fn id(s: &str) -> Id {
         Id::parse(s).unwrap()
     }
@@ -979,7 +1011,6 @@ mod tests {
 
     #[test]
     fn a_track_one_robot_alone_sees_where_three_others_see_no_one_is_not_shown() {
-        const MS: i64 = 1_000_000;
         let mut f = fusion();
         // r1 reports a worker at (0, 0); r2..r4 stand 2-3 m from it and report nothing.
         let at = |f: &mut SiteFusion, robot: &str, x: f64, stamp: i64| f.robot_at(&id(robot), stamp, Vector2::new(x, 1.0));
@@ -1038,8 +1069,30 @@ mod tests {
     }
 
     #[test]
+    fn a_track_two_robots_see_where_six_others_see_no_one_is_not_shown() {
+        // r1 and r2 both report a worker at (0, 0) (the same false thing); r3.. stand
+        // 1.5-3 m from it and report nothing. Fed by two, it takes twice contradict_robots.
+        let run = |contradict_feeders: u32, against: usize| {
+            let mut f = SiteFusion::new(SiteFusionConfig { contradict_feeders, ..Default::default() }, 1);
+            for (k, robot) in ["r1", "r2"].iter().enumerate() {
+                f.robot_at(&id(robot), 0, Vector2::new(-1.0 - k as f64, 1.0));
+                f.update(&id(robot), 0, &[obs(robot, 1, 0, 0.0, 0.0, 0.02)]);
+            }
+            for k in 0..against {
+                let robot = format!("r{}", k + 3);
+                f.robot_at(&id(&robot), 10 * MS, Vector2::new(1.5 + 0.2 * k as f64, -1.0));
+                f.update(&id(&robot), 10 * MS, &[]);
+            }
+            f.tracks().len()
+        };
+        assert_eq!(run(3, 5), 1, "five against two: shown");
+        assert_eq!(run(3, 6), 0, "six against two: not shown");
+        assert_eq!(run(1, 8), 1, "contradict_feeders 1: a track two robots feed is shown");
+        assert_eq!(run(2, 6), 0);
+    }
+
+    #[test]
     fn a_track_more_robots_would_see_but_see_their_worker_beside_it_is_not_shown() {
-        const MS: i64 = 1_000_000;
         let at = |f: &mut SiteFusion, robot: &str, x: f64, y: f64, stamp: i64| f.robot_at(&id(robot), stamp, Vector2::new(x, y));
         let run = |config: SiteFusionConfig| {
             let mut f = SiteFusion::new(config, 1);
@@ -1094,7 +1147,6 @@ mod tests {
 
     #[test]
     fn tracks_of_two_workers_bound_crosswise_are_rebound_to_their_own_workers() {
-        const MS: i64 = 1_000_000;
         // Two workers 0.6 m apart. r1 and r2 each track both; then r2's two tracks swap
         // workers (its ids crossed while they passed): each of r2's tracks now lies 0.6 m
         // from what r1 measures on its site track, well within split_m.
@@ -1131,9 +1183,10 @@ mod tests {
         // Two workers 0.45 m apart (within merge_m), both robots see both; each robot
         // holds the second one still on its camera box alone (no LiDAR support: the first
         // hides him). Seen is not coasting: they are never merged. Without the camera
-        // box the robots only coast him, and the two site tracks merge.
-        let run = |camera: bool| {
-            let mut f = fusion();
+        // box the robots only coast him: two robots that keep two tracks there keep the
+        // two site tracks apart (apart_robots); with that off they merge.
+        let run = |camera: bool, apart_robots: u32| {
+            let mut f = SiteFusion::new(SiteFusionConfig { apart_robots, ..Default::default() }, 1);
             let mut merged = Vec::new();
             for k in 0..20 {
                 let t = k * 50_000_000;
@@ -1145,9 +1198,84 @@ mod tests {
             }
             (merged, f.tracks().len())
         };
-        assert_eq!(run(true), (vec![], 2));
-        let (merged, live) = run(false);
+        assert_eq!(run(true, 2), (vec![], 2));
+        assert_eq!(run(true, 0), (vec![], 2));
+        // Kept apart, the coasted one is not shown (unsupported) but not merged either.
+        assert_eq!(run(false, 2), (vec![], 1));
+        let (merged, live) = run(false, 0);
         assert_eq!((merged.len(), live), (1, 1));
+    }
+
+    #[test]
+    fn two_workers_walking_through_each_other_keep_the_ids_their_robots_keep() {
+        // Workers A and B walk through each other along x, 0.1 m apart in y. Both robots
+        // track A as 1 and B as 2; for the second their LiDAR sees one object, they
+        // measure B and coast A on his way. The site keeps A's and B's ids through it.
+        let run = |apart_robots: u32| {
+            let mut f = SiteFusion::new(SiteFusionConfig { apart_robots, ..Default::default() }, 1);
+            let (mut first, mut last) = (Vec::new(), Vec::new());
+            for k in 0..61 {
+                let t = k * 50 * MS;
+                let (a, b) = (-1.0 + k as f64 / 30.0, 1.0 - k as f64 / 30.0);
+                for robot in ["r1", "r2"] {
+                    let mut coasted = obs(robot, 1, t, a, 0.0, 0.02);
+                    (coasted.lidar, coasted.camera) = (!(20..=40).contains(&k), !(20..=40).contains(&k));
+                    let out = f.update(&id(robot), t, &[coasted, obs(robot, 2, t, b, 0.1, 0.02)]);
+                    if k == 0 {
+                        first.push(out.assignment);
+                    } else if k == 60 {
+                        last.push(out.assignment);
+                    }
+                }
+            }
+            (first, last, f.tracks().len())
+        };
+        let (first, last, live) = run(2);
+        assert_ne!(first[1][0], first[1][1]);
+        assert_eq!(first[1], last[1], "the ids the robots kept");
+        assert_eq!(first[0], last[0]);
+        assert_eq!(live, 2);
+        // Off, they merge while together, and both robots' tracks of A stay filed under
+        // B's site track (no robot's contribution there sees A to release them): one
+        // worker is lost.
+        let (first, last, live) = run(0);
+        assert_ne!(first[1], last[1]);
+        assert_eq!(last[1][0], last[1][1]);
+        assert_eq!(live, 1);
+    }
+
+    #[test]
+    fn a_superseded_track_measured_away_from_its_replacement_is_a_second_worker() {
+        // r1 coasts track 1 while it measures its worker as track 2 beside r2's track 5:
+        // 1 is superseded. r1's LiDAR measures track 1 again 0.2 m off (the same body:
+        // still filed under), then 1.2 m off, where r2's track 5 of that site track now
+        // sees a worker too (r2 followed the other one): 1 feeds again. Alone there (r2
+        // still beside track 2) it stays filed under: one robot's track that left its
+        // worker is no second worker.
+        let run = |release_m: f64, r2_follows: bool| {
+            let mut f = SiteFusion::new(SiteFusionConfig { release_m, ..Default::default() }, 1);
+            f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
+            f.update(&id("r2"), 0, &[obs("r2", 5, 0, 0.1, 0.0, 0.02)]);
+            let mut coasting = obs("r1", 1, 100 * MS, 0.3, 0.0, 0.05);
+            (coasting.lidar, coasting.camera) = (false, false);
+            let b = f.update(&id("r1"), 100 * MS, &[coasting, obs("r1", 2, 100 * MS, 0.05, 0.0, 0.02)]);
+            assert_eq!(b.assignment[0], b.assignment[1]);
+            let near = f.update(&id("r1"), 200 * MS, &[obs("r1", 1, 200 * MS, 0.25, 0.0, 0.02), obs("r1", 2, 200 * MS, 0.05, 0.0, 0.02)]);
+            assert_eq!(near.assignment[0], near.assignment[1], "0.2 m off: the same body");
+            let r2_at = if r2_follows { 1.2 } else { 0.1 };
+            f.update(&id("r2"), 250 * MS, &[obs("r2", 5, 250 * MS, r2_at, 0.0, 0.02)]);
+            let far = f.update(&id("r1"), 300 * MS, &[obs("r1", 1, 300 * MS, 1.2, 0.0, 0.02), obs("r1", 2, 300 * MS, 0.05, 0.0, 0.02)]);
+            (far.assignment, f.tracks().len())
+        };
+        let (assignment, live) = run(0.4, true);
+        assert_ne!(assignment[0], assignment[1]);
+        assert_eq!(live, 2);
+        let (assignment, live) = run(0.4, false);
+        assert_eq!(assignment[0], assignment[1], "no other robot sees a worker there");
+        assert_eq!(live, 1);
+        let (assignment, live) = run(0.0, true);
+        assert_eq!(assignment[0], assignment[1], "off: filed under its replacement for good");
+        assert_eq!(live, 1);
     }
 
     #[test]
@@ -1308,7 +1436,6 @@ mod tests {
 
     #[test]
     fn a_site_track_its_robots_only_predict_is_not_shown_until_a_sensor_supports_it_again() {
-        const MS: i64 = 1_000_000;
         let predicted = |t: i64, x: f64| Contribution { lidar: false, camera: false, ..obs("r1", 1, t, x, 0.0, 0.02) };
         let mut f = fusion();
         let a = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
