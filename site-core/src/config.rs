@@ -81,11 +81,12 @@ pub struct SiteFusionConfig {
     /// older (its robots' tracks go to the older id, its own id ends).
     pub merge_after_ms: u64,
     /// Two such site tracks are not merged while at least this many robots keep a track in
-    /// both (coasting one: their LiDAR sees one object for now): they saw two workers, who
-    /// are walking through each other or side by side, and keep them apart; a robot's
-    /// stale copy of a worker it found again under a new id is one robot's. The site keeps
-    /// the identities those robots keep. 0: off (a robot coasting one never keeps two
-    /// site tracks apart).
+    /// both (coasting one: their LiDAR sees one object for now), and no fewer than feed
+    /// only one of them: they saw two workers, who are walking through each other or side
+    /// by side, and keep them apart, and the site keeps the identities those robots keep.
+    /// A robot's stale copy of a worker it found again under a new id is one robot's, and
+    /// a few such copies of a worker many robots see once do not count. 0: off (a robot
+    /// coasting one never keeps two site tracks apart).
     pub apart_robots: u32,
     /// A robot's contribution farther than this from what the site track's other robots
     /// measure, metres, is an outlier there (a track of it that drifted off the worker,

@@ -53,7 +53,8 @@
 //!    tracks without LiDAR or camera support, or one whose contribution to either lies more than `merge_outlier_m` from
 //!    what that track's other robots measure: its track drifted off), and that fewer
 //!    than `apart_robots` robots keep a track in both (coasting one: they saw two
-//!    workers, who walk through each other), are one worker:
+//!    workers, who walk through each other), or fewer than feed only one of them, are
+//!    one worker:
 //!    the younger (higher id) is merged into the older, its contributions move over (a
 //!    robot on both keeps its measured track, the other is superseded), its id ends and
 //!    is reported as merged.
@@ -818,18 +819,25 @@ fn in_shadow(eye: Vector2<f64>, front: Vector2<f64>, behind: Vector2<f64>, half_
 /// A robot's contribution that lies more than `outlier_m` from what the others measure
 /// (an outlier: its track drifted off the worker) does not count as measuring him.
 /// Nor are they while at least `apart_robots` (> 0) robots keep a track in both (coasting
-/// one), neither an outlier: those robots saw two workers and see one object for now.
+/// one), neither an outlier, and at least as many robots do so as feed only one of them:
+/// those robots saw two workers and see one object for now. A few robots' stale copies
+/// of a worker many others see once do not keep his site tracks apart.
 fn mergeable(a: &[Contribution], b: &[Contribution], outlier_m: f64, apart_robots: u32) -> bool {
-    let mut apart = 0u32;
-    a.iter().all(|c| {
+    let mut apart = 0usize;
+    let mut shared = 0usize;
+    let ok = a.iter().all(|c| {
         b.iter().find(|d| d.robot == c.robot).is_none_or(|d| {
+            shared += 1;
             let off = outlier_m > 0.0 && (outlier(c, a, outlier_m) || outlier(d, b, outlier_m));
             if !off {
                 apart += 1;
             }
             !(c.sensed() && d.sensed()) || off
         })
-    }) && (apart_robots == 0 || apart < apart_robots)
+    });
+    // A robot feeds a site track once: the contributions are its robots.
+    let once = a.len() + b.len() - 2 * shared;
+    ok && (apart_robots == 0 || apart < (apart_robots as usize).max(once))
 }
 
 /// Whether `c`, one of `all`, lies farther than `outlier_m` from the mean of the other
@@ -1242,6 +1250,44 @@ mod tests {
         assert_ne!(first[1], last[1]);
         assert_eq!(last[1][0], last[1][1]);
         assert_eq!(live, 1);
+    }
+
+    #[test]
+    fn two_robots_stale_copies_of_a_worker_others_see_once_do_not_keep_his_tracks_apart() {
+        // r1, r2 (and r5) track a worker at (0, 0) as 1; r3 and r4 track one 1.5 m off as
+        // 7. r1 and r2 lose the first (they coast 1) and track the second as 2, who walks
+        // to (0.1, 0). Where r5 still sees someone at (0, 0) only in the first site track,
+        // three robots see one worker and two see two: with r3 and r4 that makes four
+        // against two, and the two site tracks merge. Without r5, two robots keep two
+        // tracks against two that see one: kept apart.
+        let run = |with_r5: bool| {
+            let mut f = fusion();
+            let mut merged = Vec::new();
+            for k in 0..41i64 {
+                let t = k * 50 * MS;
+                let x = (1.5 - 0.07 * k as f64).max(0.1);
+                let mut robots = vec!["r1", "r2", "r3", "r4"];
+                if with_r5 {
+                    robots.push("r5");
+                }
+                for robot in robots {
+                    let frame = match robot {
+                        "r3" | "r4" => vec![obs(robot, 7, t, x, 0.0, 0.02)],
+                        "r5" => vec![obs(robot, 1, t, 0.0, 0.0, 0.02)],
+                        _ if k == 0 => vec![obs(robot, 1, t, 0.0, 0.0, 0.02)],
+                        _ => {
+                            let mut coasted = obs(robot, 1, t, 0.0, 0.0, 0.05);
+                            (coasted.lidar, coasted.camera) = (false, false);
+                            vec![coasted, obs(robot, 2, t, x, 0.0, 0.02)]
+                        }
+                    };
+                    merged.extend(f.update(&id(robot), t, &frame).merged);
+                }
+            }
+            merged.len()
+        };
+        assert_eq!(run(true), 1);
+        assert_eq!(run(false), 0);
     }
 
     #[test]
