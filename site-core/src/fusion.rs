@@ -4,7 +4,8 @@
 //! track of each robot. For a frame of robot `r`:
 //! 0. `r`'s superseded tracks (below) are filed under the site track of their
 //!    replacement and feed nothing, until `r`'s LiDAR measures one at least `release_m`
-//!    from that site track (a second worker, not a stale copy): it is then matched anew;
+//!    from that site track where another robot's track of it sees someone (a second
+//!    worker, not a stale copy): it is then matched anew;
 //! 1. `r`'s tracks already bound keep their site track, unless they drifted more than
 //!    `split_m` from what the other robots see (then they are unbound); `r`'s bindings
 //!    whose track is gone from the frame are dropped;
@@ -634,8 +635,9 @@ impl SiteFusion {
 
         // 0. Tracks of this robot superseded by another of its tracks: filed under that
         // one's site track, feeding nothing; forgotten once the robot drops them.
-        // One the robot's LiDAR measures again `release_m` away from that site track is
-        // a second worker: it is matched like a new track (step 2).
+        // One the robot's LiDAR measures again `release_m` away from that site track,
+        // where another robot's track of it sees someone, is a second worker: it is
+        // matched like a new track (step 2).
         self.superseded.retain(|(r, t), _| r != robot || observations.iter().any(|o| o.track_id == *t));
         for (i, o) in observations.iter().enumerate() {
             let key = (robot.clone(), o.track_id);
@@ -836,7 +838,7 @@ fn mergeable(a: &[Contribution], b: &[Contribution], outlier_m: f64, apart_robot
         })
     });
     // A robot feeds a site track once: the contributions are its robots.
-    let once = a.len() + b.len() - 2 * shared;
+    let once = (a.len() + b.len()).saturating_sub(2 * shared);
     ok && (apart_robots == 0 || apart < (apart_robots as usize).max(once))
 }
 
