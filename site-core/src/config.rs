@@ -70,10 +70,12 @@ pub struct SiteFusionConfig {
     pub contradict_shadow_m: f64,
     /// A robot track superseded by another of the same robot (step 0: it coasted while the
     /// robot found its worker again under a new id) feeds again once the robot's LiDAR
-    /// measures it this far or farther from the site track it is filed under, metres: it
-    /// is a second worker the robot kept apart (two workers who walked through each other),
-    /// not a stale copy of the first. Above the 0.15-0.3 m at which a robot's LiDAR splits
-    /// one body in two. 0: a superseded track never feeds again.
+    /// measures it this far or farther from the site track it is filed under, and within
+    /// this of another robot's LiDAR-supported track of that site track, metres: it is a
+    /// second worker the robot kept apart (two workers who walked through each other), not
+    /// a stale copy of the first, nor one robot's track dragged off its worker. Above the
+    /// 0.15-0.3 m at which a robot's LiDAR splits one body in two. 0: a superseded track
+    /// never feeds again.
     pub release_m: f64,
     /// Two site tracks fed by disjoint sets of robots, closer than this, metres...
     pub merge_m: f64,
