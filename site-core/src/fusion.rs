@@ -643,12 +643,13 @@ impl SiteFusion {
             let key = (robot.clone(), o.track_id);
             let Some(&s) = self.superseded.get(&key) else { continue };
             let release = self.config.release_m;
-            let apart = |e: &Entry| {
-                e.track.id == s
-                    && (e.track.position - o.position).norm() >= release
-                    && e.contributions.iter().any(|c| &c.robot != robot && c.lidar && (c.position - o.position).norm() < release)
-            };
-            if release > 0.0 && o.lidar && self.entries.iter().any(apart) {
+            let second_worker = release > 0.0
+                && o.lidar
+                && self.entries.iter().find(|e| e.track.id == s).is_some_and(|e| {
+                    (e.track.position - o.position).norm() >= release
+                        && e.contributions.iter().any(|c| &c.robot != robot && c.lidar && (c.position - o.position).norm() < release)
+                });
+            if second_worker {
                 self.superseded.remove(&key);
             } else {
                 result[i] = s;
