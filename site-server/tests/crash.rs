@@ -60,11 +60,17 @@ fn sigkill_during_an_alert(store: StoreConfig) {
 
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     let api = Api { addr: http, token: Some(token.clone()) };
+    // An alert the server shows live is committed by its writer thread a moment later;
+    // one killed in that moment dies with the queue. The kill comes once the open alert
+    // is in the store, as the restart's closing of open alerts is what is under test.
     let alert = rt.block_on(wait_for(Duration::from_secs(90), || {
         let a = get_json(&api, "/api/v1/alerts?active=true");
-        a.as_array()?.first().cloned()
+        let a = a.as_array()?.first().cloned()?;
+        let id = a["id"].as_str()?;
+        let stored = options.store.open(&options.data_dir, "demo").ok()?.alert(id).ok()??;
+        stored.alert.ended_ns.is_none().then_some(a)
     }));
-    let alert = alert.expect("a proximity alert while the robot walks beside a worker");
+    let alert = alert.expect("a proximity alert, stored and open, while the robot walks beside a worker");
     let robot = Id::parse("robot-1").unwrap();
     // Every id the running server may have given out: stored or reserved.
     let given_out = options.store.open(&options.data_dir, "demo").unwrap().resume_state().unwrap().max_site_track_id;
