@@ -452,7 +452,9 @@ impl SiteFusion {
     /// distance, a move only to a site track of the same label (a person track that
     /// drifted onto a machine does not make the machine's track a person). Nothing is done
     /// unless one of them lies more than `rebind_m` from its site track's other robots. A
-    /// site track only `robot` feeds is left alone.
+    /// site track only `robot` feeds is left alone, except that with `rebind_new` the
+    /// robot's other measured tracks (new, or bound where no other robot's LiDAR sees the
+    /// worker) may take a bound track's site track, which that one then leaves.
     fn rebind(&mut self, robot: &Id, stamp_ns: i64, observations: &[Contribution], result: &mut [u64]) {
         let (combine, age_sigma, margin, gate) = (self.config.combine, self.config.age_sigma_mps, self.config.rebind_m, self.config.gate_m);
         let outlier_m = self.config.merge_outlier_m;
@@ -490,7 +492,29 @@ impl SiteFusion {
                 columns.push((j, p));
             }
         }
-        let mut m = CostMatrix::new(bound.len(), columns.len());
+        // Further rows, for the bound entries only, at their plain distance: the robot's
+        // measured tracks that are new (bound to nothing, nor coming back under an id they
+        // had) or bound where no other robot measures the worker. One takes a binding from
+        // a bound track rebind_m farther off, which is then matched anew.
+        let new_rows: Vec<(usize, Option<usize>)> = if self.config.rebind_new {
+            (0..observations.len())
+                .filter_map(|i| {
+                    let o = &observations[i];
+                    if !o.lidar || bound.iter().any(|&(b, _, _)| b == i) {
+                        return None;
+                    }
+                    if result[i] == 0 {
+                        return (!self.left.contains_key(&(robot.clone(), o.track_id))).then_some((i, None));
+                    }
+                    let j = self.entries.iter().position(|e| e.track.id == result[i])?;
+                    let mine = self.entries[j].contributions.iter().any(|c| &c.robot == robot && c.track_id == o.track_id);
+                    mine.then_some((i, Some(j)))
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let mut m = CostMatrix::new(bound.len() + new_rows.len(), columns.len());
         for (a, &(i, j, _)) in bound.iter().enumerate() {
             let o = &observations[i];
             for (b, &(k, p)) in columns.iter().enumerate() {
@@ -502,20 +526,42 @@ impl SiteFusion {
                 }
             }
         }
-        let moves: Vec<(usize, usize, usize)> = solve_assignment(&m)
-            .into_iter()
-            .filter_map(|(a, b)| {
-                let (i, j, _) = bound[a];
-                let k = columns[b].0;
-                (k != j).then_some((i, j, k))
-            })
-            .collect();
-        let mut taken = Vec::with_capacity(moves.len());
-        for &(i, j, k) in &moves {
-            let e = &mut self.entries[j];
-            if let Some(n) = e.contributions.iter().position(|c| &c.robot == robot) {
-                taken.push((k, e.contributions.remove(n)));
+        for (a, &(i, _)) in new_rows.iter().enumerate() {
+            let o = &observations[i];
+            for (b, &(k, p)) in columns.iter().take(bound.len()).enumerate() {
+                let d = (o.position - p).norm();
+                if d <= margin && labels_compatible(o.label, self.entries[k].track.label) {
+                    m.set(bound.len() + a, b, d);
+                }
+            }
+        }
+        let pairs = solve_assignment(&m);
+        // (observation, entry it leaves if bound, entry it goes to if any).
+        let mut changes: Vec<(usize, Option<usize>, Option<usize>)> = Vec::new();
+        for (a, &(i, j, _)) in bound.iter().enumerate() {
+            match pairs.iter().find(|&&(r, _)| r == a).map(|&(_, b)| columns[b].0) {
+                Some(k) if k == j => {}
+                to => changes.push((i, Some(j), to)),
+            }
+        }
+        for &(r, b) in pairs.iter().filter(|&&(r, _)| r >= bound.len()) {
+            let (i, from) = new_rows[r - bound.len()];
+            changes.push((i, from, Some(columns[b].0)));
+        }
+        let mut taken = Vec::with_capacity(changes.len());
+        for &(i, from, to) in &changes {
+            let c = match from {
+                Some(j) => {
+                    let e = &mut self.entries[j];
+                    let Some(n) = e.contributions.iter().position(|c| &c.robot == robot) else { continue };
+                    e.contributions.remove(n)
+                }
+                None => observations[i].clone(),
+            };
+            result[i] = 0;
+            if let Some(k) = to {
                 result[i] = self.entries[k].track.id;
+                taken.push((k, c));
             }
         }
         for (k, c) in taken {
@@ -1256,6 +1302,48 @@ mod tests {
     }
 
     #[test]
+    fn a_robot_whose_track_slid_onto_the_other_worker_gives_his_new_track_the_first_ones_id() {
+        // Workers A at (0, 0.8) and B at (0, 0) stand; r1 and r2 track A as 1 and B as 2.
+        // r1 loses A (drops 1), and its track 2 slides from B onto A; it finds B again as 7
+        // while r2's LiDAR misses A (r2 coasts 1). Track 7 must not keep A's site track
+        // (the one r1 does not feed), where only r2's coasting track says where A is.
+        let run = |rebind_new: bool| {
+            let mut f = SiteFusion::new(SiteFusionConfig { rebind_new, ..Default::default() }, 1);
+            let (mut first, mut last) = (Vec::new(), Vec::new());
+            for k in 0..81i64 {
+                let t = k * 50 * MS;
+                let slid = (0.025 * (k - 20) as f64).clamp(0.0, 0.8);
+                let mut r1 = vec![obs("r1", 2, t, 0.0, slid, 0.02)];
+                if k < 20 {
+                    r1.push(obs("r1", 1, t, 0.0, 0.8, 0.02));
+                }
+                if k >= 30 {
+                    r1.push(obs("r1", 7, t, 0.0, 0.0, 0.02));
+                }
+                let mut a = obs("r2", 1, t, 0.0, 0.8, 0.02);
+                (a.lidar, a.camera) = (!(28..56).contains(&k), !(28..56).contains(&k));
+                let out1 = f.update(&id("r1"), t, &r1);
+                let out2 = f.update(&id("r2"), t, &[a, obs("r2", 2, t, 0.0, 0.0, 0.02)]);
+                if k == 0 {
+                    first = out2.assignment;
+                } else if k == 80 {
+                    last = out1.assignment.into_iter().chain(out2.assignment).collect();
+                }
+            }
+            (first, last)
+        };
+        let (first, last) = run(true);
+        let (a, b) = (first[0], first[1]);
+        assert_ne!(a, b);
+        // r1's 2 (now on A), r1's 7 (B), r2's 1 (A), r2's 2 (B).
+        assert_eq!(last, vec![a, b, a, b]);
+        // Off: 7 keeps A's site track, which it drags onto B; there it merges into B's,
+        // and both robots' tracks of A are filed under it: A is lost.
+        let (_, last) = run(false);
+        assert_eq!(last, vec![b, b, b, b]);
+    }
+
+    #[test]
     fn two_robots_stale_copies_of_a_worker_others_see_once_do_not_keep_his_tracks_apart() {
         // r1, r2 (and r5) track a worker at (0, 0) as 1; r3 and r4 track one 1.5 m off as
         // 7. r1 and r2 lose the first (they coast 1) and track the second as 2, who walks
@@ -1576,7 +1664,15 @@ mod tests {
 
     #[test]
     fn a_robot_whose_old_track_drifted_off_the_worker_does_not_keep_two_site_tracks_of_him() {
+        // r3's new track takes the drifting one's binding (rebind_new): nothing to merge.
         let (merged, live, first) = drifted_binding(SiteFusionConfig::default());
+        assert!(merged.is_empty(), "{merged:?}");
+        let near: Vec<_> = live.iter().filter(|t| t.position.norm() < 0.5).collect();
+        assert_eq!(near.len(), 1, "{live:?}");
+        assert_eq!(near[0].id, first);
+        // Without that, the new track starts a second site track of him, merged into the
+        // first once the drifting one is an outlier there.
+        let (merged, live, first) = drifted_binding(SiteFusionConfig { rebind_new: false, ..SiteFusionConfig::default() });
         assert_eq!(merged.len(), 1, "{merged:?}");
         assert_eq!(merged[0].1, first, "the older id survives");
         let near: Vec<_> = live.iter().filter(|t| t.position.norm() < 0.5).collect();
