@@ -22,14 +22,17 @@ pub struct SiteFusionConfig {
     /// rebound to the site track of their own worker. The moves are chosen together (an
     /// optimal assignment of the robot's bound tracks), so two tracks may swap. 0: off.
     pub rebind_m: f64,
-    /// In that assignment the robot's other measured tracks (new ones, and ones bound
-    /// where no other robot's LiDAR sees the worker) may take a binding too, when they lie
+    /// In that assignment the robot's other measured tracks (bound to nothing, or where no
+    /// other robot's LiDAR sees the worker) may take a binding too, when they lie
     /// `rebind_m` nearer to what the site track's other robots measure than the robot's
     /// bound track does; that track is then matched anew. A robot that lost one of two
     /// workers side by side slides its track of the other onto him and finds the other
-    /// again under a new id: without this the new track takes the lost worker's site
-    /// track (the one the robot does not feed) and drags it onto the other. false: off.
-    pub rebind_new: bool,
+    /// again under a new id: without this the new track takes the lost worker's site track
+    /// (the one the robot does not feed) and drags it onto the other. A track in the
+    /// robot's frames for at most this long, milliseconds, may take any binding; an older
+    /// one only where at least two other robots measure the worker (against one, which of
+    /// the two robots' tracks slid is a guess). 0: off.
+    pub rebind_new_ms: u64,
     /// A robot's contribution is dropped when it is this much older than the newest
     /// stamp of the site, milliseconds. Also: frames older than this are stored only.
     pub max_age_ms: u64,
@@ -149,7 +152,7 @@ impl Default for SiteFusionConfig {
             gate_m: 1.0,
             split_m: 2.0,
             rebind_m: 0.3,
-            rebind_new: true,
+            rebind_new_ms: 1000,
             max_age_ms: 1000,
             coast_ms: 5000,
             resume_ms: 30_000,

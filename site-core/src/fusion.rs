@@ -204,6 +204,9 @@ pub struct SiteFusion {
     ended_tracks: std::collections::HashMap<u64, SiteTrack>,
     /// Each robot's site-frame position at the stamp of its newest frame.
     robot_positions: std::collections::HashMap<Id, (i64, Vector2<f64>)>,
+    /// Each robot's tracks in its newest frame, with the stamp each first came in (kept
+    /// when `rebind_new_ms` is on).
+    first_seen: std::collections::HashMap<Id, Vec<(u64, i64)>>,
 }
 
 fn labels_compatible(a: Label, b: Label) -> bool {
@@ -240,6 +243,7 @@ impl SiteFusion {
             left: Default::default(),
             ended_tracks: Default::default(),
             robot_positions: Default::default(),
+            first_seen: Default::default(),
         }
     }
 
@@ -452,9 +456,9 @@ impl SiteFusion {
     /// distance, a move only to a site track of the same label (a person track that
     /// drifted onto a machine does not make the machine's track a person). Nothing is done
     /// unless one of them lies more than `rebind_m` from its site track's other robots. A
-    /// site track only `robot` feeds is left alone, except that with `rebind_new` the
-    /// robot's other measured tracks (new, or bound where no other robot's LiDAR sees the
-    /// worker) may take a bound track's site track, which that one then leaves.
+    /// site track only `robot` feeds is left alone, except that the robot's measured tracks
+    /// bound to nothing or where no other robot's LiDAR sees the worker may take a bound
+    /// track's site track (`rebind_new_ms`), which that one then leaves.
     fn rebind(&mut self, robot: &Id, stamp_ns: i64, observations: &[Contribution], result: &mut [u64]) {
         let (combine, age_sigma, margin, gate) = (self.config.combine, self.config.age_sigma_mps, self.config.rebind_m, self.config.gate_m);
         let outlier_m = self.config.merge_outlier_m;
@@ -463,7 +467,7 @@ impl SiteFusion {
         let seen_by_others = |e: &Entry| {
             let others: Vec<&Contribution> = e.contributions.iter().filter(|c| &c.robot != robot && c.lidar).collect();
             let kept: Vec<&Contribution> = others.iter().copied().filter(|c| !outlier_among(c, &others, outlier_m)).collect();
-            (!kept.is_empty()).then(|| fuse_positions(&kept, stamp_ns, combine, age_sigma).0)
+            (!kept.is_empty()).then(|| (fuse_positions(&kept, stamp_ns, combine, age_sigma).0, kept.len()))
         };
         // (observation, entry it is bound to, where the entry's other robots see him).
         let mut bound = Vec::new();
@@ -472,50 +476,59 @@ impl SiteFusion {
             let Some(i) = (0..observations.len()).find(|&i| observations[i].track_id == c.track_id && result[i] == e.track.id) else {
                 continue;
             };
-            if let Some(p) = seen_by_others(e) {
-                bound.push((i, j, p));
+            if let Some((p, n)) = seen_by_others(e) {
+                bound.push((i, j, p, n));
             }
         }
-        if !bound.iter().any(|&(i, _, p)| (observations[i].position - p).norm() > margin) {
+        if !bound.iter().any(|&(i, _, p, _)| (observations[i].position - p).norm() > margin) {
             return;
         }
         // Columns: the bound entries, then the measured ones robot does not feed near any
         // of its bound tracks.
-        let mut columns: Vec<(usize, Vector2<f64>)> = bound.iter().map(|&(_, j, p)| (j, p)).collect();
+        let mut columns: Vec<(usize, Vector2<f64>)> = bound.iter().map(|&(_, j, p, _)| (j, p)).collect();
         for (j, e) in self.entries.iter().enumerate() {
             if e.contributions.iter().any(|c| &c.robot == robot)
-                || !bound.iter().any(|&(i, _, _)| (e.track.position - observations[i].position).norm() <= 2.0 * gate)
+                || !bound.iter().any(|&(i, _, _, _)| (e.track.position - observations[i].position).norm() <= 2.0 * gate)
             {
                 continue;
             }
-            if let Some(p) = seen_by_others(e) {
+            if let Some((p, _)) = seen_by_others(e) {
                 columns.push((j, p));
             }
         }
         // Further rows, for the bound entries only, at their plain distance: the robot's
-        // measured tracks that are new (bound to nothing, nor coming back under an id they
-        // had) or bound where no other robot measures the worker. One takes a binding from
-        // a bound track rebind_m farther off, which is then matched anew.
-        let new_rows: Vec<(usize, Option<usize>)> = if self.config.rebind_new {
+        // measured tracks bound to nothing (nor coming back under an id they had) or where
+        // no other robot measures the worker. One takes a binding from a bound track
+        // rebind_m farther off, which is then matched anew: a young one (in the robot's
+        // frames at most rebind_new_ms) from any, an older one only where at least two
+        // other robots measure the worker (with one, which of the two robots' tracks slid
+        // off him is a guess).
+        let young_ns = crate::nanos(std::time::Duration::from_millis(self.config.rebind_new_ms));
+        let first_seen = self.first_seen.get(robot).map_or(&[][..], Vec::as_slice);
+        let young = |o: &Contribution| {
+            first_seen.iter().find(|(t, _)| *t == o.track_id).is_some_and(|&(_, since)| o.stamp_ns.saturating_sub(since) <= young_ns)
+        };
+        // (observation, entry it is bound to if any, young).
+        let new_rows: Vec<(usize, Option<usize>, bool)> = if young_ns > 0 {
             (0..observations.len())
                 .filter_map(|i| {
                     let o = &observations[i];
-                    if !o.lidar || bound.iter().any(|&(b, _, _)| b == i) {
+                    if !o.lidar || bound.iter().any(|&(b, _, _, _)| b == i) {
                         return None;
                     }
                     if result[i] == 0 {
-                        return (!self.left.contains_key(&(robot.clone(), o.track_id))).then_some((i, None));
+                        return (!self.left.contains_key(&(robot.clone(), o.track_id))).then(|| (i, None, young(o)));
                     }
                     let j = self.entries.iter().position(|e| e.track.id == result[i])?;
                     let mine = self.entries[j].contributions.iter().any(|c| &c.robot == robot && c.track_id == o.track_id);
-                    mine.then_some((i, Some(j)))
+                    mine.then(|| (i, Some(j), young(o)))
                 })
                 .collect()
         } else {
             Vec::new()
         };
         let mut m = CostMatrix::new(bound.len() + new_rows.len(), columns.len());
-        for (a, &(i, j, _)) in bound.iter().enumerate() {
+        for (a, &(i, j, _, _)) in bound.iter().enumerate() {
             let o = &observations[i];
             for (b, &(k, p)) in columns.iter().enumerate() {
                 let d = (o.position - p).norm();
@@ -526,11 +539,11 @@ impl SiteFusion {
                 }
             }
         }
-        for (a, &(i, _)) in new_rows.iter().enumerate() {
+        for (a, &(i, _, young)) in new_rows.iter().enumerate() {
             let o = &observations[i];
             for (b, &(k, p)) in columns.iter().take(bound.len()).enumerate() {
                 let d = (o.position - p).norm();
-                if d <= margin && labels_compatible(o.label, self.entries[k].track.label) {
+                if (young || bound[b].3 >= 2) && d <= margin && labels_compatible(o.label, self.entries[k].track.label) {
                     m.set(bound.len() + a, b, d);
                 }
             }
@@ -538,14 +551,14 @@ impl SiteFusion {
         let pairs = solve_assignment(&m);
         // (observation, entry it leaves if bound, entry it goes to if any).
         let mut changes: Vec<(usize, Option<usize>, Option<usize>)> = Vec::new();
-        for (a, &(i, j, _)) in bound.iter().enumerate() {
+        for (a, &(i, j, _, _)) in bound.iter().enumerate() {
             match pairs.iter().find(|&&(r, _)| r == a).map(|&(_, b)| columns[b].0) {
                 Some(k) if k == j => {}
                 to => changes.push((i, Some(j), to)),
             }
         }
         for &(r, b) in pairs.iter().filter(|&&(r, _)| r >= bound.len()) {
-            let (i, from) = new_rows[r - bound.len()];
+            let (i, from, _) = new_rows[r - bound.len()];
             changes.push((i, from, Some(columns[b].0)));
         }
         let mut taken = Vec::with_capacity(changes.len());
@@ -699,6 +712,19 @@ impl SiteFusion {
                 self.superseded.remove(&key);
             } else {
                 result[i] = s;
+            }
+        }
+
+        if self.config.rebind_new_ms > 0 {
+            let since = match self.first_seen.get_mut(robot) {
+                Some(v) => v,
+                None => self.first_seen.entry(robot.clone()).or_default(),
+            };
+            since.retain(|(t, _)| observations.iter().any(|o| o.track_id == *t));
+            for o in observations {
+                if !since.iter().any(|(t, _)| *t == o.track_id) {
+                    since.push((o.track_id, o.stamp_ns));
+                }
             }
         }
 
@@ -1308,7 +1334,7 @@ mod tests {
         // while r2's LiDAR misses A (r2 coasts 1). Track 7 must not keep A's site track
         // (the one r1 does not feed), where only r2's coasting track says where A is.
         let run = |rebind_new: bool| {
-            let mut f = SiteFusion::new(SiteFusionConfig { rebind_new, ..Default::default() }, 1);
+            let mut f = SiteFusion::new(SiteFusionConfig { rebind_new_ms: if rebind_new { 1000 } else { 0 }, ..Default::default() }, 1);
             let (mut first, mut last) = (Vec::new(), Vec::new());
             for k in 0..81i64 {
                 let t = k * 50 * MS;
@@ -1341,6 +1367,43 @@ mod tests {
         // and both robots' tracks of A are filed under it: A is lost.
         let (_, last) = run(false);
         assert_eq!(last, vec![b, b, b, b]);
+    }
+
+    #[test]
+    fn a_robot_whose_tracks_stayed_keeps_them_when_another_robots_track_slides_between_workers() {
+        // Workers A at (0, 0.6) and B at (0, 0) stand. r1 tracks B as 2 and A as 4; r2
+        // tracks B as 1, which slides onto A within 0.15 s after 1.5 s, while r1 coasts its
+        // 2 (so r2 finds nothing off). r1, measuring B again, comes first: its 4, though
+        // where no other robot measures A, is no young track, and r1 keeps its bindings;
+        // r2's 1 is then rebound to A's site track.
+        let run = |rebind_new_ms: u64| {
+            let mut f = SiteFusion::new(SiteFusionConfig { rebind_new_ms, ..Default::default() }, 1);
+            let (mut first, mut last) = (Vec::new(), Vec::new());
+            for k in 0..61i64 {
+                let t = k * 50 * MS;
+                let slid = (0.2 * (k - 30) as f64).clamp(0.0, 0.6);
+                let mut b = obs("r1", 2, t, 0.0, 0.0, 0.02);
+                (b.lidar, b.camera) = (!(30..36).contains(&k), !(30..36).contains(&k));
+                let out1 = f.update(&id("r1"), t, &[b, obs("r1", 4, t, 0.0, 0.6, 0.02)]);
+                let out2 = f.update(&id("r2"), t, &[obs("r2", 1, t, 0.0, slid, 0.02)]);
+                let both: Vec<u64> = out1.assignment.into_iter().chain(out2.assignment).collect();
+                if k == 0 {
+                    first = both;
+                } else if k == 60 {
+                    last = both;
+                }
+            }
+            (first, last)
+        };
+        let (first, last) = run(1000);
+        let (b, a) = (first[0], first[1]);
+        assert_ne!(a, b);
+        assert_eq!(first[2], b);
+        assert_eq!(last, vec![b, a, a]);
+        // Every track of r1 counted as young: its 4 takes B's site track from its 2 (r2
+        // alone measures B there, on its slid track), and both site ids change workers.
+        let (_, last) = run(60_000);
+        assert_ne!(last, vec![b, a, a]);
     }
 
     #[test]
@@ -1672,7 +1735,7 @@ mod tests {
         assert_eq!(near[0].id, first);
         // Without that, the new track starts a second site track of him, merged into the
         // first once the drifting one is an outlier there.
-        let (merged, live, first) = drifted_binding(SiteFusionConfig { rebind_new: false, ..SiteFusionConfig::default() });
+        let (merged, live, first) = drifted_binding(SiteFusionConfig { rebind_new_ms: 0, ..SiteFusionConfig::default() });
         assert_eq!(merged.len(), 1, "{merged:?}");
         assert_eq!(merged[0].1, first, "the older id survives");
         let near: Vec<_> = live.iter().filter(|t| t.position.norm() < 0.5).collect();
