@@ -13,7 +13,10 @@
 //!    track's other robots measure, `r`'s bound tracks are reassigned together (optimal
 //!    assignment, each kept binding at `rebind_m` less than its distance) to the site
 //!    tracks whose other robots see them nearest: two workers close together whose
-//!    tracks were bound crosswise (each site track between the two) get their own;
+//!    tracks were bound crosswise (each site track between the two) get their own. `r`'s
+//!    other measured tracks (unbound, or bound where no other robot measures the worker)
+//!    may take a bound track's site track there too, if young (`rebind_new_ms`) or
+//!    against two or more other robots; the track they displace is matched anew;
 //! 2. the unbound tracks are matched to site tracks that have no track of `r`, by an
 //!    optimal assignment (Hungarian) on the distance after predicting every estimate to
 //!    the frame's stamp, gated by `gate_m`, by the Mahalanobis distance with both
@@ -509,11 +512,13 @@ impl SiteFusion {
             first_seen.iter().find(|(t, _)| *t == o.track_id).is_some_and(|&(_, since)| o.stamp_ns.saturating_sub(since) <= young_ns)
         };
         // (observation, entry it is bound to if any, young).
+        // An older track can take only a binding two or more other robots measure.
+        let any_for_older = bound.iter().any(|b| b.3 >= 2);
         let new_rows: Vec<(usize, Option<usize>, bool)> = if young_ns > 0 {
             (0..observations.len())
                 .filter_map(|i| {
                     let o = &observations[i];
-                    if !o.lidar || bound.iter().any(|&(b, _, _, _)| b == i) {
+                    if !o.lidar || bound.iter().any(|&(b, _, _, _)| b == i) || !(any_for_older || young(o)) {
                         return None;
                     }
                     if result[i] == 0 {
