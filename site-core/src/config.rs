@@ -33,6 +33,17 @@ pub struct SiteFusionConfig {
     /// one only where at least two other robots measure the worker (against one, which of
     /// the two robots' tracks slid is a guess). 0: off.
     pub rebind_new_ms: u64,
+    /// A robot's track a sensor (LiDAR or camera) supported within this long still counts
+    /// as seeing its worker when two site tracks it feeds both coincide, milliseconds: a
+    /// robot that sees two workers close together loses one of them for a frame or two
+    /// at a time, and they are not one. 0: only this frame's support counts.
+    pub sensed_hold_ms: u64,
+    /// A track of a robot that a sensor supports this frame is split from its site track
+    /// (`split_m`) only by what the other robots' sensors support there: a position
+    /// another robot only predicts (it coasts a worker it lost, often where it lost him)
+    /// does not split it. false: by the other robots' predictions too, when no sensor
+    /// supports any of them.
+    pub split_by_sensed: bool,
     /// A robot's contribution is dropped when it is this much older than the newest
     /// stamp of the site, milliseconds. Also: frames older than this are stored only.
     pub max_age_ms: u64,
@@ -153,6 +164,8 @@ impl Default for SiteFusionConfig {
             split_m: 2.0,
             rebind_m: 0.3,
             rebind_new_ms: 1000,
+            sensed_hold_ms: 300,
+            split_by_sensed: true,
             max_age_ms: 1000,
             coast_ms: 5000,
             resume_ms: 30_000,

@@ -7,7 +7,9 @@
 //!    from that site track where another robot's track of it sees someone (a second
 //!    worker, not a stale copy): it is then matched anew;
 //! 1. `r`'s tracks already bound keep their site track, unless they drifted more than
-//!    `split_m` from what the other robots see (then they are unbound); `r`'s bindings
+//!    `split_m` from what the other robots see (then they are unbound; with
+//!    `split_by_sensed`, a track a sensor supports is compared only with what the other
+//!    robots' sensors support, not with a position they only predict); `r`'s bindings
 //!    whose track is gone from the frame are dropped;
 //!    Then, if one of `r`'s measured tracks lies more than `rebind_m` from what its site
 //!    track's other robots measure, `r`'s bound tracks are reassigned together (optimal
@@ -57,8 +59,10 @@
 //!    tracks without LiDAR or camera support, or one whose contribution to either lies more than `merge_outlier_m` from
 //!    what that track's other robots measure: its track drifted off), and that fewer
 //!    than `apart_robots` robots keep a track in both (coasting one: they saw two
-//!    workers, who walk through each other), or fewer than feed only one of them, are
-//!    one worker:
+//!    workers, who walk through each other), or fewer than feed only one of them, and
+//!    that no robot keeps apart with two tracks older than `rebind_new_ms` that a sensor
+//!    supported within `sensed_hold_ms` (where each site track has robots of its own,
+//!    or no fewer such robots than robots feeding only one of them), are one worker:
 //!    the younger (higher id) is merged into the older, its contributions move over (a
 //!    robot on both keeps its measured track, the other is superseded), its id ends and
 //!    is reported as merged.
@@ -207,9 +211,18 @@ pub struct SiteFusion {
     ended_tracks: std::collections::HashMap<u64, SiteTrack>,
     /// Each robot's site-frame position at the stamp of its newest frame.
     robot_positions: std::collections::HashMap<Id, (i64, Vector2<f64>)>,
-    /// Each robot's tracks in its newest frame, with the stamp each first came in (kept
-    /// when `rebind_new_ms` is on).
-    first_seen: std::collections::HashMap<Id, Vec<(u64, i64)>>,
+    /// Each robot's tracks in its newest frame: the stamp each first came in and the
+    /// newest stamp a sensor supported it (kept when `rebind_new_ms` or `sensed_hold_ms`
+    /// is on).
+    track_times: std::collections::HashMap<Id, Vec<TrackTimes>>,
+}
+
+/// When one robot track first came in and when a sensor last supported it.
+#[derive(Debug, Clone, Copy)]
+struct TrackTimes {
+    track_id: u64,
+    first_ns: i64,
+    sensed_ns: i64,
 }
 
 fn labels_compatible(a: Label, b: Label) -> bool {
@@ -246,7 +259,7 @@ impl SiteFusion {
             left: Default::default(),
             ended_tracks: Default::default(),
             robot_positions: Default::default(),
-            first_seen: Default::default(),
+            track_times: Default::default(),
         }
     }
 
@@ -507,9 +520,9 @@ impl SiteFusion {
         // other robots measure the worker (with one, which of the two robots' tracks slid
         // off him is a guess).
         let young_ns = crate::nanos(std::time::Duration::from_millis(self.config.rebind_new_ms));
-        let first_seen = self.first_seen.get(robot).map_or(&[][..], Vec::as_slice);
+        let times = self.track_times.get(robot).map_or(&[][..], Vec::as_slice);
         let young = |o: &Contribution| {
-            first_seen.iter().find(|(t, _)| *t == o.track_id).is_some_and(|&(_, since)| o.stamp_ns.saturating_sub(since) <= young_ns)
+            times.iter().find(|t| t.track_id == o.track_id).is_some_and(|t| o.stamp_ns.saturating_sub(t.first_ns) <= young_ns)
         };
         // (observation, entry it is bound to if any, young).
         // An older track can take only a binding two or more other robots measure.
@@ -598,6 +611,20 @@ impl SiteFusion {
         // Each live track's position at the site's newest stamp, once, when a pair needs
         // it (most pairs are not mergeable: one robot measures both).
         let mut at_now: Vec<Option<Vector2<f64>>> = vec![None; self.entries.len()];
+        // A robot's track a sensor supported within sensed_hold_ms still sees its worker:
+        // one of two workers close together is lost for a frame or two at a time.
+        // Only a track older than rebind_new_ms counts so: a new one beside an old one is
+        // more often a body split in two or a track given another object.
+        let hold_ns = crate::nanos(std::time::Duration::from_millis(self.config.sensed_hold_ms));
+        let young_ns = crate::nanos(std::time::Duration::from_millis(self.config.rebind_new_ms));
+        let times = &self.track_times;
+        let seen = |c: &Contribution| {
+            hold_ns > 0
+                && times
+                    .get(&c.robot)
+                    .and_then(|v| v.iter().find(|t| t.track_id == c.track_id))
+                    .is_some_and(|t| c.stamp_ns.saturating_sub(t.sensed_ns) <= hold_ns && c.stamp_ns.saturating_sub(t.first_ns) > young_ns)
+        };
         let (combine, age_sigma) = (self.config.combine, self.config.age_sigma_mps);
         let mut position = |entries: &[Entry], i: usize| {
             *at_now[i].get_or_insert_with(|| fuse_positions(&measured(&entries[i].contributions), now, combine, age_sigma).0)
@@ -608,7 +635,7 @@ impl SiteFusion {
                 if ea.contributions.is_empty() || eb.contributions.is_empty() || !labels_compatible(ea.track.label, eb.track.label) {
                     continue;
                 }
-                if !mergeable(&ea.contributions, &eb.contributions, self.config.merge_outlier_m, self.config.apart_robots) {
+                if !mergeable(&ea.contributions, &eb.contributions, self.config.merge_outlier_m, self.config.apart_robots, seen) {
                     continue;
                 }
                 if (position(&self.entries, a) - position(&self.entries, b)).norm() > merge_m {
@@ -640,6 +667,7 @@ impl SiteFusion {
                 &self.entries[f].contributions,
                 self.config.merge_outlier_m,
                 self.config.apart_robots,
+                seen,
             ) {
                 continue;
             }
@@ -720,15 +748,17 @@ impl SiteFusion {
             }
         }
 
-        if self.config.rebind_new_ms > 0 {
-            let since = match self.first_seen.get_mut(robot) {
+        if self.config.rebind_new_ms > 0 || self.config.sensed_hold_ms > 0 {
+            let times = match self.track_times.get_mut(robot) {
                 Some(v) => v,
-                None => self.first_seen.entry(robot.clone()).or_default(),
+                None => self.track_times.entry(robot.clone()).or_default(),
             };
-            since.retain(|(t, _)| observations.iter().any(|o| o.track_id == *t));
+            times.retain(|t| observations.iter().any(|o| o.track_id == t.track_id));
             for o in observations {
-                if !since.iter().any(|(t, _)| *t == o.track_id) {
-                    since.push((o.track_id, o.stamp_ns));
+                let sensed_ns = if o.sensed() { o.stamp_ns } else { i64::MIN };
+                match times.iter_mut().find(|t| t.track_id == o.track_id) {
+                    Some(t) => t.sensed_ns = t.sensed_ns.max(sensed_ns),
+                    None => times.push(TrackTimes { track_id: o.track_id, first_ns: o.stamp_ns, sensed_ns }),
                 }
             }
         }
@@ -750,7 +780,8 @@ impl SiteFusion {
                 continue;
             };
             // Still consistent with the other robots?
-            let others = measured(&e.contributions);
+            let others =
+                if self.config.split_by_sensed && observations[i].sensed() { sensed(&e.contributions) } else { measured(&e.contributions) };
             let off = (!others.is_empty())
                 .then(|| (fuse_positions(&others, stamp_ns, combine, self.config.age_sigma_mps).0 - observations[i].position).norm());
             if off.is_none_or(|d| d <= split) {
@@ -902,22 +933,30 @@ fn in_shadow(eye: Vector2<f64>, front: Vector2<f64>, behind: Vector2<f64>, half_
 /// one), neither an outlier, and at least as many robots do so as feed only one of them:
 /// those robots saw two workers and see one object for now. A few robots' stale copies
 /// of a worker many others see once do not keep his site tracks apart.
-fn mergeable(a: &[Contribution], b: &[Contribution], outlier_m: f64, apart_robots: u32) -> bool {
-    let mut apart = 0usize;
-    let mut shared = 0usize;
+/// Nor while a robot keeps a track in both that `seen` (an established track a sensor
+/// supported lately) and each site track has robots of its own, or no fewer such robots
+/// keep them apart than feed only one: that robot sees two workers close together and
+/// loses one of them for a frame at a time.
+fn mergeable(a: &[Contribution], b: &[Contribution], outlier_m: f64, apart_robots: u32, seen: impl Fn(&Contribution) -> bool) -> bool {
+    let (mut apart, mut held, mut shared) = (0usize, 0usize, 0usize);
     let ok = a.iter().all(|c| {
         b.iter().find(|d| d.robot == c.robot).is_none_or(|d| {
             shared += 1;
             let off = outlier_m > 0.0 && (outlier(c, a, outlier_m) || outlier(d, b, outlier_m));
             if !off {
                 apart += 1;
+                held += usize::from(seen(c) && seen(d));
             }
             !(c.sensed() && d.sensed()) || off
         })
     });
     // A robot feeds a site track once: the contributions are its robots.
-    let once = (a.len() + b.len()).saturating_sub(2 * shared);
-    ok && (apart_robots == 0 || apart < (apart_robots as usize).max(once))
+    let (only_a, only_b) = (a.len() - shared, b.len() - shared);
+    let once = only_a + only_b;
+    // Robots that saw both within sensed_hold_ms keep them apart where each has robots of
+    // its own, or where no fewer robots feed only one of them.
+    let held_apart = held > 0 && (only_a.min(only_b) > 0 || held >= once);
+    ok && (apart_robots == 0 || apart < (apart_robots as usize).max(once)) && !held_apart
 }
 
 /// Whether `c`, one of `all`, lies farther than `outlier_m` from the mean of the other
@@ -945,6 +984,12 @@ fn off_among<'a>(c: &Contribution, all: impl Iterator<Item = &'a Contribution>) 
         n += 1;
     }
     (n > 0).then(|| (c.position - sum / n as f64).norm())
+}
+
+/// The contributions the LiDAR supported, or those a camera box supported when none was.
+fn sensed(contributions: &[Contribution]) -> Vec<&Contribution> {
+    let lidar: Vec<&Contribution> = contributions.iter().filter(|c| c.lidar).collect();
+    if lidar.is_empty() { contributions.iter().filter(|c| c.camera).collect() } else { lidar }
 }
 
 /// The contributions the LiDAR supported, or all of them when none was.
@@ -1292,6 +1337,56 @@ mod tests {
         assert_eq!(run(false, 2), (vec![], 1));
         let (merged, live) = run(false, 0);
         assert_eq!((merged.len(), live), (1, 1));
+    }
+
+    #[test]
+    fn a_measured_track_is_not_split_off_by_a_position_another_robot_only_predicts() {
+        // Both robots see the worker at the origin; then r2 loses him and coasts its
+        // track where it lost him (no sensor support), while r1's LiDAR follows him 3 m
+        // away, past split_m. r1's track keeps the site track; compared with r2's
+        // prediction too (split_by_sensed off) it is split off under a new id.
+        let run = |split_by_sensed: bool| {
+            let mut f = SiteFusion::new(SiteFusionConfig { split_by_sensed, ..Default::default() }, 1);
+            let mut ids = Vec::new();
+            for k in 0..40i64 {
+                let t = k * 100_000_000;
+                let x = if k < 5 { 0.0 } else { 0.1 * (k - 4) as f64 };
+                ids.extend(f.update(&id("r1"), t, &[obs("r1", 1, t, x, 0.0, 0.02)]).assignment);
+                let mut lost = obs("r2", 1, t, 0.0, 0.0, 0.02);
+                (lost.lidar, lost.camera) = (k < 5, k < 5);
+                f.update(&id("r2"), t, &[lost]);
+            }
+            ids
+        };
+        assert!(run(true).iter().all(|&s| s == 1));
+        assert!(run(false).iter().any(|&s| s != 1));
+    }
+
+    #[test]
+    fn a_robot_that_loses_one_of_two_workers_side_by_side_now_and_then_keeps_them_two() {
+        // Workers A (origin) and B (0.3 m off, within merge_m). r1 tracks both, but its
+        // LiDAR and camera support B only one frame in seven once its tracks are 1.5 s
+        // old; r2 (and r3, r4) see A only. While r1 saw B within sensed_hold_ms it sees
+        // two workers: with r2 alone feeding only A the two site tracks stay apart; with
+        // the hold off they are merged. With r2, r3 and r4 seeing one worker there, r1
+        // alone does not keep them apart.
+        let run = |sensed_hold_ms: u64, others: &[&str]| {
+            let mut f = SiteFusion::new(SiteFusionConfig { sensed_hold_ms, ..Default::default() }, 1);
+            let mut merged = Vec::new();
+            for k in 0..60i64 {
+                let t = k * 100_000_000;
+                let mut b = obs("r1", 2, t, 0.3, 0.0, 0.02);
+                (b.lidar, b.camera) = (k < 15 || k % 7 == 0, k < 15 || k % 7 == 0);
+                merged.extend(f.update(&id("r1"), t, &[obs("r1", 1, t, 0.0, 0.0, 0.02), b]).merged);
+                for r in others {
+                    merged.extend(f.update(&id(r), t, &[obs(r, 1, t, 0.0, 0.0, 0.02)]).merged);
+                }
+            }
+            merged
+        };
+        assert_eq!(run(300, &["r2"]), vec![]);
+        assert_eq!(run(0, &["r2"]).len(), 1);
+        assert_eq!(run(300, &["r2", "r3", "r4"]).len(), 1);
     }
 
     #[test]
