@@ -33,10 +33,12 @@ pub struct SiteFusionConfig {
     /// one only where at least two other robots measure the worker (against one, which of
     /// the two robots' tracks slid is a guess). 0: off.
     pub rebind_new_ms: u64,
-    /// A robot's track a sensor (LiDAR or camera) supported within this long still counts
-    /// as seeing its worker when two site tracks it feeds both coincide, milliseconds: a
-    /// robot that sees two workers close together loses one of them for a frame or two
-    /// at a time, and they are not one. 0: only this frame's support counts.
+    /// Two coinciding site tracks are not merged while a robot keeps a track in both,
+    /// each older than `rebind_new_ms` and supported by a sensor (LiDAR or camera) within
+    /// this long, milliseconds, where each site track has robots of its own or no fewer
+    /// such robots than robots feeding only one: it sees two workers close together and
+    /// loses one of them for a frame or two at a time. 0: only this frame's support
+    /// counts.
     pub sensed_hold_ms: u64,
     /// A track of a robot that a sensor supports this frame is split from its site track
     /// (`split_m`) only by what the other robots' sensors support there: a position

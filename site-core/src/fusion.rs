@@ -951,7 +951,7 @@ fn mergeable(a: &[Contribution], b: &[Contribution], outlier_m: f64, apart_robot
         })
     });
     // A robot feeds a site track once: the contributions are its robots.
-    let (only_a, only_b) = (a.len() - shared, b.len() - shared);
+    let (only_a, only_b) = (a.len().saturating_sub(shared), b.len().saturating_sub(shared));
     let once = only_a + only_b;
     // Robots that saw both within sensed_hold_ms keep them apart where each has robots of
     // its own, or where no fewer robots feed only one of them.
