@@ -225,6 +225,13 @@ struct TrackTimes {
     sensed_ns: i64,
 }
 
+impl TrackTimes {
+    /// In the robot's frames for at most `young_ns` at `stamp_ns` (`rebind_new_ms`).
+    fn young(&self, stamp_ns: i64, young_ns: i64) -> bool {
+        stamp_ns.saturating_sub(self.first_ns) <= young_ns
+    }
+}
+
 fn labels_compatible(a: Label, b: Label) -> bool {
     a == b || a == Label::Unknown || b == Label::Unknown
 }
@@ -521,9 +528,7 @@ impl SiteFusion {
         // off him is a guess).
         let young_ns = crate::nanos(std::time::Duration::from_millis(self.config.rebind_new_ms));
         let times = self.track_times.get(robot).map_or(&[][..], Vec::as_slice);
-        let young = |o: &Contribution| {
-            times.iter().find(|t| t.track_id == o.track_id).is_some_and(|t| o.stamp_ns.saturating_sub(t.first_ns) <= young_ns)
-        };
+        let young = |o: &Contribution| times.iter().find(|t| t.track_id == o.track_id).is_some_and(|t| t.young(o.stamp_ns, young_ns));
         // (observation, entry it is bound to if any, young).
         // An older track can take only a binding two or more other robots measure.
         let any_for_older = bound.iter().any(|b| b.3 >= 2);
@@ -623,7 +628,7 @@ impl SiteFusion {
                 && times
                     .get(&c.robot)
                     .and_then(|v| v.iter().find(|t| t.track_id == c.track_id))
-                    .is_some_and(|t| c.stamp_ns.saturating_sub(t.sensed_ns) <= hold_ns && c.stamp_ns.saturating_sub(t.first_ns) > young_ns)
+                    .is_some_and(|t| c.stamp_ns.saturating_sub(t.sensed_ns) <= hold_ns && !t.young(c.stamp_ns, young_ns))
         };
         let (combine, age_sigma) = (self.config.combine, self.config.age_sigma_mps);
         let mut position = |entries: &[Entry], i: usize| {
@@ -988,14 +993,18 @@ fn off_among<'a>(c: &Contribution, all: impl Iterator<Item = &'a Contribution>) 
 
 /// The contributions the LiDAR supported, or those a camera box supported when none was.
 fn sensed(contributions: &[Contribution]) -> Vec<&Contribution> {
-    let lidar: Vec<&Contribution> = contributions.iter().filter(|c| c.lidar).collect();
-    if lidar.is_empty() { contributions.iter().filter(|c| c.camera).collect() } else { lidar }
+    lidar_else(contributions, |c| c.camera)
 }
 
 /// The contributions the LiDAR supported, or all of them when none was.
 fn measured(contributions: &[Contribution]) -> Vec<&Contribution> {
+    lidar_else(contributions, |_| true)
+}
+
+/// The contributions the LiDAR supported, or those `fallback` keeps when none was.
+fn lidar_else(contributions: &[Contribution], fallback: impl Fn(&Contribution) -> bool) -> Vec<&Contribution> {
     let lidar: Vec<&Contribution> = contributions.iter().filter(|c| c.lidar).collect();
-    if lidar.is_empty() { contributions.iter().collect() } else { lidar }
+    if lidar.is_empty() { contributions.iter().filter(|c| fallback(c)).collect() } else { lidar }
 }
 
 /// The weight of each contribution's information in the fused covariance: one each when
