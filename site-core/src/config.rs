@@ -66,6 +66,11 @@ pub struct SiteFusionConfig {
     /// worker it lost would show a worker where there is none, and with many robots some
     /// robot always has one. Milliseconds (0: shown while fed).
     pub unsupported_ms: u64,
+    /// A site track no sensor has supported for `unsupported_ms` is matched (step 2) at
+    /// the point nearest the new track between where a sensor last placed it and where
+    /// its predictions put it now: a worker lost while walking may have stopped anywhere
+    /// on the way, and its robots' predictions carry him on. false: at the prediction.
+    pub match_on_path: bool,
     /// A site track one robot alone feeds is not shown live (`tracks`; still fed and
     /// stored) while at least this many other robots, whose frames are fresh (within
     /// `max_age_ms`) and who stand within `contradict_range_m` of it, feed no site track
@@ -172,6 +177,7 @@ impl Default for SiteFusionConfig {
             coast_ms: 5000,
             resume_ms: 30_000,
             unsupported_ms: 250,
+            match_on_path: true,
             contradict_robots: 3,
             contradict_feeders: 3,
             contradict_range_m: 4.0,

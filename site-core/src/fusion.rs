@@ -23,7 +23,10 @@
 //!    optimal assignment (Hungarian) on the distance after predicting every estimate to
 //!    the frame's stamp, gated by `gate_m`, by the Mahalanobis distance with both
 //!    covariances (`gate_sigmas`, `gate_floor_m`) and by label compatibility, at the cost
-//!    of the squared Mahalanobis distance. A LiDAR-measured
+//!    of the squared Mahalanobis distance (with `match_on_path`, a site track no sensor
+//!    supported for `unsupported_ms` is met at its point nearest the track between where
+//!    a sensor last placed it and its prediction: a lost walker may have stopped on the
+//!    way). A LiDAR-measured
 //!    track may also take a site track where `r` only coasts another track (no LiDAR
 //!    or camera support; a worker held still on a camera box is seen): the robot found the worker again under a new id before dropping the old
 //!    one, which is then *superseded*;
@@ -169,12 +172,36 @@ struct Entry {
     contributions: Vec<Contribution>,
     /// The newest stamp of a contribution a sensor supported (LiDAR or camera).
     supported_ns: i64,
+    /// The fused position at that stamp, where a sensor last placed the worker.
+    supported_at: Option<Vector2<f64>>,
 }
 
 impl Entry {
     fn new(track: SiteTrack, first: Contribution) -> Self {
-        Entry { track, contributions: vec![first], supported_ns: i64::MIN }
+        Entry { track, contributions: vec![first], supported_ns: i64::MIN, supported_at: None }
     }
+
+    /// Where step 2 matches a track against this site track: its estimate `p` at the
+    /// frame's stamp or, with `on_path` and no sensor support for longer than
+    /// `unsupported_ns`, the point nearest `o` between where a sensor last placed it and
+    /// `p` (its robots, or the site, predicted a worker they had lost walking on; he may
+    /// have stopped anywhere on the way).
+    fn matched_at(&self, p: Vector2<f64>, o: Vector2<f64>, stamp_ns: i64, on_path: bool, unsupported_ns: i64) -> Vector2<f64> {
+        match self.supported_at {
+            Some(a) if on_path && stamp_ns.saturating_sub(self.supported_ns) > unsupported_ns => nearest_on_segment(a, p, o),
+            _ => p,
+        }
+    }
+}
+
+/// The point of the segment `a`-`b` nearest `o`.
+fn nearest_on_segment(a: Vector2<f64>, b: Vector2<f64>, o: Vector2<f64>) -> Vector2<f64> {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    if !(len2 > 1e-12) {
+        return a;
+    }
+    a + ab * ((o - a).dot(&ab) / len2).clamp(0.0, 1.0)
 }
 
 /// What one frame did to the site tracks.
@@ -709,8 +736,11 @@ impl SiteFusion {
             for (s, _) in self.left.values_mut().filter(|(s, _)| *s == from) {
                 *s = into;
             }
-            let (first_seen, supported) = (self.entries[f].track.first_seen_ns, self.entries[f].supported_ns);
-            self.entries[i].supported_ns = self.entries[i].supported_ns.max(supported);
+            let (first_seen, supported, supported_at) =
+                (self.entries[f].track.first_seen_ns, self.entries[f].supported_ns, self.entries[f].supported_at);
+            if supported > self.entries[i].supported_ns {
+                (self.entries[i].supported_ns, self.entries[i].supported_at) = (supported, supported_at);
+            }
             let t = &mut self.entries[i].track;
             t.first_seen_ns = t.first_seen_ns.min(first_seen);
             self.entries.remove(f);
@@ -828,6 +858,8 @@ impl SiteFusion {
             .collect();
         let mut matched = vec![None; free.len()];
         let max_age_ns = self.max_age_ns();
+        let on_path = self.config.match_on_path;
+        let unsupported_ns = crate::nanos(std::time::Duration::from_millis(self.config.unsupported_ms));
         if !free.is_empty() && !candidates.is_empty() {
             let mut m = CostMatrix::new(free.len(), candidates.len());
             for (a, &i) in free.iter().enumerate() {
@@ -849,6 +881,7 @@ impl SiteFusion {
                     } else {
                         fuse_positions(&measured(&e.contributions), stamp_ns, combine, self.config.age_sigma_mps)
                     };
+                    let p = e.matched_at(p, o.position, stamp_ns, on_path, unsupported_ns);
                     if let Some(cost) = self.gate(p - o.position, &(cov + o.covariance)) {
                         m.set(a, b, cost);
                     }
@@ -1077,8 +1110,9 @@ fn fuse_positions(contributions: &[&Contribution], stamp_ns: i64, combine: Combi
 
 /// The site track's estimate from its contributions (step 5 of the module's rule).
 fn fuse_contributions(e: &mut Entry, combine: Combine, age_sigma_mps: f64, person_min_share: f64) {
-    if let Some(s) = e.contributions.iter().filter(|c| c.lidar || c.camera).map(|c| c.stamp_ns).max() {
-        e.supported_ns = e.supported_ns.max(s);
+    let supported = e.contributions.iter().filter(|c| c.sensed()).map(|c| c.stamp_ns).max().filter(|&s| s >= e.supported_ns);
+    if let Some(s) = supported {
+        e.supported_ns = s;
     }
     let stamp = e.contributions.iter().map(|c| c.stamp_ns).max().unwrap_or(e.track.stamp_ns);
     let used = measured(&e.contributions);
@@ -1118,6 +1152,9 @@ fn fuse_contributions(e: &mut Entry, combine: Combine, age_sigma_mps: f64, perso
         t.half_width = s.half_width;
     }
     t.robots = robots;
+    if supported.is_some() {
+        e.supported_at = Some(position);
+    }
 }
 
 #[cfg(test)]
@@ -1693,6 +1730,36 @@ mod tests {
         assert_eq!(d.ended, a.assignment);
         let e = f.update(&id("r1"), 5_600_000_000, &[obs("r1", 6, 5_600_000_000, 0.2, 0.0, 0.02)]);
         assert!(e.assignment[0] > a.assignment[0]);
+    }
+
+    #[test]
+    fn a_worker_lost_while_walking_who_stopped_on_the_way_keeps_his_id() {
+        const S: i64 = 1_000_000_000;
+        let run = |match_on_path: bool| {
+            let mut f = SiteFusion::new(SiteFusionConfig { match_on_path, ..SiteFusionConfig::default() }, 1);
+            let walk = |t: i64, x: f64, sensed: bool| {
+                let mut o = obs("r1", 1, t, x, 0.0, 0.02);
+                o.velocity = Vector2::new(1.0, 0.0);
+                (o.lidar, o.camera) = (sensed, sensed);
+                o
+            };
+            // r1 measures a worker walking along x at 1 m/s for 1 s, then loses him and
+            // predicts him on for 1.5 s (to x = 2.5).
+            let first = f.update(&id("r1"), 0, &[walk(0, 0.0, true)]).assignment[0];
+            for k in 1..=25 {
+                let t = k * S / 10;
+                f.update(&id("r1"), t, &[walk(t, 0.1 * k as f64, k <= 10)]);
+            }
+            // He stopped at x = 1.2, 1.4 m behind the prediction, where r2 measures him.
+            let t = 26 * S / 10;
+            f.update(&id("r1"), t, &[walk(t, 2.6, false)]);
+            let r2 = f.update(&id("r2"), t, &[obs("r2", 7, t, 1.2, 0.05, 0.02)]).assignment[0];
+            (first, r2)
+        };
+        let (first, r2) = run(true);
+        assert_eq!(r2, first, "matched where r1 last measured him, on the way to its prediction");
+        let (first, r2) = run(false);
+        assert_ne!(r2, first, "at the prediction alone he is 1.4 m off, past gate_m: a new site track");
     }
 
     #[test]
