@@ -198,7 +198,8 @@ impl Entry {
 fn nearest_on_segment(a: Vector2<f64>, b: Vector2<f64>, o: Vector2<f64>) -> Vector2<f64> {
     let ab = b - a;
     let len2 = ab.norm_squared();
-    if !(len2 > 1e-12) {
+    // A point (or NaN, which then fails the gate): its one end.
+    if len2.is_nan() || len2 <= 1e-12 {
         return a;
     }
     a + ab * ((o - a).dot(&ab) / len2).clamp(0.0, 1.0)
