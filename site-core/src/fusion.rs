@@ -172,7 +172,8 @@ struct Entry {
     contributions: Vec<Contribution>,
     /// The newest stamp of a contribution a sensor supported (LiDAR or camera).
     supported_ns: i64,
-    /// The fused position at that stamp, where a sensor last placed the worker.
+    /// The fused position when its newest contribution was last a sensed one: where a
+    /// sensor last placed the worker.
     supported_at: Option<Vector2<f64>>,
 }
 
@@ -1111,11 +1112,13 @@ fn fuse_positions(contributions: &[&Contribution], stamp_ns: i64, combine: Combi
 
 /// The site track's estimate from its contributions (step 5 of the module's rule).
 fn fuse_contributions(e: &mut Entry, combine: Combine, age_sigma_mps: f64, person_min_share: f64) {
-    let supported = e.contributions.iter().filter(|c| c.sensed()).map(|c| c.stamp_ns).max().filter(|&s| s >= e.supported_ns);
-    if let Some(s) = supported {
-        e.supported_ns = s;
+    if let Some(s) = e.contributions.iter().filter(|c| c.sensed()).map(|c| c.stamp_ns).max() {
+        e.supported_ns = e.supported_ns.max(s);
     }
     let stamp = e.contributions.iter().map(|c| c.stamp_ns).max().unwrap_or(e.track.stamp_ns);
+    // Where a sensor places the worker: the newest contribution is sensed (not a sensed
+    // one left over from a robot that dropped its track while the others predict him).
+    let sensed_now = e.contributions.iter().any(|c| c.sensed() && c.stamp_ns == stamp);
     let used = measured(&e.contributions);
     let covariances = covariances_at(&used, stamp, age_sigma_mps);
     let (position, covariance) = fuse_with(&used, &covariances, stamp, combine);
@@ -1153,7 +1156,7 @@ fn fuse_contributions(e: &mut Entry, combine: Combine, age_sigma_mps: f64, perso
         t.half_width = s.half_width;
     }
     t.robots = robots;
-    if supported.is_some() {
+    if sensed_now {
         e.supported_at = Some(position);
     }
 }
