@@ -382,6 +382,11 @@ impl SiteFusion {
         crate::nanos(self.config.max_age())
     }
 
+    /// How long a site track may go without a sensor's support and still be shown, ns.
+    fn unsupported_ns(&self) -> i64 {
+        crate::nanos(std::time::Duration::from_millis(self.config.unsupported_ms))
+    }
+
     /// The robots' contributions to site track `id` (empty when it has none or is gone).
     pub fn contributions(&self, id: u64) -> &[Contribution] {
         self.entries.iter().find(|e| e.track.id == id).map_or(&[], |e| &e.contributions)
@@ -402,7 +407,7 @@ impl SiteFusion {
     /// Whether a site track is shown live: fed, supported lately, and neither contradicted
     /// nor outvoted.
     fn shown(&self, e: &Entry) -> bool {
-        let unsupported_ns = crate::nanos(std::time::Duration::from_millis(self.config.unsupported_ms));
+        let unsupported_ns = self.unsupported_ns();
         !e.contributions.is_empty()
             && (self.config.unsupported_ms == 0 || e.track.stamp_ns.saturating_sub(e.supported_ns) <= unsupported_ns)
             && !self.contradicted(e)
@@ -861,7 +866,7 @@ impl SiteFusion {
         let mut matched = vec![None; free.len()];
         let max_age_ns = self.max_age_ns();
         let on_path = self.config.match_on_path;
-        let unsupported_ns = crate::nanos(std::time::Duration::from_millis(self.config.unsupported_ms));
+        let unsupported_ns = self.unsupported_ns();
         if !free.is_empty() && !candidates.is_empty() {
             let mut m = CostMatrix::new(free.len(), candidates.len());
             for (a, &i) in free.iter().enumerate() {
