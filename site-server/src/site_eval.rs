@@ -103,6 +103,12 @@ pub struct SiteEvalReport {
     /// the others are not counted), beside that robot's own figures: figure by figure,
     /// the view of the robot best in that figure, so each compares with `best_robot`.
     pub site_on_best_view: BestRobot,
+    /// Figure by figure, the share of the robots whose own figure the site's on that
+    /// robot's view matches or beats (position error: is at most). The best robot is the
+    /// best of N draws: where two workers pass too close for anyone to tell them apart,
+    /// each robot keeps or swaps their identities by chance and one of 32 is nearly
+    /// always right; this says against how many of them the site holds.
+    pub site_at_least_robots: BestRobot,
     /// The site's position error beside the best robot's on the worker-frames both cover.
     pub position_error_vs_best: SharedError,
     /// Each robot's online offset estimate against the truth (its configured transform's
@@ -311,6 +317,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
         })
         .collect();
     let site_on_best_view = on_best_view(&per_robot, &on_views);
+    let site_at_least_robots = at_least_robots(&per_robot, &on_views);
     let (dup_frames, seen_frames) = duplicates(&site_exp, &site_run, cfg.match_threshold_m);
     let frame_s = o.duration_secs / site_exp.truth.len().max(1) as f64;
     let report = SiteEvalReport {
@@ -323,6 +330,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
         best_robot,
         best_robot_on_site: best_on_site,
         site_on_best_view,
+        site_at_least_robots,
         position_error_vs_best: shared,
         offsets: offset_reports(&ingest, &runs),
         frames_rejected: rejected,
@@ -451,6 +459,23 @@ fn best(scores: &[Scores]) -> BestRobot {
     }
 }
 
+/// Figure by figure, the share of robots `k` whose own figure (`own[k]`) the site's on
+/// their view (`on_views[k]`) matches or beats; a robot with no position error (it
+/// covered nobody) is not counted in that figure.
+fn at_least_robots(own: &[Scores], on_views: &[Scores]) -> BestRobot {
+    let share = |key: fn(&Scores) -> f64, lowest: bool| {
+        let counted: Vec<usize> = (0..own.len().min(on_views.len())).filter(|&k| !lowest || key(&own[k]) > 0.0).collect();
+        let held = counted.iter().filter(|&&k| if lowest { key(&on_views[k]) <= key(&own[k]) } else { key(&on_views[k]) >= key(&own[k]) });
+        if counted.is_empty() { 0.0 } else { held.count() as f64 / counted.len() as f64 }
+    };
+    BestRobot {
+        coverage: share(|s| s.coverage, false),
+        mota: share(|s| s.mota, false),
+        idf1: share(|s| s.idf1, false),
+        mean_position_error_m: share(|s| s.mean_position_error_m, true),
+    }
+}
+
 /// Figure by figure, the site's (`on_views[k]`: on robot `k`'s view) on the view of the
 /// robot whose own figure (`own[k]`) is best.
 fn on_best_view(own: &[Scores], on_views: &[Scores]) -> BestRobot {
@@ -559,7 +584,7 @@ type Figure = (&'static str, fn(&SiteEvalReport) -> f64);
 
 /// Mean, standard deviation, min and max of the named figures over several reports.
 pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
-    let figures: [Figure; 24] = [
+    let figures: [Figure; 28] = [
         ("site_coverage", |r| r.site.coverage),
         ("site_mota", |r| r.site.mota),
         ("site_idf1", |r| r.site.idf1),
@@ -575,6 +600,10 @@ pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
         ("site_on_best_view_mota", |r| r.site_on_best_view.mota),
         ("site_on_best_view_idf1", |r| r.site_on_best_view.idf1),
         ("site_on_best_view_position_error_m", |r| r.site_on_best_view.mean_position_error_m),
+        ("site_at_least_robots_coverage", |r| r.site_at_least_robots.coverage),
+        ("site_at_least_robots_mota", |r| r.site_at_least_robots.mota),
+        ("site_at_least_robots_idf1", |r| r.site_at_least_robots.idf1),
+        ("site_at_least_robots_position_error", |r| r.site_at_least_robots.mean_position_error_m),
         ("best_alone_on_site_coverage", |r| r.best_robot_on_site.coverage),
         ("best_alone_on_site_mota", |r| r.best_robot_on_site.mota),
         ("best_alone_on_site_idf1", |r| r.best_robot_on_site.idf1),
@@ -624,6 +653,23 @@ mod tests {
 
     fn worker(id: u32, x: f64, y: f64, visible: bool) -> WorkerTruth {
         WorkerTruth { id, x, y, moving: false, visible }
+    }
+
+    #[test]
+    fn the_site_is_ranked_against_each_robot_on_that_robots_view() {
+        let scores = |idf1: f64, coverage: f64, error: f64| Scores { idf1, coverage, mean_position_error_m: error, ..Scores::default() };
+        // Four robots; the site on their views: above robot 1, level with robot 2, under
+        // robots 3 and 4 in IDF1. Robot 4 covered nobody: no position error to beat.
+        let own = [scores(0.70, 0.9, 0.10), scores(0.90, 0.9, 0.08), scores(0.99, 1.0, 0.05), scores(0.98, 0.0, 0.0)];
+        let site = [scores(0.95, 0.95, 0.07), scores(0.90, 0.95, 0.07), scores(0.95, 0.95, 0.07), scores(0.95, 0.95, 0.0)];
+        let share = at_least_robots(&own, &site);
+        assert_eq!(share.idf1, 0.5);
+        assert_eq!(share.coverage, 0.75);
+        // Position error: the site is at most robots 1 and 2's, above robot 3's.
+        assert!((share.mean_position_error_m - 2.0 / 3.0).abs() < 1e-12);
+        // The best robot's IDF1 (0.99) is above the site's on its view: one of four.
+        assert!(on_best_view(&own, &site).idf1 < best(&own).idf1);
+        assert_eq!(at_least_robots(&[], &[]).idf1, 0.0);
     }
 
     #[test]

@@ -115,6 +115,13 @@ fn site_eval_scores_the_fused_site_against_the_workers_and_writes_mot_files() {
             run["best_robot"]["mean_position_error_m"].as_f64().unwrap(),
         );
         assert!(site <= own + 0.02, "{n} robots: site position error {site} vs the best robot's {own}");
+        // Against each robot on its own view: shares, and the site covers at least what
+        // most of them do.
+        let share = |k: &str| run["site_at_least_robots"][k].as_f64().unwrap();
+        for k in ["coverage", "mota", "idf1", "mean_position_error_m"] {
+            assert!((0.0..=1.0).contains(&share(k)), "{n} robots, {k}: {run}");
+        }
+        assert!(share("coverage") >= 0.5, "{n} robots: {run}");
         assert_eq!(run["per_robot"].as_array().unwrap().len(), n.parse::<usize>().unwrap());
         let mot = dir.path().join(format!("robots-{n}/seed-1/mot"));
         let lines = |f: &str| std::fs::read_to_string(mot.join(f)).unwrap().lines().count();
