@@ -535,7 +535,9 @@ impl Default for HoldConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrackerConfig {
-    /// Association gate between a track's predicted position and an object, metres.
+    /// Association gate between a track's predicted position and an object, metres. A
+    /// walker moves 0.1 m a frame; a wider gate lets a track jump onto the worker beside
+    /// its own or onto a ghost of the grid (the paper's method: 1 m).
     pub gate_m: f64,
     /// Full life, in frames; a track reaching 0 is deleted.
     pub life_max: u32,
@@ -623,6 +625,11 @@ pub struct TrackerConfig {
     pub reacquire_speed_mps: f64,
     /// Largest reach of a remembered track, metres.
     pub reacquire_max_m: f64,
+    /// A track confirmed within that reach of a confirmed track lost in the open, which
+    /// has coasted for at least this many frames (nothing fed it, nothing hides it),
+    /// takes that track's id, and the coasting one goes (0 = off): a worker found again
+    /// before his old track's life ran out keeps his identity, as he would after it.
+    pub reacquire_coasting_frames: u32,
     /// Confirmed tracks are associated first, tentative ones with the objects left (a
     /// cascade): a worker who stops splits into two objects for a frame or two, and a
     /// tentative track born on the second would otherwise take the next object from his
@@ -634,7 +641,7 @@ pub struct TrackerConfig {
 impl Default for TrackerConfig {
     fn default() -> Self {
         Self {
-            gate_m: 1.0,
+            gate_m: 0.8,
             life_max: 10,
             camera_life_bonus: 2,
             min_hits: 3,
@@ -662,6 +669,7 @@ impl Default for TrackerConfig {
             reacquire_gate_m: 1.0,
             reacquire_speed_mps: 0.3,
             reacquire_max_m: 3.0,
+            reacquire_coasting_frames: 2,
             confirmed_first: true,
         }
     }
@@ -681,7 +689,9 @@ impl TrackerConfig {
             label_vote_decay: 1.0,
             gate_chi2: 0.0,
             reacquire_ms: 0,
+            reacquire_coasting_frames: 0,
             confirmed_first: false,
+            gate_m: 1.0,
             ..Self::default()
         }
     }

@@ -606,13 +606,37 @@ impl Tracker {
         let keep_ns = i64::try_from(cfg.reacquire_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
         self.lost.retain(|l| stamp_ns.saturating_sub(l.died_ns) <= keep_ns);
         let fresh: Vec<usize> = (0..was_confirmed.len()).filter(|&i| !was_confirmed[i] && self.tracks[i].confirmed).collect();
-        if fresh.is_empty() || self.lost.is_empty() {
+        // Confirmed tracks lost in the open that have coasted for `reacquire_coasting_frames`:
+        // dying, and remembered like the dead (`Lost`) since the LiDAR last fed them (a box
+        // holds a stopped track where the LiDAR last put it, not where its worker walked).
+        let n = cfg.reacquire_coasting_frames;
+        let coasting: Vec<usize> = if n == 0 {
+            Vec::new()
+        } else {
+            (0..was_confirmed.len())
+                .filter(|&i| {
+                    let t = &self.tracks[i];
+                    was_confirmed[i] && t.confirmed && t.lost_in_open && t.lidar_misses >= n && !t.lidar && !t.camera
+                })
+                .collect()
+        };
+        if fresh.is_empty() || (self.lost.is_empty() && coasting.is_empty()) {
             return 0;
         }
-        let mut costs = CostMatrix::new(fresh.len(), self.lost.len());
+        let remembered: Vec<Lost> = self
+            .lost
+            .iter()
+            .cloned()
+            .chain(coasting.iter().map(|&i| Lost {
+                id: self.tracks[i].id,
+                position: self.tracks[i].kf.position(),
+                died_ns: self.tracks[i].last_lidar_ns,
+            }))
+            .collect();
+        let mut costs = CostMatrix::new(fresh.len(), remembered.len());
         for (a, &i) in fresh.iter().enumerate() {
             let p = self.tracks[i].kf.position();
-            for (b, l) in self.lost.iter().enumerate() {
+            for (b, l) in remembered.iter().enumerate() {
                 let since_s = stamp_ns.saturating_sub(l.died_ns) as f64 * 1e-9;
                 let reach = (cfg.reacquire_gate_m + cfg.reacquire_speed_mps * since_s).min(cfg.reacquire_max_m);
                 let d = (p[0] - l.position[0]).hypot(p[1] - l.position[1]);
@@ -624,11 +648,18 @@ impl Tracker {
         let pairs = assign::solve_assignment(&costs);
         let mut taken = vec![false; self.lost.len()];
         for &(a, b) in &pairs {
-            let (t, l) = (&mut self.tracks[fresh[a]], &self.lost[b]);
             // The id only: the label is earned again (a ghost born where a worker was
             // lost must not start as a person).
-            t.id = l.id;
-            taken[b] = true;
+            self.tracks[fresh[a]].id = remembered[b].id;
+            match b.checked_sub(self.lost.len()) {
+                None => taken[b] = true,
+                // The coasting track gave its id away: it goes, and is not remembered.
+                Some(c) => {
+                    let old = &mut self.tracks[coasting[c]];
+                    old.life = 0;
+                    old.confirmed = false;
+                }
+            }
         }
         let mut k = 0;
         self.lost.retain(|_| {
@@ -745,12 +776,41 @@ mod tests {
     }
 
     #[test]
+    fn a_worker_found_again_beside_his_coasting_track_takes_its_id() {
+        // Walked along +x for 2 s (his track at x = 1.9), missed for 3 frames, then seen
+        // 0.9 m to the side of where his track coasts: out of the gate, so a new track.
+        let run = |reacquire_coasting_frames: u32| {
+            let cfg = TrackerConfig { reacquire_coasting_frames, ..TrackerConfig::default() };
+            let (mut tr, mut stamp) = walked_along_x(&cfg);
+            let first = tr.reports()[0].id;
+            for _ in 0..3 {
+                tr.step(stamp, &[], None);
+                stamp += DT_NS;
+            }
+            for _ in 0..cfg.min_hits {
+                tr.step(stamp, &[person(2.0, 0.9)], None);
+                stamp += DT_NS;
+            }
+            (first, tr.reports())
+        };
+        let (first, now) = run(2);
+        assert_eq!(now.len(), 1, "the coasting track went: {now:?}");
+        assert_eq!(now[0].id, first);
+        assert!((now[0].x - 2.0).hypot(now[0].y - 0.9) < 0.1, "{now:?}");
+        // Off: the new track has a new id, and the old one coasts on beside it.
+        let (first, now) = run(0);
+        assert_eq!(now.len(), 2, "{now:?}");
+        assert!(now.iter().any(|t| t.id == first) && now.iter().any(|t| t.id != first));
+    }
+
+    #[test]
     fn a_confirmed_track_is_associated_before_a_tentative_one_that_fits_better() {
         // A worker walks along +x at 1 m/s and stops at x = 2; for one frame he is two
         // objects (a tentative track is born on the second, 0.35 m off), then one again,
         // nearer the tentative track than his confirmed track's prediction.
         let run = |confirmed_first: bool| {
-            let cfg = TrackerConfig { confirmed_first, ..TrackerConfig::default() };
+            // (No id handed over from a coasting track: the assignment alone.)
+            let cfg = TrackerConfig { confirmed_first, reacquire_coasting_frames: 0, ..TrackerConfig::default() };
             let mut tr = Tracker::new(&cfg);
             for k in 0..10 {
                 tr.step(k * DT_NS, &[obs(1.0 + 0.1 * k as f64, 2.0)], None);
