@@ -106,6 +106,12 @@ pub struct SiteFusionConfig {
     /// 0.15-0.3 m at which a robot's LiDAR splits one body in two. 0: a superseded track
     /// never feeds again.
     pub release_m: f64,
+    /// Also released where another robot's LiDAR sees someone outside that site track
+    /// (its track of another site track, or one of its own tracks superseded there too),
+    /// as long as the robot feeds no other site track there: two robots whose tracks of a
+    /// second worker were both filed under the first worker's site track would otherwise
+    /// keep each other filed under while both see him.
+    pub release_seen_anywhere: bool,
     /// Two site tracks fed by disjoint sets of robots, closer than this, metres...
     pub merge_m: f64,
     /// ...for this long, milliseconds, are one worker: the younger is merged into the
@@ -184,6 +190,7 @@ impl Default for SiteFusionConfig {
             contradict_clear_m: 1.0,
             contradict_shadow_m: 0.3,
             release_m: 0.4,
+            release_seen_anywhere: true,
             merge_m: 0.6,
             merge_after_ms: 500,
             apart_robots: 2,

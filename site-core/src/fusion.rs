@@ -232,6 +232,8 @@ pub struct SiteFusion {
     /// robot coasted the old one while it found him again under a new id): they feed
     /// nothing and are filed under the site track of their replacement.
     superseded: std::collections::HashMap<(Id, u64), u64>,
+    /// Where each superseded track's robot last measured it with its LiDAR, and when.
+    superseded_seen: std::collections::HashMap<(Id, u64), (Vector2<f64>, i64)>,
     /// Robot tracks that left the frame: the site track each fed and the stamp of its last
     /// contribution, kept `resume_ms`.
     left: std::collections::HashMap<(Id, u64), (u64, i64)>,
@@ -292,6 +294,7 @@ impl SiteFusion {
             clock_ns: i64::MIN,
             close_since: Default::default(),
             superseded: Default::default(),
+            superseded_seen: Default::default(),
             left: Default::default(),
             ended_tracks: Default::default(),
             robot_positions: Default::default(),
@@ -773,18 +776,41 @@ impl SiteFusion {
         // where another robot's track of it sees someone, is a second worker: it is
         // matched like a new track (step 2).
         self.superseded.retain(|(r, t), _| r != robot || observations.iter().any(|o| o.track_id == *t));
+        let filed = &self.superseded;
+        self.superseded_seen.retain(|k, _| filed.contains_key(k));
+        let max_age_ns = self.max_age_ns();
         for (i, o) in observations.iter().enumerate() {
             let key = (robot.clone(), o.track_id);
             let Some(&s) = self.superseded.get(&key) else { continue };
+            if o.lidar {
+                self.superseded_seen.insert(key.clone(), (o.position, o.stamp_ns));
+            }
             let release = self.config.release_m;
+            let near = |p: &Vector2<f64>| (p - o.position).norm() < release;
+            // Someone another robot's LiDAR sees there, outside site track `s` too.
+            let seen_elsewhere = || {
+                self.entries.iter().any(|e| e.contributions.iter().any(|c| &c.robot != robot && c.lidar && near(&c.position)))
+                    || self
+                        .superseded_seen
+                        .iter()
+                        .any(|((r, _), (p, t))| r != robot && stamp_ns.saturating_sub(*t) <= max_age_ns && near(p))
+            };
+            let feeds_there = || {
+                self.entries.iter().any(|e| {
+                    e.track.id != s
+                        && e.contributions.iter().any(|c| &c.robot == robot && c.track_id != o.track_id && c.sensed() && near(&c.position))
+                })
+            };
             let second_worker = release > 0.0
                 && o.lidar
                 && self.entries.iter().find(|e| e.track.id == s).is_some_and(|e| {
                     (e.track.position - o.position).norm() >= release
-                        && e.contributions.iter().any(|c| &c.robot != robot && c.lidar && (c.position - o.position).norm() < release)
+                        && (e.contributions.iter().any(|c| &c.robot != robot && c.lidar && near(&c.position))
+                            || (self.config.release_seen_anywhere && seen_elsewhere() && !feeds_there()))
                 });
             if second_worker {
                 self.superseded.remove(&key);
+                self.superseded_seen.remove(&key);
             } else {
                 result[i] = s;
             }
@@ -1449,8 +1475,8 @@ mod tests {
         // Workers A and B walk through each other along x, 0.1 m apart in y. Both robots
         // track A as 1 and B as 2; for the second their LiDAR sees one object, they
         // measure B and coast A on his way. The site keeps A's and B's ids through it.
-        let run = |apart_robots: u32| {
-            let mut f = SiteFusion::new(SiteFusionConfig { apart_robots, ..Default::default() }, 1);
+        let run = |apart_robots: u32, release_seen_anywhere: bool| {
+            let mut f = SiteFusion::new(SiteFusionConfig { apart_robots, release_seen_anywhere, ..Default::default() }, 1);
             let (mut first, mut last) = (Vec::new(), Vec::new());
             for k in 0..61 {
                 let t = k * 50 * MS;
@@ -1468,18 +1494,23 @@ mod tests {
             }
             (first, last, f.tracks().len())
         };
-        let (first, last, live) = run(2);
+        let (first, last, live) = run(2, true);
         assert_ne!(first[1][0], first[1][1]);
         assert_eq!(first[1], last[1], "the ids the robots kept");
         assert_eq!(first[0], last[0]);
         assert_eq!(live, 2);
-        // Off, they merge while together, and both robots' tracks of A stay filed under
-        // B's site track (no robot's contribution there sees A to release them): one
-        // worker is lost.
-        let (first, last, live) = run(0);
+        // Off, they merge while together, and both robots' tracks of A are filed under
+        // B's site track. With `release_seen_anywhere` off they stay there (no robot's
+        // contribution there sees A to release them): one worker is lost.
+        let (first, last, live) = run(0, false);
         assert_ne!(first[1], last[1]);
         assert_eq!(last[1][0], last[1][1]);
         assert_eq!(live, 1);
+        // With it, each robot's filed-under track of A is where the other's is: A has a
+        // site track again, though not his first id.
+        let (_, last, live) = run(0, true);
+        assert_ne!(last[1][0], last[1][1]);
+        assert_eq!(live, 2);
     }
 
     #[test]
@@ -1488,8 +1519,9 @@ mod tests {
         // r1 loses A (drops 1), and its track 2 slides from B onto A; it finds B again as 7
         // while r2's LiDAR misses A (r2 coasts 1). Track 7 must not keep A's site track
         // (the one r1 does not feed), where only r2's coasting track says where A is.
-        let run = |rebind_new: bool| {
-            let mut f = SiteFusion::new(SiteFusionConfig { rebind_new_ms: if rebind_new { 1000 } else { 0 }, ..Default::default() }, 1);
+        let run = |rebind_new: bool, release_seen_anywhere: bool| {
+            let config = SiteFusionConfig { rebind_new_ms: if rebind_new { 1000 } else { 0 }, release_seen_anywhere, ..Default::default() };
+            let mut f = SiteFusion::new(config, 1);
             let (mut first, mut last) = (Vec::new(), Vec::new());
             for k in 0..81i64 {
                 let t = k * 50 * MS;
@@ -1513,15 +1545,21 @@ mod tests {
             }
             (first, last)
         };
-        let (first, last) = run(true);
+        let (first, last) = run(true, true);
         let (a, b) = (first[0], first[1]);
         assert_ne!(a, b);
         // r1's 2 (now on A), r1's 7 (B), r2's 1 (A), r2's 2 (B).
         assert_eq!(last, vec![a, b, a, b]);
         // Off: 7 keeps A's site track, which it drags onto B; there it merges into B's,
-        // and both robots' tracks of A are filed under it: A is lost.
-        let (_, last) = run(false);
+        // and both robots' tracks of A are filed under it: with `release_seen_anywhere`
+        // off too, A is lost.
+        let (_, last) = run(false, false);
         assert_eq!(last, vec![b, b, b, b]);
+        // With it, the two robots' tracks of A, filed under B's site track, see him at
+        // the same place: he has a site track again (not his first id).
+        let (_, last) = run(false, true);
+        assert_eq!((last[1], last[3]), (b, b));
+        assert!(last[0] == last[2] && last[0] != b, "{last:?}");
     }
 
     #[test]
