@@ -108,7 +108,7 @@ pub struct SiteEvalReport {
     /// best of N draws: where two workers pass too close for anyone to tell them apart,
     /// each robot keeps or swaps their identities by chance and one of 32 is nearly
     /// always right; this says against how many of them the site holds.
-    pub site_at_least_robots: BestRobot,
+    pub site_at_least_robots: RobotShares,
     /// The site's position error beside the best robot's on the worker-frames both cover.
     pub position_error_vs_best: SharedError,
     /// Each robot's online offset estimate against the truth (its configured transform's
@@ -131,6 +131,20 @@ pub struct BestRobot {
     pub idf1: f64,
     /// Lowest mean position error, metres.
     pub mean_position_error_m: f64,
+}
+
+/// Figure by figure, a share of the robots in `[0, 1]`.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct RobotShares {
+    /// Of coverage.
+    pub coverage: f64,
+    /// Of MOTA.
+    pub mota: f64,
+    /// Of IDF1.
+    pub idf1: f64,
+    /// Of mean position error (the site's at most the robot's), over the robots that
+    /// covered someone.
+    pub position_error: f64,
 }
 
 /// A small deterministic generator (splitmix64) for the per-robot draws.
@@ -462,17 +476,17 @@ fn best(scores: &[Scores]) -> BestRobot {
 /// Figure by figure, the share of robots `k` whose own figure (`own[k]`) the site's on
 /// their view (`on_views[k]`) matches or beats; a robot with no position error (it
 /// covered nobody) is not counted in that figure.
-fn at_least_robots(own: &[Scores], on_views: &[Scores]) -> BestRobot {
+fn at_least_robots(own: &[Scores], on_views: &[Scores]) -> RobotShares {
     let share = |key: fn(&Scores) -> f64, lowest: bool| {
         let counted: Vec<usize> = (0..own.len().min(on_views.len())).filter(|&k| !lowest || key(&own[k]) > 0.0).collect();
         let held = counted.iter().filter(|&&k| if lowest { key(&on_views[k]) <= key(&own[k]) } else { key(&on_views[k]) >= key(&own[k]) });
         if counted.is_empty() { 0.0 } else { held.count() as f64 / counted.len() as f64 }
     };
-    BestRobot {
+    RobotShares {
         coverage: share(|s| s.coverage, false),
         mota: share(|s| s.mota, false),
         idf1: share(|s| s.idf1, false),
-        mean_position_error_m: share(|s| s.mean_position_error_m, true),
+        position_error: share(|s| s.mean_position_error_m, true),
     }
 }
 
@@ -603,7 +617,7 @@ pub fn summarise(reports: &[SiteEvalReport]) -> BTreeMap<String, [f64; 4]> {
         ("site_at_least_robots_coverage", |r| r.site_at_least_robots.coverage),
         ("site_at_least_robots_mota", |r| r.site_at_least_robots.mota),
         ("site_at_least_robots_idf1", |r| r.site_at_least_robots.idf1),
-        ("site_at_least_robots_position_error", |r| r.site_at_least_robots.mean_position_error_m),
+        ("site_at_least_robots_position_error", |r| r.site_at_least_robots.position_error),
         ("best_alone_on_site_coverage", |r| r.best_robot_on_site.coverage),
         ("best_alone_on_site_mota", |r| r.best_robot_on_site.mota),
         ("best_alone_on_site_idf1", |r| r.best_robot_on_site.idf1),
@@ -666,7 +680,7 @@ mod tests {
         assert_eq!(share.idf1, 0.5);
         assert_eq!(share.coverage, 0.75);
         // Position error: the site is at most robots 1 and 2's, above robot 3's.
-        assert!((share.mean_position_error_m - 2.0 / 3.0).abs() < 1e-12);
+        assert!((share.position_error - 2.0 / 3.0).abs() < 1e-12);
         // The best robot's IDF1 (0.99) is above the site's on its view: one of four.
         assert!(on_best_view(&own, &site).idf1 < best(&own).idf1);
         assert_eq!(at_least_robots(&[], &[]).idf1, 0.0);

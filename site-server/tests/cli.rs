@@ -118,7 +118,7 @@ fn site_eval_scores_the_fused_site_against_the_workers_and_writes_mot_files() {
         // Against each robot on its own view: shares, and the site covers at least what
         // most of them do.
         let share = |k: &str| run["site_at_least_robots"][k].as_f64().unwrap();
-        for k in ["coverage", "mota", "idf1", "mean_position_error_m"] {
+        for k in ["coverage", "mota", "idf1", "position_error"] {
             assert!((0.0..=1.0).contains(&share(k)), "{n} robots, {k}: {run}");
         }
         assert!(share("coverage") >= 0.5, "{n} robots: {run}");
