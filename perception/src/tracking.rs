@@ -614,10 +614,9 @@ impl Tracker {
             Vec::new()
         } else {
             (0..was_confirmed.len())
-                .filter(|&i| {
-                    let t = &self.tracks[i];
-                    was_confirmed[i] && t.confirmed && t.lost_in_open && t.lidar_misses >= n && !t.lidar && !t.camera
-                })
+                // Lost in the open is set only by this frame's coasting branch, and cleared
+                // by anything that feeds a track: nothing fed these this frame.
+                .filter(|&i| was_confirmed[i] && self.tracks[i].lost_in_open && self.tracks[i].lidar_misses >= n)
                 .collect()
         };
         if fresh.is_empty() || (self.lost.is_empty() && coasting.is_empty()) {
