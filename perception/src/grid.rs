@@ -53,7 +53,7 @@ pub struct DynamicCell {
 }
 
 /// Points skipped by one grid update, by the first reason that applies (non-finite,
-/// out of the height band, out of the grid, on the robot's body); `used` the rest.
+/// out of the height band, on the robot's body, out of the grid); `used` the rest.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PointCounts {
     pub used: u64,
@@ -98,6 +98,60 @@ impl OwnBody {
         }
         let q = self.lidar_from_map * d;
         (0..3).all(|k| q[k] >= self.min[k] && q[k] <= self.max[k])
+    }
+}
+
+/// The scan's points in the grid's height band, finite and off the robot's body, in the
+/// scan's order: found in one pass a frame and shared by the grid, the range profile and
+/// the safety monitor, which all look only at these (most of a scan near a robot is
+/// floor).
+#[derive(Debug, Clone, Default)]
+pub struct BandPoints {
+    points: Vec<[f32; 3]>,
+    /// What the pass skipped (`used` and `out_of_grid` stay 0: the grid counts those).
+    skipped: PointCounts,
+}
+
+impl BandPoints {
+    /// Refills from `scan`: the points with map z within `band` (inclusive) and finite x
+    /// and y, off `body`.
+    pub fn fill(&mut self, scan: &[[f32; 3]], band: (f64, f64), body: Option<&OwnBody>) {
+        self.points.clear();
+        self.skipped = PointCounts::default();
+        for p in scan {
+            let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            // NaN fails the band: finiteness is asked only of a point it drops, and of x
+            // and y.
+            if !(z >= band.0 && z <= band.1) {
+                if z.is_finite() && x.is_finite() && y.is_finite() {
+                    self.skipped.out_of_band += 1;
+                } else {
+                    self.skipped.non_finite += 1;
+                }
+                continue;
+            }
+            if !(x.is_finite() && y.is_finite()) {
+                self.skipped.non_finite += 1;
+                continue;
+            }
+            if let Some(b) = body
+                && b.contains(x, y, z)
+            {
+                self.skipped.own_body += 1;
+                continue;
+            }
+            self.points.push(*p);
+        }
+    }
+
+    /// The points kept, in the scan's order.
+    pub fn points(&self) -> &[[f32; 3]] {
+        &self.points
+    }
+
+    /// The points the last fill skipped, by reason.
+    pub fn skipped(&self) -> PointCounts {
+        self.skipped
     }
 }
 
@@ -385,6 +439,11 @@ impl OccupancyGrid {
         self.state[i] = state as u8;
     }
 
+    /// The grid's height band, map z (inclusive).
+    pub fn band(&self) -> (f64, f64) {
+        (self.config.floor_z_m + self.config.min_height_m, self.config.floor_z_m + self.config.max_height_m)
+    }
+
     /// One frame: decides every observed cell's state, updates values, and returns the
     /// dynamic cells into `dynamic` (cleared first).
     pub fn update(
@@ -394,6 +453,14 @@ impl OccupancyGrid {
         body: Option<&OwnBody>,
         dynamic: &mut Vec<DynamicCell>,
     ) -> PointCounts {
+        let mut band = BandPoints::default();
+        band.fill(points_in_map, self.band(), body);
+        self.update_band(&band, lidar_in_map, dynamic)
+    }
+
+    /// [`Self::update`] on a scan already passed through the grid's band
+    /// ([`BandPoints::fill`] with [`Self::band`] and this frame's body).
+    pub fn update_band(&mut self, band: &BandPoints, lidar_in_map: [f64; 3], dynamic: &mut Vec<DynamicCell>) -> PointCounts {
         dynamic.clear();
         self.follow(lidar_in_map);
         self.frame = self.frame.wrapping_add(1);
@@ -407,42 +474,19 @@ impl OccupancyGrid {
         self.touched.clear();
         self.occupied.clear();
         self.sums.clear();
-        let mut counts = PointCounts::default();
-        let cfg = &self.config;
-        let (ox, oy, res) = (self.origin[0], self.origin[1], cfg.resolution_m);
+        let mut counts = band.skipped;
+        let res = self.config.resolution_m;
+        let (ox, oy) = (self.origin[0], self.origin[1]);
         let inv_res = 1.0 / res;
-        let z_lo = cfg.floor_z_m + cfg.min_height_m;
-        let z_hi = cfg.floor_z_m + cfg.max_height_m;
         let (nx, ny) = (self.nx as f64, self.ny as f64);
 
         // 2. Occupied: every cell holding at least one point.
-        for p in points_in_map {
+        for p in &band.points {
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            let finite = || x.is_finite() && y.is_finite() && z.is_finite();
-            // NaN fails the band and the grid's bounds: finiteness is asked only of a
-            // point one of them drops (most points pass both).
-            if !(z >= z_lo && z <= z_hi) {
-                if finite() {
-                    counts.out_of_band += 1;
-                } else {
-                    counts.non_finite += 1;
-                }
-                continue;
-            }
             let gx = (x - ox) * inv_res;
             let gy = (y - oy) * inv_res;
             if !(gx >= 0.0 && gy >= 0.0 && gx < nx && gy < ny) {
-                if finite() {
-                    counts.out_of_grid += 1;
-                } else {
-                    counts.non_finite += 1;
-                }
-                continue;
-            }
-            if let Some(b) = body
-                && b.contains(x, y, z)
-            {
-                counts.own_body += 1;
+                counts.out_of_grid += 1;
                 continue;
             }
             counts.used += 1;

@@ -34,7 +34,7 @@ pub use config::{
 pub use detect::{DecodeConfig, DecodeError, Detection, Letterbox, decode_yolov8};
 pub use fisheye::{CameraInfo, FisheyeError, FisheyeModel, PanoramaRemap, YamlMatrix};
 pub use geometry::{Extrinsic, PlanarPose, azimuth_distance, wrap_pi};
-pub use grid::{CellState, OccupancyGrid};
+pub use grid::{BandPoints, CellState, OccupancyGrid};
 pub use pairing::{Paired, Pairer, PairingConfig, PairingCounters};
 pub use pipeline::{Counters, Frame, FrameError, FrameOutput, Pipeline};
 pub use safety::{Hazard, SafetyConfig, SafetyMonitor, SafetyOutput, footprint_gap};

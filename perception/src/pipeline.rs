@@ -17,7 +17,7 @@ use sitetrack_proto::Label;
 
 use crate::camera::{self, AzimuthBox, BoundingBox, Panorama};
 use crate::geometry::Wedge;
-use crate::grid::{DynamicCell, OccupancyGrid, OwnBody};
+use crate::grid::{BandPoints, DynamicCell, OccupancyGrid, OwnBody};
 use crate::profile::{RangeProfile, Segment};
 use crate::safety::{SafetyConfig, SafetyMonitor, SafetyOutput};
 use crate::tracking::{CameraCues, Observation, Support, TrackReport, Tracker};
@@ -139,9 +139,6 @@ struct StillCues<'a> {
     /// This frame's moving objects (body centres): a still cluster beside one is the
     /// same body, already observed.
     moving: &'a [Observation],
-    /// The scan (map frame) and the robot's body, for the range profile.
-    points: &'a [[f32; 3]],
-    body: Option<&'a OwnBody>,
 }
 
 /// What one processed frame produced.
@@ -176,6 +173,8 @@ pub struct Pipeline {
     /// The profile's segments, unfiltered (made once a frame, when first needed).
     still_segments: Vec<Segment>,
     segments_frame: Option<u64>,
+    /// This frame's points in the grid's band, off the robot's body.
+    band: BandPoints,
     /// The scan's nearest return by bearing (`still`).
     profile: RangeProfile,
     /// The frame (`counters.frames_processed`) the profile was made in.
@@ -255,6 +254,7 @@ impl Pipeline {
             still_objects: Vec::new(),
             still_segments: Vec::new(),
             segments_frame: None,
+            band: BandPoints::default(),
             profile: RangeProfile::default(),
             profile_frame: None,
             hold_cells: Vec::new(),
@@ -328,7 +328,7 @@ impl Pipeline {
                 continue;
             }
             if st.background_margin_m > 0.0 {
-                self.make_profile(map_from_lidar, cues.points, cues.body);
+                self.make_profile(map_from_lidar);
             }
             if !self.profile.stands_out(sensor, &o, res, &st) {
                 self.counters.still_not_clear += 1;
@@ -343,7 +343,7 @@ impl Pipeline {
         if !st.segments || left.is_empty() {
             return (out, used);
         }
-        self.make_profile(map_from_lidar, cues.points, cues.body);
+        self.make_profile(map_from_lidar);
         self.make_segments();
         // Near the robot the highest beam passes under a person's head: there a segment
         // must reach up to that beam (less a cell's worth of slack) instead.
@@ -442,15 +442,13 @@ impl Pipeline {
     }
 
     /// The profile of this frame's scan (made once a frame, when first needed).
-    fn make_profile(&mut self, map_from_lidar: &Isometry3<f64>, points: &[[f32; 3]], body: Option<&OwnBody>) {
+    fn make_profile(&mut self, map_from_lidar: &Isometry3<f64>) {
         if self.profile_frame == Some(self.counters.frames_processed) {
             return;
         }
         self.profile_frame = Some(self.counters.frames_processed);
-        let g = &self.config.grid;
         let lidar = map_from_lidar.translation.vector;
-        let band = (g.floor_z_m + g.min_height_m, g.floor_z_m + g.max_height_m);
-        self.profile.update(points, [lidar.x, lidar.y, lidar.z], band, body, self.config.still.segment_depth_m);
+        self.profile.update(&self.band, [lidar.x, lidar.y, lidar.z], self.config.still.segment_depth_m);
     }
 
     /// The profile's segments of this frame (made once a frame, after the profile).
@@ -657,7 +655,10 @@ impl Pipeline {
             self.grid.set_point_solid_angle(self.point_solid_angle(frame.points_in_map.len()));
         }
         let body = self.config.own_body.enabled.then(|| OwnBody::new(&self.config.own_body, pose));
-        let points = self.grid.update(frame.points_in_map, lidar, body.as_ref(), &mut self.dynamic);
+        // The scan's points in the band, off the body: one pass for the grid, the range
+        // profile and the safety monitor.
+        self.band.fill(frame.points_in_map, self.grid.band(), body.as_ref());
+        let points = self.grid.update_band(&self.band, lidar, &mut self.dynamic);
         let c = &mut self.counters;
         c.frames_processed += 1;
         c.points_used += points.used;
@@ -753,8 +754,6 @@ impl Pipeline {
                     occluders: &occluders,
                     people: &people,
                     moving: &observations,
-                    points: frame.points_in_map,
-                    body: body.as_ref(),
                 };
                 let (still, used) = self.still_workers(pose, &cues);
                 self.counters.still_objects += still.len() as u64;
@@ -783,7 +782,7 @@ impl Pipeline {
             }
             // Clusters no box confirms must be bodies off the wall's line.
             if self.config.hold.clear_of_structure && held.iter().any(|o| o.label.is_none()) {
-                self.make_profile(pose, frame.points_in_map, body.as_ref());
+                self.make_profile(pose);
                 self.make_segments();
                 let before = held.len();
                 held = self.clear_of_structure(held, lidar);
@@ -810,7 +809,7 @@ impl Pipeline {
                 .filter(|&k| observations[k].label.is_none() && !near_track(&observations[k]) && !on_a_box(&observations[k]))
                 .collect();
             if !newborn.is_empty() {
-                self.make_profile(pose, frame.points_in_map, body.as_ref());
+                self.make_profile(pose);
                 self.make_segments();
                 let bodies = self.clear_bodies(lidar);
                 let on_structure: Vec<usize> = newborn.into_iter().filter(|&k| !self.on_a_body(&observations[k], &bodies)).collect();
@@ -838,10 +837,7 @@ impl Pipeline {
         self.counters.tracks_held_by_occlusion += u64::from(steps.held_by_occlusion);
 
         let tracks = self.tracker.reports();
-        let g = &self.config.grid;
-        let band = (g.floor_z_m + g.min_height_m, g.floor_z_m + g.max_height_m);
-        let camera =
-            self.safety.camera_person(frame.stamp_ns, pose, &camera_from_map, frame.points_in_map, band, body.as_ref(), &azimuth_boxes);
+        let camera = self.safety.camera_person(frame.stamp_ns, pose, &camera_from_map, &self.band, &azimuth_boxes);
         let safety = self.safety.update(frame.stamp_ns, pose, &tracks, &self.objects, camera);
         Ok(FrameOutput { stamp_ns: frame.stamp_ns, objects: self.objects.clone(), labelled_objects, tracks, safety })
     }

@@ -13,7 +13,7 @@ use std::f64::consts::TAU;
 
 use crate::cluster::DynamicObject;
 use crate::config::StillConfig;
-use crate::grid::OwnBody;
+use crate::grid::BandPoints;
 
 /// Bearing bins of [`RangeProfile`] (0.5 degrees each).
 pub(crate) const PROFILE_BINS: usize = 720;
@@ -111,23 +111,19 @@ impl RangeProfile {
         Self::bin(azimuth_rad.cos(), azimuth_rad.sin())
     }
 
-    /// Made from the scan: the points within `band` (map z) off the robot's `body`,
-    /// about the LiDAR at `lidar`; a bin's returns up to `depth_m` behind its nearest are
-    /// its surface. Two passes: the nearest range per bin, then the surfaces' sums (no
-    /// branch on a surface seen so far, and independent of the points' order).
-    pub(crate) fn update(&mut self, points: &[[f32; 3]], lidar: [f64; 3], band: (f64, f64), body: Option<&OwnBody>, depth_m: f64) {
+    /// Made from the scan's points in the grid's band (off the robot's body), about the
+    /// LiDAR at `lidar`; a bin's returns up to `depth_m` behind its nearest are its
+    /// surface. Two passes: the nearest range per bin, then the surfaces' sums (no branch
+    /// on a surface seen so far, and independent of the points' order).
+    pub(crate) fn update(&mut self, band: &BandPoints, lidar: [f64; 3], depth_m: f64) {
         self.nearest_sq.clear();
         self.nearest_sq.resize(PROFILE_BINS, f64::INFINITY);
         self.returns.clear();
+        let points = band.points();
         for p in points.iter().step_by(stride(points.len())) {
-            let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            // NaN fails both comparisons and is skipped.
-            if !(z >= band.0 && z <= band.1) {
-                continue;
-            }
-            let (dx, dy) = (x - lidar[0], y - lidar[1]);
+            let (dx, dy) = (f64::from(p[0]) - lidar[0], f64::from(p[1]) - lidar[1]);
             let range_sq = dx * dx + dy * dy;
-            if !(range_sq.is_finite() && range_sq >= 0.0025) || body.is_some_and(|b| b.contains(x, y, z)) {
+            if range_sq < 0.0025 {
                 continue;
             }
             let bin = Self::bin(dx, dy);
@@ -136,8 +132,14 @@ impl RangeProfile {
         }
         self.surfaces.clear();
         self.surfaces.extend(self.nearest_sq.iter().map(|&n| {
-            let range = n.sqrt();
-            Surface { range, hi_sq: (range + depth_m).powi(2), top_z: f64::NEG_INFINITY, ..Surface::default() }
+            // Most bins of a scan near structure are empty: no root for them.
+            let (range, hi_sq) = if n.is_finite() {
+                let range = n.sqrt();
+                (range, (range + depth_m).powi(2))
+            } else {
+                (n, n)
+            };
+            Surface { range, hi_sq, top_z: f64::NEG_INFINITY, ..Surface::default() }
         }));
         for r in &self.returns {
             let s = &mut self.surfaces[usize::from(r.bin)];
@@ -465,9 +467,16 @@ mod tests {
         points
     }
 
+    /// The points of `scan` in the tests' height band, as the pipeline hands them over.
+    fn band_of(scan: &[[f32; 3]]) -> BandPoints {
+        let mut band = BandPoints::default();
+        band.fill(scan, (0.15, 2.2), None);
+        band
+    }
+
     fn segments_of(points: &[[f32; 3]]) -> Vec<Segment> {
         let mut profile = RangeProfile::default();
-        profile.update(points, [0.0, 0.0, 0.5], (0.15, 2.2), None, StillConfig::default().segment_depth_m);
+        profile.update(&band_of(points), [0.0, 0.0, 0.5], StillConfig::default().segment_depth_m);
         let mut out = Vec::new();
         profile.segments(0.25, &StillConfig::default(), &mut out);
         out
@@ -551,7 +560,7 @@ mod tests {
         profile.segments(0.25, &StillConfig::default(), &mut out);
         assert!(out.is_empty(), "nothing before a scan");
         // A wall all round at 4 m: one ring, no segment.
-        profile.update(&scan(&[], &[]), [0.0, 0.0, 0.5], (0.15, 2.2), None, 0.25);
+        profile.update(&band_of(&scan(&[], &[])), [0.0, 0.0, 0.5], 0.25);
         profile.segments(0.25, &StillConfig::default(), &mut out);
         assert!(out.is_empty());
         let ring: Vec<[f32; 3]> = (0..100)
@@ -560,13 +569,13 @@ mod tests {
                 [(4.0 * a.cos()) as f32, (4.0 * a.sin()) as f32, 1.0]
             })
             .collect();
-        profile.update(&ring, [0.0, 0.0, 0.5], (0.15, 2.2), None, 0.25);
+        profile.update(&band_of(&ring), [0.0, 0.0, 0.5], 0.25);
         profile.segments(0.25, &StillConfig::default(), &mut out);
         assert!(out.is_empty(), "a ring has no break");
         // NaN points are skipped; a wall seen head-on is one segment too wide to be a body.
         let mut wall = scan(&[([2.0, -3.0], [2.0, 3.0])], &[]);
         wall.push([f32::NAN, 1.0, 1.0]);
-        profile.update(&wall, [0.0, 0.0, 0.5], (0.15, 2.2), None, 0.25);
+        profile.update(&band_of(&wall), [0.0, 0.0, 0.5], 0.25);
         profile.segments(0.25, &StillConfig::default(), &mut out);
         assert!(out.iter().all(|s| s.object.half_width <= 0.45 && s.object.top_z <= 1.5), "{out:?}");
         assert!(!out.iter().any(|s| s.object.x.abs() > 1.9 && s.object.y.abs() < 0.5));
@@ -590,7 +599,7 @@ mod tests {
         // A person at 3 m on bearing 0 with the wall 1 m behind him on either side.
         let mut points: Vec<[f32; 3]> = (-20..=20).map(|k| [4.0, 0.1 * k as f32, 1.0]).collect();
         points.extend((-2..=2).map(|k| [3.0, 0.05 * k as f32, 1.0]));
-        profile.update(&points, [0.0, 0.0, 0.5], (0.15, 2.2), None, 0.25);
+        profile.update(&band_of(&points), [0.0, 0.0, 0.5], 0.25);
         let person = DynamicObject { x: 3.0, y: 0.0, half_width: 0.15, points: 5, cells: 1, top_z: 1.0 };
         assert!(profile.stands_out([0.0, 0.0], &person, 0.3, &st));
         // A patch of the wall itself: its sides are the wall at its own range.
@@ -598,11 +607,11 @@ mod tests {
         assert!(!profile.stands_out([0.0, 0.0], &patch, 0.3, &st));
         // Something at his side as near as he is (another body, a corner): not clear.
         points.extend((0..3).map(|k| [3.0, 0.45 + 0.05 * k as f32, 1.0]));
-        profile.update(&points, [0.0, 0.0, 0.5], (0.15, 2.2), None, 0.25);
+        profile.update(&band_of(&points), [0.0, 0.0, 0.5], 0.25);
         assert!(!profile.stands_out([0.0, 0.0], &person, 0.3, &st));
         // Off, it always passes; NaN points are skipped.
         assert!(profile.stands_out([0.0, 0.0], &patch, 0.3, &StillConfig { background_margin_m: 0.0, ..st.clone() }));
-        profile.update(&[[f32::NAN, 0.0, 1.0], [3.0, 0.0, f32::NAN]], [0.0, 0.0, 0.5], (0.15, 2.2), None, 0.25);
+        profile.update(&band_of(&[[f32::NAN, 0.0, 1.0], [3.0, 0.0, f32::NAN]]), [0.0, 0.0, 0.5], 0.25);
         assert!(profile.stands_out([0.0, 0.0], &patch, 0.3, &st));
     }
 }

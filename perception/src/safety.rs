@@ -403,22 +403,19 @@ impl SafetyMonitor {
     /// inside the stop distance of the footprint, when at least `camera_min_points` are.
     /// A camera person stays one for `camera_hold_ms` while as many points remain within
     /// `camera_hold_radius_m` of where it was, when the detector loses him (a worker bent
-    /// over at a wall). `points` are the scan's, map frame; those between `band` (map z)
-    /// and off the robot's own `body` count; `boxes` are the frame's boxes;
+    /// over at a wall). `band` holds the scan's points (map frame) in the grid's height
+    /// band and off the robot's own body; `boxes` are the frame's boxes;
     /// `camera_from_map` the camera's pose. Pass the result to [`SafetyMonitor::update`].
     ///
-    /// Cost: at most `camera_max_points` points of the scan are looked at (an even sample
-    /// of a larger scan), each first by cheap tests (height, a circle about the LiDAR, the
+    /// Cost: at most `camera_max_points` of the band's points are looked at (an even
+    /// sample of a larger scan), each first by cheap tests (a circle about the LiDAR, the
     /// footprint's bounding box grown by the stop distance).
-    #[allow(clippy::too_many_arguments)]
     pub fn camera_person(
         &mut self,
         stamp_ns: i64,
         map_from_lidar: &Isometry3<f64>,
         camera_from_map: &Isometry3<f64>,
-        points: &[[f32; 3]],
-        band: (f64, f64),
-        body: Option<&crate::grid::OwnBody>,
+        band: &crate::grid::BandPoints,
         boxes: &[crate::camera::AzimuthBox],
     ) -> Option<Hazard> {
         let c = &self.config;
@@ -451,22 +448,17 @@ impl SafetyMonitor {
         // A circle about the LiDAR that holds the grown box: the first, cheapest test.
         let r2 = lo.iter().chain(&hi).fold(0.0f64, |m, v| m.max(v.abs())).powi(2) * 2.0;
         let (ox, oy, r2) = (frame.origin.x as f32, frame.origin.y as f32, r2 as f32);
-        let (z_lo, z_hi) = (band.0 as f32, band.1 as f32);
         self.near.clear();
+        let points = band.points();
         let stride = points.len().div_ceil(c.camera_max_points.max(1) as usize).max(1);
         for p in points.iter().step_by(stride) {
-            // The floor first: most of the returns near a robot are floor.
             let (dx, dy) = (p[0] - ox, p[1] - oy);
-            if !(p[2] >= z_lo && p[2] <= z_hi) || dx * dx + dy * dy > r2 {
+            if dx * dx + dy * dy > r2 {
                 continue;
             }
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             let local = frame.to_lidar(Vector2::new(x - frame.origin.x, y - frame.origin.y));
-            // NaN fails every comparison: non-finite points drop out here.
-            if !(local.x >= lo[0] && local.x <= hi[0] && local.y >= lo[1] && local.y <= hi[1] && z >= band.0 && z <= band.1) {
-                continue;
-            }
-            if body.is_some_and(|b| b.contains(x, y, z)) {
+            if !(local.x >= lo[0] && local.x <= hi[0] && local.y >= lo[1] && local.y <= hi[1]) {
                 continue;
             }
             self.near.push(([x, y, z], local));
@@ -662,6 +654,13 @@ mod tests {
     /// Heights of a person's body, map z.
     const BAND: (f64, f64) = (0.1, 2.0);
 
+    /// The points of `scan` in [`BAND`], as the pipeline hands them to the monitor.
+    fn band_of(scan: &[[f32; 3]]) -> crate::grid::BandPoints {
+        let mut band = crate::grid::BandPoints::default();
+        band.fill(scan, BAND, None);
+        band
+    }
+
     /// The defaults without the start-up stop, so a test's first frame is judged alone.
     fn calm() -> SafetyConfig {
         SafetyConfig { warmup_ms: 0, ..SafetyConfig::default() }
@@ -836,40 +835,39 @@ mod tests {
         // A worker at a wall 0.3 m in front of the robot: points at x = 0.75..0.8.
         let worker: Vec<[f32; 3]> = (0..6).map(|k| [0.75 + 0.01 * k as f32, -0.05 + 0.02 * k as f32, 1.0]).collect();
         let ahead = AzimuthBox::new(0.0, 0.2, Label::Person, 0.9);
-        let h = SafetyMonitor::new(c.clone())
-            .camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[ahead])
-            .expect("a camera person");
+        let h =
+            SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &band_of(&worker), &[ahead]).expect("a camera person");
         assert!((h.distance_m - 0.3).abs() < 1e-9 && h.track_id.is_none(), "{h:?}");
         let o = SafetyMonitor::new(c.clone()).update(0, &lidar, &[], &[], Some(h));
         assert_eq!((o.level, o.reason), (SafetyLevel::Stop, SafetyReason::CameraPerson));
         // A box on another bearing, a non-person box, a range gate that puts the person
         // farther away, or too few points: nothing.
         let behind = AzimuthBox::new(3.0, 0.2, Label::Person, 0.9);
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[behind]).is_none());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &band_of(&worker), &[behind]).is_none());
         let machine = AzimuthBox::new(0.0, 0.2, Label::Vehicle, 0.9);
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[machine]).is_none());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &band_of(&worker), &[machine]).is_none());
         let far = AzimuthBox { range: Some(RangeGate { near_m: 3.0, far_m: 5.0 }), ..ahead };
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[far]).is_none());
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker[..2], BAND, None, &[ahead]).is_none());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &band_of(&worker), &[far]).is_none());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &band_of(&worker[..2]), &[ahead]).is_none());
         // A box whose bottom is above the camera's horizon is a picture on the wall, not a
         // person beside the robot; reaching below it, or cut by the image's edge, it is.
         let picture = AzimuthBox { elevations: Some(([0.9, 0.2], false)), ..ahead };
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[picture]).is_none());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &band_of(&worker), &[picture]).is_none());
         let legs = AzimuthBox { elevations: Some(([0.9, -0.6], true)), ..ahead };
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[legs]).is_some());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &band_of(&worker), &[legs]).is_some());
         let any = SafetyConfig { camera_below_horizon: false, ..c.clone() };
-        assert!(SafetyMonitor::new(any).camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[picture]).is_some());
+        assert!(SafetyMonitor::new(any).camera_person(0, &lidar, &camera_from_map, &band_of(&worker), &[picture]).is_some());
         // The detector loses him (he bends over): he stays a camera person while his points
         // stay, for camera_hold_ms; points elsewhere do not keep him.
         let mut m = SafetyMonitor::new(c.clone());
-        assert!(m.camera_person(0, &lidar, &camera_from_map, &worker, BAND, None, &[ahead]).is_some());
-        assert!(m.camera_person(1_000 * MS, &lidar, &camera_from_map, &worker, BAND, None, &[]).is_some());
+        assert!(m.camera_person(0, &lidar, &camera_from_map, &band_of(&worker), &[ahead]).is_some());
+        assert!(m.camera_person(1_000 * MS, &lidar, &camera_from_map, &band_of(&worker), &[]).is_some());
         let elsewhere: Vec<[f32; 3]> = worker.iter().map(|p| [p[0], p[1] + 0.6, p[2]]).collect();
-        assert!(m.camera_person(1_200 * MS, &lidar, &camera_from_map, &elsewhere, BAND, None, &[]).is_none());
-        assert!(m.camera_person(1_600 * MS, &lidar, &camera_from_map, &worker, BAND, None, &[]).is_none(), "held 1.5 s at most");
+        assert!(m.camera_person(1_200 * MS, &lidar, &camera_from_map, &band_of(&elsewhere), &[]).is_none());
+        assert!(m.camera_person(1_600 * MS, &lidar, &camera_from_map, &band_of(&worker), &[]).is_none(), "held 1.5 s at most");
         // Points beyond the stop distance are the tracker's business.
         let beyond: Vec<[f32; 3]> = worker.iter().map(|p| [p[0] + 0.5, p[1], p[2]]).collect();
-        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &beyond, BAND, None, &[ahead]).is_none());
+        assert!(SafetyMonitor::new(c.clone()).camera_person(0, &lidar, &camera_from_map, &band_of(&beyond), &[ahead]).is_none());
     }
 
     #[test]
@@ -881,13 +879,13 @@ mod tests {
         let (standing, walking) = (pose(10.0 - 0.45 - 0.6, 0.0, 0.0), |k: i64| pose(10.0 - 0.45 - 0.6 - 0.1 * (4 - k) as f64, 0.0, 0.0));
         // The robot standing: beyond the stop distance.
         let mut m = SafetyMonitor::new(calm());
-        assert!(m.camera_person(0, &standing, &standing.inverse(), &worker, BAND, None, &[ahead]).is_none());
+        assert!(m.camera_person(0, &standing, &standing.inverse(), &band_of(&worker), &[ahead]).is_none());
         // Walking at 1 m/s: in 200 ms it is 0.4 m away, inside.
         let mut m = SafetyMonitor::new(calm());
         for k in 0..4 {
             m.update(k * 100 * MS, &walking(k), &[], &[], None);
         }
-        let h = m.camera_person(400 * MS, &walking(4), &walking(4).inverse(), &worker, BAND, None, &[ahead]).expect("stop ahead of time");
+        let h = m.camera_person(400 * MS, &walking(4), &walking(4).inverse(), &band_of(&worker), &[ahead]).expect("stop ahead of time");
         assert!(h.distance_m < 0.5, "{h:?}");
     }
 
