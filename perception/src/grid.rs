@@ -634,7 +634,17 @@ impl OccupancyGrid {
 /// Clips the segment `start -> end` (cell units) to the box `[0, nx] x [0, ny]`
 /// (Liang–Barsky). `None` when it misses the box.
 fn clip_segment(start: (f64, f64), end: (f64, f64), nx: f64, ny: f64) -> Option<((f64, f64), (f64, f64))> {
+    // Keep the clipped start strictly inside so it lands in a boundary cell.
+    let eps = 1e-9;
+    let clamp = |v: f64, hi: f64| v.clamp(0.0, hi - eps);
     let (dx, dy) = (end.0 - start.0, end.1 - start.1);
+    let at = |t: f64| (clamp(start.0 + t * dx, nx), clamp(start.1 + t * dy, ny));
+    let inside = |p: (f64, f64)| p.0 >= 0.0 && p.0 <= nx - eps && p.1 >= 0.0 && p.1 <= ny - eps;
+    if inside(start) && inside(end) {
+        // The LiDAR in its grid and a cell's centre (every ray of a frame): the tests
+        // below give 0 and 1, here without their four divisions.
+        return Some((at(0.0), at(1.0)));
+    }
     let (mut t0, mut t1) = (0.0f64, 1.0f64);
     for (p, q) in [(-dx, start.0), (dx, nx - start.0), (-dy, start.1), (dy, ny - start.1)] {
         if p == 0.0 {
@@ -653,12 +663,15 @@ fn clip_segment(start: (f64, f64), end: (f64, f64), nx: f64, ny: f64) -> Option<
     if t0 > t1 {
         return None;
     }
-    // Keep the clipped start strictly inside so it lands in a boundary cell.
-    let eps = 1e-9;
-    let clamp = |v: f64, hi: f64| v.clamp(0.0, hi - eps);
-    let s = (clamp(start.0 + t0 * dx, nx), clamp(start.1 + t0 * dy, ny));
-    let e = (clamp(start.0 + t1 * dx, nx), clamp(start.1 + t1 * dy, ny));
-    Some((s, e))
+    Some((at(t0), at(t1)))
+}
+
+/// `v.floor() as i64` without the library call `floor` is on a CPU without SSE 4.1 (the
+/// x86-64 baseline the robot's build targets).
+#[inline]
+fn floor_i64(v: f64) -> i64 {
+    let t = v as i64;
+    if (t as f64) > v { t.saturating_sub(1) } else { t }
 }
 
 /// Visits, in order, every cell that the segment `start -> end` passes through
@@ -671,10 +684,10 @@ pub fn trace_cells(start: (f64, f64), end: (f64, f64), mut visit: impl FnMut(i64
     if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
         return;
     }
-    let mut ix = x0.floor() as i64;
-    let mut iy = y0.floor() as i64;
-    let ex = x1.floor() as i64;
-    let ey = y1.floor() as i64;
+    let mut ix = floor_i64(x0);
+    let mut iy = floor_i64(y0);
+    let ex = floor_i64(x1);
+    let ey = floor_i64(y1);
     let (dx, dy) = (x1 - x0, y1 - y0);
     let step_x: i64 = if dx > 0.0 { 1 } else { -1 };
     let step_y: i64 = if dy > 0.0 { 1 } else { -1 };
@@ -743,7 +756,19 @@ mod tests {
         t0 <= t1
     }
 
+    #[test]
+    fn floor_without_the_library_is_floor_at_the_edges() {
+        for v in [0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 1e-300, -1e-300, 34.999_999_999, -7.000_000_1, 9.3e18, -9.3e18, f64::MAX, f64::MIN] {
+            assert_eq!(floor_i64(v), v.floor() as i64, "{v}");
+        }
+    }
+
     proptest! {
+        #[test]
+        fn floor_without_the_library_is_floor(v in -1e15f64..1e15) {
+            prop_assert_eq!(floor_i64(v), v.floor() as i64);
+        }
+
         #[test]
         fn ray_tracing_visits_exactly_the_cells_between_two_points(
             x0 in 0.0f64..30.0, y0 in 0.0f64..30.0, x1 in 0.0f64..30.0, y1 in 0.0f64..30.0,
