@@ -365,6 +365,14 @@ pub struct CameraMatchConfig {
     pub split_by_boxes: bool,
     /// Half-width above which an object may hold more than one body, metres.
     pub split_min_half_width_m: f64,
+    /// A box with rows whose bottom lies above the camera's horizon (by more than
+    /// `horizon_margin_rad`) and not on the image's edge shows no one standing on the
+    /// robot's floor: a person's feet are below a camera at knee height. It is a picture
+    /// on a wall, or clutter; it labels nothing and feeds no track.
+    pub drop_above_horizon: bool,
+    /// Elevation above the horizon a box's bottom may reach, radians (the rows' noise;
+    /// the feet of a worker 20 m away are 0.03 rad below it).
+    pub horizon_margin_rad: f64,
 }
 
 impl Default for CameraMatchConfig {
@@ -381,6 +389,8 @@ impl Default for CameraMatchConfig {
             full_height_fraction: 0.8,
             split_by_boxes: true,
             split_min_half_width_m: 0.3,
+            drop_above_horizon: true,
+            horizon_margin_rad: 0.02,
         }
     }
 }
@@ -704,7 +714,12 @@ impl PipelineConfig {
     pub fn paper() -> Self {
         Self {
             tracker: TrackerConfig::paper(),
-            fusion: CameraMatchConfig { range_gate: false, split_by_boxes: false, ..CameraMatchConfig::default() },
+            fusion: CameraMatchConfig {
+                range_gate: false,
+                split_by_boxes: false,
+                drop_above_horizon: false,
+                ..CameraMatchConfig::default()
+            },
             grid: GridConfig { arrival_gamma: 0.0, cells_x: 35, cells_y: 35, resolution_m: 0.3, ..GridConfig::default() },
             cluster: ClusterConfig {
                 split_by_tracks: false,
@@ -822,6 +837,7 @@ impl PipelineConfig {
         check(f.range_margin_m.is_finite() && f.range_margin_m >= 0.0, "fusion.range_margin_m", "must be >= 0")?;
         check((0.0..=1.0).contains(&f.full_height_fraction), "fusion.full_height_fraction", "must be in [0, 1]")?;
         check((0.0..=5.0).contains(&f.split_min_half_width_m), "fusion.split_min_half_width_m", "must be in [0, 5]")?;
+        check((0.0..=0.5).contains(&f.horizon_margin_rad), "fusion.horizon_margin_rad", "must be in [0, 0.5]")?;
         let t = &self.tracker;
         check(t.gate_m > 0.0, "tracker.gate_m", "must be > 0")?;
         check(t.life_max > 0, "tracker.life_max", "must be > 0")?;

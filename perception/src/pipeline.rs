@@ -94,6 +94,8 @@ pub struct Counters {
     pub boxes_invalid: u64,
     /// Boxes below `fusion.min_box_score`.
     pub boxes_low_score: u64,
+    /// Boxes whose bottom lies above the camera's horizon (`fusion.drop_above_horizon`).
+    pub boxes_above_horizon: u64,
     /// Dynamic objects found.
     pub objects: u64,
     /// Components larger than a person, dropped.
@@ -702,6 +704,13 @@ impl Pipeline {
         let mut azimuth_boxes: Vec<AzimuthBox> = Vec::with_capacity(boxes.len());
         for b in boxes {
             match self.panorama.box_azimuth(b) {
+                Ok(a)
+                    if a.score >= fusion.min_box_score
+                        && fusion.drop_above_horizon
+                        && a.elevations.is_some_and(|([_, bottom], cut)| !cut && bottom > fusion.horizon_margin_rad) =>
+                {
+                    c.boxes_above_horizon += 1;
+                }
                 Ok(mut a) if a.score >= fusion.min_box_score => {
                     if fusion.range_gate {
                         a.range = a.range_gate(camera_height_m, fusion);
@@ -931,6 +940,38 @@ mod tests {
         // Without it, nothing ever moved: no object, no track.
         let (tracks, counters) = run(false);
         assert!(tracks.is_empty() && counters.still_objects == 0, "{tracks:?}");
+    }
+
+    #[test]
+    fn a_person_box_wholly_above_the_cameras_horizon_is_a_picture_and_finds_no_one() {
+        // The still worker of `run`, his box now with the rows of a picture hung above
+        // him (from 1.2 to 2.0 m at his range): its bottom lies above the camera's horizon.
+        let run_picture = |drop_above_horizon: bool| {
+            let mut config = PipelineConfig {
+                grid: crate::config::GridConfig { origin_x_m: -5.0, origin_y_m: -5.0, ..Default::default() },
+                ..Default::default()
+            };
+            config.fusion.drop_above_horizon = drop_above_horizon;
+            let mut pipeline = Pipeline::new(config.clone()).expect("valid");
+            let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+            let points = scene(2.5, 1.0, -1.5);
+            let camera = (pose * config.camera.lidar_from_camera.isometry()).translation.vector;
+            let range = (2.5 - camera.x).hypot(1.0 - camera.y);
+            let pano = Panorama::from_config(&config.camera);
+            let rows = [pano.row((2.0 - camera.z).atan2(range)), pano.row((1.2 - camera.z).atan2(range))];
+            let boxes = [BoundingBox { rows: Some(rows), ..box_on(&config, &pose, 2.5, 1.0) }];
+            let mut out = Vec::new();
+            for k in 0..20 {
+                let frame = Frame { stamp_ns: 1 + k * 100_000_000, map_from_lidar: &pose, points_in_map: &points, boxes: Some(&boxes) };
+                out = pipeline.process(&frame).expect("frame").tracks;
+            }
+            (out.into_iter().filter(|t| t.label == Label::Person).count(), *pipeline.counters())
+        };
+        let (persons, counters) = run_picture(true);
+        assert_eq!((persons, counters.boxes_above_horizon, counters.still_objects), (0, 20, 0), "{counters:?}");
+        // Off, the box labels what lies on its bearing, as a box without rows does.
+        let (persons, counters) = run_picture(false);
+        assert_eq!((persons, counters.boxes_above_horizon), (1, 0), "{counters:?}");
     }
 
     /// A pipeline on the defaults with its grid's corner at `origin` and `tweak` applied,
