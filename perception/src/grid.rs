@@ -535,10 +535,7 @@ impl OccupancyGrid {
                     let occupied_now = self.state_frame[j] == self.frame && self.state[j] == CellState::Occupied as u8;
                     if !occupied_now {
                         self.touch(j, CellState::Free);
-                        let (ddx, ddy) = (cx as f64 + 0.5 - start.0, cy as f64 + 0.5 - start.1);
-                        if ddx * ddx + ddy * ddy <= through_r2 {
-                            self.through_frame[j] = self.frame;
-                        }
+                        self.through_frame[j] = self.frame;
                     }
                 });
             }
@@ -573,6 +570,13 @@ impl OccupancyGrid {
         let (arrival_gamma, arrival_value) = (self.config.arrival_gamma, self.config.arrival_value);
         let arrival_neighbor = self.config.arrival_neighbor_reward;
         let arrival_through = self.config.arrival_seen_through_reward;
+        // Whether the scan resolves cell `i` (asked once a cell, of the neighbours a ray
+        // passed through, not at every step of every ray).
+        let nxi = self.nx;
+        let resolved = |i: usize| {
+            let (ddx, ddy) = ((i % nxi) as f64 + 0.5 - start.0, (i / nxi) as f64 + 0.5 - start.1);
+            ddx * ddx + ddy * ddy <= through_r2
+        };
         let arrival_min_run = self.config.arrival_occupied_frames.max(1);
         let keying = self.config.keying;
         for k in 0..self.touched.len() {
@@ -597,7 +601,7 @@ impl OccupancyGrid {
             // row: a wall seen at a grazing angle is hit in scattered frames; a body stays.
             let slow_before = self.slow_at(i, self.frame - 1, arrival_gamma);
             let slow_reward = match keyed {
-                CellState::Neighbor if self.through_frame[i] == self.frame => arrival_through,
+                CellState::Neighbor if self.through_frame[i] == self.frame && resolved(i) => arrival_through,
                 CellState::Neighbor => arrival_neighbor,
                 _ => reward,
             };
