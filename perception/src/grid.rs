@@ -431,12 +431,19 @@ impl OccupancyGrid {
     }
 
     fn touch(&mut self, i: usize, state: CellState) {
-        if self.state_frame[i] != self.frame {
-            self.previous_state[i] = if self.state_frame[i] + 1 == self.frame { self.state[i] } else { 0 };
-            self.state_frame[i] = self.frame;
-            self.touched.push(i as u32);
+        self.cells().touch(i, state);
+    }
+
+    /// The per-cell state of this frame, borrowed apart from the rest of the grid.
+    fn cells(&mut self) -> FrameCells<'_> {
+        FrameCells {
+            frame: self.frame,
+            state: &mut self.state,
+            state_frame: &mut self.state_frame,
+            previous_state: &mut self.previous_state,
+            through_frame: &mut self.through_frame,
+            touched: &mut self.touched,
         }
-        self.state[i] = state as u8;
     }
 
     /// The grid's height band, map z (inclusive).
@@ -517,51 +524,52 @@ impl OccupancyGrid {
         } else {
             -1.0 // none
         };
+        // The cells' arrays borrowed apart from the grid: the walks' stores then cannot
+        // alias them, and the compiler keeps their bases in registers.
+        let occupied = std::mem::take(&mut self.occupied);
+        let (nxi, nyi) = (self.nx, self.ny);
+        let mut cells = self.cells();
         if start.0.is_finite() && start.1.is_finite() {
-            for k in 0..self.occupied.len() {
-                let i = self.occupied[k] as usize;
-                let end = ((i % self.nx) as f64 + 0.5, (i / self.nx) as f64 + 0.5);
+            for &i in &occupied {
+                let i = i as usize;
+                let (tx, ty) = (i % nxi, i / nxi);
+                let end = (tx as f64 + 0.5, ty as f64 + 0.5);
                 let Some((s, e)) = clip_segment(start, end, nx, ny) else { continue };
-                let (tx, ty) = ((i % self.nx) as i64, (i / self.nx) as i64);
-                let nxi = self.nx;
+                let (tx, ty) = (tx as i64, ty as i64);
                 trace_cells(s, e, |cx, cy| {
-                    if cx == tx && cy == ty {
-                        return;
-                    }
-                    if cx < 0 || cy < 0 || cx as usize >= nxi || cy as usize >= self.ny {
+                    if (cx == tx && cy == ty) || cx < 0 || cy < 0 || cx as usize >= nxi || cy as usize >= nyi {
                         return;
                     }
                     let j = cy as usize * nxi + cx as usize;
-                    let occupied_now = self.state_frame[j] == self.frame && self.state[j] == CellState::Occupied as u8;
-                    if !occupied_now {
-                        self.touch(j, CellState::Free);
-                        self.through_frame[j] = self.frame;
+                    if !cells.occupied_now(j) {
+                        cells.touch(j, CellState::Free);
+                        cells.through_frame[j] = cells.frame;
                     }
                 });
             }
         }
 
         // 4. Neighbor: the 8 cells around each occupied cell (overrides Free).
-        for k in 0..self.occupied.len() {
-            let i = self.occupied[k] as usize;
-            let (cx, cy) = ((i % self.nx) as i64, (i / self.nx) as i64);
+        for &i in &occupied {
+            let i = i as usize;
+            let (cx, cy) = ((i % nxi) as i64, (i / nxi) as i64);
             for dy in -1..=1i64 {
                 for dx in -1..=1i64 {
                     if dx == 0 && dy == 0 {
                         continue;
                     }
                     let (qx, qy) = (cx + dx, cy + dy);
-                    if qx < 0 || qy < 0 || qx as usize >= self.nx || qy as usize >= self.ny {
+                    if qx < 0 || qy < 0 || qx as usize >= nxi || qy as usize >= nyi {
                         continue;
                     }
-                    let j = qy as usize * self.nx + qx as usize;
-                    let occupied_now = self.state_frame[j] == self.frame && self.state[j] == CellState::Occupied as u8;
-                    if !occupied_now {
-                        self.touch(j, CellState::Neighbor);
+                    let j = qy as usize * nxi + qx as usize;
+                    if !cells.occupied_now(j) {
+                        cells.touch(j, CellState::Neighbor);
                     }
                 }
             }
         }
+        self.occupied = occupied;
 
         // Values: G(t+1) = (1 - gamma) r/R + gamma G(t); dynamic cells use G(t).
         let gamma = self.config.gamma;
@@ -572,7 +580,6 @@ impl OccupancyGrid {
         let arrival_through = self.config.arrival_seen_through_reward;
         // Whether the scan resolves cell `i` (asked once a cell, of the neighbours a ray
         // passed through, not at every step of every ray).
-        let nxi = self.nx;
         let resolved = |i: usize| {
             let (ddx, ddy) = ((i % nxi) as f64 + 0.5 - start.0, (i / nxi) as f64 + 0.5 - start.1);
             ddx * ddx + ddy * ddy <= through_r2
@@ -632,6 +639,34 @@ impl OccupancyGrid {
     pub fn occupied_cells(&self, out: &mut Vec<DynamicCell>) {
         out.clear();
         out.extend(self.occupied.iter().zip(&self.sums).map(|(&i, e)| e.cell(i as usize, self.nx)));
+    }
+}
+
+/// The grid's per-cell state of this frame, borrowed apart from the rest of the grid.
+struct FrameCells<'a> {
+    frame: u32,
+    state: &'a mut [u8],
+    state_frame: &'a mut [u32],
+    previous_state: &'a mut [u8],
+    through_frame: &'a mut [u32],
+    touched: &'a mut Vec<u32>,
+}
+
+impl FrameCells<'_> {
+    /// Whether cell `i` holds a point this frame.
+    fn occupied_now(&self, i: usize) -> bool {
+        self.state_frame[i] == self.frame && self.state[i] == CellState::Occupied as u8
+    }
+
+    /// Gives cell `i` its state this frame; its first touch of the frame keeps the state
+    /// it had in the frame before (`Unobserved` if it had none) and lists it.
+    fn touch(&mut self, i: usize, state: CellState) {
+        if self.state_frame[i] != self.frame {
+            self.previous_state[i] = if self.state_frame[i] + 1 == self.frame { self.state[i] } else { 0 };
+            self.state_frame[i] = self.frame;
+            self.touched.push(i as u32);
+        }
+        self.state[i] = state as u8;
     }
 }
 
