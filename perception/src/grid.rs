@@ -108,6 +108,9 @@ impl OwnBody {
 #[derive(Debug, Clone, Default)]
 pub struct BandPoints {
     points: Vec<[f32; 3]>,
+    /// Points of the scan it was filled from: a consumer that reads a dense scan in a
+    /// stride takes its step from the scan, so it reads as many points as before the band.
+    scan_len: usize,
     /// What the pass skipped (`used` and `out_of_grid` stay 0: the grid counts those).
     skipped: PointCounts,
 }
@@ -118,6 +121,7 @@ impl BandPoints {
     pub fn fill(&mut self, scan: &[[f32; 3]], band: (f64, f64), body: Option<&OwnBody>) {
         self.points.clear();
         self.skipped = PointCounts::default();
+        self.scan_len = scan.len();
         for p in scan {
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             // NaN fails the band: finiteness is asked only of a point it drops, and of x
@@ -147,6 +151,11 @@ impl BandPoints {
     /// The points kept, in the scan's order.
     pub fn points(&self) -> &[[f32; 3]] {
         &self.points
+    }
+
+    /// Points of the scan the last fill read.
+    pub fn scan_len(&self) -> usize {
+        self.scan_len
     }
 
     /// The points the last fill skipped, by reason.

@@ -120,7 +120,7 @@ impl RangeProfile {
         self.nearest_sq.resize(PROFILE_BINS, f64::INFINITY);
         self.returns.clear();
         let points = band.points();
-        for p in points.iter().step_by(stride(points.len())) {
+        for p in points.iter().step_by(stride(band.scan_len())) {
             let (dx, dy) = (f64::from(p[0]) - lidar[0], f64::from(p[1]) - lidar[1]);
             let range_sq = dx * dx + dy * dy;
             if range_sq < 0.0025 {

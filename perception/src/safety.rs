@@ -450,7 +450,8 @@ impl SafetyMonitor {
         let (ox, oy, r2) = (frame.origin.x as f32, frame.origin.y as f32, r2 as f32);
         self.near.clear();
         let points = band.points();
-        let stride = points.len().div_ceil(c.camera_max_points.max(1) as usize).max(1);
+        // The step a scan of this size is read in (the band holds fewer: at most as many).
+        let stride = band.scan_len().div_ceil(c.camera_max_points.max(1) as usize).max(1);
         for p in points.iter().step_by(stride) {
             let (dx, dy) = (p[0] - ox, p[1] - oy);
             if dx * dx + dy * dy > r2 {
