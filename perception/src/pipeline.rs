@@ -947,13 +947,7 @@ mod tests {
         // The still worker of `run`, his box now with the rows of a picture hung above
         // him (from 1.2 to 2.0 m at his range): its bottom lies above the camera's horizon.
         let run_picture = |drop_above_horizon: bool| {
-            let mut config = PipelineConfig {
-                grid: crate::config::GridConfig { origin_x_m: -5.0, origin_y_m: -5.0, ..Default::default() },
-                ..Default::default()
-            };
-            config.fusion.drop_above_horizon = drop_above_horizon;
-            let mut pipeline = Pipeline::new(config.clone()).expect("valid");
-            let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.5), Vector3::zeros());
+            let (config, mut pipeline, pose) = test_pipeline([-5.0, -5.0], |c| c.fusion.drop_above_horizon = drop_above_horizon);
             let points = scene(2.5, 1.0, -1.5);
             let camera = (pose * config.camera.lidar_from_camera.isometry()).translation.vector;
             let range = (2.5 - camera.x).hypot(1.0 - camera.y);
