@@ -158,9 +158,12 @@ impl BandPoints {
         self.scan_len
     }
 
-    /// The points the last fill skipped, by reason.
-    pub fn skipped(&self) -> PointCounts {
-        self.skipped
+    /// Filled from `scan` with no body, as the pipeline hands the band over (tests).
+    #[cfg(test)]
+    pub(crate) fn of(scan: &[[f32; 3]], band: (f64, f64)) -> Self {
+        let mut out = Self::default();
+        out.fill(scan, band, None);
+        out
     }
 }
 

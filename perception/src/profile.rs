@@ -467,11 +467,9 @@ mod tests {
         points
     }
 
-    /// The points of `scan` in the tests' height band, as the pipeline hands them over.
+    /// The points of `scan` in the tests' height band.
     fn band_of(scan: &[[f32; 3]]) -> BandPoints {
-        let mut band = BandPoints::default();
-        band.fill(scan, (0.15, 2.2), None);
-        band
+        BandPoints::of(scan, (0.15, 2.2))
     }
 
     fn segments_of(points: &[[f32; 3]]) -> Vec<Segment> {

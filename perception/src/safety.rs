@@ -657,9 +657,7 @@ mod tests {
 
     /// The points of `scan` in [`BAND`], as the pipeline hands them to the monitor.
     fn band_of(scan: &[[f32; 3]]) -> crate::grid::BandPoints {
-        let mut band = crate::grid::BandPoints::default();
-        band.fill(scan, BAND, None);
-        band
+        crate::grid::BandPoints::of(scan, BAND)
     }
 
     /// The defaults without the start-up stop, so a test's first frame is judged alone.
