@@ -2,7 +2,7 @@
 """Recomputes `robot-agent eval --out DIR`'s tracking metrics from its MOTChallenge files
 with py-motmetrics (an outside implementation) and fails if they disagree with
 DIR/metrics.json. `site-server eval --out` writes the same files for the site's tracks
-(mode `site`).
+(mode `site`) and for each robot's alone in the site frame (modes `robot-1`, `robot-2`, ...).
 
 Usage: python3 tests/motmetrics_check.py DIR [MODE ...]   (default: lidar_only fusion)
 Needs: pip install motmetrics scipy
@@ -67,8 +67,13 @@ def main():
             # MOTP of a run with no match is NaN in py-motmetrics, 0 in robot-agent.
             "mean_position_error_m": float(np.nan_to_num(s["motp"].iloc[0], nan=0.0)),
         }
+        # `site-server eval`: robot-K's figures are the K-th of per_robot_on_site.
+        if mode.startswith("robot-"):
+            mine_all = ours["per_robot_on_site"][int(mode.split("-")[1]) - 1]
+        else:
+            mine_all = ours[mode]
         for key, value in theirs.items():
-            mine = ours[mode][key]
+            mine = mine_all[key]
             ok = abs(mine - value) < 1e-6 if isinstance(value, float) else mine == value
             print(f"{mode:>10} {key:<22} robot-agent {mine:<12.6g} py-motmetrics {value:<12.6g} {'ok' if ok else 'MISMATCH'}")
             failures += not ok

@@ -178,17 +178,21 @@ fn site_eval(args: &EvalArgs) -> anyhow::Result<()> {
         let mut reports = Vec::new();
         for &seed in &seeds {
             let options = SiteEvalOptions { robots: n as usize, duration_secs, seed, scene: scene.clone(), bad_robot, ..base.clone() };
-            let (report, exp, run) = site_eval::run(&options)?;
+            let run = site_eval::run(&options)?;
             if let Some(dir) = out {
                 let dir = dir.join(format!("robots-{n}")).join(format!("seed-{seed}"));
                 std::fs::create_dir_all(dir.join("mot"))?;
                 let mut gt = std::io::BufWriter::new(std::fs::File::create(dir.join("mot/gt.txt"))?);
-                sitetrack_sim::write_mot_ground_truth(&mut gt, &exp)?;
+                sitetrack_sim::write_mot_ground_truth(&mut gt, &run.site_truth)?;
                 let mut site = std::io::BufWriter::new(std::fs::File::create(dir.join("mot/site.txt"))?);
-                sitetrack_sim::write_mot_tracks(&mut site, &exp, &run)?;
-                std::fs::write(dir.join("metrics.json"), serde_json::to_string_pretty(&report)?)?;
+                sitetrack_sim::write_mot_tracks(&mut site, &run.site_truth, &run.site)?;
+                for (k, robot) in run.robots_on_site.iter().enumerate() {
+                    let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join(format!("mot/robot-{}.txt", k + 1)))?);
+                    sitetrack_sim::write_mot_tracks(&mut f, &run.site_truth, robot)?;
+                }
+                std::fs::write(dir.join("metrics.json"), serde_json::to_string_pretty(&run.report)?)?;
             }
-            reports.push(report);
+            reports.push(run.report);
         }
         let summary = site_eval::summarise(&reports);
         if !json {

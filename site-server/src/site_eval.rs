@@ -93,6 +93,9 @@ pub struct SiteEvalReport {
     pub duplicate_share: f64,
     /// Each robot's own tracks against the workers it sees (its map frame).
     pub per_robot: Vec<Scores>,
+    /// Each robot's tracks alone, put in the site frame through its configured transform
+    /// as the server does, against the site's workers (`--out`: `mot/robot-K.txt`).
+    pub per_robot_on_site: Vec<Scores>,
     /// The best single robot's coverage, MOTA, IDF1 and (lowest) position error, each
     /// against the workers it sees.
     pub best_robot: BestRobot,
@@ -182,7 +185,18 @@ fn to_site(t: &Isometry2<f64>, x: f64, y: f64) -> (f64, f64) {
 }
 
 /// Runs the evaluation.
-pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, ModeRun)> {
+/// One run of [`run`]: the report, and what its MOT files are written from.
+pub struct SiteEvalRun {
+    pub report: SiteEvalReport,
+    /// The workers any robot sees, in the site frame.
+    pub site_truth: Experiment,
+    /// The site's person tracks.
+    pub site: ModeRun,
+    /// Each robot's tracks alone in the site frame (`per_robot_on_site`).
+    pub robots_on_site: Vec<ModeRun>,
+}
+
+pub fn run(o: &SiteEvalOptions) -> anyhow::Result<SiteEvalRun> {
     anyhow::ensure!((1..=32).contains(&o.robots), "robots must be 1..=32");
     anyhow::ensure!(o.duration_secs.is_finite() && o.duration_secs > 0.0, "duration must be > 0");
     let demo_options =
@@ -297,7 +311,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
     let per_robot: Vec<Scores> = runs.iter().map(|r| sitetrack_sim::score(&r.exp, &r.exp.runs[0], &cfg)).collect();
     // Each robot alone, its tracks put in the site frame as the server does, against the
     // same workers as the site (those any robot sees).
-    let alone_on_site: Vec<Scores> = runs
+    let robots_on_site: Vec<ModeRun> = runs
         .iter()
         .map(|r| {
             let site_from_map = r.configured.isometry2();
@@ -314,10 +328,10 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
                         .collect()
                 })
                 .collect();
-            let run = ModeRun { name: r.id.to_string(), mode: Mode::Fusion, tracks, ..ModeRun::default() };
-            sitetrack_sim::score(&site_exp, &run, &cfg)
+            ModeRun { name: r.id.to_string(), mode: Mode::Fusion, tracks, ..ModeRun::default() }
         })
         .collect();
+    let alone_on_site: Vec<Scores> = robots_on_site.iter().map(|run| sitetrack_sim::score(&site_exp, run, &cfg)).collect();
     let best_robot = best(&per_robot);
     let shared = shared_position_errors(&site_exp, &site_run, &runs, cfg.match_threshold_m);
     let best_on_site = best(&alone_on_site);
@@ -343,6 +357,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
         per_robot,
         best_robot,
         best_robot_on_site: best_on_site,
+        per_robot_on_site: alone_on_site,
         site_on_best_view,
         site_at_least_robots,
         position_error_vs_best: shared,
@@ -350,7 +365,7 @@ pub fn run(o: &SiteEvalOptions) -> anyhow::Result<(SiteEvalReport, Experiment, M
         frames_rejected: rejected,
         frames_accepted: accepted,
     };
-    Ok((report, site_exp, site_run))
+    Ok(SiteEvalRun { report, site_truth: site_exp, site: site_run, robots_on_site })
 }
 
 /// A robot's online offset estimate at the end of the run, against the truth.

@@ -126,6 +126,11 @@ fn site_eval_scores_the_fused_site_against_the_workers_and_writes_mot_files() {
         let mot = dir.path().join(format!("robots-{n}/seed-1/mot"));
         let lines = |f: &str| std::fs::read_to_string(mot.join(f)).unwrap().lines().count();
         assert!(lines("gt.txt") >= 200 && lines("site.txt") > 0);
+        // Each robot alone in the site frame, scored beside the site.
+        assert_eq!(run["per_robot_on_site"].as_array().unwrap().len(), n.parse::<usize>().unwrap());
+        for k in 1..=n.parse::<usize>().unwrap() {
+            assert!(lines(&format!("robot-{k}.txt")) > 0, "{n} robots: robot-{k}.txt");
+        }
     }
 }
 
