@@ -184,9 +184,10 @@ fn to_site(t: &Isometry2<f64>, x: f64, y: f64) -> (f64, f64) {
     (p.x, p.y)
 }
 
-/// Runs the evaluation.
 /// One run of [`run`]: the report, and what its MOT files are written from.
+#[derive(Debug)]
 pub struct SiteEvalRun {
+    /// The figures.
     pub report: SiteEvalReport,
     /// The workers any robot sees, in the site frame.
     pub site_truth: Experiment,
@@ -196,6 +197,7 @@ pub struct SiteEvalRun {
     pub robots_on_site: Vec<ModeRun>,
 }
 
+/// Runs the evaluation.
 pub fn run(o: &SiteEvalOptions) -> anyhow::Result<SiteEvalRun> {
     anyhow::ensure!((1..=32).contains(&o.robots), "robots must be 1..=32");
     anyhow::ensure!(o.duration_secs.is_finite() && o.duration_secs > 0.0, "duration must be > 0");
