@@ -616,6 +616,14 @@ pub struct TrackerConfig {
     /// constant, s: a walker overtaken on the robot's line of sight walks on behind the
     /// other (about speed x this far), one who stopped there is not walked away.
     pub occlusion_velocity_s: f64,
+    /// The hold of `occlusion_hold_ms` also for a track that the scan itself shows hidden
+    /// behind something short: over most of the bearings his body spans, the LiDAR's
+    /// nearest return lies at least `occlusion_gap_m` nearer, on a surface at most
+    /// `occlusion_max_extent_m` long (a machine, a pallet stack, a column; not a wall he
+    /// walked behind into another arm). Where the scan sees through the spot, he has gone.
+    pub occlusion_by_scan: bool,
+    /// See `occlusion_by_scan`, metres.
+    pub occlusion_max_extent_m: f64,
     /// Longest a track lives on camera confirmations alone, ms (0 = no bound): after it,
     /// boxes no longer raise its life and it fades like any track the LiDAR lost.
     pub camera_hold_max_ms: u64,
@@ -673,6 +681,8 @@ impl Default for TrackerConfig {
             occlusion_gap_m: 0.6,
             occlusion_half_width_m: 0.25,
             occlusion_velocity_s: 2.0,
+            occlusion_by_scan: true,
+            occlusion_max_extent_m: 3.0,
             camera_hold_max_ms: 60_000,
             label_vote_decay: 0.98,
             reacquire_ms: 30_000,

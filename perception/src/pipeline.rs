@@ -20,7 +20,7 @@ use crate::geometry::Wedge;
 use crate::grid::{BandPoints, DynamicCell, OccupancyGrid, OwnBody};
 use crate::profile::{RangeProfile, Segment};
 use crate::safety::{SafetyConfig, SafetyMonitor, SafetyOutput};
-use crate::tracking::{CameraCues, Observation, Support, TrackReport, Tracker};
+use crate::tracking::{CameraCues, Observation, ScanShadow, Support, TrackReport, Tracker};
 
 /// One registered scan and what came with it.
 #[derive(Debug, Clone, Copy)]
@@ -840,8 +840,31 @@ impl Pipeline {
         };
         // In fusion mode always: the tracks hidden behind a body are found from the camera.
         let camera = (self.config.mode == Mode::Fusion).then_some(&cues);
-        let support = Support { clusters: &held, gate_m: self.config.hold.gate_m, max_ms: self.config.hold.max_ms };
+        // The scan's own shadows (`tracker.occlusion_by_scan`): the range profile, made
+        // only if the tracker asks (a person track nothing fed this frame).
+        let fresh = self.profile_frame != Some(self.counters.frames_processed);
+        let profile = std::cell::RefCell::new((fresh, &mut self.profile));
+        let (band, depth_m) = (&self.band, self.config.still.segment_depth_m);
+        let (gap_m, extent_m) = (self.config.tracker.occlusion_gap_m, self.config.tracker.occlusion_max_extent_m);
+        let scan_hides = |at: [f64; 2], half_width_m: f64| {
+            let mut guard = profile.borrow_mut();
+            let (stale, profile) = &mut *guard;
+            if *stale {
+                profile.update(band, [lidar[0], lidar[1], lidar[2]], depth_m);
+                *stale = false;
+            }
+            profile.hides([lidar[0], lidar[1]], at, half_width_m, gap_m, extent_m)
+        };
+        let support = Support {
+            clusters: &held,
+            gate_m: self.config.hold.gate_m,
+            max_ms: self.config.hold.max_ms,
+            scan: Some(ScanShadow(&scan_hides)),
+        };
         let steps = self.tracker.step_supported(frame.stamp_ns, &observations, &support, camera);
+        if fresh && !profile.into_inner().0 {
+            self.profile_frame = Some(self.counters.frames_processed);
+        }
         self.counters.tracks_held_by_lidar += u64::from(steps.held_by_lidar);
         self.counters.tracks_held_by_occlusion += u64::from(steps.held_by_occlusion);
 

@@ -111,6 +111,86 @@ impl RangeProfile {
         Self::bin(azimuth_rad.cos(), azimuth_rad.sin())
     }
 
+    /// Whether the scan hides a body of `half_width_m` at `at` from the LiDAR at `sensor`
+    /// behind something short: of the bins it spans that hold a return, most hold one at
+    /// least `gap_m` nearer than it (not one at its range: it is seen; nor beyond it: the
+    /// scan sees through where it would be), and the nearest of those returns lies on a
+    /// surface at most `max_extent_m` long (a machine, a stack, a column, a person; not a
+    /// wall, behind which a worker has walked on into another room). No return on its
+    /// bearings: not hidden.
+    pub(crate) fn hides(&self, sensor: [f64; 2], at: [f64; 2], half_width_m: f64, gap_m: f64, max_extent_m: f64) -> bool {
+        let (dx, dy) = (at[0] - sensor[0], at[1] - sensor[1]);
+        let range = dx.hypot(dy);
+        let near = range - gap_m;
+        if self.nearest_sq.len() != PROFILE_BINS || !(near > 0.0) {
+            return false;
+        }
+        let half_rad = (half_width_m.max(0.0) / range).min(1.0).asin();
+        let side = (half_rad * PROFILE_BINS as f64 / TAU).ceil() as i64;
+        let centre = Self::bin(dx, dy) as i64;
+        let (mut nearer, mut seen, mut front) = (0u32, 0u32, None::<usize>);
+        for k in -side..=side {
+            let b = (centre + k).rem_euclid(PROFILE_BINS as i64) as usize;
+            let d = self.nearest_sq[b];
+            if d.is_finite() {
+                seen += 1;
+                if d < near * near {
+                    nearer += 1;
+                    if front.is_none_or(|f| d < self.nearest_sq[f]) {
+                        front = Some(b);
+                    }
+                }
+            }
+        }
+        let Some(front) = front.filter(|_| 2 * nearer > seen) else { return false };
+        let start = self.return_at(sensor, front);
+        let end = |dir: i64| self.surface_end(sensor, front, dir, start, max_extent_m);
+        match (end(-1), end(1)) {
+            (Some(a), Some(b)) => (a[0] - b[0]).hypot(a[1] - b[1]) <= max_extent_m,
+            _ => false,
+        }
+    }
+
+    /// The nearest return of `bin` as a point (at the bin's centre bearing).
+    fn return_at(&self, sensor: [f64; 2], bin: usize) -> [f64; 2] {
+        let a = (bin as f64 + 0.5) * TAU / PROFILE_BINS as f64;
+        let r = self.nearest_sq[bin].sqrt();
+        [sensor[0] + r * a.cos(), sensor[1] + r * a.sin()]
+    }
+
+    /// The last return of the surface through `from`'s nearest return, walking the bins
+    /// in `dir` (+1 or -1): the next bin with a return (across at most a few empty ones)
+    /// joins it while its range steps by at most half a metre plus three times the arc
+    /// between them (a surface turned up to about 70 degrees from the line of sight).
+    /// `None` once it runs more than `max_m` from `start`: a long surface.
+    fn surface_end(&self, sensor: [f64; 2], from: usize, dir: i64, start: [f64; 2], max_m: f64) -> Option<[f64; 2]> {
+        const MAX_EMPTY: usize = 12;
+        let bin_rad = TAU / PROFILE_BINS as f64;
+        let (mut last, mut last_r, mut empty) = (from, self.nearest_sq[from].sqrt(), 0usize);
+        let mut k = from as i64;
+        for _ in 0..PROFILE_BINS / 2 {
+            k = (k + dir).rem_euclid(PROFILE_BINS as i64);
+            let d = self.nearest_sq[k as usize];
+            if !d.is_finite() {
+                empty += 1;
+                if empty > MAX_EMPTY {
+                    break;
+                }
+                continue;
+            }
+            let r = d.sqrt();
+            if (r - last_r).abs() > 0.5 + 3.0 * last_r * bin_rad * (empty + 1) as f64 {
+                break;
+            }
+            (last, last_r, empty) = (k as usize, r, 0);
+            let p = self.return_at(sensor, last);
+            if (p[0] - start[0]).hypot(p[1] - start[1]) > max_m {
+                return None;
+            }
+        }
+        Some(self.return_at(sensor, last))
+    }
+
     /// Made from the scan's points in the grid's band (off the robot's body), about the
     /// LiDAR at `lidar`; a bin's returns up to `depth_m` behind its nearest are its
     /// surface. Two passes: the nearest range per bin, then the surfaces' sums (no branch
@@ -536,6 +616,31 @@ mod tests {
         let segments = segments_of(&scan(&end, &[[-3.6, 0.9]]));
         assert!(near(&segments, [-3.6, 0.9], 0.3).contains(&true));
         assert!(!segments.iter().any(|s| (s.object.x + 5.0).abs() < 0.1 && s.stands_clear([0.0, 0.0], &st)));
+    }
+
+    #[test]
+    fn a_body_behind_something_short_is_hidden_one_behind_a_wall_or_in_the_open_is_not() {
+        let profile_of = |walls: &[([f64; 2], [f64; 2])], people: &[[f64; 2]]| {
+            let mut profile = RangeProfile::default();
+            profile.update(&band_of(&scan(walls, people)), [0.0, 0.0, 0.5], StillConfig::default().segment_depth_m);
+            profile
+        };
+        let hides = |p: &RangeProfile, at: [f64; 2]| p.hides([0.0, 0.0], at, 0.25, 0.6, 3.0);
+        // A machine 2 m long across the line of sight at 3 m, a wall 8 m out behind all.
+        let back = ([-12.0, 8.0], [12.0, 8.0]);
+        let machine = ([-1.0, 3.0], [1.0, 3.0]);
+        let p = profile_of(&[machine, back], &[]);
+        assert!(hides(&p, [0.0, 5.0]), "behind the machine");
+        assert!(!hides(&p, [0.0, 3.0]), "at the machine's range: seen, not hidden");
+        assert!(!hides(&p, [-4.0, 5.0]), "beside it the scan sees through to the wall");
+        // A wall 12 m long in front: he walked on behind it, not hidden by something short.
+        let long = ([-6.0, 3.0], [6.0, 3.0]);
+        assert!(!hides(&profile_of(&[long, back], &[]), [0.0, 5.0]));
+        // A worker in front hides the one behind him; nothing at all: not hidden.
+        assert!(hides(&profile_of(&[back], &[[0.0, 2.0]]), [0.0, 5.0]));
+        assert!(!hides(&profile_of(&[], &[]), [0.0, 5.0]));
+        // Before any scan: never.
+        assert!(!RangeProfile::default().hides([0.0, 0.0], [0.0, 5.0], 0.25, 0.6, 3.0));
     }
 
     #[test]

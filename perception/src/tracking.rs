@@ -44,6 +44,19 @@ pub struct Support<'a> {
     pub clusters: &'a [Observation],
     pub gate_m: f64,
     pub max_ms: u64,
+    /// Whether the scan hides a body at a point (`tracker.occlusion_by_scan`).
+    pub scan: Option<ScanShadow<'a>>,
+}
+
+/// Asks the scan whether something stands in front of a body of a half-width at a
+/// point (map frame, metres): `(point, half_width_m) -> hidden`.
+#[derive(Clone, Copy)]
+pub struct ScanShadow<'a>(pub &'a dyn Fn([f64; 2], f64) -> bool);
+
+impl std::fmt::Debug for ScanShadow<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ScanShadow")
+    }
 }
 
 /// Camera boxes that matched no LiDAR object, for confirming static tracks.
@@ -112,6 +125,9 @@ struct Track {
     lidar_misses: u32,
     /// Since when the track has been held hidden behind another (`occlusion_hold_ms`).
     hidden_since_ns: Option<i64>,
+    /// Held hidden at some frame since the LiDAR last fed it: the hold's prediction is a
+    /// guess, so if it dies it is remembered where the LiDAR last put it.
+    held_since_lidar: bool,
     /// The last frame's box measured this walking track in range (`camera_update`).
     ranged_on_camera: bool,
     /// A frame went by with nothing feeding this track and nothing hiding it, since it
@@ -423,8 +439,9 @@ impl Tracker {
             _ => Vec::new(),
         };
         let occlusion_ns = i64::try_from(cfg.occlusion_hold_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
+        let scan = support.scan.filter(|_| cfg.occlusion_by_scan && cfg.occlusion_hold_ms > 0);
         let occluded = |t: &Track| {
-            !shadows.is_empty()
+            (!shadows.is_empty() || scan.is_some())
                 && !t.lost_in_open
                 && t.confirmed
                 && t.label(cfg.min_label_votes).0 == Label::Person
@@ -432,6 +449,7 @@ impl Tracker {
                 && camera.is_some_and(|cam| {
                     let at = t.kf.predicted_position(dt);
                     shadows.iter().any(|s| s.hides(cam, at, t.half_width, cfg.occlusion_gap_m))
+                        || scan.is_some_and(|scan| (scan.0)(at, t.half_width.max(cfg.occlusion_half_width_m)))
                 })
         };
         for (i, t) in self.tracks.iter_mut().enumerate() {
@@ -459,6 +477,7 @@ impl Tracker {
                 t.lost_in_open = false;
                 t.ranged_on_camera = false;
                 t.hidden_since_ns = None;
+                t.held_since_lidar = false;
                 t.lidar = true;
                 t.camera = o.label.is_some();
                 counts.associated += 1;
@@ -510,6 +529,7 @@ impl Tracker {
                 t.camera = false;
                 t.ranged_on_camera = false;
                 t.hidden_since_ns.get_or_insert(stamp_ns);
+                t.held_since_lidar = true;
                 counts.held_by_occlusion += 1;
             } else {
                 t.kf.predict(dt, cfg.sigma_accel_mps2);
@@ -539,10 +559,12 @@ impl Tracker {
         counts.reacquired = self.reacquire(stamp_ns, &was_confirmed);
         let before = self.tracks.len();
         if cfg.reacquire_ms > 0 {
-            let lost = self.tracks.iter().filter(|t| t.life == 0 && t.confirmed).map(|t| Lost {
-                id: t.id,
-                position: t.kf.position(),
-                died_ns: stamp_ns,
+            let lost = self.tracks.iter().filter(|t| t.life == 0 && t.confirmed).map(|t| {
+                if t.held_since_lidar {
+                    Lost { id: t.id, position: t.last_measurement, died_ns: t.last_lidar_ns }
+                } else {
+                    Lost { id: t.id, position: t.kf.position(), died_ns: stamp_ns }
+                }
             });
             self.lost.extend(lost);
         }
@@ -571,6 +593,7 @@ impl Tracker {
                 lost_in_open: false,
                 ranged_on_camera: false,
                 hidden_since_ns: None,
+                held_since_lidar: false,
                 lidar: true,
                 camera: o.label.is_some(),
             };
@@ -609,6 +632,8 @@ impl Tracker {
         // Confirmed tracks lost in the open that have coasted for `reacquire_coasting_frames`:
         // dying, and remembered like the dead (`Lost`) since the LiDAR last fed them (a box
         // holds a stopped track where the LiDAR last put it, not where its worker walked).
+        // So are tracks held hidden that long (`occlusion_hold_ms`): a track confirmed
+        // within reach is their worker come out where the hold did not expect him.
         let n = cfg.reacquire_coasting_frames;
         let coasting: Vec<usize> = if n == 0 {
             Vec::new()
@@ -616,7 +641,10 @@ impl Tracker {
             (0..was_confirmed.len())
                 // Lost in the open is set only by this frame's coasting branch, and cleared
                 // by anything that feeds a track: nothing fed these this frame.
-                .filter(|&i| was_confirmed[i] && self.tracks[i].lost_in_open && self.tracks[i].lidar_misses >= n)
+                .filter(|&i| {
+                    let t = &self.tracks[i];
+                    was_confirmed[i] && (t.lost_in_open || t.hidden_since_ns.is_some()) && t.lidar_misses >= n
+                })
                 .collect()
         };
         if fresh.is_empty() || (self.lost.is_empty() && coasting.is_empty()) {
@@ -1037,6 +1065,93 @@ mod tests {
         assert!(!far_worker_hidden(&gap, 50, false).2);
         // Lost in the open (nobody in front) for a few frames, then crossed: not held.
         assert!(!far_worker_hidden(&cfg, 50, true).2);
+    }
+
+    /// A worker tracked standing at (4, 0.3) for 2 s, then fed nothing for 3 s while the
+    /// scan says `hidden` (something short stands in front of him): whether his track
+    /// lives on.
+    fn held_by_the_scan(cfg: &TrackerConfig, hidden: bool) -> bool {
+        let camera_from_map = camera_at_origin();
+        let mut tr = Tracker::new(cfg);
+        let mut stamp = 0;
+        for _ in 0..20 {
+            tr.step(stamp, &[person(4.0, 0.3)], Some(&cues(&camera_from_map, &[])));
+            stamp += DT_NS;
+        }
+        let id = tr.reports()[0].id;
+        let behind = |at: [f64; 2], _half_width_m: f64| hidden && (at[0] - 4.0).hypot(at[1] - 0.3) < 1.0;
+        let support = Support { scan: Some(ScanShadow(&behind)), ..Support::default() };
+        for _ in 0..30 {
+            tr.step_supported(stamp, &[], &support, Some(&cues(&camera_from_map, &[])));
+            stamp += DT_NS;
+        }
+        tr.reports().iter().any(|r| r.id == id && (r.x - 4.0).abs() < 0.3)
+    }
+
+    #[test]
+    fn a_worker_the_scan_shows_hidden_is_held() {
+        let cfg = TrackerConfig { reacquire_ms: 0, ..TrackerConfig::default() };
+        assert!(held_by_the_scan(&cfg, true), "held while the scan hides him");
+        assert!(!held_by_the_scan(&cfg, false), "the scan sees through his spot: gone");
+        let off = TrackerConfig { occlusion_by_scan: false, ..cfg.clone() };
+        assert!(!held_by_the_scan(&off, true), "off: not held");
+    }
+
+    #[test]
+    fn a_held_track_that_dies_is_remembered_where_the_lidar_last_saw_him() {
+        // Walking at 1 m/s to x = 1.9, then hidden for 2 s (the hold's bound): his held
+        // track walks on, about 2 m, and dies in the open a second later. He stood right
+        // behind the obstacle and steps out 4 s after he was last seen.
+        let cfg = TrackerConfig { occlusion_hold_ms: 2_000, ..TrackerConfig::default() };
+        let camera_from_map = camera_at_origin();
+        let (mut tr, mut stamp) = walked_along_x(&cfg);
+        let first = tr.reports()[0].id;
+        let behind = |at: [f64; 2], _half_width_m: f64| at[0] > 1.5;
+        let support = Support { scan: Some(ScanShadow(&behind)), ..Support::default() };
+        for _ in 0..40 {
+            tr.step_supported(stamp, &[], &support, Some(&cues(&camera_from_map, &[])));
+            stamp += DT_NS;
+        }
+        assert!(tr.reports().is_empty(), "died once the hold ran out");
+        for _ in 0..3 {
+            tr.step(stamp, &[person(2.0, 0.0)], Some(&cues(&camera_from_map, &[])));
+            stamp += DT_NS;
+        }
+        let r = tr.reports();
+        assert_eq!(r.len(), 1);
+        assert_eq!(r[0].id, first, "his old id, from where the LiDAR last put him: {r:?}");
+    }
+
+    #[test]
+    fn a_worker_coming_out_beside_his_held_track_takes_its_id() {
+        // Walking at 1 m/s to x = 1.9, then hidden: his held track walks on (to about
+        // x = 3). He had stopped at x = 1.8 and steps out 1.5 s later, beyond the held
+        // track's gate (narrow here) but within a remembered track's reach: his new track,
+        // once confirmed, takes the held one's id, and the held one goes.
+        let run = |coasting_frames: u32| {
+            let cfg =
+                TrackerConfig { gate_m: 0.5, reacquire_gate_m: 1.5, reacquire_coasting_frames: coasting_frames, ..Default::default() };
+            let camera_from_map = camera_at_origin();
+            let (mut tr, mut stamp) = walked_along_x(&cfg);
+            let first = tr.reports()[0].id;
+            let behind = |at: [f64; 2], _half_width_m: f64| at[0] > 1.5;
+            let support = Support { scan: Some(ScanShadow(&behind)), ..Support::default() };
+            for _ in 0..15 {
+                tr.step_supported(stamp, &[], &support, Some(&cues(&camera_from_map, &[])));
+                stamp += DT_NS;
+            }
+            let held = tr.reports()[0];
+            assert!(held.id == first && held.x > 2.8, "{held:?}");
+            for _ in 0..3 {
+                tr.step_supported(stamp, &[person(1.8, 0.0)], &support, Some(&cues(&camera_from_map, &[])));
+                stamp += DT_NS;
+            }
+            (first, tr.reports())
+        };
+        let (first, r) = run(2);
+        assert!(r.len() == 1 && r[0].id == first && (r[0].x - 1.8).abs() < 0.2, "{r:?}");
+        let (first, r) = run(0);
+        assert!(r.iter().any(|t| t.id != first && (t.x - 1.8).abs() < 0.2), "off: a new id: {r:?}");
     }
 
     #[test]
