@@ -624,6 +624,10 @@ pub struct TrackerConfig {
     pub occlusion_by_scan: bool,
     /// See `occlusion_by_scan`, metres.
     pub occlusion_max_extent_m: f64,
+    /// While the scan holds a track hidden, its velocity fades with this time constant, s
+    /// (`occlusion_velocity_s` for one behind a tracked person): the short surface may be
+    /// the end wall of a corridor he stopped at, which he does not walk through.
+    pub occlusion_scan_velocity_s: f64,
     /// Longest a track lives on camera confirmations alone, ms (0 = no bound): after it,
     /// boxes no longer raise its life and it fades like any track the LiDAR lost.
     pub camera_hold_max_ms: u64,
@@ -683,6 +687,7 @@ impl Default for TrackerConfig {
             occlusion_velocity_s: 2.0,
             occlusion_by_scan: true,
             occlusion_max_extent_m: 3.0,
+            occlusion_scan_velocity_s: 0.3,
             camera_hold_max_ms: 60_000,
             label_vote_decay: 0.98,
             reacquire_ms: 30_000,
@@ -871,6 +876,12 @@ impl PipelineConfig {
             "must be > 0",
         )?;
         check(t.occlusion_velocity_s.is_finite() && t.occlusion_velocity_s > 0.0, "tracker.occlusion_velocity_s", "must be > 0")?;
+        check(
+            t.occlusion_scan_velocity_s.is_finite() && t.occlusion_scan_velocity_s > 0.0,
+            "tracker.occlusion_scan_velocity_s",
+            "must be > 0",
+        )?;
+        check(t.occlusion_max_extent_m.is_finite() && t.occlusion_max_extent_m >= 0.0, "tracker.occlusion_max_extent_m", "must be >= 0")?;
         check(t.occlusion_half_width_m.is_finite() && t.occlusion_half_width_m >= 0.0, "tracker.occlusion_half_width_m", "must be >= 0")?;
         check(t.occlusion_gap_m.is_finite() && t.occlusion_gap_m >= 0.0, "tracker.occlusion_gap_m", "must be >= 0")?;
         check(t.label_vote_decay > 0.0 && t.label_vote_decay <= 1.0, "tracker.label_vote_decay", "must be in (0, 1]")?;

@@ -440,17 +440,19 @@ impl Tracker {
         };
         let occlusion_ns = i64::try_from(cfg.occlusion_hold_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
         let scan = support.scan.filter(|_| cfg.occlusion_by_scan && cfg.occlusion_hold_ms > 0);
-        let occluded = |t: &Track| {
-            (!shadows.is_empty() || scan.is_some())
+        // What hides a track (`None`: nothing): the velocity's time constant while held, s.
+        let occluded = |t: &Track| -> Option<f64> {
+            let eligible = (!shadows.is_empty() || scan.is_some())
                 && !t.lost_in_open
                 && t.confirmed
                 && t.label(cfg.min_label_votes).0 == Label::Person
-                && stamp_ns.saturating_sub(t.last_cue_ns) <= occlusion_ns
-                && camera.is_some_and(|cam| {
-                    let at = t.kf.predicted_position(dt);
-                    shadows.iter().any(|s| s.hides(cam, at, t.half_width, cfg.occlusion_gap_m))
-                        || scan.is_some_and(|scan| (scan.0)(at, t.half_width.max(cfg.occlusion_half_width_m)))
-                })
+                && stamp_ns.saturating_sub(t.last_cue_ns) <= occlusion_ns;
+            let cam = camera.filter(|_| eligible)?;
+            let at = t.kf.predicted_position(dt);
+            if shadows.iter().any(|s| s.hides(cam, at, t.half_width, cfg.occlusion_gap_m)) {
+                return Some(cfg.occlusion_velocity_s);
+            }
+            scan.is_some_and(|scan| (scan.0)(at, t.half_width.max(cfg.occlusion_half_width_m))).then_some(cfg.occlusion_scan_velocity_s)
         };
         for (i, t) in self.tracks.iter_mut().enumerate() {
             t.age = t.age.saturating_add(1);
@@ -517,13 +519,14 @@ impl Tracker {
                 t.lidar = false;
                 t.camera = true;
                 counts.camera_confirmed += 1;
-            } else if occluded(t) {
+            } else if let Some(velocity_s) = occluded(t) {
                 // Hidden behind a body in front: predicted without losing life, its
                 // velocity fading with `occlusion_velocity_s` (a walker overtaken on the
                 // robot's line of sight walks on behind the other; one who stopped there,
-                // or turned, is not walked through the walls for the whole hold).
+                // or turned, is not walked through the walls for the whole hold); behind
+                // what the scan shows, with `occlusion_scan_velocity_s`.
                 t.kf.predict(dt, cfg.sigma_accel_mps2);
-                t.kf.fade_velocity((-dt / cfg.occlusion_velocity_s.max(1e-3)).exp());
+                t.kf.fade_velocity((-dt / velocity_s.max(1e-3)).exp());
                 t.lidar_misses = t.lidar_misses.saturating_add(1);
                 t.lidar = false;
                 t.camera = false;
@@ -1102,7 +1105,7 @@ mod tests {
         // Walking at 1 m/s to x = 1.9, then hidden for 2 s (the hold's bound): his held
         // track walks on, about 2 m, and dies in the open a second later. He stood right
         // behind the obstacle and steps out 4 s after he was last seen.
-        let cfg = TrackerConfig { occlusion_hold_ms: 2_000, ..TrackerConfig::default() };
+        let cfg = TrackerConfig { occlusion_hold_ms: 2_000, occlusion_scan_velocity_s: 2.0, ..TrackerConfig::default() };
         let camera_from_map = camera_at_origin();
         let (mut tr, mut stamp) = walked_along_x(&cfg);
         let first = tr.reports()[0].id;
@@ -1123,14 +1126,37 @@ mod tests {
     }
 
     #[test]
+    fn a_walker_the_scan_hides_is_held_about_where_he_went_out_of_sight() {
+        // Walking at 1 m/s to x = 1.9 into what the scan shows short in front of him (the
+        // end wall of an arm, a machine): held within half a metre of where he was last
+        // seen (`occlusion_scan_velocity_s`), not walked on through it.
+        let cfg = TrackerConfig::default();
+        let camera_from_map = camera_at_origin();
+        let (mut tr, mut stamp) = walked_along_x(&cfg);
+        let behind = |at: [f64; 2], _half_width_m: f64| at[0] > 1.5;
+        let support = Support { scan: Some(ScanShadow(&behind)), ..Support::default() };
+        for _ in 0..30 {
+            tr.step_supported(stamp, &[], &support, Some(&cues(&camera_from_map, &[])));
+            stamp += DT_NS;
+        }
+        let r = tr.reports();
+        assert!(r.len() == 1 && r[0].x < 2.4 && r[0].vx.abs() < 0.1, "{r:?}");
+    }
+
+    #[test]
     fn a_worker_coming_out_beside_his_held_track_takes_its_id() {
         // Walking at 1 m/s to x = 1.9, then hidden: his held track walks on (to about
         // x = 3). He had stopped at x = 1.8 and steps out 1.5 s later, beyond the held
         // track's gate (narrow here) but within a remembered track's reach: his new track,
         // once confirmed, takes the held one's id, and the held one goes.
         let run = |coasting_frames: u32| {
-            let cfg =
-                TrackerConfig { gate_m: 0.5, reacquire_gate_m: 1.5, reacquire_coasting_frames: coasting_frames, ..Default::default() };
+            let cfg = TrackerConfig {
+                gate_m: 0.5,
+                reacquire_gate_m: 1.5,
+                reacquire_coasting_frames: coasting_frames,
+                occlusion_scan_velocity_s: 2.0,
+                ..Default::default()
+            };
             let camera_from_map = camera_at_origin();
             let (mut tr, mut stamp) = walked_along_x(&cfg);
             let first = tr.reports()[0].id;
