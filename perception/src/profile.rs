@@ -122,7 +122,7 @@ impl RangeProfile {
         let (dx, dy) = (at[0] - sensor[0], at[1] - sensor[1]);
         let range = dx.hypot(dy);
         let near = range - gap_m;
-        if self.nearest_sq.len() != PROFILE_BINS || !(near > 0.0) {
+        if self.nearest_sq.len() != PROFILE_BINS || near.is_nan() || near <= 0.0 {
             return false;
         }
         let half_rad = (half_width_m.max(0.0) / range).min(1.0).asin();
