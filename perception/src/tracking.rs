@@ -1100,6 +1100,25 @@ mod tests {
         assert!(!held_by_the_scan(&off, true), "off: not held");
     }
 
+    /// The scan of [`walked_into_the_scans_shadow`]: everything beyond x = 1.5 hidden.
+    fn beyond_1_5(at: [f64; 2], _half_width_m: f64) -> bool {
+        at[0] > 1.5
+    }
+
+    /// [`walked_along_x`] to x = 1.9, then `frames` frames with nothing fed while the scan
+    /// shows everything beyond x = 1.5 hidden: the tracker, the next stamp, the walker's id.
+    fn walked_into_the_scans_shadow(cfg: &TrackerConfig, frames: usize) -> (Tracker, i64, u64) {
+        let camera_from_map = camera_at_origin();
+        let (mut tr, mut stamp) = walked_along_x(cfg);
+        let first = tr.reports()[0].id;
+        let support = Support { scan: Some(ScanShadow(&beyond_1_5)), ..Support::default() };
+        for _ in 0..frames {
+            tr.step_supported(stamp, &[], &support, Some(&cues(&camera_from_map, &[])));
+            stamp += DT_NS;
+        }
+        (tr, stamp, first)
+    }
+
     #[test]
     fn a_held_track_that_dies_is_remembered_where_the_lidar_last_saw_him() {
         // Walking at 1 m/s to x = 1.9, then hidden for 2 s (the hold's bound): his held
@@ -1107,14 +1126,7 @@ mod tests {
         // behind the obstacle and steps out 4 s after he was last seen.
         let cfg = TrackerConfig { occlusion_hold_ms: 2_000, occlusion_scan_velocity_s: 2.0, ..TrackerConfig::default() };
         let camera_from_map = camera_at_origin();
-        let (mut tr, mut stamp) = walked_along_x(&cfg);
-        let first = tr.reports()[0].id;
-        let behind = |at: [f64; 2], _half_width_m: f64| at[0] > 1.5;
-        let support = Support { scan: Some(ScanShadow(&behind)), ..Support::default() };
-        for _ in 0..40 {
-            tr.step_supported(stamp, &[], &support, Some(&cues(&camera_from_map, &[])));
-            stamp += DT_NS;
-        }
+        let (mut tr, mut stamp, first) = walked_into_the_scans_shadow(&cfg, 40);
         assert!(tr.reports().is_empty(), "died once the hold ran out");
         for _ in 0..3 {
             tr.step(stamp, &[person(2.0, 0.0)], Some(&cues(&camera_from_map, &[])));
@@ -1130,15 +1142,7 @@ mod tests {
         // Walking at 1 m/s to x = 1.9 into what the scan shows short in front of him (the
         // end wall of an arm, a machine): held within half a metre of where he was last
         // seen (`occlusion_scan_velocity_s`), not walked on through it.
-        let cfg = TrackerConfig::default();
-        let camera_from_map = camera_at_origin();
-        let (mut tr, mut stamp) = walked_along_x(&cfg);
-        let behind = |at: [f64; 2], _half_width_m: f64| at[0] > 1.5;
-        let support = Support { scan: Some(ScanShadow(&behind)), ..Support::default() };
-        for _ in 0..30 {
-            tr.step_supported(stamp, &[], &support, Some(&cues(&camera_from_map, &[])));
-            stamp += DT_NS;
-        }
+        let (tr, _, _) = walked_into_the_scans_shadow(&TrackerConfig::default(), 30);
         let r = tr.reports();
         assert!(r.len() == 1 && r[0].x < 2.4 && r[0].vx.abs() < 0.1, "{r:?}");
     }
@@ -1158,14 +1162,8 @@ mod tests {
                 ..Default::default()
             };
             let camera_from_map = camera_at_origin();
-            let (mut tr, mut stamp) = walked_along_x(&cfg);
-            let first = tr.reports()[0].id;
-            let behind = |at: [f64; 2], _half_width_m: f64| at[0] > 1.5;
-            let support = Support { scan: Some(ScanShadow(&behind)), ..Support::default() };
-            for _ in 0..15 {
-                tr.step_supported(stamp, &[], &support, Some(&cues(&camera_from_map, &[])));
-                stamp += DT_NS;
-            }
+            let (mut tr, mut stamp, first) = walked_into_the_scans_shadow(&cfg, 15);
+            let support = Support { scan: Some(ScanShadow(&beyond_1_5)), ..Support::default() };
             let held = tr.reports()[0];
             assert!(held.id == first && held.x > 2.8, "{held:?}");
             for _ in 0..3 {
