@@ -70,6 +70,11 @@ pub fn wrap_pi(a: f64) -> f64 {
     if w > PI { w - TAU } else { w }
 }
 
+/// The half-angle a body of this half-width takes at this range, radians.
+pub(crate) fn half_angle(half_width_m: f64, range_m: f64) -> f64 {
+    (half_width_m.max(0.0) / range_m.max(1e-3)).min(1.0).asin()
+}
+
 /// Absolute angular distance, in [0, pi].
 pub fn azimuth_distance(a: f64, b: f64) -> f64 {
     wrap_pi(a - b).abs()

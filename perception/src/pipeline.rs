@@ -234,6 +234,23 @@ fn match_objects(
         .collect()
 }
 
+/// The range profile and the frame it was last made for, borrowed apart from the
+/// pipeline (the tracker's scan shadows make it from inside its step).
+struct ProfileMade<'a> {
+    profile: &'a mut RangeProfile,
+    frame: &'a mut Option<u64>,
+}
+
+impl ProfileMade<'_> {
+    /// Makes the profile of frame `frame_no`'s band, once a frame.
+    fn ensure(&mut self, frame_no: u64, band: &BandPoints, lidar: [f64; 3], depth_m: f64) {
+        if *self.frame != Some(frame_no) {
+            *self.frame = Some(frame_no);
+            self.profile.update(band, lidar, depth_m);
+        }
+    }
+}
+
 impl Pipeline {
     /// Builds a pipeline; the configuration is validated first.
     pub fn new(config: PipelineConfig) -> Result<Self, crate::config::ConfigError> {
@@ -445,12 +462,9 @@ impl Pipeline {
 
     /// The profile of this frame's scan (made once a frame, when first needed).
     fn make_profile(&mut self, map_from_lidar: &Isometry3<f64>) {
-        if self.profile_frame == Some(self.counters.frames_processed) {
-            return;
-        }
-        self.profile_frame = Some(self.counters.frames_processed);
         let lidar = map_from_lidar.translation.vector;
-        self.profile.update(&self.band, [lidar.x, lidar.y, lidar.z], self.config.still.segment_depth_m);
+        let mut made = ProfileMade { profile: &mut self.profile, frame: &mut self.profile_frame };
+        made.ensure(self.counters.frames_processed, &self.band, [lidar.x, lidar.y, lidar.z], self.config.still.segment_depth_m);
     }
 
     /// The profile's segments of this frame (made once a frame, after the profile).
@@ -842,18 +856,13 @@ impl Pipeline {
         let camera = (self.config.mode == Mode::Fusion).then_some(&cues);
         // The scan's own shadows (`tracker.occlusion_by_scan`): the range profile, made
         // only if the tracker asks (a person track nothing fed this frame).
-        let fresh = self.profile_frame != Some(self.counters.frames_processed);
-        let profile = std::cell::RefCell::new((fresh, &mut self.profile));
-        let (band, depth_m) = (&self.band, self.config.still.segment_depth_m);
+        let made = std::cell::RefCell::new(ProfileMade { profile: &mut self.profile, frame: &mut self.profile_frame });
+        let (frame_no, band, depth_m) = (self.counters.frames_processed, &self.band, self.config.still.segment_depth_m);
         let (gap_m, extent_m) = (self.config.tracker.occlusion_gap_m, self.config.tracker.occlusion_max_extent_m);
         let scan_hides = |at: [f64; 2], half_width_m: f64| {
-            let mut guard = profile.borrow_mut();
-            let (stale, profile) = &mut *guard;
-            if *stale {
-                profile.update(band, [lidar[0], lidar[1], lidar[2]], depth_m);
-                *stale = false;
-            }
-            profile.hides([lidar[0], lidar[1]], at, half_width_m, gap_m, extent_m)
+            let mut made = made.borrow_mut();
+            made.ensure(frame_no, band, lidar, depth_m);
+            made.profile.hides([lidar[0], lidar[1]], at, half_width_m, gap_m, extent_m)
         };
         let support = Support {
             clusters: &held,
@@ -862,9 +871,6 @@ impl Pipeline {
             scan: Some(ScanShadow(&scan_hides)),
         };
         let steps = self.tracker.step_supported(frame.stamp_ns, &observations, &support, camera);
-        if fresh && !profile.into_inner().0 {
-            self.profile_frame = Some(self.counters.frames_processed);
-        }
         self.counters.tracks_held_by_lidar += u64::from(steps.held_by_lidar);
         self.counters.tracks_held_by_occlusion += u64::from(steps.held_by_occlusion);
 

@@ -125,7 +125,7 @@ impl RangeProfile {
         if self.nearest_sq.len() != PROFILE_BINS || near.is_nan() || near <= 0.0 {
             return false;
         }
-        let half_rad = (half_width_m.max(0.0) / range).min(1.0).asin();
+        let half_rad = crate::geometry::half_angle(half_width_m, range);
         let side = (half_rad * PROFILE_BINS as f64 / TAU).ceil() as i64;
         let centre = Self::bin(dx, dy) as i64;
         let (mut nearer, mut seen, mut front) = (0u32, 0u32, None::<usize>);

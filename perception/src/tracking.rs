@@ -207,15 +207,10 @@ struct Shadow {
     half_width_rad: f64,
 }
 
-/// The half-angle a body of this half-width takes at this range, radians.
-fn half_angle(half_width_m: f64, range_m: f64) -> f64 {
-    (half_width_m.max(0.0) / range_m.max(1e-3)).min(1.0).asin()
-}
-
 impl Shadow {
     fn of(cam: &CameraCues<'_>, o: &Observation, min_half_width_m: f64) -> Self {
         let (azimuth_rad, range_m) = camera::camera_azimuth(cam.camera_from_map, o.x, o.y, cam.track_z_m);
-        let half_width_rad = half_angle(o.half_width.max(min_half_width_m), range_m);
+        let half_width_rad = crate::geometry::half_angle(o.half_width.max(min_half_width_m), range_m);
         Self { sighting: camera::Sighting { azimuth_rad, range_m }, half_width_rad }
     }
 
@@ -223,7 +218,7 @@ impl Shadow {
     /// with some of its width inside the shadow.
     fn hides(&self, cam: &CameraCues<'_>, at: [f64; 2], half_width_m: f64, gap_m: f64) -> bool {
         let (azimuth_rad, range_m) = camera::camera_azimuth(cam.camera_from_map, at[0], at[1], cam.track_z_m);
-        let own = half_angle(half_width_m, range_m);
+        let own = crate::geometry::half_angle(half_width_m, range_m);
         range_m >= self.sighting.range_m + gap_m
             && crate::geometry::azimuth_distance(azimuth_rad, self.sighting.azimuth_rad) < self.half_width_rad + own
     }
