@@ -658,6 +658,12 @@ pub struct TrackerConfig {
     /// confirmed track, a nearer fit, and his identity with it. false: one assignment over
     /// all tracks (the paper's reading).
     pub confirmed_first: bool,
+    /// An object no track took, within this distance (metres) of a confirmed person track
+    /// an object fed this frame, starts no track (0 = off): a body the grid cut in two
+    /// shows as two objects a few decimetres apart, and a track born on the second would
+    /// take the worker's next object, and his identity, from his track. Two people's
+    /// centres lie farther apart than their bodies are deep.
+    pub birth_clearance_m: f64,
 }
 
 impl Default for TrackerConfig {
@@ -696,6 +702,7 @@ impl Default for TrackerConfig {
             reacquire_max_m: 3.0,
             reacquire_coasting_frames: 2,
             confirmed_first: true,
+            birth_clearance_m: 0.45,
         }
     }
 }
@@ -716,6 +723,7 @@ impl TrackerConfig {
             reacquire_ms: 0,
             reacquire_coasting_frames: 0,
             confirmed_first: false,
+            birth_clearance_m: 0.0,
             gate_m: 1.0,
             ..Self::default()
         }

@@ -128,6 +128,9 @@ pub struct Counters {
     pub tracks_held_by_lidar: u64,
     /// Person tracks held while a body in front hid them.
     pub tracks_held_by_occlusion: u64,
+    /// Objects that started no track beside a person track an object fed
+    /// (`tracker.birth_clearance_m`).
+    pub births_beside_tracks: u64,
 }
 
 /// What the still-worker search needs of the frame's camera matching.
@@ -873,6 +876,7 @@ impl Pipeline {
         let steps = self.tracker.step_supported(frame.stamp_ns, &observations, &support, camera);
         self.counters.tracks_held_by_lidar += u64::from(steps.held_by_lidar);
         self.counters.tracks_held_by_occlusion += u64::from(steps.held_by_occlusion);
+        self.counters.births_beside_tracks += u64::from(steps.births_beside_tracks);
 
         let tracks = self.tracker.reports();
         let camera = self.safety.camera_person(frame.stamp_ns, pose, &camera_from_map, &self.band, &azimuth_boxes);

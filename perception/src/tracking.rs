@@ -246,6 +246,9 @@ pub struct StepCounts {
     pub reacquired: u32,
     /// Person tracks held while a body in front hides them (`occlusion_hold_ms`).
     pub held_by_occlusion: u32,
+    /// Objects that started no track beside a person track fed this frame
+    /// (`birth_clearance_m`).
+    pub births_beside_tracks: u32,
 }
 
 /// The set of tracks.
@@ -569,9 +572,22 @@ impl Tracker {
         self.tracks.retain(|t| t.life > 0);
         counts.deleted = (before - self.tracks.len()) as u32;
 
-        // 4. Births from unmatched objects.
+        // 4. Births from unmatched objects, not on a person an object fed this frame.
+        let fed_people: Vec<[f64; 2]> = if cfg.birth_clearance_m > 0.0 {
+            self.tracks
+                .iter()
+                .filter(|t| t.lidar && t.lidar_misses == 0 && t.confirmed && t.label(cfg.min_label_votes).0 == Label::Person)
+                .map(|t| t.kf.position())
+                .collect()
+        } else {
+            Vec::new()
+        };
         for (j, o) in observations.iter().enumerate() {
             if obs_used[j] || !(o.x.is_finite() && o.y.is_finite()) {
+                continue;
+            }
+            if fed_people.iter().any(|p| (p[0] - o.x).hypot(p[1] - o.y) < cfg.birth_clearance_m) {
+                counts.births_beside_tracks += 1;
                 continue;
             }
             let mut t = Track {
@@ -761,6 +777,27 @@ mod tests {
 
     fn person(x: f64, y: f64) -> Observation {
         Observation { label: Some((Label::Person, 0.9)), ..obs(x, y) }
+    }
+
+    #[test]
+    fn a_body_cut_in_two_starts_no_second_track_a_neighbour_does() {
+        // Walking along +x; from 2 s on the grid also gives a second object `beside` m to
+        // his side (his body cut in two, or a worker walking with him).
+        let run = |cfg: &TrackerConfig, beside: f64| {
+            let (mut tr, mut stamp) = walked_along_x(cfg);
+            let mut steps = StepCounts::default();
+            for k in 0..10 {
+                let x = 2.0 + 0.1 * k as f64;
+                let s = tr.step(stamp, &[person(x, 0.0), obs(x, beside)], None);
+                steps.births_beside_tracks += s.births_beside_tracks;
+                stamp += DT_NS;
+            }
+            (tr.reports().len(), steps.births_beside_tracks)
+        };
+        let cfg = TrackerConfig::default();
+        assert_eq!(run(&cfg, 0.3), (1, 10), "the second piece of his body starts nothing");
+        assert_eq!(run(&TrackerConfig { birth_clearance_m: 0.0, ..cfg.clone() }, 0.3), (2, 0), "off: a track on it");
+        assert_eq!(run(&cfg, 0.6), (2, 0), "a worker beside him gets his own track");
     }
 
     /// A worker tracked for 2 s, lost for 3 s (his track dies), then seen again at
