@@ -628,6 +628,11 @@ pub struct TrackerConfig {
     /// (`occlusion_velocity_s` for one behind a tracked person): the short surface may be
     /// the end wall of a corridor he stopped at, which he does not walk through.
     pub occlusion_scan_velocity_s: f64,
+    /// A track held hidden that a box then confirms as stopped is held where the hold
+    /// predicted it, not pulled back to where the LiDAR last saw it: a worker who walked
+    /// on behind another and stopped there is found where he stopped (false: the last
+    /// LiDAR position, as for any other track the camera holds).
+    pub occlusion_hold_where_predicted: bool,
     /// Longest a track lives on camera confirmations alone, ms (0 = no bound): after it,
     /// boxes no longer raise its life and it fades like any track the LiDAR lost.
     pub camera_hold_max_ms: u64,
@@ -694,6 +699,7 @@ impl Default for TrackerConfig {
             occlusion_by_scan: true,
             occlusion_max_extent_m: 3.0,
             occlusion_scan_velocity_s: 0.3,
+            occlusion_hold_where_predicted: true,
             camera_hold_max_ms: 60_000,
             label_vote_decay: 0.98,
             reacquire_ms: 30_000,

@@ -487,7 +487,11 @@ impl Tracker {
                 let cue = cam.boxes[b];
                 t.lost_in_open = false;
                 t.ranged_on_camera = false;
-                t.hidden_since_ns = None;
+                // Held hidden until this frame: where the hold predicted him is where he is
+                // held now (`occlusion_hold_where_predicted`).
+                if t.hidden_since_ns.take().is_some() && cfg.occlusion_hold_where_predicted && track_held[i] {
+                    t.last_measurement = t.kf.position();
+                }
                 if !track_held[i] {
                     // Walking and missed by the LiDAR this frame: predicted, not snapped back.
                     t.kf.predict(dt, cfg.sigma_accel_mps2);
@@ -1177,6 +1181,29 @@ mod tests {
         let (tr, _, _) = walked_into_the_scans_shadow(&TrackerConfig::default(), 30);
         let r = tr.reports();
         assert!(r.len() == 1 && r[0].x < 2.4 && r[0].vx.abs() < 0.1, "{r:?}");
+    }
+
+    #[test]
+    fn a_held_track_a_box_then_confirms_stopped_stays_where_the_hold_put_it() {
+        // Walking at 1 m/s to x = 1.9, then hidden for 1.5 s: his held track walks on to
+        // about x = 3. Then a box on his bearing confirms him, stopped (the held velocity
+        // has faded below static_hold_max_speed_mps): held there, not pulled back to 1.9.
+        let run = |occlusion_hold_where_predicted: bool| {
+            let cfg = TrackerConfig { occlusion_scan_velocity_s: 2.0, occlusion_hold_where_predicted, ..TrackerConfig::default() };
+            let camera_from_map = camera_at_origin();
+            let (mut tr, mut stamp, first) = walked_into_the_scans_shadow(&cfg, 15);
+            let boxes = [AzimuthBox::new(0.0, 0.05, Label::Person, 0.8)];
+            for _ in 0..5 {
+                tr.step(stamp, &[], Some(&cues(&camera_from_map, &boxes)));
+                stamp += DT_NS;
+            }
+            let r = tr.reports();
+            assert!(r.len() == 1 && r[0].id == first, "{r:?}");
+            r[0].x
+        };
+        let (on, off) = (run(true), run(false));
+        assert!(on > 2.7, "held where the hold predicted him: {on}");
+        assert!(off < 2.2, "off: pulled back to where the LiDAR last saw him: {off}");
     }
 
     #[test]
