@@ -899,6 +899,7 @@ impl PipelineConfig {
         check(t.occlusion_half_width_m.is_finite() && t.occlusion_half_width_m >= 0.0, "tracker.occlusion_half_width_m", "must be >= 0")?;
         check(t.occlusion_gap_m.is_finite() && t.occlusion_gap_m >= 0.0, "tracker.occlusion_gap_m", "must be >= 0")?;
         check(t.label_vote_decay > 0.0 && t.label_vote_decay <= 1.0, "tracker.label_vote_decay", "must be in (0, 1]")?;
+        check(t.birth_clearance_m.is_finite() && t.birth_clearance_m >= 0.0, "tracker.birth_clearance_m", "must be >= 0 (0 = off)")?;
         Ok(())
     }
 }

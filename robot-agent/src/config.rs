@@ -369,6 +369,7 @@ mod tests {
             ("occlusion_gap_m = -0.1", "tracker.occlusion_gap_m"),
             ("occlusion_velocity_s = 0.0", "tracker.occlusion_velocity_s"),
             ("occlusion_half_width_m = -1.0", "tracker.occlusion_half_width_m"),
+            ("birth_clearance_m = -0.1", "tracker.birth_clearance_m"),
         ] {
             let err = pipeline_from_toml(&format!("[tracker]\n{bad}\n")).unwrap_err();
             assert!(err.to_string().contains(field), "{bad}: {err}");
