@@ -576,11 +576,12 @@ impl Tracker {
         self.tracks.retain(|t| t.life > 0);
         counts.deleted = (before - self.tracks.len()) as u32;
 
-        // 4. Births from unmatched objects, not on a person an object fed this frame.
+        // 4. Births from unmatched objects, not on a person an object fed this frame
+        // (`lidar`: fed by an object or a still cluster in step 3).
         let fed_people: Vec<[f64; 2]> = if cfg.birth_clearance_m > 0.0 {
             self.tracks
                 .iter()
-                .filter(|t| t.lidar && t.lidar_misses == 0 && t.confirmed && t.label(cfg.min_label_votes).0 == Label::Person)
+                .filter(|t| t.lidar && t.confirmed && t.label(cfg.min_label_votes).0 == Label::Person)
                 .map(|t| t.kf.position())
                 .collect()
         } else {
