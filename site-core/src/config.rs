@@ -37,8 +37,8 @@ pub struct SiteFusionConfig {
     /// each older than `rebind_new_ms` and supported by a sensor (LiDAR or camera) within
     /// this long, milliseconds, where each site track has robots of its own or no fewer
     /// such robots than robots feeding only one: it sees two workers close together and
-    /// loses one of them for a frame or two at a time. 0: only this frame's support
-    /// counts.
+    /// loses one of them for a frame or two at a time, or the far one behind the near one
+    /// for most of a second. 0: only this frame's support counts.
     pub sensed_hold_ms: u64,
     /// A track of a robot that a sensor supports this frame is split from its site track
     /// (`split_m`) only by what the other robots' sensors support there: a position
@@ -177,7 +177,7 @@ impl Default for SiteFusionConfig {
             split_m: 2.0,
             rebind_m: 0.3,
             rebind_new_ms: 1000,
-            sensed_hold_ms: 300,
+            sensed_hold_ms: 1000,
             split_by_sensed: true,
             max_age_ms: 1000,
             coast_ms: 5000,

@@ -1471,12 +1471,39 @@ mod tests {
     }
 
     #[test]
+    fn a_robot_that_loses_a_worker_behind_the_other_for_most_of_a_second_keeps_them_two() {
+        // Workers A (origin) and B (0.3 m off) walk in line from r1, which tracks both and
+        // loses B behind A for 0.9 s (frames 15-23: no LiDAR, no camera; its tracker coasts
+        // him) before it measures him again; r2 sees A only. With the default hold r1 still
+        // sees two workers and the site keeps them two; with 300 ms B's site track is
+        // merged into A's and r1's track of B superseded (seen on `crossing` seed 101).
+        let run = |sensed_hold_ms: u64| {
+            let mut f = SiteFusion::new(SiteFusionConfig { sensed_hold_ms, ..Default::default() }, 1);
+            let mut merged = Vec::new();
+            for k in 0..40i64 {
+                let t = k * 100_000_000;
+                let mut b = obs("r1", 2, t, 0.3, 0.0, 0.02);
+                (b.lidar, b.camera) = (!(15..24).contains(&k), !(15..24).contains(&k));
+                merged.extend(f.update(&id("r1"), t, &[obs("r1", 1, t, 0.0, 0.0, 0.02), b]).merged);
+                merged.extend(f.update(&id("r2"), t, &[obs("r2", 1, t, 0.0, 0.0, 0.02)]).merged);
+            }
+            merged
+        };
+        assert_eq!(SiteFusionConfig::default().sensed_hold_ms, 1000);
+        assert_eq!(run(1000), vec![]);
+        assert_eq!(run(300).len(), 1);
+    }
+
+    #[test]
     fn two_workers_walking_through_each_other_keep_the_ids_their_robots_keep() {
         // Workers A and B walk through each other along x, 0.1 m apart in y. Both robots
         // track A as 1 and B as 2; for the second their LiDAR sees one object, they
         // measure B and coast A on his way. The site keeps A's and B's ids through it.
+        // The sensed hold at 300 ms, shorter than A's second coasted: the ids are kept
+        // by apart_robots and the release rules alone.
         let run = |apart_robots: u32, release_seen_anywhere: bool| {
-            let mut f = SiteFusion::new(SiteFusionConfig { apart_robots, release_seen_anywhere, ..Default::default() }, 1);
+            let config = SiteFusionConfig { apart_robots, release_seen_anywhere, sensed_hold_ms: 300, ..Default::default() };
+            let mut f = SiteFusion::new(config, 1);
             let (mut first, mut last) = (Vec::new(), Vec::new());
             for k in 0..61 {
                 let t = k * 50 * MS;
