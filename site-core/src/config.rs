@@ -60,6 +60,14 @@ pub struct SiteFusionConfig {
     /// track ended, so the site keeps the identity the robot kept, milliseconds (0: a
     /// returning track is matched like any other).
     pub resume_ms: u64,
+    /// A robot track that left as a person and comes back as anything else (unlabelled)
+    /// does not consume the person's record: the agent's reacquire hands a lost track's id
+    /// to a new track within reach, with no label (it is earned again), and that may be
+    /// another object (a machine passing where the worker was lost). Its resume is tried as
+    /// before, but the person's record stays, is not overwritten when that object leaves,
+    /// and gives the person his site track back when the id returns as a person.
+    /// false: every return consumes the record, every leave writes one.
+    pub resume_keeps_person: bool,
     /// A site track its robots only predict (no contribution supported by LiDAR or camera)
     /// for longer than this is not shown live: it coasts, still fed and stored, and shows
     /// again with its id once a sensor supports it; a robot's track drifting after the
@@ -182,6 +190,7 @@ impl Default for SiteFusionConfig {
             max_age_ms: 1000,
             coast_ms: 5000,
             resume_ms: 30_000,
+            resume_keeps_person: true,
             unsupported_ms: 250,
             match_on_path: true,
             contradict_robots: 3,

@@ -234,9 +234,9 @@ pub struct SiteFusion {
     superseded: std::collections::HashMap<(Id, u64), u64>,
     /// Where each superseded track's robot last measured it with its LiDAR, and when.
     superseded_seen: std::collections::HashMap<(Id, u64), (Vector2<f64>, i64)>,
-    /// Robot tracks that left the frame: the site track each fed and the stamp of its last
-    /// contribution, kept `resume_ms`.
-    left: std::collections::HashMap<(Id, u64), (u64, i64)>,
+    /// Robot tracks that left the frame: the site track each fed, the stamp of its last
+    /// contribution and whether the robot called it a person then, kept `resume_ms`.
+    left: std::collections::HashMap<(Id, u64), (u64, i64, bool)>,
     /// Site tracks that ended without a merge, kept `resume_ms` after their last estimate
     /// for a robot track that comes back.
     ended_tracks: std::collections::HashMap<u64, SiteTrack>,
@@ -480,7 +480,7 @@ impl SiteFusion {
             if result[i] != 0 {
                 continue;
             }
-            let Some(&(site_id, _)) = self.left.get(&(robot.clone(), o.track_id)) else { continue };
+            let Some(&(site_id, _, was_person)) = self.left.get(&(robot.clone(), o.track_id)) else { continue };
             let taken = match self.entries.iter_mut().find(|e| e.track.id == site_id) {
                 Some(e) => {
                     let others = measured(&e.contributions);
@@ -500,7 +500,13 @@ impl SiteFusion {
                     _ => false,
                 },
             };
-            self.left.remove(&(robot.clone(), o.track_id));
+            // A person's id back on an object the robot does not call a person: the agent's
+            // reacquire gave the id to a new track (the label is earned again), perhaps
+            // another object; the person's record stays for when he comes back under it.
+            let another_object = self.config.resume_keeps_person && was_person && o.label != Label::Person;
+            if taken || !another_object {
+                self.left.remove(&(robot.clone(), o.track_id));
+            }
             if taken {
                 result[i] = site_id;
                 resumed.push(site_id);
@@ -743,7 +749,7 @@ impl SiteFusion {
             for s in self.superseded.values_mut().filter(|s| **s == from) {
                 *s = into;
             }
-            for (s, _) in self.left.values_mut().filter(|(s, _)| *s == from) {
+            for (s, _, _) in self.left.values_mut().filter(|(s, _, _)| *s == from) {
                 *s = into;
             }
             let (first_seen, supported, supported_at) =
@@ -843,7 +849,7 @@ impl SiteFusion {
             let gone = e.contributions.remove(k);
             let Some(i) = observations.iter().position(|o| o.track_id == gone.track_id) else {
                 if self.config.resume_ms > 0 {
-                    self.left.insert((gone.robot, gone.track_id), (e.track.id, gone.stamp_ns));
+                    record_left(&mut self.left, &gone, e.track.id, self.config.resume_keeps_person);
                 }
                 continue;
             };
@@ -873,7 +879,7 @@ impl SiteFusion {
         // resume_ms of their last contribution.
         if self.config.resume_ms > 0 {
             let since = self.clock_ns.saturating_sub(crate::nanos(std::time::Duration::from_millis(self.config.resume_ms)));
-            self.left.retain(|_, (_, last)| *last >= since);
+            self.left.retain(|_, (_, last, _)| *last >= since);
             self.ended_tracks.retain(|_, t| t.stamp_ns >= since);
         }
         let resumed = if self.left.is_empty() { Vec::new() } else { self.resume(robot, stamp_ns, observations, &mut result) };
@@ -949,13 +955,14 @@ impl SiteFusion {
         // 4. Age out; coasting tracks end after coast_ms.
         let horizon = self.clock_ns.saturating_sub(self.max_age_ns());
         let resume = self.config.resume_ms > 0;
+        let keeps_person = self.config.resume_keeps_person;
         for e in &mut self.entries {
             let id = e.track.id;
             let left = &mut self.left;
             e.contributions.retain(|c| {
                 let keep = c.stamp_ns >= horizon;
                 if !keep && resume {
-                    left.insert((c.robot.clone(), c.track_id), (id, c.stamp_ns));
+                    record_left(left, c, id, keeps_person);
                 }
                 keep
             });
@@ -981,6 +988,18 @@ impl SiteFusion {
         updated.sort_by_key(|t| t.id);
         FusionOutput { updated, assignment: result, ended, merged }
     }
+}
+
+/// Records that robot track `c` left site track `site_id`. With `keeps_person`, a record
+/// of it as a person is not overwritten by one as anything else: the robot gave the
+/// person's id to another object, which left again (resume).
+fn record_left(left: &mut std::collections::HashMap<(Id, u64), (u64, i64, bool)>, c: &Contribution, site_id: u64, keeps_person: bool) {
+    let person = c.label == Label::Person;
+    let key = (c.robot.clone(), c.track_id);
+    if keeps_person && !person && left.get(&key).is_some_and(|r| r.2) {
+        return;
+    }
+    left.insert(key, (site_id, c.stamp_ns, person));
 }
 
 /// Whether `behind` lies in the shadow of a body at `front` (half-width `half_width_m`)
@@ -1861,6 +1880,55 @@ mod tests {
         g.update(&id("r1"), S / 10, &[]);
         g.update(&id("r1"), 6 * S, &[]);
         assert!(g.update(&id("r1"), 12 * S, &[obs("r1", 3, 12 * S, 2.0, 0.0, 0.02)]).assignment[0] > a.assignment[0]);
+    }
+
+    #[test]
+    fn a_persons_id_the_robot_gave_to_a_machine_for_a_while_brings_him_his_site_track_back() {
+        // A worker at the origin, a machine 3 m off. r1 tracks the worker as person track
+        // 3 and loses him at frame 10; r2 sees him until frame 25 (his site track then
+        // coasts and ends) and sees the machine from frame 20 as unlabelled track 5. From
+        // frame 20 r1's reacquire hands id 3 to a new unlabelled track on the machine (too
+        // far from what r2 sees of the worker to resume his site track: the machine's site
+        // track), lost at frame 30. At frame 90 r1 finds the worker again under id 3, 1.5 m
+        // from the machine: by default he gets his own site track back; off, the machine's
+        // record took the id's place and he is put on the machine's site track.
+        let run = |resume_keeps_person: bool| {
+            let mut f = SiteFusion::new(SiteFusionConfig { resume_keeps_person, ..SiteFusionConfig::default() }, 1);
+            let unlabelled =
+                |robot: &str, track: u64, t: i64| Contribution { label: Label::Unknown, ..obs(robot, track, t, 3.0, 0.0, 0.02) };
+            let (mut first, mut machine, mut back) = (0, 0, 0);
+            for k in 0..91i64 {
+                let t = k * 100_000_000;
+                let mut theirs = Vec::new();
+                if k < 25 {
+                    theirs.push(obs("r2", 2, t, 0.0, 0.0, 0.02));
+                }
+                if k >= 20 {
+                    theirs.push(unlabelled("r2", 5, t));
+                }
+                f.update(&id("r2"), t, &theirs);
+                let mine = match k {
+                    0..10 => vec![obs("r1", 3, t, 0.0, 0.0, 0.02)],
+                    20..30 => vec![unlabelled("r1", 3, t)],
+                    90 => vec![obs("r1", 3, t, 1.5, 0.0, 0.02)],
+                    _ => vec![],
+                };
+                let out = f.update(&id("r1"), t, &mine);
+                match k {
+                    0 => first = out.assignment[0],
+                    20 => machine = out.assignment[0],
+                    90 => back = out.assignment[0],
+                    _ => {}
+                }
+            }
+            (first, machine, back)
+        };
+        let (first, machine, back) = run(true);
+        assert_ne!(machine, first);
+        assert_eq!(back, first);
+        let (first, machine, back) = run(false);
+        assert_ne!(machine, first);
+        assert_eq!(back, machine, "{first} {machine} {back}");
     }
 
     #[test]
