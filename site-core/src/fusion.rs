@@ -34,7 +34,9 @@
 //!    (a robot that re-acquires a worker gives him his old track id) takes back the site
 //!    track it fed, without the gate: still coasting, or ended (its id comes back), unless
 //!    another track of `r` took that one meanwhile or the other robots on it see the
-//!    worker more than `split_m` away;
+//!    worker more than `split_m` away (with `resume_keeps_person`, a track that left as a
+//!    person and is back unlabelled, its id handed to a new object, leaves the person's
+//!    record in place and writes none over it);
 //! 3. what stays unmatched starts a new site track with the next id (ids are never
 //!    given to another worker; the server resumes from the highest stored one);
 //! 4. contributions older than `max_age_ms` than the newest stamp of the site are
