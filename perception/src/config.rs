@@ -643,15 +643,20 @@ pub struct TrackerConfig {
     /// confirmed within reach of where it died takes its id back (the worker was lost
     /// for a while and found again, not a new worker), not its label.
     pub reacquire_ms: u64,
-    /// Reach of a remembered track: this far from where it died, metres (and the
-    /// association gate of a track held hidden, `occlusion_hold_ms`, widens the same
-    /// way from `gate_m`)...
+    /// Reach of a remembered track: this far from where it died, metres...
     pub reacquire_gate_m: f64,
     /// ...plus this walking speed times the time since, m/s (capped at
-    /// `reacquire_max_m`).
+    /// `reacquire_max_m`): a worker out of sight may have walked on at a walking pace.
     pub reacquire_speed_mps: f64,
-    /// Largest reach of a remembered track, metres.
+    /// Largest reach of a remembered track, metres (also the widest gate of a track held
+    /// hidden, `hidden_gate_speed_mps`).
     pub reacquire_max_m: f64,
+    /// The association gate of a track held hidden (`occlusion_hold_ms`) widens from
+    /// `gate_m` by this speed times the time it has been hidden, m/s (at most
+    /// `reacquire_max_m`): a live track that widens at a walking pace takes the next large
+    /// object that passes the spot where it is held (a machine), so it widens slower than
+    /// a remembered track's reach.
+    pub hidden_gate_speed_mps: f64,
     /// A track confirmed within that reach of a confirmed track lost in the open, which
     /// has coasted for at least this many frames (nothing fed it, nothing hides it),
     /// takes that track's id, and the coasting one goes (0 = off): a worker found again
@@ -704,8 +709,9 @@ impl Default for TrackerConfig {
             label_vote_decay: 0.98,
             reacquire_ms: 30_000,
             reacquire_gate_m: 1.0,
-            reacquire_speed_mps: 0.3,
+            reacquire_speed_mps: 1.0,
             reacquire_max_m: 3.0,
+            hidden_gate_speed_mps: 0.3,
             reacquire_coasting_frames: 2,
             confirmed_first: true,
             birth_clearance_m: 0.45,

@@ -300,11 +300,11 @@ impl Tracker {
                 }
                 let [px, py] = t.kf.predicted_position(dt);
                 // A track held while hidden may have lost its worker's pace behind the other:
-                // its gate widens as a remembered track's reach does (`reacquire_*`), so the
+                // its gate widens with the time hidden (`hidden_gate_speed_mps`), so the
                 // worker coming out takes it back rather than starting a track beside it.
                 let gate = t.hidden_since_ns.map_or(cfg.gate_m, |since| {
                     let hidden_s = stamp_ns.saturating_sub(since) as f64 * 1e-9;
-                    (cfg.gate_m + cfg.reacquire_speed_mps * hidden_s).min(cfg.reacquire_max_m.max(cfg.gate_m))
+                    (cfg.gate_m + cfg.hidden_gate_speed_mps * hidden_s).min(cfg.reacquire_max_m.max(cfg.gate_m))
                 });
                 for (j, o) in observations.iter().enumerate() {
                     if obs_used[j] {
@@ -831,7 +831,7 @@ mod tests {
         // Died at about x = 2.9 (coasted on 1 m/s for life_max frames); found 0.6 m on.
         let (first, again) = id_after_a_loss(&cfg, 3.5, 0.0);
         assert_eq!(again, first);
-        // Out of reach (1 m + 0.3 m/s x 3 s): a new worker.
+        // Out of reach (beyond reacquire_max_m, 3 m): a new worker.
         let (first, again) = id_after_a_loss(&cfg, 6.0, 2.0);
         assert_ne!(again, first);
         // Forgetting at once (the paper): a new id.
@@ -839,6 +839,20 @@ mod tests {
         assert_ne!(again, first);
         // Remembered only for reacquire_ms.
         let (first, again) = id_after_a_loss(&TrackerConfig { reacquire_ms: 1_000, ..cfg }, 3.5, 0.0);
+        assert_ne!(again, first);
+    }
+
+    #[test]
+    fn a_worker_who_walked_on_out_of_sight_is_found_within_a_walking_paces_reach() {
+        // His track died at about x = 2.9; he walked on unseen and is found 2.3 m on, 2.3 s
+        // after it died (when his new track is confirmed).
+        let cfg = TrackerConfig::default();
+        assert_eq!(cfg.reacquire_speed_mps, 1.0);
+        // Reach 1 m + 1 m/s x 2.3 s, capped at 3 m: the same worker.
+        let (first, again) = id_after_a_loss(&cfg, 5.2, 0.0);
+        assert_eq!(again, first);
+        // At 0.3 m/s the reach is 1.7 m: a new id.
+        let (first, again) = id_after_a_loss(&TrackerConfig { reacquire_speed_mps: 0.3, ..cfg }, 5.2, 0.0);
         assert_ne!(again, first);
     }
 
@@ -1100,6 +1114,15 @@ mod tests {
         // ... which a track that was not hidden (the worker lost in the open) does not get.
         let (id, after, _) = far_worker_hidden_out_at(&cfg, 5, true, person(5.5, 0.3));
         assert_ne!(after, Some(id));
+        // The gate widens at hidden_gate_speed_mps (0.3 m/s): after 5 s hidden it is 2.3 m,
+        // so an object 2.6 m from the held track (another body passing) does not feed it;
+        // widening at a walking pace (1 m/s, capped at reacquire_max_m, 3 m) it would.
+        let beside = person(4.0, 2.9);
+        let (id, after, _) = far_worker_hidden_out_at(&cfg, 50, false, beside);
+        assert_ne!(after, Some(id));
+        let fast = TrackerConfig { hidden_gate_speed_mps: 1.0, ..cfg.clone() };
+        let (id, after, _) = far_worker_hidden_out_at(&fast, 50, false, beside);
+        assert_eq!(after, Some(id));
         // A side neighbour (less than occlusion_gap_m nearer) hides nothing.
         let gap = TrackerConfig { occlusion_gap_m: 2.5, ..cfg.clone() };
         assert!(!far_worker_hidden(&gap, 50, false).2);
