@@ -647,7 +647,11 @@ pub struct TrackerConfig {
     pub reacquire_gate_m: f64,
     /// ...plus this walking speed times the time since, m/s (capped at
     /// `reacquire_max_m`): a worker out of sight may have walked on at a walking pace.
+    /// For a track labelled a person when it died.
     pub reacquire_speed_mps: f64,
+    /// The same for a track not labelled a person when it died, m/s: a machine's or a
+    /// ghost's lost track is no worker walking on out of sight.
+    pub reacquire_unlabelled_speed_mps: f64,
     /// Largest reach of a remembered track, metres (also the widest gate of a track held
     /// hidden, `hidden_gate_speed_mps`).
     pub reacquire_max_m: f64,
@@ -710,6 +714,7 @@ impl Default for TrackerConfig {
             reacquire_ms: 30_000,
             reacquire_gate_m: 1.0,
             reacquire_speed_mps: 1.0,
+            reacquire_unlabelled_speed_mps: 0.3,
             reacquire_max_m: 3.0,
             hidden_gate_speed_mps: 0.3,
             reacquire_coasting_frames: 2,

@@ -230,6 +230,9 @@ struct Lost {
     id: u64,
     position: [f64; 2],
     died_ns: i64,
+    /// Labelled a person when it died (its reach grows at `reacquire_speed_mps`, else at
+    /// `reacquire_unlabelled_speed_mps`).
+    person: bool,
 }
 
 /// What one tracker step did, for counters and tests.
@@ -564,11 +567,13 @@ impl Tracker {
         counts.reacquired = self.reacquire(stamp_ns, &was_confirmed);
         let before = self.tracks.len();
         if cfg.reacquire_ms > 0 {
+            let min_votes = cfg.min_label_votes;
             let lost = self.tracks.iter().filter(|t| t.life == 0 && t.confirmed).map(|t| {
+                let person = t.label(min_votes).0 == Label::Person;
                 if t.held_since_lidar {
-                    Lost { id: t.id, position: t.last_measurement, died_ns: t.last_lidar_ns }
+                    Lost { id: t.id, position: t.last_measurement, died_ns: t.last_lidar_ns, person }
                 } else {
-                    Lost { id: t.id, position: t.kf.position(), died_ns: stamp_ns }
+                    Lost { id: t.id, position: t.kf.position(), died_ns: stamp_ns, person }
                 }
             });
             self.lost.extend(lost);
@@ -677,14 +682,18 @@ impl Tracker {
                 id: self.tracks[i].id,
                 position: self.tracks[i].kf.position(),
                 died_ns: self.tracks[i].last_lidar_ns,
+                person: self.tracks[i].label(cfg.min_label_votes).0 == Label::Person,
             }))
             .collect();
         let mut costs = CostMatrix::new(fresh.len(), remembered.len());
         for (a, &i) in fresh.iter().enumerate() {
             let p = self.tracks[i].kf.position();
             for (b, l) in remembered.iter().enumerate() {
+                // A walking pace only from a person lost: a machine's or a ghost's lost
+                // track is no worker walking on out of sight.
+                let speed = if l.person { cfg.reacquire_speed_mps } else { cfg.reacquire_unlabelled_speed_mps };
                 let since_s = stamp_ns.saturating_sub(l.died_ns) as f64 * 1e-9;
-                let reach = (cfg.reacquire_gate_m + cfg.reacquire_speed_mps * since_s).min(cfg.reacquire_max_m);
+                let reach = (cfg.reacquire_gate_m + speed * since_s).min(cfg.reacquire_max_m);
                 let d = (p[0] - l.position[0]).hypot(p[1] - l.position[1]);
                 if d <= reach {
                     costs.set(a, b, d);
@@ -808,7 +817,17 @@ mod tests {
     /// A worker tracked for 2 s, lost for 3 s (his track dies), then seen again at
     /// `(x, y)`: the id of the track that follows him then.
     fn id_after_a_loss(cfg: &TrackerConfig, x: f64, y: f64) -> (u64, u64) {
-        let (mut tr, start) = walked_along_x(cfg);
+        id_after_a_loss_of(cfg, person(0.0, 0.0), person(x, y))
+    }
+
+    /// [`id_after_a_loss`] of an object labelled as `walked` (its position unused), found
+    /// again as `found`.
+    fn id_after_a_loss_of(cfg: &TrackerConfig, walked: Observation, found: Observation) -> (u64, u64) {
+        let mut tr = Tracker::new(cfg);
+        for k in 0..20 {
+            tr.step(k * DT_NS, &[Observation { x: 0.1 * k as f64, y: 0.0, ..walked }], None);
+        }
+        let start = 20 * DT_NS;
         let first = tr.reports()[0].id;
         let mut stamp = start;
         for _ in 0..30 {
@@ -817,7 +836,7 @@ mod tests {
         }
         assert!(tr.reports().is_empty(), "dead after life_max frames");
         for _ in 0..cfg.min_hits {
-            tr.step(stamp, &[person(x, y)], None);
+            tr.step(stamp, &[found], None);
             stamp += DT_NS;
         }
         let now = tr.reports();
@@ -852,8 +871,21 @@ mod tests {
         let (first, again) = id_after_a_loss(&cfg, 5.2, 0.0);
         assert_eq!(again, first);
         // At 0.3 m/s the reach is 1.7 m: a new id.
-        let (first, again) = id_after_a_loss(&TrackerConfig { reacquire_speed_mps: 0.3, ..cfg }, 5.2, 0.0);
+        let (first, again) = id_after_a_loss(&TrackerConfig { reacquire_speed_mps: 0.3, ..cfg.clone() }, 5.2, 0.0);
         assert_ne!(again, first);
+        // A track lost unlabelled (a machine, a ghost) reaches at
+        // reacquire_unlabelled_speed_mps, 0.3 m/s: a new id 2.3 m on...
+        let (first, again) = id_after_a_loss_of(&cfg, obs(0.0, 0.0), obs(5.2, 0.0));
+        assert_ne!(again, first);
+        // ... though 1.5 m on it is within reach.
+        let (first, again) = id_after_a_loss_of(&cfg, obs(0.0, 0.0), obs(4.4, 0.0));
+        assert_eq!(again, first);
+        let fast = TrackerConfig { reacquire_unlabelled_speed_mps: 1.0, ..cfg.clone() };
+        let (first, again) = id_after_a_loss_of(&fast, obs(0.0, 0.0), obs(5.2, 0.0));
+        assert_eq!(again, first);
+        // A person lost: the reach is his, whatever the track found is labelled.
+        let (first, again) = id_after_a_loss_of(&cfg, person(0.0, 0.0), obs(5.2, 0.0));
+        assert_eq!(again, first);
     }
 
     #[test]
