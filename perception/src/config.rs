@@ -647,11 +647,18 @@ pub struct TrackerConfig {
     pub reacquire_gate_m: f64,
     /// ...plus this walking speed times the time since, m/s (capped at
     /// `reacquire_max_m`): a worker out of sight may have walked on at a walking pace.
-    /// For a track labelled a person when it died.
+    /// Between a track labelled a person when it died and one labelled a person when it
+    /// takes the id.
     pub reacquire_speed_mps: f64,
-    /// The same for a track not labelled a person when it died, m/s: a machine's or a
-    /// ghost's lost track is no worker walking on out of sight.
+    /// The same for any other pair, m/s: an unlabelled track may be a machine driving past
+    /// where the worker was lost, and a machine's or a ghost's lost track is no worker
+    /// walking on out of sight.
     pub reacquire_unlabelled_speed_mps: f64,
+    /// A track confirmed unlabelled, and given no lost id then, may still take a lost
+    /// person's id (at `reacquire_speed_mps`) if the camera labels it a person within this
+    /// many frames after (0 = only when confirmed): a worker come out from behind another
+    /// is often confirmed by the LiDAR a frame or two before his first boxes.
+    pub reacquire_label_frames: u32,
     /// Largest reach of a remembered track, metres (also the widest gate of a track held
     /// hidden, `hidden_gate_speed_mps`).
     pub reacquire_max_m: f64,
@@ -715,6 +722,7 @@ impl Default for TrackerConfig {
             reacquire_gate_m: 1.0,
             reacquire_speed_mps: 1.0,
             reacquire_unlabelled_speed_mps: 0.3,
+            reacquire_label_frames: 10,
             reacquire_max_m: 3.0,
             hidden_gate_speed_mps: 0.3,
             reacquire_coasting_frames: 2,

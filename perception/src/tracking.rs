@@ -133,6 +133,10 @@ struct Track {
     /// A frame went by with nothing feeding this track and nothing hiding it, since it
     /// was last fed: it was lost in the open, and no longer counts as hidden.
     lost_in_open: bool,
+    /// Frames left in which this track, confirmed unlabelled and given no lost id then,
+    /// may still take a lost person's id once the camera calls it a person
+    /// (`reacquire_label_frames`).
+    reacquire_window: u32,
     lidar: bool,
     camera: bool,
 }
@@ -615,6 +619,7 @@ impl Tracker {
                 last_cue_ns: stamp_ns,
                 lidar_misses: 0,
                 lost_in_open: false,
+                reacquire_window: 0,
                 ranged_on_camera: false,
                 hidden_since_ns: None,
                 held_since_lidar: false,
@@ -652,7 +657,21 @@ impl Tracker {
         let cfg = &self.config;
         let keep_ns = i64::try_from(cfg.reacquire_ms.saturating_mul(1_000_000)).unwrap_or(i64::MAX);
         self.lost.retain(|l| stamp_ns.saturating_sub(l.died_ns) <= keep_ns);
-        let fresh: Vec<usize> = (0..was_confirmed.len()).filter(|&i| !was_confirmed[i] && self.tracks[i].confirmed).collect();
+        let is_person = |t: &Track| t.label(cfg.min_label_votes).0 == Label::Person;
+        let mut fresh: Vec<usize> = (0..was_confirmed.len()).filter(|&i| !was_confirmed[i] && self.tracks[i].confirmed).collect();
+        // Confirmed unlabelled a few frames ago and a person now: it may take a lost
+        // person's id at his reach, which it could not while unlabelled.
+        fresh.extend(
+            (0..was_confirmed.len()).filter(|&i| was_confirmed[i] && self.tracks[i].reacquire_window > 0 && is_person(&self.tracks[i])),
+        );
+        for t in &mut self.tracks {
+            t.reacquire_window = t.reacquire_window.saturating_sub(1);
+        }
+        for &i in &fresh {
+            let t = &mut self.tracks[i];
+            let just_confirmed = !was_confirmed[i];
+            t.reacquire_window = if just_confirmed && !is_person(t) { cfg.reacquire_label_frames } else { 0 };
+        }
         // Confirmed tracks lost in the open that have coasted for `reacquire_coasting_frames`:
         // dying, and remembered like the dead (`Lost`) since the LiDAR last fed them (a box
         // holds a stopped track where the LiDAR last put it, not where its worker walked).
@@ -688,10 +707,12 @@ impl Tracker {
         let mut costs = CostMatrix::new(fresh.len(), remembered.len());
         for (a, &i) in fresh.iter().enumerate() {
             let p = self.tracks[i].kf.position();
+            let person = is_person(&self.tracks[i]);
             for (b, l) in remembered.iter().enumerate() {
-                // A walking pace only from a person lost: a machine's or a ghost's lost
-                // track is no worker walking on out of sight.
-                let speed = if l.person { cfg.reacquire_speed_mps } else { cfg.reacquire_unlabelled_speed_mps };
+                // A walking pace only from a person lost to a person found: an unlabelled
+                // track may be the machine driving past where the worker was lost, and a
+                // machine's or a ghost's lost track is no worker walking on out of sight.
+                let speed = if person && l.person { cfg.reacquire_speed_mps } else { cfg.reacquire_unlabelled_speed_mps };
                 let since_s = stamp_ns.saturating_sub(l.died_ns) as f64 * 1e-9;
                 let reach = (cfg.reacquire_gate_m + speed * since_s).min(cfg.reacquire_max_m);
                 let d = (p[0] - l.position[0]).hypot(p[1] - l.position[1]);
@@ -706,6 +727,7 @@ impl Tracker {
             // The id only: the label is earned again (a ghost born where a worker was
             // lost must not start as a person).
             self.tracks[fresh[a]].id = remembered[b].id;
+            self.tracks[fresh[a]].reacquire_window = 0;
             match b.checked_sub(self.lost.len()) {
                 None => taken[b] = true,
                 // The coasting track gave its id away: it goes, and is not remembered.
@@ -817,12 +839,12 @@ mod tests {
     /// A worker tracked for 2 s, lost for 3 s (his track dies), then seen again at
     /// `(x, y)`: the id of the track that follows him then.
     fn id_after_a_loss(cfg: &TrackerConfig, x: f64, y: f64) -> (u64, u64) {
-        id_after_a_loss_of(cfg, person(0.0, 0.0), person(x, y))
+        id_after_a_loss_of(cfg, person(0.0, 0.0), person(x, y), 0)
     }
 
     /// [`id_after_a_loss`] of an object labelled as `walked` (its position unused), found
-    /// again as `found`.
-    fn id_after_a_loss_of(cfg: &TrackerConfig, walked: Observation, found: Observation) -> (u64, u64) {
+    /// again as `found`, and then seen there with a person box for `boxed_after` frames.
+    fn id_after_a_loss_of(cfg: &TrackerConfig, walked: Observation, found: Observation, boxed_after: u32) -> (u64, u64) {
         let mut tr = Tracker::new(cfg);
         for k in 0..20 {
             tr.step(k * DT_NS, &[Observation { x: 0.1 * k as f64, y: 0.0, ..walked }], None);
@@ -837,6 +859,10 @@ mod tests {
         assert!(tr.reports().is_empty(), "dead after life_max frames");
         for _ in 0..cfg.min_hits {
             tr.step(stamp, &[found], None);
+            stamp += DT_NS;
+        }
+        for _ in 0..boxed_after {
+            tr.step(stamp, &[person(found.x, found.y)], None);
             stamp += DT_NS;
         }
         let now = tr.reports();
@@ -875,17 +901,25 @@ mod tests {
         assert_ne!(again, first);
         // A track lost unlabelled (a machine, a ghost) reaches at
         // reacquire_unlabelled_speed_mps, 0.3 m/s: a new id 2.3 m on...
-        let (first, again) = id_after_a_loss_of(&cfg, obs(0.0, 0.0), obs(5.2, 0.0));
+        let (first, again) = id_after_a_loss_of(&cfg, obs(0.0, 0.0), obs(5.2, 0.0), 0);
         assert_ne!(again, first);
         // ... though 1.5 m on it is within reach.
-        let (first, again) = id_after_a_loss_of(&cfg, obs(0.0, 0.0), obs(4.4, 0.0));
+        let (first, again) = id_after_a_loss_of(&cfg, obs(0.0, 0.0), obs(4.4, 0.0), 0);
         assert_eq!(again, first);
         let fast = TrackerConfig { reacquire_unlabelled_speed_mps: 1.0, ..cfg.clone() };
-        let (first, again) = id_after_a_loss_of(&fast, obs(0.0, 0.0), obs(5.2, 0.0));
+        let (first, again) = id_after_a_loss_of(&fast, obs(0.0, 0.0), obs(5.2, 0.0), 0);
         assert_eq!(again, first);
-        // A person lost: the reach is his, whatever the track found is labelled.
-        let (first, again) = id_after_a_loss_of(&cfg, person(0.0, 0.0), obs(5.2, 0.0));
+        // So does a person lost, to a track confirmed unlabelled (a machine driving past?)...
+        let (first, again) = id_after_a_loss_of(&cfg, person(0.0, 0.0), obs(5.2, 0.0), 0);
+        assert_ne!(again, first);
+        // ... until the camera calls it a person, within reacquire_label_frames (10): then
+        // it takes his id at his reach.
+        let (first, again) = id_after_a_loss_of(&cfg, person(0.0, 0.0), obs(5.2, 0.0), 3);
         assert_eq!(again, first);
+        // With no window (0), only the labels at confirmation count: a new worker.
+        let late = TrackerConfig { reacquire_label_frames: 0, ..cfg };
+        let (first, again) = id_after_a_loss_of(&late, person(0.0, 0.0), obs(5.2, 0.0), 3);
+        assert_ne!(again, first);
     }
 
     #[test]
