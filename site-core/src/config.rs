@@ -54,6 +54,14 @@ pub struct SiteFusionConfig {
     /// found him, or another robot did) within the gate of its last estimate gets its id
     /// back instead of a new one (0: it ends at once).
     pub coast_ms: u64,
+    /// While a person's site track coasts, the gate that takes it up widens from
+    /// `gate_m` by this walking speed times the time it has coasted, m/s, up to
+    /// `coast_reach_max_m` (its covariance grows the same way): the worker may have
+    /// walked on unseen, out of one robot's view and into another's (0: the gate of its
+    /// last estimate).
+    pub coast_speed_mps: f64,
+    /// See `coast_speed_mps`, metres.
+    pub coast_reach_max_m: f64,
     /// A robot track that comes back under the same id within this long of its last
     /// frame (a robot that re-acquires a worker it lost gives him his old track id, the
     /// agent's `reacquire_ms`) gets its site track back without the gate, even after that
@@ -189,6 +197,8 @@ impl Default for SiteFusionConfig {
             split_by_sensed: true,
             max_age_ms: 1000,
             coast_ms: 5000,
+            coast_speed_mps: 0.5,
+            coast_reach_max_m: 3.0,
             resume_ms: 30_000,
             resume_keeps_person: true,
             unsupported_ms: 250,

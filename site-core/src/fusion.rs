@@ -41,7 +41,8 @@
 //!    given to another worker; the server resumes from the highest stored one);
 //! 4. contributions older than `max_age_ms` than the newest stamp of the site are
 //!    dropped; a site track left with none coasts, unseen, and may be taken up again in
-//!    step 2 (from its last estimate) for `coast_ms`, then ends; one that its robots only
+//!    step 2 (from its last estimate, a person's gate widening at `coast_speed_mps` up to
+//!    `coast_reach_max_m`) for `coast_ms`, then ends; one that its robots only
 //!    predict (no contribution supported by LiDAR or camera) for longer than
 //!    `unsupported_ms` is fed and stored but not shown live (`tracks`) until a sensor
 //!    supports it again; nor is one that one robot alone feeds while
@@ -456,11 +457,12 @@ impl SiteFusion {
     }
 
     /// The cost of pairing across a difference `d` of covariance `s` (both estimates'),
-    /// or none outside the gate: within `gate_m`, and (with `gate_sigmas`) within that many
+    /// or none outside the gate: within `gate_m` (the config's, or a coasting person's
+    /// widened one, `coast_speed_mps`), and (with `gate_sigmas`) within that many
     /// standard deviations, `gate_floor_m` added to `s`. The cost is the squared
     /// Mahalanobis distance (the squared distance in `gate_floor_m` units without it).
-    fn gate(&self, d: Vector2<f64>, s: &Matrix2<f64>) -> Option<f64> {
-        let (gate_m, sigmas, floor) = (self.config.gate_m, self.config.gate_sigmas, self.config.gate_floor_m.max(1e-3));
+    fn gate(&self, d: Vector2<f64>, s: &Matrix2<f64>, gate_m: f64) -> Option<f64> {
+        let (sigmas, floor) = (self.config.gate_sigmas, self.config.gate_floor_m.max(1e-3));
         // (A NaN difference fails this too.)
         if d.norm().partial_cmp(&gate_m).is_none_or(|o| o == std::cmp::Ordering::Greater) {
             return None;
@@ -916,14 +918,25 @@ impl SiteFusion {
                     }
                     // A coasting track from its last estimate, its velocity carried for
                     // max_age at most (a worker lost while walking has often stopped).
+                    // A coasting person's gate widens at a walking pace (`coast_speed_mps`).
+                    let mut gate_m = self.config.gate_m;
                     let (p, cov) = if e.contributions.is_empty() {
+                        let coasted_s = stamp_ns.saturating_sub(e.track.stamp_ns) as f64 * 1e-9;
                         let dt = stamp_ns.saturating_sub(e.track.stamp_ns).min(max_age_ns) as f64 * 1e-9;
-                        (e.track.position + e.track.velocity * dt, e.track.covariance)
+                        let mut cov = e.track.covariance;
+                        // Both persons: an unlabelled track (a machine driving past) keeps
+                        // the gate of the last estimate.
+                        if e.track.label == Label::Person && o.label == Label::Person && self.config.coast_speed_mps > 0.0 {
+                            let walked = (self.config.coast_speed_mps * coasted_s).min((self.config.coast_reach_max_m - gate_m).max(0.0));
+                            gate_m += walked;
+                            cov += Matrix2::identity() * walked * walked;
+                        }
+                        (e.track.position + e.track.velocity * dt, cov)
                     } else {
                         fuse_positions(&measured(&e.contributions), stamp_ns, combine, self.config.age_sigma_mps)
                     };
                     let p = e.matched_at(p, o.position, stamp_ns, on_path, unsupported_ns);
-                    if let Some(cost) = self.gate(p - o.position, &(cov + o.covariance)) {
+                    if let Some(cost) = self.gate(p - o.position, &(cov + o.covariance), gate_m) {
                         m.set(a, b, cost);
                     }
                 }
@@ -1764,14 +1777,14 @@ mod tests {
         let f = fusion();
         let tight = Matrix2::identity() * 0.0004;
         // 0.5 m apart with tight estimates: 0.5 / sqrt(0.0004 + 0.0625) = 2 sigma: in.
-        assert!(f.gate(Vector2::new(0.5, 0.0), &tight).is_some());
+        assert!(f.gate(Vector2::new(0.5, 0.0), &tight, f.config.gate_m).is_some());
         // 0.9 m: 3.6 sigma: out, though within gate_m.
-        assert!(f.gate(Vector2::new(0.9, 0.0), &tight).is_none());
+        assert!(f.gate(Vector2::new(0.9, 0.0), &tight, f.config.gate_m).is_none());
         // Uncertain estimates (a coasting track): 0.9 m is within 3 sigma.
-        assert!(f.gate(Vector2::new(0.9, 0.0), &(Matrix2::identity() * 0.1)).is_some());
+        assert!(f.gate(Vector2::new(0.9, 0.0), &(Matrix2::identity() * 0.1), f.config.gate_m).is_some());
         // Never beyond gate_m.
-        assert!(f.gate(Vector2::new(1.1, 0.0), &(Matrix2::identity() * 10.0)).is_none());
-        assert!(f.gate(Vector2::new(f64::NAN, 0.0), &tight).is_none());
+        assert!(f.gate(Vector2::new(1.1, 0.0), &(Matrix2::identity() * 10.0), f.config.gate_m).is_none());
+        assert!(f.gate(Vector2::new(f64::NAN, 0.0), &tight, f.config.gate_m).is_none());
     }
 
     #[test]
@@ -1825,6 +1838,41 @@ mod tests {
         assert_eq!(d.ended, a.assignment);
         let e = f.update(&id("r1"), 5_600_000_000, &[obs("r1", 6, 5_600_000_000, 0.2, 0.0, 0.02)]);
         assert!(e.assignment[0] > a.assignment[0]);
+    }
+
+    #[test]
+    fn a_worker_who_walked_on_unseen_into_another_robots_view_keeps_his_id() {
+        const S: i64 = 1_000_000_000;
+        // r1 tracks a standing worker, then loses him; 2.5 s later r2 finds him 2 m off
+        // (he walked on unseen).
+        let run = |coast_speed_mps: f64| {
+            let mut f = SiteFusion::new(SiteFusionConfig { coast_speed_mps, ..SiteFusionConfig::default() }, 1);
+            let first = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]).assignment[0];
+            f.update(&id("r1"), S / 10, &[]);
+            let t = 5 * S / 2;
+            f.update(&id("r1"), t, &[]);
+            (first, f.update(&id("r2"), t, &[obs("r2", 4, t, 2.0, 0.0, 0.02)]).assignment[0])
+        };
+        // The gate widened to 1 m + 1 m/s x 2.4 s, at most coast_reach_max_m (3 m): his id.
+        let (first, r2) = run(1.0);
+        assert_eq!(r2, first);
+        // Off: gate_m (1 m) of where he was lost, a new site track.
+        let (first, r2) = run(0.0);
+        assert_ne!(r2, first);
+        // Not between a person and a track no robot calls a person (a machine driving past),
+        // either way round.
+        let unlabelled = |robot: &str, track: u64, t: i64, x: f64| Contribution { label: Label::Unknown, ..obs(robot, track, t, x, 0.0, 0.02) };
+        for (lost_person, found_person) in [(false, false), (true, false), (false, true)] {
+            let of = |person: bool, robot: &str, track: u64, t: i64, x: f64| {
+                if person { obs(robot, track, t, x, 0.0, 0.02) } else { unlabelled(robot, track, t, x) }
+            };
+            let mut f = SiteFusion::new(SiteFusionConfig { coast_speed_mps: 1.0, ..SiteFusionConfig::default() }, 1);
+            let first = f.update(&id("r1"), 0, &[of(lost_person, "r1", 1, 0, 0.0)]).assignment[0];
+            f.update(&id("r1"), S / 10, &[]);
+            f.update(&id("r1"), 5 * S / 2, &[]);
+            let found = f.update(&id("r2"), 5 * S / 2, &[of(found_person, "r2", 4, 5 * S / 2, 2.0)]).assignment[0];
+            assert_ne!(found, first, "{lost_person} {found_person}");
+        }
     }
 
     #[test]
