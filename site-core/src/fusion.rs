@@ -1861,7 +1861,8 @@ mod tests {
         assert_ne!(r2, first);
         // Not between a person and a track no robot calls a person (a machine driving past),
         // either way round.
-        let unlabelled = |robot: &str, track: u64, t: i64, x: f64| Contribution { label: Label::Unknown, ..obs(robot, track, t, x, 0.0, 0.02) };
+        let unlabelled =
+            |robot: &str, track: u64, t: i64, x: f64| Contribution { label: Label::Unknown, ..obs(robot, track, t, x, 0.0, 0.02) };
         for (lost_person, found_person) in [(false, false), (true, false), (false, true)] {
             let of = |person: bool, robot: &str, track: u64, t: i64, x: f64| {
                 if person { obs(robot, track, t, x, 0.0, 0.02) } else { unlabelled(robot, track, t, x) }
