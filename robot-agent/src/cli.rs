@@ -279,8 +279,13 @@ fn run_live(a: RunArgs) -> anyhow::Result<()> {
         let _ = tokio::signal::ctrl_c().await;
     }))?;
     println!(
-        "published {} frames and {} status messages ({} frames rejected, {} publish errors)",
-        summary.frames_published, summary.status_published, summary.frames_rejected, summary.publish_errors
+        "published {} frames, {} safety states and {} status messages ({} frames rejected, {} publish errors, {} dropped by the source)",
+        summary.frames_published,
+        summary.safety_published,
+        summary.status_published,
+        summary.frames_rejected,
+        summary.publish_errors,
+        summary.source_dropped
     );
     Ok(())
 }
