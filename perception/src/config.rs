@@ -636,6 +636,12 @@ pub struct TrackerConfig {
     /// Longest a track lives on camera confirmations alone, ms (0 = no bound): after it,
     /// boxes no longer raise its life and it fades like any track the LiDAR lost.
     pub camera_hold_max_ms: u64,
+    /// Whether a box may hold a track that is not labelled a person (false: only person
+    /// tracks are held by boxes alone). The camera saw an unlabelled track without a
+    /// person box on it; a box on its bearing once the LiDAR lost it is most likely a
+    /// worker behind or beside it (a dumper that stopped in front of one), not a sign it
+    /// was a person. True: the paper's hold, any camera-confirmed track.
+    pub camera_hold_unlabelled: bool,
     /// Factor on a track's label votes at each new observation (1 = never forget): the
     /// label follows what the camera has said lately.
     pub label_vote_decay: f32,
@@ -717,6 +723,7 @@ impl Default for TrackerConfig {
             occlusion_scan_velocity_s: 0.3,
             occlusion_hold_where_predicted: true,
             camera_hold_max_ms: 60_000,
+            camera_hold_unlabelled: false,
             label_vote_decay: 0.98,
             reacquire_ms: 30_000,
             reacquire_gate_m: 1.0,
@@ -743,6 +750,7 @@ impl TrackerConfig {
             camera_update: false,
             occlusion_hold_ms: 0,
             camera_hold_max_ms: 0,
+            camera_hold_unlabelled: true,
             label_vote_decay: 1.0,
             gate_chi2: 0.0,
             reacquire_ms: 0,

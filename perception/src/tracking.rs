@@ -3,7 +3,8 @@
 //! Each frame: LiDAR objects are associated with the tracks' predicted positions by a
 //! gated optimal assignment (distance, optionally Mahalanobis). Associated tracks are
 //! predicted and updated, and their life is reset to full. Camera boxes that matched no
-//! object are then matched by azimuth to the confirmed tracks no object matched: a slow
+//! object are then matched by azimuth to the confirmed person tracks (any confirmed
+//! track with `camera_hold_unlabelled`) no object matched: a slow
 //! such track is a temporarily static worker, so it skips the motion prediction, is
 //! updated with its last known position and zero velocity, and has its life raised; a
 //! fast one is predicted instead when the box sits nearer its predicted bearing (a walker
@@ -400,7 +401,13 @@ impl Tracker {
                 .tracks
                 .iter()
                 .enumerate()
-                .filter(|(i, t)| track_obs[*i].is_none() && track_support[*i].is_none() && t.confirmed && may_hold(t))
+                .filter(|(i, t)| {
+                    track_obs[*i].is_none()
+                        && track_support[*i].is_none()
+                        && t.confirmed
+                        && may_hold(t)
+                        && (cfg.camera_hold_unlabelled || t.label(cfg.min_label_votes).0 == Label::Person)
+                })
                 .map(|(i, t)| {
                     let (s, held, follow) = hypothesis(t);
                     (i, s, held, follow)
@@ -1375,6 +1382,37 @@ mod tests {
         assert!(followed < 0.3, "followed by the camera: {followed:.2} m off");
         let held = run(&TrackerConfig { camera_update: false, ..TrackerConfig::default() });
         assert!(held > 1.0, "without the update held where the LiDAR lost him, or lost: {held:.2} m off");
+    }
+
+    #[test]
+    fn a_box_holds_only_person_tracks_so_a_machine_stopped_before_a_worker_stays_no_person() {
+        // A dumper drives along +x with no person box on it, and stops at x = 2: its cells
+        // turn static and the LiDAR's objects lose it. A worker stands behind it, on its
+        // bearing from the camera: his box now lies on the dumper's track.
+        let run = |cfg: &TrackerConfig| {
+            let mut tr = Tracker::new(cfg);
+            for k in 0..20 {
+                tr.step(k * DT_NS, &[obs(0.1 * k as f64, 0.0)], None);
+            }
+            assert_eq!(tr.reports()[0].label, Label::Unknown);
+            let (camera_from_map, boxes) = camera_behind_at_bearing_zero();
+            let cues = cues(&camera_from_map, &boxes);
+            let (mut held, mut person) = (0, false);
+            for k in 20..40 {
+                held += tr.step(k * DT_NS, &[], Some(&cues)).camera_confirmed;
+                person |= tr.reports().iter().any(|r| r.label == Label::Person);
+            }
+            (held, person, tr.reports().len())
+        };
+        let cfg = TrackerConfig::default();
+        assert!(!cfg.camera_hold_unlabelled);
+        let (held, person, left) = run(&cfg);
+        assert_eq!((held, person), (0, false), "the worker's box neither holds nor labels the dumper's track");
+        assert_eq!(left, 0, "it fades like any track the LiDAR lost");
+        // The paper's hold: any confirmed track a box is on.
+        let (held, person, left) = run(&TrackerConfig { camera_hold_unlabelled: true, ..cfg });
+        assert_eq!((held, person, left), (20, true, 1), "held on the box and made a person");
+        // A person track is held either way (camera_confirmed_stopped_track_...).
     }
 
     #[test]
