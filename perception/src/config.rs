@@ -665,6 +665,12 @@ pub struct TrackerConfig {
     /// many frames after (0 = only when confirmed): a worker come out from behind another
     /// is often confirmed by the LiDAR a frame or two before his first boxes.
     pub reacquire_label_frames: u32,
+    /// Added to the distance of a reacquire pair from a track not labelled a person when
+    /// it died to one labelled a person, metres (0: the nearest remembered track wins): a
+    /// worker found takes a lost person's id over that of a machine's track that died
+    /// nearer him. (A track found unlabelled keeps the nearest: it may be a worker the
+    /// camera has not yet boxed.)
+    pub reacquire_mixed_penalty_m: f64,
     /// Largest reach of a remembered track, metres (also the widest gate of a track held
     /// hidden, `hidden_gate_speed_mps`).
     pub reacquire_max_m: f64,
@@ -730,6 +736,7 @@ impl Default for TrackerConfig {
             reacquire_speed_mps: 1.0,
             reacquire_unlabelled_speed_mps: 0.3,
             reacquire_label_frames: 10,
+            reacquire_mixed_penalty_m: 3.0,
             reacquire_max_m: 3.0,
             hidden_gate_speed_mps: 0.3,
             reacquire_coasting_frames: 2,
@@ -927,6 +934,11 @@ impl PipelineConfig {
         check(t.occlusion_gap_m.is_finite() && t.occlusion_gap_m >= 0.0, "tracker.occlusion_gap_m", "must be >= 0")?;
         check(t.label_vote_decay > 0.0 && t.label_vote_decay <= 1.0, "tracker.label_vote_decay", "must be in (0, 1]")?;
         check(t.birth_clearance_m.is_finite() && t.birth_clearance_m >= 0.0, "tracker.birth_clearance_m", "must be >= 0 (0 = off)")?;
+        check(
+            t.reacquire_mixed_penalty_m.is_finite() && t.reacquire_mixed_penalty_m >= 0.0,
+            "tracker.reacquire_mixed_penalty_m",
+            "must be >= 0 (0 = the nearest wins)",
+        )?;
         Ok(())
     }
 }

@@ -724,7 +724,9 @@ impl Tracker {
                 let reach = (cfg.reacquire_gate_m + speed * since_s).min(cfg.reacquire_max_m);
                 let d = (p[0] - l.position[0]).hypot(p[1] - l.position[1]);
                 if d <= reach {
-                    costs.set(a, b, d);
+                    // A person found: a lost person in reach before a machine's track nearer.
+                    let mixed = person && !l.person;
+                    costs.set(a, b, d + if mixed { cfg.reacquire_mixed_penalty_m } else { 0.0 });
                 }
             }
         }
@@ -875,6 +877,45 @@ mod tests {
         let now = tr.reports();
         assert_eq!(now.len(), 1, "{now:?}");
         (first, now[0].id)
+    }
+
+    #[test]
+    fn a_worker_found_between_his_lost_track_and_a_machines_takes_his_own_id() {
+        // A worker (person boxes) and a dumper (none) come to a stop 1.6 m apart, and both
+        // are lost. The worker is found 1 m from where his track died, 0.6 m from where
+        // the dumper's did: both within reach.
+        let run = |cfg: &TrackerConfig| {
+            let mut tr = Tracker::new(cfg);
+            let dumper = |x: f64| Observation { half_width: 0.6, ..obs(x, 1.6) };
+            for k in 0..30 {
+                let x = (0.1 * k as f64).min(2.0);
+                tr.step(k * DT_NS, &[person(x, 0.0), dumper(x)], None);
+            }
+            let reps = tr.reports();
+            let id_of = |y: f64| reps.iter().find(|r| (r.y - y).abs() < 0.2).map(|r| (r.id, r.label)).expect("tracked");
+            let (worker, dumper_id) = (id_of(0.0), id_of(1.6));
+            assert_eq!((worker.1, dumper_id.1), (Label::Person, Label::Unknown));
+            let mut stamp = 30 * DT_NS;
+            for _ in 0..25 {
+                tr.step(stamp, &[], None);
+                stamp += DT_NS;
+            }
+            assert!(tr.reports().is_empty(), "both lost");
+            for _ in 0..cfg.min_hits {
+                tr.step(stamp, &[person(2.0, 1.0)], None);
+                stamp += DT_NS;
+            }
+            let now = tr.reports();
+            assert_eq!((now.len(), now[0].label), (1, Label::Person), "{now:?}");
+            (now[0].id, worker.0, dumper_id.0)
+        };
+        let cfg = TrackerConfig::default();
+        assert!(cfg.reacquire_mixed_penalty_m >= cfg.reacquire_max_m);
+        let (found, worker, _) = run(&cfg);
+        assert_eq!(found, worker, "his own id, not the nearer dumper's");
+        // Nearest wins without the penalty.
+        let (found, _, dumper) = run(&TrackerConfig { reacquire_mixed_penalty_m: 0.0, ..cfg });
+        assert_eq!(found, dumper);
     }
 
     #[test]
