@@ -62,6 +62,13 @@ pub struct SiteFusionConfig {
     pub coast_speed_mps: f64,
     /// See `coast_speed_mps`, metres.
     pub coast_reach_max_m: f64,
+    /// A person's robot track no site track takes, where a person's site track ended
+    /// (coasted out, not merged) within `resume_ms`, gets that site track's id instead of
+    /// a new one: within `gate_m` plus `coast_speed_mps` times the time since its last
+    /// estimate, at most `coast_reach_max_m`, the nearest. A worker one robot lost and
+    /// another found after the coast keeps his identity, as a robot keeps it for a worker
+    /// it finds again (its `reacquire_ms`). false: a new id.
+    pub reacquire_ended: bool,
     /// A robot track that comes back under the same id within this long of its last
     /// frame (a robot that re-acquires a worker it lost gives him his old track id, the
     /// agent's `reacquire_ms`) gets its site track back without the gate, even after that
@@ -199,6 +206,7 @@ impl Default for SiteFusionConfig {
             coast_ms: 5000,
             coast_speed_mps: 0.5,
             coast_reach_max_m: 3.0,
+            reacquire_ended: true,
             resume_ms: 30_000,
             resume_keeps_person: true,
             unsupported_ms: 250,

@@ -519,6 +519,32 @@ impl SiteFusion {
         resumed
     }
 
+    /// Step 3 (`reacquire_ended`): the person's site track that ended nearest `o`, a
+    /// person's robot track no site track took, within `gate_m` plus `coast_speed_mps`
+    /// times the time since its last estimate (at most `coast_reach_max_m`), taken out of
+    /// the ended ones.
+    fn reacquire_ended(&mut self, o: &Contribution) -> Option<SiteTrack> {
+        if !self.config.reacquire_ended || o.label != Label::Person {
+            return None;
+        }
+        let c = &self.config;
+        let reach = |t: &SiteTrack| {
+            let since_s = o.stamp_ns.saturating_sub(t.stamp_ns).max(0) as f64 * 1e-9;
+            (c.gate_m + c.coast_speed_mps * since_s).min(c.coast_reach_max_m.max(c.gate_m))
+        };
+        let id = self
+            .ended_tracks
+            .values()
+            .filter(|t| t.label == Label::Person)
+            .filter_map(|t| {
+                let d = (t.position - o.position).norm();
+                (d <= reach(t)).then_some((d, t.id))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))?
+            .1;
+        self.ended_tracks.remove(&id)
+    }
+
     /// Step 1b: `robot`'s measured tracks bound in step 1 to site tracks that other robots
     /// also measure are reassigned, together, to the site tracks whose other robots see
     /// them nearest (an optimal assignment over those site tracks and the ones `robot`
@@ -958,11 +984,13 @@ impl SiteFusion {
                     result[i] = site_id;
                 }
                 None => {
-                    // 3. A new site track.
-                    let id = self.allocate_id();
-                    let track = SiteTrack::of_one(id, o.stamp_ns, &o);
+                    // 3. A new site track, or a person's that ended near him, back.
+                    let track = match self.reacquire_ended(&o) {
+                        Some(track) => track,
+                        None => SiteTrack::of_one(self.allocate_id(), o.stamp_ns, &o),
+                    };
+                    result[i] = track.id;
                     self.entries.push(Entry::new(track, o));
-                    result[i] = id;
                 }
             }
         }
@@ -1832,12 +1860,58 @@ mod tests {
         // r1 finds him again under a new track id, 0.3 s later: the same site track.
         let c = f.update(&id("r1"), 300_000_000, &[obs("r1", 5, 300_000_000, 0.2, 0.0, 0.02)]);
         assert_eq!(c.assignment, a.assignment);
-        // Lost for longer than coast_ms: it ends, and ids are never reused.
+        // Lost for longer than coast_ms: it ends; without reacquire_ended a worker found
+        // there is a new site track (reacquire_ended: a_worker_found_after_his_site_...).
+        let mut f = SiteFusion::new(SiteFusionConfig { reacquire_ended: false, ..SiteFusionConfig::default() }, 1);
+        let a = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
         f.update(&id("r1"), 400_000_000, &[]);
         let d = f.update(&id("r1"), 5_500_000_000, &[]);
         assert_eq!(d.ended, a.assignment);
         let e = f.update(&id("r1"), 5_600_000_000, &[obs("r1", 6, 5_600_000_000, 0.2, 0.0, 0.02)]);
         assert!(e.assignment[0] > a.assignment[0]);
+    }
+
+    #[test]
+    fn a_worker_found_after_his_site_track_ended_gets_its_id_back_within_a_walking_reach() {
+        const S: i64 = 1_000_000_000;
+        // r1 tracks a worker at the origin, then loses him; his site track coasts for
+        // coast_ms (5 s) and ends. r2 finds someone `at` metres off, `after` s after r1's
+        // last frame, labelled `label`.
+        let run = |cfg: SiteFusionConfig, at: f64, after: i64, label: Label| {
+            let mut f = SiteFusion::new(cfg, 1);
+            let first = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]).assignment[0];
+            f.update(&id("r1"), S / 10, &[]);
+            let ended = f.update(&id("r1"), 6 * S, &[]).ended;
+            assert_eq!(ended, vec![first]);
+            let t = after * S;
+            let found = Contribution { label, ..obs("r2", 4, t, at, 0.0, 0.02) };
+            let out = f.update(&id("r2"), t, &[found]);
+            assert_eq!(f.tracks().len(), 1);
+            (first, out.assignment[0])
+        };
+        let cfg = SiteFusionConfig::default;
+        assert!(cfg().reacquire_ended);
+        // 2 m off 8 s on: within 1 m + 0.5 m/s x 8 s, at most 3 m. His id lives again.
+        let (first, again) = run(cfg(), 2.0, 8, Label::Person);
+        assert_eq!(again, first);
+        // 3.5 m off: beyond coast_reach_max_m, someone else.
+        let (first, again) = run(cfg(), 3.5, 8, Label::Person);
+        assert!(again > first);
+        // The reach grows from his last estimate at coast_speed_mps: at 0.1 m/s, 1.8 m.
+        let slow = || SiteFusionConfig { coast_speed_mps: 0.1, ..cfg() };
+        let (first, again) = run(slow(), 2.0, 8, Label::Person);
+        assert!(again > first);
+        let (first, again) = run(slow(), 1.7, 8, Label::Person);
+        assert_eq!(again, first);
+        // An unlabelled track (a machine passing where he was) takes no person's id.
+        let (first, again) = run(cfg(), 0.5, 8, Label::Unknown);
+        assert!(again > first);
+        // Remembered for resume_ms (30 s) only.
+        let (first, again) = run(cfg(), 0.5, 31, Label::Person);
+        assert!(again > first);
+        // Off: a new id.
+        let (first, again) = run(SiteFusionConfig { reacquire_ended: false, ..cfg() }, 0.5, 8, Label::Person);
+        assert!(again > first);
     }
 
     #[test]
