@@ -178,11 +178,17 @@ struct Entry {
     /// The fused position when its newest contribution was last a sensed one: where a
     /// sensor last placed the worker.
     supported_at: Option<Vector2<f64>>,
+    /// Stamp of the contribution it was made (or revived) with.
+    live_since_ns: i64,
+    /// Revived by `reacquire_ended` (on position alone): it yields a merge to a site
+    /// track live before it, whatever their ids.
+    reacquired: bool,
 }
 
 impl Entry {
     fn new(track: SiteTrack, first: Contribution) -> Self {
-        Entry { track, contributions: vec![first], supported_ns: i64::MIN, supported_at: None }
+        let live_since_ns = first.stamp_ns;
+        Entry { track, contributions: vec![first], supported_ns: i64::MIN, supported_at: None, live_since_ns, reacquired: false }
     }
 
     /// Where step 2 matches a track against this site track: its estimate `p` at the
@@ -522,7 +528,8 @@ impl SiteFusion {
     /// Step 3 (`reacquire_ended`): the person's site track that ended nearest `o`, a
     /// person's robot track no site track took, within `gate_m` plus `coast_speed_mps`
     /// times the time since its last estimate (at most `coast_reach_max_m`), taken out of
-    /// the ended ones.
+    /// the ended ones. If it turns out to be a worker another site track was live on
+    /// before, it merges into that one ([`Entry::reacquired`]).
     fn reacquire_ended(&mut self, o: &Contribution) -> Option<SiteTrack> {
         if !self.config.reacquire_ended || o.label != Label::Person {
             return None;
@@ -733,13 +740,19 @@ impl SiteFusion {
         }
         self.close_since = close;
         let mut merged = Vec::new();
-        for (into, from) in due {
+        for (lower, higher) in due {
             // Either may have been merged already this update.
-            let (Some(i), Some(f)) =
-                (self.entries.iter().position(|e| e.track.id == into), self.entries.iter().position(|e| e.track.id == from))
+            let (Some(mut i), Some(mut f)) =
+                (self.entries.iter().position(|e| e.track.id == lower), self.entries.iter().position(|e| e.track.id == higher))
             else {
                 continue;
             };
+            // Into the lower id (the older track), unless that one was revived on position
+            // alone after the other was live: the other's identity stands.
+            if self.entries[i].reacquired && self.entries[f].live_since_ns < self.entries[i].live_since_ns {
+                std::mem::swap(&mut i, &mut f);
+            }
+            let (into, from) = (self.entries[i].track.id, self.entries[f].track.id);
             if !mergeable(
                 &self.entries[i].contributions,
                 &self.entries[f].contributions,
@@ -985,12 +998,12 @@ impl SiteFusion {
                 }
                 None => {
                     // 3. A new site track, or a person's that ended near him, back.
-                    let track = match self.reacquire_ended(&o) {
-                        Some(track) => track,
-                        None => SiteTrack::of_one(self.allocate_id(), o.stamp_ns, &o),
+                    let (track, reacquired) = match self.reacquire_ended(&o) {
+                        Some(track) => (track, true),
+                        None => (SiteTrack::of_one(self.allocate_id(), o.stamp_ns, &o), false),
                     };
                     result[i] = track.id;
-                    self.entries.push(Entry::new(track, o));
+                    self.entries.push(Entry { reacquired, ..Entry::new(track, o) });
                 }
             }
         }
@@ -1869,6 +1882,43 @@ mod tests {
         assert_eq!(d.ended, a.assignment);
         let e = f.update(&id("r1"), 5_600_000_000, &[obs("r1", 6, 5_600_000_000, 0.2, 0.0, 0.02)]);
         assert!(e.assignment[0] > a.assignment[0]);
+    }
+
+    #[test]
+    fn a_site_track_revived_on_position_yields_to_the_live_one_it_turns_out_to_be() {
+        const S: i64 = 1_000_000_000;
+        // r1's worker at the origin is lost: site track `gone` ends. r2 tracks a worker at
+        // x = 3.5 from 6 s (`live`, out of its reach). At 7 s r3 starts a track `start` m
+        // along x.
+        let run = |start: f64| {
+            let mut f = fusion();
+            let gone = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]).assignment[0];
+            f.update(&id("r1"), S / 10, &[]);
+            let mut live = 0;
+            let mut first = 0;
+            let mut last = Vec::new();
+            for k in 0..30 {
+                let t = 6 * S + k * S / 10;
+                live = f.update(&id("r2"), t, &[obs("r2", 7, t, 3.5, 0.0, 0.02)]).assignment[0];
+                if k >= 10 {
+                    // r3's track walks onto r2's worker within 0.5 s and stays there.
+                    let x = (start + (3.5 - start) * (k - 10) as f64 / 5.0).min(3.5);
+                    let out = f.update(&id("r3"), t, &[obs("r3", 9, t, x, 0.0, 0.02)]);
+                    if k == 10 {
+                        first = out.assignment[0];
+                    }
+                    last = out.assignment;
+                }
+            }
+            (gone, live, first, last[0], f.tracks().len())
+        };
+        // 2 m from where r1's worker was lost, 1.5 m from r2's: his site track is revived...
+        let (gone, live, first, last, n) = run(2.0);
+        assert_eq!(first, gone, "revived");
+        // ... and when it turns out to be r2's worker, it merges into r2's track, live
+        // before it was revived, though its id is the lower.
+        assert!(gone < live);
+        assert_eq!((last, n), (live, 1));
     }
 
     #[test]
