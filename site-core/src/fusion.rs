@@ -37,8 +37,12 @@
 //!    worker more than `split_m` away (with `resume_keeps_person`, a track that left as a
 //!    person and is back unlabelled, its id handed to a new object, leaves the person's
 //!    record in place and writes none over it);
-//! 3. what stays unmatched starts a new site track with the next id (ids are never
-//!    given to another worker; the server resumes from the highest stored one);
+//! 3. what stays unmatched starts a new site track with the next id (the server resumes
+//!    from the highest stored one), or, with `reacquire_ended`, a person's track takes
+//!    back the id of the nearest person's site track that ended within `resume_ms` within
+//!    reach (`gate_m` plus `coast_speed_mps` times the time since its last estimate, at
+//!    most `coast_reach_max_m`): that site track lives again (a worker one robot lost and
+//!    another found after the coast);
 //! 4. contributions older than `max_age_ms` than the newest stamp of the site are
 //!    dropped; a site track left with none coasts, unseen, and may be taken up again in
 //!    step 2 (from its last estimate, a person's gate widening at `coast_speed_mps` up to
@@ -69,7 +73,8 @@
 //!    that no robot keeps apart with two tracks older than `rebind_new_ms` that a sensor
 //!    supported within `sensed_hold_ms` (where each site track has robots of its own,
 //!    or no fewer such robots than robots feeding only one of them), are one worker:
-//!    the younger (higher id) is merged into the older, its contributions move over (a
+//!    the younger (higher id) is merged into the older (a site track revived in step 3
+//!    on position alone into one live before it), its contributions move over (a
 //!    robot on both keeps its measured track, the other is superseded), its id ends and
 //!    is reported as merged.
 //!
