@@ -83,6 +83,12 @@ pub struct SiteFusionConfig {
     /// and gives the person his site track back when the id returns as a person.
     /// false: every return consumes the record, every leave writes one.
     pub resume_keeps_person: bool,
+    /// A robot track that left unlabelled and comes back as a person does not resume the
+    /// site track it fed: the agent's reacquire hands a lost track's id (a machine's too)
+    /// to a new track within reach, which the camera may then call a person; he is
+    /// matched like a new track (`reacquire_ended` may give him his own site track back).
+    /// true: it resumes like any other.
+    pub resume_unlabelled_as_person: bool,
     /// A site track its robots only predict (no contribution supported by LiDAR or camera)
     /// for longer than this is not shown live: it coasts, still fed and stored, and shows
     /// again with its id once a sensor supports it; a robot's track drifting after the
@@ -209,6 +215,7 @@ impl Default for SiteFusionConfig {
             reacquire_ended: true,
             resume_ms: 30_000,
             resume_keeps_person: true,
+            resume_unlabelled_as_person: false,
             unsupported_ms: 250,
             match_on_path: true,
             contradict_robots: 3,

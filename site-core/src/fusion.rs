@@ -36,7 +36,8 @@
 //!    another track of `r` took that one meanwhile or the other robots on it see the
 //!    worker more than `split_m` away (with `resume_keeps_person`, a track that left as a
 //!    person and is back unlabelled, its id handed to a new object, leaves the person's
-//!    record in place and writes none over it);
+//!    record in place and writes none over it; unless `resume_unlabelled_as_person`, one
+//!    that left unlabelled and is back a person resumes nothing);
 //! 3. what stays unmatched starts a new site track with the next id (the server resumes
 //!    from the highest stored one), or, with `reacquire_ended`, a person's track takes
 //!    back the id of the nearest person's site track that ended within `resume_ms` within
@@ -496,6 +497,11 @@ impl SiteFusion {
                 continue;
             }
             let Some(&(site_id, _, was_person)) = self.left.get(&(robot.clone(), o.track_id)) else { continue };
+            // Left unlabelled, back a person: perhaps another object under the lost id.
+            if !was_person && o.label == Label::Person && !self.config.resume_unlabelled_as_person {
+                self.left.remove(&(robot.clone(), o.track_id));
+                continue;
+            }
             let taken = match self.entries.iter_mut().find(|e| e.track.id == site_id) {
                 Some(e) => {
                     let others = measured(&e.contributions);
@@ -2070,10 +2076,14 @@ mod tests {
         // frame 20 r1's reacquire hands id 3 to a new unlabelled track on the machine (too
         // far from what r2 sees of the worker to resume his site track: the machine's site
         // track), lost at frame 30. At frame 90 r1 finds the worker again under id 3, 1.5 m
-        // from the machine: by default he gets his own site track back; off, the machine's
-        // record took the id's place and he is put on the machine's site track.
-        let run = |resume_keeps_person: bool| {
-            let mut f = SiteFusion::new(SiteFusionConfig { resume_keeps_person, ..SiteFusionConfig::default() }, 1);
+        // from the machine: by default he gets his own site track back; with both rules
+        // off, the machine's record took the id's place and he is put on the machine's
+        // site track. Either rule alone is enough: `resume_unlabelled_as_person` off, the
+        // machine's (unlabelled) record resumes nothing for a person, and he is matched
+        // like a new track, which `reacquire_ended` gives his own site track back.
+        let run = |resume_keeps_person: bool, resume_unlabelled_as_person: bool| {
+            let cfg = SiteFusionConfig { resume_keeps_person, resume_unlabelled_as_person, ..SiteFusionConfig::default() };
+            let mut f = SiteFusion::new(cfg, 1);
             let unlabelled =
                 |robot: &str, track: u64, t: i64| Contribution { label: Label::Unknown, ..obs(robot, track, t, 3.0, 0.0, 0.02) };
             let (mut first, mut machine, mut back) = (0, 0, 0);
@@ -2103,12 +2113,37 @@ mod tests {
             }
             (first, machine, back)
         };
-        let (first, machine, back) = run(true);
+        let (first, machine, back) = run(true, false);
         assert_ne!(machine, first);
         assert_eq!(back, first);
-        let (first, machine, back) = run(false);
+        let (first, _, back) = run(true, true);
+        assert_eq!(back, first);
+        let (first, _, back) = run(false, false);
+        assert_eq!(back, first);
+        let (first, machine, back) = run(false, true);
         assert_ne!(machine, first);
         assert_eq!(back, machine, "{first} {machine} {back}");
+    }
+
+    #[test]
+    fn a_track_that_left_unlabelled_and_came_back_a_person_does_not_resume_its_site_track() {
+        const S: i64 = 1_000_000_000;
+        // r1's track 4 is a machine (unlabelled) at the origin, lost at 1 s. At 3 s its id
+        // comes back on a person 1.5 m off (the agent handed it to a worker found there),
+        // outside the gate of the machine's coasting site track.
+        let run = |resume_unlabelled_as_person: bool| {
+            let mut f = SiteFusion::new(SiteFusionConfig { resume_unlabelled_as_person, ..SiteFusionConfig::default() }, 1);
+            let machine = Contribution { label: Label::Unknown, ..obs("r1", 4, 0, 0.0, 0.0, 0.02) };
+            let first = f.update(&id("r1"), 0, &[machine.clone()]).assignment[0];
+            f.update(&id("r1"), S, &[Contribution { stamp_ns: S, ..machine }]);
+            f.update(&id("r1"), S + S / 10, &[]);
+            let back = f.update(&id("r1"), 3 * S, &[obs("r1", 4, 3 * S, 1.5, 0.0, 0.02)]).assignment[0];
+            (first, back)
+        };
+        let (machine, worker) = run(false);
+        assert_ne!(worker, machine, "a site track of his own");
+        let (machine, worker) = run(true);
+        assert_eq!(worker, machine, "resumed like any other");
     }
 
     #[test]
