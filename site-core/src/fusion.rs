@@ -2134,7 +2134,7 @@ mod tests {
         let run = |resume_unlabelled_as_person: bool| {
             let mut f = SiteFusion::new(SiteFusionConfig { resume_unlabelled_as_person, ..SiteFusionConfig::default() }, 1);
             let machine = Contribution { label: Label::Unknown, ..obs("r1", 4, 0, 0.0, 0.0, 0.02) };
-            let first = f.update(&id("r1"), 0, &[machine.clone()]).assignment[0];
+            let first = f.update(&id("r1"), 0, std::slice::from_ref(&machine)).assignment[0];
             f.update(&id("r1"), S, &[Contribution { stamp_ns: S, ..machine }]);
             f.update(&id("r1"), S + S / 10, &[]);
             let back = f.update(&id("r1"), 3 * S, &[obs("r1", 4, 3 * S, 1.5, 0.0, 0.02)]).assignment[0];
