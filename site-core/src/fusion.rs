@@ -132,7 +132,8 @@ impl Contribution {
 /// A fused site-level track.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SiteTrack {
-    /// Site track id: stable while the track lives, never reused.
+    /// Site track id: stable while the track lives, never given to another worker (an
+    /// ended one may live again for the same worker: `resume_ms`, `reacquire_ended`).
     pub id: u64,
     /// Stamp the fused estimate refers to (the newest contribution's).
     pub stamp_ns: i64,

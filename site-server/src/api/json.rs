@@ -16,7 +16,8 @@ use sitetrack_site::{Shift, Weekday, Zone, ZoneKind};
 /// A fused site-level track.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SiteTrackJson {
-    /// Site track id: stable while the track lives, never reused.
+    /// Site track id: stable while the track lives, never given to another worker (an
+    /// ended track's id may live again for the same worker).
     pub id: u64,
     /// `person`, `unknown`, `vehicle`, `other`.
     pub label: String,
