@@ -33,6 +33,19 @@ pub struct SiteFusionConfig {
     /// one only where at least two other robots measure the worker (against one, which of
     /// the two robots' tracks slid is a guess). 0: off.
     pub rebind_new_ms: u64,
+    /// A robot's rebinding (above) is refused when the site tracks' own motion says its
+    /// present bindings are right: over the tracks it would move, the difference between
+    /// each track's velocity and the velocity its site track had before its worker came
+    /// within `motion_clear_m` of another site track's is at least this much smaller for
+    /// the bindings kept than for the new ones, m/s. Two robots that disagree after two
+    /// workers passed each other: the one whose track swapped to the other worker turned
+    /// its velocity round, and it is rebound, not the other. Negative: off.
+    pub rebind_motion_margin_mps: f64,
+    /// A site track remembers its velocity while no other live site track lies within
+    /// this distance, metres (for `rebind_motion_margin_mps`).
+    pub motion_clear_m: f64,
+    /// A velocity so remembered is used for this long after, milliseconds.
+    pub motion_memory_ms: u64,
     /// Two coinciding site tracks are not merged while a robot keeps a track in both,
     /// each older than `rebind_new_ms` and supported by a sensor (LiDAR or camera) within
     /// this long, milliseconds, where each site track has robots of its own or no fewer
@@ -206,6 +219,9 @@ impl Default for SiteFusionConfig {
             split_m: 2.0,
             rebind_m: 0.3,
             rebind_new_ms: 1000,
+            rebind_motion_margin_mps: 0.2,
+            motion_clear_m: 1.0,
+            motion_memory_ms: 3000,
             sensed_hold_ms: 1000,
             split_by_sensed: true,
             max_age_ms: 1000,

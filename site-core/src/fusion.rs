@@ -18,7 +18,11 @@
 //!    tracks were bound crosswise (each site track between the two) get their own. `r`'s
 //!    other measured tracks (unbound, or bound where no other robot measures the worker)
 //!    may take a bound track's site track there too, if young (`rebind_new_ms`) or
-//!    against two or more other robots; the track they displace is matched anew;
+//!    against two or more other robots; the track they displace is matched anew. The
+//!    reassignment is refused when the site tracks' velocities from before their
+//!    workers met (remembered while no other site track lay within `motion_clear_m`)
+//!    fit `r`'s present bindings better by `rebind_motion_margin_mps`: of two robots
+//!    that disagree after two workers passed, the one whose track turned round swapped;
 //! 2. the unbound tracks are matched to site tracks that have no track of `r`, by an
 //!    optimal assignment (Hungarian) on the distance after predicting every estimate to
 //!    the frame's stamp, gated by `gate_m`, by the Mahalanobis distance with both
@@ -190,12 +194,23 @@ struct Entry {
     /// Revived by `reacquire_ended` (on position alone): it yields a merge to a site
     /// track live before it, whatever their ids.
     reacquired: bool,
+    /// Its velocity and stamp when last no other live site track lay within
+    /// `motion_clear_m` (`rebind_motion_margin_mps`).
+    motion: Option<(Vector2<f64>, i64)>,
 }
 
 impl Entry {
     fn new(track: SiteTrack, first: Contribution) -> Self {
         let live_since_ns = first.stamp_ns;
-        Entry { track, contributions: vec![first], supported_ns: i64::MIN, supported_at: None, live_since_ns, reacquired: false }
+        Entry {
+            track,
+            contributions: vec![first],
+            supported_ns: i64::MIN,
+            supported_at: None,
+            live_since_ns,
+            reacquired: false,
+            motion: None,
+        }
     }
 
     /// Where step 2 matches a track against this site track: its estimate `p` at the
@@ -676,6 +691,9 @@ impl SiteFusion {
             let (i, from, _) = new_rows[r - bound.len()];
             changes.push((i, from, Some(columns[b].0)));
         }
+        if self.kept_by_motion(stamp_ns, observations, &changes) {
+            return;
+        }
         let mut taken = Vec::with_capacity(changes.len());
         for &(i, from, to) in &changes {
             let c = match from {
@@ -695,6 +713,28 @@ impl SiteFusion {
         for (k, c) in taken {
             self.entries[k].contributions.push(c);
         }
+    }
+
+    /// Whether the site tracks' remembered motion says the robot's bound tracks that
+    /// `changes` would move to other site tracks are right where they are
+    /// (`rebind_motion_margin_mps`).
+    fn kept_by_motion(&self, stamp_ns: i64, observations: &[Contribution], changes: &[(usize, Option<usize>, Option<usize>)]) -> bool {
+        let margin = self.config.rebind_motion_margin_mps;
+        if margin.is_nan() || margin < 0.0 {
+            return false;
+        }
+        let memory_ns = crate::nanos(std::time::Duration::from_millis(self.config.motion_memory_ms));
+        let remembered = |j: usize| self.entries[j].motion.filter(|&(_, t)| stamp_ns.saturating_sub(t) <= memory_ns).map(|(v, _)| v);
+        let (mut kept, mut moved, mut n) = (0.0, 0.0, 0);
+        for &(i, from, to) in changes {
+            let (Some(j), Some(k)) = (from, to) else { continue };
+            let (Some(vj), Some(vk)) = (remembered(j), remembered(k)) else { continue };
+            let v = observations[i].velocity;
+            kept += (v - vj).norm();
+            moved += (v - vk).norm();
+            n += 1;
+        }
+        n > 0 && kept + margin <= moved
     }
 
     /// Step 6: merges site tracks of disjoint robots that have coincided long enough, or
@@ -822,6 +862,21 @@ impl SiteFusion {
             merged.push((from, into));
         }
         merged
+    }
+
+    /// Remembers the velocity of each updated site track that no other live one lies
+    /// within `motion_clear_m` of.
+    fn remember_motion(&mut self, updated: &[SiteTrack]) {
+        let clear = self.config.motion_clear_m;
+        for t in updated {
+            let crowded = self
+                .entries
+                .iter()
+                .any(|e| e.track.id != t.id && !e.contributions.is_empty() && (e.track.position - t.position).norm() < clear);
+            if !crowded && let Some(e) = self.entries.iter_mut().find(|e| e.track.id == t.id) {
+                e.motion = Some((t.velocity, t.stamp_ns));
+            }
+        }
     }
 
     /// Fuses one frame of `robot`: all its tracks at `stamp_ns`, in the site frame.
@@ -1054,6 +1109,9 @@ impl SiteFusion {
             updated.push(e.track.clone());
         }
         updated.sort_by_key(|t| t.id);
+        if self.config.rebind_motion_margin_mps >= 0.0 {
+            self.remember_motion(&updated);
+        }
         FusionOutput { updated, assignment: result, ended, merged }
     }
 }
@@ -1625,6 +1683,46 @@ mod tests {
         let (_, last, live) = run(0, true);
         assert_ne!(last[1][0], last[1][1]);
         assert_eq!(live, 2);
+    }
+
+    #[test]
+    fn of_two_robots_that_disagree_after_two_workers_passed_the_one_whose_track_turned_round_is_rebound() {
+        // A walks +x along y = 0.3, B walks -x along y = 0, both at 0.6 m/s; they pass at
+        // frame 25. r1 keeps A as 1 and B as 2; r2 swaps them as they pass (its track 1
+        // goes on with B, velocity turned round). r1's frame comes first: by distance
+        // alone r1 is rebound at frame 26 and the site takes r2's swap; by the site
+        // tracks' motion before they met, r1 keeps its bindings and r2 is rebound.
+        let run = |rebind_motion_margin_mps: f64| {
+            let mut f = SiteFusion::new(SiteFusionConfig { rebind_motion_margin_mps, ..Default::default() }, 1);
+            let walk = |robot: &str, track: u64, t: i64, x: f64, y: f64, vx: f64| {
+                let mut o = obs(robot, track, t, x, y, 0.02);
+                o.velocity = Vector2::new(vx, 0.0);
+                o
+            };
+            let (mut first, mut last) = (Vec::new(), Vec::new());
+            for k in 0..50i64 {
+                let t = k * 100 * MS;
+                let (a, b) = (-1.5 + 0.06 * k as f64, 1.5 - 0.06 * k as f64);
+                let r1 = [walk("r1", 1, t, a, 0.3, 0.6), walk("r1", 2, t, b, 0.0, -0.6)];
+                let r2 = if k < 25 {
+                    [walk("r2", 1, t, a, 0.3, 0.6), walk("r2", 2, t, b, 0.0, -0.6)]
+                } else {
+                    [walk("r2", 1, t, b, 0.0, -0.6), walk("r2", 2, t, a, 0.3, 0.6)]
+                };
+                let (o1, o2) = (f.update(&id("r1"), t, &r1), f.update(&id("r2"), t, &r2));
+                if k == 0 {
+                    first = o1.assignment;
+                } else if k == 49 {
+                    last = vec![o1.assignment, o2.assignment];
+                }
+            }
+            (first, last)
+        };
+        let (first, last) = run(SiteFusionConfig::default().rebind_motion_margin_mps);
+        assert_eq!(last[0], first, "r1 keeps A's and B's site tracks");
+        assert_eq!(last[1], vec![first[1], first[0]], "r2's swapped tracks are rebound to them");
+        let (first, last) = run(-1.0);
+        assert_eq!(last[0], vec![first[1], first[0]], "by distance alone r1 follows r2's swap");
     }
 
     #[test]
