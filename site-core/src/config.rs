@@ -41,6 +41,12 @@ pub struct SiteFusionConfig {
     /// workers passed each other: the one whose track swapped to the other worker turned
     /// its velocity round, and it is rebound, not the other. Negative: off.
     pub rebind_motion_margin_mps: f64,
+    /// In that assignment a site track the robot does not feed, whose other robots only
+    /// predict the worker (they coast him, no LiDAR), is a site track to rebind to, at
+    /// their prediction: a robot that lost one of two workers walking side by side and
+    /// kept its track of the other, bound crosswise, takes his site track, and the site
+    /// does not merge the two. false: only where another robot's LiDAR measures him.
+    pub rebind_to_predicted: bool,
     /// A site track remembers its velocity while no other live site track lies within
     /// this distance, metres (for `rebind_motion_margin_mps`).
     pub motion_clear_m: f64,
@@ -219,7 +225,8 @@ impl Default for SiteFusionConfig {
             split_m: 2.0,
             rebind_m: 0.3,
             rebind_new_ms: 1000,
-            rebind_motion_margin_mps: 0.2,
+            rebind_motion_margin_mps: 0.0,
+            rebind_to_predicted: true,
             motion_clear_m: 1.0,
             motion_memory_ms: 3000,
             sensed_hold_ms: 1000,

@@ -22,7 +22,9 @@
 //!    reassignment is refused when the site tracks' velocities from before their
 //!    workers met (remembered while no other site track lay within `motion_clear_m`)
 //!    fit `r`'s present bindings better by `rebind_motion_margin_mps`: of two robots
-//!    that disagree after two workers passed, the one whose track turned round swapped;
+//!    that disagree after two workers passed, the one whose track turned round swapped.
+//!    With `rebind_to_predicted`, a site track whose other robots only predict the
+//!    worker (they coast him) is a place to rebind to, at their prediction;
 //! 2. the unbound tracks are matched to site tracks that have no track of `r`, by an
 //!    optimal assignment (Hungarian) on the distance after predicting every estimate to
 //!    the frame's stamp, gated by `gate_m`, by the Mahalanobis distance with both
@@ -624,6 +626,10 @@ impl SiteFusion {
             }
             if let Some((p, _)) = seen_by_others(e) {
                 columns.push((j, p));
+            } else if self.config.rebind_to_predicted && !e.contributions.is_empty() {
+                // What the other robots only predict there (they coast the worker).
+                let all: Vec<&Contribution> = e.contributions.iter().collect();
+                columns.push((j, fuse_positions(&all, stamp_ns, combine, age_sigma).0));
             }
         }
         // Further rows, for the bound entries only, at their plain distance: the robot's
@@ -1723,6 +1729,49 @@ mod tests {
         assert_eq!(last[1], vec![first[1], first[0]], "r2's swapped tracks are rebound to them");
         let (first, last) = run(-1.0);
         assert_eq!(last[0], vec![first[1], first[0]], "by distance alone r1 follows r2's swap");
+    }
+
+    #[test]
+    fn a_robot_track_slid_onto_a_worker_others_only_coast_takes_his_site_track() {
+        // A (y = 0.5) and B (y = 0) walk +x side by side at 0.7 m/s; r1 and r2 track A as
+        // 1 and B as 2. From frame 10 r1 has lost A (drops 1) and its track 2 has slid
+        // from B onto A, while r2's LiDAR misses A from frame 8 for 0.9 s (it coasts 1
+        // on his path) and measures B. r1's track 2, bound to B's site track, is rebound to A's, where
+        // r2 only predicts him. Without that it stays on B's site track, dragging it onto
+        // A, until r2 measures A again (on `crossing` tuning seed 5 r2 coasted longer and
+        // the two site tracks were merged).
+        let run = |rebind_to_predicted: bool| {
+            let mut f = SiteFusion::new(SiteFusionConfig { rebind_to_predicted, ..Default::default() }, 1);
+            let walk = |robot: &str, track: u64, t: i64, x: f64, y: f64| {
+                let mut o = obs(robot, track, t, x, y, 0.02);
+                o.velocity = Vector2::new(0.7, 0.0);
+                o
+            };
+            let (mut first, mut coasting, mut last, mut merged) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            for k in 0..40i64 {
+                let t = k * 100 * MS;
+                let x = 0.07 * k as f64;
+                let r1 = if k < 10 { vec![walk("r1", 1, t, x, 0.5), walk("r1", 2, t, x, 0.0)] } else { vec![walk("r1", 2, t, x, 0.5)] };
+                let mut a = walk("r2", 1, t, x, 0.5);
+                (a.lidar, a.camera) = (!(8..17).contains(&k), !(8..17).contains(&k));
+                let (o1, o2) = (f.update(&id("r1"), t, &r1), f.update(&id("r2"), t, &[a, walk("r2", 2, t, x, 0.0)]));
+                merged.extend(o1.merged.into_iter().chain(o2.merged));
+                match k {
+                    0 => first = o2.assignment,
+                    15 => coasting = o1.assignment,
+                    39 => last = vec![o1.assignment, o2.assignment],
+                    _ => {}
+                }
+            }
+            (first, coasting, last, merged, f.tracks().len())
+        };
+        let (first, coasting, last, merged, live) = run(true);
+        assert_eq!(coasting, vec![first[0]], "r1's slid track feeds A's site track while r2 coasts him");
+        assert_eq!(last, vec![vec![first[0]], first.clone()]);
+        assert_eq!((merged, live), (vec![], 2));
+        let (first, coasting, last, _, _) = run(false);
+        assert_eq!(coasting, vec![first[1]], "without it, B's");
+        assert_eq!(last[0], vec![first[0]], "until r2 measures A again");
     }
 
     #[test]
