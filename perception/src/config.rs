@@ -365,6 +365,11 @@ pub struct CameraMatchConfig {
     pub split_by_boxes: bool,
     /// Half-width above which an object may hold more than one body, metres.
     pub split_min_half_width_m: f64,
+    /// A person box on the bearing of a person track standing more than this behind the
+    /// object (farther from the camera, metres) is that track's, not a second body in the
+    /// object: a worker seen past the shoulder of the one in front. Negative: off (the
+    /// object is split by every box on it).
+    pub split_behind_margin_m: f64,
     /// A box with rows whose bottom lies above the camera's horizon (by more than
     /// `horizon_margin_rad`) and not on the image's edge shows no one standing on the
     /// robot's floor: a person's feet are below a camera at knee height. It is a picture
@@ -389,6 +394,7 @@ impl Default for CameraMatchConfig {
             full_height_fraction: 0.8,
             split_by_boxes: true,
             split_min_half_width_m: 0.3,
+            split_behind_margin_m: 0.5,
             drop_above_horizon: true,
             horizon_margin_rad: 0.02,
         }
@@ -524,6 +530,11 @@ pub struct HoldConfig {
     /// patch of a wall seen at an angle otherwise holds a track that lost its worker on
     /// the wall.
     pub clear_of_structure: bool,
+    /// Time constant of a track's velocity while still clusters feed it, s: the grid does
+    /// not see the cluster's cells move, so its worker stands, and noise in the cluster's
+    /// centre (a worker at his wall, whose cells take some of the wall's points) must not
+    /// walk the track off him. 0 keeps the velocity the filter learns from them.
+    pub velocity_fade_s: f64,
 }
 
 impl Default for HoldConfig {
@@ -537,6 +548,7 @@ impl Default for HoldConfig {
             min_points: 3,
             max_ms: 10_000,
             clear_of_structure: true,
+            velocity_fade_s: 0.5,
         }
     }
 }
@@ -595,6 +607,13 @@ pub struct TrackerConfig {
     /// merges with it, is followed by the camera (false: predicted for
     /// `moving_coast_frames` frames, then held).
     pub camera_update: bool,
+    /// A stopped track (not faster than `static_hold_max_speed_mps`) a box as tall as a
+    /// standing person holds where the scan sees through (every return on the bearings of
+    /// a body there lies more than `occlusion_gap_m` beyond it) is moved onto the body the
+    /// scan sees beyond it on the box's bearing, where the box's range gate admits it: the camera gives the bearing, the LiDAR the range. A
+    /// track left short of its worker along his bearing (dragged by the worker who passed
+    /// in front of him) otherwise holds his box in empty space.
+    pub held_scan_range: bool,
     /// Standard deviation of a box's bearing in that update, degrees.
     pub camera_sigma_bearing_deg: f64,
     /// A confirmed person track that nothing fed this frame, while a person track that
@@ -719,6 +738,7 @@ impl Default for TrackerConfig {
             static_hold_max_speed_mps: 0.5,
             moving_coast_frames: 3,
             camera_update: true,
+            held_scan_range: true,
             camera_sigma_bearing_deg: 1.5,
             occlusion_hold_ms: 10_000,
             occlusion_gap_m: 0.6,
@@ -755,6 +775,7 @@ impl TrackerConfig {
             confirm_window_frames: Self::default().min_hits,
             moving_coast_frames: 0,
             camera_update: false,
+            held_scan_range: false,
             occlusion_hold_ms: 0,
             camera_hold_max_ms: 0,
             camera_hold_unlabelled: true,
@@ -856,6 +877,7 @@ impl PipelineConfig {
         let h = &self.hold;
         check(h.gate_m.is_finite() && h.gate_m > 0.0, "hold.gate_m", "must be > 0")?;
         check(h.top_min_m.is_finite() && h.top_min_m < h.top_max_m, "hold.top_min_m", "must be below hold.top_max_m")?;
+        check(h.velocity_fade_s.is_finite() && h.velocity_fade_s >= 0.0, "hold.velocity_fade_s", "must be >= 0 (0: off)")?;
         check(h.max_extent_m.is_finite() && h.max_extent_m > 0.0, "hold.max_extent_m", "must be > 0")?;
         check((0.0..45.0).contains(&st.top_clearance_deg), "still.top_clearance_deg", "must be in [0, 45)")?;
         check((0.0..=2.0).contains(&st.background_margin_m), "still.background_margin_m", "must be in [0, 2]")?;
@@ -900,6 +922,7 @@ impl PipelineConfig {
         check(f.range_margin_m.is_finite() && f.range_margin_m >= 0.0, "fusion.range_margin_m", "must be >= 0")?;
         check((0.0..=1.0).contains(&f.full_height_fraction), "fusion.full_height_fraction", "must be in [0, 1]")?;
         check((0.0..=5.0).contains(&f.split_min_half_width_m), "fusion.split_min_half_width_m", "must be in [0, 5]")?;
+        check(f.split_behind_margin_m <= 10.0, "fusion.split_behind_margin_m", "must be at most 10 (negative: off)")?;
         check((0.0..=0.5).contains(&f.horizon_margin_rad), "fusion.horizon_margin_rad", "must be in [0, 0.5]")?;
         let t = &self.tracker;
         check(t.gate_m > 0.0, "tracker.gate_m", "must be > 0")?;

@@ -20,7 +20,7 @@ use crate::geometry::Wedge;
 use crate::grid::{BandPoints, DynamicCell, OccupancyGrid, OwnBody};
 use crate::profile::{RangeProfile, Segment};
 use crate::safety::{SafetyConfig, SafetyMonitor, SafetyOutput};
-use crate::tracking::{CameraCues, Observation, ScanShadow, Support, TrackReport, Tracker};
+use crate::tracking::{CameraCues, Observation, ScanShadow, ScanThrough, Support, TrackReport, Tracker};
 
 /// One registered scan and what came with it.
 #[derive(Debug, Clone, Copy)]
@@ -128,6 +128,8 @@ pub struct Counters {
     pub tracks_held_by_lidar: u64,
     /// Person tracks held while a body in front hid them.
     pub tracks_held_by_occlusion: u64,
+    /// Held tracks moved onto the body the scan sees beyond them (`tracker.held_scan_range`).
+    pub tracks_held_on_scan: u64,
     /// Objects that started no track beside a person track an object fed
     /// (`tracker.birth_clearance_m`).
     pub births_beside_tracks: u64,
@@ -404,12 +406,16 @@ impl Pipeline {
     /// whose bearings hold person boxes no object took, besides its own box, into one
     /// observation per box: on the box's bearing at the object's range from the camera,
     /// moved to the body's centre like any object. `box_of` is the box each object took;
-    /// the boxes used are marked. Returns the objects split.
+    /// the boxes used are marked. A box on the bearing of a person track (`behind`: their
+    /// predicted positions) farther than the object by `split_behind_margin_m` is left to
+    /// that track. Returns the objects split.
+    #[allow(clippy::too_many_arguments)]
     fn split_by_boxes(
         &self,
         camera_from_map: &Isometry3<f64>,
         track_z_m: f64,
         boxes: &[AzimuthBox],
+        behind: &[[f64; 2]],
         box_of: &[Option<usize>],
         box_used: &mut [bool],
         observations: &mut Vec<Observation>,
@@ -431,6 +437,21 @@ impl Pipeline {
             }
             let span = (o.half_width / range).atan();
             let person = |b: &AzimuthBox| b.label == Label::Person;
+            // Whether the box is that of a person track standing behind the object, on its
+            // bearing: the box's rows put its feet nearer the track than the object.
+            let track_behind = |bx: &AzimuthBox| {
+                let Some(feet_m) = bx.range.filter(|g| g.near_m > 0.0).map(|g| 0.5 * (g.near_m + g.far_m)) else {
+                    return false;
+                };
+                f.split_behind_margin_m >= 0.0
+                    && behind.iter().any(|p| {
+                        let q = camera_from_map * nalgebra::Point3::new(p[0], p[1], track_z_m);
+                        let track_m = q.x.hypot(q.y);
+                        track_m > range + f.split_behind_margin_m
+                            && (feet_m - track_m).abs() < (feet_m - range).abs()
+                            && crate::geometry::azimuth_distance(bx.center_rad, q.y.atan2(q.x)) <= bx.half_width_rad + f.gate_margin_rad
+                    })
+            };
             let mut on: Vec<usize> = box_of[k].filter(|&b| person(&boxes[b])).into_iter().collect();
             on.extend((0..boxes.len()).filter(|&b| {
                 let bx = &boxes[b];
@@ -438,6 +459,7 @@ impl Pipeline {
                     && person(bx)
                     && crate::geometry::azimuth_distance(bx.center_rad, azimuth) <= span
                     && bx.range.is_none_or(|g| g.admits(range))
+                    && !track_behind(bx)
             }));
             if on.len() < 2 {
                 continue;
@@ -767,7 +789,13 @@ impl Pipeline {
             }
             // Objects that hold more than one person box: people the cells merged.
             if self.config.fusion.split_by_boxes {
-                let split = self.split_by_boxes(&camera_from_map, track_z_m, &azimuth_boxes, &box_of, &mut box_used, &mut observations);
+                let behind: Vec<[f64; 2]> = tracks_before
+                    .iter()
+                    .filter(|t| t.label == Label::Person)
+                    .map(|t| [t.x + t.vx * since_s, t.y + t.vy * since_s])
+                    .collect();
+                let split =
+                    self.split_by_boxes(&camera_from_map, track_z_m, &azimuth_boxes, &behind, &box_of, &mut box_used, &mut observations);
                 self.counters.objects_split_by_boxes += split;
             }
             leftover = azimuth_boxes.iter().zip(&box_used).filter(|(_, used)| !**used).map(|(b, _)| *b).collect();
@@ -867,15 +895,27 @@ impl Pipeline {
             made.ensure(frame_no, band, lidar, depth_m);
             made.profile.hides([lidar[0], lidar[1]], at, half_width_m, gap_m, extent_m)
         };
+        let offset_m = self.config.cluster.surface_offset_m;
+        let scan_through = |at: [f64; 2], half_width_m: f64| {
+            let mut made = made.borrow_mut();
+            made.ensure(frame_no, band, lidar, depth_m);
+            let r = made.profile.seen_through([lidar[0], lidar[1]], at, half_width_m, gap_m)?;
+            let (dx, dy) = (at[0] - lidar[0], at[1] - lidar[1]);
+            let k = (r + offset_m) / dx.hypot(dy);
+            Some([lidar[0] + k * dx, lidar[1] + k * dy])
+        };
         let support = Support {
             clusters: &held,
             gate_m: self.config.hold.gate_m,
             max_ms: self.config.hold.max_ms,
+            velocity_fade_s: self.config.hold.velocity_fade_s,
             scan: Some(ScanShadow(&scan_hides)),
+            through: Some(ScanThrough(&scan_through)),
         };
         let steps = self.tracker.step_supported(frame.stamp_ns, &observations, &support, camera);
         self.counters.tracks_held_by_lidar += u64::from(steps.held_by_lidar);
         self.counters.tracks_held_by_occlusion += u64::from(steps.held_by_occlusion);
+        self.counters.tracks_held_on_scan += u64::from(steps.held_on_scan);
         self.counters.births_beside_tracks += u64::from(steps.births_beside_tracks);
 
         let tracks = self.tracker.reports();
@@ -1165,6 +1205,44 @@ mod tests {
         let (persons, counters) = side_by_side(false);
         assert_eq!(counters.objects_split_by_boxes, 0);
         assert_eq!(persons.len(), 1, "{persons:?}");
+    }
+
+    /// One moving object 3 m out on the camera's bearing 0, wide as two bodies, that took
+    /// the box on its bearing; a second person box 0.1 rad beside it (within the object's
+    /// span) whose rows put its feet 5 m out; and the person tracks at `behind`. The
+    /// observations after the split, and whether the second box was used.
+    fn split_with_tracks_at(margin_m: f64, behind: &[[f64; 2]]) -> (Vec<Observation>, bool) {
+        let (_, mut pipeline, _) = test_pipeline([-2.0, -5.0], |c| c.fusion.split_behind_margin_m = margin_m);
+        pipeline.objects = vec![DynamicObject { x: 3.0, y: 0.0, half_width: 0.4, points: 20, cells: 4, top_z: 1.7 }];
+        let gate = camera::RangeGate { near_m: 2.5, far_m: 7.5 };
+        let boxes = [
+            AzimuthBox::new(0.0, 0.06, Label::Person, 0.9),
+            AzimuthBox { range: Some(gate), ..AzimuthBox::new(0.1, 0.04, Label::Person, 0.9) },
+        ];
+        let camera_from_map = Isometry3::new(Vector3::new(0.0, 0.0, 1.0), Vector3::zeros()).inverse();
+        let mut observations = vec![Observation { x: 3.1, y: 0.0, half_width: 0.4, label: Some((Label::Person, 0.9)) }];
+        let mut used = [true, false];
+        pipeline.split_by_boxes(&camera_from_map, 1.0, &boxes, behind, &[Some(0)], &mut used, &mut observations);
+        (observations, used[1])
+    }
+
+    #[test]
+    fn a_box_on_a_worker_standing_behind_the_object_does_not_split_it() {
+        // The worker whose box it is: tracked 5 m out on its bearing, 2 m behind the object.
+        let far = [5.0 * 0.1f64.cos(), 5.0 * 0.1f64.sin()];
+        let (observations, used) = split_with_tracks_at(0.5, &[far]);
+        assert_eq!(observations.len(), 1, "{observations:?}");
+        assert!(!used, "the box is left to his track");
+        // Off, or with no track behind: two bodies side by side, the second on the box's
+        // bearing at the object's range (where the hidden worker's track would be pulled).
+        for (margin, behind) in [(-1.0, vec![far]), (0.5, vec![])] {
+            let (observations, used) = split_with_tracks_at(margin, &behind);
+            assert_eq!(observations.len(), 2, "{observations:?}");
+            assert!(used && (observations[1].x.hypot(observations[1].y) - 3.1).abs() < 0.2, "{observations:?}");
+        }
+        // A track on the bearing but within the object's reach (a worker in it) splits it.
+        let (observations, _) = split_with_tracks_at(0.5, &[[3.3 * 0.1f64.cos(), 3.3 * 0.1f64.sin()]]);
+        assert_eq!(observations.len(), 2, "{observations:?}");
     }
 
     /// A 16-beam, +-15 degree, 100-step LiDAR at the origin 0.5 m up: the nearest hit of

@@ -151,6 +151,27 @@ impl RangeProfile {
         }
     }
 
+    /// Whether the scan sees through where a body of `half_width_m` at `at` would stand:
+    /// every bin it spans that holds a return holds it more than `gap_m` beyond it. Then
+    /// the nearest of those returns' range from `sensor`, metres; `None` when something
+    /// lies at or in front of it, or no bin it spans holds a return.
+    pub(crate) fn seen_through(&self, sensor: [f64; 2], at: [f64; 2], half_width_m: f64, gap_m: f64) -> Option<f64> {
+        let (dx, dy) = (at[0] - sensor[0], at[1] - sensor[1]);
+        let range = dx.hypot(dy);
+        if self.nearest_sq.len() != PROFILE_BINS || !range.is_finite() || range <= 1e-6 {
+            return None;
+        }
+        let half_rad = crate::geometry::half_angle(half_width_m, range);
+        let side = (half_rad * PROFILE_BINS as f64 / TAU).ceil() as i64;
+        let centre = Self::bin(dx, dy) as i64;
+        let nearest_sq = (-side..=side)
+            .map(|k| self.nearest_sq[(centre + k).rem_euclid(PROFILE_BINS as i64) as usize])
+            .filter(|d| d.is_finite())
+            .fold(f64::INFINITY, f64::min);
+        let nearest = nearest_sq.sqrt();
+        (nearest.is_finite() && nearest > range + gap_m).then_some(nearest)
+    }
+
     /// The nearest return of `bin` as a point (at the bin's centre bearing).
     fn return_at(&self, sensor: [f64; 2], bin: usize) -> [f64; 2] {
         let a = (bin as f64 + 0.5) * TAU / PROFILE_BINS as f64;

@@ -45,14 +45,30 @@ pub struct Support<'a> {
     pub clusters: &'a [Observation],
     pub gate_m: f64,
     pub max_ms: u64,
+    /// Time constant of a track's velocity while still clusters feed it, s (0: kept).
+    pub velocity_fade_s: f64,
     /// Whether the scan hides a body at a point (`tracker.occlusion_by_scan`).
     pub scan: Option<ScanShadow<'a>>,
+    /// Where the scan sees a body beyond a point it sees through (`tracker.held_scan_range`).
+    pub through: Option<ScanThrough<'a>>,
 }
 
 /// Asks the scan whether something stands in front of a body of a half-width at a
 /// point (map frame, metres): `(point, half_width_m) -> hidden`.
 #[derive(Clone, Copy)]
 pub struct ScanShadow<'a>(pub &'a dyn Fn([f64; 2], f64) -> bool);
+
+/// Asks the scan whether it sees through where a body of a half-width would stand at a
+/// point (map frame, metres), and if so where the body it sees beyond it on that
+/// bearing stands: `(point, half_width_m) -> body centre`.
+#[derive(Clone, Copy)]
+pub struct ScanThrough<'a>(pub &'a dyn Fn([f64; 2], f64) -> Option<[f64; 2]>);
+
+impl std::fmt::Debug for ScanThrough<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ScanThrough")
+    }
+}
 
 impl std::fmt::Debug for ScanShadow<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -184,6 +200,15 @@ impl Track {
     }
 }
 
+/// The point on the box's bearing at the range of `at` from the camera (map frame).
+fn on_bearing(cam: &CameraCues<'_>, cue: &AzimuthBox, at: [f64; 2]) -> Option<[f64; 2]> {
+    let in_camera = cam.camera_from_map * Point3::new(at[0], at[1], cam.track_z_m);
+    let range = in_camera.x.hypot(in_camera.y);
+    let (sin, cos) = cue.center_rad.sin_cos();
+    let z = cam.camera_from_map.inverse() * Point3::new(range * cos, range * sin, in_camera.z);
+    (z.x.is_finite() && z.y.is_finite()).then_some([z.x, z.y])
+}
+
 /// A box as a position measurement of the track it confirms (map frame, with its
 /// covariance): on the box's bearing, `sigma_bearing_rad` across it, and along it at the
 /// range of the box's rows when the box is a whole standing person (its two-sided range
@@ -250,6 +275,8 @@ pub struct StepCounts {
     pub deleted: u32,
     /// Person tracks fed by a still cluster.
     pub held_by_lidar: u32,
+    /// Held tracks moved onto the body the scan sees beyond them (`held_scan_range`).
+    pub held_on_scan: u32,
     /// Newly confirmed tracks that took back the id of one that died near them.
     pub reacquired: u32,
     /// Person tracks held while a body in front hides them (`occlusion_hold_ms`).
@@ -474,6 +501,11 @@ impl Tracker {
                 if t.kf.update_position([o.x, o.y], r).is_err() {
                     t.kf = ConstantVelocityKf::new([o.x, o.y], [0.0, 0.0], cfg.sigma_measurement_m, cfg.sigma_initial_velocity_mps);
                 }
+                // A still cluster is cells the grid does not see move: its worker stands
+                // (or shuffles), and the track's velocity fades rather than carry him off.
+                if !moving && support.velocity_fade_s > 0.0 {
+                    t.kf.fade_velocity((-dt / support.velocity_fade_s).exp());
+                }
                 t.life = cfg.life_max;
                 t.hits += 1;
                 t.confirmed |= t.hits >= cfg.min_hits;
@@ -524,6 +556,24 @@ impl Tracker {
                 } else {
                     // Temporarily static: no motion prediction; time still adds uncertainty.
                     t.kf.p += crate::kalman::process_noise(dt, cfg.sigma_accel_mps2);
+                    // Stopped and held where the scan sees through, on a box as tall as a
+                    // standing person: moved onto the body the scan sees beyond on the box's
+                    // bearing, where the box's rows admit it.
+                    let [vx, vy] = t.kf.velocity();
+                    let stopped = vx.hypot(vy) <= cfg.static_hold_max_speed_mps;
+                    let whole = cue.range.is_some_and(|g| g.near_m > 0.0);
+                    if let Some(through) = support.through.filter(|_| cfg.held_scan_range && stopped && whole)
+                        && let Some(at) = on_bearing(cam, &cue, t.last_measurement)
+                        && let Some(body) = (through.0)(at, t.half_width.max(cfg.occlusion_half_width_m))
+                        && cue
+                            .range
+                            .is_some_and(|g| g.admits(camera::camera_azimuth(cam.camera_from_map, body[0], body[1], cam.track_z_m).1))
+                    {
+                        // Where it was held is refuted: the filter starts again there, still.
+                        t.kf = ConstantVelocityKf::new(body, [0.0, 0.0], cfg.sigma_measurement_m, cfg.sigma_static_velocity_mps);
+                        t.last_measurement = body;
+                        counts.held_on_scan += 1;
+                    }
                     let held = t.last_measurement;
                     if t.kf.update_static(held, cfg.sigma_static_position_m, cfg.sigma_static_velocity_mps).is_err() {
                         t.kf = ConstantVelocityKf::new(held, [0.0, 0.0], cfg.sigma_static_position_m, cfg.sigma_static_velocity_mps);
@@ -1272,6 +1322,82 @@ mod tests {
         assert!(!held_by_the_scan(&cfg, false), "the scan sees through his spot: gone");
         let off = TrackerConfig { occlusion_by_scan: false, ..cfg.clone() };
         assert!(!held_by_the_scan(&off, true), "off: not held");
+    }
+
+    /// A worker tracked standing at (4, 0) for 2 s, then fed for 2 s by still clusters
+    /// only, their centres creeping 2 cm a frame along +y (his cells taking some of the
+    /// wall's points), then 0.5 s fed nothing: his track's speed and y at the end.
+    fn fed_by_creeping_clusters(fade_s: f64) -> (f64, f64) {
+        let mut tr = Tracker::new(&TrackerConfig::default());
+        let mut stamp = 0;
+        for _ in 0..20 {
+            tr.step(stamp, &[person(4.0, 0.0)], None);
+            stamp += DT_NS;
+        }
+        for k in 1..=20 {
+            let clusters = [obs(4.0, 0.02 * f64::from(k))];
+            let support = Support { clusters: &clusters, gate_m: 0.6, max_ms: 10_000, velocity_fade_s: fade_s, ..Support::default() };
+            tr.step_supported(stamp, &[], &support, None);
+            stamp += DT_NS;
+        }
+        for _ in 0..5 {
+            tr.step(stamp, &[], None);
+            stamp += DT_NS;
+        }
+        let r = tr.reports()[0];
+        (r.vx.hypot(r.vy), r.y)
+    }
+
+    #[test]
+    fn still_clusters_hold_a_worker_without_walking_his_track_off() {
+        let (speed, y) = fed_by_creeping_clusters(0.5);
+        assert!(speed < 0.1, "{speed}");
+        assert!(y < 0.5, "{y}");
+        // Off: the filter learns the creep as a walk, and coasts on with it.
+        let (speed, y) = fed_by_creeping_clusters(0.0);
+        assert!(speed > 0.15, "{speed}");
+        assert!(y > 0.45, "{y}");
+    }
+
+    /// A worker tracked standing at (3, 0) on the camera's bearing 0 for 2 s; then for 1 s
+    /// the LiDAR feeds nothing and a person box on that bearing (its rows' range `gate`)
+    /// holds the track, while the scan sees through everything nearer than x = 4.5 and
+    /// shows a body at (5, 0). The track's x at the end.
+    fn held_where_the_scan_sees_through(cfg: &TrackerConfig, gate: Option<crate::camera::RangeGate>) -> f64 {
+        let camera_from_map = camera_at_origin();
+        let boxes = [AzimuthBox { range: gate, ..AzimuthBox::new(0.0, 0.05, Label::Person, 0.8) }];
+        let mut tr = Tracker::new(cfg);
+        let mut stamp = 0;
+        for _ in 0..20 {
+            tr.step(stamp, &[person(3.0, 0.0)], Some(&cues(&camera_from_map, &boxes)));
+            stamp += DT_NS;
+        }
+        let through = |at: [f64; 2], _half_width_m: f64| (at[0] < 4.5).then_some([5.0, 0.0]);
+        let support = Support { through: Some(ScanThrough(&through)), ..Support::default() };
+        for _ in 0..10 {
+            tr.step_supported(stamp, &[], &support, Some(&cues(&camera_from_map, &boxes)));
+            stamp += DT_NS;
+        }
+        tr.reports()[0].x
+    }
+
+    #[test]
+    fn a_held_track_the_scan_sees_through_moves_onto_the_body_beyond_on_its_box() {
+        use crate::camera::RangeGate;
+        let cfg = TrackerConfig::default();
+        // A box as tall as a standing person, its feet 2.5 to 7.5 m out.
+        let whole = Some(RangeGate { near_m: 2.5, far_m: 7.5 });
+        let x = held_where_the_scan_sees_through(&cfg, whole);
+        assert!((x - 5.0).abs() < 0.2, "{x}");
+        // A box without rows, or a shorter one (bent over, cut by the image's edge; its
+        // gate only farther out), says too little of range: held where last measured.
+        for gate in [None, Some(RangeGate { near_m: 0.0, far_m: 7.5 })] {
+            let x = held_where_the_scan_sees_through(&cfg, gate);
+            assert!((x - 3.0).abs() < 0.2, "{x}");
+        }
+        let off = TrackerConfig { held_scan_range: false, ..cfg };
+        let x = held_where_the_scan_sees_through(&off, whole);
+        assert!((x - 3.0).abs() < 0.2, "{x}");
     }
 
     /// The scan of [`walked_into_the_scans_shadow`]: everything beyond x = 1.5 hidden.
