@@ -365,9 +365,10 @@ pub struct CameraMatchConfig {
     pub split_by_boxes: bool,
     /// Half-width above which an object may hold more than one body, metres.
     pub split_min_half_width_m: f64,
-    /// A person box on the bearing of a person track standing more than this behind the
-    /// object (farther from the camera, metres) is that track's, not a second body in the
-    /// object: a worker seen past the shoulder of the one in front. Negative: off (the
+    /// A person box as tall as a standing person on the bearing of a person track standing
+    /// more than this behind the object (farther from the camera, metres), whose rows put
+    /// its feet nearer that track than the object, is that track's, not a second body in
+    /// the object: a worker seen past the shoulder of the one in front. Negative: off (the
     /// object is split by every box on it).
     pub split_behind_margin_m: f64,
     /// A box with rows whose bottom lies above the camera's horizon (by more than

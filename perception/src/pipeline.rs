@@ -406,9 +406,10 @@ impl Pipeline {
     /// whose bearings hold person boxes no object took, besides its own box, into one
     /// observation per box: on the box's bearing at the object's range from the camera,
     /// moved to the body's centre like any object. `box_of` is the box each object took;
-    /// the boxes used are marked. A box on the bearing of a person track (`behind`: their
-    /// predicted positions) farther than the object by `split_behind_margin_m` is left to
-    /// that track. Returns the objects split.
+    /// the boxes used are marked. A whole person's box on the bearing of a person track
+    /// (`behind`: their predicted positions) farther than the object by
+    /// `split_behind_margin_m`, whose rows put its feet nearer that track than the object,
+    /// is left to that track. Returns the objects split.
     #[allow(clippy::too_many_arguments)]
     fn split_by_boxes(
         &self,
