@@ -111,6 +111,15 @@ impl RangeProfile {
         Self::bin(azimuth_rad.cos(), azimuth_rad.sin())
     }
 
+    /// The bins a body of `half_width_m` spans in direction `(dx, dy)` at `range` from the
+    /// sensor (the direction's bin and as many either side as its half-angle covers).
+    fn spanned_bins(dx: f64, dy: f64, range: f64, half_width_m: f64) -> impl Iterator<Item = usize> {
+        let half_rad = crate::geometry::half_angle(half_width_m, range);
+        let side = (half_rad * PROFILE_BINS as f64 / TAU).ceil() as i64;
+        let centre = Self::bin(dx, dy) as i64;
+        (-side..=side).map(move |k| (centre + k).rem_euclid(PROFILE_BINS as i64) as usize)
+    }
+
     /// Whether the scan hides a body of `half_width_m` at `at` from the LiDAR at `sensor`
     /// behind something short: of the bins it spans that hold a return, most hold one at
     /// least `gap_m` nearer than it (not one at its range: it is seen; nor beyond it: the
@@ -125,12 +134,8 @@ impl RangeProfile {
         if self.nearest_sq.len() != PROFILE_BINS || near.is_nan() || near <= 0.0 {
             return false;
         }
-        let half_rad = crate::geometry::half_angle(half_width_m, range);
-        let side = (half_rad * PROFILE_BINS as f64 / TAU).ceil() as i64;
-        let centre = Self::bin(dx, dy) as i64;
         let (mut nearer, mut seen, mut front) = (0u32, 0u32, None::<usize>);
-        for k in -side..=side {
-            let b = (centre + k).rem_euclid(PROFILE_BINS as i64) as usize;
+        for b in Self::spanned_bins(dx, dy, range, half_width_m) {
             let d = self.nearest_sq[b];
             if d.is_finite() {
                 seen += 1;
@@ -161,11 +166,8 @@ impl RangeProfile {
         if self.nearest_sq.len() != PROFILE_BINS || !range.is_finite() || range <= 1e-6 {
             return None;
         }
-        let half_rad = crate::geometry::half_angle(half_width_m, range);
-        let side = (half_rad * PROFILE_BINS as f64 / TAU).ceil() as i64;
-        let centre = Self::bin(dx, dy) as i64;
-        let nearest_sq = (-side..=side)
-            .map(|k| self.nearest_sq[(centre + k).rem_euclid(PROFILE_BINS as i64) as usize])
+        let nearest_sq = Self::spanned_bins(dx, dy, range, half_width_m)
+            .map(|b| self.nearest_sq[b])
             .filter(|d| d.is_finite())
             .fold(f64::INFINITY, f64::min);
         let nearest = nearest_sq.sqrt();
