@@ -179,6 +179,41 @@ pub struct SiteFusionConfig {
     /// measures both", and on their merge the robot keeps its track nearer the others
     /// (0: every contribution counts).
     pub merge_outlier_m: f64,
+    /// Two site tracks closer than this, metres, each measured by the LiDAR of at least
+    /// `regroup_min_robots` robots, have their measured contributions regrouped as a whole
+    /// when they fall in two groups: each robot's track of either goes to the group it lies
+    /// in, and each group keeps the id most of its tracks fed (step 5b). Two workers side
+    /// by side, nearer each other than the gates, whose robots' tracks were bound
+    /// crosswise, each site track between the two; no robot's own rebinding can undo that,
+    /// as the site tracks' other robots are mixed too. Nor is such a pair merged while its
+    /// tracks fall in two groups where they are. 0: off.
+    pub regroup_m: f64,
+    /// The fewest measured contributions in each group (and each site track).
+    pub regroup_min_robots: u32,
+    /// Two groups are two workers when their scatter about their own means is at most
+    /// this share of the scatter of all their tracks about the common mean (a split of
+    /// one worker's tracks leaves about two thirds)...
+    pub regroup_share: f64,
+    /// ...and their means lie at least this far apart, metres.
+    pub regroup_sep_m: f64,
+    /// ...and at least this many robots' LiDAR measure a track in each group (they see
+    /// two workers there; 0: not needed, a robot that lost one of two side by side still
+    /// measures the other).
+    pub regroup_seen_twice: u32,
+    /// Each robot's LiDAR sees the near side of a body: in the regrouping its track is
+    /// moved this far away from the robot (towards the body's centre), metres. Without it
+    /// one worker's tracks from the robots around him fall in two tight groups about 0.2 m
+    /// apart, each robot placing him on the side of him it sees.
+    pub regroup_view_bias_m: f64,
+    /// Which group keeps which site track: the one whose tracks' mean velocity is nearer
+    /// that site track's from before its worker met the other (`motion_memory_ms`), where
+    /// the two pairings differ by at least this much, m/s (two workers passing each other
+    /// the opposite way, some robots' tracks already swapped); else the site track most of
+    /// its tracks fed. Negative: always the latter.
+    pub regroup_motion_margin_mps: f64,
+    /// A regrouping moves tracks only where its scatter is at most this share of the
+    /// present bindings' (0..=1; a present grouping nearly as tight stays).
+    pub regroup_gain: f64,
     /// Beside `gate_m`, a robot's track and a site track pair only within this many
     /// standard deviations of their difference (Mahalanobis, with both covariances and
     /// `gate_floor_m`); 0: distance alone.
@@ -252,6 +287,14 @@ impl Default for SiteFusionConfig {
             merge_after_ms: 500,
             apart_robots: 2,
             merge_outlier_m: 0.6,
+            regroup_m: 1.0,
+            regroup_min_robots: 3,
+            regroup_share: 0.25,
+            regroup_sep_m: 0.15,
+            regroup_seen_twice: 0,
+            regroup_view_bias_m: 0.12,
+            regroup_motion_margin_mps: 0.3,
+            regroup_gain: 0.5,
             gate_sigmas: 3.0,
             gate_floor_m: 0.25,
             combine: Combine::CovarianceIntersection,

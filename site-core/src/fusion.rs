@@ -71,7 +71,17 @@
 //!    a guess with a small covariance, and another robot's measurement beats it. Its
 //!    label is a person when at least `person_min_share` of its contributions are
 //!    person tracks (else the best of the other labels);
+//!    5b. (before 5 and 6) two site tracks within `regroup_m`, one of them touched by the
+//!    frame, each measured by `regroup_min_robots` robots' LiDAR, whose measured tracks
+//!    (each moved `regroup_view_bias_m` away from its robot: a LiDAR sees the near side of
+//!    a body) split along their main axis into two groups other than their bindings, tight
+//!    (`regroup_share`, `regroup_gain`) and `regroup_sep_m` apart, are regrouped: each
+//!    group goes to the site track whose velocity from before the workers met fits its
+//!    tracks' (by `regroup_motion_margin_mps`), else the one most of its tracks fed; a
+//!    robot's coasted track goes to the other. Two workers side by side whose robots'
+//!    tracks were bound crosswise;
 //! 6. two site tracks that stay within `merge_m` of each other for `merge_after_ms`, and
+//!    whose measured tracks do not fall in two such groups where they are, and
 //!    that no robot sees in both (disjoint robots, a robot coasting one of its two
 //!    tracks without LiDAR or camera support, or one whose contribution to either lies more than `merge_outlier_m` from
 //!    what that track's other robots measure: its track drifted off), and that fewer
@@ -781,7 +791,7 @@ impl SiteFusion {
                 if !mergeable(&ea.contributions, &eb.contributions, self.config.merge_outlier_m, self.config.apart_robots, seen) {
                     continue;
                 }
-                if (position(&self.entries, a) - position(&self.entries, b)).norm() > merge_m {
+                if (position(&self.entries, a) - position(&self.entries, b)).norm() > merge_m || self.apart_groups(a, b) {
                     continue;
                 }
                 let key = (ea.track.id.min(eb.track.id), ea.track.id.max(eb.track.id));
@@ -868,6 +878,185 @@ impl SiteFusion {
             merged.push((from, into));
         }
         merged
+    }
+
+    /// Step 5b: each site track this frame touched and each other within `regroup_m` of
+    /// it, both measured by at least `regroup_min_robots` robots' LiDAR, have their
+    /// measured contributions regrouped when [`SiteFusion::regrouping`] finds two groups
+    /// other than their bindings. Returns the site tracks it changed.
+    fn regroup(&mut self, robot: &Id, observations: &[Contribution], result: &mut [u64]) -> Vec<u64> {
+        let regroup_m = self.config.regroup_m;
+        let mut changed = Vec::new();
+        if regroup_m.is_nan() || regroup_m <= 0.0 {
+            return changed;
+        }
+        let min = self.config.regroup_min_robots.max(1) as usize;
+        let now = self.clock_ns;
+        // Each site track's measured contributions' mean at `now`, when it has enough.
+        let means: Vec<Option<Vector2<f64>>> = self
+            .entries
+            .iter()
+            .map(|e| {
+                let (_, mean, n) = scatter(e.contributions.iter().filter(|c| c.lidar).map(|c| c.predicted(now)));
+                (n >= min).then_some(mean)
+            })
+            .collect();
+        let touched: Vec<bool> = self.entries.iter().map(|e| result.contains(&e.track.id)).collect();
+        for a in 0..self.entries.len() {
+            let Some(pa) = means[a].filter(|_| touched[a]) else { continue };
+            for b in 0..self.entries.len() {
+                // Each pair once: a touched `b` before `a` took it as its own `a`.
+                let Some(pb) = means[b].filter(|_| b != a && !(b < a && touched[b])) else { continue };
+                if (pa - pb).norm() > regroup_m || !labels_compatible(self.entries[a].track.label, self.entries[b].track.label) {
+                    continue;
+                }
+                let Some(to_a) = self.regrouping(a, b) else { continue };
+                let (ia, ib) = (self.entries[a].track.id, self.entries[b].track.id);
+                // (contribution, goes to a): the measured ones where the split puts them; a
+                // robot's other one (it coasts it) leaves the site track its measured one
+                // joins for the one that one left.
+                let mut moving: Vec<(Contribution, bool)> = Vec::new();
+                let mut to_a = to_a.into_iter();
+                for (j, in_a) in [(a, true), (b, false)] {
+                    let (lidar, rest): (Vec<Contribution>, Vec<Contribution>) =
+                        std::mem::take(&mut self.entries[j].contributions).into_iter().partition(|c| c.lidar);
+                    self.entries[j].contributions = rest;
+                    moving.extend(lidar.into_iter().map(|c| (c, to_a.next().unwrap_or(in_a))));
+                }
+                for (j, in_a) in [(a, true), (b, false)] {
+                    let (displaced, stay): (Vec<Contribution>, Vec<Contribution>) = std::mem::take(&mut self.entries[j].contributions)
+                        .into_iter()
+                        .partition(|c| moving.iter().any(|(m, goes_to_a)| m.robot == c.robot && *goes_to_a == in_a));
+                    self.entries[j].contributions = stay;
+                    moving.extend(displaced.into_iter().map(|c| (c, !in_a)));
+                }
+                for (c, goes_to_a) in moving {
+                    let (from, to) = if goes_to_a { (ib, ia) } else { (ia, ib) };
+                    if &c.robot == robot
+                        && let Some(i) = (0..observations.len()).find(|&i| observations[i].track_id == c.track_id && result[i] == from)
+                    {
+                        result[i] = to;
+                    }
+                    self.entries[if goes_to_a { a } else { b }].contributions.push(c);
+                }
+                changed.extend([ia, ib]);
+            }
+        }
+        changed
+    }
+
+    /// The measured (LiDAR) contributions of site tracks `a` and `b`, `a`'s first, split
+    /// in two groups along the axis they spread most on: for each, whether it goes to `a`.
+    /// `None` unless the best split, with at least `regroup_min_robots` in each group, no
+    /// robot twice in one site track, and each group under the id its motion or most of
+    /// its tracks point to, moves a track, leaves at most `regroup_share` of the tracks' scatter about their
+    /// common mean and at most `regroup_gain` of their scatter about their own site
+    /// tracks' means, with the groups' means `regroup_sep_m` or more apart.
+    fn regrouping(&self, a: usize, b: usize) -> Option<Vec<bool>> {
+        let c = &self.config;
+        let min = c.regroup_min_robots.max(1) as usize;
+        let now = self.clock_ns;
+        let (ea, eb) = (&self.entries[a], &self.entries[b]);
+        let members: Vec<(&Contribution, bool)> = ea
+            .contributions
+            .iter()
+            .filter(|c| c.lidar)
+            .map(|c| (c, true))
+            .chain(eb.contributions.iter().filter(|c| c.lidar).map(|c| (c, false)))
+            .collect();
+        let at: Vec<Vector2<f64>> = members.iter().map(|(m, _)| self.body_centre(m, now)).collect();
+        let n = at.len();
+        if n < 2 * min || at.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
+            return None;
+        }
+        let (total, mean, _) = scatter(at.iter().copied());
+        let current = scatter(members.iter().zip(&at).filter(|(m, _)| m.1).map(|(_, p)| *p)).0
+            + scatter(members.iter().zip(&at).filter(|(m, _)| !m.1).map(|(_, p)| *p)).0;
+        // The principal axis of the points' spread.
+        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+        for p in &at {
+            let d = p - mean;
+            (sxx, sxy, syy) = (sxx + d.x * d.x, sxy + d.x * d.y, syy + d.y * d.y);
+        }
+        let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        let axis = Vector2::new(angle.cos(), angle.sin());
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&i, &j| at[i].dot(&axis).total_cmp(&at[j].dot(&axis)));
+        // (within-group scatter, moves, destinations, distance between the groups' means).
+        // The tightest split (within-group scatter, whether each goes left, the distance
+        // between the groups' means) that puts no robot twice in one group.
+        let mut best: Option<(f64, Vec<bool>, f64)> = None;
+        for s in min..=n.saturating_sub(min) {
+            let (left, right) = order.split_at(s);
+            let (wl, ml, _) = scatter(left.iter().map(|&i| at[i]));
+            let (wr, mr, _) = scatter(right.iter().map(|&i| at[i]));
+            let within = wl + wr;
+            let mut is_left = vec![false; n];
+            for &i in left {
+                is_left[i] = true;
+            }
+            let valid = (0..n).all(|i| (i + 1..n).all(|j| members[j].0.robot != members[i].0.robot || is_left[j] != is_left[i]));
+            // Robots whose LiDAR measures a track in each group: they see two there.
+            let twice = (0..n).filter(|&i| is_left[i] && (0..n).any(|j| !is_left[j] && members[j].0.robot == members[i].0.robot)).count();
+            if valid && twice >= c.regroup_seen_twice as usize && best.as_ref().is_none_or(|(w, _, _)| within < *w) {
+                best = Some((within, is_left, (ml - mr).norm()));
+            }
+        }
+        let (within, is_left, sep) = best?;
+        if !(within <= c.regroup_share * total && within <= c.regroup_gain * current && sep >= c.regroup_sep_m) {
+            return None;
+        }
+        // Which group goes to `a`: by the site tracks' velocities from before their
+        // workers met, where those tell the groups apart by regroup_motion_margin_mps
+        // (two workers passing each other the opposite way); else the id most of each
+        // group's tracks fed.
+        let moves = |left_to_a: bool| (0..n).filter(|&i| (is_left[i] == left_to_a) != members[i].1).count();
+        let memory_ns = crate::nanos(std::time::Duration::from_millis(self.config.motion_memory_ms));
+        let remembered = |e: &Entry| e.motion.filter(|&(_, t)| now.saturating_sub(t) <= memory_ns).map(|(v, _)| v);
+        let velocity = |left: bool| {
+            let v: Vec<Vector2<f64>> = (0..n).filter(|&i| is_left[i] == left).map(|i| members[i].0.velocity).collect();
+            v.iter().sum::<Vector2<f64>>() / v.len().max(1) as f64
+        };
+        let by_motion = match (remembered(ea), remembered(eb)) {
+            (Some(va), Some(vb)) if c.regroup_motion_margin_mps >= 0.0 => {
+                let (vl, vr) = (velocity(true), velocity(false));
+                let (kept, crossed) = ((vl - va).norm() + (vr - vb).norm(), (vl - vb).norm() + (vr - va).norm());
+                ((kept - crossed).abs() >= c.regroup_motion_margin_mps).then_some(kept < crossed)
+            }
+            _ => None,
+        };
+        let left_to_a = by_motion.unwrap_or(moves(true) <= moves(false));
+        (moves(left_to_a) > 0).then(|| (0..n).map(|i| is_left[i] == left_to_a).collect())
+    }
+
+    /// Where `c` puts its worker's body centre at `now` in the regrouping: the robot's
+    /// LiDAR sees the near side of a body, so its track lies about `regroup_view_bias_m`
+    /// short of the centre, on the line from the robot.
+    fn body_centre(&self, c: &Contribution, now: i64) -> Vector2<f64> {
+        let (p, bias) = (c.predicted(now), self.config.regroup_view_bias_m);
+        match self.robot_positions.get(&c.robot) {
+            Some((_, r)) if bias != 0.0 && (p - r).norm() > 1e-6 => p + (p - r).normalize() * bias,
+            _ => p,
+        }
+    }
+
+    /// Whether site tracks `a` and `b` are two workers where they are (step 5b; such a
+    /// pair is not merged): each measured by at least `regroup_min_robots` robots' LiDAR,
+    /// whose tracks' body centres scatter about their own site tracks' means by at most
+    /// `regroup_share` of their scatter about the common mean, the means `regroup_sep_m` or
+    /// more apart.
+    fn apart_groups(&self, a: usize, b: usize) -> bool {
+        let c = &self.config;
+        if c.regroup_m.is_nan() || c.regroup_m <= 0.0 {
+            return false;
+        }
+        let now = self.clock_ns;
+        let points = |j: usize| self.entries[j].contributions.iter().filter(|c| c.lidar).map(move |c| self.body_centre(c, now));
+        let (wa, ma, na) = scatter(points(a));
+        let (wb, mb, nb) = scatter(points(b));
+        let min = c.regroup_min_robots.max(1) as usize;
+        let total = scatter(points(a).chain(points(b))).0;
+        na >= min && nb >= min && wa + wb <= c.regroup_share * total && (ma - mb).norm() >= c.regroup_sep_m
     }
 
     /// Remembers the velocity of each updated site track that no other live one lies
@@ -1099,6 +1288,10 @@ impl SiteFusion {
         let coast_ns = crate::nanos(std::time::Duration::from_millis(self.config.coast_ms));
         let mut ended = self.finish_empty(self.clock_ns.saturating_sub(coast_ns).saturating_add(1));
 
+        // 5b. Two site tracks close together whose measured tracks fall in two groups
+        // other than their bindings: regrouped.
+        let regrouped = self.regroup(robot, observations, &mut result);
+
         // 6. Coinciding tracks of disjoint robots (before fusing, so the survivor is fused
         // with what it took over).
         let merged = self.merge_coinciding(&mut result, &resumed);
@@ -1108,7 +1301,7 @@ impl SiteFusion {
         let (combine, age_sigma) = (self.config.combine, self.config.age_sigma_mps);
         let mut updated = Vec::new();
         for e in &mut self.entries {
-            if !result.contains(&e.track.id) {
+            if !result.contains(&e.track.id) && !regrouped.contains(&e.track.id) {
                 continue;
             }
             fuse_contributions(e, combine, age_sigma, self.config.person_min_share);
@@ -1206,6 +1399,20 @@ fn off_among<'a>(c: &Contribution, all: impl Iterator<Item = &'a Contribution>) 
         n += 1;
     }
     (n > 0).then(|| (c.position - sum / n as f64).norm())
+}
+
+/// The sum of the points' squared distances from their mean, the mean and their count.
+fn scatter(points: impl Iterator<Item = Vector2<f64>> + Clone) -> (f64, Vector2<f64>, usize) {
+    let (mut sum, mut n) = (Vector2::zeros(), 0usize);
+    for p in points.clone() {
+        sum += p;
+        n += 1;
+    }
+    if n == 0 {
+        return (0.0, sum, 0);
+    }
+    let mean = sum / n as f64;
+    (points.map(|p| (p - mean).norm_squared()).sum(), mean, n)
 }
 
 /// The contributions the LiDAR supported, or those a camera box supported when none was.
@@ -2342,6 +2549,79 @@ mod tests {
         let a = f.update(&id("r1"), 0, &[obs("r1", 1, 0, 0.0, 0.0, 0.02)]);
         assert_eq!(f.drop_robot(&id("r1")), a.assignment);
         assert!(f.tracks().is_empty());
+    }
+
+    /// Robot `k` of six, 5 m from the origin, as along a corridor: r0-r2 at one end
+    /// (within 15 degrees of east), r3-r5 at the other.
+    fn around(k: usize) -> Vector2<f64> {
+        let a = [-15.0f64, 0.0, 15.0, 165.0, 180.0, 195.0][k % 6].to_radians();
+        Vector2::new(5.0 * a.cos(), 5.0 * a.sin())
+    }
+
+    /// Robot `k`'s track of a worker whose body centre is at `(x, y)`: its LiDAR sees the
+    /// near side, 0.12 m short of the centre towards the robot.
+    fn seen_from(k: usize, track_id: u64, stamp_ns: i64, x: f64, y: f64) -> Contribution {
+        let centre = Vector2::new(x, y);
+        let p = centre + (around(k) - centre).normalize() * 0.12;
+        obs(&format!("r{k}"), track_id, stamp_ns, p.x, p.y, 0.02)
+    }
+
+    #[test]
+    fn two_workers_side_by_side_whose_robots_tracks_were_bound_crosswise_are_regrouped() {
+        let run = |config: SiteFusionConfig| {
+            let mut f = SiteFusion::new(config, 1);
+            let (a, b) = ((0.0, 0.0), (0.3, 0.0));
+            for k in 0..60 {
+                let t = k * 100_000_000;
+                for r in 0..6 {
+                    f.robot_at(&id(&format!("r{r}")), t, around(r));
+                    // Each robot first saw one of the two as one object (r0-r2 worker a,
+                    // r3-r5 worker b), all bound to one site track; then r0, r1 and r3
+                    // see the other too, bound to a second one.
+                    let (first, second) = if r < 3 { (a, b) } else { (b, a) };
+                    let mut frame = vec![seen_from(r, 1, t, first.0, first.1)];
+                    if k >= 5 && [0, 1, 3].contains(&r) {
+                        frame.push(seen_from(r, 2, t, second.0, second.1));
+                    }
+                    f.update(&id(&format!("r{r}")), t, &frame);
+                }
+            }
+            f.tracks()
+        };
+        let on = run(SiteFusionConfig::default());
+        assert_eq!(on.len(), 2);
+        // Each site track on its worker: the older (id 1) keeps worker a, whose robots'
+        // tracks fed it most.
+        assert_eq!(on[0].id, 1);
+        assert!((on[0].position - Vector2::new(0.0, 0.0)).norm() < 0.08, "{:?}", on[0].position);
+        assert!((on[1].position - Vector2::new(0.3, 0.0)).norm() < 0.08, "{:?}", on[1].position);
+        // Without the regrouping each robot's own rebinding finds nothing 0.3 m off:
+        // the older site track stays between the two workers.
+        let off = run(SiteFusionConfig { regroup_m: 0.0, ..SiteFusionConfig::default() });
+        assert!(off.iter().any(|t| (t.position - Vector2::new(0.15, 0.0)).norm() < 0.06), "{off:?}");
+    }
+
+    #[test]
+    fn one_workers_tracks_from_robots_on_either_side_of_him_are_merged_not_kept_two() {
+        let run = |config: SiteFusionConfig| {
+            let mut f = SiteFusion::new(config, 1);
+            for k in 0..20 {
+                let t = k * 100_000_000;
+                for r in 0..6 {
+                    f.robot_at(&id(&format!("r{r}")), t, around(r));
+                    // r3-r5 first place him 1.5 m off (a bad first estimate): a site track
+                    // of their own; then every robot sees him, each on its side of him.
+                    let frame = if k < 2 && r >= 3 { seen_from(r, 1, t, 0.0, 1.5) } else { seen_from(r, 1, t, 0.0, 0.0) };
+                    f.update(&id(&format!("r{r}")), t, &[frame]);
+                }
+            }
+            f.tracks()
+        };
+        // Two tight groups 0.12-0.24 m apart, one per side of him; corrected for the side
+        // each robot sees, they are one.
+        assert_eq!(run(SiteFusionConfig::default()).len(), 1);
+        let uncorrected = run(SiteFusionConfig { regroup_view_bias_m: 0.0, regroup_sep_m: 0.1, ..SiteFusionConfig::default() });
+        assert_eq!(uncorrected.len(), 2, "{uncorrected:?}");
     }
 
     #[test]
