@@ -947,9 +947,9 @@ impl SiteFusion {
 
     /// The measured (LiDAR) contributions of site tracks `a` and `b`, `a`'s first, split
     /// in two groups along the axis they spread most on: for each, whether it goes to `a`.
-    /// `None` unless the best split, with at least `regroup_min_robots` in each group, no
-    /// robot twice in one site track, and each group under the id its motion or most of
-    /// its tracks point to, moves a track, leaves at most `regroup_share` of the tracks' scatter about their
+    /// `None` unless the best split (at least `regroup_min_robots` in each group, no robot
+    /// twice in one, each group under the id its motion or most of its tracks point to)
+    /// moves a track, leaves at most `regroup_share` of the tracks' scatter about their
     /// common mean and at most `regroup_gain` of their scatter about their own site
     /// tracks' means, with the groups' means `regroup_sep_m` or more apart.
     fn regrouping(&self, a: usize, b: usize) -> Option<Vec<bool>> {
@@ -982,7 +982,6 @@ impl SiteFusion {
         let axis = Vector2::new(angle.cos(), angle.sin());
         let mut order: Vec<usize> = (0..n).collect();
         order.sort_by(|&i, &j| at[i].dot(&axis).total_cmp(&at[j].dot(&axis)));
-        // (within-group scatter, moves, destinations, distance between the groups' means).
         // The tightest split (within-group scatter, whether each goes left, the distance
         // between the groups' means) that puts no robot twice in one group.
         let mut best: Option<(f64, Vec<bool>, f64)> = None;
