@@ -957,21 +957,14 @@ impl SiteFusion {
         let min = c.regroup_min_robots.max(1) as usize;
         let now = self.clock_ns;
         let (ea, eb) = (&self.entries[a], &self.entries[b]);
-        let members: Vec<(&Contribution, bool)> = ea
-            .contributions
-            .iter()
-            .filter(|c| c.lidar)
-            .map(|c| (c, true))
-            .chain(eb.contributions.iter().filter(|c| c.lidar).map(|c| (c, false)))
-            .collect();
-        let at: Vec<Vector2<f64>> = members.iter().map(|(m, _)| self.body_centre(m, now)).collect();
+        let (members, at) = self.measured_pair(a, b, now);
         let n = at.len();
         if n < 2 * min || at.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
             return None;
         }
         let (total, mean, _) = scatter(at.iter().copied());
-        let current = scatter(members.iter().zip(&at).filter(|(m, _)| m.1).map(|(_, p)| *p)).0
-            + scatter(members.iter().zip(&at).filter(|(m, _)| !m.1).map(|(_, p)| *p)).0;
+        let in_a: Vec<bool> = members.iter().map(|m| m.1).collect();
+        let (current, _, _, _) = two_groups(&at, &in_a);
         // The principal axis of the points' spread.
         let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
         for p in &at {
@@ -986,19 +979,16 @@ impl SiteFusion {
         // between the groups' means) that puts no robot twice in one group.
         let mut best: Option<(f64, Vec<bool>, f64)> = None;
         for s in min..=n.saturating_sub(min) {
-            let (left, right) = order.split_at(s);
-            let (wl, ml, _) = scatter(left.iter().map(|&i| at[i]));
-            let (wr, mr, _) = scatter(right.iter().map(|&i| at[i]));
-            let within = wl + wr;
             let mut is_left = vec![false; n];
-            for &i in left {
+            for &i in &order[..s] {
                 is_left[i] = true;
             }
+            let (within, sep, _, _) = two_groups(&at, &is_left);
             let valid = (0..n).all(|i| (i + 1..n).all(|j| members[j].0.robot != members[i].0.robot || is_left[j] != is_left[i]));
             // Robots whose LiDAR measures a track in each group: they see two there.
             let twice = (0..n).filter(|&i| is_left[i] && (0..n).any(|j| !is_left[j] && members[j].0.robot == members[i].0.robot)).count();
             if valid && twice >= c.regroup_seen_twice as usize && best.as_ref().is_none_or(|(w, _, _)| within < *w) {
-                best = Some((within, is_left, (ml - mr).norm()));
+                best = Some((within, is_left, sep));
             }
         }
         let (within, is_left, sep) = best?;
@@ -1013,8 +1003,9 @@ impl SiteFusion {
         let memory_ns = crate::nanos(std::time::Duration::from_millis(self.config.motion_memory_ms));
         let remembered = |e: &Entry| e.motion.filter(|&(_, t)| now.saturating_sub(t) <= memory_ns).map(|(v, _)| v);
         let velocity = |left: bool| {
-            let v: Vec<Vector2<f64>> = (0..n).filter(|&i| is_left[i] == left).map(|i| members[i].0.velocity).collect();
-            v.iter().sum::<Vector2<f64>>() / v.len().max(1) as f64
+            let (sum, k) =
+                (0..n).filter(|&i| is_left[i] == left).fold((Vector2::zeros(), 0usize), |(s, k), i| (s + members[i].0.velocity, k + 1));
+            sum / k.max(1) as f64
         };
         let by_motion = match (remembered(ea), remembered(eb)) {
             (Some(va), Some(vb)) if c.regroup_motion_margin_mps >= 0.0 => {
@@ -1049,13 +1040,22 @@ impl SiteFusion {
         if c.regroup_m.is_nan() || c.regroup_m <= 0.0 {
             return false;
         }
-        let now = self.clock_ns;
-        let points = |j: usize| self.entries[j].contributions.iter().filter(|c| c.lidar).map(move |c| self.body_centre(c, now));
-        let (wa, ma, na) = scatter(points(a));
-        let (wb, mb, nb) = scatter(points(b));
+        let (members, at) = self.measured_pair(a, b, self.clock_ns);
+        let in_a: Vec<bool> = members.iter().map(|m| m.1).collect();
+        let (within, sep, na, nb) = two_groups(&at, &in_a);
         let min = c.regroup_min_robots.max(1) as usize;
-        let total = scatter(points(a).chain(points(b))).0;
-        na >= min && nb >= min && wa + wb <= c.regroup_share * total && (ma - mb).norm() >= c.regroup_sep_m
+        na >= min && nb >= min && within <= c.regroup_share * scatter(at.iter().copied()).0 && sep >= c.regroup_sep_m
+    }
+
+    /// The LiDAR-measured contributions of site tracks `a` and `b`, `a`'s first, each with
+    /// whether it is `a`'s, and their body centres at `now` ([`SiteFusion::body_centre`]).
+    fn measured_pair(&self, a: usize, b: usize, now: i64) -> (Vec<(&Contribution, bool)>, Vec<Vector2<f64>>) {
+        let members: Vec<(&Contribution, bool)> = [(a, true), (b, false)]
+            .into_iter()
+            .flat_map(|(j, in_a)| self.entries[j].contributions.iter().filter(|c| c.lidar).map(move |c| (c, in_a)))
+            .collect();
+        let at = members.iter().map(|(m, _)| self.body_centre(m, now)).collect();
+        (members, at)
     }
 
     /// Remembers the velocity of each updated site track that no other live one lies
@@ -1412,6 +1412,14 @@ fn scatter(points: impl Iterator<Item = Vector2<f64>> + Clone) -> (f64, Vector2<
     }
     let mean = sum / n as f64;
     (points.map(|p| (p - mean).norm_squared()).sum(), mean, n)
+}
+
+/// Points `at` in two groups (`first[i]`: in the first): the sum of their scatters about
+/// their own means, the distance between the means, and the groups' sizes.
+fn two_groups(at: &[Vector2<f64>], first: &[bool]) -> (f64, f64, usize, usize) {
+    let (wf, mf, nf) = scatter(at.iter().zip(first).filter(|(_, f)| **f).map(|(p, _)| *p));
+    let (ws, ms, ns) = scatter(at.iter().zip(first).filter(|(_, f)| !**f).map(|(p, _)| *p));
+    (wf + ws, (mf - ms).norm(), nf, ns)
 }
 
 /// The contributions the LiDAR supported, or those a camera box supported when none was.
